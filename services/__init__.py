@@ -1,0 +1,1 @@
+"""mimic's processes and command-line tools: thin adapters around ``shared``."""

@@ -1,0 +1,1 @@
+"""Implementations of the ``mimic`` sub-commands (see ``services.cli``)."""
