@@ -1,0 +1,401 @@
+"""Sparse kernel density estimation by linear programming (Virani et al. 2017, §3.2.1, Eq. 9).
+
+    from shared.density import LPDensity
+    density = LPDensity(bandwidth=0.25, nu=0.01).fit(Y)        # Y: (N, d)
+    p = density.pdf(X); draws = density.sample(100, rng)
+
+The estimate is a mixture ``f(y) = Σ_j π_j K(y, y_j)`` of product Gaussians centred on the data. The weights π
+come from the LP of Eq. 9: the mixture's CDF must match the empirical CDF at every data point up to a margin σ,
+
+    minimise  ν·σ + (1/N)·Σ_i (ξ⁺_i + ξ⁻_i)
+    subject to  F_N(y_i) − K̃_i π ≤ σ + ξ⁺_i,   −F_N(y_i) + K̃_i π ≤ σ + ξ⁻_i,
+                π ≥ 0, Σ π = 1, σ ≥ 0, ξ ≥ 0,
+
+with ``K̃[i, j] = Π_d Φ((y_i^d − y_j^d) / h_d)`` and ``F_N(y_i) = #{j : y_j ≤ y_i componentwise} / N``. Most π are
+zero at the optimum, so the model keeps only a few centres.
+
+Periodic dimensions (e.g. a heading) are given as ``periodic={dim: (low, high)}``. Data are wrapped into
+``[low, high)``, the kernel on that dimension is the wrapped Gaussian ``Σ_k N(y; c + kP, h²)`` (period ``P``, enough
+images for the bandwidth), its CDF is the wrapped kernel's mass on ``[low, y]`` and the empirical CDF is taken in the
+wrapped coordinates. So the pdf integrates to 1 over ``[low, high)`` and the LP stays consistent.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+
+import highspy
+import numpy as np
+from scipy import sparse
+from scipy.special import log_ndtr, logsumexp, ndtr
+
+_LOG_SQRT_2PI = 0.5 * np.log(2.0 * np.pi)
+#: image terms are kept while they can contribute more than about exp(-32) relative mass
+_IMAGE_REACH_SIGMAS = 8.0
+#: weights below this fraction of the largest one are treated as the LP's numerical zeros
+_WEIGHT_THRESHOLD = 1e-9
+#: matrix entries below this are dropped from the LP (HiGHS would drop them anyway, see small_matrix_value)
+_SMALL_ENTRY = 1e-12
+_DENSE_MAX_SAMPLES = 1000
+
+
+# --------------------------------------------------------------------------------------------------- helpers
+
+
+def _check_periodic(periodic, n_dims: int) -> dict[int, tuple[float, float]]:
+    """Validate a ``{dim: (low, high)}`` mapping and return it with plain ints and floats."""
+    if periodic is None:
+        return {}
+    if not isinstance(periodic, Mapping):
+        raise ValueError(f"periodic must be None or a dict {{dim: (low, high)}}, got {type(periodic).__name__}")
+    checked = {}
+    for dim, bounds in periodic.items():
+        if isinstance(dim, bool) or not isinstance(dim, (int, np.integer)) or not 0 <= int(dim) < n_dims:
+            raise ValueError(f"periodic dimension {dim!r} is not an integer in [0, {n_dims})")
+        try:
+            low, high = (float(b) for b in bounds)
+        except (TypeError, ValueError):
+            raise ValueError(f"periodic[{dim}] must be a pair (low, high), got {bounds!r}") from None
+        if not (np.isfinite(low) and np.isfinite(high) and low < high):
+            raise ValueError(f"periodic[{dim}] needs finite low < high, got ({low}, {high})")
+        checked[int(dim)] = (low, high)
+    return checked
+
+
+def _image_count(h: float, period: float) -> int:
+    """Number K of images on each side so the wrapped Gaussian sum over k ∈ {−K..K} is accurate."""
+    return int(np.ceil(_IMAGE_REACH_SIGMAS * h / period)) + 1
+
+
+def wrap(X, periodic) -> np.ndarray:
+    """Return a float copy of ``X`` (n, d) with each periodic dimension wrapped into ``[low, high)``."""
+    X = np.array(X, dtype=float, copy=True)
+    for dim, (low, high) in _check_periodic(periodic, X.shape[-1]).items():
+        period = high - low
+        shifted = np.mod(X[..., dim] - low, period)
+        shifted[shifted >= period] = 0.0  # np.mod of a tiny negative number rounds up to the period
+        X[..., dim] = low + shifted
+    return X
+
+
+def _log_kernel_1d(x: np.ndarray, c: np.ndarray, h: float, bounds) -> np.ndarray:
+    """(n, S) log of the 1-D Gaussian (or wrapped Gaussian) kernel density at x for centres c."""
+    diff = x[:, None] - c[None, :]
+    if bounds is None:
+        return -0.5 * (diff / h) ** 2 - np.log(h) - _LOG_SQRT_2PI
+    period = bounds[1] - bounds[0]
+    shifts = period * np.arange(-_image_count(h, period), _image_count(h, period) + 1)
+    terms = -0.5 * ((diff[..., None] - shifts) / h) ** 2
+    return logsumexp(terms, axis=-1) - np.log(h) - _LOG_SQRT_2PI
+
+
+def _kernel_cdf_1d(x: np.ndarray, c: np.ndarray, h: float, bounds) -> np.ndarray:
+    """(n, S) CDF of the 1-D (wrapped) Gaussian kernel at x; for a periodic dim the mass on [low, x]."""
+    diff = x[:, None] - c[None, :]
+    if bounds is None:
+        return ndtr(diff / h)
+    low, high = bounds
+    period = high - low
+    shifts = period * np.arange(-_image_count(h, period), _image_count(h, period) + 1)
+    below = (low - c)[None, :, None]
+    mass = ndtr((diff[..., None] - shifts) / h) - ndtr((below - shifts) / h)
+    return np.clip(mass.sum(axis=-1), 0.0, 1.0)
+
+
+def _as_bandwidth(h, n_dims: int) -> np.ndarray:
+    h = np.broadcast_to(np.asarray(h, dtype=float), (n_dims,)).copy()
+    if not np.all(np.isfinite(h) & (h > 0)):
+        raise ValueError(f"bandwidth must be positive and finite in every dimension, got {h}")
+    return h
+
+
+def log_gaussian_kernel_matrix(X, C, h, periodic=None) -> np.ndarray:
+    """(n, S) log of the product-Gaussian kernel ``K(x, c)`` with per-dimension std ``h`` (stable, no underflow)."""
+    X, C = np.atleast_2d(np.asarray(X, dtype=float)), np.atleast_2d(np.asarray(C, dtype=float))
+    periodic = _check_periodic(periodic, C.shape[1])
+    h = _as_bandwidth(h, C.shape[1])
+    log_k = np.zeros((X.shape[0], C.shape[0]))
+    for dim in range(C.shape[1]):
+        log_k += _log_kernel_1d(X[:, dim], C[:, dim], h[dim], periodic.get(dim))
+    return log_k
+
+
+def gaussian_kernel_matrix(X, C, h, periodic=None) -> np.ndarray:
+    """(n, S) product-Gaussian kernel values ``K(x, c)``; periodic dims use the wrapped Gaussian."""
+    return np.exp(log_gaussian_kernel_matrix(X, C, h, periodic))
+
+
+def kernel_cdf_matrix(X, C, h, periodic=None) -> np.ndarray:
+    """(n, S) kernel CDF ``K̃(x, c) = Π_d Φ_d(x^d; c^d, h_d)`` (periodic dims: wrapped mass on [low, x^d])."""
+    X, C = np.atleast_2d(np.asarray(X, dtype=float)), np.atleast_2d(np.asarray(C, dtype=float))
+    periodic = _check_periodic(periodic, C.shape[1])
+    h = _as_bandwidth(h, C.shape[1])
+    cdf = np.ones((X.shape[0], C.shape[0]))
+    for dim in range(C.shape[1]):
+        cdf *= _kernel_cdf_1d(X[:, dim], C[:, dim], h[dim], periodic.get(dim))
+    return cdf
+
+
+def empirical_cdf(Y: np.ndarray, block: int = 512) -> np.ndarray:
+    """(N,) inclusive empirical CDF at the data points: ``#{j : y_j ≤ y_i componentwise} / N``."""
+    counts = np.empty(Y.shape[0])
+    for start in range(0, Y.shape[0], block):
+        rows = Y[start:start + block]
+        counts[start:start + block] = np.all(Y[None, :, :] <= rows[:, None, :], axis=2).sum(axis=1)
+    return counts / Y.shape[0]
+
+
+# --------------------------------------------------------------------------------------------------- LP solvers
+
+
+def _highs(**options) -> highspy.Highs:
+    solver = highspy.Highs()
+    solver.setOptionValue("output_flag", False)
+    solver.setOptionValue("threads", 1)
+    solver.setOptionValue("small_matrix_value", _SMALL_ENTRY)
+    for name, value in options.items():
+        solver.setOptionValue(name, value)
+    return solver
+
+
+def _solve_dense(Kt: np.ndarray, target: np.ndarray, nu: float) -> tuple[np.ndarray, float, float]:
+    """Solve Eq. 9 exactly as written (variables π, σ, ξ⁺, ξ⁻) with HiGHS interior point + crossover.
+
+    Returns (π, σ, objective).
+    """
+    n = Kt.shape[0]
+    inf = highspy.kHighsInf
+    # columns: π (N), σ, ξ⁺ (N), ξ⁻ (N);  rows: N "plus" rows, N "minus" rows, Σπ = 1
+    #   plus row i :  K̃_i π + σ + ξ⁺_i ≥ F_N(y_i)      minus row i :  K̃_i π − σ − ξ⁻_i ≤ F_N(y_i)
+    kt = sparse.csr_matrix(np.where(Kt >= _SMALL_ENTRY, Kt, 0.0))
+    ones, eye = np.ones((n, 1)), sparse.identity(n)
+    matrix = sparse.bmat([
+        [kt, ones, eye, None],
+        [kt, -ones, None, -eye],
+        [np.ones((1, n)), None, None, None],
+    ], format="csc")
+    lp = highspy.HighsLp()
+    lp.num_col_ = 3 * n + 1
+    lp.num_row_ = 2 * n + 1
+    lp.col_cost_ = np.concatenate([np.zeros(n), [nu], np.full(2 * n, 1.0 / n)])
+    lp.col_lower_ = np.zeros(3 * n + 1)
+    lp.col_upper_ = np.full(3 * n + 1, inf)
+    lp.row_lower_ = np.concatenate([target, np.full(n, -inf), [1.0]])
+    lp.row_upper_ = np.concatenate([np.full(n, inf), target, [1.0]])
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    lp.a_matrix_.num_col_ = 3 * n + 1
+    lp.a_matrix_.num_row_ = 2 * n + 1
+    lp.a_matrix_.start_ = matrix.indptr.astype(np.int32)
+    lp.a_matrix_.index_ = matrix.indices.astype(np.int32)
+    lp.a_matrix_.value_ = matrix.data
+
+    solver = _highs(solver="ipm", run_crossover="on")
+    solver.passModel(lp)
+    solver.run()
+    status = solver.getModelStatus()
+    if status != highspy.HighsModelStatus.kOptimal:
+        raise RuntimeError(f"HiGHS did not solve the density LP: {solver.modelStatusToString(status)}")
+    x = np.asarray(solver.getSolution().col_value)
+    return x[:n], float(x[n]), float(solver.getInfo().objective_function_value)
+
+
+# --------------------------------------------------------------------------------------------------- estimator
+
+
+class LPDensity:
+    """Sparse Gaussian-mixture density fitted by the CDF-matching LP of Eq. 9.
+
+    bandwidth: kernel std per dimension — a scalar, an array (d,), or ``"cv"`` (chosen by k-fold held-out
+    log-likelihood over a grid of multiples of Scott's rule). nu ∈ (0, 1] weighs the margin σ. solver:
+    ``"dense"`` (full LP, HiGHS IPM with crossover), ``"colgen"`` (column and row generation, same optimum, for
+    large N) or ``"auto"`` (dense up to 1000 samples). periodic: ``{dim: (low, high)}`` for circular dimensions.
+    """
+
+    def __init__(self, bandwidth=0.1, nu=0.01, solver="auto", periodic=None):
+        self.bandwidth = bandwidth
+        self.nu = nu
+        self.solver = solver
+        self.periodic = periodic
+
+    def get_params(self, deep=True) -> dict:
+        return {"bandwidth": self.bandwidth, "nu": self.nu, "solver": self.solver, "periodic": self.periodic}
+
+    def set_params(self, **params) -> "LPDensity":
+        for name, value in params.items():
+            if name not in self.get_params():
+                raise ValueError(f"unknown parameter {name!r}; expected one of {sorted(self.get_params())}")
+            setattr(self, name, value)
+        return self
+
+    # ------------------------------------------------------------------------------------------- fitting
+
+    def _validated(self, X) -> tuple[np.ndarray, dict, float, str]:
+        try:
+            Y = np.asarray(X, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError("X must be a numeric array of shape (N, d)") from None
+        if Y.ndim != 2:
+            raise ValueError(f"X must be 2-D (N samples, d dims), got shape {Y.shape}; use X.reshape(-1, 1) for 1-D data")
+        if Y.shape[0] < 2 or Y.shape[1] < 1:
+            raise ValueError(f"need at least 2 samples and 1 dimension, got shape {Y.shape}")
+        if not np.all(np.isfinite(Y)):
+            raise ValueError("X contains NaN or infinite values")
+        nu = self.nu
+        if isinstance(nu, bool) or not isinstance(nu, (int, float, np.number)) or not 0 < float(nu) <= 1:
+            raise ValueError(f"nu must be a number in (0, 1], got {nu!r}")
+        if self.solver not in ("auto", "dense", "colgen"):
+            raise ValueError(f"solver must be 'auto', 'dense' or 'colgen', got {self.solver!r}")
+        periodic = _check_periodic(self.periodic, Y.shape[1])
+        return wrap(Y, periodic), periodic, float(nu), self.solver
+
+    def _checked_bandwidth(self, n_dims: int) -> np.ndarray:
+        h = np.asarray(self.bandwidth, dtype=float)
+        if h.ndim > 1 or (h.ndim == 1 and h.shape[0] != n_dims):
+            raise ValueError(f"bandwidth must be a scalar, an array of shape ({n_dims},) or 'cv', got shape {h.shape}")
+        return _as_bandwidth(h, n_dims)
+
+    def fit(self, X) -> "LPDensity":
+        """Solve the LP of Eq. 9 on the rows of X (N, d) and keep the centres with non-zero weight."""
+        Y, periodic, nu, solver = self._validated(X)
+        started = time.perf_counter()
+        if isinstance(self.bandwidth, str):
+            if self.bandwidth != "cv":
+                raise ValueError(f"bandwidth must be a positive scalar, an array or 'cv', got {self.bandwidth!r}")
+            cv_bandwidths, cv_scores = _cross_validate(Y, periodic, nu)
+            h = cv_bandwidths[int(np.argmax(cv_scores))]
+        else:
+            h = self._checked_bandwidth(Y.shape[1])
+        if solver == "auto":
+            solver = "dense"
+        pi, sigma, objective = _fit_lp(Y, h, periodic, nu, solver)
+        if isinstance(self.bandwidth, str):
+            self.cv_bandwidths_, self.cv_scores_ = cv_bandwidths, cv_scores
+        keep = pi > _WEIGHT_THRESHOLD * pi.max()
+        self.centers_ = Y[keep]
+        self.weights_ = pi[keep] / pi[keep].sum()
+        self.bandwidth_ = h
+        self.periodic_ = periodic
+        self.sigma_ = sigma
+        self.objective_ = objective
+        self.n_samples_ = Y.shape[0]
+        self.n_features_in_ = Y.shape[1]
+        self.solver_ = solver
+        self.fit_seconds_ = time.perf_counter() - started
+        return self
+
+    # ------------------------------------------------------------------------------------------- evaluation
+
+    def _check_fitted_input(self, X) -> np.ndarray:
+        if not hasattr(self, "weights_"):
+            raise ValueError("this LPDensity is not fitted yet; call fit(X) first")
+        X = np.asarray(X, dtype=float)
+        if X.ndim != 2 or X.shape[1] != self.centers_.shape[1]:
+            raise ValueError(f"X must have shape (n, {self.centers_.shape[1]}), got {X.shape}")
+        return wrap(X, self.periodic_)
+
+    def logpdf(self, X) -> np.ndarray:
+        """(n,) log density at the rows of X (stable in the far tails)."""
+        X = self._check_fitted_input(X)
+        log_k = log_gaussian_kernel_matrix(X, self.centers_, self.bandwidth_, self.periodic_)
+        return logsumexp(log_k + np.log(self.weights_), axis=1)
+
+    def pdf(self, X) -> np.ndarray:
+        """(n,) density at the rows of X."""
+        return np.exp(self.logpdf(X))
+
+    def cdf(self, X) -> np.ndarray:
+        """(n,) mixture CDF ``P(Y ≤ x componentwise)``; on a periodic dim the mass on ``[low, x]``."""
+        X = self._check_fitted_input(X)
+        return kernel_cdf_matrix(X, self.centers_, self.bandwidth_, self.periodic_) @ self.weights_
+
+    def marginal(self, dims) -> "LPDensity":
+        """The fitted density of the dimensions ``dims`` (same weights, centres and bandwidths restricted).
+
+        sigma_ and objective_ are those of the joint fit.
+        """
+        if not hasattr(self, "weights_"):
+            raise ValueError("this LPDensity is not fitted yet; call fit(X) first")
+        dims = np.atleast_1d(np.asarray(dims))
+        n_dims = self.centers_.shape[1]
+        if dims.ndim != 1 or dims.size == 0 or not np.issubdtype(dims.dtype, np.integer) or np.any((dims < 0) | (dims >= n_dims)) or len(set(dims.tolist())) != dims.size:
+            raise ValueError(f"dims must be distinct integers in [0, {n_dims}), got {dims.tolist()}")
+        periodic = {new: self.periodic_[old] for new, old in enumerate(dims.tolist()) if old in self.periodic_}
+        bandwidth = self.bandwidth_[dims]
+        marginal = LPDensity(bandwidth=bandwidth.copy(), nu=self.nu, solver=self.solver, periodic=periodic or None)
+        marginal.centers_ = self.centers_[:, dims].copy()
+        marginal.weights_ = self.weights_.copy()
+        marginal.bandwidth_ = bandwidth.copy()
+        marginal.periodic_ = periodic
+        for name in ("sigma_", "objective_", "n_samples_", "solver_", "fit_seconds_"):
+            setattr(marginal, name, getattr(self, name))
+        marginal.n_features_in_ = dims.size
+        return marginal
+
+    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """(n, d) independent draws: pick a centre by weight, add Gaussian noise, wrap periodic dims."""
+        if not hasattr(self, "weights_"):
+            raise ValueError("this LPDensity is not fitted yet; call fit(X) first")
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+            raise ValueError(f"n must be a non-negative integer, got {n!r}")
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+        chosen = rng.choice(self.weights_.size, size=int(n), p=self.weights_)
+        draws = self.centers_[chosen] + rng.standard_normal((int(n), self.centers_.shape[1])) * self.bandwidth_
+        return wrap(draws, self.periodic_)
+
+
+def _spread(Y: np.ndarray, periodic: dict) -> np.ndarray:
+    """(d,) robust scale per dimension: min(std, IQR/1.349); circular std on periodic dims."""
+    spread = np.minimum(Y.std(axis=0), np.subtract(*np.percentile(Y, [75, 25], axis=0)) / 1.349)
+    for dim, (low, high) in periodic.items():
+        angle = 2.0 * np.pi * (Y[:, dim] - low) / (high - low)
+        resultant = np.clip(np.hypot(np.cos(angle).mean(), np.sin(angle).mean()), 1e-12, 1.0)
+        spread[dim] = np.sqrt(-2.0 * np.log(resultant)) * (high - low) / (2.0 * np.pi)
+    return spread
+
+
+def scott_bandwidth(Y: np.ndarray, periodic=None) -> np.ndarray:
+    """(d,) Scott's rule ``spread_d · N^(−1/(d+4))`` (robust spread; circular spread on periodic dims)."""
+    Y = np.atleast_2d(np.asarray(Y, dtype=float))
+    spread = _spread(Y, _check_periodic(periodic, Y.shape[1]))
+    if not np.all(spread > 0):
+        raise ValueError(f"cannot choose a bandwidth: dimensions {np.flatnonzero(~(spread > 0)).tolist()} have no spread")
+    return spread * Y.shape[0] ** (-1.0 / (Y.shape[1] + 4))
+
+
+#: cross-validation grid: multiples of Scott's rule, folds, and the largest training subsample per fold
+CV_MULTIPLIERS = np.geomspace(0.25, 4.0, 9)
+CV_FOLDS = 3
+CV_MAX_TRAIN = 400
+
+
+def _cross_validate(Y: np.ndarray, periodic: dict, nu: float) -> tuple[np.ndarray, np.ndarray]:
+    """k-fold held-out mean log-likelihood for each multiple of Scott's rule.
+
+    Fold fits use at most CV_MAX_TRAIN training points (dense LP stays cheap); a multiple chosen at the fold
+    size is applied to Scott's rule at the full N, so the returned (grid, d) bandwidths are for fitting on all of Y.
+    """
+    rng = np.random.default_rng(0)  # fixed folds: the same data always gives the same choice
+    n = Y.shape[0]
+    if n < 2 * CV_FOLDS:
+        raise ValueError(f"bandwidth='cv' needs at least {2 * CV_FOLDS} samples, got {n}")
+    folds = np.array_split(rng.permutation(n), CV_FOLDS)
+    scores = np.zeros(len(CV_MULTIPLIERS))
+    for k, held_out in enumerate(folds):
+        train = np.concatenate([f for j, f in enumerate(folds) if j != k])
+        if train.size > CV_MAX_TRAIN:
+            train = rng.choice(train, CV_MAX_TRAIN, replace=False)
+        base = scott_bandwidth(Y[train], periodic)
+        for g, multiplier in enumerate(CV_MULTIPLIERS):
+            fold_fit = LPDensity(bandwidth=multiplier * base, nu=nu, solver="dense", periodic=periodic or None)
+            scores[g] += fold_fit.fit(Y[train]).logpdf(Y[held_out]).mean() / CV_FOLDS
+    return CV_MULTIPLIERS[:, None] * scott_bandwidth(Y, periodic)[None, :], scores
+
+
+def _fit_lp(Y, h, periodic, nu, solver):
+    if solver == "colgen":
+        raise NotImplementedError("solver='colgen' lands in the next commit; use 'dense'")
+    Kt = kernel_cdf_matrix(Y, Y, h, periodic)
+    target = empirical_cdf(Y)
+    return _solve_dense(Kt, target, nu)
