@@ -1,0 +1,529 @@
+"""Hybrid data-driven models of paper §3.2.2: state evolution p(x'|x,m) and mode evolution p(m'|x,m).
+
+    from shared.models import HybridModel
+    model = HybridModel(bandwidth=0.02, nu=0.01).fit([(Z, C), ...])
+    model.state.density(x_next, x, m)      # (n,)  ratio of product-kernel mixtures
+    model.state.sample(x, m, rng)          # (n, d) exact draws from that ratio
+    model.mode.proba(x, m)                 # (n, K) rows on the simplex, columns in model.modes_
+
+Indexing convention (used everywhere: filter, logger, demos reader)
+-------------------------------------------------------------------
+A demonstration is a pair ``(Z, C)``: ``Z[t]`` is the observed pose at step t and ``C[t]`` the mode
+*commanded* at that pose. ``C[t]`` drives the move ``Z[t] -> Z[t+1]`` and was decided from
+``(Z[t], C[t-1])``. Hence
+
+* ``p(x' | x, m)`` is learned from the moves driven by m:   ``{(Z[t+1], Z[t]) : C[t] = m}``;
+* ``p(m' | x, l)`` is learned from the decisions taken at x: ``{Z[t] : C[t-1] = l, C[t] = m'}``, t >= 1.
+
+A filter particle ``(x, m)`` therefore reads "at x, having arrived under mode m": its next mode is
+``m' ~ p(m'|x, m)`` and its next state ``x' ~ p(x'|x, m')``. Grouping moves by the previous mode instead
+would file every switching step under the wrong mode.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import msgpack
+import numpy as np
+from scipy.special import logsumexp
+
+from shared.density import LPDensity, log_gaussian_kernel_matrix, wrap
+
+SCHEMA = "mimic.hybrid-model"
+SCHEMA_VERSION = 1
+DEFAULT_MAX_BLOB_BYTES = 64 * 1024 * 1024
+HELP_MODE = -1
+
+Periodic = Mapping[int, tuple[float, float]]
+Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class KernelMixture:
+    """A fitted sparse mixture ``sum_i w_i prod_d N(y_d; c_id, h_d)`` — the unit the models store and ship."""
+
+    centers: np.ndarray  # (S, d)
+    weights: np.ndarray  # (S,)
+    bandwidth: np.ndarray  # (d,)
+    periodic: Periodic
+
+    @classmethod
+    def from_density(cls, density: LPDensity) -> "KernelMixture":
+        return cls(
+            np.asarray(density.centers_, dtype=float),
+            np.asarray(density.weights_, dtype=float),
+            np.asarray(density.bandwidth_, dtype=float),
+            dict(density.periodic or {}),
+        )
+
+    @classmethod
+    def single(cls, point: np.ndarray, bandwidth: np.ndarray, periodic: Periodic) -> "KernelMixture":
+        """One kernel at one point: the LP's optimum for a single sample, without solving it."""
+        return cls(np.atleast_2d(wrap(np.atleast_2d(point), periodic)), np.ones(1), bandwidth, dict(periodic))
+
+    @property
+    def n_components(self) -> int:
+        return len(self.weights)
+
+    def restrict(self, dims: Sequence[int]) -> "KernelMixture":
+        """The marginal over ``dims`` (exact for product kernels: same weights, fewer coordinates)."""
+        dims = list(dims)
+        periodic = {dims.index(d): r for d, r in self.periodic.items() if d in dims}
+        return KernelMixture(self.centers[:, dims], self.weights, self.bandwidth[dims], periodic)
+
+    def log_terms(self, X: np.ndarray) -> np.ndarray:
+        """``log(w_i K(x, c_i))`` for every query row and component, shape (n, S)."""
+        with np.errstate(divide="ignore"):
+            log_w = np.log(self.weights)
+        return log_gaussian_kernel_matrix(X, self.centers, self.bandwidth, self.periodic) + log_w
+
+    def logpdf(self, X: np.ndarray) -> np.ndarray:
+        return logsumexp(self.log_terms(X), axis=1)
+
+
+def _tile_periodic(periodic: Periodic, n_dims: int) -> dict[int, tuple[float, float]]:
+    """Periodic dims of the joint (x', x): each state dim appears twice."""
+    joint = {}
+    for dim, bounds in periodic.items():
+        joint[dim] = bounds
+        joint[dim + n_dims] = bounds
+    return joint
+
+
+def _fit_mixture(Y: np.ndarray, bandwidth, nu: float, solver: str, periodic: Periodic):
+    """Fit one LP density; returns (mixture, metadata). A single sample is its own one-kernel mixture."""
+    start = time.perf_counter()
+    if len(Y) == 1:
+        h = np.broadcast_to(np.asarray(bandwidth, dtype=float), (Y.shape[1],)).copy()
+        mixture = KernelMixture.single(Y[0], h, periodic)
+        sigma, objective = 0.0, 0.0
+    else:
+        density = LPDensity(bandwidth=bandwidth, nu=nu, solver=solver, periodic=dict(periodic) or None).fit(Y)
+        mixture = KernelMixture.from_density(density)
+        sigma, objective = float(density.sigma_), float(density.objective_)
+    meta = {
+        "n_samples": int(len(Y)),
+        "components": mixture.n_components,
+        "sigma": sigma,
+        "objective": objective,
+        "bandwidth": mixture.bandwidth.tolist(),
+        "fit_seconds": time.perf_counter() - start,
+    }
+    return mixture, meta
+
+
+def _as_labels(m, n: int) -> np.ndarray:
+    labels = np.asarray(m)
+    if labels.ndim == 0:
+        return np.full(n, int(labels))
+    if labels.shape != (n,):
+        raise ValueError(f"mode labels must be a scalar or shape ({n},), got shape {labels.shape}")
+    return labels.astype(int)
+
+
+def _as_states(x, n_dims: int, name: str) -> np.ndarray:
+    X = np.asarray(x, dtype=float)
+    if X.ndim == 1:
+        X = X[None, :] if n_dims > 1 or X.size == 1 else X[:, None]
+    if X.ndim != 2 or X.shape[1] != n_dims:
+        raise ValueError(f"{name} must have shape (n, {n_dims}), got {np.shape(x)}")
+    if not np.all(np.isfinite(X)):
+        raise ValueError(f"{name} contains NaN or inf")
+    return X
+
+
+class StateModel:
+    """Mode-dependent state evolution ``p(x'|x, m) = sum_i w_i K2(x', z'_i) K1(x, z_i) / sum_i w_i K1(x, z_i)``.
+
+    One LP density per mode on the joint ``(x', x)`` with the product kernel K2·K1; the ratio is evaluated in
+    the log domain so it stays bounded and well defined everywhere (K1 > 0), even far from the data.
+    """
+
+    def __init__(self, mixtures: Mapping[int, KernelMixture], n_dims: int, periodic: Periodic):
+        self.mixtures_ = dict(mixtures)
+        self.n_dims_ = n_dims
+        self.periodic_ = dict(periodic)
+        self.modes_ = np.array(sorted(self.mixtures_), dtype=int)
+
+    def _mixture(self, m: int) -> KernelMixture:
+        try:
+            return self.mixtures_[int(m)]
+        except KeyError:
+            raise ValueError(f"mode {m} has no state model (modes with data: {self.modes_.tolist()})") from None
+
+    def components(self, m: int) -> dict[str, np.ndarray]:
+        """Raw arrays of mode m's mixture, split into the x' half ("next") and the x half ("prev")."""
+        mix, d = self._mixture(m), self.n_dims_
+        return {
+            "next": mix.centers[:, :d],
+            "prev": mix.centers[:, d:],
+            "weights": mix.weights,
+            "h_next": mix.bandwidth[:d],
+            "h_prev": mix.bandwidth[d:],
+        }
+
+    def _halves(self, m: int) -> tuple[KernelMixture, KernelMixture]:
+        d = self.n_dims_
+        mix = self._mixture(m)
+        return mix.restrict(range(d)), mix.restrict(range(d, 2 * d))
+
+    def log_density(self, x_next, x, m) -> np.ndarray:
+        X_next = _as_states(x_next, self.n_dims_, "x_next")
+        X = _as_states(x, self.n_dims_, "x")
+        if len(X_next) != len(X):
+            raise ValueError(f"x_next and x must have the same length, got {len(X_next)} and {len(X)}")
+        labels = _as_labels(m, len(X))
+        out = np.empty(len(X))
+        for mode in np.unique(labels):
+            rows = labels == mode
+            next_half, prev_half = self._halves(mode)
+            log_prior = prev_half.log_terms(X[rows])  # log w_i K1(x, z_i)
+            log_k2 = next_half.log_terms(X_next[rows]) - np.log(np.maximum(next_half.weights, 1e-300))
+            out[rows] = logsumexp(log_prior + log_k2, axis=1) - logsumexp(log_prior, axis=1)
+        return out
+
+    def density(self, x_next, x, m) -> np.ndarray:
+        """``p(x'|x, m)`` for each row; x_next and x are (n, d), m a label or (n,) labels."""
+        return np.exp(self.log_density(x_next, x, m))
+
+    def sample(self, x, m, rng: np.random.Generator) -> np.ndarray:
+        """Draw x' exactly from the mixture: component ∝ w_i K1(x, z_i), then x' ~ K2(·, z'_i)."""
+        X = _as_states(x, self.n_dims_, "x")
+        labels = _as_labels(m, len(X))
+        out = np.empty_like(X)
+        uniforms = rng.random(len(X))
+        noise = rng.standard_normal(X.shape)
+        for mode in np.unique(labels):
+            rows = np.flatnonzero(labels == mode)
+            next_half, prev_half = self._halves(mode)
+            log_resp = prev_half.log_terms(X[rows])
+            resp = np.exp(log_resp - log_resp.max(axis=1, keepdims=True))
+            cumulative = np.cumsum(resp, axis=1)
+            picks = (cumulative < uniforms[rows, None] * cumulative[:, -1:]).sum(axis=1)
+            picks = np.minimum(picks, next_half.n_components - 1)
+            out[rows] = next_half.centers[picks] + next_half.bandwidth * noise[rows]
+        return wrap(out, self.periodic_)
+
+
+class ModeModel:
+    """State-dependent mode evolution ``p(m'|x, l) ∝ T[l, m'] · p(x | l, m')`` (Bayes, paper §3.2.2).
+
+    ``T`` counts the operator's transitions; ``p(x | l, m')`` is an LP density on the poses where the operator
+    went from l to m'. Pairs never observed get probability 0. A previous mode never seen in the data falls
+    back to the pooled rule ``p(m'|x) ∝ sum_l count[l, m'] p(x | l, m')`` (judge by the state alone).
+    """
+
+    def __init__(
+        self, modes: np.ndarray, counts: np.ndarray, mixtures: Mapping[tuple[int, int], KernelMixture], n_dims: int
+    ):
+        self.n_dims_ = n_dims
+        self.modes_ = np.asarray(modes, dtype=int)
+        self.counts_ = np.asarray(counts, dtype=float)
+        row_sums = self.counts_.sum(axis=1, keepdims=True)
+        self.transition_ = np.divide(self.counts_, row_sums, out=np.zeros_like(self.counts_), where=row_sums > 0)
+        self.mixtures_ = dict(mixtures)
+        self._index = {int(m): k for k, m in enumerate(self.modes_)}
+
+    def index_of(self, m: int) -> int:
+        try:
+            return self._index[int(m)]
+        except KeyError:
+            raise ValueError(f"unknown mode label {m}; known modes: {self.modes_.tolist()}") from None
+
+    def log_proba(self, x, m) -> np.ndarray:
+        X = _as_states(x, self.n_dims_, "x")
+        labels = _as_labels(m, len(X))
+        K = len(self.modes_)
+        out = np.full((len(X), K), -np.inf)
+        for mode in np.unique(labels):
+            rows = labels == mode
+            row = self.index_of(mode)
+            # Weight of each (l, m') density: T[l, m'] for a seen l, pooled counts for an unseen one.
+            if self.counts_[row].sum() > 0:
+                prior = {(row, k): self.transition_[row, k] for k in range(K) if self.counts_[row, k] > 0}
+            else:
+                total = self.counts_.sum()
+                prior = {(l, k): self.counts_[l, k] / total for l, k in zip(*np.nonzero(self.counts_))}
+            joint = np.full((rows.sum(), K), -np.inf)
+            for (l, k), p in prior.items():
+                mix = self.mixtures_[(int(self.modes_[l]), int(self.modes_[k]))]
+                joint[:, k] = np.logaddexp(joint[:, k], np.log(p) + mix.logpdf(X[rows]))
+            out[rows] = joint - logsumexp(joint, axis=1, keepdims=True)
+        return out
+
+    def proba(self, x, m) -> np.ndarray:
+        """``p(m'|x, m)`` for each row of x: shape (n, K), columns in ``modes_`` order, rows summing to 1."""
+        return np.exp(self.log_proba(x, m))
+
+
+class HybridModel:
+    """The joint model ``p(x', m' | x, m) = p(x' | x, m') p(m' | x, m)`` learned from demonstrations.
+
+    Parameters
+    ----------
+    bandwidth : float, array (d,) or "cv"
+        Kernel standard deviation per state dimension (used for both halves of the state model's joint
+        (x', x) and for the mode model), or "cv" to pick it per density by held-out log-likelihood.
+    nu : float in (0, 1]
+        Weight of the error margin σ in the LP (paper: 0.01).
+    solver : "auto" | "dense" | "colgen"
+    periodic : {dim: (low, high)} or None
+        Periodic state dimensions (e.g. yaw on [-π, π)).
+    """
+
+    def __init__(self, bandwidth=0.05, nu: float = 0.01, solver: str = "auto", periodic: Periodic | None = None):
+        self.bandwidth = bandwidth
+        self.nu = nu
+        self.solver = solver
+        self.periodic = periodic
+
+    # ------------------------------------------------------------------ fitting
+    def fit(self, demonstrations, modes: Sequence[int] | None = None, progress: Progress | None = None):
+        """Fit both models from demonstrations ``[(Z (n, d), C (n,)), ...]`` (see the module docstring)."""
+        demos, n_dims = self._validate(demonstrations)
+        labels = self._mode_set(demos, modes)
+        periodic = dict(self.periodic or {})
+        for dim in periodic:
+            if not 0 <= dim < n_dims:
+                raise ValueError(f"periodic dimension {dim} is outside the state's {n_dims} dimensions")
+        index = {m: k for k, m in enumerate(labels)}
+
+        moves: dict[int, list[np.ndarray]] = {}
+        decisions: dict[tuple[int, int], list[np.ndarray]] = {}
+        for Z, C in demos:
+            for t in range(len(Z) - 1):
+                moves.setdefault(int(C[t]), []).append(np.concatenate([Z[t + 1], Z[t]]))
+        for Z, C in demos:
+            for t in range(1, len(Z)):
+                if int(C[t]) in moves:  # a mode that never drove an observed move cannot be imitated
+                    decisions.setdefault((int(C[t - 1]), int(C[t])), []).append(Z[t])
+        if not moves:
+            raise ValueError("demonstrations contain no move (every demonstration needs at least 2 poses)")
+        if not decisions:
+            raise ValueError("demonstrations contain no mode decision after the first step (need ≥ 2 poses each)")
+
+        joint_periodic = _tile_periodic(periodic, n_dims)
+        h_state, h_mode = self._resolve_bandwidths(n_dims, moves, decisions, joint_periodic, periodic)
+        total, done = len(moves) + len(decisions), 0
+        metadata: dict[str, dict] = {}
+        state_mixtures: dict[int, KernelMixture] = {}
+        for m in sorted(moves):
+            state_mixtures[m], metadata[f"state/{m}"] = _fit_mixture(
+                np.array(moves[m]), h_state, self.nu, self.solver, joint_periodic
+            )
+            done += 1
+            if progress:
+                progress(done, total)
+        counts = np.zeros((len(labels), len(labels)))
+        mode_mixtures: dict[tuple[int, int], KernelMixture] = {}
+        for (l, m) in sorted(decisions):
+            counts[index[l], index[m]] = len(decisions[(l, m)])
+            mode_mixtures[(l, m)], metadata[f"mode/{l}->{m}"] = _fit_mixture(
+                np.array(decisions[(l, m)]), h_mode, self.nu, self.solver, periodic
+            )
+            done += 1
+            if progress:
+                progress(done, total)
+
+        self.modes_ = np.array(labels, dtype=int)
+        self.n_dims_ = n_dims
+        self.periodic_ = periodic
+        self.state = StateModel(state_mixtures, n_dims, periodic)
+        self.mode = ModeModel(self.modes_, counts, mode_mixtures, n_dims)
+        self.metadata_ = {
+            "densities": metadata,
+            "n_demonstrations": len(demos),
+            "n_observations": int(sum(len(Z) for Z, _ in demos)),
+            "nu": self.nu,
+            "solver": self.solver,
+            "bandwidth": self.bandwidth if isinstance(self.bandwidth, str) else np.ravel(self.bandwidth).tolist(),
+            "bandwidth_state": np.ravel(h_state).tolist(),
+            "bandwidth_mode": np.ravel(h_mode).tolist(),
+        }
+        return self
+
+    @staticmethod
+    def _validate(demonstrations):
+        if demonstrations is None or len(demonstrations) == 0:
+            raise ValueError("need at least one demonstration")
+        demos, n_dims = [], None
+        for i, demo in enumerate(demonstrations):
+            if len(demo) != 2:
+                raise ValueError(f"demonstration {i} must be a pair (observations, modes)")
+            Z = np.asarray(demo[0], dtype=float)
+            C = np.asarray(demo[1])
+            if Z.ndim == 1:
+                Z = Z[:, None]
+            if Z.ndim != 2 or C.ndim != 1 or len(Z) != len(C):
+                raise ValueError(
+                    f"demonstration {i}: observations must be (n, d) and modes (n,), got {Z.shape} and {C.shape}"
+                )
+            if not np.all(np.isfinite(Z)):
+                raise ValueError(f"demonstration {i}: observations contain NaN or inf")
+            if C.size and not (np.issubdtype(C.dtype, np.integer) or (
+                np.issubdtype(C.dtype, np.floating) and np.all(np.isfinite(C)) and np.all(C == np.round(C))
+            )):
+                raise ValueError(f"demonstration {i}: mode labels must be integers, got {C.dtype}")
+            if n_dims is None:
+                n_dims = Z.shape[1]
+            elif Z.shape[1] != n_dims:
+                raise ValueError(f"demonstration {i} has {Z.shape[1]} state dimensions, the first has {n_dims}")
+            demos.append((Z, C.astype(int)))
+        return demos, n_dims
+
+    @staticmethod
+    def _mode_set(demos, modes) -> list[int]:
+        seen = sorted({int(c) for _, C in demos for c in C})
+        labels = seen if modes is None else [int(m) for m in modes]
+        if len(set(labels)) != len(labels):
+            raise ValueError(f"modes must be distinct, got {labels}")
+        if HELP_MODE in labels:
+            raise ValueError(f"mode {HELP_MODE} is reserved for 'call for help' and cannot be learned")
+        unknown = sorted(set(seen) - set(labels))
+        if unknown:
+            raise ValueError(f"demonstrations use mode labels {unknown} that are not in modes={labels}")
+        return labels
+
+    def _state_dims_bandwidth(self, n_dims: int) -> np.ndarray:
+        h = np.asarray(self.bandwidth, dtype=float)
+        if h.ndim == 0:
+            h = np.full(n_dims, float(h))
+        if h.shape != (n_dims,):
+            raise ValueError(f"bandwidth must be a scalar, 'cv' or an array of {n_dims} values, got {h.shape}")
+        if not np.all(np.isfinite(h)) or np.any(h <= 0):
+            raise ValueError(f"bandwidth must be positive and finite, got {h.tolist()}")
+        return h
+
+    def _resolve_bandwidths(self, n_dims, moves, decisions, joint_periodic, periodic):
+        """Kernel widths of the state densities (joint (x', x), 2d values) and of the mode densities (d values).
+
+        With "cv", one width per model is chosen by held-out log-likelihood on the pooled training sets (all
+        moves; all decision poses), so that densities with only a handful of samples still get a sound width.
+        """
+        if not isinstance(self.bandwidth, str):
+            h = self._state_dims_bandwidth(n_dims)
+            return np.tile(h, 2), h
+        if self.bandwidth != "cv":
+            raise ValueError(f"bandwidth must be a number, an array or 'cv', got {self.bandwidth!r}")
+        pooled_moves = np.concatenate([np.array(v) for v in moves.values()])
+        pooled_poses = np.concatenate([np.array(v) for v in decisions.values()])
+        if len(pooled_moves) < 4 or len(pooled_poses) < 4:
+            raise ValueError("bandwidth='cv' needs at least 4 moves and 4 decisions in the demonstrations")
+        cv = dict(bandwidth="cv", nu=self.nu, solver=self.solver)
+        h_state = LPDensity(**cv, periodic=joint_periodic or None).fit(pooled_moves).bandwidth_
+        h_mode = LPDensity(**cv, periodic=periodic or None).fit(pooled_poses).bandwidth_
+        return np.asarray(h_state, dtype=float), np.asarray(h_mode, dtype=float)
+
+    # ------------------------------------------------------------ serialisation
+    def to_bytes(self) -> bytes:
+        """msgpack blob with a schema version; arrays as raw little-endian bytes with dtype and shape."""
+        payload = {
+            "schema": SCHEMA,
+            "version": SCHEMA_VERSION,
+            "n_dims": self.n_dims_,
+            "modes": self.modes_.tolist(),
+            "periodic": [[int(d), float(lo), float(hi)] for d, (lo, hi) in sorted(self.periodic_.items())],
+            "hyper": {"bandwidth": self.metadata_["bandwidth"], "nu": self.nu, "solver": self.solver},
+            "state": [[m, _pack_mixture(mix)] for m, mix in sorted(self.state.mixtures_.items())],
+            "mode": {
+                "counts": _pack_array(self.mode.counts_),
+                "pairs": [[l, m, _pack_mixture(mix)] for (l, m), mix in sorted(self.mode.mixtures_.items())],
+            },
+            "metadata": self.metadata_,
+        }
+        return msgpack.packb(payload, use_bin_type=True)
+
+    @classmethod
+    def from_bytes(cls, blob: bytes, max_bytes: int = DEFAULT_MAX_BLOB_BYTES) -> "HybridModel":
+        """Load and validate a blob from ``to_bytes``; anything malformed raises ValueError."""
+        if not isinstance(blob, (bytes, bytearray, memoryview)):
+            raise ValueError(f"model blob must be bytes, got {type(blob).__name__}")
+        if len(blob) > max_bytes:
+            raise ValueError(f"model blob is {len(blob)} bytes, over the {max_bytes}-byte cap")
+        try:
+            payload = msgpack.unpackb(bytes(blob), raw=False, strict_map_key=False)
+        except Exception as exc:  # msgpack raises several types for truncated/corrupt input
+            raise ValueError(f"model blob is not valid msgpack: {exc}") from None
+        try:
+            return cls._from_payload(payload)
+        except ValueError:
+            raise
+        except (KeyError, TypeError, IndexError, AttributeError) as exc:
+            raise ValueError(f"model blob is malformed: {type(exc).__name__}: {exc}") from None
+
+    @classmethod
+    def _from_payload(cls, payload) -> "HybridModel":
+        if not isinstance(payload, dict) or payload.get("schema") != SCHEMA:
+            raise ValueError(f"not a {SCHEMA} blob")
+        if payload.get("version") != SCHEMA_VERSION:
+            raise ValueError(f"unsupported model schema version {payload.get('version')}, expected {SCHEMA_VERSION}")
+        n_dims = payload["n_dims"]
+        if not isinstance(n_dims, int) or n_dims < 1:
+            raise ValueError(f"n_dims must be a positive integer, got {n_dims!r}")
+        modes = [int(m) for m in payload["modes"]]
+        periodic = {int(d): (float(lo), float(hi)) for d, lo, hi in payload["periodic"]}
+        for d, (lo, hi) in periodic.items():
+            if not (0 <= d < n_dims and np.isfinite([lo, hi]).all() and hi > lo):
+                raise ValueError(f"invalid periodic dimension {d}: ({lo}, {hi})")
+        state = {int(m): _unpack_mixture(raw, 2 * n_dims, _tile_periodic(periodic, n_dims)) for m, raw in payload["state"]}
+        counts = _unpack_array(payload["mode"]["counts"])
+        if counts.shape != (len(modes), len(modes)) or np.any(counts < 0):
+            raise ValueError(f"mode counts must be a non-negative {len(modes)}x{len(modes)} matrix")
+        pairs = {(int(l), int(m)): _unpack_mixture(raw, n_dims, periodic) for l, m, raw in payload["mode"]["pairs"]}
+        index = {m: k for k, m in enumerate(modes)}
+        for (l, m) in pairs:
+            if l not in index or m not in index or counts[index[l], index[m]] <= 0:
+                raise ValueError(f"mode density {l}->{m} has no matching transition count")
+        if not set(state) <= set(modes):
+            raise ValueError("state model names modes outside the model's mode set")
+        if not pairs or not state:
+            raise ValueError("model blob has no densities")
+        hyper = payload["hyper"]
+        model = cls(bandwidth=hyper["bandwidth"], nu=hyper["nu"], solver=hyper["solver"], periodic=periodic or None)
+        model.modes_ = np.array(modes, dtype=int)
+        model.n_dims_ = n_dims
+        model.periodic_ = periodic
+        model.state = StateModel(state, n_dims, periodic)
+        model.mode = ModeModel(model.modes_, counts, pairs, n_dims)
+        model.metadata_ = dict(payload["metadata"])
+        return model
+
+
+_DTYPES = {"<f8", "<f4", "<i8"}
+
+
+def _pack_array(a: np.ndarray) -> dict:
+    a = np.ascontiguousarray(a, dtype="<f8")
+    return {"dtype": a.dtype.str, "shape": list(a.shape), "data": a.tobytes()}
+
+
+def _unpack_array(raw) -> np.ndarray:
+    dtype, shape, data = raw["dtype"], raw["shape"], raw["data"]
+    if dtype not in _DTYPES:
+        raise ValueError(f"array dtype {dtype!r} is not one of {sorted(_DTYPES)}")
+    if not isinstance(shape, list) or not all(isinstance(s, int) and s >= 0 for s in shape):
+        raise ValueError(f"array shape must be a list of non-negative integers, got {shape!r}")
+    if not isinstance(data, bytes) or len(data) != int(np.prod(shape)) * np.dtype(dtype).itemsize:
+        raise ValueError(f"array data does not match its shape {shape} and dtype {dtype}")
+    array = np.frombuffer(data, dtype=dtype).reshape(shape).astype(float)
+    if not np.all(np.isfinite(array)):
+        raise ValueError("array contains NaN or inf")
+    return array
+
+
+def _pack_mixture(mix: KernelMixture) -> dict:
+    return {"centers": _pack_array(mix.centers), "weights": _pack_array(mix.weights), "bandwidth": _pack_array(mix.bandwidth)}
+
+
+def _unpack_mixture(raw, n_dims: int, periodic: Periodic) -> KernelMixture:
+    centers, weights, bandwidth = (_unpack_array(raw[k]) for k in ("centers", "weights", "bandwidth"))
+    if centers.ndim != 2 or centers.shape[1] != n_dims or centers.shape[0] == 0:
+        raise ValueError(f"mixture centers must be (S, {n_dims}) with S ≥ 1, got {centers.shape}")
+    if weights.shape != (centers.shape[0],) or np.any(weights < 0) or abs(weights.sum() - 1) > 1e-6:
+        raise ValueError("mixture weights must be non-negative, one per center, and sum to 1")
+    if bandwidth.shape != (n_dims,) or np.any(bandwidth <= 0):
+        raise ValueError(f"mixture bandwidth must be {n_dims} positive values")
+    return KernelMixture(centers, weights, bandwidth, dict(periodic))

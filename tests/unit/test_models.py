@@ -1,0 +1,227 @@
+"""Hybrid state/mode models (paper §3.2.2): conditionals, sampling, Bayes mode model, pairing, serialisation."""
+
+import msgpack
+import numpy as np
+import pytest
+from scipy import stats
+
+from shared.models import HybridModel
+
+SPEED = {1: 0.25, 2: 0.05}  # displacement per step in each mode
+
+
+def switching_demos(n_demos=6, steps=60, noise=0.002, seed=0, slow_zone=(2.0, 3.0)):
+    """1-D robot that the operator slows (mode 2) inside ``slow_zone``; C[t] is decided at Z[t]."""
+    rng = np.random.default_rng(seed)
+    demos = []
+    for _ in range(n_demos):
+        x, Z, C = rng.uniform(0, 0.1), [], []
+        for _ in range(steps):
+            m = 2 if slow_zone[0] <= x <= slow_zone[1] else 1
+            Z.append([x])
+            C.append(m)
+            x += SPEED[m] + rng.normal(0, noise)
+        demos.append((np.array(Z), np.array(C)))
+    return demos
+
+
+@pytest.fixture(scope="module")
+def model():
+    return HybridModel(bandwidth=0.03, nu=0.01).fit(switching_demos())
+
+
+def test_conditional_density_integrates_to_one_for_each_mode_and_state(model):
+    grid = np.linspace(-1.0, 12.0, 26001)[:, None]
+    step = grid[1, 0] - grid[0, 0]
+    for m in (1, 2):
+        for x0 in (0.3, 2.5, 4.0, 20.0):  # 20 is far outside the data: the ratio must stay well defined
+            p = model.state.density(grid, np.full_like(grid, x0), m)
+            assert np.all(np.isfinite(p)) and np.all(p >= 0)
+            if x0 < 12:
+                assert p.sum() * step == pytest.approx(1.0, abs=1e-3)
+
+
+def test_state_model_is_paired_with_the_mode_that_drove_the_move(model):
+    """p(x'|x, m) must peak at x + speed(m), including for x where the operator just switched."""
+    grid = np.linspace(0, 5, 5001)[:, None]
+    Z, C = switching_demos()[0]
+    switches = np.flatnonzero(np.diff(C)) + 1  # steps where the command changed
+    for t in sorted({1, 5, *switches, *(switches + 1)}):
+        x0, m = Z[t, 0], C[t]
+        p = model.state.density(grid, np.full_like(grid, x0), m)
+        assert grid[np.argmax(p), 0] == pytest.approx(x0 + SPEED[m], abs=0.05)
+        # No second bump at the other mode's displacement (what mis-paired switching steps would create).
+        other = 1 + (m == 1)
+        assert model.state.density(np.array([[x0 + SPEED[other]]]), np.array([[x0]]), m)[0] < 0.05 * p.max()
+
+
+def test_sampling_matches_the_conditional_density(model):
+    rng = np.random.default_rng(1)
+    x0 = 1.2
+    draws = model.state.sample(np.full((4000, 1), x0), 1, rng)[:, 0]
+    grid = np.linspace(0, 3, 30001)
+    pdf = model.state.density(grid[:, None], np.full((len(grid), 1), x0), 1)
+    cdf = np.cumsum(pdf) * (grid[1] - grid[0])
+    result = stats.kstest(draws, lambda v: np.interp(v, grid, cdf))
+    assert result.pvalue > 0.01
+    # Per-row mode labels sample each row from its own mode.
+    mixed = model.state.sample(np.array([[1.2], [2.4]]), np.array([1, 2]), rng)[:, 0] - [1.2, 2.4]
+    assert mixed[0] == pytest.approx(SPEED[1], abs=0.1)
+    assert mixed[1] == pytest.approx(SPEED[2], abs=0.1)
+
+
+def test_mode_model_recovers_the_switching_rule(model):
+    xs = np.array([[0.5], [1.5], [2.3], [2.7], [3.6], [4.5]])
+    truth = np.array([1, 1, 2, 2, 1, 1])
+    for previous in (1, 2):
+        p = model.mode.proba(xs, previous)
+        assert p.shape == (len(xs), 2)
+        np.testing.assert_allclose(p.sum(axis=1), 1.0)
+        assert np.all(p >= 0)
+    # From the slow mode the operator stays slow inside the zone and speeds up after it.
+    np.testing.assert_array_equal(model.modes_[np.argmax(model.mode.proba(xs[2:], 2), axis=1)], truth[2:])
+    # From the fast mode it stays fast before the zone (it enters mode 2 only at the zone's start).
+    np.testing.assert_array_equal(model.modes_[np.argmax(model.mode.proba(xs[:2], 1), axis=1)], truth[:2])
+    assert model.mode.proba(np.array([[2.02]]), 1)[0, 1] > 0.5
+
+
+def test_transition_counts_and_unobserved_pairs_get_zero():
+    demos = [(np.array([[0.0], [1.0], [2.0], [3.0]]), np.array([1, 1, 2, 2]))]
+    model = HybridModel(bandwidth=0.3).fit(demos, modes=[1, 2, 3])
+    # Decisions: (1 -> 1) at Z[1], (1 -> 2) at Z[2], (2 -> 2) at Z[3]: single-sample pairs still work.
+    np.testing.assert_allclose(model.mode.transition_, [[0.5, 0.5, 0], [0, 1, 0], [0, 0, 0]])
+    p = model.mode.proba(np.array([[1.0], [2.0]]), 1)
+    assert p[:, 2].max() == 0.0  # mode 3 is never commanded
+    assert p[0, 0] > 0.99 and p[1, 1] > 0.99
+    assert np.all(model.mode.proba(np.array([[2.5]]), 2)[:, 1] == 1.0)  # 2 -> 1 never observed
+    # Mode 3 was never a previous mode: the pooled state-only rule applies, rows still sum to 1.
+    np.testing.assert_allclose(model.mode.proba(np.array([[1.0], [3.0]]), 3).sum(axis=1), 1.0)
+
+
+def test_periodic_yaw_wraps_in_state_and_mode_models():
+    rng = np.random.default_rng(3)
+    Z = [[np.pi - 0.3]]
+    for _ in range(200):
+        Z.append([(Z[-1][0] + 0.1 + rng.normal(0, 0.005) + np.pi) % (2 * np.pi) - np.pi])
+    Z = np.array(Z)
+    model = HybridModel(bandwidth=0.05, periodic={0: (-np.pi, np.pi)}).fit([(Z, np.ones(len(Z), int))])
+    x = np.array([[np.pi - 0.05]])
+    assert model.state.density(np.array([[-np.pi + 0.05]]), x, 1)[0] > 3.0  # across the cut
+    grid = np.linspace(-np.pi, np.pi, 20001, endpoint=False)[:, None]
+    p = model.state.density(grid, np.repeat(x, len(grid), axis=0), 1)
+    assert p.sum() * (grid[1, 0] - grid[0, 0]) == pytest.approx(1.0, abs=1e-3)
+    draws = model.state.sample(np.repeat(x, 500, axis=0), 1, rng)
+    assert np.all((draws >= -np.pi) & (draws < np.pi))
+
+
+def test_metadata_reports_per_density_sizes(model):
+    meta = model.metadata_["densities"]
+    assert set(meta) == {"state/1", "state/2", "mode/1->1", "mode/1->2", "mode/2->1", "mode/2->2"}
+    for entry in meta.values():
+        assert 1 <= entry["components"] <= entry["n_samples"]
+        assert entry["sigma"] >= 0 and entry["fit_seconds"] >= 0
+    assert meta["state/1"]["n_samples"] + meta["state/2"]["n_samples"] == 6 * 59
+    assert meta["state/1"]["components"] < meta["state/1"]["n_samples"]  # the LP gives sparse mixtures
+
+
+def test_round_trip_gives_identical_predictions(model):
+    clone = HybridModel.from_bytes(model.to_bytes())
+    xs = np.linspace(0, 5, 50)[:, None]
+    np.testing.assert_array_equal(clone.mode.proba(xs, 1), model.mode.proba(xs, 1))
+    np.testing.assert_array_equal(clone.state.density(xs + 0.2, xs, 1), model.state.density(xs + 0.2, xs, 1))
+    np.testing.assert_array_equal(
+        clone.state.sample(xs, 2, np.random.default_rng(5)), model.state.sample(xs, 2, np.random.default_rng(5))
+    )
+    assert clone.metadata_ == model.metadata_
+
+
+def _tamper(blob, edit):
+    payload = msgpack.unpackb(blob, raw=False, strict_map_key=False)
+    edit(payload)
+    return msgpack.packb(payload, use_bin_type=True)
+
+
+def _set_weights(payload, values):
+    raw = payload["state"][0][1]["weights"]
+    raw["data"] = np.asarray(values, dtype="<f8").tobytes()
+    raw["shape"] = [len(values)]
+
+
+@pytest.mark.parametrize(
+    "corrupt, message",
+    [
+        (lambda b: b[: len(b) // 2], "msgpack"),
+        (lambda b: b"\x00" + b[1:], "blob"),
+        (lambda b: _tamper(b, lambda p: p.update(version=99)), "version"),
+        (lambda b: _tamper(b, lambda p: p.update(schema="other")), "blob"),
+        (lambda b: _tamper(b, lambda p: p["state"][0][1]["centers"].update(shape=[3, 7])), "shape"),
+        (lambda b: _tamper(b, lambda p: p["state"][0][1]["centers"].update(dtype="|O")), "dtype"),
+        (lambda b: _tamper(b, lambda p: p["mode"].pop("pairs")), "malformed"),
+    ],
+)
+def test_corrupted_blobs_are_refused(model, corrupt, message):
+    with pytest.raises(ValueError, match=message):
+        HybridModel.from_bytes(corrupt(model.to_bytes()))
+
+
+def test_invalid_numbers_in_blob_are_refused(model):
+    blob = model.to_bytes()
+    n = model.state.mixtures_[1].n_components
+    with pytest.raises(ValueError, match="sum to 1"):
+        HybridModel.from_bytes(_tamper(blob, lambda p: _set_weights(p, np.full(n, 0.5))))
+    with pytest.raises(ValueError, match="NaN"):
+        HybridModel.from_bytes(_tamper(blob, lambda p: _set_weights(p, [np.nan] * n)))
+
+
+def test_oversized_blob_is_refused(model):
+    blob = model.to_bytes()
+    with pytest.raises(ValueError, match="cap"):
+        HybridModel.from_bytes(blob, max_bytes=len(blob) - 1)
+    with pytest.raises(ValueError, match="bytes"):
+        HybridModel.from_bytes("not bytes")
+
+
+@pytest.mark.parametrize(
+    "demos, kwargs, message",
+    [
+        ([(np.array([[0.0], [np.nan], [1.0]]), np.array([1, 1, 1]))], {}, "NaN"),
+        ([(np.zeros((3, 1)), np.ones(3, int)), (np.zeros((3, 2)), np.ones(3, int))], {}, "dimensions"),
+        ([(np.zeros((3, 1)), np.array([1, 2, 7]))], {"modes": [1, 2]}, "not in modes"),
+        ([(np.zeros((3, 1)), np.array([1, -1, 1]))], {}, "reserved"),
+        ([(np.zeros((3, 1)), np.ones(2, int))], {}, "observations must be"),
+        ([(np.zeros((1, 1)), np.ones(1, int))], {}, "no move"),
+        ([], {}, "at least one"),
+        ([(np.zeros((3, 1)), np.array([1.5, 1, 1]))], {}, "integers"),
+    ],
+)
+def test_bad_demonstrations_raise_and_leave_nothing_half_fitted(demos, kwargs, message):
+    model = HybridModel(bandwidth=0.1)
+    with pytest.raises(ValueError, match=message):
+        model.fit(demos, **kwargs)
+    assert not hasattr(model, "state") and not hasattr(model, "modes_")
+
+
+def test_bad_queries_raise(model):
+    with pytest.raises(ValueError, match="shape"):
+        model.state.density(np.zeros((3, 2)), np.zeros((3, 2)), 1)
+    with pytest.raises(ValueError, match="no state model"):
+        model.state.density(np.zeros((1, 1)), np.zeros((1, 1)), 5)
+    with pytest.raises(ValueError, match="unknown mode"):
+        model.mode.proba(np.zeros((1, 1)), 9)
+    with pytest.raises(ValueError, match="NaN"):
+        model.mode.proba(np.array([[np.inf]]), 1)
+    with pytest.raises(ValueError, match="bandwidth"):
+        HybridModel(bandwidth=-1).fit(switching_demos(n_demos=1, steps=5))
+
+
+def test_progress_reports_every_density():
+    calls = []
+    HybridModel(bandwidth=0.05).fit(switching_demos(n_demos=2, steps=30), progress=lambda d, t: calls.append((d, t)))
+    assert calls[-1][0] == calls[-1][1] and [d for d, _ in calls] == list(range(1, len(calls) + 1))
+
+
+def test_cross_validated_bandwidth_is_recorded():
+    model = HybridModel(bandwidth="cv").fit(switching_demos(n_demos=3, steps=40))
+    h_state = np.array(model.metadata_["bandwidth_state"])
+    assert h_state.shape == (2,) and np.all(h_state > 0)
+    assert all(np.allclose(m.bandwidth, h_state) for m in model.state.mixtures_.values())
