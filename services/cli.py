@@ -12,7 +12,6 @@ import sys
 
 #: sub-command name -> (module path, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "density-demo": ("services.commands.density_demo", "fit the LP kernel models on 1-D pipe data and plot Fig. 2"),
 }
 
 
