@@ -1,0 +1,135 @@
+"""The 1-D pipe-inspection robot of paper §4: plant, demonstrator and demonstrations.
+
+    from shared.pipe import PipeRobot, DemonstratorRule, generate_demonstrations
+    demos = generate_demonstrations(n_demos=10, n_steps=100, rng=np.random.default_rng(0))  # [(Z, C), ...]
+    robot = PipeRobot(); x, info = robot.reset(seed=0); x, _, _, _, info = robot.step(FAST)
+
+The plant is ``X[t+1] = X[t] + v(M[t])·ΔT + ε`` with mode 1 = fast and mode 2 = slow. The demonstrator slows
+down near the points of interest: it commands the slow mode at x when ``Σ_p N(x; p, scale²) > threshold``
+(N the normal pdf). Defaults follow the authors' 1-D code: ΔT = 0.05, v = (5, 1), noise std 0.001, points of
+interest (2, 6), threshold 0.3, unit scale; demonstrations start at x = 0 in the fast mode.
+
+The demonstrations follow the indexing convention of ``shared.models``: ``C[t]`` is the mode the demonstrator
+commands at pose ``Z[t]`` and it drives the move ``Z[t] -> Z[t+1]``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+FAST = 1
+SLOW = 2
+DEFAULT_POINTS = (2.0, 6.0)
+DEFAULT_SPEEDS = (5.0, 1.0)
+DEFAULT_DT = 0.05
+DEFAULT_NOISE_STD = 0.001
+
+
+def _as_points(points: Sequence[float]) -> np.ndarray:
+    values = np.asarray(points, dtype=float).ravel()
+    if values.size == 0 or not np.all(np.isfinite(values)):
+        raise ValueError(f"points of interest must be a non-empty list of finite numbers, got {points!r}")
+    return values
+
+
+@dataclass(frozen=True)
+class DemonstratorRule:
+    """The demonstrator's statistical rule: slow (mode 2) where the bumps around the points of interest are high."""
+
+    points: tuple[float, ...] = DEFAULT_POINTS
+    threshold: float = 0.3
+    scale: float = 1.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "points", tuple(float(p) for p in _as_points(self.points)))
+        if not (np.isfinite(self.scale) and self.scale > 0):
+            raise ValueError(f"scale must be a positive number, got {self.scale}")
+        if not np.isfinite(self.threshold):
+            raise ValueError(f"threshold must be a finite number, got {self.threshold}")
+
+    def score(self, x) -> np.ndarray:
+        """``Σ_p N(x; p, scale²)`` for each x (any shape)."""
+        x = np.asarray(x, dtype=float)
+        z = (x[..., None] - np.asarray(self.points)) / self.scale
+        return np.exp(-0.5 * z**2).sum(axis=-1) / (self.scale * np.sqrt(2.0 * np.pi))
+
+    def __call__(self, x) -> np.ndarray:
+        """Mode commanded at each position x: SLOW where the score exceeds the threshold, else FAST."""
+        return np.where(self.score(x) > self.threshold, SLOW, FAST)
+
+
+class PipeRobot:
+    """Gymnasium-style simulation of the pipe robot; the observation is the true position, shape (1,).
+
+    ``step`` returns ``(obs, reward, terminated, truncated, info)``: the reward is always 0 (imitation has no
+    reward), the episode never terminates and is truncated after ``max_steps`` steps (None: never).
+    """
+
+    def __init__(
+        self,
+        dt: float = DEFAULT_DT,
+        speeds: Sequence[float] = DEFAULT_SPEEDS,
+        noise_std: float = DEFAULT_NOISE_STD,
+        start: float = 0.0,
+        max_steps: int | None = None,
+    ):
+        self.dt = float(dt)
+        self.speeds = tuple(float(v) for v in speeds)
+        self.noise_std = float(noise_std)
+        self.start = float(start)
+        self.max_steps = max_steps
+        if not (self.dt > 0 and np.isfinite(self.dt)):
+            raise ValueError(f"dt must be a positive number, got {dt}")
+        if len(self.speeds) != 2 or not np.all(np.isfinite(self.speeds)):
+            raise ValueError(f"speeds must be two finite numbers (fast, slow), got {speeds!r}")
+        if not (self.noise_std >= 0 and np.isfinite(self.noise_std)):
+            raise ValueError(f"noise_std must be a non-negative number, got {noise_std}")
+        self._rng: np.random.Generator | None = None
+
+    def reset(self, *, seed=None, options=None) -> tuple[np.ndarray, dict]:
+        """Put the robot at ``start`` (or ``options["start"]``); ``seed`` seeds the process noise."""
+        self._rng = np.random.default_rng(seed)
+        self._x = float((options or {}).get("start", self.start))
+        self._t = 0
+        return np.array([self._x]), {"t": 0}
+
+    def step(self, mode: int):
+        """Move one ΔT under ``mode`` (1 = fast, 2 = slow)."""
+        if self._rng is None:
+            raise ValueError("call reset() before step()")
+        if int(mode) not in (FAST, SLOW):
+            raise ValueError(f"mode must be {FAST} (fast) or {SLOW} (slow), got {mode!r}")
+        self._x += self.speeds[int(mode) - 1] * self.dt + self.noise_std * self._rng.standard_normal()
+        self._t += 1
+        truncated = self.max_steps is not None and self._t >= self.max_steps
+        return np.array([self._x]), 0.0, False, truncated, {"t": self._t}
+
+
+def generate_demonstrations(
+    n_demos: int = 10,
+    n_steps: int = 100,
+    rule: DemonstratorRule | None = None,
+    robot: PipeRobot | None = None,
+    rng: np.random.Generator | None = None,
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Run the demonstrator ``n_demos`` times for ``n_steps`` poses each; returns ``[(Z (n, 1), C (n,)), ...]``.
+
+    Each run starts at the robot's start position; ``C[t] = rule(Z[t])`` drives ``Z[t] -> Z[t+1]``.
+    """
+    if int(n_demos) < 1 or int(n_steps) < 2:
+        raise ValueError(f"need n_demos >= 1 and n_steps >= 2, got {n_demos} and {n_steps}")
+    rule = rule or DemonstratorRule()
+    robot = robot or PipeRobot()
+    rng = rng if rng is not None else np.random.default_rng()
+    demos = []
+    for _ in range(int(n_demos)):
+        x, _ = robot.reset(seed=rng)
+        Z, C = np.empty((int(n_steps), 1)), np.empty(int(n_steps), dtype=int)
+        for t in range(int(n_steps)):
+            Z[t], C[t] = x, int(rule(x[0]))
+            x = robot.step(C[t])[0]
+        demos.append((Z, C))
+    return demos
