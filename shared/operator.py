@@ -1,0 +1,152 @@
+"""Scripted expert operator: stands in for the human with the joystick who demonstrates the course.
+
+    from shared.operator import ExpertOperator
+    expert = ExpertOperator(course, seed=3)
+    expert.reset()
+    mode = expert.act(true_pose, height)          # one gait mode code per step
+
+Like the paper's operator, it sees the true pose and the whole course, including what the robot's state
+does not hold (where the overhead obstacle starts). Each step it follows the route by pure pursuit
+(steers at a point ``lookahead`` metres ahead along the route, which also corrects drift), lowers the
+gait before an overhead obstacle and rises once clear of it, and checks the predicted footprint of
+the step against the course: a step that would come closer than ``safety_margin`` to anything is
+replaced by the safest acceptable alternative, and if nothing is safe it calls for help (-1).
+
+Human variability comes from a personality drawn at every ``reset`` (lookahead, turn threshold, how early
+it ducks and how late it rises), noisy judgement of the heading error, and an occasional sub-optimal
+step, so ten demonstrations are alike but not identical. Everything is seeded.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from shared import gait
+from shared.course import Course
+from shared.gait import GaitParams, wrap_angle
+
+_TURNS = (0, 1, -1)
+
+
+class ExpertOperator:
+    """Route-following expert. Ranges (low, high) are sampled uniformly per run at ``reset``.
+
+    lookahead: pursuit distance along the route (m). heading_tolerance: heading error, in turn
+    steps, above which it turns. judgement_noise: std (rad) of its heading-error estimate.
+    lower_margin / rise_margin: footprint distance (m) to an overhead obstacle at which it ducks /
+    rises. blunder_rate: chance per step of a sub-optimal (but safe) turn choice.
+    """
+
+    def __init__(
+        self,
+        course: Course,
+        seed: int | np.random.Generator | None = None,
+        gait_params: GaitParams = GaitParams(),
+        lookahead: tuple[float, float] = (0.30, 0.45),
+        heading_tolerance: tuple[float, float] = (0.45, 0.75),
+        judgement_noise: float = 0.04,
+        lower_margin: tuple[float, float] = (0.05, 0.25),
+        rise_margin: tuple[float, float] = (0.02, 0.15),
+        blunder_rate: float = 0.04,
+        safety_margin: float = 0.03,
+    ):
+        self.course = course
+        self.seed = seed
+        self.gait_params = gait_params
+        self.lookahead = lookahead
+        self.heading_tolerance = heading_tolerance
+        self.judgement_noise = judgement_noise
+        self.lower_margin = lower_margin
+        self.rise_margin = rise_margin
+        self.blunder_rate = blunder_rate
+        self.safety_margin = safety_margin
+        self._rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        points = course.route_points
+        self._route = points
+        self._route_s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:
+        """Start a new demonstration: draw this run's personality and go back to the route start."""
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        for name in ("lookahead", "heading_tolerance", "lower_margin", "rise_margin"):
+            low, high = getattr(self, name)
+            setattr(self, name + "_", float(self._rng.uniform(low, high)))
+        self.progress_ = 0.0
+
+    def act(self, true_pose, height: str) -> int:
+        """Mode code for the next step given the robot's true (x, y, θ) and current gait height."""
+        pose = np.asarray(true_pose, dtype=float)
+        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+            raise ValueError(f"true_pose must be a finite (x, y, θ) triple, got {true_pose!r}")
+        if height not in gait.HEIGHTS:
+            raise ValueError(f"height must be one of {gait.HEIGHTS}, got {height!r}")
+        self._update_progress(pose[:2])
+        target = self._route_point(self.progress_ + self.lookahead_)
+        heading_error = float(wrap_angle(np.arctan2(*(target - pose[:2])[::-1]) - pose[2]))
+        wanted_height = self._wanted_height(pose, height)
+
+        judged_error = heading_error + self._rng.normal(0.0, self.judgement_noise)
+        threshold = self.heading_tolerance_ * self.gait_params.turn_angle
+        turn = int(np.sign(judged_error)) if abs(judged_error) > threshold else 0
+        if self._rng.random() < self.blunder_rate:
+            turn = int(self._rng.choice([t for t in _TURNS if t != turn]))
+
+        # Try the intended step first, then the other turns ordered by how well they point at the target.
+        heights = [wanted_height] if wanted_height == "low" else ["high", "low"]
+        for candidate_height in heights:
+            others = sorted(
+                (t for t in _TURNS if t != turn),
+                key=lambda t: abs(wrap_angle(heading_error - t * self.gait_params.turn_angle)),
+            )
+            for candidate_turn in [turn, *others]:
+                mode = gait.walk_mode(candidate_height, candidate_turn)
+                if self._is_safe(pose, mode, height):
+                    return mode
+        return gait.HELP
+
+    # ---------------------------------------------------------------- internals
+
+    def _update_progress(self, position: np.ndarray) -> None:
+        """Arc length of the closest route point, searched only forward so the progress never jumps back."""
+        starts, ends = self._route[:-1], self._route[1:]
+        current = int(np.searchsorted(self._route_s, self.progress_, side="right") - 1)
+        window = slice(min(current, len(starts) - 1), min(current + 2, len(starts)))
+        a, b = starts[window], ends[window]
+        ab = b - a
+        t = np.clip(np.sum((position - a) * ab, axis=1) / np.sum(ab * ab, axis=1), 0.0, 1.0)
+        distance = np.linalg.norm(a + t[:, None] * ab - position, axis=1)
+        best = int(np.argmin(distance))
+        s = self._route_s[window.start + best] + t[best] * np.linalg.norm(ab[best])
+        self.progress_ = max(self.progress_, float(s))
+
+    def _route_point(self, s: float) -> np.ndarray:
+        s = min(s, self._route_s[-1])
+        return np.array([np.interp(s, self._route_s, self._route[:, 0]), np.interp(s, self._route_s, self._route[:, 1])])
+
+    def _leg_height(self) -> str:
+        """Gait height the route asks for on the leg the robot is on."""
+        leg_end = int(np.searchsorted(self._route_s, self.progress_, side="right"))
+        return self.course.route[min(leg_end, len(self.course.route) - 1)].height
+
+    def _wanted_height(self, pose: np.ndarray, height: str) -> str:
+        """Low on low legs and when the next step nears an overhead obstacle; rise only clear of them."""
+        if self._leg_height() == "low":
+            return "low"
+        ahead = gait.nominal_pose(pose, gait.HS, self.gait_params)
+        now, next_step = self.course.overhead_clearance(np.stack([pose, ahead]))
+        if height == "low":
+            return "low" if min(now, next_step) < self.rise_margin_ else "high"
+        return "low" if next_step < self.lower_margin_ and next_step < now else "high"
+
+    def _is_safe(self, pose: np.ndarray, mode: int, height: str) -> bool:
+        """Whether the step keeps ``safety_margin`` from everything at its height, mid-step and at its end.
+        Standing up happens where the robot is, so rising also checks the current pose."""
+        forward, dtheta = self.gait_params.nominal_step(mode)
+        fractions = np.array([0.5, 1.0])
+        poses = gait.apply_step(pose, forward * fractions, 0.0, dtheta * fractions)
+        mode_height = gait.height_of(mode)
+        if mode_height != height:
+            poses = np.vstack([pose, poses])
+        return bool(np.min(self.course.clearance(poses, mode_height)) > self.safety_margin)
