@@ -1,0 +1,1 @@
+"""The demonstration logger: one MCAP file per demonstration, plus the ``mimic/demos`` listing."""

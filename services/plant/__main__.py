@@ -1,0 +1,38 @@
+"""``python -m services.plant [--robot hex1] [--course default] [--pose-rate-hz 20] [--realtime-factor 0]
+[--watchdog-seconds 1]``: run the simulated hexapod on the bus."""
+
+from __future__ import annotations
+
+import sys
+
+from pydantic import Field
+
+from services.plant.service import main
+from services.settings import ServiceSettings
+from services.zenoh_util import client_config, stop_on_signals
+
+
+class PlantSettings(ServiceSettings):
+    course: str = Field("default", description="course used when a reset names no other shipped course")
+    pose_rate_hz: float = Field(20.0, gt=0, le=1000, description="rate of mocap pose publication")
+    realtime_factor: float = Field(0.0, ge=0, description="0: step as fast as commands come; r: step_duration/r s")
+    watchdog_seconds: float = Field(1.0, gt=0, description="idle time after which the watchdog reports a stall")
+    mocap_noise: tuple[float, float, float] = Field((0.002, 0.002, 0.01), description="mocap std (m, m, rad)")
+    max_steps: int = Field(150, gt=0, description="steps before an episode times out")
+
+
+if __name__ == "__main__":
+    settings = PlantSettings.from_cli(sys.argv[1:])
+    log = settings.configure_logging("plant")
+    main(
+        client_config(settings.connect_endpoints),
+        settings.robot,
+        stop_on_signals(),
+        log,
+        course=settings.course,
+        pose_rate_hz=settings.pose_rate_hz,
+        realtime_factor=settings.realtime_factor,
+        watchdog_seconds=settings.watchdog_seconds,
+        mocap_noise=settings.mocap_noise,
+        max_steps=settings.max_steps,
+    )

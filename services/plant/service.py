@@ -1,0 +1,235 @@
+"""Plant process: the simulated hexapod on the bus.
+
+    plant/reset (query ResetRequest) -> new episode; replies ResetReply, publishes a ``reset`` Event and the pose
+    cmd/mode (ModeCommand)           -> one gait step per command; publishes the new pose at once, then the
+                                        outcome Event (goal, collision, help, timeout) if the step ended the run
+    mocap/pose                        <- the latest measurement re-published at ``pose_rate_hz`` (same ``seq``)
+
+One command is one step, so the robot never keeps walking on its own. The watchdog makes a stall visible:
+when an episode has had no command for ``watchdog_seconds`` it publishes one ``watchdog`` event and counts it,
+and the robot holds still (nothing new is published) until a command or a reset arrives. With
+``realtime_factor`` > 0 a step takes ``step_duration / realtime_factor`` seconds of wall time (its pose is
+published when it is done, and commands arriving meanwhile wait their turn); 0 means as fast as possible.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import Counter, deque
+
+import numpy as np
+import zenoh
+
+from services.plant.sim import HexapodSim
+from services.zenoh_util import Inbox, declare_stats
+from shared import keys, messages
+from shared.course import Course
+
+
+class Plant:
+    """Episode state of one robot: the simulator, the latest measurement and the counters."""
+
+    def __init__(self, robot: str, course: str, mocap_noise: tuple[float, float, float], max_steps: int,
+                 log: logging.Logger):
+        self.robot = robot
+        self.default_course = course
+        self.mocap_noise = mocap_noise
+        self.max_steps = max_steps
+        self.log = log
+        self.sims: dict[str, HexapodSim] = {}
+        self.sim: HexapodSim | None = None
+        self.course = course
+        self.seed: int | None = None
+        self.pose: messages.Pose | None = None
+        self.active = False
+        self.measure_seq = 0
+        self.event_seq = 0
+        self.last_command = time.monotonic()
+        self.watchdog_tripped = False
+        self.counters: Counter[str] = Counter()
+        self.rejects = messages.RejectCounter(log, "plant")
+
+    def _sim_for(self, course: str) -> HexapodSim:
+        if course != self.default_course and course not in Course.shipped():
+            raise ValueError(f"unknown course {course!r}; expected one of {Course.shipped()} or {self.default_course!r}")
+        if course not in self.sims:
+            self.sims[course] = HexapodSim(course, mocap_noise=self.mocap_noise, max_steps=self.max_steps)
+        return self.sims[course]
+
+    def _measurement(self, measured: np.ndarray, info: dict) -> messages.Pose:
+        self.measure_seq += 1
+        x, y, theta = (float(v) for v in measured)
+        return messages.Pose(self.robot, self.measure_seq, time.time(), x, y, theta, info["height"])
+
+    def event(self, kind: str, **detail) -> messages.Event:
+        self.event_seq += 1
+        return messages.Event(self.robot, self.event_seq, time.time(), kind, detail)
+
+    @staticmethod
+    def _true_pose_detail(info: dict) -> dict:
+        x, y, theta = (float(v) for v in info["true_pose"])
+        return {"true_x": x, "true_y": y, "true_theta": theta, "steps": int(info["steps"]),
+                "distance": float(info["distance"])}
+
+    def reset(self, request: messages.ResetRequest) -> tuple[messages.Pose, messages.Event]:
+        """Start an episode; ``ValueError`` for an unknown course or a blocked start pose."""
+        sim = self._sim_for(request.course)
+        measured, info = sim.reset(seed=request.seed, start=request.start)
+        self.sim, self.course, self.seed = sim, request.course, request.seed
+        self.pose = self._measurement(measured, info)
+        self.active = True
+        self.watchdog_tripped = False
+        self.last_command = time.monotonic()
+        self.counters["resets"] += 1
+        event = self.event("reset", course=request.course, seed=request.seed, height=info["height"],
+                           pose_seq=self.pose.seq, **self._true_pose_detail(info))
+        return self.pose, event
+
+    def command(self, command: messages.ModeCommand) -> tuple[messages.Pose, messages.Event | None] | None:
+        """Execute one step; ``None`` when no episode is running (the command is counted as ignored)."""
+        if not self.active or self.sim is None:
+            self.counters["ignored_no_episode"] += 1
+            return None
+        measured, outcome, info = self.sim.step(command.mode)
+        self.counters["steps"] += 1
+        self.last_command = time.monotonic()
+        self.watchdog_tripped = False
+        self.pose = self._measurement(measured, info)
+        if outcome is None:
+            return self.pose, None
+        self.active = False
+        self.counters[f"outcome_{outcome}"] += 1
+        detail = self._true_pose_detail(info)
+        if "hit" in info:
+            detail["hit"] = str(info["hit"])
+        return self.pose, self.event(outcome, course=self.course, seed=self.seed, mode=command.mode, **detail)
+
+    def watchdog(self, now: float, timeout: float) -> messages.Event | None:
+        """One ``watchdog`` event when a running episode has waited ``timeout`` seconds for a command."""
+        if not self.active or self.watchdog_tripped or now - self.last_command < timeout:
+            return None
+        self.watchdog_tripped = True
+        self.counters["watchdog_trips"] += 1
+        self.log.warning("no command for %.1f s: holding still", now - self.last_command)
+        return self.event("watchdog", idle_seconds=round(now - self.last_command, 3), pose_seq=self.pose.seq)
+
+    def stats(self) -> dict:
+        return {
+            "service": "plant",
+            "robot": self.robot,
+            "counters": dict(self.counters),
+            "rejected": dict(self.rejects.counts),
+            "rejected_total": self.rejects.total,
+            "active": self.active,
+            "watchdog_tripped": self.watchdog_tripped,
+            "pose_seq": self.measure_seq,
+        }
+
+
+def main(
+    conf: zenoh.Config,
+    robot: str,
+    stop: threading.Event,
+    log: logging.Logger,
+    course: str = "default",
+    pose_rate_hz: float = 20.0,
+    realtime_factor: float = 0.0,
+    watchdog_seconds: float = 1.0,
+    mocap_noise: tuple[float, float, float] = (0.002, 0.002, 0.01),
+    max_steps: int = 150,
+) -> None:
+    """Serve ``robot``'s plant until ``stop`` is set."""
+    plant = Plant(robot, course, mocap_noise, max_steps, log)
+    period = 1.0 / pose_rate_hz
+    inbox = Inbox()
+    pending: deque[messages.ModeCommand] = deque()
+    with zenoh.open(conf) as session:
+        pose_pub = session.declare_publisher(keys.pose_key(robot), encoding=messages.encoding_of(messages.Pose))
+        event_pub = session.declare_publisher(keys.events_key(robot), encoding=messages.encoding_of(messages.Event))
+        cmd_sub = inbox.subscribe(session, keys.cmd_key(robot), "cmd")
+        reset_queryable = inbox.serve(session, keys.reset_key(robot), "reset")
+        stats = declare_stats(session, keys.stats_key(robot, "plant"), plant.stats)
+        token = session.liveliness().declare_token(keys.alive_key(robot, "plant"))
+        log.info("plant for %s on course %r (pose %.0f Hz, realtime factor %g)", robot, course, pose_rate_hz,
+                 realtime_factor)
+        next_tick = time.monotonic()
+        try:
+            while not stop.is_set():
+                if pending:
+                    step(plant, pending.popleft(), pose_pub, event_pub, realtime_factor, period, stop)
+                    continue
+                item = inbox.get(timeout=next_tick - time.monotonic())
+                if item is not None and item[0] == "cmd":
+                    command = decode_command(item[1], plant, robot)
+                    if command is not None:
+                        pending.append(command)
+                elif item is not None:
+                    reply_to_reset(item[1], plant, pose_pub, event_pub, robot)
+                now = time.monotonic()
+                if now >= next_tick:
+                    if plant.pose is not None:
+                        pose_pub.put(messages.encode(plant.pose))
+                    event = plant.watchdog(now, watchdog_seconds)
+                    if event is not None:
+                        event_pub.put(messages.encode(event))
+                    next_tick = max(next_tick + period, now)
+        finally:
+            token.undeclare()
+            for entity in (cmd_sub, reset_queryable, stats, pose_pub, event_pub):
+                entity.undeclare()
+    log.info("plant stopped")
+
+
+def decode_command(sample: zenoh.Sample, plant: Plant, robot: str) -> messages.ModeCommand | None:
+    """The validated command in ``sample``, or ``None`` (counted as rejected)."""
+    key = str(sample.key_expr)
+    try:
+        command = messages.decode(sample.payload.to_bytes(), messages.ModeCommand)
+        if command.robot != robot:
+            raise messages.MessageError(f"robot {command.robot!r} does not match key {key!r}")
+    except messages.MessageError as error:
+        plant.rejects.reject(key, error)
+        return None
+    plant.counters["commands"] += 1
+    return command
+
+
+def step(plant: Plant, command: messages.ModeCommand, pose_pub, event_pub, realtime_factor: float, period: float,
+         stop: threading.Event) -> None:
+    """Execute one command and publish its pose (and outcome); in real time, re-publish the old pose until the
+    step's duration has passed."""
+    before = plant.pose
+    result = plant.command(command)
+    if result is None:
+        return
+    pose, event = result
+    if realtime_factor > 0:
+        done = time.monotonic() + plant.sim.gait.step_duration / realtime_factor
+        while not stop.is_set() and time.monotonic() < done:
+            time.sleep(min(period, max(done - time.monotonic(), 0.0)))
+            pose_pub.put(messages.encode(before))
+    pose_pub.put(messages.encode(pose))
+    if event is not None:
+        event_pub.put(messages.encode(event))
+
+
+def reply_to_reset(query: zenoh.Query, plant: Plant, pose_pub, event_pub, robot: str) -> None:
+    """Answer one ``plant/reset`` query: publish the reset event and first pose, reply with the pose."""
+    key = keys.reset_key(robot)
+    try:
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        request = messages.decode(payload, messages.ResetRequest)
+        pose, event = plant.reset(request)
+    except ValueError as error:  # MessageError included
+        plant.rejects.reject(key, error)
+        query.reply_err(str(error).encode())
+    else:
+        event_pub.put(messages.encode(event))
+        pose_pub.put(messages.encode(pose))
+        reply = messages.ResetReply(course=request.course, seed=request.seed, pose=pose)
+        query.reply(key, messages.encode(reply), encoding=messages.encoding_of(messages.ResetReply))
+        plant.log.info("episode %d on %r (seed %s)", plant.counters["resets"], request.course, request.seed)
+    finally:
+        query.drop()

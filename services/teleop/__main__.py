@@ -1,0 +1,29 @@
+"""``python -m services.teleop [--robot hex1]``: the scripted expert demonstrates on every reset;
+``--keyboard`` lets a person drive from this terminal instead."""
+
+from __future__ import annotations
+
+import sys
+
+from pydantic import Field
+
+from services.settings import ServiceSettings
+from services.zenoh_util import client_config, stop_on_signals
+
+
+class TeleopSettings(ServiceSettings):
+    keyboard: bool = Field(False, description="drive from the terminal instead of the scripted expert")
+    course: str = Field("default", description="course requested by the keyboard's reset key (r)")
+
+
+if __name__ == "__main__":
+    settings = TeleopSettings.from_cli(sys.argv[1:])
+    conf = client_config(settings.connect_endpoints)
+    if settings.keyboard:
+        from services.teleop import keyboard
+
+        keyboard.main(conf, settings.robot, settings.course, stop_on_signals())
+    else:
+        from services.teleop.service import main
+
+        main(conf, settings.robot, stop_on_signals(), settings.configure_logging("teleop"))

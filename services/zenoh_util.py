@@ -1,0 +1,115 @@
+"""Zenoh session configuration shared by every mimic process.
+
+    from services import zenoh_util
+    with zenoh.open(zenoh_util.client_config(["tcp/127.0.0.1:7447"])) as session: ...
+
+Scouting (multicast and gossip) is off everywhere: a process only ever talks to the endpoints it is given,
+so two test runs or two teams on one machine never find each other by accident. Clients keep retrying their
+router forever, so a router restart is survived without any code in the services.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import signal
+import threading
+from collections.abc import Callable
+
+import zenoh
+
+
+def parse_endpoints(text: str | list[str]) -> list[str]:
+    """``"tcp/127.0.0.1:7447, tcp/127.0.0.1:7448"`` -> list of endpoints; ``ValueError`` on a bad one."""
+    items = text if isinstance(text, list) else text.split(",")
+    endpoints = [item.strip() for item in items if item.strip()]
+    for endpoint in endpoints:
+        protocol, _, address = endpoint.partition("/")
+        if protocol not in ("tcp", "udp", "tls", "quic", "unixsock-stream", "ws") or not address:
+            raise ValueError(f"invalid Zenoh endpoint {endpoint!r}: expected e.g. 'tcp/127.0.0.1:7447'")
+    return endpoints
+
+
+def _base(mode: str, connect: list[str], listen: list[str]) -> zenoh.Config:
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("scouting/gossip/enabled", "false")
+    conf.insert_json5("connect/endpoints", json.dumps(connect))
+    conf.insert_json5("listen/endpoints", json.dumps(listen))
+    return conf
+
+
+def client_config(connect: list[str]) -> zenoh.Config:
+    """A client that connects only to ``connect`` (its router), waits for it and reconnects when it returns."""
+    if not connect:
+        raise ValueError("a client needs at least one connect endpoint, e.g. 'tcp/127.0.0.1:7447'")
+    conf = _base("client", connect, [])
+    conf.insert_json5("connect/timeout_ms", "-1")  # block in open() until the router answers
+    conf.insert_json5("connect/exit_on_failure", "false")
+    # retry quickly: services come up in any order and a restarted router is found again within ~0.5 s
+    conf.insert_json5("connect/retry", json.dumps({"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}))
+    return conf
+
+
+def router_config(listen: list[str]) -> zenoh.Config:
+    """A router listening only on ``listen``."""
+    if not listen:
+        raise ValueError("a router needs at least one listen endpoint, e.g. 'tcp/127.0.0.1:7447'")
+    return _base("router", [], listen)
+
+
+def stop_on_signals() -> threading.Event:
+    """An event set by SIGINT or SIGTERM, so a service leaves its loop and closes its session cleanly."""
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    return stop
+
+
+def declare_stats(session: zenoh.Session, key: str, snapshot: Callable[[], dict]) -> zenoh.Queryable:
+    """Serve ``snapshot()`` (counters: received, rejected, ...) as JSON on ``key`` for tests and operators."""
+
+    def reply(query: zenoh.Query) -> None:
+        query.reply(key, json.dumps(snapshot()).encode(), encoding=zenoh.Encoding.APPLICATION_JSON)
+
+    return session.declare_queryable(key, reply)
+
+
+def query_json(session: zenoh.Session, key: str, timeout: float = 2.0) -> list[dict]:
+    """All JSON replies to a query on ``key`` (e.g. every service's stats)."""
+    replies = session.get(key, timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE)
+    return [json.loads(reply.ok.payload.to_bytes()) for reply in replies if reply.ok is not None]
+
+
+class Inbox:
+    """One FIFO fed by Zenoh callbacks and drained by the service's single main thread.
+
+    Callbacks run on Zenoh's threads and only enqueue ``(tag, sample_or_query)``; all decoding and state
+    changes happen in the main thread, so services need no locks. A full inbox drops (and counts) new items
+    instead of blocking Zenoh.
+    """
+
+    def __init__(self, maxsize: int = 10_000):
+        self._queue: queue.Queue = queue.Queue(maxsize)
+        self.dropped = 0
+
+    def _put(self, tag: str, item) -> None:
+        try:
+            self._queue.put_nowait((tag, item))
+        except queue.Full:
+            self.dropped += 1
+
+    def subscribe(self, session: zenoh.Session, key: str, tag: str) -> zenoh.Subscriber:
+        return session.declare_subscriber(key, lambda sample: self._put(tag, sample))
+
+    def serve(self, session: zenoh.Session, key: str, tag: str) -> zenoh.Queryable:
+        """Queries on ``key`` arrive as ``(tag, query)``; the main thread replies, then calls ``query.drop()``."""
+        return session.declare_queryable(key, lambda query: self._put(tag, query))
+
+    def get(self, timeout: float):
+        """Next ``(tag, item)``, or ``None`` after ``timeout`` seconds."""
+        try:
+            return self._queue.get(timeout=max(timeout, 0.0))
+        except queue.Empty:
+            return None

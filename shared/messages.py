@@ -1,0 +1,468 @@
+"""Message schemas of the mimic bus and their msgpack codec.
+
+    from shared import messages as msg
+    data = msg.encode(msg.Pose(robot="hex1", seq=3, stamp=12.5, x=0.1, y=0.2, theta=0.0, height="high"))
+    pose = msg.decode(data, msg.Pose)        # raises msg.MessageError (a ValueError) on any bad input
+    msg.encoding_of(msg.Pose)                # 'application/msgpack;Pose/v1', the Zenoh encoding string
+    msg.json_schema(msg.Pose)                # JSON Schema of the wire form (MCAP channel schema)
+
+Every message travels as one msgpack map holding its fields plus ``_schema`` (the class name) and ``_v`` (the
+schema version). ``decode`` trusts nothing: it caps the size, checks the schema name and version, the exact
+field set, each field's type, finiteness and range, and reports the first problem in one ``MessageError``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+import msgpack
+
+from shared.gait import HEIGHTS, MODE_NAMES
+from shared.keys import validate_id, validate_robot
+
+#: bytes; a bus message is a few hundred bytes, anything near this is hostile
+MAX_MESSAGE_BYTES = 64 * 1024
+#: mode codes of the hexapod gaits (HS=1, HR=2, HF=3, LS=4, LF=5, LR=6) and the HELP request (-1)
+MODE_CODES = frozenset(MODE_NAMES)
+COMMAND_SOURCES = ("teleop", "policy")
+EVENT_KINDS = ("reset", "goal", "collision", "help", "timeout", "watchdog")
+#: outcomes that end a demonstration
+TERMINAL_EVENT_KINDS = frozenset({"goal", "collision", "help", "timeout"})
+MAX_DETAIL_ITEMS = 32
+MAX_TEXT = 256
+_SCHEMA_FIELD = "_schema"
+_VERSION_FIELD = "_v"
+
+
+class MessageError(ValueError):
+    """A payload that is not a valid message of the expected schema; the text says what was wrong."""
+
+
+# ---------------------------------------------------------------------------------------------- field checks
+
+
+def _float(name: str, value: Any, *, low: float = -math.inf, high: float = math.inf) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise MessageError(f"{name} must be a number, got {type(value).__name__}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise MessageError(f"{name} must be finite, got {value}")
+    if not low <= value <= high:
+        raise MessageError(f"{name} must be in [{low}, {high}], got {value}")
+    return value
+
+
+def _int(name: str, value: Any, *, low: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise MessageError(f"{name} must be an int, got {type(value).__name__}")
+    if low is not None and value < low:
+        raise MessageError(f"{name} must be >= {low}, got {value}")
+    if abs(value) >= 2**63:
+        raise MessageError(f"{name} must fit in 64 bits, got {value}")
+    return value
+
+
+def _text(name: str, value: Any, *, choices: tuple[str, ...] | None = None) -> str:
+    if not isinstance(value, str):
+        raise MessageError(f"{name} must be a str, got {type(value).__name__}")
+    if len(value) > MAX_TEXT:
+        raise MessageError(f"{name} must be at most {MAX_TEXT} characters, got {len(value)}")
+    if choices is not None and value not in choices:
+        raise MessageError(f"{name} must be one of {list(choices)}, got {value!r}")
+    return value
+
+
+def _robot(name: str, value: Any) -> str:
+    try:
+        return validate_robot(value)
+    except ValueError as error:
+        raise MessageError(f"{name}: {error}") from None
+
+
+def _mode(name: str, value: Any) -> int:
+    value = _int(name, value)
+    if value not in MODE_CODES:
+        raise MessageError(f"{name} must be one of {sorted(MODE_CODES)}, got {value}")
+    return value
+
+
+def _vector(name: str, value: Any, length: int, *, low: float = -math.inf) -> tuple[float, ...]:
+    if not isinstance(value, (list, tuple)):
+        raise MessageError(f"{name} must be a list of {length} numbers, got {type(value).__name__}")
+    if len(value) != length:
+        raise MessageError(f"{name} must have {length} numbers, got {len(value)}")
+    return tuple(_float(f"{name}[{i}]", item, low=low) for i, item in enumerate(value))
+
+
+def _detail(name: str, value: Any) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise MessageError(f"{name} must be a map, got {type(value).__name__}")
+    if len(value) > MAX_DETAIL_ITEMS:
+        raise MessageError(f"{name} must have at most {MAX_DETAIL_ITEMS} entries, got {len(value)}")
+    clean: dict[str, Any] = {}
+    for key, item in value.items():
+        key = _text(f"{name} key", key)
+        if item is None or isinstance(item, (bool, str)):
+            clean[key] = _text(f"{name}[{key!r}]", item) if isinstance(item, str) else item
+        elif isinstance(item, int):
+            clean[key] = _int(f"{name}[{key!r}]", item)
+        elif isinstance(item, float):
+            clean[key] = _float(f"{name}[{key!r}]", item)
+        else:
+            raise MessageError(f"{name}[{key!r}] must be null, bool, int, float or str, got {type(item).__name__}")
+    return clean
+
+
+# ---------------------------------------------------------------------------------------------- schemas
+
+
+@dataclass(frozen=True)
+class Pose:
+    """One motion-capture measurement: planar pose plus the gait height ("high"/"low") the body stands at;
+    ``seq`` numbers measurements, so the fixed-rate re-publication of an unchanged measurement keeps its ``seq``."""
+
+    robot: str
+    seq: int
+    stamp: float
+    x: float
+    y: float
+    theta: float
+    height: str
+
+    def validated(self) -> Pose:
+        return Pose(
+            robot=_robot("robot", self.robot),
+            seq=_int("seq", self.seq, low=0),
+            stamp=_float("stamp", self.stamp, low=0.0),
+            x=_float("x", self.x),
+            y=_float("y", self.y),
+            theta=_float("theta", self.theta),
+            height=_text("height", self.height, choices=HEIGHTS),
+        )
+
+
+@dataclass(frozen=True)
+class ModeCommand:
+    """One mode (gait) command; the plant executes one gait step per command."""
+
+    robot: str
+    seq: int
+    stamp: float
+    mode: int
+    source: str
+
+    def validated(self) -> ModeCommand:
+        return ModeCommand(
+            robot=_robot("robot", self.robot),
+            seq=_int("seq", self.seq, low=0),
+            stamp=_float("stamp", self.stamp, low=0.0),
+            mode=_mode("mode", self.mode),
+            source=_text("source", self.source, choices=COMMAND_SOURCES),
+        )
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something the plant reports: an episode start (``reset``), its end, or a watchdog stop."""
+
+    robot: str
+    seq: int
+    stamp: float
+    kind: str
+    detail: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    def validated(self) -> Event:
+        return Event(
+            robot=_robot("robot", self.robot),
+            seq=_int("seq", self.seq, low=0),
+            stamp=_float("stamp", self.stamp, low=0.0),
+            kind=_text("kind", self.kind, choices=EVENT_KINDS),
+            detail=_detail("detail", self.detail),
+        )
+
+
+@dataclass(frozen=True)
+class ResetRequest:
+    """Query payload of ``plant/reset``: course name, optional start ``(x, y, theta)``, optional seed."""
+
+    course: str
+    start: tuple[float, float, float] | None = None
+    seed: int | None = None
+
+    def validated(self) -> ResetRequest:
+        return ResetRequest(
+            course=_text("course", self.course),
+            start=None if self.start is None else _vector("start", self.start, 3),
+            seed=None if self.seed is None else _int("seed", self.seed, low=0),
+        )
+
+
+@dataclass(frozen=True)
+class ResetReply:
+    """Answer of ``plant/reset``: the episode's initial measured pose."""
+
+    course: str
+    seed: int | None
+    pose: Pose
+
+    def validated(self) -> ResetReply:
+        if isinstance(self.pose, dict):
+            pose = _nested(Pose, "pose", self.pose)
+        elif isinstance(self.pose, Pose):
+            pose = self.pose.validated()
+        else:
+            raise MessageError(f"pose must be a Pose map, got {type(self.pose).__name__}")
+        return ResetReply(
+            course=_text("course", self.course),
+            seed=None if self.seed is None else _int("seed", self.seed, low=0),
+            pose=pose,
+        )
+
+
+@dataclass(frozen=True)
+class Belief:
+    """The policy's particle-filter belief: next-mode probabilities, their argmax, particle mean and spread."""
+
+    robot: str
+    seq: int
+    stamp: float
+    mode_probabilities: dict[int, float]
+    majority: int
+    mean: tuple[float, float, float]
+    spread: tuple[float, float, float]
+
+    def validated(self) -> Belief:
+        probabilities = self.mode_probabilities
+        if not isinstance(probabilities, dict) or not probabilities:
+            raise MessageError("mode_probabilities must be a non-empty map mode -> probability")
+        clean = {
+            _mode("mode_probabilities key", mode): _float(f"mode_probabilities[{mode}]", p, low=0.0, high=1.0)
+            for mode, p in probabilities.items()
+        }
+        total = sum(clean.values())
+        if abs(total - 1.0) > 1e-3:
+            raise MessageError(f"mode_probabilities must sum to 1 (within 1e-3), got {total}")
+        return Belief(
+            robot=_robot("robot", self.robot),
+            seq=_int("seq", self.seq, low=0),
+            stamp=_float("stamp", self.stamp, low=0.0),
+            mode_probabilities=clean,
+            majority=_mode("majority", self.majority),
+            mean=_vector("mean", self.mean, 3),  # type: ignore[arg-type]
+            spread=_vector("spread", self.spread, 3, low=0.0),  # type: ignore[arg-type]
+        )
+
+
+@dataclass(frozen=True)
+class ModelAnnouncement:
+    """A trained model is available under ``mimic/models/<model_id>``."""
+
+    model_id: str
+    created: float
+    schema: str
+    size: int
+
+    def validated(self) -> ModelAnnouncement:
+        try:
+            model_id = validate_id(self.model_id, "model id")
+        except ValueError as error:
+            raise MessageError(str(error)) from None
+        return ModelAnnouncement(
+            model_id=model_id,
+            created=_float("created", self.created, low=0.0),
+            schema=_text("schema", self.schema),
+            size=_int("size", self.size, low=0),
+        )
+
+
+SCHEMAS: dict[str, type] = {
+    cls.__name__: cls for cls in (Pose, ModeCommand, Event, ResetRequest, ResetReply, Belief, ModelAnnouncement)
+}
+#: wire version of every schema; bump one when its fields change
+VERSIONS: dict[str, int] = {name: 1 for name in SCHEMAS}
+
+Message = TypeVar("Message")
+
+
+# ---------------------------------------------------------------------------------------------- codec
+
+
+def _wire(message: Any) -> dict[str, Any]:
+    fields = {}
+    for field in dataclasses.fields(message):
+        value = getattr(message, field.name)
+        if dataclasses.is_dataclass(value):
+            value = _wire(value)
+        elif isinstance(value, tuple):
+            value = list(value)
+        fields[field.name] = value
+    return fields
+
+
+def encode(message: Any) -> bytes:
+    """Validate ``message`` and pack it with its schema name and version; ``MessageError`` if invalid."""
+    name = type(message).__name__
+    if SCHEMAS.get(name) is not type(message):
+        raise MessageError(f"cannot encode {name}: expected one of {sorted(SCHEMAS)}")
+    wire = _wire(message.validated())
+    wire[_SCHEMA_FIELD] = name
+    wire[_VERSION_FIELD] = VERSIONS[name]
+    return msgpack.packb(wire, use_bin_type=True)
+
+
+def _nested(expected_type: type[Message], name: str, fields: dict[str, Any]) -> Message:
+    names = {field.name for field in dataclasses.fields(expected_type)}
+    present = set(fields)
+    if present != names:
+        missing, extra = sorted(names - present), sorted(present - names)
+        raise MessageError(f"{name}: fields differ from {expected_type.__name__}: missing {missing}, unexpected {extra}")
+    return expected_type(**fields).validated()  # type: ignore[attr-defined]
+
+
+def decode(data: bytes | bytearray | memoryview, expected_type: type[Message]) -> Message:
+    """Unpack and validate one message of ``expected_type``; any problem raises ``MessageError``."""
+    name = getattr(expected_type, "__name__", repr(expected_type))
+    if SCHEMAS.get(name) is not expected_type:
+        raise MessageError(f"cannot decode into {name}: expected one of {sorted(SCHEMAS)}")
+    if not isinstance(data, (bytes, bytearray, memoryview)):
+        raise MessageError(f"payload must be bytes, got {type(data).__name__}")
+    if len(data) > MAX_MESSAGE_BYTES:
+        raise MessageError(f"payload of {len(data)} bytes exceeds the {MAX_MESSAGE_BYTES}-byte cap")
+    try:
+        wire = msgpack.unpackb(bytes(data), raw=False, strict_map_key=False, use_list=True)
+    except Exception as error:  # msgpack raises many types (ExtraData, FormatError, ValueError, ...)
+        raise MessageError(f"payload is not one msgpack object: {type(error).__name__}: {error}") from None
+    if not isinstance(wire, dict):
+        raise MessageError(f"payload must be a msgpack map, got {type(wire).__name__}")
+    schema = wire.pop(_SCHEMA_FIELD, None)
+    version = wire.pop(_VERSION_FIELD, None)
+    if schema != name:
+        raise MessageError(f"schema must be {name!r}, got {schema!r}")
+    if version != VERSIONS[name]:
+        raise MessageError(f"{name} version must be {VERSIONS[name]}, got {version!r}")
+    try:
+        return _nested(expected_type, name, wire)
+    except MessageError:
+        raise
+    except (TypeError, ValueError, OverflowError) as error:
+        raise MessageError(f"{name}: {error}") from None
+
+
+def encoding_of(message_type: type) -> str:
+    """Zenoh encoding string of a schema, e.g. ``application/msgpack;Pose/v1``."""
+    name = message_type.__name__
+    return f"application/msgpack;{name}/v{VERSIONS[name]}"
+
+
+# ---------------------------------------------------------------------------------------------- JSON Schema
+
+_NUMBER = {"type": "number"}
+_INT = {"type": "integer"}
+_STR = {"type": "string", "maxLength": MAX_TEXT}
+_ROBOT = {"type": "string", "pattern": "^[A-Za-z0-9][A-Za-z0-9_.\\-]{0,63}$"}
+_MODE = {"type": "integer", "enum": sorted(MODE_CODES)}
+_TRIPLE = {"type": "array", "items": _NUMBER, "minItems": 3, "maxItems": 3}
+_POSE_PROPERTIES = {
+    "robot": _ROBOT,
+    "seq": {"type": "integer", "minimum": 0},
+    "stamp": {"type": "number", "minimum": 0},
+    "x": _NUMBER,
+    "y": _NUMBER,
+    "theta": _NUMBER,
+    "height": {"type": "string", "enum": list(HEIGHTS)},
+}
+_PROPERTIES: dict[str, dict[str, Any]] = {
+    "Pose": _POSE_PROPERTIES,
+    "ModeCommand": {
+        "robot": _ROBOT,
+        "seq": {"type": "integer", "minimum": 0},
+        "stamp": {"type": "number", "minimum": 0},
+        "mode": _MODE,
+        "source": {"type": "string", "enum": list(COMMAND_SOURCES)},
+    },
+    "Event": {
+        "robot": _ROBOT,
+        "seq": {"type": "integer", "minimum": 0},
+        "stamp": {"type": "number", "minimum": 0},
+        "kind": {"type": "string", "enum": list(EVENT_KINDS)},
+        "detail": {
+            "type": "object",
+            "maxProperties": MAX_DETAIL_ITEMS,
+            "additionalProperties": {"type": ["null", "boolean", "integer", "number", "string"]},
+        },
+    },
+    "ResetRequest": {
+        "course": _STR,
+        "start": {"oneOf": [{"type": "null"}, _TRIPLE]},
+        "seed": {"type": ["integer", "null"], "minimum": 0},
+    },
+    "ResetReply": {
+        "course": _STR,
+        "seed": {"type": ["integer", "null"], "minimum": 0},
+        "pose": {"type": "object", "properties": _POSE_PROPERTIES, "required": sorted(_POSE_PROPERTIES)},
+    },
+    "Belief": {
+        "robot": _ROBOT,
+        "seq": {"type": "integer", "minimum": 0},
+        "stamp": {"type": "number", "minimum": 0},
+        "mode_probabilities": {
+            "type": "object",
+            "description": "mode code -> probability (msgpack integer keys)",
+            "additionalProperties": {"type": "number", "minimum": 0, "maximum": 1},
+        },
+        "majority": _MODE,
+        "mean": _TRIPLE,
+        "spread": {"type": "array", "items": {"type": "number", "minimum": 0}, "minItems": 3, "maxItems": 3},
+    },
+    "ModelAnnouncement": {
+        "model_id": _ROBOT,
+        "created": {"type": "number", "minimum": 0},
+        "schema": _STR,
+        "size": {"type": "integer", "minimum": 0},
+    },
+}
+
+
+def json_schema(message_type: type) -> dict[str, Any]:
+    """JSON Schema (draft 2020-12) of a schema's wire map, used as the MCAP channel schema."""
+    name = message_type.__name__
+    if SCHEMAS.get(name) is not message_type:
+        raise ValueError(f"no JSON Schema for {name}: expected one of {sorted(SCHEMAS)}")
+    properties = dict(_PROPERTIES[name])
+    properties[_SCHEMA_FIELD] = {"const": name}
+    properties[_VERSION_FIELD] = {"const": VERSIONS[name]}
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": f"{name}/v{VERSIONS[name]}",
+        "type": "object",
+        "properties": properties,
+        "required": sorted(properties),
+        "additionalProperties": False,
+    }
+
+
+# ---------------------------------------------------------------------------------------------- rejects
+
+
+class RejectCounter:
+    """Counts rejected payloads per kind (e.g. the key they came on) and logs the first one of each kind,
+    so a flood of garbage costs one log line per kind instead of one per message."""
+
+    def __init__(self, logger: logging.Logger, service: str):
+        self.logger = logger
+        self.service = service
+        self.counts: Counter[str] = Counter()
+
+    def reject(self, kind: str, error: Exception) -> None:
+        self.counts[kind] += 1
+        if self.counts[kind] == 1:
+            self.logger.warning("%s rejected a payload on %s (further ones only counted): %s", self.service, kind, error)
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
