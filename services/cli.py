@@ -12,6 +12,7 @@ import sys
 
 #: sub-command name -> (module path, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
+    "sim": ("services.commands.sim", "run the scripted expert on a hexapod course; counts, distance, figure"),
 }
 
 
