@@ -12,6 +12,7 @@ import sys
 
 #: sub-command name -> (module path, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
+    "pipe": ("services.commands.pipe", "1-D pipe robot of §4: demonstrations, fit, particle-filter imitation, Figs. 2-4"),
     "sim": ("services.commands.sim", "run the scripted expert on a hexapod course; counts, distance, figure"),
 }
 

@@ -15,6 +15,7 @@ commands at pose ``Z[t]`` and it drives the move ``Z[t] -> Z[t+1]``.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -133,3 +134,50 @@ def generate_demonstrations(
             x = robot.step(C[t])[0]
         demos.append((Z, C))
     return demos
+
+
+@dataclass(frozen=True)
+class ImitationRun:
+    """A closed-loop imitation: per step t the true pose, the measurement and what the filter decided."""
+
+    positions: np.ndarray  # (n,) true x_t
+    measurements: np.ndarray  # (n,) z_t
+    modes: np.ndarray  # (n,) chosen command at x_t (-1: call for help)
+    demonstrator_modes: np.ndarray  # (n,) the rule's command at x_t
+    probabilities: np.ndarray  # (n, K) predicted mode probabilities
+    step_seconds: np.ndarray  # (n,) wall time of each filter step
+
+    @property
+    def mode_agreement(self) -> float:
+        """Fraction of steps whose chosen mode equals the demonstrator's at the robot's true position."""
+        return float(np.mean(self.modes == self.demonstrator_modes))
+
+    def slowed_at(self, points: Sequence[float], reach: float = 1.0) -> list[float]:
+        """Points of interest within ``reach`` of which the robot ran at least one step in the slow mode."""
+        slow = self.positions[self.modes == SLOW]
+        return [float(p) for p in points if np.any(np.abs(slow - p) <= reach)]
+
+
+def imitate(particle_filter, rule: DemonstratorRule, robot: PipeRobot, measurement, n_steps: int,
+            rng: np.random.Generator) -> ImitationRun:
+    """Drive ``robot`` from its start for ``n_steps`` with the filter's chosen modes (paper §4).
+
+    Measurements come from ``measurement.sample`` of the true state; the filter starts in the fast mode. The
+    run stops early when the filter calls for help (that step is recorded with mode -1).
+    """
+    x, _ = robot.reset(seed=rng)
+    z = measurement.sample(x, rng)
+    particle_filter.reset(z, FAST)
+    rows = []
+    for _ in range(int(n_steps)):
+        start = time.perf_counter()
+        decision = particle_filter.step(z)
+        elapsed = time.perf_counter() - start
+        rows.append((x[0], z[0], decision.mode, int(rule(x[0])), decision.probabilities, elapsed))
+        if decision.help:
+            break
+        x = robot.step(decision.mode)[0]
+        z = measurement.sample(x, rng)
+    positions, measurements, modes, demo_modes, probabilities, seconds = zip(*rows)
+    return ImitationRun(np.array(positions), np.array(measurements), np.array(modes, dtype=int),
+                        np.array(demo_modes, dtype=int), np.array(probabilities), np.array(seconds))
