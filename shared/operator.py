@@ -136,9 +136,9 @@ class ExpertOperator:
             return "low"
         ahead = gait.nominal_pose(pose, gait.HS, self.gait_params)
         now, next_step = self.course.overhead_clearance(np.stack([pose, ahead]))
-        if height == "low":
-            return "low" if min(now, next_step) < self.rise_margin_ else "high"
-        return "low" if next_step < self.lower_margin_ and next_step < now else "high"
+        approaching = next_step < self.lower_margin_ and next_step < now
+        still_under = height == "low" and min(now, next_step) < self.rise_margin_
+        return "low" if approaching or still_under else "high"
 
     def _is_safe(self, pose: np.ndarray, mode: int, height: str) -> bool:
         """Whether the step keeps ``safety_margin`` from everything at its height, mid-step and at its end.
