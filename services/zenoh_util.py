@@ -40,13 +40,17 @@ def _base(mode: str, connect: list[str], listen: list[str]) -> zenoh.Config:
     return conf
 
 
-def client_config(connect: list[str]) -> zenoh.Config:
-    """A client that connects only to ``connect`` (its router), waits for it and reconnects when it returns."""
+def client_config(connect: list[str], wait_seconds: float | None = None) -> zenoh.Config:
+    """A client that connects only to ``connect`` (its router) and reconnects whenever the router returns.
+
+    ``zenoh.open`` waits for the router forever, or at most ``wait_seconds`` and then raises ``ZError``.
+    """
     if not connect:
         raise ValueError("a client needs at least one connect endpoint, e.g. 'tcp/127.0.0.1:7447'")
     conf = _base("client", connect, [])
-    conf.insert_json5("connect/timeout_ms", "-1")  # block in open() until the router answers
-    conf.insert_json5("connect/exit_on_failure", "false")
+    timeout_ms = -1 if wait_seconds is None else max(int(wait_seconds * 1000), 1)
+    conf.insert_json5("connect/timeout_ms", json.dumps(timeout_ms))
+    conf.insert_json5("connect/exit_on_failure", json.dumps(wait_seconds is not None))
     # retry quickly: services come up in any order and a restarted router is found again within ~0.5 s
     conf.insert_json5("connect/retry", json.dumps({"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}))
     return conf

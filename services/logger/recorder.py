@@ -62,6 +62,7 @@ class DemoRecorder:
             "outcome": "incomplete",
             "complete": "false",
             "started": f"{self.started:.6f}",
+            "reset_seq": str(reset.seq),
         }
         self._file = open(self.path, "wb")
         self._writer = Writer(_FlushingStream(self._file), chunk_size=chunk_size, compression=CompressionType.NONE)

@@ -28,7 +28,7 @@ class DemoLogger:
 
     def __init__(self, robot: str, data_dir: Path, chunk_size: int, log: logging.Logger):
         self.robot = robot
-        self.directory = Path(data_dir) / demos.DEMOS_SUBDIR / robot
+        self.directory = Path(data_dir).resolve() / demos.DEMOS_SUBDIR / robot
         self.chunk_size = chunk_size
         self.log = log
         self.recorder: DemoRecorder | None = None

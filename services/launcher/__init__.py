@@ -1,0 +1,126 @@
+"""Start mimic services as child processes, wait until they are alive, stream their logs, stop them cleanly.
+
+    with Supervisor(endpoint="tcp/127.0.0.1:7447", robot="hex1", data_dir=Path("data")) as group:
+        group.start(["router", "plant", "logger", "teleop"])     # each `python -m services.<name>`
+        group.wait_alive(timeout=30)                             # their liveliness tokens are seen
+        group.watch(stop)                                        # until `stop` is set or a child dies
+
+A child's output is copied line by line to our stderr with a ``[name]`` prefix. Stopping sends SIGINT in
+reverse start order (so the logger closes its file before the plant and router go), then SIGKILL after
+a grace period.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import zenoh
+
+from services.zenoh_util import client_config
+from shared import keys
+
+#: start order of a full stack
+SERVICES = ("router", "plant", "logger", "teleop")
+
+
+class Supervisor:
+    """A group of child services sharing one router endpoint, one robot and one data directory."""
+
+    def __init__(self, endpoint: str, robot: str, data_dir: Path, extra_env: dict[str, str] | None = None,
+                 echo: bool = True):
+        self.endpoint = endpoint
+        self.robot = keys.validate_robot(robot)
+        self.data_dir = Path(data_dir)
+        self.extra_env = dict(extra_env or {})
+        self.echo = echo
+        self.children: dict[str, subprocess.Popen] = {}
+        self._pumps: list[threading.Thread] = []
+
+    def __enter__(self) -> Supervisor:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def _env(self) -> dict[str, str]:
+        env = dict(os.environ)
+        env.update(
+            MIMIC_ZENOH_CONNECT=self.endpoint,
+            MIMIC_ZENOH_LISTEN=self.endpoint,
+            MIMIC_ROBOT=self.robot,
+            MIMIC_DATA_DIR=str(self.data_dir),
+            PYTHONUNBUFFERED="1",
+        )
+        env.update(self.extra_env)
+        return env
+
+    def _pump(self, name: str, stream) -> None:
+        for line in stream:
+            if self.echo:
+                sys.stderr.write(f"[{name}] {line}")
+                sys.stderr.flush()
+
+    def start(self, names: list[str] | tuple[str, ...], args: dict[str, list[str]] | None = None) -> None:
+        """Launch ``python -m services.<name>`` for each name, with optional extra CLI ``args`` per name."""
+        for name in names:
+            command = [sys.executable, "-m", f"services.{name}", *(args or {}).get(name, [])]
+            child = subprocess.Popen(command, env=self._env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, text=True, bufsize=1, start_new_session=True)
+            self.children[name] = child
+            pump = threading.Thread(target=self._pump, args=(name, child.stdout), daemon=True)
+            pump.start()
+            self._pumps.append(pump)
+
+    def wait_alive(self, timeout: float = 30.0) -> None:
+        """Block until every child's liveliness token is visible; ``RuntimeError`` if one dies or time runs out."""
+        deadline = time.monotonic() + timeout
+        wanted = set(self.children)
+        conf = client_config([self.endpoint], wait_seconds=timeout)
+        with zenoh.open(conf) as session:
+            while True:
+                alive = alive_services(session, self.robot)
+                if wanted <= alive:
+                    return
+                dead = [name for name, child in self.children.items() if child.poll() is not None]
+                if dead:
+                    raise RuntimeError(f"service(s) {dead} exited during start-up")
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"service(s) {sorted(wanted - alive)} not alive after {timeout:.0f} s")
+                time.sleep(0.1)
+
+    def watch(self, stop: threading.Event) -> int:
+        """Wait until ``stop`` is set (0) or a child exits (1, after naming it)."""
+        while not stop.wait(0.2):
+            for name, child in self.children.items():
+                if child.poll() is not None:
+                    sys.stderr.write(f"mimic: {name} exited with code {child.returncode}; stopping the others\n")
+                    return 1
+        return 0
+
+    def stop(self, grace: float = 5.0) -> None:
+        """SIGINT every child (last started first), SIGKILL those still running after ``grace`` seconds."""
+        for name in reversed(list(self.children)):
+            child = self.children[name]
+            if child.poll() is None:
+                child.send_signal(signal.SIGINT)
+                try:
+                    child.wait(grace)
+                except subprocess.TimeoutExpired:
+                    child.kill()
+                    child.wait()
+        for pump in self._pumps:
+            pump.join(timeout=1.0)
+        self.children.clear()
+        self._pumps.clear()
+
+
+def alive_services(session: zenoh.Session, robot: str) -> set[str]:
+    """Names of the services whose liveliness token for ``robot`` is currently declared."""
+    replies = session.liveliness().get(keys.alive_key(robot, "*"), timeout=1.0)
+    return {keys.service_of_alive(str(reply.ok.key_expr)) for reply in replies if reply.ok is not None}
