@@ -1,0 +1,247 @@
+"""The paper's supervised baselines (§5.2): pose (x, y, θ) -> next mode, with a −1 "call for help" rule.
+
+    from services.policy.baselines import KNNPolicy, GMMPolicy
+    knn = KNNPolicy(n_neighbors=1).fit([(Z, C), ...])     # Z (n, 3) poses, C (n,) commanded modes
+    knn.predict(X)                                        # (n,) mode codes, −1 where no demo pose is near
+    gmm = GMMPolicy(max_components=10, random_state=0).fit([(Z, C), ...])
+    gmm.predict_proba(X)                                  # (n, K) posteriors, columns in gmm.classes_
+
+Both learn from the same pairs as the Bayesian mode model: pose ``Z[t]`` -> commanded mode ``C[t]``
+(see shared/models.py). Unlike the particle filter they see only the current pose, no history.
+
+Heading: θ is periodic on [−π, π). KNN embeds it as (cos θ, sin θ) (see KNNPolicy); GMM fits each mode's
+headings unwrapped around that mode's circular mean (see GMMPolicy).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.special import logsumexp
+from sklearn.mixture import GaussianMixture
+from sklearn.neighbors import NearestNeighbors
+
+from shared.gait import HELP
+
+STATE_DIMS = 3  # (x, y, θ)
+YAW = 2
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    return (np.asarray(angle, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def _pairs(demonstrations) -> tuple[np.ndarray, np.ndarray]:
+    """Stack ``[(Z (n, 3), C (n,)), ...]`` into poses (N, 3) and their commanded modes (N,)."""
+    if demonstrations is None or len(demonstrations) == 0:
+        raise ValueError("need at least one demonstration (Z (n, 3), C (n,))")
+    poses, modes = [], []
+    for i, demo in enumerate(demonstrations):
+        if len(demo) != 2:
+            raise ValueError(f"demonstration {i} must be a pair (poses, modes)")
+        Z, C = np.asarray(demo[0], dtype=float), np.asarray(demo[1])
+        if Z.ndim != 2 or Z.shape[1] != STATE_DIMS or C.shape != (len(Z),):
+            raise ValueError(f"demonstration {i}: expected poses (n, 3) and modes (n,), got {Z.shape} and {C.shape}")
+        if not np.all(np.isfinite(Z)):
+            raise ValueError(f"demonstration {i}: poses contain NaN or inf")
+        if C.size and not np.all(C == np.round(C)):
+            raise ValueError(f"demonstration {i}: modes must be integer codes")
+        poses.append(Z)
+        modes.append(C.astype(int))
+    X, y = np.concatenate(poses), np.concatenate(modes)
+    if len(X) == 0:
+        raise ValueError("demonstrations hold no pose")
+    if np.any(y == HELP):
+        raise ValueError(f"mode {HELP} is the 'call for help' output and cannot be a training label")
+    return X, y
+
+
+def _check_X(X) -> np.ndarray:
+    X = np.asarray(X, dtype=float)
+    if X.ndim == 1 and X.shape == (STATE_DIMS,):
+        X = X[None, :]
+    if X.ndim != 2 or X.shape[1] != STATE_DIMS:
+        raise ValueError(f"X must have shape (n, 3) holding (x, y, θ), got {np.shape(X)}")
+    if not np.all(np.isfinite(X)):
+        raise ValueError("X contains NaN or inf")
+    return X
+
+
+def _circular_mean(theta: np.ndarray) -> float:
+    return float(np.arctan2(np.sin(theta).mean(), np.cos(theta).mean()))
+
+
+class KNNPolicy:
+    """k-nearest-neighbour mode classifier with a weighted ℓ2 metric and a distance cut-off.
+
+    Metric: ``d² = (Δx/s_x)² + (Δy/s_y)² + (chord(Δθ)/s_θ)²`` where ``chord(Δθ) = |e^{iθ₁} − e^{iθ₂}|
+    = 2 sin(|Δθ|/2)`` — θ enters as the point (cos θ, sin θ), so −π and π are the same heading and small
+    heading differences count as the wrapped difference Δθ itself.
+
+    Parameters
+    ----------
+    n_neighbors : int
+        Neighbours voting (majority; ties go to the smaller mode code).
+    feature_scale : "std" | None | (s_x, s_y, s_θ)
+        "std": the training set's standard deviations of x and y and the circular standard deviation of θ
+        (``sqrt(-2 ln R̄)``), so every feature counts in "spreads of the demonstrations"; None: raw units
+        (metres, radians); a triple: those weights' reciprocals.
+    max_distance : float or None
+        Output −1 when the nearest demonstration pose is farther than this (in the scaled units). The paper
+        used 1000 in its raw units; the default 1.0 means "more than one data spread away from every
+        demonstrated pose" — out of the demonstrated region. None: never −1.
+    """
+
+    def __init__(self, n_neighbors: int = 1, feature_scale="std", max_distance: float | None = 1.0):
+        self.n_neighbors = n_neighbors
+        self.feature_scale = feature_scale
+        self.max_distance = max_distance
+
+    def _resolve_scale(self, X: np.ndarray) -> np.ndarray:
+        if self.feature_scale is None:
+            return np.ones(STATE_DIMS)
+        if isinstance(self.feature_scale, str):
+            if self.feature_scale != "std":
+                raise ValueError(f"feature_scale must be 'std', None or 3 positive numbers, got {self.feature_scale!r}")
+            resultant = np.hypot(np.cos(X[:, YAW]).mean(), np.sin(X[:, YAW]).mean())
+            spread = np.array([X[:, 0].std(), X[:, 1].std(), np.sqrt(-2.0 * np.log(max(resultant, 1e-300)))])
+            return np.where(spread > 1e-12, spread, 1.0)  # a constant feature keeps unit weight
+        scale = np.asarray(self.feature_scale, dtype=float)
+        if scale.shape != (STATE_DIMS,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
+            raise ValueError(f"feature_scale must be 'std', None or 3 positive numbers, got {self.feature_scale!r}")
+        return scale
+
+    def _embed(self, X: np.ndarray) -> np.ndarray:
+        s = self.scale_
+        return np.column_stack(
+            [X[:, 0] / s[0], X[:, 1] / s[1], np.cos(X[:, YAW]) / s[2], np.sin(X[:, YAW]) / s[2]]
+        )
+
+    def fit(self, demonstrations):
+        """Learn from ``[(Z (n, 3), C (n,)), ...]``: every pose Z[t] labelled with its command C[t]."""
+        X, y = _pairs(demonstrations)
+        if not isinstance(self.n_neighbors, (int, np.integer)) or self.n_neighbors < 1:
+            raise ValueError(f"n_neighbors must be a positive integer, got {self.n_neighbors!r}")
+        if self.n_neighbors > len(X):
+            raise ValueError(f"n_neighbors={self.n_neighbors} exceeds the {len(X)} training poses")
+        if self.max_distance is not None and not (np.isfinite(self.max_distance) and self.max_distance > 0):
+            raise ValueError(f"max_distance must be a positive number or None, got {self.max_distance!r}")
+        self.scale_ = self._resolve_scale(X)
+        self.classes_, self.labels_ = np.unique(y, return_inverse=True)
+        self.n_samples_ = len(X)
+        self.index_ = NearestNeighbors(n_neighbors=int(self.n_neighbors)).fit(self._embed(X))
+        return self
+
+    def kneighbors(self, X) -> tuple[np.ndarray, np.ndarray]:
+        """(distances (n, k), indices (n, k)) of the nearest training poses in the weighted metric."""
+        return self.index_.kneighbors(self._embed(_check_X(X)))
+
+    def predict_proba(self, X) -> np.ndarray:
+        """Vote shares (n, K) among the k neighbours, columns in ``classes_``."""
+        _, idx = self.kneighbors(X)
+        return self._vote_shares(idx)
+
+    def _vote_shares(self, idx: np.ndarray) -> np.ndarray:
+        votes = np.zeros((len(idx), len(self.classes_)))
+        np.add.at(votes, (np.repeat(np.arange(len(idx)), idx.shape[1]), self.labels_[idx].ravel()), 1.0)
+        return votes / idx.shape[1]
+
+    def predict(self, X) -> np.ndarray:
+        """Majority mode of the k neighbours; −1 where the nearest one is farther than ``max_distance``."""
+        dist, idx = self.kneighbors(X)
+        out = self.classes_[self._vote_shares(idx).argmax(axis=1)]
+        if self.max_distance is not None:
+            out = np.where(dist[:, 0] > self.max_distance, HELP, out)
+        return out
+
+
+class GMMPolicy:
+    """Gaussian-mixture class-conditional densities, Bayes rule, and a density floor for −1.
+
+    One ``GaussianMixture`` per mode on (x, y, θ − μ_m) — headings unwrapped around the mode's circular mean
+    μ_m, so a mode whose poses straddle ±π is not split in two; queries are unwrapped around the same μ_m.
+    Each mode's component count is the one of 1..max_components (at most its sample count) with the lowest
+    AIC (or BIC); class priors are the modes' sample shares.
+
+    −1 rule. The paper assigns −1 "when the output mode probability is less than 1e-10". A posterior of the
+    best mode can never be below 1/K, so we read it as the best mode's joint density
+    ``p(x, m̂) = π_m̂ p(x | m̂)`` (per m²·rad) falling below ``min_density``: the pose is unlike any pose of
+    the demonstrations.
+    """
+
+    def __init__(
+        self,
+        max_components: int = 10,
+        criterion: str = "aic",
+        covariance_type: str = "full",
+        min_density: float = 1e-10,
+        reg_covar: float = 1e-6,
+        random_state: int | None = None,
+    ):
+        self.max_components = max_components
+        self.criterion = criterion
+        self.covariance_type = covariance_type
+        self.min_density = min_density
+        self.reg_covar = reg_covar
+        self.random_state = random_state
+
+    def fit(self, demonstrations):
+        """Learn from ``[(Z (n, 3), C (n,)), ...]``: one mixture per commanded mode."""
+        X, y = _pairs(demonstrations)
+        if self.criterion not in ("aic", "bic"):
+            raise ValueError(f"criterion must be 'aic' or 'bic', got {self.criterion!r}")
+        if not isinstance(self.max_components, (int, np.integer)) or self.max_components < 1:
+            raise ValueError(f"max_components must be a positive integer, got {self.max_components!r}")
+        if not (np.isfinite(self.min_density) and self.min_density >= 0):
+            raise ValueError(f"min_density must be a non-negative number, got {self.min_density!r}")
+        self.classes_, counts = np.unique(y, return_counts=True)
+        self.class_prior_ = counts / counts.sum()
+        self.heading_offset_ = np.empty(len(self.classes_))
+        self.mixtures_: list[GaussianMixture] = []
+        self.n_components_ = np.empty(len(self.classes_), dtype=int)
+        for k, mode in enumerate(self.classes_):
+            Xm = X[y == mode]
+            self.heading_offset_[k] = _circular_mean(Xm[:, YAW])
+            best = self._select(self._unwrap(Xm, k))
+            self.mixtures_.append(best)
+            self.n_components_[k] = best.n_components
+        self.n_samples_ = len(X)
+        return self
+
+    def _select(self, Xm: np.ndarray) -> GaussianMixture:
+        """The mixture with the lowest information criterion among 1..max_components components."""
+        best, best_score = None, np.inf
+        for n in range(1, min(int(self.max_components), len(Xm)) + 1):
+            gm = GaussianMixture(
+                n_components=n,
+                covariance_type=self.covariance_type,
+                reg_covar=self.reg_covar,
+                random_state=self.random_state,
+            ).fit(Xm)
+            score = gm.aic(Xm) if self.criterion == "aic" else gm.bic(Xm)
+            if score < best_score:
+                best, best_score = gm, score
+        return best
+
+    def _unwrap(self, X: np.ndarray, k: int) -> np.ndarray:
+        out = X.copy()
+        out[:, YAW] = _wrap(X[:, YAW] - self.heading_offset_[k])
+        return out
+
+    def joint_log_density(self, X) -> np.ndarray:
+        """``log π_m p(x | m)`` for every pose and mode, shape (n, K), columns in ``classes_``."""
+        X = _check_X(X)
+        return np.column_stack(
+            [np.log(p) + gm.score_samples(self._unwrap(X, k)) for k, (p, gm) in enumerate(zip(self.class_prior_, self.mixtures_))]
+        )
+
+    def predict_proba(self, X) -> np.ndarray:
+        """Posterior ``p(m | x)`` (n, K), columns in ``classes_``."""
+        joint = self.joint_log_density(X)
+        return np.exp(joint - logsumexp(joint, axis=1, keepdims=True))
+
+    def predict(self, X) -> np.ndarray:
+        """Most probable mode; −1 where its joint density ``π_m̂ p(x | m̂)`` is below ``min_density``."""
+        joint = self.joint_log_density(X)
+        best = joint.argmax(axis=1)
+        floor = np.log(self.min_density) if self.min_density > 0 else -np.inf
+        return np.where(joint[np.arange(len(joint)), best] < floor, HELP, self.classes_[best])

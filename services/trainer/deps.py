@@ -1,0 +1,52 @@
+"""Request dependencies: the app's long-lived resources and the write-token check."""
+
+from __future__ import annotations
+
+import hmac
+from dataclasses import dataclass
+from typing import Annotated
+
+from fastapi import Depends, HTTPException, Request, status
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+
+from services.trainer.jobs import JobManager
+from services.trainer.publisher import ModelPublisher
+from services.trainer.settings import TrainerSettings
+from services.trainer.store import DemoCatalog, ModelStore
+
+
+@dataclass
+class Resources:
+    """What the lifespan opens and every request shares."""
+
+    settings: TrainerSettings
+    store: ModelStore
+    catalog: DemoCatalog
+    jobs: JobManager
+    publisher: ModelPublisher
+
+
+def get_resources(request: Request) -> Resources:
+    return request.app.state.resources
+
+
+ResourcesDep = Annotated[Resources, Depends(get_resources)]
+
+_bearer = HTTPBearer(auto_error=False, description="MIMIC_TRAINER_TOKEN, when the trainer was started with one")
+
+
+def require_write_token(
+    resources: ResourcesDep, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
+) -> None:
+    """401 unless the request carries ``Authorization: Bearer <MIMIC_TRAINER_TOKEN>`` (when a token is set)."""
+    token = resources.settings.trainer_token
+    if token is None:
+        return
+    if credentials is None or not hmac.compare_digest(
+        credentials.credentials.encode(), token.get_secret_value().encode()
+    ):
+        raise HTTPException(
+            status.HTTP_401_UNAUTHORIZED,
+            detail="writes need the header 'Authorization: Bearer <MIMIC_TRAINER_TOKEN>'",
+            headers={"WWW-Authenticate": "Bearer"},
+        )

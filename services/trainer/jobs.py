@@ -1,0 +1,276 @@
+"""Training jobs: fits run in a spawned worker process pool, never in the web server's event loop.
+
+    manager = JobManager(workers=1, on_success=register)   # register(job, FitResult) -> model id
+    job = manager.submit(request, [(demo_id, path), ...])
+    manager.public(job.id)                                  # TrainingJobPublic: queued/running/succeeded/failed
+
+A worker reads the MCAP files itself (so only paths cross the process boundary), reports progress
+(densities done / total, from ``HybridModel.fit(progress=...)``) into a ``multiprocessing.Manager`` dict and
+returns the blob. A fit that raises fails its job; a worker that dies (crash, kill) breaks the pool: the job it
+was running fails, a fresh pool is started and jobs that had not started yet are resubmitted to it (once).
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import secrets
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Mapping
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from services.trainer.schemas import (
+    DensityPublic,
+    JobProgress,
+    JobStatus,
+    ModelPublic,
+    PeriodicDim,
+    TrainingJobCreate,
+    TrainingJobPublic,
+)
+from shared.demos import read_demo
+from shared.models import SCHEMA, SCHEMA_VERSION, HybridModel
+
+log = logging.getLogger("mimic.trainer")
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """What a worker sends back: the model blob and what the metadata record needs."""
+
+    blob: bytes
+    metadata: dict
+    modes: list[int]
+    n_dims: int
+    fit_seconds: float
+
+
+def fit_hybrid_model(job_id: str, demo_paths: list[str], params: dict, progress: Mapping) -> FitResult:
+    """Worker entry point: read the demonstrations, fit ``HybridModel``, return its blob.
+
+    ``progress[job_id] = (started, done, total)`` is written when the worker picks the job up and after
+    every fitted density.
+    """
+    started = time.time()
+    progress[job_id] = (started, 0, 0)
+    pairs = []
+    for path in demo_paths:
+        demo = read_demo(path)
+        pairs.append((demo.Z, demo.C))
+    clock = time.perf_counter()
+    model = HybridModel(
+        bandwidth=params["bandwidth"], nu=params["nu"], solver=params["solver"], periodic=params["periodic"] or None
+    )
+    model.fit(pairs, progress=lambda done, total: progress.__setitem__(job_id, (started, done, total)))
+    return FitResult(
+        blob=model.to_bytes(),
+        metadata=model.metadata_,
+        modes=model.modes_.tolist(),
+        n_dims=int(model.n_dims_),
+        fit_seconds=time.perf_counter() - clock,
+    )
+
+
+@dataclass
+class Job:
+    id: str
+    request: TrainingJobCreate
+    demo_ids: list[str]
+    demo_paths: list[str]
+    created: float = field(default_factory=time.time)
+    status: JobStatus = JobStatus.queued
+    started: float | None = None
+    finished: float | None = None
+    progress: JobProgress | None = None
+    model_id: str | None = None
+    error: str | None = None
+    executor: ProcessPoolExecutor | None = None
+    resubmitted: bool = False
+
+
+def _describe_error(error: BaseException) -> str:
+    if isinstance(error, ValueError):
+        return str(error)
+    return f"{type(error).__name__}: {error}"
+
+
+class JobManager:
+    """Queue of training jobs over a process pool; job records live in memory (models persist in the store)."""
+
+    def __init__(
+        self,
+        workers: int,
+        on_success: Callable[[Job, FitResult], str],
+        fit: Callable[..., FitResult] = fit_hybrid_model,
+    ):
+        self._context = multiprocessing.get_context("spawn")
+        self._workers = workers
+        self._on_success = on_success
+        self._fit = fit
+        self._sync = self._context.Manager()
+        self._progress = self._sync.dict()
+        self._lock = threading.RLock()
+        self._jobs: dict[str, Job] = {}
+        self._executor = self._new_executor()
+        self._closed = False
+
+    def _new_executor(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(max_workers=self._workers, mp_context=self._context)
+
+    # ------------------------------------------------------------------ submission
+    def submit(self, request: TrainingJobCreate, demos: list[tuple[str, Path]]) -> Job:
+        job = Job(
+            id=secrets.token_hex(8),
+            request=request,
+            demo_ids=[demo_id for demo_id, _ in demos],
+            demo_paths=[str(path) for _, path in demos],
+        )
+        with self._lock:
+            self._jobs[job.id] = job
+            self._start(job)
+        return job
+
+    def _params(self, job: Job) -> dict:
+        request = job.request
+        return {
+            "bandwidth": request.bandwidth,
+            "nu": request.nu,
+            "solver": request.solver,
+            "periodic": request.periodic_map(),
+        }
+
+    def _start(self, job: Job) -> None:
+        """Hand ``job`` to the current pool (called with the lock held)."""
+        for attempt in range(2):
+            try:
+                future = self._executor.submit(self._fit, job.id, job.demo_paths, self._params(job), self._progress)
+                break
+            except BrokenProcessPool:  # died before its done-callbacks ran: replace it once
+                if attempt:
+                    raise
+                self._replace_executor(self._executor)
+        job.executor = self._executor
+        future.add_done_callback(lambda done, job=job: self._finish(job, done))
+
+    def _replace_executor(self, broken: ProcessPoolExecutor) -> None:
+        if self._executor is broken and not self._closed:
+            log.warning("a worker process died; starting a new pool")
+            broken.shutdown(wait=False, cancel_futures=True)
+            self._executor = self._new_executor()
+
+    # ------------------------------------------------------------------ completion (pool's thread)
+    def _finish(self, job: Job, future: Future) -> None:
+        progress = self._progress.pop(job.id, None) if not self._closed else None
+        if progress is not None:
+            job.started = progress[0]
+            job.progress = JobProgress(done=progress[1], total=progress[2])
+        if future.cancelled():
+            self._fail(job, "the trainer shut down before the job ran")
+            return
+        error = future.exception()
+        if isinstance(error, BrokenProcessPool):
+            with self._lock:
+                self._replace_executor(job.executor)
+                if progress is None and not job.resubmitted and not self._closed:  # never started: retry once
+                    job.resubmitted = True
+                    self._start(job)
+                    return
+            self._fail(job, "the worker process died while fitting (crashed or killed)")
+            return
+        if error is not None:
+            self._fail(job, _describe_error(error))
+            return
+        try:
+            model_id = self._on_success(job, future.result())
+        except Exception as error:  # storing or announcing failed: the job failed, the service goes on
+            log.exception("job %s: could not register its model", job.id)
+            self._fail(job, f"fitted, but the model could not be stored: {_describe_error(error)}")
+            return
+        with self._lock:
+            job.status, job.model_id, job.finished = JobStatus.succeeded, model_id, time.time()
+        log.info("job %s succeeded: model %s", job.id, model_id)
+
+    def _fail(self, job: Job, message: str) -> None:
+        with self._lock:
+            job.status, job.error, job.finished = JobStatus.failed, message, time.time()
+        log.info("job %s failed: %s", job.id, message)
+
+    # ------------------------------------------------------------------ views
+    def _public(self, job: Job, running: Mapping) -> TrainingJobPublic:
+        status, started, progress = job.status, job.started, job.progress
+        if status is JobStatus.queued and job.id in running:
+            started, done, total = running[job.id]
+            status, progress = JobStatus.running, JobProgress(done=done, total=total)
+        return TrainingJobPublic(
+            id=job.id,
+            status=status,
+            created=job.created,
+            started=started,
+            finished=job.finished,
+            progress=progress,
+            model_id=job.model_id,
+            error=job.error,
+            demos=job.demo_ids,
+            request=job.request,
+        )
+
+    def _running(self) -> dict:
+        return {} if self._closed else self._progress.copy()
+
+    def public(self, job_id: str) -> TrainingJobPublic | None:
+        with self._lock:
+            job = self._jobs.get(job_id)
+            return None if job is None else self._public(job, self._running())
+
+    def list(self) -> list[TrainingJobPublic]:
+        """All jobs, oldest first."""
+        with self._lock:
+            running = self._running()
+            return [self._public(job, running) for job in self._jobs.values()]
+
+    def counts(self) -> dict[str, int]:
+        return dict(Counter(job.status.value for job in self.list()))
+
+    def close(self) -> None:
+        """Cancel queued jobs, wait for running fits, stop the pool and the progress manager."""
+        with self._lock:
+            executor = self._executor
+        executor.shutdown(wait=True, cancel_futures=True)
+        with self._lock:
+            self._closed = True
+        self._sync.shutdown()
+
+
+def new_model_id() -> str:
+    """``hm-20261213T201500-a1b2c3``: sortable by time, unique, a valid Zenoh key chunk and file name."""
+    return f"hm-{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}-{secrets.token_hex(3)}"
+
+
+def model_record(job: Job, result: FitResult, model_id: str) -> ModelPublic:
+    """The metadata record of a fitted model (``HybridModel.metadata_`` plus where it came from)."""
+    meta = result.metadata
+    return ModelPublic(
+        id=model_id,
+        created=time.time(),
+        job_id=job.id,
+        demos=job.demo_ids,
+        n_demonstrations=meta["n_demonstrations"],
+        n_observations=meta["n_observations"],
+        n_dims=result.n_dims,
+        modes=result.modes,
+        periodic=[PeriodicDim(dim=d, low=lo, high=hi) for d, (lo, hi) in sorted(job.request.periodic_map().items())],
+        bandwidth=meta["bandwidth"],
+        bandwidth_state=meta["bandwidth_state"],
+        bandwidth_mode=meta["bandwidth_mode"],
+        nu=meta["nu"],
+        solver=meta["solver"],
+        fit_seconds=result.fit_seconds,
+        densities=[DensityPublic(name=name, **values) for name, values in meta["densities"].items()],
+        blob_bytes=len(result.blob),
+        schema_name=f"{SCHEMA}/v{SCHEMA_VERSION}",
+    )

@@ -1,0 +1,100 @@
+"""Ship fitted models over Zenoh.
+
+* every new model is put on ``mimic/models/<id>`` (live subscribers get it at once);
+* a queryable on ``mimic/models/*`` answers ``mimic/models/latest`` with the newest model and
+  ``mimic/models/<id>`` with that one, so a policy started later still gets a model (``session.get``).
+
+Every sample and reply carries the blob (``HybridModel.to_bytes()``) as payload, encoding
+``application/msgpack;mimic.hybrid-model/v1``, and an encoded ``ModelAnnouncement`` (id, created, schema,
+size) as attachment. The session is opened in a background thread: the client waits for its router without
+holding up the REST API, and the latest stored model is put once the router is reached.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+
+import zenoh
+
+from services.trainer.schemas import ModelPublic
+from services.trainer.store import ModelStore
+from services.zenoh_util import client_config
+from shared import keys, messages
+
+log = logging.getLogger("mimic.trainer")
+
+
+def blob_encoding(model: ModelPublic) -> str:
+    return f"application/msgpack;{model.schema_name}"
+
+
+def announcement(model: ModelPublic) -> bytes:
+    return messages.encode(
+        messages.ModelAnnouncement(model_id=model.id, created=model.created, schema=model.schema_name, size=model.blob_bytes)
+    )
+
+
+class ModelPublisher:
+    """Zenoh side of the trainer; with no endpoints it does nothing (``state == "disabled"``)."""
+
+    def __init__(self, endpoints: list[str], store: ModelStore):
+        self._endpoints = endpoints
+        self._store = store
+        self._lock = threading.Lock()
+        self._session: zenoh.Session | None = None
+        self._queryable: zenoh.Queryable | None = None
+        self._closed = False
+        self.state = "connecting" if endpoints else "disabled"
+
+    def start(self) -> None:
+        if self._endpoints:
+            threading.Thread(target=self._connect, name="trainer-zenoh", daemon=True).start()
+
+    def _connect(self) -> None:
+        session = zenoh.open(client_config(self._endpoints))  # blocks until the router answers
+        with self._lock:
+            if self._closed:
+                session.close()
+                return
+            self._session = session
+            self._queryable = session.declare_queryable(keys.MODELS_PATTERN, self._answer)
+            self.state = "connected"
+        log.info("zenoh connected to %s; serving %s", self._endpoints, keys.LATEST_MODEL_KEY)
+        latest = self._store.latest()
+        if latest is not None:
+            self._put(latest, self._store.blob(latest.id))
+
+    def _put(self, model: ModelPublic, blob: bytes) -> None:
+        with self._lock:
+            if self._session is None:
+                return  # not connected yet: _connect puts the latest model once it is
+            self._session.put(
+                keys.model_key(model.id), blob, encoding=blob_encoding(model), attachment=announcement(model)
+            )
+
+    def publish(self, model: ModelPublic, blob: bytes) -> None:
+        """Put a newly stored model on ``mimic/models/<id>``."""
+        self._put(model, blob)
+
+    def _answer(self, query: zenoh.Query) -> None:
+        """Reply with every stored model whose key (or ``latest``) the query's key expression matches."""
+        latest = self._store.latest()
+        if latest is None:
+            return
+        candidates = [(keys.LATEST_MODEL_KEY, latest)]
+        candidates += [(keys.model_key(model.id), model) for model in self._store.list()]
+        for key, model in candidates:
+            if query.key_expr.intersects(zenoh.KeyExpr(key)):
+                blob = self._store.blob(model.id)
+                query.reply(key, blob, encoding=blob_encoding(model), attachment=announcement(model))
+
+    def close(self) -> None:
+        with self._lock:
+            self._closed = True
+            session, self._session = self._session, None
+            if self._queryable is not None:
+                self._queryable.undeclare()
+                self._queryable = None
+        if session is not None:
+            session.close()

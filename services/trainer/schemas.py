@@ -1,0 +1,170 @@
+"""Request and response bodies of the trainer's REST API (``XCreate`` in, ``XPublic`` out)."""
+
+from __future__ import annotations
+
+import math
+from enum import Enum
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_validator, model_validator
+
+#: the recorded state is (x, y, θ) — see shared/demos.py
+STATE_DIMS = 3
+YAW_DIM = 2
+#: same rule as Zenoh key chunks (shared/keys.py), so ids are safe in keys and file names
+ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$"
+
+ResourceId = Annotated[str, StringConstraints(pattern=ID_PATTERN)]
+PositiveNumber = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+FiniteNumber = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class PeriodicDim(BaseModel):
+    """A periodic state dimension and its period ``[low, high)``."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    dim: int = Field(ge=0, lt=STATE_DIMS, description="state dimension: 0=x, 1=y, 2=θ")
+    low: FiniteNumber
+    high: FiniteNumber
+
+    @model_validator(mode="after")
+    def _ordered(self) -> PeriodicDim:
+        if not self.high > self.low:
+            raise ValueError(f"periodic dimension {self.dim}: high ({self.high}) must exceed low ({self.low})")
+        return self
+
+
+YAW_PERIODIC = PeriodicDim(dim=YAW_DIM, low=-math.pi, high=math.pi)
+
+
+class TrainingJobCreate(BaseModel):
+    """What to fit: which demonstrations and the LP density hyper-parameters (paper Eq. 9)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    demos: list[ResourceId] | None = Field(
+        None,
+        min_length=1,
+        max_length=10_000,
+        description="demonstration ids (GET /v1/demos); default: every complete demonstration that reached the goal",
+    )
+    bandwidth: PositiveNumber | Annotated[list[PositiveNumber], Field(min_length=3, max_length=3)] | Literal["cv"] = (
+        Field(0.05, description="kernel standard deviation: one number, one per (x, y, θ), or 'cv'")
+    )
+    nu: float = Field(0.01, gt=0, le=1, allow_inf_nan=False, description="weight ν of the LP's error margin σ")
+    solver: Literal["auto", "dense", "colgen"] = "auto"
+    periodic: list[PeriodicDim] | None = Field(
+        None, max_length=STATE_DIMS, description="periodic state dimensions; default: θ on [-π, π); [] for none"
+    )
+
+    @field_validator("demos")
+    @classmethod
+    def _distinct_demos(cls, demos: list[str] | None) -> list[str] | None:
+        if demos is not None and len(set(demos)) != len(demos):
+            raise ValueError("demos must not repeat an id")
+        return demos
+
+    @field_validator("periodic")
+    @classmethod
+    def _distinct_dims(cls, periodic: list[PeriodicDim] | None) -> list[PeriodicDim] | None:
+        if periodic is not None and len({p.dim for p in periodic}) != len(periodic):
+            raise ValueError("periodic must not name a dimension twice")
+        return periodic
+
+    def periodic_map(self) -> dict[int, tuple[float, float]]:
+        """``{dim: (low, high)}`` as ``HybridModel(periodic=...)`` takes it."""
+        chosen = [YAW_PERIODIC] if self.periodic is None else self.periodic
+        return {p.dim: (p.low, p.high) for p in chosen}
+
+
+class JobStatus(str, Enum):
+    queued = "queued"
+    running = "running"
+    succeeded = "succeeded"
+    failed = "failed"
+
+
+class JobProgress(BaseModel):
+    """Densities fitted so far out of all the model needs (0/0 while the demonstrations are being read)."""
+
+    done: int
+    total: int
+
+
+class TrainingJobPublic(BaseModel):
+    id: str
+    status: JobStatus
+    created: float = Field(description="Unix time the job was accepted")
+    started: float | None = None
+    finished: float | None = None
+    progress: JobProgress | None = None
+    model_id: str | None = Field(None, description="the fitted model, once succeeded")
+    error: str | None = Field(None, description="why the job failed")
+    demos: list[str] = Field(description="demonstrations the job fits")
+    request: TrainingJobCreate
+
+
+class TrainingJobsPublic(BaseModel):
+    data: list[TrainingJobPublic]
+    count: int
+
+
+class DensityPublic(BaseModel):
+    """One fitted LP density of the model: ``state/<m>`` (p(x'|x,m)) or ``mode/<l>-><m>`` (p(x|l,m))."""
+
+    name: str
+    n_samples: int = Field(description="training samples N")
+    components: int = Field(description="kernels with non-zero weight S")
+    sigma: float = Field(description="LP error margin σ at the optimum")
+    objective: float
+    bandwidth: list[float]
+    fit_seconds: float
+
+
+class ModelPublic(BaseModel):
+    id: str
+    created: float
+    job_id: str | None = None
+    demos: list[str]
+    n_demonstrations: int
+    n_observations: int
+    n_dims: int
+    modes: list[int] = Field(description="mode codes the model knows (the gait codes present in the demos)")
+    periodic: list[PeriodicDim]
+    bandwidth: float | list[float] | str = Field(description="as requested")
+    bandwidth_state: list[float]
+    bandwidth_mode: list[float]
+    nu: float
+    solver: str
+    fit_seconds: float = Field(description="wall time of the whole fit")
+    densities: list[DensityPublic]
+    blob_bytes: int
+    schema_name: str = Field(description="schema of the blob (GET .../blob)")
+
+
+class ModelsPublic(BaseModel):
+    data: list[ModelPublic]
+    count: int
+
+
+class DemoPublic(BaseModel):
+    id: str
+    robot: str
+    course: str
+    outcome: str
+    complete: bool
+    steps: int = Field(description="commanded steps (Z, C) pairs")
+    usable: bool = Field(description="a default training job would use it (complete, reached the goal, ≥ 2 steps)")
+
+
+class DemosPublic(BaseModel):
+    data: list[DemoPublic]
+    count: int
+
+
+class HealthPublic(BaseModel):
+    status: Literal["ok"]
+    zenoh: Literal["disabled", "connecting", "connected"]
+    models: int
+    jobs: dict[str, int]

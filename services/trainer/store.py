@@ -1,0 +1,144 @@
+"""Where the trainer's inputs and outputs live on disk.
+
+``ModelStore``: one ``<id>.msgpack`` (``HybridModel.to_bytes()``) and one ``<id>.json`` (``ModelPublic``) per
+model, each written to a temporary file and moved into place with ``os.replace``, blob first: a model is
+listed once its JSON exists, so a crash never exposes half a model. Survives restarts.
+
+``DemoCatalog``: the logger's MCAP demonstrations (shared/demos.py) under ids derived from their file names,
+re-read only when a file changes.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import tempfile
+import threading
+from pathlib import Path
+
+from pydantic import ValidationError
+
+from services.trainer.schemas import DemoPublic, ModelPublic
+from shared import demos as demo_files
+
+log = logging.getLogger("mimic.trainer")
+
+BLOB_SUFFIX = ".msgpack"
+META_SUFFIX = ".json"
+#: outcome of a successful demonstration (the plant's terminal event kind)
+SUCCESS_OUTCOME = "goal"
+MIN_STEPS = 2
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+class ModelStore:
+    """Fitted models on disk, indexed in memory (only this process writes the directory)."""
+
+    def __init__(self, directory: Path):
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self._lock = threading.Lock()
+        self._index: dict[str, ModelPublic] = {}
+        for meta_path in sorted(self.directory.glob(f"*{META_SUFFIX}")):
+            try:
+                model = ModelPublic.model_validate_json(meta_path.read_bytes())
+            except (OSError, ValidationError) as error:
+                log.warning("skipping unreadable model metadata %s: %s", meta_path.name, error)
+                continue
+            if model.id != meta_path.stem or not self._blob_path(model.id).is_file():
+                log.warning("skipping %s: id mismatch or blob missing", meta_path.name)
+                continue
+            self._index[model.id] = model
+
+    def _blob_path(self, model_id: str) -> Path:
+        return self.directory / f"{model_id}{BLOB_SUFFIX}"
+
+    def save(self, model: ModelPublic, blob: bytes) -> None:
+        _atomic_write(self._blob_path(model.id), blob)
+        _atomic_write(self.directory / f"{model.id}{META_SUFFIX}", model.model_dump_json(indent=1).encode())
+        with self._lock:
+            self._index[model.id] = model
+
+    def list(self) -> list[ModelPublic]:
+        """All models, oldest first."""
+        with self._lock:
+            return sorted(self._index.values(), key=lambda m: (m.created, m.id))
+
+    def get(self, model_id: str) -> ModelPublic | None:
+        with self._lock:
+            return self._index.get(model_id)
+
+    def blob(self, model_id: str) -> bytes | None:
+        if self.get(model_id) is None:
+            return None
+        return self._blob_path(model_id).read_bytes()
+
+    def latest(self) -> ModelPublic | None:
+        models = self.list()
+        return models[-1] if models else None
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._index)
+
+
+def demo_id(path: Path) -> str:
+    """``.../demo-hex1-20261213T200000_123456-e3.mcap`` -> ``demo-hex1-20261213T200000_123456-e3``."""
+    name = path.name
+    for suffix in (demo_files.INCOMPLETE_SUFFIX, demo_files.COMPLETE_SUFFIX):
+        if name.endswith(suffix):
+            return name[: -len(suffix)]
+    return path.stem
+
+
+class DemoCatalog:
+    """The demonstrations under ``data_dir/demos`` with their metadata and step counts."""
+
+    def __init__(self, data_dir: Path):
+        self.data_dir = Path(data_dir)
+        self._lock = threading.Lock()
+        self._cache: dict[Path, tuple[tuple[int, int], DemoPublic]] = {}
+
+    def _describe(self, path: Path) -> DemoPublic:
+        demo = demo_files.read_demo(path)
+        return DemoPublic(
+            id=demo_id(path),
+            robot=demo.metadata.get("robot", ""),
+            course=demo.metadata.get("course", ""),
+            outcome=demo.outcome,
+            complete=demo.complete,
+            steps=len(demo.C),
+            usable=demo.complete and demo.outcome == SUCCESS_OUTCOME and len(demo.C) >= MIN_STEPS,
+        )
+
+    def scan(self) -> dict[str, tuple[Path, DemoPublic]]:
+        """``{id: (path, description)}`` of every demonstration file, complete or not, oldest first."""
+        found: dict[str, tuple[Path, DemoPublic]] = {}
+        with self._lock:
+            cache: dict[Path, tuple[tuple[int, int], DemoPublic]] = {}
+            for path in demo_files.demo_files(self.data_dir):
+                try:
+                    stat = path.stat()
+                    signature = (stat.st_mtime_ns, stat.st_size)
+                    cached = self._cache.get(path)
+                    info = cached[1] if cached and cached[0] == signature else self._describe(path)
+                except (OSError, ValueError) as error:
+                    log.warning("skipping unreadable demonstration %s: %s", path.name, error)
+                    continue
+                cache[path] = (signature, info)
+                found[info.id] = (path, info)
+            self._cache = cache
+        return found

@@ -1,0 +1,80 @@
+"""Synthetic hexapod demonstrations written as real logger MCAP files, and small process helpers, for the
+trainer's tests and its schemathesis bench."""
+
+from __future__ import annotations
+
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+
+from services.logger.recorder import DemoRecorder
+from services.trainer.store import demo_id
+from shared import demos, gait, keys, messages
+
+#: straight, a left turn, straight under an obstacle, a right turn back, straight: every gait but LR
+ROUTE = [gait.HS] * 5 + [gait.HF] * 3 + [gait.LS] * 4 + [gait.LF] * 2 + [gait.HR] * 3 + [gait.HS] * 4
+
+
+def synthetic_demo(rng: np.random.Generator, route=ROUTE, start=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+    """Poses Z (n, 3) and commands C (n,) of the route walked with nominal steps plus slip."""
+    Z = [np.asarray(start, dtype=float) + rng.normal(0.0, [0.01, 0.01, 0.02])]
+    for mode in route[:-1]:
+        step = gait.nominal_pose(Z[-1], mode) + rng.normal(0.0, [0.005, 0.005, 0.01])
+        step[2] = gait.wrap_angle(step[2])
+        Z.append(step)
+    return np.array(Z), np.array(route, dtype=int)
+
+
+def write_demo(
+    data_dir: Path, Z: np.ndarray, C: np.ndarray, outcome: str = "goal", robot: str = "hex1", episode: int = 0
+) -> str:
+    """Record (Z, C) as the logger would (pose, then the command issued at it); returns the demo id.
+
+    ``outcome="incomplete"`` leaves the file without a clean end (``*.incomplete.mcap``).
+    """
+    clock = [1.0]
+
+    def stamp() -> float:
+        clock[0] += 0.05
+        return clock[0]
+
+    def event(kind: str, seq: int) -> messages.Event:
+        return messages.Event(robot=robot, seq=seq, stamp=stamp(), kind=kind, detail={"course": "synthetic"})
+
+    reset = event("reset", episode)
+    recorder = DemoRecorder(Path(data_dir) / demos.DEMOS_SUBDIR / robot, robot, reset)
+
+    def add(key: str, message) -> None:
+        ns = int(message.stamp * 1e9)
+        recorder.add(key, type(message).__name__, messages.encode(message), ns, ns, getattr(message, "source", ""))
+
+    add(keys.events_key(robot), reset)
+    for t, (pose, mode) in enumerate(zip(Z, C)):
+        height = gait.height_of(int(mode))
+        add(keys.pose_key(robot), messages.Pose(robot, t, stamp(), *map(float, pose), height))
+        add(keys.cmd_key(robot), messages.ModeCommand(robot, t, stamp(), int(mode), "teleop"))
+    if outcome == "incomplete":
+        path = recorder.abandon("test")
+    else:
+        path = recorder.finish(event(outcome, episode + 1))
+    time.sleep(0.002)  # distinct file names (microsecond stamps) and mtimes
+    return demo_id(path)
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def wait_for_port(port: int, timeout: float = 20.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.2):
+                return
+        except OSError:
+            time.sleep(0.05)
+    raise TimeoutError(f"nothing listening on 127.0.0.1:{port} after {timeout} s")
