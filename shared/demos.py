@@ -16,6 +16,7 @@ The ``mcap`` import stays inside this module: it is pure-Python data-format code
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -100,7 +101,7 @@ def read_demo(path: str | Path) -> Demo:
                     counts[schema] += 1
                 elif isinstance(record, Schema):
                     schema_names[record.id] = record.name
-        except (McapError, EOFError):
+        except (McapError, EOFError, struct.error):  # a torn tail: keep what came before
             truncated = True
         except messages.MessageError as error:
             raise ValueError(f"{path}: a recorded message is invalid: {error}") from None

@@ -1,0 +1,128 @@
+"""Demonstration files: pairing commands with the pose they were issued at, truncation, incompleteness."""
+
+import numpy as np
+import pytest
+
+from services.logger.recorder import DemoRecorder
+from shared import demos
+from shared import messages as msg
+
+
+def pose(seq, x, robot="hex1"):
+    return msg.Pose(robot, seq, float(seq), x, 2 * x, 0.1 * x, "high")
+
+
+def command(seq, mode, robot="hex1"):
+    return msg.ModeCommand(robot, seq, float(seq), mode, "teleop")
+
+
+def event(kind, seq=1, **detail):
+    return msg.Event("hex1", seq, 0.0, kind, detail)
+
+
+def write(recorder, items):
+    """Add messages to a recorder in order, as the logger would."""
+    for t, item in enumerate(items):
+        name = type(item).__name__
+        key = {"Pose": f"mimic/{item.robot}/mocap/pose", "ModeCommand": f"mimic/{item.robot}/cmd/mode",
+               "Event": "mimic/hex1/events"}[name]
+        recorder.add(key, name, msg.encode(item), t, t, getattr(item, "source", ""))
+
+
+def directory(tmp_path):
+    return tmp_path / demos.DEMOS_SUBDIR / "hex1"
+
+
+def record(tmp_path, items, end="goal", chunk_size=4096):
+    recorder = DemoRecorder(directory(tmp_path), "hex1", event("reset", course="default", seed=5), chunk_size)
+    write(recorder, [event("reset", course="default", seed=5), *items])
+    if end is None:
+        return recorder
+    write(recorder, [event(end, seq=2)])
+    recorder.finish(event(end, seq=2))
+    return recorder
+
+
+def test_each_command_is_paired_with_the_last_pose_before_it(tmp_path):
+    items = [
+        command(0, 1),                      # before any pose: dropped
+        pose(1, 0.0), pose(1, 0.0),         # a re-published measurement
+        command(1, 1),
+        pose(2, 1.0), command(2, 4),
+        pose(3, 2.0), pose(4, 3.0), command(3, 5),   # the latest pose counts
+        pose(5, 4.0), command(4, -1),       # HELP: not part of the demonstration
+    ]
+    recorder = record(tmp_path, items)
+    demo = demos.read_demo(recorder.path)
+    np.testing.assert_allclose(demo.Z[:, 0], [0.0, 1.0, 3.0])
+    np.testing.assert_allclose(demo.Z[:, 1], [0.0, 2.0, 6.0])
+    np.testing.assert_allclose(demo.Z[:, 2], [0.0, 0.1, 0.3])
+    np.testing.assert_array_equal(demo.C, [1, 4, 5])
+    assert demo.counts == {"Pose": 6, "ModeCommand": 5, "Event": 2}
+    assert demo.complete and demo.outcome == "goal" and not demo.truncated
+    assert demo.metadata["n_poses"] == "6" and demo.metadata["n_commands"] == "5"
+    assert demo.metadata["course"] == "default" and demo.metadata["seed"] == "5"
+    assert demo.metadata["operator"] == "teleop"
+
+
+def test_pairing_is_per_robot(tmp_path):
+    items = [pose(1, 1.0), pose(1, 9.0, robot="other"), command(1, 2), command(1, 3, robot="other")]
+    demo = demos.read_demo(record(tmp_path, items).path)
+    np.testing.assert_allclose(demo.Z[:, 0], [1.0, 9.0])
+    np.testing.assert_array_equal(demo.C, [2, 3])
+
+
+def test_complete_file_is_renamed_and_listed(tmp_path):
+    recorder = record(tmp_path, [pose(1, 0.0), command(1, 1)])
+    assert recorder.path.name.endswith(".mcap") and not recorder.path.name.endswith(demos.INCOMPLETE_SUFFIX)
+    assert [d.path for d in demos.list_demos(tmp_path)] == [recorder.path]
+
+
+def test_truncated_file_keeps_finished_chunks_and_is_incomplete(tmp_path):
+    items = [x for t in range(1, 200) for x in (pose(t, float(t)), command(t, 1 + t % 6))]
+    recorder = record(tmp_path, items, end=None, chunk_size=512)  # never finished: like a kill -9
+    size = recorder.path.stat().st_size
+    assert size > 2000  # several chunks already on disk without any flush or close
+    data = recorder.path.read_bytes()
+    cut = tmp_path / "cut.incomplete.mcap"
+    cut.write_bytes(data[: size - 100])  # and a torn last record
+    for path in (recorder.path, cut):
+        demo = demos.read_demo(path)
+        assert demo.truncated and not demo.complete
+        assert 20 < len(demo.C) < 199
+        np.testing.assert_allclose(demo.Z[:, 0], np.arange(1, len(demo.C) + 1))
+    assert demos.list_demos(tmp_path) == []
+    assert len(demos.list_demos(tmp_path, include_incomplete=True)) == 1
+
+
+def test_abandoned_demo_stays_incomplete(tmp_path):
+    recorder = record(tmp_path, [pose(1, 0.0), command(1, 1)], end=None)
+    path = recorder.abandon("reset")
+    demo = demos.read_demo(path)
+    assert path.name.endswith(demos.INCOMPLETE_SUFFIX)
+    assert not demo.truncated and not demo.complete
+    assert demo.outcome == "incomplete:reset"
+    assert demos.training_set(tmp_path) == []
+
+
+def test_training_set_keeps_successful_demos_with_enough_steps(tmp_path):
+    record(tmp_path, [pose(1, 0.0), command(1, 1), pose(2, 1.0), command(2, 1)])
+    record(tmp_path, [pose(1, 0.0), command(1, 1), pose(2, 1.0), command(2, 2)], end="collision")
+    record(tmp_path, [pose(1, 0.0), command(1, 1)])
+    pairs = demos.training_set(tmp_path)
+    assert len(pairs) == 1
+    Z, C = pairs[0]
+    assert Z.shape == (2, 3) and C.tolist() == [1, 1]
+    assert len(demos.training_set(tmp_path, outcomes=("goal", "collision"))) == 2
+
+
+def test_invalid_recorded_message_is_reported(tmp_path):
+    recorder = DemoRecorder(directory(tmp_path), "hex1", event("reset"), 4096)
+    recorder.add("mimic/hex1/mocap/pose", "Pose", b"\xc1garbage", 0, 0)
+    recorder.finish(event("goal"))
+    with pytest.raises(ValueError, match="recorded message is invalid"):
+        demos.read_demo(recorder.path)
+
+
+def test_missing_directory_lists_nothing(tmp_path):
+    assert demos.list_demos(tmp_path / "nowhere") == []

@@ -1,0 +1,183 @@
+"""Message codec: round trips, the encoding string, JSON Schemas, and every validation error."""
+
+import logging
+import math
+
+import msgpack
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from shared import messages as msg
+
+POSE = msg.Pose("hex1", 4, 1700000000.25, 1.5, -0.25, 3.0, "low")
+EXAMPLES = [
+    POSE,
+    msg.ModeCommand("hex1", 0, 12.0, 4, "teleop"),
+    msg.ModeCommand("hex1", 9, 12.0, -1, "policy"),
+    msg.Event("hex1", 2, 3.5, "collision", {"hit": "wall", "steps": 12, "distance": 1.25, "ok": False, "n": None}),
+    msg.Event("hex1", 0, 0.0, "reset"),
+    msg.ResetRequest("default"),
+    msg.ResetRequest("default", start=(0.5, 0.5, 0.0), seed=7),
+    msg.ResetReply("default", 7, POSE),
+    msg.Belief("hex1", 1, 2.0, {1: 0.25, 4: 0.75}, 4, (1.0, 2.0, 0.5), (0.1, 0.1, 0.0)),
+    msg.ModelAnnouncement("m1", 1700000000.0, "HybridModel/v1", 2048),
+]
+
+
+def wire(message) -> dict:
+    return msgpack.unpackb(msg.encode(message), strict_map_key=False)
+
+
+def pack(fields: dict) -> bytes:
+    return msgpack.packb(fields, use_bin_type=True)
+
+
+@pytest.mark.parametrize("message", EXAMPLES, ids=lambda m: type(m).__name__)
+def test_round_trip(message):
+    data = msg.encode(message)
+    assert msg.decode(data, type(message)) == message
+    fields = wire(message)
+    assert fields["_schema"] == type(message).__name__ and fields["_v"] == 1
+
+
+@pytest.mark.parametrize("message", EXAMPLES, ids=lambda m: type(m).__name__)
+def test_json_schema_describes_the_wire_map(message):
+    schema = msg.json_schema(type(message))
+    assert set(schema["properties"]) == set(wire(message)) == set(schema["required"])
+    assert schema["additionalProperties"] is False
+    assert schema["title"] == f"{type(message).__name__}/v1"
+
+
+def test_encoding_string():
+    assert msg.encoding_of(msg.Pose) == "application/msgpack;Pose/v1"
+    assert msg.encoding_of(msg.ModeCommand) == "application/msgpack;ModeCommand/v1"
+
+
+def test_decode_converts_integer_coordinates_to_float():
+    fields = wire(POSE) | {"x": 2}
+    assert msg.decode(pack(fields), msg.Pose).x == 2.0
+
+
+def mutate(base, **changes) -> bytes:
+    fields = wire(base)
+    for name, value in changes.items():
+        if value is DELETE:
+            del fields[name]
+        else:
+            fields[name] = value
+    return pack(fields)
+
+
+DELETE = object()
+COMMAND = EXAMPLES[1]
+EVENT = EXAMPLES[3]
+BELIEF = EXAMPLES[8]
+
+BAD = [
+    (msg.Pose, mutate(POSE, theta=math.nan), "theta must be finite"),
+    (msg.Pose, mutate(POSE, x=math.inf), "x must be finite"),
+    (msg.Pose, mutate(POSE, y="1.0"), "y must be a number"),
+    (msg.Pose, mutate(POSE, x=True), "x must be a number"),
+    (msg.Pose, mutate(POSE, seq=-1), "seq must be >= 0"),
+    (msg.Pose, mutate(POSE, seq=1.5), "seq must be an int"),
+    (msg.Pose, mutate(POSE, seq=2**64 - 1), "fit in 64 bits"),
+    (msg.Pose, mutate(POSE, stamp=-1.0), "stamp must be in"),
+    (msg.Pose, mutate(POSE, height="mid"), "height must be one of"),
+    (msg.Pose, mutate(POSE, robot="a/b"), "robot: invalid robot id"),
+    (msg.Pose, mutate(POSE, robot=7), "robot: robot id must be a str"),
+    (msg.Pose, mutate(POSE, x=DELETE), "missing ['x']"),
+    (msg.Pose, mutate(POSE, z=1.0), "unexpected ['z']"),
+    (msg.Pose, mutate(POSE, _schema="ModeCommand"), "schema must be 'Pose'"),
+    (msg.Pose, mutate(POSE, _schema=DELETE), "schema must be 'Pose'"),
+    (msg.Pose, mutate(POSE, _v=2), "version must be 1"),
+    (msg.Pose, pack([1, 2, 3]), "must be a msgpack map"),
+    (msg.Pose, b"\xc1", "not one msgpack object"),
+    (msg.Pose, pack({"a": 1}) + b"\x00", "not one msgpack object"),
+    (msg.Pose, b"", "not one msgpack object"),
+    (msg.Pose, b"\x00" * (msg.MAX_MESSAGE_BYTES + 1), "exceeds"),
+    (msg.Pose, "text", "payload must be bytes"),
+    (msg.ModeCommand, mutate(COMMAND, mode=7), "mode must be one of"),
+    (msg.ModeCommand, mutate(COMMAND, mode=0), "mode must be one of"),
+    (msg.ModeCommand, mutate(COMMAND, mode=4.0), "mode must be an int"),
+    (msg.ModeCommand, mutate(COMMAND, source="joystick"), "source must be one of"),
+    (msg.Event, mutate(EVENT, kind="explosion"), "kind must be one of"),
+    (msg.Event, mutate(EVENT, detail=[1]), "detail must be a map"),
+    (msg.Event, mutate(EVENT, detail={"a": [1, 2]}), "detail['a'] must be null"),
+    (msg.Event, mutate(EVENT, detail={"a": math.nan}), "must be finite"),
+    (msg.Event, mutate(EVENT, detail={str(i): i for i in range(40)}), "at most 32 entries"),
+    (msg.Event, mutate(EVENT, detail={1: 2}), "detail key must be a str"),
+    (msg.Event, mutate(EVENT, kind="x" * 300), "at most 256 characters"),
+    (msg.ResetRequest, mutate(msg.ResetRequest("c"), start=[1.0, 2.0]), "start must have 3 numbers"),
+    (msg.ResetRequest, mutate(msg.ResetRequest("c"), start="abc"), "start must be a list"),
+    (msg.ResetRequest, mutate(msg.ResetRequest("c"), start=[1.0, math.nan, 0.0]), "start[1] must be finite"),
+    (msg.ResetRequest, mutate(msg.ResetRequest("c"), seed=-3), "seed must be >= 0"),
+    (msg.ResetRequest, mutate(msg.ResetRequest("c"), course=None), "course must be a str"),
+    (msg.ResetReply, mutate(EXAMPLES[7], pose={"x": 1}), "pose: fields differ"),
+    (msg.ResetReply, mutate(EXAMPLES[7], pose=3), "pose must be a Pose map"),
+    (msg.Belief, mutate(BELIEF, mode_probabilities={1: 0.5, 4: 0.25}), "must sum to 1"),
+    (msg.Belief, mutate(BELIEF, mode_probabilities={1: 1.5, 4: -0.5}), "must be in [0.0, 1.0]"),
+    (msg.Belief, mutate(BELIEF, mode_probabilities={9: 1.0}), "mode_probabilities key must be one of"),
+    (msg.Belief, mutate(BELIEF, mode_probabilities={}), "non-empty map"),
+    (msg.Belief, mutate(BELIEF, majority=8), "majority must be one of"),
+    (msg.Belief, mutate(BELIEF, spread=[0.1, -0.1, 0.0]), "spread[1] must be in"),
+    (msg.Belief, mutate(BELIEF, mean=[0.0] * 1000), "mean must have 3 numbers"),
+    (msg.ModelAnnouncement, mutate(EXAMPLES[9], model_id="a b"), "invalid model id"),
+    (msg.ModelAnnouncement, mutate(EXAMPLES[9], size=-1), "size must be >= 0"),
+]
+
+
+@pytest.mark.parametrize("expected_type, data, text", BAD, ids=[text for _, _, text in BAD])
+def test_every_validation_error_is_one_message_error(expected_type, data, text):
+    with pytest.raises(msg.MessageError) as caught:
+        msg.decode(data, expected_type)
+    assert text in str(caught.value)
+    assert isinstance(caught.value, ValueError)
+
+
+def test_encode_validates_too():
+    with pytest.raises(msg.MessageError, match="mode must be one of"):
+        msg.encode(msg.ModeCommand("hex1", 0, 1.0, 12, "teleop"))
+    with pytest.raises(msg.MessageError, match="cannot encode dict"):
+        msg.encode({"x": 1})
+    with pytest.raises(msg.MessageError, match="cannot decode into dict"):
+        msg.decode(msg.encode(POSE), dict)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=300))
+def test_random_bytes_only_ever_raise_message_error(data):
+    for expected_type in (msg.Pose, msg.ModeCommand, msg.Event, msg.ResetRequest, msg.Belief):
+        try:
+            msg.decode(data, expected_type)
+        except msg.MessageError:
+            pass
+
+
+objects = st.recursive(
+    st.none() | st.booleans() | st.integers(-(2**63), 2**64 - 1) | st.floats() | st.text(max_size=5) | st.binary(max_size=5),
+    lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=6), children, max_size=8),
+    max_leaves=20,
+)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.dictionaries(st.sampled_from(["robot", "seq", "stamp", "x", "y", "theta", "height", "mode", "source",
+                                        "kind", "detail"]), objects), st.sampled_from(sorted(msg.SCHEMAS)))
+def test_msgpack_of_wrong_shape_only_raises_message_error(fields, name):
+    data = pack(fields | {"_schema": name, "_v": 1})
+    try:
+        msg.decode(data, msg.SCHEMAS[name])
+    except msg.MessageError:
+        pass
+
+
+def test_reject_counter_counts_per_kind_and_logs_once(caplog):
+    counter = msg.RejectCounter(logging.getLogger("test"), "plant")
+    with caplog.at_level(logging.WARNING):
+        for _ in range(5):
+            counter.reject("mimic/a/cmd/mode", msg.MessageError("bad"))
+        counter.reject("mimic/a/plant/reset", msg.MessageError("worse"))
+    assert counter.counts == {"mimic/a/cmd/mode": 5, "mimic/a/plant/reset": 1}
+    assert counter.total == 6
+    assert len(caplog.records) == 2
