@@ -160,7 +160,8 @@ class GMMPolicy:
     One ``GaussianMixture`` per mode on (x, y, θ − μ_m) — headings unwrapped around the mode's circular mean
     μ_m, so a mode whose poses straddle ±π is not split in two; queries are unwrapped around the same μ_m.
     Each mode's component count is the one of 1..max_components (at most its sample count) with the lowest
-    AIC (or BIC); class priors are the modes' sample shares.
+    AIC (or BIC) — ``criteria_[k][n - 1]`` keeps each candidate's score; class priors are the modes' sample
+    shares. ``min_density`` is only read by ``predict``, so it can be changed without refitting.
 
     −1 rule. The paper assigns −1 "when the output mode probability is less than 1e-10". A posterior of the
     best mode can never be below 1/K, so we read it as the best mode's joint density
@@ -197,30 +198,31 @@ class GMMPolicy:
         self.class_prior_ = counts / counts.sum()
         self.heading_offset_ = np.empty(len(self.classes_))
         self.mixtures_: list[GaussianMixture] = []
-        self.n_components_ = np.empty(len(self.classes_), dtype=int)
+        self.criteria_: list[np.ndarray] = []
         for k, mode in enumerate(self.classes_):
             Xm = X[y == mode]
             self.heading_offset_[k] = _circular_mean(Xm[:, YAW])
-            best = self._select(self._unwrap(Xm, k))
+            best, scores = self._select(self._unwrap(Xm, k))
             self.mixtures_.append(best)
-            self.n_components_[k] = best.n_components
+            self.criteria_.append(scores)
+        self.n_components_ = np.array([gm.n_components for gm in self.mixtures_])
         self.n_samples_ = len(X)
         return self
 
-    def _select(self, Xm: np.ndarray) -> GaussianMixture:
-        """The mixture with the lowest information criterion among 1..max_components components."""
-        best, best_score = None, np.inf
-        for n in range(1, min(int(self.max_components), len(Xm)) + 1):
-            gm = GaussianMixture(
+    def _select(self, Xm: np.ndarray) -> tuple[GaussianMixture, np.ndarray]:
+        """The mixture with the lowest information criterion among 1..max_components components (at most one
+        per sample), and the criterion of every candidate."""
+        candidates = [
+            GaussianMixture(
                 n_components=n,
                 covariance_type=self.covariance_type,
                 reg_covar=self.reg_covar,
                 random_state=self.random_state,
             ).fit(Xm)
-            score = gm.aic(Xm) if self.criterion == "aic" else gm.bic(Xm)
-            if score < best_score:
-                best, best_score = gm, score
-        return best
+            for n in range(1, min(int(self.max_components), len(Xm)) + 1)
+        ]
+        scores = np.array([gm.aic(Xm) if self.criterion == "aic" else gm.bic(Xm) for gm in candidates])
+        return candidates[int(scores.argmin())], scores
 
     def _unwrap(self, X: np.ndarray, k: int) -> np.ndarray:
         out = X.copy()
