@@ -36,7 +36,7 @@ def state_model_figure(model, path, positions=(0.5, 2.0, 4.0, 6.0), reach: float
         ax.set_xlabel("$x_{t+1}$")
     np.atleast_1d(axes)[0].set_ylabel("$p(x_{t+1} | x_t, m)$")
     np.atleast_1d(axes)[0].legend(fontsize=8)
-    fig.suptitle("Fig. 2 — state evolution model")
+    fig.suptitle("Fig. 2 — state evolution model", y=1.04)
     return _save(fig, path)
 
 

@@ -1,0 +1,74 @@
+"""The 1-D pipe robot of §4: demonstrator rule, plant, demonstrations' indexing convention, imitation metrics."""
+
+import numpy as np
+import pytest
+
+from shared.pipe import FAST, SLOW, DemonstratorRule, ImitationRun, PipeRobot, generate_demonstrations
+
+
+def test_rule_slows_inside_the_bumps_around_each_point_of_interest():
+    rule = DemonstratorRule()
+    # N(x; p, 1) > 0.3 (the other bump adds ~1e-4) <=> |x - p| < sqrt(-2 ln(0.3 sqrt(2π))) = 0.7551
+    half_width = np.sqrt(-2.0 * np.log(0.3 * np.sqrt(2.0 * np.pi)))
+    for p in (2.0, 6.0):
+        assert rule(p) == SLOW
+        assert rule(p + half_width - 0.01) == SLOW and rule(p - half_width + 0.01) == SLOW
+        assert rule(p + half_width + 0.01) == FAST and rule(p - half_width - 0.01) == FAST
+    assert rule(0.0) == FAST and rule(4.0) == FAST and rule(10.0) == FAST
+    np.testing.assert_allclose(rule.score(2.0), 1 / np.sqrt(2 * np.pi) + np.exp(-8) / np.sqrt(2 * np.pi))
+    assert DemonstratorRule(points=(3.0,))(3.0) == SLOW and DemonstratorRule(points=(3.0,))(2.0) == FAST
+
+
+def test_robot_moves_at_the_mode_speed_and_is_reproducible_under_a_seed():
+    robot = PipeRobot(noise_std=0.0, max_steps=2)
+    x, info = robot.reset(seed=1)
+    assert x.tolist() == [0.0] and info == {"t": 0}
+    x, reward, terminated, truncated, _ = robot.step(FAST)
+    assert x[0] == pytest.approx(0.25) and reward == 0.0 and not terminated and not truncated
+    x, *_, truncated, _ = robot.step(SLOW)
+    assert x[0] == pytest.approx(0.30) and truncated
+    noisy = PipeRobot()
+    runs = [[noisy.reset(seed=7)[0][0]] + [noisy.step(FAST)[0][0] for _ in range(5)] for _ in range(2)]
+    assert runs[0] == runs[1]
+    assert np.std(np.diff(runs[0])) == pytest.approx(0.001, rel=0.9)
+
+
+def test_robot_rejects_bad_modes_and_stepping_before_reset():
+    with pytest.raises(ValueError, match="reset"):
+        PipeRobot().step(FAST)
+    robot = PipeRobot()
+    robot.reset(seed=0)
+    with pytest.raises(ValueError, match="mode must be"):
+        robot.step(3)
+    with pytest.raises(ValueError, match="speeds"):
+        PipeRobot(speeds=(1.0,))
+
+
+def test_demonstrations_follow_the_commanded_at_pose_convention():
+    demos = generate_demonstrations(n_demos=3, n_steps=100, rng=np.random.default_rng(0))
+    assert len(demos) == 3
+    rule = DemonstratorRule()
+    for Z, C in demos:
+        assert Z.shape == (100, 1) and C.shape == (100,) and Z[0, 0] == 0.0
+        np.testing.assert_array_equal(C, rule(Z[:, 0]))  # C[t] decided at Z[t]
+        speed = np.where(C[:-1] == FAST, 0.25, 0.05)  # ... and drives Z[t] -> Z[t+1]
+        np.testing.assert_allclose(np.diff(Z[:, 0]), speed, atol=0.005)
+        assert {FAST, SLOW} == set(C.tolist())
+        assert 12.0 < Z[-1, 0] < 13.5  # 2 slow zones of ~30 steps, the rest fast
+    again = generate_demonstrations(n_demos=3, n_steps=100, rng=np.random.default_rng(0))
+    assert all(np.array_equal(a[0], b[0]) for a, b in zip(demos, again))
+    with pytest.raises(ValueError, match="n_steps"):
+        generate_demonstrations(n_steps=1)
+
+
+def test_imitation_run_metrics():
+    run = ImitationRun(
+        positions=np.array([0.0, 1.8, 2.1, 5.5, 9.0]),
+        measurements=np.zeros(5),
+        modes=np.array([FAST, SLOW, SLOW, FAST, FAST]),
+        demonstrator_modes=np.array([FAST, SLOW, SLOW, SLOW, FAST]),
+        probabilities=np.zeros((5, 2)),
+        step_seconds=np.zeros(5),
+    )
+    assert run.mode_agreement == pytest.approx(0.8)
+    assert run.slowed_at((2.0, 6.0)) == [2.0]
