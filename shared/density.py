@@ -36,8 +36,8 @@ _IMAGE_REACH_SIGMAS = 8.0
 #: weights below this fraction of the largest one are treated as the LP's numerical zeros
 _WEIGHT_THRESHOLD = 1e-9
 #: matrix entries below this are dropped from the LP (HiGHS would drop them anyway, see small_matrix_value)
-_SMALL_ENTRY = 1e-12
-_DENSE_MAX_SAMPLES = 1000
+_SMALL_ENTRY = 1e-9
+_DENSE_MAX_SAMPLES = 500
 
 
 # --------------------------------------------------------------------------------------------------- helpers
@@ -200,6 +200,234 @@ def _solve_dense(Kt: np.ndarray, target: np.ndarray, nu: float) -> tuple[np.ndar
     return x[:n], float(x[n]), float(solver.getInfo().objective_function_value)
 
 
+_LAST_ITERATIONS = []
+_DUAL_SIMPLEX, _PRIMAL_SIMPLEX = 1, 4
+_BASIC = highspy.HighsBasisStatus.kBasic
+_AT_LOWER = highspy.HighsBasisStatus.kLower
+
+
+def _solve_master(kt_rc, target_r, nu_n, basis, strategy):
+    """Solve Eq. 9 restricted to rows R and π columns C, one ξ_i per data point, objective scaled by N.
+
+    Because σ ≥ 0, ``ξ⁺_i + ξ⁻_i`` at the optimum equals a single ``ξ_i ≥ 0`` with
+    ``|F_i − K̃_i π| ≤ σ + ξ_i``. That is written with one dense row per point and a sparse companion:
+        A_i:  K̃_iC π_C + σ + ξ_i − s_i = F_i,      B_i:  s_i − 2σ − 2ξ_i ≤ 0,      s_i ≥ 0,
+    so each K̃ entry appears once. Columns: σ, π_C, ξ_R, s_R; rows: Σπ = 1, A_R, B_R. Costs N·ν for σ and 1 per ξ
+    keep HiGHS's absolute tolerances meaningful at any N. ``basis`` is a (col_status, row_status) warm start.
+    Returns (x, row duals, objective, (col_status, row_status)).
+    """
+    n_rows, n_cols = kt_rc.shape
+    inf = highspy.kHighsInf
+    ones_r, eye = np.ones((n_rows, 1)), sparse.identity(n_rows, format="csr")
+    kt = sparse.csr_matrix(np.where(kt_rc >= _SMALL_ENTRY, kt_rc, 0.0))
+    matrix = sparse.bmat([
+        [None, np.ones((1, n_cols)), None, None],
+        [ones_r, kt, eye, -eye],
+        [-2.0 * ones_r, None, -2.0 * eye, eye],
+    ], format="csc")
+    n_var = 1 + n_cols + 2 * n_rows
+    lp = highspy.HighsLp()
+    lp.num_col_, lp.num_row_ = n_var, 1 + 2 * n_rows
+    lp.col_cost_ = np.concatenate([[nu_n], np.zeros(n_cols), np.ones(n_rows), np.zeros(n_rows)])
+    lp.col_lower_ = np.zeros(n_var)
+    lp.col_upper_ = np.full(n_var, inf)
+    lp.row_lower_ = np.concatenate([[1.0], target_r, np.full(n_rows, -inf)])
+    lp.row_upper_ = np.concatenate([[1.0], target_r, np.zeros(n_rows)])
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = n_var, 1 + 2 * n_rows
+    lp.a_matrix_.start_ = matrix.indptr.astype(np.int32)
+    lp.a_matrix_.index_ = matrix.indices.astype(np.int32)
+    lp.a_matrix_.value_ = matrix.data
+    solver = _highs(solver="simplex", simplex_strategy=strategy,
+                    primal_feasibility_tolerance=1e-9, dual_feasibility_tolerance=1e-9)
+    solver.passModel(lp)
+    if basis is not None:
+        warm = highspy.HighsBasis()
+        warm.col_status, warm.row_status = basis
+        warm.valid = True
+        solver.setBasis(warm)
+    solver.run()
+    status = solver.getModelStatus()
+    if status != highspy.HighsModelStatus.kOptimal:
+        raise RuntimeError(f"HiGHS did not solve the restricted density LP: {solver.modelStatusToString(status)}")
+    solution = solver.getSolution()
+    final = solver.getBasis()
+    _LAST_ITERATIONS.append(solver.getInfo().simplex_iteration_count)
+    return (np.asarray(solution.col_value), np.asarray(solution.row_dual),
+            float(solver.getInfo().objective_function_value), (list(final.col_status), list(final.row_status)))
+
+
+#: colgen: seed size, how many rows / columns may join per round, the optimality tolerances, and pruning
+_COLGEN_SEED = 200
+_COLGEN_ROWS_PER_ROUND = 300
+_COLGEN_COLS_PER_ROUND = 100
+_COLGEN_ROW_TOL = 1e-9
+_COLGEN_PRICE_TOL = 1e-9
+#: a row leaves the master when its CDF error is inside (1 − this)·σ; a column when its reduced cost exceeds this
+_COLGEN_ROW_SLACK = 0.2
+_COLGEN_COL_SLACK = 1e-3
+_COLGEN_PATIENCE = 3
+_COLGEN_SPREAD_RADIUS = 1.0
+_COLGEN_SPREAD_SCAN = 3000
+#: seed from a 1/FACTOR subsample when N is at least FACTOR·MIN
+_COLGEN_LEVEL_FACTOR = 4
+_COLGEN_LEVEL_MIN = 400
+_KERNEL_BLOCK_ENTRIES = 4_000_000
+
+
+class _KernelLines:
+    """Rows ``K̃[i, :]`` and columns ``K̃[:, j]`` of the N×N kernel-CDF matrix, each computed once when first asked.
+
+    Column generation only ever touches the lines of points that enter the master, so this never holds the
+    full matrix.
+    """
+
+    def __init__(self, Y, h, periodic):
+        self.Y, self.h, self.periodic = Y, h, periodic
+        self.row_cache: dict[int, np.ndarray] = {}
+        self.col_cache: dict[int, np.ndarray] = {}
+
+    def _fill(self, indices, cache, as_rows: bool) -> None:
+        missing = [int(i) for i in indices if int(i) not in cache]
+        step = max(1, _KERNEL_BLOCK_ENTRIES // self.Y.shape[0])
+        for start in range(0, len(missing), step):
+            part = missing[start:start + step]
+            if as_rows:
+                block = kernel_cdf_matrix(self.Y[part], self.Y, self.h, self.periodic)
+            else:
+                block = kernel_cdf_matrix(self.Y, self.Y[part], self.h, self.periodic).T
+            cache.update(zip(part, block))
+
+    def rows(self, indices) -> np.ndarray:
+        """(len(indices), N) block of rows."""
+        self._fill(indices, self.row_cache, as_rows=True)
+        return np.array([self.row_cache[int(i)] for i in indices]).reshape(len(indices), self.Y.shape[0])
+
+    def columns(self, indices) -> np.ndarray:
+        """(N, len(indices)) block of columns."""
+        self._fill(indices, self.col_cache, as_rows=False)
+        return np.array([self.col_cache[int(j)] for j in indices]).reshape(len(indices), self.Y.shape[0]).T
+
+
+def _solve_colgen(Y, target, h, periodic, nu) -> tuple[np.ndarray, float, float]:
+    """Solve Eq. 9 by row and column generation, seeded from the solution on a quarter of the data.
+
+    The subsample's final rows and columns are a master of about the right size in about the right places, so
+    the full problem starts near its optimum instead of growing from a random seed.
+    Returns (π over all N points, σ, objective).
+    """
+    rows, cols, pi_c, sigma, objective = _generate(Y, target, h, periodic, nu)
+    pi = np.zeros(Y.shape[0])
+    pi[cols] = np.maximum(pi_c, 0.0)
+    return pi / pi.sum(), sigma, objective
+
+
+def _generate(Y, target, h, periodic, nu):
+    """Solve Eq. 9 by row and column generation: the same optimum as the dense LP, without an N×N matrix.
+
+    A restricted master holds a few rows (data points whose CDF error may reach σ) and a few π columns. Each
+    round checks every row against the current π (rows with |error| > σ join) and prices every column with the
+    master's duals (columns with negative reduced cost join); clearly slack rows and clearly unprofitable columns
+    leave, so the master stays near the size of the optimal active set. It stops only when no row of the full
+    LP is violated and no column prices out, i.e. the solution is optimal for the full LP.
+    Returns (master rows, master columns, π over those columns, σ, objective).
+    """
+    n = Y.shape[0]
+    rng = np.random.default_rng(0)
+    if n >= _COLGEN_LEVEL_FACTOR * _COLGEN_LEVEL_MIN:
+        subsample = np.sort(rng.choice(n, n // _COLGEN_LEVEL_FACTOR, replace=False))
+        sub_rows, sub_cols, _, _, _ = _generate(Y[subsample], empirical_cdf(Y[subsample]), h, periodic, nu)
+        rows, cols = subsample[sub_rows], subsample[sub_cols]
+    else:
+        rows = cols = np.sort(rng.choice(n, min(n, _COLGEN_SEED), replace=False))
+    lines = _KernelLines(Y, h, periodic)
+
+    period = np.array([periodic[d][1] - periodic[d][0] if d in periodic else np.inf for d in range(Y.shape[1])])
+
+    def spread_out(ranked, limit):
+        """Up to ``limit`` of the ranked indices, best first, skipping any within one bandwidth of a chosen one.
+
+        Neighbouring points have nearly equal rows and columns, so one of them usually does the work of all.
+        """
+        chosen = []
+        for index in ranked[:_COLGEN_SPREAD_SCAN]:
+            if chosen:
+                gap = np.abs(Y[chosen] - Y[index])
+                gap = np.minimum(gap, period - gap) / h
+                if np.min(np.max(gap, axis=1)) < _COLGEN_SPREAD_RADIUS:
+                    continue
+            chosen.append(index)
+            if len(chosen) == limit:
+                break
+        return np.asarray(chosen, dtype=int)
+
+    kt_rc = lines.rows(rows)[:, cols]
+    # statuses keyed by data index so the warm start survives rows and columns joining and leaving
+    sigma_status = _AT_LOWER
+    pi_status = dict.fromkeys(cols.tolist(), _AT_LOWER)
+    pair_status = {}   # i -> (ξ_i, s_i, row A_i, row B_i) statuses
+    simplex_status = _AT_LOWER
+    basis, strategy = None, _DUAL_SIMPLEX
+    row_age, col_age = {}, {}
+    while True:
+        x, duals, objective, (col_status, row_status) = _solve_master(kt_rc, target[rows], n * nu, basis, strategy)
+        n_rows, n_cols = rows.size, cols.size
+        sigma, pi_c = x[0], x[1:1 + n_cols]
+        # full row check: CDF error of every data point under the current π
+        active = pi_c > 0
+        error = lines.columns(cols[active]) @ pi_c[active] - target
+        violation = np.abs(error) - sigma
+        in_rows = np.zeros(n, dtype=bool)
+        in_rows[rows] = True
+        violation[in_rows] = -np.inf
+        new_rows = np.flatnonzero(violation > _COLGEN_ROW_TOL)
+        new_rows = spread_out(new_rows[np.argsort(-violation[new_rows])], _COLGEN_ROWS_PER_ROUND)
+        # full pricing: reduced cost of π_j is −(μ + Σ_i y_i K̃[i, j]) with y the duals of the dense rows
+        mu, y = duals[0], duals[1:1 + n_rows]
+        priced = y != 0
+        reduced = -(y[priced] @ lines.rows(rows[priced])) - mu
+        in_cols = np.zeros(n, dtype=bool)
+        in_cols[cols] = True
+        candidates = np.where(in_cols, np.inf, reduced)
+        new_cols = np.flatnonzero(candidates < -_COLGEN_PRICE_TOL)
+        new_cols = spread_out(new_cols[np.argsort(candidates[new_cols])], _COLGEN_COLS_PER_ROUND)
+        if new_rows.size == 0 and new_cols.size == 0:
+            break
+        # violated rows keep the basis dual feasible (dual simplex); with none, new columns keep it primal feasible
+        if new_rows.size:
+            new_cols, strategy = new_cols[:0], _DUAL_SIMPLEX
+        else:
+            strategy = _PRIMAL_SIMPLEX
+        # remember the basis by data index
+        sigma_status = col_status[0]
+        simplex_status = row_status[0]
+        pi_status = {int(j): col_status[1 + k] for k, j in enumerate(cols)}
+        pair_status = {int(i): (col_status[1 + n_cols + k], col_status[1 + n_cols + n_rows + k],
+                                row_status[1 + k], row_status[1 + n_rows + k]) for k, i in enumerate(rows)}
+        # leave: rows well inside the margin whose slack variables are basic (basis stays valid without them)
+        # leave: rows slack on both sides for _COLGEN_PATIENCE rounds (their s_i and B_i logical are basic, so the
+        # basis stays valid without them) and nonbasic columns that priced out as unprofitable as long
+        slack = np.abs(error[rows]) < (1.0 - _COLGEN_ROW_SLACK) * sigma
+        slack &= np.array([pair_status[int(i)][1] == _BASIC and pair_status[int(i)][3] == _BASIC for i in rows])
+        row_age = {int(i): row_age.get(int(i), 0) + 1 if s else 0 for i, s in zip(rows, slack)}
+        idle = (reduced[cols] > _COLGEN_COL_SLACK) & np.array([pi_status[int(j)] != _BASIC for j in cols])
+        col_age = {int(j): col_age.get(int(j), 0) + 1 if s else 0 for j, s in zip(cols, idle)}
+        keep_rows = np.array([row_age[int(i)] < _COLGEN_PATIENCE for i in rows])
+        keep_cols = np.array([col_age[int(j)] < _COLGEN_PATIENCE for j in cols])
+        rows_next = np.concatenate([rows[keep_rows], new_rows])
+        cols_next = np.concatenate([cols[keep_cols], new_cols])
+        kt_rc = lines.rows(rows_next)[:, cols_next]
+        rows, cols = rows_next, cols_next
+        # new columns at their lower bound; a new row pair brings two basic variables (s_i and B_i's logical)
+        new_pair = (_AT_LOWER, _BASIC, _AT_LOWER, _BASIC)
+        pairs = [pair_status.get(int(i), new_pair) for i in rows]
+        col_status = ([sigma_status] + [pi_status.get(int(j), _AT_LOWER) for j in cols]
+                      + [p[0] for p in pairs] + [p[1] for p in pairs])
+        row_status = [simplex_status] + [p[2] for p in pairs] + [p[3] for p in pairs]
+        basis = (col_status, row_status)
+    return rows, cols, pi_c, float(sigma), objective / n
+
+
 # --------------------------------------------------------------------------------------------------- estimator
 
 
@@ -267,7 +495,7 @@ class LPDensity:
         else:
             h = self._checked_bandwidth(Y.shape[1])
         if solver == "auto":
-            solver = "dense"
+            solver = "dense" if Y.shape[0] <= _DENSE_MAX_SAMPLES else "colgen"
         pi, sigma, objective = _fit_lp(Y, h, periodic, nu, solver)
         if isinstance(self.bandwidth, str):
             self.cv_bandwidths_, self.cv_scores_ = cv_bandwidths, cv_scores
@@ -394,8 +622,7 @@ def _cross_validate(Y: np.ndarray, periodic: dict, nu: float) -> tuple[np.ndarra
 
 
 def _fit_lp(Y, h, periodic, nu, solver):
-    if solver == "colgen":
-        raise NotImplementedError("solver='colgen' lands in the next commit; use 'dense'")
-    Kt = kernel_cdf_matrix(Y, Y, h, periodic)
     target = empirical_cdf(Y)
-    return _solve_dense(Kt, target, nu)
+    if solver == "colgen":
+        return _solve_colgen(Y, target, h, periodic, nu)
+    return _solve_dense(kernel_cdf_matrix(Y, Y, h, periodic), target, nu)
