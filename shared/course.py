@@ -271,10 +271,10 @@ def _polygon(value, field: str) -> np.ndarray:
     poly = _points(value, field, minimum=3)
     if np.any(np.all(np.isclose(poly, np.roll(poly, -1, axis=0), atol=1e-9), axis=1)):
         raise ValueError(f"{field} is degenerate: it repeats a vertex; expected distinct consecutive vertices")
-    if abs(polygon_area(poly)) < 1e-9:
-        raise ValueError(f"{field} is degenerate: its area is zero; expected a polygon enclosing some area")
     if polygon_self_intersects(poly):
         raise ValueError(f"{field} is self-intersecting; expected a simple polygon whose edges do not cross")
+    if abs(polygon_area(poly)) < 1e-9:
+        raise ValueError(f"{field} is degenerate: its area is zero; expected a polygon enclosing some area")
     return poly
 
 
@@ -413,35 +413,50 @@ class Course:
         """Whether points (..., 2) lie in the goal region."""
         return points_in_polygon(points, self.goal)
 
-    def polygon_clearance(self, polygons, height: str) -> np.ndarray:
-        """Distance (m) from polygons (..., k, 2) to everything that stops the ``height`` gait; 0 if touching."""
+    def polygon_clearance(self, polygons, height: str, within: float | None = None) -> np.ndarray:
+        """Distance (m) from polygons (..., k, 2) to everything that stops the ``height`` gait; 0 if touching.
+        With ``within``, only geometry that close is examined and larger distances come back as ``within``
+        (much faster for queries around one spot)."""
         if height not in HEIGHTS:
             raise ValueError(f"height must be one of {HEIGHTS}, got {height!r}")
-        return self._clearance_to(polygons, self._obstacles[height])
+        return self._clearance_to(polygons, self._obstacles[height], within)
+
+    def clearance(self, poses, height: str, within: float | None = None) -> np.ndarray:
+        """Distance (m) from the robot's footprint at poses (..., 3) to what stops the ``height`` gait."""
+        return self.polygon_clearance(self.footprint(poses), height, within)
+
+    def overhead_clearance(self, poses, within: float | None = None) -> np.ndarray:
+        """Distance (m) from the robot's footprint at poses (..., 3) to the overhead obstacles only
+        (inf, or ``within``, if there are none)."""
+        polys = self.footprint(poses)
+        if self._overhead_only is None:
+            return np.full(polys.shape[:-2], np.inf if within is None else within)
+        return self._clearance_to(polys, self._overhead_only, within)
 
     @staticmethod
-    def _clearance_to(polygons, obstacles: _Obstacles) -> np.ndarray:
+    def _clearance_to(polygons, obstacles: _Obstacles, within: float | None) -> np.ndarray:
         polys = np.asarray(polygons, dtype=float)
         lead = polys.shape[:-2]
         polys = polys.reshape((-1,) + polys.shape[-2:])
-        a, b = polys[:, :, None, :], np.roll(polys, -1, axis=1)[:, :, None, :]
-        edge_gap = segment_distance(a, b, obstacles.edge_start, obstacles.edge_end) - obstacles.edge_radius
-        gap = np.maximum(edge_gap.min(axis=(1, 2)), 0.0)
-        overlap = np.any(points_in_polygon(obstacles.vertices[None, :, :], polys[:, None, :, :]), axis=1)
+        starts, ends, radii, vertices = obstacles.edge_start, obstacles.edge_end, obstacles.edge_radius, obstacles.vertices
+        if within is not None:
+            # An edge farther than (reach + within) from the centre of all vertices is farther than within.
+            centre = polys.reshape(-1, 2).mean(axis=0)
+            reach = float(np.max(np.linalg.norm(polys - centre, axis=-1)))
+            near = point_segment_distance(centre, starts, ends) - radii <= reach + within
+            starts, ends, radii = starts[near], ends[near], radii[near]
+            vertices = vertices[np.linalg.norm(vertices - centre, axis=1) <= reach]
+        if len(starts):
+            a, b = polys[:, :, None, :], np.roll(polys, -1, axis=1)[:, :, None, :]
+            gap = np.maximum((segment_distance(a, b, starts, ends) - radii).min(axis=(1, 2)), 0.0)
+        else:
+            gap = np.full(len(polys), np.inf)
+        if within is not None:
+            gap = np.minimum(gap, within)
+        overlap = np.any(points_in_polygon(vertices[None, :, :], polys[:, None, :, :]), axis=1)
         for obstacle in obstacles.polygons:
             overlap |= np.any(points_in_polygon(polys, obstacle), axis=1)
         return np.where(overlap, 0.0, gap).reshape(lead)
-
-    def clearance(self, poses, height: str) -> np.ndarray:
-        """Distance (m) from the robot's footprint at poses (..., 3) to what stops the ``height`` gait."""
-        return self.polygon_clearance(self.footprint(poses), height)
-
-    def overhead_clearance(self, poses) -> np.ndarray:
-        """Distance (m) from the robot's footprint at poses (..., 3) to the overhead obstacles only (inf if none)."""
-        polys = self.footprint(poses)
-        if self._overhead_only is None:
-            return np.full(polys.shape[:-2], np.inf)
-        return self._clearance_to(polys, self._overhead_only)
 
     def footprint(self, poses) -> np.ndarray:
         """Corners (..., 4, 2) of the robot's rectangle at poses (..., 3)."""

@@ -64,6 +64,8 @@ class ExpertOperator:
         points = course.route_points
         self._route = points
         self._route_s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+        self._steps = np.array([gait_params.nominal_step(mode) for mode in gait.WALK_MODES])
+        self._low_rows = np.array([gait.is_low(mode) for mode in gait.WALK_MODES])
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
@@ -85,7 +87,8 @@ class ExpertOperator:
         self._update_progress(pose[:2])
         target = self._route_point(self.progress_ + self.lookahead_)
         heading_error = float(wrap_angle(np.arctan2(*(target - pose[:2])[::-1]) - pose[2]))
-        wanted_height = self._wanted_height(pose, height)
+        clearances, overhead = self._step_clearances(pose)
+        wanted_height = self._wanted_height(height, overhead_now=overhead[0, 0], overhead_ahead=overhead[0, 2])
 
         judged_error = heading_error + self._rng.normal(0.0, self.judgement_noise)
         threshold = self.heading_tolerance_ * self.gait_params.turn_angle
@@ -102,7 +105,7 @@ class ExpertOperator:
             )
             for candidate_turn in [turn, *others]:
                 mode = gait.walk_mode(candidate_height, candidate_turn)
-                if self._is_safe(pose, mode, height):
+                if self._is_safe(clearances[gait.WALK_MODES.index(mode)], mode, height):
                     return mode
         return gait.HELP
 
@@ -130,23 +133,33 @@ class ExpertOperator:
         leg_end = int(np.searchsorted(self._route_s, self.progress_, side="right"))
         return self.course.route[min(leg_end, len(self.course.route) - 1)].height
 
-    def _wanted_height(self, pose: np.ndarray, height: str) -> str:
-        """Low on low legs and when the next step nears an overhead obstacle; rise only clear of them."""
+    def _wanted_height(self, height: str, overhead_now: float, overhead_ahead: float) -> str:
+        """Low on low legs and when the next straight step nears an overhead obstacle; rise only clear of them."""
         if self._leg_height() == "low":
             return "low"
-        ahead = gait.nominal_pose(pose, gait.HS, self.gait_params)
-        now, next_step = self.course.overhead_clearance(np.stack([pose, ahead]))
-        approaching = next_step < self.lower_margin_ and next_step < now
-        still_under = height == "low" and min(now, next_step) < self.rise_margin_
+        approaching = overhead_ahead < self.lower_margin_ and overhead_ahead < overhead_now
+        still_under = height == "low" and min(overhead_now, overhead_ahead) < self.rise_margin_
         return "low" if approaching or still_under else "high"
 
-    def _is_safe(self, pose: np.ndarray, mode: int, height: str) -> bool:
-        """Whether the step keeps ``safety_margin`` from everything at its height, mid-step and at its end.
+    def _step_clearances(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For each walking mode (rows in ``gait.WALK_MODES`` order), the clearance at the current pose,
+        mid-step and end of a nominal step, at that mode's height; and the same poses' overhead clearance."""
+        fractions = np.array([0.0, 0.5, 1.0])
+        poses = gait.apply_step(pose, self._steps[:, :1] * fractions, 0.0, self._steps[:, 1:] * fractions)
+        # Nothing farther than the widest margin matters to the decision.
+        within = 2.0 * max(self.lower_margin[1], self.rise_margin[1], self.safety_margin)
+        low = self.course.clearance(poses, "low", within)
+        overhead = self.course.overhead_clearance(poses, within)
+        high = np.minimum(low, overhead)
+        return np.where(self._low_rows[:, None], low, high), overhead
+
+    def _is_safe(self, clearance: np.ndarray, mode: int, height: str) -> bool:
+        """Whether the step keeps ``safety_margin`` from everything at its height, mid-step and at its end,
+        or, when already closer than that, backs away while keeping a third of it (a correction).
         Standing up happens where the robot is, so rising also checks the current pose."""
-        forward, dtheta = self.gait_params.nominal_step(mode)
-        fractions = np.array([0.5, 1.0])
-        poses = gait.apply_step(pose, forward * fractions, 0.0, dtheta * fractions)
-        mode_height = gait.height_of(mode)
-        if mode_height != height:
-            poses = np.vstack([pose, poses])
-        return bool(np.min(self.course.clearance(poses, mode_height)) > self.safety_margin)
+        now, mid, end = clearance
+        if gait.height_of(mode) != height and now <= self.safety_margin:
+            return False
+        if min(mid, end) > self.safety_margin:
+            return True
+        return min(mid, end) > self.safety_margin / 3 and end > now

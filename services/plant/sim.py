@@ -22,7 +22,7 @@ import numpy as np
 import pymunk
 
 from shared import gait
-from shared.course import Course, triangulate
+from shared.course import Course, footprint, triangulate
 from shared.gait import GaitParams, wrap_angle
 
 OUTCOMES = ("goal", "collision", "help", "timeout")
@@ -91,7 +91,8 @@ class HexapodSim:
         self._steps = 0
         self._outcome = None
         self._hit: str | None = None
-        if float(self.course.clearance(self.true_pose, "high")) <= 0.0:
+        body = footprint(pose, self.gait.robot_length, self.gait.robot_width)
+        if float(self.course.polygon_clearance(body, "high")) <= 0.0:
             raise ValueError(f"start pose {tuple(np.round(pose, 3))} overlaps a wall or obstacle")
         return self._measure(), self._info()
 
