@@ -7,7 +7,9 @@
 
 Following paper §2.1 a demonstration is the sequence of pairs (z_t, m_t): each commanded mode m_t is paired with
 the pose z_t = (x, y, θ) it was issued at, i.e. the last pose of the same robot received before the command,
-so C[t] drives Z[t] -> Z[t+1]. HELP commands end a demonstration and are not part of it. Files are read
+so C[t] drives Z[t] -> Z[t+1]. A command counts only if a newer measurement followed it (it drove a step): the
+operator's answer to the final pose, which the plant ignores, is left out. HELP commands end a demonstration
+and are not part of it. Files are read
 record by record and a truncated tail (a crash mid-write) is tolerated: everything before it is kept.
 Incomplete demonstrations (``*.incomplete.mcap``, no clean end, or truncated) are excluded unless asked for.
 
@@ -75,9 +77,9 @@ def read_demo(path: str | Path) -> Demo:
     channels: dict[int, Channel] = {}
     metadata: dict[str, str] = {}
     counts = {"Pose": 0, "ModeCommand": 0, "Event": 0}
-    last_pose: dict[str, tuple[float, float, float]] = {}
-    Z: list[tuple[float, float, float]] = []
-    C: list[int] = []
+    last_pose: dict[str, tuple[int, tuple[float, float, float]]] = {}
+    # (robot, seq of the pose the command was issued at, pose, mode)
+    issued: list[tuple[str, int, tuple[float, float, float], int]] = []
     truncated = False
     with open(path, "rb") as stream:
         try:
@@ -90,12 +92,12 @@ def read_demo(path: str | Path) -> Demo:
                     schema = _schema_of(channels[record.channel_id], schema_names)
                     if schema == "Pose":
                         pose = messages.decode(record.data, messages.Pose)
-                        last_pose[pose.robot] = (pose.x, pose.y, pose.theta)
+                        last_pose[pose.robot] = (pose.seq, (pose.x, pose.y, pose.theta))
                     elif schema == "ModeCommand":
                         command = messages.decode(record.data, messages.ModeCommand)
                         if command.mode != HELP and command.robot in last_pose:
-                            Z.append(last_pose[command.robot])
-                            C.append(command.mode)
+                            seq, z = last_pose[command.robot]
+                            issued.append((command.robot, seq, z, command.mode))
                     elif schema != "Event":
                         continue
                     counts[schema] += 1
@@ -105,11 +107,12 @@ def read_demo(path: str | Path) -> Demo:
             truncated = True
         except messages.MessageError as error:
             raise ValueError(f"{path}: a recorded message is invalid: {error}") from None
+    stepped = [(z, mode) for robot, seq, z, mode in issued if seq < last_pose[robot][0]]
     return Demo(
         path=path,
         metadata=metadata,
-        Z=np.array(Z, dtype=float).reshape(-1, 3),
-        C=np.array(C, dtype=int),
+        Z=np.array([z for z, _ in stepped], dtype=float).reshape(-1, 3),
+        C=np.array([mode for _, mode in stepped], dtype=int),
         counts=counts,
         truncated=truncated,
     )

@@ -104,13 +104,11 @@ def main(
     logger = DemoLogger(robot, data_dir, chunk_size, log)
     inbox = Inbox()
     with zenoh.open(conf) as session:
-        subscribers = [
-            inbox.subscribe(session, keys.pose_key(robot), "pose"),
-            inbox.subscribe(session, keys.cmd_key(robot), "cmd"),
-            inbox.subscribe(session, keys.events_key(robot), "event"),
-        ]
+        # one subscriber for all three keys: Zenoh keeps the arrival order within a subscription only
+        subscriber = inbox.subscribe(session, f"{keys.ROOT}/{robot}/**", "bus")
+        tag_of_key = {keys.pose_key(robot): "pose", keys.cmd_key(robot): "cmd", keys.events_key(robot): "event"}
         demos_queryable = inbox.serve(session, keys.DEMOS_KEY, "demos")
-        stats = declare_stats(session, keys.stats_key(robot, "logger"), logger.stats)
+        stats = declare_stats(session, keys.stats_key(robot, "logger"), lambda: logger.stats() | {"inbox_dropped": inbox.dropped})
         token = session.liveliness().declare_token(keys.alive_key(robot, "logger"))
         log.info("logger for %s writing to %s", robot, logger.directory)
         next_flush = time.monotonic() + flush_seconds
@@ -123,14 +121,15 @@ def main(
                         value.reply(keys.DEMOS_KEY, json.dumps(logger.listing()).encode(),
                                     encoding=zenoh.Encoding.APPLICATION_JSON)
                         value.drop()
-                    else:
-                        logger.handle(tag, str(value.key_expr), value.payload.to_bytes(), time.time_ns())
+                    elif str(value.key_expr) in tag_of_key:
+                        key = str(value.key_expr)
+                        logger.handle(tag_of_key[key], key, value.payload.to_bytes(), time.time_ns())
                 if time.monotonic() >= next_flush:
                     logger.flush()
                     next_flush = time.monotonic() + flush_seconds
         finally:
             logger.close()
             token.undeclare()
-            for entity in (*subscribers, demos_queryable, stats):
+            for entity in (subscriber, demos_queryable, stats):
                 entity.undeclare()
     log.info("logger stopped")

@@ -150,7 +150,7 @@ def main(
         event_pub = session.declare_publisher(keys.events_key(robot), encoding=messages.encoding_of(messages.Event))
         cmd_sub = inbox.subscribe(session, keys.cmd_key(robot), "cmd")
         reset_queryable = inbox.serve(session, keys.reset_key(robot), "reset")
-        stats = declare_stats(session, keys.stats_key(robot, "plant"), plant.stats)
+        stats = declare_stats(session, keys.stats_key(robot, "plant"), lambda: plant.stats() | {"inbox_dropped": inbox.dropped})
         token = session.liveliness().declare_token(keys.alive_key(robot, "plant"))
         log.info("plant for %s on course %r (pose %.0f Hz, realtime factor %g)", robot, course, pose_rate_hz,
                  realtime_factor)

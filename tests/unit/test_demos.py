@@ -51,6 +51,7 @@ def test_each_command_is_paired_with_the_last_pose_before_it(tmp_path):
         pose(2, 1.0), command(2, 4),
         pose(3, 2.0), pose(4, 3.0), command(3, 5),   # the latest pose counts
         pose(5, 4.0), command(4, -1),       # HELP: not part of the demonstration
+        pose(6, 5.0), command(5, 2),        # answers the final pose: drove no step
     ]
     recorder = record(tmp_path, items)
     demo = demos.read_demo(recorder.path)
@@ -58,15 +59,16 @@ def test_each_command_is_paired_with_the_last_pose_before_it(tmp_path):
     np.testing.assert_allclose(demo.Z[:, 1], [0.0, 2.0, 6.0])
     np.testing.assert_allclose(demo.Z[:, 2], [0.0, 0.1, 0.3])
     np.testing.assert_array_equal(demo.C, [1, 4, 5])
-    assert demo.counts == {"Pose": 6, "ModeCommand": 5, "Event": 2}
+    assert demo.counts == {"Pose": 7, "ModeCommand": 6, "Event": 2}
     assert demo.complete and demo.outcome == "goal" and not demo.truncated
-    assert demo.metadata["n_poses"] == "6" and demo.metadata["n_commands"] == "5"
+    assert demo.metadata["n_poses"] == "7" and demo.metadata["n_commands"] == "6"
     assert demo.metadata["course"] == "default" and demo.metadata["seed"] == "5"
     assert demo.metadata["operator"] == "teleop"
 
 
 def test_pairing_is_per_robot(tmp_path):
-    items = [pose(1, 1.0), pose(1, 9.0, robot="other"), command(1, 2), command(1, 3, robot="other")]
+    items = [pose(1, 1.0), pose(1, 9.0, robot="other"), command(1, 2), command(1, 3, robot="other"),
+             pose(2, 2.0), pose(2, 8.0, robot="other")]
     demo = demos.read_demo(record(tmp_path, items).path)
     np.testing.assert_allclose(demo.Z[:, 0], [1.0, 9.0])
     np.testing.assert_array_equal(demo.C, [2, 3])
@@ -106,9 +108,9 @@ def test_abandoned_demo_stays_incomplete(tmp_path):
 
 
 def test_training_set_keeps_successful_demos_with_enough_steps(tmp_path):
-    record(tmp_path, [pose(1, 0.0), command(1, 1), pose(2, 1.0), command(2, 1)])
-    record(tmp_path, [pose(1, 0.0), command(1, 1), pose(2, 1.0), command(2, 2)], end="collision")
-    record(tmp_path, [pose(1, 0.0), command(1, 1)])
+    record(tmp_path, [pose(1, 0.0), command(1, 1), pose(2, 1.0), command(2, 1), pose(3, 2.0)])
+    record(tmp_path, [pose(1, 0.0), command(1, 1), pose(2, 1.0), command(2, 2), pose(3, 2.0)], end="collision")
+    record(tmp_path, [pose(1, 0.0), command(1, 1), pose(2, 1.0)])
     pairs = demos.training_set(tmp_path)
     assert len(pairs) == 1
     Z, C = pairs[0]

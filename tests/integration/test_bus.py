@@ -1,0 +1,70 @@
+"""Messages cross real processes: reset queryable, pose and mode traffic, liveliness."""
+
+import signal
+import time
+
+import zenoh
+
+from shared import keys, messages
+
+from .conftest import ROBOT, alive, reset, stats, wait_for
+
+
+def test_reset_pose_and_mode_cross_processes(stack, bus):
+    stack.start(["plant"], args={"plant": ["--pose-rate-hz", "20"]})
+    stack.wait_alive(timeout=30)
+    poses = bus.declare_subscriber(keys.pose_key(ROBOT), zenoh.handlers.FifoChannel(1024))
+
+    reply = reset(bus, seed=3)
+    assert reply.course == "default" and reply.seed == 3 and reply.pose.robot == ROBOT
+    assert 0.0 < reply.pose.x < 1.0 and reply.pose.height == "high"
+
+    def received():
+        sample = poses.try_recv()
+        return None if sample is None else messages.decode(sample.payload.to_bytes(), messages.Pose)
+
+    first = wait_for(received, 5, "the first pose")
+    assert first.seq == reply.pose.seq and first.x == reply.pose.x
+    # the measurement is re-published at the fixed rate, unchanged
+    start = time.monotonic()
+    repeats = [wait_for(received, 2, "a re-published pose") for _ in range(6)]
+    elapsed = time.monotonic() - start
+    assert all(p.seq == reply.pose.seq for p in repeats)
+    assert 0.15 < elapsed < 1.5  # 6 poses at 20 Hz is about 0.3 s
+
+    command = messages.ModeCommand(ROBOT, 1, time.time(), 1, "teleop")
+    bus.put(keys.cmd_key(ROBOT), messages.encode(command), encoding=messages.encoding_of(messages.ModeCommand))
+    stepped = wait_for(lambda: (p := received()) is not None and p.seq > reply.pose.seq and p, 5, "the post-step pose")
+    assert stepped.seq == reply.pose.seq + 1
+    assert 0.05 < stepped.x - reply.pose.x < 0.2  # one straight step is about 0.11 m
+    counters = stats(bus, "plant")["counters"]
+    assert counters["steps"] == 1 and counters["commands"] == 1 and counters["resets"] == 1
+
+
+def test_reset_with_bad_request_replies_with_an_error(stack, bus):
+    stack.start(["plant"])
+    stack.wait_alive(timeout=30)
+    bad_course = messages.encode(messages.ResetRequest(course="nowhere"))
+    replies = list(bus.get(keys.reset_key(ROBOT), payload=bad_course, timeout=5.0))
+    assert len(replies) == 1 and replies[0].err is not None
+    assert "unknown course 'nowhere'" in replies[0].err.payload.to_bytes().decode()
+    replies = list(bus.get(keys.reset_key(ROBOT), payload=b"\x00garbage", timeout=5.0))
+    assert replies[0].err is not None and "msgpack" in replies[0].err.payload.to_bytes().decode()
+    assert stats(bus, "plant")["rejected_total"] == 2
+
+
+def test_liveliness_appears_and_disappears(stack, bus):
+    tokens = bus.liveliness().declare_subscriber(keys.alive_key(ROBOT, "*"), zenoh.handlers.FifoChannel(64))
+    stack.start(["plant", "teleop"])
+    stack.wait_alive(timeout=30)
+    assert alive(bus) == {"router", "plant", "teleop"}
+
+    stack.children["teleop"].send_signal(signal.SIGINT)  # clean exit undeclares the token
+    stack.children["plant"].kill()                       # kill -9: the router drops the token with the link
+    assert stack.children["teleop"].wait(10) == 0
+    wait_for(lambda: alive(bus) == {"router"}, 10, "plant and teleop tokens to disappear")
+    seen = []
+    while (sample := tokens.try_recv()) is not None:
+        seen.append((keys.service_of_alive(str(sample.key_expr)), sample.kind))
+    for service in ("plant", "teleop"):
+        assert (service, zenoh.SampleKind.PUT) in seen and (service, zenoh.SampleKind.DELETE) in seen

@@ -1,0 +1,68 @@
+"""`mimic record` end to end: MCAP files a plain reader opens, right counts and metadata, training sequences."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+from mcap.reader import make_reader
+
+from shared import demos
+from shared.models import HybridModel
+
+from .conftest import ROBOT, free_port
+
+
+def run_record(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "services.cli", "record", *args], capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_record_three_demos_starting_its_own_services(tmp_path):
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    done = run_record("--demos", "3", "--data", str(tmp_path), "--seed", "10", "--endpoint", endpoint, "--json")
+    assert done.returncode == 0, done.stderr
+    assert "starting router, plant, logger, teleop" in done.stderr and "3/3" in done.stderr
+    result = json.loads(done.stdout)
+    assert len(result["files"]) == 3 and len(set(result["files"])) == 3
+    assert [d["seed"] for d in result["demos"]] == [10, 11, 12]
+
+    for path, demo in zip(result["files"], result["demos"]):
+        assert path.startswith(str(tmp_path)) and path.endswith(".mcap") and ".incomplete" not in path
+        with open(path, "rb") as stream:
+            reader = make_reader(stream)
+            summary = reader.get_summary()
+            topics = {channel.id: channel.topic for channel in summary.channels.values()}
+            counts = {topics[i]: n for i, n in summary.statistics.channel_message_counts.items()}
+            [metadata] = [m.metadata for m in reader.iter_metadata() if m.name == "demo"][-1:]
+            assert {s.encoding for s in summary.schemas.values()} == {"jsonschema"}
+            assert {c.message_encoding for c in summary.channels.values()} == {"msgpack"}
+        assert set(counts) == {f"mimic/{ROBOT}/mocap/pose", f"mimic/{ROBOT}/cmd/mode", f"mimic/{ROBOT}/events"}
+        assert counts[f"mimic/{ROBOT}/events"] == 2  # reset + outcome
+        assert counts[f"mimic/{ROBOT}/cmd/mode"] == int(metadata["n_commands"]) >= demo["steps"]
+        assert counts[f"mimic/{ROBOT}/mocap/pose"] == int(metadata["n_poses"]) > demo["steps"]
+        assert metadata["robot"] == ROBOT and metadata["course"] == "default" and metadata["operator"] == "teleop"
+        assert metadata["seed"] == str(demo["seed"]) and metadata["outcome"] == demo["outcome"]
+        assert metadata["complete"] == "true"
+
+    goals = [d for d in result["demos"] if d["outcome"] == "goal"]
+    assert len(goals) >= 2  # the expert reaches the goal on this course almost always
+    pairs = demos.training_set(tmp_path)
+    assert len(pairs) == len(goals)
+    for (Z, C), demo in zip(pairs, goals):
+        assert Z.shape == (demo["steps"], 3) and C.shape == (demo["steps"],)
+        assert set(C.tolist()) <= {1, 2, 3, 4, 5, 6}
+        assert np.all(np.abs(np.diff(Z[:, :2], axis=0)) < 0.3)  # consecutive poses are one step apart
+    model = HybridModel(bandwidth=0.1).fit(pairs)
+    assert set(model.modes_.tolist()) == set(np.concatenate([C for _, C in pairs]).tolist())
+
+
+def test_record_uses_running_services(stack, bus):
+    stack.start(["plant", "logger", "teleop"])
+    stack.wait_alive(timeout=30)
+    done = run_record("--demos", "1", "--endpoint", stack.endpoint, "--json", "--data", "/nonexistent")
+    assert done.returncode == 0, done.stderr
+    assert "starting" not in done.stderr and "using the running logger" in done.stderr
+    [path] = json.loads(done.stdout)["files"]
+    assert path.startswith(str(stack.data_dir.resolve()))
+    assert [d.path.name for d in demos.list_demos(stack.data_dir)] == [path.rsplit("/", 1)[1]]
