@@ -15,13 +15,14 @@ from services.trainer.publisher import ModelPublisher
 from services.trainer.routes import api_router, health
 from services.trainer.settings import TrainerSettings
 from services.trainer.store import DemoCatalog, ModelStore
+from shared import keys
 
 log = logging.getLogger("mimic.trainer")
 
 
 def _open(settings: TrainerSettings) -> Resources:
     store = ModelStore(settings.model_store_dir)
-    publisher = ModelPublisher(settings.connect_endpoints, store)
+    publisher = ModelPublisher(settings.connect_endpoints, store, keys.alive_key(settings.robot, "trainer"))
 
     def register(job: Job, result: FitResult) -> str:
         record = model_record(job, result, new_model_id())

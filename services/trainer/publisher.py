@@ -6,7 +6,8 @@
 
 Every sample and reply carries the blob (``HybridModel.to_bytes()``) as payload, encoding
 ``application/msgpack;mimic.hybrid-model/v1``, and an encoded ``ModelAnnouncement`` (id, created, schema,
-size) as attachment. The session is opened in a background thread: the client waits for its router without
+size) as attachment. A liveliness token ``mimic/<robot>/alive/trainer`` tells launchers the trainer is up.
+The session is opened in a background thread: the client waits for its router without
 holding up the REST API, and the latest stored model is put once the router is reached.
 """
 
@@ -38,12 +39,13 @@ def announcement(model: ModelPublic) -> bytes:
 class ModelPublisher:
     """Zenoh side of the trainer; with no endpoints it does nothing (``state == "disabled"``)."""
 
-    def __init__(self, endpoints: list[str], store: ModelStore):
+    def __init__(self, endpoints: list[str], store: ModelStore, alive_key: str):
         self._endpoints = endpoints
         self._store = store
+        self._alive_key = alive_key
         self._lock = threading.Lock()
         self._session: zenoh.Session | None = None
-        self._queryable: zenoh.Queryable | None = None
+        self._entities: list = []
         self._closed = False
         self.state = "connecting" if endpoints else "disabled"
 
@@ -58,7 +60,10 @@ class ModelPublisher:
                 session.close()
                 return
             self._session = session
-            self._queryable = session.declare_queryable(keys.MODELS_PATTERN, self._answer)
+            self._entities = [
+                session.declare_queryable(keys.MODELS_PATTERN, self._answer),
+                session.liveliness().declare_token(self._alive_key),
+            ]
             self.state = "connected"
         log.info("zenoh connected to %s; serving %s", self._endpoints, keys.LATEST_MODEL_KEY)
         latest = self._store.latest()
@@ -93,8 +98,8 @@ class ModelPublisher:
         with self._lock:
             self._closed = True
             session, self._session = self._session, None
-            if self._queryable is not None:
-                self._queryable.undeclare()
-                self._queryable = None
+            for entity in self._entities:
+                entity.undeclare()
+            self._entities = []
         if session is not None:
             session.close()

@@ -3,6 +3,7 @@ trainer's tests and its schemathesis bench."""
 
 from __future__ import annotations
 
+import os
 import socket
 import time
 from pathlib import Path
@@ -10,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from services.logger.recorder import DemoRecorder
+from services.trainer.jobs import fit_hybrid_model
 from services.trainer.store import demo_id
 from shared import demos, gait, keys, messages
 
@@ -18,9 +20,9 @@ ROUTE = [gait.HS] * 5 + [gait.HF] * 3 + [gait.LS] * 4 + [gait.LF] * 2 + [gait.HR
 
 
 def synthetic_demo(rng: np.random.Generator, route=ROUTE, start=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
-    """Poses Z (n, 3) and commands C (n,) of the route walked with nominal steps plus slip."""
+    """Poses Z (n + 1, 3) visited and commands C (n,) of the route walked with nominal steps plus slip."""
     Z = [np.asarray(start, dtype=float) + rng.normal(0.0, [0.01, 0.01, 0.02])]
-    for mode in route[:-1]:
+    for mode in route:
         step = gait.nominal_pose(Z[-1], mode) + rng.normal(0.0, [0.005, 0.005, 0.01])
         step[2] = gait.wrap_angle(step[2])
         Z.append(step)
@@ -30,7 +32,8 @@ def synthetic_demo(rng: np.random.Generator, route=ROUTE, start=(0.0, 0.0, 0.0))
 def write_demo(
     data_dir: Path, Z: np.ndarray, C: np.ndarray, outcome: str = "goal", robot: str = "hex1", episode: int = 0
 ) -> str:
-    """Record (Z, C) as the logger would (pose, then the command issued at it); returns the demo id.
+    """Record (Z, C) as the logger would: pose, the command issued at it, ..., the final pose; returns the
+    demo id. Read back, the demo holds the n pairs (Z[t], C[t]).
 
     ``outcome="incomplete"`` leaves the file without a clean end (``*.incomplete.mcap``).
     """
@@ -51,10 +54,12 @@ def write_demo(
         recorder.add(key, type(message).__name__, messages.encode(message), ns, ns, getattr(message, "source", ""))
 
     add(keys.events_key(robot), reset)
-    for t, (pose, mode) in enumerate(zip(Z, C)):
-        height = gait.height_of(int(mode))
+    heights = [gait.height_of(int(mode)) for mode in C]
+    for t, pose in enumerate(Z):
+        height = heights[min(t, len(C) - 1)]
         add(keys.pose_key(robot), messages.Pose(robot, t, stamp(), *map(float, pose), height))
-        add(keys.cmd_key(robot), messages.ModeCommand(robot, t, stamp(), int(mode), "teleop"))
+        if t < len(C):
+            add(keys.cmd_key(robot), messages.ModeCommand(robot, t, stamp(), int(C[t]), "teleop"))
     if outcome == "incomplete":
         path = recorder.abandon("test")
     else:
@@ -78,3 +83,16 @@ def wait_for_port(port: int, timeout: float = 20.0) -> None:
         except OSError:
             time.sleep(0.05)
     raise TimeoutError(f"nothing listening on 127.0.0.1:{port} after {timeout} s")
+
+
+#: ``nu`` that makes ``fit_or_crash`` kill its worker
+CRASH_NU = 1.0
+
+
+def fit_or_crash(job_id: str, demo_paths: list[str], params: dict, progress):
+    """Worker entry point that dies mid-fit (as a segfault or the OOM killer would) when ``nu == CRASH_NU``,
+    and fits normally otherwise."""
+    if params["nu"] == CRASH_NU:
+        progress[job_id] = (time.time(), 0, 0)
+        os._exit(3)
+    return fit_hybrid_model(job_id, demo_paths, params, progress)

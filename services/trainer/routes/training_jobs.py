@@ -29,7 +29,7 @@ def _select_demos(request: TrainingJobCreate, resources: Resources) -> list[tupl
     unknown = [demo_id for demo_id in request.demos if demo_id not in found]
     if unknown:
         raise HTTPException(
-            status.HTTP_422_UNPROCESSABLE_ENTITY,
+            status.HTTP_422_UNPROCESSABLE_CONTENT,
             detail=f"unknown demonstration ids {unknown} (GET /v1/demos lists the {len(found)} recorded ones)",
         )
     unusable = {

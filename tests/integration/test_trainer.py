@@ -1,0 +1,242 @@
+"""The trainer's REST contract with its real worker process pool, persistence, and models reaching Zenoh."""
+
+from __future__ import annotations
+
+import time
+
+import httpx
+import numpy as np
+import pytest
+import zenoh
+from fastapi.testclient import TestClient
+
+from services.trainer.app import create_app
+from services.trainer.jobs import JobManager
+from services.trainer.schemas import TrainingJobCreate
+from services.trainer.settings import TrainerSettings
+from services.trainer.store import DemoCatalog
+from shared import demos, keys, messages
+from shared.models import HybridModel
+
+from ._trainer_fixtures import CRASH_NU, ROUTE, fit_or_crash, free_port, synthetic_demo, wait_for_port, write_demo
+from .conftest import wait_for
+
+BANDWIDTH = [0.05, 0.05, 0.1]
+
+
+def _settings(data_dir, **overrides) -> TrainerSettings:
+    return TrainerSettings(data_dir=data_dir, zenoh_connect="", **overrides)
+
+
+def _finished(client, location: str, timeout: float = 60.0) -> dict:
+    return wait_for(
+        lambda: (job := client.get(location).json())["status"] in ("succeeded", "failed") and job,
+        timeout,
+        f"job {location} to finish",
+    )
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """Three successful demonstrations plus one of each kind a default job must skip."""
+    data_dir = tmp_path_factory.mktemp("trainer-data")
+    rng = np.random.default_rng(0)
+    good = [write_demo(data_dir, *synthetic_demo(rng), episode=i) for i in range(3)]
+    skipped = {
+        "collision": write_demo(data_dir, *synthetic_demo(rng), outcome="collision", episode=10),
+        "incomplete": write_demo(data_dir, *synthetic_demo(rng), outcome="incomplete", episode=11),
+        "short": write_demo(data_dir, *synthetic_demo(rng, route=[1]), episode=12),
+        "three_steps": write_demo(data_dir, *synthetic_demo(rng, route=[1, 1, 3]), outcome="timeout", episode=13),
+    }
+    return data_dir, good, skipped
+
+
+@pytest.fixture(scope="module")
+def client(recorded):
+    with TestClient(create_app(_settings(recorded[0]))) as test_client:
+        yield test_client
+
+
+@pytest.fixture(scope="module")
+def trained(client):
+    """One default job run to completion: (202 response, finished job)."""
+    response = client.post("/v1/training-jobs", json={"bandwidth": BANDWIDTH, "nu": 0.01})
+    return response, _finished(client, response.headers["location"])
+
+
+def test_job_is_accepted_polled_and_fits_the_successful_demos(trained, recorded, client):
+    _, good, skipped = recorded
+    response, job = trained
+    assert response.status_code == 202
+    assert response.headers["location"] == f"/v1/training-jobs/{response.json()['id']}"
+    assert response.json()["status"] in ("queued", "running")
+    assert job["status"] == "succeeded", job["error"]
+    assert job["demos"] == good and not set(skipped.values()) & set(job["demos"])
+    assert job["progress"]["done"] == job["progress"]["total"] > 0
+    assert job["started"] <= job["finished"]
+    assert [j["id"] for j in client.get("/v1/training-jobs").json()["data"]] == [job["id"]]
+
+    model = client.get(f"/v1/models/{job['model_id']}").json()
+    assert model["demos"] == good and model["job_id"] == job["id"]
+    assert model["modes"] == sorted(set(ROUTE))
+    assert model["periodic"] == [{"dim": 2, "low": -np.pi, "high": np.pi}]
+    assert model["bandwidth"] == BANDWIDTH and model["nu"] == 0.01
+    assert len(model["densities"]) == job["progress"]["total"]
+    # every move of the three demos lands in exactly one state density
+    state = [d for d in model["densities"] if d["name"].startswith("state/")]
+    assert sum(d["n_samples"] for d in state) == 3 * (len(ROUTE) - 1)
+    assert all(1 <= d["components"] <= d["n_samples"] for d in model["densities"])
+    assert [m["id"] for m in client.get("/v1/models").json()["data"]] == [model["id"]]
+
+
+def test_blob_round_trips_and_matches_a_local_fit(trained, recorded, client):
+    data_dir, good, _ = recorded
+    model_id = trained[1]["model_id"]
+    response = client.get(f"/v1/models/{model_id}/blob")
+    assert response.headers["content-type"] == "application/msgpack"
+    served = HybridModel.from_bytes(response.content)
+    assert len(response.content) == client.get(f"/v1/models/{model_id}").json()["blob_bytes"]
+
+    pairs = demos.training_set(data_dir)
+    local = HybridModel(bandwidth=BANDWIDTH, nu=0.01, periodic={2: (-np.pi, np.pi)}).fit(pairs)
+    X = np.concatenate([Z for Z, _ in pairs])
+    assert served.modes_.tolist() == local.modes_.tolist()
+    np.testing.assert_allclose(served.mode.proba(X, 1), local.mode.proba(X, 1), atol=1e-9)
+    np.testing.assert_allclose(served.state.density(X[1:], X[:-1], 1), local.state.density(X[1:], X[:-1], 1), rtol=1e-9)
+
+
+@pytest.mark.parametrize(
+    "body, status, words",
+    [
+        ({"nu": 0}, 422, "nu"),
+        ({"nu": 1.5}, 422, "nu"),
+        ({"nu": "small"}, 422, "nu"),
+        ({"bandwidth": -0.1}, 422, "bandwidth"),
+        ({"bandwidth": [0.1, 0.1]}, 422, "bandwidth"),
+        ({"bandwidth": "scott"}, 422, "bandwidth"),
+        ({"solver": "simplex"}, 422, "solver"),
+        ({"periodic": [{"dim": 3, "low": 0, "high": 1}]}, 422, "dim"),
+        ({"periodic": [{"dim": 2, "low": 1, "high": 0}]}, 422, "high"),
+        ({"demos": ["no-such-demo"]}, 422, "unknown demonstration ids ['no-such-demo']"),
+        ({"demos": ["../../etc/passwd"]}, 422, "demos"),
+        ({"epochs": 3}, 422, "epochs"),
+    ],
+)
+def test_bad_requests_say_what_is_wrong(client, body, status, words):
+    response = client.post("/v1/training-jobs", json=body)
+    assert response.status_code == status
+    assert words in response.text
+
+
+def test_unusable_demos_conflict(recorded, client, tmp_path):
+    _, _, skipped = recorded
+    response = client.post("/v1/training-jobs", json={"demos": [skipped["short"], skipped["incomplete"]]})
+    assert response.status_code == 409
+    assert skipped["short"] in response.text and "1 steps" in response.text and "incomplete" in response.text
+    # only a collision on record: a default job has nothing to fit
+    write_demo(tmp_path, *synthetic_demo(np.random.default_rng(1)), outcome="collision")
+    with TestClient(create_app(_settings(tmp_path))) as empty:
+        response = empty.post("/v1/training-jobs", json={})
+        assert response.status_code == 409
+        assert "no usable demonstrations: 1 recorded" in response.text
+
+
+def test_unknown_job_and_model_are_404(client):
+    for path in ("/v1/training-jobs/abc123", "/v1/models/hm-nothing", "/v1/models/hm-nothing/blob"):
+        response = client.get(path)
+        assert response.status_code == 404
+        assert path.split("/")[3] in response.json()["detail"]
+
+
+def test_a_fit_that_fails_fails_its_job_not_the_service(recorded, client):
+    _, _, skipped = recorded
+    response = client.post("/v1/training-jobs", json={"demos": [skipped["three_steps"]], "bandwidth": "cv"})
+    assert response.status_code == 202
+    job = _finished(client, response.headers["location"])
+    assert job["status"] == "failed" and job["model_id"] is None
+    assert "bandwidth='cv' needs at least 4 moves" in job["error"]
+    assert client.get("/healthz").json()["status"] == "ok"
+
+
+def test_writes_need_the_token_when_one_is_set(recorded, tmp_path):
+    data_dir, good, _ = recorded
+    settings = _settings(data_dir, model_dir=tmp_path / "models", trainer_token="s3cret")
+    with TestClient(create_app(settings)) as guarded:
+        assert guarded.post("/v1/training-jobs", json={}).status_code == 401
+        wrong = guarded.post("/v1/training-jobs", json={}, headers={"Authorization": "Bearer guess"})
+        assert wrong.status_code == 401 and "MIMIC_TRAINER_TOKEN" in wrong.text
+        assert wrong.headers["www-authenticate"] == "Bearer"
+        assert guarded.get("/v1/models").status_code == 200  # reads stay open
+        accepted = guarded.post(
+            "/v1/training-jobs", json={"demos": good[:1]}, headers={"Authorization": "Bearer s3cret"}
+        )
+        assert accepted.status_code == 202
+
+
+def test_models_survive_a_restart(trained, recorded, client):
+    data_dir, _, _ = recorded
+    model_id = trained[1]["model_id"]
+    before = client.get(f"/v1/models/{model_id}").json()
+    blob = client.get(f"/v1/models/{model_id}/blob").content
+    with TestClient(create_app(_settings(data_dir))) as restarted:
+        assert restarted.get(f"/v1/models/{model_id}").json() == before
+        assert restarted.get(f"/v1/models/{model_id}/blob").content == blob
+        assert restarted.get("/v1/training-jobs").json()["count"] == 0  # job records are not persisted
+
+
+def test_a_worker_crash_fails_the_job_and_the_pool_recovers(recorded):
+    data_dir, good, _ = recorded
+    found = DemoCatalog(data_dir).scan()
+    chosen = [(demo_id, found[demo_id][0]) for demo_id in good]
+    registered = []
+    manager = JobManager(1, on_success=lambda job, result: registered.append(result) or "m-1", fit=fit_or_crash)
+    try:
+        crashed = manager.submit(TrainingJobCreate(nu=CRASH_NU), chosen)
+        queued = manager.submit(TrainingJobCreate(), chosen)  # waiting behind it in the same pool
+        wait_for(lambda: manager.public(crashed.id).status.value == "failed", 30, "the crashed job to fail")
+        assert "worker process died" in manager.public(crashed.id).error
+        wait_for(lambda: manager.public(queued.id).status.value == "succeeded", 30, "the queued job to succeed")
+        assert HybridModel.from_bytes(registered[0].blob).modes_.tolist() == sorted(set(ROUTE))
+        again = manager.submit(TrainingJobCreate(), chosen[:1])
+        wait_for(lambda: manager.public(again.id).status.value == "succeeded", 30, "a later job to succeed")
+    finally:
+        manager.close()
+
+
+def test_model_reaches_zenoh_subscribers_and_late_queriers(stack, bus, tmp_path):
+    rng = np.random.default_rng(2)
+    for episode in range(2):
+        write_demo(tmp_path, *synthetic_demo(rng), episode=episode)
+    port = free_port()
+    stack.start(["trainer"], args={"trainer": ["--port", str(port), "--log-level", "WARNING"]})
+    stack.wait_alive(timeout=30)
+    wait_for_port(port)
+    base = f"http://127.0.0.1:{port}"
+
+    def train() -> dict:
+        response = httpx.post(f"{base}/v1/training-jobs", json={"bandwidth": BANDWIDTH}, timeout=10)
+        assert response.status_code == 202
+        job = _finished(httpx.Client(base_url=base, timeout=10), response.headers["location"])
+        assert job["status"] == "succeeded", job["error"]
+        return job
+
+    first = train()
+    # a policy that starts after training asks for the latest model
+    replies = [r.ok for r in bus.get(keys.LATEST_MODEL_KEY, timeout=5.0) if r.ok is not None]
+    assert len(replies) == 1
+    announced = messages.decode(replies[0].attachment.to_bytes(), messages.ModelAnnouncement)
+    assert announced.model_id == first["model_id"]
+    blob = replies[0].payload.to_bytes()
+    assert announced.size == len(blob) and blob == httpx.get(f"{base}/v1/models/{first['model_id']}/blob").content
+    assert HybridModel.from_bytes(blob).modes_.tolist() == sorted(set(ROUTE))
+
+    # a live subscriber gets the next model as soon as it is stored
+    samples = bus.declare_subscriber(keys.MODELS_PATTERN, zenoh.handlers.FifoChannel(16))
+    time.sleep(0.3)  # let the subscription reach the router
+    second = train()
+    sample = samples.recv()
+    assert str(sample.key_expr) == keys.model_key(second["model_id"])
+    assert messages.decode(sample.attachment.to_bytes(), messages.ModelAnnouncement).model_id == second["model_id"]
+    latest = [r.ok for r in bus.get(keys.LATEST_MODEL_KEY, timeout=5.0) if r.ok is not None]
+    assert messages.decode(latest[0].attachment.to_bytes(), messages.ModelAnnouncement).model_id == second["model_id"]
+    samples.undeclare()
