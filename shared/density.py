@@ -190,7 +190,8 @@ def _solve_dense(Kt: np.ndarray, target: np.ndarray, nu: float) -> tuple[np.ndar
     lp.a_matrix_.index_ = matrix.indices.astype(np.int32)
     lp.a_matrix_.value_ = matrix.data
 
-    solver = _highs(solver="ipm", run_crossover="on")
+    solver = _highs(solver="ipm", run_crossover="on", primal_feasibility_tolerance=1e-10,
+                    dual_feasibility_tolerance=1e-10, ipm_optimality_tolerance=1e-10)
     solver.passModel(lp)
     solver.run()
     status = solver.getModelStatus()
@@ -616,7 +617,7 @@ def _cross_validate(Y: np.ndarray, periodic: dict, nu: float) -> tuple[np.ndarra
             train = rng.choice(train, CV_MAX_TRAIN, replace=False)
         base = scott_bandwidth(Y[train], periodic)
         for g, multiplier in enumerate(CV_MULTIPLIERS):
-            fold_fit = LPDensity(bandwidth=multiplier * base, nu=nu, solver="dense", periodic=periodic or None)
+            fold_fit = LPDensity(bandwidth=multiplier * base, nu=nu, solver="colgen", periodic=periodic or None)
             scores[g] += fold_fit.fit(Y[train]).logpdf(Y[held_out]).mean() / CV_FOLDS
     return CV_MULTIPLIERS[:, None] * scott_bandwidth(Y, periodic)[None, :], scores
 
