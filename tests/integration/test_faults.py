@@ -1,0 +1,75 @@
+"""Faults: kill -9 the logger or the teleop mid-demonstration, restart the router."""
+
+import time
+
+import zenoh
+from mcap.reader import make_reader
+
+from shared import demos, keys, messages
+
+from .conftest import ROBOT, alive, events, next_event, reset, stats, wait_for
+
+
+def test_kill_9_logger_then_teleop_mid_demonstration(stack, bus):
+    stack.start(
+        ["plant", "logger", "teleop"],
+        args={
+            "plant": ["--realtime-factor", "40", "--watchdog-seconds", "0.5"],  # 0.1 s per step
+            "logger": ["--chunk-size", "512", "--flush-seconds", "0.2"],
+        },
+    )
+    stack.wait_alive(timeout=30)
+    subscriber = events(bus)
+    reset(bus, seed=2)
+    wait_for(lambda: stats(bus, "plant")["counters"].get("steps", 0) >= 15, 20, "15 steps")
+
+    stack.children["logger"].kill()
+    assert stack.children["logger"].wait(5) == -9
+    [path] = (stack.data_dir / demos.DEMOS_SUBDIR / ROBOT).iterdir()
+    assert path.name.endswith(demos.INCOMPLETE_SUFFIX)
+    demo = demos.read_demo(path)
+    assert demo.truncated and not demo.complete
+    assert demo.metadata["complete"] == "false" and demo.metadata["robot"] == ROBOT
+    assert demo.metadata["course"] == "default" and demo.metadata["seed"] == "2"
+    assert len(demo.C) >= 8  # the chunks closed before the kill are all there
+    assert demo.counts["Event"] == 1  # the reset, no outcome
+    assert demos.list_demos(stack.data_dir) == [] and demos.training_set(stack.data_dir) == []
+
+    stack.children["teleop"].kill()
+    watchdog = next_event(subscriber, {"watchdog"}, timeout=5)
+    assert watchdog.detail["idle_seconds"] >= 0.5
+    held = stats(bus, "plant")
+    assert held["watchdog_tripped"] and held["active"] and held["counters"]["watchdog_trips"] == 1
+    poses = bus.declare_subscriber(keys.pose_key(ROBOT), zenoh.handlers.FifoChannel(256))
+    time.sleep(1.0)
+    seen = set()
+    while (sample := poses.try_recv()) is not None:
+        seen.add(messages.decode(sample.payload.to_bytes(), messages.Pose).seq)
+    assert seen == {held["pose_seq"]}  # still published, nothing new: the robot holds still
+    later = stats(bus, "plant")
+    assert later["counters"]["steps"] == held["counters"]["steps"] and later["counters"]["watchdog_trips"] == 1
+
+
+def test_router_restart_services_reconnect(stack, bus):
+    stack.start(["plant", "logger", "teleop"])
+    stack.wait_alive(timeout=30)
+    subscriber = events(bus)
+    reset(bus, seed=1)
+    first = next_event(subscriber, messages.TERMINAL_EVENT_KINDS, timeout=30)
+
+    stack.children["router"].kill()
+    stack.children["router"].wait(5)
+    wait_for(lambda: stack.children["plant"].poll() is None, 1, "plant still running")
+    stack.start(["router"])
+    wait_for(lambda: alive(bus) == {"router", "plant", "logger", "teleop"}, 20, "all services back on the router")
+    time.sleep(0.5)  # the re-declared subscriptions propagate with the tokens; leave a margin
+    reset(bus, seed=1)
+    second = next_event(subscriber, messages.TERMINAL_EVENT_KINDS, timeout=30)
+    assert second.kind == first.kind and second.detail["steps"] == first.detail["steps"]  # same seed, same run
+
+    recorded = wait_for(lambda: len(demos.list_demos(stack.data_dir)) == 2 and demos.list_demos(stack.data_dir),
+                        10, "both demonstrations recorded")
+    for demo in recorded:
+        with open(demo.path, "rb") as stream:
+            assert make_reader(stream).get_summary().statistics.message_count > 2 * first.detail["steps"]
+    assert len(recorded[0].C) == len(recorded[1].C)
