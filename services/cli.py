@@ -19,25 +19,24 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str]) -> argparse.ArgumentParser:
+    """The full parser; only the sub-command named in ``argv`` (if any) has its module imported."""
     parser = argparse.ArgumentParser(prog="mimic", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    chosen = next((arg for arg in argv if arg in COMMANDS), None)
     for name, (module_path, help_text) in COMMANDS.items():
         sub_parser = sub.add_parser(name, help=help_text, description=help_text)
-        sub_parser.set_defaults(_module=module_path)
+        if name == chosen:
+            module = importlib.import_module(module_path)
+            module.add_arguments(sub_parser)
+            sub_parser.set_defaults(_run=module.run)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    parser = build_parser()
-    # Two passes: the first finds the sub-command, the second parses with its own arguments.
-    known, _ = parser.parse_known_args(argv)
-    module = importlib.import_module(known._module)
-    sub_parser = parser._subparsers._group_actions[0].choices[known.command]  # type: ignore[union-attr]
-    module.add_arguments(sub_parser)
-    args = parser.parse_args(argv)
-    return int(module.run(args) or 0)
+    args = build_parser(argv).parse_args(argv)
+    return int(args._run(args) or 0)
 
 
 if __name__ == "__main__":
