@@ -13,7 +13,9 @@ A demonstration is a pair ``(Z, C)``: ``Z[t]`` is the observed pose at step t an
 ``(Z[t], C[t-1])``. Hence
 
 * ``p(x' | x, m)`` is learned from the moves driven by m:   ``{(Z[t+1], Z[t]) : C[t] = m}``;
-* ``p(m' | x, l)`` is learned from the decisions taken at x: ``{Z[t] : C[t-1] = l, C[t] = m'}``, t >= 1.
+* ``p(m' | x, l)`` is learned from the decisions taken at x: ``{Z[t] : C[t-1] = l, C[t] = m'}``, t >= 1,
+  and, when ``fit(..., initial_mode=m0)`` says which mode the robot is in before its first command (C[-1],
+  e.g. the hexapod's HS at rest), also from the first decision ``(m0 -> C[0])`` at ``Z[0]``.
 
 A filter particle ``(x, m)`` therefore reads "at x, having arrived under mode m": its next mode is
 ``m' ~ p(m'|x, m)`` and its next state ``x' ~ p(x'|x, m')``. Grouping moves by the previous mode instead
@@ -281,10 +283,23 @@ class HybridModel:
         self.periodic = periodic
 
     # ------------------------------------------------------------------ fitting
-    def fit(self, demonstrations, modes: Sequence[int] | None = None, progress: Progress | None = None):
-        """Fit both models from demonstrations ``[(Z (n, d), C (n,)), ...]`` (see the module docstring)."""
+    def fit(
+        self,
+        demonstrations,
+        modes: Sequence[int] | None = None,
+        initial_mode: int | None = None,
+        progress: Progress | None = None,
+    ):
+        """Fit both models from demonstrations ``[(Z (n, d), C (n,)), ...]`` (see the module docstring).
+
+        ``modes`` is the full mode set (default: the labels seen); ``initial_mode`` the mode every
+        demonstration starts in before its first command (C[-1]), or None when unknown; ``progress(done,
+        total)`` is called after each density is fitted.
+        """
         demos, n_dims = self._validate(demonstrations)
         labels = self._mode_set(demos, modes)
+        if initial_mode is not None and int(initial_mode) not in labels:
+            raise ValueError(f"initial_mode {initial_mode} is not one of the modes {labels}")
         periodic = dict(self.periodic or {})
         for dim in periodic:
             if not 0 <= dim < n_dims:
@@ -297,9 +312,11 @@ class HybridModel:
             for t in range(len(Z) - 1):
                 moves.setdefault(int(C[t]), []).append(np.concatenate([Z[t + 1], Z[t]]))
         for Z, C in demos:
-            for t in range(1, len(Z)):
-                if int(C[t]) in moves:  # a mode that never drove an observed move cannot be imitated
-                    decisions.setdefault((int(C[t - 1]), int(C[t])), []).append(Z[t])
+            previous = [initial_mode] + [int(c) for c in C[:-1]]
+            for t in range(len(Z)):
+                # A mode that never drove an observed move cannot be imitated; C[-1] may be unknown.
+                if previous[t] is not None and int(C[t]) in moves:
+                    decisions.setdefault((int(previous[t]), int(C[t])), []).append(Z[t])
         if not moves:
             raise ValueError("demonstrations contain no move (every demonstration needs at least 2 poses)")
         if not decisions:
@@ -337,6 +354,7 @@ class HybridModel:
             "densities": metadata,
             "n_demonstrations": len(demos),
             "n_observations": int(sum(len(Z) for Z, _ in demos)),
+            "initial_mode": None if initial_mode is None else int(initial_mode),
             "nu": self.nu,
             "solver": self.solver,
             "bandwidth": self.bandwidth if isinstance(self.bandwidth, str) else np.ravel(self.bandwidth).tolist(),

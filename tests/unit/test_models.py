@@ -225,3 +225,14 @@ def test_cross_validated_bandwidth_is_recorded():
     h_state = np.array(model.metadata_["bandwidth_state"])
     assert h_state.shape == (2,) and np.all(h_state > 0)
     assert all(np.allclose(m.bandwidth, h_state) for m in model.state.mixtures_.values())
+
+
+def test_initial_mode_adds_the_first_decision_of_each_demonstration():
+    demos = [(np.array([[0.0], [1.0], [2.0], [3.0]]), np.array([2, 2, 1, 1]))]
+    without = HybridModel(bandwidth=0.3).fit(demos)
+    with_start = HybridModel(bandwidth=0.3).fit(demos, initial_mode=1)
+    assert without.mode.counts_.sum() == 3 and with_start.mode.counts_.sum() == 4
+    # The first command (2, issued at x=0 from the resting mode 1) is now a 1 -> 2 decision at x=0.
+    assert with_start.mode.proba(np.array([[0.0]]), 1)[0, 1] > 0.99
+    with pytest.raises(ValueError, match="initial_mode"):
+        HybridModel(bandwidth=0.3).fit(demos, initial_mode=5)
