@@ -15,8 +15,14 @@ YAW_DIM = 2
 ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$"
 
 ResourceId = Annotated[str, StringConstraints(pattern=ID_PATTERN)]
-PositiveNumber = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-FiniteNumber = Annotated[float, Field(allow_inf_nan=False)]
+#: kernel width in metres / radians: anything above MAX_BANDWIDTH is wider than any course or than 2π
+MAX_BANDWIDTH = 100.0
+Bandwidth = Annotated[float, Field(gt=0, le=MAX_BANDWIDTH, allow_inf_nan=False)]
+Coordinate = Annotated[float, Field(ge=-1e6, le=1e6, allow_inf_nan=False)]
+
+
+#: shortest period accepted (m or rad); the wrapped kernel sums ~bandwidth/period images
+MIN_PERIOD = 1e-3
 
 
 class PeriodicDim(BaseModel):
@@ -25,14 +31,20 @@ class PeriodicDim(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     dim: int = Field(ge=0, lt=STATE_DIMS, description="state dimension: 0=x, 1=y, 2=θ")
-    low: FiniteNumber
-    high: FiniteNumber
+    low: Coordinate
+    high: Coordinate
 
     @model_validator(mode="after")
     def _ordered(self) -> PeriodicDim:
-        if not self.high > self.low:
-            raise ValueError(f"periodic dimension {self.dim}: high ({self.high}) must exceed low ({self.low})")
+        if not self.high - self.low >= MIN_PERIOD:
+            raise ValueError(
+                f"periodic dimension {self.dim}: high ({self.high}) must exceed low ({self.low}) by at least {MIN_PERIOD}"
+            )
         return self
+
+    @property
+    def period(self) -> float:
+        return self.high - self.low
 
 
 YAW_PERIODIC = PeriodicDim(dim=YAW_DIM, low=-math.pi, high=math.pi)
@@ -49,8 +61,8 @@ class TrainingJobCreate(BaseModel):
         max_length=10_000,
         description="demonstration ids (GET /v1/demos); default: every complete demonstration that reached the goal",
     )
-    bandwidth: PositiveNumber | Annotated[list[PositiveNumber], Field(min_length=3, max_length=3)] | Literal["cv"] = (
-        Field(0.05, description="kernel standard deviation: one number, one per (x, y, θ), or 'cv'")
+    bandwidth: Bandwidth | Annotated[list[Bandwidth], Field(min_length=3, max_length=3)] | Literal["cv"] = Field(
+        0.05, description="kernel standard deviation (m, m, rad): one number, one per (x, y, θ), or 'cv'"
     )
     nu: float = Field(0.01, gt=0, le=1, allow_inf_nan=False, description="weight ν of the LP's error margin σ")
     solver: Literal["auto", "dense", "colgen"] = "auto"
@@ -72,10 +84,24 @@ class TrainingJobCreate(BaseModel):
             raise ValueError("periodic must not name a dimension twice")
         return periodic
 
+    @model_validator(mode="after")
+    def _bandwidth_within_period(self) -> TrainingJobCreate:
+        if isinstance(self.bandwidth, str):
+            return self
+        widths = [self.bandwidth] * STATE_DIMS if isinstance(self.bandwidth, float) else self.bandwidth
+        for p in self._periodic_dims():
+            if widths[p.dim] > p.period:
+                raise ValueError(
+                    f"bandwidth {widths[p.dim]} of periodic dimension {p.dim} exceeds its period {p.period}"
+                )
+        return self
+
+    def _periodic_dims(self) -> list[PeriodicDim]:
+        return [YAW_PERIODIC] if self.periodic is None else self.periodic
+
     def periodic_map(self) -> dict[int, tuple[float, float]]:
         """``{dim: (low, high)}`` as ``HybridModel(periodic=...)`` takes it."""
-        chosen = [YAW_PERIODIC] if self.periodic is None else self.periodic
-        return {p.dim: (p.low, p.high) for p in chosen}
+        return {p.dim: (p.low, p.high) for p in self._periodic_dims()}
 
 
 class JobStatus(str, Enum):
