@@ -85,14 +85,25 @@ def wait_for_port(port: int, timeout: float = 20.0) -> None:
     raise TimeoutError(f"nothing listening on 127.0.0.1:{port} after {timeout} s")
 
 
-#: ``nu`` that makes ``fit_or_crash`` kill its worker
+#: ``nu`` that makes ``scripted_fit`` kill its worker
 CRASH_NU = 1.0
+#: ``nu`` that makes ``scripted_fit`` report progress 1/4 and wait for ``gate_path(demo_paths)`` to exist
+GATED_NU = 0.5
 
 
-def fit_or_crash(job_id: str, demo_paths: list[str], params: dict, progress):
-    """Worker entry point that dies mid-fit (as a segfault or the OOM killer would) when ``nu == CRASH_NU``,
-    and fits normally otherwise."""
+def gate_path(demo_paths: list[str]) -> Path:
+    return Path(demo_paths[0]).parent / "gate"
+
+
+def scripted_fit(job_id: str, demo_paths: list[str], params: dict, progress):
+    """Worker entry point: dies mid-fit (as a segfault or the OOM killer would) when ``nu == CRASH_NU``; holds
+    at progress 1/4 until the gate file appears when ``nu == GATED_NU``; fits normally otherwise."""
     if params["nu"] == CRASH_NU:
         progress[job_id] = (time.time(), 0, 0)
         os._exit(3)
+    if params["nu"] == GATED_NU:
+        progress[job_id] = (time.time(), 1, 4)
+        deadline = time.monotonic() + 30
+        while not gate_path(demo_paths).exists() and time.monotonic() < deadline:
+            time.sleep(0.02)
     return fit_hybrid_model(job_id, demo_paths, params, progress)

@@ -18,7 +18,17 @@ from services.trainer.store import DemoCatalog
 from shared import demos, keys, messages
 from shared.models import HybridModel
 
-from ._trainer_fixtures import CRASH_NU, ROUTE, fit_or_crash, free_port, synthetic_demo, wait_for_port, write_demo
+from ._trainer_fixtures import (
+    CRASH_NU,
+    GATED_NU,
+    ROUTE,
+    free_port,
+    gate_path,
+    scripted_fit,
+    synthetic_demo,
+    wait_for_port,
+    write_demo,
+)
 from .conftest import wait_for
 
 BANDWIDTH = [0.05, 0.05, 0.1]
@@ -192,7 +202,7 @@ def test_a_worker_crash_fails_the_job_and_the_pool_recovers(recorded):
     found = DemoCatalog(data_dir).scan()
     chosen = [(demo_id, found[demo_id][0]) for demo_id in good]
     registered = []
-    manager = JobManager(1, on_success=lambda job, result: registered.append(result) or "m-1", fit=fit_or_crash)
+    manager = JobManager(1, on_success=lambda job, result: registered.append(result) or "m-1", fit=scripted_fit)
     try:
         crashed = manager.submit(TrainingJobCreate(nu=CRASH_NU), chosen)
         queued = manager.submit(TrainingJobCreate(), chosen)  # waiting behind it in the same pool
@@ -203,6 +213,29 @@ def test_a_worker_crash_fails_the_job_and_the_pool_recovers(recorded):
         again = manager.submit(TrainingJobCreate(), chosen[:1])
         wait_for(lambda: manager.public(again.id).status.value == "succeeded", 30, "a later job to succeed")
     finally:
+        manager.close()
+
+
+def test_running_jobs_report_progress_and_queued_ones_wait(recorded):
+    data_dir, good, _ = recorded
+    found = DemoCatalog(data_dir).scan()
+    chosen = [(demo_id, found[demo_id][0]) for demo_id in good]
+    gate_path([str(path) for _, path in chosen]).unlink(missing_ok=True)
+    manager = JobManager(1, on_success=lambda job, result: "m-1", fit=scripted_fit)
+    try:
+        held = manager.submit(TrainingJobCreate(nu=GATED_NU), chosen)
+        behind = manager.submit(TrainingJobCreate(), chosen)
+        running = wait_for(lambda: (j := manager.public(held.id)).status.value == "running" and j, 30, "a running job")
+        assert running.progress.model_dump() == {"done": 1, "total": 4} and running.started is not None
+        assert manager.public(behind.id).status.value == "queued" and manager.public(behind.id).progress is None
+        assert manager.counts() == {"running": 1, "queued": 1}
+        gate_path([str(path) for _, path in chosen]).touch()
+        for job in (held, behind):
+            wait_for(lambda: manager.public(job.id).status.value == "succeeded", 30, "the jobs to succeed")
+        done = manager.public(held.id)
+        assert done.model_id == "m-1" and done.progress.done == done.progress.total > 4  # the real fit's count
+    finally:
+        gate_path([str(path) for _, path in chosen]).unlink(missing_ok=True)
         manager.close()
 
 
