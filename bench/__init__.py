@@ -1,0 +1,1 @@
+"""Benchmarks: each module prints its figures and the baseline it compares with (python -m bench.<name>)."""

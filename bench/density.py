@@ -1,0 +1,158 @@
+"""Speed of the Eq. 9 density LP: column/row generation against the full dense LP, and density evaluation.
+
+    python -m bench.density [--sizes 250,500,1000,2000,5000,10000] [--dims 3,6] [--quick] [--no-compare]
+
+Part 1 — fitting. Data: a seeded three-component Gaussian mixture (component std 0.5) in d dimensions;
+ν = 0.01, h = 0.25 for d = 3 and h = 0.5 for d = 6 (about Scott's rule for this data at N ≈ 2000). Each solve
+runs in a fresh subprocess, so peak RSS is per case. The baseline is ``solver="dense"`` (the LP exactly as
+written, HiGHS interior point + crossover), skipped above N = 2000 where it would take more than 3 minutes.
+Targets (2-core machine): N = 2000 colgen ≥ 8× faster than dense with the same objective (1e-6 relative);
+N = 10000 in ≤ 90 s and ≤ 4 GB peak RSS.
+
+Part 2 — evaluation. ``StateModel.density`` of a fitted ``HybridModel`` against statsmodels'
+``KDEMultivariateConditional`` (the full kernel conditional density over every training pair, same
+bandwidths) on the same queries.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import time
+import warnings
+
+import numpy as np
+
+BANDWIDTH = {3: 0.25, 6: 0.5}
+NU = 0.01
+DENSE_MAX_N = 2000
+
+
+def mixture(n: int, d: int, seed: int = 0) -> np.ndarray:
+    """Seeded three-component Gaussian mixture in d dimensions (component std 0.5)."""
+    rng = np.random.default_rng(seed)
+    means = np.array([[-1.0] * d, [1.0] * d, [0.0] + [2.0] * (d - 1)])
+    return means[rng.integers(0, 3, n)] + 0.5 * rng.standard_normal((n, d))
+
+
+def solve_once(solver: str, n: int, d: int) -> dict:
+    """Fit one case in this process and report time, objective, components and this process's peak RSS."""
+    from shared.density import LPDensity
+
+    Y = mixture(n, d)
+    started = time.perf_counter()
+    fit = LPDensity(bandwidth=BANDWIDTH[d], nu=NU, solver=solver).fit(Y)
+    seconds = time.perf_counter() - started
+    peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return {"seconds": seconds, "objective": fit.objective_, "components": int(fit.weights_.size),
+            "sigma": fit.sigma_, "peak_mb": peak_kb / 1024.0}
+
+
+def solve_in_subprocess(solver: str, n: int, d: int, timeout: float) -> dict | None:
+    command = [sys.executable, "-m", "bench.density", "--child", solver, str(n), str(d)]
+    try:
+        done = subprocess.run(command, capture_output=True, text=True, timeout=timeout, check=True)
+    except subprocess.TimeoutExpired:
+        return None
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def fit_table(sizes, dims, timeout: float) -> None:
+    print(f"Part 1: fitting Eq. 9 (nu={NU}; h={BANDWIDTH}); each case in a fresh subprocess")
+    header = (f"{'d':>2} {'N':>6} {'dense s':>9} {'colgen s':>9} {'speed-up':>9} {'obj rel diff':>12} "
+              f"{'S':>5} {'dense MB':>9} {'colgen MB':>10}")
+    print(header)
+    for d in dims:
+        for n in sizes:
+            dense = solve_in_subprocess("dense", n, d, timeout) if n <= DENSE_MAX_N else None
+            colgen = solve_in_subprocess("colgen", n, d, timeout)
+            if colgen is None:
+                print(f"{d:>2} {n:>6}  colgen did not finish within {timeout:.0f} s")
+                continue
+            if dense is not None:
+                ratio = f"{dense['seconds'] / colgen['seconds']:9.1f}"
+                diff = f"{abs(colgen['objective'] - dense['objective']) / dense['objective']:12.1e}"
+                dense_s, dense_mb = f"{dense['seconds']:9.2f}", f"{dense['peak_mb']:9.0f}"
+            else:
+                ratio, diff = f"{'—':>9}", f"{'—':>12}"
+                dense_s = f"{'skipped' if n > DENSE_MAX_N else 'timeout':>9}"
+                dense_mb = f"{'—':>9}"
+            print(f"{d:>2} {n:>6} {dense_s} {colgen['seconds']:9.2f} {ratio} {diff} {colgen['components']:>5} "
+                  f"{dense_mb} {colgen['peak_mb']:10.0f}", flush=True)
+
+
+def demonstrations(rng: np.random.Generator, n_demos: int, length: int):
+    """Planar random walks (x, y, heading) whose mode sets the turn rate: a small 3-D, 2-mode training set."""
+    turn = {0: 0.0, 1: 0.4}
+    demos = []
+    for _ in range(n_demos):
+        modes = rng.integers(0, 2, length)
+        Z = np.zeros((length, 3))
+        for t in range(1, length):
+            heading = Z[t - 1, 2] + turn[int(modes[t - 1])] + rng.normal(0, 0.05)
+            Z[t] = Z[t - 1] + [0.1 * np.cos(heading), 0.1 * np.sin(heading), 0.0]
+            Z[t, 2] = heading
+        Z += rng.normal(0, 0.01, Z.shape)
+        demos.append((Z, modes))
+    return demos
+
+
+def evaluation_comparison(n_queries: int) -> None:
+    from statsmodels.nonparametric.kernel_density import KDEMultivariateConditional
+
+    from shared.models import HybridModel
+
+    rng = np.random.default_rng(1)
+    demos = demonstrations(rng, n_demos=8, length=150)
+    bandwidth = np.array([0.08, 0.08, 0.1])
+    model = HybridModel(bandwidth=bandwidth, nu=NU).fit(demos)
+    mode = 0
+    moves = [(Z[t + 1], Z[t]) for Z, C in demos for t in range(len(Z) - 1) if C[t] == mode]
+    x_next, x = (np.array(a) for a in zip(*moves))
+    with warnings.catch_warnings():  # statsmodels' own note about its future default RNG
+        warnings.simplefilter("ignore", FutureWarning)
+        kde = KDEMultivariateConditional(endog=x_next, exog=x, dep_type="ccc", indep_type="ccc",
+                                         bw=np.concatenate([bandwidth, bandwidth]))
+    queries = rng.choice(len(x), n_queries)
+    q_next = x_next[queries] + rng.normal(0, 0.02, (n_queries, 3))
+    q_prev = x[queries] + rng.normal(0, 0.02, (n_queries, 3))
+    started = time.perf_counter()
+    ours = model.state.density(q_next, q_prev, mode)
+    ours_s = time.perf_counter() - started
+    started = time.perf_counter()
+    theirs = kde.pdf(endog_predict=q_next, exog_predict=q_prev)
+    theirs_s = time.perf_counter() - started
+    components = model.state.components(mode)["weights"].size
+    agreement = np.median(np.abs(np.log(ours) - np.log(theirs)))
+    print(f"\nPart 2: p(x'|x, m) for {n_queries} queries, 3-D state, one mode with {len(x)} training moves")
+    print(f"  StateModel.density ({components} LP components): {ours_s * 1e3:9.1f} ms")
+    print(f"  statsmodels KDEMultivariateConditional ({len(x)} kernels, same h): {theirs_s * 1e3:9.1f} ms")
+    print(f"  speed-up {theirs_s / ours_s:.0f}x; median |log ratio| of the two estimates {agreement:.2f}")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", default="250,500,1000,2000,5000,10000")
+    parser.add_argument("--dims", default="3,6")
+    parser.add_argument("--quick", action="store_true", help="sizes 250,500,1000 only")
+    parser.add_argument("--timeout", type=float, default=600.0, help="seconds allowed per solve")
+    parser.add_argument("--no-compare", action="store_true", help="skip part 2 (statsmodels comparison)")
+    parser.add_argument("--queries", type=int, default=2000)
+    parser.add_argument("--child", nargs=3, metavar=("SOLVER", "N", "D"), help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.child:
+        solver, n, d = args.child
+        print(json.dumps(solve_once(solver, int(n), int(d))))
+        return 0
+    sizes = [250, 500, 1000] if args.quick else [int(s) for s in args.sizes.split(",")]
+    fit_table(sizes, [int(d) for d in args.dims.split(",")], args.timeout)
+    if not args.no_compare:
+        evaluation_comparison(args.queries)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
