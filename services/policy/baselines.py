@@ -11,10 +11,16 @@ Both learn from the same pairs as the Bayesian mode model: pose ``Z[t]`` -> comm
 
 Heading: θ is periodic on [−π, π). KNN embeds it as (cos θ, sin θ) (see KNNPolicy); GMM fits each mode's
 headings unwrapped around that mode's circular mean (see GMMPolicy).
+
+No pickle: ``policy.to_dict()`` / ``Policy.from_dict(d)`` give plain msgpack-able dicts, and
+``to_bytes(policy)`` / ``from_bytes(blob)`` the msgpack bytes, so a fitted baseline can travel like a model.
 """
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
+import msgpack
 import numpy as np
 from scipy.special import logsumexp
 from sklearn.mixture import GaussianMixture
@@ -84,11 +90,12 @@ class KNNPolicy:
     feature_scale : "std" | None | (s_x, s_y, s_θ)
         "std": the training set's standard deviations of x and y and the circular standard deviation of θ
         (``sqrt(-2 ln R̄)``), so every feature counts in "spreads of the demonstrations"; None: raw units
-        (metres, radians); a triple: those weights' reciprocals.
+        (metres, radians); a triple: those divisors (s_x, s_y, s_θ) as given.
     max_distance : float or None
         Output −1 when the nearest demonstration pose is farther than this (in the scaled units). The paper
         used 1000 in its raw units; the default 1.0 means "more than one data spread away from every
-        demonstrated pose" — out of the demonstrated region. None: never −1.
+        demonstrated pose" — out of the demonstrated region (with feature_scale=None: 1 m / 1 rad). None:
+        never −1.
     """
 
     def __init__(self, n_neighbors: int = 1, feature_scale="std", max_distance: float | None = 1.0):
@@ -125,7 +132,11 @@ class KNNPolicy:
             raise ValueError(f"n_neighbors={self.n_neighbors} exceeds the {len(X)} training poses")
         if self.max_distance is not None and not (np.isfinite(self.max_distance) and self.max_distance > 0):
             raise ValueError(f"max_distance must be a positive number or None, got {self.max_distance!r}")
-        self.scale_ = self._resolve_scale(X)
+        return self._learn(X, y, self._resolve_scale(X))
+
+    def _learn(self, X: np.ndarray, y: np.ndarray, scale: np.ndarray):
+        self.scale_ = scale
+        self.poses_ = X
         self.classes_, self.labels_ = np.unique(y, return_inverse=True)
         self.n_samples_ = len(X)
         self.index_ = NearestNeighbors(n_neighbors=int(self.n_neighbors)).fit(self._embed(X))
@@ -152,6 +163,31 @@ class KNNPolicy:
         if self.max_distance is not None:
             out = np.where(dist[:, 0] > self.max_distance, HELP, out)
         return out
+
+    def to_dict(self) -> dict:
+        """Plain msgpack-able dict (hyper-parameters, scale, training poses and labels); see ``from_dict``."""
+        scale = self.feature_scale if self.feature_scale is None or isinstance(self.feature_scale, str) else list(
+            map(float, self.feature_scale)
+        )
+        return {
+            "kind": type(self).__name__,
+            "version": SERIAL_VERSION,
+            "params": {"n_neighbors": int(self.n_neighbors), "feature_scale": scale, "max_distance": self.max_distance},
+            "scale": self.scale_.tolist(),
+            "poses": self.poses_.tolist(),
+            "labels": self.classes_[self.labels_].tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "KNNPolicy":
+        with _malformed(cls):
+            policy = cls(**_params(data, cls))
+            X = _check_X(data["poses"])
+            y = np.asarray(data["labels"], dtype=int)
+            scale = np.asarray(data["scale"], dtype=float)
+            if y.shape != (len(X),) or scale.shape != (STATE_DIMS,) or np.any(scale <= 0):
+                raise ValueError("KNNPolicy data: labels must match the poses and scale must be 3 positive numbers")
+            return policy._learn(X, y, scale)
 
 
 class GMMPolicy:
@@ -247,3 +283,95 @@ class GMMPolicy:
         best = joint.argmax(axis=1)
         floor = np.log(self.min_density) if self.min_density > 0 else -np.inf
         return np.where(joint[np.arange(len(joint)), best] < floor, HELP, self.classes_[best])
+
+    def to_dict(self) -> dict:
+        """Plain msgpack-able dict (hyper-parameters, priors, heading offsets, every mixture's parameters)."""
+        return {
+            "kind": type(self).__name__,
+            "version": SERIAL_VERSION,
+            "params": {
+                "max_components": int(self.max_components),
+                "criterion": self.criterion,
+                "covariance_type": self.covariance_type,
+                "min_density": float(self.min_density),
+                "reg_covar": float(self.reg_covar),
+                "random_state": self.random_state,
+            },
+            "classes": self.classes_.tolist(),
+            "class_prior": self.class_prior_.tolist(),
+            "heading_offset": self.heading_offset_.tolist(),
+            "criteria": [c.tolist() for c in self.criteria_],
+            "n_samples": int(self.n_samples_),
+            "mixtures": [
+                {name: getattr(gm, f"{name}_").tolist() for name in _MIXTURE_ARRAYS} for gm in self.mixtures_
+            ],
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "GMMPolicy":
+        with _malformed(cls):
+            policy = cls(**_params(data, cls))
+            policy.classes_ = np.asarray(data["classes"], dtype=int)
+            K = len(policy.classes_)
+            policy.class_prior_ = np.asarray(data["class_prior"], dtype=float)
+            policy.heading_offset_ = np.asarray(data["heading_offset"], dtype=float)
+            policy.criteria_ = [np.asarray(c, dtype=float) for c in data["criteria"]]
+            policy.n_samples_ = int(data["n_samples"])
+            if K == 0 or policy.class_prior_.shape != (K,) or policy.heading_offset_.shape != (K,):
+                raise ValueError("GMMPolicy data: classes, class_prior and heading_offset must have one entry per mode")
+            if len(data["mixtures"]) != K or np.any(policy.class_prior_ <= 0):
+                raise ValueError("GMMPolicy data: need one mixture and a positive prior per mode")
+            policy.mixtures_ = [policy._mixture(raw) for raw in data["mixtures"]]
+            policy.n_components_ = np.array([gm.n_components for gm in policy.mixtures_])
+            return policy
+
+    def _mixture(self, raw: dict) -> GaussianMixture:
+        """A fitted ``GaussianMixture`` rebuilt from its parameter arrays."""
+        arrays = {name: np.asarray(raw[name], dtype=float) for name in _MIXTURE_ARRAYS}
+        n = len(arrays["weights"])
+        if n == 0 or arrays["means"].shape != (n, STATE_DIMS) or not all(np.all(np.isfinite(a)) for a in arrays.values()):
+            raise ValueError("GMMPolicy data: a mixture needs finite weights (S,) and means (S, 3)")
+        gm = GaussianMixture(n_components=n, covariance_type=self.covariance_type, reg_covar=self.reg_covar)
+        for name, array in arrays.items():
+            setattr(gm, f"{name}_", array)
+        gm.n_features_in_ = STATE_DIMS
+        return gm
+
+
+SERIAL_VERSION = 1
+_MIXTURE_ARRAYS = ("weights", "means", "covariances", "precisions_cholesky")
+
+
+def _params(data: dict, cls: type) -> dict:
+    if not isinstance(data, dict) or data.get("kind") != cls.__name__:
+        raise ValueError(f"not a {cls.__name__} dict (kind={data.get('kind') if isinstance(data, dict) else None!r})")
+    if data.get("version") != SERIAL_VERSION:
+        raise ValueError(f"unsupported {cls.__name__} version {data.get('version')!r}, expected {SERIAL_VERSION}")
+    return dict(data["params"])
+
+
+@contextmanager
+def _malformed(cls: type):
+    """Turn the KeyError/TypeError of a malformed dict into a ValueError naming the class."""
+    try:
+        yield
+    except (KeyError, TypeError, IndexError) as error:
+        raise ValueError(f"{cls.__name__} data is malformed: {type(error).__name__}: {error}") from None
+
+
+def to_bytes(policy) -> bytes:
+    """msgpack bytes of ``policy.to_dict()``."""
+    return msgpack.packb(policy.to_dict(), use_bin_type=True)
+
+
+def from_bytes(blob: bytes):
+    """The ``KNNPolicy`` or ``GMMPolicy`` packed by ``to_bytes``; ValueError for anything else."""
+    try:
+        data = msgpack.unpackb(bytes(blob), raw=False)
+    except Exception as error:  # msgpack raises several types for corrupt input
+        raise ValueError(f"baseline blob is not valid msgpack: {error}") from None
+    kinds = {cls.__name__: cls for cls in (KNNPolicy, GMMPolicy)}
+    kind = data.get("kind") if isinstance(data, dict) else None
+    if kind not in kinds:
+        raise ValueError(f"baseline blob kind must be one of {sorted(kinds)}, got {kind!r}")
+    return kinds[kind].from_dict(data)

@@ -3,11 +3,12 @@
 import copy
 import math
 
+import msgpack
 import numpy as np
 import pytest
 from sklearn.mixture import GaussianMixture
 
-from services.policy.baselines import GMMPolicy, KNNPolicy
+from services.policy.baselines import GMMPolicy, KNNPolicy, from_bytes, to_bytes
 from shared.gait import HELP, HF, HR, HS, LS
 
 
@@ -202,3 +203,44 @@ def test_gmm_is_reproducible_with_a_seed(gmm_two_regions):
     X = np.random.default_rng(5).uniform([-1, -1, -3], [3, 1, 3], size=(50, 3))
     again = GMMPolicy(max_components=2, random_state=0).fit(demos)
     assert np.array_equal(fitted.predict_proba(X), again.predict_proba(X))
+
+
+# ---------------------------------------------------------------------------------------------- serialisation
+
+
+def test_policies_round_trip_through_msgpack(two_regions, gmm_two_regions):
+    X = np.random.default_rng(6).uniform([-1, -1, -3], [3, 1, 3], size=(200, 3))
+    knn = KNNPolicy(n_neighbors=3).fit(two_regions)
+    _, gmm = gmm_two_regions
+    for policy in (knn, gmm):
+        restored = from_bytes(to_bytes(policy))
+        assert type(restored) is type(policy)
+        assert np.array_equal(restored.predict(X), policy.predict(X))
+        assert np.array_equal(restored.predict_proba(X), policy.predict_proba(X))
+    assert (knn.predict(X) == HELP).any() and (gmm.predict(X) == HELP).any()  # the −1 rule survives too
+
+
+@pytest.mark.parametrize(
+    "mangle, match",
+    [
+        (lambda d: d.update(kind="SVMPolicy"), "kind must be one of"),
+        (lambda d: d.update(version=99), "version"),
+        (lambda d: d.pop("labels"), "malformed"),
+        (lambda d: d.update(labels=[1, 2]), "labels must match"),
+        (lambda d: d.update(scale=[1.0, 0.0, 1.0]), "positive"),
+    ],
+)
+def test_knn_from_bytes_rejects_malformed_blobs(two_regions, mangle, match):
+    data = KNNPolicy().fit(two_regions).to_dict()
+    mangle(data)
+    with pytest.raises(ValueError, match=match):
+        from_bytes(msgpack.packb(data))
+
+
+def test_gmm_from_dict_rejects_malformed_mixtures(gmm_two_regions):
+    data = gmm_two_regions[1].to_dict()
+    data["mixtures"][0]["means"] = [[0.0, 0.0]]
+    with pytest.raises(ValueError, match="means"):
+        GMMPolicy.from_dict(data)
+    with pytest.raises(ValueError, match="not valid msgpack"):
+        from_bytes(b"\xc1")
