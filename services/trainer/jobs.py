@@ -8,6 +8,7 @@ A worker reads the MCAP files itself (so only paths cross the process boundary),
 (densities done / total, from ``HybridModel.fit(progress=...)``) into a ``multiprocessing.Manager`` dict and
 returns the blob. A fit that raises fails its job; a worker that dies (crash, kill) breaks the pool: the job it
 was running fails, a fresh pool is started and jobs that had not started yet are resubmitted to it (once).
+Closing cancels the queued jobs and waits for the fit in progress. Job records live in memory only.
 """
 
 from __future__ import annotations
@@ -66,7 +67,11 @@ def fit_hybrid_model(job_id: str, demo_paths: list[str], params: dict, progress:
     model = HybridModel(
         bandwidth=params["bandwidth"], nu=params["nu"], solver=params["solver"], periodic=params["periodic"] or None
     )
-    model.fit(pairs, progress=lambda done, total: progress.__setitem__(job_id, (started, done, total)))
+    model.fit(
+        pairs,
+        initial_mode=params["initial_mode"],
+        progress=lambda done, total: progress.__setitem__(job_id, (started, done, total)),
+    )
     return FitResult(
         blob=model.to_bytes(),
         metadata=model.metadata_,
@@ -142,6 +147,7 @@ class JobManager:
             "nu": request.nu,
             "solver": request.solver,
             "periodic": request.periodic_map(),
+            "initial_mode": request.initial_mode,
         }
 
     def _start(self, job: Job) -> None:
@@ -269,6 +275,7 @@ def model_record(job: Job, result: FitResult, model_id: str) -> ModelPublic:
         bandwidth_mode=meta["bandwidth_mode"],
         nu=meta["nu"],
         solver=meta["solver"],
+        initial_mode=meta.get("initial_mode"),
         fit_seconds=result.fit_seconds,
         densities=[DensityPublic(name=name, **values) for name, values in meta["densities"].items()],
         blob_bytes=len(result.blob),

@@ -8,6 +8,8 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_validator, model_validator
 
+from shared.gait import WALK_MODES
+
 #: the recorded state is (x, y, θ) — see shared/demos.py
 STATE_DIMS = 3
 YAW_DIM = 2
@@ -68,6 +70,11 @@ class TrainingJobCreate(BaseModel):
     solver: Literal["auto", "dense", "colgen"] = "auto"
     periodic: list[PeriodicDim] | None = Field(
         None, max_length=STATE_DIMS, description="periodic state dimensions; default: θ on [-π, π); [] for none"
+    )
+    initial_mode: Literal[WALK_MODES] | None = Field(  # type: ignore[valid-type]
+        None,
+        description="mode the robot is in before each demonstration's first command (e.g. 1 = HS at rest); "
+        "adds that first decision to the mode model. Default: unknown, first decisions are not used",
     )
 
     @field_validator("demos")
@@ -163,6 +170,7 @@ class ModelPublic(BaseModel):
     bandwidth_mode: list[float]
     nu: float
     solver: str
+    initial_mode: int | None = None
     fit_seconds: float = Field(description="wall time of the whole fit")
     densities: list[DensityPublic]
     blob_bytes: int

@@ -95,6 +95,9 @@ def test_job_is_accepted_polled_and_fits_the_successful_demos(trained, recorded,
     # every move of the three demos lands in exactly one state density
     state = [d for d in model["densities"] if d["name"].startswith("state/")]
     assert sum(d["n_samples"] for d in state) == 3 * (len(ROUTE) - 1)
+    # and every decision after the first (the mode before it is unknown by default) in one mode density
+    mode = [d for d in model["densities"] if d["name"].startswith("mode/")]
+    assert model["initial_mode"] is None and sum(d["n_samples"] for d in mode) == 3 * (len(ROUTE) - 1)
     assert all(1 <= d["components"] <= d["n_samples"] for d in model["densities"])
     assert [m["id"] for m in client.get("/v1/models").json()["data"]] == [model["id"]]
 
@@ -133,6 +136,7 @@ def test_blob_round_trips_and_matches_a_local_fit(trained, recorded, client):
         ({"demos": ["no-such-demo"]}, 422, "unknown demonstration ids ['no-such-demo']"),
         ({"demos": ["../../etc/passwd"]}, 422, "demos"),
         ({"epochs": 3}, 422, "epochs"),
+        ({"initial_mode": -1}, 422, "initial_mode"),
     ],
 )
 def test_bad_requests_say_what_is_wrong(client, body, status, words):
@@ -181,9 +185,16 @@ def test_writes_need_the_token_when_one_is_set(recorded, tmp_path):
         assert wrong.headers["www-authenticate"] == "Bearer"
         assert guarded.get("/v1/models").status_code == 200  # reads stay open
         accepted = guarded.post(
-            "/v1/training-jobs", json={"demos": good[:1]}, headers={"Authorization": "Bearer s3cret"}
+            "/v1/training-jobs",
+            json={"demos": good[:1], "initial_mode": 1},
+            headers={"Authorization": "Bearer s3cret"},
         )
         assert accepted.status_code == 202
+        job = _finished(guarded, accepted.headers["location"])
+        model = guarded.get(f"/v1/models/{job['model_id']}").json()
+    # with the mode before the first command known, the first decision counts too: every step is a decision
+    assert model["initial_mode"] == 1 and model["demos"] == good[:1]
+    assert sum(d["n_samples"] for d in model["densities"] if d["name"].startswith("mode/")) == len(ROUTE)
 
 
 def test_models_survive_a_restart(trained, recorded, client):
