@@ -10,7 +10,6 @@ re-read only when a file changes.
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import tempfile
