@@ -239,8 +239,13 @@ def _solve_master(kt_rc, target_r, nu_n, basis, strategy):
     lp.a_matrix_.start_ = matrix.indptr.astype(np.int32)
     lp.a_matrix_.index_ = matrix.indices.astype(np.int32)
     lp.a_matrix_.value_ = matrix.data
-    solver = _highs(solver="simplex", simplex_strategy=strategy,
-                    primal_feasibility_tolerance=1e-9, dual_feasibility_tolerance=1e-9)
+    if strategy == "ipm":
+        solver = _highs(solver="ipm", run_crossover="on", ipm_optimality_tolerance=1e-10,
+                        primal_feasibility_tolerance=1e-9, dual_feasibility_tolerance=1e-9)
+        basis = None
+    else:
+        solver = _highs(solver="simplex", simplex_strategy=strategy,
+                        primal_feasibility_tolerance=1e-9, dual_feasibility_tolerance=1e-9, **_MASTER_OPTIONS)
     solver.passModel(lp)
     if basis is not None:
         warm = highspy.HighsBasis()
@@ -268,6 +273,9 @@ _COLGEN_PRICE_TOL = 1e-9
 _COLGEN_ROW_SLACK = 0.2
 _COLGEN_COL_SLACK = 1e-3
 _COLGEN_PATIENCE = 3
+_COLGEN_COL_PATIENCE = 3
+_COLUMN_ROUND_STRATEGY = 4
+_MASTER_OPTIONS = {"simplex_scale_strategy": 0}
 _COLGEN_SPREAD_RADIUS = 1.0
 _COLGEN_SPREAD_SCAN = 3000
 #: seed from a 1/FACTOR subsample when N is at least FACTOR·MIN
@@ -398,7 +406,7 @@ def _generate(Y, target, h, periodic, nu):
         if new_rows.size:
             new_cols, strategy = new_cols[:0], _DUAL_SIMPLEX
         else:
-            strategy = _PRIMAL_SIMPLEX
+            strategy = _COLUMN_ROUND_STRATEGY
         # remember the basis by data index
         sigma_status = col_status[0]
         simplex_status = row_status[0]
@@ -414,7 +422,7 @@ def _generate(Y, target, h, periodic, nu):
         idle = (reduced[cols] > _COLGEN_COL_SLACK) & np.array([pi_status[int(j)] != _BASIC for j in cols])
         col_age = {int(j): col_age.get(int(j), 0) + 1 if s else 0 for j, s in zip(cols, idle)}
         keep_rows = np.array([row_age[int(i)] < _COLGEN_PATIENCE for i in rows])
-        keep_cols = np.array([col_age[int(j)] < _COLGEN_PATIENCE for j in cols])
+        keep_cols = np.array([col_age[int(j)] < _COLGEN_COL_PATIENCE for j in cols])
         rows_next = np.concatenate([rows[keep_rows], new_rows])
         cols_next = np.concatenate([cols[keep_cols], new_cols])
         kt_rc = lines.rows(rows_next)[:, cols_next]
