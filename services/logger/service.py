@@ -124,6 +124,8 @@ def main(
                     elif str(value.key_expr) in tag_of_key:
                         key = str(value.key_expr)
                         logger.handle(tag_of_key[key], key, value.payload.to_bytes(), time.time_ns())
+                    else:
+                        logger.received["other_keys"] += 1  # e.g. policy/belief: not part of a demonstration
                 if time.monotonic() >= next_flush:
                     logger.flush()
                     next_flush = time.monotonic() + flush_seconds

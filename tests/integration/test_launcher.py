@@ -1,0 +1,76 @@
+"""`mimic up`: children come alive, logs are prefixed, Ctrl-C or a child's death stops them all."""
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from services.launcher import alive_services
+from services.zenoh_util import client_config
+
+from .conftest import ROBOT, free_port, wait_for
+
+
+def children_of(pid: int) -> dict[str, int]:
+    """service name -> pid of the direct children of ``pid`` that run ``python -m services.<name>``."""
+    found = {}
+    for child in Path(f"/proc/{pid}/task/{pid}/children").read_text().split():
+        argv = Path(f"/proc/{child}/cmdline").read_bytes().split(b"\0")
+        if b"-m" in argv:
+            found[argv[argv.index(b"-m") + 1].decode().removeprefix("services.")] = int(child)
+    return found
+
+
+def gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"
+
+
+@pytest.fixture
+def up(tmp_path):
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "services.cli", "up", "--teleop", "--endpoint", endpoint, "--data", str(tmp_path)],
+        stderr=subprocess.PIPE, text=True,
+    )
+    lines = []
+    for line in process.stderr:
+        lines.append(line)
+        if "alive on" in line or process.poll() is not None:
+            break
+    yield process, endpoint, lines
+    if process.poll() is None:
+        process.kill()
+        process.wait()
+
+
+def test_up_starts_all_and_ctrl_c_stops_them(up):
+    process, endpoint, lines = up
+    assert "router, plant, logger, teleop alive on" in lines[-1]
+    assert any(line.startswith("[plant] ") for line in lines) and any(line.startswith("[router] ") for line in lines)
+    children = children_of(process.pid)
+    assert set(children) == {"router", "plant", "logger", "teleop"}
+    with zenoh.open(client_config([endpoint], wait_seconds=10)) as session:
+        assert alive_services(session, ROBOT) == {"router", "plant", "logger", "teleop"}
+    process.send_signal(signal.SIGINT)
+    assert process.wait(30) == 0
+    rest = process.stderr.read()
+    for name in ("teleop", "logger", "plant", "router"):
+        assert f"[{name}] " in rest and f"{name} stopped" in rest
+    assert all(gone(pid) for pid in children.values())
+
+
+def test_up_stops_the_others_when_one_dies(up):
+    process, _, _ = up
+    children = children_of(process.pid)
+    os.kill(children["plant"], signal.SIGKILL)
+    assert process.wait(30) == 1
+    assert "plant exited with code -9; stopping the others" in process.stderr.read()
+    wait_for(lambda: all(gone(pid) for pid in children.values()), 5, "every child to exit")
