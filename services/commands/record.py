@@ -124,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
     running = _running_services(args.endpoint, args.robot)
     missing = [name for name in SERVICES if name not in running]
     since = time.time()
-    with Supervisor(args.endpoint, args.robot, args.data, echo=False) as group:
+    with Supervisor(args.endpoint, args.robot, args.data, extra_env={"MIMIC_COURSE": args.course}, echo=False) as group:
         if missing:
             print(f"mimic record: starting {', '.join(missing)} on {args.endpoint}", file=sys.stderr)
             group.start(missing)

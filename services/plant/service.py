@@ -76,6 +76,11 @@ class Plant:
     def reset(self, request: messages.ResetRequest) -> tuple[messages.Pose, messages.Event]:
         """Start an episode; ``ValueError`` for an unknown course or a blocked start pose."""
         sim = self._sim_for(request.course)
+        if request.start is not None:
+            xmin, ymin, xmax, ymax = sim.course.bounds
+            if not (xmin <= request.start[0] <= xmax and ymin <= request.start[1] <= ymax):
+                raise ValueError(f"start {request.start[:2]} is outside course {request.course!r} "
+                                 f"bounds x in [{xmin}, {xmax}], y in [{ymin}, {ymax}]")
         measured, info = sim.reset(seed=request.seed, start=request.start)
         self.sim, self.course, self.seed = sim, request.course, request.seed
         self.pose = self._measurement(measured, info)

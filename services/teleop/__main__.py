@@ -13,7 +13,7 @@ from services.zenoh_util import client_config, stop_on_signals
 
 class TeleopSettings(ServiceSettings):
     keyboard: bool = Field(False, description="drive from the terminal instead of the scripted expert")
-    course: str = Field("default", description="course requested by the keyboard's reset key (r)")
+    course: str = Field("default", description="course of the keyboard's reset key (r); the expert also accepts it")
 
 
 if __name__ == "__main__":
@@ -26,4 +26,4 @@ if __name__ == "__main__":
     else:
         from services.teleop.service import main
 
-        main(conf, settings.robot, stop_on_signals(), settings.configure_logging("teleop"))
+        main(conf, settings.robot, stop_on_signals(), settings.configure_logging("teleop"), settings.course)

@@ -26,9 +26,10 @@ from shared.operator import ExpertOperator
 class ExpertTeleop:
     """Which episode is running and which measurement was answered last."""
 
-    def __init__(self, robot: str, log: logging.Logger):
+    def __init__(self, robot: str, log: logging.Logger, course: str = "default"):
         self.robot = robot
         self.log = log
+        self.default_course = course
         self.courses: dict[str, Course] = {}
         self.expert: ExpertOperator | None = None
         self.active = False
@@ -41,7 +42,10 @@ class ExpertTeleop:
 
     def on_event(self, event: messages.Event) -> messages.ModeCommand | None:
         if event.kind == "reset":
-            course_name = str(event.detail.get("course", "default"))
+            course_name = str(event.detail.get("course", self.default_course))
+            if course_name != self.default_course and course_name not in Course.shipped():
+                # never open a file path that arrived over the bus
+                raise ValueError(f"unknown course {course_name!r}; expected one of {Course.shipped()}")
             if course_name not in self.courses:
                 self.courses[course_name] = Course.load(course_name)
             seed = event.detail.get("seed")
@@ -77,9 +81,10 @@ class ExpertTeleop:
         }
 
 
-def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Logger) -> None:
-    """Demonstrate with the scripted expert on ``robot`` until ``stop`` is set."""
-    teleop = ExpertTeleop(robot, log)
+def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Logger, course: str = "default") -> None:
+    """Demonstrate with the scripted expert on ``robot`` until ``stop`` is set; ``course`` (a name or a path) is
+    accepted in reset events besides the shipped courses."""
+    teleop = ExpertTeleop(robot, log, course)
     inbox = Inbox()
     with zenoh.open(conf) as session:
         cmd_pub = session.declare_publisher(keys.cmd_key(robot), encoding=messages.encoding_of(messages.ModeCommand))

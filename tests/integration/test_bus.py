@@ -68,3 +68,16 @@ def test_liveliness_appears_and_disappears(stack, bus):
         seen.append((keys.service_of_alive(str(sample.key_expr)), sample.kind))
     for service in ("plant", "teleop"):
         assert (service, zenoh.SampleKind.PUT) in seen and (service, zenoh.SampleKind.DELETE) in seen
+
+
+def test_reset_start_pose_is_used_and_checked(stack, bus):
+    stack.start(["plant"])
+    stack.wait_alive(timeout=30)
+    start = messages.encode(messages.ResetRequest(course="default", start=(0.4, 0.5, 0.25), seed=1))
+    [reply] = list(bus.get(keys.reset_key(ROBOT), payload=start, timeout=5.0))
+    pose = messages.decode(reply.ok.payload.to_bytes(), messages.ResetReply).pose
+    assert abs(pose.x - 0.4) < 0.02 and abs(pose.y - 0.5) < 0.02 and abs(pose.theta - 0.25) < 0.05
+    outside = messages.encode(messages.ResetRequest(course="default", start=(1e300, 1e300, 0.0)))
+    [reply] = list(bus.get(keys.reset_key(ROBOT), payload=outside, timeout=5.0))
+    assert reply.err is not None and "outside course 'default' bounds" in reply.err.payload.to_bytes().decode()
+    assert stack.children["plant"].poll() is None
