@@ -1,0 +1,74 @@
+"""``mimic experiment [--course default] [--runs 10] [--demos 10] [--policies bayes,knn,gmm] [--seed 0]
+[--out out/experiment] [--data data] [--json]``: the paper's Table 1 over the real services.
+
+Starts router, plant, logger, teleop, trainer and policy as child processes on a free loopback port, records the
+missing expert demonstrations, trains through the trainer's REST API, runs every policy from the same unseen
+start poses and prints, per policy, the runs ending in success / collision / call for help / timeout and the mean
+distance of successful and failed runs (``--json``: one object with ``table``, ``demos``, ``model_id``,
+``figures``, ``starts`` and ``trials``). Figures and ``result.json`` go to ``--out``; progress to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+KINDS = ("bayes", "knn", "gmm")
+
+
+def _policies(text: str) -> tuple[str, ...]:
+    kinds = tuple(dict.fromkeys(part.strip() for part in text.split(",") if part.strip()))
+    if not kinds or any(kind not in KINDS for kind in kinds):
+        raise argparse.ArgumentTypeError(f"expected a comma-separated subset of {','.join(KINDS)}, got {text!r}")
+    return kinds
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--course", default="default", help="shipped course name or course TOML (default: %(default)s)")
+    parser.add_argument("--runs", type=_positive, default=10, help="trials per policy (default: %(default)s)")
+    parser.add_argument("--demos", type=_positive, default=10, help="expert demonstrations (default: %(default)s)")
+    parser.add_argument("--policies", type=_policies, default=KINDS, help="comma-separated (default: bayes,knn,gmm)")
+    parser.add_argument("--seed", type=int, default=0, help="master seed (default: %(default)s)")
+    parser.add_argument("--out", type=Path, default=Path("out/experiment"), help="figures and result.json")
+    parser.add_argument("--data", type=Path, default=Path(os.environ.get("MIMIC_DATA_DIR", "data")),
+                        help="demonstrations and models (default: %(default)s)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    parser.add_argument("--verbose", action="store_true", help="copy the services' logs to stderr")
+
+
+def format_table(result: dict) -> str:
+    """Table 1 as text."""
+    header = f"{'policy':<8} {'success':>7} {'collision':>9} {'help':>5} {'timeout':>7}  {'dist. success':>13}  {'dist. failure':>13}"
+    lines = [f"Table 1 on {result['course']!r}: {len(result['demos'])} demonstrations, model {result['model_id']}",
+             header, "-" * len(header)]
+    for kind, row in result["table"].items():
+        dist = [f"{row[k]:.2f} m" if row[k] is not None else "-" for k in ("distance_success", "distance_failure")]
+        lines.append(f"{kind:<8} {row['success']:>7} {row['collision']:>9} {row['help']:>5} {row['timeout']:>7}  "
+                     f"{dist[0]:>13}  {dist[1]:>13}")
+    lines.append(f"figures: {', '.join(result['figures'])}  ({result['seconds']:.0f} s)")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import sys
+
+    from services.experiment.runner import ExperimentOptions, run_experiment
+
+    options = ExperimentOptions(course=args.course, runs=args.runs, demos=args.demos, policies=args.policies,
+                                seed=args.seed, out=args.out, data=args.data, verbose=args.verbose)
+    try:
+        result = run_experiment(options)
+    except (RuntimeError, ValueError) as error:
+        print(f"mimic experiment: {error}", file=sys.stderr)
+        return 1
+    print(json.dumps(result) if args.json else format_table(result))
+    return 0

@@ -1,0 +1,182 @@
+"""The experiment's trial logic in-process (no Zenoh): the same trials the services run, for tests and tuning.
+
+    from services.experiment import offline
+    demos = offline.expert_demonstrations(course, n=10, seed=0)         # [(Z, C), ...] and their starts
+    policies = offline.train(demos.pairs)                               # TrainedPolicies on those demos
+    starts = offline.trial_starts(course, 10, seed=0, avoid=demos.starts)
+    trials = offline.run_trials(lambda: policies.make("bayes"), course, starts, seed=0)
+    offline.summarise(trials)                                           # one row of Table 1
+
+A trial resets the simulator at its start pose, resets the policy with the first measured pose and the mode
+the robot stands in (HS), then feeds the policy every new measured pose until the plant reports an outcome:
+goal, collision, help (the policy answered -1) or timeout. Trial i uses seeds spawned from ``seed``, so a call
+is reproducible. ``TRAINING`` is the training request the experiment sends to the trainer (and the offline
+fit uses): the model's hyper-parameters live there only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from services.plant.sim import OUTCOMES, HexapodSim, rollout
+from services.policy.policies import BayesConfig, PolicyDecision, TrainedPolicies
+from shared import gait
+from shared.course import Course
+from shared.models import HybridModel
+from shared.operator import ExpertOperator
+
+#: the trainer's POST /v1/training-jobs body used by the experiment (demo ids are added per run)
+TRAINING = {"bandwidth": 0.05, "nu": 0.01, "initial_mode": gait.HS}
+#: the seed streams drawn from ``--seed``: demonstrations and trial starts never share one
+DEMO_STREAM, START_STREAM, TRIAL_STREAM = 0, 1, 2
+#: a trial start closer than this (m, m, rad) on every axis to a demonstration's start is drawn again
+SAME_START = (0.005, 0.005, 0.01)
+#: Table 1's row labels of the outcomes
+OUTCOME_COLUMNS = {"goal": "success", "collision": "collision", "help": "help", "timeout": "timeout"}
+
+
+@dataclass
+class Trial:
+    """One run of a policy. ``poses[k]`` is the k-th measured pose; step k (``modes[k]``) moves the robot from
+    ``true_poses[k]`` to ``true_poses[k + 1]``; ``heights[k]`` is the gait height at pose k."""
+
+    policy: str
+    start: tuple[float, float, float]
+    outcome: str
+    distance: float
+    steps: int
+    true_poses: np.ndarray | None  # None for a trial followed on the bus (only measurements travel)
+    poses: np.ndarray
+    heights: list[str]
+    modes: list[int]
+    decisions: list[PolicyDecision] = field(default_factory=list)
+    #: the particles after each decision (Bayesian policy only), (N_p, 3) each
+    particles: list[np.ndarray] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary (no per-step arrays but the trajectory)."""
+        return {
+            "policy": self.policy,
+            "start": [float(v) for v in self.start],
+            "outcome": self.outcome,
+            "distance": round(float(self.distance), 4),
+            "steps": int(self.steps),
+        }
+
+
+@dataclass
+class Demonstrations:
+    pairs: list[tuple[np.ndarray, np.ndarray]]
+    starts: list[tuple[float, float, float]]
+    outcomes: list[str]
+
+
+def _seeds(seed: int, stream: int, n: int) -> list[int]:
+    return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence([seed, stream]).spawn(n)]
+
+
+def trial_seeds(seed: int, n: int) -> list[int]:
+    """Seed of trial i (the plant's slip and mocap noise, and the policy's own stream), the same for every policy."""
+    return _seeds(seed, TRIAL_STREAM, n)
+
+
+def expert_demonstrations(course: Course, n: int, seed: int = 0, sim: HexapodSim | None = None) -> Demonstrations:
+    """``n`` runs of the scripted expert (measured poses and commands, as the logger records them); the pairs
+    hold only the runs that reached the goal, as the trainer's default selection does."""
+    sim = sim or HexapodSim(course)
+    expert = ExpertOperator(course)
+    pairs, starts, outcomes = [], [], []
+    for run_seed in _seeds(seed, DEMO_STREAM, n):
+        expert.reset(seed=run_seed)
+        run = rollout(sim, expert.act, seed=run_seed, feedback="measured")  # teleop sees the mocap pose
+        starts.append(tuple(float(v) for v in run.true_poses[0]))
+        outcomes.append(run.outcome)
+        if run.outcome == "goal":
+            pairs.append((run.measured_poses[:-1], run.modes))
+    return Demonstrations(pairs, starts, outcomes)
+
+
+def train(pairs: list[tuple[np.ndarray, np.ndarray]], config: BayesConfig = BayesConfig(), seed: int = 0,
+          training: dict | None = None) -> TrainedPolicies:
+    """Fit the ``HybridModel`` as the trainer does for ``TRAINING`` (θ periodic on [-π, π))."""
+    request = {**TRAINING, **(training or {})}
+    model = HybridModel(bandwidth=request["bandwidth"], nu=request["nu"], periodic={2: (-np.pi, np.pi)})
+    model.fit(pairs, initial_mode=request["initial_mode"])
+    return TrainedPolicies(model, pairs, config=config, seed=seed)
+
+
+def trial_starts(course: Course, n: int, seed: int, avoid: Sequence[Sequence[float]] = ()) -> list[tuple[float, ...]]:
+    """``n`` start poses from the course's start region on their own seed stream, none within ``SAME_START``
+    of a pose in ``avoid`` (the demonstrations' starts)."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, START_STREAM]))
+    avoid = np.asarray(avoid, dtype=float).reshape(-1, 3)
+    starts: list[tuple[float, ...]] = []
+    while len(starts) < n:
+        pose = course.start.sample(rng)
+        delta = np.abs(avoid - pose)
+        delta[:, 2] = np.abs(gait.wrap_angle(delta[:, 2]))
+        if not np.any(np.all(delta < SAME_START, axis=1)):
+            starts.append(tuple(float(v) for v in pose))
+    return starts
+
+
+def run_trials(
+    policy_factory: Callable[[], object],
+    course: Course | str,
+    starts: Sequence[Sequence[float]],
+    seed: int = 0,
+    initial_mode: int = gait.HS,
+    sim: HexapodSim | None = None,
+    seeds: Sequence[int] | None = None,
+) -> list[Trial]:
+    """One trial per start pose with a fresh policy from ``policy_factory()`` each, on ``HexapodSim``; trial i
+    is seeded with ``seeds[i]`` (default: ``trial_seeds(seed, len(starts))``)."""
+    sim = sim or HexapodSim(course)
+    seeds = trial_seeds(seed, len(starts)) if seeds is None else list(seeds)
+    if len(seeds) != len(starts):
+        raise ValueError(f"need one seed per start, got {len(seeds)} seeds for {len(starts)} starts")
+    trials = []
+    for start, trial_seed in zip(starts, seeds):
+        policy = policy_factory()
+        decisions: list[PolicyDecision] = []
+        particles: list[np.ndarray] = []
+
+        def act(pose: np.ndarray, height: str) -> int:
+            if not decisions:
+                policy.reset(pose, initial_mode, seed=trial_seed)
+            decision = policy.act(pose)
+            decisions.append(decision)
+            if hasattr(policy, "particles"):
+                particles.append(policy.particles)
+            return decision.mode
+
+        run = rollout(sim, act, seed=trial_seed, start=start, feedback="measured")
+        trials.append(Trial(
+            policy=getattr(policy, "kind", type(policy).__name__), start=tuple(float(v) for v in start),
+            outcome=run.outcome, distance=float(run.distance), steps=len(run.modes), true_poses=run.true_poses,
+            poses=run.measured_poses, heights=list(run.heights), modes=[int(m) for m in run.modes],
+            decisions=decisions, particles=particles,
+        ))
+    return trials
+
+
+def summarise(outcomes: Sequence[str], distances: Sequence[float]) -> dict:
+    """One row of Table 1: runs per outcome and the mean distance (m) of successful and of failed runs
+    (None when there is no such run)."""
+    unknown = sorted(set(outcomes) - set(OUTCOMES))
+    if unknown or len(outcomes) != len(distances):
+        raise ValueError(f"need one distance per outcome and outcomes from {OUTCOMES}; got unknown {unknown}, "
+                         f"{len(outcomes)} outcomes and {len(distances)} distances")
+    row: dict = {column: sum(o == outcome for o in outcomes) for outcome, column in OUTCOME_COLUMNS.items()}
+    success = [d for o, d in zip(outcomes, distances) if o == "goal"]
+    failure = [d for o, d in zip(outcomes, distances) if o != "goal"]
+    row["distance_success"] = round(float(np.mean(success)), 3) if success else None
+    row["distance_failure"] = round(float(np.mean(failure)), 3) if failure else None
+    return row
+
+
+def summarise_trials(trials: Sequence[Trial]) -> dict:
+    return summarise([t.outcome for t in trials], [t.distance for t in trials])

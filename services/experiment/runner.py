@@ -1,0 +1,313 @@
+"""The paper's Table 1 over the real services: demonstrate, train through the REST API, imitate, count.
+
+    result = run_experiment(ExperimentOptions(course="default", runs=10, demos=10))
+    result["table"]["bayes"]       # {"success": 9, "collision": 0, "help": 1, "timeout": 0, ...}
+
+Processes (children of this one, on a free loopback port, via ``services.launcher.Supervisor``): router, plant,
+logger and teleop for robot ``hex1`` (the expert's demonstrations), the trainer (REST on a free port) and the
+policy, plus one plant per evaluated policy for robot ``hex1-<policy>``; the policy process drives those by its
+``policy_map`` and leaves ``hex1`` to the teleop. Steps:
+
+1. demonstrations: the complete, successful ones of this course already in the data dir are reused; the missing
+   ones are recorded (``services.commands.record``), plant seeds ``seed + i``;
+2. training: ``POST /v1/training-jobs`` with those demo ids and ``offline.TRAINING``, polled until it succeeds;
+   the policy receives the model over Zenoh (its stats name the model id);
+3. trials: every policy from the same start poses (``offline.trial_starts``: the start region, on a seed stream
+   the demonstrations do not use), plant seed of trial i the same for every policy;
+4. Fig. 8: the first Bayesian trial replayed in-process (``offline.run_trials`` with the same model, start and
+   seeds) to draw its particles, which do not travel on the bus; the replay's outcome is compared.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from services.experiment import figures, offline
+from services.policy.policies import POLICY_KINDS, BayesConfig, PolicyDecision, TrainedPolicies
+from shared import demos, keys, messages
+from shared.course import Course
+
+
+@dataclass
+class ExperimentOptions:
+    course: str = "default"
+    runs: int = 10
+    demos: int = 10
+    policies: tuple[str, ...] = POLICY_KINDS
+    seed: int = 0
+    out: Path = Path("out/experiment")
+    data: Path = Path("data")
+    robot: str = "hex1"
+    verbose: bool = False
+    trial_timeout: float = 120.0
+    training_timeout: float = 600.0
+    extra_env: dict[str, str] = field(default_factory=dict)
+
+
+def progress(text: str) -> None:
+    sys.stderr.write(f"mimic experiment: {text}\n")
+    sys.stderr.flush()
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def imitator(robot: str, kind: str) -> str:
+    """Robot id of the plant a policy kind is evaluated on."""
+    return keys.validate_robot(f"{robot}-{kind}")
+
+
+# ---------------------------------------------------------------------------------------------- demonstrations
+
+
+def course_demos(data: Path, robot: str, course: str) -> list[demos.Demo]:
+    """Complete demonstrations of ``course`` by ``robot`` that reached the goal, oldest first."""
+    return [d for d in demos.list_demos(data, robot)
+            if d.outcome == "goal" and d.metadata.get("course") == course and len(d.C) >= 2]
+
+
+def ensure_demos(session, options: ExperimentOptions) -> list[demos.Demo]:
+    from services.commands.record import record
+
+    found = course_demos(options.data, options.robot, options.course)
+    missing = options.demos - len(found)
+    if missing > 0:
+        progress(f"{len(found)} demonstration(s) of {options.course!r} found in {options.data}; recording {missing}")
+        seeds = [options.seed + len(found) + i for i in range(missing)]
+        record(session, options.robot, options.course, seeds, demo_timeout=300.0)
+        deadline = time.monotonic() + 15.0
+        while len(found) < options.demos and time.monotonic() < deadline:  # the logger closes files after the end
+            time.sleep(0.2)
+            found = course_demos(options.data, options.robot, options.course)
+    else:
+        progress(f"using {options.demos} recorded demonstration(s) of {options.course!r} from {options.data}")
+    if not found:
+        raise RuntimeError("no successful demonstration to train on")
+    return found[: options.demos]
+
+
+# ---------------------------------------------------------------------------------------------- training
+
+
+def train(base_url: str, demo_ids: list[str], timeout: float) -> str:
+    """POST a training job and poll it; returns the model id (RuntimeError if it fails or times out)."""
+    import httpx
+
+    with httpx.Client(base_url=base_url, timeout=30.0) as client:
+        deadline = time.monotonic() + 60.0
+        while True:  # the HTTP server may come up a moment after the trainer's liveliness token
+            try:
+                if client.get("/healthz").status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"trainer at {base_url} not healthy after 60 s")
+            time.sleep(0.2)
+        response = client.post("/v1/training-jobs", json={**offline.TRAINING, "demos": demo_ids})
+        if response.status_code != 202:
+            raise RuntimeError(f"training request refused: {response.status_code} {response.text}")
+        location = response.headers["Location"]
+        deadline = time.monotonic() + timeout
+        while True:
+            job = client.get(location).json()
+            if job["status"] == "succeeded":
+                return job["model_id"]
+            if job["status"] == "failed":
+                raise RuntimeError(f"training job {job['id']} failed: {job['error']}")
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"training job {job['id']} still {job['status']} after {timeout:.0f} s")
+            time.sleep(0.2)
+
+
+def wait_for_policy_model(session, robot: str, model_id: str, timeout: float = 60.0) -> None:
+    from services.zenoh_util import query_json
+
+    deadline = time.monotonic() + timeout
+    while True:
+        replies = query_json(session, keys.stats_key(robot, "policy"))
+        if any(reply.get("model_id") == model_id for reply in replies):
+            return
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"the policy did not load model {model_id} within {timeout:.0f} s: {replies}")
+        time.sleep(0.2)
+
+
+# ---------------------------------------------------------------------------------------------- trials
+
+
+def run_trial(session, robot: str, kind: str, course: str, start, seed: int, timeout: float) -> offline.Trial:
+    """Reset ``robot``'s plant at ``start`` and follow the episode on the bus until its outcome."""
+    import zenoh
+
+    bus = session.declare_subscriber(f"{keys.ROOT}/{robot}/**", zenoh.handlers.FifoChannel(65536))
+    try:
+        request = messages.encode(messages.ResetRequest(course=course, start=tuple(start), seed=seed))
+        replies = list(session.get(keys.reset_key(robot), payload=request, timeout=10.0))
+        if not replies or replies[0].ok is None:
+            reason = replies[0].err.payload.to_bytes().decode(errors="replace") if replies else "no plant answered"
+            raise RuntimeError(f"reset of {robot} failed: {reason}")
+        first = messages.decode(replies[0].ok.payload.to_bytes(), messages.ResetReply).pose
+        poses: dict[int, messages.Pose] = {first.seq: first}
+        beliefs: dict[int, messages.Belief] = {}
+        commands: dict[int, messages.ModeCommand] = {}
+        deadline = time.monotonic() + timeout
+        outcome = None
+        while outcome is None:
+            sample = bus.try_recv()
+            if sample is None:
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"trial of {kind} on {robot} did not end within {timeout:.0f} s")
+                time.sleep(0.002)
+                continue
+            key, payload = str(sample.key_expr), sample.payload.to_bytes()
+            if key == keys.pose_key(robot):
+                pose = messages.decode(payload, messages.Pose)
+                if pose.seq >= first.seq:
+                    poses.setdefault(pose.seq, pose)
+            elif key == keys.belief_key(robot):
+                belief = messages.decode(payload, messages.Belief)
+                beliefs[belief.seq] = belief
+            elif key == keys.cmd_key(robot):
+                command = messages.decode(payload, messages.ModeCommand)
+                commands[command.seq] = command
+            elif key == keys.events_key(robot):
+                event = messages.decode(payload, messages.Event)
+                if event.kind in messages.TERMINAL_EVENT_KINDS and event.detail.get("seed") == seed:
+                    outcome = event
+    finally:
+        bus.undeclare()
+    ordered = [poses[s] for s in sorted(poses)]
+    decisions = [
+        PolicyDecision(commands[s].mode, dict(b.mode_probabilities), max(b.mode_probabilities.values()),
+                       b.mean, b.spread)
+        for s, b in sorted(beliefs.items()) if s in commands
+    ]
+    return offline.Trial(
+        policy=kind, start=tuple(float(v) for v in start), outcome=outcome.kind,
+        distance=float(outcome.detail.get("distance", 0.0)), steps=int(outcome.detail.get("steps", 0)),
+        true_poses=None, poses=np.array([(p.x, p.y, p.theta) for p in ordered]),
+        heights=[p.height for p in ordered], modes=[d.mode for d in decisions], decisions=decisions,
+    )
+
+
+# ---------------------------------------------------------------------------------------------- the whole job
+
+
+def _start_services(options: ExperimentOptions, endpoint: str, trainer_port: int, stack):
+    from services.launcher import Supervisor
+
+    policy_map = ",".join(f"{imitator(options.robot, kind)}={kind}" for kind in options.policies)
+    env = {"MIMIC_COURSE": options.course, "MIMIC_PORT": str(trainer_port), "MIMIC_POLICY": "off",
+           "MIMIC_POLICY_MAP": policy_map, **options.extra_env}
+    main = stack.enter_context(Supervisor(endpoint, options.robot, options.data, extra_env=env, echo=options.verbose))
+    main.start(["router"])
+    main.wait_alive(timeout=60.0)
+    main.start(["plant", "logger", "teleop", "trainer", "policy"])
+    plants = []
+    for kind in options.policies:
+        group = stack.enter_context(Supervisor(endpoint, imitator(options.robot, kind), options.data, extra_env=env,
+                                               echo=options.verbose))
+        group.start(["plant"])
+        plants.append(group)
+    for group in (main, *plants):
+        group.wait_alive(timeout=120.0)
+
+
+def run_experiment(options: ExperimentOptions) -> dict:
+    """Run the whole experiment; returns the JSON-ready result (Table 1, demos, model id, figures, trials)."""
+    import contextlib
+
+    import zenoh
+
+    from services.trainer.store import demo_id
+    from services.zenoh_util import client_config
+
+    clock = time.monotonic()
+    unknown = sorted(set(options.policies) - set(POLICY_KINDS))
+    if unknown or not options.policies:
+        raise ValueError(f"policies must be some of {POLICY_KINDS}, got {list(options.policies)}")
+    if options.runs < 1 or options.demos < 1:
+        raise ValueError(f"--runs and --demos must be at least 1, got {options.runs} and {options.demos}")
+    course = Course.load(options.course)
+    endpoint, trainer_port = f"tcp/127.0.0.1:{_free_port()}", _free_port()
+    with contextlib.ExitStack() as stack:
+        progress(f"starting the services on {endpoint} (trainer on port {trainer_port})")
+        _start_services(options, endpoint, trainer_port, stack)
+        session = stack.enter_context(zenoh.open(client_config([endpoint], wait_seconds=30.0)))
+        progress(f"services up after {time.monotonic() - clock:.0f} s")
+
+        used = ensure_demos(session, options)
+        ids = [demo_id(d.path) for d in used]
+        progress(f"training on {len(ids)} demonstration(s) through the trainer's REST API")
+        model_id = train(f"http://127.0.0.1:{trainer_port}", ids, options.training_timeout)
+        wait_for_policy_model(session, options.robot, model_id)
+        progress(f"model {model_id} trained and loaded by the policy ({time.monotonic() - clock:.0f} s)")
+
+        demo_starts = [tuple(float(v) for v in d.Z[0]) for d in used]
+        starts = offline.trial_starts(course, options.runs, options.seed, avoid=demo_starts)
+        seeds = offline.trial_seeds(options.seed, options.runs)
+        trials: dict[str, list[offline.Trial]] = {}
+        for kind in options.policies:
+            trials[kind] = []
+            for i, (start, seed) in enumerate(zip(starts, seeds)):
+                trial = run_trial(session, imitator(options.robot, kind), kind, options.course, start, seed,
+                                  options.trial_timeout)
+                trials[kind].append(trial)
+                progress(f"{kind} trial {i + 1}/{options.runs}: {trial.outcome} after {trial.steps} steps, "
+                         f"{trial.distance:.2f} m")
+        model_blob = _model_blob(options.data / "models", model_id)
+
+    out = Path(options.out)
+    figure_paths = [figures.trajectories(course, trials, out / "trajectories.png")]
+    if "bayes" in trials:
+        figure_paths.append(_replay_figure(course, model_blob, used, trials["bayes"][0], seeds[0], out))
+    result = {
+        "course": options.course,
+        "table": {kind: offline.summarise_trials(runs) for kind, runs in trials.items()},
+        "demos": [{"id": i, "path": str(d.path), "steps": len(d.C), "start": list(s)}
+                  for i, d, s in zip(ids, used, demo_starts)],
+        "model_id": model_id,
+        "figures": figure_paths,
+        "starts": [list(s) for s in starts],
+        "trials": {kind: [t.to_dict() for t in runs] for kind, runs in trials.items()},
+        "seconds": round(time.monotonic() - clock, 1),
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "result.json").write_text(json.dumps(result, indent=1))
+    return result
+
+
+def _model_blob(model_dir: Path, model_id: str) -> bytes:
+    """The trained blob from the trainer's store (the trainer's default model dir under the data dir)."""
+    return (model_dir / f"{model_id}.msgpack").read_bytes()
+
+
+def _replay_figure(course: Course, blob: bytes, used: list[demos.Demo], trial: offline.Trial, seed: int,
+                   out: Path) -> str:
+    """Fig. 8 from an in-process replay of a Bayesian trial (same model, start and seeds as on the bus)."""
+    from shared.models import HybridModel
+
+    policies = TrainedPolicies(HybridModel.from_bytes(blob), [(d.Z, d.C) for d in used], config=BayesConfig())
+    replay = _replay(policies, course, trial.start, seed)
+    same = replay.outcome == trial.outcome and replay.steps == trial.steps
+    note = "" if same else f" (bus run: {trial.outcome}, {trial.steps} steps)"
+    return figures.belief_along_path(course, replay, out / "bayes_particles.png", note=note,
+                                     help_threshold=policies.config.help_threshold)
+
+
+def _replay(policies: TrainedPolicies, course: Course, start, seed: int) -> offline.Trial:
+    from services.plant.sim import HexapodSim
+
+    sim = HexapodSim(course)
+    return offline.run_trials(lambda: policies.make("bayes"), course, [start], sim=sim, seeds=[seed])[0]

@@ -1,0 +1,53 @@
+"""``python -m services.policy [--policy bayes|knn|gmm|off] [--policy-map hex2=bayes,hex3=knn]
+[--bayes-config '{"n_particles": 400}']``: drive robots with the imitation policies (see service.py)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from pydantic import Field, field_validator
+
+from services.policy.policies import POLICY_KINDS, BayesConfig
+from services.policy.service import OFF, PolicyService, main, parse_policy_map
+from services.settings import ServiceSettings
+from services.zenoh_util import client_config, stop_on_signals
+
+
+class PolicySettings(ServiceSettings):
+    policy: str = Field("bayes", description=f"policy for robots not in the map: bayes, knn, gmm or {OFF}")
+    policy_map: str = Field("", description="per-robot policies, e.g. 'hex2=bayes,hex3=knn'")
+    bayes_config: dict = Field(default_factory=dict, description="BayesConfig fields to override (JSON object)")
+    model_dir: Path | None = Field(None, description="the trainer's model store (default: <data-dir>/models)")
+
+    @field_validator("policy")
+    @classmethod
+    def _kind(cls, value: str) -> str:
+        if value not in (*POLICY_KINDS, OFF):
+            raise ValueError(f"policy must be one of {(*POLICY_KINDS, OFF)}, got {value!r}")
+        return value
+
+    @field_validator("policy_map")
+    @classmethod
+    def _map(cls, value: str) -> str:
+        parse_policy_map(value)
+        return value
+
+    @field_validator("bayes_config")
+    @classmethod
+    def _config(cls, value: dict) -> dict:
+        BayesConfig.from_dict(value)
+        return value
+
+    @property
+    def model_store_dir(self) -> Path:
+        return self.model_dir if self.model_dir is not None else self.data_dir / "models"
+
+
+if __name__ == "__main__":
+    settings = PolicySettings.from_cli(sys.argv[1:])
+    log = settings.configure_logging("policy")
+    service = PolicyService(settings.policy, parse_policy_map(settings.policy_map),
+                            BayesConfig.from_dict(settings.bayes_config), settings.model_store_dir,
+                            settings.data_dir, log)
+    main(client_config(settings.connect_endpoints), settings.robot, stop_on_signals(), log, service)

@@ -1,0 +1,214 @@
+"""One interface for the three imitation policies, so the policy service and the experiment drive them alike.
+
+    from services.policy.policies import BayesConfig, BayesPolicy, TrainedPolicies
+    policy = BayesPolicy(model, BayesConfig())          # particle filter (paper §3.3) over a HybridModel
+    policy.reset(pose, initial_mode=gait.HS)            # start of an episode: first pose, mode before it
+    decision = policy.act(pose)                         # PolicyDecision; decision.mode == -1: call for help
+
+    policies = TrainedPolicies(model, demonstrations)   # the model and the demos it was fitted on
+    policies.make("knn")                                # a fresh policy of one kind: "bayes", "knn" or "gmm"
+
+``act`` is called once per measured pose, the first time with the pose given to ``reset`` (the filter's
+convention, shared/filter.py). After a call for help (mode -1) every policy keeps answering -1 until its next
+``reset``: the task has ended (paper Eq. 2). The baselines (services/policy/baselines.py) are fitted on the
+same demonstrations as the Bayesian model; they look at the current pose only.
+
+``BayesConfig`` holds the filter's settings; its defaults are the only place they are written down.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, fields
+
+import numpy as np
+
+from services.policy.baselines import GMMPolicy, KNNPolicy
+from shared.filter import PROPAGATIONS, GaussianMeasurement, ParticleFilter
+from shared.gait import HELP, HS, check_code
+from shared.models import HybridModel
+
+#: the policy kinds, in the order of the paper's Table 1
+POLICY_KINDS = ("bayes", "knn", "gmm")
+STATE_DIMS = 3  # (x, y, θ)
+
+
+@dataclass(frozen=True)
+class PolicyDecision:
+    """What a policy decided at one pose.
+
+    mode          -- command to execute now; -1 calls for help (and ends the policy's episode)
+    probabilities -- {mode: p} the policy's belief about the next mode (sums to 1)
+    majority      -- probability of the most likely mode (the filter: share of particles agreeing)
+    mean, spread  -- (x, y, θ) the pose estimate and its spread (baselines: the pose itself, zero spread)
+    """
+
+    mode: int
+    probabilities: dict[int, float]
+    majority: float
+    mean: tuple[float, float, float]
+    spread: tuple[float, float, float]
+
+    @property
+    def help(self) -> bool:
+        return self.mode == HELP
+
+    @property
+    def likeliest(self) -> int:
+        """The mode with the largest probability (a walking mode even when ``mode`` is -1)."""
+        return max(self.probabilities, key=self.probabilities.__getitem__)
+
+
+@dataclass(frozen=True)
+class BayesConfig:
+    """Particle-filter settings of the Bayesian policy (see shared/filter.py for what each one does).
+
+    measurement_std is the per-axis (x m, y m, θ rad) std of the Gaussian measurement model; ``seed`` seeds
+    the filter's random stream (``reset(..., seed=)`` overrides it per episode).
+    """
+
+    n_particles: int = 200
+    propagation: str = "sample"
+    measurement_std: tuple[float, float, float] = (0.01, 0.01, 0.02)
+    outlier_weight: float = 0.0
+    help_threshold: float = 0.25
+    seed: int | None = 0
+
+    def __post_init__(self) -> None:
+        if isinstance(self.n_particles, bool) or not isinstance(self.n_particles, int) or self.n_particles < 1:
+            raise ValueError(f"n_particles must be a positive int, got {self.n_particles!r}")
+        if self.propagation not in PROPAGATIONS:
+            raise ValueError(f"propagation must be one of {PROPAGATIONS}, got {self.propagation!r}")
+        std = tuple(float(s) for s in self.measurement_std)
+        if len(std) != STATE_DIMS or not all(math.isfinite(s) and s > 0 for s in std):
+            raise ValueError(f"measurement_std must be 3 positive numbers (x m, y m, θ rad), got {self.measurement_std!r}")
+        object.__setattr__(self, "measurement_std", std)
+        if not 0.0 <= self.outlier_weight < 1.0:
+            raise ValueError(f"outlier_weight must lie in [0, 1), got {self.outlier_weight!r}")
+        if not 0.0 <= self.help_threshold <= 1.0:
+            raise ValueError(f"help_threshold must lie in [0, 1], got {self.help_threshold!r}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict) -> BayesConfig:
+        """A config from a (partial) dict such as ``{"n_particles": 400}``; unknown keys are a ValueError."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown BayesConfig field(s) {unknown}; expected some of {sorted(known)}")
+        return cls(**values)
+
+
+def _pose(pose) -> np.ndarray:
+    pose = np.asarray(pose, dtype=float).reshape(-1)
+    if pose.shape != (STATE_DIMS,) or not np.all(np.isfinite(pose)):
+        raise ValueError(f"pose must be a finite (x, y, θ) triple, got {pose.tolist()}")
+    return pose
+
+
+def _triple(values) -> tuple[float, float, float]:
+    """Finite floats for the wire (a degenerate circular spread can come out NaN: report it as 0)."""
+    return tuple(float(v) for v in np.nan_to_num(np.asarray(values, dtype=float), nan=0.0))  # type: ignore[return-value]
+
+
+class BayesPolicy:
+    """The particle filter with mode prediction over a fitted ``HybridModel`` (Algorithm 1)."""
+
+    kind = "bayes"
+
+    def __init__(self, model: HybridModel, config: BayesConfig = BayesConfig()):
+        self.model = model
+        self.config = config
+
+    def reset(self, pose, initial_mode: int, seed: int | None = None) -> None:
+        """New episode at ``pose``, the robot having arrived under ``initial_mode`` (C[-1])."""
+        config = self.config
+        periodic = dict(getattr(self.model, "periodic_", {}) or {})
+        measurement = GaussianMeasurement(std=config.measurement_std, outlier_weight=config.outlier_weight,
+                                          periodic=periodic or None)
+        self.filter_ = ParticleFilter(
+            self.model, measurement, n_particles=config.n_particles, propagation=config.propagation,
+            help_threshold=config.help_threshold, rng=config.seed if seed is None else seed,
+        ).reset(_pose(pose), check_code(initial_mode))
+
+    def act(self, pose) -> PolicyDecision:
+        if not hasattr(self, "filter_"):
+            raise ValueError("call reset(pose, initial_mode) before act(pose)")
+        decision = self.filter_.step(_pose(pose))
+        probabilities = {int(m): float(p) for m, p in zip(decision.modes, decision.probabilities)}
+        return PolicyDecision(int(decision.mode), probabilities, float(decision.majority), _triple(decision.mean),
+                              _triple(decision.spread))
+
+    @property
+    def particles(self) -> np.ndarray:
+        """(N_p, 3) particle states after the last ``act`` (the predicted next poses)."""
+        return self.filter_.particles_.copy()
+
+
+class ClassifierPolicy:
+    """A pose -> mode classifier (``KNNPolicy`` or ``GMMPolicy``) behind the policy interface."""
+
+    def __init__(self, classifier: KNNPolicy | GMMPolicy, kind: str):
+        self.classifier = classifier
+        self.kind = kind
+
+    def reset(self, pose, initial_mode: int, seed: int | None = None) -> None:
+        """The classifiers have no memory: only the help latch is cleared (``initial_mode``/``seed`` unused)."""
+        _pose(pose)
+        check_code(initial_mode)
+        self.helped_: PolicyDecision | None = None
+
+    def act(self, pose) -> PolicyDecision:
+        if not hasattr(self, "helped_"):
+            raise ValueError("call reset(pose, initial_mode) before act(pose)")
+        if self.helped_ is not None:
+            return self.helped_
+        pose = _pose(pose)
+        shares = self.classifier.predict_proba(pose[None, :])[0]
+        mode = int(self.classifier.predict(pose[None, :])[0])
+        probabilities = {int(m): float(p) for m, p in zip(self.classifier.classes_, shares)}
+        decision = PolicyDecision(mode, probabilities, float(shares.max()), _triple(pose), (0.0, 0.0, 0.0))
+        if decision.help:
+            self.helped_ = decision
+        return decision
+
+
+@dataclass
+class TrainedPolicies:
+    """A model, the demonstrations it was fitted on, and the baselines fitted on the same demonstrations
+    (lazily: a service that only runs the filter never fits them)."""
+
+    model: HybridModel
+    demonstrations: list[tuple[np.ndarray, np.ndarray]]
+    config: BayesConfig = field(default_factory=BayesConfig)
+    seed: int = 0
+    _baselines: dict[str, KNNPolicy | GMMPolicy] = field(default_factory=dict, repr=False)
+
+    def baseline(self, kind: str) -> KNNPolicy | GMMPolicy:
+        """The fitted classifier of ``kind`` ("knn" or "gmm"), fitting it on first use."""
+        if kind not in self._baselines:
+            if not self.demonstrations:
+                raise ValueError(f"no demonstrations to fit the {kind} baseline on")
+            if kind == "knn":
+                self._baselines[kind] = KNNPolicy().fit(self.demonstrations)
+            elif kind == "gmm":
+                self._baselines[kind] = GMMPolicy(random_state=self.seed).fit(self.demonstrations)
+            else:
+                raise ValueError(f"unknown baseline {kind!r}; expected 'knn' or 'gmm'")
+        return self._baselines[kind]
+
+    def make(self, kind: str) -> BayesPolicy | ClassifierPolicy:
+        """A fresh policy of ``kind`` (one of ``POLICY_KINDS``)."""
+        if kind == "bayes":
+            return BayesPolicy(self.model, self.config)
+        if kind in ("knn", "gmm"):
+            return ClassifierPolicy(self.baseline(kind), kind)
+        raise ValueError(f"unknown policy {kind!r}; expected one of {POLICY_KINDS}")
+
+    @property
+    def initial_mode(self) -> int:
+        """The mode the robot is in before its first command: the model's, else HS (standing high)."""
+        mode = (getattr(self.model, "metadata_", None) or {}).get("initial_mode")
+        return int(mode) if mode is not None else HS
