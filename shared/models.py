@@ -32,12 +32,14 @@ import msgpack
 import numpy as np
 from scipy.special import logsumexp
 
-from shared.density import LPDensity, log_gaussian_kernel_matrix, wrap
+from shared.density import LPDensity, log_gaussian_kernel_matrix, scott_bandwidth, wrap
 
 SCHEMA = "mimic.hybrid-model"
 SCHEMA_VERSION = 1
 DEFAULT_MAX_BLOB_BYTES = 64 * 1024 * 1024
 HELP_MODE = -1
+#: with bandwidth="cv", a density with fewer samples than this takes the width chosen on the pooled set
+MIN_CV_SAMPLES = 10
 
 Periodic = Mapping[int, tuple[float, float]]
 Progress = Callable[[int, int], None]
@@ -328,8 +330,9 @@ class HybridModel:
         metadata: dict[str, dict] = {}
         state_mixtures: dict[int, KernelMixture] = {}
         for m in sorted(moves):
+            Y = np.array(moves[m])
             state_mixtures[m], metadata[f"state/{m}"] = _fit_mixture(
-                np.array(moves[m]), h_state, self.nu, self.solver, joint_periodic
+                Y, self._density_bandwidth(Y, h_state, joint_periodic), self.nu, self.solver, joint_periodic
             )
             done += 1
             if progress:
@@ -338,8 +341,9 @@ class HybridModel:
         mode_mixtures: dict[tuple[int, int], KernelMixture] = {}
         for (l, m) in sorted(decisions):
             counts[index[l], index[m]] = len(decisions[(l, m)])
+            Y = np.array(decisions[(l, m)])
             mode_mixtures[(l, m)], metadata[f"mode/{l}->{m}"] = _fit_mixture(
-                np.array(decisions[(l, m)]), h_mode, self.nu, self.solver, periodic
+                Y, self._density_bandwidth(Y, h_mode, periodic), self.nu, self.solver, periodic
             )
             done += 1
             if progress:
@@ -358,7 +362,7 @@ class HybridModel:
             "nu": self.nu,
             "solver": self.solver,
             "bandwidth": self.bandwidth if isinstance(self.bandwidth, str) else np.ravel(self.bandwidth).tolist(),
-            "bandwidth_state": np.ravel(h_state).tolist(),
+            "bandwidth_state": np.ravel(h_state).tolist(),  # per density: see densities[...]["bandwidth"]
             "bandwidth_mode": np.ravel(h_mode).tolist(),
         }
         return self
@@ -415,11 +419,24 @@ class HybridModel:
             raise ValueError(f"bandwidth must be positive and finite, got {h.tolist()}")
         return h
 
+    def _density_bandwidth(self, Y: np.ndarray, pooled: np.ndarray, periodic: Periodic):
+        """With "cv", a density with enough samples (and spread in every dimension) gets its own
+        cross-validated width — the widths then follow each training set's own spread, e.g. wide along a
+        corridor for scattered heading corrections, narrow for a switch made at one place; otherwise
+        ``pooled``."""
+        if not isinstance(self.bandwidth, str) or len(Y) < MIN_CV_SAMPLES:
+            return pooled
+        try:
+            scott_bandwidth(Y, periodic or None)
+        except ValueError:  # a dimension without spread: no width of its own can be chosen
+            return pooled
+        return "cv"
+
     def _resolve_bandwidths(self, n_dims, moves, decisions, joint_periodic, periodic):
         """Kernel widths of the state densities (joint (x', x), 2d values) and of the mode densities (d values).
 
-        With "cv", one width per model is chosen by held-out log-likelihood on the pooled training sets (all
-        moves; all decision poses), so that densities with only a handful of samples still get a sound width.
+        With "cv", these are chosen by held-out log-likelihood on the pooled training sets (all moves; all
+        decision poses): the width of every density too small to cross-validate on its own.
         """
         if not isinstance(self.bandwidth, str):
             h = self._state_dims_bandwidth(n_dims)

@@ -221,10 +221,24 @@ def test_progress_reports_every_density():
 
 
 def test_cross_validated_bandwidth_is_recorded():
+    """Each density big enough gets its own cross-validated width; the small ones take the pooled choice."""
+    from shared.models import MIN_CV_SAMPLES
+
     model = HybridModel(bandwidth="cv").fit(switching_demos(n_demos=3, steps=40))
-    h_state = np.array(model.metadata_["bandwidth_state"])
-    assert h_state.shape == (2,) and np.all(h_state > 0)
-    assert all(np.allclose(m.bandwidth, h_state) for m in model.state.mixtures_.values())
+    pooled = {"state": np.array(model.metadata_["bandwidth_state"]), "mode": np.array(model.metadata_["bandwidth_mode"])}
+    assert pooled["state"].shape == (2,) and pooled["mode"].shape == (1,)
+    own_widths = []
+    for name, meta in model.metadata_["densities"].items():
+        kind = name.split("/")[0]
+        mixture = model.state.mixtures_[int(name[6:])] if kind == "state" else model.mode.mixtures_[
+            tuple(int(v) for v in name[5:].split("->"))
+        ]
+        np.testing.assert_allclose(mixture.bandwidth, meta["bandwidth"])
+        if meta["n_samples"] < MIN_CV_SAMPLES:
+            np.testing.assert_allclose(meta["bandwidth"], pooled[kind])
+        else:
+            own_widths.append(tuple(meta["bandwidth"]))
+    assert len(own_widths) >= 3 and len(set(own_widths)) == len(own_widths)  # chosen per density
 
 
 def test_initial_mode_adds_the_first_decision_of_each_demonstration():
