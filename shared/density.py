@@ -18,6 +18,12 @@ Periodic dimensions (e.g. a heading) are given as ``periodic={dim: (low, high)}`
 ``[low, high)``, the kernel on that dimension is the wrapped Gaussian ``Σ_k N(y; c + kP, h²)`` (period ``P``, enough
 images for the bandwidth), its CDF is the wrapped kernel's mass on ``[low, y]`` and the empirical CDF is taken in the
 wrapped coordinates. So the pdf integrates to 1 over ``[low, high)`` and the LP stays consistent.
+
+Solvers (same optimum): ``"dense"`` passes the whole LP (N×N kernel-CDF block twice) to HiGHS interior point with
+crossover; ``"colgen"`` never forms that matrix: a small restricted master of some rows (points whose CDF error may
+reach σ) and some π columns is re-solved with a warm-started simplex while violated rows and negatively priced
+columns join and idle ones leave, until a full check of all N rows and all N columns proves optimality (see
+``_generate``). ``"auto"`` uses dense up to 200 samples.
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ from collections.abc import Mapping
 import highspy
 import numpy as np
 from scipy import sparse
-from scipy.special import log_ndtr, logsumexp, ndtr
+from scipy.special import logsumexp, ndtr
 
 _LOG_SQRT_2PI = 0.5 * np.log(2.0 * np.pi)
 #: image terms are kept while they can contribute more than about exp(-32) relative mass
@@ -37,7 +43,7 @@ _IMAGE_REACH_SIGMAS = 8.0
 _WEIGHT_THRESHOLD = 1e-9
 #: matrix entries below this are dropped from the LP (HiGHS would drop them anyway, see small_matrix_value)
 _SMALL_ENTRY = 1e-9
-_DENSE_MAX_SAMPLES = 500
+_DENSE_MAX_SAMPLES = 200
 
 
 # --------------------------------------------------------------------------------------------------- helpers
@@ -65,6 +71,8 @@ def _check_periodic(periodic, n_dims: int) -> dict[int, tuple[float, float]]:
 
 def _image_count(h: float, period: float) -> int:
     """Number K of images on each side so the wrapped Gaussian sum over k ∈ {−K..K} is accurate."""
+    if not h <= period:
+        raise ValueError(f"bandwidth {h:g} on a periodic dimension must not exceed its period {period:g}")
     return int(np.ceil(_IMAGE_REACH_SIGMAS * h / period)) + 1
 
 
@@ -201,7 +209,6 @@ def _solve_dense(Kt: np.ndarray, target: np.ndarray, nu: float) -> tuple[np.ndar
     return x[:n], float(x[n]), float(solver.getInfo().objective_function_value)
 
 
-_LAST_ITERATIONS = []
 _DUAL_SIMPLEX, _PRIMAL_SIMPLEX = 1, 4
 _BASIC = highspy.HighsBasisStatus.kBasic
 _AT_LOWER = highspy.HighsBasisStatus.kLower
@@ -260,28 +267,26 @@ def _solve_master(kt_rc, target_r, nu_n, basis, strategy):
         raise RuntimeError(f"HiGHS did not solve the restricted density LP: {solver.modelStatusToString(status)}")
     solution = solver.getSolution()
     final = solver.getBasis()
-    _LAST_ITERATIONS.append(solver.getInfo().simplex_iteration_count)
     return (np.asarray(solution.col_value), np.asarray(solution.row_dual),
             float(solver.getInfo().objective_function_value), (list(final.col_status), list(final.row_status)))
 
 
-#: colgen: seed size, how many rows / columns may join per round, the optimality tolerances, and pruning
+#: colgen: random seed points (rows and columns), how many rows / columns may join per round, optimality tolerances
 _COLGEN_SEED = 200
 _COLGEN_ROWS_PER_ROUND = 300
 _COLGEN_COLS_PER_ROUND = 100
 _COLGEN_ROW_TOL = 1e-9
 _COLGEN_PRICE_TOL = 1e-9
-#: a row leaves the master when its CDF error is inside (1 − this)·σ; a column when its reduced cost exceeds this
+#: a row may leave once its CDF error stays inside (1 − ROW_SLACK)·σ, a column once its reduced cost stays above
+#: COL_SLACK, for PATIENCE rounds; after PRUNE_ROUNDS rounds nothing leaves (so the loop must terminate)
 _COLGEN_ROW_SLACK = 0.2
 _COLGEN_COL_SLACK = 1e-3
 _COLGEN_PATIENCE = 3
-_COLGEN_COL_PATIENCE = 3
-_COLUMN_ROUND_STRATEGY = 4
+_COLGEN_PRUNE_ROUNDS = 500
+#: joining rows / columns are at least this many bandwidths apart (Chebyshev distance), from the best SCAN candidates
 _COLGEN_SPREAD_RADIUS = 1.0
 _COLGEN_SPREAD_SCAN = 3000
-#: seed from a 1/FACTOR subsample when N is at least FACTOR·MIN
-_COLGEN_LEVEL_FACTOR = 4
-_COLGEN_LEVEL_MIN = 400
+#: kernel-CDF lines are computed about this many entries at a time (bounds the temporary memory)
 _KERNEL_BLOCK_ENTRIES = 4_000_000
 
 
@@ -320,13 +325,8 @@ class _KernelLines:
 
 
 def _solve_colgen(Y, target, h, periodic, nu) -> tuple[np.ndarray, float, float]:
-    """Solve Eq. 9 by row and column generation, seeded from the solution on a quarter of the data.
-
-    The subsample's final rows and columns are a master of about the right size in about the right places, so
-    the full problem starts near its optimum instead of growing from a random seed.
-    Returns (π over all N points, σ, objective).
-    """
-    rows, cols, pi_c, sigma, objective = _generate(Y, target, h, periodic, nu)
+    """Solve Eq. 9 by row and column generation; returns (π over all N points, σ, objective)."""
+    cols, pi_c, sigma, objective = _generate(Y, target, h, periodic, nu)
     pi = np.zeros(Y.shape[0])
     pi[cols] = np.maximum(pi_c, 0.0)
     return pi / pi.sum(), sigma, objective
@@ -335,21 +335,19 @@ def _solve_colgen(Y, target, h, periodic, nu) -> tuple[np.ndarray, float, float]
 def _generate(Y, target, h, periodic, nu):
     """Solve Eq. 9 by row and column generation: the same optimum as the dense LP, without an N×N matrix.
 
-    A restricted master holds a few rows (data points whose CDF error may reach σ) and a few π columns. Each
-    round checks every row against the current π (rows with |error| > σ join) and prices every column with the
-    master's duals (columns with negative reduced cost join); clearly slack rows and clearly unprofitable columns
-    leave, so the master stays near the size of the optimal active set. It stops only when no row of the full
-    LP is violated and no column prices out, i.e. the solution is optimal for the full LP.
-    Returns (master rows, master columns, π over those columns, σ, objective).
+    A restricted master (``_solve_master``) holds a few rows (data points whose CDF error may reach σ) and a few π
+    columns, starting from a random seed. Each round checks every row against the current π (rows with
+    |error| > σ join) and prices every column with the master's duals (columns with negative reduced cost join).
+    Rounds with violated rows add only rows and re-solve with the dual simplex (the old basis stays dual
+    feasible); otherwise they add columns and use the primal simplex (it stays primal feasible). Long-slack rows
+    and long-unprofitable columns leave, so the master stays near the size of the optimal active set. The loop
+    stops only when no row of the full LP is violated and no column prices out: the master's solution, with
+    ξ_i = 0 and dual 0 for rows outside it and π_j = 0 for columns outside it, is then optimal for the full LP.
+    Returns (master columns, π over those columns, σ, objective).
     """
     n = Y.shape[0]
     rng = np.random.default_rng(0)
-    if n >= _COLGEN_LEVEL_FACTOR * _COLGEN_LEVEL_MIN:
-        subsample = np.sort(rng.choice(n, n // _COLGEN_LEVEL_FACTOR, replace=False))
-        sub_rows, sub_cols, _, _, _ = _generate(Y[subsample], empirical_cdf(Y[subsample]), h, periodic, nu)
-        rows, cols = subsample[sub_rows], subsample[sub_cols]
-    else:
-        rows = cols = np.sort(rng.choice(n, min(n, _COLGEN_SEED), replace=False))
+    rows = cols = np.sort(rng.choice(n, min(n, _COLGEN_SEED), replace=False))
     lines = _KernelLines(Y, h, periodic)
 
     period = np.array([periodic[d][1] - periodic[d][0] if d in periodic else np.inf for d in range(Y.shape[1])])
@@ -379,6 +377,7 @@ def _generate(Y, target, h, periodic, nu):
     simplex_status = _AT_LOWER
     basis, strategy = None, _DUAL_SIMPLEX
     row_age, col_age = {}, {}
+    rounds = 0
     while True:
         x, duals, objective, (col_status, row_status) = _solve_master(kt_rc, target[rows], n * nu, basis, strategy)
         n_rows, n_cols = rows.size, cols.size
@@ -407,23 +406,25 @@ def _generate(Y, target, h, periodic, nu):
         if new_rows.size:
             new_cols, strategy = new_cols[:0], _DUAL_SIMPLEX
         else:
-            strategy = _COLUMN_ROUND_STRATEGY
+            strategy = _PRIMAL_SIMPLEX
         # remember the basis by data index
         sigma_status = col_status[0]
         simplex_status = row_status[0]
         pi_status = {int(j): col_status[1 + k] for k, j in enumerate(cols)}
         pair_status = {int(i): (col_status[1 + n_cols + k], col_status[1 + n_cols + n_rows + k],
                                 row_status[1 + k], row_status[1 + n_rows + k]) for k, i in enumerate(rows)}
-        # leave: rows well inside the margin whose slack variables are basic (basis stays valid without them)
-        # leave: rows slack on both sides for _COLGEN_PATIENCE rounds (their s_i and B_i logical are basic, so the
-        # basis stays valid without them) and nonbasic columns that priced out as unprofitable as long
-        slack = np.abs(error[rows]) < (1.0 - _COLGEN_ROW_SLACK) * sigma
+        # leave: rows well inside the margin whose s_i and B_i logical are basic (the basis stays valid without
+        # them) and nonbasic columns that price as clearly unprofitable, each after _COLGEN_PATIENCE such rounds.
+        # After _COLGEN_PRUNE_ROUNDS nothing leaves any more, so plain row/column generation must terminate.
+        rounds += 1
+        pruning = rounds < _COLGEN_PRUNE_ROUNDS
+        slack = pruning & (np.abs(error[rows]) < (1.0 - _COLGEN_ROW_SLACK) * sigma)
         slack &= np.array([pair_status[int(i)][1] == _BASIC and pair_status[int(i)][3] == _BASIC for i in rows])
         row_age = {int(i): row_age.get(int(i), 0) + 1 if s else 0 for i, s in zip(rows, slack)}
-        idle = (reduced[cols] > _COLGEN_COL_SLACK) & np.array([pi_status[int(j)] != _BASIC for j in cols])
+        idle = pruning & (reduced[cols] > _COLGEN_COL_SLACK) & np.array([pi_status[int(j)] != _BASIC for j in cols])
         col_age = {int(j): col_age.get(int(j), 0) + 1 if s else 0 for j, s in zip(cols, idle)}
         keep_rows = np.array([row_age[int(i)] < _COLGEN_PATIENCE for i in rows])
-        keep_cols = np.array([col_age[int(j)] < _COLGEN_COL_PATIENCE for j in cols])
+        keep_cols = np.array([col_age[int(j)] < _COLGEN_PATIENCE for j in cols])
         rows_next = np.concatenate([rows[keep_rows], new_rows])
         cols_next = np.concatenate([cols[keep_cols], new_cols])
         kt_rc = lines.rows(rows_next)[:, cols_next]
@@ -435,7 +436,7 @@ def _generate(Y, target, h, periodic, nu):
                       + [p[0] for p in pairs] + [p[1] for p in pairs])
         row_status = [simplex_status] + [p[2] for p in pairs] + [p[3] for p in pairs]
         basis = (col_status, row_status)
-    return rows, cols, pi_c, float(sigma), objective / n
+    return cols, pi_c, float(sigma), objective / n
 
 
 # --------------------------------------------------------------------------------------------------- estimator
@@ -447,7 +448,7 @@ class LPDensity:
     bandwidth: kernel std per dimension — a scalar, an array (d,), or ``"cv"`` (chosen by k-fold held-out
     log-likelihood over a grid of multiples of Scott's rule). nu ∈ (0, 1] weighs the margin σ. solver:
     ``"dense"`` (full LP, HiGHS IPM with crossover), ``"colgen"`` (column and row generation, same optimum, for
-    large N) or ``"auto"`` (dense up to 1000 samples). periodic: ``{dim: (low, high)}`` for circular dimensions.
+    large N) or ``"auto"`` (dense up to 200 samples). periodic: ``{dim: (low, high)}`` for circular dimensions.
     """
 
     def __init__(self, bandwidth=0.1, nu=0.01, solver="auto", periodic=None):
@@ -474,7 +475,8 @@ class LPDensity:
         except (TypeError, ValueError):
             raise ValueError("X must be a numeric array of shape (N, d)") from None
         if Y.ndim != 2:
-            raise ValueError(f"X must be 2-D (N samples, d dims), got shape {Y.shape}; use X.reshape(-1, 1) for 1-D data")
+            raise ValueError(f"X must be 2-D (N samples, d dims), got shape {Y.shape}; "
+                             "use X.reshape(-1, 1) for 1-D data")
         if Y.shape[0] < 2 or Y.shape[1] < 1:
             raise ValueError(f"need at least 2 samples and 1 dimension, got shape {Y.shape}")
         if not np.all(np.isfinite(Y)):
@@ -556,7 +558,8 @@ class LPDensity:
             raise ValueError("this LPDensity is not fitted yet; call fit(X) first")
         dims = np.atleast_1d(np.asarray(dims))
         n_dims = self.centers_.shape[1]
-        if dims.ndim != 1 or dims.size == 0 or not np.issubdtype(dims.dtype, np.integer) or np.any((dims < 0) | (dims >= n_dims)) or len(set(dims.tolist())) != dims.size:
+        valid = dims.ndim == 1 and dims.size > 0 and np.issubdtype(dims.dtype, np.integer)
+        if not valid or np.any((dims < 0) | (dims >= n_dims)) or len(set(dims.tolist())) != dims.size:
             raise ValueError(f"dims must be distinct integers in [0, {n_dims}), got {dims.tolist()}")
         periodic = {new: self.periodic_[old] for new, old in enumerate(dims.tolist()) if old in self.periodic_}
         bandwidth = self.bandwidth_[dims]
@@ -598,8 +601,17 @@ def scott_bandwidth(Y: np.ndarray, periodic=None) -> np.ndarray:
     Y = np.atleast_2d(np.asarray(Y, dtype=float))
     spread = _spread(Y, _check_periodic(periodic, Y.shape[1]))
     if not np.all(spread > 0):
-        raise ValueError(f"cannot choose a bandwidth: dimensions {np.flatnonzero(~(spread > 0)).tolist()} have no spread")
+        flat = np.flatnonzero(~(spread > 0)).tolist()
+        raise ValueError(f"cannot choose a bandwidth: dimensions {flat} have no spread")
     return spread * Y.shape[0] ** (-1.0 / (Y.shape[1] + 4))
+
+
+def _within_periods(h: np.ndarray, periodic: dict) -> np.ndarray:
+    """Bandwidths with periodic dims capped at their period (a wider wrapped kernel is flat anyway)."""
+    h = np.array(h, dtype=float)
+    for dim, (low, high) in periodic.items():
+        h[..., dim] = np.minimum(h[..., dim], high - low)
+    return h
 
 
 #: cross-validation grid: multiples of Scott's rule, folds, and the largest training subsample per fold
@@ -611,7 +623,7 @@ CV_MAX_TRAIN = 400
 def _cross_validate(Y: np.ndarray, periodic: dict, nu: float) -> tuple[np.ndarray, np.ndarray]:
     """k-fold held-out mean log-likelihood for each multiple of Scott's rule.
 
-    Fold fits use at most CV_MAX_TRAIN training points (dense LP stays cheap); a multiple chosen at the fold
+    Fold fits use at most CV_MAX_TRAIN training points (so they stay cheap); a multiple chosen at the fold
     size is applied to Scott's rule at the full N, so the returned (grid, d) bandwidths are for fitting on all of Y.
     """
     rng = np.random.default_rng(0)  # fixed folds: the same data always gives the same choice
@@ -626,9 +638,10 @@ def _cross_validate(Y: np.ndarray, periodic: dict, nu: float) -> tuple[np.ndarra
             train = rng.choice(train, CV_MAX_TRAIN, replace=False)
         base = scott_bandwidth(Y[train], periodic)
         for g, multiplier in enumerate(CV_MULTIPLIERS):
-            fold_fit = LPDensity(bandwidth=multiplier * base, nu=nu, solver="colgen", periodic=periodic or None)
+            bandwidth = _within_periods(multiplier * base, periodic)
+            fold_fit = LPDensity(bandwidth=bandwidth, nu=nu, solver="colgen", periodic=periodic or None)
             scores[g] += fold_fit.fit(Y[train]).logpdf(Y[held_out]).mean() / CV_FOLDS
-    return CV_MULTIPLIERS[:, None] * scott_bandwidth(Y, periodic)[None, :], scores
+    return _within_periods(CV_MULTIPLIERS[:, None] * scott_bandwidth(Y, periodic)[None, :], periodic), scores
 
 
 def _fit_lp(Y, h, periodic, nu, solver):

@@ -201,6 +201,7 @@ def test_wrap_maps_into_the_half_open_period():
     (np.eye(3), {"solver": "simplex"}, "solver must be"),
     (np.eye(3), {"periodic": {5: (0, 1)}}, "periodic dimension 5"),
     (np.eye(3), {"periodic": {0: (1, 0)}}, "low < high"),
+    (np.eye(3), {"bandwidth": 5.0, "periodic": {0: (0, 1)}}, "must not exceed its period"),
 ])
 def test_bad_input_raises_and_leaves_nothing_fitted(X, params, message):
     model = LPDensity(**{"bandwidth": 0.3, **params})
