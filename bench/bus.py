@@ -52,7 +52,9 @@ def echo_zenoh(endpoint: str) -> None:
 
     with zenoh.open(client_config([endpoint])) as session:
         publisher = session.declare_publisher(keys.cmd_key(ROBOT), congestion_control=zenoh.CongestionControl.BLOCK)
-        subscriber = session.declare_subscriber(keys.pose_key(ROBOT), lambda s: publisher.put(answer(s.payload.to_bytes())))
+        subscriber = session.declare_subscriber(
+            keys.pose_key(ROBOT), lambda sample: publisher.put(answer(sample.payload.to_bytes()))
+        )
         token = session.liveliness().declare_token(keys.alive_key(ROBOT, "echo"))
         sys.stdin.read()  # run until the parent closes our stdin
         token.undeclare()
@@ -103,7 +105,9 @@ def zenoh_round_trips(n: int, burst: int) -> tuple[np.ndarray, float]:
             while "echo" not in alive_services(session, ROBOT):
                 time.sleep(0.05)
             replies = session.declare_subscriber(keys.cmd_key(ROBOT), zenoh.handlers.FifoChannel(burst + 16))
-            publisher = session.declare_publisher(keys.pose_key(ROBOT), congestion_control=zenoh.CongestionControl.BLOCK)
+            publisher = session.declare_publisher(
+                keys.pose_key(ROBOT), congestion_control=zenoh.CongestionControl.BLOCK
+            )
             time.sleep(0.3)
             latencies = []
             for seq in range(n + 100):  # the first 100 warm up

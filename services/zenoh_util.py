@@ -52,7 +52,8 @@ def client_config(connect: list[str], wait_seconds: float | None = None) -> zeno
     conf.insert_json5("connect/timeout_ms", json.dumps(timeout_ms))
     conf.insert_json5("connect/exit_on_failure", json.dumps(wait_seconds is not None))
     # retry quickly: services come up in any order and a restarted router is found again within ~0.5 s
-    conf.insert_json5("connect/retry", json.dumps({"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}))
+    retry = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}
+    conf.insert_json5("connect/retry", json.dumps(retry))
     return conf
 
 
@@ -71,11 +72,14 @@ def stop_on_signals() -> threading.Event:
     return stop
 
 
-def declare_stats(session: zenoh.Session, key: str, snapshot: Callable[[], dict]) -> zenoh.Queryable:
-    """Serve ``snapshot()`` (counters: received, rejected, ...) as JSON on ``key`` for tests and operators."""
+def declare_stats(session: zenoh.Session, key: str, snapshot: Callable[[], dict], inbox: Inbox | None = None
+                  ) -> zenoh.Queryable:
+    """Serve ``snapshot()`` (counters: received, rejected, ...) as JSON on ``key`` for tests and operators,
+    plus how many items the service's ``inbox`` had to drop."""
 
     def reply(query: zenoh.Query) -> None:
-        query.reply(key, json.dumps(snapshot()).encode(), encoding=zenoh.Encoding.APPLICATION_JSON)
+        counters = snapshot() | ({} if inbox is None else {"inbox_dropped": inbox.dropped})
+        query.reply(key, json.dumps(counters).encode(), encoding=zenoh.Encoding.APPLICATION_JSON)
 
     return session.declare_queryable(key, reply)
 

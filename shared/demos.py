@@ -6,10 +6,12 @@
     demo = demos.read_demo(path)                         # one Demo with Z, C, metadata, flags
 
 Following paper §2.1 a demonstration is the sequence of pairs (z_t, m_t): each commanded mode m_t is paired with
-the pose z_t = (x, y, θ) it was issued at, i.e. the last pose of the same robot received before the command,
-so C[t] drives Z[t] -> Z[t+1]. A command counts only if a newer measurement followed it (it drove a step): the
-operator's answer to the final pose, which the plant ignores, is left out. HELP commands end a demonstration
-and are not part of it. Files are read
+the pose z_t = (x, y, θ) it was issued at, i.e. the last pose of the same robot measured before the command, so
+C[t] drives Z[t] -> Z[t+1]. "Before" compares the publishers' stamps, not the order messages reached the logger:
+messages from two publishers can overtake each other on their way through the router (all services stamp with
+the clock of the host they run on; across hosts this needs synchronised clocks). A command counts only if a
+newer measurement followed it (it drove a step): the operator's answer to the final pose, which the plant
+ignores, is left out. HELP commands end a demonstration and are not part of it. Files are read
 record by record and a truncated tail (a crash mid-write) is tolerated: everything before it is kept.
 Incomplete demonstrations (``*.incomplete.mcap``, no clean end, or truncated) are excluded unless asked for.
 
@@ -70,6 +72,22 @@ def _schema_of(channel: Channel, schema_names: dict[int, str]) -> str:
     return schema_names.get(channel.schema_id, "").split("/")[0]
 
 
+def _pairs(poses: list[tuple[float, int, float, float, float]], commands: list[tuple[float, int]]
+           ) -> tuple[np.ndarray, np.ndarray]:
+    """One robot's (Z, C): each command with the last pose stamped at or before it, if a newer pose followed."""
+    if not poses or not commands:
+        return np.empty((0, 3)), np.empty(0, dtype=int)
+    pose_table = np.array(poses, dtype=float)
+    pose_table = pose_table[np.argsort(pose_table[:, 0], kind="stable")]
+    command_table = np.array(commands, dtype=float)
+    command_table = command_table[np.argsort(command_table[:, 0], kind="stable")]
+    index = np.searchsorted(pose_table[:, 0], command_table[:, 0], side="right") - 1
+    known = index >= 0
+    index, command_table = index[known], command_table[known]
+    keep = pose_table[index, 1] < pose_table[:, 1].max()  # a newer measurement exists: the command drove a step
+    return pose_table[index[keep], 2:5], command_table[keep, 1].astype(int)
+
+
 def read_demo(path: str | Path) -> Demo:
     """Read one MCAP demonstration; records after a truncation point are lost, earlier ones kept."""
     path = Path(path)
@@ -77,9 +95,8 @@ def read_demo(path: str | Path) -> Demo:
     channels: dict[int, Channel] = {}
     metadata: dict[str, str] = {}
     counts = {"Pose": 0, "ModeCommand": 0, "Event": 0}
-    last_pose: dict[str, tuple[int, tuple[float, float, float]]] = {}
-    # (robot, seq of the pose the command was issued at, pose, mode)
-    issued: list[tuple[str, int, tuple[float, float, float], int]] = []
+    poses: dict[str, list[tuple[float, int, float, float, float]]] = {}
+    commands: dict[str, list[tuple[float, int]]] = {}
     truncated = False
     with open(path, "rb") as stream:
         try:
@@ -92,12 +109,11 @@ def read_demo(path: str | Path) -> Demo:
                     schema = _schema_of(channels[record.channel_id], schema_names)
                     if schema == "Pose":
                         pose = messages.decode(record.data, messages.Pose)
-                        last_pose[pose.robot] = (pose.seq, (pose.x, pose.y, pose.theta))
+                        poses.setdefault(pose.robot, []).append((pose.stamp, pose.seq, pose.x, pose.y, pose.theta))
                     elif schema == "ModeCommand":
                         command = messages.decode(record.data, messages.ModeCommand)
-                        if command.mode != HELP and command.robot in last_pose:
-                            seq, z = last_pose[command.robot]
-                            issued.append((command.robot, seq, z, command.mode))
+                        if command.mode != HELP:
+                            commands.setdefault(command.robot, []).append((command.stamp, command.mode))
                     elif schema != "Event":
                         continue
                     counts[schema] += 1
@@ -107,12 +123,12 @@ def read_demo(path: str | Path) -> Demo:
             truncated = True
         except messages.MessageError as error:
             raise ValueError(f"{path}: a recorded message is invalid: {error}") from None
-    stepped = [(z, mode) for robot, seq, z, mode in issued if seq < last_pose[robot][0]]
+    per_robot = [_pairs(poses.get(robot, []), commands[robot]) for robot in sorted(commands)]
     return Demo(
         path=path,
         metadata=metadata,
-        Z=np.array([z for z, _ in stepped], dtype=float).reshape(-1, 3),
-        C=np.array([mode for _, mode in stepped], dtype=int),
+        Z=np.concatenate([Z for Z, _ in per_robot]) if per_robot else np.empty((0, 3)),
+        C=np.concatenate([C for _, C in per_robot]) if per_robot else np.empty(0, dtype=int),
         counts=counts,
         truncated=truncated,
     )

@@ -320,7 +320,9 @@ def _nested(expected_type: type[Message], name: str, fields: dict[str, Any]) -> 
     present = set(fields)
     if present != names:
         missing, extra = sorted(names - present), sorted(present - names)
-        raise MessageError(f"{name}: fields differ from {expected_type.__name__}: missing {missing}, unexpected {extra}")
+        raise MessageError(
+            f"{name}: fields differ from {expected_type.__name__}: missing {missing}, unexpected {extra}"
+        )
     return expected_type(**fields).validated()  # type: ignore[attr-defined]
 
 
@@ -461,7 +463,9 @@ class RejectCounter:
     def reject(self, kind: str, error: Exception) -> None:
         self.counts[kind] += 1
         if self.counts[kind] == 1:
-            self.logger.warning("%s rejected a payload on %s (further ones only counted): %s", self.service, kind, error)
+            self.logger.warning(
+                "%s rejected a payload on %s (further ones only counted): %s", self.service, kind, error
+            )
 
     @property
     def total(self) -> int:

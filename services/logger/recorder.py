@@ -78,7 +78,8 @@ class DemoRecorder:
         self._channels: dict[str, int] = {}
         self._writer.add_metadata(METADATA_NAME, self.metadata)
 
-    def add(self, key: str, schema: str, payload: bytes, log_time_ns: int, publish_time_ns: int, source: str = "") -> None:
+    def add(self, key: str, schema: str, payload: bytes, log_time_ns: int, publish_time_ns: int,
+            source: str = "") -> None:
         """Append one already validated message received on ``key``."""
         if key not in self._channels:
             self._channels[key] = self._writer.register_channel(

@@ -24,14 +24,22 @@ _SCHEMA_OF_TAG = {"pose": messages.Pose, "cmd": messages.ModeCommand, "event": m
 
 
 class DemoLogger:
-    """The logger's state machine: no demonstration open, or one ``DemoRecorder`` writing."""
+    """The logger's state machine: no demonstration open, one ``DemoRecorder`` writing, or one closing.
 
-    def __init__(self, robot: str, data_dir: Path, chunk_size: int, log: logging.Logger):
+    Messages from different publishers may reach the logger in another order than they were sent (each
+    goes through its own router queue), so after the outcome event the file stays open for ``linger``
+    seconds to take the stragglers stamped before that event; anything stamped later is not part of it.
+    """
+
+    def __init__(self, robot: str, data_dir: Path, chunk_size: int, log: logging.Logger, linger: float = 0.5):
         self.robot = robot
         self.directory = Path(data_dir).resolve() / demos.DEMOS_SUBDIR / robot
         self.chunk_size = chunk_size
         self.log = log
+        self.linger = linger
         self.recorder: DemoRecorder | None = None
+        self.outcome: messages.Event | None = None
+        self.close_at = 0.0
         self.rejects = messages.RejectCounter(log, "logger")
         self.received: Counter[str] = Counter()
         self.finished: list[str] = []
@@ -46,29 +54,37 @@ class DemoLogger:
             self.rejects.reject(key, error)
             return
         self.received[tag] += 1
-        publish_ns = int(message.stamp * 1e9)
-        source = getattr(message, "source", "")
         if tag == "event" and message.kind == "reset":
+            self.tick(force=True)
             if self.recorder is not None:
                 self.log.warning("reset before the end of %s: kept as incomplete", self.recorder.path.name)
                 self.recorder.abandon("reset")
             self.recorder = DemoRecorder(self.directory, self.robot, message, self.chunk_size)
             self.log.info("recording %s", self.recorder.path.name)
-        if self.recorder is None:
+        if self.recorder is None or (self.outcome is not None and message.stamp > self.outcome.stamp):
             self.received["outside_demo"] += 1
             return
-        self.recorder.add(key, message_type.__name__, payload, received_ns, publish_ns, source)
-        if tag == "event" and message.kind in messages.TERMINAL_EVENT_KINDS:
-            path = self.recorder.finish(message)
-            self.finished.append(str(path))
-            self.log.info("demonstration ended (%s): %s", message.kind, path)
-            self.recorder = None
+        publish_ns = int(message.stamp * 1e9)
+        self.recorder.add(key, message_type.__name__, payload, received_ns, publish_ns, getattr(message, "source", ""))
+        if tag == "event" and message.kind in messages.TERMINAL_EVENT_KINDS and self.outcome is None:
+            self.outcome = message
+            self.close_at = time.monotonic() + self.linger
+
+    def tick(self, force: bool = False) -> None:
+        """Finish a closing demonstration once its linger time is over (at once with ``force``)."""
+        if self.outcome is None or (not force and time.monotonic() < self.close_at):
+            return
+        path = self.recorder.finish(self.outcome)
+        self.finished.append(str(path))
+        self.log.info("demonstration ended (%s): %s", self.outcome.kind, path)
+        self.recorder, self.outcome = None, None
 
     def flush(self) -> None:
         if self.recorder is not None:
             self.recorder.flush()
 
     def close(self) -> None:
+        self.tick(force=True)
         if self.recorder is not None:
             self.recorder.abandon("shutdown")
             self.recorder = None
@@ -99,22 +115,23 @@ def main(
     log: logging.Logger,
     chunk_size: int = 4096,
     flush_seconds: float = 1.0,
+    linger_seconds: float = 0.5,
 ) -> None:
     """Record ``robot``'s demonstrations under ``data_dir/demos/<robot>/`` until ``stop`` is set."""
-    logger = DemoLogger(robot, data_dir, chunk_size, log)
+    logger = DemoLogger(robot, data_dir, chunk_size, log, linger_seconds)
     inbox = Inbox()
     with zenoh.open(conf) as session:
         # one subscriber for all three keys: Zenoh keeps the arrival order within a subscription only
         subscriber = inbox.subscribe(session, f"{keys.ROOT}/{robot}/**", "bus")
         tag_of_key = {keys.pose_key(robot): "pose", keys.cmd_key(robot): "cmd", keys.events_key(robot): "event"}
         demos_queryable = inbox.serve(session, keys.DEMOS_KEY, "demos")
-        stats = declare_stats(session, keys.stats_key(robot, "logger"), lambda: logger.stats() | {"inbox_dropped": inbox.dropped})
+        stats = declare_stats(session, keys.stats_key(robot, "logger"), logger.stats, inbox)
         token = session.liveliness().declare_token(keys.alive_key(robot, "logger"))
         log.info("logger for %s writing to %s", robot, logger.directory)
         next_flush = time.monotonic() + flush_seconds
         try:
             while not stop.is_set():
-                item = inbox.get(timeout=min(0.2, next_flush - time.monotonic()))
+                item = inbox.get(timeout=min(0.1, next_flush - time.monotonic()))
                 if item is not None:
                     tag, value = item
                     if tag == "demos":
@@ -126,6 +143,7 @@ def main(
                         logger.handle(tag_of_key[key], key, value.payload.to_bytes(), time.time_ns())
                     else:
                         logger.received["other_keys"] += 1  # e.g. policy/belief: not part of a demonstration
+                logger.tick()
                 if time.monotonic() >= next_flush:
                     logger.flush()
                     next_flush = time.monotonic() + flush_seconds

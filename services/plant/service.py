@@ -53,7 +53,9 @@ class Plant:
 
     def _sim_for(self, course: str) -> HexapodSim:
         if course != self.default_course and course not in Course.shipped():
-            raise ValueError(f"unknown course {course!r}; expected one of {Course.shipped()} or {self.default_course!r}")
+            raise ValueError(
+                f"unknown course {course!r}; expected one of {Course.shipped()} or {self.default_course!r}"
+            )
         if course not in self.sims:
             self.sims[course] = HexapodSim(course, mocap_noise=self.mocap_noise, max_steps=self.max_steps)
         return self.sims[course]
@@ -155,7 +157,7 @@ def main(
         event_pub = session.declare_publisher(keys.events_key(robot), encoding=messages.encoding_of(messages.Event))
         cmd_sub = inbox.subscribe(session, keys.cmd_key(robot), "cmd")
         reset_queryable = inbox.serve(session, keys.reset_key(robot), "reset")
-        stats = declare_stats(session, keys.stats_key(robot, "plant"), lambda: plant.stats() | {"inbox_dropped": inbox.dropped})
+        stats = declare_stats(session, keys.stats_key(robot, "plant"), plant.stats, inbox)
         token = session.liveliness().declare_token(keys.alive_key(robot, "plant"))
         log.info("plant for %s on course %r (pose %.0f Hz, realtime factor %g)", robot, course, pose_rate_hz,
                  realtime_factor)

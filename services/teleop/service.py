@@ -92,7 +92,7 @@ def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Log
             inbox.subscribe(session, keys.pose_key(robot), "pose"),
             inbox.subscribe(session, keys.events_key(robot), "event"),
         ]
-        stats = declare_stats(session, keys.stats_key(robot, "teleop"), lambda: teleop.stats() | {"inbox_dropped": inbox.dropped})
+        stats = declare_stats(session, keys.stats_key(robot, "teleop"), teleop.stats, inbox)
         token = session.liveliness().declare_token(keys.alive_key(robot, "teleop"))
         log.info("expert teleop driving %s", robot)
         try:

@@ -78,7 +78,8 @@ def test_flood_of_malformed_payloads(stack, bus):
     rng = random.Random(1234)
     publishers = {
         kind: bus.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
-        for kind, key in (("pose", keys.pose_key(ROBOT)), ("cmd", keys.cmd_key(ROBOT)), ("event", keys.events_key(ROBOT)))
+        for kind, key in (("pose", keys.pose_key(ROBOT)), ("cmd", keys.cmd_key(ROBOT)),
+                          ("event", keys.events_key(ROBOT)))
     }
     sent = {"pose": 0, "cmd": 0, "event": 0, "reset": 0}
     for i in range(N_PAYLOADS - N_RESET_QUERIES):
