@@ -301,7 +301,7 @@ def _replay_figure(course: Course, blob: bytes, used: list[demos.Demo], trial: o
     policies = TrainedPolicies(HybridModel.from_bytes(blob), [(d.Z, d.C) for d in used], config=BayesConfig())
     replay = _replay(policies, course, trial.start, seed)
     same = replay.outcome == trial.outcome and replay.steps == trial.steps
-    note = "" if same else f" (bus run: {trial.outcome}, {trial.steps} steps)"
+    note = " (replay of bus trial 1: identical)" if same else f" (replay; bus trial 1: {trial.outcome}, {trial.steps} steps)"
     return figures.belief_along_path(course, replay, out / "bayes_particles.png", note=note,
                                      help_threshold=policies.config.help_threshold)
 

@@ -4,12 +4,13 @@
 from __future__ import annotations
 
 import sys
+from functools import partial
 from pathlib import Path
 
 from pydantic import Field, field_validator
 
 from services.policy.policies import POLICY_KINDS, BayesConfig
-from services.policy.service import OFF, PolicyService, main, parse_policy_map
+from services.policy.service import OFF, PolicyService, main, model_demonstrations, parse_policy_map
 from services.settings import ServiceSettings
 from services.zenoh_util import client_config, stop_on_signals
 
@@ -48,6 +49,7 @@ if __name__ == "__main__":
     settings = PolicySettings.from_cli(sys.argv[1:])
     log = settings.configure_logging("policy")
     service = PolicyService(settings.policy, parse_policy_map(settings.policy_map),
-                            BayesConfig.from_dict(settings.bayes_config), settings.model_store_dir,
-                            settings.data_dir, log)
+                            BayesConfig.from_dict(settings.bayes_config),
+                            partial(model_demonstrations, model_dir=settings.model_store_dir, data_dir=settings.data_dir),
+                            log)
     main(client_config(settings.connect_endpoints), settings.robot, stop_on_signals(), log, service)

@@ -26,6 +26,7 @@ import logging
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -101,15 +102,16 @@ class RobotState:
 class PolicyService:
     """All decisions of the policy process; the Zenoh loop in ``main`` only feeds it decoded messages."""
 
-    def __init__(self, default_kind: str, policy_map: dict[str, str], config: BayesConfig, model_dir: Path,
-                 data_dir: Path, log: logging.Logger):
+    def __init__(self, default_kind: str, policy_map: dict[str, str], config: BayesConfig,
+                 load_demonstrations: Callable[[str], list[tuple[np.ndarray, np.ndarray]]], log: logging.Logger):
+        """``load_demonstrations(model_id)`` gives the (Z, C) pairs a model was fitted on, for the baselines
+        (``model_demonstrations`` bound to the model and data directories)."""
         if default_kind not in (*POLICY_KINDS, OFF):
             raise ValueError(f"policy must be one of {(*POLICY_KINDS, OFF)}, got {default_kind!r}")
         self.default_kind = default_kind
         self.policy_map = dict(policy_map)
         self.config = config
-        self.model_dir = Path(model_dir)
-        self.data_dir = Path(data_dir)
+        self.load_demonstrations = load_demonstrations
         self.log = log
         self.current: LoadedModel | None = None
         self.robots: dict[str, RobotState] = {}
@@ -133,7 +135,7 @@ class PolicyService:
                 raise ValueError(f"model has {model.n_dims_} state dimensions, expected 3 (x, y, θ)")
             policies = TrainedPolicies(model, [], config=self.config)
             if any(kind in ("knn", "gmm") for kind in self._kinds_in_use()):
-                policies.demonstrations = model_demonstrations(announcement.model_id, self.model_dir, self.data_dir)
+                policies.demonstrations = self.load_demonstrations(announcement.model_id)
                 for kind in {"knn", "gmm"} & set(self._kinds_in_use()):
                     policies.baseline(kind)
         except ValueError as error:  # MessageError, a malformed blob, missing demonstrations

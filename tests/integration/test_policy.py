@@ -1,0 +1,92 @@
+"""The policy process with a real router and trainer: a model trained before the policy starts still reaches it,
+a newer model is swapped in, malformed blobs are refused (the current model kept), and the KNN baseline is fitted
+on the model's own demonstrations."""
+
+from __future__ import annotations
+
+import numpy as np
+import zenoh
+
+from services.experiment.runner import train
+from shared import keys, messages
+
+from ._trainer_fixtures import free_port, synthetic_demo, write_demo
+from .conftest import ROBOT, stats, wait_for
+
+
+def _policy_stats(bus) -> dict:
+    return stats(bus, "policy")
+
+
+def test_policy_gets_models_over_zenoh_and_refuses_bad_ones(stack, bus, tmp_path):
+    rng = np.random.default_rng(0)
+    demo_ids = [write_demo(tmp_path, *synthetic_demo(rng), episode=i) for i in range(3)]
+    port = free_port()
+    stack.start(["trainer"], args={"trainer": ["--port", str(port)]})
+    base_url = f"http://127.0.0.1:{port}"
+    first = train(base_url, demo_ids[:2], timeout=120.0)
+
+    # started after training: the latest-model query at start-up brings the model; KNN needs the model's demos
+    stack.start(["policy"], args={"policy": ["--policy", "off", "--policy-map", f"{ROBOT}=knn"]})
+    stack.wait_alive(timeout=60)
+    wait_for(lambda: _policy_stats(bus)["model_id"] == first, 30, f"the policy to load {first}")
+    assert _policy_stats(bus)["counters"]["models_loaded"] == 1
+
+    second = train(base_url, demo_ids, timeout=120.0)
+    wait_for(lambda: _policy_stats(bus)["model_id"] == second, 30, f"the policy to swap in {second}")
+
+    junk = b"\x82\xa6schema\xa4evil\xa7version\x01"
+    announcement = messages.encode(messages.ModelAnnouncement(model_id="junk", created=1.0, schema="x", size=len(junk)))
+    bus.put(keys.model_key("junk"), junk, attachment=announcement)
+    bus.put(keys.model_key("bare"), b"\x00" * 10)  # no announcement at all
+    counters = wait_for(lambda: (c := _policy_stats(bus)["counters"]).get("models_rejected", 0) >= 2 and c, 15,
+                        "two rejected models")
+    assert counters["models_rejected"] == 2 and counters["models_loaded"] == 2
+    assert _policy_stats(bus)["model_id"] == second
+    assert _policy_stats(bus)["rejected_total"] == 2
+
+
+def test_policy_drives_a_plant_and_publishes_its_belief(stack, bus, tmp_path):
+    """A Bayesian policy on a model put by the test itself (a publisher of a model blob) drives the plant's
+    episode to its end: one belief per command, all from the policy."""
+    from services.experiment import offline
+    from shared.course import Course
+
+    course = Course.load("default")
+    policies = offline.train(offline.expert_demonstrations(course, n=3, seed=0).pairs)
+    blob = policies.model.to_bytes()
+    announcement = messages.encode(messages.ModelAnnouncement(model_id="m-test", created=1.0, schema="x",
+                                                              size=len(blob)))
+    stack.start(["plant", "policy"])
+    stack.wait_alive(timeout=60)
+    bus.put(keys.model_key("m-test"), blob, attachment=announcement)
+    wait_for(lambda: _policy_stats(bus)["model_id"] == "m-test", 30, "the policy to load the test's model")
+
+    seen = bus.declare_subscriber(f"{keys.ROOT}/{ROBOT}/**", zenoh.handlers.FifoChannel(65536))
+    start = offline.trial_starts(course, 1, seed=0)[0]
+    request = messages.encode(messages.ResetRequest(course="default", start=start, seed=11))
+    assert list(bus.get(keys.reset_key(ROBOT), payload=request, timeout=10.0))[0].ok is not None
+    beliefs, commands, end = [], [], None
+
+    def consume():
+        nonlocal end
+        while (sample := seen.try_recv()) is not None:
+            key, payload = str(sample.key_expr), sample.payload.to_bytes()
+            if key == keys.belief_key(ROBOT):
+                beliefs.append(messages.decode(payload, messages.Belief))
+            elif key == keys.cmd_key(ROBOT):
+                commands.append(messages.decode(payload, messages.ModeCommand))
+            elif key == keys.events_key(ROBOT):
+                event = messages.decode(payload, messages.Event)
+                if event.kind in messages.TERMINAL_EVENT_KINDS:
+                    end = event
+        return end
+
+    wait_for(consume, 60, "the episode driven by the policy to end")
+    seen.undeclare()
+    assert len(commands) == len(beliefs) == end.detail["steps"] >= 1
+    assert all(c.source == "policy" for c in commands)
+    assert [b.seq for b in beliefs] == [c.seq for c in commands]
+    # the same episode in-process: identical commands (the filter is seeded with the episode's seed)
+    replay = offline.run_trials(lambda: policies.make("bayes"), course, [start], seeds=[11])[0]
+    assert replay.modes == [c.mode for c in commands] and replay.outcome == end.kind

@@ -1,0 +1,249 @@
+"""Policy adapters (bayes/knn/gmm), the offline trial path and the policy service's decisions, on a small model
+fitted to three expert demonstrations of the default course."""
+
+import logging
+
+import numpy as np
+import pytest
+
+from services.experiment import offline
+from services.policy.policies import BayesConfig, BayesPolicy, TrainedPolicies
+from services.policy.service import PolicyService, parse_policy_map
+from shared import gait, messages
+from shared.course import Course
+from shared.models import HybridModel
+
+FAR_AWAY = (3.9, 2.9, np.pi / 2)  # a corner of the pump hall no demonstration came near
+
+
+@pytest.fixture(scope="module")
+def course():
+    return Course.load("default")
+
+
+@pytest.fixture(scope="module")
+def demos(course):
+    return offline.expert_demonstrations(course, n=3, seed=0)
+
+
+@pytest.fixture(scope="module")
+def policies(demos):
+    return offline.train(demos.pairs)
+
+
+def test_bayes_decision_is_a_belief_over_the_model_modes(policies, demos):
+    Z, C = demos.pairs[0]
+    policy = policies.make("bayes")
+    policy.reset(Z[0], gait.HS, seed=1)
+    decision = policy.act(Z[0])
+    assert decision.mode in policies.model.modes_.tolist()
+    assert set(decision.probabilities) == set(policies.model.modes_.tolist())
+    assert sum(decision.probabilities.values()) == pytest.approx(1.0)
+    assert decision.majority == pytest.approx(max(decision.probabilities.values()))
+    assert decision.mode == decision.likeliest
+    assert np.allclose(decision.mean, Z[0], atol=0.05)
+    assert all(0.0 <= s < 0.1 for s in decision.spread)
+    assert policy.particles.shape == (BayesConfig().n_particles, 3)
+
+
+def test_bayes_same_seed_same_decisions(policies, demos):
+    Z, _ = demos.pairs[1]
+    runs = []
+    for _ in range(2):
+        policy = policies.make("bayes")
+        policy.reset(Z[0], gait.HS, seed=7)
+        runs.append([policy.act(z).mode for z in Z[:15]])
+    assert runs[0] == runs[1]
+
+
+def test_bayes_help_below_the_threshold_is_latched_until_reset(policies, demos):
+    Z, _ = demos.pairs[0]
+    policy = BayesPolicy(policies.model, BayesConfig(help_threshold=1.0))  # help unless every particle agrees
+    policy.reset(Z[0], gait.HS, seed=0)
+    decisions = [policy.act(z) for z in Z]
+    first_help = next(i for i, d in enumerate(decisions) if d.help)
+    assert decisions[first_help].majority < 1.0
+    assert all(d.mode == gait.HELP for d in decisions[first_help:])
+    assert all(d.majority == 1.0 for d in decisions[:first_help])
+    policy.reset(Z[0], gait.HS, seed=0)
+    assert [policy.act(z).mode for z in Z[:first_help]] == [d.mode for d in decisions[:first_help]]
+
+
+def test_knn_copies_the_demonstrated_command_and_refuses_unknown_poses(policies, demos):
+    Z, C = demos.pairs[2]
+    policy = policies.make("knn")
+    policy.reset(Z[0], gait.HS)
+    decisions = [policy.act(z) for z in Z[:10]]
+    assert [d.mode for d in decisions] == C[:10].tolist()  # 1-NN on its own training poses
+    assert all(d.majority == 1.0 and d.spread == (0.0, 0.0, 0.0) for d in decisions)
+    assert policy.act(FAR_AWAY).mode == gait.HELP
+    assert policy.act(Z[0]).mode == gait.HELP  # latched
+    policy.reset(Z[0], gait.HS)
+    assert policy.act(Z[0]).mode == C[0]
+
+
+def test_gmm_probabilities_are_a_posterior(policies, demos):
+    Z, _ = demos.pairs[0]
+    policy = policies.make("gmm")
+    policy.reset(Z[0], gait.HS)
+    decision = policy.act(Z[5])
+    assert sum(decision.probabilities.values()) == pytest.approx(1.0)
+    assert decision.mode == decision.likeliest
+    assert decision.mean == pytest.approx(tuple(Z[5]))
+
+
+def test_config_and_factory_validation(policies):
+    with pytest.raises(ValueError, match="n_particles"):
+        BayesConfig(n_particles=0)
+    with pytest.raises(ValueError, match="measurement_std"):
+        BayesConfig(measurement_std=(0.01, 0.0, 0.02))
+    with pytest.raises(ValueError, match="propagation"):
+        BayesConfig(propagation="magic")
+    with pytest.raises(ValueError, match="unknown BayesConfig"):
+        BayesConfig.from_dict({"particles": 3})
+    assert BayesConfig.from_dict({"n_particles": 50}).n_particles == 50
+    with pytest.raises(ValueError, match="unknown policy"):
+        policies.make("svm")
+    with pytest.raises(ValueError, match="reset"):
+        BayesPolicy(policies.model).act((0.4, 0.5, 0.0))
+    assert policies.initial_mode == gait.HS
+    with pytest.raises(ValueError, match="no demonstrations"):
+        TrainedPolicies(policies.model, []).make("knn")
+
+
+# ---------------------------------------------------------------------------------------------- offline trials
+
+
+def test_summarise_counts_and_distances():
+    row = offline.summarise(["goal", "collision", "goal", "help", "timeout"], [5.0, 1.0, 6.0, 0.0, 2.0])
+    assert row == {"success": 2, "collision": 1, "help": 1, "timeout": 1, "distance_success": 5.5,
+                   "distance_failure": 1.0}
+    assert offline.summarise(["goal"], [4.0])["distance_failure"] is None
+    with pytest.raises(ValueError):
+        offline.summarise(["crashed"], [1.0])
+
+
+def test_trial_starts_are_in_the_region_reproducible_and_avoid_the_demo_starts(course, demos):
+    starts = offline.trial_starts(course, 8, seed=3, avoid=demos.starts)
+    assert starts == offline.trial_starts(course, 8, seed=3, avoid=demos.starts)
+    assert all(course.start.contains(s) for s in starts)
+    assert not set(starts) & set(demos.starts)
+    # a start equal to a demonstration's is drawn again
+    assert offline.trial_starts(course, 1, seed=3, avoid=[starts[0]])[0] != starts[0]
+
+
+def test_run_trials_records_a_consistent_run(course, policies):
+    starts = offline.trial_starts(course, 2, seed=0)
+    trials = offline.run_trials(lambda: policies.make("knn"), course, starts, seed=0)
+    assert [t.start for t in trials] == starts
+    for trial in trials:
+        assert trial.outcome in ("goal", "collision", "help", "timeout")
+        assert trial.steps == len(trial.modes) == len(trial.decisions) == len(trial.poses) - 1
+        assert np.allclose(trial.true_poses[0], trial.start)
+        assert trial.distance == pytest.approx(
+            np.sum(np.linalg.norm(np.diff(trial.true_poses[:, :2], axis=0), axis=1)), rel=1e-9)
+    again = offline.run_trials(lambda: policies.make("knn"), course, starts, seed=0)
+    assert [t.modes for t in again] == [t.modes for t in trials]
+
+
+# ---------------------------------------------------------------------------------------------- policy service
+
+
+def _announced(model_id: str, blob: bytes) -> bytes:
+    return messages.encode(messages.ModelAnnouncement(model_id=model_id, created=1.0, schema="test", size=len(blob)))
+
+
+def _service(default="bayes", policy_map=None, demonstrations=()):
+    return PolicyService(default, policy_map or {}, BayesConfig(), lambda model_id: list(demonstrations),
+                         logging.getLogger("test.policy"))
+
+
+def _pose(robot, seq, z, height="high"):
+    return messages.Pose(robot, seq, 1.0 + seq, float(z[0]), float(z[1]), float(z[2]), height)
+
+
+def _reset(robot, pose_seq, seed=5):
+    return messages.Event(robot, pose_seq, 1.0, "reset", {"pose_seq": pose_seq, "seed": seed, "course": "default"})
+
+
+def test_service_decides_once_per_new_measurement(policies, demos):
+    service = _service()
+    blob = policies.model.to_bytes()
+    assert service.on_model("mimic/models/m1", blob, _announced("m1", blob)) == []
+    Z, _ = demos.pairs[0]
+    assert service.on_pose(_pose("hex9", 1, Z[0])) == []  # the first pose overtook the reset event
+    belief, command = service.on_event(_reset("hex9", 1))
+    assert isinstance(belief, messages.Belief) and isinstance(command, messages.ModeCommand)
+    assert command.source == "policy" and command.robot == "hex9" and belief.seq == command.seq
+    messages.encode(belief), messages.encode(command)  # valid on the wire
+    assert service.on_pose(_pose("hex9", 1, Z[0])) == []  # the fixed-rate re-publication of the same seq
+    _, second = service.on_pose(_pose("hex9", 2, Z[1]))
+    # the same episode replayed in-process gives the same commands (filter seeded by the episode's seed)
+    replay = BayesPolicy(policies.model, BayesConfig())
+    replay.reset(Z[0], gait.HS, seed=5)
+    assert [replay.act(Z[0]).mode, replay.act(Z[1]).mode] == [command.mode, second.mode]
+    service.on_event(messages.Event("hex9", 3, 1.0, "goal", {}))
+    assert service.on_pose(_pose("hex9", 3, Z[2])) == []
+    assert service.stats()["counters"]["decisions"] == 2
+
+
+def test_service_refuses_bad_models_and_keeps_the_current_one(policies):
+    service = _service()
+    blob = policies.model.to_bytes()
+    service.on_model("mimic/models/m1", blob, _announced("m1", blob))
+    garbage = b"\x93not a model"
+    for payload, attachment in [(garbage, _announced("m2", garbage)), (blob, None), (blob, b"\xc1"),
+                                (blob[:-5], _announced("m3", blob))]:
+        service.on_model("mimic/models/bad", payload, attachment)
+    stats = service.stats()
+    assert stats["model_id"] == "m1"
+    assert stats["counters"]["models_rejected"] == 4 and stats["rejected_total"] == 4
+
+
+def test_service_hot_swap_keeps_the_episode_model_until_reset(policies, demos):
+    service = _service()
+    blob = policies.model.to_bytes()
+    service.on_model("mimic/models/m1", blob, _announced("m1", blob))
+    Z, _ = demos.pairs[0]
+    service.on_event(_reset("hex9", 1))
+    service.on_pose(_pose("hex9", 1, Z[0]))
+    other = HybridModel(bandwidth=0.08, periodic={2: (-np.pi, np.pi)}).fit(demos.pairs, initial_mode=gait.HS)
+    blob2 = other.to_bytes()
+    service.on_model("mimic/models/m2", blob2, _announced("m2", blob2))
+    assert service.stats()["model_id"] == "m2"
+    assert len(service.on_pose(_pose("hex9", 2, Z[1]))) == 2  # no step dropped across the swap
+    assert service.stats()["robots"]["hex9"]["model_id"] == "m1"
+    service.on_event(_reset("hex9", 3))
+    service.on_pose(_pose("hex9", 3, Z[0]))
+    assert service.stats()["robots"]["hex9"]["model_id"] == "m2"
+
+
+def test_service_help_stops_commanding_until_reset(policies, demos):
+    service = _service(default="knn", demonstrations=demos.pairs)
+    blob = policies.model.to_bytes()
+    service.on_model("mimic/models/m1", blob, _announced("m1", blob))
+    service.on_event(_reset("hex9", 1))
+    _, command = service.on_pose(_pose("hex9", 1, FAR_AWAY))
+    assert command.mode == gait.HELP
+    assert service.on_pose(_pose("hex9", 2, FAR_AWAY)) == []
+    service.on_event(_reset("hex9", 3))
+    _, command = service.on_pose(_pose("hex9", 3, demos.pairs[0][0][0]))
+    assert command.mode != gait.HELP
+
+
+def test_service_waits_for_a_model_then_starts_at_the_current_pose(policies, demos):
+    service = _service(default="off", policy_map={"hex9": "bayes"})
+    Z, _ = demos.pairs[0]
+    service.on_event(_reset("hex9", 1))
+    assert service.on_pose(_pose("hex9", 1, Z[0])) == []
+    assert service.on_pose(_pose("hex1", 1, Z[0])) == [] and "hex1" not in service.robots  # not ours
+    blob = policies.model.to_bytes()
+    out = service.on_model("mimic/models/m1", blob, _announced("m1", blob))
+    assert [type(m).__name__ for m in out] == ["Belief", "ModeCommand"]
+
+
+def test_policy_map_parsing():
+    assert parse_policy_map(" hex1=bayes, hex2=knn ,") == {"hex1": "bayes", "hex2": "knn"}
+    for bad in ("hex1", "hex1=svm", "hex*=bayes"):
+        with pytest.raises(ValueError):
+            parse_policy_map(bad)
