@@ -57,7 +57,8 @@ def test_liveliness_appears_and_disappears(stack, bus):
     tokens = bus.liveliness().declare_subscriber(keys.alive_key(ROBOT, "*"), zenoh.handlers.FifoChannel(64))
     stack.start(["plant", "teleop"])
     stack.wait_alive(timeout=30)
-    assert alive(bus) == {"router", "plant", "teleop"}
+    # the test's session learns of the new tokens a moment after the supervisor's session did
+    wait_for(lambda: alive(bus) == {"router", "plant", "teleop"}, 5, "plant and teleop tokens")
 
     stack.children["teleop"].send_signal(signal.SIGINT)  # clean exit undeclares the token
     stack.children["plant"].kill()                       # kill -9: the router drops the token with the link

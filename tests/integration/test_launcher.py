@@ -58,7 +58,8 @@ def test_up_starts_all_and_ctrl_c_stops_them(up):
     children = children_of(process.pid)
     assert set(children) == {"router", "plant", "logger", "teleop"}
     with zenoh.open(client_config([endpoint], wait_seconds=10)) as session:
-        assert alive_services(session, ROBOT) == {"router", "plant", "logger", "teleop"}
+        everyone = {"router", "plant", "logger", "teleop"}
+        wait_for(lambda: alive_services(session, ROBOT) == everyone, 5, "every token")
     process.send_signal(signal.SIGINT)
     assert process.wait(30) == 0
     rest = process.stderr.read()
