@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-DEFAULT_BANDWIDTH = 0.015
+DEFAULT_BANDWIDTH = 0.01
 
 
 def _points(text: str) -> tuple[float, ...]:

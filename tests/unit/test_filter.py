@@ -10,8 +10,11 @@ from shared.filter import (
     HELP_MODE,
     GaussianMeasurement,
     ParticleFilter,
+    _log_mode_term_numba,
+    _log_mode_term_numpy,
     _log_state_term_numba,
     _log_state_term_numpy,
+    _PackedModeModel,
     _PackedStateModel,
     low_variance_indices,
     low_variance_resample,
@@ -23,7 +26,7 @@ from shared.pipe import FAST, DemonstratorRule, PipeRobot, generate_demonstratio
 @pytest.fixture(scope="module")
 def pipe_model():
     demos = generate_demonstrations(rng=np.random.default_rng(0))
-    return HybridModel(bandwidth=0.015).fit(demos)
+    return HybridModel(bandwidth=0.01).fit(demos)
 
 
 def assembled_model(state_mixtures, counts, mode_mixtures, n_dims, periodic=None):
@@ -210,7 +213,16 @@ def test_numba_and_numpy_backends_choose_identical_candidates():
     assert np.array_equal(fast.argmax(axis=1), plain.argmax(axis=1))
     # both equal the model's own density up to the 1e-6 truncation of K1 weights
     exact = model.state.log_density(cand_x.reshape(-1, 3), np.repeat(X, 16, axis=0), model.modes_[cand_k.ravel()])
-    np.testing.assert_allclose(plain.ravel(), exact, atol=1e-4)
+    np.testing.assert_allclose(plain.ravel(), exact, atol=1e-5)
+    # the mode term is log T[l, k] p(x | l, k): log p(k | x, l) up to a constant per particle
+    packed_mode = _PackedModeModel.from_model(model, np.array([0.0, 0.0, 2 * np.pi]))
+    columns, needed = rng.integers(0, 3, 60), rng.random((60, 3)) < 0.7
+    needed[:, 0] = True
+    fast, plain = (f(packed_mode, X, columns, needed) for f in (_log_mode_term_numba, _log_mode_term_numpy))
+    np.testing.assert_allclose(fast, plain, rtol=1e-10, atol=1e-10)
+    assert np.all(np.isneginf(plain[~needed])) and np.all(np.isfinite(plain[needed]))
+    offset = plain - model.mode.log_proba(X, model.modes_[columns])
+    np.testing.assert_allclose(offset[needed], np.broadcast_to(offset[:, [0]], offset.shape)[needed], atol=1e-8)
 
     runs = []
     for backend in ("numba", "numpy"):
