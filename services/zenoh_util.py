@@ -18,6 +18,8 @@ from collections.abc import Callable
 
 import zenoh
 
+from shared.messages import MAX_MESSAGE_BYTES
+
 
 def parse_endpoints(text: str | list[str]) -> list[str]:
     """``"tcp/127.0.0.1:7447, tcp/127.0.0.1:7448"`` -> list of endpoints; ``ValueError`` on a bad one."""
@@ -75,10 +77,13 @@ def stop_on_signals() -> threading.Event:
 def declare_stats(session: zenoh.Session, key: str, snapshot: Callable[[], dict], inbox: Inbox | None = None
                   ) -> zenoh.Queryable:
     """Serve ``snapshot()`` (counters: received, rejected, ...) as JSON on ``key`` for tests and operators,
-    plus how many items the service's ``inbox`` had to drop."""
+    plus the ``inbox`` counters; payloads the inbox refused as oversize count as rejected too."""
 
     def reply(query: zenoh.Query) -> None:
-        counters = snapshot() | ({} if inbox is None else {"inbox_dropped": inbox.dropped})
+        counters = snapshot()
+        if inbox is not None:
+            counters |= inbox.counters()
+            counters["rejected_total"] = counters.get("rejected_total", 0) + inbox.oversize
         query.reply(key, json.dumps(counters).encode(), encoding=zenoh.Encoding.APPLICATION_JSON)
 
     return session.declare_queryable(key, reply)
@@ -94,30 +99,58 @@ class Inbox:
     """One FIFO fed by Zenoh callbacks and drained by the service's single main thread.
 
     Callbacks run on Zenoh's threads and only enqueue ``(tag, sample_or_query)``; all decoding and state
-    changes happen in the main thread, so services need no locks. A full inbox drops (and counts) new items
-    instead of blocking Zenoh.
+    changes happen in the main thread, so services need no locks. Payloads over ``max_payload`` bytes are
+    refused in the callback (counted in ``oversize``: no message is that big), and a full inbox (``maxsize``
+    items or ``max_bytes`` of payload) drops new items (counted in ``dropped``) instead of blocking Zenoh.
     """
 
-    def __init__(self, maxsize: int = 10_000):
+    def __init__(self, maxsize: int = 50_000, max_payload: int = MAX_MESSAGE_BYTES, max_bytes: int = 32 << 20):
         self._queue: queue.Queue = queue.Queue(maxsize)
+        self._lock = threading.Lock()
+        self.max_payload = max_payload
+        self.max_bytes = max_bytes
+        self.queued_bytes = 0
         self.dropped = 0
+        self.oversize = 0
 
-    def _put(self, tag: str, item) -> None:
-        try:
-            self._queue.put_nowait((tag, item))
-        except queue.Full:
-            self.dropped += 1
+    def _put(self, tag: str, item, size: int) -> None:
+        with self._lock:
+            if size > self.max_payload:
+                self.oversize += 1
+                return
+            if self.queued_bytes + size > self.max_bytes:
+                self.dropped += 1
+                return
+            try:
+                self._queue.put_nowait((tag, item, size))
+            except queue.Full:
+                self.dropped += 1
+                return
+            self.queued_bytes += size
 
     def subscribe(self, session: zenoh.Session, key: str, tag: str) -> zenoh.Subscriber:
-        return session.declare_subscriber(key, lambda sample: self._put(tag, sample))
+        return session.declare_subscriber(key, lambda sample: self._put(tag, sample, len(sample.payload)))
 
     def serve(self, session: zenoh.Session, key: str, tag: str) -> zenoh.Queryable:
         """Queries on ``key`` arrive as ``(tag, query)``; the main thread replies, then calls ``query.drop()``."""
-        return session.declare_queryable(key, lambda query: self._put(tag, query))
+
+        def enqueue(query: zenoh.Query) -> None:
+            size = 0 if query.payload is None else len(query.payload)
+            if size > self.max_payload:
+                query.reply_err(f"payload of {size} bytes exceeds the {self.max_payload}-byte cap".encode())
+            self._put(tag, query, size)
+
+        return session.declare_queryable(key, enqueue)
 
     def get(self, timeout: float):
         """Next ``(tag, item)``, or ``None`` after ``timeout`` seconds."""
         try:
-            return self._queue.get(timeout=max(timeout, 0.0))
+            tag, item, size = self._queue.get(timeout=max(timeout, 0.0))
         except queue.Empty:
             return None
+        with self._lock:
+            self.queued_bytes -= size
+        return tag, item
+
+    def counters(self) -> dict:
+        return {"inbox_dropped": self.dropped, "inbox_oversize": self.oversize}

@@ -5,11 +5,12 @@
                                         outcome Event (goal, collision, help, timeout) if the step ended the run
     mocap/pose                        <- the latest measurement re-published at ``pose_rate_hz`` (same ``seq``)
 
-One command is one step, so the robot never keeps walking on its own. The watchdog makes a stall visible:
+One command is one step, so the robot never keeps walking on its own; a command stamped before the current
+episode began (an answer to the previous episode's last pose, overtaken by the reset) is ignored. The watchdog makes a stall visible:
 when an episode has had no command for ``watchdog_seconds`` it publishes one ``watchdog`` event and counts it,
 and the robot holds still (nothing new is published) until a command or a reset arrives. With
 ``realtime_factor`` > 0 a step takes ``step_duration / realtime_factor`` seconds of wall time (its pose is
-published when it is done, and commands arriving meanwhile wait their turn); 0 means as fast as possible.
+published when it is done, and commands arriving meanwhile wait in the inbox); 0 means as fast as possible.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections import Counter, deque
+from collections import Counter
 
 import numpy as np
 import zenoh
@@ -44,6 +45,7 @@ class Plant:
         self.seed: int | None = None
         self.pose: messages.Pose | None = None
         self.active = False
+        self.episode_stamp = 0.0
         self.measure_seq = 0
         self.event_seq = 0
         self.last_command = time.monotonic()
@@ -86,6 +88,7 @@ class Plant:
         measured, info = sim.reset(seed=request.seed, start=request.start)
         self.sim, self.course, self.seed = sim, request.course, request.seed
         self.pose = self._measurement(measured, info)
+        self.episode_stamp = self.pose.stamp
         self.active = True
         self.watchdog_tripped = False
         self.last_command = time.monotonic()
@@ -98,6 +101,9 @@ class Plant:
         """Execute one step; ``None`` when no episode is running (the command is counted as ignored)."""
         if not self.active or self.sim is None:
             self.counters["ignored_no_episode"] += 1
+            return None
+        if command.stamp < self.episode_stamp:  # issued during an earlier episode, overtaken by the reset
+            self.counters["ignored_stale"] += 1
             return None
         measured, outcome, info = self.sim.step(command.mode)
         self.counters["steps"] += 1
@@ -151,7 +157,6 @@ def main(
     plant = Plant(robot, course, mocap_noise, max_steps, log)
     period = 1.0 / pose_rate_hz
     inbox = Inbox()
-    pending: deque[messages.ModeCommand] = deque()
     with zenoh.open(conf) as session:
         pose_pub = session.declare_publisher(keys.pose_key(robot), encoding=messages.encoding_of(messages.Pose))
         event_pub = session.declare_publisher(keys.events_key(robot), encoding=messages.encoding_of(messages.Event))
@@ -164,14 +169,11 @@ def main(
         next_tick = time.monotonic()
         try:
             while not stop.is_set():
-                if pending:
-                    step(plant, pending.popleft(), pose_pub, event_pub, realtime_factor, period, stop)
-                    continue
                 item = inbox.get(timeout=next_tick - time.monotonic())
                 if item is not None and item[0] == "cmd":
                     command = decode_command(item[1], plant, robot)
-                    if command is not None:
-                        pending.append(command)
+                    if command is not None:  # commands arriving during a real-time step wait in the inbox
+                        step(plant, command, pose_pub, event_pub, realtime_factor, period, stop)
                 elif item is not None:
                     reply_to_reset(item[1], plant, pose_pub, event_pub, robot)
                 now = time.monotonic()

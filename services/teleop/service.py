@@ -52,6 +52,8 @@ class ExpertTeleop:
             self.expert = ExpertOperator(self.courses[course_name], seed=seed if isinstance(seed, int) else None)
             self.active = True
             self.episode_first_seq = int(event.detail.get("pose_seq", 0))
+            if self.episode_first_seq < self.answered_seq:  # a restarted plant numbers its measurements anew
+                self.answered_seq = self.episode_first_seq - 1
             self.counters["episodes"] += 1
             # the first pose may have overtaken the reset event
             if self.latest is not None and self.latest.seq >= self.episode_first_seq:

@@ -32,13 +32,16 @@ def test_reset_pose_and_mode_cross_processes(stack, bus):
     assert all(p.seq == reply.pose.seq for p in repeats)
     assert 0.15 < elapsed < 1.5  # 6 poses at 20 Hz is about 0.3 s
 
+    stale = messages.ModeCommand(ROBOT, 0, reply.pose.stamp - 0.5, 3, "teleop")  # from before this episode
     command = messages.ModeCommand(ROBOT, 1, time.time(), 1, "teleop")
-    bus.put(keys.cmd_key(ROBOT), messages.encode(command), encoding=messages.encoding_of(messages.ModeCommand))
+    for message in (stale, command):
+        bus.put(keys.cmd_key(ROBOT), messages.encode(message), encoding=messages.encoding_of(messages.ModeCommand))
     stepped = wait_for(lambda: (p := received()) is not None and p.seq > reply.pose.seq and p, 5, "the post-step pose")
     assert stepped.seq == reply.pose.seq + 1
     assert 0.05 < stepped.x - reply.pose.x < 0.2  # one straight step is about 0.11 m
     counters = stats(bus, "plant")["counters"]
-    assert counters["steps"] == 1 and counters["commands"] == 1 and counters["resets"] == 1
+    assert counters["steps"] == 1 and counters["commands"] == 2 and counters["resets"] == 1
+    assert counters["ignored_stale"] == 1
 
 
 def test_reset_with_bad_request_replies_with_an_error(stack, bus):

@@ -3,6 +3,7 @@ is counted as rejected by every service that receives it, and valid traffic stil
 
 import math
 import random
+import time
 
 import msgpack
 import zenoh
@@ -100,10 +101,11 @@ def test_flood_of_malformed_payloads(stack, bus):
         "logger": sent["pose"] + sent["cmd"] + sent["event"],
     }
     for service, count in expected.items():
-        wait_for(lambda: stats(bus, service)["rejected_total"] >= count, 30, f"{service} to reject {count}")
-        report = stats(bus, service)
+        deadline = time.monotonic() + 30
+        while (report := stats(bus, service))["rejected_total"] < count and time.monotonic() < deadline:
+            time.sleep(0.1)
         assert report["rejected_total"] == count, report
-        assert report["inbox_dropped"] == 0
+        assert report["inbox_dropped"] == 0, report
     assert all(child.poll() is None for child in stack.children.values())
     assert stats(bus, "plant")["counters"].get("steps", 0) == 0  # nothing hostile moved the robot
 
