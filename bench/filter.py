@@ -120,17 +120,19 @@ def _filter(model, n_particles, backend="numba", seed=0) -> ParticleFilter:
                           backend=backend, rng=seed)
 
 
-def step_times(model, n_particles, n_steps, backend="numba") -> np.ndarray:
+def step_times(model, n_particles, n_steps, backend="numba") -> tuple[np.ndarray, np.ndarray]:
+    """Wall and CPU (this process) milliseconds of each timed step; CPU time is less hurt by a loaded machine."""
     zs = _trajectory(n_steps + 3, np.random.default_rng(1))
     pf = _filter(model, n_particles, backend).reset(zs[0], 1)
     for z in zs[:3]:  # warm-up: numba compilation/cache load, first allocations
         pf.step(z)
-    times = []
+    wall, cpu = [], []
     for z in zs[3:]:
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         pf.step(z)
-        times.append(time.perf_counter() - start)
-    return 1000.0 * np.array(times)
+        wall.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    return 1000.0 * np.array(wall), 1000.0 * np.array(cpu)
 
 
 def _timed(fn, repeats=7):
@@ -187,14 +189,16 @@ def main(argv=None) -> int:
     model = synthetic_model(np.random.default_rng(0))
     print(f"synthetic model: 3-D (yaw periodic), {N_MODES} modes, {N_COMPONENTS} components per density; "
           "propagation=importance, N_q=32")
-    medians = {}
+    medians, cpu_medians = {}, {}
     for n_particles in (100, 1000, 10000):
-        times = step_times(model, n_particles, args.steps if n_particles < 10000 else max(3, args.steps // 3))
-        medians[n_particles] = float(np.median(times))
-        print(f"  N_p={n_particles:>5}: filter step median {medians[n_particles]:8.2f} ms "
-              f"(min {times.min():.2f}, max {times.max():.2f}, {len(times)} steps)")
-    numpy_ms = float(np.median(step_times(model, 1000, max(3, args.steps // 3), backend="numpy")))
-    print(f"  N_p= 1000, numpy backend: filter step median {numpy_ms:8.2f} ms")
+        times, cpu = step_times(model, n_particles, args.steps if n_particles < 10000 else max(3, args.steps // 3))
+        medians[n_particles], cpu_medians[n_particles] = float(np.median(times)), float(np.median(cpu))
+        print(f"  N_p={n_particles:>5}: filter step median {medians[n_particles]:8.2f} ms wall, "
+              f"{cpu_medians[n_particles]:8.2f} ms CPU (wall min {times.min():.2f}, max {times.max():.2f}, "
+              f"{len(times)} steps)")
+    numpy_times, _ = step_times(model, 1000, max(3, args.steps // 3), backend="numpy")
+    numpy_ms = float(np.median(numpy_times))
+    print(f"  N_p= 1000, numpy backend: filter step median {numpy_ms:8.2f} ms wall")
 
     pf, X, columns, cand_x, cand_k, stages = breakdown(model)
     print("  where a N_p=1000 step goes (median ms):")
@@ -224,6 +228,7 @@ def main(argv=None) -> int:
             "speedup_vs_literal": speedup,
             "literal_ms_median": literal_median,
             "step_ms_median_by_particles": {str(k): v for k, v in medians.items()},
+            "step_cpu_ms_median_by_particles": {str(k): v for k, v in cpu_medians.items()},
             "numpy_backend_step_ms_median": numpy_ms,
             "stages_ms": stages,
             "literal_same_choice_fraction": agree,

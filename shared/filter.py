@@ -26,8 +26,10 @@ Propagation strategies (``propagation=``):
   B_η(x) (periodic dims wrapped), N_q candidate modes from the transition matrix T[m, ·], importance
   ``p(m̃|x, m)·p(x̃|x, m̃)``, keep the argmax. Evaluated in the log domain, so the argmax stays meaningful when
   no candidate lands inside a narrow peak; p(m̃|x, m) is taken as its numerator ``T[m, m̃]·p(x | m, m̃)`` from
-  the mode model's mixtures (the normaliser is the same for all candidates of a particle). Backends ``"numba"`` (default) and ``"numpy"`` choose identical
-  candidates; both drop, per particle, the components whose K1 weight is below 1e-6 of its largest.
+  the mode model's mixtures (the normaliser is the same for all candidates of a particle). Backends "numba"
+  (default; numba is imported only then) and "numpy" choose identical candidates; both drop, per particle,
+  the components whose K1 weight is below 1e-6 of its largest. Keeping the argmax makes every particle take
+  its most likely move, so the cloud loses the process noise and is over-confident.
 * ``"sample"`` (default) — exact draws: m' from p(m'|x, m), then x' from the mixture p(x'|x, m')
   (``StateModel.sample``). No tuning radius and no candidate budget.
 * ``"rao-blackwell"`` — each particle keeps a distribution α over the mode it arrived under instead of a
@@ -45,7 +47,17 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import logsumexp
 
-HELP_MODE = -1
+from shared.models import HELP_MODE
+
+try:  # only the "numba" backend of the importance propagation needs it
+    import numba
+
+    _njit = numba.njit
+except ImportError:  # numba is a dependency of mimic, but the numpy backend works without it
+    numba = None
+
+    def _njit(**_options):
+        return lambda function: function  # keeps the module importable; backend="numba" is refused
 PROPAGATIONS = ("importance", "sample", "rao-blackwell")
 BACKENDS = ("numba", "numpy")
 #: per particle, K1 weights below this fraction of the largest are dropped (never changed a decision)
@@ -217,7 +229,7 @@ class _PackedStateModel:
     """All modes' state-model mixtures in flat arrays, for the vectorised/numba importance kernels.
 
     Each mode's components are sorted by their x centre's first coordinate, so that the numba kernel can
-    bound which of them can matter for a particle (see ``_numba_kernels``).
+    bound which of them can matter for a particle (see ``_nb_window``).
     """
 
     offsets: np.ndarray  # (K+1,) component range of each mode column (empty for modes without a state model)
@@ -400,191 +412,189 @@ def _log_mode_term_numpy(packed: _PackedModeModel, X, columns, needed) -> np.nda
     return out
 
 
-@functools.cache
-def _numba_kernels():
-    """Compile (once, cached on disk) the numba versions of the two importance terms: same maths, loops.
+# Numba versions of the two importance terms: same maths as the numpy ones, as loops. The squared distances of
+# one particle to all components of a mode are accumulated dimension by dimension over transposed (d, S)
+# centres, so the inner loop is contiguous and vectorises; exp is only evaluated for terms within
+# ``exp_floor`` of the largest. Compiled on first use and cached on disk (cache=True).
 
-    The squared distances of one particle to all components of a mode are accumulated dimension by dimension
-    over transposed (d, S) centres, so the inner loop is contiguous and vectorises; exp is only evaluated for
-    terms within ``exp_floor`` of the largest (the rest would add less than S·e^-50). numba is imported here,
-    not at module level, so the numpy path never needs it.
-    """
-    import numba
 
-    @numba.njit(cache=True, fastmath=True)
-    def log_kernels(x, centers_t, lo, hi, inv_h, periods, images, out):
-        """out[: hi-lo] = unnormalised log product kernel between x (d,) and centres lo..hi (columns of (d, S))."""
-        n = hi - lo
-        out[:n] = 0.0
-        for c in range(x.size):
-            xc, ih, period = x[c], -0.5 * inv_h[c] * inv_h[c], periods[c]
-            row = centers_t[c, lo:hi]
-            if period > 0:
-                half = 0.5 * period
-                for s in range(n):
-                    diff = xc - row[s]  # both wrapped into [low, high): one period corrects it
-                    diff = diff - period if diff >= half else (diff + period if diff < -half else diff)
-                    out[s] += ih * (diff * diff)
-            else:
-                for s in range(n):
-                    diff = xc - row[s]
-                    out[s] += ih * (diff * diff)
-        for c in range(x.size):
-            if images[c] == 0:
-                continue
-            period, ih2 = periods[c], inv_h[c] * inv_h[c]
+@_njit(cache=True, fastmath=True)
+def _nb_log_kernels(x, centers_t, lo, hi, inv_h, periods, images, out):
+    """out[: hi-lo] = unnormalised log product kernel between x (d,) and centres lo..hi (columns of (d, S))."""
+    n = hi - lo
+    out[:n] = 0.0
+    for c in range(x.size):
+        xc, ih, period = x[c], -0.5 * inv_h[c] * inv_h[c], periods[c]
+        row = centers_t[c, lo:hi]
+        if period > 0:
+            half = 0.5 * period
             for s in range(n):
-                diff = x[c] - centers_t[c, lo + s]
-                diff -= period * np.floor(diff / period + 0.5)
-                extra = 0.0
-                for j in range(1, images[c] + 1):
-                    for sign in (-1.0, 1.0):
-                        shifted = diff + sign * j * period
-                        extra += np.exp(-0.5 * (shifted * shifted - diff * diff) * ih2)
-                out[s] += np.log1p(extra)
+                diff = xc - row[s]  # both wrapped into [low, high): one period corrects it
+                diff = diff - period if diff >= half else (diff + period if diff < -half else diff)
+                out[s] += ih * (diff * diff)
+        else:
+            for s in range(n):
+                diff = xc - row[s]
+                out[s] += ih * (diff * diff)
+    for c in range(x.size):
+        if images[c] == 0:
+            continue
+        period, ih2 = periods[c], inv_h[c] * inv_h[c]
+        for s in range(n):
+            diff = x[c] - centers_t[c, lo + s]
+            diff -= period * np.floor(diff / period + 0.5)
+            extra = 0.0
+            for j in range(1, images[c] + 1):
+                for sign in (-1.0, 1.0):
+                    shifted = diff + sign * j * period
+                    extra += np.exp(-0.5 * (shifted * shifted - diff * diff) * ih2)
+            out[s] += np.log1p(extra)
 
-    @numba.njit(cache=True)
-    def window(x0, keys, lo, hi, log_top, log_bound, inv_h0, periodic):
-        """Sub-range of the components lo..hi (sorted by first coordinate ``keys``) that can reach ``log_bound``.
 
-        A component's log term is at most ``log_top − ½((x0 − key)·inv_h0)²`` (the other dimensions only
-        lower it), so those with ``|x0 − key| > sqrt(2 (log_top − log_bound)) / inv_h0`` cannot. No pruning
-        on a periodic first dimension.
-        """
-        if periodic or hi - lo < 16:
-            return lo, hi
-        slack = log_top - log_bound
-        reach = np.sqrt(2.0 * slack) / inv_h0 if slack > 0 else 0.0
-        return lo + np.searchsorted(keys[lo:hi], x0 - reach), lo + np.searchsorted(keys[lo:hi], x0 + reach, "right")
+@_njit(cache=True)
+def _nb_window(x0, keys, lo, hi, log_top, log_bound, inv_h0, periodic):
+    """Sub-range of the components lo..hi (sorted by first coordinate ``keys``) that can reach ``log_bound``.
 
-    @numba.njit(cache=True)
-    def seed_top(x, centers_t, lo, hi, log_w, inv_h, periods, images, scratch):
-        """Largest log term among the (up to) 4 components nearest to x in the first coordinate."""
-        at = lo + np.searchsorted(centers_t[0, lo:hi], x[0])
-        a, b = max(lo, at - 2), min(hi, at + 2)
-        log_kernels(x, centers_t, a, b, inv_h, periods, images, scratch)
-        top = -np.inf
-        for s in range(b - a):
-            top = max(top, scratch[s] + log_w[a + s])
-        return top
+    A component's log term is at most ``log_top − ½((x0 − key)·inv_h0)²`` (the other dimensions only
+    lower it), so those with ``|x0 − key| > sqrt(2 (log_top − log_bound)) / inv_h0`` cannot. No pruning
+    on a periodic first dimension.
+    """
+    if periodic or hi - lo < 16:
+        return lo, hi
+    slack = log_top - log_bound
+    reach = np.sqrt(2.0 * slack) / inv_h0 if slack > 0 else 0.0
+    return lo + np.searchsorted(keys[lo:hi], x0 - reach), lo + np.searchsorted(keys[lo:hi], x0 + reach, "right")
 
-    @numba.njit(cache=True)
-    def log_state_term(X, parents, cand_x, cand_k, needed, offsets, prev_t, next_t, log_w, max_log_w,
-                       inv_h_prev, inv_h_next, images_prev, images_next, log_norm_next, periods, log_cut,
-                       exp_floor):
-        n, q, d = cand_x.shape
-        n_modes = offsets.size - 1
-        width = 0
+
+@_njit(cache=True)
+def _nb_seed_top(x, centers_t, lo, hi, log_w, inv_h, periods, images, scratch):
+    """Largest log term among the (up to) 4 components nearest to x in the first coordinate."""
+    at = lo + np.searchsorted(centers_t[0, lo:hi], x[0])
+    a, b = max(lo, at - 2), min(hi, at + 2)
+    _nb_log_kernels(x, centers_t, a, b, inv_h, periods, images, scratch)
+    top = -np.inf
+    for s in range(b - a):
+        top = max(top, scratch[s] + log_w[a + s])
+    return top
+
+
+@_njit(cache=True)
+def _nb_log_state_term(X, parents, cand_x, cand_k, needed, offsets, prev_t, next_t, log_w, max_log_w,
+                   inv_h_prev, inv_h_next, images_prev, images_next, log_norm_next, periods, log_cut,
+                   exp_floor):
+    n, q, d = cand_x.shape
+    n_modes = offsets.size - 1
+    width = 0
+    for k in range(n_modes):
+        width = max(width, offsets[k + 1] - offsets[k])
+    out = np.full((n, q), -np.inf)
+    log_a = np.empty(width)
+    arg = np.empty(width)
+    # per mode, the kept K1 components of the current parent: log weights and x' centres (d, kept)
+    n_kept = np.zeros(n_modes, np.int64)
+    kept_log_a = np.empty((n_modes, width))
+    kept_next = np.empty((n_modes, d, width))
+    done_for = np.full(n_modes, -1)
+    for i in range(n):
         for k in range(n_modes):
-            width = max(width, offsets[k + 1] - offsets[k])
-        out = np.full((n, q), -np.inf)
-        log_a = np.empty(width)
-        arg = np.empty(width)
-        # per mode, the kept K1 components of the current parent: log weights and x' centres (d, kept)
-        n_kept = np.zeros(n_modes, np.int64)
-        kept_log_a = np.empty((n_modes, width))
-        kept_next = np.empty((n_modes, d, width))
-        done_for = np.full(n_modes, -1)
-        for i in range(n):
-            for k in range(n_modes):
-                lo, hi = offsets[k], offsets[k + 1]
-                if not needed[i, k] or hi == lo:
-                    continue
-                if done_for[k] != parents[i]:  # copies of one resampled particle share its K1 weights
-                    done_for[k] = parents[i]
-                    # only components that can be kept (log_a >= top + log_cut) are evaluated
-                    top = seed_top(X[i], prev_t, lo, hi, log_w, inv_h_prev[k], periods, images_prev[k], log_a)
-                    a, b = window(X[i, 0], prev_t[0], lo, hi, max_log_w[k], top + log_cut, inv_h_prev[k, 0],
-                                  periods[0] > 0)
-                    log_kernels(X[i], prev_t, a, b, inv_h_prev[k], periods, images_prev[k], log_a)
-                    for s in range(b - a):
-                        log_a[s] += log_w[a + s]
-                        top = max(top, log_a[s])
-                    total = 0.0
-                    m = 0
-                    for s in range(b - a):
-                        if log_a[s] >= top + log_cut:
-                            total += np.exp(log_a[s] - top)
-                            kept_log_a[k, m] = log_a[s]
-                            for c in range(d):
-                                kept_next[k, c, m] = next_t[c, a + s]
-                            m += 1
-                    log_total = top + np.log(total)
-                    for r in range(m):
-                        kept_log_a[k, r] -= log_total
-                    n_kept[k] = m
-                wide = False
-                for c in range(d):
-                    wide = wide or images_next[k, c] > 0
-                for j in range(q):
-                    if cand_k[i, j] != k:
-                        continue
-                    if wide:
-                        log_kernels(cand_x[i, j], kept_next[k], 0, n_kept[k], inv_h_next[k], periods,
-                                    images_next[k], arg)
-                    else:  # the common case, written out: a few kept components, nearest images only
-                        for r in range(n_kept[k]):
-                            acc = 0.0
-                            for c in range(d):
-                                diff = cand_x[i, j, c] - kept_next[k, c, r]
-                                if periods[c] > 0:
-                                    if diff >= 0.5 * periods[c]:
-                                        diff -= periods[c]
-                                    elif diff < -0.5 * periods[c]:
-                                        diff += periods[c]
-                                acc += (-0.5 * inv_h_next[k, c] * inv_h_next[k, c]) * (diff * diff)
-                            arg[r] = acc
-                    top_q = -np.inf
-                    for r in range(n_kept[k]):
-                        arg[r] += kept_log_a[k, r]
-                        top_q = max(top_q, arg[r])
-                    total_q = 0.0
-                    for r in range(n_kept[k]):
-                        gap = arg[r] - top_q
-                        if gap == 0.0:
-                            total_q += 1.0
-                        elif gap > exp_floor:
-                            total_q += np.exp(gap)
-                    out[i, j] = top_q + np.log(total_q) + log_norm_next[k]
-        return out
-
-    @numba.njit(cache=True)
-    def log_mode_term(X, parents, columns, needed, offsets, centers_t, log_coef, max_log_coef, inv_h, images,
-                      periods, exp_floor):
-        n, K = needed.shape
-        width = 0
-        for p in range(K * K):
-            width = max(width, offsets[p + 1] - offsets[p])
-        out = np.full((n, K), -np.inf)
-        arg = np.empty(width)
-        for i in range(n):
-            for k in range(K):
-                p = columns[i] * K + k
-                lo, hi = offsets[p], offsets[p + 1]
-                if not needed[i, k] or hi == lo:
-                    continue
-                if i > 0 and parents[i] == parents[i - 1] and needed[i - 1, k]:
-                    out[i, k] = out[i - 1, k]  # a copy of the same resampled particle
-                    continue
-                # only components within exp_floor of the largest term are evaluated
-                top = seed_top(X[i], centers_t, lo, hi, log_coef, inv_h[p], periods, images[p], arg)
-                a, b = window(X[i, 0], centers_t[0], lo, hi, max_log_coef[p], top + exp_floor, inv_h[p, 0],
+            lo, hi = offsets[k], offsets[k + 1]
+            if not needed[i, k] or hi == lo:
+                continue
+            if done_for[k] != parents[i]:  # copies of one resampled particle share its K1 weights
+                done_for[k] = parents[i]
+                # only components that can be kept (log_a >= top + log_cut) are evaluated
+                top = _nb_seed_top(X[i], prev_t, lo, hi, log_w, inv_h_prev[k], periods, images_prev[k], log_a)
+                a, b = _nb_window(X[i, 0], prev_t[0], lo, hi, max_log_w[k], top + log_cut, inv_h_prev[k, 0],
                               periods[0] > 0)
-                log_kernels(X[i], centers_t, a, b, inv_h[p], periods, images[p], arg)
+                _nb_log_kernels(X[i], prev_t, a, b, inv_h_prev[k], periods, images_prev[k], log_a)
                 for s in range(b - a):
-                    arg[s] += log_coef[a + s]
-                    top = max(top, arg[s])
+                    log_a[s] += log_w[a + s]
+                    top = max(top, log_a[s])
                 total = 0.0
+                m = 0
                 for s in range(b - a):
-                    gap = arg[s] - top
+                    if log_a[s] >= top + log_cut:
+                        total += np.exp(log_a[s] - top)
+                        kept_log_a[k, m] = log_a[s]
+                        for c in range(d):
+                            kept_next[k, c, m] = next_t[c, a + s]
+                        m += 1
+                log_total = top + np.log(total)
+                for r in range(m):
+                    kept_log_a[k, r] -= log_total
+                n_kept[k] = m
+            wide = False
+            for c in range(d):
+                wide = wide or images_next[k, c] > 0
+            for j in range(q):
+                if cand_k[i, j] != k:
+                    continue
+                if wide:
+                    _nb_log_kernels(cand_x[i, j], kept_next[k], 0, n_kept[k], inv_h_next[k], periods,
+                                images_next[k], arg)
+                else:  # the common case, written out: a few kept components, nearest images only
+                    for r in range(n_kept[k]):
+                        acc = 0.0
+                        for c in range(d):
+                            diff = cand_x[i, j, c] - kept_next[k, c, r]
+                            if periods[c] > 0:
+                                if diff >= 0.5 * periods[c]:
+                                    diff -= periods[c]
+                                elif diff < -0.5 * periods[c]:
+                                    diff += periods[c]
+                            acc += (-0.5 * inv_h_next[k, c] * inv_h_next[k, c]) * (diff * diff)
+                        arg[r] = acc
+                top_q = -np.inf
+                for r in range(n_kept[k]):
+                    arg[r] += kept_log_a[k, r]
+                    top_q = max(top_q, arg[r])
+                total_q = 0.0
+                for r in range(n_kept[k]):
+                    gap = arg[r] - top_q
                     if gap == 0.0:
-                        total += 1.0
+                        total_q += 1.0
                     elif gap > exp_floor:
-                        total += np.exp(gap)
-                out[i, k] = top + np.log(total)
-        return out
+                        total_q += np.exp(gap)
+                out[i, j] = top_q + np.log(total_q) + log_norm_next[k]
+    return out
 
-    return log_state_term, log_mode_term
+
+@_njit(cache=True)
+def _nb_log_mode_term(X, parents, columns, needed, offsets, centers_t, log_coef, max_log_coef, inv_h, images,
+                  periods, exp_floor):
+    n, K = needed.shape
+    width = 0
+    for p in range(K * K):
+        width = max(width, offsets[p + 1] - offsets[p])
+    out = np.full((n, K), -np.inf)
+    arg = np.empty(width)
+    for i in range(n):
+        for k in range(K):
+            p = columns[i] * K + k
+            lo, hi = offsets[p], offsets[p + 1]
+            if not needed[i, k] or hi == lo:
+                continue
+            if i > 0 and parents[i] == parents[i - 1] and needed[i - 1, k]:
+                out[i, k] = out[i - 1, k]  # a copy of the same resampled particle
+                continue
+            # only components within exp_floor of the largest term are evaluated
+            top = _nb_seed_top(X[i], centers_t, lo, hi, log_coef, inv_h[p], periods, images[p], arg)
+            a, b = _nb_window(X[i, 0], centers_t[0], lo, hi, max_log_coef[p], top + exp_floor, inv_h[p, 0],
+                          periods[0] > 0)
+            _nb_log_kernels(X[i], centers_t, a, b, inv_h[p], periods, images[p], arg)
+            for s in range(b - a):
+                arg[s] += log_coef[a + s]
+                top = max(top, arg[s])
+            total = 0.0
+            for s in range(b - a):
+                gap = arg[s] - top
+                if gap == 0.0:
+                    total += 1.0
+                elif gap > exp_floor:
+                    total += np.exp(gap)
+            out[i, k] = top + np.log(total)
+    return out
+
 
 
 def _parents(parents, n: int) -> np.ndarray:
@@ -599,7 +609,7 @@ def _log_state_term_numba(packed: _PackedStateModel, X, cand_x, cand_k, parents=
     """
     needed = np.zeros((len(X), len(packed.offsets) - 1), dtype=bool)
     needed[np.arange(len(X))[:, None], cand_k] = True
-    return _numba_kernels()[0](
+    return _nb_log_state_term(
         np.ascontiguousarray(X, dtype=np.float64),
         _parents(parents, len(X)),
         np.ascontiguousarray(cand_x, dtype=np.float64),
@@ -613,7 +623,7 @@ def _log_state_term_numba(packed: _PackedStateModel, X, cand_x, cand_k, parents=
 
 def _log_mode_term_numba(packed: _PackedModeModel, X, columns, needed, parents=None) -> np.ndarray:
     """Numba path of ``_log_mode_term_numpy`` (``parents`` as for ``_log_state_term_numba``)."""
-    return _numba_kernels()[1](
+    return _nb_log_mode_term(
         np.ascontiguousarray(X, dtype=np.float64), _parents(parents, len(X)),
         np.ascontiguousarray(columns, dtype=np.int64), np.ascontiguousarray(needed), packed.offsets,
         packed.centers_t, packed.log_coef, packed.max_log_coef, packed.inv_h,
@@ -672,6 +682,8 @@ class ParticleFilter:
             raise ValueError(f"propagation must be one of {PROPAGATIONS}, got {self.propagation!r}")
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.backend == "numba" and numba is None:
+            raise ValueError("backend='numba' needs the numba package; install it or use backend='numpy'")
         for name in ("n_particles", "n_candidates"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
@@ -835,8 +847,9 @@ class ParticleFilter:
         next_columns = _categorical(beta, self.rng_.random(n))
         X_next = np.asarray(self.model.state.sample(X, self.modes_[next_columns], self.rng_), dtype=float)
         likelihood = np.zeros((n, K))
+        with_state = {int(m) for m in self.model.state.modes_}
         for k, m in enumerate(self.modes_):
-            if int(m) in set(self.model.state.modes_.tolist()) and np.any(beta[:, k] > 0):
+            if int(m) in with_state and np.any(beta[:, k] > 0):
                 likelihood[:, k] = self.model.state.density(X_next, X, int(m))
         posterior = beta * likelihood
         total = posterior.sum(axis=1, keepdims=True)

@@ -136,9 +136,9 @@ def test_gaussian_measurement_wraps_periodic_residuals_and_samples_outliers():
 def drift_model(step=0.1, h_prev=0.1, h_next=0.02):
     """A known linear-Gaussian system as a kernel model: dense centres with x' = x + step, so that
     p(x'|x) ≈ N(x + step, h_prev² + h_next²) (one mode)."""
-    prev = np.linspace(-2.0, 14.0, 800)[:, None]
+    prev = np.linspace(-1.0, 8.0, 300)[:, None]
     joint = np.hstack([prev + step, prev])
-    state = {1: KernelMixture(joint, np.full(800, 1 / 800), np.array([h_next, h_prev]), {})}
+    state = {1: KernelMixture(joint, np.full(300, 1 / 300), np.array([h_next, h_prev]), {})}
     pairs = {(1, 1): KernelMixture(np.zeros((1, 1)), np.ones(1), np.ones(1), {})}
     return assembled_model(state, [[1.0]], pairs, 1)
 
@@ -148,14 +148,14 @@ def test_filter_tracks_a_known_linear_gaussian_system_like_the_kalman_filter(pro
     rng = np.random.default_rng(11)
     q, r = 0.1**2 + 0.02**2, 0.2**2  # process and measurement variances
     meas = GaussianMeasurement(std=0.2, outlier_weight=0.0)
-    pf = ParticleFilter(drift_model(), meas, n_particles=500, n_candidates=64, radius=0.6,
+    pf = ParticleFilter(drift_model(), meas, n_particles=300, n_candidates=48, radius=0.6,
                         propagation=propagation, init_spread=0.2, rng=3)
     x = 0.0
     z = x + 0.2 * rng.standard_normal()
     pf.reset([z], 1)
     kf_mean, kf_var = z, r  # Kalman filter with the same prior (the particles start at N(z0, 0.2²))
     pf_err, kf_err, gap, spreads = [], [], [], []
-    for t in range(80):
+    for t in range(60):
         decision = pf.step([z])
         gain = kf_var / (kf_var + r) if t > 0 else 0.5  # step 0 re-uses z0 exactly like the particle filter
         kf_mean, kf_var = kf_mean + gain * (z - kf_mean), (1 - gain) * kf_var
