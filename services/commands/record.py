@@ -125,16 +125,20 @@ def run(args: argparse.Namespace) -> int:
     missing = [name for name in SERVICES if name not in running]
     since = time.time()
     with Supervisor(args.endpoint, args.robot, args.data, extra_env={"MIMIC_COURSE": args.course}, echo=False) as group:
-        if missing:
-            print(f"mimic record: starting {', '.join(missing)} on {args.endpoint}", file=sys.stderr)
-            group.start(missing)
-            group.wait_alive(timeout=60.0)
-        if "logger" in running:
-            print("mimic record: using the running logger (its data directory, not --data)", file=sys.stderr)
-        with zenoh.open(client_config([args.endpoint], wait_seconds=10.0)) as session:
-            seeds = [args.seed + i for i in range(args.demos)]
-            results = record(session, args.robot, args.course, seeds, args.demo_timeout)
-            locate_files(session, args.robot, results, since)
+        try:
+            if missing:
+                print(f"mimic record: starting {', '.join(missing)} on {args.endpoint}", file=sys.stderr)
+                group.start(missing)
+                group.wait_alive(timeout=60.0)
+            if "logger" in running:
+                print("mimic record: using the running logger (its data directory, not --data)", file=sys.stderr)
+            with zenoh.open(client_config([args.endpoint], wait_seconds=10.0)) as session:
+                seeds = [args.seed + i for i in range(args.demos)]
+                results = record(session, args.robot, args.course, seeds, args.demo_timeout)
+                locate_files(session, args.robot, results, since)
+        except (RuntimeError, zenoh.ZError) as error:
+            print(f"\nmimic record: {error}", file=sys.stderr)
+            return 1
     files = [str(Path(result["file"]).resolve()) if result["file"] else None for result in results]
     if args.json:
         print(json.dumps({
