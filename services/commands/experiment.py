@@ -5,7 +5,7 @@ Starts router, plant, logger, teleop, trainer and policy as child processes on a
 missing expert demonstrations, trains through the trainer's REST API, runs every policy from the same unseen
 start poses and prints, per policy, the runs ending in success / collision / call for help / timeout and the mean
 distance of successful and failed runs (``--json``: one object with ``table``, ``demos``, ``model_id``,
-``figures``, ``starts`` and ``trials``). Figures and ``result.json`` go to ``--out``; progress to stderr.
+``figures``, ``starts``, ``trials`` and the ``bayes_config`` and ``training`` used). Figures and ``result.json`` go to ``--out``; progress to stderr.
 """
 
 from __future__ import annotations
@@ -24,6 +24,18 @@ def _policies(text: str) -> tuple[str, ...]:
     return kinds
 
 
+def _json_object(text: str) -> dict:
+    import json
+
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r}: {error}") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"expected a JSON object, got {text!r}")
+    return value
+
+
 def _positive(text: str) -> int:
     value = int(text)
     if value < 1:
@@ -32,7 +44,7 @@ def _positive(text: str) -> int:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--course", default="default", help="shipped course name or course TOML (default: %(default)s)")
+    parser.add_argument("--course", default="default", help="shipped course name (default: %(default)s)")
     parser.add_argument("--runs", type=_positive, default=10, help="trials per policy (default: %(default)s)")
     parser.add_argument("--demos", type=_positive, default=10, help="expert demonstrations (default: %(default)s)")
     parser.add_argument("--policies", type=_policies, default=KINDS, help="comma-separated (default: bayes,knn,gmm)")
@@ -41,6 +53,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", type=Path, default=Path(os.environ.get("MIMIC_DATA_DIR", "data")),
                         help="demonstrations and models (default: %(default)s)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    parser.add_argument("--bayes-config", type=_json_object, default={}, metavar="JSON",
+                        help='BayesConfig overrides for the policy, e.g. \'{"n_particles": 400}\'')
+    parser.add_argument("--training", type=_json_object, default={}, metavar="JSON",
+                        help='training request overrides, e.g. \'{"bandwidth": [0.03, 0.03, 0.08]}\'')
     parser.add_argument("--verbose", action="store_true", help="copy the services' logs to stderr")
 
 
@@ -64,7 +80,8 @@ def run(args: argparse.Namespace) -> int:
     from services.experiment.runner import ExperimentOptions, run_experiment
 
     options = ExperimentOptions(course=args.course, runs=args.runs, demos=args.demos, policies=args.policies,
-                                seed=args.seed, out=args.out, data=args.data, verbose=args.verbose)
+                                seed=args.seed, out=args.out, data=args.data, verbose=args.verbose,
+                                bayes_config=args.bayes_config, training=args.training)
     try:
         result = run_experiment(options)
     except (RuntimeError, ValueError) as error:

@@ -48,7 +48,10 @@ class ExperimentOptions:
     verbose: bool = False
     trial_timeout: float = 120.0
     training_timeout: float = 600.0
-    extra_env: dict[str, str] = field(default_factory=dict)
+    #: overrides of ``BayesConfig`` fields (the policy service's and the Fig. 8 replay's)
+    bayes_config: dict = field(default_factory=dict)
+    #: overrides of the training request ``offline.TRAINING`` (e.g. {"bandwidth": [0.03, 0.03, 0.08]})
+    training: dict = field(default_factory=dict)
 
 
 def progress(text: str) -> None:
@@ -62,6 +65,10 @@ def _free_port() -> int:
         return probe.getsockname()[1]
 
 
+#: seconds without a message from the episode's robot after its outcome before the next trial starts
+SETTLE = 0.2
+
+
 def imitator(robot: str, kind: str) -> str:
     """Robot id of the plant a policy kind is evaluated on."""
     return keys.validate_robot(f"{robot}-{kind}")
@@ -72,23 +79,30 @@ def imitator(robot: str, kind: str) -> str:
 
 def course_demos(data: Path, robot: str, course: str) -> list[demos.Demo]:
     """Complete demonstrations of ``course`` by ``robot`` that reached the goal, oldest first."""
-    return [d for d in demos.list_demos(data, robot)
-            if d.outcome == "goal" and d.metadata.get("course") == course and len(d.C) >= 2]
+    for _ in range(50):
+        try:
+            found = demos.list_demos(data, robot)
+            break
+        except FileNotFoundError:  # the logger renamed a file between the listing and the read
+            time.sleep(0.1)
+    else:
+        raise RuntimeError(f"the demonstrations under {data} keep changing while being read")
+    return [d for d in found if d.outcome == "goal" and d.metadata.get("course") == course and len(d.C) >= 2]
 
 
 def ensure_demos(session, options: ExperimentOptions) -> list[demos.Demo]:
-    from services.commands.record import record
+    """The first ``options.demos`` successful demonstrations of the course, recording the missing ones."""
+    from services.commands.record import locate_files, record
 
     found = course_demos(options.data, options.robot, options.course)
     missing = options.demos - len(found)
     if missing > 0:
         progress(f"{len(found)} demonstration(s) of {options.course!r} found in {options.data}; recording {missing}")
         seeds = [options.seed + len(found) + i for i in range(missing)]
-        record(session, options.robot, options.course, seeds, demo_timeout=300.0)
-        deadline = time.monotonic() + 15.0
-        while len(found) < options.demos and time.monotonic() < deadline:  # the logger closes files after the end
-            time.sleep(0.2)
-            found = course_demos(options.data, options.robot, options.course)
+        since = time.time()
+        results = record(session, options.robot, options.course, seeds, demo_timeout=300.0)
+        locate_files(session, options.robot, results, since)  # until the logger has closed every file
+        found = course_demos(options.data, options.robot, options.course)
     else:
         progress(f"using {options.demos} recorded demonstration(s) of {options.course!r} from {options.data}")
     if not found:
@@ -99,8 +113,9 @@ def ensure_demos(session, options: ExperimentOptions) -> list[demos.Demo]:
 # ---------------------------------------------------------------------------------------------- training
 
 
-def train(base_url: str, demo_ids: list[str], timeout: float) -> str:
-    """POST a training job and poll it; returns the model id (RuntimeError if it fails or times out)."""
+def train(base_url: str, demo_ids: list[str], timeout: float, overrides: dict | None = None) -> str:
+    """POST a training job (``offline.TRAINING`` with ``overrides``) and poll it; returns the model id
+    (RuntimeError if it is refused, fails or times out)."""
     import httpx
 
     with httpx.Client(base_url=base_url, timeout=30.0) as client:
@@ -114,7 +129,7 @@ def train(base_url: str, demo_ids: list[str], timeout: float) -> str:
             if time.monotonic() > deadline:
                 raise RuntimeError(f"trainer at {base_url} not healthy after 60 s")
             time.sleep(0.2)
-        response = client.post("/v1/training-jobs", json={**offline.TRAINING, "demos": demo_ids})
+        response = client.post("/v1/training-jobs", json={**offline.TRAINING, **(overrides or {}), "demos": demo_ids})
         if response.status_code != 202:
             raise RuntimeError(f"training request refused: {response.status_code} {response.text}")
         location = response.headers["Location"]
@@ -162,8 +177,11 @@ def run_trial(session, robot: str, kind: str, course: str, start, seed: int, tim
         beliefs: dict[int, messages.Belief] = {}
         commands: dict[int, messages.ModeCommand] = {}
         deadline = time.monotonic() + timeout
-        outcome = None
-        while outcome is None:
+        outcome, quiet_since = None, 0.0
+        # after the outcome, wait until the policy has sent no command for SETTLE seconds: it may still answer
+        # the final pose (it cannot know it was final), and that command must reach the plant before the next
+        # reset, which would otherwise take it as its first step
+        while outcome is None or time.monotonic() - quiet_since < SETTLE:
             sample = bus.try_recv()
             if sample is None:
                 if time.monotonic() > deadline:
@@ -171,6 +189,10 @@ def run_trial(session, robot: str, kind: str, course: str, start, seed: int, tim
                 time.sleep(0.002)
                 continue
             key, payload = str(sample.key_expr), sample.payload.to_bytes()
+            if outcome is not None:
+                if key == keys.cmd_key(robot):
+                    quiet_since = time.monotonic()
+                continue
             if key == keys.pose_key(robot):
                 pose = messages.decode(payload, messages.Pose)
                 if pose.seq >= first.seq:
@@ -184,7 +206,7 @@ def run_trial(session, robot: str, kind: str, course: str, start, seed: int, tim
             elif key == keys.events_key(robot):
                 event = messages.decode(payload, messages.Event)
                 if event.kind in messages.TERMINAL_EVENT_KINDS and event.detail.get("seed") == seed:
-                    outcome = event
+                    outcome, quiet_since = event, time.monotonic()
     finally:
         bus.undeclare()
     ordered = [poses[s] for s in sorted(poses)]
@@ -209,7 +231,7 @@ def _start_services(options: ExperimentOptions, endpoint: str, trainer_port: int
 
     policy_map = ",".join(f"{imitator(options.robot, kind)}={kind}" for kind in options.policies)
     env = {"MIMIC_COURSE": options.course, "MIMIC_PORT": str(trainer_port), "MIMIC_POLICY": "off",
-           "MIMIC_POLICY_MAP": policy_map, **options.extra_env}
+           "MIMIC_POLICY_MAP": policy_map, "MIMIC_BAYES_CONFIG": json.dumps(options.bayes_config)}
     main = stack.enter_context(Supervisor(endpoint, options.robot, options.data, extra_env=env, echo=options.verbose))
     main.start(["router"])
     main.wait_alive(timeout=60.0)
@@ -240,6 +262,7 @@ def run_experiment(options: ExperimentOptions) -> dict:
     if options.runs < 1 or options.demos < 1:
         raise ValueError(f"--runs and --demos must be at least 1, got {options.runs} and {options.demos}")
     course = Course.load(options.course)
+    BayesConfig.from_dict(options.bayes_config)
     endpoint, trainer_port = f"tcp/127.0.0.1:{_free_port()}", _free_port()
     with contextlib.ExitStack() as stack:
         progress(f"starting the services on {endpoint} (trainer on port {trainer_port})")
@@ -250,7 +273,7 @@ def run_experiment(options: ExperimentOptions) -> dict:
         used = ensure_demos(session, options)
         ids = [demo_id(d.path) for d in used]
         progress(f"training on {len(ids)} demonstration(s) through the trainer's REST API")
-        model_id = train(f"http://127.0.0.1:{trainer_port}", ids, options.training_timeout)
+        model_id = train(f"http://127.0.0.1:{trainer_port}", ids, options.training_timeout, options.training)
         wait_for_policy_model(session, options.robot, model_id)
         progress(f"model {model_id} trained and loaded by the policy ({time.monotonic() - clock:.0f} s)")
 
@@ -271,13 +294,16 @@ def run_experiment(options: ExperimentOptions) -> dict:
     out = Path(options.out)
     figure_paths = [figures.trajectories(course, trials, out / "trajectories.png")]
     if "bayes" in trials:
-        figure_paths.append(_replay_figure(course, model_blob, used, trials["bayes"][0], seeds[0], out))
+        config = BayesConfig.from_dict(options.bayes_config)
+        figure_paths.append(_replay_figure(course, model_blob, used, trials["bayes"][0], seeds[0], out, config))
     result = {
         "course": options.course,
         "table": {kind: offline.summarise_trials(runs) for kind, runs in trials.items()},
         "demos": [{"id": i, "path": str(d.path), "steps": len(d.C), "start": list(s)}
                   for i, d, s in zip(ids, used, demo_starts)],
         "model_id": model_id,
+        "bayes_config": BayesConfig.from_dict(options.bayes_config).to_dict(),
+        "training": {**offline.TRAINING, **options.training},
         "figures": figure_paths,
         "starts": [list(s) for s in starts],
         "trials": {kind: [t.to_dict() for t in runs] for kind, runs in trials.items()},
@@ -294,11 +320,11 @@ def _model_blob(model_dir: Path, model_id: str) -> bytes:
 
 
 def _replay_figure(course: Course, blob: bytes, used: list[demos.Demo], trial: offline.Trial, seed: int,
-                   out: Path) -> str:
+                   out: Path, config: BayesConfig) -> str:
     """Fig. 8 from an in-process replay of a Bayesian trial (same model, start and seeds as on the bus)."""
     from shared.models import HybridModel
 
-    policies = TrainedPolicies(HybridModel.from_bytes(blob), [(d.Z, d.C) for d in used], config=BayesConfig())
+    policies = TrainedPolicies(HybridModel.from_bytes(blob), [(d.Z, d.C) for d in used], config=config)
     replay = _replay(policies, course, trial.start, seed)
     same = replay.outcome == trial.outcome and replay.steps == trial.steps
     note = " (replay of bus trial 1: identical)" if same else f" (replay; bus trial 1: {trial.outcome}, {trial.steps} steps)"

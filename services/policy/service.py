@@ -181,14 +181,14 @@ class PolicyService:
             state.active = False
         return []
 
-    def on_pose(self, pose: messages.Pose) -> list:
+    def on_pose(self, pose: messages.Pose, decide: bool = True) -> list:
         """Messages to publish for this pose: ``[Belief, ModeCommand]`` for a new measurement of a running
-        episode, else nothing."""
+        episode, else nothing; ``decide=False`` only notes it (a final pose, its outcome already received)."""
         state = self._state(pose.robot)
         if state is None:
             return []
         state.latest = pose
-        if not state.active or pose.seq <= state.answered_seq or pose.seq < state.episode_first_seq:
+        if not decide or not state.active or pose.seq <= state.answered_seq or pose.seq < state.episode_first_seq:
             return []
         return self._decide(state, pose)
 
@@ -246,6 +246,49 @@ def _query_latest(session: zenoh.Session, service: PolicyService) -> list:
     return out
 
 
+def _route(key: str) -> str | None:
+    """What a key on ``mimic/**`` carries for the policy: "model", "pose", "event", or None (anything else,
+    e.g. its own commands and beliefs); ValueError for a per-robot key with a bad robot id."""
+    if key.startswith(f"{keys.ROOT}/models/"):
+        return "model"
+    robot = keys.robot_of(key)
+    return {keys.pose_key(robot): "pose", keys.events_key(robot): "event"}.get(key)
+
+
+def handle_batch(service: PolicyService, batch: list) -> list:
+    """Process the samples that arrived together, in order, and return what to publish.
+
+    Decisions wait until the end of the batch, on each robot's newest pose: a pose followed in the batch by its
+    episode's outcome is the final one and gets no command (a stray command could otherwise reach the plant
+    after the next reset). A reset first lets the held pose through (it may be the new episode's first pose).
+    """
+    out: list = []
+    held: dict[str, messages.Pose] = {}
+    for sample in batch:
+        key = str(sample.key_expr)
+        try:
+            kind = _route(key)
+            if kind == "model":
+                attachment = sample.attachment.to_bytes() if sample.attachment is not None else None
+                out += service.on_model(key, sample.payload.to_bytes(), attachment)
+            elif kind == "pose":
+                pose = _decode_on(key, sample.payload.to_bytes(), messages.Pose)
+                held[pose.robot] = pose
+            elif kind == "event":
+                event = _decode_on(key, sample.payload.to_bytes(), messages.Event)
+                if event.robot in held:
+                    out += service.on_pose(held.pop(event.robot), decide=event.kind == "reset")
+                out += service.on_event(event)
+        except ValueError as error:  # MessageError, a bad key, a policy refusing its input
+            service.rejects.reject(key, error)
+    for pose in held.values():
+        try:
+            out += service.on_pose(pose)
+        except ValueError as error:
+            service.rejects.reject(keys.pose_key(pose.robot), error)
+    return out
+
+
 def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Logger, service: PolicyService) -> None:
     """Serve until ``stop`` is set; ``robot`` names the stats queryable and the liveliness token (every mapped
     robot gets a token too)."""
@@ -261,11 +304,9 @@ def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Log
                                                              encoding=messages.encoding_of(type(message)))
             publishers[slot].put(messages.encode(message))
 
-        subscribers = [
-            inbox.subscribe(session, keys.MODELS_PATTERN, "model"),
-            inbox.subscribe(session, keys.events_key(keys.ANY_ROBOT), "event"),
-            inbox.subscribe(session, keys.pose_key(keys.ANY_ROBOT), "pose"),
-        ]
+        # one subscription for models, poses and events: Zenoh keeps the arrival order within a subscription
+        # only, and a pose must not be taken for a new step after its episode's outcome
+        subscriber = inbox.subscribe(session, f"{keys.ROOT}/**", "bus")
         stats = declare_stats(session, keys.stats_key(robot, "policy"), lambda: service.stats() | {"inbox_dropped": inbox.dropped})
         tokens = [session.liveliness().declare_token(keys.alive_key(name, "policy"))
                   for name in dict.fromkeys([robot, *service.policy_map])]
@@ -278,26 +319,15 @@ def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Log
                         publish(message)
                     next_query = time.monotonic() + MODEL_QUERY_PERIOD
                 item = inbox.get(timeout=0.2)
-                if item is None:
-                    continue
-                tag, sample = item
-                key = str(sample.key_expr)
-                try:
-                    if tag == "model":
-                        attachment = sample.attachment.to_bytes() if sample.attachment is not None else None
-                        out = service.on_model(key, sample.payload.to_bytes(), attachment)
-                    elif tag == "event":
-                        out = service.on_event(_decode_on(key, sample.payload.to_bytes(), messages.Event))
-                    else:
-                        out = service.on_pose(_decode_on(key, sample.payload.to_bytes(), messages.Pose))
-                except ValueError as error:  # MessageError, a bad key, a policy refusing its input
-                    service.rejects.reject(key, error)
-                    continue
-                for message in out:
+                batch = []
+                while item is not None:
+                    batch.append(item[1])
+                    item = inbox.get(timeout=0.0)
+                for message in handle_batch(service, batch):
                     publish(message)
         finally:
             for token in tokens:
                 token.undeclare()
-            for entity in (*subscribers, stats, *publishers.values()):
+            for entity in (subscriber, stats, *publishers.values()):
                 entity.undeclare()
     log.info("policy stopped")

@@ -4,6 +4,8 @@ on the model's own demonstrations."""
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import zenoh
 
@@ -83,10 +85,14 @@ def test_policy_drives_a_plant_and_publishes_its_belief(stack, bus, tmp_path):
         return end
 
     wait_for(consume, 60, "the episode driven by the policy to end")
+    time.sleep(0.3)
+    consume()
     seen.undeclare()
-    assert len(commands) == len(beliefs) == end.detail["steps"] >= 1
+    steps = end.detail["steps"]
+    # one command per step, plus at most the answer to the final pose (sent before the outcome arrived)
+    assert steps >= 1 and len(commands) in (steps, steps + 1)
     assert all(c.source == "policy" for c in commands)
     assert [b.seq for b in beliefs] == [c.seq for c in commands]
     # the same episode in-process: identical commands (the filter is seeded with the episode's seed)
     replay = offline.run_trials(lambda: policies.make("bayes"), course, [start], seeds=[11])[0]
-    assert replay.modes == [c.mode for c in commands] and replay.outcome == end.kind
+    assert replay.modes == [c.mode for c in commands[:steps]] and replay.outcome == end.kind

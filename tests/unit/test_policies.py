@@ -247,3 +247,42 @@ def test_policy_map_parsing():
     for bad in ("hex1", "hex1=svm", "hex*=bayes"):
         with pytest.raises(ValueError):
             parse_policy_map(bad)
+
+
+class _Bytes(bytes):
+    def to_bytes(self) -> bytes:
+        return bytes(self)
+
+
+class _Sample:
+    """What ``handle_batch`` reads of a zenoh.Sample."""
+
+    def __init__(self, key: str, message=None, payload: bytes | None = None, attachment: bytes | None = None):
+        self.key_expr = key
+        self.payload = _Bytes(messages.encode(message) if payload is None else payload)
+        self.attachment = None if attachment is None else _Bytes(attachment)
+
+
+def test_batch_gives_no_command_for_a_pose_whose_outcome_came_with_it(policies, demos):
+    from services.policy.service import handle_batch
+    from shared import keys
+
+    service = _service()
+    blob = policies.model.to_bytes()
+    Z, _ = demos.pairs[0]
+    out = handle_batch(service, [
+        _Sample(keys.model_key("m1"), payload=blob, attachment=_announced("m1", blob)),
+        _Sample(keys.pose_key("hex9"), _pose("hex9", 1, Z[0])),      # overtook its reset event
+        _Sample(keys.events_key("hex9"), _reset("hex9", 1)),
+        _Sample(keys.pose_key("hex9"), _pose("hex9", 1, Z[0])),      # fixed-rate re-publication
+        _Sample(keys.cmd_key("hex9"), payload=b"ignored: not for the policy"),
+    ])
+    assert [type(m).__name__ for m in out] == ["Belief", "ModeCommand"]
+    out = handle_batch(service, [
+        _Sample(keys.pose_key("hex9"), _pose("hex9", 2, Z[1])),
+        _Sample(keys.events_key("hex9"), messages.Event("hex9", 2, 1.0, "collision", {})),
+    ])
+    assert out == [] and service.stats()["counters"]["decisions"] == 1
+    assert handle_batch(service, [_Sample("mimic/hex*/mocap/pose", payload=b"x"),
+                                  _Sample(keys.pose_key("hex9"), payload=b"\xc1")]) == []
+    assert service.stats()["rejected_total"] == 2
