@@ -98,9 +98,12 @@ def ensure_demos(session, options: ExperimentOptions) -> list[demos.Demo]:
     missing = options.demos - len(found)
     if missing > 0:
         progress(f"{len(found)} demonstration(s) of {options.course!r} found in {options.data}; recording {missing}")
-        seeds = [options.seed + len(found) + i for i in range(missing)]
-        since = time.time()
-        results = record(session, options.robot, options.course, seeds, demo_timeout=300.0)
+        since, results = time.time(), []
+        for i in range(missing):
+            # one at a time with a pause: the teleop's answer to an episode's final pose must reach the plant
+            # before the next reset, or the plant takes it as the next episode's first step
+            results += record(session, options.robot, options.course, [options.seed + len(found) + i], 300.0)
+            time.sleep(SETTLE)
         locate_files(session, options.robot, results, since)  # until the logger has closed every file
         found = course_demos(options.data, options.robot, options.course)
     else:

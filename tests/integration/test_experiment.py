@@ -7,7 +7,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+
+from shared import demos, gait
 
 
 def test_short_experiment_prints_table_1_and_writes_its_figures(tmp_path):
@@ -24,6 +27,10 @@ def test_short_experiment_prints_table_1_and_writes_its_figures(tmp_path):
         distance = row["distance_success"] if row["success"] else row["distance_failure"]
         assert distance == pytest.approx(result["trials"][kind][0]["distance"], abs=1e-3)
     assert len(result["demos"]) == 3 and all(Path(d["path"]).is_file() for d in result["demos"])
+    for entry in result["demos"]:  # every recorded move turns the way its command says (no command one step late)
+        demo = demos.read_demo(entry["path"])
+        turns = np.array([gait.turn_of(int(c)) for c in demo.C[:-1]])
+        assert np.all(np.abs(gait.wrap_angle(np.diff(demo.Z[:, 2])) - turns * np.radians(15)) < np.radians(8))
     assert (data / "models" / f"{result['model_id']}.msgpack").is_file()
     assert len(result["starts"]) == 1
     assert result["starts"][0] not in [d["start"] for d in result["demos"]]
