@@ -35,8 +35,14 @@ from shared import demos, keys, messages
 from shared.course import Course
 
 
+#: seconds without a command after an episode's outcome before the next episode starts
+SETTLE = 0.2
+
+
 @dataclass
 class ExperimentOptions:
+    """What ``mimic experiment`` runs (its command-line options) and the time limits it allows."""
+
     course: str = "default"
     runs: int = 10
     demos: int = 10
@@ -63,10 +69,6 @@ def _free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
         probe.bind(("127.0.0.1", 0))
         return probe.getsockname()[1]
-
-
-#: seconds without a message from the episode's robot after its outcome before the next trial starts
-SETTLE = 0.2
 
 
 def imitator(robot: str, kind: str) -> str:
@@ -265,7 +267,7 @@ def run_experiment(options: ExperimentOptions) -> dict:
     if options.runs < 1 or options.demos < 1:
         raise ValueError(f"--runs and --demos must be at least 1, got {options.runs} and {options.demos}")
     course = Course.load(options.course)
-    BayesConfig.from_dict(options.bayes_config)
+    config = BayesConfig.from_dict(options.bayes_config)
     endpoint, trainer_port = f"tcp/127.0.0.1:{_free_port()}", _free_port()
     with contextlib.ExitStack() as stack:
         progress(f"starting the services on {endpoint} (trainer on port {trainer_port})")
@@ -296,18 +298,21 @@ def run_experiment(options: ExperimentOptions) -> dict:
 
     out = Path(options.out)
     figure_paths = [figures.trajectories(course, trials, out / "trajectories.png")]
+    replay_identical = None
     if "bayes" in trials:
-        config = BayesConfig.from_dict(options.bayes_config)
-        figure_paths.append(_replay_figure(course, model_blob, used, trials["bayes"][0], seeds[0], out, config))
+        path, replay_identical = _replay_figure(course, model_blob, used, trials["bayes"][0], seeds[0], out, config)
+        figure_paths.append(path)
     result = {
         "course": options.course,
         "table": {kind: offline.summarise_trials(runs) for kind, runs in trials.items()},
         "demos": [{"id": i, "path": str(d.path), "steps": len(d.C), "start": list(s)}
                   for i, d, s in zip(ids, used, demo_starts)],
         "model_id": model_id,
-        "bayes_config": BayesConfig.from_dict(options.bayes_config).to_dict(),
+        "bayes_config": config.to_dict(),
         "training": {**offline.TRAINING, **options.training},
         "figures": figure_paths,
+        #: whether the in-process replay drawn in Fig. 8 took exactly the bus trial's commands
+        "replay_identical": replay_identical,
         "starts": [list(s) for s in starts],
         "trials": {kind: [t.to_dict() for t in runs] for kind, runs in trials.items()},
         "seconds": round(time.monotonic() - clock, 1),
@@ -323,20 +328,15 @@ def _model_blob(model_dir: Path, model_id: str) -> bytes:
 
 
 def _replay_figure(course: Course, blob: bytes, used: list[demos.Demo], trial: offline.Trial, seed: int,
-                   out: Path, config: BayesConfig) -> str:
-    """Fig. 8 from an in-process replay of a Bayesian trial (same model, start and seeds as on the bus)."""
+                   out: Path, config: BayesConfig) -> tuple[str, bool]:
+    """Fig. 8 from an in-process replay of a Bayesian trial (same model, start and seeds as on the bus); returns
+    the figure's path and whether the replay took exactly the bus trial's commands."""
     from shared.models import HybridModel
 
     policies = TrainedPolicies(HybridModel.from_bytes(blob), [(d.Z, d.C) for d in used], config=config)
-    replay = _replay(policies, course, trial.start, seed)
-    same = replay.outcome == trial.outcome and replay.steps == trial.steps
+    replay = offline.run_trials(lambda: policies.make("bayes"), course, [trial.start], seeds=[seed])[0]
+    same = replay.modes == trial.modes and replay.outcome == trial.outcome
     note = " (replay of bus trial 1: identical)" if same else f" (replay; bus trial 1: {trial.outcome}, {trial.steps} steps)"
-    return figures.belief_along_path(course, replay, out / "bayes_particles.png", note=note,
-                                     help_threshold=policies.config.help_threshold)
-
-
-def _replay(policies: TrainedPolicies, course: Course, start, seed: int) -> offline.Trial:
-    from services.plant.sim import HexapodSim
-
-    sim = HexapodSim(course)
-    return offline.run_trials(lambda: policies.make("bayes"), course, [start], sim=sim, seeds=[seed])[0]
+    path = figures.belief_along_path(course, replay, out / "bayes_particles.png", note=note,
+                                     help_threshold=config.help_threshold)
+    return path, same

@@ -36,6 +36,7 @@ def test_short_experiment_prints_table_1_and_writes_its_figures(tmp_path):
     assert result["starts"][0] not in [d["start"] for d in result["demos"]]
     assert result["trials"]["bayes"][0]["start"] == result["trials"]["knn"][0]["start"] == result["starts"][0]
     assert len(result["figures"]) == 2
+    assert result["replay_identical"] is True  # Fig. 8's in-process replay took the bus trial's commands
     for figure in result["figures"]:
         assert Path(figure).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert json.loads((out / "result.json").read_text())["model_id"] == result["model_id"]
