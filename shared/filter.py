@@ -649,6 +649,16 @@ class ParticleFilter:
     help_threshold : call for help when the majority share is below this (paper: 0.25)
     init_spread : std (scalar or (d,)) of the prior around z0; None = the measurement model's ``std``
     backend : "numba" or "numpy" for the importance kernel (identical choices)
+    measurement_injection : fraction of the particles that each step, before the correction, are redrawn
+        around the measurement (z + std·ε, the measurement model's ``std``): sensor resetting (Lenser &
+        Veloso 2000; mixture MCL, Thrun et al. 2005 §8.3). A data-driven motion model predicts moves *seen
+        in the demonstrations*; once the robot is off that tube no predicted particle lies near z and the
+        cloud collapses on the least-bad one, far from the robot. The injected share keeps the filter on the
+        robot. 0 (default) is Algorithm 1 as written.
+    known_commands : when True, after each decision every particle takes the executed command as the mode it
+        arrived under (the information vector I_t of §2.2 holds the executed modes). Needed when modes differ
+        in something the state does not show (the hexapod's gait height): sampled modes that disagree with
+        the executed one would otherwise survive every correction. False (default) is Algorithm 1 as written.
     rng : seed or numpy Generator; the same seed gives the same decisions
     """
 
@@ -663,6 +673,8 @@ class ParticleFilter:
         help_threshold: float = 0.25,
         init_spread=None,
         backend: str = "numba",
+        measurement_injection: float = 0.0,
+        known_commands: bool = False,
         rng=None,
     ):
         self.model = model
@@ -674,6 +686,8 @@ class ParticleFilter:
         self.help_threshold = help_threshold
         self.init_spread = init_spread
         self.backend = backend
+        self.measurement_injection = measurement_injection
+        self.known_commands = known_commands
         self.rng = rng
 
     # ------------------------------------------------------------------ set-up
@@ -690,6 +704,10 @@ class ParticleFilter:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         if not 0.0 <= float(self.help_threshold) <= 1.0:
             raise ValueError(f"help_threshold must lie in [0, 1], got {self.help_threshold}")
+        if not 0.0 <= float(self.measurement_injection) < 1.0:
+            raise ValueError(f"measurement_injection must lie in [0, 1), got {self.measurement_injection}")
+        if self.measurement_injection > 0 and getattr(self.measurement_model, "std", None) is None:
+            raise ValueError("measurement_injection needs a measurement model with a 'std' to draw around z")
         if not hasattr(self.model, "state") or not hasattr(self.model, "modes_"):
             raise ValueError("model must be a fitted HybridModel (no 'state'/'modes_' attributes found)")
 
@@ -758,6 +776,8 @@ class ParticleFilter:
             raise ValueError("call reset(z0, m0) before step(z)")
         if self.done_ is not None:
             return self.done_
+        if self.measurement_injection > 0:
+            self._inject_around(z)
         log_w = self.measurement_model.logpdf(z, self.particles_)
         if log_w.shape != (len(self.particles_),) or not np.all(np.isfinite(log_w) | (log_w == -np.inf)):
             raise ValueError("measurement model must return one finite log-likelihood (or -inf) per particle")
@@ -793,7 +813,26 @@ class ParticleFilter:
         )
         if call_help:
             self.done_ = decision
+        elif self.known_commands:
+            self.mode_columns_[:] = best
+            self.mode_belief_ = np.zeros_like(self.mode_belief_)
+            self.mode_belief_[:, best] = 1.0
         return decision
+
+    def _inject_around(self, z) -> None:
+        """Redraw a share of the particles (chosen at random, keeping their modes) around the measurement z."""
+        n = len(self.particles_)
+        count = int(round(float(self.measurement_injection) * n))
+        if count == 0:
+            return
+        z = np.asarray(z, dtype=float).reshape(-1)
+        if z.shape != (self.n_dims_,) or not np.all(np.isfinite(z)):
+            raise ValueError(f"measurement must be {self.n_dims_} finite numbers, got {z.tolist()}")
+        std = np.broadcast_to(np.asarray(self.measurement_model.std, dtype=float), (self.n_dims_,))
+        chosen = self.rng_.choice(n, count, replace=False)
+        drawn = z + std * self.rng_.standard_normal((count, self.n_dims_))
+        self.particles_ = self.particles_.copy()
+        self.particles_[chosen] = _wrap(drawn, self._periods, self._lows)
 
     def _moments(self, X: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         mean = w @ X
