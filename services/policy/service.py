@@ -14,6 +14,11 @@ for every other robot seen on the bus ("off": drive only the mapped ones). A dec
 sent as the mode -1 command, which makes the plant end the run with a ``help`` event; the robot then gets no
 more commands until its next reset.
 
+The three arrive on one subscription (``mimic/**``) so their order is kept, and decisions are taken per batch of
+samples that arrived together: a pose whose outcome event is already queued gets no command. A pose answered just
+before its outcome arrives still gets one (the plant ignores it: no episode is running). Each episode's filter is
+seeded with the seed of its reset, so an episode can be replayed in-process (services/experiment/offline.py).
+
 Hot swap: a new model is used from each robot's next reset on; an episode in progress keeps the model it started
 with (a filter's particles and mode history belong to the model that produced them). Swaps happen between
 messages, so no step is dropped. The KNN/GMM baselines are fitted, when some robot needs them, on the same
