@@ -23,7 +23,7 @@ Solvers (same optimum): ``"dense"`` passes the whole LP (N×N kernel-CDF block t
 crossover; ``"colgen"`` never forms that matrix: a small restricted master of some rows (points whose CDF error may
 reach σ) and some π columns is re-solved with a warm-started simplex while violated rows and negatively priced
 columns join and idle ones leave, until a full check of all N rows and all N columns proves optimality (see
-``_generate``). ``"auto"`` uses dense up to 200 samples.
+``_generate``). ``"auto"`` uses dense up to 500 samples.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ _IMAGE_REACH_SIGMAS = 8.0
 _WEIGHT_THRESHOLD = 1e-9
 #: matrix entries below this are dropped from the LP (HiGHS would drop them anyway, see small_matrix_value)
 _SMALL_ENTRY = 1e-9
-_DENSE_MAX_SAMPLES = 200
+_DENSE_MAX_SAMPLES = 500
 
 
 # --------------------------------------------------------------------------------------------------- helpers
@@ -448,7 +448,7 @@ class LPDensity:
     bandwidth: kernel std per dimension — a scalar, an array (d,), or ``"cv"`` (chosen by k-fold held-out
     log-likelihood over a grid of multiples of Scott's rule). nu ∈ (0, 1] weighs the margin σ. solver:
     ``"dense"`` (full LP, HiGHS IPM with crossover), ``"colgen"`` (column and row generation, same optimum, for
-    large N) or ``"auto"`` (dense up to 200 samples). periodic: ``{dim: (low, high)}`` for circular dimensions.
+    large N) or ``"auto"`` (dense up to 500 samples). periodic: ``{dim: (low, high)}`` for circular dimensions.
     """
 
     def __init__(self, bandwidth=0.1, nu=0.01, solver="auto", periodic=None):
@@ -639,7 +639,7 @@ def _cross_validate(Y: np.ndarray, periodic: dict, nu: float) -> tuple[np.ndarra
         base = scott_bandwidth(Y[train], periodic)
         for g, multiplier in enumerate(CV_MULTIPLIERS):
             bandwidth = _within_periods(multiplier * base, periodic)
-            fold_fit = LPDensity(bandwidth=bandwidth, nu=nu, solver="colgen", periodic=periodic or None)
+            fold_fit = LPDensity(bandwidth=bandwidth, nu=nu, solver="auto", periodic=periodic or None)
             scores[g] += fold_fit.fit(Y[train]).logpdf(Y[held_out]).mean() / CV_FOLDS
     return _within_periods(CV_MULTIPLIERS[:, None] * scott_bandwidth(Y, periodic)[None, :], periodic), scores
 
