@@ -1,13 +1,14 @@
 """Speed of the Eq. 9 density LP: column/row generation against the full dense LP, and density evaluation.
 
-    python -m bench.density [--sizes 250,500,1000,2000,5000,10000] [--dims 3,6] [--quick] [--no-compare]
+    python -m bench.density [--sizes 250,500,1000,2000,5000,10000] [--dims 3,6] [--quick] [--no-compare] [--no-pose]
 
 Part 1 — fitting. Data: a seeded three-component Gaussian mixture (component std 0.5) in d dimensions;
 ν = 0.01, h = 0.25 for d = 3 and h = 0.5 for d = 6 (about Scott's rule for this data at N ≈ 2000). Each solve
 runs in a fresh subprocess, so peak RSS is per case. The baseline is ``solver="dense"`` (the LP exactly as
 written, HiGHS interior point + crossover), skipped above N = 2000 where it would take more than 3 minutes.
 Targets (2-core machine): N = 2000 colgen ≥ 8× faster than dense with the same objective (1e-6 relative);
-N = 10000 in ≤ 90 s and ≤ 4 GB peak RSS.
+N = 10000 in ≤ 90 s and ≤ 4 GB peak RSS. A second table ("d = 0") fits moves (x', x) of a planar walker with small
+bandwidths and periodic headings, where about half the points keep weight: the regime where colgen is weakest.
 
 Part 2 — evaluation. ``StateModel.density`` of a fitted ``HybridModel`` against statsmodels'
 ``KDEMultivariateConditional`` (the full kernel conditional density over every training pair, same
@@ -29,6 +30,7 @@ import numpy as np
 BANDWIDTH = {3: 0.25, 6: 0.5}
 NU = 0.01
 DENSE_MAX_N = 2000
+POSE_SIZES = [300, 1000]
 
 
 def mixture(n: int, d: int, seed: int = 0) -> np.ndarray:
@@ -38,13 +40,33 @@ def mixture(n: int, d: int, seed: int = 0) -> np.ndarray:
     return means[rng.integers(0, 3, n)] + 0.5 * rng.standard_normal((n, d))
 
 
+def pose_pairs(n: int, seed: int = 2) -> np.ndarray:
+    """(n, 6) moves (x', x) of a planar walker (x, y, heading) stepping 0.1 forward and turning 0.1 rad."""
+    rng = np.random.default_rng(seed)
+    prev = np.column_stack([rng.uniform(0, 4, (n, 2)), rng.uniform(-np.pi, np.pi, n)])
+    step = np.column_stack([0.1 * np.cos(prev[:, 2]), 0.1 * np.sin(prev[:, 2]), np.full(n, 0.1)])
+    nxt = prev + step + rng.normal(0, [0.005, 0.005, 0.01], (n, 3))
+    nxt[:, 2] = np.mod(nxt[:, 2] + np.pi, 2 * np.pi) - np.pi
+    return np.column_stack([nxt, prev])
+
+
+POSE_BANDWIDTH = np.array([0.02, 0.02, 0.04, 0.1, 0.1, 0.15])
+POSE_PERIODIC = {2: (-np.pi, np.pi), 5: (-np.pi, np.pi)}
+
+
 def solve_once(solver: str, n: int, d: int) -> dict:
-    """Fit one case in this process and report time, objective, components and this process's peak RSS."""
+    """Fit one case in this process and report time, objective, components and this process's peak RSS.
+
+    d = 0 selects the pose-pair data (6-D, periodic headings) instead of the mixture.
+    """
     from shared.density import LPDensity
 
-    Y = mixture(n, d)
+    if d == 0:
+        Y, model = pose_pairs(n), LPDensity(bandwidth=POSE_BANDWIDTH, nu=NU, solver=solver, periodic=POSE_PERIODIC)
+    else:
+        Y, model = mixture(n, d), LPDensity(bandwidth=BANDWIDTH[d], nu=NU, solver=solver)
     started = time.perf_counter()
-    fit = LPDensity(bandwidth=BANDWIDTH[d], nu=NU, solver=solver).fit(Y)
+    fit = model.fit(Y)
     seconds = time.perf_counter() - started
     peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return {"seconds": seconds, "objective": fit.objective_, "components": int(fit.weights_.size),
@@ -61,7 +83,6 @@ def solve_in_subprocess(solver: str, n: int, d: int, timeout: float) -> dict | N
 
 
 def fit_table(sizes, dims, timeout: float) -> None:
-    print(f"Part 1: fitting Eq. 9 (nu={NU}; h={BANDWIDTH}); each case in a fresh subprocess")
     header = (f"{'d':>2} {'N':>6} {'dense s':>9} {'colgen s':>9} {'speed-up':>9} {'obj rel diff':>12} "
               f"{'S':>5} {'dense MB':>9} {'colgen MB':>10}")
     print(header)
@@ -140,6 +161,7 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="sizes 250,500,1000 only")
     parser.add_argument("--timeout", type=float, default=600.0, help="seconds allowed per solve")
     parser.add_argument("--no-compare", action="store_true", help="skip part 2 (statsmodels comparison)")
+    parser.add_argument("--no-pose", action="store_true", help="skip the pose-pair rows (many components)")
     parser.add_argument("--queries", type=int, default=2000)
     parser.add_argument("--child", nargs=3, metavar=("SOLVER", "N", "D"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -148,7 +170,11 @@ def main(argv=None) -> int:
         print(json.dumps(solve_once(solver, int(n), int(d))))
         return 0
     sizes = [250, 500, 1000] if args.quick else [int(s) for s in args.sizes.split(",")]
+    print(f"Part 1: fitting Eq. 9 (nu={NU}; mixture h={BANDWIDTH}; d=0 rows: pose pairs, h={POSE_BANDWIDTH.tolist()}, "
+          "periodic headings); each case in a fresh subprocess")
     fit_table(sizes, [int(d) for d in args.dims.split(",")], args.timeout)
+    if not args.no_pose:
+        fit_table(POSE_SIZES, [0], args.timeout)
     if not args.no_compare:
         evaluation_comparison(args.queries)
     return 0
