@@ -93,6 +93,7 @@ def _log_kernel_1d(x: np.ndarray, c: np.ndarray, h: float, bounds) -> np.ndarray
     if bounds is None:
         return -0.5 * (diff / h) ** 2 - np.log(h) - _LOG_SQRT_2PI
     period = bounds[1] - bounds[0]
+    diff = np.mod(diff + 0.5 * period, period) - 0.5 * period  # nearest image first, whatever the inputs' wrapping
     shifts = period * np.arange(-_image_count(h, period), _image_count(h, period) + 1)
     terms = -0.5 * ((diff[..., None] - shifts) / h) ** 2
     return logsumexp(terms, axis=-1) - np.log(h) - _LOG_SQRT_2PI
@@ -100,11 +101,12 @@ def _log_kernel_1d(x: np.ndarray, c: np.ndarray, h: float, bounds) -> np.ndarray
 
 def _kernel_cdf_1d(x: np.ndarray, c: np.ndarray, h: float, bounds) -> np.ndarray:
     """(n, S) CDF of the 1-D (wrapped) Gaussian kernel at x; for a periodic dim the mass on [low, x]."""
-    diff = x[:, None] - c[None, :]
     if bounds is None:
-        return ndtr(diff / h)
+        return ndtr((x[:, None] - c[None, :]) / h)
     low, high = bounds
     period = high - low
+    x, c = (wrap(v[:, None], {0: bounds})[:, 0] for v in (x, c))
+    diff = x[:, None] - c[None, :]
     shifts = period * np.arange(-_image_count(h, period), _image_count(h, period) + 1)
     below = (low - c)[None, :, None]
     mass = ndtr((diff[..., None] - shifts) / h) - ndtr((below - shifts) / h)

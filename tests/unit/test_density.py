@@ -177,6 +177,9 @@ def test_kernel_helpers_match_scipy_and_stay_finite_in_the_tails():
     grid = np.linspace(0.0, 1.0, 2001)[:, None]
     values = gaussian_kernel_matrix(grid, np.array([[0.05], [0.9]]), [0.4], {0: (0.0, 1.0)})
     np.testing.assert_allclose(np.trapezoid(values, grid[:, 0], axis=0), [1.0, 1.0], atol=1e-6)
+    # and does not care on which turn its inputs are given
+    shifted = gaussian_kernel_matrix(grid[::100] + 3.0, np.array([[0.05 - 2.0], [0.9]]), [0.4], {0: (0.0, 1.0)})
+    np.testing.assert_allclose(shifted, values[::100], rtol=1e-12)
 
 
 def test_wrap_maps_into_the_half_open_period():
