@@ -67,11 +67,13 @@ class BayesConfig:
     the filter's random stream (``reset(..., seed=)`` overrides it per episode).
     """
 
-    n_particles: int = 200
+    n_particles: int = 300
     propagation: str = "sample"
     measurement_std: tuple[float, float, float] = (0.01, 0.01, 0.02)
     outlier_weight: float = 0.0
     help_threshold: float = 0.25
+    measurement_injection: float = 0.1
+    known_commands: bool = True
     seed: int | None = 0
 
     def __post_init__(self) -> None:
@@ -87,6 +89,8 @@ class BayesConfig:
             raise ValueError(f"outlier_weight must lie in [0, 1), got {self.outlier_weight!r}")
         if not 0.0 <= self.help_threshold <= 1.0:
             raise ValueError(f"help_threshold must lie in [0, 1], got {self.help_threshold!r}")
+        if not 0.0 <= self.measurement_injection < 1.0:
+            raise ValueError(f"measurement_injection must lie in [0, 1), got {self.measurement_injection!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -130,7 +134,8 @@ class BayesPolicy:
                                           periodic=periodic or None)
         self.filter_ = ParticleFilter(
             self.model, measurement, n_particles=config.n_particles, propagation=config.propagation,
-            help_threshold=config.help_threshold, rng=config.seed if seed is None else seed,
+            help_threshold=config.help_threshold, measurement_injection=config.measurement_injection,
+            known_commands=config.known_commands, rng=config.seed if seed is None else seed,
         ).reset(_pose(pose), check_code(initial_mode))
 
     def act(self, pose) -> PolicyDecision:
