@@ -28,6 +28,8 @@ columns join and idle ones leave, until a full check of all N rows and all N col
 
 from __future__ import annotations
 
+import os
+import sys
 import time
 from collections.abc import Mapping
 
@@ -159,8 +161,29 @@ def empirical_cdf(Y: np.ndarray, block: int = 512) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------- LP solvers
 
 
+_banner_silenced = False
+
+
+def _quiet_highs() -> highspy.Highs:
+    """A Highs instance. HiGHS prints its banner on the first construction in a process, before output_flag
+    can be set; that one goes to /dev/null instead of stdout, where it would corrupt ``--json`` output."""
+    global _banner_silenced
+    if _banner_silenced:
+        return highspy.Highs()
+    _banner_silenced = True
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), 1)
+            return highspy.Highs()
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def _highs(**options) -> highspy.Highs:
-    solver = highspy.Highs()
+    solver = _quiet_highs()
     solver.setOptionValue("output_flag", False)
     solver.setOptionValue("threads", 1)
     solver.setOptionValue("small_matrix_value", _SMALL_ENTRY)
