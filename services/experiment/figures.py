@@ -60,7 +60,8 @@ def belief_along_path(course: Course, trial: Trial, path: str | Path, every: int
         cloud = trial.particles[k]
         ax_path.scatter(cloud[:, 0], cloud[:, 1], s=1.5, color=colours[k], alpha=0.35, lw=0)
     plots.plot_trajectories(ax_path, [trial.poses], [trial.heights], [trial.outcome])
-    ax_path.set_title(f"particles (predicted next pose) every {every} steps; outcome: {trial.outcome}{note}")
+    ax_path.set_title(f"particles (predicted next pose) every {every} steps\noutcome: {trial.outcome}{note}",
+                      fontsize="medium")
 
     modes = sorted({m for d in trial.decisions for m in d.probabilities})
     P = np.array([[d.probabilities.get(m, 0.0) for m in modes] for d in trial.decisions])
