@@ -760,10 +760,15 @@ class ParticleFilter:
         return self
 
     def _candidate_mode_table(self) -> np.ndarray:
-        """Cumulative rows of T for drawing candidate modes; a row never seen in the data uses T's mean row."""
+        """Cumulative rows of T for drawing candidate modes; a row never seen in the data uses T's mean row,
+        and the mode model's pooling mixes in the overall next-mode frequencies."""
         T = np.asarray(self.model.mode.transition_, dtype=float)
         seen = T.sum(axis=1) > 0
         table = np.where(seen[:, None], T, T[seen].mean(axis=0))
+        pooling = getattr(self.model.mode, "pooling_", 0.0)
+        if pooling > 0:  # the pooled rule's prior over next modes is their overall frequency
+            counts = np.asarray(self.model.mode.counts_, dtype=float).sum(axis=0)
+            table = (1.0 - pooling) * table + pooling * counts / counts.sum()
         table = table / table.sum(axis=1, keepdims=True)
         cumulative = np.cumsum(table, axis=1)
         cumulative[:, -1] = 1.0
@@ -866,12 +871,18 @@ class ParticleFilter:
         needed = np.zeros((n, len(self.modes_)), dtype=bool)
         needed[rows[:, None], cand_k] = True
         if self.backend == "numba":
-            log_mode = _log_mode_term_numba(self._packed_mode, X, columns, needed, parents)
             log_state = _log_state_term_numba(self._packed, X, cand_x, cand_k, parents)
         else:
-            log_mode = _log_mode_term_numpy(self._packed_mode, X, columns, needed)
             log_state = _log_state_term_numpy(self._packed, X, cand_x, cand_k)
-        unseen = np.flatnonzero(~self._packed_mode.seen[columns])
+        if getattr(self.model.mode, "pooling_", 0.0) > 0:  # the kernels know the unpooled rule only
+            log_mode = np.full((n, len(self.modes_)), -np.inf)
+            unseen = rows
+        elif self.backend == "numba":
+            log_mode = _log_mode_term_numba(self._packed_mode, X, columns, needed, parents)
+            unseen = np.flatnonzero(~self._packed_mode.seen[columns])
+        else:
+            log_mode = _log_mode_term_numpy(self._packed_mode, X, columns, needed)
+            unseen = np.flatnonzero(~self._packed_mode.seen[columns])
         if unseen.size:
             with np.errstate(divide="ignore"):
                 log_mode[unseen] = np.log(self.model.mode.proba(X[unseen], self.modes_[columns[unseen]]))

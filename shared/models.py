@@ -218,14 +218,28 @@ class ModeModel:
     ``T`` counts the operator's transitions; ``p(x | l, m')`` is an LP density on the poses where the operator
     went from l to m'. Pairs never observed get probability 0. A previous mode never seen in the data falls
     back to the pooled rule ``p(m'|x) ∝ sum_l count[l, m'] p(x | l, m')`` (judge by the state alone).
+
+    ``pooling`` λ ∈ [0, 1] mixes that pooled rule into every row: ``(1 − λ) p(m'|x, l) + λ p(m'|x)``. λ = 0 is
+    the paper's model. The previous mode splits the decisions into up to K² small training sets; with few
+    demonstrations each set covers little of the state space and the rule extrapolates poorly, while the
+    pooled rule sees every decision (a backoff, as in n-gram smoothing). With λ > 0 unobserved pairs get the
+    pooled probability instead of 0.
     """
 
     def __init__(
-        self, modes: np.ndarray, counts: np.ndarray, mixtures: Mapping[tuple[int, int], KernelMixture], n_dims: int
+        self,
+        modes: np.ndarray,
+        counts: np.ndarray,
+        mixtures: Mapping[tuple[int, int], KernelMixture],
+        n_dims: int,
+        pooling: float = 0.0,
     ):
+        if not 0.0 <= float(pooling) <= 1.0:
+            raise ValueError(f"mode pooling must lie in [0, 1], got {pooling}")
         self.n_dims_ = n_dims
         self.modes_ = np.asarray(modes, dtype=int)
         self.counts_ = np.asarray(counts, dtype=float)
+        self.pooling_ = float(pooling)
         row_sums = self.counts_.sum(axis=1, keepdims=True)
         self.transition_ = np.divide(self.counts_, row_sums, out=np.zeros_like(self.counts_), where=row_sums > 0)
         self.mixtures_ = dict(mixtures)
@@ -237,25 +251,43 @@ class ModeModel:
         except KeyError:
             raise ValueError(f"unknown mode label {m}; known modes: {self.modes_.tolist()}") from None
 
+    def _pair_logpdf(self, l: int, k: int, X: np.ndarray) -> np.ndarray:
+        return self.mixtures_[(int(self.modes_[l]), int(self.modes_[k]))].logpdf(X)
+
+    def _normalised(self, weighted_pairs, n_rows: int, logpdf) -> np.ndarray:
+        """log of ``sum_pairs w · p(x | pair)`` per next mode, normalised over next modes."""
+        joint = np.full((n_rows, len(self.modes_)), -np.inf)
+        for (l, k), weight in weighted_pairs:
+            joint[:, k] = np.logaddexp(joint[:, k], np.log(weight) + logpdf(l, k))
+        return joint - logsumexp(joint, axis=1, keepdims=True)
+
+    def _pooled_pairs(self):
+        total = self.counts_.sum()
+        return [((l, k), self.counts_[l, k] / total) for l, k in zip(*np.nonzero(self.counts_))]
+
     def log_proba(self, x, m) -> np.ndarray:
         X = _as_states(x, self.n_dims_, "x")
         labels = _as_labels(m, len(X))
         K = len(self.modes_)
+        if self.pooling_ > 0:  # every pair is needed on every row: evaluate each once
+            cache = {pair: self._pair_logpdf(*pair, X) for pair, _ in self._pooled_pairs()}
+            pooled = self._normalised(self._pooled_pairs(), len(X), lambda l, k: cache[(l, k)])
         out = np.full((len(X), K), -np.inf)
         for mode in np.unique(labels):
             rows = labels == mode
             row = self.index_of(mode)
-            # Weight of each (l, m') density: T[l, m'] for a seen l, pooled counts for an unseen one.
             if self.counts_[row].sum() > 0:
-                prior = {(row, k): self.transition_[row, k] for k in range(K) if self.counts_[row, k] > 0}
+                pairs = [((row, k), self.transition_[row, k]) for k in range(K) if self.counts_[row, k] > 0]
+            else:  # a previous mode never seen: judge by the state alone
+                pairs = self._pooled_pairs()
+            if self.pooling_ > 0:
+                logpdf = lambda l, k: cache[(l, k)][rows]  # noqa: E731
             else:
-                total = self.counts_.sum()
-                prior = {(l, k): self.counts_[l, k] / total for l, k in zip(*np.nonzero(self.counts_))}
-            joint = np.full((rows.sum(), K), -np.inf)
-            for (l, k), p in prior.items():
-                mix = self.mixtures_[(int(self.modes_[l]), int(self.modes_[k]))]
-                joint[:, k] = np.logaddexp(joint[:, k], np.log(p) + mix.logpdf(X[rows]))
-            out[rows] = joint - logsumexp(joint, axis=1, keepdims=True)
+                logpdf = lambda l, k: self._pair_logpdf(l, k, X[rows])  # noqa: E731
+            out[rows] = self._normalised(pairs, int(rows.sum()), logpdf)
+        if self.pooling_ > 0:
+            with np.errstate(divide="ignore"):
+                out = np.logaddexp(np.log1p(-self.pooling_) + out, np.log(self.pooling_) + pooled)
         return out
 
     def proba(self, x, m) -> np.ndarray:
@@ -276,13 +308,23 @@ class HybridModel:
     solver : "auto" | "dense" | "colgen"
     periodic : {dim: (low, high)} or None
         Periodic state dimensions (e.g. yaw on [-π, π)).
+    mode_pooling : float in [0, 1]
+        Weight of the pooled decision rule p(m'|x) mixed into p(m'|x, m) (see ``ModeModel``); 0 = the paper.
     """
 
-    def __init__(self, bandwidth=0.05, nu: float = 0.01, solver: str = "auto", periodic: Periodic | None = None):
+    def __init__(
+        self,
+        bandwidth=0.05,
+        nu: float = 0.01,
+        solver: str = "auto",
+        periodic: Periodic | None = None,
+        mode_pooling: float = 0.0,
+    ):
         self.bandwidth = bandwidth
         self.nu = nu
         self.solver = solver
         self.periodic = periodic
+        self.mode_pooling = mode_pooling
 
     # ------------------------------------------------------------------ fitting
     def fit(
@@ -300,6 +342,8 @@ class HybridModel:
         """
         demos, n_dims = self._validate(demonstrations)
         labels = self._mode_set(demos, modes)
+        if not 0.0 <= float(self.mode_pooling) <= 1.0:
+            raise ValueError(f"mode_pooling must lie in [0, 1], got {self.mode_pooling}")
         if initial_mode is not None and int(initial_mode) not in labels:
             raise ValueError(f"initial_mode {initial_mode} is not one of the modes {labels}")
         periodic = dict(self.periodic or {})
@@ -353,7 +397,7 @@ class HybridModel:
         self.n_dims_ = n_dims
         self.periodic_ = periodic
         self.state = StateModel(state_mixtures, n_dims, periodic)
-        self.mode = ModeModel(self.modes_, counts, mode_mixtures, n_dims)
+        self.mode = ModeModel(self.modes_, counts, mode_mixtures, n_dims, pooling=self.mode_pooling)
         self.metadata_ = {
             "densities": metadata,
             "n_demonstrations": len(demos),
@@ -361,6 +405,7 @@ class HybridModel:
             "initial_mode": None if initial_mode is None else int(initial_mode),
             "nu": self.nu,
             "solver": self.solver,
+            "mode_pooling": float(self.mode_pooling),
             "bandwidth": self.bandwidth if isinstance(self.bandwidth, str) else np.ravel(self.bandwidth).tolist(),
             "bandwidth_state": np.ravel(h_state).tolist(),  # per density: see densities[...]["bandwidth"]
             "bandwidth_mode": np.ravel(h_mode).tolist(),
@@ -461,7 +506,12 @@ class HybridModel:
             "n_dims": self.n_dims_,
             "modes": self.modes_.tolist(),
             "periodic": [[int(d), float(lo), float(hi)] for d, (lo, hi) in sorted(self.periodic_.items())],
-            "hyper": {"bandwidth": self.metadata_["bandwidth"], "nu": self.nu, "solver": self.solver},
+            "hyper": {
+                "bandwidth": self.metadata_["bandwidth"],
+                "nu": self.nu,
+                "solver": self.solver,
+                "mode_pooling": self.mode.pooling_,
+            },
             "state": [[m, _pack_mixture(mix)] for m, mix in sorted(self.state.mixtures_.items())],
             "mode": {
                 "counts": _pack_array(self.mode.counts_),
@@ -517,12 +567,18 @@ class HybridModel:
         if not pairs or not state:
             raise ValueError("model blob has no densities")
         hyper = payload["hyper"]
-        model = cls(bandwidth=hyper["bandwidth"], nu=hyper["nu"], solver=hyper["solver"], periodic=periodic or None)
+        pooling = hyper.get("mode_pooling", 0.0)
+        if not isinstance(pooling, (int, float)) or not 0.0 <= pooling <= 1.0:
+            raise ValueError(f"mode_pooling must be a number in [0, 1], got {pooling!r}")
+        model = cls(
+            bandwidth=hyper["bandwidth"], nu=hyper["nu"], solver=hyper["solver"], periodic=periodic or None,
+            mode_pooling=float(pooling),
+        )
         model.modes_ = np.array(modes, dtype=int)
         model.n_dims_ = n_dims
         model.periodic_ = periodic
         model.state = StateModel(state, n_dims, periodic)
-        model.mode = ModeModel(model.modes_, counts, pairs, n_dims)
+        model.mode = ModeModel(model.modes_, counts, pairs, n_dims, pooling=model.mode_pooling)
         model.metadata_ = dict(payload["metadata"])
         return model
 

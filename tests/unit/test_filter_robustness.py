@@ -61,3 +61,21 @@ def test_known_commands_relabel_every_particle_with_the_executed_mode(model):
         free.step(z)
         mixed_seen |= len(np.unique(free.mode_columns_)) > 1
     assert mixed_seen  # without the option, particles keep their own sampled modes
+
+
+@pytest.mark.parametrize("propagation", ["importance", "sample", "rao-blackwell"])
+def test_every_propagation_uses_the_pooled_mode_rule(propagation):
+    """With mode_pooling = 1 a particle's previous mode cannot matter: filters started in either mode agree."""
+    rng = np.random.default_rng(0)
+    demos = []
+    for _ in range(4):
+        x = rng.uniform(0, 0.25) + 0.25 * np.arange(40) + rng.normal(0, 0.003, 40)
+        demos.append((x[:, None], np.where((x > 3) & (x < 5), 2, 1)))
+    model = HybridModel(bandwidth=0.05, mode_pooling=1.0).fit(demos)
+    measurement = GaussianMeasurement(std=0.01, outlier_weight=0.0)
+    probabilities = []
+    for start_mode in (1, 2):
+        pf = ParticleFilter(model, measurement, n_particles=500, propagation=propagation, rng=4).reset([3.5], start_mode)
+        probabilities.append(pf.step([3.5]).probabilities)
+    np.testing.assert_allclose(probabilities[0], probabilities[1], atol=0.08)
+    assert probabilities[0][1] > 0.8  # inside the slow zone every previous mode says "slow"

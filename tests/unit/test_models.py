@@ -250,3 +250,26 @@ def test_initial_mode_adds_the_first_decision_of_each_demonstration():
     assert with_start.mode.proba(np.array([[0.0]]), 1)[0, 1] > 0.99
     with pytest.raises(ValueError, match="initial_mode"):
         HybridModel(bandwidth=0.3).fit(demos, initial_mode=5)
+
+
+def test_mode_pooling_mixes_in_the_decision_rule_of_all_previous_modes():
+    demos = switching_demos(n_demos=3, steps=40)
+    xs = np.linspace(0.5, 4.5, 9)[:, None]
+    paper = HybridModel(bandwidth=0.05).fit(demos, modes=[1, 2, 3])
+    pooled = HybridModel(bandwidth=0.05, mode_pooling=1.0).fit(demos, modes=[1, 2, 3])
+    half = HybridModel(bandwidth=0.05, mode_pooling=0.5).fit(demos, modes=[1, 2, 3])
+    # λ = 1 ignores the previous mode: every row equals the rule for a previous mode never seen (3).
+    rule = paper.mode.proba(xs, 3)
+    for previous in (1, 2, 3):
+        np.testing.assert_allclose(pooled.mode.proba(xs, previous), rule, atol=1e-12)
+        np.testing.assert_allclose(
+            half.mode.proba(xs, previous), 0.5 * paper.mode.proba(xs, previous) + 0.5 * rule, atol=1e-12
+        )
+    assert not np.allclose(paper.mode.proba(xs, 1), paper.mode.proba(xs, 2))  # λ = 0 keeps the paper's split
+    clone = HybridModel.from_bytes(half.to_bytes())
+    assert clone.mode.pooling_ == 0.5
+    np.testing.assert_array_equal(clone.mode.proba(xs, 1), half.mode.proba(xs, 1))
+    with pytest.raises(ValueError, match="mode_pooling"):
+        HybridModel.from_bytes(_tamper(half.to_bytes(), lambda p: p["hyper"].update(mode_pooling=2)))
+    with pytest.raises(ValueError, match="mode_pooling"):
+        HybridModel(bandwidth=0.05, mode_pooling=-0.1).fit(demos)
