@@ -106,7 +106,8 @@ def train(pairs: list[tuple[np.ndarray, np.ndarray]], config: BayesConfig = Baye
           training: dict | None = None) -> TrainedPolicies:
     """Fit the ``HybridModel`` as the trainer does for ``TRAINING`` (θ periodic on [-π, π))."""
     request = {**TRAINING, **(training or {})}
-    model = HybridModel(bandwidth=request["bandwidth"], nu=request["nu"], periodic={2: (-np.pi, np.pi)})
+    model = HybridModel(bandwidth=request["bandwidth"], nu=request["nu"], periodic={2: (-np.pi, np.pi)},
+                        mode_pooling=request.get("mode_pooling", 0.0))
     model.fit(pairs, initial_mode=request["initial_mode"])
     return TrainedPolicies(model, pairs, config=config, seed=seed)
 

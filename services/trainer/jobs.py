@@ -65,7 +65,8 @@ def fit_hybrid_model(job_id: str, demo_paths: list[str], params: dict, progress:
         pairs.append((demo.Z, demo.C))
     clock = time.perf_counter()
     model = HybridModel(
-        bandwidth=params["bandwidth"], nu=params["nu"], solver=params["solver"], periodic=params["periodic"] or None
+        bandwidth=params["bandwidth"], nu=params["nu"], solver=params["solver"], periodic=params["periodic"] or None,
+        mode_pooling=params["mode_pooling"],
     )
     model.fit(
         pairs,
@@ -145,6 +146,7 @@ class JobManager:
         return {
             "bandwidth": request.bandwidth,
             "nu": request.nu,
+            "mode_pooling": request.mode_pooling,
             "solver": request.solver,
             "periodic": request.periodic_map(),
             "initial_mode": request.initial_mode,
@@ -274,6 +276,7 @@ def model_record(job: Job, result: FitResult, model_id: str) -> ModelPublic:
         bandwidth_state=meta["bandwidth_state"],
         bandwidth_mode=meta["bandwidth_mode"],
         nu=meta["nu"],
+        mode_pooling=meta.get("mode_pooling", 0.0),
         solver=meta["solver"],
         initial_mode=meta.get("initial_mode"),
         fit_seconds=result.fit_seconds,

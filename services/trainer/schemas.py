@@ -67,6 +67,10 @@ class TrainingJobCreate(BaseModel):
         0.05, description="kernel standard deviation (m, m, rad): one number, one per (x, y, θ), or 'cv'"
     )
     nu: float = Field(0.01, gt=0, le=1, allow_inf_nan=False, description="weight ν of the LP's error margin σ")
+    mode_pooling: float = Field(
+        0.0, ge=0, le=1, allow_inf_nan=False,
+        description="weight of the pooled rule p(m'|x) mixed into p(m'|x, m); 0 = the paper's mode model",
+    )
     solver: Literal["auto", "dense", "colgen"] = "auto"
     periodic: list[PeriodicDim] | None = Field(
         None, max_length=STATE_DIMS, description="periodic state dimensions; default: θ on [-π, π); [] for none"
@@ -169,6 +173,7 @@ class ModelPublic(BaseModel):
     bandwidth_state: list[float]
     bandwidth_mode: list[float]
     nu: float
+    mode_pooling: float = 0.0
     solver: str
     initial_mode: int | None = None
     fit_seconds: float = Field(description="wall time of the whole fit")

@@ -137,6 +137,7 @@ def test_blob_round_trips_and_matches_a_local_fit(trained, recorded, client):
         ({"demos": ["../../etc/passwd"]}, 422, "demos"),
         ({"epochs": 3}, 422, "epochs"),
         ({"initial_mode": -1}, 422, "initial_mode"),
+        ({"mode_pooling": 1.5}, 422, "mode_pooling"),
     ],
 )
 def test_bad_requests_say_what_is_wrong(client, body, status, words):
@@ -287,3 +288,13 @@ def test_model_reaches_zenoh_subscribers_and_late_queriers(stack, bus, tmp_path)
     latest = [r.ok for r in bus.get(keys.LATEST_MODEL_KEY, timeout=5.0) if r.ok is not None]
     assert messages.decode(latest[0].attachment.to_bytes(), messages.ModelAnnouncement).model_id == second["model_id"]
     samples.undeclare()
+
+
+
+def test_mode_pooling_reaches_the_fitted_model(client):
+    response = client.post("/v1/training-jobs", json={"bandwidth": BANDWIDTH, "nu": 0.01, "mode_pooling": 0.5})
+    job = _finished(client, response.headers["location"])
+    model_id = job["model_id"]
+    assert client.get(f"/v1/models/{model_id}").json()["mode_pooling"] == 0.5
+    blob = client.get(f"/v1/models/{model_id}/blob").content
+    assert HybridModel.from_bytes(blob).mode.pooling_ == 0.5
