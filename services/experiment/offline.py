@@ -29,10 +29,12 @@ from shared.models import HybridModel
 from shared.operator import ExpertOperator
 
 #: the trainer's POST /v1/training-jobs body used by the experiment (demo ids are added per run). Measured
-#: offline on the default course (10 demonstrations, 40 trials, README): per-axis widths (x m, y m, θ rad) of
-#: (0.04, 0.04, 0.07) beat isotropic or wider ones, and ν = 1 (σ priced high: denser mixtures) reached the
-#: goal in 29/40 trials against 11/40 with the paper's ν = 0.01.
-TRAINING = {"bandwidth": [0.04, 0.04, 0.07], "nu": 1.0, "initial_mode": gait.HS}
+#: offline (10 demonstrations, 20-40 trials per course; README "Hexapod"): per-axis widths (x m, y m, θ rad) of
+#: (0.04, 0.04, 0.07) beat isotropic or wider ones; ν = 1 (σ priced high: denser mixtures) reached the goal in
+#: 29/40 trials on the default course against 11/40 with the paper's ν = 0.01; mode_pooling = 1 (decide by the
+#: state alone, not split by the previous mode) reached 19, 20, 16 of 20 on default, mirrored, long, against
+#: 15, 9, and (at 0.5) 12 of 20 without it.
+TRAINING = {"bandwidth": [0.04, 0.04, 0.07], "nu": 1.0, "mode_pooling": 1.0, "initial_mode": gait.HS}
 #: the seed streams drawn from ``--seed``: demonstrations and trial starts never share one
 DEMO_STREAM, START_STREAM, TRIAL_STREAM = 0, 1, 2
 #: a trial start closer than this (m, m, rad) on every axis to a demonstration's start is drawn again
