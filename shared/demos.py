@@ -145,8 +145,16 @@ def demo_files(data_dir: str | Path, robot: str | None = None) -> list[Path]:
 
 
 def list_demos(data_dir: str | Path, robot: str | None = None, include_incomplete: bool = False) -> list[Demo]:
-    """Demonstrations with their metadata; incomplete ones only if ``include_incomplete``."""
-    found = [read_demo(path) for path in demo_files(data_dir, robot)]
+    """Demonstrations with their metadata; incomplete ones only if ``include_incomplete``.
+
+    A file that disappears between the listing and the read (the logger renames ``.incomplete.mcap`` to
+    ``.mcap`` when a demonstration ends) is skipped: its finished version is listed by the next call."""
+    found = []
+    for path in demo_files(data_dir, robot):
+        try:
+            found.append(read_demo(path))
+        except FileNotFoundError:
+            continue
     return [demo for demo in found if include_incomplete or demo.complete]
 
 

@@ -166,3 +166,10 @@ def test_logger_keeps_stragglers_stamped_before_the_outcome(tmp_path):
     assert demo.counts == {"Pose": 2, "ModeCommand": 2, "Event": 2}
     np.testing.assert_array_equal(demo.C, [1])  # the 2nd command answered the final pose
     assert logger.received["outside_demo"] == 1 and logger.rejects.total == 1
+
+
+def test_a_file_renamed_while_listing_is_skipped(tmp_path, monkeypatch):
+    import shared.demos as demos
+
+    monkeypatch.setattr(demos, "demo_files", lambda data_dir, robot=None: [tmp_path / "gone.incomplete.mcap"])
+    assert demos.list_demos(tmp_path, include_incomplete=True) == []
