@@ -151,6 +151,10 @@ class StateModel:
         self.n_dims_ = n_dims
         self.periodic_ = dict(periodic)
         self.modes_ = np.array(sorted(self.mixtures_), dtype=int)
+        # The x' and x halves (marginals of each joint), built once: density and sample run every filter step.
+        self._halves_by_mode = {
+            m: (mix.restrict(range(n_dims)), mix.restrict(range(n_dims, 2 * n_dims))) for m, mix in self.mixtures_.items()
+        }
 
     def _mixture(self, m: int) -> KernelMixture:
         try:
@@ -170,9 +174,8 @@ class StateModel:
         }
 
     def _halves(self, m: int) -> tuple[KernelMixture, KernelMixture]:
-        d = self.n_dims_
-        mix = self._mixture(m)
-        return mix.restrict(range(d)), mix.restrict(range(d, 2 * d))
+        self._mixture(m)  # a clear error for a mode without a state model
+        return self._halves_by_mode[int(m)]
 
     def log_density(self, x_next, x, m) -> np.ndarray:
         X_next = _as_states(x_next, self.n_dims_, "x_next")
@@ -268,14 +271,17 @@ class ModeModel:
     def log_proba(self, x, m) -> np.ndarray:
         X = _as_states(x, self.n_dims_, "x")
         labels = _as_labels(m, len(X))
+        previous = {int(mode): self.index_of(mode) for mode in np.unique(labels)}  # unknown labels raise here
         K = len(self.modes_)
         if self.pooling_ > 0:  # every pair is needed on every row: evaluate each once
-            cache = {pair: self._pair_logpdf(*pair, X) for pair, _ in self._pooled_pairs()}
-            pooled = self._normalised(self._pooled_pairs(), len(X), lambda l, k: cache[(l, k)])
+            pooled_pairs = self._pooled_pairs()
+            cache = {pair: self._pair_logpdf(*pair, X) for pair, _ in pooled_pairs}
+            pooled = self._normalised(pooled_pairs, len(X), lambda l, k: cache[(l, k)])
+            if self.pooling_ == 1.0:  # the previous mode has no weight left
+                return pooled
         out = np.full((len(X), K), -np.inf)
-        for mode in np.unique(labels):
+        for mode, row in previous.items():
             rows = labels == mode
-            row = self.index_of(mode)
             if self.counts_[row].sum() > 0:
                 pairs = [((row, k), self.transition_[row, k]) for k in range(K) if self.counts_[row, k] > 0]
             else:  # a previous mode never seen: judge by the state alone
