@@ -229,6 +229,13 @@ def _solve_dense(Kt: np.ndarray, target: np.ndarray, nu: float) -> tuple[np.ndar
     solver.run()
     status = solver.getModelStatus()
     if status != highspy.HighsModelStatus.kOptimal:
+        # IPM can stall at these tight tolerances on near-degenerate kernels (small widths): dual simplex
+        # from scratch reaches the same optimum, only slower.
+        solver.clearSolver()
+        solver.setOptionValue("solver", "simplex")
+        solver.run()
+        status = solver.getModelStatus()
+    if status != highspy.HighsModelStatus.kOptimal:
         raise RuntimeError(f"HiGHS did not solve the density LP: {solver.modelStatusToString(status)}")
     x = np.asarray(solver.getSolution().col_value)
     return x[:n], float(x[n]), float(solver.getInfo().objective_function_value)

@@ -223,3 +223,44 @@ def test_evaluation_checks_shape_and_fitting():
         fit.marginal([2])
     with pytest.raises(ValueError, match="Generator"):
         fit.sample(3, 42)
+
+
+#: 27 headings-and-positions of one mode decision (a hexapod demonstration set) on which HiGHS's interior point
+#: stops with status "Unknown" at widths (0.02, 0.02, 0.04): the dense solve must still reach the optimum.
+IPM_STALLS_ON = np.array([
+    [2.902713, -2.689665, 0.043563],
+    [3.482739, -2.644032, 0.226557],
+    [2.413947, -2.467861, -0.869291],
+    [2.636173, -2.644529, -0.558949],
+    [2.679252, -2.666446, -0.269809],
+    [3.323889, -2.666500, 0.082437],
+    [3.334141, -2.698609, 0.052231],
+    [2.692580, -2.623157, -0.416099],
+    [3.585691, -2.628963, 0.561540],
+    [0.510878, -0.524015, 0.018357],
+    [2.206697, -2.059113, -1.089401],
+    [2.371822, -2.404289, -1.192559],
+    [2.711027, -2.661090, -0.221185],
+    [3.605687, -2.599916, 0.588862],
+    [2.537462, -2.598887, -0.593382],
+    [2.576753, -2.628974, -0.368392],
+    [3.541029, -2.650766, 0.440953],
+    [3.783304, -2.448864, 0.967319],
+    [2.460736, -2.506950, -0.850039],
+    [3.484073, -2.701898, -0.036821],
+    [3.520510, -2.691437, 0.253116],
+    [3.555618, -2.670642, 0.477826],
+    [2.480428, -2.573468, -0.729181],
+    [2.666868, -2.686487, -0.414121],
+    [3.346794, -2.767228, -0.041524],
+    [3.501579, -2.735095, 0.526836],
+    [3.770356, -2.450764, 1.028844],
+])
+
+
+def test_dense_solve_survives_an_interior_point_stall():
+    h, periodic = [0.02, 0.02, 0.04], {2: (-np.pi, np.pi)}
+    dense = LPDensity(bandwidth=h, nu=1.0, solver="dense", periodic=periodic).fit(IPM_STALLS_ON)
+    colgen = LPDensity(bandwidth=h, nu=1.0, solver="colgen", periodic=periodic).fit(IPM_STALLS_ON)
+    assert dense.objective_ == pytest.approx(colgen.objective_, rel=1e-6)
+    assert dense.weights_.sum() == pytest.approx(1.0, abs=1e-9)
