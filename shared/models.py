@@ -40,6 +40,8 @@ DEFAULT_MAX_BLOB_BYTES = 64 * 1024 * 1024
 HELP_MODE = -1
 #: with bandwidth="cv", a density with fewer samples than this takes the width chosen on the pooled set
 MIN_CV_SAMPLES = 10
+#: estimators of the mode model's densities (HybridModel ``mode_density``)
+MODE_DENSITIES = ("lp", "kernel")
 
 Periodic = Mapping[int, tuple[float, float]]
 Progress = Callable[[int, int], None]
@@ -97,10 +99,18 @@ def _tile_periodic(periodic: Periodic, n_dims: int) -> dict[int, tuple[float, fl
     return joint
 
 
-def _fit_mixture(Y: np.ndarray, bandwidth, nu: float, solver: str, periodic: Periodic):
-    """Fit one LP density; returns (mixture, metadata). A single sample is its own one-kernel mixture."""
+def _fit_mixture(Y: np.ndarray, bandwidth, nu: float, solver: str, periodic: Periodic, estimator: str = "lp"):
+    """Fit one density; returns (mixture, metadata). ``estimator`` "lp" solves Eq. 9 (a single sample is its own
+    one-kernel mixture); "kernel" keeps every sample's kernel at weight 1/N (a "cv" width is still the LP's
+    cross-validated choice)."""
     start = time.perf_counter()
-    if len(Y) == 1:
+    if estimator == "kernel" and len(Y) > 1:
+        if isinstance(bandwidth, str):
+            bandwidth = LPDensity(bandwidth=bandwidth, nu=nu, solver=solver, periodic=dict(periodic) or None).fit(Y).bandwidth_
+        h = np.broadcast_to(np.asarray(bandwidth, dtype=float), (Y.shape[1],)).copy()
+        mixture = KernelMixture(wrap(Y, periodic), np.full(len(Y), 1.0 / len(Y)), h, dict(periodic))
+        sigma, objective = None, None
+    elif len(Y) == 1:
         h = np.broadcast_to(np.asarray(bandwidth, dtype=float), (Y.shape[1],)).copy()
         mixture = KernelMixture.single(Y[0], h, periodic)
         sigma, objective = 0.0, 0.0
@@ -316,6 +326,12 @@ class HybridModel:
         Periodic state dimensions (e.g. yaw on [-π, π)).
     mode_pooling : float in [0, 1]
         Weight of the pooled decision rule p(m'|x) mixed into p(m'|x, m) (see ``ModeModel``); 0 = the paper.
+    mode_density : "lp" | "kernel"
+        Estimator of the mode model's densities p(x | m, m'): "lp" is Eq. 9 (the paper; sparse), "kernel" keeps
+        a kernel on every decision pose at equal weight. The sparse fit matches the CDF, not the places where
+        the operator's choice changes: with 10 hexapod demonstrations, 84 low-gait poses under the rack keep 13
+        centres, and p(m'|x) used as a classifier on its own reached the goal in 59/90 closed-loop runs
+        against 90/90 with every kernel kept (README "Hexapod"). The state model is always Eq. 9.
     """
 
     def __init__(
@@ -325,12 +341,14 @@ class HybridModel:
         solver: str = "auto",
         periodic: Periodic | None = None,
         mode_pooling: float = 0.0,
+        mode_density: str = "lp",
     ):
         self.bandwidth = bandwidth
         self.nu = nu
         self.solver = solver
         self.periodic = periodic
         self.mode_pooling = mode_pooling
+        self.mode_density = mode_density
 
     # ------------------------------------------------------------------ fitting
     def fit(
@@ -350,6 +368,8 @@ class HybridModel:
         labels = self._mode_set(demos, modes)
         if not 0.0 <= float(self.mode_pooling) <= 1.0:
             raise ValueError(f"mode_pooling must lie in [0, 1], got {self.mode_pooling}")
+        if self.mode_density not in MODE_DENSITIES:
+            raise ValueError(f"mode_density must be one of {MODE_DENSITIES}, got {self.mode_density!r}")
         if initial_mode is not None and int(initial_mode) not in labels:
             raise ValueError(f"initial_mode {initial_mode} is not one of the modes {labels}")
         periodic = dict(self.periodic or {})
@@ -393,7 +413,7 @@ class HybridModel:
             counts[index[l], index[m]] = len(decisions[(l, m)])
             Y = np.array(decisions[(l, m)])
             mode_mixtures[(l, m)], metadata[f"mode/{l}->{m}"] = _fit_mixture(
-                Y, self._density_bandwidth(Y, h_mode, periodic), self.nu, self.solver, periodic
+                Y, self._density_bandwidth(Y, h_mode, periodic), self.nu, self.solver, periodic, self.mode_density
             )
             done += 1
             if progress:
@@ -412,6 +432,7 @@ class HybridModel:
             "nu": self.nu,
             "solver": self.solver,
             "mode_pooling": float(self.mode_pooling),
+            "mode_density": self.mode_density,
             "bandwidth": self.bandwidth if isinstance(self.bandwidth, str) else np.ravel(self.bandwidth).tolist(),
             "bandwidth_state": np.ravel(h_state).tolist(),  # per density: see densities[...]["bandwidth"]
             "bandwidth_mode": np.ravel(h_mode).tolist(),
@@ -517,6 +538,7 @@ class HybridModel:
                 "nu": self.nu,
                 "solver": self.solver,
                 "mode_pooling": self.mode.pooling_,
+                "mode_density": self.mode_density,
             },
             "state": [[m, _pack_mixture(mix)] for m, mix in sorted(self.state.mixtures_.items())],
             "mode": {
@@ -576,9 +598,12 @@ class HybridModel:
         pooling = hyper.get("mode_pooling", 0.0)
         if not isinstance(pooling, (int, float)) or not 0.0 <= pooling <= 1.0:
             raise ValueError(f"mode_pooling must be a number in [0, 1], got {pooling!r}")
+        mode_density = hyper.get("mode_density", "lp")
+        if mode_density not in MODE_DENSITIES:
+            raise ValueError(f"mode_density must be one of {MODE_DENSITIES}, got {mode_density!r}")
         model = cls(
             bandwidth=hyper["bandwidth"], nu=hyper["nu"], solver=hyper["solver"], periodic=periodic or None,
-            mode_pooling=float(pooling),
+            mode_pooling=float(pooling), mode_density=mode_density,
         )
         model.modes_ = np.array(modes, dtype=int)
         model.n_dims_ = n_dims

@@ -29,12 +29,12 @@ from shared.models import HybridModel
 from shared.operator import ExpertOperator
 
 #: the trainer's POST /v1/training-jobs body used by the experiment (demo ids are added per run). Measured
-#: offline (10 demonstrations, 20-40 trials per course; README "Hexapod"): per-axis widths (x m, y m, θ rad) of
-#: (0.04, 0.04, 0.07) beat isotropic or wider ones; ν = 1 (σ priced high: denser mixtures) reached the goal in
-#: 29/40 trials on the default course against 11/40 with the paper's ν = 0.01; mode_pooling = 1 (decide by the
-#: state alone, not split by the previous mode) reached 19, 20, 16 of 20 on default, mirrored, long, against
-#: 15, 9, and (at 0.5) 12 of 20 without it.
-TRAINING = {"bandwidth": [0.04, 0.04, 0.07], "nu": 1.0, "mode_pooling": 1.0, "initial_mode": gait.HS}
+#: offline (README "Hexapod"): mode_density = "kernel" (every decision pose keeps its kernel; the state model
+#: stays Eq. 9) reached the goal in 90/90 trials over three demonstration sets per course, against 61/90 with
+#: the LP's sparse mode densities; per-axis widths (x m, y m, θ rad) of (0.04, 0.04, 0.07); ν = 1 (σ priced
+#: high: denser state mixtures); mode_pooling = 1 (decide by the state alone, not split by the previous mode).
+TRAINING = {"bandwidth": [0.04, 0.04, 0.07], "nu": 1.0, "mode_pooling": 1.0, "mode_density": "kernel",
+            "initial_mode": gait.HS}
 #: the seed streams drawn from ``--seed``: demonstrations and trial starts never share one
 DEMO_STREAM, START_STREAM, TRIAL_STREAM = 0, 1, 2
 #: a trial start closer than this (m, m, rad) on every axis to a demonstration's start is drawn again
@@ -109,7 +109,7 @@ def train(pairs: list[tuple[np.ndarray, np.ndarray]], config: BayesConfig = Baye
     """Fit the ``HybridModel`` as the trainer does for ``TRAINING`` (θ periodic on [-π, π))."""
     request = {**TRAINING, **(training or {})}
     model = HybridModel(bandwidth=request["bandwidth"], nu=request["nu"], periodic={2: (-np.pi, np.pi)},
-                        mode_pooling=request.get("mode_pooling", 0.0))
+                        mode_pooling=request.get("mode_pooling", 0.0), mode_density=request.get("mode_density", "lp"))
     model.fit(pairs, initial_mode=request["initial_mode"])
     return TrainedPolicies(model, pairs, config=config, seed=seed)
 

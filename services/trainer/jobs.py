@@ -66,7 +66,7 @@ def fit_hybrid_model(job_id: str, demo_paths: list[str], params: dict, progress:
     clock = time.perf_counter()
     model = HybridModel(
         bandwidth=params["bandwidth"], nu=params["nu"], solver=params["solver"], periodic=params["periodic"] or None,
-        mode_pooling=params["mode_pooling"],
+        mode_pooling=params["mode_pooling"], mode_density=params["mode_density"],
     )
     model.fit(
         pairs,
@@ -147,6 +147,7 @@ class JobManager:
             "bandwidth": request.bandwidth,
             "nu": request.nu,
             "mode_pooling": request.mode_pooling,
+            "mode_density": request.mode_density,
             "solver": request.solver,
             "periodic": request.periodic_map(),
             "initial_mode": request.initial_mode,
@@ -277,6 +278,7 @@ def model_record(job: Job, result: FitResult, model_id: str) -> ModelPublic:
         bandwidth_mode=meta["bandwidth_mode"],
         nu=meta["nu"],
         mode_pooling=meta.get("mode_pooling", 0.0),
+        mode_density=meta.get("mode_density", "lp"),
         solver=meta["solver"],
         initial_mode=meta.get("initial_mode"),
         fit_seconds=result.fit_seconds,

@@ -9,6 +9,7 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_validator, model_validator
 
 from shared.gait import WALK_MODES
+from shared.models import MODE_DENSITIES
 
 #: the recorded state is (x, y, θ) — see shared/demos.py
 STATE_DIMS = 3
@@ -70,6 +71,10 @@ class TrainingJobCreate(BaseModel):
     mode_pooling: float = Field(
         0.0, ge=0, le=1, allow_inf_nan=False,
         description="weight of the pooled rule p(m'|x) mixed into p(m'|x, m); 0 = the paper's mode model",
+    )
+    mode_density: Literal[MODE_DENSITIES] = Field(  # type: ignore[valid-type]
+        "lp", description="estimator of the mode model's densities: 'lp' (Eq. 9, the paper) or 'kernel' "
+        "(a kernel on every decision pose, equal weights)",
     )
     solver: Literal["auto", "dense", "colgen"] = "auto"
     periodic: list[PeriodicDim] | None = Field(
@@ -153,8 +158,8 @@ class DensityPublic(BaseModel):
     name: str
     n_samples: int = Field(description="training samples N")
     components: int = Field(description="kernels with non-zero weight S")
-    sigma: float = Field(description="LP error margin σ at the optimum")
-    objective: float
+    sigma: float | None = Field(description="LP error margin σ at the optimum (None: not an LP fit)")
+    objective: float | None
     bandwidth: list[float]
     fit_seconds: float
 
@@ -174,6 +179,7 @@ class ModelPublic(BaseModel):
     bandwidth_mode: list[float]
     nu: float
     mode_pooling: float = 0.0
+    mode_density: str = "lp"
     solver: str
     initial_mode: int | None = None
     fit_seconds: float = Field(description="wall time of the whole fit")

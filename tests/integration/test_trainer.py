@@ -138,6 +138,7 @@ def test_blob_round_trips_and_matches_a_local_fit(trained, recorded, client):
         ({"epochs": 3}, 422, "epochs"),
         ({"initial_mode": -1}, 422, "initial_mode"),
         ({"mode_pooling": 1.5}, 422, "mode_pooling"),
+        ({"mode_density": "knn"}, 422, "mode_density"),
     ],
 )
 def test_bad_requests_say_what_is_wrong(client, body, status, words):
@@ -298,3 +299,15 @@ def test_mode_pooling_reaches_the_fitted_model(client):
     assert client.get(f"/v1/models/{model_id}").json()["mode_pooling"] == 0.5
     blob = client.get(f"/v1/models/{model_id}/blob").content
     assert HybridModel.from_bytes(blob).mode.pooling_ == 0.5
+
+
+def test_kernel_mode_density_reaches_the_fitted_model(client):
+    response = client.post("/v1/training-jobs", json={"bandwidth": BANDWIDTH, "mode_density": "kernel"})
+    model_id = _finished(client, response.headers["location"])["model_id"]
+    public = client.get(f"/v1/models/{model_id}").json()
+    assert public["mode_density"] == "kernel"
+    for density in public["densities"]:
+        if density["name"].startswith("mode/"):  # every decision pose keeps its kernel, no LP margin
+            assert density["components"] == density["n_samples"] and density["sigma"] is None
+    model = HybridModel.from_bytes(client.get(f"/v1/models/{model_id}/blob").content)
+    assert model.mode_density == "kernel"

@@ -273,3 +273,27 @@ def test_mode_pooling_mixes_in_the_decision_rule_of_all_previous_modes():
         HybridModel.from_bytes(_tamper(half.to_bytes(), lambda p: p["hyper"].update(mode_pooling=2)))
     with pytest.raises(ValueError, match="mode_pooling"):
         HybridModel(bandwidth=0.05, mode_pooling=-0.1).fit(demos)
+
+
+def test_kernel_mode_density_keeps_every_decision_pose_and_survives_the_blob():
+    demos = switching_demos(n_demos=3, steps=40)
+    lp = HybridModel(bandwidth=0.05, nu=1.0).fit(demos)
+    kernel = HybridModel(bandwidth=0.05, nu=1.0, mode_density="kernel").fit(demos)
+    for pair, mix in kernel.mode.mixtures_.items():
+        poses = np.concatenate([Z[1:][(C[:-1] == pair[0]) & (C[1:] == pair[1])] for Z, C in demos])
+        np.testing.assert_array_equal(np.sort(mix.centers, axis=0), np.sort(poses, axis=0))
+        np.testing.assert_allclose(mix.weights, 1.0 / len(poses))
+        assert kernel.metadata_["densities"][f"mode/{pair[0]}->{pair[1]}"]["sigma"] is None
+    assert sum(m.n_components for m in lp.mode.mixtures_.values()) < sum(
+        m.n_components for m in kernel.mode.mixtures_.values())
+    for m in lp.state.mixtures_:  # the state model is Eq. 9 either way
+        np.testing.assert_array_equal(kernel.state.mixtures_[m].weights, lp.state.mixtures_[m].weights)
+    clone = HybridModel.from_bytes(kernel.to_bytes())
+    assert clone.mode_density == "kernel" and clone.metadata_["mode_density"] == "kernel"
+    xs = np.linspace(0.5, 4.5, 9)[:, None]
+    np.testing.assert_array_equal(clone.mode.proba(xs, 1), kernel.mode.proba(xs, 1))
+    assert HybridModel.from_bytes(_tamper(lp.to_bytes(), lambda p: p["hyper"].pop("mode_density"))).mode_density == "lp"
+    with pytest.raises(ValueError, match="mode_density"):
+        HybridModel.from_bytes(_tamper(kernel.to_bytes(), lambda p: p["hyper"].update(mode_density="knn")))
+    with pytest.raises(ValueError, match="mode_density"):
+        HybridModel(bandwidth=0.05, mode_density="parzen").fit(demos)
