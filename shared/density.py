@@ -96,6 +96,12 @@ def _log_kernel_1d(x: np.ndarray, c: np.ndarray, h: float, bounds) -> np.ndarray
         return -0.5 * (diff / h) ** 2 - np.log(h) - _LOG_SQRT_2PI
     period = bounds[1] - bounds[0]
     diff = np.mod(diff + 0.5 * period, period) - 0.5 * period  # nearest image first, whatever the inputs' wrapping
+    if period >= 2.0 * _IMAGE_REACH_SIGMAS * h:
+        # Narrow kernel: beyond the nearest image and the one across the cut, every image lies a period or more
+        # away, over _IMAGE_REACH_SIGMAS widths further than those two: two terms are the whole sum.
+        other = diff - np.where(diff >= 0.0, period, -period)
+        log_sum = np.logaddexp(-0.5 * (diff / h) ** 2, -0.5 * (other / h) ** 2)
+        return log_sum - np.log(h) - _LOG_SQRT_2PI
     shifts = period * np.arange(-_image_count(h, period), _image_count(h, period) + 1)
     terms = -0.5 * ((diff[..., None] - shifts) / h) ** 2
     return logsumexp(terms, axis=-1) - np.log(h) - _LOG_SQRT_2PI
