@@ -228,8 +228,8 @@ class StateModel:
 class ModeModel:
     """State-dependent mode evolution ``p(m'|x, l) ∝ T[l, m'] · p(x | l, m')`` (Bayes, paper §3.2.2).
 
-    ``T`` counts the operator's transitions; ``p(x | l, m')`` is an LP density on the poses where the operator
-    went from l to m'. Pairs never observed get probability 0. A previous mode never seen in the data falls
+    ``T`` counts the operator's transitions; ``p(x | l, m')`` is a kernel mixture on the poses where the operator
+    went from l to m' (Eq. 9's sparse fit, or every pose's kernel: ``HybridModel(mode_density=...)``). Pairs never observed get probability 0. A previous mode never seen in the data falls
     back to the pooled rule ``p(m'|x) ∝ sum_l count[l, m'] p(x | l, m')`` (judge by the state alone).
 
     ``pooling`` λ ∈ [0, 1] mixes that pooled rule into every row: ``(1 − λ) p(m'|x, l) + λ p(m'|x)``. λ = 0 is
