@@ -658,8 +658,14 @@ CV_FOLDS = 3
 CV_MAX_TRAIN = 400
 
 
-def _cross_validate(Y: np.ndarray, periodic: dict, nu: float) -> tuple[np.ndarray, np.ndarray]:
-    """k-fold held-out mean log-likelihood for each multiple of Scott's rule.
+def _parzen_logpdf(train: np.ndarray, query: np.ndarray, bandwidth: np.ndarray, periodic: dict) -> np.ndarray:
+    """Log density at ``query`` of the equal-weight mixture with a kernel on every row of ``train``."""
+    return logsumexp(log_gaussian_kernel_matrix(query, train, bandwidth, periodic), axis=1) - np.log(len(train))
+
+
+def _cross_validate(Y: np.ndarray, periodic: dict, nu: float, estimator: str = "lp") -> tuple[np.ndarray, np.ndarray]:
+    """k-fold held-out mean log-likelihood for each multiple of Scott's rule, of Eq. 9 fits (``estimator``
+    "lp") or of equal-weight mixtures with every training point's kernel ("kernel").
 
     Fold fits use at most CV_MAX_TRAIN training points (so they stay cheap); a multiple chosen at the fold
     size is applied to Scott's rule at the full N, so the returned (grid, d) bandwidths are for fitting on all of Y.
@@ -677,9 +683,23 @@ def _cross_validate(Y: np.ndarray, periodic: dict, nu: float) -> tuple[np.ndarra
         base = scott_bandwidth(Y[train], periodic)
         for g, multiplier in enumerate(CV_MULTIPLIERS):
             bandwidth = _within_periods(multiplier * base, periodic)
-            fold_fit = LPDensity(bandwidth=bandwidth, nu=nu, solver="auto", periodic=periodic or None)
-            scores[g] += fold_fit.fit(Y[train]).logpdf(Y[held_out]).mean() / CV_FOLDS
+            if estimator == "kernel":
+                log_p = _parzen_logpdf(Y[train], Y[held_out], bandwidth, periodic)
+            else:
+                log_p = LPDensity(bandwidth=bandwidth, nu=nu, solver="auto", periodic=periodic or None).fit(
+                    Y[train]).logpdf(Y[held_out])
+            scores[g] += log_p.mean() / CV_FOLDS
     return _within_periods(CV_MULTIPLIERS[:, None] * scott_bandwidth(Y, periodic)[None, :], periodic), scores
+
+
+def cv_kernel_bandwidth(Y, periodic=None) -> np.ndarray:
+    """Width of an equal-weight kernel mixture on Y (N, d) with the best held-out log-likelihood on the same
+    grid and folds as ``LPDensity(bandwidth="cv")``."""
+    Y = np.atleast_2d(np.asarray(Y, dtype=float))
+    periodic = _check_periodic(periodic, Y.shape[1])
+    Y = wrap(Y, periodic)
+    bandwidths, scores = _cross_validate(Y, periodic, nu=1.0, estimator="kernel")
+    return bandwidths[int(np.argmax(scores))]
 
 
 def _fit_lp(Y, h, periodic, nu, solver):

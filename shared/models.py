@@ -32,7 +32,7 @@ import msgpack
 import numpy as np
 from scipy.special import logsumexp
 
-from shared.density import LPDensity, log_gaussian_kernel_matrix, scott_bandwidth, wrap
+from shared.density import LPDensity, cv_kernel_bandwidth, log_gaussian_kernel_matrix, scott_bandwidth, wrap
 
 SCHEMA = "mimic.hybrid-model"
 SCHEMA_VERSION = 1
@@ -101,12 +101,12 @@ def _tile_periodic(periodic: Periodic, n_dims: int) -> dict[int, tuple[float, fl
 
 def _fit_mixture(Y: np.ndarray, bandwidth, nu: float, solver: str, periodic: Periodic, estimator: str = "lp"):
     """Fit one density; returns (mixture, metadata). ``estimator`` "lp" solves Eq. 9 (a single sample is its own
-    one-kernel mixture); "kernel" keeps every sample's kernel at weight 1/N (a "cv" width is still the LP's
-    cross-validated choice)."""
+    one-kernel mixture); "kernel" keeps every sample's kernel at weight 1/N ("cv": the width whose equal-weight
+    mixture predicts held-out samples best)."""
     start = time.perf_counter()
     if estimator == "kernel" and len(Y) > 1:
         if isinstance(bandwidth, str):
-            bandwidth = LPDensity(bandwidth=bandwidth, nu=nu, solver=solver, periodic=dict(periodic) or None).fit(Y).bandwidth_
+            bandwidth = cv_kernel_bandwidth(Y, dict(periodic) or None)
         h = np.broadcast_to(np.asarray(bandwidth, dtype=float), (Y.shape[1],)).copy()
         mixture = KernelMixture(wrap(Y, periodic), np.full(len(Y), 1.0 / len(Y)), h, dict(periodic))
         sigma, objective = None, None
@@ -229,8 +229,9 @@ class ModeModel:
     """State-dependent mode evolution ``p(m'|x, l) ∝ T[l, m'] · p(x | l, m')`` (Bayes, paper §3.2.2).
 
     ``T`` counts the operator's transitions; ``p(x | l, m')`` is a kernel mixture on the poses where the operator
-    went from l to m' (Eq. 9's sparse fit, or every pose's kernel: ``HybridModel(mode_density=...)``). Pairs never observed get probability 0. A previous mode never seen in the data falls
-    back to the pooled rule ``p(m'|x) ∝ sum_l count[l, m'] p(x | l, m')`` (judge by the state alone).
+    went from l to m' (Eq. 9's sparse fit, or every pose's kernel: ``HybridModel(mode_density=...)``). Pairs
+    never observed get probability 0. A previous mode never seen in the data falls back to the pooled rule
+    ``p(m'|x) ∝ sum_l count[l, m'] p(x | l, m')`` (judge by the state alone).
 
     ``pooling`` λ ∈ [0, 1] mixes that pooled rule into every row: ``(1 − λ) p(m'|x, l) + λ p(m'|x)``. λ = 0 is
     the paper's model. The previous mode splits the decisions into up to K² small training sets; with few
@@ -521,7 +522,10 @@ class HybridModel:
             raise ValueError("bandwidth='cv' needs at least 4 moves and 4 decisions in the demonstrations")
         cv = dict(bandwidth="cv", nu=self.nu, solver=self.solver)
         h_state = LPDensity(**cv, periodic=joint_periodic or None).fit(pooled_moves).bandwidth_
-        h_mode = LPDensity(**cv, periodic=periodic or None).fit(pooled_poses).bandwidth_
+        if self.mode_density == "kernel":
+            h_mode = cv_kernel_bandwidth(pooled_poses, periodic or None)
+        else:
+            h_mode = LPDensity(**cv, periodic=periodic or None).fit(pooled_poses).bandwidth_
         return np.asarray(h_state, dtype=float), np.asarray(h_mode, dtype=float)
 
     # ------------------------------------------------------------ serialisation

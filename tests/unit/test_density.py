@@ -4,11 +4,15 @@ import numpy as np
 import pytest
 from scipy import stats
 from scipy.optimize import linprog
+from scipy.special import logsumexp
 
 from shared.density import (
+    CV_MULTIPLIERS,
     LPDensity,
+    cv_kernel_bandwidth,
     gaussian_kernel_matrix,
     log_gaussian_kernel_matrix,
+    scott_bandwidth,
     wrap,
 )
 
@@ -161,6 +165,20 @@ def test_cv_picks_an_interior_bandwidth_that_predicts_better_than_the_grid_ends(
     assert held_out[best] > held_out[0] + 0.05
     assert held_out[best] > held_out[scores.size - 1] + 0.05
 
+
+
+def test_cv_kernel_bandwidth_is_an_interior_width_that_predicts_better_than_the_grid_ends():
+    train, test = mixture(240, 2, 8), mixture(2000, 2, 9)
+    h = cv_kernel_bandwidth(train)
+    grid = CV_MULTIPLIERS[:, None] * scott_bandwidth(train)[None, :]
+    best = int(np.argmin(np.abs(grid - h).sum(axis=1)))
+    assert 0 < best < len(grid) - 1 and np.allclose(grid[best], h)
+
+    def held_out(width):
+        return np.mean(logsumexp(log_gaussian_kernel_matrix(test, train, width), axis=1) - np.log(len(train)))
+
+    assert held_out(h) > held_out(grid[0]) + 0.05
+    assert held_out(h) > held_out(grid[-1]) + 0.05
 
 def test_kernel_helpers_match_scipy_and_stay_finite_in_the_tails():
     X = np.array([[0.1, -0.2], [3.0, 1.0]])

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from shared.density import cv_kernel_bandwidth
 from shared.models import HybridModel
 
 SPEED = {1: 0.25, 2: 0.05}  # displacement per step in each mode
@@ -297,3 +298,16 @@ def test_kernel_mode_density_keeps_every_decision_pose_and_survives_the_blob():
         HybridModel.from_bytes(_tamper(kernel.to_bytes(), lambda p: p["hyper"].update(mode_density="knn")))
     with pytest.raises(ValueError, match="mode_density"):
         HybridModel(bandwidth=0.05, mode_density="parzen").fit(demos)
+
+
+
+def test_kernel_mode_density_with_cv_widths_chooses_them_for_equal_weight_mixtures():
+    demos = switching_demos(n_demos=4, steps=50)
+    model = HybridModel(bandwidth="cv", nu=1.0, mode_density="kernel").fit(demos)
+    pooled = np.concatenate([Z[1:] for Z, _ in demos])
+    np.testing.assert_allclose(model.metadata_["bandwidth_mode"], cv_kernel_bandwidth(pooled))
+    for name, density in model.metadata_["densities"].items():
+        if name.startswith("mode/"):
+            assert density["components"] == density["n_samples"]
+    xs = np.array([[0.5], [2.5], [4.0]])
+    assert np.argmax(model.mode.proba(xs, 1), axis=1).tolist() == [0, 1, 0]  # fast, slow zone, fast
