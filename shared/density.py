@@ -28,6 +28,7 @@ columns join and idle ones leave, until a full check of all N rows and all N col
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
 import time
@@ -540,7 +541,7 @@ class LPDensity:
         if isinstance(self.bandwidth, str):
             if self.bandwidth != "cv":
                 raise ValueError(f"bandwidth must be a positive scalar, an array or 'cv', got {self.bandwidth!r}")
-            cv_bandwidths, cv_scores = _cross_validate(Y, periodic, nu)
+            cv_bandwidths, cv_scores = _cross_validate(Y, periodic, functools.partial(_lp_logpdf, nu=nu))
             h = cv_bandwidths[int(np.argmax(cv_scores))]
         else:
             h = self._checked_bandwidth(Y.shape[1])
@@ -658,14 +659,19 @@ CV_FOLDS = 3
 CV_MAX_TRAIN = 400
 
 
+def _lp_logpdf(train: np.ndarray, query: np.ndarray, bandwidth: np.ndarray, periodic: dict, nu: float) -> np.ndarray:
+    """Log density at ``query`` of the Eq. 9 fit on ``train``."""
+    return LPDensity(bandwidth=bandwidth, nu=nu, solver="auto", periodic=periodic or None).fit(train).logpdf(query)
+
+
 def _parzen_logpdf(train: np.ndarray, query: np.ndarray, bandwidth: np.ndarray, periodic: dict) -> np.ndarray:
     """Log density at ``query`` of the equal-weight mixture with a kernel on every row of ``train``."""
     return logsumexp(log_gaussian_kernel_matrix(query, train, bandwidth, periodic), axis=1) - np.log(len(train))
 
 
-def _cross_validate(Y: np.ndarray, periodic: dict, nu: float, estimator: str = "lp") -> tuple[np.ndarray, np.ndarray]:
-    """k-fold held-out mean log-likelihood for each multiple of Scott's rule, of Eq. 9 fits (``estimator``
-    "lp") or of equal-weight mixtures with every training point's kernel ("kernel").
+def _cross_validate(Y: np.ndarray, periodic: dict, fold_logpdf) -> tuple[np.ndarray, np.ndarray]:
+    """k-fold held-out mean log-likelihood for each multiple of Scott's rule; ``fold_logpdf(train, query,
+    bandwidth, periodic)`` is the estimator's log density at ``query`` when fitted on ``train``.
 
     Fold fits use at most CV_MAX_TRAIN training points (so they stay cheap); a multiple chosen at the fold
     size is applied to Scott's rule at the full N, so the returned (grid, d) bandwidths are for fitting on all of Y.
@@ -683,12 +689,7 @@ def _cross_validate(Y: np.ndarray, periodic: dict, nu: float, estimator: str = "
         base = scott_bandwidth(Y[train], periodic)
         for g, multiplier in enumerate(CV_MULTIPLIERS):
             bandwidth = _within_periods(multiplier * base, periodic)
-            if estimator == "kernel":
-                log_p = _parzen_logpdf(Y[train], Y[held_out], bandwidth, periodic)
-            else:
-                log_p = LPDensity(bandwidth=bandwidth, nu=nu, solver="auto", periodic=periodic or None).fit(
-                    Y[train]).logpdf(Y[held_out])
-            scores[g] += log_p.mean() / CV_FOLDS
+            scores[g] += fold_logpdf(Y[train], Y[held_out], bandwidth, periodic).mean() / CV_FOLDS
     return _within_periods(CV_MULTIPLIERS[:, None] * scott_bandwidth(Y, periodic)[None, :], periodic), scores
 
 
@@ -698,7 +699,7 @@ def cv_kernel_bandwidth(Y, periodic=None) -> np.ndarray:
     Y = np.atleast_2d(np.asarray(Y, dtype=float))
     periodic = _check_periodic(periodic, Y.shape[1])
     Y = wrap(Y, periodic)
-    bandwidths, scores = _cross_validate(Y, periodic, nu=1.0, estimator="kernel")
+    bandwidths, scores = _cross_validate(Y, periodic, _parzen_logpdf)
     return bandwidths[int(np.argmax(scores))]
 
 

@@ -65,11 +65,6 @@ class KernelMixture:
             dict(density.periodic or {}),
         )
 
-    @classmethod
-    def single(cls, point: np.ndarray, bandwidth: np.ndarray, periodic: Periodic) -> "KernelMixture":
-        """One kernel at one point: the LP's optimum for a single sample, without solving it."""
-        return cls(np.atleast_2d(wrap(np.atleast_2d(point), periodic)), np.ones(1), bandwidth, dict(periodic))
-
     @property
     def n_components(self) -> int:
         return len(self.weights)
@@ -104,16 +99,12 @@ def _fit_mixture(Y: np.ndarray, bandwidth, nu: float, solver: str, periodic: Per
     one-kernel mixture); "kernel" keeps every sample's kernel at weight 1/N ("cv": the width whose equal-weight
     mixture predicts held-out samples best)."""
     start = time.perf_counter()
-    if estimator == "kernel" and len(Y) > 1:
+    if estimator == "kernel" or len(Y) == 1:  # one sample's own kernel is also the LP's optimum
         if isinstance(bandwidth, str):
             bandwidth = cv_kernel_bandwidth(Y, dict(periodic) or None)
         h = np.broadcast_to(np.asarray(bandwidth, dtype=float), (Y.shape[1],)).copy()
         mixture = KernelMixture(wrap(Y, periodic), np.full(len(Y), 1.0 / len(Y)), h, dict(periodic))
-        sigma, objective = None, None
-    elif len(Y) == 1:
-        h = np.broadcast_to(np.asarray(bandwidth, dtype=float), (Y.shape[1],)).copy()
-        mixture = KernelMixture.single(Y[0], h, periodic)
-        sigma, objective = 0.0, 0.0
+        sigma, objective = (None, None) if estimator == "kernel" else (0.0, 0.0)
     else:
         density = LPDensity(bandwidth=bandwidth, nu=nu, solver=solver, periodic=dict(periodic) or None).fit(Y)
         mixture = KernelMixture.from_density(density)
