@@ -30,7 +30,7 @@ services:
       MIMIC_ZENOH_LISTEN: tcp/0.0.0.0:7447
     healthcheck:
       <<: *alive
-      test: ["CMD", "python", "-m", "services.experiment.healthcheck", "router"]
+      test: ["CMD", "python", "-m", "services.launcher.healthcheck", "router"]
 
   plant:
     <<: *mimic
@@ -40,7 +40,7 @@ services:
       MIMIC_COURSE: default
     healthcheck:
       <<: *alive
-      test: ["CMD", "python", "-m", "services.experiment.healthcheck", "plant"]
+      test: ["CMD", "python", "-m", "services.launcher.healthcheck", "plant"]
 
   plant-imitation:
     <<: *mimic
@@ -50,7 +50,7 @@ services:
       MIMIC_COURSE: default
     healthcheck:
       <<: *alive
-      test: ["CMD", "python", "-m", "services.experiment.healthcheck", "plant"]
+      test: ["CMD", "python", "-m", "services.launcher.healthcheck", "plant"]
 
   logger:
     <<: *mimic
@@ -61,7 +61,7 @@ services:
       - demos:/data/demos
     healthcheck:
       <<: *alive
-      test: ["CMD", "python", "-m", "services.experiment.healthcheck", "logger"]
+      test: ["CMD", "python", "-m", "services.launcher.healthcheck", "logger"]
 
   teleop:
     <<: *mimic
@@ -70,7 +70,7 @@ services:
       MIMIC_ROBOT: hex1
     healthcheck:
       <<: *alive
-      test: ["CMD", "python", "-m", "services.experiment.healthcheck", "teleop"]
+      test: ["CMD", "python", "-m", "services.launcher.healthcheck", "teleop"]
 
   trainer:
     <<: *mimic
@@ -100,7 +100,7 @@ services:
       - models:/data/models:ro
     healthcheck:
       <<: *alive
-      test: ["CMD", "python", "-m", "services.experiment.healthcheck", "policy"]
+      test: ["CMD", "python", "-m", "services.launcher.healthcheck", "policy"]
 
 volumes:
   demos:

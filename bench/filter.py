@@ -153,6 +153,7 @@ def breakdown(model, n_particles=1000):
     for z in zs[:5]:
         pf.step(z)
     X, columns, rng = pf.particles_, pf.mode_columns_, np.random.default_rng(0)
+    proposal = pf.proposal_
     n, q, d, modes = len(X), 32, 3, model.modes_
     stages = {}
     _, stages["measurement"] = _timed(lambda: pf.measurement_model.logpdf(zs[5], X))
@@ -161,20 +162,20 @@ def breakdown(model, n_particles=1000):
     def draws():
         direction = rng.standard_normal((n, q, d))
         radius = rng.random((n, q, 1))
-        cum = pf._candidate_modes[columns]
+        cum = proposal.candidate_modes[columns]
         return direction, radius, (cum[:, None, :] < rng.random((n, q, 1))).sum(axis=2)
 
     _, stages["candidate draws"] = _timed(draws)
-    cand_x = X[:, None, :] + pf.radius_ * rng.uniform(-0.5, 0.5, (n, q, d))
+    cand_x = X[:, None, :] + proposal.radius * rng.uniform(-0.5, 0.5, (n, q, d))
     cand_x[..., 2] = _wrap_yaw(cand_x[..., 2])
-    cand_k = pf._candidate_modes[columns]
+    cand_k = proposal.candidate_modes[columns]
     cand_k = (cand_k[:, None, :] < rng.random((n, q, 1))).sum(axis=2).astype(np.int64)
     needed = np.zeros((n, len(modes)), dtype=bool)
     needed[np.arange(n)[:, None], cand_k] = True
-    _, stages["mode term, numba"] = _timed(lambda: _log_mode_term_numba(pf._packed_mode, X, columns, needed))
-    _, stages["mode term, numpy"] = _timed(lambda: _log_mode_term_numpy(pf._packed_mode, X, columns, needed), 3)
-    _, stages["state term, numba"] = _timed(lambda: _log_state_term_numba(pf._packed, X, cand_x, cand_k))
-    _, stages["state term, numpy"] = _timed(lambda: _log_state_term_numpy(pf._packed, X, cand_x, cand_k), 3)
+    _, stages["mode term, numba"] = _timed(lambda: _log_mode_term_numba(proposal.packed_mode, X, columns, needed))
+    _, stages["mode term, numpy"] = _timed(lambda: _log_mode_term_numpy(proposal.packed_mode, X, columns, needed), 3)
+    _, stages["state term, numba"] = _timed(lambda: _log_state_term_numba(proposal.packed_state, X, cand_x, cand_k))
+    _, stages["state term, numpy"] = _timed(lambda: _log_state_term_numpy(proposal.packed_state, X, cand_x, cand_k), 3)
     _, stages["ModeModel.proba (not used)"] = _timed(lambda: model.mode.proba(X, modes[columns]), 3)
     return pf, X, columns, cand_x, cand_k, stages
 
@@ -208,8 +209,8 @@ def main(argv=None) -> int:
     needed = np.zeros((len(X), len(model.modes_)), dtype=bool)
     needed[np.arange(len(X))[:, None], cand_k] = True
     fast_choice = np.argmax(
-        np.take_along_axis(_log_mode_term_numba(pf._packed_mode, X, columns, needed), cand_k, axis=1)
-        + _log_state_term_numba(pf._packed, X, cand_x, cand_k), axis=1)
+        np.take_along_axis(_log_mode_term_numba(pf.proposal_.packed_mode, X, columns, needed), cand_k, axis=1)
+        + _log_state_term_numba(pf.proposal_.packed_state, X, cand_x, cand_k), axis=1)
     literal_ms = []
     for _ in range(args.literal_steps):
         start = time.perf_counter()

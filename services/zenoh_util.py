@@ -11,9 +11,11 @@ router forever, so a router restart is survived without any code in the services
 from __future__ import annotations
 
 import json
+import logging
 import queue
 import signal
 import threading
+from collections import Counter
 from collections.abc import Callable
 
 import zenoh
@@ -154,3 +156,24 @@ class Inbox:
 
     def counters(self) -> dict:
         return {"inbox_dropped": self.dropped, "inbox_oversize": self.oversize}
+
+
+class RejectCounter:
+    """Counts rejected payloads per kind (e.g. the key they came on) and logs the first one of each kind,
+    so a flood of garbage costs one log line per kind instead of one per message."""
+
+    def __init__(self, logger: logging.Logger, service: str):
+        self.logger = logger
+        self.service = service
+        self.counts: Counter[str] = Counter()
+
+    def reject(self, kind: str, error: Exception) -> None:
+        self.counts[kind] += 1
+        if self.counts[kind] == 1:
+            self.logger.warning(
+                "%s rejected a payload on %s (further ones only counted): %s", self.service, kind, error
+            )
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())

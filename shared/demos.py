@@ -1,170 +1,88 @@
-"""Read recorded demonstrations (MCAP files written by the logger) back as training sequences.
+"""Demonstrations as the models learn them, from the plant's own account of each step; the "usable" rule.
 
     from shared import demos
-    infos = demos.list_demos("data")                     # complete demonstrations, newest last
-    pairs = demos.training_set("data")                   # [(Z (n, 3), C (n,)), ...] for HybridModel.fit
-    demo = demos.read_demo(path)                         # one Demo with Z, C, metadata, flags
+    demo = demos.from_poses(poses)         # the Pose messages of one episode, in any order, re-publications included
+    demo.Z, demo.C, demo.previous_mode     # (n, 3) poses, (n,) modes, the mode before C[0]
+    demos.unusable_reason(complete=True, outcome="goal", steps=len(demo.C))   # None: a training job may use it
 
-Following paper §2.1 a demonstration is the sequence of pairs (z_t, m_t): each commanded mode m_t is paired with
-the pose z_t = (x, y, θ) it was issued at, i.e. the last pose of the same robot measured before the command, so
-C[t] drives Z[t] -> Z[t+1]. "Before" compares the publishers' stamps, not the order messages reached the logger:
-messages from two publishers can overtake each other on their way through the router (all services stamp with
-the clock of the host they run on; across hosts this needs synchronised clocks). A command counts only if a
-newer measurement followed it (it drove a step): the operator's answer to the final pose, which the plant
-ignores, is left out. HELP commands end a demonstration and are not part of it. Files are read
-record by record and a truncated tail (a crash mid-write) is tolerated: everything before it is kept.
-Incomplete demonstrations (``*.incomplete.mcap``, no clean end, or truncated) are excluded unless asked for.
-
-The ``mcap`` import stays inside this module: it is pure-Python data-format code.
+Following paper §2.1 a demonstration is the sequence of pairs (z_t, m_t). Each Pose message says which mode the
+robot executed to reach it (shared/messages.py), so pose seq t+1 gives the mode commanded at pose t: ``C[t]`` is
+the mode that drove ``Z[t] -> Z[t+1]``, and ``previous_mode`` (the reset pose's standing mode) is C[-1]. Only
+executed steps count, whatever else was sent: a command the plant ignored (an answer to an old pose, to another
+episode) drove nothing. A HELP step ends the run and is not part of the demonstration. The final pose has no
+command after it and is not in Z (the models' indexing convention, shared/models.py).
 """
 
 from __future__ import annotations
 
-import struct
-from dataclasses import dataclass, field
-from pathlib import Path
+from collections.abc import Iterable
+from dataclasses import dataclass
 
 import numpy as np
-from mcap.exceptions import McapError
-from mcap.records import Channel, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
 
 from shared import messages
 from shared.gait import HELP
 
-COMPLETE_SUFFIX = ".mcap"
-INCOMPLETE_SUFFIX = ".incomplete.mcap"
-#: name of the MCAP metadata record describing a demonstration
-METADATA_NAME = "demo"
-DEMOS_SUBDIR = "demos"
+#: the plant's terminal event of a successful run
+SUCCESS_OUTCOME = "goal"
+#: fewest commanded steps a training job uses from one demonstration
+MIN_STEPS = 2
 
 
-@dataclass
-class Demo:
-    """One demonstration file read back."""
+@dataclass(frozen=True)
+class Demonstration:
+    """One episode's training sequence."""
 
-    path: Path
-    metadata: dict[str, str]
+    robot: str
+    episode: str
     #: poses the commands were issued at, (n, 3) = (x, y, θ)
     Z: np.ndarray
-    #: the commanded modes, (n,)
+    #: the executed modes, (n,); C[t] drove Z[t] -> Z[t+1]
     C: np.ndarray
-    #: messages read per schema name (Pose, ModeCommand, Event)
-    counts: dict[str, int] = field(default_factory=dict)
-    #: the file ended before its footer (crash mid-demonstration)
-    truncated: bool = False
-
-    @property
-    def complete(self) -> bool:
-        """A clean end was recorded and the file is whole."""
-        return (
-            not self.truncated
-            and not self.path.name.endswith(INCOMPLETE_SUFFIX)
-            and self.metadata.get("complete") == "true"
-        )
-
-    @property
-    def outcome(self) -> str:
-        return self.metadata.get("outcome", "incomplete")
+    #: the mode the robot stood in before C[0] (C[-1])
+    previous_mode: int
+    #: who commanded each step, (n,) ("operator" or "policy")
+    sources: tuple[str, ...]
 
 
-def _schema_of(channel: Channel, schema_names: dict[int, str]) -> str:
-    return schema_names.get(channel.schema_id, "").split("/")[0]
-
-
-def _pairs(poses: list[tuple[float, int, float, float, float]], commands: list[tuple[float, int]]
-           ) -> tuple[np.ndarray, np.ndarray]:
-    """One robot's (Z, C): each command with the last pose stamped at or before it, if a newer pose followed."""
-    if not poses or not commands:
-        return np.empty((0, 3)), np.empty(0, dtype=int)
-    pose_table = np.array(poses, dtype=float)
-    pose_table = pose_table[np.argsort(pose_table[:, 0], kind="stable")]
-    command_table = np.array(commands, dtype=float)
-    command_table = command_table[np.argsort(command_table[:, 0], kind="stable")]
-    index = np.searchsorted(pose_table[:, 0], command_table[:, 0], side="right") - 1
-    known = index >= 0
-    index, command_table = index[known], command_table[known]
-    keep = pose_table[index, 1] < pose_table[:, 1].max()  # a newer measurement exists: the command drove a step
-    return pose_table[index[keep], 2:5], command_table[keep, 1].astype(int)
-
-
-def read_demo(path: str | Path) -> Demo:
-    """Read one MCAP demonstration; records after a truncation point are lost, earlier ones kept."""
-    path = Path(path)
-    schema_names: dict[int, str] = {}
-    channels: dict[int, Channel] = {}
-    metadata: dict[str, str] = {}
-    counts = {"Pose": 0, "ModeCommand": 0, "Event": 0}
-    poses: dict[str, list[tuple[float, int, float, float, float]]] = {}
-    commands: dict[str, list[tuple[float, int]]] = {}
-    truncated = False
-    with open(path, "rb") as stream:
-        try:
-            for record in StreamReader(stream).records:
-                if isinstance(record, Metadata) and record.name == METADATA_NAME:
-                    metadata = dict(record.metadata)
-                elif isinstance(record, Channel):
-                    channels[record.id] = record
-                elif isinstance(record, Message) and record.channel_id in channels:
-                    schema = _schema_of(channels[record.channel_id], schema_names)
-                    if schema == "Pose":
-                        pose = messages.decode(record.data, messages.Pose)
-                        poses.setdefault(pose.robot, []).append((pose.stamp, pose.seq, pose.x, pose.y, pose.theta))
-                    elif schema == "ModeCommand":
-                        command = messages.decode(record.data, messages.ModeCommand)
-                        if command.mode != HELP:
-                            commands.setdefault(command.robot, []).append((command.stamp, command.mode))
-                    elif schema != "Event":
-                        continue
-                    counts[schema] += 1
-                elif isinstance(record, Schema):
-                    schema_names[record.id] = record.name
-        except (McapError, EOFError, struct.error):  # a torn tail: keep what came before
-            truncated = True
-        except messages.MessageError as error:
-            raise ValueError(f"{path}: a recorded message is invalid: {error}") from None
-    per_robot = [_pairs(poses.get(robot, []), commands[robot]) for robot in sorted(commands)]
-    return Demo(
-        path=path,
-        metadata=metadata,
-        Z=np.concatenate([Z for Z, _ in per_robot]) if per_robot else np.empty((0, 3)),
-        C=np.concatenate([C for _, C in per_robot]) if per_robot else np.empty(0, dtype=int),
-        counts=counts,
-        truncated=truncated,
+def from_poses(poses: Iterable[messages.Pose]) -> Demonstration:
+    """The demonstration told by one episode's poses; ValueError when they mix robots or episodes, or when a
+    pose of the episode is missing (a gap would pair a pose with a move it did not make)."""
+    by_seq: dict[int, messages.Pose] = {}
+    for pose in poses:
+        by_seq.setdefault(pose.seq, pose)
+    if not by_seq:
+        raise ValueError("no pose recorded")
+    ordered = [by_seq[seq] for seq in sorted(by_seq)]
+    robots = sorted({pose.robot for pose in ordered})
+    episodes = sorted({pose.episode for pose in ordered})
+    if len(robots) > 1 or len(episodes) > 1:
+        raise ValueError(f"poses of several robots {robots} or episodes {episodes}: one demonstration holds one of each")
+    missing = sorted(set(range(ordered[-1].seq + 1)) - set(by_seq))
+    if missing:
+        shown = ", ".join(map(str, missing[:5])) + (", ..." if len(missing) > 5 else "")
+        raise ValueError(f"poses {shown} of episode {episodes[0]} are missing ({len(missing)} of {len(ordered) + len(missing)})")
+    steps = ordered[1:]
+    if steps and steps[-1].mode == HELP:  # the call for help ended the run: no move, not a demonstrated mode
+        steps = steps[:-1]
+    Z = np.array([(pose.x, pose.y, pose.theta) for pose in ordered[: len(steps)]], dtype=float).reshape(-1, 3)
+    return Demonstration(
+        robot=robots[0],
+        episode=episodes[0],
+        Z=Z,
+        C=np.array([pose.mode for pose in steps], dtype=int),
+        previous_mode=ordered[0].mode,
+        sources=tuple(pose.source for pose in steps),
     )
 
 
-def demo_files(data_dir: str | Path, robot: str | None = None) -> list[Path]:
-    """All demonstration files under ``data_dir/demos`` (optionally of one robot), oldest first."""
-    root = Path(data_dir) / DEMOS_SUBDIR
-    if robot is not None:
-        root = root / robot
-    if not root.is_dir():
-        return []
-    return sorted(root.rglob(f"*{COMPLETE_SUFFIX}"), key=lambda p: (p.stat().st_mtime, p.name))
-
-
-def list_demos(data_dir: str | Path, robot: str | None = None, include_incomplete: bool = False) -> list[Demo]:
-    """Demonstrations with their metadata; incomplete ones only if ``include_incomplete``.
-
-    A file that disappears between the listing and the read (the logger renames ``.incomplete.mcap`` to
-    ``.mcap`` when a demonstration ends) is skipped: its finished version is listed by the next call."""
-    found = []
-    for path in demo_files(data_dir, robot):
-        try:
-            found.append(read_demo(path))
-        except FileNotFoundError:
-            continue
-    return [demo for demo in found if include_incomplete or demo.complete]
-
-
-def training_set(
-    data_dir: str | Path, robot: str | None = None, outcomes: tuple[str, ...] = ("goal",), min_steps: int = 2
-) -> list[tuple[np.ndarray, np.ndarray]]:
-    """``[(Z, C), ...]`` for ``HybridModel.fit`` from complete demonstrations ending in one of ``outcomes``
-    (successful ones by default, as in the paper) with at least ``min_steps`` commanded steps."""
-    return [
-        (demo.Z, demo.C)
-        for demo in list_demos(data_dir, robot)
-        if demo.outcome in outcomes and len(demo.C) >= min_steps
-    ]
+def unusable_reason(complete: bool, outcome: str, steps: int) -> str | None:
+    """Why a recorded episode may not train a model by default, or None when it may: it ended cleanly, reached
+    the goal (the paper learns from successful demonstrations) and has at least ``MIN_STEPS`` steps."""
+    if not complete:
+        return "incomplete: no clean end was recorded"
+    if outcome != SUCCESS_OUTCOME:
+        return f"outcome {outcome!r}, not {SUCCESS_OUTCOME!r}"
+    if steps < MIN_STEPS:
+        return f"{steps} step(s), fewer than {MIN_STEPS}"
+    return None

@@ -29,8 +29,6 @@ columns join and idle ones leave, until a full check of all N rows and all N col
 from __future__ import annotations
 
 import functools
-import os
-import sys
 import time
 from collections.abc import Mapping
 
@@ -39,6 +37,8 @@ import numpy as np
 from scipy import sparse
 from scipy.special import logsumexp, ndtr
 
+#: the LP solvers ``LPDensity(solver=...)`` accepts
+SOLVERS = ("auto", "dense", "colgen")
 _LOG_SQRT_2PI = 0.5 * np.log(2.0 * np.pi)
 #: image terms are kept while they can contribute more than about exp(-32) relative mass
 _IMAGE_REACH_SIGMAS = 8.0
@@ -168,29 +168,14 @@ def empirical_cdf(Y: np.ndarray, block: int = 512) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------- LP solvers
 
 
-_banner_silenced = False
+def _highs(**options) -> highspy._core._Highs:
+    """A silent, single-threaded HiGHS solver with ``options`` set.
 
-
-def _quiet_highs() -> highspy.Highs:
-    """A Highs instance. HiGHS prints its banner on the first construction in a process, before output_flag
-    can be set; that one goes to /dev/null instead of stdout, where it would corrupt ``--json`` output."""
-    global _banner_silenced
-    if _banner_silenced:
-        return highspy.Highs()
-    _banner_silenced = True
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), 1)
-            return highspy.Highs()
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-
-
-def _highs(**options) -> highspy.Highs:
-    solver = _quiet_highs()
+    It is the C++ binding, not ``highspy.Highs``: that wrapper's ``__init__`` enables callbacks before any
+    option can be set, which prints HiGHS's banner on stdout (and would corrupt ``--json`` output). The
+    binding prints nothing when ``output_flag`` is switched off as its very first call.
+    """
+    solver = highspy._core._Highs()
     solver.setOptionValue("output_flag", False)
     solver.setOptionValue("threads", 1)
     solver.setOptionValue("small_matrix_value", _SMALL_ENTRY)
@@ -523,8 +508,8 @@ class LPDensity:
         nu = self.nu
         if isinstance(nu, bool) or not isinstance(nu, (int, float, np.number)) or not 0 < float(nu) <= 1:
             raise ValueError(f"nu must be a number in (0, 1], got {nu!r}")
-        if self.solver not in ("auto", "dense", "colgen"):
-            raise ValueError(f"solver must be 'auto', 'dense' or 'colgen', got {self.solver!r}")
+        if self.solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {SOLVERS}, got {self.solver!r}")
         periodic = _check_periodic(self.periodic, Y.shape[1])
         return wrap(Y, periodic), periodic, float(nu), self.solver
 

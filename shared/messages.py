@@ -1,7 +1,8 @@
 """Message schemas of the mimic bus and their msgpack codec.
 
     from shared import messages as msg
-    data = msg.encode(msg.Pose(robot="hex1", seq=3, stamp=12.5, x=0.1, y=0.2, theta=0.0, height="high"))
+    data = msg.encode(msg.Pose(robot="hex1", episode="5f0c9a1e-2", seq=3, stamp=12.5, x=0.1, y=0.2, theta=0.0,
+                               height="high", mode=1, source="operator"))
     pose = msg.decode(data, msg.Pose)        # raises msg.MessageError (a ValueError) on any bad input
     msg.encoding_of(msg.Pose)                # 'application/msgpack;Pose/v1', the Zenoh encoding string
     msg.json_schema(msg.Pose)                # JSON Schema of the wire form (MCAP channel schema)
@@ -9,14 +10,18 @@
 Every message travels as one msgpack map holding its fields plus ``_schema`` (the class name) and ``_v`` (the
 schema version). ``decode`` trusts nothing: it caps the size, checks the schema name and version, the exact
 field set, each field's type, finiteness and range, and reports the first problem in one ``MessageError``.
+
+Episodes (the protocol every service follows, shared/episodes.py tracks it): the plant names each episode with
+an id that no other plant process, and no earlier episode of its own, can have (``<instance>-<reset counter>``,
+the instance a random token drawn at start-up). Every ``Pose`` and ``Event`` carries that id, poses are numbered
+within their episode (``seq`` 0 is the reset pose), and every ``ModeCommand`` names the episode and the pose it
+answers; the plant executes a command only if it answers its current pose of its current episode.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import logging
 import math
-from collections import Counter
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
@@ -29,7 +34,8 @@ from shared.keys import validate_id, validate_robot
 MAX_MESSAGE_BYTES = 64 * 1024
 #: mode codes of the hexapod gaits (HS=1, HR=2, HF=3, LS=4, LF=5, LR=6) and the HELP request (-1)
 MODE_CODES = frozenset(MODE_NAMES)
-COMMAND_SOURCES = ("teleop", "policy")
+#: who issued a command: a human or scripted operator (teleop) or an imitation policy; "" = no command yet
+COMMAND_SOURCES = ("operator", "policy")
 EVENT_KINDS = ("reset", "goal", "collision", "help", "timeout", "watchdog")
 #: outcomes that end a demonstration
 TERMINAL_EVENT_KINDS = frozenset({"goal", "collision", "help", "timeout"})
@@ -84,6 +90,13 @@ def _robot(name: str, value: Any) -> str:
         raise MessageError(f"{name}: {error}") from None
 
 
+def _episode(name: str, value: Any) -> str:
+    try:
+        return validate_id(value, "episode id")
+    except ValueError as error:
+        raise MessageError(f"{name}: {error}") from None
+
+
 def _mode(name: str, value: Any) -> int:
     value = _int(name, value)
     if value not in MODE_CODES:
@@ -123,34 +136,45 @@ def _detail(name: str, value: Any) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class Pose:
-    """One motion-capture measurement: planar pose plus the gait height ("high"/"low") the body stands at;
-    ``seq`` numbers measurements, so the fixed-rate re-publication of an unchanged measurement keeps its ``seq``."""
+    """The robot's status after a step: its motion-capture pose, the gait height ("high"/"low") its body stands
+    at, and the mode it executed to get there (-1: it stopped to call for help) and who commanded it; at ``seq``
+    0, the reset pose, the mode it stands in and ``source`` "". The plant re-publishes its latest pose at a fixed
+    rate with the same ``seq``."""
 
     robot: str
+    episode: str
     seq: int
     stamp: float
     x: float
     y: float
     theta: float
     height: str
+    mode: int
+    source: str
 
     def validated(self) -> Pose:
         return Pose(
             robot=_robot("robot", self.robot),
+            episode=_episode("episode", self.episode),
             seq=_int("seq", self.seq, low=0),
             stamp=_float("stamp", self.stamp, low=0.0),
             x=_float("x", self.x),
             y=_float("y", self.y),
             theta=_float("theta", self.theta),
             height=_text("height", self.height, choices=HEIGHTS),
+            mode=_mode("mode", self.mode),
+            source=_text("source", self.source, choices=("", *COMMAND_SOURCES)),
         )
 
 
 @dataclass(frozen=True)
 class ModeCommand:
-    """One mode (gait) command; the plant executes one gait step per command."""
+    """One mode (gait) command answering pose ``pose_seq`` of ``episode``; the plant executes one gait step per
+    command, and only for the pose it is standing at. ``seq`` numbers the issuer's commands."""
 
     robot: str
+    episode: str
+    pose_seq: int
     seq: int
     stamp: float
     mode: int
@@ -159,6 +183,8 @@ class ModeCommand:
     def validated(self) -> ModeCommand:
         return ModeCommand(
             robot=_robot("robot", self.robot),
+            episode=_episode("episode", self.episode),
+            pose_seq=_int("pose_seq", self.pose_seq, low=0),
             seq=_int("seq", self.seq, low=0),
             stamp=_float("stamp", self.stamp, low=0.0),
             mode=_mode("mode", self.mode),
@@ -168,9 +194,10 @@ class ModeCommand:
 
 @dataclass(frozen=True)
 class Event:
-    """Something the plant reports: an episode start (``reset``), its end, or a watchdog stop."""
+    """Something the plant reports about ``episode``: its start (``reset``), its end, or a watchdog stop."""
 
     robot: str
+    episode: str
     seq: int
     stamp: float
     kind: str
@@ -179,6 +206,7 @@ class Event:
     def validated(self) -> Event:
         return Event(
             robot=_robot("robot", self.robot),
+            episode=_episode("episode", self.episode),
             seq=_int("seq", self.seq, low=0),
             stamp=_float("stamp", self.stamp, low=0.0),
             kind=_text("kind", self.kind, choices=EVENT_KINDS),
@@ -226,9 +254,12 @@ class ResetReply:
 
 @dataclass(frozen=True)
 class Belief:
-    """The policy's particle-filter belief: next-mode probabilities, their argmax, particle mean and spread."""
+    """The policy's belief when it answered pose ``pose_seq`` of ``episode``: next-mode probabilities, their
+    argmax, the pose estimate (particle mean) and its spread."""
 
     robot: str
+    episode: str
+    pose_seq: int
     seq: int
     stamp: float
     mode_probabilities: dict[int, float]
@@ -249,6 +280,8 @@ class Belief:
             raise MessageError(f"mode_probabilities must sum to 1 (within 1e-3), got {total}")
         return Belief(
             robot=_robot("robot", self.robot),
+            episode=_episode("episode", self.episode),
+            pose_seq=_int("pose_seq", self.pose_seq, low=0),
             seq=_int("seq", self.seq, low=0),
             stamp=_float("stamp", self.stamp, low=0.0),
             mode_probabilities=clean,
@@ -284,7 +317,8 @@ SCHEMAS: dict[str, type] = {
     cls.__name__: cls for cls in (Pose, ModeCommand, Event, ResetRequest, ResetReply, Belief, ModelAnnouncement)
 }
 #: wire version of every schema; bump one when its fields change
-VERSIONS: dict[str, int] = {name: 1 for name in SCHEMAS}
+VERSIONS: dict[str, int] = {name: 1 for name in SCHEMAS} | {"Pose": 2, "ModeCommand": 2, "Event": 2, "Belief": 2,
+                                                             "ResetReply": 2}
 
 Message = TypeVar("Message")
 
@@ -368,28 +402,36 @@ _INT = {"type": "integer"}
 _STR = {"type": "string", "maxLength": MAX_TEXT}
 _ROBOT = {"type": "string", "pattern": "^[A-Za-z0-9][A-Za-z0-9_.\\-]{0,63}$"}
 _MODE = {"type": "integer", "enum": sorted(MODE_CODES)}
+_EPISODE = _ROBOT
+_SEQ = {"type": "integer", "minimum": 0}
 _TRIPLE = {"type": "array", "items": _NUMBER, "minItems": 3, "maxItems": 3}
 _POSE_PROPERTIES = {
     "robot": _ROBOT,
-    "seq": {"type": "integer", "minimum": 0},
+    "episode": _EPISODE,
+    "seq": _SEQ,
     "stamp": {"type": "number", "minimum": 0},
     "x": _NUMBER,
     "y": _NUMBER,
     "theta": _NUMBER,
     "height": {"type": "string", "enum": list(HEIGHTS)},
+    "mode": _MODE,
+    "source": {"type": "string", "enum": ["", *COMMAND_SOURCES]},
 }
 _PROPERTIES: dict[str, dict[str, Any]] = {
     "Pose": _POSE_PROPERTIES,
     "ModeCommand": {
         "robot": _ROBOT,
-        "seq": {"type": "integer", "minimum": 0},
+        "episode": _EPISODE,
+        "pose_seq": _SEQ,
+        "seq": _SEQ,
         "stamp": {"type": "number", "minimum": 0},
         "mode": _MODE,
         "source": {"type": "string", "enum": list(COMMAND_SOURCES)},
     },
     "Event": {
         "robot": _ROBOT,
-        "seq": {"type": "integer", "minimum": 0},
+        "episode": _EPISODE,
+        "seq": _SEQ,
         "stamp": {"type": "number", "minimum": 0},
         "kind": {"type": "string", "enum": list(EVENT_KINDS)},
         "detail": {
@@ -410,7 +452,9 @@ _PROPERTIES: dict[str, dict[str, Any]] = {
     },
     "Belief": {
         "robot": _ROBOT,
-        "seq": {"type": "integer", "minimum": 0},
+        "episode": _EPISODE,
+        "pose_seq": _SEQ,
+        "seq": _SEQ,
         "stamp": {"type": "number", "minimum": 0},
         "mode_probabilities": {
             "type": "object",
@@ -446,27 +490,3 @@ def json_schema(message_type: type) -> dict[str, Any]:
         "required": sorted(properties),
         "additionalProperties": False,
     }
-
-
-# ---------------------------------------------------------------------------------------------- rejects
-
-
-class RejectCounter:
-    """Counts rejected payloads per kind (e.g. the key they came on) and logs the first one of each kind,
-    so a flood of garbage costs one log line per kind instead of one per message."""
-
-    def __init__(self, logger: logging.Logger, service: str):
-        self.logger = logger
-        self.service = service
-        self.counts: Counter[str] = Counter()
-
-    def reject(self, kind: str, error: Exception) -> None:
-        self.counts[kind] += 1
-        if self.counts[kind] == 1:
-            self.logger.warning(
-                "%s rejected a payload on %s (further ones only counted): %s", self.service, kind, error
-            )
-
-    @property
-    def total(self) -> int:
-        return sum(self.counts.values())

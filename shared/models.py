@@ -14,7 +14,7 @@ A demonstration is a pair ``(Z, C)``: ``Z[t]`` is the observed pose at step t an
 
 * ``p(x' | x, m)`` is learned from the moves driven by m:   ``{(Z[t+1], Z[t]) : C[t] = m}``;
 * ``p(m' | x, l)`` is learned from the decisions taken at x: ``{Z[t] : C[t-1] = l, C[t] = m'}``, t >= 1,
-  and, when ``fit(..., initial_mode=m0)`` says which mode the robot is in before its first command (C[-1],
+  and, when ``HybridModel(initial_mode=m0)`` says which mode the robot is in before its first command (C[-1],
   e.g. the hexapod's HS at rest), also from the first decision ``(m0 -> C[0])`` at ``Z[0]``.
 
 A filter particle ``(x, m)`` therefore reads "at x, having arrived under mode m": its next mode is
@@ -24,6 +24,7 @@ would file every switching step under the wrong mode.
 
 from __future__ import annotations
 
+import inspect
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -32,10 +33,12 @@ import msgpack
 import numpy as np
 from scipy.special import logsumexp
 
-from shared.density import LPDensity, cv_kernel_bandwidth, log_gaussian_kernel_matrix, scott_bandwidth, wrap
+from shared.density import SOLVERS, LPDensity, cv_kernel_bandwidth, log_gaussian_kernel_matrix, scott_bandwidth, wrap
 
 SCHEMA = "mimic.hybrid-model"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+#: versions ``HybridModel.from_bytes`` reads (1: "hyper" without periodic and initial_mode)
+READABLE_VERSIONS = (1, 2)
 DEFAULT_MAX_BLOB_BYTES = 64 * 1024 * 1024
 HELP_MODE = -1
 #: with bandwidth="cv", a density with fewer samples than this takes the width chosen on the pooled set
@@ -303,8 +306,128 @@ class ModeModel:
         return np.exp(self.log_proba(x, m))
 
 
+# ---------------------------------------------------------------------------------------------- parameters
+
+
+def _is_number(value) -> bool:
+    return not isinstance(value, (bool, np.bool_)) and isinstance(value, (int, float, np.integer, np.floating))
+
+
+def _check_number(name: str, value, low: float, high: float, low_open: bool) -> float:
+    interval = f"{'(' if low_open else '['}{low:g}, {high:g}]"
+    if not _is_number(value) or not (low < float(value) <= high if low_open else low <= float(value) <= high):
+        raise ValueError(f"{name} must be a number in {interval}, got {value!r}")
+    return float(value)
+
+
+def _check_bandwidth(value):
+    expected = "a positive number, a list of positive numbers (one per state dimension) or 'cv'"
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, str):
+        if value != "cv":
+            raise ValueError(f"bandwidth must be {expected}, got {value!r}")
+        return value
+    if _is_number(value):
+        widths = [float(value)]
+    elif isinstance(value, Sequence) and len(value) > 0 and all(_is_number(v) for v in value):
+        widths = [float(v) for v in value]
+    else:
+        raise ValueError(f"bandwidth must be {expected}, got {value!r}")
+    if not all(np.isfinite(h) and h > 0 for h in widths):
+        raise ValueError(f"bandwidth must be {expected}, got {value!r}")
+    return widths[0] if _is_number(value) else widths
+
+
+def _check_periodic(value) -> dict[int, tuple[float, float]] | None:
+    if value is None:
+        return None
+    if not isinstance(value, Mapping):
+        raise ValueError(f"periodic must be None or a mapping {{dim: (low, high)}}, got {value!r}")
+    periodic = {}
+    for dim, bounds in sorted(value.items()):
+        if isinstance(dim, (bool, np.bool_)) or not isinstance(dim, (int, np.integer)) or dim < 0:
+            raise ValueError(f"periodic dimension {dim!r} must be a non-negative integer")
+        if not isinstance(bounds, (Sequence, np.ndarray)) or len(bounds) != 2 or not all(_is_number(b) for b in bounds):
+            raise ValueError(f"periodic dimension {dim} needs bounds (low, high), got {bounds!r}")
+        low, high = float(bounds[0]), float(bounds[1])
+        if not (np.isfinite(low) and np.isfinite(high) and low < high):
+            raise ValueError(f"periodic dimension {dim} needs finite bounds low < high, got ({low}, {high})")
+        periodic[int(dim)] = (low, high)
+    return periodic or None
+
+
+def check_params(params: Mapping) -> dict:
+    """``HybridModel`` parameters (constructor form, every one of ``PARAM_NAMES``) checked one by one and
+    returned normalised: plain floats and ints, ``periodic`` as ``{dim: (low, high)}`` or None. A ValueError
+    names the parameter, its value and what it must be; checks that need the data are ``fit``'s."""
+    if not isinstance(params, Mapping):
+        raise ValueError(f"model parameters must be a mapping, got {type(params).__name__}")
+    unknown, missing = sorted(set(params) - set(PARAM_NAMES)), [n for n in PARAM_NAMES if n not in params]
+    if unknown or missing:
+        raise ValueError(f"model parameters: unknown {unknown}, missing {missing}; expected {list(PARAM_NAMES)}")
+    bandwidth = _check_bandwidth(params["bandwidth"])
+    periodic = _check_periodic(params["periodic"])
+    for dim, (low, high) in (periodic or {}).items():
+        if isinstance(bandwidth, list) and dim >= len(bandwidth):
+            raise ValueError(f"periodic dimension {dim} has no bandwidth (bandwidth has {len(bandwidth)} values)")
+        width = None if isinstance(bandwidth, str) else bandwidth[dim] if isinstance(bandwidth, list) else bandwidth
+        if width is not None and width > high - low:
+            raise ValueError(f"bandwidth {width} of periodic dimension {dim} exceeds its period {high - low}")
+    if params["solver"] not in SOLVERS:
+        raise ValueError(f"solver must be one of {SOLVERS}, got {params['solver']!r}")
+    if params["mode_density"] not in MODE_DENSITIES:
+        raise ValueError(f"mode_density must be one of {MODE_DENSITIES}, got {params['mode_density']!r}")
+    initial_mode = params["initial_mode"]
+    if initial_mode is not None and (
+        isinstance(initial_mode, (bool, np.bool_)) or not isinstance(initial_mode, (int, np.integer))
+        or initial_mode == HELP_MODE
+    ):
+        raise ValueError(f"initial_mode must be None or a mode code (an integer other than {HELP_MODE}), "
+                         f"got {initial_mode!r}")
+    return {
+        "bandwidth": bandwidth,
+        "nu": _check_number("nu", params["nu"], 0.0, 1.0, low_open=True),
+        "solver": params["solver"],
+        "periodic": periodic,
+        "mode_pooling": _check_number("mode_pooling", params["mode_pooling"], 0.0, 1.0, low_open=False),
+        "mode_density": params["mode_density"],
+        "initial_mode": None if initial_mode is None else int(initial_mode),
+    }
+
+
+def encode_params(params: Mapping) -> dict:
+    """The parameters in their JSON/msgpack form, the one blobs and records store: ``periodic`` as a list of
+    ``{"dim", "low", "high"}`` sorted by dim (``[]`` for none), ``bandwidth`` a float, a list or "cv"."""
+    checked = check_params(params)
+    periodic = checked["periodic"] or {}
+    return {**checked, "periodic": [{"dim": d, "low": lo, "high": hi} for d, (lo, hi) in periodic.items()]}
+
+
+def decode_params(encoded: Mapping) -> dict:
+    """Constructor parameters from the form ``encode_params`` gives; ValueError naming what is malformed."""
+    if not isinstance(encoded, Mapping):
+        raise ValueError(f"model parameters must be a mapping, got {type(encoded).__name__}")
+    periodic = encoded.get("periodic")
+    if not isinstance(periodic, list):
+        raise ValueError(f"periodic must be a list of {{'dim', 'low', 'high'}} objects, got {periodic!r}")
+    bounds = {}
+    for item in periodic:
+        if not isinstance(item, Mapping) or set(item) != {"dim", "low", "high"}:
+            raise ValueError(f"periodic entries must be {{'dim', 'low', 'high'}} objects, got {item!r}")
+        if item["dim"] in bounds:
+            raise ValueError(f"periodic names dimension {item['dim']} twice")
+        bounds[item["dim"]] = (item["low"], item["high"])
+    return check_params({**encoded, "periodic": bounds or None})
+
+
+# ---------------------------------------------------------------------------------------------- the model
+
+
 class HybridModel:
     """The joint model ``p(x', m' | x, m) = p(x' | x, m') p(m' | x, m)`` learned from demonstrations.
+
+    The constructor's defaults are the paper's settings (shared/training.py names them the "paper" preset).
 
     Parameters
     ----------
@@ -312,7 +435,7 @@ class HybridModel:
         Kernel standard deviation per state dimension (used for both halves of the state model's joint
         (x', x) and for the mode model), or "cv" to pick it per density by held-out log-likelihood.
     nu : float in (0, 1]
-        Weight of the error margin σ in the LP (paper: 0.01).
+        Weight of the error margin σ in the LP.
     solver : "auto" | "dense" | "colgen"
     periodic : {dim: (low, high)} or None
         Periodic state dimensions (e.g. yaw on [-π, π)).
@@ -320,10 +443,11 @@ class HybridModel:
         Weight of the pooled decision rule p(m'|x) mixed into p(m'|x, m) (see ``ModeModel``); 0 = the paper.
     mode_density : "lp" | "kernel"
         Estimator of the mode model's densities p(x | m, m'): "lp" is Eq. 9 (the paper; sparse), "kernel" keeps
-        a kernel on every decision pose at equal weight. The sparse fit matches the CDF, not the places where
-        the operator's choice changes: with 10 hexapod demonstrations, 84 low-gait poses under the rack keep 13
-        centres, and p(m'|x) used as a classifier on its own reached the goal in 59/90 closed-loop runs
-        against 90/90 with every kernel kept (README "Hexapod"). The state model is always Eq. 9.
+        a kernel on every decision pose at equal weight, which follows the places where the operator's choice
+        changes more closely than the CDF fit does (README "Hexapod"). The state model is always Eq. 9.
+    initial_mode : int or None
+        The mode every demonstration starts in before its first command (C[-1], e.g. the hexapod's HS at
+        rest): its first decision then counts too. None: unknown, first decisions are not used.
     """
 
     def __init__(
@@ -334,6 +458,7 @@ class HybridModel:
         periodic: Periodic | None = None,
         mode_pooling: float = 0.0,
         mode_density: str = "lp",
+        initial_mode: int | None = None,
     ):
         self.bandwidth = bandwidth
         self.nu = nu
@@ -341,33 +466,68 @@ class HybridModel:
         self.periodic = periodic
         self.mode_pooling = mode_pooling
         self.mode_density = mode_density
+        self.initial_mode = initial_mode
+
+    def get_params(self, deep: bool = True) -> dict:
+        """The constructor's parameters as stored (scikit-learn's convention; there are no sub-estimators)."""
+        return {name: getattr(self, name) for name in PARAM_NAMES}
+
+    @classmethod
+    def from_parts(cls, *, state: StateModel, mode: ModeModel, metadata: Mapping | None = None,
+                   **params) -> "HybridModel":
+        """A fitted model from fitted parts and the parameters they were fitted with (keywords of
+        ``__init__``), as the blob decoder and tests assemble one; ValueError when the parts disagree with
+        each other or with the parameters."""
+        unknown = sorted(set(params) - set(PARAM_NAMES))
+        if unknown:
+            raise ValueError(f"unknown model parameter(s) {unknown}; expected some of {list(PARAM_NAMES)}")
+        model = cls(**params)
+        checked = check_params(model.get_params())
+        n_dims, modes = state.n_dims_, mode.modes_.tolist()
+        if mode.n_dims_ != n_dims:
+            raise ValueError(f"the state model has {n_dims} dimensions, the mode model {mode.n_dims_}")
+        model._check_against_data(checked, n_dims, modes)
+        periodic = checked["periodic"] or {}
+        if {d: tuple(map(float, b)) for d, b in state.periodic_.items()} != periodic:
+            raise ValueError(f"the state model's periodic dimensions {state.periodic_} differ from periodic={periodic}")
+        if not set(state.modes_.tolist()) <= set(modes):
+            raise ValueError(f"the state model's modes {state.modes_.tolist()} are not all among the mode model's {modes}")
+        if mode.pooling_ != checked["mode_pooling"]:
+            raise ValueError(f"the mode model's pooling {mode.pooling_} differs from mode_pooling={checked['mode_pooling']}")
+        model._set_parts(state, mode, dict(metadata or {}))
+        return model
+
+    def _set_parts(self, state: StateModel, mode: ModeModel, metadata: dict) -> None:
+        self.modes_ = np.array(mode.modes_, dtype=int)
+        self.n_dims_ = state.n_dims_
+        self.periodic_ = dict(state.periodic_)
+        self.state = state
+        self.mode = mode
+        self.metadata_ = metadata
+
+    def _check_against_data(self, params: dict, n_dims: int, labels: Sequence[int]) -> None:
+        """The checks of the parameters that need the state's dimensions and the mode set."""
+        for dim in params["periodic"] or {}:
+            if not dim < n_dims:
+                raise ValueError(f"periodic dimension {dim} is outside the state's {n_dims} dimensions")
+        if not isinstance(params["bandwidth"], str):
+            self._state_dims_bandwidth(n_dims)
+        if params["initial_mode"] is not None and params["initial_mode"] not in labels:
+            raise ValueError(f"initial_mode {params['initial_mode']} is not one of the modes {list(labels)}")
 
     # ------------------------------------------------------------------ fitting
-    def fit(
-        self,
-        demonstrations,
-        modes: Sequence[int] | None = None,
-        initial_mode: int | None = None,
-        progress: Progress | None = None,
-    ):
+    def fit(self, demonstrations, modes: Sequence[int] | None = None, progress: Progress | None = None):
         """Fit both models from demonstrations ``[(Z (n, d), C (n,)), ...]`` (see the module docstring).
 
-        ``modes`` is the full mode set (default: the labels seen); ``initial_mode`` the mode every
-        demonstration starts in before its first command (C[-1]), or None when unknown; ``progress(done,
-        total)`` is called after each density is fitted.
+        ``modes`` is the full mode set (default: the labels seen); ``progress(done, total)`` is called after
+        each density is fitted.
         """
+        params = check_params(self.get_params())
         demos, n_dims = self._validate(demonstrations)
         labels = self._mode_set(demos, modes)
-        if not 0.0 <= float(self.mode_pooling) <= 1.0:
-            raise ValueError(f"mode_pooling must lie in [0, 1], got {self.mode_pooling}")
-        if self.mode_density not in MODE_DENSITIES:
-            raise ValueError(f"mode_density must be one of {MODE_DENSITIES}, got {self.mode_density!r}")
-        if initial_mode is not None and int(initial_mode) not in labels:
-            raise ValueError(f"initial_mode {initial_mode} is not one of the modes {labels}")
-        periodic = dict(self.periodic or {})
-        for dim in periodic:
-            if not 0 <= dim < n_dims:
-                raise ValueError(f"periodic dimension {dim} is outside the state's {n_dims} dimensions")
+        self._check_against_data(params, n_dims, labels)
+        periodic = params["periodic"] or {}
+        initial_mode = params["initial_mode"]
         index = {m: k for k, m in enumerate(labels)}
 
         moves: dict[int, list[np.ndarray]] = {}
@@ -411,24 +571,17 @@ class HybridModel:
             if progress:
                 progress(done, total)
 
-        self.modes_ = np.array(labels, dtype=int)
-        self.n_dims_ = n_dims
-        self.periodic_ = periodic
-        self.state = StateModel(state_mixtures, n_dims, periodic)
-        self.mode = ModeModel(self.modes_, counts, mode_mixtures, n_dims, pooling=self.mode_pooling)
-        self.metadata_ = {
-            "densities": metadata,
-            "n_demonstrations": len(demos),
-            "n_observations": int(sum(len(Z) for Z, _ in demos)),
-            "initial_mode": None if initial_mode is None else int(initial_mode),
-            "nu": self.nu,
-            "solver": self.solver,
-            "mode_pooling": float(self.mode_pooling),
-            "mode_density": self.mode_density,
-            "bandwidth": self.bandwidth if isinstance(self.bandwidth, str) else np.ravel(self.bandwidth).tolist(),
-            "bandwidth_state": np.ravel(h_state).tolist(),  # per density: see densities[...]["bandwidth"]
-            "bandwidth_mode": np.ravel(h_mode).tolist(),
-        }
+        self._set_parts(
+            StateModel(state_mixtures, n_dims, periodic),
+            ModeModel(np.array(labels, dtype=int), counts, mode_mixtures, n_dims, pooling=params["mode_pooling"]),
+            {
+                "densities": metadata,
+                "n_demonstrations": len(demos),
+                "n_observations": int(sum(len(Z) for Z, _ in demos)),
+                "bandwidth_state": np.ravel(h_state).tolist(),  # per density: see densities[...]["bandwidth"]
+                "bandwidth_mode": np.ravel(h_mode).tolist(),
+            },
+        )
         return self
 
     @staticmethod
@@ -479,8 +632,6 @@ class HybridModel:
             h = np.full(n_dims, float(h))
         if h.shape != (n_dims,):
             raise ValueError(f"bandwidth must be a scalar, 'cv' or an array of {n_dims} values, got {h.shape}")
-        if not np.all(np.isfinite(h)) or np.any(h <= 0):
-            raise ValueError(f"bandwidth must be positive and finite, got {h.tolist()}")
         return h
 
     def _density_bandwidth(self, Y: np.ndarray, pooled: np.ndarray, periodic: Periodic):
@@ -505,8 +656,6 @@ class HybridModel:
         if not isinstance(self.bandwidth, str):
             h = self._state_dims_bandwidth(n_dims)
             return np.tile(h, 2), h
-        if self.bandwidth != "cv":
-            raise ValueError(f"bandwidth must be a number, an array or 'cv', got {self.bandwidth!r}")
         pooled_moves = np.concatenate([np.array(v) for v in moves.values()])
         pooled_poses = np.concatenate([np.array(v) for v in decisions.values()])
         if len(pooled_moves) < 4 or len(pooled_poses) < 4:
@@ -521,20 +670,14 @@ class HybridModel:
 
     # ------------------------------------------------------------ serialisation
     def to_bytes(self) -> bytes:
-        """msgpack blob with a schema version; arrays as raw little-endian bytes with dtype and shape."""
+        """msgpack blob with a schema version; arrays as raw little-endian bytes with dtype and shape; "hyper"
+        holds the parameters as ``encode_params`` gives them."""
         payload = {
             "schema": SCHEMA,
             "version": SCHEMA_VERSION,
             "n_dims": self.n_dims_,
             "modes": self.modes_.tolist(),
-            "periodic": [[int(d), float(lo), float(hi)] for d, (lo, hi) in sorted(self.periodic_.items())],
-            "hyper": {
-                "bandwidth": self.metadata_["bandwidth"],
-                "nu": self.nu,
-                "solver": self.solver,
-                "mode_pooling": self.mode.pooling_,
-                "mode_density": self.mode_density,
-            },
+            "hyper": encode_params(self.get_params()),
             "state": [[m, _pack_mixture(mix)] for m, mix in sorted(self.state.mixtures_.items())],
             "mode": {
                 "counts": _pack_array(self.mode.counts_),
@@ -546,7 +689,8 @@ class HybridModel:
 
     @classmethod
     def from_bytes(cls, blob: bytes, max_bytes: int = DEFAULT_MAX_BLOB_BYTES) -> "HybridModel":
-        """Load and validate a blob from ``to_bytes``; anything malformed raises ValueError."""
+        """Load and validate a blob from ``to_bytes`` (this version or an older one); anything malformed raises
+        ValueError."""
         if not isinstance(blob, (bytes, bytearray, memoryview)):
             raise ValueError(f"model blob must be bytes, got {type(blob).__name__}")
         if len(blob) > max_bytes:
@@ -566,47 +710,89 @@ class HybridModel:
     def _from_payload(cls, payload) -> "HybridModel":
         if not isinstance(payload, dict) or payload.get("schema") != SCHEMA:
             raise ValueError(f"not a {SCHEMA} blob")
-        if payload.get("version") != SCHEMA_VERSION:
-            raise ValueError(f"unsupported model schema version {payload.get('version')}, expected {SCHEMA_VERSION}")
+        if payload.get("version") not in READABLE_VERSIONS:
+            raise ValueError(f"unsupported model schema version {payload.get('version')!r}, expected one of "
+                             f"{READABLE_VERSIONS}")
         n_dims = payload["n_dims"]
-        if not isinstance(n_dims, int) or n_dims < 1:
+        if isinstance(n_dims, bool) or not isinstance(n_dims, int) or n_dims < 1:
             raise ValueError(f"n_dims must be a positive integer, got {n_dims!r}")
-        modes = [int(m) for m in payload["modes"]]
-        periodic = {int(d): (float(lo), float(hi)) for d, lo, hi in payload["periodic"]}
-        for d, (lo, hi) in periodic.items():
-            if not (0 <= d < n_dims and np.isfinite([lo, hi]).all() and hi > lo):
-                raise ValueError(f"invalid periodic dimension {d}: ({lo}, {hi})")
-        state = {int(m): _unpack_mixture(raw, 2 * n_dims, _tile_periodic(periodic, n_dims)) for m, raw in payload["state"]}
+        metadata = payload["metadata"]
+        _check_plain(metadata, "metadata")
+        if not isinstance(metadata, dict):
+            raise ValueError(f"metadata must be a map, got {type(metadata).__name__}")
+        if payload["version"] == 1:  # hyper lacked periodic (top level) and initial_mode (in the metadata)
+            hyper = {"mode_pooling": 0.0, "mode_density": "lp", **payload["hyper"], "initial_mode": metadata.get("initial_mode"),
+                     "periodic": [{"dim": d, "low": lo, "high": hi} for d, lo, hi in payload["periodic"]]}
+            metadata = {key: value for key, value in metadata.items() if key not in PARAM_NAMES}
+        else:
+            hyper = payload["hyper"]
+        params = decode_params(hyper)
+        periodic = params["periodic"] or {}
+        modes = [_mode_code(m, "modes") for m in payload["modes"]]
+        if len(set(modes)) != len(modes) or HELP_MODE in modes:
+            raise ValueError(f"modes must be distinct mode codes other than {HELP_MODE}, got {modes}")
+        state = {}
+        for m, raw in payload["state"]:
+            m = _mode_code(m, "state model mode")
+            if m in state:
+                raise ValueError(f"state model names mode {m} twice")
+            state[m] = _unpack_mixture(raw, 2 * n_dims, _tile_periodic(periodic, n_dims))
         counts = _unpack_array(payload["mode"]["counts"])
         if counts.shape != (len(modes), len(modes)) or np.any(counts < 0):
             raise ValueError(f"mode counts must be a non-negative {len(modes)}x{len(modes)} matrix")
-        pairs = {(int(l), int(m)): _unpack_mixture(raw, n_dims, periodic) for l, m, raw in payload["mode"]["pairs"]}
-        index = {m: k for k, m in enumerate(modes)}
-        for (l, m) in pairs:
-            if l not in index or m not in index or counts[index[l], index[m]] <= 0:
-                raise ValueError(f"mode density {l}->{m} has no matching transition count")
-        if not set(state) <= set(modes):
-            raise ValueError("state model names modes outside the model's mode set")
+        pairs = {}
+        for l, m, raw in payload["mode"]["pairs"]:
+            pair = (_mode_code(l, "mode density's previous mode"), _mode_code(m, "mode density's next mode"))
+            if pair in pairs:
+                raise ValueError(f"mode density {pair[0]}->{pair[1]} appears twice")
+            pairs[pair] = _unpack_mixture(raw, n_dims, periodic)
         if not pairs or not state:
             raise ValueError("model blob has no densities")
-        hyper = payload["hyper"]
-        pooling = hyper.get("mode_pooling", 0.0)
-        if not isinstance(pooling, (int, float)) or not 0.0 <= pooling <= 1.0:
-            raise ValueError(f"mode_pooling must be a number in [0, 1], got {pooling!r}")
-        mode_density = hyper.get("mode_density", "lp")
-        if mode_density not in MODE_DENSITIES:
-            raise ValueError(f"mode_density must be one of {MODE_DENSITIES}, got {mode_density!r}")
-        model = cls(
-            bandwidth=hyper["bandwidth"], nu=hyper["nu"], solver=hyper["solver"], periodic=periodic or None,
-            mode_pooling=float(pooling), mode_density=mode_density,
+        if not set(state) <= set(modes):
+            raise ValueError(f"state model names modes {sorted(set(state) - set(modes))} outside the model's {modes}")
+        observed = {(modes[i], modes[j]) for i, j in zip(*np.nonzero(counts))}
+        if set(pairs) != observed:
+            raise ValueError(f"mode densities {sorted(pairs)} do not match the observed transitions {sorted(observed)}")
+        if not {m for _, m in pairs} <= set(state):
+            raise ValueError("a mode the mode model can choose has no state model")
+        return cls.from_parts(
+            state=StateModel(state, n_dims, periodic),
+            mode=ModeModel(np.array(modes, dtype=int), counts, pairs, n_dims, pooling=params["mode_pooling"]),
+            metadata=metadata,
+            **params,
         )
-        model.modes_ = np.array(modes, dtype=int)
-        model.n_dims_ = n_dims
-        model.periodic_ = periodic
-        model.state = StateModel(state, n_dims, periodic)
-        model.mode = ModeModel(model.modes_, counts, pairs, n_dims, pooling=model.mode_pooling)
-        model.metadata_ = dict(payload["metadata"])
-        return model
+
+
+#: the parameters of ``HybridModel`` (its constructor's keywords), in order
+PARAM_NAMES = tuple(inspect.signature(HybridModel.__init__).parameters)[1:]
+
+
+def _mode_code(value, what: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f"{what} must be an integer mode code, got {value!r}")
+    return value
+
+
+#: nesting allowed in a blob's metadata
+_MAX_METADATA_DEPTH = 8
+
+
+def _check_plain(value, where: str, depth: int = 0) -> None:
+    """ValueError unless ``value`` is plain data (None, bool, int, finite float, str, lists, maps with str keys)."""
+    if depth > _MAX_METADATA_DEPTH:
+        raise ValueError(f"{where} is nested deeper than {_MAX_METADATA_DEPTH} levels")
+    if isinstance(value, float) and not np.isfinite(value):
+        raise ValueError(f"{where} contains NaN or inf")
+    if isinstance(value, list):
+        for i, item in enumerate(value):
+            _check_plain(item, f"{where}[{i}]", depth + 1)
+    elif isinstance(value, dict):
+        for key, item in value.items():
+            if not isinstance(key, str):
+                raise ValueError(f"{where} has a non-string key {key!r}")
+            _check_plain(item, f"{where}.{key}", depth + 1)
+    elif value is not None and not isinstance(value, (bool, int, float, str)):
+        raise ValueError(f"{where} holds a {type(value).__name__}, expected plain data")
 
 
 _DTYPES = {"<f8", "<f4", "<i8"}

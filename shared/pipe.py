@@ -2,7 +2,7 @@
 
     from shared.pipe import PipeRobot, DemonstratorRule, generate_demonstrations
     demos = generate_demonstrations(n_demos=10, n_steps=100, rng=np.random.default_rng(0))  # [(Z, C), ...]
-    robot = PipeRobot(); x, info = robot.reset(seed=0); x, _, _, _, info = robot.step(FAST)
+    robot = PipeRobot(seed=0); x, info = robot.reset(); x, reward, terminated, truncated, info = robot.step(FAST)
 
 The plant is ``X[t+1] = X[t] + v(M[t])·ΔT + ε`` with mode 1 = fast and mode 2 = slow. The demonstrator slows
 down near the points of interest: it commands the slow mode at x when ``Σ_p N(x; p, scale²) > threshold``
@@ -15,6 +15,7 @@ commands at pose ``Z[t]`` and it drives the move ``Z[t] -> Z[t+1]``.
 
 from __future__ import annotations
 
+import numbers
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -65,8 +66,9 @@ class DemonstratorRule:
 class PipeRobot:
     """Gymnasium-style simulation of the pipe robot; the observation is the true position, shape (1,).
 
-    ``step`` returns ``(obs, reward, terminated, truncated, info)``: the reward is always 0 (imitation has no
-    reward), the episode never terminates and is truncated after ``max_steps`` steps (None: never).
+    ``seed`` (an int, or a Generator used as is) starts the stream of the process noise. ``step`` returns
+    ``(obs, reward, terminated, truncated, info)``: the reward is always 0.0 (imitation has no reward), the
+    episode never terminates and is truncated after ``max_steps`` steps (None: never).
     """
 
     def __init__(
@@ -76,6 +78,7 @@ class PipeRobot:
         noise_std: float = DEFAULT_NOISE_STD,
         start: float = 0.0,
         max_steps: int | None = None,
+        seed: int | np.random.Generator | None = None,
     ):
         self.dt = float(dt)
         self.speeds = tuple(float(v) for v in speeds)
@@ -88,18 +91,30 @@ class PipeRobot:
             raise ValueError(f"speeds must be two finite numbers (fast, slow), got {speeds!r}")
         if not (self.noise_std >= 0 and np.isfinite(self.noise_std)):
             raise ValueError(f"noise_std must be a non-negative number, got {noise_std}")
-        self._rng: np.random.Generator | None = None
-
-    def reset(self, *, seed=None, options=None) -> tuple[np.ndarray, dict]:
-        """Put the robot at ``start`` (or ``options["start"]``); ``seed`` seeds the process noise."""
         self._rng = np.random.default_rng(seed)
-        self._x = float((options or {}).get("start", self.start))
+        self._x: float | None = None
+
+    def reset(
+        self, *, seed: int | np.random.Generator | None = None, options: dict | None = None
+    ) -> tuple[np.ndarray, dict]:
+        """Put the robot at ``options["start"]`` (``start`` when that is absent or None). ``seed`` restarts
+        the process noise's stream; None keeps the current one."""
+        options = dict(options or {})
+        unknown = sorted(set(options) - {"start"})
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; the only option is 'start' (a position)")
+        start = self.start if options.get("start") is None else options["start"]
+        if not isinstance(start, numbers.Real) or not np.isfinite(start):
+            raise ValueError(f"start must be a finite number (a position), got {start!r}")
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        self._x = float(start)
         self._t = 0
         return np.array([self._x]), {"t": 0}
 
-    def step(self, mode: int):
+    def step(self, mode: int) -> tuple[np.ndarray, float, bool, bool, dict]:
         """Move one ΔT under ``mode`` (1 = fast, 2 = slow)."""
-        if self._rng is None:
+        if self._x is None:
             raise ValueError("call reset() before step()")
         if int(mode) not in (FAST, SLOW):
             raise ValueError(f"mode must be {FAST} (fast) or {SLOW} (slow), got {mode!r}")

@@ -8,10 +8,7 @@ model of the true state. Writes Figs. 2–4 to ``--out`` and prints a summary (`
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
-import os
-import sys
 import time
 from pathlib import Path
 
@@ -47,20 +44,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a summary")
 
 
-@contextlib.contextmanager
-def _stdout_to_stderr():
-    """Send file-descriptor-level stdout to stderr (HiGHS prints its banner from C), keeping --json clean."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        os.dup2(2, 1)
-        yield
-    finally:
-        sys.stdout.flush()
-        os.dup2(saved, 1)
-        os.close(saved)
-
-
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -77,8 +60,7 @@ def run(args: argparse.Namespace) -> int:
     demos = generate_demonstrations(n_demos=args.demos, n_steps=args.steps, rule=rule, robot=robot, rng=rng)
 
     start = time.perf_counter()
-    with _stdout_to_stderr():
-        model = HybridModel(bandwidth=args.bandwidth).fit(demos)
+    model = HybridModel(bandwidth=args.bandwidth).fit(demos)
     fit_seconds = time.perf_counter() - start
 
     measurement = GaussianMeasurement()

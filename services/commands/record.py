@@ -12,7 +12,6 @@ import argparse
 import json
 import os
 import sys
-import time
 from pathlib import Path
 
 
@@ -29,101 +28,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--demo-timeout", type=float, default=300.0, help="seconds allowed per demonstration")
 
 
-def _progress(done: int, total: int, note: str) -> None:
-    width = 30
-    filled = width * done // max(total, 1)
-    sys.stderr.write(f"\rrecording [{'#' * filled}{'.' * (width - filled)}] {done}/{total} {note:<12}")
-    if done == total:
-        sys.stderr.write("\n")
-    sys.stderr.flush()
-
-
-def _running_services(endpoint: str, robot: str) -> set[str]:
-    """Services alive on ``endpoint`` for ``robot``; empty when no router answers there."""
-    import zenoh
-
-    from services.launcher import alive_services
-    from services.zenoh_util import client_config
-
-    try:
-        with zenoh.open(client_config([endpoint], wait_seconds=1.0)) as session:
-            return alive_services(session, robot) | {"router"}
-    except zenoh.ZError:
-        return set()
-
-
-def record(session, robot: str, course: str, seeds: list[int], demo_timeout: float) -> list[dict]:
-    """Run one demonstration per seed; returns ``{seed, outcome, reset_seq, steps}`` per demonstration."""
-    import zenoh
-
-    from shared import keys, messages
-
-    events = session.declare_subscriber(keys.events_key(robot), zenoh.handlers.FifoChannel(1024))
-    results = []
-    try:
-        for i, seed in enumerate(seeds):
-            _progress(i, len(seeds), "")
-            request = messages.encode(messages.ResetRequest(course=course, seed=seed))
-            replies = list(session.get(keys.reset_key(robot), payload=request, timeout=10.0))
-            if not replies or replies[0].ok is None:
-                reason = replies[0].err.payload.to_bytes().decode(errors="replace") if replies else "no plant answered"
-                raise RuntimeError(f"reset of demonstration {i} failed: {reason}")
-            first_seq = messages.decode(replies[0].ok.payload.to_bytes(), messages.ResetReply).pose.seq
-            reset_seq, outcome, steps = None, None, 0
-            deadline = time.monotonic() + demo_timeout
-            while outcome is None:
-                if time.monotonic() > deadline:
-                    raise RuntimeError(f"demonstration {i} did not end within {demo_timeout:.0f} s")
-                sample = events.try_recv()
-                if sample is None:
-                    time.sleep(0.01)
-                    continue
-                event = messages.decode(sample.payload.to_bytes(), messages.Event)
-                if event.kind == "reset" and event.detail.get("pose_seq") == first_seq:
-                    reset_seq = event.seq
-                elif reset_seq is not None and event.kind in messages.TERMINAL_EVENT_KINDS:
-                    outcome, steps = event.kind, int(event.detail.get("steps", 0))
-            results.append({"seed": seed, "outcome": outcome, "reset_seq": reset_seq, "steps": steps})
-            _progress(i + 1, len(seeds), outcome)
-    finally:
-        events.undeclare()
-    return results
-
-
-def locate_files(session, robot: str, results: list[dict], since: float, timeout: float = 10.0) -> None:
-    """Add each demonstration's MCAP ``file`` from the logger's ``mimic/demos`` listing (retrying until the
-    logger has closed them all)."""
-    from services.zenoh_util import query_json
-    from shared import keys
-
-    deadline = time.monotonic() + timeout
-    while True:
-        listing = [entry for reply in query_json(session, keys.DEMOS_KEY) for entry in reply]
-        by_reset = {
-            int(entry["reset_seq"]): entry["path"]
-            for entry in listing
-            if entry.get("robot") == robot and entry.get("reset_seq", "").isdigit()
-            and float(entry.get("started", 0)) >= since and entry.get("complete") is True
-        }
-        for result in results:
-            result["file"] = by_reset.get(result["reset_seq"])
-        if all(result["file"] for result in results) or time.monotonic() > deadline:
-            return
-        time.sleep(0.2)
-
-
 def run(args: argparse.Namespace) -> int:
     import zenoh
 
-    from services.launcher import SERVICES, Supervisor
+    from services.clients.bus import locate_files, record_demonstrations
+    from services.launcher import RECORDING_SERVICES, Supervisor, running_services
     from services.zenoh_util import client_config
 
     if args.demos < 1:
         print("mimic record: --demos must be at least 1", file=sys.stderr)
         return 2
-    running = _running_services(args.endpoint, args.robot)
-    missing = [name for name in SERVICES if name not in running]
-    since = time.time()
+    running = running_services(args.endpoint, args.robot)
+    missing = [name for name in RECORDING_SERVICES if name not in running]
     with Supervisor(args.endpoint, args.robot, args.data, extra_env={"MIMIC_COURSE": args.course}, echo=False) as group:
         try:
             if missing:
@@ -134,8 +50,8 @@ def run(args: argparse.Namespace) -> int:
                 print("mimic record: using the running logger (its data directory, not --data)", file=sys.stderr)
             with zenoh.open(client_config([args.endpoint], wait_seconds=10.0)) as session:
                 seeds = [args.seed + i for i in range(args.demos)]
-                results = record(session, args.robot, args.course, seeds, args.demo_timeout)
-                locate_files(session, args.robot, results, since)
+                results = record_demonstrations(session, args.robot, args.course, seeds, args.demo_timeout)
+                locate_files(session, args.robot, results)
         except (RuntimeError, zenoh.ZError) as error:
             print(f"\nmimic record: {error}", file=sys.stderr)
             return 1
@@ -143,8 +59,8 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({
             "files": files,
-            "demos": [{"file": f, "seed": r["seed"], "outcome": r["outcome"], "steps": r["steps"]}
-                      for f, r in zip(files, results)],
+            "demos": [{"file": f, "id": r["id"], "episode": r["episode"], "seed": r["seed"], "outcome": r["outcome"],
+                       "steps": r["steps"]} for f, r in zip(files, results)],
         }))
     else:
         for file, result in zip(files, results):

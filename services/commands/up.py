@@ -1,11 +1,11 @@
-"""``mimic up [--teleop] [--endpoint tcp/127.0.0.1:7447] [--robot hex1] [--data DIR] [--course NAME]``:
-run router + plant + logger (+ the expert teleop) until Ctrl-C or until one of them dies."""
+"""``mimic up [--teleop] [--endpoint tcp/127.0.0.1:7447] [--robot hex1] [--data DIR] [--course NAME]
+[--trainer-port 8000]``: run router + plant + logger + trainer (+ the expert teleop) until Ctrl-C or until one of
+them dies."""
 
 from __future__ import annotations
 
 import argparse
 import os
-import sys
 from pathlib import Path
 
 
@@ -15,23 +15,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="router endpoint the services listen on / connect to (default: %(default)s)")
     parser.add_argument("--robot", default=os.environ.get("MIMIC_ROBOT", "hex1"), help="robot id")
     parser.add_argument("--data", type=Path, default=Path(os.environ.get("MIMIC_DATA_DIR", "data")),
-                        help="data directory for demonstrations (default: %(default)s)")
+                        help="data directory for demonstrations and models (default: %(default)s)")
     parser.add_argument("--course", default="default", help="the plant's default course")
+    parser.add_argument("--trainer-port", type=int, default=int(os.environ.get("MIMIC_PORT", "8000")),
+                        help="the trainer's HTTP port on 127.0.0.1 (default: %(default)s)")
     parser.add_argument("--timeout", type=float, default=30.0, help="seconds to wait for every service to be alive")
 
 
 def run(args: argparse.Namespace) -> int:
-    from services.launcher import Supervisor
+    from services.launcher import run_stack
     from services.zenoh_util import stop_on_signals
 
-    names = ["router", "plant", "logger"] + (["teleop"] if args.teleop else [])
-    stop = stop_on_signals()
-    with Supervisor(args.endpoint, args.robot, args.data, extra_env={"MIMIC_COURSE": args.course}) as group:
-        group.start(names)
-        try:
-            group.wait_alive(args.timeout)
-        except RuntimeError as error:
-            print(f"mimic up: {error}", file=sys.stderr)
-            return 1
-        print(f"mimic up: {', '.join(names)} alive on {args.endpoint} (Ctrl-C stops)", file=sys.stderr)
-        return group.watch(stop)
+    names = ["router", "plant", "logger", "trainer"] + (["teleop"] if args.teleop else [])
+    env = {"MIMIC_COURSE": args.course, "MIMIC_PORT": str(args.trainer_port)}
+    return run_stack(names, args.endpoint, args.robot, args.data, stop_on_signals(), extra_env=env,
+                     timeout=args.timeout)

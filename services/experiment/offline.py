@@ -2,7 +2,7 @@
 
     from services.experiment import offline
     demos = offline.expert_demonstrations(course, n=10, seed=0)         # [(Z, C), ...] and their starts
-    policies = offline.train(demos.pairs)                               # TrainedPolicies on those demos
+    policies = offline.train(demos.pairs)                               # TrainedPolicies on a bundle of them
     starts = offline.trial_starts(course, 10, seed=0, avoid=demos.starts)
     trials = offline.run_trials(lambda: policies.make("bayes"), course, starts, seed=0)
     offline.summarise(trials)                                           # one row of Table 1
@@ -10,8 +10,8 @@
 A trial resets the simulator at its start pose, resets the policy with the first measured pose and the mode
 the robot stands in (HS), then feeds the policy every new measured pose until the plant reports an outcome:
 goal, collision, help (the policy answered -1) or timeout. Trial i uses seeds spawned from ``seed``, so a call
-is reproducible. ``TRAINING`` is the training request the experiment sends to the trainer (and the offline
-fit uses): the model's hyper-parameters live there only.
+is reproducible. ``train`` fits the bundle the trainer would for the same request (shared/training.py: a preset,
+by default the hexapod's, and overrides), so offline and service runs share one set of hyper-parameters.
 """
 
 from __future__ import annotations
@@ -24,17 +24,11 @@ import numpy as np
 from services.plant.sim import OUTCOMES, HexapodSim, rollout
 from services.policy.policies import BayesConfig, PolicyDecision, TrainedPolicies
 from shared import gait
+from shared.bundle import fit_bundle
 from shared.course import Course
-from shared.models import HybridModel
 from shared.operator import ExpertOperator
+from shared.training import resolve_params
 
-#: the trainer's POST /v1/training-jobs body used by the experiment (demo ids are added per run). Measured
-#: offline (README "Hexapod"): mode_density = "kernel" (every decision pose keeps its kernel; the state model
-#: stays Eq. 9) reached the goal in 90/90 trials over three demonstration sets per course, against 61/90 with
-#: the LP's sparse mode densities; per-axis widths (x m, y m, θ rad) of (0.04, 0.04, 0.07); ν = 1 (σ priced
-#: high: denser state mixtures); mode_pooling = 1 (decide by the state alone, not split by the previous mode).
-TRAINING = {"bandwidth": [0.04, 0.04, 0.07], "nu": 1.0, "mode_pooling": 1.0, "mode_density": "kernel",
-            "initial_mode": gait.HS}
 #: the seed streams drawn from ``--seed``: demonstrations and trial starts never share one
 DEMO_STREAM, START_STREAM, TRIAL_STREAM = 0, 1, 2
 #: a trial start closer than this (m, m, rad) on every axis to a demonstration's start is drawn again
@@ -105,13 +99,13 @@ def expert_demonstrations(course: Course, n: int, seed: int = 0, sim: HexapodSim
 
 
 def train(pairs: list[tuple[np.ndarray, np.ndarray]], config: BayesConfig = BayesConfig(), seed: int = 0,
-          training: dict | None = None) -> TrainedPolicies:
-    """Fit the ``HybridModel`` as the trainer does for ``TRAINING`` (θ periodic on [-π, π))."""
-    request = {**TRAINING, **(training or {})}
-    model = HybridModel(bandwidth=request["bandwidth"], nu=request["nu"], periodic={2: (-np.pi, np.pi)},
-                        mode_pooling=request.get("mode_pooling", 0.0), mode_density=request.get("mode_density", "lp"))
-    model.fit(pairs, initial_mode=request["initial_mode"])
-    return TrainedPolicies(model, pairs, config=config, seed=seed)
+          training: dict | None = None, preset: str | None = None) -> TrainedPolicies:
+    """The policies of a bundle fitted as the trainer fits one for the request ``training`` (overrides of
+    ``preset``, default the hexapod's; shared/training.py); ``seed`` seeds the GMM baseline. The demonstrations
+    are named ``offline-<i>`` in the lineage."""
+    params = resolve_params(training, preset)
+    bundle = fit_bundle(pairs, params, [f"offline-{i}" for i in range(len(pairs))], baseline_seed=seed)
+    return TrainedPolicies(bundle, config=config)
 
 
 def trial_starts(course: Course, n: int, seed: int, avoid: Sequence[Sequence[float]] = ()) -> list[tuple[float, ...]]:

@@ -5,6 +5,8 @@
         group.wait_alive(timeout=30)                             # their liveliness tokens are seen
         group.watch(stop)                                        # until `stop` is set or a child dies
 
+    run_stack(["router", "plant", "logger", "trainer"], endpoint, "hex1", Path("data"), stop=stop)   # `mimic up`
+
 A child's output is copied line by line to our stderr with a ``[name]`` prefix. Stopping sends SIGINT in
 reverse start order (so the logger closes its file before the plant and router go), then SIGKILL after
 a grace period.
@@ -25,8 +27,8 @@ import zenoh
 from services.zenoh_util import client_config
 from shared import keys
 
-#: start order of a full stack
-SERVICES = ("router", "plant", "logger", "teleop")
+#: what ``mimic record`` needs running: router, a plant, its logger and the expert teleop (in start order)
+RECORDING_SERVICES = ("router", "plant", "logger", "teleop")
 
 
 class Supervisor:
@@ -124,3 +126,27 @@ def alive_services(session: zenoh.Session, robot: str) -> set[str]:
     """Names of the services whose liveliness token for ``robot`` is currently declared."""
     replies = session.liveliness().get(keys.alive_key(robot, "*"), timeout=1.0)
     return {keys.service_of_alive(str(reply.ok.key_expr)) for reply in replies if reply.ok is not None}
+
+
+def run_stack(names: list[str], endpoint: str, robot: str, data_dir: Path, stop: threading.Event,
+              extra_env: dict[str, str] | None = None, timeout: float = 30.0) -> int:
+    """Start ``names``, wait until all are alive, then stream their logs until ``stop`` is set (0) or one of them
+    exits or fails to start (1)."""
+    with Supervisor(endpoint, robot, data_dir, extra_env=extra_env) as group:
+        group.start(names)
+        try:
+            group.wait_alive(timeout)
+        except RuntimeError as error:
+            sys.stderr.write(f"mimic up: {error}\n")
+            return 1
+        sys.stderr.write(f"mimic up: {', '.join(names)} alive on {endpoint} (Ctrl-C stops)\n")
+        return group.watch(stop)
+
+
+def running_services(endpoint: str, robot: str) -> set[str]:
+    """Services alive on ``endpoint`` for ``robot`` (the router included); empty when no router answers there."""
+    try:
+        with zenoh.open(client_config([endpoint], wait_seconds=1.0)) as session:
+            return alive_services(session, robot) | {"router"}
+    except zenoh.ZError:
+        return set()

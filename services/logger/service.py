@@ -1,8 +1,11 @@
-"""Logger process: record every demonstration of one robot as one MCAP file and list them on ``mimic/demos``.
+"""Logger process: record every episode of one robot as one MCAP file and list them on ``mimic/demos``.
 
-A demonstration starts with the plant's ``reset`` event and ends with its goal/collision/help/timeout event;
-poses, commands and events in between are written as received (after validation). A new reset while a
-demonstration is open, or a shutdown, closes the open file as incomplete.
+An episode starts with the plant's ``reset`` event and ends with its goal/collision/help/timeout event (the
+episode tracker of shared/episodes.py follows them); every pose, command, event and belief naming that episode
+is written as received (after validation). Messages reach the logger from several publishers in no guaranteed
+order, so after the outcome event the file stays open ``linger`` seconds for the episode's stragglers (a command
+answering its final pose, say); messages naming any other episode are never part of it. A new reset while an
+episode is open, or a shutdown, closes the open file as incomplete.
 """
 
 from __future__ import annotations
@@ -16,31 +19,29 @@ from pathlib import Path
 
 import zenoh
 
-from services.logger.recorder import DemoRecorder
-from services.zenoh_util import Inbox, declare_stats
-from shared import demos, keys, messages
+from services.recordings import DEMOS_SUBDIR, EpisodeWriter, list_recordings
+from services.zenoh_util import Inbox, RejectCounter, declare_stats
+from shared import keys, messages
+from shared.episodes import EpisodeTracker
 
-_SCHEMA_OF_TAG = {"pose": messages.Pose, "cmd": messages.ModeCommand, "event": messages.Event}
+_SCHEMA_OF_TAG = {"pose": messages.Pose, "cmd": messages.ModeCommand, "event": messages.Event,
+                  "belief": messages.Belief}
 
 
-class DemoLogger:
-    """The logger's state machine: no demonstration open, one ``DemoRecorder`` writing, or one closing.
-
-    Messages from different publishers may reach the logger in another order than they were sent (each
-    goes through its own router queue), so after the outcome event the file stays open for ``linger``
-    seconds to take the stragglers stamped before that event; anything stamped later is not part of it.
-    """
+class EpisodeLogger:
+    """The logger's state: no episode open, one ``EpisodeWriter`` writing, or one lingering after its outcome."""
 
     def __init__(self, robot: str, data_dir: Path, chunk_size: int, log: logging.Logger, linger: float = 0.5):
         self.robot = robot
-        self.directory = Path(data_dir).resolve() / demos.DEMOS_SUBDIR / robot
+        self.data_dir = Path(data_dir).resolve()
+        self.directory = self.data_dir / DEMOS_SUBDIR / robot
         self.chunk_size = chunk_size
         self.log = log
         self.linger = linger
-        self.recorder: DemoRecorder | None = None
-        self.outcome: messages.Event | None = None
-        self.close_at = 0.0
-        self.rejects = messages.RejectCounter(log, "logger")
+        self.tracker = EpisodeTracker()
+        self.writer: EpisodeWriter | None = None
+        self.close_at: float | None = None
+        self.rejects = RejectCounter(log, "logger")
         self.received: Counter[str] = Counter()
         self.finished: list[str] = []
 
@@ -56,43 +57,46 @@ class DemoLogger:
         self.received[tag] += 1
         if tag == "event" and message.kind == "reset":
             self.tick(force=True)
-            if self.recorder is not None:
-                self.log.warning("reset before the end of %s: kept as incomplete", self.recorder.path.name)
-                self.recorder.abandon("reset")
-            self.recorder = DemoRecorder(self.directory, self.robot, message, self.chunk_size)
-            self.log.info("recording %s", self.recorder.path.name)
-        if self.recorder is None or (self.outcome is not None and message.stamp > self.outcome.stamp):
-            self.received["outside_demo"] += 1
+            if self.writer is not None:
+                self.log.warning("reset before the end of %s: kept as incomplete", self.writer.path.name)
+                self.writer.abandon("reset")
+            self.tracker.on_event(message)
+            self.writer = EpisodeWriter(self.directory, self.robot, message, self.chunk_size)
+            self.log.info("recording %s", self.writer.path.name)
+        if self.writer is None or message.episode != self.writer.episode:
+            self.received["outside_episode"] += 1
             return
-        publish_ns = int(message.stamp * 1e9)
-        self.recorder.add(key, message_type.__name__, payload, received_ns, publish_ns, getattr(message, "source", ""))
-        if tag == "event" and message.kind in messages.TERMINAL_EVENT_KINDS and self.outcome is None:
-            self.outcome = message
-            self.close_at = time.monotonic() + self.linger
+        self.writer.add(key, message_type.__name__, payload, received_ns, int(message.stamp * 1e9),
+                        getattr(message, "source", ""))
+        if tag == "event" and message.kind != "reset":
+            self.tracker.on_event(message)
+            if not self.tracker.running and self.close_at is None:  # the episode's outcome
+                self.close_at = time.monotonic() + self.linger
 
     def tick(self, force: bool = False) -> None:
-        """Finish a closing demonstration once its linger time is over (at once with ``force``)."""
-        if self.outcome is None or (not force and time.monotonic() < self.close_at):
+        """Finish an ended episode's file once its linger time is over (at once with ``force``)."""
+        if self.close_at is None or (not force and time.monotonic() < self.close_at):
             return
-        path = self.recorder.finish(self.outcome)
+        path = self.writer.finish(self.tracker.outcome)
         self.finished.append(str(path))
-        self.log.info("demonstration ended (%s): %s", self.outcome.kind, path)
-        self.recorder, self.outcome = None, None
+        self.log.info("episode ended (%s): %s", self.tracker.outcome.kind, path)
+        self.writer, self.close_at = None, None
 
     def flush(self) -> None:
-        if self.recorder is not None:
-            self.recorder.flush()
+        if self.writer is not None:
+            self.writer.flush()
 
     def close(self) -> None:
         self.tick(force=True)
-        if self.recorder is not None:
-            self.recorder.abandon("shutdown")
-            self.recorder = None
+        if self.writer is not None:
+            self.writer.abandon("shutdown")
+            self.writer = None
 
     def listing(self) -> list[dict]:
         return [
-            {**demo.metadata, "path": str(demo.path), "complete": demo.complete, "truncated": demo.truncated}
-            for demo in demos.list_demos(self.directory.parent.parent, self.robot, include_incomplete=True)
+            {**recording.metadata, "id": recording.id, "path": str(recording.path), "complete": recording.complete,
+             "truncated": recording.truncated, "steps": recording.steps, "unusable": recording.unusable_reason}
+            for recording in list_recordings(self.data_dir, self.robot)
         ]
 
     def stats(self) -> dict:
@@ -103,7 +107,7 @@ class DemoLogger:
             "rejected": dict(self.rejects.counts),
             "rejected_total": self.rejects.total,
             "finished": len(self.finished),
-            "recording": None if self.recorder is None else str(self.recorder.path),
+            "recording": None if self.writer is None else str(self.writer.path),
         }
 
 
@@ -117,13 +121,14 @@ def main(
     flush_seconds: float = 1.0,
     linger_seconds: float = 0.5,
 ) -> None:
-    """Record ``robot``'s demonstrations under ``data_dir/demos/<robot>/`` until ``stop`` is set."""
-    logger = DemoLogger(robot, data_dir, chunk_size, log, linger_seconds)
+    """Record ``robot``'s episodes under ``data_dir/demos/<robot>/`` until ``stop`` is set."""
+    logger = EpisodeLogger(robot, data_dir, chunk_size, log, linger_seconds)
     inbox = Inbox()
     with zenoh.open(conf) as session:
-        # one subscriber for all three keys: Zenoh keeps the arrival order within a subscription only
+        # one subscriber for all of the robot's keys: Zenoh keeps the arrival order within a subscription only
         subscriber = inbox.subscribe(session, f"{keys.ROOT}/{robot}/**", "bus")
-        tag_of_key = {keys.pose_key(robot): "pose", keys.cmd_key(robot): "cmd", keys.events_key(robot): "event"}
+        tag_of_key = {keys.pose_key(robot): "pose", keys.cmd_key(robot): "cmd", keys.events_key(robot): "event",
+                      keys.belief_key(robot): "belief"}
         demos_queryable = inbox.serve(session, keys.DEMOS_KEY, "demos")
         stats = declare_stats(session, keys.stats_key(robot, "logger"), logger.stats, inbox)
         token = session.liveliness().declare_token(keys.alive_key(robot, "logger"))
@@ -142,7 +147,7 @@ def main(
                         key = str(value.key_expr)
                         logger.handle(tag_of_key[key], key, value.payload.to_bytes(), time.time_ns())
                     else:
-                        logger.received["other_keys"] += 1  # e.g. policy/belief: not part of a demonstration
+                        logger.received["other_keys"] += 1  # e.g. stats and liveliness: not part of an episode
                 logger.tick()
                 if time.monotonic() >= next_flush:
                     logger.flush()

@@ -1,21 +1,27 @@
 """Plant process: the simulated hexapod on the bus.
 
-    plant/reset (query ResetRequest) -> new episode; replies ResetReply, publishes a ``reset`` Event and the pose
-    cmd/mode (ModeCommand)           -> one gait step per command; publishes the new pose at once, then the
-                                        outcome Event (goal, collision, help, timeout) if the step ended the run
-    mocap/pose                        <- the latest measurement re-published at ``pose_rate_hz`` (same ``seq``)
+    plant/reset (query ResetRequest) -> a new episode; replies ResetReply, publishes a ``reset`` Event and the pose
+    cmd/mode (ModeCommand)           -> one gait step for the command answering the current pose of the current
+                                        episode; publishes the new pose at once, then the outcome Event (goal,
+                                        collision, help, timeout) if the step ended the run
+    mocap/pose                        <- the latest pose re-published at ``pose_rate_hz`` (same ``seq``)
 
-One command is one step, so the robot never keeps walking on its own; a command stamped before the current
-episode began (an answer to the previous episode's last pose, overtaken by the reset) is ignored. The watchdog makes a stall visible:
-when an episode has had no command for ``watchdog_seconds`` it publishes one ``watchdog`` event and counts it,
-and the robot holds still (nothing new is published) until a command or a reset arrives. With
-``realtime_factor`` > 0 a step takes ``step_duration / realtime_factor`` seconds of wall time (its pose is
-published when it is done, and commands arriving meanwhile wait in the inbox); 0 means as fast as possible.
+Episodes follow the protocol of shared/messages.py: each reset starts an episode named
+``<instance>-<reset counter>`` (the instance a random token of this process, so a restarted plant never reuses
+an id), poses are numbered from 0 within it, and a command is executed only if it names this episode and its
+current pose. Anything else — an answer to the previous episode, to an older pose, a second answer to the same
+pose — is ignored and counted. One command is one step, so the robot never keeps walking on its own. The
+watchdog makes a stall visible: when an episode has had no command for ``watchdog_seconds`` it publishes one
+``watchdog`` event and counts it, and the robot holds still (nothing new is published) until a command or a
+reset arrives. With ``realtime_factor`` > 0 a step takes ``step_duration / realtime_factor`` seconds of wall
+time (its pose is published when it is done, and commands arriving meanwhile wait in the inbox); 0 means as fast
+as possible.
 """
 
 from __future__ import annotations
 
 import logging
+import secrets
 import threading
 import time
 from collections import Counter
@@ -24,8 +30,8 @@ import numpy as np
 import zenoh
 
 from services.plant.sim import HexapodSim
-from services.zenoh_util import Inbox, declare_stats
-from shared import keys, messages
+from services.zenoh_util import Inbox, RejectCounter, declare_stats
+from shared import gait, keys, messages
 from shared.course import Course
 
 
@@ -43,15 +49,16 @@ class Plant:
         self.sim: HexapodSim | None = None
         self.course = course
         self.seed: int | None = None
+        #: this process's part of every episode id
+        self.instance = secrets.token_hex(4)
+        self.episode = ""
         self.pose: messages.Pose | None = None
         self.active = False
-        self.episode_stamp = 0.0
-        self.measure_seq = 0
         self.event_seq = 0
         self.last_command = time.monotonic()
         self.watchdog_tripped = False
         self.counters: Counter[str] = Counter()
-        self.rejects = messages.RejectCounter(log, "plant")
+        self.rejects = RejectCounter(log, "plant")
 
     def _sim_for(self, course: str) -> HexapodSim:
         if course != self.default_course and course not in Course.shipped():
@@ -62,14 +69,13 @@ class Plant:
             self.sims[course] = HexapodSim(course, mocap_noise=self.mocap_noise, max_steps=self.max_steps)
         return self.sims[course]
 
-    def _measurement(self, measured: np.ndarray, info: dict) -> messages.Pose:
-        self.measure_seq += 1
+    def _measurement(self, measured: np.ndarray, info: dict, seq: int, mode: int, source: str) -> messages.Pose:
         x, y, theta = (float(v) for v in measured)
-        return messages.Pose(self.robot, self.measure_seq, time.time(), x, y, theta, info["height"])
+        return messages.Pose(self.robot, self.episode, seq, time.time(), x, y, theta, info["height"], mode, source)
 
     def event(self, kind: str, **detail) -> messages.Event:
         self.event_seq += 1
-        return messages.Event(self.robot, self.event_seq, time.time(), kind, detail)
+        return messages.Event(self.robot, self.episode, self.event_seq, time.time(), kind, detail)
 
     @staticmethod
     def _true_pose_detail(info: dict) -> dict:
@@ -85,31 +91,36 @@ class Plant:
             if not (xmin <= request.start[0] <= xmax and ymin <= request.start[1] <= ymax):
                 raise ValueError(f"start {request.start[:2]} is outside course {request.course!r} "
                                  f"bounds x in [{xmin}, {xmax}], y in [{ymin}, {ymax}]")
-        measured, info = sim.reset(seed=request.seed, start=request.start)
+        measured, info = sim.reset(seed=request.seed, options={"start": request.start})
         self.sim, self.course, self.seed = sim, request.course, request.seed
-        self.pose = self._measurement(measured, info)
-        self.episode_stamp = self.pose.stamp
+        self.counters["resets"] += 1
+        self.episode = f"{self.instance}-{self.counters['resets']}"
+        self.pose = self._measurement(measured, info, 0, gait.walk_mode(info["height"], 0), "")
         self.active = True
         self.watchdog_tripped = False
         self.last_command = time.monotonic()
-        self.counters["resets"] += 1
         event = self.event("reset", course=request.course, seed=request.seed, height=info["height"],
-                           pose_seq=self.pose.seq, **self._true_pose_detail(info))
+                           **self._true_pose_detail(info))
         return self.pose, event
 
     def command(self, command: messages.ModeCommand) -> tuple[messages.Pose, messages.Event | None] | None:
-        """Execute one step; ``None`` when no episode is running (the command is counted as ignored)."""
+        """Execute one step; ``None`` when the command does not answer the current pose of a running episode
+        (counted as ignored, by reason)."""
         if not self.active or self.sim is None:
             self.counters["ignored_no_episode"] += 1
             return None
-        if command.stamp < self.episode_stamp:  # issued during an earlier episode, overtaken by the reset
-            self.counters["ignored_stale"] += 1
+        if command.episode != self.episode:  # e.g. an answer to the previous episode's final pose
+            self.counters["ignored_other_episode"] += 1
             return None
-        measured, outcome, info = self.sim.step(command.mode)
+        if command.pose_seq != self.pose.seq:  # an answer to an older pose, or a second answer to this one
+            self.counters["ignored_not_current_pose"] += 1
+            return None
+        measured, _, _, _, info = self.sim.step(command.mode)
+        outcome = info["outcome"]
         self.counters["steps"] += 1
         self.last_command = time.monotonic()
         self.watchdog_tripped = False
-        self.pose = self._measurement(measured, info)
+        self.pose = self._measurement(measured, info, self.pose.seq + 1, command.mode, command.source)
         if outcome is None:
             return self.pose, None
         self.active = False
@@ -137,7 +148,8 @@ class Plant:
             "rejected_total": self.rejects.total,
             "active": self.active,
             "watchdog_tripped": self.watchdog_tripped,
-            "pose_seq": self.measure_seq,
+            "episode": self.episode,
+            "pose_seq": None if self.pose is None else self.pose.seq,
         }
 
 

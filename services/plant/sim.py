@@ -2,15 +2,16 @@
 
     from services.plant.sim import HexapodSim, rollout
     sim = HexapodSim("default", seed=0)
-    pose, info = sim.reset()                      # pose is the mocap measurement (x, y, θ)
-    pose, outcome, info = sim.step(gait.HS)       # outcome: None | "goal" | "collision" | "help" | "timeout"
+    pose, info = sim.reset(options={"start": (0.4, 0.475, 0.0)})   # pose: the mocap measurement (x, y, θ)
+    pose, reward, terminated, truncated, info = sim.step(gait.HS)  # info["outcome"]: None | "goal" | ...
 
 The robot is a 0.36 m × 0.33 m box seen from above (no gravity). A step draws slip noise
 (distance, heading, lateral), then drives the dynamic body along the step's arc by setting its
 velocity on each physics sub-step; the first contact ends the run with "collision". The gait height
 switches the robot's ShapeFilter category at the start of the step, so overhead obstacles (whose mask
 holds only the high category) stop the high gait and let the low gait pass under, while walls and low
-obstacles stop both. All randomness comes from one numpy Generator: runs are reproducible under a seed.
+obstacles stop both. All randomness (start draws, slip, mocap noise) comes from one numpy Generator: runs
+are reproducible under a seed.
 """
 
 from __future__ import annotations
@@ -42,10 +43,14 @@ _OBSTACLE_TYPES = {"wall": 2, "low": 3, "overhead": 4}
 
 
 class HexapodSim:
-    """The hexapod on a course, stepped one gait command at a time (gymnasium-like, headless).
+    """The hexapod on a course, stepped one gait command at a time (gymnasium's conventions, headless).
 
     ``mocap_noise`` is the per-axis std (m, m, rad) of the Gaussian motion-capture error; ``substeps``
-    physics steps make up one gait step. ``reset`` must be called before ``step``.
+    physics steps make up one gait step; ``seed`` (an int, or a Generator used as is) starts the random
+    stream. ``reset`` must be called before ``step``. The observation is the measured pose (x, y, θ);
+    ``step`` returns ``(observation, reward, terminated, truncated, info)`` with ``info["outcome"]`` one of
+    ``OUTCOMES`` or None: goal, collision and help terminate the run, timeout truncates it. The reward is
+    always 0.0 (imitation has none).
     """
 
     def __init__(
@@ -69,22 +74,30 @@ class HexapodSim:
         self.gait = gait
         self.max_steps = max_steps
         self.substeps = substeps
-        self._rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        self._rng = np.random.default_rng(seed)
         self._space: pymunk.Space | None = None
         self._outcome: str | None = None
 
     # ---------------------------------------------------------------- public API
 
-    def reset(self, seed: int | None = None, start=None) -> tuple[np.ndarray, dict]:
-        """Place the robot (high gait) at ``start`` (x, y, θ) or at a pose drawn from the start region."""
+    def reset(
+        self, *, seed: int | np.random.Generator | None = None, options: dict | None = None
+    ) -> tuple[np.ndarray, dict]:
+        """Place the robot (high gait) at ``options["start"]`` (x, y, θ) or, when that is absent or None, at a
+        pose drawn from the start region. ``seed`` restarts the random stream; None keeps the current one."""
+        options = dict(options or {})
+        unknown = sorted(set(options) - {"start"})
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; the only option is 'start' (x, y, θ)")
+        start = options.get("start")
+        if start is not None:
+            pose = np.asarray(start, dtype=float)
+            if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+                raise ValueError(f"start must be a finite (x, y, θ) triple, got {start!r}")
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         if start is None:
             pose = self.course.start.sample(self._rng)
-        else:
-            pose = np.asarray(start, dtype=float)
-            if pose.shape != (3,) or not np.all(np.isfinite(pose)):
-                raise ValueError(f"start must be a finite (x, y, θ) triple, got {start!r}")
         self._build_space(pose)
         self._height = "high"
         self._distance = 0.0
@@ -96,7 +109,7 @@ class HexapodSim:
             raise ValueError(f"start pose {tuple(np.round(pose, 3))} overlaps a wall or obstacle")
         return self._measure(), self._info()
 
-    def step(self, mode: int) -> tuple[np.ndarray, str | None, dict]:
+    def step(self, mode: int) -> tuple[np.ndarray, float, bool, bool, dict]:
         """Execute one command: a tripod step in a walking mode (1..6), or HELP (-1) which ends the run."""
         if self._space is None:
             raise RuntimeError("call reset() before step()")
@@ -107,7 +120,7 @@ class HexapodSim:
         self._mode = mode
         if mode == gait.HELP:
             self._outcome = "help"
-            return self._measure(), self._outcome, self._info()
+            return self._transition()
 
         before = self.true_pose
         self._height = gait.height_of(mode)
@@ -126,7 +139,7 @@ class HexapodSim:
             self._outcome = "goal"
         elif self._steps >= self.max_steps:
             self._outcome = "timeout"
-        return self._measure(), self._outcome, self._info()
+        return self._transition()
 
     @property
     def true_pose(self) -> np.ndarray:
@@ -141,12 +154,18 @@ class HexapodSim:
         measured[2] = wrap_angle(measured[2])
         return measured
 
+    def _transition(self) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """What ``step`` returns: the measured pose, reward 0.0, terminated, truncated, info."""
+        terminated = self._outcome in ("goal", "collision", "help")
+        return self._measure(), 0.0, terminated, self._outcome == "timeout", self._info()
+
     def _info(self) -> dict:
         info = {
             "true_pose": self.true_pose,
             "height": self._height,
             "distance": self._distance,
             "steps": self._steps,
+            "outcome": self._outcome,
         }
         if self._hit is not None:
             info["hit"] = self._hit
@@ -230,12 +249,12 @@ def rollout(
     ("true" for the scripted expert, who stands in for a human watching the robot, or "measured")."""
     if feedback not in ("true", "measured"):
         raise ValueError(f"feedback must be 'true' or 'measured', got {feedback!r}")
-    measured, info = sim.reset(seed=seed, start=start)
+    measured, info = sim.reset(seed=seed, options={"start": start})
     true_poses, measured_poses, modes, heights = [info["true_pose"]], [measured], [], [info["height"]]
-    outcome = None
-    while outcome is None:
+    terminated = truncated = False
+    while not (terminated or truncated):
         mode = act(info["true_pose"] if feedback == "true" else measured, info["height"])
-        measured, outcome, info = sim.step(mode)
+        measured, _, terminated, truncated, info = sim.step(mode)
         true_poses.append(info["true_pose"])
         measured_poses.append(measured)
         modes.append(mode)
@@ -245,6 +264,6 @@ def rollout(
         measured_poses=np.array(measured_poses),
         modes=np.array(modes, dtype=int),
         heights=heights,
-        outcome=outcome,
+        outcome=info["outcome"],
         distance=info["distance"],
     )

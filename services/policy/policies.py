@@ -5,13 +5,13 @@
     policy.reset(pose, initial_mode=gait.HS)            # start of an episode: first pose, mode before it
     decision = policy.act(pose)                         # PolicyDecision; decision.mode == -1: call for help
 
-    policies = TrainedPolicies(model, demonstrations)   # the model and the demos it was fitted on
+    policies = TrainedPolicies(ModelBundle.from_bytes(blob))   # the model and its baselines (shared/bundle.py)
     policies.make("knn")                                # a fresh policy of one kind: "bayes", "knn" or "gmm"
 
 ``act`` is called once per measured pose, the first time with the pose given to ``reset`` (the filter's
 convention, shared/filter.py). After a call for help (mode -1) every policy keeps answering -1 until its next
-``reset``: the task has ended (paper Eq. 2). The baselines (services/policy/baselines.py) are fitted on the
-same demonstrations as the Bayesian model; they look at the current pose only.
+``reset``: the task has ended (paper Eq. 2). The baselines (shared/baselines.py) travel in the bundle with the
+Bayesian model, fitted on the same demonstrations; they look at the current pose only.
 
 ``BayesConfig`` holds the filter's settings; its defaults are the only place they are written down.
 """
@@ -23,7 +23,8 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
-from services.policy.baselines import GMMPolicy, KNNPolicy
+from shared.baselines import GMMPolicy, KNNPolicy
+from shared.bundle import ModelBundle
 from shared.filter import PROPAGATIONS, GaussianMeasurement, ParticleFilter
 from shared.gait import HELP, HS, check_code
 from shared.models import HybridModel
@@ -180,40 +181,25 @@ class ClassifierPolicy:
         return decision
 
 
-@dataclass
+@dataclass(frozen=True)
 class TrainedPolicies:
-    """A model, the demonstrations it was fitted on, and the baselines fitted on the same demonstrations
-    (lazily: a service that only runs the filter never fits them)."""
+    """Fresh policies of every kind from one model bundle (the Bayesian model and its fitted baselines)."""
 
-    model: HybridModel
-    demonstrations: list[tuple[np.ndarray, np.ndarray]]
+    bundle: ModelBundle
     config: BayesConfig = field(default_factory=BayesConfig)
-    seed: int = 0
-    _baselines: dict[str, KNNPolicy | GMMPolicy] = field(default_factory=dict, repr=False)
-
-    def baseline(self, kind: str) -> KNNPolicy | GMMPolicy:
-        """The fitted classifier of ``kind`` ("knn" or "gmm"), fitting it on first use."""
-        if kind not in self._baselines:
-            if not self.demonstrations:
-                raise ValueError(f"no demonstrations to fit the {kind} baseline on")
-            if kind == "knn":
-                self._baselines[kind] = KNNPolicy().fit(self.demonstrations)
-            elif kind == "gmm":
-                self._baselines[kind] = GMMPolicy(random_state=self.seed).fit(self.demonstrations)
-            else:
-                raise ValueError(f"unknown baseline {kind!r}; expected 'knn' or 'gmm'")
-        return self._baselines[kind]
 
     def make(self, kind: str) -> BayesPolicy | ClassifierPolicy:
         """A fresh policy of ``kind`` (one of ``POLICY_KINDS``)."""
         if kind == "bayes":
-            return BayesPolicy(self.model, self.config)
-        if kind in ("knn", "gmm"):
-            return ClassifierPolicy(self.baseline(kind), kind)
+            return BayesPolicy(self.bundle.model, self.config)
+        if kind == "knn":
+            return ClassifierPolicy(self.bundle.knn, kind)
+        if kind == "gmm":
+            return ClassifierPolicy(self.bundle.gmm, kind)
         raise ValueError(f"unknown policy {kind!r}; expected one of {POLICY_KINDS}")
 
     @property
     def initial_mode(self) -> int:
         """The mode the robot is in before its first command: the model's, else HS (standing high)."""
-        mode = (getattr(self.model, "metadata_", None) or {}).get("initial_mode")
+        mode = self.bundle.model.initial_mode
         return int(mode) if mode is not None else HS

@@ -5,19 +5,19 @@
                              it has none) it asks the trainer's queryable for ``mimic/models/latest``.
     mimic/*/events        -> ``reset``: a new episode; the robot's policy restarts at the episode's first pose
                              (goal/collision/help/timeout end it)
-    mimic/*/mocap/pose    -> for each new measurement (a new ``seq``: the plant's fixed-rate re-publication of an
-                             unchanged pose keeps its seq and is ignored) of a running episode, one decision:
-                             mimic/<robot>/policy/belief (Belief) and mimic/<robot>/cmd/mode (source=policy)
+    mimic/*/mocap/pose    -> for each pose the robot's episode tracker says is due (shared/episodes.py: a pose of
+                             the running episode not answered yet), one decision: mimic/<robot>/policy/belief
+                             (Belief) and mimic/<robot>/cmd/mode (source=policy), both naming the episode and pose
 
 Which policy drives a robot: ``policy_map`` ("hex2=bayes,hex3=knn") names it per robot, ``policy`` is the kind
 for every other robot seen on the bus ("off": drive only the mapped ones). A decision of -1 (call for help) is
 sent as the mode -1 command, which makes the plant end the run with a ``help`` event; the robot then gets no
 more commands until its next reset.
 
-The three arrive on one subscription (``mimic/**``) so their order is kept, and decisions are taken per batch of
-samples that arrived together: a pose whose outcome event is already queued gets no command. A pose answered just
-before its outcome arrives still gets one (the plant ignores it: no episode is running). Each episode's filter is
-seeded with the seed of its reset, so an episode can be replayed in-process (services/experiment/offline.py).
+Decisions are taken per batch of samples that arrived together, on each robot's newest pose after the batch's
+events: a pose whose outcome event is already queued gets no command. A pose answered just before its outcome
+arrives still gets one (the plant ignores it: that episode has ended). Each episode's filter is seeded with the
+seed of its reset, so an episode can be replayed in-process (services/experiment/offline.py).
 
 Hot swap: a new model is used from each robot's next reset on; an episode in progress keeps the model it started
 with (a filter's particles and mode history belong to the model that produced them). Swaps happen between
@@ -39,8 +39,9 @@ import numpy as np
 import zenoh
 
 from services.policy.policies import POLICY_KINDS, BayesConfig, PolicyDecision, TrainedPolicies
-from services.zenoh_util import Inbox, declare_stats
+from services.zenoh_util import Inbox, RejectCounter, declare_stats
 from shared import demos, keys, messages
+from shared.episodes import EpisodeTracker
 from shared.models import HybridModel
 
 OFF = "off"
@@ -90,18 +91,16 @@ class LoadedModel:
 
 
 class RobotState:
-    """One robot's episode: its policy (and the model it came from) and the last measurement answered."""
+    """One robot's episodes (its tracker), the policy of the running one and the model it came from."""
 
     def __init__(self, robot: str, kind: str):
         self.robot = robot
         self.kind = kind
+        self.tracker = EpisodeTracker()
         self.policy = None
         self.model_id: str | None = None
-        self.active = False
-        self.episode_first_seq = 0
-        self.episode_seed: int | None = None
-        self.answered_seq = 0
-        self.latest: messages.Pose | None = None
+        #: a due pose that came while no model was loaded: answered as soon as one is
+        self.waiting: messages.Pose | None = None
 
 
 class PolicyService:
@@ -121,7 +120,7 @@ class PolicyService:
         self.current: LoadedModel | None = None
         self.robots: dict[str, RobotState] = {}
         self.counters: Counter[str] = Counter()
-        self.rejects = messages.RejectCounter(log, "policy")
+        self.rejects = RejectCounter(log, "policy")
         self.seq = 0
 
     # ------------------------------------------------------------------ models
@@ -151,9 +150,9 @@ class PolicyService:
         self.counters["models_loaded"] += 1
         self.log.info("model %s loaded (modes %s); new episodes use it", announcement.model_id, model.modes_.tolist())
         out = []
-        for state in self.robots.values():  # episodes that waited for a model start at their current pose
-            pose = state.latest
-            if state.active and state.policy is None and pose is not None and pose.seq >= state.episode_first_seq:
+        for state in self.robots.values():  # episodes that waited for a model start at their due pose
+            pose, state.waiting = state.waiting, None
+            if pose is not None and state.tracker.running and state.tracker.is_current(pose.episode):
                 out += self._decide(state, pose)
         return out
 
@@ -170,30 +169,20 @@ class PolicyService:
         return self.robots[robot]
 
     def on_event(self, event: messages.Event) -> list:
+        """Follow a plant event; a reset starts the robot's next episode with a fresh policy (and may release
+        its first pose, which then gets its decision)."""
         state = self._state(event.robot)
-        if state is None:
+        if state is None or state.tracker.on_event(event) is None:
             return []
-        if event.kind == "reset":
-            state.active = True
-            state.policy = None
-            state.episode_first_seq = int(event.detail.get("pose_seq", 0))
-            seed = event.detail.get("seed")
-            state.episode_seed = seed if isinstance(seed, int) and not isinstance(seed, bool) else None
-            self.counters["episodes"] += 1
-            if state.latest is not None and state.latest.seq >= state.episode_first_seq:
-                return self.on_pose(state.latest)  # the first pose overtook the reset event
-        elif event.kind in messages.TERMINAL_EVENT_KINDS:
-            state.active = False
-        return []
+        state.policy, state.waiting = None, None
+        self.counters["episodes"] += 1
+        first = state.tracker.release_held()
+        return [] if first is None else self._decide(state, first)
 
-    def on_pose(self, pose: messages.Pose, decide: bool = True) -> list:
-        """Messages to publish for this pose: ``[Belief, ModeCommand]`` for a new measurement of a running
-        episode, else nothing; ``decide=False`` only notes it (a final pose, its outcome already received)."""
+    def on_pose(self, pose: messages.Pose) -> list:
+        """``[Belief, ModeCommand]`` when ``pose`` is due (a pose of the running episode not answered yet)."""
         state = self._state(pose.robot)
-        if state is None:
-            return []
-        state.latest = pose
-        if not decide or not state.active or pose.seq <= state.answered_seq or pose.seq < state.episode_first_seq:
+        if state is None or not state.tracker.on_pose(pose):
             return []
         return self._decide(state, pose)
 
@@ -202,24 +191,23 @@ class PolicyService:
         if state.policy is None:
             if self.current is None:
                 self.counters["waiting_for_model"] += 1
+                state.waiting = pose
                 return []
             state.policy = self.current.policies.make(state.kind)
             state.model_id = self.current.model_id
             # seeded by the episode's plant seed (else BayesConfig.seed), so an episode can be replayed offline
-            state.policy.reset(z, self.current.policies.initial_mode, seed=state.episode_seed)
-        state.answered_seq = pose.seq
+            state.policy.reset(z, self.current.policies.initial_mode, seed=state.tracker.current.seed)
         decision: PolicyDecision = state.policy.act(z)
         self.counters["decisions"] += 1
         if decision.help:
             self.counters["help"] += 1
-            state.active = False
-            self.log.info("%s (%s): call for help at pose %d (majority %.2f)", state.robot, state.kind, pose.seq,
-                          decision.majority)
+            self.log.info("%s (%s): call for help at pose %d of %s (majority %.2f)", state.robot, state.kind,
+                          pose.seq, pose.episode, decision.majority)
         self.seq += 1
         now = time.time()
-        belief = messages.Belief(state.robot, self.seq, now, decision.probabilities, decision.likeliest,
-                                 decision.mean, decision.spread)
-        command = messages.ModeCommand(state.robot, self.seq, now, decision.mode, "policy")
+        belief = messages.Belief(state.robot, pose.episode, pose.seq, self.seq, now, decision.probabilities,
+                                 decision.likeliest, decision.mean, decision.spread)
+        command = messages.ModeCommand(state.robot, pose.episode, pose.seq, self.seq, now, decision.mode, "policy")
         return [belief, command]
 
     def stats(self) -> dict:
@@ -229,7 +217,8 @@ class PolicyService:
             "counters": dict(self.counters),
             "rejected": dict(self.rejects.counts),
             "rejected_total": self.rejects.total,
-            "robots": {robot: {"kind": s.kind, "active": s.active, "model_id": s.model_id}
+            "robots": {robot: {"kind": s.kind, "active": s.tracker.running, "model_id": s.model_id,
+                               "episode": None if s.tracker.current is None else s.tracker.current.id}
                        for robot, s in self.robots.items()},
         }
 
@@ -263,9 +252,9 @@ def _route(key: str) -> str | None:
 def handle_batch(service: PolicyService, batch: list) -> list:
     """Process the samples that arrived together, in order, and return what to publish.
 
-    Decisions wait until the end of the batch, on each robot's newest pose: a pose followed in the batch by its
-    episode's outcome is the final one and gets no command (a stray command could otherwise reach the plant
-    after the next reset). A reset first lets the held pose through (it may be the new episode's first pose).
+    Events and models are handled as they come; each robot's newest pose waits until the end of the batch, so
+    a pose followed in the batch by its episode's outcome is not answered (it was the final one), and a pose
+    that overtook its episode's reset is answered after it.
     """
     out: list = []
     held: dict[str, messages.Pose] = {}
@@ -280,10 +269,7 @@ def handle_batch(service: PolicyService, batch: list) -> list:
                 pose = _decode_on(key, sample.payload.to_bytes(), messages.Pose)
                 held[pose.robot] = pose
             elif kind == "event":
-                event = _decode_on(key, sample.payload.to_bytes(), messages.Event)
-                if event.robot in held:
-                    out += service.on_pose(held.pop(event.robot), decide=event.kind == "reset")
-                out += service.on_event(event)
+                out += service.on_event(_decode_on(key, sample.payload.to_bytes(), messages.Event))
         except ValueError as error:  # MessageError, a bad key, a policy refusing its input
             service.rejects.reject(key, error)
     for pose in held.values():

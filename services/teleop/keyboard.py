@@ -4,7 +4,9 @@
     h                high gait       l                low gait          space            call for help (-1)
     r                reset the episode on the course                    q / Ctrl-C       quit
 
-The terminal is put in raw mode (termios/tty, no extra dependency) and restored on exit.
+Each step key answers the robot's latest pose of its running episode (the plant executes one command per pose,
+so keys pressed before the step's pose arrives are ignored by it). The terminal is put in raw mode (termios/tty,
+no extra dependency) and restored on exit.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import tty
 import zenoh
 
 from shared import gait, keys, messages
+from shared.episodes import EpisodeTracker
 
 _TURN_KEYS = {"w": 0, "\x1b[A": 0, "a": 1, "\x1b[D": 1, "d": -1, "\x1b[C": -1}
 
@@ -34,12 +37,40 @@ def read_key(timeout: float) -> str | None:
     return key
 
 
+class LatestPose:
+    """The robot's latest pose of its running episode, kept up to date by Zenoh callbacks (malformed samples are
+    skipped: they only come from a misbehaving client)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._tracker = EpisodeTracker()
+        self.pose: messages.Pose | None = None
+
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        message_type = messages.Pose if str(sample.key_expr).endswith("/mocap/pose") else messages.Event
+        try:
+            message = messages.decode(sample.payload.to_bytes(), message_type)
+        except messages.MessageError:
+            return
+        with self._lock:
+            if message_type is messages.Event:
+                self._tracker.on_event(message)
+            elif self._tracker.is_current(message.episode):
+                self.pose = message
+
+    def due(self) -> messages.Pose | None:
+        with self._lock:
+            return self.pose if self._tracker.running and self.pose is not None else None
+
+
 def main(conf: zenoh.Config, robot: str, course: str, stop: threading.Event) -> None:
-    """Read keys and publish one ModeCommand (source=teleop) per step key until q or ``stop``."""
+    """Read keys and publish one ModeCommand (source=operator) per step key until q or ``stop``."""
     height, seq = "high", 0
+    latest = LatestPose()
     saved = termios.tcgetattr(sys.stdin)
     with zenoh.open(conf) as session:
         cmd_pub = session.declare_publisher(keys.cmd_key(robot), encoding=messages.encoding_of(messages.ModeCommand))
+        subscriber = session.declare_subscriber(f"{keys.ROOT}/{robot}/**", latest.on_sample)
         token = session.liveliness().declare_token(keys.alive_key(robot, "teleop"))
         print(__doc__.split("\n\n")[1], end="\r\n")
         try:
@@ -69,10 +100,16 @@ def main(conf: zenoh.Config, robot: str, course: str, stop: threading.Event) -> 
                     mode = gait.walk_mode(height, _TURN_KEYS[key])
                 else:
                     continue
+                pose = latest.due()
+                if pose is None:
+                    print("no episode running: press r to reset", end="\r\n")
+                    continue
                 seq += 1
-                cmd_pub.put(messages.encode(messages.ModeCommand(robot, seq, time.time(), mode, "teleop")))
-                print(f"sent {gait.mode_name(mode)}", end="\r\n")
+                command = messages.ModeCommand(robot, pose.episode, pose.seq, seq, time.time(), mode, "operator")
+                cmd_pub.put(messages.encode(command))
+                print(f"sent {gait.mode_name(mode)} at pose {pose.seq}", end="\r\n")
         finally:
             termios.tcsetattr(sys.stdin, termios.TCSADRAIN, saved)
             token.undeclare()
+            subscriber.undeclare()
             cmd_pub.undeclare()

@@ -1,8 +1,8 @@
-"""Teleop process: the scripted expert demonstrates, one mode command per new measured pose.
+"""Teleop process: the scripted expert demonstrates, one mode command per new pose of the running episode.
 
     events (reset)  -> a fresh ExpertOperator for the episode's course and seed
-    mocap/pose      -> for each new measurement (new ``seq``) of a running episode, one ModeCommand
-                       (source=teleop) on cmd/mode
+    mocap/pose      -> for each pose the episode tracker says is due (shared/episodes.py), one ModeCommand
+                       (source=operator) naming that episode and pose on cmd/mode
     events (end)    -> stop commanding until the next reset
 
 The expert sees only what travels on the bus: the measured pose and the gait height in the Pose message.
@@ -17,14 +17,15 @@ from collections import Counter
 
 import zenoh
 
-from services.zenoh_util import Inbox, declare_stats
+from services.zenoh_util import Inbox, RejectCounter, declare_stats
 from shared import keys, messages
 from shared.course import Course
+from shared.episodes import EpisodeTracker
 from shared.operator import ExpertOperator
 
 
 class ExpertTeleop:
-    """Which episode is running and which measurement was answered last."""
+    """The expert of the running episode and the tracker that says which poses it still has to answer."""
 
     def __init__(self, robot: str, log: logging.Logger, course: str = "default"):
         self.robot = robot
@@ -32,15 +33,13 @@ class ExpertTeleop:
         self.default_course = course
         self.courses: dict[str, Course] = {}
         self.expert: ExpertOperator | None = None
-        self.active = False
-        self.episode_first_seq = 0
-        self.answered_seq = 0
-        self.latest: messages.Pose | None = None
+        self.tracker = EpisodeTracker()
         self.command_seq = 0
         self.counters: Counter[str] = Counter()
-        self.rejects = messages.RejectCounter(log, "teleop")
+        self.rejects = RejectCounter(log, "teleop")
 
     def on_event(self, event: messages.Event) -> messages.ModeCommand | None:
+        """Follow a plant event; a reset may release the episode's first pose, which is answered at once."""
         if event.kind == "reset":
             course_name = str(event.detail.get("course", self.default_course))
             if course_name != self.default_course and course_name not in Course.shipped():
@@ -48,29 +47,23 @@ class ExpertTeleop:
                 raise ValueError(f"unknown course {course_name!r}; expected one of {Course.shipped()}")
             if course_name not in self.courses:
                 self.courses[course_name] = Course.load(course_name)
-            seed = event.detail.get("seed")
-            self.expert = ExpertOperator(self.courses[course_name], seed=seed if isinstance(seed, int) else None)
-            self.active = True
-            self.episode_first_seq = int(event.detail.get("pose_seq", 0))
-            if self.episode_first_seq < self.answered_seq:  # a restarted plant numbers its measurements anew
-                self.answered_seq = self.episode_first_seq - 1
-            self.counters["episodes"] += 1
-            # the first pose may have overtaken the reset event
-            if self.latest is not None and self.latest.seq >= self.episode_first_seq:
-                return self.on_pose(self.latest)
-        elif event.kind in messages.TERMINAL_EVENT_KINDS:
-            self.active = False
-        return None
+        episode = self.tracker.on_event(event)
+        if episode is None:
+            return None
+        self.expert = ExpertOperator(self.courses[course_name], seed=episode.seed)
+        self.counters["episodes"] += 1
+        first = self.tracker.release_held()
+        return None if first is None else self._act(first)
 
     def on_pose(self, pose: messages.Pose) -> messages.ModeCommand | None:
-        self.latest = pose
-        if not self.active or self.expert is None or pose.seq <= self.answered_seq or pose.seq < self.episode_first_seq:
-            return None
-        self.answered_seq = pose.seq
+        return self._act(pose) if self.tracker.on_pose(pose) else None
+
+    def _act(self, pose: messages.Pose) -> messages.ModeCommand:
         mode = self.expert.act((pose.x, pose.y, pose.theta), pose.height)
         self.command_seq += 1
         self.counters["commands"] += 1
-        return messages.ModeCommand(self.robot, self.command_seq, time.time(), int(mode), "teleop")
+        return messages.ModeCommand(self.robot, pose.episode, pose.seq, self.command_seq, time.time(), int(mode),
+                                    "operator")
 
     def stats(self) -> dict:
         return {
@@ -79,7 +72,8 @@ class ExpertTeleop:
             "counters": dict(self.counters),
             "rejected": dict(self.rejects.counts),
             "rejected_total": self.rejects.total,
-            "active": self.active,
+            "active": self.tracker.running,
+            "episode": None if self.tracker.current is None else self.tracker.current.id,
         }
 
 

@@ -34,7 +34,7 @@ from services.trainer.schemas import (
     TrainingJobCreate,
     TrainingJobPublic,
 )
-from shared.demos import read_demo
+from services.recordings import read_recording
 from shared.models import SCHEMA, SCHEMA_VERSION, HybridModel
 
 log = logging.getLogger("mimic.trainer")
@@ -61,8 +61,10 @@ def fit_hybrid_model(job_id: str, demo_paths: list[str], params: dict, progress:
     progress[job_id] = (started, 0, 0)
     pairs = []
     for path in demo_paths:
-        demo = read_demo(path)
-        pairs.append((demo.Z, demo.C))
+        recording = read_recording(path)
+        if recording.demonstration is None:
+            raise ValueError(f"demonstration {recording.id} is unreadable: {recording.problem}")
+        pairs.append((recording.demonstration.Z, recording.demonstration.C))
     clock = time.perf_counter()
     model = HybridModel(
         bandwidth=params["bandwidth"], nu=params["nu"], solver=params["solver"], periodic=params["periodic"] or None,

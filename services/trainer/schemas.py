@@ -2,18 +2,18 @@
 
 from __future__ import annotations
 
-import math
 from enum import Enum
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_validator, model_validator
 
+from shared import training
+from shared.density import SOLVERS
 from shared.gait import WALK_MODES
 from shared.models import MODE_DENSITIES
 
 #: the recorded state is (x, y, θ) — see shared/demos.py
 STATE_DIMS = 3
-YAW_DIM = 2
 #: same rule as Zenoh key chunks (shared/keys.py), so ids are safe in keys and file names
 ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$"
 
@@ -21,6 +21,7 @@ ResourceId = Annotated[str, StringConstraints(pattern=ID_PATTERN)]
 #: kernel width in metres / radians: anything above MAX_BANDWIDTH is wider than any course or than 2π
 MAX_BANDWIDTH = 100.0
 Bandwidth = Annotated[float, Field(gt=0, le=MAX_BANDWIDTH, allow_inf_nan=False)]
+Bandwidths = Bandwidth | Annotated[list[Bandwidth], Field(min_length=STATE_DIMS, max_length=STATE_DIMS)] | Literal["cv"]
 Coordinate = Annotated[float, Field(ge=-1e6, le=1e6, allow_inf_nan=False)]
 
 
@@ -45,16 +46,13 @@ class PeriodicDim(BaseModel):
             )
         return self
 
-    @property
-    def period(self) -> float:
-        return self.high - self.low
-
-
-YAW_PERIODIC = PeriodicDim(dim=YAW_DIM, low=-math.pi, high=math.pi)
-
 
 class TrainingJobCreate(BaseModel):
-    """What to fit: which demonstrations and the LP density hyper-parameters (paper Eq. 9)."""
+    """What to fit: which demonstrations, a preset of the model's hyper-parameters and the ones to override.
+
+    Every hyper-parameter left out (or null) takes the preset's value; ``params()`` is the result, mapped once,
+    by ``shared.training.resolve_params``.
+    """
 
     model_config = ConfigDict(extra="forbid")
 
@@ -64,26 +62,33 @@ class TrainingJobCreate(BaseModel):
         max_length=10_000,
         description="demonstration ids (GET /v1/demos); default: every complete demonstration that reached the goal",
     )
-    bandwidth: Bandwidth | Annotated[list[Bandwidth], Field(min_length=3, max_length=3)] | Literal["cv"] = Field(
-        0.05, description="kernel standard deviation (m, m, rad): one number, one per (x, y, θ), or 'cv'"
+    preset: Literal[training.PRESET_NAMES] = Field(  # type: ignore[valid-type]
+        training.DEFAULT_PRESET,
+        description="the hyper-parameters the fields below override: 'hexapod' (measured best on the hexapod "
+        "course) or 'paper' (the paper's settings). "
+        + "; ".join(f"{name}: {training.preset_params(name)}" for name in training.PRESET_NAMES),
     )
-    nu: float = Field(0.01, gt=0, le=1, allow_inf_nan=False, description="weight ν of the LP's error margin σ")
-    mode_pooling: float = Field(
-        0.0, ge=0, le=1, allow_inf_nan=False,
-        description="weight of the pooled rule p(m'|x) mixed into p(m'|x, m); 0 = the paper's mode model",
+    bandwidth: Bandwidths | None = Field(
+        None, description="kernel standard deviation (m, m, rad): one number, one per (x, y, θ), or 'cv'"
     )
-    mode_density: Literal[MODE_DENSITIES] = Field(  # type: ignore[valid-type]
-        "lp", description="estimator of the mode model's densities: 'lp' (Eq. 9, the paper) or 'kernel' "
+    nu: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] | None = Field(
+        None, description="weight ν of the LP's error margin σ"
+    )
+    mode_pooling: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] | None = Field(
+        None, description="weight of the pooled rule p(m'|x) mixed into p(m'|x, m); 0 = the paper's mode model",
+    )
+    mode_density: Literal[MODE_DENSITIES] | None = Field(  # type: ignore[valid-type]
+        None, description="estimator of the mode model's densities: 'lp' (Eq. 9, the paper) or 'kernel' "
         "(a kernel on every decision pose, equal weights)",
     )
-    solver: Literal["auto", "dense", "colgen"] = "auto"
+    solver: Literal[SOLVERS] | None = Field(None, description="LP solver")  # type: ignore[valid-type]
     periodic: list[PeriodicDim] | None = Field(
-        None, max_length=STATE_DIMS, description="periodic state dimensions; default: θ on [-π, π); [] for none"
+        None, max_length=STATE_DIMS, description="periodic state dimensions; [] for none"
     )
     initial_mode: Literal[WALK_MODES] | None = Field(  # type: ignore[valid-type]
         None,
         description="mode the robot is in before each demonstration's first command (e.g. 1 = HS at rest); "
-        "adds that first decision to the mode model. Default: unknown, first decisions are not used",
+        "adds that first decision to the mode model",
     )
 
     @field_validator("demos")
@@ -101,23 +106,17 @@ class TrainingJobCreate(BaseModel):
         return periodic
 
     @model_validator(mode="after")
-    def _bandwidth_within_period(self) -> TrainingJobCreate:
-        if isinstance(self.bandwidth, str):
-            return self
-        widths = [self.bandwidth] * STATE_DIMS if isinstance(self.bandwidth, float) else self.bandwidth
-        for p in self._periodic_dims():
-            if widths[p.dim] > p.period:
-                raise ValueError(
-                    f"bandwidth {widths[p.dim]} of periodic dimension {p.dim} exceeds its period {p.period}"
-                )
+    def _resolvable(self) -> TrainingJobCreate:
+        self.params()  # the combination must make a model (e.g. no width beyond its dimension's period)
         return self
 
-    def _periodic_dims(self) -> list[PeriodicDim]:
-        return [YAW_PERIODIC] if self.periodic is None else self.periodic
+    def overrides(self) -> dict:
+        """The hyper-parameters this request sets (encoded as ``shared.training`` takes them)."""
+        return self.model_dump(mode="json", exclude={"demos", "preset"}, exclude_none=True)
 
-    def periodic_map(self) -> dict[int, tuple[float, float]]:
-        """``{dim: (low, high)}`` as ``HybridModel(periodic=...)`` takes it."""
-        return {p.dim: (p.low, p.high) for p in self._periodic_dims()}
+    def params(self) -> dict:
+        """The model's parameters: the preset with this request's overrides."""
+        return training.resolve_params(self.overrides(), preset=self.preset)
 
 
 class JobStatus(str, Enum):
@@ -164,28 +163,35 @@ class DensityPublic(BaseModel):
     fit_seconds: float
 
 
+class ModelParams(BaseModel):
+    """The hyper-parameters a model was fitted with (``HybridModel``'s, as its blob's "hyper" section holds them)."""
+
+    bandwidth: float | list[float] | Literal["cv"]
+    nu: float
+    solver: str
+    periodic: list[PeriodicDim]
+    mode_pooling: float
+    mode_density: str
+    initial_mode: int | None
+
+
 class ModelPublic(BaseModel):
     id: str
     created: float
     job_id: str | None = None
-    demos: list[str]
+    demos: list[str] = Field(description="the demonstrations the model and its baselines were fitted on")
+    preset: str = Field(description="the preset the training request started from")
+    params: ModelParams = Field(description="the hyper-parameters: the preset with the request's overrides")
     n_demonstrations: int
     n_observations: int
     n_dims: int
     modes: list[int] = Field(description="mode codes the model knows (the gait codes present in the demos)")
-    periodic: list[PeriodicDim]
-    bandwidth: float | list[float] | str = Field(description="as requested")
-    bandwidth_state: list[float]
-    bandwidth_mode: list[float]
-    nu: float
-    mode_pooling: float = 0.0
-    mode_density: str = "lp"
-    solver: str
-    initial_mode: int | None = None
-    fit_seconds: float = Field(description="wall time of the whole fit")
+    bandwidth_state: list[float] = Field(description="kernel widths of the state densities (x', x) as fitted")
+    bandwidth_mode: list[float] = Field(description="kernel widths of the mode densities as fitted")
+    fit_seconds: float = Field(description="wall time of the whole fit (model and baselines)")
     densities: list[DensityPublic]
     blob_bytes: int
-    schema_name: str = Field(description="schema of the blob (GET .../blob)")
+    schema_name: str = Field(description="schema of the blob (GET .../blob): a model bundle")
 
 
 class ModelsPublic(BaseModel):
@@ -196,11 +202,15 @@ class ModelsPublic(BaseModel):
 class DemoPublic(BaseModel):
     id: str
     robot: str
+    episode: str = Field(description="the plant's episode id")
     course: str
+    seed: int | None = Field(description="the plant's seed of the episode")
     outcome: str
     complete: bool
     steps: int = Field(description="commanded steps (Z, C) pairs")
-    usable: bool = Field(description="a default training job would use it (complete, reached the goal, ≥ 2 steps)")
+    start: list[float] | None = Field(description="the first pose (x, y, θ), if any was recorded")
+    usable: bool = Field(description="a training job may use it (complete, reached the goal, ≥ 2 steps)")
+    unusable_reason: str | None = Field(description="why it is not usable (None when it is)")
 
 
 class DemosPublic(BaseModel):

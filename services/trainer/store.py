@@ -4,8 +4,8 @@
 model, each written to a temporary file and moved into place with ``os.replace``, blob first: a model is
 listed once its JSON exists, so a crash never exposes half a model. Survives restarts.
 
-``DemoCatalog``: the logger's MCAP demonstrations (shared/demos.py) under ids derived from their file names,
-re-read only when a file changes.
+``DemoCatalog``: the logger's episode recordings (services/recordings.py) under ids derived from their file
+names, re-read only when a file changes.
 """
 
 from __future__ import annotations
@@ -19,15 +19,12 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from services.trainer.schemas import DemoPublic, ModelPublic
-from shared import demos as demo_files
+from services.recordings import read_recording, recording_files
 
 log = logging.getLogger("mimic.trainer")
 
 BLOB_SUFFIX = ".msgpack"
 META_SUFFIX = ".json"
-#: outcome of a successful demonstration (the plant's terminal event kind)
-SUCCESS_OUTCOME = "goal"
-MIN_STEPS = 2
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
@@ -94,33 +91,31 @@ class ModelStore:
             return len(self._index)
 
 
-def demo_id(path: Path) -> str:
-    """``.../demo-hex1-20261213T200000_123456-e3.mcap`` -> ``demo-hex1-20261213T200000_123456-e3``."""
-    name = path.name
-    for suffix in (demo_files.INCOMPLETE_SUFFIX, demo_files.COMPLETE_SUFFIX):
-        if name.endswith(suffix):
-            return name[: -len(suffix)]
-    return path.stem
-
-
 class DemoCatalog:
-    """The demonstrations under ``data_dir/demos`` with their metadata and step counts."""
+    """The episode recordings under ``data_dir/demos`` with their metadata, step counts and usability."""
 
     def __init__(self, data_dir: Path):
         self.data_dir = Path(data_dir)
         self._lock = threading.Lock()
         self._cache: dict[Path, tuple[tuple[int, int], DemoPublic]] = {}
 
-    def _describe(self, path: Path) -> DemoPublic:
-        demo = demo_files.read_demo(path)
+    @staticmethod
+    def _describe(path: Path) -> DemoPublic:
+        recording = read_recording(path)
+        demonstration = recording.demonstration
+        seed = recording.metadata.get("seed", "")
         return DemoPublic(
-            id=demo_id(path),
-            robot=demo.metadata.get("robot", ""),
-            course=demo.metadata.get("course", ""),
-            outcome=demo.outcome,
-            complete=demo.complete,
-            steps=len(demo.C),
-            usable=demo.complete and demo.outcome == SUCCESS_OUTCOME and len(demo.C) >= MIN_STEPS,
+            id=recording.id,
+            robot=recording.metadata.get("robot", ""),
+            episode=recording.metadata.get("episode", ""),
+            course=recording.metadata.get("course", ""),
+            seed=int(seed) if seed.isdigit() else None,
+            outcome=recording.outcome,
+            complete=recording.complete,
+            steps=recording.steps,
+            start=None if demonstration is None or not len(demonstration.Z) else demonstration.Z[0].tolist(),
+            usable=recording.unusable_reason is None,
+            unusable_reason=recording.unusable_reason,
         )
 
     def scan(self) -> dict[str, tuple[Path, DemoPublic]]:
@@ -128,13 +123,13 @@ class DemoCatalog:
         found: dict[str, tuple[Path, DemoPublic]] = {}
         with self._lock:
             cache: dict[Path, tuple[tuple[int, int], DemoPublic]] = {}
-            for path in demo_files.demo_files(self.data_dir):
+            for path in recording_files(self.data_dir):
                 try:
                     stat = path.stat()
                     signature = (stat.st_mtime_ns, stat.st_size)
                     cached = self._cache.get(path)
                     info = cached[1] if cached and cached[0] == signature else self._describe(path)
-                except (OSError, ValueError) as error:
+                except OSError as error:
                     log.warning("skipping unreadable demonstration %s: %s", path.name, error)
                     continue
                 cache[path] = (signature, info)

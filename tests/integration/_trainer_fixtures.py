@@ -10,10 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from services.logger.recorder import DemoRecorder
+from services.recordings import DEMOS_SUBDIR, EpisodeWriter, read_recording
 from services.trainer.jobs import fit_hybrid_model
-from services.trainer.store import demo_id
-from shared import demos, gait, keys, messages
+from shared import gait, keys, messages
 
 #: straight, a left turn, straight under an obstacle, a right turn back, straight: every gait but LR
 ROUTE = [gait.HS] * 5 + [gait.HF] * 3 + [gait.LS] * 4 + [gait.LF] * 2 + [gait.HR] * 3 + [gait.HS] * 4
@@ -32,40 +31,43 @@ def synthetic_demo(rng: np.random.Generator, route=ROUTE, start=(0.0, 0.0, 0.0))
 def write_demo(
     data_dir: Path, Z: np.ndarray, C: np.ndarray, outcome: str = "goal", robot: str = "hex1", episode: int = 0
 ) -> str:
-    """Record (Z, C) as the logger would: pose, the command issued at it, ..., the final pose; returns the
-    demo id. Read back, the demo holds the n pairs (Z[t], C[t]).
+    """Record (Z, C) as the logger would record the plant's episode ``synthetic-<episode>``: the reset pose,
+    then for each step the command answering the pose and the pose it led to; returns the demo id. Read back,
+    the demo holds the n pairs (Z[t], C[t]).
 
     ``outcome="incomplete"`` leaves the file without a clean end (``*.incomplete.mcap``).
     """
     clock = [1.0]
+    episode_id = f"synthetic-{episode}"
 
     def stamp() -> float:
         clock[0] += 0.05
         return clock[0]
 
     def event(kind: str, seq: int) -> messages.Event:
-        return messages.Event(robot=robot, seq=seq, stamp=stamp(), kind=kind, detail={"course": "synthetic"})
+        return messages.Event(robot, episode_id, seq, stamp(), kind, {"course": "synthetic"})
 
-    reset = event("reset", episode)
-    recorder = DemoRecorder(Path(data_dir) / demos.DEMOS_SUBDIR / robot, robot, reset)
+    reset = event("reset", 1)
+    writer = EpisodeWriter(Path(data_dir) / DEMOS_SUBDIR / robot, robot, reset)
 
     def add(key: str, message) -> None:
         ns = int(message.stamp * 1e9)
-        recorder.add(key, type(message).__name__, messages.encode(message), ns, ns, getattr(message, "source", ""))
+        writer.add(key, type(message).__name__, messages.encode(message), ns, ns, getattr(message, "source", ""))
 
     add(keys.events_key(robot), reset)
-    heights = [gait.height_of(int(mode)) for mode in C]
+    executed = [gait.HS, *(int(mode) for mode in C)]
     for t, pose in enumerate(Z):
-        height = heights[min(t, len(C) - 1)]
-        add(keys.pose_key(robot), messages.Pose(robot, t, stamp(), *map(float, pose), height))
+        mode = executed[t]
+        add(keys.pose_key(robot), messages.Pose(robot, episode_id, t, stamp(), *map(float, pose), gait.height_of(mode),
+                                                mode, "" if t == 0 else "operator"))
         if t < len(C):
-            add(keys.cmd_key(robot), messages.ModeCommand(robot, t, stamp(), int(C[t]), "teleop"))
+            add(keys.cmd_key(robot), messages.ModeCommand(robot, episode_id, t, t + 1, stamp(), int(C[t]), "operator"))
     if outcome == "incomplete":
-        path = recorder.abandon("test")
+        path = writer.abandon("test")
     else:
-        path = recorder.finish(event(outcome, episode + 1))
+        path = writer.finish(event(outcome, 2))
     time.sleep(0.002)  # distinct file names (microsecond stamps) and mtimes
-    return demo_id(path)
+    return read_recording(path).id
 
 
 def free_port() -> int:

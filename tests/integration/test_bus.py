@@ -32,16 +32,23 @@ def test_reset_pose_and_mode_cross_processes(stack, bus):
     assert all(p.seq == reply.pose.seq for p in repeats)
     assert 0.15 < elapsed < 1.5  # 6 poses at 20 Hz is about 0.3 s
 
-    stale = messages.ModeCommand(ROBOT, 0, reply.pose.stamp - 0.5, 3, "teleop")  # from before this episode
-    command = messages.ModeCommand(ROBOT, 1, time.time(), 1, "teleop")
-    for message in (stale, command):
+    episode = reply.pose.episode
+    assert reply.pose.seq == 0 and reply.pose.mode == 1 and reply.pose.source == ""
+
+    def command(episode, pose_seq, mode=1):
+        return messages.ModeCommand(ROBOT, episode, pose_seq, 1, time.time(), mode, "operator")
+
+    for message in (command("other-1", 0, 3),   # another episode (e.g. the previous one's last answer)
+                    command(episode, 5, 3),     # a pose this episode never had
+                    command(episode, 0),        # the answer to the current pose: executed
+                    command(episode, 0, 3)):    # a second answer to the same pose
         bus.put(keys.cmd_key(ROBOT), messages.encode(message), encoding=messages.encoding_of(messages.ModeCommand))
     stepped = wait_for(lambda: (p := received()) is not None and p.seq > reply.pose.seq and p, 5, "the post-step pose")
-    assert stepped.seq == reply.pose.seq + 1
+    assert stepped.seq == 1 and stepped.episode == episode and stepped.mode == 1 and stepped.source == "operator"
     assert 0.05 < stepped.x - reply.pose.x < 0.2  # one straight step is about 0.11 m
-    counters = stats(bus, "plant")["counters"]
-    assert counters["steps"] == 1 and counters["commands"] == 2 and counters["resets"] == 1
-    assert counters["ignored_stale"] == 1
+    counters = wait_for(lambda: (c := stats(bus, "plant")["counters"]).get("commands") == 4 and c, 5, "4 commands")
+    assert counters["steps"] == 1 and counters["resets"] == 1
+    assert counters["ignored_other_episode"] == 1 and counters["ignored_not_current_pose"] == 2
 
 
 def test_reset_with_bad_request_replies_with_an_error(stack, bus):

@@ -5,7 +5,8 @@ import time
 import zenoh
 from mcap.reader import make_reader
 
-from shared import demos, keys, messages
+from services.recordings import DEMOS_SUBDIR, INCOMPLETE_SUFFIX, list_recordings, read_recording
+from shared import keys, messages
 
 from .conftest import ROBOT, alive, events, next_event, reset, stats, wait_for
 
@@ -25,15 +26,15 @@ def test_kill_9_logger_then_teleop_mid_demonstration(stack, bus):
 
     stack.children["logger"].kill()
     assert stack.children["logger"].wait(5) == -9
-    [path] = (stack.data_dir / demos.DEMOS_SUBDIR / ROBOT).iterdir()
-    assert path.name.endswith(demos.INCOMPLETE_SUFFIX)
-    demo = demos.read_demo(path)
-    assert demo.truncated and not demo.complete
+    [path] = (stack.data_dir / DEMOS_SUBDIR / ROBOT).iterdir()
+    assert path.name.endswith(INCOMPLETE_SUFFIX)
+    demo = read_recording(path)
+    assert demo.truncated and not demo.complete and demo.unusable_reason.startswith("incomplete")
     assert demo.metadata["complete"] == "false" and demo.metadata["robot"] == ROBOT
     assert demo.metadata["course"] == "default" and demo.metadata["seed"] == "2"
-    assert len(demo.C) >= 8  # the chunks closed before the kill are all there
+    assert demo.steps >= 8  # the chunks closed before the kill are all there
     assert demo.counts["Event"] == 1  # the reset, no outcome
-    assert demos.list_demos(stack.data_dir) == [] and demos.training_set(stack.data_dir) == []
+    assert list_recordings(stack.data_dir) == []  # only finished files are listed
 
     stack.children["teleop"].kill()
     watchdog = next_event(subscriber, {"watchdog"}, timeout=5)
@@ -67,9 +68,9 @@ def test_router_restart_services_reconnect(stack, bus):
     second = next_event(subscriber, messages.TERMINAL_EVENT_KINDS, timeout=30)
     assert second.kind == first.kind and second.detail["steps"] == first.detail["steps"]  # same seed, same run
 
-    recorded = wait_for(lambda: len(demos.list_demos(stack.data_dir)) == 2 and demos.list_demos(stack.data_dir),
+    recorded = wait_for(lambda: len(found := list_recordings(stack.data_dir)) == 2 and found,
                         10, "both demonstrations recorded")
     for demo in recorded:
         with open(demo.path, "rb") as stream:
             assert make_reader(stream).get_summary().statistics.message_count > 2 * first.detail["steps"]
-    assert len(recorded[0].C) == len(recorded[1].C)
+    assert recorded[0].steps == recorded[1].steps

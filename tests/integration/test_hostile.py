@@ -8,7 +8,8 @@ import time
 import msgpack
 import zenoh
 
-from shared import demos, keys, messages
+from services.recordings import list_recordings
+from shared import keys, messages
 
 from .conftest import ROBOT, events, next_event, reset, stats, wait_for
 
@@ -16,16 +17,18 @@ N_PAYLOADS = 10_000
 N_RESET_QUERIES = 300
 
 VALID = {
-    "pose": messages.Pose(ROBOT, 1, 1.0, 0.5, 0.5, 0.0, "high"),
-    "cmd": messages.ModeCommand(ROBOT, 1, 1.0, 1, "teleop"),
-    "event": messages.Event(ROBOT, 1, 1.0, "goal", {}),
+    "pose": messages.Pose(ROBOT, "p1-1", 1, 1.0, 0.5, 0.5, 0.0, "high", 1, "operator"),
+    "cmd": messages.ModeCommand(ROBOT, "p1-1", 1, 1, 1.0, 1, "operator"),
+    "event": messages.Event(ROBOT, "p1-1", 1, 1.0, "goal", {}),
     "reset": messages.ResetRequest("default"),
 }
 # per message kind: field -> a value that breaks it
 BREAKERS = {
-    "pose": {"x": math.nan, "y": math.inf, "theta": "0", "seq": -5, "height": 0.3, "robot": "other", "stamp": None},
-    "cmd": {"mode": 9, "mode ": 1, "source": "x", "seq": 1.5, "robot": "a*b", "stamp": math.nan},
-    "event": {"kind": "meteor", "detail": [1, 2], "seq": -1, "robot": "other", "stamp": -3.0},
+    "pose": {"x": math.nan, "y": math.inf, "theta": "0", "seq": -5, "height": 0.3, "robot": "other", "stamp": None,
+             "episode": "a/b", "mode": 0},
+    "cmd": {"mode": 9, "mode ": 1, "source": "x", "seq": 1.5, "robot": "a*b", "stamp": math.nan, "pose_seq": -1,
+            "episode": None},
+    "event": {"kind": "meteor", "detail": [1, 2], "seq": -1, "robot": "other", "stamp": -3.0, "episode": ""},
     "reset": {"course": 7, "start": [1.0, math.nan, 0.0], "seed": -2},
 }
 
@@ -61,7 +64,7 @@ def _draw(rng: random.Random, kind: str) -> bytes:
         others = [name for name in ("Pose", "Event", "ModeCommand", "Nope", None) if name != TYPES[kind].__name__]
         return msgpack.packb(wire | {"_schema": rng.choice(others)})
     if choice == 4:
-        return msgpack.packb(wire | {"_v": rng.choice([0, 2, "1", None])})
+        return msgpack.packb(wire | {"_v": rng.choice([0, 1, 3, "2", None])})
     if choice == 5:
         if rng.random() < 0.05:  # a few huge arrays: over the size cap
             return msgpack.packb([rng.random() for _ in range(10_000)])
@@ -115,6 +118,6 @@ def test_flood_of_malformed_payloads(stack, bus):
     assert reply.pose.robot == ROBOT
     end = next_event(subscriber, messages.TERMINAL_EVENT_KINDS, timeout=30)
     assert end.detail["steps"] > 20
-    recorded = wait_for(lambda: demos.list_demos(stack.data_dir), 10, "the demonstration file")
+    recorded = wait_for(lambda: list_recordings(stack.data_dir), 10, "the demonstration file")
     assert len(recorded) == 1 and recorded[0].outcome == end.kind
-    assert len(recorded[0].C) == end.detail["steps"] - (end.kind == "help")
+    assert recorded[0].steps == end.detail["steps"] - (end.kind == "help")

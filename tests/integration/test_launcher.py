@@ -37,7 +37,8 @@ def gone(pid: int) -> bool:
 def up(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     process = subprocess.Popen(
-        [sys.executable, "-m", "services.cli", "up", "--teleop", "--endpoint", endpoint, "--data", str(tmp_path)],
+        [sys.executable, "-m", "services.cli", "up", "--teleop", "--endpoint", endpoint, "--data", str(tmp_path),
+         "--trainer-port", str(free_port())],
         stderr=subprocess.PIPE, text=True,
     )
     lines = []
@@ -53,12 +54,12 @@ def up(tmp_path):
 
 def test_up_starts_all_and_ctrl_c_stops_them(up):
     process, endpoint, lines = up
-    assert "router, plant, logger, teleop alive on" in lines[-1]
+    assert "router, plant, logger, trainer, teleop alive on" in lines[-1]
     assert any(line.startswith("[plant] ") for line in lines) and any(line.startswith("[router] ") for line in lines)
     children = children_of(process.pid)
-    assert set(children) == {"router", "plant", "logger", "teleop"}
+    everyone = {"router", "plant", "logger", "trainer", "teleop"}
+    assert set(children) == everyone
     with zenoh.open(client_config([endpoint], wait_seconds=10)) as session:
-        everyone = {"router", "plant", "logger", "teleop"}
         wait_for(lambda: alive_services(session, ROBOT) == everyone, 5, "every token")
     process.send_signal(signal.SIGINT)
     assert process.wait(30) == 0

@@ -7,7 +7,8 @@ import sys
 import numpy as np
 from mcap.reader import make_reader
 
-from shared import demos
+from services.recordings import list_recordings
+from shared import gait, messages
 from shared.models import HybridModel
 
 from .conftest import ROBOT, free_port
@@ -18,14 +19,41 @@ def run_record(*args: str) -> subprocess.CompletedProcess:
                           timeout=120)
 
 
-def test_record_three_demos_starting_its_own_services(tmp_path):
+def recorded_messages(path: str) -> dict[str, list]:
+    """Every message of one file decoded by its channel's schema, by schema name."""
+    found: dict[str, list] = {}
+    with open(path, "rb") as stream:
+        for schema, _, message in make_reader(stream).iter_messages():
+            name = schema.name.split("/")[0]
+            found.setdefault(name, []).append(messages.decode(message.data, messages.SCHEMAS[name]))
+    return found
+
+
+def test_ten_demos_back_to_back_every_move_is_its_command_and_no_command_crosses_episodes(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    done = run_record("--demos", "3", "--data", str(tmp_path), "--seed", "10", "--endpoint", endpoint, "--json")
+    done = run_record("--demos", "10", "--data", str(tmp_path), "--seed", "10", "--endpoint", endpoint, "--json")
     assert done.returncode == 0, done.stderr
-    assert "starting router, plant, logger, teleop" in done.stderr and "3/3" in done.stderr
+    assert "starting router, plant, logger, teleop" in done.stderr and "10/10" in done.stderr
     result = json.loads(done.stdout)
-    assert len(result["files"]) == 3 and len(set(result["files"])) == 3
-    assert [d["seed"] for d in result["demos"]] == [10, 11, 12]
+    assert len(result["files"]) == 10 and len(set(result["files"])) == 10
+    assert [d["seed"] for d in result["demos"]] == list(range(10, 20))
+    assert len({d["episode"] for d in result["demos"]}) == 10
+
+    for path, demo in zip(result["files"], result["demos"]):
+        recorded = recorded_messages(path)
+        episode = demo["episode"]
+        assert {m.episode for kind in recorded.values() for m in kind} == {episode}
+        poses = {pose.seq: pose for pose in recorded["Pose"]}
+        assert sorted(poses) == list(range(len(poses))) and len(poses) == demo["steps"] + 1
+        answers: dict[int, set[int]] = {}
+        for command in recorded["ModeCommand"]:
+            assert command.source == "operator" and command.pose_seq in poses
+            answers.setdefault(command.pose_seq, set()).add(command.mode)
+        for seq in range(1, len(poses)):  # each step executed the one command answering the pose before it
+            assert answers[seq - 1] == {poses[seq].mode} and poses[seq].source == "operator"
+            if demo["outcome"] == "goal":  # and the robot turned the way that mode says (no collision cut it short)
+                turned = gait.wrap_angle(poses[seq].theta - poses[seq - 1].theta)
+                assert abs(turned - gait.turn_of(poses[seq].mode) * np.radians(15)) < np.radians(8)
 
     for path, demo in zip(result["files"], result["demos"]):
         assert path.startswith(str(tmp_path)) and path.endswith(".mcap") and ".incomplete" not in path
@@ -41,13 +69,14 @@ def test_record_three_demos_starting_its_own_services(tmp_path):
         assert counts[f"mimic/{ROBOT}/events"] == 2  # reset + outcome
         assert counts[f"mimic/{ROBOT}/cmd/mode"] == int(metadata["n_commands"]) >= demo["steps"]
         assert counts[f"mimic/{ROBOT}/mocap/pose"] == int(metadata["n_poses"]) > demo["steps"]
-        assert metadata["robot"] == ROBOT and metadata["course"] == "default" and metadata["operator"] == "teleop"
+        assert metadata["robot"] == ROBOT and metadata["course"] == "default" and metadata["operator"] == "operator"
+        assert metadata["episode"] == demo["episode"] and path.endswith(f"{demo['id']}.mcap")
         assert metadata["seed"] == str(demo["seed"]) and metadata["outcome"] == demo["outcome"]
         assert metadata["complete"] == "true"
 
     goals = [d for d in result["demos"] if d["outcome"] == "goal"]
-    assert len(goals) >= 2  # the expert reaches the goal on this course almost always
-    pairs = demos.training_set(tmp_path)
+    assert len(goals) >= 8  # the expert reaches the goal on this course almost always
+    pairs = [(r.demonstration.Z, r.demonstration.C) for r in list_recordings(tmp_path) if r.unusable_reason is None]
     assert len(pairs) == len(goals)
     for (Z, C), demo in zip(pairs, goals):
         assert Z.shape == (demo["steps"], 3) and C.shape == (demo["steps"],)
@@ -65,4 +94,4 @@ def test_record_uses_running_services(stack, bus):
     assert "starting" not in done.stderr and "using the running logger" in done.stderr
     [path] = json.loads(done.stdout)["files"]
     assert path.startswith(str(stack.data_dir.resolve()))
-    assert [d.path.name for d in demos.list_demos(stack.data_dir)] == [path.rsplit("/", 1)[1]]
+    assert [d.path.name for d in list_recordings(stack.data_dir)] == [path.rsplit("/", 1)[1]]

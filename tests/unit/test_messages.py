@@ -8,19 +8,21 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from services.zenoh_util import RejectCounter
 from shared import messages as msg
 
-POSE = msg.Pose("hex1", 4, 1700000000.25, 1.5, -0.25, 3.0, "low")
+POSE = msg.Pose("hex1", "5f0c9a1e-2", 4, 1700000000.25, 1.5, -0.25, 3.0, "low", 5, "operator")
 EXAMPLES = [
     POSE,
-    msg.ModeCommand("hex1", 0, 12.0, 4, "teleop"),
-    msg.ModeCommand("hex1", 9, 12.0, -1, "policy"),
-    msg.Event("hex1", 2, 3.5, "collision", {"hit": "wall", "steps": 12, "distance": 1.25, "ok": False, "n": None}),
-    msg.Event("hex1", 0, 0.0, "reset"),
+    msg.ModeCommand("hex1", "5f0c9a1e-2", 4, 0, 12.0, 4, "operator"),
+    msg.ModeCommand("hex1", "5f0c9a1e-2", 4, 9, 12.0, -1, "policy"),
+    msg.Event("hex1", "5f0c9a1e-2", 2, 3.5, "collision",
+              {"hit": "wall", "steps": 12, "distance": 1.25, "ok": False, "n": None}),
+    msg.Event("hex1", "5f0c9a1e-2", 0, 0.0, "reset"),
     msg.ResetRequest("default"),
     msg.ResetRequest("default", start=(0.5, 0.5, 0.0), seed=7),
     msg.ResetReply("default", 7, POSE),
-    msg.Belief("hex1", 1, 2.0, {1: 0.25, 4: 0.75}, 4, (1.0, 2.0, 0.5), (0.1, 0.1, 0.0)),
+    msg.Belief("hex1", "5f0c9a1e-2", 4, 1, 2.0, {1: 0.25, 4: 0.75}, 4, (1.0, 2.0, 0.5), (0.1, 0.1, 0.0)),
     msg.ModelAnnouncement("m1", 1700000000.0, "HybridModel/v1", 2048),
 ]
 
@@ -38,7 +40,7 @@ def test_round_trip(message):
     data = msg.encode(message)
     assert msg.decode(data, type(message)) == message
     fields = wire(message)
-    assert fields["_schema"] == type(message).__name__ and fields["_v"] == 1
+    assert fields["_schema"] == type(message).__name__ and fields["_v"] == msg.VERSIONS[type(message).__name__]
 
 
 @pytest.mark.parametrize("message", EXAMPLES, ids=lambda m: type(m).__name__)
@@ -46,12 +48,19 @@ def test_json_schema_describes_the_wire_map(message):
     schema = msg.json_schema(type(message))
     assert set(schema["properties"]) == set(wire(message)) == set(schema["required"])
     assert schema["additionalProperties"] is False
-    assert schema["title"] == f"{type(message).__name__}/v1"
+    assert schema["title"] == f"{type(message).__name__}/v{msg.VERSIONS[type(message).__name__]}"
 
 
 def test_encoding_string():
-    assert msg.encoding_of(msg.Pose) == "application/msgpack;Pose/v1"
-    assert msg.encoding_of(msg.ModeCommand) == "application/msgpack;ModeCommand/v1"
+    assert msg.encoding_of(msg.Pose) == "application/msgpack;Pose/v2"
+    assert msg.encoding_of(msg.ResetRequest) == "application/msgpack;ResetRequest/v1"
+
+
+def test_messages_of_the_protocol_before_episodes_are_refused():
+    old = wire(POSE)
+    del old["episode"], old["mode"], old["source"]
+    with pytest.raises(msg.MessageError, match="Pose version must be 2, got 1"):
+        msg.decode(pack(old | {"_v": 1}), msg.Pose)
 
 
 def test_decode_converts_integer_coordinates_to_float():
@@ -90,7 +99,12 @@ BAD = [
     (msg.Pose, mutate(POSE, z=1.0), "unexpected ['z']"),
     (msg.Pose, mutate(POSE, _schema="ModeCommand"), "schema must be 'Pose'"),
     (msg.Pose, mutate(POSE, _schema=DELETE), "schema must be 'Pose'"),
-    (msg.Pose, mutate(POSE, _v=2), "version must be 1"),
+    (msg.Pose, mutate(POSE, _v=1), "version must be 2"),
+    (msg.Pose, mutate(POSE, episode="a*b"), "episode: invalid episode id"),
+    (msg.Pose, mutate(POSE, mode=0), "mode must be one of"),
+    (msg.Pose, mutate(POSE, source="teleop"), "source must be one of"),
+    (msg.ModeCommand, mutate(EXAMPLES[1], pose_seq=-1), "pose_seq must be >= 0"),
+    (msg.ModeCommand, mutate(EXAMPLES[1], episode=DELETE), "missing ['episode']"),
     (msg.Pose, pack([1, 2, 3]), "must be a msgpack map"),
     (msg.Pose, b"\xc1", "not one msgpack object"),
     (msg.Pose, pack({"a": 1}) + b"\x00", "not one msgpack object"),
@@ -137,7 +151,7 @@ def test_every_validation_error_is_one_message_error(expected_type, data, text):
 
 def test_encode_validates_too():
     with pytest.raises(msg.MessageError, match="mode must be one of"):
-        msg.encode(msg.ModeCommand("hex1", 0, 1.0, 12, "teleop"))
+        msg.encode(msg.ModeCommand("hex1", "e-1", 0, 0, 1.0, 12, "operator"))
     with pytest.raises(msg.MessageError, match="cannot encode dict"):
         msg.encode({"x": 1})
     with pytest.raises(msg.MessageError, match="cannot decode into dict"):
@@ -163,10 +177,10 @@ objects = st.recursive(
 
 
 @settings(max_examples=100, deadline=None)
-@given(st.dictionaries(st.sampled_from(["robot", "seq", "stamp", "x", "y", "theta", "height", "mode", "source",
-                                        "kind", "detail"]), objects), st.sampled_from(sorted(msg.SCHEMAS)))
+@given(st.dictionaries(st.sampled_from(["robot", "episode", "seq", "pose_seq", "stamp", "x", "y", "theta", "height",
+                                        "mode", "source", "kind", "detail"]), objects), st.sampled_from(sorted(msg.SCHEMAS)))
 def test_msgpack_of_wrong_shape_only_raises_message_error(fields, name):
-    data = pack(fields | {"_schema": name, "_v": 1})
+    data = pack(fields | {"_schema": name, "_v": msg.VERSIONS[name]})
     try:
         msg.decode(data, msg.SCHEMAS[name])
     except msg.MessageError:
@@ -174,7 +188,7 @@ def test_msgpack_of_wrong_shape_only_raises_message_error(fields, name):
 
 
 def test_reject_counter_counts_per_kind_and_logs_once(caplog):
-    counter = msg.RejectCounter(logging.getLogger("test"), "plant")
+    counter = RejectCounter(logging.getLogger("test"), "plant")
     with caplog.at_level(logging.WARNING):
         for _ in range(5):
             counter.reject("mimic/a/cmd/mode", msg.MessageError("bad"))

@@ -33,7 +33,20 @@ def test_robot_moves_at_the_mode_speed_and_is_reproducible_under_a_seed():
     assert np.std(np.diff(runs[0])) == pytest.approx(0.001, rel=0.9)
 
 
-def test_robot_rejects_bad_modes_and_stepping_before_reset():
+def test_reset_without_a_seed_keeps_the_random_stream_and_takes_a_start_option():
+    def episode(robot, seed=None, options=None):
+        return [robot.reset(seed=seed, options=options)[0][0]] + [robot.step(FAST)[0][0] for _ in range(4)]
+
+    robot = PipeRobot(seed=3)
+    first, second = episode(robot), episode(robot)
+    assert first[0] == second[0] == 0.0 and first != second  # the second episode draws on, it does not restart
+    fresh = PipeRobot(seed=0)
+    assert [episode(fresh, seed=3), episode(fresh)] == [first, second]  # a seeded reset restarts the stream
+    assert episode(PipeRobot(seed=3), options={"start": 4.0})[0] == 4.0
+    assert episode(PipeRobot(start=1.5), options={"start": None})[0] == 1.5
+
+
+def test_robot_rejects_bad_modes_options_and_stepping_before_reset():
     with pytest.raises(ValueError, match="reset"):
         PipeRobot().step(FAST)
     robot = PipeRobot()
@@ -42,6 +55,11 @@ def test_robot_rejects_bad_modes_and_stepping_before_reset():
         robot.step(3)
     with pytest.raises(ValueError, match="speeds"):
         PipeRobot(speeds=(1.0,))
+    with pytest.raises(ValueError, match=r"unknown reset option\(s\) \['x0'\]; the only option is 'start'"):
+        robot.reset(options={"x0": 1.0})
+    for bad in (float("nan"), "2", [1.0]):
+        with pytest.raises(ValueError, match="start must be a finite number"):
+            robot.reset(options={"start": bad})
 
 
 def test_demonstrations_follow_the_commanded_at_pose_convention():

@@ -22,11 +22,11 @@ def course():
 
 def walk(sim, start, mode, max_steps=40):
     """Step ``mode`` from ``start`` until an outcome; return (outcome, info, steps)."""
-    sim.reset(start=start)
+    sim.reset(options={"start": start})
     for count in range(1, max_steps + 1):
-        _, outcome, info = sim.step(mode)
-        if outcome is not None:
-            return outcome, info, count
+        _, _, terminated, truncated, info = sim.step(mode)
+        if terminated or truncated:
+            return info["outcome"], info, count
     return None, info, max_steps
 
 
@@ -48,10 +48,10 @@ def test_low_gait_passes_under_and_stops_at_the_wall(course):
 
 def test_standing_up_under_the_overhead_collides(course):
     sim = HexapodSim(course, gait=NO_SLIP, seed=0)
-    sim.reset(start=(0.65, 0.475, 0.0))
-    assert [sim.step(gait.LS)[1] for _ in range(6)] == [None] * 6
-    _, outcome, info = sim.step(gait.HS)
-    assert (outcome, info["hit"]) == ("collision", "overhead")
+    sim.reset(options={"start": (0.65, 0.475, 0.0)})
+    assert [sim.step(gait.LS)[4]["outcome"] for _ in range(6)] == [None] * 6
+    _, _, terminated, _, info = sim.step(gait.HS)
+    assert terminated and (info["outcome"], info["hit"]) == ("collision", "overhead")
     stood = 0.65 + 6 * 0.11 * 0.85
     assert stood <= info["true_pose"][0] <= stood + 0.11 / sim.substeps + 1e-6  # stopped in the first sub-step
 
@@ -71,9 +71,10 @@ def test_low_obstacles_stop_both_gaits(course, mode):
 
 def test_goal_detection(course):
     sim = HexapodSim(course, gait=NO_SLIP, seed=0)
-    sim.reset(start=(3.62, 2.1, 0.0))
-    _, outcome, info = sim.step(gait.HS)
-    assert outcome == "goal" and course.in_goal(info["true_pose"][:2])
+    sim.reset(options={"start": (3.62, 2.1, 0.0)})
+    _, reward, terminated, truncated, info = sim.step(gait.HS)
+    assert (reward, terminated, truncated, info["outcome"]) == (0.0, True, False, "goal")
+    assert course.in_goal(info["true_pose"][:2])
     with pytest.raises(RuntimeError, match="ended with 'goal'"):
         sim.step(gait.HS)
 
@@ -81,8 +82,9 @@ def test_goal_detection(course):
 def test_help_ends_the_run(course):
     sim = HexapodSim(course, seed=0)
     _, info0 = sim.reset()
-    measured, outcome, info = sim.step(gait.HELP)
-    assert outcome == "help" and info["steps"] == 1
+    assert info0["outcome"] is None
+    _, _, terminated, truncated, info = sim.step(gait.HELP)
+    assert terminated and not truncated and info["outcome"] == "help" and info["steps"] == 1
     np.testing.assert_array_equal(info["true_pose"], info0["true_pose"])
     with pytest.raises(RuntimeError, match="call reset"):
         sim.step(gait.HS)
@@ -95,21 +97,26 @@ def test_timeout_and_bad_commands(course):
     sim.reset()
     with pytest.raises(ValueError, match="unknown mode code"):
         sim.step(9)
-    outcomes = [sim.step(gait.HF)[1] for _ in range(3)]
-    assert outcomes == [None, None, "timeout"]
+    steps = [sim.step(gait.HF) for _ in range(3)]
+    assert [(terminated, truncated, info["outcome"]) for _, _, terminated, truncated, info in steps] == [
+        (False, False, None), (False, False, None), (False, True, "timeout")]
     with pytest.raises(ValueError, match="mocap_noise"):
         HexapodSim(course, mocap_noise=(0.1, -1.0, 0.0))
     with pytest.raises(ValueError, match="overlaps"):
-        sim.reset(start=(0.0, 0.0, 0.0))
+        sim.reset(options={"start": (0.0, 0.0, 0.0)})
+    with pytest.raises(ValueError, match="x, y, θ"):
+        sim.reset(options={"start": (1.0, 2.0)})
+    with pytest.raises(ValueError, match=r"unknown reset option\(s\) \['pose'\]; the only option is 'start'"):
+        sim.reset(options={"pose": (2.1, 1.2, 0.0)})
 
 
 def test_slip_free_steps_follow_the_nominal_kinematics(course):
     sim = HexapodSim(course, gait=NO_SLIP, mocap_noise=(0.0, 0.0, 0.0), seed=0)
-    pose, _ = sim.reset(start=(2.1, 1.2, math.pi / 2))
+    pose, _ = sim.reset(options={"start": (2.1, 1.2, math.pi / 2)})
     for mode in (gait.HS, gait.HF, gait.LR, gait.LS):
         expected = gait.nominal_pose(pose, mode, NO_SLIP)
-        pose, outcome, info = sim.step(mode)
-        assert outcome is None and info["height"] == gait.height_of(mode)
+        pose, _, _, _, info = sim.step(mode)
+        assert info["outcome"] is None and info["height"] == gait.height_of(mode)
         np.testing.assert_allclose(pose, expected, atol=1e-6)
 
 
@@ -118,9 +125,9 @@ def test_slip_noise_statistics(course):
     sim = HexapodSim(course, gait=params, mocap_noise=(0.0, 0.0, 0.0), seed=3)
     advances, turns = [], []
     for _ in range(40):
-        pose, _ = sim.reset(start=(2.1, 0.6, math.pi / 2))
+        pose, _ = sim.reset(options={"start": (2.1, 0.6, math.pi / 2)})
         for _ in range(4):
-            new_pose, _, _ = sim.step(gait.HS)
+            new_pose, *_ = sim.step(gait.HS)
             advances.append(np.hypot(*(new_pose[:2] - pose[:2])))
             turns.append(gait.wrap_angle(new_pose[2] - pose[2]))
             pose = new_pose
@@ -132,12 +139,12 @@ def test_slip_noise_statistics(course):
 def test_mocap_noise_statistics(course):
     stds = np.array([0.01, 0.02, 0.05])
     sim = HexapodSim(course, mocap_noise=tuple(stds), seed=7)
-    sim.reset(start=(2.1, 1.2, 3.1))
+    sim.reset(options={"start": (2.1, 1.2, 3.1)})
     errors = []
     for _ in range(800):
-        measured, _, info = sim.step(gait.HELP)
+        measured, *_, info = sim.step(gait.HELP)
         errors.append(measured - info["true_pose"])
-        sim.reset(start=(2.1, 1.2, 3.1))
+        sim.reset(options={"start": (2.1, 1.2, 3.1)})
     errors = np.array(errors)
     errors[:, 2] = gait.wrap_angle(errors[:, 2])
     np.testing.assert_allclose(errors.std(axis=0), stds, rtol=0.12)
@@ -161,6 +168,18 @@ def test_determinism_under_seed(course):
     first = sim.reset(seed=99)[0]
     sim.step(gait.HS)
     np.testing.assert_array_equal(sim.reset(seed=99)[0], first)
+
+
+def test_reset_without_a_seed_keeps_the_random_stream(course):
+    """gymnasium: seed=None continues the stream of the construction (or of the last seeded reset)."""
+    def episodes(sim, seeds):
+        return [np.vstack([sim.reset(seed=seed)[0], *(sim.step(gait.HS)[0] for _ in range(3))]) for seed in seeds]
+
+    continued = episodes(HexapodSim(course, seed=21), [None, None])
+    assert not np.allclose(continued[0], continued[1])  # the second episode draws on, it does not restart
+    np.testing.assert_array_equal(episodes(HexapodSim(course, seed=21), [None, None]), continued)
+    reseeded = episodes(HexapodSim(course, seed=0), [21, None])
+    np.testing.assert_array_equal(reseeded, continued)  # a seeded reset restarts the stream, None goes on
 
 
 def test_rollout_records_a_consistent_run(course):

@@ -7,7 +7,7 @@ from fastapi import APIRouter, Depends, HTTPException, Path, Request, Response, 
 
 from services.trainer.deps import Resources, ResourcesDep, require_write_token
 from services.trainer.schemas import ID_PATTERN, TrainingJobCreate, TrainingJobPublic, TrainingJobsPublic
-from services.trainer.store import MIN_STEPS, SUCCESS_OUTCOME
+from shared.demos import MIN_STEPS, SUCCESS_OUTCOME
 
 router = APIRouter(prefix="/training-jobs", tags=["training-jobs"])
 
@@ -15,7 +15,8 @@ JobId = Annotated[str, Path(pattern=ID_PATTERN, description="job id")]
 
 
 def _select_demos(request: TrainingJobCreate, resources: Resources) -> list[tuple[str, pathlib.Path]]:
-    """``[(id, path), ...]`` the job fits; 422 for unknown ids, 409 when nothing usable is left."""
+    """``[(id, path), ...]`` the job fits; 422 for unknown ids, 409 when a named one is not usable or nothing
+    usable is recorded (the rule: shared/demos.py ``unusable_reason``)."""
     found = resources.catalog.scan()
     if request.demos is None:
         chosen = [(demo_id, path) for demo_id, (path, info) in found.items() if info.usable]
@@ -23,7 +24,7 @@ def _select_demos(request: TrainingJobCreate, resources: Resources) -> list[tupl
             raise HTTPException(
                 status.HTTP_409_CONFLICT,
                 detail=f"no usable demonstrations: {len(found)} recorded, none complete with outcome "
-                f"{SUCCESS_OUTCOME!r} and at least {MIN_STEPS} steps (GET /v1/demos lists them)",
+                f"{SUCCESS_OUTCOME!r} and at least {MIN_STEPS} steps (GET /v1/demos lists them and why)",
             )
         return chosen
     unknown = [demo_id for demo_id in request.demos if demo_id not in found]
@@ -32,16 +33,9 @@ def _select_demos(request: TrainingJobCreate, resources: Resources) -> list[tupl
             status.HTTP_422_UNPROCESSABLE_CONTENT,
             detail=f"unknown demonstration ids {unknown} (GET /v1/demos lists the {len(found)} recorded ones)",
         )
-    unusable = {
-        demo_id: "incomplete" if not found[demo_id][1].complete else f"{found[demo_id][1].steps} steps"
-        for demo_id in request.demos
-        if not found[demo_id][1].complete or found[demo_id][1].steps < MIN_STEPS
-    }
+    unusable = {demo_id: found[demo_id][1].unusable_reason for demo_id in request.demos if not found[demo_id][1].usable}
     if unusable:
-        raise HTTPException(
-            status.HTTP_409_CONFLICT,
-            detail=f"demonstrations not usable for training (need complete and at least {MIN_STEPS} steps): {unusable}",
-        )
+        raise HTTPException(status.HTTP_409_CONFLICT, detail=f"demonstrations not usable for training: {unusable}")
     return [(demo_id, found[demo_id][0]) for demo_id in request.demos]
 
 

@@ -1,6 +1,6 @@
 """The paper's supervised baselines (§5.2): pose (x, y, θ) -> next mode, with a −1 "call for help" rule.
 
-    from services.policy.baselines import KNNPolicy, GMMPolicy
+    from shared.baselines import KNNPolicy, GMMPolicy
     knn = KNNPolicy(n_neighbors=1).fit([(Z, C), ...])     # Z (n, 3) poses, C (n,) commanded modes
     knn.predict(X)                                        # (n,) mode codes, −1 where no demo pose is near
     gmm = GMMPolicy(max_components=10, random_state=0).fit([(Z, C), ...])
@@ -12,15 +12,15 @@ Both learn from the same pairs as the Bayesian mode model: pose ``Z[t]`` -> comm
 Heading: θ is periodic on [−π, π). KNN embeds it as (cos θ, sin θ) (see KNNPolicy); GMM fits each mode's
 headings unwrapped around that mode's circular mean (see GMMPolicy).
 
-No pickle: ``policy.to_dict()`` / ``Policy.from_dict(d)`` give plain msgpack-able dicts, and
-``to_bytes(policy)`` / ``from_bytes(blob)`` the msgpack bytes, so a fitted baseline can travel like a model.
+No pickle: ``policy.to_dict()`` / ``Policy.from_dict(d)`` give and take plain msgpack-able dicts, validated on
+the way in, so the fitted baselines travel with the model (shared/bundle.py).
 """
 
 from __future__ import annotations
 
+import math
 from contextlib import contextmanager
 
-import msgpack
 import numpy as np
 from scipy.special import logsumexp
 from sklearn.mixture import GaussianMixture
@@ -126,13 +126,16 @@ class KNNPolicy:
     def fit(self, demonstrations):
         """Learn from ``[(Z (n, 3), C (n,)), ...]``: every pose Z[t] labelled with its command C[t]."""
         X, y = _pairs(demonstrations)
-        if not isinstance(self.n_neighbors, (int, np.integer)) or self.n_neighbors < 1:
-            raise ValueError(f"n_neighbors must be a positive integer, got {self.n_neighbors!r}")
-        if self.n_neighbors > len(X):
-            raise ValueError(f"n_neighbors={self.n_neighbors} exceeds the {len(X)} training poses")
-        if self.max_distance is not None and not (np.isfinite(self.max_distance) and self.max_distance > 0):
-            raise ValueError(f"max_distance must be a positive number or None, got {self.max_distance!r}")
+        self._check_params(len(X))
         return self._learn(X, y, self._resolve_scale(X))
+
+    def _check_params(self, n_samples: int) -> None:
+        if not _is_int(self.n_neighbors) or self.n_neighbors < 1:
+            raise ValueError(f"n_neighbors must be a positive integer, got {self.n_neighbors!r}")
+        if self.n_neighbors > n_samples:
+            raise ValueError(f"n_neighbors={self.n_neighbors} exceeds the {n_samples} training poses")
+        if self.max_distance is not None and not (_is_real(self.max_distance) and self.max_distance > 0):
+            raise ValueError(f"max_distance must be a positive number or None, got {self.max_distance!r}")
 
     def _learn(self, X: np.ndarray, y: np.ndarray, scale: np.ndarray):
         self.scale_ = scale
@@ -180,13 +183,18 @@ class KNNPolicy:
 
     @classmethod
     def from_dict(cls, data: dict) -> "KNNPolicy":
+        """The fitted policy ``to_dict`` described; ValueError naming what is malformed."""
         with _malformed(cls):
             policy = cls(**_params(data, cls))
             X = _check_X(data["poses"])
-            y = np.asarray(data["labels"], dtype=int)
-            scale = np.asarray(data["scale"], dtype=float)
-            if y.shape != (len(X),) or scale.shape != (STATE_DIMS,) or np.any(scale <= 0):
-                raise ValueError("KNNPolicy data: labels must match the poses and scale must be 3 positive numbers")
+            y = _mode_codes(data["labels"], "KNNPolicy labels")
+            scale = _finite(data["scale"], "KNNPolicy scale")
+            if y.shape != (len(X),) or len(X) == 0:
+                raise ValueError(f"KNNPolicy data: labels must match the {len(X)} poses (at least one), got {y.shape}")
+            if scale.shape != (STATE_DIMS,) or np.any(scale <= 0):
+                raise ValueError(f"KNNPolicy data: scale must be 3 positive numbers, got {scale.tolist()}")
+            policy._check_params(len(X))
+            policy._resolve_scale(X)  # feature_scale itself must be valid
             return policy._learn(X, y, scale)
 
 
@@ -224,12 +232,7 @@ class GMMPolicy:
     def fit(self, demonstrations):
         """Learn from ``[(Z (n, 3), C (n,)), ...]``: one mixture per commanded mode."""
         X, y = _pairs(demonstrations)
-        if self.criterion not in ("aic", "bic"):
-            raise ValueError(f"criterion must be 'aic' or 'bic', got {self.criterion!r}")
-        if not isinstance(self.max_components, (int, np.integer)) or self.max_components < 1:
-            raise ValueError(f"max_components must be a positive integer, got {self.max_components!r}")
-        if not (np.isfinite(self.min_density) and self.min_density >= 0):
-            raise ValueError(f"min_density must be a non-negative number, got {self.min_density!r}")
+        self._check_params()
         self.classes_, counts = np.unique(y, return_counts=True)
         self.class_prior_ = counts / counts.sum()
         self.heading_offset_ = np.empty(len(self.classes_))
@@ -244,6 +247,20 @@ class GMMPolicy:
         self.n_components_ = np.array([gm.n_components for gm in self.mixtures_])
         self.n_samples_ = len(X)
         return self
+
+    def _check_params(self) -> None:
+        if self.criterion not in ("aic", "bic"):
+            raise ValueError(f"criterion must be 'aic' or 'bic', got {self.criterion!r}")
+        if not _is_int(self.max_components) or self.max_components < 1:
+            raise ValueError(f"max_components must be a positive integer, got {self.max_components!r}")
+        if not (_is_real(self.min_density) and self.min_density >= 0):
+            raise ValueError(f"min_density must be a non-negative number, got {self.min_density!r}")
+        if self.covariance_type not in _COVARIANCE_SHAPES:
+            raise ValueError(f"covariance_type must be one of {sorted(_COVARIANCE_SHAPES)}, got {self.covariance_type!r}")
+        if not (_is_real(self.reg_covar) and self.reg_covar >= 0):
+            raise ValueError(f"reg_covar must be a non-negative number, got {self.reg_covar!r}")
+        if self.random_state is not None and not _is_int(self.random_state):
+            raise ValueError(f"random_state must be None or an integer, got {self.random_state!r}")
 
     def _select(self, Xm: np.ndarray) -> tuple[GaussianMixture, np.ndarray]:
         """The mixture with the lowest information criterion among 1..max_components components (at most one
@@ -309,28 +326,46 @@ class GMMPolicy:
 
     @classmethod
     def from_dict(cls, data: dict) -> "GMMPolicy":
+        """The fitted policy ``to_dict`` described; ValueError naming what is malformed."""
         with _malformed(cls):
             policy = cls(**_params(data, cls))
-            policy.classes_ = np.asarray(data["classes"], dtype=int)
+            policy._check_params()
+            policy.classes_ = _mode_codes(data["classes"], "GMMPolicy classes")
             K = len(policy.classes_)
-            policy.class_prior_ = np.asarray(data["class_prior"], dtype=float)
-            policy.heading_offset_ = np.asarray(data["heading_offset"], dtype=float)
-            policy.criteria_ = [np.asarray(c, dtype=float) for c in data["criteria"]]
-            policy.n_samples_ = int(data["n_samples"])
-            if K == 0 or policy.class_prior_.shape != (K,) or policy.heading_offset_.shape != (K,):
-                raise ValueError("GMMPolicy data: classes, class_prior and heading_offset must have one entry per mode")
-            if len(data["mixtures"]) != K or np.any(policy.class_prior_ <= 0):
-                raise ValueError("GMMPolicy data: need one mixture and a positive prior per mode")
+            policy.class_prior_ = _finite(data["class_prior"], "GMMPolicy class_prior")
+            policy.heading_offset_ = _finite(data["heading_offset"], "GMMPolicy heading_offset")
+            policy.criteria_ = [_finite(c, "GMMPolicy criteria") for c in data["criteria"]]
+            policy.n_samples_ = data["n_samples"]
+            if K == 0 or len(set(policy.classes_.tolist())) != K:
+                raise ValueError(f"GMMPolicy data: classes must be distinct mode codes, got {policy.classes_.tolist()}")
+            if policy.class_prior_.shape != (K,) or policy.heading_offset_.shape != (K,) or len(policy.criteria_) != K:
+                raise ValueError("GMMPolicy data: class_prior, heading_offset and criteria need one entry per mode")
+            if np.any(policy.class_prior_ <= 0) or abs(policy.class_prior_.sum() - 1) > 1e-6:
+                raise ValueError("GMMPolicy data: class priors must be positive and sum to 1")
+            if not _is_int(policy.n_samples_) or policy.n_samples_ < K:
+                raise ValueError(f"GMMPolicy data: n_samples must be an integer ≥ {K}, got {policy.n_samples_!r}")
+            if len(data["mixtures"]) != K:
+                raise ValueError(f"GMMPolicy data: need one mixture per mode ({K}), got {len(data['mixtures'])}")
             policy.mixtures_ = [policy._mixture(raw) for raw in data["mixtures"]]
             policy.n_components_ = np.array([gm.n_components for gm in policy.mixtures_])
+            if any(n > policy.max_components or len(c) < n for n, c in zip(policy.n_components_, policy.criteria_)):
+                raise ValueError("GMMPolicy data: a mixture has more components than max_components or its criteria")
             return policy
 
     def _mixture(self, raw: dict) -> GaussianMixture:
-        """A fitted ``GaussianMixture`` rebuilt from its parameter arrays."""
-        arrays = {name: np.asarray(raw[name], dtype=float) for name in _MIXTURE_ARRAYS}
+        """A fitted ``GaussianMixture`` rebuilt from its parameter arrays, their shapes checked."""
+        if not isinstance(raw, dict) or set(raw) != set(_MIXTURE_ARRAYS):
+            raise ValueError(f"GMMPolicy data: a mixture must hold exactly {list(_MIXTURE_ARRAYS)}")
+        arrays = {name: _finite(raw[name], f"GMMPolicy mixture {name}") for name in _MIXTURE_ARRAYS}
         n = len(arrays["weights"])
-        if n == 0 or arrays["means"].shape != (n, STATE_DIMS) or not all(np.all(np.isfinite(a)) for a in arrays.values()):
-            raise ValueError("GMMPolicy data: a mixture needs finite weights (S,) and means (S, 3)")
+        if n == 0 or arrays["weights"].shape != (n,) or np.any(arrays["weights"] < 0) or abs(arrays["weights"].sum() - 1) > 1e-6:
+            raise ValueError("GMMPolicy data: mixture weights must be (S,) with S ≥ 1, non-negative, summing to 1")
+        if arrays["means"].shape != (n, STATE_DIMS):
+            raise ValueError(f"GMMPolicy data: mixture means must be ({n}, 3), got {arrays['means'].shape}")
+        shape = _COVARIANCE_SHAPES[self.covariance_type](n)
+        for name in ("covariances", "precisions_cholesky"):
+            if arrays[name].shape != shape:
+                raise ValueError(f"GMMPolicy data: {self.covariance_type} {name} must be {shape}, got {arrays[name].shape}")
         gm = GaussianMixture(n_components=n, covariance_type=self.covariance_type, reg_covar=self.reg_covar)
         for name, array in arrays.items():
             setattr(gm, f"{name}_", array)
@@ -340,6 +375,37 @@ class GMMPolicy:
 
 SERIAL_VERSION = 1
 _MIXTURE_ARRAYS = ("weights", "means", "covariances", "precisions_cholesky")
+#: shape of a mixture's covariances (and precision Cholesky factors) per covariance type, for S components
+_COVARIANCE_SHAPES = {
+    "full": lambda n: (n, STATE_DIMS, STATE_DIMS),
+    "tied": lambda n: (STATE_DIMS, STATE_DIMS),
+    "diag": lambda n: (n, STATE_DIMS),
+    "spherical": lambda n: (n,),
+}
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def _is_real(value) -> bool:
+    return (isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+            and math.isfinite(value))
+
+
+def _finite(values, what: str) -> np.ndarray:
+    """``values`` (nested lists of numbers) as a float array; ValueError unless every entry is a finite number."""
+    array = np.asarray(values)
+    if array.dtype.kind not in "iuf" or not np.all(np.isfinite(array)):
+        raise ValueError(f"{what} must hold finite numbers only")
+    return array.astype(float)
+
+
+def _mode_codes(values, what: str) -> np.ndarray:
+    """``values`` as an int array; ValueError unless it is a flat list of integers."""
+    if not isinstance(values, list) or not all(_is_int(v) for v in values):
+        raise ValueError(f"{what} must be a list of integer mode codes")
+    return np.asarray(values, dtype=int)
 
 
 def _params(data: dict, cls: type) -> dict:
@@ -355,23 +421,5 @@ def _malformed(cls: type):
     """Turn the KeyError/TypeError of a malformed dict into a ValueError naming the class."""
     try:
         yield
-    except (KeyError, TypeError, IndexError) as error:
+    except (KeyError, TypeError, IndexError, AttributeError) as error:
         raise ValueError(f"{cls.__name__} data is malformed: {type(error).__name__}: {error}") from None
-
-
-def to_bytes(policy) -> bytes:
-    """msgpack bytes of ``policy.to_dict()``."""
-    return msgpack.packb(policy.to_dict(), use_bin_type=True)
-
-
-def from_bytes(blob: bytes):
-    """The ``KNNPolicy`` or ``GMMPolicy`` packed by ``to_bytes``; ValueError for anything else."""
-    try:
-        data = msgpack.unpackb(bytes(blob), raw=False)
-    except Exception as error:  # msgpack raises several types for corrupt input
-        raise ValueError(f"baseline blob is not valid msgpack: {error}") from None
-    kinds = {cls.__name__: cls for cls in (KNNPolicy, GMMPolicy)}
-    kind = data.get("kind") if isinstance(data, dict) else None
-    if kind not in kinds:
-        raise ValueError(f"baseline blob kind must be one of {sorted(kinds)}, got {kind!r}")
-    return kinds[kind].from_dict(data)

@@ -1,4 +1,4 @@
-"""``python -m services.experiment.healthcheck SERVICE``: exit 0 when SERVICE's liveliness token for the robot in
+"""``python -m services.launcher.healthcheck SERVICE``: exit 0 when SERVICE's liveliness token for the robot in
 ``MIMIC_ROBOT`` is visible through the router in ``MIMIC_ZENOH_CONNECT``, 1 otherwise (the docker-compose
 healthcheck of the Zenoh services; the trainer's is its ``/healthz``)."""
 
@@ -24,7 +24,7 @@ def probe(settings: ServiceSettings, service: str, timeout: float = 3.0) -> bool
 
 if __name__ == "__main__":
     if len(sys.argv) != 2:
-        print("usage: python -m services.experiment.healthcheck SERVICE (router, plant, logger, teleop, policy)",
+        print("usage: python -m services.launcher.healthcheck SERVICE (router, plant, logger, teleop, policy)",
               file=sys.stderr)
         sys.exit(2)
     sys.exit(0 if probe(ServiceSettings(), sys.argv[1]) else 1)

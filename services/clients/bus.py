@@ -1,0 +1,157 @@
+"""Drive and watch robots over the bus: reset a plant, follow one episode to its outcome, record demonstrations.
+
+    with zenoh.open(client_config([endpoint])) as session:
+        log = run_episode(session, "hex1", course="default", seed=3)     # reset, then every message of the episode
+        log.outcome.kind, log.poses[-1], log.commands                    # "goal", the final pose, what was sent
+        results = record_demonstrations(session, "hex1", "default", seeds=[0, 1, 2])
+
+An episode is followed by its id (the plant's reset reply names it, shared/messages.py), so nothing of the
+previous or the next episode is ever mixed in, and the next reset may follow an outcome at once.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import zenoh
+
+from services.zenoh_util import query_json
+from shared import keys, messages
+
+_TYPES = {"mocap/pose": messages.Pose, "cmd/mode": messages.ModeCommand, "events": messages.Event,
+          "policy/belief": messages.Belief}
+
+
+@dataclass
+class EpisodeLog:
+    """Every valid message of one episode seen on the bus, in arrival order per kind."""
+
+    robot: str
+    reset: messages.ResetReply
+    poses: list[messages.Pose] = field(default_factory=list)
+    commands: list[messages.ModeCommand] = field(default_factory=list)
+    beliefs: list[messages.Belief] = field(default_factory=list)
+    events: list[messages.Event] = field(default_factory=list)
+    outcome: messages.Event | None = None
+
+    @property
+    def episode(self) -> str:
+        return self.reset.pose.episode
+
+    def measured_poses(self) -> list[messages.Pose]:
+        """One pose per seq (re-publications dropped), in order."""
+        by_seq: dict[int, messages.Pose] = {}
+        for pose in self.poses:
+            by_seq.setdefault(pose.seq, pose)
+        return [by_seq[seq] for seq in sorted(by_seq)]
+
+
+def reset(session: zenoh.Session, robot: str, course: str, start=None, seed: int | None = None,
+          timeout: float = 10.0) -> messages.ResetReply:
+    """Start an episode on ``robot``'s plant; RuntimeError with the plant's reason when it refuses."""
+    request = messages.encode(messages.ResetRequest(course=course, start=None if start is None else tuple(start),
+                                                    seed=seed))
+    replies = list(session.get(keys.reset_key(robot), payload=request, timeout=timeout))
+    if not replies or replies[0].ok is None:
+        reason = replies[0].err.payload.to_bytes().decode(errors="replace") if replies else "no plant answered"
+        raise RuntimeError(f"reset of {robot} failed: {reason}")
+    return messages.decode(replies[0].ok.payload.to_bytes(), messages.ResetReply)
+
+
+def run_episode(session: zenoh.Session, robot: str, course: str, start=None, seed: int | None = None,
+                timeout: float = 120.0) -> EpisodeLog:
+    """Reset ``robot`` and collect its episode's messages until the outcome; RuntimeError after ``timeout``."""
+    subscriber = session.declare_subscriber(f"{keys.ROOT}/{robot}/**", zenoh.handlers.FifoChannel(65536))
+    try:
+        log = EpisodeLog(robot, reset(session, robot, course, start, seed))
+        log.poses.append(log.reset.pose)
+        deadline = time.monotonic() + timeout
+        while log.outcome is None:
+            sample = subscriber.try_recv()
+            if sample is None:
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"episode {log.episode} of {robot} did not end within {timeout:.0f} s")
+                time.sleep(0.002)
+                continue
+            _collect(log, str(sample.key_expr), sample.payload.to_bytes())
+        return log
+    finally:
+        subscriber.undeclare()
+
+
+def _collect(log: EpisodeLog, key: str, payload: bytes) -> None:
+    message_type = _TYPES.get(key.removeprefix(f"{keys.ROOT}/{log.robot}/"))
+    if message_type is None:
+        return
+    try:
+        message = messages.decode(payload, message_type)
+    except messages.MessageError:
+        return  # not ours to judge: the services count what they reject
+    if message.episode != log.episode:
+        return
+    if isinstance(message, messages.Pose):
+        log.poses.append(message)
+    elif isinstance(message, messages.ModeCommand):
+        log.commands.append(message)
+    elif isinstance(message, messages.Belief):
+        log.beliefs.append(message)
+    else:
+        log.events.append(message)
+        if message.kind in messages.TERMINAL_EVENT_KINDS:
+            log.outcome = message
+
+
+def _progress_bar(done: int, total: int, note: str) -> None:
+    width = 30
+    filled = width * done // max(total, 1)
+    sys.stderr.write(f"\rrecording [{'#' * filled}{'.' * (width - filled)}] {done}/{total} {note:<12}")
+    if done == total:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
+
+
+def record_demonstrations(session: zenoh.Session, robot: str, course: str, seeds: list[int], timeout: float = 300.0,
+                          progress: Callable[[int, int, str], None] | None = _progress_bar) -> list[dict]:
+    """One demonstration per seed, back to back (the teleop drives, the logger records); returns
+    ``{seed, episode, outcome, steps}`` per demonstration."""
+    results = []
+    for i, seed in enumerate(seeds):
+        if progress:
+            progress(i, len(seeds), "")
+        log = run_episode(session, robot, course, seed=seed, timeout=timeout)
+        results.append({"seed": seed, "episode": log.episode, "outcome": log.outcome.kind,
+                        "steps": int(log.outcome.detail.get("steps", 0))})
+        if progress:
+            progress(i + 1, len(seeds), log.outcome.kind)
+    return results
+
+
+def locate_files(session: zenoh.Session, robot: str, results: list[dict], timeout: float = 10.0) -> None:
+    """Add each demonstration's ``file`` (and ``id``) from the logger's ``mimic/demos`` listing, waiting until the
+    logger has closed them all (``None`` for one it never finished)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        listing = [entry for reply in query_json(session, keys.DEMOS_KEY) for entry in reply]
+        by_episode = {entry.get("episode"): entry for entry in listing
+                      if entry.get("robot") == robot and entry.get("complete") is True}
+        for result in results:
+            entry = by_episode.get(result["episode"])
+            result["file"], result["id"] = (entry["path"], entry["id"]) if entry else (None, None)
+        if all(result["file"] for result in results) or time.monotonic() > deadline:
+            return
+        time.sleep(0.2)
+
+
+def wait_for_policy_model(session: zenoh.Session, robot: str, model_id: str, timeout: float = 60.0) -> None:
+    """Block until the policy serving ``robot`` says it runs ``model_id``; RuntimeError after ``timeout``."""
+    deadline = time.monotonic() + timeout
+    while True:
+        replies = query_json(session, keys.stats_key(robot, "policy"))
+        if any(reply.get("model_id") == model_id for reply in replies):
+            return
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"the policy did not load model {model_id} within {timeout:.0f} s: {replies}")
+        time.sleep(0.2)

@@ -1,0 +1,82 @@
+"""The trainer's REST API from the outside: demonstrations, training jobs, models and their bundles.
+
+    with TrainerClient("http://127.0.0.1:8000") as trainer:
+        trainer.wait_healthy()
+        usable = [d for d in trainer.demos() if d["usable"]]
+        model_id = trainer.train({"demos": [d["id"] for d in usable]})   # POST, then poll the job
+        blob = trainer.bundle(model_id)                                   # the model bundle's bytes
+
+Every failure is a RuntimeError saying what the trainer answered.
+"""
+
+from __future__ import annotations
+
+import time
+
+import httpx
+
+
+class TrainerClient:
+    """A small synchronous client; ``token`` is sent as the bearer token of write requests."""
+
+    def __init__(self, base_url: str, token: str | None = None, timeout: float = 30.0):
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        self._http = httpx.Client(base_url=base_url, timeout=timeout, headers=headers)
+        self.base_url = base_url
+
+    def __enter__(self) -> TrainerClient:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._http.close()
+
+    def _get(self, path: str) -> httpx.Response:
+        response = self._http.get(path)
+        if response.status_code != 200:
+            raise RuntimeError(f"GET {self.base_url}{path}: {response.status_code} {response.text[:500]}")
+        return response
+
+    def wait_healthy(self, timeout: float = 60.0) -> None:
+        """Block until ``/healthz`` answers 200 (the HTTP server may come up after the process)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                if self._http.get("/healthz").status_code == 200:
+                    return
+            except httpx.TransportError:
+                pass
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"trainer at {self.base_url} not healthy after {timeout:.0f} s")
+            time.sleep(0.2)
+
+    def demos(self) -> list[dict]:
+        """The recorded demonstrations (``GET /v1/demos``), oldest first."""
+        return self._get("/v1/demos").json()["data"]
+
+    def model(self, model_id: str) -> dict:
+        """A model's record (``GET /v1/models/{id}``)."""
+        return self._get(f"/v1/models/{model_id}").json()
+
+    def bundle(self, model_id: str) -> bytes:
+        """A model's bundle (``GET /v1/models/{id}/blob``)."""
+        return self._get(f"/v1/models/{model_id}/blob").content
+
+    def train(self, body: dict, timeout: float = 600.0) -> str:
+        """POST a training job and poll it until it succeeds; returns the model id."""
+        response = self._http.post("/v1/training-jobs", json=body)
+        if response.status_code != 202:
+            raise RuntimeError(f"training request refused: {response.status_code} {response.text[:2000]}")
+        location = response.headers["Location"]
+        deadline = time.monotonic() + timeout
+        while True:
+            job = self._get(location).json()
+            if job["status"] == "succeeded":
+                return job["model_id"]
+            if job["status"] == "failed":
+                raise RuntimeError(f"training job {job['id']} failed: {job['error']}")
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"training job {job['id']} still {job['status']} after {timeout:.0f} s")
+            time.sleep(0.2)

@@ -1,0 +1,269 @@
+"""Episode recordings on disk: one MCAP file per episode, written by the logger and read back by the trainer.
+
+    writer = EpisodeWriter(directory, robot="hex1", reset=reset_event, chunk_size=4096)
+    writer.add(key, "Pose", payload, log_time_ns, publish_time_ns)   # payload: the msgpack bytes as received
+    writer.finish(terminal_event)                                    # or writer.abandon("reason")
+
+    recording = read_recording(path)       # Recording: metadata, the Demonstration, counts, why it is unusable
+    list_recordings(data_dir, robot)       # every episode file under data_dir/demos, oldest first
+
+Channels are the Zenoh keys, message encoding ``msgpack``, schema the message's JSON Schema (encoding
+``jsonschema``). The file is written in small uncompressed chunks handed to the OS after every chunk, so a kill
+-9 leaves every finished chunk readable. Until a clean end the file is named ``*.incomplete.mcap``; ``finish``
+renames it to ``*.mcap``. A ``demo`` metadata record is written at the start (``complete: false``) and, on a
+clean end, again with the outcome and the sample counts.
+
+Reading never raises for a bad file: a torn tail keeps what came before it (``truncated``), and a file whose
+records or messages cannot be decoded, or that mixes robots or episodes, comes back with ``problem`` set.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mcap.exceptions import McapError
+from mcap.records import Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from shared import demos, messages
+
+COMPLETE_SUFFIX = ".mcap"
+INCOMPLETE_SUFFIX = ".incomplete.mcap"
+#: name of the MCAP metadata record describing the episode
+METADATA_NAME = "demo"
+DEMOS_SUBDIR = "demos"
+#: the schemas a recording holds, by the name of their MCAP schema record's first part
+RECORDED_SCHEMAS = ("Pose", "ModeCommand", "Event", "Belief")
+
+
+class _FlushingStream:
+    """File wrapper that hands every write to the OS at once: the MCAP writer writes a whole chunk per call."""
+
+    def __init__(self, file):
+        self._file = file
+
+    def write(self, data) -> int:
+        written = self._file.write(data)
+        self._file.flush()
+        return written
+
+    def tell(self) -> int:
+        return self._file.tell()
+
+    def flush(self) -> None:
+        self._file.flush()
+
+
+class EpisodeWriter:
+    """One episode's file being written."""
+
+    def __init__(self, directory: Path, robot: str, reset: messages.Event, chunk_size: int = 4096):
+        directory.mkdir(parents=True, exist_ok=True)
+        stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime()) + f"{time.time() % 1:.6f}"[1:].replace(".", "_")
+        self.stem = directory / f"demo-{robot}-{stamp}-{reset.episode}"
+        self.path = self.stem.with_name(self.stem.name + INCOMPLETE_SUFFIX)
+        self.robot = robot
+        self.episode = reset.episode
+        self.counts: Counter[str] = Counter()
+        self.sources: set[str] = set()
+        self.started = time.time()
+        self.metadata = {
+            "robot": robot,
+            "episode": reset.episode,
+            "course": str(reset.detail.get("course", "")),
+            "seed": "" if reset.detail.get("seed") is None else str(reset.detail["seed"]),
+            "operator": "",
+            "outcome": "incomplete",
+            "complete": "false",
+            "started": f"{self.started:.6f}",
+        }
+        self._file = open(self.path, "wb")
+        self._writer = Writer(_FlushingStream(self._file), chunk_size=chunk_size, compression=CompressionType.NONE)
+        self._writer.start(profile="mimic", library="mimic-logger")
+        self._schemas = {
+            name: self._writer.register_schema(
+                name=f"{name}/v{messages.VERSIONS[name]}",
+                encoding="jsonschema",
+                data=json.dumps(messages.json_schema(messages.SCHEMAS[name])).encode(),
+            )
+            for name in RECORDED_SCHEMAS
+        }
+        self._channels: dict[str, int] = {}
+        self._writer.add_metadata(METADATA_NAME, self.metadata)
+
+    def add(self, key: str, schema: str, payload: bytes, log_time_ns: int, publish_time_ns: int,
+            source: str = "") -> None:
+        """Append one already validated message received on ``key``."""
+        if key not in self._channels:
+            self._channels[key] = self._writer.register_channel(
+                topic=key, message_encoding="msgpack", schema_id=self._schemas[schema]
+            )
+        self.counts[schema] += 1
+        if source:
+            self.sources.add(source)
+        self._writer.add_message(
+            self._channels[key],
+            log_time=log_time_ns,
+            publish_time=publish_time_ns,
+            data=payload,
+            sequence=self.counts[schema],
+        )
+
+    def flush(self) -> None:
+        """Close the chunk in progress so everything received so far survives a crash."""
+        self._writer.flush()
+
+    def _close(self, outcome: str, complete: bool) -> dict[str, str]:
+        self.metadata.update(
+            operator=",".join(sorted(self.sources)),
+            outcome=outcome,
+            complete="true" if complete else "false",
+            ended=f"{time.time():.6f}",
+            n_poses=str(self.counts["Pose"]),
+            n_commands=str(self.counts["ModeCommand"]),
+            n_events=str(self.counts["Event"]),
+        )
+        self._writer.add_metadata(METADATA_NAME, self.metadata)
+        self._writer.finish()
+        self._file.close()
+        return self.metadata
+
+    def finish(self, terminal: messages.Event) -> Path:
+        """Clean end: write the outcome, close, and drop the ``.incomplete`` suffix."""
+        self._close(terminal.kind, complete=True)
+        final = self.stem.with_name(self.stem.name + COMPLETE_SUFFIX)
+        self.path.rename(final)
+        self.path = final
+        return final
+
+    def abandon(self, reason: str) -> Path:
+        """No clean end (new reset, shutdown): close the file but keep it flagged incomplete."""
+        self._close(f"incomplete:{reason}", complete=False)
+        return self.path
+
+
+@dataclass
+class Recording:
+    """One episode file read back."""
+
+    path: Path
+    metadata: dict[str, str]
+    #: None when the file holds no readable demonstration (see ``problem``)
+    demonstration: demos.Demonstration | None
+    #: messages read per schema name
+    counts: dict[str, int] = field(default_factory=dict)
+    #: the file ended before its footer (crash mid-episode): what came before is kept
+    truncated: bool = False
+    #: why nothing or not everything of the file could be read; None for a sound file
+    problem: str | None = None
+
+    @property
+    def id(self) -> str:
+        """``.../demo-hex1-20261213T200000_123456-a1b2c3d4-3.mcap`` -> ``demo-hex1-20261213T200000_123456-a1b2c3d4-3``."""
+        name = self.path.name
+        for suffix in (INCOMPLETE_SUFFIX, COMPLETE_SUFFIX):
+            if name.endswith(suffix):
+                return name[: -len(suffix)]
+        return self.path.stem
+
+    @property
+    def complete(self) -> bool:
+        """A clean end was recorded and the file is whole."""
+        return (
+            self.problem is None
+            and not self.truncated
+            and not self.path.name.endswith(INCOMPLETE_SUFFIX)
+            and self.metadata.get("complete") == "true"
+        )
+
+    @property
+    def outcome(self) -> str:
+        return self.metadata.get("outcome", "incomplete")
+
+    @property
+    def steps(self) -> int:
+        return 0 if self.demonstration is None else len(self.demonstration.C)
+
+    @property
+    def unusable_reason(self) -> str | None:
+        """Why a default training job leaves this file out (None: it uses it); the rule is shared/demos.py's."""
+        if self.problem is not None:
+            return self.problem
+        return demos.unusable_reason(self.complete, self.outcome, self.steps)
+
+
+def read_recording(path: str | Path) -> Recording:
+    """Read one episode file; records after a truncation point are lost, earlier ones kept. Raises only
+    ``FileNotFoundError`` (a file renamed or removed since it was listed)."""
+    path = Path(path)
+    schema_names: dict[int, str] = {}
+    channels: dict[int, str] = {}
+    metadata: dict[str, str] = {}
+    counts = dict.fromkeys(RECORDED_SCHEMAS, 0)
+    poses: list[messages.Pose] = []
+    truncated, problem = False, None
+    with open(path, "rb") as stream:
+        try:
+            for record in StreamReader(stream, validate_crcs=True).records:
+                if isinstance(record, Metadata) and record.name == METADATA_NAME:
+                    metadata = dict(record.metadata)
+                elif isinstance(record, Schema):
+                    schema_names[record.id] = record.name
+                elif isinstance(record, Channel):
+                    channels[record.id] = schema_names.get(record.schema_id, "").split("/")[0]
+                elif isinstance(record, Message) and channels.get(record.channel_id) in counts:
+                    schema = channels[record.channel_id]
+                    message = messages.decode(record.data, messages.SCHEMAS[schema])
+                    if schema == "Pose":
+                        poses.append(message)
+                    counts[schema] += 1
+        except (McapError, EOFError, struct.error):  # a torn tail: keep what came before
+            truncated = True
+        except messages.MessageError as error:
+            problem = f"a recorded message is invalid: {error}"
+        except (ValueError, OverflowError, MemoryError) as error:  # corrupt record fields inside a chunk
+            problem = f"unreadable record: {type(error).__name__}: {error}"
+    demonstration = None
+    if problem is None:
+        try:
+            demonstration = demos.from_poses(poses)
+        except ValueError as error:
+            problem = str(error)
+    return Recording(path, metadata, demonstration, counts, truncated, problem)
+
+
+def recording_files(data_dir: str | Path, robot: str | None = None) -> list[Path]:
+    """All episode files under ``data_dir/demos`` (optionally of one robot), oldest first."""
+    root = Path(data_dir) / DEMOS_SUBDIR
+    if robot is not None:
+        root = root / robot
+    if not root.is_dir():
+        return []
+
+    def age(path: Path) -> tuple[float, str]:
+        try:
+            return path.stat().st_mtime, path.name
+        except FileNotFoundError:  # renamed meanwhile: its new name is listed next time
+            return math.inf, path.name
+
+    return sorted(root.rglob(f"*{COMPLETE_SUFFIX}"), key=age)
+
+
+def list_recordings(data_dir: str | Path, robot: str | None = None) -> list[Recording]:
+    """Every episode file with what was read of it. A file that disappears between the listing and the read
+    (the logger renames ``.incomplete.mcap`` to ``.mcap`` when an episode ends) is skipped: its finished version
+    is listed by the next call."""
+    found = []
+    for path in recording_files(data_dir, robot):
+        try:
+            found.append(read_recording(path))
+        except FileNotFoundError:
+            continue
+    return found

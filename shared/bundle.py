@@ -1,0 +1,171 @@
+"""A trained model as it travels: the Bayesian model, the KNN and GMM baselines fitted on the same
+demonstrations, the training parameters and the lineage, in one versioned msgpack blob (no pickle).
+
+    from shared import training
+    from shared.bundle import ModelBundle, fit_bundle
+    bundle = fit_bundle(pairs, training.resolve_params(), demo_ids)   # pairs [(Z (n, 3), C (n,)), ...]
+    blob = bundle.to_bytes()
+    bundle = ModelBundle.from_bytes(blob)      # ValueError for anything malformed or over MAX_BUNDLE_BYTES
+    bundle.model, bundle.knn, bundle.gmm, bundle.params, bundle.lineage.demos
+
+A policy process needs nothing but this blob: no demonstration files, no refitting. The training parameters
+are the model's own (``encode_params(model.get_params())``, its blob's "hyper" section), so they cannot
+disagree with what was fitted. Blob layout::
+
+    {"schema": SCHEMA, "version": SCHEMA_VERSION,
+     "model": HybridModel.to_bytes(),
+     "baselines": {"knn": KNNPolicy.to_dict(), "gmm": GMMPolicy.to_dict()},
+     "lineage": {"demos": [demo id, ...], "parent": model id or None}}
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import msgpack
+
+from shared.baselines import STATE_DIMS, GMMPolicy, KNNPolicy
+from shared.models import HybridModel, encode_params
+from shared.training import build_model
+
+SCHEMA = "mimic.model-bundle"
+SCHEMA_VERSION = 1
+#: largest bundle written or read. A bundle grows linearly with the demonstrations (every pose is a KNN sample
+#: and, with kernel mode densities, a mode kernel); this is over ten times what 200 hexapod demonstrations need
+MAX_BUNDLE_BYTES = 16 * 1024 * 1024
+#: longest id accepted in the lineage
+MAX_ID_CHARS = 256
+
+_SECTIONS = {"schema", "version", "model", "baselines", "lineage"}
+
+
+def _check_id(value, what: str) -> str:
+    if not isinstance(value, str) or not 0 < len(value) <= MAX_ID_CHARS:
+        raise ValueError(f"{what} must be a non-empty string of at most {MAX_ID_CHARS} characters, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class Lineage:
+    """Where a model came from: the demonstrations it was fitted on, and the model it was derived from
+    (``parent``; None for a model fitted from scratch)."""
+
+    demos: tuple[str, ...]
+    parent: str | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.demos, tuple) or not self.demos:
+            raise ValueError(f"lineage demos must be a non-empty tuple of ids, got {self.demos!r}")
+        for demo in self.demos:
+            _check_id(demo, "a lineage demonstration id")
+        if len(set(self.demos)) != len(self.demos):
+            raise ValueError("lineage demos must not repeat an id")
+        if self.parent is not None:
+            _check_id(self.parent, "the lineage parent id")
+
+
+@dataclass(frozen=True)
+class ModelBundle:
+    """A fitted ``HybridModel``, the ``KNNPolicy`` and ``GMMPolicy`` fitted on the same demonstrations, and their
+    lineage; the constructor refuses parts that cannot belong together."""
+
+    model: HybridModel
+    knn: KNNPolicy
+    gmm: GMMPolicy
+    lineage: Lineage
+
+    def __post_init__(self) -> None:
+        model, modes = self.model, set(self.model.modes_.tolist())
+        if model.n_dims_ != STATE_DIMS:
+            raise ValueError(f"the model has {model.n_dims_} state dimensions, the baselines' (x, y, θ) {STATE_DIMS}")
+        for name, baseline in (("knn", self.knn), ("gmm", self.gmm)):
+            unknown = sorted(set(baseline.classes_.tolist()) - modes)
+            if unknown:
+                raise ValueError(f"the {name} baseline outputs mode codes {unknown} the model does not know "
+                                 f"({sorted(modes)})")
+        n_demos, n_poses = model.metadata_.get("n_demonstrations"), model.metadata_.get("n_observations")
+        if n_demos != len(self.lineage.demos):
+            raise ValueError(f"the model was fitted on {n_demos} demonstrations, the lineage names "
+                             f"{len(self.lineage.demos)}")
+        if not n_poses == self.knn.n_samples_ == self.gmm.n_samples_:
+            raise ValueError(f"the model and the baselines were fitted on different poses: {n_poses}, "
+                             f"{self.knn.n_samples_} (knn) and {self.gmm.n_samples_} (gmm)")
+
+    @property
+    def params(self) -> dict:
+        """The training parameters, encoded (what ``shared.training.resolve_params`` gives)."""
+        return encode_params(self.model.get_params())
+
+    def to_bytes(self) -> bytes:
+        """The versioned msgpack blob; ValueError if it would exceed ``MAX_BUNDLE_BYTES`` (nobody could load it)."""
+        blob = msgpack.packb({
+            "schema": SCHEMA,
+            "version": SCHEMA_VERSION,
+            "model": self.model.to_bytes(),
+            "baselines": {"knn": self.knn.to_dict(), "gmm": self.gmm.to_dict()},
+            "lineage": {"demos": list(self.lineage.demos), "parent": self.lineage.parent},
+        }, use_bin_type=True)
+        if len(blob) > MAX_BUNDLE_BYTES:
+            raise ValueError(f"the model bundle is {len(blob)} bytes, over the {MAX_BUNDLE_BYTES}-byte cap")
+        return blob
+
+    @classmethod
+    def from_bytes(cls, blob: bytes, max_bytes: int = MAX_BUNDLE_BYTES) -> ModelBundle:
+        """Load and validate a blob from ``to_bytes``: every section, shape, number and mode code; anything
+        malformed, of another schema or version, or over ``max_bytes`` raises ValueError."""
+        if not isinstance(blob, (bytes, bytearray, memoryview)):
+            raise ValueError(f"model bundle must be bytes, got {type(blob).__name__}")
+        if len(blob) > max_bytes:
+            raise ValueError(f"model bundle is {len(blob)} bytes, over the {max_bytes}-byte cap")
+        try:
+            payload = msgpack.unpackb(bytes(blob), raw=False)
+        except Exception as error:  # msgpack raises several types for truncated or corrupt input
+            raise ValueError(f"model bundle is not valid msgpack: {error}") from None
+        if not isinstance(payload, dict) or payload.get("schema") != SCHEMA:
+            raise ValueError(f"not a {SCHEMA} blob")
+        if payload.get("version") != SCHEMA_VERSION:
+            raise ValueError(f"unsupported {SCHEMA} version {payload.get('version')!r}, expected {SCHEMA_VERSION}")
+        if set(payload) != _SECTIONS:
+            raise ValueError(f"model bundle sections are {sorted(payload)}, expected {sorted(_SECTIONS)}")
+        model = _section("model", lambda raw: HybridModel.from_bytes(raw, max_bytes=max_bytes), payload["model"])
+        baselines = payload["baselines"]
+        if not isinstance(baselines, dict) or set(baselines) != {"knn", "gmm"}:
+            raise ValueError("model bundle section 'baselines' must hold exactly 'knn' and 'gmm'")
+        knn = _section("baselines.knn", KNNPolicy.from_dict, baselines["knn"])
+        gmm = _section("baselines.gmm", GMMPolicy.from_dict, baselines["gmm"])
+        lineage = _section("lineage", _lineage, payload["lineage"])
+        return cls(model, knn, gmm, lineage)
+
+
+def _lineage(raw) -> Lineage:
+    if not isinstance(raw, dict) or set(raw) != {"demos", "parent"} or not isinstance(raw["demos"], list):
+        raise ValueError("expected {'demos': [id, ...], 'parent': id or None}")
+    return Lineage(tuple(raw["demos"]), raw["parent"])
+
+
+def _section(name: str, decode: Callable, raw):
+    """``decode(raw)``, any error it raises turned into a ValueError naming the bundle's section."""
+    try:
+        return decode(raw)
+    except (ValueError, KeyError, TypeError, IndexError, AttributeError) as error:
+        raise ValueError(f"model bundle section {name!r}: {error}") from None
+
+
+def fit_bundle(
+    pairs: Sequence,
+    params: dict,
+    demo_ids: Sequence[str],
+    parent: str | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    baseline_seed: int = 0,
+) -> ModelBundle:
+    """Fit the model with ``params`` (``shared.training.resolve_params``) and both baselines on the same
+    demonstrations ``pairs`` ``[(Z, C), ...]``, named ``demo_ids`` in the lineage; ``progress(done, total)``
+    follows the model's densities, ``baseline_seed`` seeds the GMM."""
+    pairs, demo_ids = list(pairs), tuple(demo_ids)
+    if len(demo_ids) != len(pairs):
+        raise ValueError(f"need one id per demonstration, got {len(demo_ids)} ids for {len(pairs)} demonstrations")
+    model = build_model(params).fit(pairs, progress=progress)
+    return ModelBundle(model, KNNPolicy().fit(pairs), GMMPolicy(random_state=baseline_seed).fit(pairs),
+                       Lineage(demo_ids, parent))

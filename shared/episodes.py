@@ -1,0 +1,95 @@
+"""The episode protocol from the side of a service that follows a robot: which episode runs, which poses to answer.
+
+    from shared.episodes import EpisodeTracker
+    tracker = EpisodeTracker()
+    if tracker.on_event(event):            # an Episode when the event is a reset
+        first = tracker.release_held()     # its first pose, if that overtook the reset event
+    if tracker.on_pose(pose):              # a pose of the running episode, not answered yet
+        command = ModeCommand(..., episode=pose.episode, pose_seq=pose.seq, ...)
+
+The plant (services/plant) names every episode with an id no earlier episode and no other plant process can
+have, stamps each pose and event with it and numbers the poses within the episode; a command names the episode
+and the pose it answers, and the plant executes only the one answering its current pose. So a follower needs
+no clock and no settle time: a pose of the running episode that was not answered yet is answered once; anything
+naming another episode is not. A pose may overtake its episode's ``reset`` event (they come from two
+publishers): the latest pose of an episode not yet announced is held and released by that episode's reset.
+Only the plant's reset event starts an episode, so a pose with a made-up episode id or seq can occupy at most the
+one held slot and changes nothing for later episodes.
+
+The tracker is pure state (no clock, no I/O); teleop, policy and logger each keep one per robot.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from shared import messages
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One episode as its ``reset`` event announced it."""
+
+    robot: str
+    id: str
+    course: str
+    seed: int | None
+    detail: dict[str, Any]
+
+    @classmethod
+    def from_reset(cls, event: messages.Event) -> Episode:
+        seed = event.detail.get("seed")
+        return cls(
+            robot=event.robot,
+            id=event.episode,
+            course=str(event.detail.get("course", "")),
+            seed=seed if isinstance(seed, int) and not isinstance(seed, bool) else None,
+            detail=dict(event.detail),
+        )
+
+
+class EpisodeTracker:
+    """The episodes of one robot: the current one, whether it is running, the last pose answered in it."""
+
+    def __init__(self) -> None:
+        self.current: Episode | None = None
+        self.running = False
+        self.outcome: messages.Event | None = None
+        self._answered: int | None = None
+        self._held: messages.Pose | None = None
+
+    def on_event(self, event: messages.Event) -> Episode | None:
+        """Follow a plant event; returns the new ``Episode`` when ``event`` is a reset."""
+        if event.kind == "reset":
+            self.current = Episode.from_reset(event)
+            self.running, self.outcome, self._answered = True, None, None
+            return self.current
+        if event.kind in messages.TERMINAL_EVENT_KINDS and self.is_current(event.episode) and self.running:
+            self.running, self.outcome = False, event
+        return None
+
+    def is_current(self, episode: str) -> bool:
+        return self.current is not None and episode == self.current.id
+
+    def on_pose(self, pose: messages.Pose) -> bool:
+        """True when ``pose`` is to be answered now: a pose of the running episode other than the one answered
+        last (the plant's re-publications of a pose keep its seq). A pose of an episode not announced yet is
+        held for ``release_held``."""
+        if not self.is_current(pose.episode):
+            self._held = pose  # perhaps the first pose of an episode whose reset is still on its way
+            return False
+        return self._answer(pose)
+
+    def release_held(self) -> messages.Pose | None:
+        """After a reset: the held pose if it belongs to the episode that just started and is to be answered."""
+        held, self._held = self._held, None
+        if held is not None and self.is_current(held.episode) and self._answer(held):
+            return held
+        return None
+
+    def _answer(self, pose: messages.Pose) -> bool:
+        if not self.running or pose.seq == self._answered:
+            return False
+        self._answered = pose.seq
+        return True

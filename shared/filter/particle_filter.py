@@ -1,0 +1,220 @@
+"""The particle filter with mode prediction (Algorithm 1) and what one of its steps decides.
+
+    from shared.filter import ParticleFilter, GaussianMeasurement
+    pf = ParticleFilter(model, GaussianMeasurement(std=0.05), n_particles=200, propagation="sample", rng=0)
+    pf.reset(z0, m0)                 # particles around the first observation, all in the known mode m0
+    decision = pf.step(z)            # Decision: decision.mode is the command for now (-1: call for help)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import logsumexp
+
+from shared.filter.kernels import BACKENDS, NUMBA_AVAILABLE
+from shared.filter.periodic import period_table, wrap
+from shared.filter.proposals import PROPAGATIONS, PROPOSALS, ProposalSettings
+from shared.filter.resampling import low_variance_resample
+from shared.models import HELP_MODE
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What one filter step decided.
+
+    mode          -- command to execute at the current pose (C[t]); -1 = call for help (terminal)
+    probabilities -- (K,) predicted p(M = m | I_t) for the model's modes (Eq. 6), in ``modes`` order
+    modes         -- (K,) mode labels of the columns of ``probabilities``
+    majority      -- share of the particles (rao-blackwell: of the probability) held by the most likely mode
+    help          -- True when the majority fell below the help threshold
+    mean, spread  -- (d,) posterior mean and standard deviation of the current state x_t (after correction;
+                     circular mean and circular std on periodic dims)
+    """
+
+    mode: int
+    probabilities: np.ndarray
+    modes: np.ndarray
+    majority: float
+    help: bool
+    mean: np.ndarray
+    spread: np.ndarray
+
+
+class ParticleFilter:
+    """Particle filter with mode prediction (Algorithm 1) over a fitted ``HybridModel``.
+
+    Parameters
+    ----------
+    model : fitted HybridModel (or an object with the same ``state``/``mode``/``modes_``/``n_dims_``)
+    measurement_model : object with ``logpdf(z, X) -> (Np,)``, e.g. ``GaussianMeasurement``
+    n_particles : N_p
+    n_candidates : N_q, candidates per particle for ``propagation="importance"``
+    radius : η of the ball B_η(x) (scalar or per dimension); None = every move seen in the model's
+        components plus 3 kernel widths, per dimension
+    propagation : "sample" (default), "importance" (Algorithm 3) or "rao-blackwell": one class each in
+        ``shared.filter.proposals``
+    help_threshold : call for help when the majority share is below this (paper: 0.25)
+    init_spread : std (scalar or (d,)) of the prior around z0; None = the measurement model's ``std``
+    backend : "numba" or "numpy" for the importance kernel (identical choices)
+    measurement_injection : fraction of the particles that each step, before the correction, are redrawn
+        around the measurement (z + std·ε, the measurement model's ``std``): sensor resetting (Lenser &
+        Veloso 2000; mixture MCL, Thrun et al. 2005 §8.3). A data-driven motion model predicts moves *seen
+        in the demonstrations*; once the robot is off that tube no predicted particle lies near z and the
+        cloud collapses on the least-bad one, far from the robot. The injected share keeps the filter on the
+        robot. 0 (default) is Algorithm 1 as written.
+    known_commands : when True, after each decision every particle takes the executed command as the mode it
+        arrived under (the information vector I_t of §2.2 holds the executed modes). Needed when modes differ
+        in something the state does not show (the hexapod's gait height): sampled modes that disagree with
+        the executed one would otherwise survive every correction. False (default) is Algorithm 1 as written.
+    rng : seed or numpy Generator; the same seed gives the same decisions
+    """
+
+    def __init__(
+        self,
+        model,
+        measurement_model,
+        n_particles: int = 200,
+        n_candidates: int = 32,
+        radius=None,
+        propagation: str = "sample",
+        help_threshold: float = 0.25,
+        init_spread=None,
+        backend: str = "numba",
+        measurement_injection: float = 0.0,
+        known_commands: bool = False,
+        rng=None,
+    ):
+        self.model = model
+        self.measurement_model = measurement_model
+        self.n_particles = n_particles
+        self.n_candidates = n_candidates
+        self.radius = radius
+        self.propagation = propagation
+        self.help_threshold = help_threshold
+        self.init_spread = init_spread
+        self.backend = backend
+        self.measurement_injection = measurement_injection
+        self.known_commands = known_commands
+        self.rng = rng
+
+    # ------------------------------------------------------------------ set-up
+    def _validate(self) -> None:
+        if self.propagation not in PROPAGATIONS:
+            raise ValueError(f"propagation must be one of {PROPAGATIONS}, got {self.propagation!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.backend == "numba" and not NUMBA_AVAILABLE:
+            raise ValueError("backend='numba' needs the numba package; install it or use backend='numpy'")
+        for name in ("n_particles", "n_candidates"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if not 0.0 <= float(self.help_threshold) <= 1.0:
+            raise ValueError(f"help_threshold must lie in [0, 1], got {self.help_threshold}")
+        if not 0.0 <= float(self.measurement_injection) < 1.0:
+            raise ValueError(f"measurement_injection must lie in [0, 1), got {self.measurement_injection}")
+        if self.measurement_injection > 0 and getattr(self.measurement_model, "std", None) is None:
+            raise ValueError("measurement_injection needs a measurement model with a 'std' to draw around z")
+        if not hasattr(self.model, "state") or not hasattr(self.model, "modes_"):
+            raise ValueError("model must be a fitted HybridModel (no 'state'/'modes_' attributes found)")
+
+    def reset(self, z0, m0: int) -> "ParticleFilter":
+        """Spread N_p particles around the first observation z0, all in the known mode m0 (C[-1])."""
+        self._validate()
+        self.n_dims_ = int(self.model.n_dims_)
+        self.modes_ = np.asarray(self.model.modes_, dtype=int)
+        self._index = {int(m): k for k, m in enumerate(self.modes_)}
+        if int(m0) not in self._index:
+            raise ValueError(f"initial mode {m0} is not one of the model's modes {self.modes_.tolist()}")
+        z0 = np.asarray(z0, dtype=float).reshape(-1)
+        if z0.shape != (self.n_dims_,) or not np.all(np.isfinite(z0)):
+            raise ValueError(f"z0 must be {self.n_dims_} finite numbers, got {z0.tolist()}")
+        periodic = getattr(self.model, "periodic_", None)
+        self._periods, self._lows = period_table(periodic, self.n_dims_)
+        spread = self.init_spread if self.init_spread is not None else getattr(self.measurement_model, "std", None)
+        if spread is None:
+            raise ValueError("init_spread is None and the measurement model has no 'std' to spread the prior with")
+        spread = np.broadcast_to(np.asarray(spread, dtype=float), (self.n_dims_,))
+        if not np.all(np.isfinite(spread) & (spread >= 0)):
+            raise ValueError(f"init_spread must be non-negative and finite, got {spread.tolist()}")
+
+        self.rng_ = np.random.default_rng(self.rng)
+        n = int(self.n_particles)
+        self.particles_ = wrap(z0 + spread * self.rng_.standard_normal((n, self.n_dims_)), self._periods, self._lows)
+        self.mode_columns_ = np.full(n, self._index[int(m0)], dtype=np.int64)
+        self.mode_belief_ = np.zeros((n, len(self.modes_)))  # each particle's α over the mode it arrived under
+        self.mode_belief_[:, self._index[int(m0)]] = 1.0
+        self.t_ = 0
+        self.done_: Decision | None = None
+        settings = ProposalSettings(n_candidates=int(self.n_candidates), radius=self.radius, backend=self.backend)
+        self.proposal_ = PROPOSALS[self.propagation](self.model, self.rng_, self._periods, self._lows, settings)
+        return self
+
+    # -------------------------------------------------------------------- step
+    def step(self, z) -> Decision:
+        """Consume z_t (measurement of the current pose) and return the command C[t] for that pose."""
+        if not hasattr(self, "particles_"):
+            raise ValueError("call reset(z0, m0) before step(z)")
+        if self.done_ is not None:
+            return self.done_
+        if self.measurement_injection > 0:
+            self._inject_around(z)
+        log_w = self.measurement_model.logpdf(z, self.particles_)
+        if log_w.shape != (len(self.particles_),) or not np.all(np.isfinite(log_w) | (log_w == -np.inf)):
+            raise ValueError("measurement model must return one finite log-likelihood (or -inf) per particle")
+        if np.all(log_w == -np.inf):
+            log_w = np.zeros_like(log_w)  # the measurement rules out every particle: keep the prediction
+        w = np.exp(log_w - logsumexp(log_w))
+        mean, spread = self._moments(self.particles_, w)
+        keep = low_variance_resample(w, self.rng_)
+        moved = self.proposal_.propagate(self.particles_[keep], self.mode_columns_[keep], self.mode_belief_[keep], keep)
+        self.particles_, self.mode_columns_, self.mode_belief_, probabilities = moved
+        self.t_ += 1
+
+        best = int(np.argmax(probabilities))
+        majority = float(probabilities[best])
+        call_help = majority < float(self.help_threshold)
+        decision = Decision(
+            mode=HELP_MODE if call_help else int(self.modes_[best]),
+            probabilities=probabilities,
+            modes=self.modes_,
+            majority=majority,
+            help=call_help,
+            mean=mean,
+            spread=spread,
+        )
+        if call_help:
+            self.done_ = decision
+        elif self.known_commands:
+            self.mode_columns_[:] = best
+            self.mode_belief_ = np.zeros_like(self.mode_belief_)
+            self.mode_belief_[:, best] = 1.0
+        return decision
+
+    def _inject_around(self, z) -> None:
+        """Redraw a share of the particles (chosen at random, keeping their modes) around the measurement z."""
+        n = len(self.particles_)
+        count = int(round(float(self.measurement_injection) * n))
+        if count == 0:
+            return
+        z = np.asarray(z, dtype=float).reshape(-1)
+        if z.shape != (self.n_dims_,) or not np.all(np.isfinite(z)):
+            raise ValueError(f"measurement must be {self.n_dims_} finite numbers, got {z.tolist()}")
+        std = np.broadcast_to(np.asarray(self.measurement_model.std, dtype=float), (self.n_dims_,))
+        chosen = self.rng_.choice(n, count, replace=False)
+        drawn = z + std * self.rng_.standard_normal((count, self.n_dims_))
+        self.particles_ = self.particles_.copy()
+        self.particles_[chosen] = wrap(drawn, self._periods, self._lows)
+
+    def _moments(self, X: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        mean = w @ X
+        spread = np.sqrt(np.maximum(w @ (X - mean) ** 2, 0.0))
+        for dim in np.flatnonzero(self._periods > 0):
+            period, low = self._periods[dim], self._lows[dim]
+            angle = 2.0 * np.pi * (X[:, dim] - low) / period
+            c, s = w @ np.cos(angle), w @ np.sin(angle)
+            mean[dim] = low + np.mod(np.arctan2(s, c), 2.0 * np.pi) * period / (2.0 * np.pi)
+            spread[dim] = np.sqrt(-2.0 * np.log(min(max(np.hypot(c, s), 1e-300), 1.0))) * period / (2.0 * np.pi)
+        return mean, spread

@@ -1,0 +1,72 @@
+"""Training presets and the one mapping from a training request to the model's parameters.
+
+    from shared import training
+    params = training.resolve_params({"nu": 0.5})               # the default preset ("hexapod") with ν = 0.5
+    params = training.resolve_params({}, preset="paper")        # HybridModel()'s own defaults
+    model = training.build_model(params).fit([(Z, C), ...])
+
+The parameters are ``HybridModel``'s, in the JSON/msgpack form of ``shared.models.encode_params``: the form the
+model blob's "hyper" section and the trainer's model record store. A request is a mapping of overrides on top
+of a preset:
+
+* "paper": the estimator's constructor defaults, i.e. the settings of Virani et al. (2017);
+* "hexapod" (the default): the settings measured best on the hexapod inspection course (README "Hexapod"):
+  per-axis widths (x m, y m, θ rad), ν = 1, the pooled mode rule, a kernel on every decision pose, the robot
+  standing in HS before its first command, θ periodic on [-π, π).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Mapping
+
+from shared import gait
+from shared.models import PARAM_NAMES, HybridModel, decode_params, encode_params
+
+PAPER = "paper"
+HEXAPOD = "hexapod"
+PRESET_NAMES = (HEXAPOD, PAPER)
+DEFAULT_PRESET = HEXAPOD
+
+_PRESETS = {
+    PAPER: encode_params(HybridModel().get_params()),
+    HEXAPOD: encode_params({
+        **HybridModel().get_params(),
+        "bandwidth": [0.04, 0.04, 0.07],
+        "nu": 1.0,
+        "mode_pooling": 1.0,
+        "mode_density": "kernel",
+        "initial_mode": gait.HS,
+        "periodic": {2: (-math.pi, math.pi)},
+    }),
+}
+
+
+def preset_params(name: str) -> dict:
+    """The parameters of preset ``name`` (a fresh copy)."""
+    if name not in _PRESETS:
+        raise ValueError(f"unknown training preset {name!r}; expected one of {PRESET_NAMES}")
+    return copy.deepcopy(_PRESETS[name])
+
+
+def resolve_params(overrides: Mapping | None = None, preset: str | None = None) -> dict:
+    """The model's parameters for a training request: preset ``preset`` (default ``DEFAULT_PRESET``) with
+    ``overrides`` (parameter name -> value, in the encoded form) on top, validated and canonical.
+
+    ValueError names an unknown key, or the parameter whose value is wrong and what it must be.
+    """
+    base = preset_params(DEFAULT_PRESET if preset is None else preset)
+    overrides = {} if overrides is None else overrides
+    if not isinstance(overrides, Mapping):
+        raise ValueError(f"training overrides must be a mapping of parameter names to values, got {overrides!r}")
+    unknown = sorted(map(str, set(overrides) - set(PARAM_NAMES)))
+    if unknown:
+        raise ValueError(f"unknown training parameter(s) {unknown}; expected some of {list(PARAM_NAMES)}")
+    return encode_params(decode_params({**base, **overrides}))
+
+
+def build_model(params: Mapping) -> HybridModel:
+    """The unfitted ``HybridModel`` with parameters ``params`` (every parameter, encoded as ``resolve_params``
+    gives them)."""
+    return HybridModel(**decode_params(params))

@@ -1,0 +1,66 @@
+"""The episode tracker: which episode runs and which poses to answer, whatever order messages come in."""
+
+from shared import gait
+from shared import messages as msg
+from shared.episodes import EpisodeTracker
+
+
+def event(kind, episode="p1-1", **detail):
+    return msg.Event("hex1", episode, 1, 1.0, kind, detail)
+
+
+def pose(seq, episode="p1-1"):
+    return msg.Pose("hex1", episode, seq, 1.0, 0.0, 0.0, 0.0, "high", gait.HS, "" if seq == 0 else "operator")
+
+
+def test_each_pose_of_the_running_episode_is_answered_once():
+    tracker = EpisodeTracker()
+    episode = tracker.on_event(event("reset", course="default", seed=4))
+    assert episode.id == "p1-1" and episode.course == "default" and episode.seed == 4
+    assert tracker.release_held() is None
+    assert tracker.on_pose(pose(0)) and not tracker.on_pose(pose(0))  # a re-publication
+    assert tracker.on_pose(pose(1)) and not tracker.on_pose(pose(1))
+    tracker.on_event(event("goal"))
+    assert not tracker.running and tracker.outcome.kind == "goal"
+    assert not tracker.on_pose(pose(2))
+
+
+def test_nothing_is_answered_before_a_reset():
+    tracker = EpisodeTracker()
+    assert not tracker.on_pose(pose(0)) and not tracker.running
+
+
+def test_a_pose_that_overtook_its_reset_is_released_by_it():
+    tracker = EpisodeTracker()
+    tracker.on_event(event("reset"))
+    assert not tracker.on_pose(pose(0, "p1-2"))   # the next episode's first pose, its reset still on the way
+    tracker.on_event(event("reset", "p1-2"))
+    assert tracker.release_held() == pose(0, "p1-2")
+    assert not tracker.on_pose(pose(0, "p1-2"))   # its re-publication is not answered again
+    assert tracker.on_pose(pose(1, "p1-2"))
+
+
+def test_poses_of_other_episodes_are_never_answered():
+    tracker = EpisodeTracker()
+    tracker.on_event(event("reset", "new-1"))
+    assert not tracker.on_pose(pose(7, "old-9"))  # the previous plant's last pose
+    assert tracker.release_held() is None          # a stale held pose is not released by a later check
+    assert tracker.on_pose(pose(0, "new-1"))
+
+
+def test_an_absurd_seq_changes_nothing_for_the_poses_after_it():
+    tracker = EpisodeTracker()
+    tracker.on_event(event("reset"))
+    assert tracker.on_pose(pose(0))
+    assert tracker.on_pose(pose(2**63 - 1))     # answered (the plant ignores the answer: not its pose)
+    assert tracker.on_pose(pose(0))             # the plant's real pose is answered again
+    assert tracker.on_pose(pose(1))
+    tracker.on_event(event("reset", "p1-2"))
+    assert tracker.on_pose(pose(0, "p1-2"))
+
+
+def test_an_outcome_of_another_episode_does_not_end_the_running_one():
+    tracker = EpisodeTracker()
+    tracker.on_event(event("reset", "p1-2"))
+    tracker.on_event(event("collision", "p1-1"))
+    assert tracker.running and tracker.on_pose(pose(0, "p1-2"))

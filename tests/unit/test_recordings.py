@@ -1,0 +1,160 @@
+"""Episode files: written as the logger writes them, read back as demonstrations; torn, abandoned, odd files."""
+
+import logging
+
+import numpy as np
+import pytest
+
+from services import recordings
+from services.logger.service import EpisodeLogger
+from services.recordings import EpisodeWriter, list_recordings, read_recording
+from shared import gait
+from shared import messages as msg
+
+EPISODE = "p1-1"
+
+
+def pose(seq, x, mode=gait.HS, episode=EPISODE, robot="hex1"):
+    return msg.Pose(robot, episode, seq, float(seq), x, 2 * x, 0.1 * x, "high", mode, "" if seq == 0 else "operator")
+
+
+def command(pose_seq, mode, episode=EPISODE, robot="hex1"):
+    return msg.ModeCommand(robot, episode, pose_seq, pose_seq + 1, pose_seq + 0.5, mode, "operator")
+
+
+def event(kind, episode=EPISODE, **detail):
+    return msg.Event("hex1", episode, 1, 0.0, kind, detail)
+
+
+KEYS = {"Pose": "mimic/hex1/mocap/pose", "ModeCommand": "mimic/hex1/cmd/mode", "Event": "mimic/hex1/events"}
+
+
+def write(writer, items):
+    for t, item in enumerate(items):
+        name = type(item).__name__
+        writer.add(KEYS[name], name, msg.encode(item), t, t, getattr(item, "source", ""))
+
+
+def walk(n):
+    """An episode of n steps: pose, the command answering it, the pose it led to, ..."""
+    items = [pose(0, 0.0)]
+    for t in range(n):
+        mode = 1 + t % 6
+        items += [command(t, mode), pose(t + 1, float(t + 1), mode)]
+    return items
+
+
+def record(tmp_path, items, end="goal", chunk_size=4096):
+    writer = EpisodeWriter(tmp_path / recordings.DEMOS_SUBDIR / "hex1", "hex1", event("reset", course="default", seed=5),
+                           chunk_size)
+    write(writer, [event("reset", course="default", seed=5), *items])
+    if end is None:
+        return writer
+    write(writer, [event(end)])
+    writer.finish(event(end))
+    return writer
+
+
+def test_a_finished_episode_reads_back_as_its_demonstration(tmp_path):
+    writer = record(tmp_path, walk(3) + [command(3, gait.LR)])  # the answer to the final pose drove nothing
+    recording = read_recording(writer.path)
+    assert writer.path.name.endswith(".mcap") and not writer.path.name.endswith(recordings.INCOMPLETE_SUFFIX)
+    assert recording.complete and recording.outcome == "goal" and recording.problem is None
+    assert recording.unusable_reason is None and recording.steps == 3
+    np.testing.assert_array_equal(recording.demonstration.C, [1, 2, 3])
+    np.testing.assert_allclose(recording.demonstration.Z[:, 0], [0.0, 1.0, 2.0])
+    assert recording.counts == {"Pose": 4, "ModeCommand": 4, "Event": 2, "Belief": 0}
+    assert recording.metadata["course"] == "default" and recording.metadata["seed"] == "5"
+    assert recording.metadata["episode"] == EPISODE and recording.metadata["operator"] == "operator"
+    assert recording.id == writer.path.name[: -len(".mcap")] and recording.id.endswith(EPISODE)
+    assert [r.path for r in list_recordings(tmp_path)] == [writer.path]
+
+
+def test_a_torn_file_keeps_its_finished_chunks(tmp_path):
+    writer = record(tmp_path, walk(199), end=None, chunk_size=512)  # never finished: like a kill -9
+    size = writer.path.stat().st_size
+    assert size > 2000  # several chunks already on disk without any flush or close
+    cut = tmp_path / "cut.incomplete.mcap"
+    cut.write_bytes(writer.path.read_bytes()[: size - 100])  # and a torn last record
+    steps = []
+    for path in (writer.path, cut):
+        recording = read_recording(path)
+        assert recording.truncated and not recording.complete and "incomplete" in recording.unusable_reason
+        np.testing.assert_allclose(recording.demonstration.Z[:, 0], np.arange(recording.steps))
+        steps.append(recording.steps)
+    assert 20 < steps[1] < steps[0] <= 199
+
+
+def test_an_abandoned_episode_stays_incomplete(tmp_path):
+    path = record(tmp_path, walk(2), end=None).abandon("reset")
+    recording = read_recording(path)
+    assert path.name.endswith(recordings.INCOMPLETE_SUFFIX)
+    assert not recording.truncated and not recording.complete and recording.outcome == "incomplete:reset"
+    assert recording.unusable_reason.startswith("incomplete")
+
+
+def test_other_outcomes_and_short_episodes_are_not_usable(tmp_path):
+    assert "'collision'" in read_recording(record(tmp_path, walk(5), end="collision").path).unusable_reason
+    assert "fewer than" in read_recording(record(tmp_path, walk(1)).path).unusable_reason
+
+
+@pytest.mark.parametrize("items, match", [
+    ([pose(0, 0.0), pose(1, 1.0, episode="p1-2")], "episodes"),
+    ([pose(0, 0.0), pose(1, 1.0, robot="hex2")], "several robots"),
+    ([pose(0, 0.0), pose(2, 1.0)], "missing"),
+])
+def test_a_file_mixing_robots_or_episodes_or_with_gaps_is_refused_with_the_reason(tmp_path, items, match):
+    recording = read_recording(record(tmp_path, items).path)
+    assert recording.demonstration is None and match in recording.problem
+    assert not recording.complete and recording.unusable_reason == recording.problem
+
+
+def test_an_invalid_recorded_message_is_reported_not_raised(tmp_path):
+    writer = EpisodeWriter(tmp_path / "demos" / "hex1", "hex1", event("reset"), 4096)
+    writer.add("mimic/hex1/mocap/pose", "Pose", b"\xc1garbage", 0, 0)
+    writer.finish(event("goal"))
+    recording = read_recording(writer.path)
+    assert "recorded message is invalid" in recording.problem and recording.demonstration is None
+
+
+def test_a_missing_directory_lists_nothing(tmp_path):
+    assert list_recordings(tmp_path / "nowhere") == []
+
+
+def test_a_file_renamed_while_listing_is_skipped(tmp_path, monkeypatch):
+    monkeypatch.setattr(recordings, "recording_files", lambda data_dir, robot=None: [tmp_path / "gone.mcap"])
+    assert list_recordings(tmp_path) == []
+
+
+def test_the_logger_keeps_only_its_episodes_messages(tmp_path):
+    logger = EpisodeLogger("hex1", tmp_path, 4096, logging.getLogger("test"), linger=60.0)
+    feed = [
+        ("cmd", KEYS["ModeCommand"], command(9, 1, episode="p1-0")),  # the previous episode's straggler
+        ("event", KEYS["Event"], event("reset", course="default")),
+        ("pose", KEYS["Pose"], pose(0, 0.0)),
+        ("cmd", KEYS["ModeCommand"], command(0, 2)),
+        ("pose", KEYS["Pose"], pose(1, 1.0, 2)),
+        ("event", KEYS["Event"], event("goal")),
+        ("cmd", KEYS["ModeCommand"], command(1, 4)),  # answers the final pose, arrived after the outcome: kept
+        ("pose", KEYS["Pose"], pose(0, 5.0, episode="p1-2")),  # the next episode, its reset still on the way
+        ("cmd", KEYS["ModeCommand"], command(1, 1, robot="other")),  # a robot other than the key's: rejected
+    ]
+    for tag, key, message in feed:
+        logger.handle(tag, key, msg.encode(message), 0)
+    logger.tick()
+    assert logger.finished == []  # still lingering for stragglers
+    logger.tick(force=True)
+    [recording] = list_recordings(tmp_path)
+    assert recording.counts == {"Pose": 2, "ModeCommand": 2, "Event": 2, "Belief": 0}
+    np.testing.assert_array_equal(recording.demonstration.C, [2])
+    assert logger.received["outside_episode"] == 2 and logger.rejects.total == 1
+
+
+def test_a_reset_closes_the_open_episode_as_incomplete(tmp_path):
+    logger = EpisodeLogger("hex1", tmp_path, 4096, logging.getLogger("test"))
+    for message in (event("reset"), pose(0, 0.0), event("reset", episode="p1-2"), pose(0, 0.0, episode="p1-2")):
+        tag = "event" if isinstance(message, msg.Event) else "pose"
+        logger.handle(tag, KEYS[type(message).__name__], msg.encode(message), 0)
+    logger.close()
+    outcomes = sorted(r.outcome for r in list_recordings(tmp_path))
+    assert outcomes == ["incomplete:reset", "incomplete:shutdown"]
