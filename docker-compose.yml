@@ -1,8 +1,9 @@
 # The mimic services on one Zenoh router (docker-compose 1.29 / compose file 3.8).
 #   docker-compose up --build          # demonstrate on hex1 (expert teleop), imitate on hex2 (policy)
-#   curl -X POST localhost:8000/v1/training-jobs -H 'content-type: application/json' -d '{"initial_mode": 1}'
+#   curl -X POST localhost:8000/v1/training-jobs -H 'content-type: application/json' -d '{}'   # hexapod preset
 # One image (deploy/Dockerfile); deploy/mimic.env points every client at tcp/router:7447. Demonstrations and
-# models live in named volumes mounted at the services' data and model directories.
+# models live in named volumes mounted at the logger's and the trainer's directories; the policy mounts none:
+# it gets each model bundle over the bus.
 version: "3.8"
 
 x-mimic: &mimic
@@ -95,9 +96,6 @@ services:
       MIMIC_ROBOT: hex2
       MIMIC_POLICY: "off"
       MIMIC_POLICY_MAP: hex2=bayes
-    volumes:
-      - demos:/data/demos:ro
-      - models:/data/models:ro
     healthcheck:
       <<: *alive
       test: ["CMD", "python", "-m", "services.launcher.healthcheck", "policy"]

@@ -60,13 +60,8 @@ def synthetic_model(rng: np.random.Generator) -> HybridModel:
             pairs[(l, m)] = KernelMixture(_poses(rng, N_COMPONENTS), rng.dirichlet(np.ones(N_COMPONENTS)),
                                           np.array([0.15, 0.15, 0.3]), periodic)
     counts = np.full((N_MODES, N_MODES), 3.0) + 100.0 * np.eye(N_MODES)
-    model = HybridModel(periodic=periodic)
-    model.modes_ = np.arange(1, N_MODES + 1)
-    model.n_dims_ = 3
-    model.periodic_ = periodic
-    model.state = StateModel(state, 3, periodic)
-    model.mode = ModeModel(model.modes_, counts, pairs, 3)
-    return model
+    return HybridModel.from_parts(state=StateModel(state, 3, periodic),
+                                  mode=ModeModel(np.arange(1, N_MODES + 1), counts, pairs, 3), periodic=periodic)
 
 
 def _plain_log_kernel(diff, h):

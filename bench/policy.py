@@ -2,7 +2,7 @@
 
     python -m bench.policy [--course default] [--seed 0] [--repeats 3] [--json]
 
-Set-up: the experiment's own training request (``services.experiment.offline.TRAINING``) on 10 expert
+Set-up: the experiment's training parameters (the default "hexapod" preset, shared/training.py) on 10 expert
 demonstrations of the course, once with ``mode_density="kernel"`` (the experiment's choice) and once with
 ``"lp"`` (Eq. 9, the paper); ``BayesConfig()`` (300 particles, "sample" propagation). Each repeat replays the
 measured poses of the first demonstration through a fresh policy and times every ``act``. Printed: the mode
@@ -49,7 +49,7 @@ def main() -> None:
     for estimator in ("kernel", "lp"):
         policies = offline.train(demos.pairs, config=BayesConfig(), training={"mode_density": estimator})
         times = time_steps(policies, poses, args.repeats)
-        kernels = sum(mix.n_components for mix in policies.model.mode.mixtures_.values())
+        kernels = sum(mix.n_components for mix in policies.bundle.model.mode.mixtures_.values())
         rows[estimator] = {"mode_kernels": kernels, "steps": len(times),
                            "median_ms": round(1e3 * float(np.median(times)), 2),
                            "p95_ms": round(1e3 * float(np.percentile(times, 95)), 2)}

@@ -101,9 +101,10 @@ class Inbox:
     """One FIFO fed by Zenoh callbacks and drained by the service's single main thread.
 
     Callbacks run on Zenoh's threads and only enqueue ``(tag, sample_or_query)``; all decoding and state
-    changes happen in the main thread, so services need no locks. Payloads over ``max_payload`` bytes are
-    refused in the callback (counted in ``oversize``: no message is that big), and a full inbox (``maxsize``
-    items or ``max_bytes`` of payload) drops new items (counted in ``dropped``) instead of blocking Zenoh.
+    changes happen in the main thread, so services need no locks. Payloads over ``max_payload`` bytes (or a
+    subscription's own cap, e.g. for model bundles) are refused in the callback (counted in ``oversize``, and per
+    tag in ``oversize_by_tag``: no message is that big), and a full inbox (``maxsize`` items or ``max_bytes`` of
+    payload) drops new items (counted in ``dropped``) instead of blocking Zenoh.
     """
 
     def __init__(self, maxsize: int = 50_000, max_payload: int = MAX_MESSAGE_BYTES, max_bytes: int = 32 << 20):
@@ -114,11 +115,13 @@ class Inbox:
         self.queued_bytes = 0
         self.dropped = 0
         self.oversize = 0
+        self.oversize_by_tag: Counter[str] = Counter()
 
-    def _put(self, tag: str, item, size: int) -> None:
+    def _put(self, tag: str, item, size: int, max_payload: int) -> None:
         with self._lock:
-            if size > self.max_payload:
+            if size > max_payload:
                 self.oversize += 1
+                self.oversize_by_tag[tag] += 1
                 return
             if self.queued_bytes + size > self.max_bytes:
                 self.dropped += 1
@@ -130,8 +133,19 @@ class Inbox:
                 return
             self.queued_bytes += size
 
-    def subscribe(self, session: zenoh.Session, key: str, tag: str) -> zenoh.Subscriber:
-        return session.declare_subscriber(key, lambda sample: self._put(tag, sample, len(sample.payload)))
+    def subscribe(self, session: zenoh.Session, key: str, tag: str, max_payload: int | None = None,
+                  exclude: str | None = None) -> zenoh.Subscriber:
+        """Samples on ``key`` arrive as ``(tag, sample)``. ``max_payload`` caps this subscription's payloads
+        (default: the inbox's ``max_payload``); samples on keys that ``exclude`` includes are left out (another
+        subscription of the inbox takes them, under its own cap)."""
+        limit = self.max_payload if max_payload is None else max_payload
+        skipped = None if exclude is None else zenoh.KeyExpr(exclude)
+
+        def enqueue(sample: zenoh.Sample) -> None:
+            if skipped is None or not skipped.includes(sample.key_expr):
+                self._put(tag, sample, len(sample.payload), limit)
+
+        return session.declare_subscriber(key, enqueue)
 
     def serve(self, session: zenoh.Session, key: str, tag: str) -> zenoh.Queryable:
         """Queries on ``key`` arrive as ``(tag, query)``; the main thread replies, then calls ``query.drop()``."""
@@ -140,7 +154,7 @@ class Inbox:
             size = 0 if query.payload is None else len(query.payload)
             if size > self.max_payload:
                 query.reply_err(f"payload of {size} bytes exceeds the {self.max_payload}-byte cap".encode())
-            self._put(tag, query, size)
+            self._put(tag, query, size, self.max_payload)
 
         return session.declare_queryable(key, enqueue)
 
@@ -155,7 +169,8 @@ class Inbox:
         return tag, item
 
     def counters(self) -> dict:
-        return {"inbox_dropped": self.dropped, "inbox_oversize": self.oversize}
+        return {"inbox_dropped": self.dropped, "inbox_oversize": self.oversize,
+                "inbox_oversize_by_tag": dict(self.oversize_by_tag)}
 
 
 class RejectCounter:

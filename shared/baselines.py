@@ -358,14 +358,16 @@ class GMMPolicy:
             raise ValueError(f"GMMPolicy data: a mixture must hold exactly {list(_MIXTURE_ARRAYS)}")
         arrays = {name: _finite(raw[name], f"GMMPolicy mixture {name}") for name in _MIXTURE_ARRAYS}
         n = len(arrays["weights"])
-        if n == 0 or arrays["weights"].shape != (n,) or np.any(arrays["weights"] < 0) or abs(arrays["weights"].sum() - 1) > 1e-6:
+        weights = arrays["weights"]
+        if n == 0 or weights.shape != (n,) or np.any(weights < 0) or abs(weights.sum() - 1) > 1e-6:
             raise ValueError("GMMPolicy data: mixture weights must be (S,) with S ≥ 1, non-negative, summing to 1")
         if arrays["means"].shape != (n, STATE_DIMS):
             raise ValueError(f"GMMPolicy data: mixture means must be ({n}, 3), got {arrays['means'].shape}")
         shape = _COVARIANCE_SHAPES[self.covariance_type](n)
         for name in ("covariances", "precisions_cholesky"):
             if arrays[name].shape != shape:
-                raise ValueError(f"GMMPolicy data: {self.covariance_type} {name} must be {shape}, got {arrays[name].shape}")
+                raise ValueError(f"GMMPolicy data: {self.covariance_type} {name} must be {shape}, "
+                                 f"got {arrays[name].shape}")
         gm = GaussianMixture(n_components=n, covariance_type=self.covariance_type, reg_covar=self.reg_covar)
         for name, array in arrays.items():
             setattr(gm, f"{name}_", array)

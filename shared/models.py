@@ -5,6 +5,8 @@
     model.state.density(x_next, x, m)      # (n,)  ratio of product-kernel mixtures
     model.state.sample(x, m, rng)          # (n, d) exact draws from that ratio
     model.mode.proba(x, m)                 # (n, K) rows on the simplex, columns in model.modes_
+    model.get_params()                     # the constructor's parameters; encode_params(...) gives their wire form
+    HybridModel.from_parts(state=StateModel(...), mode=ModeModel(...), **params)   # fitted parts, no fit
 
 Indexing convention (used everywhere: filter, logger, demos reader)
 -------------------------------------------------------------------
@@ -345,16 +347,20 @@ def _check_periodic(value) -> dict[int, tuple[float, float]] | None:
     if not isinstance(value, Mapping):
         raise ValueError(f"periodic must be None or a mapping {{dim: (low, high)}}, got {value!r}")
     periodic = {}
-    for dim, bounds in sorted(value.items()):
-        if isinstance(dim, (bool, np.bool_)) or not isinstance(dim, (int, np.integer)) or dim < 0:
-            raise ValueError(f"periodic dimension {dim!r} must be a non-negative integer")
+    for dim, bounds in value.items():
+        _check_dim(dim)
         if not isinstance(bounds, (Sequence, np.ndarray)) or len(bounds) != 2 or not all(_is_number(b) for b in bounds):
             raise ValueError(f"periodic dimension {dim} needs bounds (low, high), got {bounds!r}")
         low, high = float(bounds[0]), float(bounds[1])
         if not (np.isfinite(low) and np.isfinite(high) and low < high):
             raise ValueError(f"periodic dimension {dim} needs finite bounds low < high, got ({low}, {high})")
         periodic[int(dim)] = (low, high)
-    return periodic or None
+    return dict(sorted(periodic.items())) or None
+
+
+def _check_dim(dim) -> None:
+    if isinstance(dim, (bool, np.bool_)) or not isinstance(dim, (int, np.integer)) or dim < 0:
+        raise ValueError(f"periodic dimension {dim!r} must be a non-negative integer")
 
 
 def check_params(params: Mapping) -> dict:
@@ -415,6 +421,7 @@ def decode_params(encoded: Mapping) -> dict:
     for item in periodic:
         if not isinstance(item, Mapping) or set(item) != {"dim", "low", "high"}:
             raise ValueError(f"periodic entries must be {{'dim', 'low', 'high'}} objects, got {item!r}")
+        _check_dim(item["dim"])
         if item["dim"] in bounds:
             raise ValueError(f"periodic names dimension {item['dim']} twice")
         bounds[item["dim"]] = (item["low"], item["high"])
@@ -491,9 +498,11 @@ class HybridModel:
         if {d: tuple(map(float, b)) for d, b in state.periodic_.items()} != periodic:
             raise ValueError(f"the state model's periodic dimensions {state.periodic_} differ from periodic={periodic}")
         if not set(state.modes_.tolist()) <= set(modes):
-            raise ValueError(f"the state model's modes {state.modes_.tolist()} are not all among the mode model's {modes}")
+            raise ValueError(f"the state model's modes {state.modes_.tolist()} are not all among the mode "
+                             f"model's {modes}")
         if mode.pooling_ != checked["mode_pooling"]:
-            raise ValueError(f"the mode model's pooling {mode.pooling_} differs from mode_pooling={checked['mode_pooling']}")
+            raise ValueError(f"the mode model's pooling {mode.pooling_} differs from "
+                             f"mode_pooling={checked['mode_pooling']}")
         model._set_parts(state, mode, dict(metadata or {}))
         return model
 
@@ -721,7 +730,8 @@ class HybridModel:
         if not isinstance(metadata, dict):
             raise ValueError(f"metadata must be a map, got {type(metadata).__name__}")
         if payload["version"] == 1:  # hyper lacked periodic (top level) and initial_mode (in the metadata)
-            hyper = {"mode_pooling": 0.0, "mode_density": "lp", **payload["hyper"], "initial_mode": metadata.get("initial_mode"),
+            hyper = {"mode_pooling": 0.0, "mode_density": "lp", **payload["hyper"],
+                     "initial_mode": metadata.get("initial_mode"),
                      "periodic": [{"dim": d, "low": lo, "high": hi} for d, lo, hi in payload["periodic"]]}
             metadata = {key: value for key, value in metadata.items() if key not in PARAM_NAMES}
         else:

@@ -118,36 +118,20 @@ def ensure_demos(session, options: ExperimentOptions) -> list[demos.Demo]:
 # ---------------------------------------------------------------------------------------------- training
 
 
-def train(base_url: str, demo_ids: list[str], timeout: float, overrides: dict | None = None) -> str:
-    """POST a training job (``offline.TRAINING`` with ``overrides``) and poll it; returns the model id
-    (RuntimeError if it is refused, fails or times out)."""
-    import httpx
+def training_request(demo_ids: list[str], overrides: dict | None = None) -> dict:
+    """The body of the experiment's training job: the demonstrations and only the hyper-parameters (or
+    ``preset``) the user chose; the trainer's preset gives every other one (shared/training.py)."""
+    return {"demos": list(demo_ids), **(overrides or {})}
 
-    with httpx.Client(base_url=base_url, timeout=30.0) as client:
-        deadline = time.monotonic() + 60.0
-        while True:  # the HTTP server may come up a moment after the trainer's liveliness token
-            try:
-                if client.get("/healthz").status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"trainer at {base_url} not healthy after 60 s")
-            time.sleep(0.2)
-        response = client.post("/v1/training-jobs", json={**offline.TRAINING, **(overrides or {}), "demos": demo_ids})
-        if response.status_code != 202:
-            raise RuntimeError(f"training request refused: {response.status_code} {response.text}")
-        location = response.headers["Location"]
-        deadline = time.monotonic() + timeout
-        while True:
-            job = client.get(location).json()
-            if job["status"] == "succeeded":
-                return job["model_id"]
-            if job["status"] == "failed":
-                raise RuntimeError(f"training job {job['id']} failed: {job['error']}")
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"training job {job['id']} still {job['status']} after {timeout:.0f} s")
-            time.sleep(0.2)
+
+def train(base_url: str, demo_ids: list[str], timeout: float, overrides: dict | None = None) -> str:
+    """POST ``training_request(demo_ids, overrides)`` to the trainer and poll the job; returns the model id
+    (RuntimeError if it is refused, fails or times out)."""
+    from services.clients.trainer import TrainerClient
+
+    with TrainerClient(base_url) as trainer:
+        trainer.wait_healthy()
+        return trainer.train(training_request(demo_ids, overrides), timeout=timeout)
 
 
 def wait_for_policy_model(session, robot: str, model_id: str, timeout: float = 60.0) -> None:
@@ -294,13 +278,13 @@ def run_experiment(options: ExperimentOptions) -> dict:
                 trials[kind].append(trial)
                 progress(f"{kind} trial {i + 1}/{options.runs}: {trial.outcome} after {trial.steps} steps, "
                          f"{trial.distance:.2f} m")
-        model_blob = _model_blob(options.data / "models", model_id)
+        model_blob = _model_blob(f"http://127.0.0.1:{trainer_port}", model_id)
 
     out = Path(options.out)
     figure_paths = [figures.trajectories(course, trials, out / "trajectories.png")]
     replay_identical = None
     if "bayes" in trials:
-        path, replay_identical = _replay_figure(course, model_blob, used, trials["bayes"][0], seeds[0], out, config)
+        path, replay_identical = _replay_figure(course, model_blob, trials["bayes"][0], seeds[0], out, config)
         figure_paths.append(path)
     result = {
         "course": options.course,
@@ -309,7 +293,7 @@ def run_experiment(options: ExperimentOptions) -> dict:
                   for i, d, s in zip(ids, used, demo_starts)],
         "model_id": model_id,
         "bayes_config": config.to_dict(),
-        "training": {**offline.TRAINING, **options.training},
+        "training": training_request(ids, options.training),
         "figures": figure_paths,
         #: whether the in-process replay drawn in Fig. 8 took exactly the bus trial's commands
         "replay_identical": replay_identical,
@@ -322,18 +306,21 @@ def run_experiment(options: ExperimentOptions) -> dict:
     return result
 
 
-def _model_blob(model_dir: Path, model_id: str) -> bytes:
-    """The trained blob from the trainer's store (the trainer's default model dir under the data dir)."""
-    return (model_dir / f"{model_id}.msgpack").read_bytes()
+def _model_blob(base_url: str, model_id: str) -> bytes:
+    """The model's bundle, as the trainer serves it (``GET /v1/models/{id}/blob``)."""
+    from services.clients.trainer import TrainerClient
+
+    with TrainerClient(base_url) as trainer:
+        return trainer.bundle(model_id)
 
 
-def _replay_figure(course: Course, blob: bytes, used: list[demos.Demo], trial: offline.Trial, seed: int,
-                   out: Path, config: BayesConfig) -> tuple[str, bool]:
-    """Fig. 8 from an in-process replay of a Bayesian trial (same model, start and seeds as on the bus); returns
+def _replay_figure(course: Course, blob: bytes, trial: offline.Trial, seed: int, out: Path,
+                   config: BayesConfig) -> tuple[str, bool]:
+    """Fig. 8 from an in-process replay of a Bayesian trial (same bundle, start and seeds as on the bus); returns
     the figure's path and whether the replay took exactly the bus trial's commands."""
-    from shared.models import HybridModel
+    from shared.bundle import ModelBundle
 
-    policies = TrainedPolicies(HybridModel.from_bytes(blob), [(d.Z, d.C) for d in used], config=config)
+    policies = TrainedPolicies(ModelBundle.from_bytes(blob), config=config)
     replay = offline.run_trials(lambda: policies.make("bayes"), course, [trial.start], seeds=[seed])[0]
     same = replay.modes == trial.modes and replay.outcome == trial.outcome
     note = " (replay of bus trial 1: identical)" if same else f" (replay; bus trial 1: {trial.outcome}, {trial.steps} steps)"

@@ -1,16 +1,15 @@
 """``python -m services.policy [--policy bayes|knn|gmm|off] [--policy-map hex2=bayes,hex3=knn]
-[--bayes-config '{"n_particles": 400}']``: drive robots with the imitation policies (see service.py)."""
+[--bayes-config '{"n_particles": 400}']``: drive robots with the imitation policies (see service.py). Models
+come over the bus only: the process reads no files."""
 
 from __future__ import annotations
 
 import sys
-from functools import partial
-from pathlib import Path
 
 from pydantic import Field, field_validator
 
 from services.policy.policies import POLICY_KINDS, BayesConfig
-from services.policy.service import OFF, PolicyService, main, model_demonstrations, parse_policy_map
+from services.policy.service import OFF, PolicyService, main, parse_policy_map
 from services.settings import ServiceSettings
 from services.zenoh_util import client_config, stop_on_signals
 
@@ -19,7 +18,6 @@ class PolicySettings(ServiceSettings):
     policy: str = Field("bayes", description=f"policy for robots not in the map: bayes, knn, gmm or {OFF}")
     policy_map: str = Field("", description="per-robot policies, e.g. 'hex2=bayes,hex3=knn'")
     bayes_config: dict = Field(default_factory=dict, description="BayesConfig fields to override (JSON object)")
-    model_dir: Path | None = Field(None, description="the trainer's model store (default: <data-dir>/models)")
 
     @field_validator("policy")
     @classmethod
@@ -40,16 +38,10 @@ class PolicySettings(ServiceSettings):
         BayesConfig.from_dict(value)
         return value
 
-    @property
-    def model_store_dir(self) -> Path:
-        return self.model_dir if self.model_dir is not None else self.data_dir / "models"
-
 
 if __name__ == "__main__":
     settings = PolicySettings.from_cli(sys.argv[1:])
     log = settings.configure_logging("policy")
     service = PolicyService(settings.policy, parse_policy_map(settings.policy_map),
-                            BayesConfig.from_dict(settings.bayes_config),
-                            partial(model_demonstrations, model_dir=settings.model_store_dir, data_dir=settings.data_dir),
-                            log)
+                            BayesConfig.from_dict(settings.bayes_config), log)
     main(client_config(settings.connect_endpoints), settings.robot, stop_on_signals(), log, service)

@@ -5,7 +5,7 @@
     policy.reset(pose, initial_mode=gait.HS)            # start of an episode: first pose, mode before it
     decision = policy.act(pose)                         # PolicyDecision; decision.mode == -1: call for help
 
-    policies = TrainedPolicies(ModelBundle.from_bytes(blob))   # the model and its baselines (shared/bundle.py)
+    policies = TrainedPolicies(ModelBundle.from_bytes(blob))  # a model bundle (shared/bundle.py)
     policies.make("knn")                                # a fresh policy of one kind: "bayes", "knn" or "gmm"
 
 ``act`` is called once per measured pose, the first time with the pose given to ``reset`` (the filter's

@@ -1,8 +1,10 @@
 """Policy process: imitates the demonstrations on every robot it is asked to drive, one policy per robot.
 
-    mimic/models/*        -> a trained HybridModel (blob + ModelAnnouncement attachment); a bad one is counted
-                             as rejected and the current model kept. At start-up (and every few seconds while
-                             it has none) it asks the trainer's queryable for ``mimic/models/latest``.
+    mimic/models/*        -> a model bundle (shared/bundle.py: the Bayesian model and the KNN/GMM baselines,
+                             + ModelAnnouncement attachment), on its own subscription capped at the bundle size;
+                             a bad one is counted as rejected and the current model kept. At start-up (and every
+                             few seconds while it has none) it asks the trainer's queryable for
+                             ``mimic/models/latest``.
     mimic/*/events        -> ``reset``: a new episode; the robot's policy restarts at the episode's first pose
                              (goal/collision/help/timeout end it)
     mimic/*/mocap/pose    -> for each pose the robot's episode tracker says is due (shared/episodes.py: a pose of
@@ -21,8 +23,8 @@ seed of its reset, so an episode can be replayed in-process (services/experiment
 
 Hot swap: a new model is used from each robot's next reset on; an episode in progress keeps the model it started
 with (a filter's particles and mode history belong to the model that produced them). Swaps happen between
-messages, so no step is dropped. The KNN/GMM baselines are fitted, when some robot needs them, on the same
-demonstrations as the model: the ids in the trainer's model record ``<model_dir>/<model_id>.json``.
+messages, so no step is dropped. Every policy kind comes out of the bundle ready to run: the process needs
+nothing but the bus (no data directory, no fitting).
 """
 
 from __future__ import annotations
@@ -31,22 +33,21 @@ import logging
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
-import numpy as np
 import zenoh
 
 from services.policy.policies import POLICY_KINDS, BayesConfig, PolicyDecision, TrainedPolicies
 from services.zenoh_util import Inbox, RejectCounter, declare_stats
-from shared import demos, keys, messages
+from shared import keys, messages
+from shared.bundle import MAX_BUNDLE_BYTES, ModelBundle
 from shared.episodes import EpisodeTracker
-from shared.models import HybridModel
 
 OFF = "off"
 #: seconds between queries for the latest model while the service has none
 MODEL_QUERY_PERIOD = 2.0
+#: payload bytes the inbox may hold: a few of the largest bundles besides the bus messages
+INBOX_BYTES = 4 * MAX_BUNDLE_BYTES
 
 
 def parse_policy_map(text: str) -> dict[str, str]:
@@ -60,28 +61,6 @@ def parse_policy_map(text: str) -> dict[str, str]:
             raise ValueError(f"policy map entry {item!r}: expected '<robot>=<kind>' with kind in {POLICY_KINDS}")
         mapping[keys.validate_robot(robot)] = kind
     return mapping
-
-
-def model_demonstrations(model_id: str, model_dir: Path, data_dir: Path) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The (Z, C) pairs of the demonstrations the trainer fitted ``model_id`` on (ids from its model record,
-    files from the data directory); ValueError when the record or a file is missing."""
-    from services.trainer.schemas import ModelPublic
-    from services.trainer.store import DemoCatalog
-
-    record_path = Path(model_dir) / f"{model_id}.json"
-    try:
-        record = ModelPublic.model_validate_json(record_path.read_bytes())
-    except (OSError, ValueError) as error:
-        raise ValueError(f"no readable model record {record_path}: {error}") from None
-    found = DemoCatalog(Path(data_dir)).scan()
-    missing = [demo_id for demo_id in record.demos if demo_id not in found]
-    if missing:
-        raise ValueError(f"model {model_id}: demonstration(s) {missing} not under {data_dir}")
-    pairs = []
-    for demo_id in record.demos:
-        demo = demos.read_demo(found[demo_id][0])
-        pairs.append((demo.Z, demo.C))
-    return pairs
 
 
 @dataclass
@@ -106,16 +85,12 @@ class RobotState:
 class PolicyService:
     """All decisions of the policy process; the Zenoh loop in ``main`` only feeds it decoded messages."""
 
-    def __init__(self, default_kind: str, policy_map: dict[str, str], config: BayesConfig,
-                 load_demonstrations: Callable[[str], list[tuple[np.ndarray, np.ndarray]]], log: logging.Logger):
-        """``load_demonstrations(model_id)`` gives the (Z, C) pairs a model was fitted on, for the baselines
-        (``model_demonstrations`` bound to the model and data directories)."""
+    def __init__(self, default_kind: str, policy_map: dict[str, str], config: BayesConfig, log: logging.Logger):
         if default_kind not in (*POLICY_KINDS, OFF):
             raise ValueError(f"policy must be one of {(*POLICY_KINDS, OFF)}, got {default_kind!r}")
         self.default_kind = default_kind
         self.policy_map = dict(policy_map)
         self.config = config
-        self.load_demonstrations = load_demonstrations
         self.log = log
         self.current: LoadedModel | None = None
         self.robots: dict[str, RobotState] = {}
@@ -125,7 +100,7 @@ class PolicyService:
 
     # ------------------------------------------------------------------ models
     def on_model(self, key: str, payload: bytes, attachment: bytes | None) -> list:
-        """Validate and load a model blob; returns the messages of episodes it could start (see ``_start``)."""
+        """Validate and load a model bundle; returns the messages of episodes that were waiting for a model."""
         try:
             if attachment is None:
                 raise ValueError("model sample has no ModelAnnouncement attachment")
@@ -134,30 +109,21 @@ class PolicyService:
                 raise ValueError(f"announced {announcement.size} bytes, got {len(payload)}")
             if self.current is not None and announcement.model_id == self.current.model_id:
                 return []
-            model = HybridModel.from_bytes(payload)
-            if model.n_dims_ != 3:
-                raise ValueError(f"model has {model.n_dims_} state dimensions, expected 3 (x, y, θ)")
-            policies = TrainedPolicies(model, [], config=self.config)
-            if any(kind in ("knn", "gmm") for kind in self._kinds_in_use()):
-                policies.demonstrations = self.load_demonstrations(announcement.model_id)
-                for kind in {"knn", "gmm"} & set(self._kinds_in_use()):
-                    policies.baseline(kind)
-        except ValueError as error:  # MessageError, a malformed blob, missing demonstrations
+            bundle = ModelBundle.from_bytes(payload)
+        except ValueError as error:  # MessageError, a malformed or oversize bundle
             self.counters["models_rejected"] += 1
             self.rejects.reject(key, error)
             return []
-        self.current = LoadedModel(announcement.model_id, policies)
+        self.current = LoadedModel(announcement.model_id, TrainedPolicies(bundle, config=self.config))
         self.counters["models_loaded"] += 1
-        self.log.info("model %s loaded (modes %s); new episodes use it", announcement.model_id, model.modes_.tolist())
+        self.log.info("model %s loaded (modes %s, %d demonstrations); new episodes use it", announcement.model_id,
+                      bundle.model.modes_.tolist(), len(bundle.lineage.demos))
         out = []
         for state in self.robots.values():  # episodes that waited for a model start at their due pose
             pose, state.waiting = state.waiting, None
             if pose is not None and state.tracker.running and state.tracker.is_current(pose.episode):
                 out += self._decide(state, pose)
         return out
-
-    def _kinds_in_use(self) -> list[str]:
-        return [*self.policy_map.values(), self.default_kind]
 
     # ------------------------------------------------------------------ robots
     def _state(self, robot: str) -> RobotState | None:
@@ -283,7 +249,7 @@ def handle_batch(service: PolicyService, batch: list) -> list:
 def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Logger, service: PolicyService) -> None:
     """Serve until ``stop`` is set; ``robot`` names the stats queryable and the liveliness token (every mapped
     robot gets a token too)."""
-    inbox = Inbox()
+    inbox = Inbox(max_bytes=INBOX_BYTES)
     with zenoh.open(conf) as session:
         publishers: dict[tuple[str, str], zenoh.Publisher] = {}
 
@@ -295,10 +261,12 @@ def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Log
                                                              encoding=messages.encoding_of(type(message)))
             publishers[slot].put(messages.encode(message))
 
-        # one subscription for models, poses and events: Zenoh keeps the arrival order within a subscription
-        # only, and a pose must not be taken for a new step after its episode's outcome
-        subscriber = inbox.subscribe(session, f"{keys.ROOT}/**", "bus")
-        stats = declare_stats(session, keys.stats_key(robot, "policy"), lambda: service.stats() | {"inbox_dropped": inbox.dropped})
+        # poses and events on one subscription: Zenoh keeps the arrival order within a subscription only, and a
+        # pose must not be taken for a new step after its episode's outcome. Models, far bigger than any message,
+        # have their own, with the bundle cap instead of the message cap.
+        models = inbox.subscribe(session, keys.MODELS_PATTERN, "model", max_payload=MAX_BUNDLE_BYTES)
+        subscriber = inbox.subscribe(session, f"{keys.ROOT}/**", "bus", exclude=keys.MODELS_PATTERN)
+        stats = declare_stats(session, keys.stats_key(robot, "policy"), service.stats, inbox)
         tokens = [session.liveliness().declare_token(keys.alive_key(name, "policy"))
                   for name in dict.fromkeys([robot, *service.policy_map])]
         log.info("policy up: %s for unlisted robots, map %s", service.default_kind, service.policy_map or "{}")
@@ -319,6 +287,6 @@ def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Log
         finally:
             for token in tokens:
                 token.undeclare()
-            for entity in (subscriber, stats, *publishers.values()):
+            for entity in (models, subscriber, stats, *publishers.values()):
                 entity.undeclare()
     log.info("policy stopped")

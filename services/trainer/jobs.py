@@ -4,10 +4,13 @@
     job = manager.submit(request, [(demo_id, path), ...])
     manager.public(job.id)                                  # TrainingJobPublic: queued/running/succeeded/failed
 
-A worker reads the MCAP files itself (so only paths cross the process boundary), reports progress
-(densities done / total, from ``HybridModel.fit(progress=...)``) into a ``multiprocessing.Manager`` dict and
-returns the blob. A fit that raises fails its job; a worker that dies (crash, kill) breaks the pool: the job it
-was running fails, a fresh pool is started and jobs that had not started yet are resubmitted to it (once).
+The request is mapped to the model's parameters once, at submission (``TrainingJobCreate.params()``, i.e.
+``shared.training.resolve_params``). A worker reads the MCAP files itself (so only ids and paths cross the
+process boundary), fits the model bundle (``shared.bundle.fit_bundle``: the model and the KNN/GMM baselines on
+the same demonstrations), reports progress (model densities done / total) into a ``multiprocessing.Manager``
+dict and returns the bundle's blob. A fit that raises fails its job; a worker that dies (crash, kill) breaks
+the pool: the job it was running fails, a fresh pool is started and jobs that had not started yet are
+resubmitted to it (once).
 Closing cancels the queued jobs and waits for the fit in progress. Job records live in memory only.
 """
 
@@ -25,61 +28,58 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from services.recordings import read_recording
 from services.trainer.schemas import (
     DensityPublic,
     JobProgress,
     JobStatus,
     ModelPublic,
-    PeriodicDim,
     TrainingJobCreate,
     TrainingJobPublic,
 )
-from services.recordings import read_recording
-from shared.models import SCHEMA, SCHEMA_VERSION, HybridModel
+from shared import bundle
 
 log = logging.getLogger("mimic.trainer")
 
 
 @dataclass(frozen=True)
 class FitResult:
-    """What a worker sends back: the model blob and what the metadata record needs."""
+    """What a worker sends back: the bundle's blob and what the model record needs."""
 
     blob: bytes
+    params: dict
     metadata: dict
     modes: list[int]
     n_dims: int
     fit_seconds: float
 
 
-def fit_hybrid_model(job_id: str, demo_paths: list[str], params: dict, progress: Mapping) -> FitResult:
-    """Worker entry point: read the demonstrations, fit ``HybridModel``, return its blob.
+def fit_model_bundle(job_id: str, demos: list[tuple[str, str]], params: dict, progress: Mapping) -> FitResult:
+    """Worker entry point: read the demonstrations ``[(id, path), ...]``, fit the bundle with ``params``
+    (``shared.training.resolve_params``), return its blob.
 
     ``progress[job_id] = (started, done, total)`` is written when the worker picks the job up and after
-    every fitted density.
+    every fitted density of the model.
     """
     started = time.time()
     progress[job_id] = (started, 0, 0)
     pairs = []
-    for path in demo_paths:
+    for _, path in demos:
         recording = read_recording(path)
         if recording.demonstration is None:
             raise ValueError(f"demonstration {recording.id} is unreadable: {recording.problem}")
         pairs.append((recording.demonstration.Z, recording.demonstration.C))
     clock = time.perf_counter()
-    model = HybridModel(
-        bandwidth=params["bandwidth"], nu=params["nu"], solver=params["solver"], periodic=params["periodic"] or None,
-        mode_pooling=params["mode_pooling"], mode_density=params["mode_density"],
-    )
-    model.fit(
-        pairs,
-        initial_mode=params["initial_mode"],
+    fitted = bundle.fit_bundle(
+        pairs, params, [demo_id for demo_id, _ in demos],
         progress=lambda done, total: progress.__setitem__(job_id, (started, done, total)),
     )
     return FitResult(
-        blob=model.to_bytes(),
-        metadata=model.metadata_,
-        modes=model.modes_.tolist(),
-        n_dims=int(model.n_dims_),
+        blob=fitted.to_bytes(),
+        params=fitted.params,
+        metadata=fitted.model.metadata_,
+        modes=fitted.model.modes_.tolist(),
+        n_dims=int(fitted.model.n_dims_),
         fit_seconds=time.perf_counter() - clock,
     )
 
@@ -88,6 +88,7 @@ def fit_hybrid_model(job_id: str, demo_paths: list[str], params: dict, progress:
 class Job:
     id: str
     request: TrainingJobCreate
+    params: dict
     demo_ids: list[str]
     demo_paths: list[str]
     created: float = field(default_factory=time.time)
@@ -114,7 +115,7 @@ class JobManager:
         self,
         workers: int,
         on_success: Callable[[Job, FitResult], str],
-        fit: Callable[..., FitResult] = fit_hybrid_model,
+        fit: Callable[..., FitResult] = fit_model_bundle,
     ):
         self._context = multiprocessing.get_context("spawn")
         self._workers = workers
@@ -135,6 +136,7 @@ class JobManager:
         job = Job(
             id=secrets.token_hex(8),
             request=request,
+            params=request.params(),
             demo_ids=[demo_id for demo_id, _ in demos],
             demo_paths=[str(path) for _, path in demos],
         )
@@ -143,23 +145,12 @@ class JobManager:
             self._start(job)
         return job
 
-    def _params(self, job: Job) -> dict:
-        request = job.request
-        return {
-            "bandwidth": request.bandwidth,
-            "nu": request.nu,
-            "mode_pooling": request.mode_pooling,
-            "mode_density": request.mode_density,
-            "solver": request.solver,
-            "periodic": request.periodic_map(),
-            "initial_mode": request.initial_mode,
-        }
-
     def _start(self, job: Job) -> None:
         """Hand ``job`` to the current pool (called with the lock held)."""
         for attempt in range(2):
             try:
-                future = self._executor.submit(self._fit, job.id, job.demo_paths, self._params(job), self._progress)
+                demos = list(zip(job.demo_ids, job.demo_paths))
+                future = self._executor.submit(self._fit, job.id, demos, job.params, self._progress)
                 break
             except BrokenProcessPool:  # died before its done-callbacks ran: replace it once
                 if attempt:
@@ -263,28 +254,24 @@ def new_model_id() -> str:
 
 
 def model_record(job: Job, result: FitResult, model_id: str) -> ModelPublic:
-    """The metadata record of a fitted model (``HybridModel.metadata_`` plus where it came from)."""
+    """The metadata record of a fitted bundle: where it came from, the parameters it was fitted with (the
+    bundle's own) and what the fit learned (``HybridModel.metadata_``)."""
     meta = result.metadata
     return ModelPublic(
         id=model_id,
         created=time.time(),
         job_id=job.id,
         demos=job.demo_ids,
+        preset=job.request.preset,
+        params=result.params,
         n_demonstrations=meta["n_demonstrations"],
         n_observations=meta["n_observations"],
         n_dims=result.n_dims,
         modes=result.modes,
-        periodic=[PeriodicDim(dim=d, low=lo, high=hi) for d, (lo, hi) in sorted(job.request.periodic_map().items())],
-        bandwidth=meta["bandwidth"],
         bandwidth_state=meta["bandwidth_state"],
         bandwidth_mode=meta["bandwidth_mode"],
-        nu=meta["nu"],
-        mode_pooling=meta.get("mode_pooling", 0.0),
-        mode_density=meta.get("mode_density", "lp"),
-        solver=meta["solver"],
-        initial_mode=meta.get("initial_mode"),
         fit_seconds=result.fit_seconds,
         densities=[DensityPublic(name=name, **values) for name, values in meta["densities"].items()],
         blob_bytes=len(result.blob),
-        schema_name=f"{SCHEMA}/v{SCHEMA_VERSION}",
+        schema_name=f"{bundle.SCHEMA}/v{bundle.SCHEMA_VERSION}",
     )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from enum import Enum
 from typing import Annotated, Literal
 
@@ -66,7 +67,7 @@ class TrainingJobCreate(BaseModel):
         training.DEFAULT_PRESET,
         description="the hyper-parameters the fields below override: 'hexapod' (measured best on the hexapod "
         "course) or 'paper' (the paper's settings). "
-        + "; ".join(f"{name}: {training.preset_params(name)}" for name in training.PRESET_NAMES),
+        + "; ".join(f"{name}: {json.dumps(training.preset_params(name))}" for name in training.PRESET_NAMES),
     )
     bandwidth: Bandwidths | None = Field(
         None, description="kernel standard deviation (m, m, rad): one number, one per (x, y, θ), or 'cv'"
@@ -98,16 +99,9 @@ class TrainingJobCreate(BaseModel):
             raise ValueError("demos must not repeat an id")
         return demos
 
-    @field_validator("periodic")
-    @classmethod
-    def _distinct_dims(cls, periodic: list[PeriodicDim] | None) -> list[PeriodicDim] | None:
-        if periodic is not None and len({p.dim for p in periodic}) != len(periodic):
-            raise ValueError("periodic must not name a dimension twice")
-        return periodic
-
     @model_validator(mode="after")
     def _resolvable(self) -> TrainingJobCreate:
-        self.params()  # the combination must make a model (e.g. no width beyond its dimension's period)
+        self.params()  # the combination must make a model (a dimension named once, no width beyond its period)
         return self
 
     def overrides(self) -> dict:
@@ -165,6 +159,8 @@ class DensityPublic(BaseModel):
 
 class ModelParams(BaseModel):
     """The hyper-parameters a model was fitted with (``HybridModel``'s, as its blob's "hyper" section holds them)."""
+
+    model_config = ConfigDict(extra="forbid")
 
     bandwidth: float | list[float] | Literal["cv"]
     nu: float

@@ -1,8 +1,8 @@
 """Where the trainer's inputs and outputs live on disk.
 
-``ModelStore``: one ``<id>.msgpack`` (``HybridModel.to_bytes()``) and one ``<id>.json`` (``ModelPublic``) per
-model, each written to a temporary file and moved into place with ``os.replace``, blob first: a model is
-listed once its JSON exists, so a crash never exposes half a model. Survives restarts.
+``ModelStore``: one ``<id>.msgpack`` (the model bundle, ``ModelBundle.to_bytes()``) and one ``<id>.json``
+(``ModelPublic``) per model, each written to a temporary file and moved into place with ``os.replace``, blob
+first: a model is listed once its JSON exists, so a crash never exposes half a model. Survives restarts.
 
 ``DemoCatalog``: the logger's episode recordings (services/recordings.py) under ids derived from their file
 names, re-read only when a file changes.

@@ -36,7 +36,7 @@ Modules, one concept each:
 * ``periodic`` — wrapping and nearest images on periodic dimensions.
 """
 
-from shared.filter.kernels import (  # the importance kernels' internals, for their tests and bench/filter.py
+from shared.filter.kernels import (
     BACKENDS,
     K1_RELATIVE_CUT,
     _log_mode_term_numba,
@@ -61,6 +61,7 @@ from shared.filter.proposals import (
 from shared.filter.resampling import low_variance_indices, low_variance_resample
 from shared.models import HELP_MODE
 
+# the underscored names are the importance kernels' internals, exported for their tests and bench/filter.py
 __all__ = [
     "BACKENDS",
     "HELP_MODE",
@@ -76,6 +77,12 @@ __all__ = [
     "ProposalSettings",
     "RaoBlackwellProposal",
     "SampleProposal",
+    "_PackedModeModel",
+    "_PackedStateModel",
+    "_log_mode_term_numba",
+    "_log_mode_term_numpy",
+    "_log_state_term_numba",
+    "_log_state_term_numpy",
     "low_variance_indices",
     "low_variance_resample",
 ]

@@ -90,7 +90,7 @@ class _PackedStateModel:
         return _segment_max(self.log_weights, self.offsets)
 
     @classmethod
-    def from_model(cls, model, periods: np.ndarray) -> "_PackedStateModel":
+    def from_model(cls, model, periods: np.ndarray) -> _PackedStateModel:
         d, K = int(model.n_dims_), len(model.modes_)
         with_state = {int(m) for m in model.state.modes_}
         prev, nxt, logw, offsets = [np.zeros((0, d))], [np.zeros((0, d))], [np.zeros(0)], [0]
@@ -147,7 +147,7 @@ class _PackedModeModel:
         return _segment_max(self.log_coef, self.offsets)
 
     @classmethod
-    def from_model(cls, model, periods: np.ndarray) -> "_PackedModeModel":
+    def from_model(cls, model, periods: np.ndarray) -> _PackedModeModel:
         modes, d = model.modes_, int(model.n_dims_)
         T = np.asarray(model.mode.transition_, dtype=float)
         K = len(modes)

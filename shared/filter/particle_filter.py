@@ -69,6 +69,10 @@ class ParticleFilter:
         in something the state does not show (the hexapod's gait height): sampled modes that disagree with
         the executed one would otherwise survive every correction. False (default) is Algorithm 1 as written.
     rng : seed or numpy Generator; the same seed gives the same decisions
+
+    State set by ``reset``: ``particles_`` (N_p, d); ``mode_columns_`` (N_p,), each particle's mode as a
+    column of ``modes_``, and ``mode_belief_`` (N_p, K), its distribution over that mode; ``proposal_``, the
+    propagation strategy; ``rng_``, the generator that every draw comes from.
     """
 
     def __init__(
@@ -120,7 +124,7 @@ class ParticleFilter:
         if not hasattr(self.model, "state") or not hasattr(self.model, "modes_"):
             raise ValueError("model must be a fitted HybridModel (no 'state'/'modes_' attributes found)")
 
-    def reset(self, z0, m0: int) -> "ParticleFilter":
+    def reset(self, z0, m0: int) -> ParticleFilter:
         """Spread N_p particles around the first observation z0, all in the known mode m0 (C[-1])."""
         self._validate()
         self.n_dims_ = int(self.model.n_dims_)
@@ -196,7 +200,7 @@ class ParticleFilter:
     def _inject_around(self, z) -> None:
         """Redraw a share of the particles (chosen at random, keeping their modes) around the measurement z."""
         n = len(self.particles_)
-        count = int(round(float(self.measurement_injection) * n))
+        count = round(float(self.measurement_injection) * n)
         if count == 0:
             return
         z = np.asarray(z, dtype=float).reshape(-1)

@@ -13,6 +13,7 @@ majority of. Every strategy draws from the filter's own generator, so a seed fix
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -65,9 +66,10 @@ def _sampled(particles: np.ndarray, columns: np.ndarray, n_modes: int) -> Propag
     return Propagation(particles, columns, np.eye(n_modes)[columns], shares)
 
 
-class Proposal:
-    """One propagation strategy, bound at ``ParticleFilter.reset`` to a fitted model, the state's periodic
-    dimensions (periods, lows: (d,) each, period 0 = not periodic) and the filter's random generator."""
+class Proposal(ABC):
+    """One propagation strategy, bound at ``ParticleFilter.reset`` to a fitted model, its generator, the
+    state's periodic dimensions (periods, lows: (d,) each, period 0 = not periodic) and the settings. Every
+    strategy takes the same arguments, so that ``PROPOSALS`` can build any of them, and keeps what it uses."""
 
     def __init__(self, model, rng: np.random.Generator, periods: np.ndarray, lows: np.ndarray,
                  settings: ProposalSettings):
@@ -75,10 +77,10 @@ class Proposal:
         self.rng = rng
         self.modes = np.asarray(model.modes_, dtype=int)
 
+    @abstractmethod
     def propagate(self, X: np.ndarray, columns: np.ndarray, belief: np.ndarray, parents: np.ndarray) -> Propagation:
         """Move the resampled particles: states X (Np, d), mode columns (Np,), beliefs (Np, K); ``parents``
         (Np,) is the particle each row was resampled from (copies are adjacent and can share work)."""
-        raise NotImplementedError
 
 
 class SampleProposal(Proposal):

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from services.recordings import DEMOS_SUBDIR, EpisodeWriter, read_recording
-from services.trainer.jobs import fit_hybrid_model
+from services.trainer.jobs import fit_model_bundle
 from shared import gait, keys, messages
 
 #: straight, a left turn, straight under an obstacle, a right turn back, straight: every gait but LR
@@ -87,8 +87,8 @@ def wait_for_port(port: int, timeout: float = 20.0) -> None:
     raise TimeoutError(f"nothing listening on 127.0.0.1:{port} after {timeout} s")
 
 
-#: ``nu`` that makes ``scripted_fit`` kill its worker
-CRASH_NU = 1.0
+#: ``nu`` that makes ``scripted_fit`` kill its worker (no preset's value)
+CRASH_NU = 0.75
 #: ``nu`` that makes ``scripted_fit`` report progress 1/4 and wait for ``gate_path(demo_paths)`` to exist
 GATED_NU = 0.5
 
@@ -97,7 +97,7 @@ def gate_path(demo_paths: list[str]) -> Path:
     return Path(demo_paths[0]).parent / "gate"
 
 
-def scripted_fit(job_id: str, demo_paths: list[str], params: dict, progress):
+def scripted_fit(job_id: str, demos: list[tuple[str, str]], params: dict, progress):
     """Worker entry point: dies mid-fit (as a segfault or the OOM killer would) when ``nu == CRASH_NU``; holds
     at progress 1/4 until the gate file appears when ``nu == GATED_NU``; fits normally otherwise."""
     if params["nu"] == CRASH_NU:
@@ -106,6 +106,6 @@ def scripted_fit(job_id: str, demo_paths: list[str], params: dict, progress):
     if params["nu"] == GATED_NU:
         progress[job_id] = (time.time(), 1, 4)
         deadline = time.monotonic() + 30
-        while not gate_path(demo_paths).exists() and time.monotonic() < deadline:
+        while not gate_path([path for _, path in demos]).exists() and time.monotonic() < deadline:
             time.sleep(0.02)
-    return fit_hybrid_model(job_id, demo_paths, params, progress)
+    return fit_model_bundle(job_id, demos, params, progress)

@@ -1,6 +1,6 @@
 """The policy process with a real router and trainer: a model trained before the policy starts still reaches it,
-a newer model is swapped in, malformed blobs are refused (the current model kept), and the KNN baseline is fitted
-on the model's own demonstrations."""
+a newer model is swapped in, malformed blobs are refused (the current model kept), and the KNN baseline comes in
+the model's bundle."""
 
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ def test_policy_gets_models_over_zenoh_and_refuses_bad_ones(stack, bus, tmp_path
     base_url = f"http://127.0.0.1:{port}"
     first = train(base_url, demo_ids[:2], timeout=120.0)
 
-    # started after training: the latest-model query at start-up brings the model; KNN needs the model's demos
+    # started after training: the latest-model query at start-up brings the bundle, KNN included
     stack.start(["policy"], args={"policy": ["--policy", "off", "--policy-map", f"{ROBOT}=knn"]})
     stack.wait_alive(timeout=60)
     wait_for(lambda: _policy_stats(bus)["model_id"] == first, 30, f"the policy to load {first}")
@@ -56,7 +56,7 @@ def test_policy_drives_a_plant_and_publishes_its_belief(stack, bus, tmp_path):
 
     course = Course.load("default")
     policies = offline.train(offline.expert_demonstrations(course, n=3, seed=0).pairs)
-    blob = policies.model.to_bytes()
+    blob = policies.bundle.to_bytes()
     announcement = messages.encode(messages.ModelAnnouncement(model_id="m-test", created=1.0, schema="x",
                                                               size=len(blob)))
     stack.start(["plant", "policy"])

@@ -10,13 +10,14 @@ import pytest
 import zenoh
 from fastapi.testclient import TestClient
 
+from services.recordings import list_recordings
 from services.trainer.app import create_app
 from services.trainer.jobs import JobManager
 from services.trainer.schemas import TrainingJobCreate
 from services.trainer.settings import TrainerSettings
 from services.trainer.store import DemoCatalog
-from shared import demos, keys, messages
-from shared.models import HybridModel
+from shared import keys, messages, training
+from shared.bundle import ModelBundle
 
 from ._trainer_fixtures import (
     CRASH_NU,
@@ -69,8 +70,9 @@ def client(recorded):
 
 @pytest.fixture(scope="module")
 def trained(client):
-    """One default job run to completion: (202 response, finished job)."""
-    response = client.post("/v1/training-jobs", json={"bandwidth": BANDWIDTH, "nu": 0.01})
+    """One default job (an empty request: every demonstration usable, the default preset) run to completion:
+    (202 response, finished job)."""
+    response = client.post("/v1/training-jobs", json={})
     return response, _finished(client, response.headers["location"])
 
 
@@ -89,33 +91,56 @@ def test_job_is_accepted_polled_and_fits_the_successful_demos(trained, recorded,
     model = client.get(f"/v1/models/{job['model_id']}").json()
     assert model["demos"] == good and model["job_id"] == job["id"]
     assert model["modes"] == sorted(set(ROUTE))
-    assert model["periodic"] == [{"dim": 2, "low": -np.pi, "high": np.pi}]
-    assert model["bandwidth"] == BANDWIDTH and model["nu"] == 0.01
+    # an empty request is the hexapod preset, whole
+    assert model["preset"] == "hexapod" and model["params"] == training.preset_params("hexapod")
+    assert model["params"]["periodic"] == [{"dim": 2, "low": -np.pi, "high": np.pi}]
+    assert not {"bandwidth", "nu", "periodic", "initial_mode"} & set(model)  # no per-field copies
+    assert job["request"]["preset"] == "hexapod" and job["request"]["nu"] is None  # the request as sent
     assert len(model["densities"]) == job["progress"]["total"]
     # every move of the three demos lands in exactly one state density
     state = [d for d in model["densities"] if d["name"].startswith("state/")]
     assert sum(d["n_samples"] for d in state) == 3 * (len(ROUTE) - 1)
-    # and every decision after the first (the mode before it is unknown by default) in one mode density
+    # and every decision, the first one too (the robot stands in HS before it), in one mode density
     mode = [d for d in model["densities"] if d["name"].startswith("mode/")]
-    assert model["initial_mode"] is None and sum(d["n_samples"] for d in mode) == 3 * (len(ROUTE) - 1)
+    assert sum(d["n_samples"] for d in mode) == 3 * len(ROUTE)
     assert all(1 <= d["components"] <= d["n_samples"] for d in model["densities"])
     assert [m["id"] for m in client.get("/v1/models").json()["data"]] == [model["id"]]
 
 
-def test_blob_round_trips_and_matches_a_local_fit(trained, recorded, client):
+def test_blob_is_the_bundle_and_matches_a_local_fit(trained, recorded, client):
     data_dir, good, _ = recorded
     model_id = trained[1]["model_id"]
     response = client.get(f"/v1/models/{model_id}/blob")
     assert response.headers["content-type"] == "application/msgpack"
-    served = HybridModel.from_bytes(response.content)
-    assert len(response.content) == client.get(f"/v1/models/{model_id}").json()["blob_bytes"]
+    record = client.get(f"/v1/models/{model_id}").json()
+    served = ModelBundle.from_bytes(response.content)
+    assert len(response.content) == record["blob_bytes"] and record["schema_name"] == "mimic.model-bundle/v1"
+    assert served.params == record["params"] and served.lineage.demos == tuple(good)
 
-    pairs = demos.training_set(data_dir)
-    local = HybridModel(bandwidth=BANDWIDTH, nu=0.01, periodic={2: (-np.pi, np.pi)}).fit(pairs)
+    by_id = {recording.id: recording.demonstration for recording in list_recordings(data_dir)}
+    pairs = [(by_id[demo_id].Z, by_id[demo_id].C) for demo_id in good]
+    local = training.build_model(training.resolve_params()).fit(pairs)
     X = np.concatenate([Z for Z, _ in pairs])
-    assert served.modes_.tolist() == local.modes_.tolist()
-    np.testing.assert_allclose(served.mode.proba(X, 1), local.mode.proba(X, 1), atol=1e-9)
-    np.testing.assert_allclose(served.state.density(X[1:], X[:-1], 1), local.state.density(X[1:], X[:-1], 1), rtol=1e-9)
+    assert served.model.modes_.tolist() == local.modes_.tolist()
+    np.testing.assert_allclose(served.model.mode.proba(X, 1), local.mode.proba(X, 1), atol=1e-9)
+    np.testing.assert_allclose(served.model.state.density(X[1:], X[:-1], 1), local.state.density(X[1:], X[:-1], 1),
+                               rtol=1e-9)
+    # the baselines travel fitted on the same demonstrations
+    assert served.knn.n_samples_ == served.gmm.n_samples_ == len(X)
+    np.testing.assert_array_equal(served.knn.predict(X), np.concatenate([C for _, C in pairs]))
+
+
+def test_the_paper_preset_and_overrides_reach_the_record_and_the_bundle(client):
+    response = client.post("/v1/training-jobs", json={"preset": "paper"})
+    paper = client.get(f"/v1/models/{_finished(client, response.headers['location'])['model_id']}").json()
+    assert paper["preset"] == "paper" and paper["params"] == training.preset_params("paper")
+    assert paper["params"]["periodic"] == [] and paper["params"]["initial_mode"] is None
+
+    response = client.post("/v1/training-jobs", json={"preset": "paper", "bandwidth": BANDWIDTH, "periodic": None})
+    model_id = _finished(client, response.headers["location"])["model_id"]
+    record = client.get(f"/v1/models/{model_id}").json()
+    assert record["params"] == {**training.preset_params("paper"), "bandwidth": BANDWIDTH}  # null: the preset's
+    assert ModelBundle.from_bytes(client.get(f"/v1/models/{model_id}/blob").content).params == record["params"]
 
 
 @pytest.mark.parametrize(
@@ -132,7 +157,10 @@ def test_blob_round_trips_and_matches_a_local_fit(trained, recorded, client):
         ({"periodic": [{"dim": 3, "low": 0, "high": 1}]}, 422, "dim"),
         ({"periodic": [{"dim": 2, "low": 1, "high": 0}]}, 422, "must exceed low"),
         ({"periodic": [{"dim": 1, "low": 0, "high": 1e-9}]}, 422, "by at least 0.001"),
-        ({"bandwidth": 7.0}, 422, "exceeds its period 6.28"),
+        ({"bandwidth": 7.0}, 422, "exceeds its period 6.28"),  # the hexapod preset's θ period
+        ({"preset": "fast"}, 422, "preset"),
+        ({"periodic": [{"dim": 2, "low": 0, "high": 1}] * 2}, 422, "periodic names dimension 2 twice"),
+        ({"preset": None}, 422, "preset"),
         ({"demos": ["no-such-demo"]}, 422, "unknown demonstration ids ['no-such-demo']"),
         ({"demos": ["../../etc/passwd"]}, 422, "demos"),
         ({"epochs": 3}, 422, "epochs"),
@@ -188,14 +216,14 @@ def test_writes_need_the_token_when_one_is_set(recorded, tmp_path):
         assert guarded.get("/v1/models").status_code == 200  # reads stay open
         accepted = guarded.post(
             "/v1/training-jobs",
-            json={"demos": good[:1], "initial_mode": 1},
+            json={"demos": good[:1], "preset": "paper", "initial_mode": 1},
             headers={"Authorization": "Bearer s3cret"},
         )
         assert accepted.status_code == 202
         job = _finished(guarded, accepted.headers["location"])
         model = guarded.get(f"/v1/models/{job['model_id']}").json()
     # with the mode before the first command known, the first decision counts too: every step is a decision
-    assert model["initial_mode"] == 1 and model["demos"] == good[:1]
+    assert model["params"] == {**training.preset_params("paper"), "initial_mode": 1} and model["demos"] == good[:1]
     assert sum(d["n_samples"] for d in model["densities"] if d["name"].startswith("mode/")) == len(ROUTE)
 
 
@@ -222,7 +250,7 @@ def test_a_worker_crash_fails_the_job_and_the_pool_recovers(recorded):
         wait_for(lambda: manager.public(crashed.id).status.value == "failed", 30, "the crashed job to fail")
         assert "worker process died" in manager.public(crashed.id).error
         wait_for(lambda: manager.public(queued.id).status.value == "succeeded", 30, "the queued job to succeed")
-        assert HybridModel.from_bytes(registered[0].blob).modes_.tolist() == sorted(set(ROUTE))
+        assert ModelBundle.from_bytes(registered[0].blob).model.modes_.tolist() == sorted(set(ROUTE))
         again = manager.submit(TrainingJobCreate(), chosen[:1])
         wait_for(lambda: manager.public(again.id).status.value == "succeeded", 30, "a later job to succeed")
     finally:
@@ -277,7 +305,8 @@ def test_model_reaches_zenoh_subscribers_and_late_queriers(stack, bus, tmp_path)
     assert announced.model_id == first["model_id"]
     blob = replies[0].payload.to_bytes()
     assert announced.size == len(blob) and blob == httpx.get(f"{base}/v1/models/{first['model_id']}/blob").content
-    assert HybridModel.from_bytes(blob).modes_.tolist() == sorted(set(ROUTE))
+    assert ModelBundle.from_bytes(blob).model.modes_.tolist() == sorted(set(ROUTE))
+    assert str(replies[0].encoding) == "application/msgpack;mimic.model-bundle/v1"
 
     # a live subscriber gets the next model as soon as it is stored
     samples = bus.declare_subscriber(keys.MODELS_PATTERN, zenoh.handlers.FifoChannel(16))
@@ -296,18 +325,19 @@ def test_mode_pooling_reaches_the_fitted_model(client):
     response = client.post("/v1/training-jobs", json={"bandwidth": BANDWIDTH, "nu": 0.01, "mode_pooling": 0.5})
     job = _finished(client, response.headers["location"])
     model_id = job["model_id"]
-    assert client.get(f"/v1/models/{model_id}").json()["mode_pooling"] == 0.5
+    assert client.get(f"/v1/models/{model_id}").json()["params"]["mode_pooling"] == 0.5
     blob = client.get(f"/v1/models/{model_id}/blob").content
-    assert HybridModel.from_bytes(blob).mode.pooling_ == 0.5
+    assert ModelBundle.from_bytes(blob).model.mode.pooling_ == 0.5
 
 
 def test_kernel_mode_density_reaches_the_fitted_model(client):
-    response = client.post("/v1/training-jobs", json={"bandwidth": BANDWIDTH, "mode_density": "kernel"})
+    response = client.post("/v1/training-jobs", json={"preset": "paper", "bandwidth": BANDWIDTH,
+                                                      "mode_density": "kernel"})
     model_id = _finished(client, response.headers["location"])["model_id"]
     public = client.get(f"/v1/models/{model_id}").json()
-    assert public["mode_density"] == "kernel"
+    assert public["params"]["mode_density"] == "kernel"
     for density in public["densities"]:
         if density["name"].startswith("mode/"):  # every decision pose keeps its kernel, no LP margin
             assert density["components"] == density["n_samples"] and density["sigma"] is None
-    model = HybridModel.from_bytes(client.get(f"/v1/models/{model_id}/blob").content)
+    model = ModelBundle.from_bytes(client.get(f"/v1/models/{model_id}/blob").content).model
     assert model.mode_density == "kernel"

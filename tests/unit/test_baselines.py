@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from sklearn.mixture import GaussianMixture
 
-from services.policy.baselines import GMMPolicy, KNNPolicy, from_bytes, to_bytes
+from shared.baselines import GMMPolicy, KNNPolicy
 from shared.gait import HELP, HF, HR, HS, LS
 
 
@@ -208,12 +208,16 @@ def test_gmm_is_reproducible_with_a_seed(gmm_two_regions):
 # ---------------------------------------------------------------------------------------------- serialisation
 
 
+def _through_msgpack(data: dict) -> dict:
+    return msgpack.unpackb(msgpack.packb(data, use_bin_type=True), raw=False)
+
+
 def test_policies_round_trip_through_msgpack(two_regions, gmm_two_regions):
     X = np.random.default_rng(6).uniform([-1, -1, -3], [3, 1, 3], size=(200, 3))
     knn = KNNPolicy(n_neighbors=3).fit(two_regions)
     _, gmm = gmm_two_regions
     for policy in (knn, gmm):
-        restored = from_bytes(to_bytes(policy))
+        restored = type(policy).from_dict(_through_msgpack(policy.to_dict()))
         assert type(restored) is type(policy)
         assert np.array_equal(restored.predict(X), policy.predict(X))
         assert np.array_equal(restored.predict_proba(X), policy.predict_proba(X))
@@ -223,24 +227,51 @@ def test_policies_round_trip_through_msgpack(two_regions, gmm_two_regions):
 @pytest.mark.parametrize(
     "mangle, match",
     [
-        (lambda d: d.update(kind="SVMPolicy"), "kind must be one of"),
+        (lambda d: d.update(kind="GMMPolicy"), "not a KNNPolicy dict"),
         (lambda d: d.update(version=99), "version"),
         (lambda d: d.pop("labels"), "malformed"),
         (lambda d: d.update(labels=[1, 2]), "labels must match"),
+        (lambda d: d.update(labels=[1.5] * len(d["labels"])), "integer mode codes"),
         (lambda d: d.update(scale=[1.0, 0.0, 1.0]), "positive"),
+        (lambda d: d.update(scale=[1.0, float("nan"), 1.0]), "finite"),
+        (lambda d: d["poses"][0].__setitem__(0, float("inf")), "NaN or inf"),
+        (lambda d: d["params"].update(n_neighbors=0), "n_neighbors"),
+        (lambda d: d["params"].update(feature_scale="minmax"), "feature_scale"),
+        (lambda d: d["params"].update(leaf_size=3), "malformed"),
     ],
 )
-def test_knn_from_bytes_rejects_malformed_blobs(two_regions, mangle, match):
-    data = KNNPolicy().fit(two_regions).to_dict()
+def test_knn_from_dict_rejects_malformed_data(two_regions, mangle, match):
+    data = _through_msgpack(KNNPolicy().fit(two_regions).to_dict())
     mangle(data)
     with pytest.raises(ValueError, match=match):
-        from_bytes(msgpack.packb(data))
+        KNNPolicy.from_dict(data)
 
 
-def test_gmm_from_dict_rejects_malformed_mixtures(gmm_two_regions):
-    data = gmm_two_regions[1].to_dict()
-    data["mixtures"][0]["means"] = [[0.0, 0.0]]
-    with pytest.raises(ValueError, match="means"):
+def _first_mixture(edit):
+    return lambda d: edit(d["mixtures"][0])
+
+
+@pytest.mark.parametrize(
+    "mangle, match",
+    [
+        (_first_mixture(lambda m: m.update(means=[[0.0, 0.0]])), "means"),
+        (_first_mixture(lambda m: m.update(covariances=m["covariances"][:1] * 5)), "full covariances must be"),
+        (_first_mixture(lambda m: m.update(precisions_cholesky=[[1.0, 0.0, 0.0]] * len(m["weights"]))),
+         "precisions_cholesky must be"),
+        (_first_mixture(lambda m: m.update(weights=[2.0] + m["weights"][1:])), "weights"),
+        (_first_mixture(lambda m: m["means"][0].__setitem__(0, float("nan"))), "finite"),
+        (_first_mixture(lambda m: m.pop("covariances")), "exactly"),
+        (lambda d: d.update(classes=[HS, 2.5]), "integer mode codes"),
+        (lambda d: d.update(classes=[HS, HS]), "distinct"),
+        (lambda d: d.update(class_prior=[0.9, 0.9]), "sum to 1"),
+        (lambda d: d.update(heading_offset=[0.0]), "one entry per mode"),
+        (lambda d: d.update(n_samples=True), "n_samples"),
+        (lambda d: d["mixtures"].pop(), "one mixture per mode"),
+        (lambda d: d["params"].update(covariance_type="banded"), "covariance_type"),
+    ],
+)
+def test_gmm_from_dict_rejects_malformed_data(gmm_two_regions, mangle, match):
+    data = _through_msgpack(gmm_two_regions[1].to_dict())
+    mangle(data)
+    with pytest.raises(ValueError, match=match):
         GMMPolicy.from_dict(data)
-    with pytest.raises(ValueError, match="not valid msgpack"):
-        from_bytes(b"\xc1")

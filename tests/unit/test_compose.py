@@ -12,8 +12,8 @@ from pathlib import Path, PurePosixPath
 import pytest
 import yaml
 
+from services.recordings import DEMOS_SUBDIR
 from services.settings import ServiceSettings
-from shared.demos import DEMOS_SUBDIR
 
 ROOT = Path(__file__).resolve().parents[2]
 COMPOSE = yaml.safe_load((ROOT / "docker-compose.yml").read_text())

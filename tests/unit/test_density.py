@@ -297,6 +297,6 @@ def test_fitting_prints_nothing_on_stdout():
         "for solver in ('dense', 'colgen'):\n"
         "    LPDensity(bandwidth=0.3, solver=solver).fit(Y)\n"
     )
-    result = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=300)
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=300, check=False)
     assert result.returncode == 0, result.stderr.decode()
     assert result.stdout == b""

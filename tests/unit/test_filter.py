@@ -31,13 +31,12 @@ def pipe_model():
 
 def assembled_model(state_mixtures, counts, mode_mixtures, n_dims, periodic=None):
     """A HybridModel built from given mixtures (the way ``from_bytes`` assembles one), no fitting."""
-    model = HybridModel(periodic=periodic)
-    model.modes_ = np.array(sorted(state_mixtures), dtype=int)
-    model.n_dims_ = n_dims
-    model.periodic_ = dict(periodic or {})
-    model.state = StateModel(state_mixtures, n_dims, model.periodic_)
-    model.mode = ModeModel(model.modes_, np.asarray(counts, dtype=float), mode_mixtures, n_dims)
-    return model
+    modes = np.array(sorted(state_mixtures), dtype=int)
+    return HybridModel.from_parts(
+        state=StateModel(state_mixtures, n_dims, dict(periodic or {})),
+        mode=ModeModel(modes, np.asarray(counts, dtype=float), mode_mixtures, n_dims),
+        periodic=periodic,
+    )
 
 
 def constant_mode_model(transition_row):

@@ -1,7 +1,7 @@
 """Closed-loop quality of the Bayesian policy on the hexapod (offline, in-process): guards the measured
-settings (services.experiment.offline.TRAINING and BayesConfig) against regressions on one fixed set of
-10 demonstrations (demo seed 0, the set on which the LP's sparse mode densities did worst). README "Hexapod"
-gives the figures over several sets per course."""
+settings (the "hexapod" training preset, shared/training.py, and BayesConfig) against regressions on one fixed
+set of 10 demonstrations (demo seed 0, the set on which the LP's sparse mode densities did worst). README
+"Hexapod" gives the figures over several sets per course."""
 
 from shared.course import Course
 from services.experiment import offline

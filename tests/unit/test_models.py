@@ -6,7 +6,7 @@ import pytest
 from scipy import stats
 
 from shared.density import cv_kernel_bandwidth
-from shared.models import HybridModel
+from shared.models import PARAM_NAMES, HybridModel, KernelMixture, ModeModel, StateModel, decode_params, encode_params
 
 SPEED = {1: 0.25, 2: 0.05}  # displacement per step in each mode
 
@@ -245,12 +245,15 @@ def test_cross_validated_bandwidth_is_recorded():
 def test_initial_mode_adds_the_first_decision_of_each_demonstration():
     demos = [(np.array([[0.0], [1.0], [2.0], [3.0]]), np.array([2, 2, 1, 1]))]
     without = HybridModel(bandwidth=0.3).fit(demos)
-    with_start = HybridModel(bandwidth=0.3).fit(demos, initial_mode=1)
+    with_start = HybridModel(bandwidth=0.3, initial_mode=1).fit(demos)
     assert without.mode.counts_.sum() == 3 and with_start.mode.counts_.sum() == 4
     # The first command (2, issued at x=0 from the resting mode 1) is now a 1 -> 2 decision at x=0.
     assert with_start.mode.proba(np.array([[0.0]]), 1)[0, 1] > 0.99
     with pytest.raises(ValueError, match="initial_mode"):
-        HybridModel(bandwidth=0.3).fit(demos, initial_mode=5)
+        HybridModel(bandwidth=0.3, initial_mode=5).fit(demos)
+    with pytest.raises(ValueError, match="initial_mode"):
+        HybridModel(bandwidth=0.3, initial_mode=True).fit(demos)
+    assert HybridModel.from_bytes(with_start.to_bytes()).initial_mode == 1
 
 
 def test_mode_pooling_mixes_in_the_decision_rule_of_all_previous_modes():
@@ -290,10 +293,11 @@ def test_kernel_mode_density_keeps_every_decision_pose_and_survives_the_blob():
     for m in lp.state.mixtures_:  # the state model is Eq. 9 either way
         np.testing.assert_array_equal(kernel.state.mixtures_[m].weights, lp.state.mixtures_[m].weights)
     clone = HybridModel.from_bytes(kernel.to_bytes())
-    assert clone.mode_density == "kernel" and clone.metadata_["mode_density"] == "kernel"
+    assert clone.mode_density == "kernel"
     xs = np.linspace(0.5, 4.5, 9)[:, None]
     np.testing.assert_array_equal(clone.mode.proba(xs, 1), kernel.mode.proba(xs, 1))
-    assert HybridModel.from_bytes(_tamper(lp.to_bytes(), lambda p: p["hyper"].pop("mode_density"))).mode_density == "lp"
+    with pytest.raises(ValueError, match="missing.*mode_density"):
+        HybridModel.from_bytes(_tamper(lp.to_bytes(), lambda p: p["hyper"].pop("mode_density")))
     with pytest.raises(ValueError, match="mode_density"):
         HybridModel.from_bytes(_tamper(kernel.to_bytes(), lambda p: p["hyper"].update(mode_density="knn")))
     with pytest.raises(ValueError, match="mode_density"):
@@ -311,3 +315,142 @@ def test_kernel_mode_density_with_cv_widths_chooses_them_for_equal_weight_mixtur
             assert density["components"] == density["n_samples"]
     xs = np.array([[0.5], [2.5], [4.0]])
     assert np.argmax(model.mode.proba(xs, 1), axis=1).tolist() == [0, 1, 0]  # fast, slow zone, fast
+
+
+# ---------------------------------------------------------------------------------------------- parameters and parts
+
+
+def test_parameters_are_the_constructor_keywords_and_fit_only_learns(model):
+    fresh = HybridModel(bandwidth=0.03, nu=0.01)
+    assert list(fresh.get_params()) == list(PARAM_NAMES)
+    assert PARAM_NAMES == ("bandwidth", "nu", "solver", "periodic", "mode_pooling", "mode_density", "initial_mode")
+    assert not [name for name in vars(fresh) if name.endswith("_")]  # __init__ only stores
+    assert model.get_params() == fresh.get_params()  # fit leaves the parameters as given
+    clone = HybridModel(**model.get_params())
+    assert clone.get_params() == model.get_params() and not hasattr(clone, "modes_")
+
+
+def test_encoded_parameters_round_trip_and_name_what_is_wrong():
+    params = {**HybridModel().get_params(), "bandwidth": np.array([0.1, 0.2]), "periodic": {1: (0, 2 * np.pi)},
+              "initial_mode": np.int64(2)}
+    encoded = encode_params(params)
+    assert encoded == {"bandwidth": [0.1, 0.2], "nu": 0.01, "solver": "auto",
+                       "periodic": [{"dim": 1, "low": 0.0, "high": 2 * np.pi}], "mode_pooling": 0.0,
+                       "mode_density": "lp", "initial_mode": 2}
+    assert all(type(v) in (float, int) for v in (*encoded["bandwidth"], encoded["initial_mode"]))
+    assert encode_params(decode_params(encoded)) == encoded
+    assert encode_params(HybridModel().get_params())["periodic"] == []
+    assert decode_params(encode_params(HybridModel().get_params())) == HybridModel().get_params()
+    for change, message in [
+        ({"nu": 0.0}, r"nu must be a number in \(0, 1\], got 0.0"),
+        ({"nu": True}, "nu must be a number"),
+        ({"mode_pooling": float("nan")}, "mode_pooling must be a number in"),
+        ({"bandwidth": "scott"}, "bandwidth must be"),
+        ({"bandwidth": [0.1, float("inf")]}, "bandwidth must be"),
+        ({"bandwidth": []}, "bandwidth must be"),
+        ({"solver": "simplex"}, "solver must be one of"),
+        ({"initial_mode": -1}, "initial_mode must be None or a mode code"),
+        ({"initial_mode": 1.0}, "initial_mode must be None or a mode code"),
+        ({"periodic": {0: (1.0, 1.0)}}, "periodic dimension 0 needs finite bounds low < high"),
+        ({"periodic": {-1: (0.0, 1.0)}}, "periodic dimension -1 must be a non-negative integer"),
+        ({"periodic": {3: (0.0, 1.0)}}, r"periodic dimension 3 has no bandwidth \(bandwidth has 2 values\)"),
+        ({"bandwidth": 7.0, "periodic": {0: (-np.pi, np.pi)}},
+         "bandwidth 7.0 of periodic dimension 0 exceeds its period"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            encode_params({**params, **change})
+    with pytest.raises(ValueError, match=r"unknown \['epochs'\], missing \['initial_mode'\]"):
+        encode_params({**{k: v for k, v in params.items() if k != "initial_mode"}, "epochs": 3})
+    with pytest.raises(ValueError, match="periodic entries must be"):
+        decode_params({**encoded, "periodic": [{"dim": 1, "lo": 0.0, "high": 1.0}]})
+    with pytest.raises(ValueError, match="names dimension 1 twice"):
+        decode_params({**encoded, "periodic": encoded["periodic"] * 2})
+
+
+def _parts(modes=(1, 2), n_dims=1, periodic=None, pooling=0.0):
+    one = np.ones(1)
+    state = {m: KernelMixture(np.zeros((1, 2 * n_dims)), one, np.full(2 * n_dims, 0.1), {}) for m in modes}
+    pairs = {(l, m): KernelMixture(np.zeros((1, n_dims)), one, np.full(n_dims, 0.1), {}) for l in modes for m in modes}
+    counts = np.ones((len(modes), len(modes)))
+    return StateModel(state, n_dims, periodic or {}), ModeModel(np.array(modes), counts, pairs, n_dims, pooling=pooling)
+
+
+def test_from_parts_assembles_a_fitted_model_that_travels():
+    state, mode = _parts()
+    model = HybridModel.from_parts(state=state, mode=mode, metadata={"note": "hand-made"}, bandwidth=0.1,
+                                   initial_mode=2)
+    assert model.modes_.tolist() == [1, 2] and model.n_dims_ == 1 and model.periodic_ == {}
+    assert model.state is state and model.mode is mode and model.initial_mode == 2
+    clone = HybridModel.from_bytes(model.to_bytes())
+    assert clone.get_params() == model.get_params() and clone.metadata_ == {"note": "hand-made"}
+    xs = np.linspace(-1, 1, 5)[:, None]
+    np.testing.assert_array_equal(clone.mode.proba(xs, 1), model.mode.proba(xs, 1))
+
+
+@pytest.mark.parametrize(
+    "parts, params, message",
+    [
+        (dict(n_dims=2), {"bandwidth": [0.1]}, "bandwidth must be a scalar, 'cv' or an array of 2 values"),
+        ({}, {"bandwidth": [0.1, 0.1]}, "array of 1 values"),
+        ({}, {"initial_mode": 3}, r"initial_mode 3 is not one of the modes \[1, 2\]"),
+        ({}, {"periodic": {0: (0.0, 1.0)}}, "periodic dimensions"),
+        (dict(periodic={0: (0.0, 1.0)}), {}, "periodic dimensions"),
+        ({}, {"periodic": {1: (0.0, 1.0)}}, "outside the state's 1 dimensions"),
+        (dict(pooling=0.5), {}, "pooling 0.5 differs from mode_pooling=0.0"),
+        ({}, {"mode_density": "parzen"}, "mode_density"),
+        ({}, {"epochs": 3}, "unknown model parameter"),
+    ],
+)
+def test_from_parts_refuses_parts_that_disagree(parts, params, message):
+    state, mode = _parts(**parts)
+    with pytest.raises(ValueError, match=message):
+        HybridModel.from_parts(state=state, mode=mode, **{"bandwidth": 0.1, **params})
+
+
+def test_from_parts_refuses_parts_of_different_models():
+    state, _ = _parts(modes=(1, 2, 3))
+    _, mode = _parts(modes=(1, 2))
+    with pytest.raises(ValueError, match="not all among the mode model's"):
+        HybridModel.from_parts(state=state, mode=mode, bandwidth=0.1)
+    state, _ = _parts(n_dims=2)
+    with pytest.raises(ValueError, match="the state model has 2 dimensions, the mode model 1"):
+        HybridModel.from_parts(state=state, mode=mode, bandwidth=0.1)
+
+
+def _as_version_1(payload):
+    """What ``to_bytes`` wrote before the parameters moved into "hyper": periodic on top, initial_mode (and the
+    rest of the parameters) in the metadata, hyper without mode_pooling/mode_density in the oldest blobs."""
+    hyper = payload["hyper"]
+    payload["version"] = 1
+    payload["periodic"] = [[p["dim"], p["low"], p["high"]] for p in hyper.pop("periodic")]
+    payload["metadata"].update(initial_mode=hyper.pop("initial_mode"), nu=hyper["nu"], bandwidth=hyper["bandwidth"])
+    hyper.pop("mode_pooling"), hyper.pop("mode_density")
+
+
+def test_version_1_blobs_still_load():
+    demos = [(np.array([[0.0], [1.0], [2.0], [3.0]]), np.array([2, 2, 1, 1]))]
+    model = HybridModel(bandwidth=0.3, periodic={0: (-4.0, 4.0)}, initial_mode=1).fit(demos)
+    old = HybridModel.from_bytes(_tamper(model.to_bytes(), _as_version_1))
+    assert old.get_params() == {**model.get_params(), "periodic": {0: (-4.0, 4.0)}}
+    assert old.metadata_ == model.metadata_  # the parameters copied into the old metadata are dropped
+    xs = np.linspace(-3, 3, 7)[:, None]
+    np.testing.assert_array_equal(old.mode.proba(xs, 1), model.mode.proba(xs, 1))
+    assert msgpack.unpackb(old.to_bytes())["version"] == 2
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda p: p.update(modes=[1.0, 2]), "modes must be an integer mode code"),
+        (lambda p: p.update(modes=[1, 1]), "modes must be distinct"),
+        (lambda p: p["state"].append(p["state"][0]), "names mode 1 twice"),
+        (lambda p: p["mode"]["pairs"].pop(), "do not match the observed transitions"),
+        (lambda p: p["hyper"].update(initial_mode=7), "initial_mode 7 is not one of the modes"),
+        (lambda p: p["hyper"].update(nu=float("nan")), "nu must be a number"),
+        (lambda p: p["metadata"].update(fit=float("inf")), "metadata.fit contains NaN or inf"),
+        (lambda p: p.update(n_dims=True), "n_dims must be a positive integer"),
+    ],
+)
+def test_blob_decoding_is_strict(model, edit, message):
+    with pytest.raises(ValueError, match=message):
+        HybridModel.from_bytes(_tamper(model.to_bytes(), edit))

@@ -1,5 +1,5 @@
 """Policy adapters (bayes/knn/gmm), the offline trial path and the policy service's decisions, on a small model
-fitted to three expert demonstrations of the default course."""
+bundle fitted to three expert demonstrations of the default course."""
 
 import logging
 
@@ -9,9 +9,9 @@ import pytest
 from services.experiment import offline
 from services.policy.policies import BayesConfig, BayesPolicy, TrainedPolicies
 from services.policy.service import PolicyService, parse_policy_map
-from shared import gait, messages
+from shared import gait, messages, training
+from shared.bundle import ModelBundle, fit_bundle
 from shared.course import Course
-from shared.models import HybridModel
 
 FAR_AWAY = (3.9, 2.9, np.pi / 2)  # a corner of the pump hall no demonstration came near
 
@@ -36,8 +36,8 @@ def test_bayes_decision_is_a_belief_over_the_model_modes(policies, demos):
     policy = policies.make("bayes")
     policy.reset(Z[0], gait.HS, seed=1)
     decision = policy.act(Z[0])
-    assert decision.mode in policies.model.modes_.tolist()
-    assert set(decision.probabilities) == set(policies.model.modes_.tolist())
+    assert decision.mode in policies.bundle.model.modes_.tolist()
+    assert set(decision.probabilities) == set(policies.bundle.model.modes_.tolist())
     assert sum(decision.probabilities.values()) == pytest.approx(1.0)
     assert decision.majority == pytest.approx(max(decision.probabilities.values()))
     assert decision.mode == decision.likeliest
@@ -58,7 +58,7 @@ def test_bayes_same_seed_same_decisions(policies, demos):
 
 def test_bayes_help_below_the_threshold_is_latched_until_reset(policies, demos):
     Z, _ = demos.pairs[0]
-    policy = BayesPolicy(policies.model, BayesConfig(help_threshold=1.0))  # help unless every particle agrees
+    policy = BayesPolicy(policies.bundle.model, BayesConfig(help_threshold=1.0))  # help unless every particle agrees
     policy.reset(Z[0], gait.HS, seed=0)
     decisions = [policy.act(z) for z in Z]
     first_help = next(i for i, d in enumerate(decisions) if d.help)
@@ -105,10 +105,24 @@ def test_config_and_factory_validation(policies):
     with pytest.raises(ValueError, match="unknown policy"):
         policies.make("svm")
     with pytest.raises(ValueError, match="reset"):
-        BayesPolicy(policies.model).act((0.4, 0.5, 0.0))
+        BayesPolicy(policies.bundle.model).act((0.4, 0.5, 0.0))
     assert policies.initial_mode == gait.HS
-    with pytest.raises(ValueError, match="no demonstrations"):
-        TrainedPolicies(policies.model, []).make("knn")
+
+
+def test_trained_policies_come_from_the_bundle_alone(policies, demos):
+    """Every kind is ready from the bundle's bytes: the same decisions as the in-process bundle, no demos."""
+    travelled = TrainedPolicies(ModelBundle.from_bytes(policies.bundle.to_bytes()))
+    Z, _ = demos.pairs[1]
+    for kind in ("bayes", "knn", "gmm"):
+        runs = []
+        for source in (policies, travelled):
+            policy = source.make(kind)
+            policy.reset(Z[0], gait.HS, seed=3)
+            runs.append([policy.act(z).mode for z in Z[:20]])
+        assert runs[0] == runs[1], kind
+    paper = offline.train(demos.pairs, preset="paper")
+    assert paper.bundle.params == training.preset_params("paper") and paper.initial_mode == gait.HS  # no mode known
+    assert policies.bundle.params == training.resolve_params()
 
 
 # ---------------------------------------------------------------------------------------------- offline trials
@@ -153,9 +167,8 @@ def _announced(model_id: str, blob: bytes) -> bytes:
     return messages.encode(messages.ModelAnnouncement(model_id=model_id, created=1.0, schema="test", size=len(blob)))
 
 
-def _service(default="bayes", policy_map=None, demonstrations=()):
-    return PolicyService(default, policy_map or {}, BayesConfig(), lambda model_id: list(demonstrations),
-                         logging.getLogger("test.policy"))
+def _service(default="bayes", policy_map=None):
+    return PolicyService(default, policy_map or {}, BayesConfig(), logging.getLogger("test.policy"))
 
 
 def _pose(robot, seq, z, height="high"):
@@ -168,7 +181,7 @@ def _reset(robot, pose_seq, seed=5):
 
 def test_service_decides_once_per_new_measurement(policies, demos):
     service = _service()
-    blob = policies.model.to_bytes()
+    blob = policies.bundle.to_bytes()
     assert service.on_model("mimic/models/m1", blob, _announced("m1", blob)) == []
     Z, _ = demos.pairs[0]
     assert service.on_pose(_pose("hex9", 1, Z[0])) == []  # the first pose overtook the reset event
@@ -179,7 +192,7 @@ def test_service_decides_once_per_new_measurement(policies, demos):
     assert service.on_pose(_pose("hex9", 1, Z[0])) == []  # the fixed-rate re-publication of the same seq
     _, second = service.on_pose(_pose("hex9", 2, Z[1]))
     # the same episode replayed in-process gives the same commands (filter seeded by the episode's seed)
-    replay = BayesPolicy(policies.model, BayesConfig())
+    replay = BayesPolicy(policies.bundle.model, BayesConfig())
     replay.reset(Z[0], gait.HS, seed=5)
     assert [replay.act(Z[0]).mode, replay.act(Z[1]).mode] == [command.mode, second.mode]
     service.on_event(messages.Event("hex9", 3, 1.0, "goal", {}))
@@ -189,25 +202,26 @@ def test_service_decides_once_per_new_measurement(policies, demos):
 
 def test_service_refuses_bad_models_and_keeps_the_current_one(policies):
     service = _service()
-    blob = policies.model.to_bytes()
+    blob = policies.bundle.to_bytes()
     service.on_model("mimic/models/m1", blob, _announced("m1", blob))
     garbage = b"\x93not a model"
+    model_only = policies.bundle.model.to_bytes()  # a bare model, no baselines: not a bundle
     for payload, attachment in [(garbage, _announced("m2", garbage)), (blob, None), (blob, b"\xc1"),
-                                (blob[:-5], _announced("m3", blob))]:
+                                (blob[:-5], _announced("m3", blob)), (model_only, _announced("m4", model_only))]:
         service.on_model("mimic/models/bad", payload, attachment)
     stats = service.stats()
     assert stats["model_id"] == "m1"
-    assert stats["counters"]["models_rejected"] == 4 and stats["rejected_total"] == 4
+    assert stats["counters"]["models_rejected"] == 5 and stats["rejected_total"] == 5
 
 
 def test_service_hot_swap_keeps_the_episode_model_until_reset(policies, demos):
     service = _service()
-    blob = policies.model.to_bytes()
+    blob = policies.bundle.to_bytes()
     service.on_model("mimic/models/m1", blob, _announced("m1", blob))
     Z, _ = demos.pairs[0]
     service.on_event(_reset("hex9", 1))
     service.on_pose(_pose("hex9", 1, Z[0]))
-    other = HybridModel(bandwidth=0.08, periodic={2: (-np.pi, np.pi)}).fit(demos.pairs, initial_mode=gait.HS)
+    other = fit_bundle(demos.pairs, training.resolve_params({"bandwidth": 0.08}), ["a", "b", "c"])
     blob2 = other.to_bytes()
     service.on_model("mimic/models/m2", blob2, _announced("m2", blob2))
     assert service.stats()["model_id"] == "m2"
@@ -219,8 +233,8 @@ def test_service_hot_swap_keeps_the_episode_model_until_reset(policies, demos):
 
 
 def test_service_help_stops_commanding_until_reset(policies, demos):
-    service = _service(default="knn", demonstrations=demos.pairs)
-    blob = policies.model.to_bytes()
+    service = _service(default="knn")
+    blob = policies.bundle.to_bytes()
     service.on_model("mimic/models/m1", blob, _announced("m1", blob))
     service.on_event(_reset("hex9", 1))
     _, command = service.on_pose(_pose("hex9", 1, FAR_AWAY))
@@ -237,7 +251,7 @@ def test_service_waits_for_a_model_then_starts_at_the_current_pose(policies, dem
     service.on_event(_reset("hex9", 1))
     assert service.on_pose(_pose("hex9", 1, Z[0])) == []
     assert service.on_pose(_pose("hex1", 1, Z[0])) == [] and "hex1" not in service.robots  # not ours
-    blob = policies.model.to_bytes()
+    blob = policies.bundle.to_bytes()
     out = service.on_model("mimic/models/m1", blob, _announced("m1", blob))
     assert [type(m).__name__ for m in out] == ["Belief", "ModeCommand"]
 
@@ -268,7 +282,7 @@ def test_batch_gives_no_command_for_a_pose_whose_outcome_came_with_it(policies, 
     from shared import keys
 
     service = _service()
-    blob = policies.model.to_bytes()
+    blob = policies.bundle.to_bytes()
     Z, _ = demos.pairs[0]
     out = handle_batch(service, [
         _Sample(keys.model_key("m1"), payload=blob, attachment=_announced("m1", blob)),

@@ -1,4 +1,4 @@
-"""``/v1/models``: fitted models, their metadata and their blobs."""
+"""``/v1/models``: fitted models, their metadata and their bundles."""
 
 from typing import Annotated
 
@@ -34,7 +34,12 @@ def read_model(model_id: ModelId, resources: ResourcesDep) -> ModelPublic:
     "/{model_id}/blob",
     response_class=Response,
     responses={
-        200: {"content": {"application/msgpack": {}}, "description": "HybridModel.to_bytes()"},
+        200: {
+            "content": {"application/msgpack": {}},
+            "description": "the model bundle (ModelBundle.to_bytes(), shared/bundle.py): the Bayesian model, the KNN "
+            "and GMM baselines fitted on the same demonstrations, and the lineage; its schema is the record's "
+            "schema_name",
+        },
         404: {"description": "no such model"},
     },
 )

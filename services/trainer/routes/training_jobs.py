@@ -53,7 +53,8 @@ def _select_demos(request: TrainingJobCreate, resources: Resources) -> list[tupl
 def create_training_job(
     job_in: TrainingJobCreate, resources: ResourcesDep, request: Request, response: Response
 ) -> TrainingJobPublic:
-    """Queue a fit of ``HybridModel`` on the chosen demonstrations; poll the Location header's URL."""
+    """Queue a fit of the model bundle (``HybridModel`` and its baselines) on the chosen demonstrations, with the
+    preset's hyper-parameters and the request's overrides; poll the Location header's URL."""
     job = resources.jobs.submit(job_in, _select_demos(job_in, resources))
     response.headers["Location"] = request.app.url_path_for("read_training_job", job_id=job.id)
     return resources.jobs.public(job.id)

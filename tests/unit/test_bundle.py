@@ -1,0 +1,123 @@
+"""The model bundle (shared/bundle.py): what travels from the trainer to the policies, and everything a load
+must refuse."""
+
+import msgpack
+import numpy as np
+import pytest
+
+from services.experiment import offline
+from shared import bundle as bundle_module
+from shared import training
+from shared.baselines import KNNPolicy
+from shared.bundle import MAX_BUNDLE_BYTES, SCHEMA, Lineage, ModelBundle, fit_bundle
+from shared.course import Course
+
+IDS = ("demo-a", "demo-b", "demo-c")
+
+
+@pytest.fixture(scope="module")
+def pairs():
+    return offline.expert_demonstrations(Course.load("default"), n=3, seed=0).pairs
+
+
+@pytest.fixture(scope="module")
+def bundle(pairs):
+    return fit_bundle(pairs, training.resolve_params(), IDS, parent="hm-0")
+
+
+def test_the_bundle_holds_the_model_and_both_baselines_fitted_on_the_same_demonstrations(bundle, pairs):
+    n_poses = sum(len(Z) for Z, _ in pairs)
+    assert bundle.model.metadata_["n_observations"] == bundle.knn.n_samples_ == bundle.gmm.n_samples_ == n_poses
+    assert bundle.params == training.resolve_params()
+    assert bundle.lineage == Lineage(IDS, "hm-0")
+    assert fit_bundle(pairs, training.resolve_params(), IDS).lineage.parent is None
+    with pytest.raises(ValueError, match="one id per demonstration, got 2 ids for 3"):
+        fit_bundle(pairs, training.resolve_params(), IDS[:2])
+
+
+def test_round_trip_gives_the_same_bundle(bundle, pairs):
+    blob = bundle.to_bytes()
+    clone = ModelBundle.from_bytes(blob)
+    assert clone.to_bytes() == blob
+    assert clone.params == bundle.params and clone.lineage == bundle.lineage
+    X = np.concatenate([Z for Z, _ in pairs])
+    np.testing.assert_array_equal(clone.model.mode.proba(X, 1), bundle.model.mode.proba(X, 1))
+    np.testing.assert_array_equal(clone.knn.predict(X), bundle.knn.predict(X))
+    np.testing.assert_array_equal(clone.gmm.predict_proba(X), bundle.gmm.predict_proba(X))
+
+
+def _tampered(blob: bytes, edit) -> bytes:
+    payload = msgpack.unpackb(blob, raw=False)
+    edit(payload)
+    return msgpack.packb(payload, use_bin_type=True)
+
+
+def _in_model(edit):
+    """An edit of the nested model blob."""
+    def apply(payload):
+        model = msgpack.unpackb(payload["model"], raw=False, strict_map_key=False)
+        edit(model)
+        payload["model"] = msgpack.packb(model, use_bin_type=True)
+    return apply
+
+
+def _nan_weights(model):
+    raw = model["state"][0][1]["weights"]
+    raw["data"] = np.full(raw["shape"], np.nan).astype("<f8").tobytes()
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda p: p.update(schema="mimic.hybrid-model"), f"not a {SCHEMA} blob"),
+        (lambda p: p.update(version=2), f"unsupported {SCHEMA} version 2, expected 1"),
+        (lambda p: p.update(extra=1), "sections are"),
+        (lambda p: p.pop("lineage"), "sections are"),
+        (lambda p: p.update(model=b"\x00\x01"), "section 'model'"),
+        (_in_model(_nan_weights), "section 'model': array contains NaN"),
+        (_in_model(lambda m: m.update(modes=[1, 2.5])), "section 'model': modes must be an integer mode code"),
+        (lambda p: p["baselines"].pop("gmm"), "exactly 'knn' and 'gmm'"),
+        (lambda p: p["baselines"]["knn"]["poses"][0].__setitem__(1, float("nan")), "section 'baselines.knn'.*NaN"),
+        (lambda p: p["baselines"]["knn"]["poses"][0].pop(), r"section 'baselines.knn'"),
+        (lambda p: p["baselines"]["knn"]["labels"].__setitem__(0, 42), "mode codes \\[42\\] the model does not know"),
+        (lambda p: p["baselines"]["knn"]["labels"].__setitem__(0, 1.0), "integer mode codes"),
+        (lambda p: p["baselines"]["gmm"]["classes"].__setitem__(0, 42), "mode codes \\[42\\] the model does not know"),
+        (lambda p: p["baselines"]["gmm"]["mixtures"][0].update(means=[[0.0, 0.0, 0.0]] * 20),
+         "section 'baselines.gmm'.*means"),
+        (lambda p: p["lineage"].update(demos=["demo-a", "demo-b"]), "fitted on 3 demonstrations, the lineage names 2"),
+        (lambda p: p["lineage"].update(demos=["demo-a", "demo-a", "demo-b"]), "must not repeat"),
+        (lambda p: p["lineage"].update(parent=""), "parent id must be a non-empty string"),
+        (lambda p: p["lineage"].update(demos="demo-a"), "section 'lineage'"),
+    ],
+)
+def test_a_malformed_bundle_is_refused(bundle, edit, message):
+    with pytest.raises(ValueError, match=message):
+        ModelBundle.from_bytes(_tampered(bundle.to_bytes(), edit))
+
+
+def test_baselines_of_other_demonstrations_are_refused(bundle, pairs):
+    def swap_knn(payload):
+        payload["baselines"]["knn"] = KNNPolicy().fit(pairs[:2]).to_dict()
+
+    with pytest.raises(ValueError, match="fitted on different poses"):
+        ModelBundle.from_bytes(_tampered(bundle.to_bytes(), swap_knn))
+
+
+def test_truncated_oversize_and_foreign_blobs_are_refused(bundle):
+    blob = bundle.to_bytes()
+    with pytest.raises(ValueError, match="not valid msgpack"):
+        ModelBundle.from_bytes(blob[: len(blob) // 2])
+    with pytest.raises(ValueError, match=f"{len(blob)} bytes, over the {len(blob) - 1}-byte cap"):
+        ModelBundle.from_bytes(blob, max_bytes=len(blob) - 1)
+    with pytest.raises(ValueError, match=f"over the {MAX_BUNDLE_BYTES}-byte cap"):
+        ModelBundle.from_bytes(bytes(MAX_BUNDLE_BYTES + 1))
+    with pytest.raises(ValueError, match="must be bytes"):
+        ModelBundle.from_bytes("not bytes")
+    with pytest.raises(ValueError, match=f"not a {SCHEMA} blob"):
+        ModelBundle.from_bytes(bundle.model.to_bytes())  # a bare model is not a bundle
+
+
+def test_a_bundle_nobody_could_load_is_not_written(bundle, monkeypatch):
+    monkeypatch.setattr(bundle_module, "MAX_BUNDLE_BYTES", 1000)
+    with pytest.raises(ValueError, match="over the 1000-byte cap"):
+        bundle.to_bytes()
