@@ -17,9 +17,9 @@ import time
 
 import numpy as np
 
+from services.courses import load_course
 from services.experiment import offline
 from services.policy.policies import BayesConfig
-from shared.course import Course
 
 
 def time_steps(policies, poses: np.ndarray, repeats: int) -> np.ndarray:
@@ -42,7 +42,7 @@ def main() -> None:
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
 
-    course = Course.load(args.course)
+    course = load_course(args.course)
     demos = offline.expert_demonstrations(course, n=10, seed=args.seed)
     poses = demos.pairs[0][0]
     rows = {}

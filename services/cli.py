@@ -17,6 +17,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "up": ("services.commands.up", "start router + plant + logger + trainer (+ --teleop) and stream their logs until Ctrl-C"),
     "record": ("services.commands.record", "record N expert demonstrations through the services as MCAP files"),
     "experiment": ("services.commands.experiment", "Table 1: demonstrate, train, imitate with bayes/knn/gmm over the services"),
+    "evaluate": ("services.commands.evaluate", "Table 1 of a model trained earlier, over the running services"),
 }
 
 

@@ -1,7 +1,7 @@
 """The inspection course (paper §5.1): walls, overhead and low obstacles, start and goal regions, route.
 
     from shared.course import Course
-    course = Course.load("default")                   # a shipped course, or a path to a TOML file
+    course = Course.from_toml(text)                   # services.courses.load_course reads the files
     course.clearance(poses, "low")                    # metres between robot footprints and what they hit
     course.in_goal(points), course.start.sample(rng)
 
@@ -30,22 +30,21 @@ A course file is TOML::
     point = [0.35, 0.475]
     height = "high"
 
-``Course.from_dict`` validates everything and raises ValueError naming the field and what was expected.
+``Course.from_dict`` validates everything and raises ValueError naming the field and what was expected. Reading
+course files (a path, or a course shipped with mimic) is the services' side: ``services.courses``.
 The geometry helpers at the top of this module are vectorised numpy and shared by the sim and the expert.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from importlib import resources
 import math
-from pathlib import Path
 import tomllib
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
 
-from shared.gait import GaitParams, HEIGHTS
+from shared.gait import HEIGHTS, GaitParams
 
 # --------------------------------------------------------------------------------------------------
 # Geometry helpers (vectorised; points are (..., 2) arrays)
@@ -279,7 +278,7 @@ def _polygon(value, field: str) -> np.ndarray:
 
 
 class Course:
-    """A validated inspection course. Build with ``Course.load`` or ``Course.from_dict``."""
+    """A validated inspection course. Build with ``Course.from_toml`` or ``Course.from_dict``."""
 
     #: grid spacing (m) of the reachability check
     GRID_STEP = 0.025
@@ -372,29 +371,13 @@ class Course:
         return cls(name, description, walls, polygons["overhead"], polygons["low"], start, goal, route, gait)
 
     @classmethod
-    def load(cls, path_or_name: str | Path, gait: GaitParams = GaitParams()) -> "Course":
-        """Course from a TOML file path or the name of a shipped course (see ``Course.shipped()``)."""
-        path = Path(path_or_name)
-        if path.suffix == ".toml" or path.exists():
-            if not path.is_file():
-                raise ValueError(f"course file {str(path)!r} does not exist")
-            text = path.read_text()
-        else:
-            name = str(path_or_name)
-            if name not in cls.shipped():
-                raise ValueError(f"unknown course {name!r}; expected a .toml path or one of {cls.shipped()}")
-            text = resources.files("shared").joinpath("courses", f"{name}.toml").read_text()
+    def from_toml(cls, text: str, source: str = "course", gait: GaitParams = GaitParams()) -> "Course":
+        """Course from the text of a course file; ``source`` names it in errors."""
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as error:
-            raise ValueError(f"course {str(path_or_name)!r} is not valid TOML: {error}") from error
+            raise ValueError(f"{source} is not valid TOML: {error}") from error
         return cls.from_dict(data, gait)
-
-    @staticmethod
-    def shipped() -> list[str]:
-        """Names of the courses that ship with the package."""
-        folder = resources.files("shared").joinpath("courses")
-        return sorted(entry.name[: -len(".toml")] for entry in folder.iterdir() if entry.name.endswith(".toml"))
 
     # ---------------------------------------------------------------- queries
 

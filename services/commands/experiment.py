@@ -1,11 +1,12 @@
 """``mimic experiment [--course default] [--runs 10] [--demos 10] [--policies bayes,knn,gmm] [--seed 0]
-[--out out/experiment] [--data data] [--json]``: the paper's Table 1 over the real services.
+[--out out/experiment] [--data data] [--training JSON] [--json]``: the paper's Table 1 over the real services.
 
 Starts router, plant, logger, teleop, trainer and policy as child processes on a free loopback port, records the
 missing expert demonstrations, trains through the trainer's REST API, runs every policy from the same unseen
 start poses and prints, per policy, the runs ending in success / collision / call for help / timeout and the mean
 distance of successful and failed runs (``--json``: one object with ``table``, ``demos``, ``model_id``,
-``figures``, ``starts``, ``trials`` and the ``bayes_config`` and ``training`` used). Figures and ``result.json`` go to ``--out``; progress to stderr.
+``figures``, ``starts``, ``trials``, the ``bayes_config`` used and ``training``, the request body it sent).
+Figures and ``result.json`` go to ``--out``; progress to stderr.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ def _policies(text: str) -> tuple[str, ...]:
     return kinds
 
 
-def _json_object(text: str) -> dict:
+def json_object(text: str) -> dict:
     import json
 
     try:
@@ -36,34 +37,41 @@ def _json_object(text: str) -> dict:
     return value
 
 
-def _positive(text: str) -> int:
+def positive(text: str) -> int:
     value = int(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text}")
     return value
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--course", default="default", help="shipped course name (default: %(default)s)")
-    parser.add_argument("--runs", type=_positive, default=10, help="trials per policy (default: %(default)s)")
-    parser.add_argument("--demos", type=_positive, default=10, help="expert demonstrations (default: %(default)s)")
+def add_trial_arguments(parser: argparse.ArgumentParser, out: str) -> None:
+    """The options ``mimic experiment`` and ``mimic evaluate`` share: what to run and where results go."""
+    parser.add_argument("--course", default="default", help="shipped course name or a course TOML path "
+                        "(default: %(default)s)")
+    parser.add_argument("--runs", type=positive, default=10, help="trials per policy (default: %(default)s)")
     parser.add_argument("--policies", type=_policies, default=KINDS, help="comma-separated (default: bayes,knn,gmm)")
     parser.add_argument("--seed", type=int, default=0, help="master seed (default: %(default)s)")
-    parser.add_argument("--out", type=Path, default=Path("out/experiment"), help="figures and result.json")
+    parser.add_argument("--out", type=Path, default=Path(out), help="figures and result.json (default: %(default)s)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    parser.add_argument("--bayes-config", type=json_object, default={}, metavar="JSON",
+                        help='BayesConfig overrides for the policy, e.g. \'{"n_particles": 400}\'')
+    parser.add_argument("--verbose", action="store_true", help="copy the services' logs to stderr")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_trial_arguments(parser, "out/experiment")
+    parser.add_argument("--demos", type=positive, default=10, help="expert demonstrations (default: %(default)s)")
     parser.add_argument("--data", type=Path, default=Path(os.environ.get("MIMIC_DATA_DIR", "data")),
                         help="demonstrations and models (default: %(default)s)")
-    parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
-    parser.add_argument("--bayes-config", type=_json_object, default={}, metavar="JSON",
-                        help='BayesConfig overrides for the policy, e.g. \'{"n_particles": 400}\'')
-    parser.add_argument("--training", type=_json_object, default={}, metavar="JSON",
-                        help='training request overrides, e.g. \'{"bandwidth": [0.03, 0.03, 0.08]}\'')
-    parser.add_argument("--verbose", action="store_true", help="copy the services' logs to stderr")
+    parser.add_argument("--training", type=json_object, default={}, metavar="JSON",
+                        help="training request fields besides the demonstrations, e.g. '{\"preset\": \"paper\"}' or "
+                        "'{\"bandwidth\": [0.03, 0.03, 0.08]}' (default: none, the trainer's default preset)")
 
 
 def format_table(result: dict) -> str:
     """Table 1 as text."""
     header = f"{'policy':<8} {'success':>7} {'collision':>9} {'help':>5} {'timeout':>7}  {'dist. success':>13}  {'dist. failure':>13}"
-    lines = [f"Table 1 on {result['course']!r}: {len(result['demos'])} demonstrations, model {result['model_id']}",
+    lines = [f"Table 1 on {result['course']!r}: model {result['model_id']} ({len(result['model_demos'])} demonstrations)",
              header, "-" * len(header)]
     for kind, row in result["table"].items():
         dist = [f"{row[k]:.2f} m" if row[k] is not None else "-" for k in ("distance_success", "distance_failure")]

@@ -27,15 +27,15 @@ def run(args: argparse.Namespace) -> int:
 
     import numpy as np
 
+    from services.courses import load_course
     from services.plant.sim import OUTCOMES, HexapodSim, rollout
-    from shared.course import Course
     from shared.operator import ExpertOperator
 
     if args.runs < 1:
         print(f"mimic sim: --runs must be at least 1, got {args.runs}", file=sys.stderr)
         return 2
     try:
-        course = Course.load(args.course)
+        course = load_course(args.course)
         sim = HexapodSim(course, max_steps=args.max_steps)
     except ValueError as error:
         print(f"mimic sim: {error}", file=sys.stderr)

@@ -29,10 +29,10 @@ from collections import Counter
 import numpy as np
 import zenoh
 
+from services.courses import shipped_courses
 from services.plant.sim import HexapodSim
 from services.zenoh_util import Inbox, RejectCounter, declare_stats
 from shared import gait, keys, messages
-from shared.course import Course
 
 
 class Plant:
@@ -61,9 +61,9 @@ class Plant:
         self.rejects = RejectCounter(log, "plant")
 
     def _sim_for(self, course: str) -> HexapodSim:
-        if course != self.default_course and course not in Course.shipped():
+        if course != self.default_course and course not in shipped_courses():
             raise ValueError(
-                f"unknown course {course!r}; expected one of {Course.shipped()} or {self.default_course!r}"
+                f"unknown course {course!r}; expected one of {shipped_courses()} or {self.default_course!r}"
             )
         if course not in self.sims:
             self.sims[course] = HexapodSim(course, mocap_noise=self.mocap_noise, max_steps=self.max_steps)

@@ -22,6 +22,7 @@ from typing import Callable
 import numpy as np
 import pymunk
 
+from services.courses import load_course
 from shared import gait
 from shared.course import Course, footprint, triangulate
 from shared.gait import GaitParams, wrap_angle
@@ -62,7 +63,7 @@ class HexapodSim:
         seed: int | np.random.Generator | None = None,
         substeps: int = 8,
     ):
-        self.course = course if isinstance(course, Course) else Course.load(course, gait)
+        self.course = course if isinstance(course, Course) else load_course(course, gait)
         noise = np.asarray(mocap_noise, dtype=float)
         if noise.shape != (3,) or not np.all(np.isfinite(noise)) or np.any(noise < 0):
             raise ValueError(f"mocap_noise must be three non-negative stds (x m, y m, θ rad), got {mocap_noise!r}")

@@ -1,5 +1,5 @@
 """``python -m services.policy [--policy bayes|knn|gmm|off] [--policy-map hex2=bayes,hex3=knn]
-[--bayes-config '{"n_particles": 400}']``: drive robots with the imitation policies (see service.py). Models
+[--bayes-config '{"n_particles": 400}'] [--model-id ID]``: drive robots with the imitation policies (see service.py). Models
 come over the bus only: the process reads no files."""
 
 from __future__ import annotations
@@ -12,12 +12,14 @@ from services.policy.policies import POLICY_KINDS, BayesConfig
 from services.policy.service import OFF, PolicyService, main, parse_policy_map
 from services.settings import ServiceSettings
 from services.zenoh_util import client_config, stop_on_signals
+from shared import keys
 
 
 class PolicySettings(ServiceSettings):
     policy: str = Field("bayes", description=f"policy for robots not in the map: bayes, knn, gmm or {OFF}")
     policy_map: str = Field("", description="per-robot policies, e.g. 'hex2=bayes,hex3=knn'")
     bayes_config: dict = Field(default_factory=dict, description="BayesConfig fields to override (JSON object)")
+    model_id: str | None = Field(None, description="drive with this model only (default: the newest one)")
 
     @field_validator("policy")
     @classmethod
@@ -32,6 +34,11 @@ class PolicySettings(ServiceSettings):
         parse_policy_map(value)
         return value
 
+    @field_validator("model_id")
+    @classmethod
+    def _model_id(cls, value: str | None) -> str | None:
+        return None if value is None else keys.validate_id(value, "model id")
+
     @field_validator("bayes_config")
     @classmethod
     def _config(cls, value: dict) -> dict:
@@ -43,5 +50,5 @@ if __name__ == "__main__":
     settings = PolicySettings.from_cli(sys.argv[1:])
     log = settings.configure_logging("policy")
     service = PolicyService(settings.policy, parse_policy_map(settings.policy_map),
-                            BayesConfig.from_dict(settings.bayes_config), log)
+                            BayesConfig.from_dict(settings.bayes_config), log, settings.model_id)
     main(client_config(settings.connect_endpoints), settings.robot, stop_on_signals(), log, service)

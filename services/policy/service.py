@@ -85,13 +85,17 @@ class RobotState:
 class PolicyService:
     """All decisions of the policy process; the Zenoh loop in ``main`` only feeds it decoded messages."""
 
-    def __init__(self, default_kind: str, policy_map: dict[str, str], config: BayesConfig, log: logging.Logger):
+    def __init__(self, default_kind: str, policy_map: dict[str, str], config: BayesConfig, log: logging.Logger,
+                 pinned_model: str | None = None):
+        """``pinned_model``: drive with this model id only (ignore every other announcement), e.g. to evaluate a
+        model trained earlier; None follows the newest model."""
         if default_kind not in (*POLICY_KINDS, OFF):
             raise ValueError(f"policy must be one of {(*POLICY_KINDS, OFF)}, got {default_kind!r}")
         self.default_kind = default_kind
         self.policy_map = dict(policy_map)
         self.config = config
         self.log = log
+        self.pinned_model = None if pinned_model is None else keys.validate_id(pinned_model, "model id")
         self.current: LoadedModel | None = None
         self.robots: dict[str, RobotState] = {}
         self.counters: Counter[str] = Counter()
@@ -108,6 +112,9 @@ class PolicyService:
             if announcement.size != len(payload):
                 raise ValueError(f"announced {announcement.size} bytes, got {len(payload)}")
             if self.current is not None and announcement.model_id == self.current.model_id:
+                return []
+            if self.pinned_model is not None and announcement.model_id != self.pinned_model:
+                self.counters["models_not_pinned"] += 1
                 return []
             bundle = ModelBundle.from_bytes(payload)
         except ValueError as error:  # MessageError, a malformed or oversize bundle
@@ -180,6 +187,7 @@ class PolicyService:
         return {
             "service": "policy",
             "model_id": self.current.model_id if self.current else None,
+            "pinned_model": self.pinned_model,
             "counters": dict(self.counters),
             "rejected": dict(self.rejects.counts),
             "rejected_total": self.rejects.total,
@@ -197,9 +205,11 @@ def _decode_on(key: str, payload: bytes, message_type):
     return message
 
 
-def _query_latest(session: zenoh.Session, service: PolicyService) -> list:
+def _query_model(session: zenoh.Session, service: PolicyService) -> list:
+    """Ask the trainer's queryable for the pinned model, or the latest one."""
+    key = keys.LATEST_MODEL_KEY if service.pinned_model is None else keys.model_key(service.pinned_model)
     out = []
-    for reply in session.get(keys.LATEST_MODEL_KEY, timeout=1.0):
+    for reply in session.get(key, timeout=1.0):
         if reply.ok is not None:
             attachment = reply.ok.attachment.to_bytes() if reply.ok.attachment is not None else None
             out += service.on_model(str(reply.ok.key_expr), reply.ok.payload.to_bytes(), attachment)
@@ -274,7 +284,7 @@ def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Log
         try:
             while not stop.is_set():
                 if service.current is None and time.monotonic() >= next_query:
-                    for message in _query_latest(session, service):
+                    for message in _query_model(session, service):
                         publish(message)
                     next_query = time.monotonic() + MODEL_QUERY_PERIOD
                 item = inbox.get(timeout=0.2)

@@ -17,6 +17,7 @@ from collections import Counter
 
 import zenoh
 
+from services.courses import load_course, shipped_courses
 from services.zenoh_util import Inbox, RejectCounter, declare_stats
 from shared import keys, messages
 from shared.course import Course
@@ -42,11 +43,11 @@ class ExpertTeleop:
         """Follow a plant event; a reset may release the episode's first pose, which is answered at once."""
         if event.kind == "reset":
             course_name = str(event.detail.get("course", self.default_course))
-            if course_name != self.default_course and course_name not in Course.shipped():
+            if course_name != self.default_course and course_name not in shipped_courses():
                 # never open a file path that arrived over the bus
-                raise ValueError(f"unknown course {course_name!r}; expected one of {Course.shipped()}")
+                raise ValueError(f"unknown course {course_name!r}; expected one of {shipped_courses()}")
             if course_name not in self.courses:
-                self.courses[course_name] = Course.load(course_name)
+                self.courses[course_name] = load_course(course_name)
         episode = self.tracker.on_event(event)
         if episode is None:
             return None

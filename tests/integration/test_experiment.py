@@ -5,12 +5,14 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from shared import demos, gait
+from services.recordings import list_recordings
+from shared import gait
 
 
 def test_short_experiment_prints_table_1_and_writes_its_figures(tmp_path):
@@ -26,12 +28,13 @@ def test_short_experiment_prints_table_1_and_writes_its_figures(tmp_path):
         assert row["success"] + row["collision"] + row["help"] + row["timeout"] == 1
         distance = row["distance_success"] if row["success"] else row["distance_failure"]
         assert distance == pytest.approx(result["trials"][kind][0]["distance"], abs=1e-3)
-    assert len(result["demos"]) == 3 and all(Path(d["path"]).is_file() for d in result["demos"])
+    assert len(result["demos"]) == 3 and result["model_demos"] == [d["id"] for d in result["demos"]]
+    assert result["training"] == {"demos": result["model_demos"]}  # only the demonstrations: the trainer's preset
+    recorded = {r.id: r for r in list_recordings(data)}
     for entry in result["demos"]:  # every recorded move turns the way its command says (no command one step late)
-        demo = demos.read_demo(entry["path"])
+        demo = recorded[entry["id"]].demonstration
         turns = np.array([gait.turn_of(int(c)) for c in demo.C[:-1]])
         assert np.all(np.abs(gait.wrap_angle(np.diff(demo.Z[:, 2])) - turns * np.radians(15)) < np.radians(8))
-    assert (data / "models" / f"{result['model_id']}.msgpack").is_file()
     assert len(result["starts"]) == 1
     assert result["starts"][0] not in [d["start"] for d in result["demos"]]
     assert result["trials"]["bayes"][0]["start"] == result["trials"]["knn"][0]["start"] == result["starts"][0]
@@ -40,10 +43,53 @@ def test_short_experiment_prints_table_1_and_writes_its_figures(tmp_path):
     for figure in result["figures"]:
         assert Path(figure).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert json.loads((out / "result.json").read_text())["model_id"] == result["model_id"]
-    assert "trained and loaded by the policy" in done.stderr
+    assert f"model {result['model_id']} loaded by the policy" in done.stderr
 
     # a second run reuses the recorded demonstrations instead of recording new ones
     again = subprocess.run([*command[:-1], "--policies", "knn", "--json"], capture_output=True, text=True, timeout=240)
     assert again.returncode == 0, again.stderr[-3000:]
     assert [d["id"] for d in json.loads(again.stdout)["demos"]] == [d["id"] for d in result["demos"]]
     assert "recording" not in again.stderr
+
+
+def test_the_documented_flow_up_record_train_over_rest_evaluate(tmp_path):
+    """README: ``mimic up --teleop``, ``mimic record``, ``curl -X POST /v1/training-jobs -d '{}'``,
+    ``mimic evaluate --model ID``."""
+    from services.clients.trainer import TrainerClient
+
+    from ._trainer_fixtures import free_port
+
+    endpoint, port = f"tcp/127.0.0.1:{free_port()}", free_port()
+    cli = [sys.executable, "-m", "services.cli"]
+    up = subprocess.Popen([*cli, "up", "--teleop", "--endpoint", endpoint, "--data", str(tmp_path / "data"),
+                           "--trainer-port", str(port)], stderr=subprocess.PIPE, text=True)
+    try:
+        for line in up.stderr:
+            if "alive on" in line or up.poll() is not None:
+                break
+        assert up.poll() is None, "mimic up exited"
+        threading.Thread(target=up.stderr.read, daemon=True).start()  # keep the services' logs flowing
+        recorded = subprocess.run([*cli, "record", "--demos", "3", "--seed", "20", "--endpoint", endpoint, "--json"],
+                                  capture_output=True, text=True, timeout=180)
+        assert recorded.returncode == 0, recorded.stderr[-3000:]
+        with TrainerClient(f"http://127.0.0.1:{port}") as trainer:
+            model_id = trainer.train({})
+            record = trainer.model(model_id)
+        assert record["preset"] == "hexapod"
+        assert sorted(record["demos"]) == sorted(d["id"] for d in json.loads(recorded.stdout)["demos"]
+                                                 if d["outcome"] == "goal")
+        done = subprocess.run([*cli, "evaluate", "--model", model_id, "--runs", "1", "--endpoint", endpoint,
+                               "--trainer", f"http://127.0.0.1:{port}", "--out", str(tmp_path / "out"), "--json"],
+                              capture_output=True, text=True, timeout=240)
+        assert done.returncode == 0, done.stderr[-3000:]
+        result = json.loads(done.stdout)
+        assert result["model_id"] == model_id and set(result["table"]) == {"bayes", "knn", "gmm"}
+        assert all(sum(row[k] for k in ("success", "collision", "help", "timeout")) == 1
+                   for row in result["table"].values())
+        assert result["replay_identical"] is True
+        unknown = subprocess.run([*cli, "evaluate", "--model", "no-such-model", "--endpoint", endpoint,
+                                  "--trainer", f"http://127.0.0.1:{port}"], capture_output=True, text=True, timeout=60)
+        assert unknown.returncode == 1 and "404" in unknown.stderr
+    finally:
+        up.terminate()
+        up.wait(30)

@@ -51,10 +51,10 @@ def test_policy_gets_models_over_zenoh_and_refuses_bad_ones(stack, bus, tmp_path
 def test_policy_drives_a_plant_and_publishes_its_belief(stack, bus, tmp_path):
     """A Bayesian policy on a model put by the test itself (a publisher of a model blob) drives the plant's
     episode to its end: one belief per command, all from the policy."""
+    from services.courses import load_course
     from services.experiment import offline
-    from shared.course import Course
 
-    course = Course.load("default")
+    course = load_course("default")
     policies = offline.train(offline.expert_demonstrations(course, n=3, seed=0).pairs)
     blob = policies.bundle.to_bytes()
     announcement = messages.encode(messages.ModelAnnouncement(model_id="m-test", created=1.0, schema="x",

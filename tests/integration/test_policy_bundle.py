@@ -11,11 +11,11 @@ import subprocess
 import sys
 
 from services.clients.bus import run_episode
+from services.courses import load_course
 from services.experiment import offline
 from services.launcher import Supervisor, alive_services
 from shared import keys, messages
 from shared.bundle import MAX_BUNDLE_BYTES
-from shared.course import Course
 from shared.messages import MAX_MESSAGE_BYTES
 
 from .conftest import ROBOT, alive, stats, wait_for
@@ -50,7 +50,7 @@ def _policy_in(workdir, endpoint: str, log_path):
 
 
 def test_a_policy_with_nothing_but_the_bus_drives_every_kind_from_a_bundle(stack, bus, tmp_path_factory):
-    course = Course.load("default")
+    course = load_course("default")
     demos = offline.expert_demonstrations(course, n=12, seed=0)
     policies = offline.train(demos.pairs)
     blob = policies.bundle.to_bytes()

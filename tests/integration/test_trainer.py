@@ -57,7 +57,7 @@ def recorded(tmp_path_factory):
         "collision": write_demo(data_dir, *synthetic_demo(rng), outcome="collision", episode=10),
         "incomplete": write_demo(data_dir, *synthetic_demo(rng), outcome="incomplete", episode=11),
         "short": write_demo(data_dir, *synthetic_demo(rng, route=[1]), episode=12),
-        "three_steps": write_demo(data_dir, *synthetic_demo(rng, route=[1, 1, 3]), outcome="timeout", episode=13),
+        "timeout": write_demo(data_dir, *synthetic_demo(rng), outcome="timeout", episode=13),
     }
     return data_dir, good, skipped
 
@@ -179,7 +179,8 @@ def test_unusable_demos_conflict(recorded, client, tmp_path):
     _, _, skipped = recorded
     response = client.post("/v1/training-jobs", json={"demos": [skipped["short"], skipped["incomplete"]]})
     assert response.status_code == 409
-    assert skipped["short"] in response.text and "1 steps" in response.text and "incomplete" in response.text
+    assert skipped["short"] in response.text and "1 step(s), fewer than 2" in response.text
+    assert "incomplete" in response.text
     # only a collision on record: a default job has nothing to fit
     write_demo(tmp_path, *synthetic_demo(np.random.default_rng(1)), outcome="collision")
     with TestClient(create_app(_settings(tmp_path))) as empty:
@@ -195,14 +196,15 @@ def test_unknown_job_and_model_are_404(client):
         assert path.split("/")[3] in response.json()["detail"]
 
 
-def test_a_fit_that_fails_fails_its_job_not_the_service(recorded, client):
-    _, _, skipped = recorded
-    response = client.post("/v1/training-jobs", json={"demos": [skipped["three_steps"]], "bandwidth": "cv"})
-    assert response.status_code == 202
-    job = _finished(client, response.headers["location"])
-    assert job["status"] == "failed" and job["model_id"] is None
-    assert "bandwidth='cv' needs at least 4 moves" in job["error"]
-    assert client.get("/healthz").json()["status"] == "ok"
+def test_a_fit_that_fails_fails_its_job_not_the_service(tmp_path):
+    three_steps = write_demo(tmp_path, *synthetic_demo(np.random.default_rng(3), route=[1, 1, 3]))
+    with TestClient(create_app(_settings(tmp_path))) as client:
+        response = client.post("/v1/training-jobs", json={"demos": [three_steps], "bandwidth": "cv"})
+        assert response.status_code == 202
+        job = _finished(client, response.headers["location"])
+        assert job["status"] == "failed" and job["model_id"] is None
+        assert "bandwidth='cv' needs at least 4 moves" in job["error"]
+        assert client.get("/healthz").json()["status"] == "ok"
 
 
 def test_writes_need_the_token_when_one_is_set(recorded, tmp_path):
@@ -341,3 +343,18 @@ def test_kernel_mode_density_reaches_the_fitted_model(client):
             assert density["components"] == density["n_samples"] and density["sigma"] is None
     model = ModelBundle.from_bytes(client.get(f"/v1/models/{model_id}/blob").content).model
     assert model.mode_density == "kernel"
+
+
+def test_the_demo_listing_says_which_demos_are_usable_and_why_not(recorded, client):
+    _, good, skipped = recorded
+    listing = {d["id"]: d for d in client.get("/v1/demos").json()["data"]}
+    assert set(listing) == set(good) | set(skipped.values())
+    for demo_id in good:
+        demo = listing[demo_id]
+        assert demo["usable"] and demo["unusable_reason"] is None and demo["outcome"] == "goal"
+        assert demo["robot"] == "hex1" and demo["course"] == "synthetic" and len(demo["start"]) == 3
+        assert demo["episode"].startswith("synthetic-") and demo["steps"] > 10
+    reasons = {name: listing[demo_id]["unusable_reason"] for name, demo_id in skipped.items()}
+    assert not any(listing[demo_id]["usable"] for demo_id in skipped.values())
+    assert "'collision'" in reasons["collision"] and "'timeout'" in reasons["timeout"]
+    assert reasons["incomplete"].startswith("incomplete") and "fewer than 2" in reasons["short"]

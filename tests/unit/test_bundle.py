@@ -5,19 +5,19 @@ import msgpack
 import numpy as np
 import pytest
 
+from services.courses import load_course
 from services.experiment import offline
 from shared import bundle as bundle_module
 from shared import training
 from shared.baselines import KNNPolicy
 from shared.bundle import MAX_BUNDLE_BYTES, SCHEMA, Lineage, ModelBundle, fit_bundle
-from shared.course import Course
 
 IDS = ("demo-a", "demo-b", "demo-c")
 
 
 @pytest.fixture(scope="module")
 def pairs():
-    return offline.expert_demonstrations(Course.load("default"), n=3, seed=0).pairs
+    return offline.expert_demonstrations(load_course("default"), n=3, seed=0).pairs
 
 
 @pytest.fixture(scope="module")

@@ -1,20 +1,21 @@
 """Course loading, validation (one test per error kind) and the geometry helpers."""
 
 import copy
-from importlib import resources
 import math
 import tomllib
+from importlib import resources
 
 import numpy as np
 import pytest
 
+from services.courses import load_course, shipped_courses
 from shared import course as geo
 from shared.course import Course
 
 
 @pytest.fixture(scope="module")
 def default_dict():
-    return tomllib.loads(resources.files("shared").joinpath("courses", "default.toml").read_text())
+    return tomllib.loads(resources.files("services.courses").joinpath("default.toml").read_text())
 
 
 def edited(data, **changes):
@@ -52,7 +53,7 @@ def test_triangulate_preserves_area():
 
 
 def test_footprint_and_clearance():
-    course = Course.load("default")
+    course = load_course("default")
     corners = geo.footprint([0.0, 0.0, math.pi / 2], 0.36, 0.33)
     np.testing.assert_allclose(np.sort(corners[:, 1]), [-0.18, -0.18, 0.18, 0.18], atol=1e-12)
     # Centred in corridor A (inner wall faces at y = 0.025 and 0.925): 0.45 - 0.165 - ... = 0.285 m each side.
@@ -68,8 +69,8 @@ def test_footprint_and_clearance():
 
 @pytest.mark.parametrize("name", ["default", "mirrored", "long"])
 def test_shipped_courses_have_the_inspection_features(name):
-    course = Course.load(name)
-    assert name in Course.shipped()
+    course = load_course(name)
+    assert name in shipped_courses()
     assert course.overhead and course.low
     route = course.route_points
     length = float(np.sum(np.linalg.norm(np.diff(route, axis=0), axis=1)))
@@ -81,15 +82,15 @@ def test_shipped_courses_have_the_inspection_features(name):
 
 def test_load_by_path_and_unknown_name(tmp_path, default_dict):
     path = tmp_path / "copy.toml"
-    path.write_text(resources.files("shared").joinpath("courses", "default.toml").read_text())
-    assert Course.load(path).name == "default"
+    path.write_text(resources.files("services.courses").joinpath("default.toml").read_text())
+    assert load_course(path).name == "default"
     with pytest.raises(ValueError, match="unknown course"):
-        Course.load("no_such_course")
+        load_course("no_such_course")
     with pytest.raises(ValueError, match="does not exist"):
-        Course.load(tmp_path / "missing.toml")
+        load_course(tmp_path / "missing.toml")
     (tmp_path / "broken.toml").write_text("walls = [")
     with pytest.raises(ValueError, match="not valid TOML"):
-        Course.load(tmp_path / "broken.toml")
+        load_course(tmp_path / "broken.toml")
 
 
 # ---------------------------------------------------------------- validation errors

@@ -3,13 +3,13 @@ settings (the "hexapod" training preset, shared/training.py, and BayesConfig) ag
 set of 10 demonstrations (demo seed 0, the set on which the LP's sparse mode densities did worst). README
 "Hexapod" gives the figures over several sets per course."""
 
-from shared.course import Course
+from services.courses import load_course
 from services.experiment import offline
 from services.policy.policies import BayesConfig
 
 
 def goals(course_name: str, training: dict | None = None, trials: int = 6, seed: int = 0) -> int:
-    course = Course.load(course_name)
+    course = load_course(course_name)
     demos = offline.expert_demonstrations(course, n=10, seed=seed)
     policies = offline.train(demos.pairs, config=BayesConfig(), training=training)
     starts = offline.trial_starts(course, trials, seed=seed, avoid=demos.starts)

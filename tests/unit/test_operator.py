@@ -5,15 +5,15 @@ import math
 import numpy as np
 import pytest
 
+from services.courses import load_course, shipped_courses
 from services.plant.sim import HexapodSim, rollout
 from shared import gait
-from shared.course import Course
 from shared.operator import ExpertOperator
 
 
 @pytest.fixture(scope="module")
 def course():
-    return Course.load("default")
+    return load_course("default")
 
 
 def demonstrations(course, runs, seed=0):
@@ -26,9 +26,9 @@ def demonstrations(course, runs, seed=0):
     return results
 
 
-@pytest.mark.parametrize("name", Course.shipped())
+@pytest.mark.parametrize("name", shipped_courses())
 def test_expert_reaches_the_goal_on_every_shipped_course(name):
-    runs = demonstrations(Course.load(name), 20)
+    runs = demonstrations(load_course(name), 20)
     outcomes = [run.outcome for run in runs]
     assert outcomes.count("goal") >= 19, outcomes
     assert outcomes.count("collision") == 0

@@ -6,19 +6,19 @@ import logging
 import numpy as np
 import pytest
 
+from services.courses import load_course
 from services.experiment import offline
 from services.policy.policies import BayesConfig, BayesPolicy, TrainedPolicies
 from services.policy.service import PolicyService, parse_policy_map
 from shared import gait, messages, training
 from shared.bundle import ModelBundle, fit_bundle
-from shared.course import Course
 
 FAR_AWAY = (3.9, 2.9, np.pi / 2)  # a corner of the pump hall no demonstration came near
 
 
 @pytest.fixture(scope="module")
 def course():
-    return Course.load("default")
+    return load_course("default")
 
 
 @pytest.fixture(scope="module")
@@ -171,12 +171,17 @@ def _service(default="bayes", policy_map=None):
     return PolicyService(default, policy_map or {}, BayesConfig(), logging.getLogger("test.policy"))
 
 
-def _pose(robot, seq, z, height="high"):
-    return messages.Pose(robot, seq, 1.0 + seq, float(z[0]), float(z[1]), float(z[2]), height)
+def _pose(robot, seq, z, episode="p-1", height="high"):
+    return messages.Pose(robot, episode, seq, 1.0 + seq, float(z[0]), float(z[1]), float(z[2]), height, gait.HS,
+                         "" if seq == 0 else "policy")
 
 
-def _reset(robot, pose_seq, seed=5):
-    return messages.Event(robot, pose_seq, 1.0, "reset", {"pose_seq": pose_seq, "seed": seed, "course": "default"})
+def _reset(robot, episode="p-1", seed=5):
+    return messages.Event(robot, episode, 1, 1.0, "reset", {"seed": seed, "course": "default"})
+
+
+def _end(robot, kind, episode="p-1"):
+    return messages.Event(robot, episode, 2, 1.0, kind, {})
 
 
 def test_service_decides_once_per_new_measurement(policies, demos):
@@ -184,19 +189,22 @@ def test_service_decides_once_per_new_measurement(policies, demos):
     blob = policies.bundle.to_bytes()
     assert service.on_model("mimic/models/m1", blob, _announced("m1", blob)) == []
     Z, _ = demos.pairs[0]
-    assert service.on_pose(_pose("hex9", 1, Z[0])) == []  # the first pose overtook the reset event
-    belief, command = service.on_event(_reset("hex9", 1))
+    assert service.on_pose(_pose("hex9", 0, Z[0])) == []  # the first pose overtook the reset event
+    belief, command = service.on_event(_reset("hex9"))
     assert isinstance(belief, messages.Belief) and isinstance(command, messages.ModeCommand)
     assert command.source == "policy" and command.robot == "hex9" and belief.seq == command.seq
+    assert command.episode == belief.episode == "p-1" and command.pose_seq == belief.pose_seq == 0
     messages.encode(belief), messages.encode(command)  # valid on the wire
-    assert service.on_pose(_pose("hex9", 1, Z[0])) == []  # the fixed-rate re-publication of the same seq
-    _, second = service.on_pose(_pose("hex9", 2, Z[1]))
+    assert service.on_pose(_pose("hex9", 0, Z[0])) == []  # the fixed-rate re-publication of the same seq
+    _, second = service.on_pose(_pose("hex9", 1, Z[1]))
+    assert second.pose_seq == 1
     # the same episode replayed in-process gives the same commands (filter seeded by the episode's seed)
     replay = BayesPolicy(policies.bundle.model, BayesConfig())
     replay.reset(Z[0], gait.HS, seed=5)
     assert [replay.act(Z[0]).mode, replay.act(Z[1]).mode] == [command.mode, second.mode]
-    service.on_event(messages.Event("hex9", 3, 1.0, "goal", {}))
-    assert service.on_pose(_pose("hex9", 3, Z[2])) == []
+    service.on_event(_end("hex9", "goal"))
+    assert service.on_pose(_pose("hex9", 2, Z[2])) == []
+    assert service.on_pose(_pose("hex9", 0, Z[2], episode="stale-9")) == []  # an episode never announced
     assert service.stats()["counters"]["decisions"] == 2
 
 
@@ -219,16 +227,16 @@ def test_service_hot_swap_keeps_the_episode_model_until_reset(policies, demos):
     blob = policies.bundle.to_bytes()
     service.on_model("mimic/models/m1", blob, _announced("m1", blob))
     Z, _ = demos.pairs[0]
-    service.on_event(_reset("hex9", 1))
-    service.on_pose(_pose("hex9", 1, Z[0]))
+    service.on_event(_reset("hex9"))
+    service.on_pose(_pose("hex9", 0, Z[0]))
     other = fit_bundle(demos.pairs, training.resolve_params({"bandwidth": 0.08}), ["a", "b", "c"])
     blob2 = other.to_bytes()
     service.on_model("mimic/models/m2", blob2, _announced("m2", blob2))
     assert service.stats()["model_id"] == "m2"
-    assert len(service.on_pose(_pose("hex9", 2, Z[1]))) == 2  # no step dropped across the swap
+    assert len(service.on_pose(_pose("hex9", 1, Z[1]))) == 2  # no step dropped across the swap
     assert service.stats()["robots"]["hex9"]["model_id"] == "m1"
-    service.on_event(_reset("hex9", 3))
-    service.on_pose(_pose("hex9", 3, Z[0]))
+    service.on_event(_reset("hex9", "p-2"))
+    service.on_pose(_pose("hex9", 0, Z[0], "p-2"))
     assert service.stats()["robots"]["hex9"]["model_id"] == "m2"
 
 
@@ -236,21 +244,22 @@ def test_service_help_stops_commanding_until_reset(policies, demos):
     service = _service(default="knn")
     blob = policies.bundle.to_bytes()
     service.on_model("mimic/models/m1", blob, _announced("m1", blob))
-    service.on_event(_reset("hex9", 1))
-    _, command = service.on_pose(_pose("hex9", 1, FAR_AWAY))
+    service.on_event(_reset("hex9"))
+    _, command = service.on_pose(_pose("hex9", 0, FAR_AWAY))
     assert command.mode == gait.HELP
-    assert service.on_pose(_pose("hex9", 2, FAR_AWAY)) == []
-    service.on_event(_reset("hex9", 3))
-    _, command = service.on_pose(_pose("hex9", 3, demos.pairs[0][0][0]))
+    service.on_event(_end("hex9", "help"))
+    assert service.on_pose(_pose("hex9", 1, FAR_AWAY)) == []
+    service.on_event(_reset("hex9", "p-2"))
+    _, command = service.on_pose(_pose("hex9", 0, demos.pairs[0][0][0], "p-2"))
     assert command.mode != gait.HELP
 
 
 def test_service_waits_for_a_model_then_starts_at_the_current_pose(policies, demos):
     service = _service(default="off", policy_map={"hex9": "bayes"})
     Z, _ = demos.pairs[0]
-    service.on_event(_reset("hex9", 1))
-    assert service.on_pose(_pose("hex9", 1, Z[0])) == []
-    assert service.on_pose(_pose("hex1", 1, Z[0])) == [] and "hex1" not in service.robots  # not ours
+    service.on_event(_reset("hex9"))
+    assert service.on_pose(_pose("hex9", 0, Z[0])) == []
+    assert service.on_pose(_pose("hex1", 0, Z[0])) == [] and "hex1" not in service.robots  # not ours
     blob = policies.bundle.to_bytes()
     out = service.on_model("mimic/models/m1", blob, _announced("m1", blob))
     assert [type(m).__name__ for m in out] == ["Belief", "ModeCommand"]
@@ -286,15 +295,15 @@ def test_batch_gives_no_command_for_a_pose_whose_outcome_came_with_it(policies, 
     Z, _ = demos.pairs[0]
     out = handle_batch(service, [
         _Sample(keys.model_key("m1"), payload=blob, attachment=_announced("m1", blob)),
-        _Sample(keys.pose_key("hex9"), _pose("hex9", 1, Z[0])),      # overtook its reset event
-        _Sample(keys.events_key("hex9"), _reset("hex9", 1)),
-        _Sample(keys.pose_key("hex9"), _pose("hex9", 1, Z[0])),      # fixed-rate re-publication
+        _Sample(keys.pose_key("hex9"), _pose("hex9", 0, Z[0])),      # overtook its reset event
+        _Sample(keys.events_key("hex9"), _reset("hex9")),
+        _Sample(keys.pose_key("hex9"), _pose("hex9", 0, Z[0])),      # fixed-rate re-publication
         _Sample(keys.cmd_key("hex9"), payload=b"ignored: not for the policy"),
     ])
     assert [type(m).__name__ for m in out] == ["Belief", "ModeCommand"]
     out = handle_batch(service, [
-        _Sample(keys.pose_key("hex9"), _pose("hex9", 2, Z[1])),
-        _Sample(keys.events_key("hex9"), messages.Event("hex9", 2, 1.0, "collision", {})),
+        _Sample(keys.pose_key("hex9"), _pose("hex9", 1, Z[1])),
+        _Sample(keys.events_key("hex9"), _end("hex9", "collision")),
     ])
     assert out == [] and service.stats()["counters"]["decisions"] == 1
     assert handle_batch(service, [_Sample("mimic/hex*/mocap/pose", payload=b"x"),

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from services import cli
+from services.courses import load_course
 from services.plant.sim import HexapodSim, rollout
 from shared import gait
-from shared.course import Course
 from shared.gait import GaitParams
 
 NO_SLIP = GaitParams(slip_distance_std=0.0, slip_heading_std=0.0, slip_lateral_std=0.0)
@@ -17,7 +17,7 @@ NO_SLIP = GaitParams(slip_distance_std=0.0, slip_heading_std=0.0, slip_lateral_s
 
 @pytest.fixture(scope="module")
 def course():
-    return Course.load("default")
+    return load_course("default")
 
 
 def walk(sim, start, mode, max_steps=40):

@@ -8,11 +8,11 @@ from types import SimpleNamespace
 import msgpack
 import pytest
 
+from services.courses import load_course
 from services.experiment import offline
 from services.trainer import jobs
 from services.trainer.schemas import ModelParams, TrainingJobCreate
 from shared import gait, training
-from shared.course import Course
 from shared.models import PARAM_NAMES, HybridModel, decode_params
 
 HEXAPOD = {
@@ -99,7 +99,7 @@ def test_the_trainers_schemas_carry_exactly_the_models_parameters():
 def test_the_blob_and_the_record_hold_the_same_parameters(monkeypatch):
     """The worker fits the bundle from the request's parameters; its model blob's "hyper" section, the bundle's
     params and the trainer's record all equal what the request resolved to."""
-    pairs = offline.expert_demonstrations(Course.load("default"), n=2, seed=0).pairs
+    pairs = offline.expert_demonstrations(load_course("default"), n=2, seed=0).pairs
     recordings = {f"demo-{i}": SimpleNamespace(id=f"demo-{i}", demonstration=SimpleNamespace(Z=Z, C=C), problem=None)
                   for i, (Z, C) in enumerate(pairs)}
     monkeypatch.setattr(jobs, "read_recording", recordings.__getitem__)  # the worker's only file access

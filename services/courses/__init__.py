@@ -1,0 +1,37 @@
+"""Course files: the courses shipped with mimic (the TOML files beside this module) and any course file by path.
+
+    from services.courses import load_course, shipped_courses
+    course = load_course("default")            # a shipped course by name, or a path to a TOML file
+    shipped_courses()                          # ['default', 'long', 'mirrored']
+
+The file format and its validation are ``shared.course.Course``'s (``Course.from_toml``).
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+from shared.course import Course
+from shared.gait import GaitParams
+
+
+def shipped_courses() -> list[str]:
+    """Names of the courses that ship with the package."""
+    folder = resources.files("services.courses")
+    return sorted(entry.name[: -len(".toml")] for entry in folder.iterdir() if entry.name.endswith(".toml"))
+
+
+def load_course(path_or_name: str | Path, gait: GaitParams = GaitParams()) -> Course:
+    """Course from a TOML file path or the name of a shipped course; ValueError when neither exists."""
+    path = Path(path_or_name)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise ValueError(f"course file {str(path)!r} does not exist")
+        text = path.read_text()
+    else:
+        name = str(path_or_name)
+        if name not in shipped_courses():
+            raise ValueError(f"unknown course {name!r}; expected a .toml path or one of {shipped_courses()}")
+        text = resources.files("services.courses").joinpath(f"{name}.toml").read_text()
+    return Course.from_toml(text, f"course {str(path_or_name)!r}", gait)
