@@ -32,14 +32,20 @@ def free_port() -> int:
         return probe.getsockname()[1]
 
 
+EPISODE = "bench-1"
+
+
 def pose(seq: int) -> messages.Pose:
-    return messages.Pose(ROBOT, seq, time.time(), 0.1 * seq, 0.2, 0.3, "high")
+    return messages.Pose(ROBOT, EPISODE, seq, time.time(), 0.1 * seq, 0.2, 0.3, "high", 1, "policy")
+
+
+def command(pose_seq: int) -> messages.ModeCommand:
+    return messages.ModeCommand(ROBOT, EPISODE, pose_seq, pose_seq, time.time(), 1, "policy")
 
 
 def answer(data: bytes) -> bytes:
-    """What the echo does: decode the pose, encode a command carrying its seq."""
-    received = messages.decode(data, messages.Pose)
-    return messages.encode(messages.ModeCommand(ROBOT, received.seq, time.time(), 1, "policy"))
+    """What the echo does: decode the pose, encode the command answering it."""
+    return messages.encode(command(messages.decode(data, messages.Pose).seq))
 
 
 # ------------------------------------------------------------------------------------------ echo processes
@@ -113,9 +119,9 @@ def zenoh_round_trips(n: int, burst: int) -> tuple[np.ndarray, float]:
             for seq in range(n + 100):  # the first 100 warm up
                 start = time.perf_counter()
                 publisher.put(messages.encode(pose(seq)))
-                command = messages.decode(replies.recv().payload.to_bytes(), messages.ModeCommand)
+                reply = messages.decode(replies.recv().payload.to_bytes(), messages.ModeCommand)
                 elapsed = time.perf_counter() - start
-                assert command.seq == seq, (command.seq, seq)
+                assert reply.pose_seq == seq, (reply.pose_seq, seq)
                 if seq >= 100:
                     latencies.append(elapsed)
             start = time.perf_counter()
@@ -145,9 +151,9 @@ def tcp_round_trips(n: int) -> np.ndarray:
         for seq in range(n + 100):
             start = time.perf_counter()
             stream.sendall(frame(messages.encode(pose(seq))))
-            command = messages.decode(read_frame(stream), messages.ModeCommand)
+            reply = messages.decode(read_frame(stream), messages.ModeCommand)
             elapsed = time.perf_counter() - start
-            assert command.seq == seq
+            assert reply.pose_seq == seq
             if seq >= 100:
                 latencies.append(elapsed)
     echo.wait(10)
@@ -159,7 +165,7 @@ def codec_cost(n: int) -> float:
     start = time.perf_counter()
     for seq in range(n):
         messages.decode(messages.encode(pose(seq)), messages.Pose)
-        messages.decode(messages.encode(messages.ModeCommand(ROBOT, seq, 1.0, 1, "policy")), messages.ModeCommand)
+        messages.decode(messages.encode(command(seq)), messages.ModeCommand)
     return (time.perf_counter() - start) / n
 
 

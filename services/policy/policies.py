@@ -9,7 +9,7 @@
     policies.make("knn")                                # a fresh policy of one kind: "bayes", "knn" or "gmm"
 
 ``act`` is called once per measured pose, the first time with the pose given to ``reset`` (the filter's
-convention, shared/filter.py). After a call for help (mode -1) every policy keeps answering -1 until its next
+convention, shared/filter/). After a call for help (mode -1) every policy keeps answering -1 until its next
 ``reset``: the task has ended (paper Eq. 2). The baselines (shared/baselines.py) travel in the bundle with the
 Bayesian model, fitted on the same demonstrations; they look at the current pose only.
 
@@ -62,7 +62,7 @@ class PolicyDecision:
 
 @dataclass(frozen=True)
 class BayesConfig:
-    """Particle-filter settings of the Bayesian policy (see shared/filter.py for what each one does).
+    """Particle-filter settings of the Bayesian policy (see shared/filter/ for what each one does).
 
     measurement_std is the per-axis (x m, y m, θ rad) std of the Gaussian measurement model; ``seed`` seeds
     the filter's random stream (``reset(..., seed=)`` overrides it per episode).

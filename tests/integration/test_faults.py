@@ -34,7 +34,8 @@ def test_kill_9_logger_then_teleop_mid_demonstration(stack, bus):
     assert demo.metadata["course"] == "default" and demo.metadata["seed"] == "2"
     assert demo.steps >= 8  # the chunks closed before the kill are all there
     assert demo.counts["Event"] == 1  # the reset, no outcome
-    assert list_recordings(stack.data_dir) == []  # only finished files are listed
+    [listed] = list_recordings(stack.data_dir)  # listed, with the reason a training job leaves it out
+    assert listed.path == path and listed.unusable_reason.startswith("incomplete")
 
     stack.children["teleop"].kill()
     watchdog = next_event(subscriber, {"watchdog"}, timeout=5)
@@ -68,7 +69,7 @@ def test_router_restart_services_reconnect(stack, bus):
     second = next_event(subscriber, messages.TERMINAL_EVENT_KINDS, timeout=30)
     assert second.kind == first.kind and second.detail["steps"] == first.detail["steps"]  # same seed, same run
 
-    recorded = wait_for(lambda: len(found := list_recordings(stack.data_dir)) == 2 and found,
+    recorded = wait_for(lambda: len(found := [r for r in list_recordings(stack.data_dir) if r.complete]) == 2 and found,
                         10, "both demonstrations recorded")
     for demo in recorded:
         with open(demo.path, "rb") as stream:

@@ -118,6 +118,6 @@ def test_flood_of_malformed_payloads(stack, bus):
     assert reply.pose.robot == ROBOT
     end = next_event(subscriber, messages.TERMINAL_EVENT_KINDS, timeout=30)
     assert end.detail["steps"] > 20
-    recorded = wait_for(lambda: list_recordings(stack.data_dir), 10, "the demonstration file")
+    recorded = wait_for(lambda: [r for r in list_recordings(stack.data_dir) if r.complete], 10, "the demonstration file")
     assert len(recorded) == 1 and recorded[0].outcome == end.kind
     assert recorded[0].steps == end.detail["steps"] - (end.kind == "help")

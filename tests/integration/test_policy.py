@@ -4,12 +4,10 @@ the model's bundle."""
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
-import zenoh
 
-from services.experiment.runner import train
+from services.clients.bus import run_episode
+from services.clients.trainer import TrainerClient
 from shared import keys, messages
 
 from ._trainer_fixtures import free_port, synthetic_demo, write_demo
@@ -25,8 +23,9 @@ def test_policy_gets_models_over_zenoh_and_refuses_bad_ones(stack, bus, tmp_path
     demo_ids = [write_demo(tmp_path, *synthetic_demo(rng), episode=i) for i in range(3)]
     port = free_port()
     stack.start(["trainer"], args={"trainer": ["--port", str(port)]})
-    base_url = f"http://127.0.0.1:{port}"
-    first = train(base_url, demo_ids[:2], timeout=120.0)
+    trainer = TrainerClient(f"http://127.0.0.1:{port}")
+    trainer.wait_healthy()
+    first = trainer.train({"demos": demo_ids[:2]})
 
     # started after training: the latest-model query at start-up brings the bundle, KNN included
     stack.start(["policy"], args={"policy": ["--policy", "off", "--policy-map", f"{ROBOT}=knn"]})
@@ -34,7 +33,7 @@ def test_policy_gets_models_over_zenoh_and_refuses_bad_ones(stack, bus, tmp_path
     wait_for(lambda: _policy_stats(bus)["model_id"] == first, 30, f"the policy to load {first}")
     assert _policy_stats(bus)["counters"]["models_loaded"] == 1
 
-    second = train(base_url, demo_ids, timeout=120.0)
+    second = trainer.train({"demos": demo_ids})
     wait_for(lambda: _policy_stats(bus)["model_id"] == second, 30, f"the policy to swap in {second}")
 
     junk = b"\x82\xa6schema\xa4evil\xa7version\x01"
@@ -46,6 +45,7 @@ def test_policy_gets_models_over_zenoh_and_refuses_bad_ones(stack, bus, tmp_path
     assert counters["models_rejected"] == 2 and counters["models_loaded"] == 2
     assert _policy_stats(bus)["model_id"] == second
     assert _policy_stats(bus)["rejected_total"] == 2
+    trainer.close()
 
 
 def test_policy_drives_a_plant_and_publishes_its_belief(stack, bus, tmp_path):
@@ -64,35 +64,15 @@ def test_policy_drives_a_plant_and_publishes_its_belief(stack, bus, tmp_path):
     bus.put(keys.model_key("m-test"), blob, attachment=announcement)
     wait_for(lambda: _policy_stats(bus)["model_id"] == "m-test", 30, "the policy to load the test's model")
 
-    seen = bus.declare_subscriber(f"{keys.ROOT}/{ROBOT}/**", zenoh.handlers.FifoChannel(65536))
     start = offline.trial_starts(course, 1, seed=0)[0]
-    request = messages.encode(messages.ResetRequest(course="default", start=start, seed=11))
-    assert list(bus.get(keys.reset_key(ROBOT), payload=request, timeout=10.0))[0].ok is not None
-    beliefs, commands, end = [], [], None
-
-    def consume():
-        nonlocal end
-        while (sample := seen.try_recv()) is not None:
-            key, payload = str(sample.key_expr), sample.payload.to_bytes()
-            if key == keys.belief_key(ROBOT):
-                beliefs.append(messages.decode(payload, messages.Belief))
-            elif key == keys.cmd_key(ROBOT):
-                commands.append(messages.decode(payload, messages.ModeCommand))
-            elif key == keys.events_key(ROBOT):
-                event = messages.decode(payload, messages.Event)
-                if event.kind in messages.TERMINAL_EVENT_KINDS:
-                    end = event
-        return end
-
-    wait_for(consume, 60, "the episode driven by the policy to end")
-    time.sleep(0.3)
-    consume()
-    seen.undeclare()
+    episode = run_episode(bus, ROBOT, "default", start=start, seed=11, timeout=60.0)
+    end, commands, beliefs = episode.outcome, episode.commands, episode.beliefs
     steps = end.detail["steps"]
     # one command per step, plus at most the answer to the final pose (sent before the outcome arrived)
     assert steps >= 1 and len(commands) in (steps, steps + 1)
     assert all(c.source == "policy" for c in commands)
-    assert [b.seq for b in beliefs] == [c.seq for c in commands]
+    assert [(b.seq, b.pose_seq) for b in beliefs] == [(c.seq, c.pose_seq) for c in commands]
+    assert [c.pose_seq for c in commands[:steps]] == list(range(steps))
     # the same episode in-process: identical commands (the filter is seeded with the episode's seed)
     replay = offline.run_trials(lambda: policies.make("bayes"), course, [start], seeds=[11])[0]
     assert replay.modes == [c.mode for c in commands[:steps]] and replay.outcome == end.kind

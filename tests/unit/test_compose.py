@@ -106,6 +106,7 @@ def test_the_deployment_shape():
         ("services", name) for name in ("router", "plant", "logger", "teleop", "trainer", "policy")}
     writers = {name for name, s in SERVICES.items() for v in s.get("volumes", []) if not v.endswith(":ro")}
     assert writers == {"logger", "trainer"}  # demos are written by the logger only, models by the trainer only
+    assert "volumes" not in SERVICES["policy"]  # the policy needs nothing but the bus
     # every healthcheck probe is a real module too
     for service in SERVICES.values():
         test = service["healthcheck"]["test"]
