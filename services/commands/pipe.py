@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
 
     from services import pipe_figures
     from shared.filter import GaussianMeasurement, ParticleFilter
-    from shared.models import HybridModel
+    from shared import training
     from shared.pipe import DemonstratorRule, PipeRobot, generate_demonstrations, imitate
 
     if args.demos < 1 or args.steps < 2 or args.particles < 1 or args.candidates < 1 or args.bandwidth <= 0:
@@ -60,7 +60,9 @@ def run(args: argparse.Namespace) -> int:
     demos = generate_demonstrations(n_demos=args.demos, n_steps=args.steps, rule=rule, robot=robot, rng=rng)
 
     start = time.perf_counter()
-    model = HybridModel(bandwidth=args.bandwidth).fit(demos)
+    # the paper's settings (the "paper" training preset) with the chosen kernel width
+    model = training.build_model(training.resolve_params({"bandwidth": args.bandwidth}, preset=training.PAPER))
+    model.fit(demos)
     fit_seconds = time.perf_counter() - start
 
     measurement = GaussianMeasurement()
