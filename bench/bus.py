@@ -36,7 +36,7 @@ EPISODE = "bench-1"
 
 
 def pose(seq: int) -> messages.Pose:
-    return messages.Pose(ROBOT, EPISODE, seq, time.time(), 0.1 * seq, 0.2, 0.3, "high", 1, "policy")
+    return messages.Pose(ROBOT, EPISODE, seq, time.time(), 0.1 * seq, 0.2, 0.3, seq, "high", 1, "policy")
 
 
 def command(pose_seq: int) -> messages.ModeCommand:

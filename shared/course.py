@@ -1,4 +1,5 @@
-"""The inspection course (paper §5.1): walls, overhead and low obstacles, start and goal regions, route.
+"""The inspection course (paper §5.1): walls, overhead and low obstacles, start and goal regions, route, and
+where the motion capture cannot see the robot.
 
     from shared.course import Course
     course = Course.from_toml(text)                   # services.courses.load_course reads the files
@@ -8,7 +9,8 @@
 Coordinates are metres in the ground frame. Walls are polylines with a thickness and stop both gaits;
 low obstacles (polygons) stop both gaits; overhead obstacles (polygons) stop only the high gait, the low
 gait walks under them. The route (waypoints with the gait height expected on the leg that ends at each)
-is for the scripted expert and the figures only; the imitation models never see it.
+is for the scripted expert and the figures only; the imitation models never see it. Occluded regions
+(polygons) stop nothing: while the robot's centre is inside one, the motion capture has no measurement.
 
 A course file is TOML::
 
@@ -19,6 +21,8 @@ A course file is TOML::
     points = [[0.0, 0.0], [2.0, 0.0], [2.0, 1.0]]
     closed = false               # optional: join the last point to the first
     [[overhead]]                 # also [[low]]
+    polygon = [[...], [...], [...]]
+    [[occluded]]                 # optional: the motion capture loses the robot's centre inside it
     polygon = [[...], [...], [...]]
     [start]                      # box of start positions and a heading range (radians)
     x = [0.25, 0.45]
@@ -283,7 +287,7 @@ class Course:
     #: grid spacing (m) of the reachability check
     GRID_STEP = 0.025
 
-    def __init__(self, name, description, walls, overhead, low, start, goal, route, gait=GaitParams()):
+    def __init__(self, name, description, walls, overhead, low, start, goal, route, gait=GaitParams(), occluded=()):
         self.name: str = name
         self.description: str = description
         self.walls: tuple[Wall, ...] = tuple(walls)
@@ -293,6 +297,8 @@ class Course:
         self.goal: np.ndarray = goal
         self.route: tuple[Waypoint, ...] = tuple(route)
         self.gait: GaitParams = gait
+        #: polygons where the motion capture does not see the robot (they stop nothing)
+        self.occluded: tuple[np.ndarray, ...] = tuple(occluded)
         self._obstacles = {height: self._collect(height) for height in HEIGHTS}
         self._overhead_only = self._collect_polygons(self.overhead) if self.overhead else None
         self._validate_layout()
@@ -328,7 +334,7 @@ class Course:
             walls.append(Wall(points=points, thickness=thickness))
 
         polygons = {}
-        for kind in ("overhead", "low"):
+        for kind in ("overhead", "low", "occluded"):
             polygons[kind] = []
             for index, item in enumerate(_table_list(data, kind, required=False)):
                 if "polygon" not in item:
@@ -368,7 +374,8 @@ class Course:
                 raise ValueError(f"{field}.height must be one of {HEIGHTS}, got {item['height']!r}")
             route.append(Waypoint(float(point[0]), float(point[1]), item["height"]))
 
-        return cls(name, description, walls, polygons["overhead"], polygons["low"], start, goal, route, gait)
+        return cls(name, description, walls, polygons["overhead"], polygons["low"], start, goal, route, gait,
+                   polygons["occluded"])
 
     @classmethod
     def from_toml(cls, text: str, source: str = "course", gait: GaitParams = GaitParams()) -> "Course":

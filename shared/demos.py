@@ -35,7 +35,7 @@ class Demonstration:
 
     robot: str
     episode: str
-    #: poses the commands were issued at, (n, 3) = (x, y, θ)
+    #: poses the commands were issued at, (n, 3) = (x, y, θ); NaN rows: steps without a measurement
     Z: np.ndarray
     #: the executed modes, (n,); C[t] drove Z[t] -> Z[t+1]
     C: np.ndarray
@@ -47,7 +47,8 @@ class Demonstration:
 
 def from_poses(poses: Iterable[messages.Pose]) -> Demonstration:
     """The demonstration told by one episode's poses; ValueError when they mix robots or episodes, or when a
-    pose of the episode is missing (a gap would pair a pose with a move it did not make)."""
+    step's status is missing (a gap would pair a pose with a move it did not make). A step whose measurement
+    never arrived is a NaN row of Z; a late measurement (latency) fills the row of the step it was taken at."""
     by_seq: dict[int, messages.Pose] = {}
     for pose in poses:
         by_seq.setdefault(pose.seq, pose)
@@ -65,7 +66,10 @@ def from_poses(poses: Iterable[messages.Pose]) -> Demonstration:
     steps = ordered[1:]
     if steps and steps[-1].mode == HELP:  # the call for help ended the run: no move, not a demonstrated mode
         steps = steps[:-1]
-    Z = np.array([(pose.x, pose.y, pose.theta) for pose in ordered[: len(steps)]], dtype=float).reshape(-1, 3)
+    Z = np.full((len(steps), 3), np.nan)
+    for pose in ordered:
+        if pose.measured and pose.measured_seq < len(steps):
+            Z[pose.measured_seq] = pose.measurement
     return Demonstration(
         robot=robots[0],
         episode=episodes[0],

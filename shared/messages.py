@@ -2,7 +2,7 @@
 
     from shared import messages as msg
     data = msg.encode(msg.Pose(robot="hex1", episode="5f0c9a1e-2", seq=3, stamp=12.5, x=0.1, y=0.2, theta=0.0,
-                               height="high", mode=1, source="operator"))
+                               measured_seq=3, height="high", mode=1, source="operator"))
     pose = msg.decode(data, msg.Pose)        # raises msg.MessageError (a ValueError) on any bad input
     msg.encoding_of(msg.Pose)                # 'application/msgpack;Pose/v1', the Zenoh encoding string
     msg.json_schema(msg.Pose)                # JSON Schema of the wire form (MCAP channel schema)
@@ -139,28 +139,54 @@ class Pose:
     """The robot's status after a step: its motion-capture pose, the gait height ("high"/"low") its body stands
     at, and the mode it executed to get there (-1: it stopped to call for help) and who commanded it; at ``seq``
     0, the reset pose, the mode it stands in and ``source`` "". The plant re-publishes its latest pose at a fixed
-    rate with the same ``seq``."""
+    rate with the same ``seq``.
+
+    The measurement may be missing (the markers occluded, a frame dropped): then ``x``, ``y``, ``theta`` and
+    ``measured_seq`` are all None — the step happened, its pose is unknown. A late measurement (latency) has
+    ``measured_seq`` < ``seq``: it is the pose the robot had at step ``measured_seq``."""
 
     robot: str
     episode: str
     seq: int
     stamp: float
-    x: float
-    y: float
-    theta: float
+    x: float | None
+    y: float | None
+    theta: float | None
+    measured_seq: int | None
     height: str
     mode: int
     source: str
 
+    @property
+    def measured(self) -> bool:
+        return self.measured_seq is not None
+
+    @property
+    def measurement(self) -> tuple[float, float, float] | None:
+        """(x, y, θ) of the measurement, or None when this step has none."""
+        return None if self.measured_seq is None else (self.x, self.y, self.theta)
+
     def validated(self) -> Pose:
+        seq = _int("seq", self.seq, low=0)
+        measured = [name for name in ("x", "y", "theta", "measured_seq") if getattr(self, name) is not None]
+        if measured and len(measured) < 4:
+            raise MessageError(f"x, y, theta and measured_seq are all set or all null (no measurement), got {measured}")
+        if measured:
+            x, y, theta = _float("x", self.x), _float("y", self.y), _float("theta", self.theta)
+            measured_seq = _int("measured_seq", self.measured_seq, low=0)
+            if measured_seq > seq:
+                raise MessageError(f"measured_seq ({measured_seq}) cannot come after seq ({seq})")
+        else:
+            x = y = theta = measured_seq = None
         return Pose(
             robot=_robot("robot", self.robot),
             episode=_episode("episode", self.episode),
-            seq=_int("seq", self.seq, low=0),
+            seq=seq,
             stamp=_float("stamp", self.stamp, low=0.0),
-            x=_float("x", self.x),
-            y=_float("y", self.y),
-            theta=_float("theta", self.theta),
+            x=x,
+            y=y,
+            theta=theta,
+            measured_seq=measured_seq,
             height=_text("height", self.height, choices=HEIGHTS),
             mode=_mode("mode", self.mode),
             source=_text("source", self.source, choices=("", *COMMAND_SOURCES)),
@@ -398,6 +424,7 @@ def encoding_of(message_type: type) -> str:
 # ---------------------------------------------------------------------------------------------- JSON Schema
 
 _NUMBER = {"type": "number"}
+_OPTIONAL_NUMBER = {"type": ["number", "null"]}
 _INT = {"type": "integer"}
 _STR = {"type": "string", "maxLength": MAX_TEXT}
 _ROBOT = {"type": "string", "pattern": "^[A-Za-z0-9][A-Za-z0-9_.\\-]{0,63}$"}
@@ -410,9 +437,10 @@ _POSE_PROPERTIES = {
     "episode": _EPISODE,
     "seq": _SEQ,
     "stamp": {"type": "number", "minimum": 0},
-    "x": _NUMBER,
-    "y": _NUMBER,
-    "theta": _NUMBER,
+    "x": _OPTIONAL_NUMBER,
+    "y": _OPTIONAL_NUMBER,
+    "theta": _OPTIONAL_NUMBER,
+    "measured_seq": {"type": ["integer", "null"], "minimum": 0},
     "height": {"type": "string", "enum": list(HEIGHTS)},
     "mode": _MODE,
     "source": {"type": "string", "enum": ["", *COMMAND_SOURCES]},

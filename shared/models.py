@@ -526,7 +526,9 @@ class HybridModel:
 
     # ------------------------------------------------------------------ fitting
     def fit(self, demonstrations, modes: Sequence[int] | None = None, progress: Progress | None = None):
-        """Fit both models from demonstrations ``[(Z (n, d), C (n,)), ...]`` (see the module docstring).
+        """Fit both models from demonstrations ``[(Z (n, d), C (n,)), ...]`` (see the module docstring). A row of
+        Z that is NaN is a step without measurement: its decision and the moves into and out of it are not
+        learned, the modes around it still are (C is the robot's own account of what it executed).
 
         ``modes`` is the full mode set (default: the labels seen); ``progress(done, total)`` is called after
         each density is fitted.
@@ -542,11 +544,12 @@ class HybridModel:
         moves: dict[int, list[np.ndarray]] = {}
         decisions: dict[tuple[int, int], list[np.ndarray]] = {}
         for Z, C in demos:
-            for t in range(len(Z) - 1):
+            measured = ~np.isnan(Z[:, 0])
+            for t in np.flatnonzero(measured[:-1] & measured[1:]):  # a move is known when both ends were measured
                 moves.setdefault(int(C[t]), []).append(np.concatenate([Z[t + 1], Z[t]]))
         for Z, C in demos:
             previous = [initial_mode] + [int(c) for c in C[:-1]]
-            for t in range(len(Z)):
+            for t in np.flatnonzero(~np.isnan(Z[:, 0])):
                 # A mode that never drove an observed move cannot be imitated; C[-1] may be unknown.
                 if previous[t] is not None and int(C[t]) in moves:
                     decisions.setdefault((int(previous[t]), int(C[t])), []).append(Z[t])
@@ -586,7 +589,7 @@ class HybridModel:
             {
                 "densities": metadata,
                 "n_demonstrations": len(demos),
-                "n_observations": int(sum(len(Z) for Z, _ in demos)),
+                "n_observations": int(sum(np.count_nonzero(~np.isnan(Z[:, 0])) for Z, _ in demos)),
                 "bandwidth_state": np.ravel(h_state).tolist(),  # per density: see densities[...]["bandwidth"]
                 "bandwidth_mode": np.ravel(h_mode).tolist(),
             },
@@ -609,8 +612,10 @@ class HybridModel:
                 raise ValueError(
                     f"demonstration {i}: observations must be (n, d) and modes (n,), got {Z.shape} and {C.shape}"
                 )
-            if not np.all(np.isfinite(Z)):
-                raise ValueError(f"demonstration {i}: observations contain NaN or inf")
+            if np.any(np.isinf(Z)):
+                raise ValueError(f"demonstration {i}: observations contain inf")
+            if np.any(np.isnan(Z).any(axis=1) != np.isnan(Z).all(axis=1)):
+                raise ValueError(f"demonstration {i}: a pose is NaN in every dimension (not measured) or in none")
             if C.size and not (np.issubdtype(C.dtype, np.integer) or (
                 np.issubdtype(C.dtype, np.floating) and np.all(np.isfinite(C)) and np.all(C == np.round(C))
             )):

@@ -1,5 +1,8 @@
 """``python -m services.plant [--robot hex1] [--course default] [--pose-rate-hz 20] [--realtime-factor 0]
-[--watchdog-seconds 1]``: run the simulated hexapod on the bus."""
+[--watchdog-seconds 1] [--occlude-overhead] [--dropout 0.2] [--latency-steps 2] [--mocap-noise-scale 5]
+[--slip-scale 2.5]``: run the simulated hexapod on the bus (each flag also ``MIMIC_<NAME>``, e.g.
+``MIMIC_DROPOUT=0.2``). The last five are the sensing and actuation faults, off by default
+(``services.plant.sim.PlantConditions``)."""
 
 from __future__ import annotations
 
@@ -8,6 +11,7 @@ import sys
 from pydantic import Field
 
 from services.plant.service import main
+from services.plant.sim import PlantConditions
 from services.settings import ServiceSettings
 from services.zenoh_util import client_config, stop_on_signals
 
@@ -19,6 +23,18 @@ class PlantSettings(ServiceSettings):
     watchdog_seconds: float = Field(1.0, gt=0, description="idle time after which the watchdog reports a stall")
     mocap_noise: tuple[float, float, float] = Field((0.002, 0.002, 0.01), description="mocap std (m, m, rad)")
     max_steps: int = Field(150, gt=0, description="steps before an episode times out")
+    occlude_overhead: bool = Field(False, description="overhead obstacles hide the robot from the motion capture")
+    dropout: float = Field(0.0, ge=0, lt=1, description="probability that a mocap reading is lost")
+    latency_steps: int = Field(0, ge=0, le=PlantConditions.MAX_LATENCY_STEPS,
+                               description="k: the pose published after step t is the reading of step t - k")
+    mocap_noise_scale: float = Field(1.0, ge=0, allow_inf_nan=False, description="multiplies --mocap-noise")
+    slip_scale: float = Field(1.0, ge=0, allow_inf_nan=False, description="multiplies the gait's slip stds")
+
+    @property
+    def conditions(self) -> PlantConditions:
+        return PlantConditions(occlude_overhead=self.occlude_overhead, dropout=self.dropout,
+                               latency_steps=self.latency_steps, mocap_noise_scale=self.mocap_noise_scale,
+                               slip_scale=self.slip_scale)
 
 
 if __name__ == "__main__":
@@ -35,4 +51,5 @@ if __name__ == "__main__":
         watchdog_seconds=settings.watchdog_seconds,
         mocap_noise=settings.mocap_noise,
         max_steps=settings.max_steps,
+        conditions=settings.conditions,
     )

@@ -16,6 +16,11 @@ watchdog makes a stall visible: when an episode has had no command for ``watchdo
 reset arrives. With ``realtime_factor`` > 0 a step takes ``step_duration / realtime_factor`` seconds of wall
 time (its pose is published when it is done, and commands arriving meanwhile wait in the inbox); 0 means as fast
 as possible.
+
+The plant's ``conditions`` (``PlantConditions``: occlusion, dropout, latency, noise and slip scales) apply to every
+simulator it makes, and the reset event's detail names them (``condition_<field>`` entries). A step without a
+measurement still publishes its pose, with ``x``, ``y``, ``theta`` and ``measured_seq`` None; with latency
+``measured_seq`` is the earlier step the measurement was taken at.
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ import numpy as np
 import zenoh
 
 from services.courses import shipped_courses
-from services.plant.sim import HexapodSim
+from services.plant.sim import HexapodSim, PlantConditions
 from services.zenoh_util import Inbox, RejectCounter, declare_stats
 from shared import gait, keys, messages
 
@@ -39,11 +44,12 @@ class Plant:
     """Episode state of one robot: the simulator, the latest measurement and the counters."""
 
     def __init__(self, robot: str, course: str, mocap_noise: tuple[float, float, float], max_steps: int,
-                 log: logging.Logger):
+                 log: logging.Logger, conditions: PlantConditions = PlantConditions()):
         self.robot = robot
         self.default_course = course
         self.mocap_noise = mocap_noise
         self.max_steps = max_steps
+        self.conditions = conditions
         self.log = log
         self.sims: dict[str, HexapodSim] = {}
         self.sim: HexapodSim | None = None
@@ -66,12 +72,17 @@ class Plant:
                 f"unknown course {course!r}; expected one of {shipped_courses()} or {self.default_course!r}"
             )
         if course not in self.sims:
-            self.sims[course] = HexapodSim(course, mocap_noise=self.mocap_noise, max_steps=self.max_steps)
+            self.sims[course] = HexapodSim(course, mocap_noise=self.mocap_noise, max_steps=self.max_steps,
+                                           conditions=self.conditions)
         return self.sims[course]
 
-    def _measurement(self, measured: np.ndarray, info: dict, seq: int, mode: int, source: str) -> messages.Pose:
-        x, y, theta = (float(v) for v in measured)
-        return messages.Pose(self.robot, self.episode, seq, time.time(), x, y, theta, info["height"], mode, source)
+    def _measurement(self, measured: np.ndarray | None, info: dict, seq: int, mode: int, source: str) -> messages.Pose:
+        """The pose message of step ``seq``: the robot's status, and the measurement the sim delivered, if any."""
+        x = y = theta = None
+        if measured is not None:
+            x, y, theta = (float(v) for v in measured)
+        return messages.Pose(self.robot, self.episode, seq, time.time(), x, y, theta, info["measured_seq"],
+                             info["height"], mode, source)
 
     def event(self, kind: str, **detail) -> messages.Event:
         self.event_seq += 1
@@ -100,7 +111,7 @@ class Plant:
         self.watchdog_tripped = False
         self.last_command = time.monotonic()
         event = self.event("reset", course=request.course, seed=request.seed, height=info["height"],
-                           **self._true_pose_detail(info))
+                           **self._true_pose_detail(info), **self.conditions.metadata())
         return self.pose, event
 
     def command(self, command: messages.ModeCommand) -> tuple[messages.Pose, messages.Event | None] | None:
@@ -164,9 +175,10 @@ def main(
     watchdog_seconds: float = 1.0,
     mocap_noise: tuple[float, float, float] = (0.002, 0.002, 0.01),
     max_steps: int = 150,
+    conditions: PlantConditions = PlantConditions(),
 ) -> None:
     """Serve ``robot``'s plant until ``stop`` is set."""
-    plant = Plant(robot, course, mocap_noise, max_steps, log)
+    plant = Plant(robot, course, mocap_noise, max_steps, log, conditions)
     period = 1.0 / pose_rate_hz
     inbox = Inbox()
     with zenoh.open(conf) as session:
@@ -176,8 +188,8 @@ def main(
         reset_queryable = inbox.serve(session, keys.reset_key(robot), "reset")
         stats = declare_stats(session, keys.stats_key(robot, "plant"), plant.stats, inbox)
         token = session.liveliness().declare_token(keys.alive_key(robot, "plant"))
-        log.info("plant for %s on course %r (pose %.0f Hz, realtime factor %g)", robot, course, pose_rate_hz,
-                 realtime_factor)
+        log.info("plant for %s on course %r (pose %.0f Hz, realtime factor %g, %s)", robot, course, pose_rate_hz,
+                 realtime_factor, conditions)
         next_tick = time.monotonic()
         try:
             while not stop.is_set():

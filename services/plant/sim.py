@@ -1,30 +1,38 @@
 """Headless hexapod plant: pymunk 7 rigid body on the inspection course, one tripod step per command.
 
-    from services.plant.sim import HexapodSim, rollout
-    sim = HexapodSim("default", seed=0)
+    from services.plant.sim import HexapodSim, PlantConditions, rollout
+    sim = HexapodSim("default", seed=0, conditions=PlantConditions(dropout=0.2, latency_steps=2))
     pose, info = sim.reset(options={"start": (0.4, 0.475, 0.0)})   # pose: the mocap measurement (x, y, θ)
     pose, reward, terminated, truncated, info = sim.step(gait.HS)  # info["outcome"]: None | "goal" | ...
+    # pose is None when the step has no measurement; info["measured_seq"] is the step it was taken at
 
 The robot is a 0.36 m × 0.33 m box seen from above (no gravity). A step draws slip noise
 (distance, heading, lateral), then drives the dynamic body along the step's arc by setting its
 velocity on each physics sub-step; the first contact ends the run with "collision". The gait height
 switches the robot's ShapeFilter category at the start of the step, so overhead obstacles (whose mask
 holds only the high category) stop the high gait and let the low gait pass under, while walls and low
-obstacles stop both. All randomness (start draws, slip, mocap noise) comes from one numpy Generator: runs
-are reproducible under a seed.
+obstacles stop both. All randomness (start draws, slip, mocap noise, dropouts) comes from one numpy
+Generator: runs are reproducible under a seed.
+
+``PlantConditions`` adds sensing and actuation faults, all off by default: occlusion (the course's
+``[[occluded]]`` regions always, the overhead obstacles' footprints on request), dropped readings, latency,
+and scaled mocap noise and slip. With the default conditions the random stream is the one the plant has always
+drawn, so seeded runs are unchanged.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Callable
+import math
+from collections import deque
+from dataclasses import dataclass, fields
+from typing import Callable, ClassVar
 
 import numpy as np
 import pymunk
 
 from services.courses import load_course
 from shared import gait
-from shared.course import Course, footprint, triangulate
+from shared.course import Course, footprint, points_in_polygon, triangulate
 from shared.gait import GaitParams, wrap_angle
 
 OUTCOMES = ("goal", "collision", "help", "timeout")
@@ -43,15 +51,67 @@ _TYPE_ROBOT = 1
 _OBSTACLE_TYPES = {"wall": 2, "low": 3, "overhead": 4}
 
 
+@dataclass(frozen=True)
+class PlantConditions:
+    """Sensing and actuation faults of the plant; the defaults are a fault-free plant.
+
+    ``occlude_overhead``: every overhead obstacle's footprint hides the robot from the motion capture, as the
+    course's ``[[occluded]]`` regions always do. ``dropout``: the probability, in [0, 1), that a reading is
+    lost, independently per reading. ``latency_steps`` k (0..50): the reading delivered after step t is the one
+    taken after step t − k. ``mocap_noise_scale`` multiplies the sim's ``mocap_noise``, ``slip_scale`` the
+    gait's three slip stds (both ≥ 0).
+    """
+
+    occlude_overhead: bool = False
+    dropout: float = 0.0
+    latency_steps: int = 0
+    mocap_noise_scale: float = 1.0
+    slip_scale: float = 1.0
+
+    MAX_LATENCY_STEPS: ClassVar[int] = 50
+    #: the prefix of the conditions' names in an episode's metadata (reset event detail, recording metadata)
+    METADATA_PREFIX: ClassVar[str] = "condition_"
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.occlude_overhead, bool):
+            raise ValueError(f"occlude_overhead must be true or false, got {self.occlude_overhead!r}")
+        if not _is_number(self.dropout) or not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"dropout must be a probability in [0, 1), got {self.dropout!r}")
+        latency = self.latency_steps
+        if isinstance(latency, bool) or not isinstance(latency, int) or not 0 <= latency <= self.MAX_LATENCY_STEPS:
+            raise ValueError(f"latency_steps must be an int in [0, {self.MAX_LATENCY_STEPS}], got {latency!r}")
+        for name in ("mocap_noise_scale", "slip_scale"):
+            value = getattr(self, name)
+            if not _is_number(value) or value < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        for name in ("dropout", "mocap_noise_scale", "slip_scale"):
+            object.__setattr__(self, name, float(getattr(self, name)))
+
+    def metadata(self) -> dict[str, bool | int | float]:
+        """The conditions as flat scalar entries ``condition_<field>``, for an episode's metadata."""
+        return {f"{self.METADATA_PREFIX}{field.name}": getattr(self, field.name) for field in fields(self)}
+
+
+def _is_number(value) -> bool:
+    return not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
+
+
 class HexapodSim:
     """The hexapod on a course, stepped one gait command at a time (gymnasium's conventions, headless).
 
     ``mocap_noise`` is the per-axis std (m, m, rad) of the Gaussian motion-capture error; ``substeps``
     physics steps make up one gait step; ``seed`` (an int, or a Generator used as is) starts the random
-    stream. ``reset`` must be called before ``step``. The observation is the measured pose (x, y, θ);
+    stream; ``conditions`` are the sensing and actuation faults. ``reset`` must be called before ``step``.
     ``step`` returns ``(observation, reward, terminated, truncated, info)`` with ``info["outcome"]`` one of
     ``OUTCOMES`` or None: goal, collision and help terminate the run, timeout truncates it. The reward is
     always 0.0 (imitation has none).
+
+    The observation is the measured pose (x, y, θ), or None when the step delivers no measurement; then
+    ``info["measured_seq"]`` is None too, else the step the reading was taken at (0: the reset pose, t: after
+    step t). The reset pose is always measured: the robot is placed at a known start. After step t a reading
+    of the true pose is taken, with its mocap noise; it is lost when the robot's true centre is in an occluded
+    region or it drops out, and a lost reading is never delivered. With latency k, step t delivers the reading
+    taken after step t − k, or nothing while t − k < 1.
     """
 
     def __init__(
@@ -62,6 +122,7 @@ class HexapodSim:
         max_steps: int = 150,
         seed: int | np.random.Generator | None = None,
         substeps: int = 8,
+        conditions: PlantConditions = PlantConditions(),
     ):
         self.course = course if isinstance(course, Course) else load_course(course, gait)
         noise = np.asarray(mocap_noise, dtype=float)
@@ -71,8 +132,16 @@ class HexapodSim:
             raise ValueError(f"max_steps must be a positive int, got {max_steps!r}")
         if not isinstance(substeps, int) or substeps < 1:
             raise ValueError(f"substeps must be a positive int, got {substeps!r}")
+        if not isinstance(conditions, PlantConditions):
+            raise ValueError(f"conditions must be a PlantConditions, got {type(conditions).__name__}")
         self.mocap_noise = noise
         self.gait = gait
+        self.conditions = conditions
+        self._mocap_std = noise * conditions.mocap_noise_scale
+        #: slip stds in the order they are drawn: distance, lateral, heading
+        self._slip_std = conditions.slip_scale * np.array(
+            [gait.slip_distance_std, gait.slip_lateral_std, gait.slip_heading_std])
+        self._occluders = self.course.occluded + (self.course.overhead if conditions.occlude_overhead else ())
         self.max_steps = max_steps
         self.substeps = substeps
         self._rng = np.random.default_rng(seed)
@@ -108,9 +177,11 @@ class HexapodSim:
         body = footprint(pose, self.gait.robot_length, self.gait.robot_width)
         if float(self.course.polygon_clearance(body, "high")) <= 0.0:
             raise ValueError(f"start pose {tuple(np.round(pose, 3))} overlaps a wall or obstacle")
-        return self._measure(), self._info()
+        # readings taken after the last k + 1 steps, the oldest first: the one delivered is k steps old
+        self._readings: deque[np.ndarray | None] = deque(maxlen=self.conditions.latency_steps + 1)
+        return self._measure(self.true_pose), self._info(measured_seq=0)
 
-    def step(self, mode: int) -> tuple[np.ndarray, float, bool, bool, dict]:
+    def step(self, mode: int) -> tuple[np.ndarray | None, float, bool, bool, dict]:
         """Execute one command: a tripod step in a walking mode (1..6), or HELP (-1) which ends the run."""
         if self._space is None:
             raise RuntimeError("call reset() before step()")
@@ -127,10 +198,8 @@ class HexapodSim:
         self._height = gait.height_of(mode)
         self._robot_shape.filter = _ROBOT_FILTER[self._height]
         forward, dtheta = self.gait.nominal_step(mode)
-        forward += self._rng.normal(0.0, self.gait.slip_distance_std)
-        lateral = self._rng.normal(0.0, self.gait.slip_lateral_std)
-        dtheta += self._rng.normal(0.0, self.gait.slip_heading_std)
-        self._drive(before, forward, lateral, dtheta)
+        forward_slip, lateral, heading_slip = self._rng.normal(0.0, self._slip_std)
+        self._drive(before, forward + forward_slip, lateral, dtheta + heading_slip)
         after = self.true_pose
         self._distance += float(np.hypot(*(after[:2] - before[:2])))
 
@@ -150,23 +219,41 @@ class HexapodSim:
 
     # ---------------------------------------------------------------- internals
 
-    def _measure(self) -> np.ndarray:
-        measured = self.true_pose + self._rng.normal(0.0, 1.0, 3) * self.mocap_noise
+    def _measure(self, true_pose: np.ndarray) -> np.ndarray:
+        """``true_pose`` with the mocap noise."""
+        measured = true_pose + self._rng.normal(0.0, 1.0, 3) * self._mocap_std
         measured[2] = wrap_angle(measured[2])
         return measured
 
-    def _transition(self) -> tuple[np.ndarray, float, bool, bool, dict]:
-        """What ``step`` returns: the measured pose, reward 0.0, terminated, truncated, info."""
-        terminated = self._outcome in ("goal", "collision", "help")
-        return self._measure(), 0.0, terminated, self._outcome == "timeout", self._info()
+    def _reading(self) -> np.ndarray | None:
+        """The reading taken after a step: None when the robot is hidden or the reading drops out. The noise is
+        drawn either way, so occlusion does not shift the random stream; the dropout draw happens only when
+        dropouts are on."""
+        true_pose = self.true_pose
+        measured = self._measure(true_pose)
+        dropout = self.conditions.dropout
+        if dropout > 0.0 and self._rng.random() < dropout:
+            return None
+        if any(points_in_polygon(true_pose[:2], polygon) for polygon in self._occluders):
+            return None
+        return measured
 
-    def _info(self) -> dict:
+    def _transition(self) -> tuple[np.ndarray | None, float, bool, bool, dict]:
+        """What ``step`` returns: the delivered measurement (or None), reward 0.0, terminated, truncated, info."""
+        self._readings.append(self._reading())
+        delivered = self._readings[0] if len(self._readings) == self._readings.maxlen else None
+        measured_seq = None if delivered is None else self._steps - self.conditions.latency_steps
+        terminated = self._outcome in ("goal", "collision", "help")
+        return delivered, 0.0, terminated, self._outcome == "timeout", self._info(measured_seq)
+
+    def _info(self, measured_seq: int | None) -> dict:
         info = {
             "true_pose": self.true_pose,
             "height": self._height,
             "distance": self._distance,
             "steps": self._steps,
             "outcome": self._outcome,
+            "measured_seq": measured_seq,
         }
         if self._hit is not None:
             info["hit"] = self._hit
@@ -229,10 +316,13 @@ class HexapodSim:
 @dataclass
 class Rollout:
     """One run. Step k takes ``true_poses[k]`` to ``true_poses[k + 1]`` with ``modes[k]``;
-    ``heights[k]`` is the gait height after step k (``heights[0]`` is the start height)."""
+    ``heights[k]`` is the gait height after step k (``heights[0]`` is the start height). ``measured_poses[k]``
+    is the measurement delivered after step k, a row of NaN when there was none; ``measured_seq[k]`` is the step
+    it was taken at (k without latency), None when there was none."""
 
     true_poses: np.ndarray  # (n + 1, 3)
     measured_poses: np.ndarray  # (n + 1, 3)
+    measured_seq: list[int | None]  # n + 1
     modes: np.ndarray  # (n,) int
     heights: list[str]  # n + 1
     outcome: str
@@ -241,28 +331,32 @@ class Rollout:
 
 def rollout(
     sim: HexapodSim,
-    act: Callable[[np.ndarray, str], int],
+    act: Callable[[np.ndarray | None, str], int],
     seed: int | None = None,
     start=None,
     feedback: str = "true",
 ) -> Rollout:
     """Run ``act(pose, height) -> mode`` on ``sim`` until an outcome; ``feedback`` picks the pose it sees
-    ("true" for the scripted expert, who stands in for a human watching the robot, or "measured")."""
+    ("true" for the scripted expert, who stands in for a human watching the robot, or "measured": the delivered
+    measurement, None after a step that delivered none)."""
     if feedback not in ("true", "measured"):
         raise ValueError(f"feedback must be 'true' or 'measured', got {feedback!r}")
     measured, info = sim.reset(seed=seed, options={"start": start})
     true_poses, measured_poses, modes, heights = [info["true_pose"]], [measured], [], [info["height"]]
+    measured_seq = [info["measured_seq"]]
     terminated = truncated = False
     while not (terminated or truncated):
         mode = act(info["true_pose"] if feedback == "true" else measured, info["height"])
         measured, _, terminated, truncated, info = sim.step(mode)
         true_poses.append(info["true_pose"])
-        measured_poses.append(measured)
+        measured_poses.append(np.full(3, np.nan) if measured is None else measured)
+        measured_seq.append(info["measured_seq"])
         modes.append(mode)
         heights.append(info["height"])
     return Rollout(
         true_poses=np.array(true_poses),
         measured_poses=np.array(measured_poses),
+        measured_seq=measured_seq,
         modes=np.array(modes, dtype=int),
         heights=heights,
         outcome=info["outcome"],

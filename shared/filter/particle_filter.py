@@ -4,6 +4,8 @@
     pf = ParticleFilter(model, GaussianMeasurement(std=0.05), n_particles=200, propagation="sample", rng=0)
     pf.reset(z0, m0)                 # particles around the first observation, all in the known mode m0
     decision = pf.step(z)            # Decision: decision.mode is the command for now (-1: call for help)
+    decision = pf.step(None)         # a step without measurement: prediction only
+    decision = pf.step(z, lag=2)     # a late measurement, of the pose two steps ago (max_measurement_lag >= 2)
 """
 
 from __future__ import annotations
@@ -68,6 +70,10 @@ class ParticleFilter:
         arrived under (the information vector I_t of §2.2 holds the executed modes). Needed when modes differ
         in something the state does not show (the hexapod's gait height): sampled modes that disagree with
         the executed one would otherwise survive every correction. False (default) is Algorithm 1 as written.
+    max_measurement_lag : how many steps late a measurement may be (``step(z, lag=k)``). Each particle keeps
+        the states its ancestors had over that many steps (resampling carries the history along), and a late
+        measurement weights the particles by the state they had when it was taken: the correction is exact for
+        the delay, with nothing re-run. 0 (default): measurements are of the current pose.
     rng : seed or numpy Generator; the same seed gives the same decisions
 
     State set by ``reset``: ``particles_`` (N_p, d); ``mode_columns_`` (N_p,), each particle's mode as a
@@ -88,6 +94,7 @@ class ParticleFilter:
         backend: str = "numba",
         measurement_injection: float = 0.0,
         known_commands: bool = False,
+        max_measurement_lag: int = 0,
         rng=None,
     ):
         self.model = model
@@ -101,6 +108,7 @@ class ParticleFilter:
         self.backend = backend
         self.measurement_injection = measurement_injection
         self.known_commands = known_commands
+        self.max_measurement_lag = max_measurement_lag
         self.rng = rng
 
     # ------------------------------------------------------------------ set-up
@@ -115,6 +123,9 @@ class ParticleFilter:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        lag = self.max_measurement_lag
+        if isinstance(lag, bool) or not isinstance(lag, (int, np.integer)) or not 0 <= lag <= 100:
+            raise ValueError(f"max_measurement_lag must be an integer in [0, 100], got {lag!r}")
         if not 0.0 <= float(self.help_threshold) <= 1.0:
             raise ValueError(f"help_threshold must lie in [0, 1], got {self.help_threshold}")
         if not 0.0 <= float(self.measurement_injection) < 1.0:
@@ -150,6 +161,8 @@ class ParticleFilter:
         self.mode_columns_ = np.full(n, self._index[int(m0)], dtype=np.int64)
         self.mode_belief_ = np.zeros((n, len(self.modes_)))  # each particle's α over the mode it arrived under
         self.mode_belief_[:, self._index[int(m0)]] = 1.0
+        #: history_[j]: each particle's ancestor's state j + 1 steps ago, for late measurements
+        self.history_ = np.empty((0, n, self.n_dims_))
         self.t_ = 0
         self.done_: Decision | None = None
         settings = ProposalSettings(n_candidates=int(self.n_candidates), radius=self.radius, backend=self.backend)
@@ -157,22 +170,36 @@ class ParticleFilter:
         return self
 
     # -------------------------------------------------------------------- step
-    def step(self, z) -> Decision:
-        """Consume z_t (measurement of the current pose) and return the command C[t] for that pose."""
+    def step(self, z, lag: int = 0) -> Decision:
+        """Consume the measurement of step t and return the command C[t] for the current pose: ``z`` of the
+        current pose (``lag`` 0), of the pose ``lag`` steps ago (a late measurement), or None when this step has
+        none: then Algorithm 1 skips the correction and the particles only move by the model (the belief
+        spreads as it should)."""
         if not hasattr(self, "particles_"):
             raise ValueError("call reset(z0, m0) before step(z)")
         if self.done_ is not None:
             return self.done_
-        if self.measurement_injection > 0:
-            self._inject_around(z)
-        log_w = self.measurement_model.logpdf(z, self.particles_)
-        if log_w.shape != (len(self.particles_),) or not np.all(np.isfinite(log_w) | (log_w == -np.inf)):
-            raise ValueError("measurement model must return one finite log-likelihood (or -inf) per particle")
-        if np.all(log_w == -np.inf):
-            log_w = np.zeros_like(log_w)  # the measurement rules out every particle: keep the prediction
-        w = np.exp(log_w - logsumexp(log_w))
-        mean, spread = self._moments(self.particles_, w)
-        keep = low_variance_resample(w, self.rng_)
+        if isinstance(lag, bool) or not isinstance(lag, (int, np.integer)) or not 0 <= lag <= self.max_measurement_lag:
+            raise ValueError(f"lag must be an integer in [0, max_measurement_lag={self.max_measurement_lag}], got {lag!r}")
+        if z is None or lag > self.t_:  # no measurement, or one older than the episode
+            w = np.full(len(self.particles_), 1.0 / len(self.particles_))
+            mean, spread = self._moments(self.particles_, w)
+            keep = np.arange(len(self.particles_))
+        else:
+            if self.measurement_injection > 0 and lag == 0:  # redraw around a measurement of where it is now
+                self._inject_around(z)
+            measured = self.particles_ if lag == 0 else self.history_[lag - 1]
+            log_w = self.measurement_model.logpdf(z, measured)
+            if log_w.shape != (len(self.particles_),) or not np.all(np.isfinite(log_w) | (log_w == -np.inf)):
+                raise ValueError("measurement model must return one finite log-likelihood (or -inf) per particle")
+            if np.all(log_w == -np.inf):
+                log_w = np.zeros_like(log_w)  # the measurement rules out every particle: keep the prediction
+            w = np.exp(log_w - logsumexp(log_w))
+            mean, spread = self._moments(self.particles_, w)
+            keep = low_variance_resample(w, self.rng_)
+        if self.max_measurement_lag > 0:
+            self.history_ = np.concatenate([self.particles_[keep][None], self.history_[:, keep]])
+            self.history_ = self.history_[: self.max_measurement_lag]
         moved = self.proposal_.propagate(self.particles_[keep], self.mode_columns_[keep], self.mode_belief_[keep], keep)
         self.particles_, self.mode_columns_, self.mode_belief_, probabilities = moved
         self.t_ += 1

@@ -58,7 +58,7 @@ def write_demo(
     executed = [gait.HS, *(int(mode) for mode in C)]
     for t, pose in enumerate(Z):
         mode = executed[t]
-        add(keys.pose_key(robot), messages.Pose(robot, episode_id, t, stamp(), *map(float, pose), gait.height_of(mode),
+        add(keys.pose_key(robot), messages.Pose(robot, episode_id, t, stamp(), *map(float, pose), t, gait.height_of(mode),
                                                 mode, "" if t == 0 else "operator"))
         if t < len(C):
             add(keys.cmd_key(robot), messages.ModeCommand(robot, episode_id, t, t + 1, stamp(), int(C[t]), "operator"))

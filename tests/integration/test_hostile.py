@@ -17,7 +17,7 @@ N_PAYLOADS = 10_000
 N_RESET_QUERIES = 300
 
 VALID = {
-    "pose": messages.Pose(ROBOT, "p1-1", 1, 1.0, 0.5, 0.5, 0.0, "high", 1, "operator"),
+    "pose": messages.Pose(ROBOT, "p1-1", 1, 1.0, 0.5, 0.5, 0.0, 1, "high", 1, "operator"),
     "cmd": messages.ModeCommand(ROBOT, "p1-1", 1, 1, 1.0, 1, "operator"),
     "event": messages.Event(ROBOT, "p1-1", 1, 1.0, "goal", {}),
     "reset": messages.ResetRequest("default"),

@@ -10,7 +10,7 @@ def event(kind, episode="p1-1", **detail):
 
 
 def pose(seq, episode="p1-1"):
-    return msg.Pose("hex1", episode, seq, 1.0, 0.0, 0.0, 0.0, "high", gait.HS, "" if seq == 0 else "operator")
+    return msg.Pose("hex1", episode, seq, 1.0, 0.0, 0.0, 0.0, seq, "high", gait.HS, "" if seq == 0 else "operator")
 
 
 def test_each_pose_of_the_running_episode_is_answered_once():

@@ -1,4 +1,5 @@
-"""The filter's two robustness options: sensor resetting (measurement_injection) and known_commands."""
+"""The filter's robustness options (sensor resetting, known_commands) and its measurement stream: steps
+without measurement, late measurements."""
 
 import numpy as np
 import pytest
@@ -79,3 +80,48 @@ def test_every_propagation_uses_the_pooled_mode_rule(propagation):
         probabilities.append(pf.step([3.5]).probabilities)
     np.testing.assert_allclose(probabilities[0], probabilities[1], atol=0.08)
     assert probabilities[0][1] > 0.8  # inside the slow zone every previous mode says "slow"
+
+
+def test_steps_without_measurement_predict_only_and_the_belief_spreads(model):
+    measurement = GaussianMeasurement(std=0.01, outlier_weight=0.0)
+    pf = ParticleFilter(model, measurement, n_particles=400, rng=5).reset([0.1], 1)
+    first = pf.step([0.1])
+    spreads, means = [], []
+    for _ in range(6):
+        decision = pf.step(None)
+        spreads.append(decision.spread[0])
+        means.append(decision.mean[0])
+        assert decision.mode in (1, 2) and abs(decision.probabilities.sum() - 1) < 1e-9
+    assert first.spread[0] < spreads[0] < spreads[-1]                 # no correction: the cloud spreads
+    np.testing.assert_allclose(np.diff([first.mean[0], *means]), 0.25, atol=0.03)  # and moves with the model
+
+
+def late_tracking_error(model, lag: int, declared_lag: int, steps=20, seed=2) -> float:
+    """Mean |estimate − truth| when every measurement arrives ``lag`` steps late and the filter is told it is
+    ``declared_lag`` steps late; the robot's speed varies, so a stale reading misleads a filter that takes it
+    for current."""
+    rng = np.random.default_rng(seed)
+    measurement = GaussianMeasurement(std=0.005, outlier_weight=0.0)
+    pf = ParticleFilter(model, measurement, n_particles=400, max_measurement_lag=3, rng=seed).reset([0.1], 1)
+    truth = [0.1]
+    errors = []
+    for t in range(steps):
+        z = [truth[t - lag]] if t >= lag else None
+        decision = pf.step(z, lag=declared_lag if z is not None else 0)
+        errors.append(abs(decision.mean[0] - truth[t]))
+        truth.append(truth[-1] + 0.25 + rng.normal(0, 0.02))
+    return float(np.mean(errors[lag + 2:]))
+
+
+def test_a_late_measurement_corrects_the_state_it_was_taken_at(model):
+    aware = late_tracking_error(model, lag=2, declared_lag=2)
+    naive = late_tracking_error(model, lag=2, declared_lag=0)
+    assert aware < 0.06 and naive > 0.4  # taken for current, a 2-step-old reading puts the estimate 0.5 m back
+
+
+def test_a_lag_beyond_the_history_is_refused(model):
+    pf = ParticleFilter(model, GaussianMeasurement(std=0.01), max_measurement_lag=1, rng=0).reset([0.1], 1)
+    with pytest.raises(ValueError, match="lag must be an integer in \\[0, max_measurement_lag=1\\]"):
+        pf.step([0.1], lag=2)
+    with pytest.raises(ValueError, match="max_measurement_lag"):
+        ParticleFilter(model, GaussianMeasurement(std=0.01), max_measurement_lag=-1).reset([0.1], 1)

@@ -11,7 +11,8 @@ from hypothesis import strategies as st
 from services.zenoh_util import RejectCounter
 from shared import messages as msg
 
-POSE = msg.Pose("hex1", "5f0c9a1e-2", 4, 1700000000.25, 1.5, -0.25, 3.0, "low", 5, "operator")
+POSE = msg.Pose("hex1", "5f0c9a1e-2", 4, 1700000000.25, 1.5, -0.25, 3.0, 3, "low", 5, "operator")
+UNMEASURED = msg.Pose("hex1", "5f0c9a1e-2", 5, 1700000000.5, None, None, None, None, "low", 5, "operator")
 EXAMPLES = [
     POSE,
     msg.ModeCommand("hex1", "5f0c9a1e-2", 4, 0, 12.0, 4, "operator"),
@@ -24,6 +25,7 @@ EXAMPLES = [
     msg.ResetReply("default", 7, POSE),
     msg.Belief("hex1", "5f0c9a1e-2", 4, 1, 2.0, {1: 0.25, 4: 0.75}, 4, (1.0, 2.0, 0.5), (0.1, 0.1, 0.0)),
     msg.ModelAnnouncement("m1", 1700000000.0, "HybridModel/v1", 2048),
+    UNMEASURED,
 ]
 
 
@@ -49,6 +51,12 @@ def test_json_schema_describes_the_wire_map(message):
     assert set(schema["properties"]) == set(wire(message)) == set(schema["required"])
     assert schema["additionalProperties"] is False
     assert schema["title"] == f"{type(message).__name__}/v{msg.VERSIONS[type(message).__name__]}"
+
+
+def test_a_pose_without_measurement_says_so():
+    pose = msg.decode(msg.encode(UNMEASURED), msg.Pose)
+    assert not pose.measured and pose.measurement is None and pose.x is None
+    assert POSE.measured and POSE.measurement == (1.5, -0.25, 3.0) and POSE.measured_seq == 3
 
 
 def test_encoding_string():
@@ -102,6 +110,9 @@ BAD = [
     (msg.Pose, mutate(POSE, _v=1), "version must be 2"),
     (msg.Pose, mutate(POSE, episode="a*b"), "episode: invalid episode id"),
     (msg.Pose, mutate(POSE, mode=0), "mode must be one of"),
+    (msg.Pose, mutate(POSE, x=None), "all set or all null"),
+    (msg.Pose, mutate(UNMEASURED, theta=0.5), "all set or all null"),
+    (msg.Pose, mutate(POSE, measured_seq=5), "measured_seq (5) cannot come after seq (4)"),
     (msg.Pose, mutate(POSE, source="teleop"), "source must be one of"),
     (msg.ModeCommand, mutate(EXAMPLES[1], pose_seq=-1), "pose_seq must be >= 0"),
     (msg.ModeCommand, mutate(EXAMPLES[1], episode=DELETE), "missing ['episode']"),

@@ -185,7 +185,9 @@ def test_oversized_blob_is_refused(model):
 @pytest.mark.parametrize(
     "demos, kwargs, message",
     [
-        ([(np.array([[0.0], [np.nan], [1.0]]), np.array([1, 1, 1]))], {}, "NaN"),
+        ([(np.array([[0.0], [np.inf], [1.0]]), np.array([1, 1, 1]))], {}, "inf"),
+        ([(np.array([[0.0, 0.0], [np.nan, 1.0], [1.0, 1.0]]), np.array([1, 1, 1]))], {}, "NaN in every dimension"),
+        ([(np.array([[0.0], [np.nan], [np.nan]]), np.array([1, 1, 1]))], {}, "no move"),
         ([(np.zeros((3, 1)), np.ones(3, int)), (np.zeros((3, 2)), np.ones(3, int))], {}, "dimensions"),
         ([(np.zeros((3, 1)), np.array([1, 2, 7]))], {"modes": [1, 2]}, "not in modes"),
         ([(np.zeros((3, 1)), np.array([1, -1, 1]))], {}, "reserved"),
@@ -454,3 +456,20 @@ def test_version_1_blobs_still_load():
 def test_blob_decoding_is_strict(model, edit, message):
     with pytest.raises(ValueError, match=message):
         HybridModel.from_bytes(_tamper(model.to_bytes(), edit))
+
+
+def test_steps_without_measurement_train_nothing_around_them_but_keep_the_mode_sequence():
+    rng = np.random.default_rng(0)
+    Z = np.cumsum(rng.normal(0.1, 0.01, (40, 1)), axis=0)
+    C = np.where(np.arange(40) < 20, 1, 2)
+    holes = Z.copy()
+    holes[[5, 21, 30]] = np.nan
+    full = HybridModel(bandwidth=0.05, initial_mode=1).fit([(Z, C)])
+    gappy = HybridModel(bandwidth=0.05, initial_mode=1).fit([(holes, C)])
+    assert gappy.metadata_["n_observations"] == 37
+    # moves out of and into each hole are lost (2 per hole), decisions at the holes too
+    assert gappy.metadata_["densities"]["state/1"]["n_samples"] == full.metadata_["densities"]["state/1"]["n_samples"] - 2
+    assert gappy.metadata_["densities"]["state/2"]["n_samples"] == full.metadata_["densities"]["state/2"]["n_samples"] - 4
+    assert gappy.mode.counts_.sum() == full.mode.counts_.sum() - 3
+    # the switch 1 -> 2 at t = 20 is still a decision (its previous mode is known though pose 21 is missing)
+    assert gappy.mode.counts_[0, 1] == full.mode.counts_[0, 1] == 1

@@ -172,7 +172,7 @@ def _service(default="bayes", policy_map=None):
 
 
 def _pose(robot, seq, z, episode="p-1", height="high"):
-    return messages.Pose(robot, episode, seq, 1.0 + seq, float(z[0]), float(z[1]), float(z[2]), height, gait.HS,
+    return messages.Pose(robot, episode, seq, 1.0 + seq, float(z[0]), float(z[1]), float(z[2]), seq, height, gait.HS,
                          "" if seq == 0 else "policy")
 
 

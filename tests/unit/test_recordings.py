@@ -15,7 +15,8 @@ EPISODE = "p1-1"
 
 
 def pose(seq, x, mode=gait.HS, episode=EPISODE, robot="hex1"):
-    return msg.Pose(robot, episode, seq, float(seq), x, 2 * x, 0.1 * x, "high", mode, "" if seq == 0 else "operator")
+    return msg.Pose(robot, episode, seq, float(seq), x, 2 * x, 0.1 * x, seq, "high", mode,
+                    "" if seq == 0 else "operator")
 
 
 def command(pose_seq, mode, episode=EPISODE, robot="hex1"):
