@@ -11,7 +11,8 @@ Channels are the Zenoh keys, message encoding ``msgpack``, schema the message's 
 ``jsonschema``). The file is written in small uncompressed chunks handed to the OS after every chunk, so a kill
 -9 leaves every finished chunk readable. Until a clean end the file is named ``*.incomplete.mcap``; ``finish``
 renames it to ``*.mcap``. A ``demo`` metadata record is written at the start (``complete: false``) and, on a
-clean end, again with the outcome and the sample counts.
+clean end, again with the outcome and the sample counts; it names the plant's conditions as the reset event does
+(``condition_dropout: "0.2"``, ``condition_occlude_overhead: "true"``, ...).
 
 Reading never raises for a bad file: a torn tail keeps what came before it (``truncated``), and a file whose
 records or messages cannot be decoded, or that mixes robots or episodes, comes back with ``problem`` set.
@@ -41,6 +42,8 @@ METADATA_NAME = "demo"
 DEMOS_SUBDIR = "demos"
 #: the schemas a recording holds, by the name of their MCAP schema record's first part
 RECORDED_SCHEMAS = ("Pose", "ModeCommand", "Event", "Belief")
+#: the reset event's entries that name the plant's conditions (services.plant.sim.PlantConditions.metadata)
+CONDITION_PREFIX = "condition_"
 
 
 class _FlushingStream:
@@ -84,6 +87,8 @@ class EpisodeWriter:
             "complete": "false",
             "started": f"{self.started:.6f}",
         }
+        self.metadata.update({key: _metadata_text(value) for key, value in reset.detail.items()
+                              if key.startswith(CONDITION_PREFIX)})
         self._file = open(self.path, "wb")
         self._writer = Writer(_FlushingStream(self._file), chunk_size=chunk_size, compression=CompressionType.NONE)
         self._writer.start(profile="mimic", library="mimic-logger")
@@ -147,6 +152,11 @@ class EpisodeWriter:
         """No clean end (new reset, shutdown): close the file but keep it flagged incomplete."""
         self._close(f"incomplete:{reason}", complete=False)
         return self.path
+
+
+def _metadata_text(value) -> str:
+    """A reset event's detail value as MCAP metadata text (str -> str): JSON's spelling for bools and null."""
+    return value if isinstance(value, str) else json.dumps(value)
 
 
 @dataclass

@@ -75,6 +75,7 @@ class BayesConfig:
     help_threshold: float = 0.25
     measurement_injection: float = 0.1
     known_commands: bool = True
+    max_measurement_lag: int = 5
     seed: int | None = 0
 
     def __post_init__(self) -> None:
@@ -92,6 +93,9 @@ class BayesConfig:
             raise ValueError(f"help_threshold must lie in [0, 1], got {self.help_threshold!r}")
         if not 0.0 <= self.measurement_injection < 1.0:
             raise ValueError(f"measurement_injection must lie in [0, 1), got {self.measurement_injection!r}")
+        lag = self.max_measurement_lag
+        if isinstance(lag, bool) or not isinstance(lag, int) or not 0 <= lag <= 100:
+            raise ValueError(f"max_measurement_lag must be an int in [0, 100], got {lag!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -136,13 +140,19 @@ class BayesPolicy:
         self.filter_ = ParticleFilter(
             self.model, measurement, n_particles=config.n_particles, propagation=config.propagation,
             help_threshold=config.help_threshold, measurement_injection=config.measurement_injection,
-            known_commands=config.known_commands, rng=config.seed if seed is None else seed,
+            known_commands=config.known_commands, max_measurement_lag=config.max_measurement_lag,
+            rng=config.seed if seed is None else seed,
         ).reset(_pose(pose), check_code(initial_mode))
 
-    def act(self, pose) -> PolicyDecision:
+    def act(self, pose, lag: int = 0) -> PolicyDecision:
+        """The decision at this step: ``pose`` is its measurement, None when it has none, and ``lag`` says how
+        many steps old the measurement is (one older than ``max_measurement_lag`` counts as none)."""
         if not hasattr(self, "filter_"):
             raise ValueError("call reset(pose, initial_mode) before act(pose)")
-        decision = self.filter_.step(_pose(pose))
+        if pose is None or lag > self.config.max_measurement_lag:
+            decision = self.filter_.step(None)
+        else:
+            decision = self.filter_.step(_pose(pose), lag=lag)
         probabilities = {int(m): float(p) for m, p in zip(decision.modes, decision.probabilities)}
         return PolicyDecision(int(decision.mode), probabilities, float(decision.majority), _triple(decision.mean),
                               _triple(decision.spread))

@@ -5,7 +5,8 @@
                        (source=operator) naming that episode and pose on cmd/mode
     events (end)    -> stop commanding until the next reset
 
-The expert sees only what travels on the bus: the measured pose and the gait height in the Pose message.
+The expert sees only what travels on the bus: the measured pose and the gait height in the Pose message. A step
+without measurement (occluded markers, a dropped frame) is answered from the last measurement it had.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ class ExpertTeleop:
         self.courses: dict[str, Course] = {}
         self.expert: ExpertOperator | None = None
         self.tracker = EpisodeTracker()
+        self.last_measurement: tuple[float, float, float] | None = None
         self.command_seq = 0
         self.counters: Counter[str] = Counter()
         self.rejects = RejectCounter(log, "teleop")
@@ -60,7 +62,9 @@ class ExpertTeleop:
         return self._act(pose) if self.tracker.on_pose(pose) else None
 
     def _act(self, pose: messages.Pose) -> messages.ModeCommand:
-        mode = self.expert.act((pose.x, pose.y, pose.theta), pose.height)
+        if pose.measured:
+            self.last_measurement = pose.measurement
+        mode = self.expert.act(self.last_measurement, pose.height)
         self.command_seq += 1
         self.counters["commands"] += 1
         return messages.ModeCommand(self.robot, pose.episode, pose.seq, self.command_seq, time.time(), int(mode),

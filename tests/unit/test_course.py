@@ -153,3 +153,30 @@ def test_route_must_end_in_goal(default_dict):
     data["route"][-1] = {"point": [3.975, 2.1], "height": "medium"}
     with pytest.raises(ValueError, match=r"route\[7\]\.height must be one of"):
         Course.from_dict(data)
+
+
+# ---------------------------------------------------------------- occluded regions
+
+
+def test_occluded_regions_are_optional_polygons(default_dict):
+    assert load_course("default").occluded == ()
+    blind_spots = [{"polygon": [[0.6, 0.0], [0.85, 0.0], [0.85, 0.95]]},
+                   {"polygon": [[2.0, 1.0], [2.4, 1.0], [2.4, 1.5], [2.0, 1.5]]}]
+    course = Course.from_dict(edited(default_dict, occluded=blind_spots))
+    assert len(course.occluded) == 2 and course.occluded[1].shape == (4, 2)
+    np.testing.assert_array_equal(course.occluded[0], blind_spots[0]["polygon"])
+    assert len(course.low) == 1 and len(course.overhead) == 1  # they stop nothing: not obstacles
+
+
+@pytest.mark.parametrize("occluded, message", [
+    ({"polygon": [[0, 0], [1, 0], [1, 1]]}, r"course field 'occluded' must be a list of tables \(\[\[occluded\]\] in TOML\)"),
+    ([{"points": [[0, 0], [1, 0], [1, 1]]}], r"occluded\[0\] is missing the required field 'polygon'"),
+    ([{"polygon": [[0, 0], [1, 0]]}], r"occluded\[0\]\.polygon must be a list of at least 3 \[x, y\] points"),
+    ([{"polygon": [[0, 0], [1, 0], [1, "up"]]}], r"occluded\[0\]\.polygon\[2\]\[1\] must be a finite number"),
+    ([{"polygon": [[2.9, 1.8], [3.4, 2.3], [3.4, 1.8], [2.9, 2.3]]}], r"occluded\[0\]\.polygon is self-intersecting"),
+    ([{"polygon": [[0, 0], [1, 0], [1, 1]]}, {"polygon": [[0, 0], [1, 0], [2, 0]]}],
+     r"occluded\[1\]\.polygon is degenerate: its area is zero"),
+])
+def test_bad_occluded_regions_are_refused_by_name(default_dict, occluded, message):
+    with pytest.raises(ValueError, match=message):
+        Course.from_dict(edited(default_dict, occluded=occluded))
