@@ -1,16 +1,21 @@
-"""The paper's supervised baselines (§5.2): pose (x, y, θ) -> next mode, with a −1 "call for help" rule.
+"""The paper's supervised baselines (§5.2), pose (x, y, θ) -> next mode with a −1 "call for help" rule, and
+behaviour cloning with memory, (pose, previous mode) -> next mode, the baseline a practitioner would try today.
 
-    from shared.baselines import KNNPolicy, GMMPolicy
+    from shared.baselines import BCPolicy, GMMPolicy, KNNPolicy
     knn = KNNPolicy(n_neighbors=1).fit([(Z, C), ...])     # Z (n, 3) poses, C (n,) commanded modes
     knn.predict(X)                                        # (n,) mode codes, −1 where no demo pose is near
     gmm = GMMPolicy(max_components=10, random_state=0).fit([(Z, C), ...])
     gmm.predict_proba(X)                                  # (n, K) posteriors, columns in gmm.classes_
+    bc = BCPolicy(random_state=0).fit([(Z, C), ...])
+    bc.predict(X, previous)                               # (n,) mode codes, never −1; previous: C[t-1] of each
 
-Both learn from the same pairs as the Bayesian mode model: pose ``Z[t]`` -> commanded mode ``C[t]``
-(see shared/models.py). Unlike the particle filter they see only the current pose, no history.
+All learn from the same pairs as the Bayesian mode model: pose ``Z[t]`` -> commanded mode ``C[t]``, decided
+after ``C[t-1]`` (see shared/models.py). KNN and GMM see only the current pose; BC also the previous command,
+the one piece of history a behaviour-cloning policy usually gets. Unlike the particle filter none of them
+tracks a belief.
 
-Heading: θ is periodic on [−π, π). KNN embeds it as (cos θ, sin θ) (see KNNPolicy); GMM fits each mode's
-headings unwrapped around that mode's circular mean (see GMMPolicy).
+Heading: θ is periodic on [−π, π). KNN and BC embed it as (cos θ, sin θ) (see KNNPolicy); GMM fits each
+mode's headings unwrapped around that mode's circular mean (see GMMPolicy).
 
 No pickle: ``policy.to_dict()`` / ``Policy.from_dict(d)`` give and take plain msgpack-able dicts, validated on
 the way in, so the fitted baselines travel with the model (shared/bundle.py).
@@ -22,11 +27,13 @@ import math
 from contextlib import contextmanager
 
 import numpy as np
-from scipy.special import logsumexp
+from scipy.special import expit, logsumexp, softmax
+from sklearn.ensemble import HistGradientBoostingClassifier
 from sklearn.mixture import GaussianMixture
 from sklearn.neighbors import NearestNeighbors
+from threadpoolctl import threadpool_limits
 
-from shared.gait import HELP
+from shared.gait import HELP, HS, WALK_MODES
 
 STATE_DIMS = 3  # (x, y, θ)
 YAW = 2
@@ -375,6 +382,211 @@ class GMMPolicy:
         return gm
 
 
+class BCPolicy:
+    """Behaviour cloning with memory: gradient-boosted trees on (pose, previous mode) -> next mode.
+
+    Features: x, y, cos θ, sin θ (θ is periodic) and a one-hot of the previous command, standardised with the
+    training set's means and standard deviations (a constant feature keeps unit scale). The decision at pose
+    ``Z[t]`` is learnt as ``(Z[t], C[t-1]) -> C[t]``; before a demonstration's first command the robot stands
+    in ``initial_mode``. A query's previous mode must be ``initial_mode`` or a mode the policy outputs
+    (``previous_modes_``): the only modes a robot it drives can be in.
+
+    The booster is scikit-learn's ``HistGradientBoostingClassifier`` with a fixed number of iterations (early
+    stopping's stratified validation split cannot hold out a mode demonstrated once, and every demonstrated
+    decision should count), fitted on one OpenMP thread (threadpoolctl, a dependency of scikit-learn). After
+    ``fit`` only its trees are kept, as flat node arrays that prediction walks in numpy: what ``to_dict`` writes
+    is all a loaded policy needs, and it predicts what the booster did.
+
+    No −1: behaviour cloning as practitioners deploy it always acts, so ``predict`` gives the most probable
+    mode at every pose, however far from the demonstrations.
+
+    Parameters
+    ----------
+    max_iter, learning_rate, max_leaf_nodes, min_samples_leaf, l2_regularization
+        The booster's (``HistGradientBoostingClassifier``'s defaults).
+    initial_mode : int
+        The mode the robot stands in before its first command (C[-1]); HS, standing high, by default.
+    random_state : int or None
+        Passed to the booster, which draws only to subsample more than 200 000 poses for its bins.
+    """
+
+    def __init__(
+        self,
+        max_iter: int = 100,
+        learning_rate: float = 0.1,
+        max_leaf_nodes: int = 31,
+        min_samples_leaf: int = 20,
+        l2_regularization: float = 0.0,
+        initial_mode: int = HS,
+        random_state: int | None = None,
+    ):
+        self.max_iter = max_iter
+        self.learning_rate = learning_rate
+        self.max_leaf_nodes = max_leaf_nodes
+        self.min_samples_leaf = min_samples_leaf
+        self.l2_regularization = l2_regularization
+        self.initial_mode = initial_mode
+        self.random_state = random_state
+
+    def fit(self, demonstrations):
+        """Learn from ``[(Z (n, 3), C (n,)), ...]``: the command C[t] at pose Z[t] after C[t-1]."""
+        X, y = _pairs(demonstrations)
+        self._check_params()
+        lengths = np.array([len(demo[1]) for demo in demonstrations])
+        previous = np.roll(y, 1)
+        previous[(np.cumsum(lengths) - lengths)[lengths > 0]] = self.initial_mode  # each demonstration's C[-1]
+        self.classes_ = np.unique(y)
+        unknown = sorted(set(self.classes_.tolist()) - set(WALK_MODES))
+        if unknown:
+            raise ValueError(f"BCPolicy learns the walking modes {WALK_MODES}; the demonstrations command {unknown}")
+        self.previous_modes_ = np.union1d(self.classes_, [self.initial_mode])
+        raw = self._raw_features(X, previous)
+        spread = raw.std(axis=0)
+        self.feature_mean_ = raw.mean(axis=0)
+        self.feature_scale_ = np.where(spread > 1e-12, spread, 1.0)
+        self.n_samples_ = len(X)
+        if len(self.classes_) == 1:  # nothing to tell apart: no tree, the one mode with probability 1
+            self.n_iter_, self.baseline_ = 0, np.zeros(1)
+            self._set_trees(*(np.zeros(0, dtype=dtype) for dtype in (int, int, float, int, int, float)))
+            return self
+        booster = HistGradientBoostingClassifier(
+            max_iter=int(self.max_iter), learning_rate=float(self.learning_rate),
+            max_leaf_nodes=int(self.max_leaf_nodes), min_samples_leaf=int(self.min_samples_leaf),
+            l2_regularization=float(self.l2_regularization), early_stopping=False, random_state=self.random_state,
+        )
+        # one OpenMP thread: on a few thousand poses more gain nothing, and on a busy machine their barriers
+        # wait for descheduled threads, which makes the fit hundreds of times slower
+        with threadpool_limits(limits=1, user_api="openmp"):
+            booster.fit(self.features(X, previous), y)
+        self.n_iter_ = int(booster.n_iter_)
+        self.baseline_ = booster._baseline_prediction.ravel().astype(float)
+        self._set_trees(*_flat_trees([tree.nodes for iteration in booster._predictors for tree in iteration]))
+        return self
+
+    def _check_params(self) -> None:
+        if not _is_int(self.max_iter) or self.max_iter < 1:
+            raise ValueError(f"max_iter must be a positive integer, got {self.max_iter!r}")
+        if not (_is_real(self.learning_rate) and self.learning_rate > 0):
+            raise ValueError(f"learning_rate must be a positive number, got {self.learning_rate!r}")
+        if not _is_int(self.max_leaf_nodes) or self.max_leaf_nodes < 2:
+            raise ValueError(f"max_leaf_nodes must be an integer ≥ 2, got {self.max_leaf_nodes!r}")
+        if not _is_int(self.min_samples_leaf) or self.min_samples_leaf < 1:
+            raise ValueError(f"min_samples_leaf must be a positive integer, got {self.min_samples_leaf!r}")
+        if not (_is_real(self.l2_regularization) and self.l2_regularization >= 0):
+            raise ValueError(f"l2_regularization must be a non-negative number, got {self.l2_regularization!r}")
+        if not _is_int(self.initial_mode) or self.initial_mode not in WALK_MODES:
+            raise ValueError(f"initial_mode must be a walking mode code {WALK_MODES}, got {self.initial_mode!r}")
+        if self.random_state is not None and not _is_int(self.random_state):
+            raise ValueError(f"random_state must be None or an integer, got {self.random_state!r}")
+
+    def _set_trees(self, roots, feature, threshold, left, right, value) -> None:
+        self.tree_roots_ = roots
+        self.node_feature_, self.node_threshold_ = feature, threshold
+        self.node_left_, self.node_right_ = left, right  # -1 at a leaf
+        self.node_value_ = value
+
+    def _raw_features(self, X: np.ndarray, previous: np.ndarray) -> np.ndarray:
+        one_hot = previous[:, None] == self.previous_modes_[None, :]
+        return np.column_stack([X[:, 0], X[:, 1], np.cos(X[:, YAW]), np.sin(X[:, YAW]), one_hot])
+
+    def features(self, X, previous) -> np.ndarray:
+        """The standardised features (n, 4 + len(previous_modes_)) of poses X (n, 3) after ``previous`` (one
+        mode code for every pose, or (n,) of them)."""
+        X = _check_X(X)
+        previous = np.asarray(previous)
+        if previous.ndim == 0:
+            previous = np.full(len(X), previous)
+        if previous.shape != (len(X),) or previous.dtype.kind not in "iu":
+            raise ValueError(f"previous must be one integer mode code or {len(X)} of them, got {previous.tolist()}")
+        unknown = sorted(set(previous.tolist()) - set(self.previous_modes_.tolist()))
+        if unknown:
+            raise ValueError(f"previous modes {unknown} are none the policy can be in: initial mode "
+                             f"{self.initial_mode} or an output {self.classes_.tolist()}")
+        return (self._raw_features(X, previous) - self.feature_mean_) / self.feature_scale_
+
+    def _raw_predict(self, F: np.ndarray) -> np.ndarray:
+        """The booster's raw scores (n, k): every tree walked from its root to a leaf, all at once."""
+        rows = np.arange(len(F))[:, None]
+        node = np.tile(self.tree_roots_, (len(F), 1))
+        inner = self.node_left_[node] >= 0
+        while inner.any():
+            go_left = F[rows, self.node_feature_[node]] <= self.node_threshold_[node]
+            node = np.where(inner, np.where(go_left, self.node_left_[node], self.node_right_[node]), node)
+            inner = self.node_left_[node] >= 0
+        k = len(self.baseline_)  # trees come k per boosting iteration, one per column of the scores
+        return self.baseline_ + self.node_value_[node].reshape(len(F), -1, k).sum(axis=1)
+
+    def predict_proba(self, X, previous) -> np.ndarray:
+        """``p(m | x, previous)`` (n, K), columns in ``classes_``; two modes share one logit, as in the booster."""
+        raw = self._raw_predict(self.features(X, previous))
+        if len(self.classes_) == 2:
+            second = expit(raw[:, 0])
+            return np.column_stack([1.0 - second, second])
+        return softmax(raw, axis=1)
+
+    def predict(self, X, previous) -> np.ndarray:
+        """The most probable mode at each pose after ``previous`` (never −1: see the class docstring)."""
+        return self.classes_[self.predict_proba(X, previous).argmax(axis=1)]
+
+    def to_dict(self) -> dict:
+        """Plain msgpack-able dict (hyper-parameters, feature standardisation, the trees); see ``from_dict``."""
+        return {
+            "kind": type(self).__name__,
+            "version": SERIAL_VERSION,
+            "params": {
+                "max_iter": int(self.max_iter),
+                "learning_rate": float(self.learning_rate),
+                "max_leaf_nodes": int(self.max_leaf_nodes),
+                "min_samples_leaf": int(self.min_samples_leaf),
+                "l2_regularization": float(self.l2_regularization),
+                "initial_mode": int(self.initial_mode),
+                "random_state": self.random_state,
+            },
+            "classes": self.classes_.tolist(),
+            "feature_mean": self.feature_mean_.tolist(),
+            "feature_scale": self.feature_scale_.tolist(),
+            "n_samples": int(self.n_samples_),
+            "n_iter": int(self.n_iter_),
+            "baseline": self.baseline_.tolist(),
+            "trees": {name: getattr(self, attribute).tolist() for name, attribute in _TREE_ARRAYS.items()},
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> BCPolicy:
+        """The fitted policy ``to_dict`` described; ValueError naming what is malformed."""
+        with _malformed(cls):
+            policy = cls(**_params(data, cls))
+            policy._check_params()
+            policy.classes_ = _mode_codes(data["classes"], "BCPolicy classes")
+            K = len(policy.classes_)
+            if K == 0 or not np.array_equal(policy.classes_, np.unique(policy.classes_)) or not set(
+                    policy.classes_.tolist()) <= set(WALK_MODES):
+                raise ValueError(f"BCPolicy data: classes must be distinct walking mode codes {WALK_MODES} in "
+                                 f"increasing order, got {policy.classes_.tolist()}")
+            policy.previous_modes_ = np.union1d(policy.classes_, [policy.initial_mode])
+            n_features = 4 + len(policy.previous_modes_)
+            policy.feature_mean_ = _finite(data["feature_mean"], "BCPolicy feature_mean")
+            policy.feature_scale_ = _finite(data["feature_scale"], "BCPolicy feature_scale")
+            if policy.feature_mean_.shape != (n_features,) or policy.feature_scale_.shape != (n_features,) or np.any(
+                    policy.feature_scale_ <= 0):
+                raise ValueError(f"BCPolicy data: feature_mean and feature_scale must be {n_features} numbers "
+                                 "(4 pose features and one per previous mode), the scales positive")
+            policy.n_samples_, policy.n_iter_ = data["n_samples"], data["n_iter"]
+            if not _is_int(policy.n_samples_) or policy.n_samples_ < 1:
+                raise ValueError(f"BCPolicy data: n_samples must be a positive integer, got {policy.n_samples_!r}")
+            if not _is_int(policy.n_iter_) or not 0 <= policy.n_iter_ <= policy.max_iter or (K == 1) != (
+                    policy.n_iter_ == 0):
+                raise ValueError(f"BCPolicy data: n_iter must be an integer in 1..max_iter (0 for a single mode), "
+                                 f"got {policy.n_iter_!r}")
+            policy.baseline_ = _finite(data["baseline"], "BCPolicy baseline")
+            k = 1 if K == 2 else K
+            if policy.baseline_.shape != (k,):
+                raise ValueError(f"BCPolicy data: baseline must hold {k} scores for {K} modes, "
+                                 f"got {policy.baseline_.shape}")
+            policy._set_trees(*_checked_trees(data["trees"], policy.n_iter_ * k, n_features))
+            return policy
+
+
 SERIAL_VERSION = 1
 _MIXTURE_ARRAYS = ("weights", "means", "covariances", "precisions_cholesky")
 #: shape of a mixture's covariances (and precision Cholesky factors) per covariance type, for S components
@@ -403,11 +615,59 @@ def _finite(values, what: str) -> np.ndarray:
     return array.astype(float)
 
 
-def _mode_codes(values, what: str) -> np.ndarray:
+def _integers(values, what: str, kind: str = "integers") -> np.ndarray:
     """``values`` as an int array; ValueError unless it is a flat list of integers."""
     if not isinstance(values, list) or not all(_is_int(v) for v in values):
-        raise ValueError(f"{what} must be a list of integer mode codes")
-    return np.asarray(values, dtype=int)
+        raise ValueError(f"{what} must be a list of {kind}")
+    return np.asarray(values, dtype=np.int64)
+
+
+def _mode_codes(values, what: str) -> np.ndarray:
+    return _integers(values, what, "integer mode codes")
+
+
+#: BCPolicy's node arrays: their name in ``to_dict`` -> the attribute
+_TREE_ARRAYS = {"roots": "tree_roots_", "feature": "node_feature_", "threshold": "node_threshold_",
+                "left": "node_left_", "right": "node_right_", "value": "node_value_"}
+
+
+def _flat_trees(trees: list[np.ndarray]) -> tuple[np.ndarray, ...]:
+    """scikit-learn's tree predictors' node records as one set of node arrays (roots, feature, threshold, left,
+    right, value), the children indexing the whole set and -1 at a leaf."""
+    sizes = np.array([len(nodes) for nodes in trees])
+    roots = np.cumsum(sizes) - sizes
+    nodes = np.concatenate(trees)
+    leaf = nodes["is_leaf"].astype(bool)
+    offset = np.repeat(roots, sizes)
+    left = np.where(leaf, -1, nodes["left"].astype(np.int64) + offset)
+    right = np.where(leaf, -1, nodes["right"].astype(np.int64) + offset)
+    feature = np.where(leaf, 0, nodes["feature_idx"]).astype(np.int64)
+    return roots, feature, np.where(leaf, 0.0, nodes["num_threshold"]), left, right, np.where(leaf, nodes["value"], 0.0)
+
+
+def _checked_trees(raw, n_trees: int, n_features: int) -> tuple[np.ndarray, ...]:
+    """BCPolicy's node arrays from ``to_dict``'s "trees", checked so that every walk from a root ends at a leaf
+    of the same tree."""
+    if not isinstance(raw, dict) or set(raw) != set(_TREE_ARRAYS):
+        raise ValueError(f"BCPolicy data: trees must hold exactly {list(_TREE_ARRAYS)}")
+    roots, feature, left, right = (_integers(raw[name], f"BCPolicy trees {name}")
+                                   for name in ("roots", "feature", "left", "right"))
+    threshold, value = (_finite(raw[name], f"BCPolicy trees {name}") for name in ("threshold", "value"))
+    n = len(feature)
+    if any(array.shape != (n,) for array in (threshold, left, right, value)):
+        raise ValueError(f"BCPolicy data: every node array needs the {n} entries of trees feature")
+    if roots.shape != (n_trees,) or (n > 0 if n_trees == 0 else (
+            roots[0] != 0 or np.any(np.diff(roots) <= 0) or roots[-1] >= n)):
+        raise ValueError(f"BCPolicy data: trees need {n_trees} roots (n_iter per mode score), increasing from "
+                         f"node 0, got {roots.size}")
+    node = np.arange(n)
+    end = np.append(roots[1:], n)[np.searchsorted(roots, node, side="right") - 1]  # past the node's own tree
+    leaf = (left == -1) & (right == -1)
+    split = (node < left) & (left < end) & (node < right) & (right < end) & (0 <= feature) & (feature < n_features)
+    if not np.all(leaf | split):
+        raise ValueError(f"BCPolicy data: a split's children must come after it in its own tree (-1 for both at "
+                         f"a leaf) and its feature must be one of the {n_features}")
+    return roots, feature, threshold, left, right, value
 
 
 def _params(data: dict, cls: type) -> dict:
@@ -423,5 +683,5 @@ def _malformed(cls: type):
     """Turn the KeyError/TypeError of a malformed dict into a ValueError naming the class."""
     try:
         yield
-    except (KeyError, TypeError, IndexError, AttributeError) as error:
+    except (KeyError, TypeError, IndexError, AttributeError, OverflowError) as error:
         raise ValueError(f"{cls.__name__} data is malformed: {type(error).__name__}: {error}") from None

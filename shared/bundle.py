@@ -1,12 +1,12 @@
-"""A trained model as it travels: the Bayesian model, the KNN and GMM baselines fitted on the same
-demonstrations, the training parameters and the lineage, in one versioned msgpack blob (no pickle).
+"""A trained model as it travels: the Bayesian model, the KNN, GMM and behaviour-cloning (BC) baselines fitted on
+the same demonstrations, the training parameters and the lineage, in one versioned msgpack blob (no pickle).
 
     from shared import training
     from shared.bundle import ModelBundle, fit_bundle
     bundle = fit_bundle(pairs, training.resolve_params(), demo_ids)   # pairs [(Z (n, 3), C (n,)), ...]
     blob = bundle.to_bytes()
     bundle = ModelBundle.from_bytes(blob)      # ValueError for anything malformed or over MAX_BUNDLE_BYTES
-    bundle.model, bundle.knn, bundle.gmm, bundle.params, bundle.lineage.demos
+    bundle.model, bundle.knn, bundle.gmm, bundle.bc, bundle.params, bundle.lineage.demos
 
 A policy process needs nothing but this blob: no demonstration files, no refitting. The training parameters
 are the model's own (``encode_params(model.get_params())``, its blob's "hyper" section), so they cannot
@@ -14,7 +14,7 @@ disagree with what was fitted. Blob layout::
 
     {"schema": SCHEMA, "version": SCHEMA_VERSION,
      "model": HybridModel.to_bytes(),
-     "baselines": {"knn": KNNPolicy.to_dict(), "gmm": GMMPolicy.to_dict()},
+     "baselines": {"knn": KNNPolicy.to_dict(), "gmm": GMMPolicy.to_dict(), "bc": BCPolicy.to_dict()},
      "lineage": {"demos": [demo id, ...], "parent": model id or None}}
 """
 
@@ -25,14 +25,16 @@ from dataclasses import dataclass
 
 import msgpack
 
-from shared.baselines import STATE_DIMS, GMMPolicy, KNNPolicy
+from shared.baselines import STATE_DIMS, BCPolicy, GMMPolicy, KNNPolicy
+from shared.gait import HS
 from shared.models import HybridModel, encode_params
 from shared.training import build_model
 
 SCHEMA = "mimic.model-bundle"
 SCHEMA_VERSION = 1
 #: largest bundle written or read. A bundle grows linearly with the demonstrations (every pose is a KNN sample
-#: and, with kernel mode densities, a mode kernel); this is over ten times what 200 hexapod demonstrations need
+#: and, with kernel mode densities, a mode kernel; BC's trees are bounded by its hyper-parameters); this is over
+#: nine times what 200 hexapod demonstrations need
 MAX_BUNDLE_BYTES = 16 * 1024 * 1024
 #: longest id accepted in the lineage
 MAX_ID_CHARS = 256
@@ -67,19 +69,20 @@ class Lineage:
 
 @dataclass(frozen=True)
 class ModelBundle:
-    """A fitted ``HybridModel``, the ``KNNPolicy`` and ``GMMPolicy`` fitted on the same demonstrations, and their
-    lineage; the constructor refuses parts that cannot belong together."""
+    """A fitted ``HybridModel``, the ``KNNPolicy``, ``GMMPolicy`` and ``BCPolicy`` fitted on the same
+    demonstrations, and their lineage; the constructor refuses parts that cannot belong together."""
 
     model: HybridModel
     knn: KNNPolicy
     gmm: GMMPolicy
+    bc: BCPolicy
     lineage: Lineage
 
     def __post_init__(self) -> None:
         model, modes = self.model, set(self.model.modes_.tolist())
         if model.n_dims_ != STATE_DIMS:
             raise ValueError(f"the model has {model.n_dims_} state dimensions, the baselines' (x, y, θ) {STATE_DIMS}")
-        for name, baseline in (("knn", self.knn), ("gmm", self.gmm)):
+        for name, baseline in (("knn", self.knn), ("gmm", self.gmm), ("bc", self.bc)):
             unknown = sorted(set(baseline.classes_.tolist()) - modes)
             if unknown:
                 raise ValueError(f"the {name} baseline outputs mode codes {unknown} the model does not know "
@@ -88,9 +91,17 @@ class ModelBundle:
         if n_demos != len(self.lineage.demos):
             raise ValueError(f"the model was fitted on {n_demos} demonstrations, the lineage names "
                              f"{len(self.lineage.demos)}")
-        if not n_poses == self.knn.n_samples_ == self.gmm.n_samples_:
+        if not n_poses == self.knn.n_samples_ == self.gmm.n_samples_ == self.bc.n_samples_:
             raise ValueError(f"the model and the baselines were fitted on different poses: {n_poses}, "
-                             f"{self.knn.n_samples_} (knn) and {self.gmm.n_samples_} (gmm)")
+                             f"{self.knn.n_samples_} (knn), {self.gmm.n_samples_} (gmm) and {self.bc.n_samples_} (bc)")
+        if self.bc.initial_mode != _initial_mode(model):
+            raise ValueError(f"the bc baseline starts from mode {self.bc.initial_mode}, the model's robot stands in "
+                             f"{_initial_mode(model)} before its first command")
+
+    @property
+    def initial_mode(self) -> int:
+        """The mode the robot stands in before its first command (C[-1]): the model's, else HS (standing high)."""
+        return _initial_mode(self.model)
 
     @property
     def params(self) -> dict:
@@ -103,7 +114,7 @@ class ModelBundle:
             "schema": SCHEMA,
             "version": SCHEMA_VERSION,
             "model": self.model.to_bytes(),
-            "baselines": {"knn": self.knn.to_dict(), "gmm": self.gmm.to_dict()},
+            "baselines": {"knn": self.knn.to_dict(), "gmm": self.gmm.to_dict(), "bc": self.bc.to_dict()},
             "lineage": {"demos": list(self.lineage.demos), "parent": self.lineage.parent},
         }, use_bin_type=True)
         if len(blob) > MAX_BUNDLE_BYTES:
@@ -130,12 +141,17 @@ class ModelBundle:
             raise ValueError(f"model bundle sections are {sorted(payload)}, expected {sorted(_SECTIONS)}")
         model = _section("model", lambda raw: HybridModel.from_bytes(raw, max_bytes=max_bytes), payload["model"])
         baselines = payload["baselines"]
-        if not isinstance(baselines, dict) or set(baselines) != {"knn", "gmm"}:
-            raise ValueError("model bundle section 'baselines' must hold exactly 'knn' and 'gmm'")
+        if not isinstance(baselines, dict) or set(baselines) != {"knn", "gmm", "bc"}:
+            raise ValueError("model bundle section 'baselines' must hold exactly 'knn', 'gmm' and 'bc'")
         knn = _section("baselines.knn", KNNPolicy.from_dict, baselines["knn"])
         gmm = _section("baselines.gmm", GMMPolicy.from_dict, baselines["gmm"])
+        bc = _section("baselines.bc", BCPolicy.from_dict, baselines["bc"])
         lineage = _section("lineage", _lineage, payload["lineage"])
-        return cls(model, knn, gmm, lineage)
+        return cls(model, knn, gmm, bc, lineage)
+
+
+def _initial_mode(model: HybridModel) -> int:
+    return HS if model.initial_mode is None else int(model.initial_mode)
 
 
 def _lineage(raw) -> Lineage:
@@ -160,12 +176,13 @@ def fit_bundle(
     progress: Callable[[int, int], None] | None = None,
     baseline_seed: int = 0,
 ) -> ModelBundle:
-    """Fit the model with ``params`` (``shared.training.resolve_params``) and both baselines on the same
+    """Fit the model with ``params`` (``shared.training.resolve_params``) and the baselines on the same
     demonstrations ``pairs`` ``[(Z, C), ...]``, named ``demo_ids`` in the lineage; ``progress(done, total)``
-    follows the model's densities, ``baseline_seed`` seeds the GMM."""
+    follows the model's densities, ``baseline_seed`` seeds the GMM and BC."""
     pairs, demo_ids = list(pairs), tuple(demo_ids)
     if len(demo_ids) != len(pairs):
         raise ValueError(f"need one id per demonstration, got {len(demo_ids)} ids for {len(pairs)} demonstrations")
     model = build_model(params).fit(pairs, progress=progress)
     return ModelBundle(model, KNNPolicy().fit(pairs), GMMPolicy(random_state=baseline_seed).fit(pairs),
+                       BCPolicy(initial_mode=_initial_mode(model), random_state=baseline_seed).fit(pairs),
                        Lineage(demo_ids, parent))

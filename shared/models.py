@@ -47,6 +47,8 @@ HELP_MODE = -1
 MIN_CV_SAMPLES = 10
 #: estimators of the mode model's densities (HybridModel ``mode_density``)
 MODE_DENSITIES = ("lp", "kernel")
+#: how the state model turns its mixture into a prediction (HybridModel ``state_moves``, ``StateModel``)
+STATE_MOVES = ("absolute", "displacement")
 
 Periodic = Mapping[int, tuple[float, float]]
 Progress = Callable[[int, int], None]
@@ -88,6 +90,11 @@ class KernelMixture:
 
     def logpdf(self, X: np.ndarray) -> np.ndarray:
         return logsumexp(self.log_terms(X), axis=1)
+
+
+def _min_image(diff: np.ndarray, periodic: Periodic) -> np.ndarray:
+    """Differences with their periodic dims at the nearest image, in [-P/2, P/2)."""
+    return wrap(diff, {dim: (-(high - low) / 2, (high - low) / 2) for dim, (low, high) in periodic.items()})
 
 
 def _tile_periodic(periodic: Periodic, n_dims: int) -> dict[int, tuple[float, float]]:
@@ -150,17 +157,33 @@ class StateModel:
 
     One LP density per mode on the joint ``(x', x)`` with the product kernel K2·K1; the ratio is evaluated in
     the log domain so it stays bounded and well defined everywhere (K1 > 0), even far from the data.
+
+    ``moves="displacement"`` keeps the fitted weights and widths but centres K2 on the particle's own pose moved
+    by the component's move, ``K2(x' − x; z'_i − z_i)``: the same mixture of demonstrated moves, applied where
+    the robot is instead of where the component's demonstration was. With "absolute" (the paper) a pose a
+    kernel width away from a component predicts that component's end pose, off by up to that width; with
+    "displacement" the prediction is off only by how the moves differ.
     """
 
-    def __init__(self, mixtures: Mapping[int, KernelMixture], n_dims: int, periodic: Periodic):
+    def __init__(self, mixtures: Mapping[int, KernelMixture], n_dims: int, periodic: Periodic,
+                 moves: str = "absolute"):
+        if moves not in STATE_MOVES:
+            raise ValueError(f"moves must be one of {STATE_MOVES}, got {moves!r}")
         self.mixtures_ = dict(mixtures)
         self.n_dims_ = n_dims
         self.periodic_ = dict(periodic)
+        self.moves_ = moves
         self.modes_ = np.array(sorted(self.mixtures_), dtype=int)
-        # The x' and x halves (marginals of each joint), built once: density and sample run every filter step.
-        self._halves_by_mode = {
-            m: (mix.restrict(range(n_dims)), mix.restrict(range(n_dims, 2 * n_dims))) for m, mix in self.mixtures_.items()
-        }
+        # The x' (or move) and x halves of each joint, built once: density and sample run every filter step.
+        self._halves_by_mode = {m: self._split(mix) for m, mix in self.mixtures_.items()}
+
+    def _split(self, mix: KernelMixture) -> tuple[KernelMixture, KernelMixture]:
+        d = self.n_dims_
+        next_half, prev_half = mix.restrict(range(d)), mix.restrict(range(d, 2 * d))
+        if self.moves_ == "displacement":
+            move = _min_image(next_half.centers - prev_half.centers, self.periodic_)
+            next_half = KernelMixture(move, next_half.weights, next_half.bandwidth, next_half.periodic)
+        return next_half, prev_half
 
     def _mixture(self, m: int) -> KernelMixture:
         try:
@@ -169,15 +192,24 @@ class StateModel:
             raise ValueError(f"mode {m} has no state model (modes with data: {self.modes_.tolist()})") from None
 
     def components(self, m: int) -> dict[str, np.ndarray]:
-        """Raw arrays of mode m's mixture, split into the x' half ("next") and the x half ("prev")."""
+        """Raw arrays of mode m's mixture, split into the x' half ("next") and the x half ("prev"), and the
+        centres of K2 (``"k2"``): the x' half, or the moves with ``moves="displacement"``."""
         mix, d = self._mixture(m), self.n_dims_
         return {
             "next": mix.centers[:, :d],
             "prev": mix.centers[:, d:],
+            "k2": self._halves(m)[0].centers,
             "weights": mix.weights,
             "h_next": mix.bandwidth[:d],
             "h_prev": mix.bandwidth[d:],
         }
+
+    def relative(self, x_next: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """Where K2 is evaluated for a move from ``x`` to ``x_next`` (..., d): ``x_next`` itself, or the move
+        ``x_next − x`` (periodic dims at their nearest image) with ``moves="displacement"``."""
+        if self.moves_ == "absolute":
+            return x_next
+        return _min_image(x_next - x, self.periodic_)
 
     def _halves(self, m: int) -> tuple[KernelMixture, KernelMixture]:
         self._mixture(m)  # a clear error for a mode without a state model
@@ -194,7 +226,8 @@ class StateModel:
             rows = labels == mode
             next_half, prev_half = self._halves(mode)
             log_prior = prev_half.log_terms(X[rows])  # log w_i K1(x, z_i)
-            log_k2 = next_half.log_terms(X_next[rows]) - np.log(np.maximum(next_half.weights, 1e-300))
+            log_k2 = (next_half.log_terms(self.relative(X_next[rows], X[rows]))
+                      - np.log(np.maximum(next_half.weights, 1e-300)))
             out[rows] = logsumexp(log_prior + log_k2, axis=1) - logsumexp(log_prior, axis=1)
         return out
 
@@ -217,7 +250,8 @@ class StateModel:
             cumulative = np.cumsum(resp, axis=1)
             picks = (cumulative < uniforms[rows, None] * cumulative[:, -1:]).sum(axis=1)
             picks = np.minimum(picks, next_half.n_components - 1)
-            out[rows] = next_half.centers[picks] + next_half.bandwidth * noise[rows]
+            start = X[rows] if self.moves_ == "displacement" else 0.0
+            out[rows] = start + next_half.centers[picks] + next_half.bandwidth * noise[rows]
         return wrap(out, self.periodic_)
 
 
@@ -384,6 +418,8 @@ def check_params(params: Mapping) -> dict:
         raise ValueError(f"solver must be one of {SOLVERS}, got {params['solver']!r}")
     if params["mode_density"] not in MODE_DENSITIES:
         raise ValueError(f"mode_density must be one of {MODE_DENSITIES}, got {params['mode_density']!r}")
+    if params["state_moves"] not in STATE_MOVES:
+        raise ValueError(f"state_moves must be one of {STATE_MOVES}, got {params['state_moves']!r}")
     initial_mode = params["initial_mode"]
     if initial_mode is not None and (
         isinstance(initial_mode, (bool, np.bool_)) or not isinstance(initial_mode, (int, np.integer))
@@ -399,6 +435,7 @@ def check_params(params: Mapping) -> dict:
         "mode_pooling": _check_number("mode_pooling", params["mode_pooling"], 0.0, 1.0, low_open=False),
         "mode_density": params["mode_density"],
         "initial_mode": None if initial_mode is None else int(initial_mode),
+        "state_moves": params["state_moves"],
     }
 
 
@@ -452,6 +489,9 @@ class HybridModel:
         Estimator of the mode model's densities p(x | m, m'): "lp" is Eq. 9 (the paper; sparse), "kernel" keeps
         a kernel on every decision pose at equal weight, which follows the places where the operator's choice
         changes more closely than the CDF fit does (README "Hexapod"). The state model is always Eq. 9.
+    state_moves : "absolute" | "displacement"
+        How the state model predicts from its mixture (see ``StateModel``): "absolute" (the paper) predicts the
+        demonstrated end poses, "displacement" the demonstrated moves applied to the particle's own pose.
     initial_mode : int or None
         The mode every demonstration starts in before its first command (C[-1], e.g. the hexapod's HS at
         rest): its first decision then counts too. None: unknown, first decisions are not used.
@@ -466,6 +506,7 @@ class HybridModel:
         mode_pooling: float = 0.0,
         mode_density: str = "lp",
         initial_mode: int | None = None,
+        state_moves: str = "absolute",
     ):
         self.bandwidth = bandwidth
         self.nu = nu
@@ -474,6 +515,7 @@ class HybridModel:
         self.mode_pooling = mode_pooling
         self.mode_density = mode_density
         self.initial_mode = initial_mode
+        self.state_moves = state_moves
 
     def get_params(self, deep: bool = True) -> dict:
         """The constructor's parameters as stored (scikit-learn's convention; there are no sub-estimators)."""
@@ -584,7 +626,7 @@ class HybridModel:
                 progress(done, total)
 
         self._set_parts(
-            StateModel(state_mixtures, n_dims, periodic),
+            StateModel(state_mixtures, n_dims, periodic, moves=params["state_moves"]),
             ModeModel(np.array(labels, dtype=int), counts, mode_mixtures, n_dims, pooling=params["mode_pooling"]),
             {
                 "densities": metadata,
@@ -735,7 +777,7 @@ class HybridModel:
         if not isinstance(metadata, dict):
             raise ValueError(f"metadata must be a map, got {type(metadata).__name__}")
         if payload["version"] == 1:  # hyper lacked periodic (top level) and initial_mode (in the metadata)
-            hyper = {"mode_pooling": 0.0, "mode_density": "lp", **payload["hyper"],
+            hyper = {"mode_pooling": 0.0, "mode_density": "lp", "state_moves": "absolute", **payload["hyper"],
                      "initial_mode": metadata.get("initial_mode"),
                      "periodic": [{"dim": d, "low": lo, "high": hi} for d, lo, hi in payload["periodic"]]}
             metadata = {key: value for key, value in metadata.items() if key not in PARAM_NAMES}
@@ -771,7 +813,7 @@ class HybridModel:
         if not {m for _, m in pairs} <= set(state):
             raise ValueError("a mode the mode model can choose has no state model")
         return cls.from_parts(
-            state=StateModel(state, n_dims, periodic),
+            state=StateModel(state, n_dims, periodic, moves=params["state_moves"]),
             mode=ModeModel(np.array(modes, dtype=int), counts, pairs, n_dims, pooling=params["mode_pooling"]),
             metadata=metadata,
             **params,

@@ -12,7 +12,8 @@ of a preset:
 * "paper": the estimator's constructor defaults, i.e. the settings of Virani et al. (2017);
 * "hexapod" (the default): the settings measured best on the hexapod inspection course (README "Hexapod"):
   per-axis widths (x m, y m, θ rad), ν = 1, the pooled mode rule, a kernel on every decision pose, the robot
-  standing in HS before its first command, θ periodic on [-π, π).
+  standing in HS before its first command, θ periodic on [-π, π), the state model predicting moves from where
+  the robot is (``state_moves="displacement"``).
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ _PRESETS = {
         "mode_density": "kernel",
         "initial_mode": gait.HS,
         "periodic": {2: (-math.pi, math.pi)},
+        "state_moves": "displacement",
     }),
 }
 

@@ -1,4 +1,4 @@
-"""``mimic evaluate --model ID [--course C] [--runs 10] [--policies bayes,knn,gmm] [--seed 0] [--json]``: Table 1
+"""``mimic evaluate --model ID [--course C] [--runs 10] [--policies bayes,knn,gmm,bc] [--seed 0] [--json]``: Table 1
 of a model trained earlier (``POST /v1/training-jobs``), over the services already running.
 
 Needs a router on ``--endpoint`` and the trainer at ``--trainer`` (``mimic up`` starts both); starts, for the

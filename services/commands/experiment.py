@@ -1,4 +1,4 @@
-"""``mimic experiment [--course default] [--runs 10] [--demos 10] [--policies bayes,knn,gmm] [--seed 0]
+"""``mimic experiment [--course default] [--runs 10] [--demos 10] [--policies bayes,knn,gmm,bc] [--seed 0]
 [--out out/experiment] [--data data] [--training JSON] [--json]``: the paper's Table 1 over the real services.
 
 Starts router, plant, logger, teleop, trainer and policy as child processes on a free loopback port, records the
@@ -15,7 +15,8 @@ import argparse
 import os
 from pathlib import Path
 
-KINDS = ("bayes", "knn", "gmm")
+#: ``services.policy.policies.POLICY_KINDS`` spelled out: importing it takes a second every command line would pay
+KINDS = ("bayes", "knn", "gmm", "bc")
 
 
 def _policies(text: str) -> tuple[str, ...]:
@@ -49,7 +50,9 @@ def add_trial_arguments(parser: argparse.ArgumentParser, out: str) -> None:
     parser.add_argument("--course", default="default", help="shipped course name or a course TOML path "
                         "(default: %(default)s)")
     parser.add_argument("--runs", type=positive, default=10, help="trials per policy (default: %(default)s)")
-    parser.add_argument("--policies", type=_policies, default=KINDS, help="comma-separated (default: bayes,knn,gmm)")
+    parser.add_argument("--policies", type=_policies, default=KINDS,
+                        help="comma-separated: bayes (particle filter), knn, gmm, bc (behaviour cloning with memory) "
+                        f"(default: {','.join(KINDS)})")
     parser.add_argument("--seed", type=int, default=0, help="master seed (default: %(default)s)")
     parser.add_argument("--out", type=Path, default=Path(out), help="figures and result.json (default: %(default)s)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")

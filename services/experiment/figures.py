@@ -22,7 +22,7 @@ from services.experiment.offline import Trial  # noqa: E402
 from shared import gait  # noqa: E402
 from shared.course import Course  # noqa: E402
 
-POLICY_TITLES = {"bayes": "Bayesian (particle filter)", "knn": "KNN", "gmm": "GMM"}
+POLICY_TITLES = {"bayes": "Bayesian (particle filter)", "knn": "KNN", "gmm": "GMM", "bc": "Behaviour cloning"}
 
 
 def _save(fig, path: str | Path) -> str:

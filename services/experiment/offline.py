@@ -25,7 +25,7 @@ from services.plant.sim import OUTCOMES, HexapodSim, rollout
 from services.policy.policies import BayesConfig, PolicyDecision, TrainedPolicies
 from shared import gait
 from shared.bundle import fit_bundle
-from shared.course import Course
+from shared.course import Course, StartRegion
 from shared.operator import ExpertOperator
 from shared.training import resolve_params
 
@@ -82,11 +82,13 @@ def trial_seeds(seed: int, n: int) -> list[int]:
     return _seeds(seed, TRIAL_STREAM, n)
 
 
-def expert_demonstrations(course: Course, n: int, seed: int = 0, sim: HexapodSim | None = None) -> Demonstrations:
+def expert_demonstrations(course: Course, n: int, seed: int = 0, sim: HexapodSim | None = None,
+                          personality: dict | None = None) -> Demonstrations:
     """``n`` runs of the scripted expert (measured poses and commands, as the logger records them); the pairs
-    hold only the runs that reached the goal, as the trainer's default selection does."""
+    hold only the runs that reached the goal, as the trainer's default selection does. ``personality``
+    overrides ``ExpertOperator`` settings (e.g. its judgement noise and blunder rate)."""
     sim = sim or HexapodSim(course)
-    expert = ExpertOperator(course)
+    expert = ExpertOperator(course, **(personality or {}))
     pairs, starts, outcomes = [], [], []
     for run_seed in _seeds(seed, DEMO_STREAM, n):
         expert.reset(seed=run_seed)
@@ -108,18 +110,22 @@ def train(pairs: list[tuple[np.ndarray, np.ndarray]], config: BayesConfig = Baye
     return TrainedPolicies(bundle, config=config)
 
 
-def trial_starts(course: Course, n: int, seed: int, avoid: Sequence[Sequence[float]] = ()) -> list[tuple[float, ...]]:
-    """``n`` start poses from the course's start region on their own seed stream, none within ``SAME_START``
-    of a pose in ``avoid`` (the demonstrations' starts)."""
+def trial_starts(course: Course, n: int, seed: int, avoid: Sequence[Sequence[float]] = (),
+                 region: StartRegion | None = None) -> list[tuple[float, ...]]:
+    """``n`` start poses from ``region`` (default: the course's start region) on their own seed stream, none
+    within ``SAME_START`` of a pose in ``avoid`` (the demonstrations' starts) and none where the robot would
+    touch a wall or obstacle."""
+    region = region or course.start
     rng = np.random.default_rng(np.random.SeedSequence([seed, START_STREAM]))
     avoid = np.asarray(avoid, dtype=float).reshape(-1, 3)
     starts: list[tuple[float, ...]] = []
     while len(starts) < n:
-        pose = course.start.sample(rng)
+        pose = region.sample(rng)
         delta = np.abs(avoid - pose)
         delta[:, 2] = np.abs(gait.wrap_angle(delta[:, 2]))
-        if not np.any(np.all(delta < SAME_START, axis=1)):
-            starts.append(tuple(float(v) for v in pose))
+        if np.any(np.all(delta < SAME_START, axis=1)) or float(course.clearance(pose, "high")) <= 0.0:
+            continue
+        starts.append(tuple(float(v) for v in pose))
     return starts
 
 
@@ -144,10 +150,12 @@ def run_trials(
         decisions: list[PolicyDecision] = []
         particles: list[np.ndarray] = []
 
-        def act(pose: np.ndarray, height: str) -> int:
-            if not decisions:
+        def act(pose: np.ndarray | None, height: str) -> int:
+            if not decisions:  # the reset pose: always measured, never late
                 policy.reset(pose, initial_mode, seed=trial_seed)
-            decision = policy.act(pose)
+                decision = policy.act(pose)
+            else:  # the sim delivers every measurement latency_steps late, or none
+                decision = policy.act(pose, lag=sim.conditions.latency_steps)
             decisions.append(decision)
             if hasattr(policy, "particles"):
                 particles.append(policy.particles)

@@ -1,1 +1,1 @@
-"""Imitation policies (particle filter, KNN, GMM) and the process that runs them on the bus."""
+"""Imitation policies (particle filter, KNN, GMM, behaviour cloning) and the process that runs them on the bus."""

@@ -1,4 +1,4 @@
-"""``python -m services.policy [--policy bayes|knn|gmm|off] [--policy-map hex2=bayes,hex3=knn]
+"""``python -m services.policy [--policy bayes|knn|gmm|bc|off] [--policy-map hex2=bayes,hex3=knn]
 [--bayes-config '{"n_particles": 400}'] [--model-id ID]``: drive robots with the imitation policies (see service.py). Models
 come over the bus only: the process reads no files."""
 
@@ -16,7 +16,7 @@ from shared import keys
 
 
 class PolicySettings(ServiceSettings):
-    policy: str = Field("bayes", description=f"policy for robots not in the map: bayes, knn, gmm or {OFF}")
+    policy: str = Field("bayes", description=f"policy for robots not in the map: bayes, knn, gmm, bc or {OFF}")
     policy_map: str = Field("", description="per-robot policies, e.g. 'hex2=bayes,hex3=knn'")
     bayes_config: dict = Field(default_factory=dict, description="BayesConfig fields to override (JSON object)")
     model_id: str | None = Field(None, description="drive with this model only (default: the newest one)")

@@ -1,4 +1,4 @@
-"""One interface for the three imitation policies, so the policy service and the experiment drive them alike.
+"""One interface for the four imitation policies, so the policy service and the experiment drive them alike.
 
     from services.policy.policies import BayesConfig, BayesPolicy, TrainedPolicies
     policy = BayesPolicy(model, BayesConfig())          # particle filter (paper §3.3) over a HybridModel
@@ -6,12 +6,14 @@
     decision = policy.act(pose)                         # PolicyDecision; decision.mode == -1: call for help
 
     policies = TrainedPolicies(ModelBundle.from_bytes(blob))  # a model bundle (shared/bundle.py)
-    policies.make("knn")                                # a fresh policy of one kind: "bayes", "knn" or "gmm"
+    policies.make("knn")                                # a fresh policy of one kind: "bayes", "knn", "gmm" or "bc"
 
-``act`` is called once per measured pose, the first time with the pose given to ``reset`` (the filter's
-convention, shared/filter/). After a call for help (mode -1) every policy keeps answering -1 until its next
-``reset``: the task has ended (paper Eq. 2). The baselines (shared/baselines.py) travel in the bundle with the
-Bayesian model, fitted on the same demonstrations; they look at the current pose only.
+``act`` is called once per step, the first time with the pose given to ``reset`` (the filter's convention,
+shared/filter/). A step may bring no measurement (markers occluded, a frame dropped): the baselines' ``act(None)``
+then decides on the last measurement they had. After a call for help (mode -1) every policy keeps answering -1
+until its next ``reset``: the task has ended (paper Eq. 2). The baselines (shared/baselines.py) travel in the
+bundle with the Bayesian model, fitted on the same demonstrations; KNN and GMM look at the pose only, behaviour
+cloning (bc) also at the mode it commanded last, its one memory, and never calls for help.
 
 ``BayesConfig`` holds the filter's settings; its defaults are the only place they are written down.
 """
@@ -23,14 +25,14 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
-from shared.baselines import GMMPolicy, KNNPolicy
+from shared.baselines import BCPolicy, GMMPolicy, KNNPolicy
 from shared.bundle import ModelBundle
 from shared.filter import PROPAGATIONS, GaussianMeasurement, ParticleFilter
-from shared.gait import HELP, HS, check_code
+from shared.gait import HELP, check_code
 from shared.models import HybridModel
 
 #: the policy kinds, in the order of the paper's Table 1
-POLICY_KINDS = ("bayes", "knn", "gmm")
+POLICY_KINDS = ("bayes", "knn", "gmm", "bc")
 STATE_DIMS = 3  # (x, y, θ)
 
 
@@ -41,7 +43,7 @@ class PolicyDecision:
     mode          -- command to execute now; -1 calls for help (and ends the policy's episode)
     probabilities -- {mode: p} the policy's belief about the next mode (sums to 1)
     majority      -- probability of the most likely mode (the filter: share of particles agreeing)
-    mean, spread  -- (x, y, θ) the pose estimate and its spread (baselines: the pose itself, zero spread)
+    mean, spread  -- (x, y, θ) the pose estimate and its spread (baselines: the last measured pose, zero spread)
     """
 
     mode: int
@@ -166,29 +168,56 @@ class BayesPolicy:
 class ClassifierPolicy:
     """A pose -> mode classifier (``KNNPolicy`` or ``GMMPolicy``) behind the policy interface."""
 
-    def __init__(self, classifier: KNNPolicy | GMMPolicy, kind: str):
+    def __init__(self, classifier: KNNPolicy | GMMPolicy | BCPolicy, kind: str):
         self.classifier = classifier
         self.kind = kind
 
     def reset(self, pose, initial_mode: int, seed: int | None = None) -> None:
-        """The classifiers have no memory: only the help latch is cleared (``initial_mode``/``seed`` unused)."""
-        _pose(pose)
+        """New episode at ``pose``, its last measurement so far. KNN and GMM have no memory: the help latch is
+        cleared, ``initial_mode`` and ``seed`` are unused."""
+        self.pose_ = _pose(pose)
         check_code(initial_mode)
         self.helped_: PolicyDecision | None = None
 
-    def act(self, pose) -> PolicyDecision:
+    def act(self, pose=None, lag: int = 0) -> PolicyDecision:
+        """The decision at ``pose``; at the last measured pose when None (this step brought no measurement). A
+        measurement ``lag`` steps late is taken as it is: a classifier has no model of the moves made since."""
         if not hasattr(self, "helped_"):
             raise ValueError("call reset(pose, initial_mode) before act(pose)")
+        if isinstance(lag, bool) or not isinstance(lag, (int, np.integer)) or lag < 0:
+            raise ValueError(f"lag must be a non-negative number of steps, got {lag!r}")
         if self.helped_ is not None:
             return self.helped_
-        pose = _pose(pose)
-        shares = self.classifier.predict_proba(pose[None, :])[0]
-        mode = int(self.classifier.predict(pose[None, :])[0])
+        if pose is not None:
+            self.pose_ = _pose(pose)
+        shares, mode = self._classify(self.pose_[None, :])
         probabilities = {int(m): float(p) for m, p in zip(self.classifier.classes_, shares)}
-        decision = PolicyDecision(mode, probabilities, float(shares.max()), _triple(pose), (0.0, 0.0, 0.0))
+        decision = PolicyDecision(mode, probabilities, float(shares.max()), _triple(self.pose_), (0.0, 0.0, 0.0))
         if decision.help:
             self.helped_ = decision
         return decision
+
+    def _classify(self, X: np.ndarray) -> tuple[np.ndarray, int]:
+        """The classifier's mode probabilities at the one pose in ``X`` (1, 3) and the mode it commands there."""
+        return self.classifier.predict_proba(X)[0], int(self.classifier.predict(X)[0])
+
+
+class MemoryClassifierPolicy(ClassifierPolicy):
+    """A (pose, previous mode) -> mode classifier (``BCPolicy``) behind the policy interface. Its memory is the
+    mode it commanded last, the initial mode after ``reset``; it never calls for help (shared/baselines.py)."""
+
+    def reset(self, pose, initial_mode: int, seed: int | None = None) -> None:
+        """New episode at ``pose``, the robot standing in ``initial_mode`` (``seed`` unused: BC draws nothing)."""
+        if initial_mode not in self.classifier.previous_modes_:
+            raise ValueError(f"initial mode {initial_mode} is none the {self.kind} policy was fitted to follow "
+                             f"({self.classifier.previous_modes_.tolist()})")
+        super().reset(pose, initial_mode, seed)
+        self.previous_mode_ = int(initial_mode)
+
+    def _classify(self, X: np.ndarray) -> tuple[np.ndarray, int]:
+        shares = self.classifier.predict_proba(X, self.previous_mode_)[0]
+        self.previous_mode_ = int(self.classifier.classes_[shares.argmax()])
+        return shares, self.previous_mode_
 
 
 @dataclass(frozen=True)
@@ -206,10 +235,11 @@ class TrainedPolicies:
             return ClassifierPolicy(self.bundle.knn, kind)
         if kind == "gmm":
             return ClassifierPolicy(self.bundle.gmm, kind)
+        if kind == "bc":
+            return MemoryClassifierPolicy(self.bundle.bc, kind)
         raise ValueError(f"unknown policy {kind!r}; expected one of {POLICY_KINDS}")
 
     @property
     def initial_mode(self) -> int:
         """The mode the robot is in before its first command: the model's, else HS (standing high)."""
-        mode = self.bundle.model.initial_mode
-        return int(mode) if mode is not None else HS
+        return self.bundle.initial_mode

@@ -6,7 +6,7 @@
 
 The request is mapped to the model's parameters once, at submission (``TrainingJobCreate.params()``, i.e.
 ``shared.training.resolve_params``). A worker reads the MCAP files itself (so only ids and paths cross the
-process boundary), fits the model bundle (``shared.bundle.fit_bundle``: the model and the KNN/GMM baselines on
+process boundary), fits the model bundle (``shared.bundle.fit_bundle``: the model and the KNN/GMM/BC baselines on
 the same demonstrations), reports progress (model densities done / total) into a ``multiprocessing.Manager``
 dict and returns the bundle's blob. A fit that raises fails its job; a worker that dies (crash, kill) breaks
 the pool: the job it was running fails, a fresh pool is started and jobs that had not started yet are

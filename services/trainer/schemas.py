@@ -11,7 +11,7 @@ from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_vali
 from shared import training
 from shared.density import SOLVERS
 from shared.gait import WALK_MODES
-from shared.models import MODE_DENSITIES
+from shared.models import MODE_DENSITIES, STATE_MOVES
 
 #: the recorded state is (x, y, θ) — see shared/demos.py
 STATE_DIMS = 3
@@ -91,6 +91,10 @@ class TrainingJobCreate(BaseModel):
         description="mode the robot is in before each demonstration's first command (e.g. 1 = HS at rest); "
         "adds that first decision to the mode model",
     )
+    state_moves: Literal[STATE_MOVES] | None = Field(  # type: ignore[valid-type]
+        None, description="how the state model predicts: 'absolute' (the paper: the demonstrated end poses) or "
+        "'displacement' (the demonstrated moves applied to the current pose)",
+    )
 
     @field_validator("demos")
     @classmethod
@@ -169,6 +173,7 @@ class ModelParams(BaseModel):
     mode_pooling: float
     mode_density: str
     initial_mode: int | None
+    state_moves: str
 
 
 class ModelPublic(BaseModel):

@@ -68,7 +68,7 @@ class _PackedStateModel:
 
     offsets: np.ndarray  # (K+1,) component range of each mode column (empty for modes without a state model)
     prev: np.ndarray  # (S_tot, d) centres of x
-    next: np.ndarray  # (S_tot, d) centres of x'
+    next: np.ndarray  # (S_tot, d) centres of K2: x', or the moves (StateModel ``moves="displacement"``)
     log_weights: np.ndarray  # (S_tot,)
     inv_h_prev: np.ndarray  # (K, d)
     inv_h_next: np.ndarray  # (K, d)
@@ -102,7 +102,7 @@ class _PackedStateModel:
                 with np.errstate(divide="ignore"):
                     logw.append(np.log(np.asarray(comp["weights"], dtype=float))[order])
                 prev.append(np.asarray(comp["prev"], dtype=float)[order])
-                nxt.append(np.asarray(comp["next"], dtype=float)[order])
+                nxt.append(np.asarray(comp["k2"], dtype=float)[order])
                 inv_h_prev[k] = 1.0 / np.asarray(comp["h_prev"], dtype=float)
                 inv_h_next[k] = 1.0 / np.asarray(comp["h_next"], dtype=float)
                 log_norm[k] = np.sum(np.log(inv_h_next[k])) - d * _LOG_SQRT_2PI

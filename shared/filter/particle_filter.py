@@ -67,9 +67,12 @@ class ParticleFilter:
         cloud collapses on the least-bad one, far from the robot. The injected share keeps the filter on the
         robot. 0 (default) is Algorithm 1 as written.
     known_commands : when True, after each decision every particle takes the executed command as the mode it
-        arrived under (the information vector I_t of §2.2 holds the executed modes). Needed when modes differ
-        in something the state does not show (the hexapod's gait height): sampled modes that disagree with
-        the executed one would otherwise survive every correction. False (default) is Algorithm 1 as written.
+        arrived under (the information vector I_t of §2.2 holds the executed modes), and a particle whose
+        propagated mode was another one draws its move again from p(x'|x, executed mode): the predicted cloud is
+        where the executed command takes the robot. Needed when modes differ in something the state does not
+        show (the hexapod's gait height): sampled modes that disagree with the executed one would otherwise
+        survive every correction; and without a measurement to weed them out (an occluded or dropped frame),
+        moves the robot did not make would bias the prediction. False (default) is Algorithm 1 as written.
     max_measurement_lag : how many steps late a measurement may be (``step(z, lag=k)``). Each particle keeps
         the states its ancestors had over that many steps (resampling carries the history along), and a late
         measurement weights the particles by the state they had when it was taken: the correction is exact for
@@ -200,7 +203,8 @@ class ParticleFilter:
         if self.max_measurement_lag > 0:
             self.history_ = np.concatenate([self.particles_[keep][None], self.history_[:, keep]])
             self.history_ = self.history_[: self.max_measurement_lag]
-        moved = self.proposal_.propagate(self.particles_[keep], self.mode_columns_[keep], self.mode_belief_[keep], keep)
+        corrected = self.particles_[keep]
+        moved = self.proposal_.propagate(corrected, self.mode_columns_[keep], self.mode_belief_[keep], keep)
         self.particles_, self.mode_columns_, self.mode_belief_, probabilities = moved
         self.t_ += 1
 
@@ -219,6 +223,12 @@ class ParticleFilter:
         if call_help:
             self.done_ = decision
         elif self.known_commands:
+            # the robot executes the decided mode: particles that moved under another one move again under it
+            moved_otherwise = np.flatnonzero(self.mode_columns_ != best)
+            if moved_otherwise.size:
+                self.particles_ = self.particles_.copy()
+                self.particles_[moved_otherwise] = self.model.state.sample(
+                    corrected[moved_otherwise], int(self.modes_[best]), self.rng_)
             self.mode_columns_[:] = best
             self.mode_belief_ = np.zeros_like(self.mode_belief_)
             self.mode_belief_[:, best] = 1.0

@@ -136,10 +136,11 @@ class ImportanceProposal(Proposal):
         rows = np.arange(n)
         needed = np.zeros((n, K), dtype=bool)
         needed[rows[:, None], cand_k] = True
+        at = self.model.state.relative(cand_x, X[:, None, :])  # where K2 is evaluated for each candidate
         if self.backend == "numba":
-            log_state = _log_state_term_numba(self.packed_state, X, cand_x, cand_k, parents)
+            log_state = _log_state_term_numba(self.packed_state, X, at, cand_k, parents)
         else:
-            log_state = _log_state_term_numpy(self.packed_state, X, cand_x, cand_k)
+            log_state = _log_state_term_numpy(self.packed_state, X, at, cand_k)
         if self.pooled:
             log_mode = np.full((n, K), -np.inf)
             unseen = rows

@@ -83,7 +83,7 @@ def test_the_documented_flow_up_record_train_over_rest_evaluate(tmp_path):
                               capture_output=True, text=True, timeout=240)
         assert done.returncode == 0, done.stderr[-3000:]
         result = json.loads(done.stdout)
-        assert result["model_id"] == model_id and set(result["table"]) == {"bayes", "knn", "gmm"}
+        assert result["model_id"] == model_id and set(result["table"]) == {"bayes", "knn", "gmm", "bc"}
         assert all(sum(row[k] for k in ("success", "collision", "help", "timeout")) == 1
                    for row in result["table"].values())
         assert result["replay_identical"] is True

@@ -21,7 +21,7 @@ from shared.messages import MAX_MESSAGE_BYTES
 from .conftest import ROBOT, alive, stats, wait_for
 
 #: the robot each policy kind drives, one plant each
-ROBOTS = {"bayes": "hexb", "knn": "hexk", "gmm": "hexg"}
+ROBOTS = {"bayes": "hexb", "knn": "hexk", "gmm": "hexg", "bc": "hexc"}
 SEED = 11
 
 

@@ -1,4 +1,5 @@
-"""KNN and GMM baseline policies (paper §5.2) on synthetic poses, including their −1 rules."""
+"""KNN and GMM baseline policies (paper §5.2) on synthetic poses, including their −1 rules, and behaviour cloning
+with memory (BC)."""
 
 import copy
 import math
@@ -6,10 +7,12 @@ import math
 import msgpack
 import numpy as np
 import pytest
+from sklearn.ensemble import HistGradientBoostingClassifier
 from sklearn.mixture import GaussianMixture
+from threadpoolctl import threadpool_limits
 
-from shared.baselines import GMMPolicy, KNNPolicy
-from shared.gait import HELP, HF, HR, HS, LS
+from shared.baselines import BCPolicy, GMMPolicy, KNNPolicy
+from shared.gait import HELP, HF, HR, HS, LF, LS
 
 
 def _blob(rng, center, n, spread=(0.05, 0.05, 0.05)):
@@ -275,3 +278,193 @@ def test_gmm_from_dict_rejects_malformed_data(gmm_two_regions, mangle, match):
     mangle(data)
     with pytest.raises(ValueError, match=match):
         GMMPolicy.from_dict(data)
+
+
+# ---------------------------------------------------------------------------------------------- BC
+
+
+def _previous(demos, initial_mode=HS) -> np.ndarray:
+    """C[t-1] of every pose of ``demos``, ``initial_mode`` before each demonstration's first command."""
+    return np.concatenate([np.concatenate([[initial_mode], C[:-1]]) for _, C in demos])
+
+
+@pytest.fixture(scope="module")
+def alternating():
+    """Poses all in one place; the operator alternates LS and HS: only the previous command tells what comes next."""
+    rng = np.random.default_rng(3)
+    return [(_blob(rng, (1.0, 0.5, 0.3), 40), np.resize([LS, HS], 40)) for _ in range(3)]
+
+
+@pytest.fixture(scope="module")
+def three_regions():
+    rng = np.random.default_rng(4)
+    return [_demo((_blob(rng, (0.0, 0.0, 0.0), 30), HS), (_blob(rng, (1.0, 0.0, 0.5), 30), HF),
+                  (_blob(rng, (2.0, 0.5, 1.0), 30), LS), (_blob(rng, (2.0, 1.5, 1.5), 30), LF)) for _ in range(2)]
+
+
+@pytest.fixture(scope="module")
+def bc_three_regions(three_regions):
+    return BCPolicy(random_state=0).fit(three_regions)
+
+
+def test_bc_fits_shapes_and_standardised_features(three_regions, bc_three_regions):
+    bc = bc_three_regions
+    Z = np.concatenate([Z for Z, _ in three_regions])
+    previous = _previous(three_regions)
+    assert bc.classes_.tolist() == [HS, HF, LS, LF] and bc.previous_modes_.tolist() == [HS, HF, LS, LF]
+    assert bc.n_samples_ == len(Z) == 240
+    features = bc.features(Z, previous)
+    assert features.shape == (240, 4 + 4)
+    np.testing.assert_allclose(features.mean(axis=0), 0.0, atol=1e-12)
+    np.testing.assert_allclose(features.std(axis=0), 1.0)
+    proba = bc.predict_proba(Z, previous)
+    assert proba.shape == (240, 4)
+    np.testing.assert_allclose(proba.sum(axis=1), 1.0)
+    assert bc.predict(Z, previous).shape == (240,)
+    assert bc.predict([2.0, 1.5, 1.5], LF).tolist() == [LF]  # one pose, one previous mode for all
+    assert bc.predict(Z[:3], [HS, LS, LF]).shape == (3,)
+
+
+def test_bc_probabilities_are_the_boosters(three_regions, bc_three_regions, alternating):
+    """The numpy walk of the stored trees gives HistGradientBoostingClassifier's own predict_proba."""
+    X = np.random.default_rng(7).uniform([-1, -1, -np.pi], [3, 2, np.pi], size=(300, 3))
+    for demos, bc in ((three_regions, bc_three_regions), (alternating, BCPolicy(random_state=0).fit(alternating))):
+        # four modes (softmax over four scores) and two (one logit)
+        Z, previous = np.concatenate([Z for Z, _ in demos]), _previous(demos)
+        y = np.concatenate([C for _, C in demos])
+        with threadpool_limits(limits=1, user_api="openmp"):  # one thread, as BCPolicy fits: fast on a busy machine
+            booster = HistGradientBoostingClassifier(early_stopping=False, random_state=0).fit(
+                bc.features(Z, previous), y)
+            for Q, P in ((Z, previous), (X, np.resize(bc.previous_modes_, 300))):
+                np.testing.assert_allclose(bc.predict_proba(Q, P), booster.predict_proba(bc.features(Q, P)),
+                                           rtol=0, atol=1e-9)
+        assert bc.n_iter_ == booster.n_iter_ == 100
+
+
+def test_bc_the_previous_mode_decides_where_the_pose_cannot(alternating):
+    bc = BCPolicy(random_state=0).fit(alternating)
+    pose = [1.0, 0.5, 0.3]
+    assert bc.predict([pose, pose], [HS, LS]).tolist() == [LS, HS]
+    knn = KNNPolicy(max_distance=None).fit(alternating)
+    assert knn.predict([pose]).tolist() in ([LS], [HS])  # a pose-only classifier gives one answer for both
+
+
+def test_bc_heading_is_periodic():
+    """Turning left (HF) is demonstrated facing just below +π, walking straight facing 0: θ = −π is the same
+    heading as +π, though in raw radians it lies beyond the straight-walking poses."""
+    rng = np.random.default_rng(5)
+    facing_back = _blob(rng, (0.0, 0.0, 0.0), 60, spread=(0.1, 0.1, 0.01))
+    facing_back[:, 2] = rng.uniform(2.6, math.pi - 0.01, 60)
+    facing_ahead = _blob(rng, (0.0, 0.0, 0.0), 60, spread=(0.1, 0.1, 0.5))
+    bc = BCPolicy(random_state=0).fit([_demo((facing_back, HF), (facing_ahead, HS))])
+    both = [[0.0, 0.0, math.pi], [0.0, 0.0, -math.pi]]
+    assert bc.predict(both, HF).tolist() == [HF, HF]
+    np.testing.assert_allclose(*bc.predict_proba(both, HF), atol=1e-12)
+
+
+def test_bc_one_demonstrated_mode_is_always_commanded():
+    bc = BCPolicy()
+    assert bc.fit([(np.random.default_rng(6).normal(size=(5, 3)), np.full(5, LS))]) is bc
+    assert bc.n_iter_ == 0 and bc.classes_.tolist() == [LS] and bc.previous_modes_.tolist() == [HS, LS]
+    assert bc.predict([[9.0, 9.0, 0.0]], HS).tolist() == [LS]
+    assert bc.predict_proba([[9.0, 9.0, 0.0]], LS).tolist() == [[1.0]]
+    restored = BCPolicy.from_dict(_through_msgpack(bc.to_dict()))
+    assert restored.predict_proba([[0.0, 0.0, 0.0]], HS).tolist() == [[1.0]]
+
+
+def test_bc_never_calls_for_help(bc_three_regions):
+    bc = bc_three_regions
+    far = [[50.0, -40.0, 2.0], [-30.0, 80.0, -1.0]]
+    assert set(bc.predict(far, HS).tolist()) <= set(bc.classes_.tolist())
+
+
+@pytest.mark.parametrize(
+    "params, demos, match",
+    [
+        ({"max_iter": 0}, None, "max_iter"),
+        ({"learning_rate": 0.0}, None, "learning_rate"),
+        ({"max_leaf_nodes": 1}, None, "max_leaf_nodes"),
+        ({"min_samples_leaf": 0}, None, "min_samples_leaf"),
+        ({"l2_regularization": -1.0}, None, "l2_regularization"),
+        ({"initial_mode": HELP}, None, "initial_mode"),
+        ({"initial_mode": 7}, None, "initial_mode"),
+        ({"random_state": 1.5}, None, "random_state"),
+        ({}, [(np.zeros((2, 3)), np.array([HS, HELP]))], "call for help"),
+        ({}, [(np.zeros((2, 3)), np.array([HS, 7]))], r"walking modes .* command \[7\]"),
+        ({}, [], "at least one"),
+    ],
+)
+def test_bc_rejects_bad_input(params, demos, match):
+    demos = demos if demos is not None else [(np.zeros((3, 3)), np.array([HS, HS, HF]))]
+    with pytest.raises(ValueError, match=match):
+        BCPolicy(**params).fit(demos)
+
+
+def test_bc_rejects_bad_queries(bc_three_regions):
+    bc = bc_three_regions
+    with pytest.raises(ValueError, match=r"previous modes \[6\] are none the policy can be in"):
+        bc.predict([[0.0, 0.0, 0.0]], 6)
+    with pytest.raises(ValueError, match="one integer mode code or 2"):
+        bc.predict([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]], [HS, HS, HS])
+    with pytest.raises(ValueError, match="integer mode code"):
+        bc.predict([[0.0, 0.0, 0.0]], 1.0)
+    with pytest.raises(ValueError, match="NaN"):
+        bc.predict([[np.nan, 0.0, 0.0]], HS)
+
+
+def test_bc_round_trips_through_msgpack(three_regions, alternating):
+    X = np.random.default_rng(8).uniform([-1, -1, -np.pi], [3, 2, np.pi], size=(200, 3))
+    for demos in (three_regions, alternating):
+        bc = BCPolicy(learning_rate=0.2, initial_mode=LS, random_state=3).fit(demos)
+        restored = BCPolicy.from_dict(_through_msgpack(bc.to_dict()))
+        assert type(restored) is BCPolicy and restored.to_dict() == bc.to_dict()
+        previous = np.resize(bc.previous_modes_, len(X))
+        assert np.array_equal(restored.predict_proba(X, previous), bc.predict_proba(X, previous))
+        assert np.array_equal(restored.predict(X, previous), bc.predict(X, previous))
+
+
+def _first_split(data: dict) -> int:
+    return next(i for i, left in enumerate(data["trees"]["left"]) if left >= 0)
+
+
+def _in_trees(edit):
+    return lambda d: edit(d["trees"], _first_split(d))
+
+
+@pytest.mark.parametrize(
+    "mangle, match",
+    [
+        (lambda d: d.update(kind="KNNPolicy"), "not a BCPolicy dict"),
+        (lambda d: d.update(version=99), "version"),
+        (lambda d: d.pop("baseline"), "malformed"),
+        (lambda d: d["params"].update(depth=3), "malformed"),
+        (lambda d: d["params"].update(learning_rate=-0.1), "learning_rate"),
+        (lambda d: d["params"].update(initial_mode=HELP), "initial_mode"),
+        (lambda d: d.update(classes=[HS, 7, HF]), "walking mode codes"),
+        (lambda d: d.update(classes=[HF, HS, LS, LF]), "increasing order"),
+        (lambda d: d.update(classes=[HS, HS, LS, LF]), "distinct"),
+        (lambda d: d.update(classes=[HS, 2.0, LS, LF]), "integer mode codes"),
+        (lambda d: d.update(feature_mean=d["feature_mean"][:-1]), "feature_mean and feature_scale must be 8"),
+        (lambda d: d["feature_scale"].__setitem__(0, 0.0), "scales positive"),
+        (lambda d: d["feature_mean"].__setitem__(0, float("nan")), "finite"),
+        (lambda d: d.update(n_samples=0), "n_samples"),
+        (lambda d: d.update(n_iter=101), "n_iter"),
+        (lambda d: d.update(baseline=d["baseline"][:2]), "baseline must hold 4 scores for 4 modes"),
+        (lambda d: d["trees"].pop("value"), "trees must hold exactly"),
+        (lambda d: d["trees"].update(roots=d["trees"]["roots"][:-1]), "trees need 400 roots"),
+        (lambda d: d["trees"]["roots"].__setitem__(1, 0), "increasing"),
+        (lambda d: d["trees"]["value"].pop(), "every node array needs"),
+        (_in_trees(lambda t, i: t["threshold"].__setitem__(i, float("inf"))), "threshold must hold finite"),
+        (_in_trees(lambda t, i: t["left"].__setitem__(i, i)), "children must come after it"),  # a loop
+        (_in_trees(lambda t, i: t["right"].__setitem__(i, t["roots"][1] + 1)), "in its own tree"),
+        (_in_trees(lambda t, i: t["right"].__setitem__(i, -1)), "-1 for both at a leaf"),
+        (_in_trees(lambda t, i: t["feature"].__setitem__(i, 8)), "feature must be one of the 8"),
+        (_in_trees(lambda t, i: t["left"].__setitem__(i, 0.5)), "trees left must be a list of integers"),
+        (_in_trees(lambda t, i: t["left"].__setitem__(i, 2**64 - 1)), "malformed"),
+    ],
+)
+def test_bc_from_dict_rejects_malformed_data(bc_three_regions, mangle, match):
+    data = _through_msgpack(bc_three_regions.to_dict())
+    mangle(data)
+    with pytest.raises(ValueError, match=match):
+        BCPolicy.from_dict(data)

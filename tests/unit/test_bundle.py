@@ -9,8 +9,9 @@ from services.courses import load_course
 from services.experiment import offline
 from shared import bundle as bundle_module
 from shared import training
-from shared.baselines import KNNPolicy
+from shared.baselines import BCPolicy, KNNPolicy
 from shared.bundle import MAX_BUNDLE_BYTES, SCHEMA, Lineage, ModelBundle, fit_bundle
+from shared.gait import HS, LS
 
 IDS = ("demo-a", "demo-b", "demo-c")
 
@@ -25,9 +26,12 @@ def bundle(pairs):
     return fit_bundle(pairs, training.resolve_params(), IDS, parent="hm-0")
 
 
-def test_the_bundle_holds_the_model_and_both_baselines_fitted_on_the_same_demonstrations(bundle, pairs):
+def test_the_bundle_holds_the_model_and_the_baselines_fitted_on_the_same_demonstrations(bundle, pairs):
     n_poses = sum(len(Z) for Z, _ in pairs)
-    assert bundle.model.metadata_["n_observations"] == bundle.knn.n_samples_ == bundle.gmm.n_samples_ == n_poses
+    assert (bundle.model.metadata_["n_observations"] == bundle.knn.n_samples_ == bundle.gmm.n_samples_
+            == bundle.bc.n_samples_ == n_poses)
+    assert bundle.bc.initial_mode == bundle.initial_mode == HS  # the robot stands high before its first command
+    assert bundle.bc.random_state == bundle.gmm.random_state == 0
     assert bundle.params == training.resolve_params()
     assert bundle.lineage == Lineage(IDS, "hm-0")
     assert fit_bundle(pairs, training.resolve_params(), IDS).lineage.parent is None
@@ -44,6 +48,8 @@ def test_round_trip_gives_the_same_bundle(bundle, pairs):
     np.testing.assert_array_equal(clone.model.mode.proba(X, 1), bundle.model.mode.proba(X, 1))
     np.testing.assert_array_equal(clone.knn.predict(X), bundle.knn.predict(X))
     np.testing.assert_array_equal(clone.gmm.predict_proba(X), bundle.gmm.predict_proba(X))
+    previous = np.resize(bundle.bc.previous_modes_, len(X))
+    np.testing.assert_array_equal(clone.bc.predict_proba(X, previous), bundle.bc.predict_proba(X, previous))
 
 
 def _tampered(blob: bytes, edit) -> bytes:
@@ -76,7 +82,12 @@ def _nan_weights(model):
         (lambda p: p.update(model=b"\x00\x01"), "section 'model'"),
         (_in_model(_nan_weights), "section 'model': array contains NaN"),
         (_in_model(lambda m: m.update(modes=[1, 2.5])), "section 'model': modes must be an integer mode code"),
-        (lambda p: p["baselines"].pop("gmm"), "exactly 'knn' and 'gmm'"),
+        (lambda p: p["baselines"].pop("gmm"), "exactly 'knn', 'gmm' and 'bc'"),
+        (lambda p: p["baselines"].pop("bc"), "exactly 'knn', 'gmm' and 'bc'"),
+        (lambda p: p["baselines"]["bc"]["classes"].__setitem__(0, 42), "section 'baselines.bc'.*walking mode codes"),
+        (lambda p: p["baselines"]["bc"]["trees"]["value"].__setitem__(3, float("nan")),
+         "section 'baselines.bc'.*finite"),
+        (lambda p: p["baselines"]["bc"]["params"].update(initial_mode=LS), "bc baseline starts from mode 4"),
         (lambda p: p["baselines"]["knn"]["poses"][0].__setitem__(1, float("nan")), "section 'baselines.knn'.*NaN"),
         (lambda p: p["baselines"]["knn"]["poses"][0].pop(), r"section 'baselines.knn'"),
         (lambda p: p["baselines"]["knn"]["labels"].__setitem__(0, 42), "mode codes \\[42\\] the model does not know"),
@@ -95,12 +106,13 @@ def test_a_malformed_bundle_is_refused(bundle, edit, message):
         ModelBundle.from_bytes(_tampered(bundle.to_bytes(), edit))
 
 
-def test_baselines_of_other_demonstrations_are_refused(bundle, pairs):
-    def swap_knn(payload):
-        payload["baselines"]["knn"] = KNNPolicy().fit(pairs[:2]).to_dict()
+@pytest.mark.parametrize("name, baseline", [("knn", KNNPolicy()), ("bc", BCPolicy())])
+def test_baselines_of_other_demonstrations_are_refused(bundle, pairs, name, baseline):
+    def swap(payload):
+        payload["baselines"][name] = baseline.fit(pairs[:2]).to_dict()
 
     with pytest.raises(ValueError, match="fitted on different poses"):
-        ModelBundle.from_bytes(_tampered(bundle.to_bytes(), swap_knn))
+        ModelBundle.from_bytes(_tampered(bundle.to_bytes(), swap))
 
 
 def test_truncated_oversize_and_foreign_blobs_are_refused(bundle):

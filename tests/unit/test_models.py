@@ -325,7 +325,8 @@ def test_kernel_mode_density_with_cv_widths_chooses_them_for_equal_weight_mixtur
 def test_parameters_are_the_constructor_keywords_and_fit_only_learns(model):
     fresh = HybridModel(bandwidth=0.03, nu=0.01)
     assert list(fresh.get_params()) == list(PARAM_NAMES)
-    assert PARAM_NAMES == ("bandwidth", "nu", "solver", "periodic", "mode_pooling", "mode_density", "initial_mode")
+    assert PARAM_NAMES == ("bandwidth", "nu", "solver", "periodic", "mode_pooling", "mode_density", "initial_mode",
+                           "state_moves")
     assert not [name for name in vars(fresh) if name.endswith("_")]  # __init__ only stores
     assert model.get_params() == fresh.get_params()  # fit leaves the parameters as given
     clone = HybridModel(**model.get_params())
@@ -338,7 +339,7 @@ def test_encoded_parameters_round_trip_and_name_what_is_wrong():
     encoded = encode_params(params)
     assert encoded == {"bandwidth": [0.1, 0.2], "nu": 0.01, "solver": "auto",
                        "periodic": [{"dim": 1, "low": 0.0, "high": 2 * np.pi}], "mode_pooling": 0.0,
-                       "mode_density": "lp", "initial_mode": 2}
+                       "mode_density": "lp", "initial_mode": 2, "state_moves": "absolute"}
     assert all(type(v) in (float, int) for v in (*encoded["bandwidth"], encoded["initial_mode"]))
     assert encode_params(decode_params(encoded)) == encoded
     assert encode_params(HybridModel().get_params())["periodic"] == []
@@ -473,3 +474,31 @@ def test_steps_without_measurement_train_nothing_around_them_but_keep_the_mode_s
     assert gappy.mode.counts_.sum() == full.mode.counts_.sum() - 3
     # the switch 1 -> 2 at t = 20 is still a decision (its previous mode is known though pose 21 is missing)
     assert gappy.mode.counts_[0, 1] == full.mode.counts_[0, 1] == 1
+
+
+def test_displacement_moves_predict_the_demonstrated_move_from_where_the_state_is():
+    # one mode moving +0.2 per step; demonstrated on a coarse grid of start points
+    rng = np.random.default_rng(1)
+    Z = np.concatenate([np.arange(0.0, 4.0, 0.2) + 0.0001 * rng.standard_normal(20)])[:, None]
+    demos = [(Z, np.ones(len(Z), int))]
+    absolute = HybridModel(bandwidth=0.05, nu=0.01).fit(demos)
+    moves = HybridModel(bandwidth=0.05, nu=0.01, state_moves="displacement").fit(demos)
+    between = np.full((4000, 1), 1.1)  # halfway between two demonstrated starts
+    predicted = {name: m.state.sample(between, 1, np.random.default_rng(0)).mean() for name, m in
+                 (("absolute", absolute), ("displacement", moves))}
+    assert abs(predicted["displacement"] - 1.3) < 0.01
+    assert abs(predicted["absolute"] - 1.3) > 0.03  # snaps to the end poses of the neighbouring starts
+    # the density is the same mixture of moves: it integrates to one and peaks at x + 0.2
+    grid = np.linspace(0.5, 2.0, 3001)[:, None]
+    density = moves.state.density(grid, np.full_like(grid, 1.1), 1)
+    assert abs(np.trapezoid(density, grid[:, 0]) - 1.0) < 1e-3 and abs(grid[np.argmax(density), 0] - 1.3) < 0.01
+    assert HybridModel.from_bytes(moves.to_bytes()).state.moves_ == "displacement"
+
+
+def test_displacement_moves_wrap_periodic_dimensions():
+    Z = np.array([[3.0], [3.1], [-3.08], [-2.98], [-2.88]])  # crossing ±π by +0.1 per step
+    model = HybridModel(bandwidth=0.02, nu=0.01, periodic={0: (-np.pi, np.pi)}, state_moves="displacement")
+    model.fit([(Z, np.ones(5, int))])
+    sample = model.state.sample(np.full((500, 1), 3.12), 1, np.random.default_rng(0))
+    moved = (sample[:, 0] - 3.12 + np.pi) % (2 * np.pi) - np.pi
+    assert abs(np.median(moved) - 0.1) < 0.02 and np.all((-np.pi <= sample) & (sample < np.pi))

@@ -1,4 +1,4 @@
-"""Policy adapters (bayes/knn/gmm), the offline trial path and the policy service's decisions, on a small model
+"""Policy adapters (bayes/knn/gmm/bc), the offline trial path and the policy service's decisions, on a small model
 bundle fitted to three expert demonstrations of the default course."""
 
 import logging
@@ -8,7 +8,7 @@ import pytest
 
 from services.courses import load_course
 from services.experiment import offline
-from services.policy.policies import BayesConfig, BayesPolicy, TrainedPolicies
+from services.policy.policies import POLICY_KINDS, BayesConfig, BayesPolicy, TrainedPolicies
 from services.policy.service import PolicyService, parse_policy_map
 from shared import gait, messages, training
 from shared.bundle import ModelBundle, fit_bundle
@@ -92,6 +92,47 @@ def test_gmm_probabilities_are_a_posterior(policies, demos):
     assert decision.mean == pytest.approx(tuple(Z[5]))
 
 
+def test_bc_remembers_its_last_command_and_never_calls_for_help(policies, demos):
+    Z, _ = demos.pairs[0]
+    bc, initial = policies.bundle.bc, policies.initial_mode
+    policy = policies.make("bc")
+    assert policy.kind == "bc"
+    policy.reset(Z[0], initial)
+    decisions = [policy.act(z) for z in Z[:20]]
+    previous = [initial] + [d.mode for d in decisions[:-1]]  # what the robot was commanded one step before
+    assert [d.mode for d in decisions] == bc.predict(Z[:20], previous).tolist()
+    assert bc.predict(Z[:20], previous).tolist() != bc.predict(Z[:20], initial).tolist()  # memory matters here
+    first = decisions[0]
+    assert first.probabilities == dict(zip(bc.classes_.tolist(), bc.predict_proba(Z[0], initial)[0].tolist()))
+    assert first.majority == max(first.probabilities.values()) and first.mode == first.likeliest
+    assert first.mean == pytest.approx(tuple(Z[0])) and first.spread == (0.0, 0.0, 0.0)
+    far = policy.act(FAR_AWAY)
+    assert far.mode in bc.classes_.tolist() and policy.act(Z[0]).mode != gait.HELP  # no −1, no latch
+    policy.reset(Z[0], initial)  # the memory starts again from the initial mode
+    assert policy.act(Z[0]) == first
+    with pytest.raises(ValueError, match="initial mode -1 is none the bc policy was fitted to follow"):
+        policy.reset(Z[0], gait.HELP)
+
+
+@pytest.mark.parametrize("kind", ["knn", "gmm", "bc"])
+def test_a_step_without_a_measurement_decides_on_the_last_measured_pose(policies, demos, kind):
+    """``act(None)`` is the decision a twin makes when it is shown the last measured pose again (for BC: with
+    its own last command as the previous mode)."""
+    Z, _ = demos.pairs[1]
+    policy, twin = policies.make(kind), policies.make(kind)
+    for each in (policy, twin):
+        each.reset(Z[0], policies.initial_mode)
+        for z in Z[:6]:
+            each.act(z)
+    unmeasured = [policy.act(None) for _ in range(3)]
+    assert unmeasured == [twin.act(Z[5]) for _ in range(3)]
+    assert all(d.mean == pytest.approx(tuple(Z[5])) for d in unmeasured)
+    assert policy.act(Z[6]) == twin.act(Z[6])  # a measurement again: decided on it
+    assert policy.act(Z[7], lag=2) == twin.act(Z[7])  # a late one: taken as it is
+    with pytest.raises(ValueError, match="lag must be a non-negative number of steps"):
+        policy.act(Z[8], lag=-1)
+
+
 def test_config_and_factory_validation(policies):
     with pytest.raises(ValueError, match="n_particles"):
         BayesConfig(n_particles=0)
@@ -113,7 +154,7 @@ def test_trained_policies_come_from_the_bundle_alone(policies, demos):
     """Every kind is ready from the bundle's bytes: the same decisions as the in-process bundle, no demos."""
     travelled = TrainedPolicies(ModelBundle.from_bytes(policies.bundle.to_bytes()))
     Z, _ = demos.pairs[1]
-    for kind in ("bayes", "knn", "gmm"):
+    for kind in POLICY_KINDS:
         runs = []
         for source in (policies, travelled):
             policy = source.make(kind)

@@ -23,6 +23,7 @@ HEXAPOD = {
     "mode_pooling": 1.0,
     "mode_density": "kernel",
     "initial_mode": gait.HS,
+    "state_moves": "displacement",
 }
 
 
@@ -38,7 +39,7 @@ def test_the_paper_preset_is_the_estimators_constructor_defaults():
     assert decode_params(training.preset_params("paper")) == defaults == HybridModel().get_params()
     assert training.resolve_params(preset="paper") == {"bandwidth": 0.05, "nu": 0.01, "solver": "auto",
                                                        "periodic": [], "mode_pooling": 0.0, "mode_density": "lp",
-                                                       "initial_mode": None}
+                                                       "initial_mode": None, "state_moves": "absolute"}
 
 
 def test_overrides_replace_the_presets_values_and_come_out_canonical():

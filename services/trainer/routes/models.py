@@ -36,8 +36,8 @@ def read_model(model_id: ModelId, resources: ResourcesDep) -> ModelPublic:
     responses={
         200: {
             "content": {"application/msgpack": {}},
-            "description": "the model bundle (ModelBundle.to_bytes(), shared/bundle.py): the Bayesian model, the KNN "
-            "and GMM baselines fitted on the same demonstrations, and the lineage; its schema is the record's "
+            "description": "the model bundle (ModelBundle.to_bytes(), shared/bundle.py): the Bayesian model, the KNN, "
+            "GMM and BC baselines fitted on the same demonstrations, and the lineage; its schema is the record's "
             "schema_name",
         },
         404: {"description": "no such model"},

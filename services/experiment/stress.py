@@ -1,0 +1,121 @@
+"""Table 1 under stress: the same demonstrations and starts for every policy, one condition at a time.
+
+    result = run_stress("default", ["nominal", "occluded"], runs=10, demos=10, seed=0)
+    result["conditions"]["occluded"]["bayes"]      # {"success": 10, "collision": 0, "help": 0, "timeout": 0}
+
+A condition changes one thing against ``nominal`` (10 expert demonstrations, the course's start region, the
+plant's nominal sensing and slip):
+
+=============  ===========================================================================================
+``nominal``    nothing
+``demos3``     3 demonstrations instead of ``--demos``
+``mocap5x``    motion-capture noise ×5 (1 cm, 1 cm, 0.05 rad)
+``slip2.5x``   slip ×2.5 (distance, lateral and heading stds)
+``wide_start`` trial starts from the start region widened by 0.1 m on every side and 0.4 rad both ways
+``occluded``   every overhead obstacle's footprint hides the robot from the motion capture
+``dropout20``  20 % of the measurements lost at random
+``sloppy``     the demonstrations come from noisier expert personalities (3× judgement noise and blunders)
+=============  ===========================================================================================
+
+Trials run in-process with the trial code of ``services.experiment.offline``, which the services run too (the
+plant service takes the same ``PlantConditions``); ``bus_check`` runs one condition again over the real
+services and says whether every trial ended the same way.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from services.experiment import offline
+from services.plant.sim import HexapodSim, PlantConditions
+from services.policy.policies import POLICY_KINDS, BayesConfig
+from shared.course import Course, StartRegion
+
+#: the expert personality of the ``sloppy`` condition: ExpertOperator settings (its defaults ×3)
+SLOPPY_EXPERT = {"judgement_noise": 0.12, "blunder_rate": 0.12}
+#: how much ``wide_start`` widens the start region: metres on every side, radians both ways
+WIDE_START = (0.1, 0.1, 0.4)
+
+
+@dataclass(frozen=True)
+class Condition:
+    """What one stress condition changes."""
+
+    description: str
+    demos: int | None = None
+    plant: PlantConditions = field(default_factory=PlantConditions)
+    widen_start: tuple[float, float, float] | None = None
+    expert: dict | None = None
+
+
+CONDITIONS: dict[str, Condition] = {
+    "nominal": Condition("nothing changed"),
+    "demos3": Condition("3 demonstrations", demos=3),
+    "mocap5x": Condition("motion-capture noise x5", plant=PlantConditions(mocap_noise_scale=5.0)),
+    "slip2.5x": Condition("slip x2.5", plant=PlantConditions(slip_scale=2.5)),
+    "wide_start": Condition("start region widened 0.1 m, 0.4 rad", widen_start=WIDE_START),
+    "occluded": Condition("overhead obstacles occlude the motion capture", plant=PlantConditions(occlude_overhead=True)),
+    "dropout20": Condition("20 % of measurements lost", plant=PlantConditions(dropout=0.2)),
+    "sloppy": Condition("noisier expert personalities", expert=SLOPPY_EXPERT),
+}
+
+
+def widened(region: StartRegion, by: tuple[float, float, float]) -> StartRegion:
+    dx, dy, dtheta = by
+    return dataclasses.replace(region, x=(region.x[0] - dx, region.x[1] + dx), y=(region.y[0] - dy, region.y[1] + dy),
+                               heading=(region.heading[0] - dtheta, region.heading[1] + dtheta))
+
+
+def parse_conditions(text: str) -> list[str]:
+    """``"nominal,occluded"`` -> ``["nominal", "occluded"]``; ValueError naming an unknown one."""
+    names = list(dict.fromkeys(part.strip() for part in text.split(",") if part.strip()))
+    unknown = [name for name in names if name not in CONDITIONS]
+    if unknown or not names:
+        raise ValueError(f"conditions must be a comma-separated subset of {list(CONDITIONS)}, got {text!r}")
+    return names
+
+
+def condition_trials(course: Course, name: str, runs: int, demos: int, seed: int, policies: tuple[str, ...],
+                     config: BayesConfig = BayesConfig(), trained: dict | None = None) -> dict[str, list[offline.Trial]]:
+    """Every policy's trials under condition ``name``; ``trained`` caches fitted policies by demonstration set
+    (conditions that keep the nominal demonstrations share one fit)."""
+    condition = CONDITIONS[name]
+    n_demos = condition.demos or demos
+    key = (n_demos, tuple(sorted((condition.expert or {}).items())))
+    trained = {} if trained is None else trained
+    if key not in trained:
+        shown = offline.expert_demonstrations(course, n=n_demos, seed=seed, personality=condition.expert)
+        if not shown.pairs:
+            raise RuntimeError(f"no demonstration of {name!r} reached the goal on {course.name!r}")
+        trained[key] = (shown, offline.train(shown.pairs, config=config, seed=seed))
+    shown, policies_of = trained[key]
+    region = widened(course.start, condition.widen_start) if condition.widen_start else None
+    starts = offline.trial_starts(course, runs, seed, avoid=shown.starts, region=region)
+    sim = HexapodSim(course, conditions=condition.plant)
+    return {kind: offline.run_trials(lambda kind=kind: policies_of.make(kind), course, starts, seed=seed, sim=sim)
+            for kind in policies}
+
+
+def run_stress(course: Course, conditions: list[str], runs: int = 10, demos: int = 10, seed: int = 0,
+               policies: tuple[str, ...] = POLICY_KINDS, config: BayesConfig = BayesConfig(),
+               progress=None) -> dict:
+    """Outcome counts per condition and policy, with each trial's outcome; JSON-ready."""
+    unknown = sorted(set(policies) - set(POLICY_KINDS))
+    if unknown or not policies:
+        raise ValueError(f"policies must be some of {POLICY_KINDS}, got {list(policies)}")
+    trained: dict = {}
+    table: dict[str, dict] = {}
+    trials: dict[str, dict] = {}
+    for name in conditions:
+        found = condition_trials(course, name, runs, demos, seed, policies, config, trained)
+        table[name] = {kind: _counts(runs_of) for kind, runs_of in found.items()}
+        trials[name] = {kind: [t.to_dict() for t in runs_of] for kind, runs_of in found.items()}
+        if progress:
+            progress(name, table[name])
+    return {"course": course.name, "runs": runs, "demos": demos, "seed": seed, "conditions": table, "trials": trials}
+
+
+def _counts(trials: list[offline.Trial]) -> dict[str, int]:
+    row = offline.summarise_trials(trials)
+    return {key: row[key] for key in ("success", "collision", "help", "timeout")}
