@@ -1,7 +1,8 @@
 """Policy process: imitates the demonstrations on every robot it is asked to drive, one policy per robot.
 
-    mimic/models/*        -> a model bundle (shared/bundle.py: the Bayesian model and the KNN/GMM baselines,
-                             + ModelAnnouncement attachment), on its own subscription capped at the bundle size;
+    mimic/models/*        -> a model bundle (shared/bundle.py: the Bayesian model and the KNN, GMM and BC
+                             baselines, + ModelAnnouncement attachment), on its own subscription capped at the
+                             bundle size;
                              a bad one is counted as rejected and the current model kept. At start-up (and every
                              few seconds while it has none) it asks the trainer's queryable for
                              ``mimic/models/latest``.
@@ -160,17 +161,21 @@ class PolicyService:
         return self._decide(state, pose)
 
     def _decide(self, state: RobotState, pose: messages.Pose) -> list:
-        z = (pose.x, pose.y, pose.theta)
+        z = pose.measurement  # None: this step brought no measurement
+        lag = 0 if z is None else pose.seq - pose.measured_seq
         if state.policy is None:
             if self.current is None:
                 self.counters["waiting_for_model"] += 1
                 state.waiting = pose
                 return []
+            if z is None or lag:  # a policy starts from a measurement of where the robot is
+                self.counters["no_measurement_to_start_from"] += 1
+                return []
             state.policy = self.current.policies.make(state.kind)
             state.model_id = self.current.model_id
             # seeded by the episode's plant seed (else BayesConfig.seed), so an episode can be replayed offline
             state.policy.reset(z, self.current.policies.initial_mode, seed=state.tracker.current.seed)
-        decision: PolicyDecision = state.policy.act(z)
+        decision: PolicyDecision = state.policy.act(z, lag=lag)
         self.counters["decisions"] += 1
         if decision.help:
             self.counters["help"] += 1
