@@ -16,7 +16,7 @@ from shared import keys, messages
 from shared.messages import MAX_MESSAGE_BYTES
 
 from ._trainer_fixtures import free_port, write_demo
-from .conftest import ROBOT, stats, wait_for
+from .conftest import ROBOT, serve_model, stats, wait_for
 
 #: the robot the policy drives, beside the teleop's ROBOT
 IMITATOR = "hex2"
@@ -27,11 +27,6 @@ CYCLES = 5
 def bundle_blob() -> bytes:
     demos = offline.expert_demonstrations(load_course("default"), n=3, seed=0)
     return offline.train(demos.pairs).bundle.to_bytes()
-
-
-def _publish(bus, model_id: str, blob: bytes) -> None:
-    announcement = messages.ModelAnnouncement(model_id=model_id, created=time.time(), schema="test", size=len(blob))
-    bus.put(keys.model_key(model_id), blob, attachment=messages.encode(announcement))
 
 
 def _policy_robot(bus) -> dict:
@@ -59,8 +54,8 @@ def test_a_plant_killed_mid_episode_and_restarted_is_driven_at_once(stack, bus, 
         imitator.start(["plant"], args=slow)
         stack.wait_alive(timeout=60)
         imitator.wait_alive(timeout=60)
-        _publish(bus, "m-small", bundle_blob)
-        wait_for(lambda: stats(bus, "policy")["model_id"] == "m-small", 30, "the policy to load the model")
+        with serve_model(bus, "m-small", bundle_blob):
+            wait_for(lambda: stats(bus, "policy")["model_id"] == "m-small", 30, "the policy to load the model")
 
         for cycle in range(CYCLES):
             killed = {robot: _mid_episode(bus, robot, seed=cycle) for robot in (ROBOT, IMITATOR)}
@@ -88,8 +83,8 @@ def test_a_pose_with_an_absurd_seq_or_a_stale_episode_changes_nothing_later(stac
         imitator.start(["plant"])
         stack.wait_alive(timeout=60)
         imitator.wait_alive(timeout=60)
-        _publish(bus, "m-small", bundle_blob)
-        wait_for(lambda: stats(bus, "policy")["model_id"] == "m-small", 30, "the policy to load the model")
+        with serve_model(bus, "m-small", bundle_blob):
+            wait_for(lambda: stats(bus, "policy")["model_id"] == "m-small", 30, "the policy to load the model")
         baseline = {robot: run_episode(bus, robot, "default", seed=7).outcome for robot in (ROBOT, IMITATOR)}
         for robot in (ROBOT, IMITATOR):
             last = reset(bus, robot, "default", seed=8).pose

@@ -11,7 +11,7 @@ from services.clients.trainer import TrainerClient
 from shared import keys, messages
 
 from ._trainer_fixtures import free_port, synthetic_demo, write_demo
-from .conftest import ROBOT, stats, wait_for
+from .conftest import ROBOT, serve_model, stats, wait_for
 
 
 def _policy_stats(bus) -> dict:
@@ -49,21 +49,17 @@ def test_policy_gets_models_over_zenoh_and_refuses_bad_ones(stack, bus, tmp_path
 
 
 def test_policy_drives_a_plant_and_publishes_its_belief(stack, bus, tmp_path):
-    """A Bayesian policy on a model put by the test itself (a publisher of a model blob) drives the plant's
-    episode to its end: one belief per command, all from the policy."""
+    """A Bayesian policy on a model bundle the test serves itself drives the plant's episode to its end: one
+    belief per command, all from the policy."""
     from services.courses import load_course
     from services.experiment import offline
 
     course = load_course("default")
     policies = offline.train(offline.expert_demonstrations(course, n=3, seed=0).pairs)
-    blob = policies.bundle.to_bytes()
-    announcement = messages.encode(messages.ModelAnnouncement(model_id="m-test", created=1.0, schema="x",
-                                                              size=len(blob)))
     stack.start(["plant", "policy"])
     stack.wait_alive(timeout=60)
-    bus.put(keys.model_key("m-test"), blob, attachment=announcement)
-    wait_for(lambda: _policy_stats(bus)["model_id"] == "m-test", 30, "the policy to load the test's model")
-
+    with serve_model(bus, "m-test", policies.bundle.to_bytes()):
+        wait_for(lambda: _policy_stats(bus)["model_id"] == "m-test", 30, "the policy to load the test's model")
     start = offline.trial_starts(course, 1, seed=0)[0]
     episode = run_episode(bus, ROBOT, "default", start=start, seed=11, timeout=60.0)
     end, commands, beliefs = episode.outcome, episode.commands, episode.beliefs
