@@ -11,6 +11,7 @@ previous or the next episode is ever mixed in, and the next reset may follow an 
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 from collections.abc import Callable
@@ -155,3 +156,24 @@ def wait_for_policy_model(session: zenoh.Session, robot: str, model_id: str, tim
         if time.monotonic() > deadline:
             raise RuntimeError(f"the policy did not load model {model_id} within {timeout:.0f} s: {replies}")
         time.sleep(0.2)
+
+
+@contextlib.contextmanager
+def serve_bundle(session: zenoh.Session, model_id: str, blob: bytes):
+    """Publish a model bundle fitted outside the trainer the way the trainer does: put it on
+    ``mimic/models/<id>`` and answer queries for it and for ``mimic/models/latest`` while the block runs (a
+    policy whose subscription had not reached the router at the put asks for it)."""
+    announcement = messages.encode(messages.ModelAnnouncement(model_id=model_id, created=time.time(), schema="bundle",
+                                                              size=len(blob)))
+
+    def answer(query: zenoh.Query) -> None:
+        for key in (keys.LATEST_MODEL_KEY, keys.model_key(model_id)):
+            if query.key_expr.intersects(zenoh.KeyExpr(key)):
+                query.reply(key, blob, attachment=announcement)
+
+    queryable = session.declare_queryable(keys.MODELS_PATTERN, answer)
+    try:
+        session.put(keys.model_key(model_id), blob, attachment=announcement)
+        yield
+    finally:
+        queryable.undeclare()

@@ -19,7 +19,7 @@ from pathlib import Path
 KINDS = ("bayes", "knn", "gmm", "bc")
 
 
-def _policies(text: str) -> tuple[str, ...]:
+def policy_list(text: str) -> tuple[str, ...]:
     kinds = tuple(dict.fromkeys(part.strip() for part in text.split(",") if part.strip()))
     if not kinds or any(kind not in KINDS for kind in kinds):
         raise argparse.ArgumentTypeError(f"expected a comma-separated subset of {','.join(KINDS)}, got {text!r}")
@@ -50,7 +50,7 @@ def add_trial_arguments(parser: argparse.ArgumentParser, out: str) -> None:
     parser.add_argument("--course", default="default", help="shipped course name or a course TOML path "
                         "(default: %(default)s)")
     parser.add_argument("--runs", type=positive, default=10, help="trials per policy (default: %(default)s)")
-    parser.add_argument("--policies", type=_policies, default=KINDS,
+    parser.add_argument("--policies", type=policy_list, default=KINDS,
                         help="comma-separated: bayes (particle filter), knn, gmm, bc (behaviour cloning with memory) "
                         f"(default: {','.join(KINDS)})")
     parser.add_argument("--seed", type=int, default=0, help="master seed (default: %(default)s)")

@@ -77,3 +77,31 @@ def belief_along_path(course: Course, trial: Trial, path: str | Path, every: int
     ax_modes.legend(loc="upper right", fontsize=7, ncol=2)
     ax_modes.set_title("mode probabilities (Eq. 6)")
     return _save(fig, path)
+
+
+OUTCOME_COLOURS = {"success": "#2e7d32", "help": "#f9a825", "collision": "#c62828", "timeout": "#757575"}
+
+
+def stress_outcomes(result: dict, path: str | Path) -> str:
+    """Stacked bars of success, call for help, collision and timeout per policy, one group per condition."""
+    conditions = list(result["conditions"])
+    kinds = list(result["conditions"][conditions[0]])
+    width = 0.8 / len(kinds)
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.6 * len(conditions)), 4.2), layout="constrained")
+    for j, kind in enumerate(kinds):
+        x = np.arange(len(conditions)) + (j - (len(kinds) - 1) / 2) * width
+        bottom = np.zeros(len(conditions))
+        for outcome, colour in OUTCOME_COLOURS.items():
+            counts = np.array([result["conditions"][c][kind][outcome] for c in conditions], dtype=float)
+            ax.bar(x, counts, width * 0.92, bottom=bottom, color=colour, edgecolor="white", linewidth=0.5,
+                   label=outcome if j == 0 else None)
+            bottom += counts
+        for xi in x:
+            ax.text(xi, -0.04 * result["runs"], kind, ha="center", va="top", fontsize=7, rotation=90)
+    ax.set_xticks(np.arange(len(conditions)), conditions)
+    ax.tick_params(axis="x", pad=28)
+    ax.set_ylabel(f"trials (of {result['runs']})")
+    ax.set_ylim(0, result["runs"] * 1.05)
+    ax.set_title(f"stress conditions on {result['course']!r}: {result['demos']} demonstrations, seed {result['seed']}")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=4, frameon=False)
+    return _save(fig, path)

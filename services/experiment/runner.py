@@ -93,7 +93,7 @@ def progress(text: str) -> None:
     sys.stderr.flush()
 
 
-def _free_port() -> int:
+def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
         probe.bind(("127.0.0.1", 0))
         return probe.getsockname()[1]
@@ -274,7 +274,7 @@ def run_experiment(options: ExperimentOptions) -> dict:
     load_course(options.course)
     config = BayesConfig.from_dict(options.bayes_config)
     clock = time.monotonic()
-    endpoint, trainer_port = f"tcp/127.0.0.1:{_free_port()}", _free_port()
+    endpoint, trainer_port = f"tcp/127.0.0.1:{free_port()}", free_port()
     with contextlib.ExitStack() as stack:
         progress(f"starting the services on {endpoint} (trainer on port {trainer_port})")
         env = {"MIMIC_COURSE": options.course, "MIMIC_PORT": str(trainer_port)}

@@ -24,12 +24,22 @@ services and says whether every trial ended the same way.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import json
 from dataclasses import dataclass, field
+from pathlib import Path
 
+import zenoh
+
+from services.clients import bus
+from services.clients.bus import serve_bundle
 from services.experiment import offline
+from services.experiment.runner import free_port, imitator, run_trial
+from services.launcher import Supervisor
 from services.plant.sim import HexapodSim, PlantConditions
-from services.policy.policies import POLICY_KINDS, BayesConfig
+from services.policy.policies import POLICY_KINDS, BayesConfig, TrainedPolicies
+from services.zenoh_util import client_config
 from shared.course import Course, StartRegion
 
 #: the expert personality of the ``sloppy`` condition: ExpertOperator settings (its defaults ×3)
@@ -76,44 +86,111 @@ def parse_conditions(text: str) -> list[str]:
     return names
 
 
-def condition_trials(course: Course, name: str, runs: int, demos: int, seed: int, policies: tuple[str, ...],
-                     config: BayesConfig = BayesConfig(), trained: dict | None = None) -> dict[str, list[offline.Trial]]:
-    """Every policy's trials under condition ``name``; ``trained`` caches fitted policies by demonstration set
-    (conditions that keep the nominal demonstrations share one fit)."""
+@dataclass
+class Setup:
+    """What the trials of one condition run on: the demonstrations, the policies fitted on them, the starts and
+    the plant."""
+
+    demonstrations: offline.Demonstrations
+    policies: TrainedPolicies
+    starts: list[tuple[float, ...]]
+    plant: PlantConditions
+
+
+def setup(course: Course, name: str, runs: int, demos: int, seed: int, config: BayesConfig = BayesConfig(),
+          fitted: dict | None = None) -> Setup:
+    """The set-up of condition ``name``; ``fitted`` caches fitted policies by demonstration set (the conditions
+    that keep the nominal demonstrations share one fit)."""
     condition = CONDITIONS[name]
     n_demos = condition.demos or demos
     key = (n_demos, tuple(sorted((condition.expert or {}).items())))
-    trained = {} if trained is None else trained
-    if key not in trained:
+    fitted = {} if fitted is None else fitted
+    if key not in fitted:
         shown = offline.expert_demonstrations(course, n=n_demos, seed=seed, personality=condition.expert)
         if not shown.pairs:
             raise RuntimeError(f"no demonstration of {name!r} reached the goal on {course.name!r}")
-        trained[key] = (shown, offline.train(shown.pairs, config=config, seed=seed))
-    shown, policies_of = trained[key]
+        fitted[key] = (shown, offline.train(shown.pairs, config=config, seed=seed))
+    shown, policies = fitted[key]
     region = widened(course.start, condition.widen_start) if condition.widen_start else None
     starts = offline.trial_starts(course, runs, seed, avoid=shown.starts, region=region)
-    sim = HexapodSim(course, conditions=condition.plant)
-    return {kind: offline.run_trials(lambda kind=kind: policies_of.make(kind), course, starts, seed=seed, sim=sim)
+    return Setup(shown, policies, starts, condition.plant)
+
+
+def condition_trials(course: Course, ready: Setup, seed: int, policies: tuple[str, ...]) -> dict[str, list[offline.Trial]]:
+    """Every policy's trials on a condition's set-up, in-process."""
+    sim = HexapodSim(course, conditions=ready.plant)
+    return {kind: offline.run_trials(lambda kind=kind: ready.policies.make(kind), course, ready.starts, seed=seed,
+                                     sim=sim)
             for kind in policies}
 
 
 def run_stress(course: Course, conditions: list[str], runs: int = 10, demos: int = 10, seed: int = 0,
                policies: tuple[str, ...] = POLICY_KINDS, config: BayesConfig = BayesConfig(),
-               progress=None) -> dict:
-    """Outcome counts per condition and policy, with each trial's outcome; JSON-ready."""
-    unknown = sorted(set(policies) - set(POLICY_KINDS))
-    if unknown or not policies:
-        raise ValueError(f"policies must be some of {POLICY_KINDS}, got {list(policies)}")
-    trained: dict = {}
+               progress=None, course_source: str | None = None) -> dict:
+    """Outcome counts per condition and policy, with each trial's outcome; JSON-ready. ``course_source`` is how
+    the course was named (a shipped name or a path), reported as ``course``."""
+    _check_policies(policies)
+    fitted: dict = {}
     table: dict[str, dict] = {}
     trials: dict[str, dict] = {}
     for name in conditions:
-        found = condition_trials(course, name, runs, demos, seed, policies, config, trained)
+        found = condition_trials(course, setup(course, name, runs, demos, seed, config, fitted), seed, policies)
         table[name] = {kind: _counts(runs_of) for kind, runs_of in found.items()}
         trials[name] = {kind: [t.to_dict() for t in runs_of] for kind, runs_of in found.items()}
         if progress:
             progress(name, table[name])
-    return {"course": course.name, "runs": runs, "demos": demos, "seed": seed, "conditions": table, "trials": trials}
+    return {"course": course_source or course.name, "runs": runs, "demos": demos, "seed": seed,
+            "conditions": table, "trials": trials}
+
+
+def bus_check(course: Course, course_source: str, name: str, runs: int = 10, demos: int = 10, seed: int = 0,
+              policies: tuple[str, ...] = POLICY_KINDS, config: BayesConfig = BayesConfig(),
+              trial_timeout: float = 120.0) -> dict:
+    """Condition ``name`` in-process and over the real services (a router, one plant per policy started with the
+    condition's settings, a policy process given the same bundle over the bus): the outcomes of both and
+    whether every trial ended the same way after the same number of steps."""
+    _check_policies(policies)
+    ready = setup(course, name, runs, demos, seed, config)
+    in_process = condition_trials(course, ready, seed, policies)
+    seeds = offline.trial_seeds(seed, runs)
+    model_id = f"stress-{seed}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    plant_env = {f"MIMIC_{key.upper()}": str(value).lower() if isinstance(value, bool) else str(value)
+                 for key, value in dataclasses.asdict(ready.plant).items()}
+    policy_map = ",".join(f"{imitator('stress', kind)}={kind}" for kind in policies)
+    over_bus: dict[str, list[offline.Trial]] = {}
+    with contextlib.ExitStack() as stack:
+        router = stack.enter_context(Supervisor(endpoint, "stress", Path("."), echo=False))
+        router.start(["router"])
+        router.wait_alive(timeout=60.0)
+        session = stack.enter_context(zenoh.open(client_config([endpoint], wait_seconds=30.0)))
+        stack.enter_context(serve_bundle(session, model_id, ready.policies.bundle.to_bytes()))
+        env = {"MIMIC_COURSE": course_source, "MIMIC_POLICY": "off", "MIMIC_POLICY_MAP": policy_map,
+               "MIMIC_MODEL_ID": model_id, "MIMIC_BAYES_CONFIG": json.dumps(config.to_dict()), **plant_env}
+        groups = [stack.enter_context(Supervisor(endpoint, "stress", Path("."), extra_env=env, echo=False))]
+        groups[0].start(["policy"])
+        for kind in policies:
+            group = stack.enter_context(Supervisor(endpoint, imitator("stress", kind), Path("."), extra_env=env,
+                                                   echo=False))
+            group.start(["plant"])
+            groups.append(group)
+        for group in groups:
+            group.wait_alive(timeout=120.0)
+        bus.wait_for_policy_model(session, "stress", model_id)
+        for kind in policies:
+            over_bus[kind] = [run_trial(session, imitator("stress", kind), kind, course_source, start, trial_seed,
+                                        trial_timeout) for start, trial_seed in zip(ready.starts, seeds)]
+    same = all(a.outcome == b.outcome and a.steps == b.steps
+               for kind in policies for a, b in zip(in_process[kind], over_bus[kind]))
+    return {"condition": name, "identical": same,
+            "in_process": {kind: _counts(found) for kind, found in in_process.items()},
+            "over_services": {kind: _counts(found) for kind, found in over_bus.items()}}
+
+
+def _check_policies(policies: tuple[str, ...]) -> None:
+    unknown = sorted(set(policies) - set(POLICY_KINDS))
+    if unknown or not policies:
+        raise ValueError(f"policies must be some of {POLICY_KINDS}, got {list(policies)}")
 
 
 def _counts(trials: list[offline.Trial]) -> dict[str, int]:

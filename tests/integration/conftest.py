@@ -3,7 +3,6 @@ services on it, and a client session for the test itself."""
 
 from __future__ import annotations
 
-import contextlib
 import socket
 import time
 from collections.abc import Callable
@@ -95,22 +94,3 @@ def next_event(subscriber: zenoh.Subscriber, kinds: set[str], timeout: float) ->
             return event
     pytest.fail(f"no event of kind {sorted(kinds)} within {timeout} s")
 
-
-@contextlib.contextmanager
-def serve_model(session: zenoh.Session, model_id: str, blob: bytes):
-    """Stand in for the trainer: put a model bundle on ``mimic/models/<id>`` and answer the queries for it and
-    for ``mimic/models/latest`` (a policy whose subscription had not reached the router at the put asks)."""
-    announcement = messages.encode(messages.ModelAnnouncement(model_id=model_id, created=time.time(), schema="test",
-                                                              size=len(blob)))
-
-    def answer(query: zenoh.Query) -> None:
-        for key in (keys.LATEST_MODEL_KEY, keys.model_key(model_id)):
-            if query.key_expr.intersects(zenoh.KeyExpr(key)):
-                query.reply(key, blob, attachment=announcement)
-
-    queryable = session.declare_queryable(keys.MODELS_PATTERN, answer)
-    try:
-        session.put(keys.model_key(model_id), blob, attachment=announcement)
-        yield
-    finally:
-        queryable.undeclare()

@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from services.clients.bus import reset, run_episode
+from services.clients.bus import reset, run_episode, serve_bundle
 from services.courses import load_course
 from services.experiment import offline
 from services.launcher import Supervisor, alive_services
@@ -16,7 +16,7 @@ from shared import keys, messages
 from shared.messages import MAX_MESSAGE_BYTES
 
 from ._trainer_fixtures import free_port, write_demo
-from .conftest import ROBOT, serve_model, stats, wait_for
+from .conftest import ROBOT, stats, wait_for
 
 #: the robot the policy drives, beside the teleop's ROBOT
 IMITATOR = "hex2"
@@ -54,7 +54,7 @@ def test_a_plant_killed_mid_episode_and_restarted_is_driven_at_once(stack, bus, 
         imitator.start(["plant"], args=slow)
         stack.wait_alive(timeout=60)
         imitator.wait_alive(timeout=60)
-        with serve_model(bus, "m-small", bundle_blob):
+        with serve_bundle(bus, "m-small", bundle_blob):
             wait_for(lambda: stats(bus, "policy")["model_id"] == "m-small", 30, "the policy to load the model")
 
         for cycle in range(CYCLES):
@@ -83,7 +83,7 @@ def test_a_pose_with_an_absurd_seq_or_a_stale_episode_changes_nothing_later(stac
         imitator.start(["plant"])
         stack.wait_alive(timeout=60)
         imitator.wait_alive(timeout=60)
-        with serve_model(bus, "m-small", bundle_blob):
+        with serve_bundle(bus, "m-small", bundle_blob):
             wait_for(lambda: stats(bus, "policy")["model_id"] == "m-small", 30, "the policy to load the model")
         baseline = {robot: run_episode(bus, robot, "default", seed=7).outcome for robot in (ROBOT, IMITATOR)}
         for robot in (ROBOT, IMITATOR):

@@ -6,12 +6,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from services.clients.bus import run_episode
+from services.clients.bus import run_episode, serve_bundle
 from services.clients.trainer import TrainerClient
 from shared import keys, messages
 
 from ._trainer_fixtures import free_port, synthetic_demo, write_demo
-from .conftest import ROBOT, serve_model, stats, wait_for
+from .conftest import ROBOT, stats, wait_for
 
 
 def _policy_stats(bus) -> dict:
@@ -58,7 +58,7 @@ def test_policy_drives_a_plant_and_publishes_its_belief(stack, bus, tmp_path):
     policies = offline.train(offline.expert_demonstrations(course, n=3, seed=0).pairs)
     stack.start(["plant", "policy"])
     stack.wait_alive(timeout=60)
-    with serve_model(bus, "m-test", policies.bundle.to_bytes()):
+    with serve_bundle(bus, "m-test", policies.bundle.to_bytes()):
         wait_for(lambda: _policy_stats(bus)["model_id"] == "m-test", 30, "the policy to load the test's model")
     start = offline.trial_starts(course, 1, seed=0)[0]
     episode = run_episode(bus, ROBOT, "default", start=start, seed=11, timeout=60.0)

@@ -10,7 +10,7 @@ import signal
 import subprocess
 import sys
 
-from services.clients.bus import run_episode
+from services.clients.bus import run_episode, serve_bundle
 from services.courses import load_course
 from services.experiment import offline
 from services.launcher import Supervisor, alive_services
@@ -18,7 +18,7 @@ from shared import keys, messages
 from shared.bundle import MAX_BUNDLE_BYTES
 from shared.messages import MAX_MESSAGE_BYTES
 
-from .conftest import ROBOT, alive, serve_model, stats, wait_for
+from .conftest import ROBOT, alive, stats, wait_for
 
 #: the robot each policy kind drives, one plant each
 ROBOTS = {"bayes": "hexb", "knn": "hexk", "gmm": "hexg", "bc": "hexc"}
@@ -67,7 +67,7 @@ def test_a_policy_with_nothing_but_the_bus_drives_every_kind_from_a_bundle(stack
         for robot in ROBOTS.values():
             wait_for(lambda robot=robot: "plant" in alive_services(bus, robot), 60, f"the plant of {robot}")
 
-        plants.enter_context(serve_model(bus, "m-bundle", blob))
+        plants.enter_context(serve_bundle(bus, "m-bundle", blob))
         wait_for(lambda: stats(bus, "policy")["model_id"] == "m-bundle", 30, "the policy to load the bundle")
 
         start = offline.trial_starts(course, 1, seed=0, avoid=demos.starts)[0]

@@ -1,0 +1,85 @@
+"""``mimic stress [--course C] [--conditions LIST] [--runs 10] [--demos 10] [--seed S] [--policies …]
+[--bus-check NAME] [--json] [--out DIR]``: Table 1 under stress conditions (services/experiment/stress.py).
+
+Each condition runs every policy on the same demonstrations and trial starts, in-process with the trial code the
+services run; ``--bus-check`` (default ``dropout20``, ``none`` to skip) runs that condition again over the real
+services (a plant per policy with the condition's settings, a policy process) and reports whether every trial
+ended the same way. ``--json`` prints one object as the last line:
+``{"course", "conditions": {NAME: {POLICY: {"success", "collision", "help", "timeout"}}}, ...}``. ``--out``
+writes ``stress.png`` (outcomes per policy and condition), ``stress.md`` (the table) and ``result.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from services.commands.experiment import KINDS, policy_list, positive
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from services.experiment.stress import CONDITIONS
+
+    parser.add_argument("--course", default="default", help="shipped course name or a course TOML path")
+    parser.add_argument("--conditions", default=",".join(CONDITIONS),
+                        help=f"comma-separated subset of {','.join(CONDITIONS)} (default: all)")
+    parser.add_argument("--runs", type=positive, default=10, help="trials per policy and condition")
+    parser.add_argument("--demos", type=positive, default=10, help="expert demonstrations (demos3 uses 3)")
+    parser.add_argument("--seed", type=int, default=0, help="master seed (default: %(default)s)")
+    parser.add_argument("--policies", type=policy_list, default=KINDS, help=f"comma-separated (default: {','.join(KINDS)})")
+    parser.add_argument("--bus-check", default="dropout20", metavar="NAME",
+                        help="condition run again over the services (default: %(default)s; 'none' skips it)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    parser.add_argument("--out", type=Path, default=None, help="directory for stress.png, stress.md, result.json")
+
+
+def markdown_table(result: dict) -> str:
+    """The stress table: success / collision / help / timeout per condition and policy."""
+    kinds = list(next(iter(result["conditions"].values())))
+    lines = ["| condition | " + " | ".join(kinds) + " |", "|---|" + "---|" * len(kinds)]
+    for name, row in result["conditions"].items():
+        cells = [f"{row[k]['success']}/{row[k]['collision']}/{row[k]['help']}/{row[k]['timeout']}" for k in kinds]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n\nsuccess/collision/help/timeout of " + f"{result['runs']} trials\n"
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import sys
+
+    from services.courses import load_course
+    from services.experiment import figures, stress
+
+    try:
+        course = load_course(args.course)
+        conditions = stress.parse_conditions(args.conditions)
+        check = None if args.bus_check == "none" else stress.parse_conditions(args.bus_check)
+        if check is not None and len(check) != 1:
+            raise ValueError(f"--bus-check names one condition, got {args.bus_check!r}")
+
+        def progress(name: str, row: dict) -> None:
+            cells = ", ".join(f"{k} {v['success']}/{v['collision']}/{v['help']}/{v['timeout']}" for k, v in row.items())
+            print(f"mimic stress: {name}: {cells}", file=sys.stderr, flush=True)
+
+        result = stress.run_stress(course, conditions, runs=args.runs, demos=args.demos, seed=args.seed,
+                                   policies=args.policies, progress=progress, course_source=args.course)
+        if check is not None:
+            result["bus_check"] = stress.bus_check(course, args.course, check[0], runs=args.runs, demos=args.demos,
+                                                   seed=args.seed, policies=args.policies)
+    except (RuntimeError, ValueError) as error:
+        print(f"mimic stress: {error}", file=sys.stderr)
+        return 1
+    table = markdown_table(result)
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        result["figures"] = [figures.stress_outcomes(result, args.out / "stress.png")]
+        (args.out / "stress.md").write_text(f"Stress conditions on {result['course']!r}\n\n{table}")
+        (args.out / "result.json").write_text(json.dumps(result, indent=1))
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(table)
+        if "bus_check" in result:
+            check = result["bus_check"]
+            print(f"over the services, {check['condition']}: every trial as in-process: {check['identical']}")
+    return 0
