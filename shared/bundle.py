@@ -15,7 +15,8 @@ disagree with what was fitted. Blob layout::
     {"schema": SCHEMA, "version": SCHEMA_VERSION,
      "model": HybridModel.to_bytes(),
      "baselines": {"knn": KNNPolicy.to_dict(), "gmm": GMMPolicy.to_dict(), "bc": BCPolicy.to_dict()},
-     "lineage": {"demos": [demo id, ...], "parent": model id or None}}
+     "lineage": {"demos": [demo id, ...], "parent": model id or None},
+     "coverage": DemonstrationCoverage.to_dict() or None (fewer than two demonstrations)}
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from dataclasses import dataclass
 import msgpack
 
 from shared.baselines import STATE_DIMS, BCPolicy, GMMPolicy, KNNPolicy
+from shared.coverage import DemonstrationCoverage
 from shared.gait import HS
 from shared.models import HybridModel, encode_params
 from shared.training import build_model
@@ -39,7 +41,7 @@ MAX_BUNDLE_BYTES = 16 * 1024 * 1024
 #: longest id accepted in the lineage
 MAX_ID_CHARS = 256
 
-_SECTIONS = {"schema", "version", "model", "baselines", "lineage"}
+_SECTIONS = {"schema", "version", "model", "baselines", "lineage", "coverage"}
 
 
 def _check_id(value, what: str) -> str:
@@ -70,13 +72,16 @@ class Lineage:
 @dataclass(frozen=True)
 class ModelBundle:
     """A fitted ``HybridModel``, the ``KNNPolicy``, ``GMMPolicy`` and ``BCPolicy`` fitted on the same
-    demonstrations, and their lineage; the constructor refuses parts that cannot belong together."""
+    demonstrations, their lineage, and the demonstrations' coverage (the Bayesian policy's fail-safe; None when
+    fewer than two demonstrations give no held-out threshold); the constructor refuses parts that cannot belong
+    together."""
 
     model: HybridModel
     knn: KNNPolicy
     gmm: GMMPolicy
     bc: BCPolicy
     lineage: Lineage
+    coverage: DemonstrationCoverage | None = None
 
     def __post_init__(self) -> None:
         model, modes = self.model, set(self.model.modes_.tolist())
@@ -94,6 +99,8 @@ class ModelBundle:
         if not n_poses == self.knn.n_samples_ == self.gmm.n_samples_ == self.bc.n_samples_:
             raise ValueError(f"the model and the baselines were fitted on different poses: {n_poses}, "
                              f"{self.knn.n_samples_} (knn), {self.gmm.n_samples_} (gmm) and {self.bc.n_samples_} (bc)")
+        if self.coverage is not None and len(self.coverage.poses_) != n_poses:
+            raise ValueError(f"the coverage holds {len(self.coverage.poses_)} poses, the model was fitted on {n_poses}")
         if self.bc.initial_mode != _initial_mode(model):
             raise ValueError(f"the bc baseline starts from mode {self.bc.initial_mode}, the model's robot stands in "
                              f"{_initial_mode(model)} before its first command")
@@ -116,6 +123,7 @@ class ModelBundle:
             "model": self.model.to_bytes(),
             "baselines": {"knn": self.knn.to_dict(), "gmm": self.gmm.to_dict(), "bc": self.bc.to_dict()},
             "lineage": {"demos": list(self.lineage.demos), "parent": self.lineage.parent},
+            "coverage": None if self.coverage is None else self.coverage.to_dict(),
         }, use_bin_type=True)
         if len(blob) > MAX_BUNDLE_BYTES:
             raise ValueError(f"the model bundle is {len(blob)} bytes, over the {MAX_BUNDLE_BYTES}-byte cap")
@@ -147,7 +155,9 @@ class ModelBundle:
         gmm = _section("baselines.gmm", GMMPolicy.from_dict, baselines["gmm"])
         bc = _section("baselines.bc", BCPolicy.from_dict, baselines["bc"])
         lineage = _section("lineage", _lineage, payload["lineage"])
-        return cls(model, knn, gmm, bc, lineage)
+        coverage = None if payload["coverage"] is None else _section("coverage", DemonstrationCoverage.from_dict,
+                                                                     payload["coverage"])
+        return cls(model, knn, gmm, bc, lineage, coverage)
 
 
 def _initial_mode(model: HybridModel) -> int:
@@ -183,6 +193,9 @@ def fit_bundle(
     if len(demo_ids) != len(pairs):
         raise ValueError(f"need one id per demonstration, got {len(demo_ids)} ids for {len(pairs)} demonstrations")
     model = build_model(params).fit(pairs, progress=progress)
+    coverage = None
+    if len(pairs) >= 2:
+        coverage = DemonstrationCoverage(model.metadata_["bandwidth_mode"], model.periodic_).fit(pairs)
     return ModelBundle(model, KNNPolicy().fit(pairs), GMMPolicy(random_state=baseline_seed).fit(pairs),
                        BCPolicy(initial_mode=_initial_mode(model), random_state=baseline_seed).fit(pairs),
-                       Lineage(demo_ids, parent))
+                       Lineage(demo_ids, parent), coverage)

@@ -27,6 +27,7 @@ import numpy as np
 
 from shared.baselines import BCPolicy, GMMPolicy, KNNPolicy
 from shared.bundle import ModelBundle
+from shared.coverage import DemonstrationCoverage
 from shared.filter import PROPAGATIONS, GaussianMeasurement, ParticleFilter
 from shared.gait import HELP, check_code
 from shared.models import HybridModel
@@ -44,6 +45,8 @@ class PolicyDecision:
     probabilities -- {mode: p} the policy's belief about the next mode (sums to 1)
     majority      -- probability of the most likely mode (the filter: share of particles agreeing)
     mean, spread  -- (x, y, θ) the pose estimate and its spread (baselines: the last measured pose, zero spread)
+    help_reason   -- why it calls for help: "majority" (too few particles agree), "coverage" (out of the
+                     demonstrations, shared/coverage.py), the baselines' own rule ("classifier"); "" otherwise
     """
 
     mode: int
@@ -51,6 +54,7 @@ class PolicyDecision:
     majority: float
     mean: tuple[float, float, float]
     spread: tuple[float, float, float]
+    help_reason: str = ""
 
     @property
     def help(self) -> bool:
@@ -78,6 +82,7 @@ class BayesConfig:
     measurement_injection: float = 0.1
     known_commands: bool = True
     max_measurement_lag: int = 5
+    coverage_help: bool = True
     seed: int | None = 0
 
     def __post_init__(self) -> None:
@@ -125,13 +130,17 @@ def _triple(values) -> tuple[float, float, float]:
 
 
 class BayesPolicy:
-    """The particle filter with mode prediction over a fitted ``HybridModel`` (Algorithm 1)."""
+    """The particle filter with mode prediction over a fitted ``HybridModel`` (Algorithm 1), and its two reasons
+    to call for help: too few particles agree (the paper's majority rule), or the robot has left what the
+    demonstrations cover (``coverage``, shared/coverage.py; ``BayesConfig.coverage_help`` switches it off)."""
 
     kind = "bayes"
 
-    def __init__(self, model: HybridModel, config: BayesConfig = BayesConfig()):
+    def __init__(self, model: HybridModel, config: BayesConfig = BayesConfig(),
+                 coverage: DemonstrationCoverage | None = None):
         self.model = model
         self.config = config
+        self.coverage = coverage
 
     def reset(self, pose, initial_mode: int, seed: int | None = None) -> None:
         """New episode at ``pose``, the robot having arrived under ``initial_mode`` (C[-1])."""
@@ -145,19 +154,34 @@ class BayesPolicy:
             known_commands=config.known_commands, max_measurement_lag=config.max_measurement_lag,
             rng=config.seed if seed is None else seed,
         ).reset(_pose(pose), check_code(initial_mode))
+        self.steps_ = 0
+        self.distance_: float | None = None  # to the nearest demonstrated pose at the last step, in kernel widths
+        self.helped_: PolicyDecision | None = None
 
     def act(self, pose, lag: int = 0) -> PolicyDecision:
         """The decision at this step: ``pose`` is its measurement, None when it has none, and ``lag`` says how
         many steps old the measurement is (one older than ``max_measurement_lag`` counts as none)."""
         if not hasattr(self, "filter_"):
             raise ValueError("call reset(pose, initial_mode) before act(pose)")
-        if pose is None or lag > self.config.max_measurement_lag:
-            decision = self.filter_.step(None)
-        else:
-            decision = self.filter_.step(_pose(pose), lag=lag)
+        if self.helped_ is not None:
+            return self.helped_
+        measured = pose is not None and lag <= self.config.max_measurement_lag
+        decision = self.filter_.step(_pose(pose), lag=lag) if measured else self.filter_.step(None)
         probabilities = {int(m): float(p) for m, p in zip(decision.modes, decision.probabilities)}
-        return PolicyDecision(int(decision.mode), probabilities, float(decision.majority), _triple(decision.mean),
-                              _triple(decision.spread))
+        mode, reason = int(decision.mode), "majority" if decision.help else ""
+        if not decision.help and self.config.coverage_help and self.coverage is not None:
+            # where the robot is: the measurement if it is of now, else the filter's estimate
+            where = _pose(pose) if measured and lag == 0 else np.asarray(decision.mean)
+            distance = float(self.coverage.distance(where)[0])
+            if self.coverage.uncovered(distance, self.steps_, self.distance_):
+                mode, reason = HELP, "coverage"
+            self.distance_ = distance
+        self.steps_ += 1
+        result = PolicyDecision(mode, probabilities, float(decision.majority), _triple(decision.mean),
+                                _triple(decision.spread), reason)
+        if result.help:
+            self.helped_ = result
+        return result
 
     @property
     def particles(self) -> np.ndarray:
@@ -192,7 +216,8 @@ class ClassifierPolicy:
             self.pose_ = _pose(pose)
         shares, mode = self._classify(self.pose_[None, :])
         probabilities = {int(m): float(p) for m, p in zip(self.classifier.classes_, shares)}
-        decision = PolicyDecision(mode, probabilities, float(shares.max()), _triple(self.pose_), (0.0, 0.0, 0.0))
+        decision = PolicyDecision(mode, probabilities, float(shares.max()), _triple(self.pose_), (0.0, 0.0, 0.0),
+                                  "classifier" if mode == HELP else "")
         if decision.help:
             self.helped_ = decision
         return decision
@@ -230,7 +255,7 @@ class TrainedPolicies:
     def make(self, kind: str) -> BayesPolicy | ClassifierPolicy:
         """A fresh policy of ``kind`` (one of ``POLICY_KINDS``)."""
         if kind == "bayes":
-            return BayesPolicy(self.bundle.model, self.config)
+            return BayesPolicy(self.bundle.model, self.config, self.bundle.coverage)
         if kind == "knn":
             return ClassifierPolicy(self.bundle.knn, kind)
         if kind == "gmm":

@@ -350,3 +350,28 @@ def test_batch_gives_no_command_for_a_pose_whose_outcome_came_with_it(policies, 
     assert handle_batch(service, [_Sample("mimic/hex*/mocap/pose", payload=b"x"),
                                   _Sample(keys.pose_key("hex9"), payload=b"\xc1")]) == []
     assert service.stats()["rejected_total"] == 2
+
+
+def test_the_bayesian_policy_calls_for_help_when_it_leaves_the_demonstrations(policies, demos):
+    Z, _ = demos.pairs[0]
+    coverage = policies.bundle.coverage
+    assert coverage is not None and coverage.threshold_ > 0
+    # follow the first demonstration for 10 steps, then slide sideways away from every demonstrated pose
+    path = [Z[t] for t in range(10)] + [Z[9] + [0.0, 0.05 * k, 0.0] for k in range(1, 30)]
+    outcomes = {}
+    for switch in (True, False):
+        config = BayesConfig(coverage_help=switch)
+        policy = BayesPolicy(policies.bundle.model, config, coverage)
+        policy.reset(path[0], gait.HS, seed=1)
+        decisions = []
+        for pose in path:
+            decisions.append(policy.act(pose))
+            if decisions[-1].help:
+                break
+        outcomes[switch] = decisions
+    helped = outcomes[True][-1]
+    assert helped.help and helped.help_reason == "coverage"
+    at = len(outcomes[True]) - 1
+    assert at >= 10 and coverage.distance(path[at])[0] > coverage.threshold_
+    assert not any(d.help_reason == "coverage" for d in outcomes[False])
+    assert [d.mode for d in outcomes[False][:at]] == [d.mode for d in outcomes[True][:at]]  # nothing else changes

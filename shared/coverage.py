@@ -1,0 +1,140 @@
+"""How well the demonstrations cover a pose: the fail-safe of the Bayesian policy.
+
+    from shared.coverage import DemonstrationCoverage
+    coverage = DemonstrationCoverage(bandwidth=(0.04, 0.04, 0.07), periodic={2: (-pi, pi)}).fit(pairs)
+    coverage.distance(poses)          # (n,) distance to the nearest demonstrated pose, in kernel widths
+    coverage.threshold_               # the farthest any demonstrated pose is from the other demonstrations
+    coverage.uncovered(r, step, previous_r)   # the rule: call for help
+
+A data-driven policy only knows what the demonstrations show; where none went, its decisions are guesses, and
+the guesses that end in collisions are made there. The distance of a pose to the nearest demonstrated pose is
+measured in kernel widths of the mode model (each axis divided by its width, periodic axes at their nearest
+image). Its threshold is learned from held-out demonstration steps: each demonstration in turn is held out and
+its poses' distances to the other demonstrations are taken; ``threshold_`` is the largest of them, over the
+poses past the first ``start_steps`` of each demonstration (demonstrations start apart by design: the start
+region is wide, the route narrow).
+
+The rule: after its first ``start_steps`` steps, the robot is farther from every demonstrated pose than any
+held-out demonstration pose was from the others, and its last step took it farther still. Then the policy calls
+for help rather than act.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+#: poses compared per block when measuring distances (bounds the memory of the distance matrix)
+_BLOCK = 256
+
+
+class DemonstrationCoverage:
+    """Nearest-demonstrated-pose distances and the held-out threshold (scikit-learn style: ``fit`` learns)."""
+
+    def __init__(self, bandwidth: Sequence[float], periodic: Mapping[int, tuple[float, float]] | None = None,
+                 start_steps: int = 8):
+        self.bandwidth = bandwidth
+        self.periodic = periodic
+        self.start_steps = start_steps
+
+    def _check(self) -> tuple[np.ndarray, np.ndarray]:
+        h = np.asarray(self.bandwidth, dtype=float).reshape(-1)
+        if h.size == 0 or not np.all(np.isfinite(h) & (h > 0)):
+            raise ValueError(f"bandwidth must be positive finite widths, one per state dimension, got {self.bandwidth!r}")
+        periods = np.zeros(h.size)
+        for dim, (low, high) in (self.periodic or {}).items():
+            if not 0 <= int(dim) < h.size or not high > low:
+                raise ValueError(f"periodic dimension {dim}: ({low}, {high}) is not a period of a state dimension")
+            periods[int(dim)] = high - low
+        if isinstance(self.start_steps, bool) or not isinstance(self.start_steps, (int, np.integer)) or self.start_steps < 0:
+            raise ValueError(f"start_steps must be a non-negative integer, got {self.start_steps!r}")
+        return h, periods
+
+    def fit(self, demonstrations) -> DemonstrationCoverage:
+        """Learn from ``[(Z (n, d), C (n,)), ...]``: the measured poses (NaN rows are skipped) and the threshold."""
+        h, periods = self._check()
+        poses, owners, steps = [], [], []
+        for i, (Z, _) in enumerate(demonstrations):
+            Z = np.asarray(Z, dtype=float).reshape(len(Z), -1)
+            if Z.shape[1] != h.size:
+                raise ValueError(f"demonstration {i} has {Z.shape[1]} state dimensions, bandwidth has {h.size}")
+            measured = ~np.isnan(Z).any(axis=1)
+            poses.append(Z[measured])
+            owners.append(np.full(int(measured.sum()), i))
+            steps.append(np.flatnonzero(measured))
+        if len(poses) < 2:
+            raise ValueError("coverage needs at least 2 demonstrations (each is held out against the others)")
+        self.bandwidth_, self.periods_ = h, periods
+        self.poses_ = np.concatenate(poses)
+        owner, step = np.concatenate(owners), np.concatenate(steps)
+        reference = (step >= self.start_steps)
+        held_out = np.full(len(self.poses_), -np.inf)
+        for i in range(len(poses)):
+            rows = np.flatnonzero((owner == i) & reference)
+            if rows.size:
+                held_out[rows] = self._nearest(self.poses_[rows], self.poses_[owner != i])
+        if not np.any(np.isfinite(held_out)):
+            raise ValueError(f"no demonstration is longer than start_steps={self.start_steps}: nothing to hold out")
+        self.threshold_ = float(held_out.max())
+        return self
+
+    def _nearest(self, X: np.ndarray, P: np.ndarray) -> np.ndarray:
+        nearest = np.empty(len(X))
+        for start in range(0, len(X), _BLOCK):
+            diff = X[start:start + _BLOCK, None, :] - P[None, :, :]
+            wrapped = self.periods_ > 0
+            diff[..., wrapped] -= self.periods_[wrapped] * np.floor(diff[..., wrapped] / self.periods_[wrapped] + 0.5)
+            nearest[start:start + _BLOCK] = np.sqrt(np.min(np.sum((diff / self.bandwidth_) ** 2, axis=2), axis=1))
+        return nearest
+
+    def distance(self, X) -> np.ndarray:
+        """(n,) distance of each pose (n, d) to the nearest demonstrated pose, in kernel widths."""
+        if not hasattr(self, "poses_"):
+            raise ValueError("call fit(demonstrations) before distance()")
+        X = np.asarray(X, dtype=float)
+        X = X.reshape(1, -1) if X.ndim == 1 else X
+        if X.ndim != 2 or X.shape[1] != self.poses_.shape[1] or not np.all(np.isfinite(X)):
+            raise ValueError(f"poses must be finite and shaped (n, {self.poses_.shape[1]}), got {np.shape(X)}")
+        return self._nearest(X, self.poses_)
+
+    def uncovered(self, distance: float, step: int, previous: float | None) -> bool:
+        """The rule (module docstring): past the start, beyond the threshold, and moving away."""
+        return step >= self.start_steps and distance > self.threshold_ and previous is not None and distance > previous
+
+    # ------------------------------------------------------------------ serialisation (no pickle)
+    def to_dict(self) -> dict:
+        if not hasattr(self, "poses_"):
+            raise ValueError("only a fitted coverage can be serialised")
+        return {
+            "bandwidth": self.bandwidth_.tolist(),
+            "periodic": [[int(d), -self.periods_[d] / 2, self.periods_[d] / 2] for d in np.flatnonzero(self.periods_)],
+            "start_steps": int(self.start_steps),
+            "poses": self.poses_.astype("<f8").tobytes(),
+            "threshold": self.threshold_,
+        }
+
+    @classmethod
+    def from_dict(cls, data) -> DemonstrationCoverage:
+        """A fitted coverage from ``to_dict``'s form; ValueError naming what is malformed."""
+        if not isinstance(data, Mapping) or set(data) != {"bandwidth", "periodic", "start_steps", "poses", "threshold"}:
+            raise ValueError("coverage must be a map of bandwidth, periodic, start_steps, poses and threshold")
+        periodic = {}
+        for item in data["periodic"] if isinstance(data["periodic"], list) else [None]:
+            if not isinstance(item, list) or len(item) != 3 or not all(isinstance(v, (int, float)) for v in item):
+                raise ValueError(f"coverage periodic entries must be [dim, low, high], got {item!r}")
+            periodic[int(item[0])] = (float(item[1]), float(item[2]))
+        coverage = cls(data["bandwidth"], periodic or None, data["start_steps"])
+        h, periods = coverage._check()
+        raw, threshold = data["poses"], data["threshold"]
+        if not isinstance(raw, bytes) or len(raw) % (8 * h.size) or not raw:
+            raise ValueError(f"coverage poses must be the bytes of an (n, {h.size}) float64 array")
+        poses = np.frombuffer(raw, dtype="<f8").reshape(-1, h.size).copy()
+        if not np.all(np.isfinite(poses)):
+            raise ValueError("coverage poses contain NaN or inf")
+        if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not np.isfinite(threshold) \
+                or threshold < 0:
+            raise ValueError(f"coverage threshold must be a non-negative number, got {threshold!r}")
+        coverage.bandwidth_, coverage.periods_, coverage.poses_ = h, periods, poses
+        coverage.threshold_ = float(threshold)
+        return coverage

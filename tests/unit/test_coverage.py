@@ -1,0 +1,69 @@
+"""The demonstrations' coverage: distances in kernel widths, the held-out threshold, the rule, the blob form."""
+
+import numpy as np
+import pytest
+
+from shared.coverage import DemonstrationCoverage
+
+
+def line(y: float, n: int = 30, theta: float = 0.0) -> np.ndarray:
+    return np.column_stack([np.linspace(0.0, 3.0, n), np.full(n, y), np.full(n, theta)])
+
+
+def demos(*ys):
+    return [(line(y), np.ones(30, int)) for y in ys]
+
+
+def test_distance_is_in_kernel_widths_with_periodic_headings():
+    coverage = DemonstrationCoverage((0.1, 0.1, 0.2), {2: (-np.pi, np.pi)}, start_steps=0).fit(
+        [(line(0.0, theta=np.pi - 0.05), np.ones(30, int)), (line(0.02, theta=-np.pi + 0.05), np.ones(30, int))])
+    # 0.3 m from the first line (3 widths); 0.28 m and 0.1 rad (across ±π) from the second
+    assert coverage.distance([0.0, 0.3, np.pi - 0.05])[0] == pytest.approx(np.hypot(2.8, 0.5), abs=1e-9)
+    assert coverage.distance([0.0, 0.0, -np.pi + 0.05])[0] == pytest.approx(0.2, abs=1e-9)  # across ±π: 0.02 m
+    assert coverage.distance(np.zeros((5, 3))).shape == (5,)
+
+
+def test_the_threshold_is_the_farthest_held_out_pose_past_the_start():
+    # three demonstrations 0.1 m apart, the third starting 0.5 m off: its start does not count
+    third = line(0.2)
+    third[:3, 1] += 0.5
+    coverage = DemonstrationCoverage((0.1, 0.1, 0.1), start_steps=3).fit(
+        [(line(0.0), np.ones(30, int)), (line(0.1), np.ones(30, int)), (third, np.ones(30, int))])
+    assert coverage.threshold_ == pytest.approx(1.0)  # the outer demonstrations are 0.1 m from the middle one
+    with_start = DemonstrationCoverage((0.1, 0.1, 0.1), start_steps=0).fit(
+        [(line(0.0), np.ones(30, int)), (line(0.1), np.ones(30, int)), (third, np.ones(30, int))])
+    assert with_start.threshold_ > 5.0
+
+
+def test_unmeasured_poses_are_skipped():
+    Z = line(0.1)
+    Z[5:10] = np.nan
+    coverage = DemonstrationCoverage((0.1, 0.1, 0.1)).fit([(line(0.0), np.ones(30, int)), (Z, np.ones(30, int))])
+    assert len(coverage.poses_) == 55 and np.all(np.isfinite(coverage.poses_))
+
+
+def test_the_rule_needs_past_the_start_beyond_the_threshold_and_moving_away():
+    coverage = DemonstrationCoverage((0.1, 0.1, 0.1), start_steps=8).fit(demos(0.0, 0.1, 0.2))
+    threshold = coverage.threshold_
+    assert coverage.uncovered(threshold + 1, step=8, previous=threshold + 0.5)
+    assert not coverage.uncovered(threshold + 1, step=7, previous=threshold + 0.5)     # still starting
+    assert not coverage.uncovered(threshold - 0.1, step=8, previous=threshold - 0.5)   # covered
+    assert not coverage.uncovered(threshold + 1, step=9, previous=threshold + 2)       # coming back
+    assert not coverage.uncovered(threshold + 1, step=9, previous=None)
+
+
+def test_round_trip_and_refusals():
+    coverage = DemonstrationCoverage((0.1, 0.1, 0.2), {2: (-np.pi, np.pi)}).fit(demos(0.0, 0.1))
+    again = DemonstrationCoverage.from_dict(coverage.to_dict())
+    X = np.random.default_rng(0).uniform(-1, 3, (20, 3))
+    np.testing.assert_array_equal(again.distance(X), coverage.distance(X))
+    assert again.threshold_ == coverage.threshold_ and again.start_steps == coverage.start_steps
+    good = coverage.to_dict()
+    for bad, match in [({**good, "poses": b"123"}, "bytes of an"), ({**good, "threshold": float("nan")}, "threshold"),
+                       ({**good, "bandwidth": [0.1, -1.0, 0.2]}, "bandwidth"), ({**good, "extra": 1}, "map of"),
+                       ({**good, "periodic": [[7, 0.0, 1.0]]}, "periodic dimension 7"),
+                       ({**good, "poses": np.full(3, np.nan).tobytes()}, "NaN")]:
+        with pytest.raises(ValueError, match=match):
+            DemonstrationCoverage.from_dict(bad)
+    with pytest.raises(ValueError, match="at least 2 demonstrations"):
+        DemonstrationCoverage((0.1, 0.1, 0.1)).fit(demos(0.0))

@@ -1,0 +1,54 @@
+"""The stress conditions: names, what each changes, the start region they widen, the table they print."""
+
+import pytest
+
+from services.commands.stress import markdown_table
+from services.courses import load_course
+from services.experiment import stress
+from services.plant.sim import PlantConditions
+
+
+def test_the_conditions_of_the_issue_each_change_one_thing():
+    assert list(stress.CONDITIONS) == ["nominal", "demos3", "mocap5x", "slip2.5x", "wide_start", "occluded",
+                                       "dropout20", "sloppy"]
+    nominal = stress.CONDITIONS["nominal"]
+    assert nominal.plant == PlantConditions() and nominal.demos is None and nominal.expert is None
+    assert stress.CONDITIONS["demos3"].demos == 3
+    assert stress.CONDITIONS["mocap5x"].plant == PlantConditions(mocap_noise_scale=5.0)
+    assert stress.CONDITIONS["slip2.5x"].plant == PlantConditions(slip_scale=2.5)
+    assert stress.CONDITIONS["occluded"].plant == PlantConditions(occlude_overhead=True)
+    assert stress.CONDITIONS["dropout20"].plant == PlantConditions(dropout=0.2)
+    assert stress.CONDITIONS["sloppy"].expert == {"judgement_noise": 0.12, "blunder_rate": 0.12}
+
+
+def test_wide_start_widens_the_region_on_every_side():
+    region = load_course("default").start
+    wide = stress.widened(region, stress.WIDE_START)
+    assert wide.x == pytest.approx((region.x[0] - 0.1, region.x[1] + 0.1))
+    assert wide.y == pytest.approx((region.y[0] - 0.1, region.y[1] + 0.1))
+    assert wide.heading == pytest.approx((region.heading[0] - 0.4, region.heading[1] + 0.4))
+
+
+def test_condition_names_are_checked():
+    assert stress.parse_conditions(" nominal, occluded,nominal") == ["nominal", "occluded"]
+    for bad in ("", "nominal,fog"):
+        with pytest.raises(ValueError, match="subset of"):
+            stress.parse_conditions(bad)
+
+
+def test_the_setup_shares_demonstrations_and_starts_between_conditions():
+    course, fitted = load_course("default"), {}
+    nominal = stress.setup(course, "nominal", 3, 3, seed=1, fitted=fitted)
+    dropout = stress.setup(course, "dropout20", 3, 3, seed=1, fitted=fitted)
+    wide = stress.setup(course, "wide_start", 3, 3, seed=1, fitted=fitted)
+    assert dropout.policies is nominal.policies and dropout.starts == nominal.starts and len(fitted) == 1
+    assert dropout.plant == PlantConditions(dropout=0.2)
+    assert wide.starts != nominal.starts
+    assert any(not course.start.contains(start) for start in stress.setup(course, "wide_start", 20, 3, 1, fitted=fitted).starts)
+
+
+def test_the_markdown_table_has_a_row_per_condition():
+    row = {"success": 9, "collision": 0, "help": 1, "timeout": 0}
+    table = markdown_table({"runs": 10, "conditions": {"nominal": {"bayes": row, "knn": row},
+                                                       "occluded": {"bayes": row, "knn": row}}})
+    assert "| condition | bayes | knn |" in table and "| occluded | 9/0/1/0 | 9/0/1/0 |" in table
