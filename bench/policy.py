@@ -1,12 +1,18 @@
-"""Time of one Bayesian policy decision on the hexapod: kernel mode densities against the LP's (the baseline).
+"""Time of one Bayesian policy decision on the hexapod, against the decision without this wave's additions.
 
     python -m bench.policy [--course default] [--seed 0] [--repeats 3] [--json]
 
-Set-up: the experiment's training parameters (the default "hexapod" preset, shared/training.py) on 10 expert
-demonstrations of the course, once with ``mode_density="kernel"`` (the experiment's choice) and once with
-``"lp"`` (Eq. 9, the paper); ``BayesConfig()`` (300 particles, "sample" propagation). Each repeat replays the
-measured poses of the first demonstration through a fresh policy and times every ``act``. Printed: the mode
-model's kernel count and the median / 95th percentile step time for both.
+Set-up: the default training preset ("hexapod", shared/training.py) on 10 expert demonstrations of the course and
+``BayesConfig()`` (300 particles, "sample" propagation). Each repeat replays the measured poses of the first
+demonstration through a fresh policy and times every ``act``. Rows, all in the same run:
+
+* ``current``: the preset and config as they are (moves applied where the robot is, the coverage fail-safe on);
+* ``without_coverage``: the same, the fail-safe switched off (``coverage_help=False``): what the rule costs;
+* ``baseline``: absolute moves (``state_moves="absolute"``) and no fail-safe: the decision as it was before the
+  fail-safe work (its known-command re-propagation cannot be switched off and is in every row);
+* ``lp_mode``: the paper's Eq. 9 mode densities instead of a kernel on every decision pose.
+
+Printed: the mode model's kernel count, the median and 95th percentile step time, and current / baseline.
 """
 
 from __future__ import annotations
@@ -20,6 +26,13 @@ import numpy as np
 from services.courses import load_course
 from services.experiment import offline
 from services.policy.policies import BayesConfig
+
+ROWS = {
+    "current": ({}, {}),
+    "without_coverage": ({}, {"coverage_help": False}),
+    "baseline": ({"state_moves": "absolute"}, {"coverage_help": False}),
+    "lp_mode": ({"mode_density": "lp"}, {}),
+}
 
 
 def time_steps(policies, poses: np.ndarray, repeats: int) -> np.ndarray:
@@ -46,18 +59,19 @@ def main() -> None:
     demos = offline.expert_demonstrations(course, n=10, seed=args.seed)
     poses = demos.pairs[0][0]
     rows = {}
-    for estimator in ("kernel", "lp"):
-        policies = offline.train(demos.pairs, config=BayesConfig(), training={"mode_density": estimator})
+    for name, (training, config) in ROWS.items():
+        policies = offline.train(demos.pairs, config=BayesConfig(**config), training=training)
         times = time_steps(policies, poses, args.repeats)
         kernels = sum(mix.n_components for mix in policies.bundle.model.mode.mixtures_.values())
-        rows[estimator] = {"mode_kernels": kernels, "steps": len(times),
-                           "median_ms": round(1e3 * float(np.median(times)), 2),
-                           "p95_ms": round(1e3 * float(np.percentile(times, 95)), 2)}
-        print(f"mode_density={estimator:6s} (baseline: lp)  {kernels:4d} mode kernels  "
-              f"step median {rows[estimator]['median_ms']:6.2f} ms  p95 {rows[estimator]['p95_ms']:6.2f} ms  "
-              f"({len(times)} steps)")
+        rows[name] = {"mode_kernels": kernels, "steps": len(times),
+                      "median_ms": round(1e3 * float(np.median(times)), 2),
+                      "p95_ms": round(1e3 * float(np.percentile(times, 95)), 2)}
+        print(f"{name:17s} {kernels:4d} mode kernels  step median {rows[name]['median_ms']:6.2f} ms  "
+              f"p95 {rows[name]['p95_ms']:6.2f} ms  ({len(times)} steps)")
+    ratio = rows["current"]["median_ms"] / rows["baseline"]["median_ms"]
+    print(f"current / baseline (median): {ratio:.2f}  (target <= 1.5)")
     if args.json:
-        print(json.dumps({"course": args.course, "seed": args.seed, "results": rows}))
+        print(json.dumps({"course": args.course, "seed": args.seed, "results": rows, "ratio": round(ratio, 3)}))
 
 
 if __name__ == "__main__":

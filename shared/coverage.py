@@ -3,19 +3,21 @@
     from shared.coverage import DemonstrationCoverage
     coverage = DemonstrationCoverage(bandwidth=(0.04, 0.04, 0.07), periodic={2: (-pi, pi)}).fit(pairs)
     coverage.distance(poses)          # (n,) distance to the nearest demonstrated pose, in kernel widths
-    coverage.threshold_               # the farthest any demonstrated pose is from the other demonstrations
+    coverage.threshold_               # how far from the others a demonstration may go (held-out estimate)
     coverage.uncovered(r, step, previous_r)   # the rule: call for help
 
 A data-driven policy only knows what the demonstrations show; where none went, its decisions are guesses, and
 the guesses that end in collisions are made there. The distance of a pose to the nearest demonstrated pose is
 measured in kernel widths of the mode model (each axis divided by its width, periodic axes at their nearest
 image). Its threshold is learned from held-out demonstration steps: each demonstration in turn is held out and
-its poses' distances to the other demonstrations are taken; ``threshold_`` is the largest of them, over the
-poses past the first ``start_steps`` of each demonstration (demonstrations start apart by design: the start
-region is wide, the route narrow).
+its poses' distances to the other demonstrations are taken, over the poses past the first ``start_steps`` of each
+demonstration (demonstrations start apart by design: the start region is wide, the route narrow). Each held-out
+demonstration gives its farthest distance; the threshold is the end of their range, estimated from the n
+demonstrations as ``max · (n + 1) / n`` (the unbiased estimate of the end of a uniform range from n draws): the
+largest of n held-out values understates how far the next run may go, by most when n is small.
 
-The rule: after its first ``start_steps`` steps, the robot is farther from every demonstrated pose than any
-held-out demonstration pose was from the others, and its last step took it farther still. Then the policy calls
+The rule: after its first ``start_steps`` steps, the robot is farther from every demonstrated pose than the threshold,
+and its last step took it farther still. Then the policy calls
 for help rather than act.
 """
 
@@ -69,14 +71,14 @@ class DemonstrationCoverage:
         self.poses_ = np.concatenate(poses)
         owner, step = np.concatenate(owners), np.concatenate(steps)
         reference = (step >= self.start_steps)
-        held_out = np.full(len(self.poses_), -np.inf)
+        farthest = []
         for i in range(len(poses)):
             rows = np.flatnonzero((owner == i) & reference)
             if rows.size:
-                held_out[rows] = self._nearest(self.poses_[rows], self.poses_[owner != i])
-        if not np.any(np.isfinite(held_out)):
+                farthest.append(float(self._nearest(self.poses_[rows], self.poses_[owner != i]).max()))
+        if not farthest:
             raise ValueError(f"no demonstration is longer than start_steps={self.start_steps}: nothing to hold out")
-        self.threshold_ = float(held_out.max())
+        self.threshold_ = max(farthest) * (len(farthest) + 1) / len(farthest)
         return self
 
     def _nearest(self, X: np.ndarray, P: np.ndarray) -> np.ndarray:

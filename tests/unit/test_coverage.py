@@ -23,16 +23,23 @@ def test_distance_is_in_kernel_widths_with_periodic_headings():
     assert coverage.distance(np.zeros((5, 3))).shape == (5,)
 
 
-def test_the_threshold_is_the_farthest_held_out_pose_past_the_start():
+def test_the_threshold_is_the_end_of_the_held_out_range_past_the_start():
     # three demonstrations 0.1 m apart, the third starting 0.5 m off: its start does not count
     third = line(0.2)
     third[:3, 1] += 0.5
     coverage = DemonstrationCoverage((0.1, 0.1, 0.1), start_steps=3).fit(
         [(line(0.0), np.ones(30, int)), (line(0.1), np.ones(30, int)), (third, np.ones(30, int))])
-    assert coverage.threshold_ == pytest.approx(1.0)  # the outer demonstrations are 0.1 m from the middle one
+    # the outer demonstrations are 0.1 m (1 width) from the middle one: the largest of 3 held-out values, × 4/3
+    assert coverage.threshold_ == pytest.approx(4 / 3)
     with_start = DemonstrationCoverage((0.1, 0.1, 0.1), start_steps=0).fit(
         [(line(0.0), np.ones(30, int)), (line(0.1), np.ones(30, int)), (third, np.ones(30, int))])
     assert with_start.threshold_ > 5.0
+
+
+def test_the_threshold_margin_shrinks_with_more_demonstrations():
+    few = DemonstrationCoverage((0.1, 0.1, 0.1), start_steps=0).fit(demos(0.0, 0.1))
+    many = DemonstrationCoverage((0.1, 0.1, 0.1), start_steps=0).fit(demos(*np.arange(10) * 0.1))
+    assert few.threshold_ == pytest.approx(1.5) and many.threshold_ == pytest.approx(1.1)
 
 
 def test_unmeasured_poses_are_skipped():
