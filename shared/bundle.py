@@ -33,7 +33,7 @@ from shared.models import HybridModel, encode_params
 from shared.training import build_model
 
 SCHEMA = "mimic.model-bundle"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 #: largest bundle written or read. A bundle grows linearly with the demonstrations (every pose is a KNN sample
 #: and, with kernel mode densities, a mode kernel; BC's trees are bounded by its hyper-parameters); this is over
 #: nine times what 200 hexapod demonstrations need

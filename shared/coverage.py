@@ -4,7 +4,7 @@
     coverage = DemonstrationCoverage(bandwidth=(0.04, 0.04, 0.07), periodic={2: (-pi, pi)}).fit(pairs)
     coverage.distance(poses)          # (n,) distance to the nearest demonstrated pose, in kernel widths
     coverage.threshold_               # how far from the others a demonstration may go (held-out estimate)
-    coverage.uncovered(r, step, previous_r)   # the rule: call for help
+    coverage.uncovered(r, previous_r) # the rule: call for help
 
 A data-driven policy only knows what the demonstrations show; where none went, its decisions are guesses, and
 the guesses that end in collisions are made there. The distance of a pose to the nearest demonstrated pose is
@@ -16,9 +16,9 @@ demonstration gives its farthest distance; the threshold is the end of their ran
 demonstrations as ``max · (n + 1) / n`` (the unbiased estimate of the end of a uniform range from n draws): the
 largest of n held-out values understates how far the next run may go, by most when n is small.
 
-The rule: after its first ``start_steps`` steps, the robot is farther from every demonstrated pose than the threshold,
-and its last step took it farther still. Then the policy calls
-for help rather than act.
+The rule, from the first step: the robot is farther from every demonstrated pose than the threshold, and its
+last step took it farther still. Then the policy calls for help rather than act. A start outside the
+demonstrations' is no reason on its own (the robot may be heading back to them); moving farther away is.
 """
 
 from __future__ import annotations
@@ -100,9 +100,9 @@ class DemonstrationCoverage:
             raise ValueError(f"poses must be finite and shaped (n, {self.poses_.shape[1]}), got {np.shape(X)}")
         return self._nearest(X, self.poses_)
 
-    def uncovered(self, distance: float, step: int, previous: float | None) -> bool:
-        """The rule (module docstring): past the start, beyond the threshold, and moving away."""
-        return step >= self.start_steps and distance > self.threshold_ and previous is not None and distance > previous
+    def uncovered(self, distance: float, previous: float | None) -> bool:
+        """The rule (module docstring): beyond the threshold, and moving away."""
+        return distance > self.threshold_ and previous is not None and distance > previous
 
     # ------------------------------------------------------------------ serialisation (no pickle)
     def to_dict(self) -> dict:

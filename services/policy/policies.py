@@ -154,7 +154,6 @@ class BayesPolicy:
             known_commands=config.known_commands, max_measurement_lag=config.max_measurement_lag,
             rng=config.seed if seed is None else seed,
         ).reset(_pose(pose), check_code(initial_mode))
-        self.steps_ = 0
         self.distance_: float | None = None  # to the nearest demonstrated pose at the last step, in kernel widths
         self.helped_: PolicyDecision | None = None
 
@@ -173,10 +172,9 @@ class BayesPolicy:
             # where the robot is: the measurement if it is of now, else the filter's estimate
             where = _pose(pose) if measured and lag == 0 else np.asarray(decision.mean)
             distance = float(self.coverage.distance(where)[0])
-            if self.coverage.uncovered(distance, self.steps_, self.distance_):
+            if self.coverage.uncovered(distance, self.distance_):
                 mode, reason = HELP, "coverage"
             self.distance_ = distance
-        self.steps_ += 1
         result = PolicyDecision(mode, probabilities, float(decision.majority), _triple(decision.mean),
                                 _triple(decision.spread), reason)
         if result.help:

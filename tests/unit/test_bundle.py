@@ -76,7 +76,7 @@ def _nan_weights(model):
     "edit, message",
     [
         (lambda p: p.update(schema="mimic.hybrid-model"), f"not a {SCHEMA} blob"),
-        (lambda p: p.update(version=2), f"unsupported {SCHEMA} version 2, expected 1"),
+        (lambda p: p.update(version=1), f"unsupported {SCHEMA} version 1, expected 2"),
         (lambda p: p.update(extra=1), "sections are"),
         (lambda p: p.pop("lineage"), "sections are"),
         (lambda p: p.update(model=b"\x00\x01"), "section 'model'"),

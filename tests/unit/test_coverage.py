@@ -49,14 +49,13 @@ def test_unmeasured_poses_are_skipped():
     assert len(coverage.poses_) == 55 and np.all(np.isfinite(coverage.poses_))
 
 
-def test_the_rule_needs_past_the_start_beyond_the_threshold_and_moving_away():
+def test_the_rule_needs_beyond_the_threshold_and_moving_away():
     coverage = DemonstrationCoverage((0.1, 0.1, 0.1), start_steps=8).fit(demos(0.0, 0.1, 0.2))
     threshold = coverage.threshold_
-    assert coverage.uncovered(threshold + 1, step=8, previous=threshold + 0.5)
-    assert not coverage.uncovered(threshold + 1, step=7, previous=threshold + 0.5)     # still starting
-    assert not coverage.uncovered(threshold - 0.1, step=8, previous=threshold - 0.5)   # covered
-    assert not coverage.uncovered(threshold + 1, step=9, previous=threshold + 2)       # coming back
-    assert not coverage.uncovered(threshold + 1, step=9, previous=None)
+    assert coverage.uncovered(threshold + 1, previous=threshold + 0.5)
+    assert not coverage.uncovered(threshold - 0.1, previous=threshold - 0.5)   # covered
+    assert not coverage.uncovered(threshold + 1, previous=threshold + 2)       # coming back
+    assert not coverage.uncovered(threshold + 1, previous=None)                # the first step
 
 
 def test_round_trip_and_refusals():
