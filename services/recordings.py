@@ -5,6 +5,7 @@
     writer.finish(terminal_event)                                    # or writer.abandon("reason")
 
     recording = read_recording(path)       # Recording: metadata, the Demonstration, counts, why it is unusable
+    recording.kind, recording.training     # demonstration / intervention / trial, and what training learns from it
     list_recordings(data_dir, robot)       # every episode file under data_dir/demos, oldest first
 
 Channels are the Zenoh keys, message encoding ``msgpack``, schema the message's JSON Schema (encoding
@@ -12,7 +13,9 @@ Channels are the Zenoh keys, message encoding ``msgpack``, schema the message's 
 -9 leaves every finished chunk readable. Until a clean end the file is named ``*.incomplete.mcap``; ``finish``
 renames it to ``*.mcap``. A ``demo`` metadata record is written at the start (``complete: false``) and, on a
 clean end, again with the outcome and the sample counts; it names the plant's conditions as the reset event does
-(``condition_dropout: "0.2"``, ``condition_occlude_overhead: "true"``, ...).
+(``condition_dropout: "0.2"``, ``condition_occlude_overhead: "true"``, ...) and whether it was ``supervised``. A
+supervised episode's segments are in its messages: each pose says who commanded the step that reached it, the
+``takeover`` event names the pose where the operator took over, and each belief names the policy's model.
 
 Reading never raises for a bad file: a torn tail keeps what came before it (``truncated``), and a file whose
 records or messages cannot be decoded, or that mixes robots or episodes, comes back with ``problem`` set.
@@ -88,7 +91,7 @@ class EpisodeWriter:
             "started": f"{self.started:.6f}",
         }
         self.metadata.update({key: _metadata_text(value) for key, value in reset.detail.items()
-                              if key.startswith(CONDITION_PREFIX)})
+                              if key.startswith(CONDITION_PREFIX) or key == "supervised"})
         self._file = open(self.path, "wb")
         self._writer = Writer(_FlushingStream(self._file), chunk_size=chunk_size, compression=CompressionType.NONE)
         self._writer.start(profile="mimic", library="mimic-logger")
@@ -173,6 +176,10 @@ class Recording:
     truncated: bool = False
     #: why nothing or not everything of the file could be read; None for a sound file
     problem: str | None = None
+    #: the pose at which the operator took over from the policy (a supervised episode's takeover event)
+    takeover_seq: int | None = None
+    #: the model the policy ran (its beliefs name it); "" when no policy drove
+    model_id: str = ""
 
     @property
     def id(self) -> str:
@@ -202,11 +209,30 @@ class Recording:
         return 0 if self.demonstration is None else len(self.demonstration.C)
 
     @property
+    def kind(self) -> str:
+        """Who drove the episode (shared/demos.py): demonstration, intervention or trial."""
+        return demos.DEMONSTRATION if self.demonstration is None else demos.kind_of(self.demonstration)
+
+    @property
+    def training(self) -> demos.Demonstration | None:
+        """What a training job learns from this file: a demonstration whole, an intervention's operator segment
+        (from the takeover pose), nothing of a policy's trial."""
+        if self.demonstration is None or self.kind == demos.TRIAL:
+            return None
+        if self.kind == demos.INTERVENTION:
+            return demos.operator_segment(self.demonstration, self.takeover_seq)
+        return self.demonstration
+
+    @property
+    def operator_steps(self) -> int:
+        return 0 if self.demonstration is None else self.demonstration.sources.count("operator")
+
+    @property
     def unusable_reason(self) -> str | None:
         """Why a default training job leaves this file out (None: it uses it); the rule is shared/demos.py's."""
         if self.problem is not None:
             return self.problem
-        return demos.unusable_reason(self.complete, self.outcome, self.steps)
+        return demos.unusable_reason(self.complete, self.outcome, self.operator_steps, self.kind)
 
 
 def read_recording(path: str | Path) -> Recording:
@@ -218,6 +244,7 @@ def read_recording(path: str | Path) -> Recording:
     metadata: dict[str, str] = {}
     counts = dict.fromkeys(RECORDED_SCHEMAS, 0)
     poses: list[messages.Pose] = []
+    takeover_seq, model_id = None, ""
     truncated, problem = False, None
     with open(path, "rb") as stream:
         try:
@@ -233,6 +260,10 @@ def read_recording(path: str | Path) -> Recording:
                     message = messages.decode(record.data, messages.SCHEMAS[schema])
                     if schema == "Pose":
                         poses.append(message)
+                    elif schema == "Event" and message.kind == "takeover" and takeover_seq is None:
+                        takeover_seq = message.detail.get("pose_seq")
+                    elif schema == "Belief":
+                        model_id = message.model_id
                     counts[schema] += 1
         except (McapError, EOFError, struct.error):  # a torn tail: keep what came before
             truncated = True
@@ -244,9 +275,14 @@ def read_recording(path: str | Path) -> Recording:
     if problem is None:
         try:
             demonstration = demos.from_poses(poses)
+            if demos.kind_of(demonstration) == demos.INTERVENTION:
+                if not isinstance(takeover_seq, int) or isinstance(takeover_seq, bool):
+                    raise ValueError("the operator drove after the policy, but no takeover event names the pose")
+                demos.operator_segment(demonstration, takeover_seq)  # the takeover pose is one of the episode's
         except ValueError as error:
             problem = str(error)
-    return Recording(path, metadata, demonstration, counts, truncated, problem)
+            demonstration = None
+    return Recording(path, metadata, demonstration, counts, truncated, problem, takeover_seq, model_id)
 
 
 def recording_files(data_dir: str | Path, robot: str | None = None) -> list[Path]:

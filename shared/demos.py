@@ -4,6 +4,8 @@
     demo = demos.from_poses(poses)         # the Pose messages of one episode, in any order, re-publications included
     demo.Z, demo.C, demo.previous_mode     # (n, 3) poses, (n,) modes, the mode before C[0]
     demos.unusable_reason(complete=True, outcome="goal", steps=len(demo.C))   # None: a training job may use it
+    demos.kind_of(demo)                    # "demonstration", "intervention" or "trial": who drove it
+    demos.operator_segment(demo, takeover_seq)   # what an intervention teaches: the operator's part
 
 Following paper §2.1 a demonstration is the sequence of pairs (z_t, m_t). Each Pose message says which mode the
 robot executed to reach it (shared/messages.py), so pose seq t+1 gives the mode commanded at pose t: ``C[t]`` is
@@ -27,6 +29,9 @@ from shared.gait import HELP
 SUCCESS_OUTCOME = "goal"
 #: fewest commanded steps a training job uses from one demonstration
 MIN_STEPS = 2
+#: what a recorded episode is, by who drove it: the operator throughout; a policy, then the operator after the
+#: policy's call for help (a supervised episode's takeover); a policy throughout
+DEMONSTRATION, INTERVENTION, TRIAL = "demonstration", "intervention", "trial"
 
 
 @dataclass(frozen=True)
@@ -80,9 +85,37 @@ def from_poses(poses: Iterable[messages.Pose]) -> Demonstration:
     )
 
 
-def unusable_reason(complete: bool, outcome: str, steps: int) -> str | None:
+def kind_of(demo: Demonstration) -> str:
+    """DEMONSTRATION, INTERVENTION or TRIAL, from who commanded each executed step."""
+    if "policy" not in demo.sources:
+        return DEMONSTRATION
+    return INTERVENTION if "operator" in demo.sources else TRIAL
+
+
+def operator_segment(demo: Demonstration, takeover_seq: int) -> Demonstration:
+    """The part of a supervised episode the operator drove, from the takeover pose on, as a demonstration.
+
+    The pairing convention holds at the boundary: the operator's first command was decided at the takeover pose
+    after the mode the policy executed into it. So for a takeover after step 0 the segment starts one row early,
+    with that row's pose left unmeasured (NaN: neither its decision nor its move is learned) and its mode the
+    policy's last; the models then learn the operator's first decision with the right previous mode."""
+    if not 0 <= takeover_seq <= len(demo.C):
+        raise ValueError(f"takeover pose {takeover_seq} is not a pose of episode {demo.episode} ({len(demo.C)} steps)")
+    if takeover_seq == 0:
+        return demo
+    start = takeover_seq - 1
+    Z = demo.Z[start:].copy()
+    Z[0] = np.nan
+    previous = demo.previous_mode if start == 0 else int(demo.C[start - 1])
+    return Demonstration(demo.robot, demo.episode, Z, demo.C[start:].copy(), previous, demo.sources[start:])
+
+
+def unusable_reason(complete: bool, outcome: str, steps: int, kind: str = DEMONSTRATION) -> str | None:
     """Why a recorded episode may not train a model by default, or None when it may: it ended cleanly, reached
-    the goal (the paper learns from successful demonstrations) and has at least ``MIN_STEPS`` steps."""
+    the goal (the paper learns from successful demonstrations), an operator drove at least ``MIN_STEPS`` steps
+    of it (``steps``: those of its training sequence), and it is not a policy's own trial."""
+    if kind == TRIAL:
+        return "a policy trial: the operator drove no step"
     if not complete:
         return "incomplete: no clean end was recorded"
     if outcome != SUCCESS_OUTCOME:

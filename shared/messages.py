@@ -36,7 +36,7 @@ MAX_MESSAGE_BYTES = 64 * 1024
 MODE_CODES = frozenset(MODE_NAMES)
 #: who issued a command: a human or scripted operator (teleop) or an imitation policy; "" = no command yet
 COMMAND_SOURCES = ("operator", "policy")
-EVENT_KINDS = ("reset", "goal", "collision", "help", "timeout", "watchdog")
+EVENT_KINDS = ("reset", "goal", "collision", "help", "timeout", "watchdog", "takeover")
 #: outcomes that end a demonstration
 TERMINAL_EVENT_KINDS = frozenset({"goal", "collision", "help", "timeout"})
 MAX_DETAIL_ITEMS = 32
@@ -242,17 +242,22 @@ class Event:
 
 @dataclass(frozen=True)
 class ResetRequest:
-    """Query payload of ``plant/reset``: course name, optional start ``(x, y, theta)``, optional seed."""
+    """Query payload of ``plant/reset``: course name, optional start ``(x, y, theta)``, optional seed, and whether
+    the episode is supervised (a policy's call for help hands the robot to the operator instead of ending it)."""
 
     course: str
     start: tuple[float, float, float] | None = None
     seed: int | None = None
+    supervised: bool = False
 
     def validated(self) -> ResetRequest:
+        if not isinstance(self.supervised, bool):
+            raise MessageError(f"supervised must be true or false, got {type(self.supervised).__name__}")
         return ResetRequest(
             course=_text("course", self.course),
             start=None if self.start is None else _vector("start", self.start, 3),
             seed=None if self.seed is None else _int("seed", self.seed, low=0),
+            supervised=self.supervised,
         )
 
 
@@ -281,7 +286,7 @@ class ResetReply:
 @dataclass(frozen=True)
 class Belief:
     """The policy's belief when it answered pose ``pose_seq`` of ``episode``: next-mode probabilities, their
-    argmax, the pose estimate (particle mean) and its spread."""
+    argmax, the pose estimate (particle mean) and its spread, and the model the policy ran."""
 
     robot: str
     episode: str
@@ -292,6 +297,7 @@ class Belief:
     majority: int
     mean: tuple[float, float, float]
     spread: tuple[float, float, float]
+    model_id: str
 
     def validated(self) -> Belief:
         probabilities = self.mode_probabilities
@@ -314,6 +320,7 @@ class Belief:
             majority=_mode("majority", self.majority),
             mean=_vector("mean", self.mean, 3),  # type: ignore[arg-type]
             spread=_vector("spread", self.spread, 3, low=0.0),  # type: ignore[arg-type]
+            model_id=_text("model_id", self.model_id),
         )
 
 
@@ -343,8 +350,8 @@ SCHEMAS: dict[str, type] = {
     cls.__name__: cls for cls in (Pose, ModeCommand, Event, ResetRequest, ResetReply, Belief, ModelAnnouncement)
 }
 #: wire version of every schema; bump one when its fields change
-VERSIONS: dict[str, int] = {name: 1 for name in SCHEMAS} | {"Pose": 2, "ModeCommand": 2, "Event": 2, "Belief": 2,
-                                                             "ResetReply": 2}
+VERSIONS: dict[str, int] = {name: 1 for name in SCHEMAS} | {"Pose": 2, "ModeCommand": 2, "Event": 2, "Belief": 3,
+                                                             "ResetReply": 2, "ResetRequest": 2}
 
 Message = TypeVar("Message")
 
@@ -472,6 +479,7 @@ _PROPERTIES: dict[str, dict[str, Any]] = {
         "course": _STR,
         "start": {"oneOf": [{"type": "null"}, _TRIPLE]},
         "seed": {"type": ["integer", "null"], "minimum": 0},
+        "supervised": {"type": "boolean"},
     },
     "ResetReply": {
         "course": _STR,
@@ -492,6 +500,7 @@ _PROPERTIES: dict[str, dict[str, Any]] = {
         "majority": _MODE,
         "mean": _TRIPLE,
         "spread": {"type": "array", "items": {"type": "number", "minimum": 0}, "minItems": 3, "maxItems": 3},
+        "model_id": _STR,
     },
     "ModelAnnouncement": {
         "model_id": _ROBOT,

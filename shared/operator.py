@@ -111,18 +111,29 @@ class ExpertOperator:
 
     # ---------------------------------------------------------------- internals
 
+    def take_over(self, position) -> None:
+        """Drive on from ``position`` (x, y), where a policy handed the robot over midway: the progress becomes
+        the closest route point anywhere on the route, not only just ahead of the last one."""
+        position = np.asarray(position, dtype=float)[:2]
+        if position.shape != (2,) or not np.all(np.isfinite(position)):
+            raise ValueError(f"position must be a finite (x, y), got {position!r}")
+        distance, s = self._closest_on(slice(0, len(self._route) - 1), position)
+        self.progress_ = float(s[int(np.argmin(distance))])
+
     def _update_progress(self, position: np.ndarray) -> None:
         """Arc length of the closest route point, searched only forward so the progress never jumps back."""
-        starts, ends = self._route[:-1], self._route[1:]
         current = int(np.searchsorted(self._route_s, self.progress_, side="right") - 1)
-        window = slice(min(current, len(starts) - 1), min(current + 2, len(starts)))
-        a, b = starts[window], ends[window]
+        segments = len(self._route) - 1
+        distance, s = self._closest_on(slice(min(current, segments - 1), min(current + 2, segments)), position)
+        self.progress_ = max(self.progress_, float(s[int(np.argmin(distance))]))
+
+    def _closest_on(self, window: slice, position: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per route segment in ``window``: the distance from ``position`` and the arc length of its closest point."""
+        a, b = self._route[:-1][window], self._route[1:][window]
         ab = b - a
         t = np.clip(np.sum((position - a) * ab, axis=1) / np.sum(ab * ab, axis=1), 0.0, 1.0)
         distance = np.linalg.norm(a + t[:, None] * ab - position, axis=1)
-        best = int(np.argmin(distance))
-        s = self._route_s[window.start + best] + t[best] * np.linalg.norm(ab[best])
-        self.progress_ = max(self.progress_, float(s))
+        return distance, self._route_s[:-1][window] + t * np.linalg.norm(ab, axis=1)
 
     def _route_point(self, s: float) -> np.ndarray:
         s = min(s, self._route_s[-1])

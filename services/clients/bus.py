@@ -42,6 +42,15 @@ class EpisodeLog:
     def episode(self) -> str:
         return self.reset.pose.episode
 
+    @property
+    def takeover(self) -> messages.Event | None:
+        """The plant's ``takeover`` event of a supervised episode (the policy handed the robot over), if any."""
+        return next((event for event in self.events if event.kind == "takeover"), None)
+
+    def steps_by(self, source: str) -> int:
+        """Executed steps commanded by ``source`` ("operator" or "policy"), from the plant's own account."""
+        return sum(pose.source == source for pose in self.measured_poses()[1:])
+
     def measured_poses(self) -> list[messages.Pose]:
         """One pose per seq (re-publications dropped), in order."""
         by_seq: dict[int, messages.Pose] = {}
@@ -51,10 +60,10 @@ class EpisodeLog:
 
 
 def reset(session: zenoh.Session, robot: str, course: str, start=None, seed: int | None = None,
-          timeout: float = 10.0) -> messages.ResetReply:
+          timeout: float = 10.0, supervised: bool = False) -> messages.ResetReply:
     """Start an episode on ``robot``'s plant; RuntimeError with the plant's reason when it refuses."""
     request = messages.encode(messages.ResetRequest(course=course, start=None if start is None else tuple(start),
-                                                    seed=seed))
+                                                    seed=seed, supervised=supervised))
     replies = list(session.get(keys.reset_key(robot), payload=request, timeout=timeout))
     if not replies or replies[0].ok is None:
         reason = replies[0].err.payload.to_bytes().decode(errors="replace") if replies else "no plant answered"
@@ -63,11 +72,11 @@ def reset(session: zenoh.Session, robot: str, course: str, start=None, seed: int
 
 
 def run_episode(session: zenoh.Session, robot: str, course: str, start=None, seed: int | None = None,
-                timeout: float = 120.0) -> EpisodeLog:
+                timeout: float = 120.0, supervised: bool = False) -> EpisodeLog:
     """Reset ``robot`` and collect its episode's messages until the outcome; RuntimeError after ``timeout``."""
     subscriber = session.declare_subscriber(f"{keys.ROOT}/{robot}/**", zenoh.handlers.FifoChannel(65536))
     try:
-        log = EpisodeLog(robot, reset(session, robot, course, start, seed))
+        log = EpisodeLog(robot, reset(session, robot, course, start, seed, supervised=supervised))
         log.poses.append(log.reset.pose)
         deadline = time.monotonic() + timeout
         while log.outcome is None:

@@ -6,6 +6,11 @@
                                         collision, help, timeout) if the step ended the run
     mocap/pose                        <- the latest pose re-published at ``pose_rate_hz`` (same ``seq``)
 
+A supervised episode (``ResetRequest.supervised``) is a policy trial an operator watches: the policy drives, and
+its call for help does not end the episode: the robot stands where it is, the plant publishes a ``takeover``
+event naming the pose (``pose_seq``) and from then on executes only the operator's commands (before it, only the
+policy's); collisions, the goal and the step limit still end it.
+
 Episodes follow the protocol of shared/messages.py: each reset starts an episode named
 ``<instance>-<reset counter>`` (the instance a random token of this process, so a restarted plant never reuses
 an id), poses are numbered from 0 within it, and a command is executed only if it names this episode and its
@@ -60,6 +65,8 @@ class Plant:
         self.episode = ""
         self.pose: messages.Pose | None = None
         self.active = False
+        #: whose commands the running episode executes: None anyone's, "policy" or "operator" (supervised)
+        self.driver: str | None = None
         self.event_seq = 0
         self.last_command = time.monotonic()
         self.watchdog_tripped = False
@@ -108,10 +115,12 @@ class Plant:
         self.episode = f"{self.instance}-{self.counters['resets']}"
         self.pose = self._measurement(measured, info, 0, gait.walk_mode(info["height"], 0), "")
         self.active = True
+        self.driver = "policy" if request.supervised else None
         self.watchdog_tripped = False
         self.last_command = time.monotonic()
         event = self.event("reset", course=request.course, seed=request.seed, height=info["height"],
-                           **self._true_pose_detail(info), **self.conditions.metadata())
+                           supervised=request.supervised, **self._true_pose_detail(info),
+                           **self.conditions.metadata())
         return self.pose, event
 
     def command(self, command: messages.ModeCommand) -> tuple[messages.Pose, messages.Event | None] | None:
@@ -126,6 +135,14 @@ class Plant:
         if command.pose_seq != self.pose.seq:  # an answer to an older pose, or a second answer to this one
             self.counters["ignored_not_current_pose"] += 1
             return None
+        if self.driver is not None and command.source != self.driver:
+            self.counters["ignored_not_driver"] += 1
+            return None
+        if self.driver == "policy" and command.mode == gait.HELP:  # the operator takes over at this pose
+            self.driver = "operator"
+            self.counters["takeovers"] += 1
+            self.last_command = time.monotonic()
+            return self.pose, self.event("takeover", course=self.course, seed=self.seed, pose_seq=self.pose.seq)
         measured, _, _, _, info = self.sim.step(command.mode)
         outcome = info["outcome"]
         self.counters["steps"] += 1
@@ -158,6 +175,7 @@ class Plant:
             "rejected": dict(self.rejects.counts),
             "rejected_total": self.rejects.total,
             "active": self.active,
+            "driver": self.driver,
             "watchdog_tripped": self.watchdog_tripped,
             "episode": self.episode,
             "pose_seq": None if self.pose is None else self.pose.seq,

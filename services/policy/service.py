@@ -81,6 +81,9 @@ class RobotState:
         self.model_id: str | None = None
         #: a due pose that came while no model was loaded: answered as soon as one is
         self.waiting: messages.Pose | None = None
+        #: the policy called for help in the running episode: it answers no more of its poses (in a supervised
+        #: episode the operator drives on, shared/messages.py ResetRequest)
+        self.handed_over = False
 
 
 class PolicyService:
@@ -148,7 +151,7 @@ class PolicyService:
         state = self._state(event.robot)
         if state is None or state.tracker.on_event(event) is None:
             return []
-        state.policy, state.waiting = None, None
+        state.policy, state.waiting, state.handed_over = None, None, False
         self.counters["episodes"] += 1
         first = state.tracker.release_held()
         return [] if first is None else self._decide(state, first)
@@ -156,7 +159,7 @@ class PolicyService:
     def on_pose(self, pose: messages.Pose) -> list:
         """``[Belief, ModeCommand]`` when ``pose`` is due (a pose of the running episode not answered yet)."""
         state = self._state(pose.robot)
-        if state is None or not state.tracker.on_pose(pose):
+        if state is None or state.handed_over or not state.tracker.on_pose(pose):
             return []
         return self._decide(state, pose)
 
@@ -178,13 +181,14 @@ class PolicyService:
         decision: PolicyDecision = state.policy.act(z, lag=lag)
         self.counters["decisions"] += 1
         if decision.help:
+            state.handed_over = True
             self.counters["help"] += 1
             self.log.info("%s (%s): call for help at pose %d of %s (majority %.2f)", state.robot, state.kind,
                           pose.seq, pose.episode, decision.majority)
         self.seq += 1
         now = time.time()
         belief = messages.Belief(state.robot, pose.episode, pose.seq, self.seq, now, decision.probabilities,
-                                 decision.likeliest, decision.mean, decision.spread)
+                                 decision.likeliest, decision.mean, decision.spread, state.model_id)
         command = messages.ModeCommand(state.robot, pose.episode, pose.seq, self.seq, now, decision.mode, "policy")
         return [belief, command]
 

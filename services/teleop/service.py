@@ -5,6 +5,9 @@
                        (source=operator) naming that episode and pose on cmd/mode
     events (end)    -> stop commanding until the next reset
 
+In a supervised episode (the reset event's ``supervised``) a policy drives first: the expert only watches until the
+plant's ``takeover`` event, then takes the robot over from where it stands and drives on to the goal.
+
 The expert sees only what travels on the bus: the measured pose and the gait height in the Pose message. A step
 without measurement (occluded markers, a dropped frame) is answered from the last measurement it had.
 """
@@ -37,6 +40,9 @@ class ExpertTeleop:
         self.expert: ExpertOperator | None = None
         self.tracker = EpisodeTracker()
         self.last_measurement: tuple[float, float, float] | None = None
+        #: a supervised episode before its takeover: watch, do not drive; the latest pose seen meanwhile
+        self.watching = False
+        self.latest: messages.Pose | None = None
         self.command_seq = 0
         self.counters: Counter[str] = Counter()
         self.rejects = RejectCounter(log, "teleop")
@@ -50,20 +56,46 @@ class ExpertTeleop:
                 raise ValueError(f"unknown course {course_name!r}; expected one of {shipped_courses()}")
             if course_name not in self.courses:
                 self.courses[course_name] = load_course(course_name)
+        if event.kind == "takeover" and self.watching and self.tracker.is_current(event.episode):
+            return self._take_over(event)
         episode = self.tracker.on_event(event)
         if episode is None:
             return None
         self.expert = ExpertOperator(self.courses[course_name], seed=episode.seed)
         self.counters["episodes"] += 1
+        self.watching, self.latest, self.last_measurement = bool(episode.detail.get("supervised")), None, None
+        if self.watching:
+            self.tracker.release_held()
+            return None
         first = self.tracker.release_held()
         return None if first is None else self._act(first)
 
     def on_pose(self, pose: messages.Pose) -> messages.ModeCommand | None:
+        if self.watching and self.tracker.is_current(pose.episode):
+            self.latest = pose
+            if pose.measured:
+                self.last_measurement = pose.measurement
+            return None
         return self._act(pose) if self.tracker.on_pose(pose) else None
 
-    def _act(self, pose: messages.Pose) -> messages.ModeCommand:
+    def _take_over(self, event: messages.Event) -> messages.ModeCommand | None:
+        """The policy handed the robot over: drive on from the latest measured pose; answer the takeover pose at
+        once if it was seen already (else its next re-publication is answered)."""
+        self.watching = False
+        self.counters["takeovers"] += 1
+        if self.last_measurement is not None:
+            self.expert.take_over(self.last_measurement)
+        latest = self.latest
+        if latest is not None and latest.seq == event.detail.get("pose_seq") and self.tracker.on_pose(latest):
+            return self._act(latest)
+        return None
+
+    def _act(self, pose: messages.Pose) -> messages.ModeCommand | None:
         if pose.measured:
             self.last_measurement = pose.measurement
+        if self.last_measurement is None:  # taken over before any measurement: wait for one
+            self.counters["no_measurement_yet"] += 1
+            return None
         mode = self.expert.act(self.last_measurement, pose.height)
         self.command_seq += 1
         self.counters["commands"] += 1

@@ -68,7 +68,9 @@ def fit_model_bundle(job_id: str, demos: list[tuple[str, str]], params: dict, pr
         recording = read_recording(path)
         if recording.demonstration is None:
             raise ValueError(f"demonstration {recording.id} is unreadable: {recording.problem}")
-        pairs.append((recording.demonstration.Z, recording.demonstration.C))
+        if recording.training is None:
+            raise ValueError(f"{recording.id} is a policy trial: the operator drove no step of it")
+        pairs.append((recording.training.Z, recording.training.C))
     clock = time.perf_counter()
     fitted = bundle.fit_bundle(
         pairs, params, [demo_id for demo_id, _ in demos],

@@ -5,7 +5,7 @@
   ``mimic/models/<id>`` with that one, so a policy started later still gets a model (``session.get``).
 
 Every sample and reply carries the model bundle (``ModelBundle.to_bytes()``, shared/bundle.py: the model, its
-baselines and lineage, all a policy needs) as payload, encoding ``application/msgpack;mimic.model-bundle/v1``,
+baselines and lineage, all a policy needs) as payload, encoding ``application/msgpack;mimic.model-bundle/v2``,
 and an encoded ``ModelAnnouncement`` (id, created, schema, size) as attachment. A liveliness token ``mimic/<robot>/alive/trainer`` tells launchers the trainer is up.
 The session is opened in a background thread: the client waits for its router without
 holding up the REST API, and the latest stored model is put once the router is reached.

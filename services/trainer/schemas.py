@@ -209,8 +209,15 @@ class DemoPublic(BaseModel):
     outcome: str
     complete: bool
     steps: int = Field(description="commanded steps (Z, C) pairs")
+    kind: Literal["demonstration", "intervention", "trial"] = Field(
+        description="who drove it: the operator; a policy, then the operator after its call for help (training "
+                    "learns the operator's part, from the takeover pose); a policy throughout (never trained on)")
+    operator_steps: int = Field(description="steps the operator commanded")
+    takeover_seq: int | None = Field(description="an intervention's takeover pose")
+    model_id: str = Field(description="the model the policy ran, '' when no policy drove")
     start: list[float] | None = Field(description="the first pose (x, y, θ), if any was recorded")
-    usable: bool = Field(description="a training job may use it (complete, reached the goal, ≥ 2 steps)")
+    usable: bool = Field(description="a training job may use it (complete, reached the goal, an operator drove "
+                                     "≥ 2 steps)")
     unusable_reason: str | None = Field(description="why it is not usable (None when it is)")
 
 

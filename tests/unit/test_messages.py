@@ -23,7 +23,7 @@ EXAMPLES = [
     msg.ResetRequest("default"),
     msg.ResetRequest("default", start=(0.5, 0.5, 0.0), seed=7),
     msg.ResetReply("default", 7, POSE),
-    msg.Belief("hex1", "5f0c9a1e-2", 4, 1, 2.0, {1: 0.25, 4: 0.75}, 4, (1.0, 2.0, 0.5), (0.1, 0.1, 0.0)),
+    msg.Belief("hex1", "5f0c9a1e-2", 4, 1, 2.0, {1: 0.25, 4: 0.75}, 4, (1.0, 2.0, 0.5), (0.1, 0.1, 0.0), "m-1"),
     msg.ModelAnnouncement("m1", 1700000000.0, "HybridModel/v1", 2048),
     UNMEASURED,
 ]
@@ -61,7 +61,7 @@ def test_a_pose_without_measurement_says_so():
 
 def test_encoding_string():
     assert msg.encoding_of(msg.Pose) == "application/msgpack;Pose/v2"
-    assert msg.encoding_of(msg.ResetRequest) == "application/msgpack;ResetRequest/v1"
+    assert msg.encoding_of(msg.ResetRequest) == "application/msgpack;ResetRequest/v2"
 
 
 def test_messages_of_the_protocol_before_episodes_are_refused():

@@ -101,7 +101,8 @@ def test_the_blob_and_the_record_hold_the_same_parameters(monkeypatch):
     """The worker fits the bundle from the request's parameters; its model blob's "hyper" section, the bundle's
     params and the trainer's record all equal what the request resolved to."""
     pairs = offline.expert_demonstrations(load_course("default"), n=2, seed=0).pairs
-    recordings = {f"demo-{i}": SimpleNamespace(id=f"demo-{i}", demonstration=SimpleNamespace(Z=Z, C=C), problem=None)
+    recordings = {f"demo-{i}": SimpleNamespace(id=f"demo-{i}", demonstration=SimpleNamespace(Z=Z, C=C),
+                                                   training=SimpleNamespace(Z=Z, C=C), problem=None)
                   for i, (Z, C) in enumerate(pairs)}
     monkeypatch.setattr(jobs, "read_recording", recordings.__getitem__)  # the worker's only file access
     request = TrainingJobCreate(nu=0.5, mode_density="lp")
@@ -115,4 +116,4 @@ def test_the_blob_and_the_record_hold_the_same_parameters(monkeypatch):
     hyper = msgpack.unpackb(msgpack.unpackb(result.blob)["model"])["hyper"]
     assert hyper == result.params == record.params.model_dump() == expected
     assert record.preset == "hexapod" and record.demos == list(recordings)
-    assert record.schema_name == "mimic.model-bundle/v1" and record.blob_bytes == len(result.blob)
+    assert record.schema_name == "mimic.model-bundle/v2" and record.blob_bytes == len(result.blob)
