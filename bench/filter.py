@@ -155,16 +155,12 @@ def breakdown(model, n_particles=1000):
     _, stages["resampling"] = _timed(lambda: low_variance_resample(np.full(n, 1.0 / n), rng))
 
     def draws():
-        direction = rng.standard_normal((n, q, d))
-        radius = rng.random((n, q, 1))
-        cum = proposal.candidate_modes[columns]
-        return direction, radius, (cum[:, None, :] < rng.random((n, q, 1))).sum(axis=2)
+        return rng.standard_normal((n, q, d)), rng.random((n, q, 1)), proposal.draw_modes(columns)
 
     _, stages["candidate draws"] = _timed(draws)
     cand_x = X[:, None, :] + proposal.radius * rng.uniform(-0.5, 0.5, (n, q, d))
     cand_x[..., 2] = _wrap_yaw(cand_x[..., 2])
-    cand_k = proposal.candidate_modes[columns]
-    cand_k = (cand_k[:, None, :] < rng.random((n, q, 1))).sum(axis=2).astype(np.int64)
+    cand_k = proposal.draw_modes(columns)
     needed = np.zeros((n, len(modes)), dtype=bool)
     needed[np.arange(n)[:, None], cand_k] = True
     _, stages["mode term, numba"] = _timed(lambda: _log_mode_term_numba(proposal.packed_mode, X, columns, needed))

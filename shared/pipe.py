@@ -1,8 +1,13 @@
-"""The 1-D pipe-inspection robot of paper §4: plant, demonstrator and demonstrations.
+"""The 1-D pipe-inspection robot of paper §4: plant, demonstrator, demonstrations and the imitation experiment.
 
     from shared.pipe import PipeRobot, DemonstratorRule, generate_demonstrations
     demos = generate_demonstrations(n_demos=10, n_steps=100, rng=np.random.default_rng(0))  # [(Z, C), ...]
     robot = PipeRobot(seed=0); x, info = robot.reset(); x, reward, terminated, truncated, info = robot.step(FAST)
+
+    from shared import pipe
+    setup = pipe.preset_setup("authors").override(filter={"propagation": "sample"})
+    experiment = pipe.run_experiment(setup, points=(2.0, 6.0), seed=0)   # demonstrations, fit, imitation
+    experiment.run.mode_agreement, experiment.run.slowed_at((2.0, 6.0))
 
 The plant is ``X[t+1] = X[t] + v(M[t])·ΔT + ε`` with mode 1 = fast and mode 2 = slow. The demonstrator slows
 down near the points of interest: it commands the slow mode at x when ``Σ_p N(x; p, scale²) > threshold``
@@ -15,12 +20,18 @@ commands at pose ``Z[t]`` and it drives the move ``Z[t] -> Z[t+1]``.
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import numbers
 import time
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
+
+from shared import training
+from shared.filter import GaussianMeasurement, ParticleFilter
+from shared.models import HybridModel
 
 FAST = 1
 SLOW = 2
@@ -173,15 +184,20 @@ class ImitationRun:
         return [float(p) for p in points if np.any(np.abs(slow - p) <= reach)]
 
 
-def imitate(particle_filter, rule: DemonstratorRule, robot: PipeRobot, measurement, n_steps: int,
+def imitate(particle_filter, rule: DemonstratorRule, robot: PipeRobot, sensor, n_steps: int,
             rng: np.random.Generator) -> ImitationRun:
     """Drive ``robot`` from its start for ``n_steps`` with the filter's chosen modes (paper §4).
 
-    Measurements come from ``measurement.sample`` of the true state; the filter starts in the fast mode. The
-    run stops early when the filter calls for help (that step is recorded with mode -1).
+    Measurements come from ``sensor.sample`` of the true state (e.g. a ``GaussianMeasurement``); with
+    ``sensor=None`` they are the true state itself, as the authors' code feeds them. The filter starts in the
+    fast mode. The run stops early when the filter calls for help (that step is recorded with mode -1).
     """
+
+    def measure(x: np.ndarray) -> np.ndarray:
+        return x.copy() if sensor is None else sensor.sample(x, rng)
+
     x, _ = robot.reset(seed=rng)
-    z = measurement.sample(x, rng)
+    z = measure(x)
     particle_filter.reset(z, FAST)
     rows = []
     for _ in range(int(n_steps)):
@@ -192,7 +208,92 @@ def imitate(particle_filter, rule: DemonstratorRule, robot: PipeRobot, measureme
         if decision.help:
             break
         x = robot.step(decision.mode)[0]
-        z = measurement.sample(x, rng)
+        z = measure(x)
     positions, measurements, modes, demo_modes, probabilities, seconds = zip(*rows)
     return ImitationRun(np.array(positions), np.array(measurements), np.array(modes, dtype=int),
                         np.array(demo_modes, dtype=int), np.array(probabilities), np.array(seconds))
+
+
+@dataclass(frozen=True)
+class PipeSetup:
+    """Everything a pipe experiment is set up with but its seed and points of interest; a preset is one.
+
+    n_demos, n_steps -- demonstrations, and poses in each (and steps of the imitation run)
+    training         -- overrides of the "paper" training preset (``shared.training``): HybridModel parameters
+    filter           -- ``ParticleFilter`` keyword arguments on top of its defaults
+    sensor           -- ``GaussianMeasurement`` keyword arguments the readings are drawn with; None: the true
+                        position. The filter's measurement model is always ``GaussianMeasurement()``, the
+                        authors' model.
+    """
+
+    n_demos: int = 10
+    n_steps: int = 100
+    training: Mapping = field(default_factory=dict)
+    filter: Mapping = field(default_factory=dict)
+    sensor: Mapping | None = field(default_factory=dict)
+
+    def override(self, training: Mapping | None = None, filter: Mapping | None = None, **fields) -> PipeSetup:
+        """This set-up with ``training`` and ``filter`` merged into its own and the other ``fields`` replaced."""
+        return dataclasses.replace(self, training={**self.training, **(training or {})},
+                                   filter={**self.filter, **(filter or {})}, **fields)
+
+
+DEFAULT = "default"
+AUTHORS = "authors"
+#: Algorithm 3's candidate states in the authors' code: 50 uniform in x ± 0.5. Both presets take them: the
+#: filter's default reach (every move of the model + 3 widths) is too short on the pipe, where between the
+#: sparse components of p(x'|x, m) the mass sits at the nearest component's x', further away than its move.
+_AUTHORS_CANDIDATES = {"n_candidates": 50, "radius": 0.5}
+#: the pipe experiment's presets. "default": h = 0.01, 200 particles, readings with noise std 0.05 and 5 % outliers
+#: at 0 (narrower than the filter's model, the authors'). "authors": the set-up of the authors' MATLAB code
+#: (one_dim_particle_filter.m, map_mode1.m): kernel covariance 0.0005, i.e. h = √0.0005, ν = 0.01, 50 particles,
+#: Algorithm 3 with their candidates and uniform candidate modes, the prior spread 1 around x0, the true
+#: positions as measurements, and every particle relabelled with the executed mode, its move kept.
+_PRESETS = {
+    DEFAULT: PipeSetup(
+        training={"bandwidth": 0.01},
+        filter={"n_particles": 200, **_AUTHORS_CANDIDATES},
+        sensor={"std": 0.05, "outlier_std": 0.001},
+    ),
+    AUTHORS: PipeSetup(
+        training={"bandwidth": 0.0005**0.5, "nu": 0.01},
+        filter={"n_particles": 50, **_AUTHORS_CANDIDATES, "propagation": "importance", "candidate_modes": "uniform",
+                "init_spread": 1.0, "known_commands": "label"},
+        sensor=None,
+    ),
+}
+PRESET_NAMES = tuple(_PRESETS)
+
+
+def preset_setup(name: str) -> PipeSetup:
+    """The set-up of preset ``name`` (a fresh copy)."""
+    if name not in _PRESETS:
+        raise ValueError(f"unknown pipe preset {name!r}; expected one of {PRESET_NAMES}")
+    return copy.deepcopy(_PRESETS[name])
+
+
+@dataclass(frozen=True)
+class PipeExperiment:
+    """One pipe experiment: its demonstrations, the fitted model, the filter and the closed-loop run."""
+
+    demos: list[tuple[np.ndarray, np.ndarray]]
+    model: HybridModel
+    particle_filter: ParticleFilter
+    run: ImitationRun
+    fit_seconds: float
+
+
+def run_experiment(setup: PipeSetup, points: Sequence[float] = DEFAULT_POINTS, seed: int = 0) -> PipeExperiment:
+    """Demonstrations of the rule slowing at ``points``, the model fitted on them and the filter's imitation
+    run (paper §4), all drawn from ``seed``."""
+    rng = np.random.default_rng(seed)
+    rule = DemonstratorRule(points=tuple(points))
+    robot = PipeRobot()
+    demos = generate_demonstrations(n_demos=setup.n_demos, n_steps=setup.n_steps, rule=rule, robot=robot, rng=rng)
+    start = time.perf_counter()
+    model = training.build_model(training.resolve_params(setup.training, preset=training.PAPER)).fit(demos)
+    fit_seconds = time.perf_counter() - start
+    particle_filter = ParticleFilter(model, GaussianMeasurement(), **setup.filter, rng=seed)
+    sensor = None if setup.sensor is None else GaussianMeasurement(**setup.sensor)
+    run = imitate(particle_filter, rule, robot, sensor, setup.n_steps, rng)
+    return PipeExperiment(demos, model, particle_filter, run, fit_seconds)

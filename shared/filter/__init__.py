@@ -23,7 +23,8 @@ help decision without touching the particles, until ``reset``.
 Propagation strategies (``propagation=``), one class each in ``proposals``:
 
 * ``"sample"`` (default, ``SampleProposal``) — exact draws of m' and then of x';
-* ``"importance"`` (``ImportanceProposal``) — Algorithm 3 as written: the argmax of N_q candidates per particle;
+* ``"importance"`` (``ImportanceProposal``) — Algorithm 3: the argmax of N_q candidates per particle, candidate
+  modes drawn uniformly (the authors' code) or from p(m_{t+1} | m_t) (the paper's text), ``candidate_modes=``;
 * ``"rao-blackwell"`` (``RaoBlackwellProposal``) — the mode marginalised exactly per particle, the state sampled.
 
 Modules, one concept each:
@@ -49,6 +50,7 @@ from shared.filter.kernels import (
 from shared.filter.measurement import GaussianMeasurement
 from shared.filter.particle_filter import Decision, ParticleFilter
 from shared.filter.proposals import (
+    CANDIDATE_MODES,
     PROPAGATIONS,
     PROPOSALS,
     ImportanceProposal,
@@ -64,6 +66,7 @@ from shared.models import HELP_MODE
 # the underscored names are the importance kernels' internals, exported for their tests and bench/filter.py
 __all__ = [
     "BACKENDS",
+    "CANDIDATE_MODES",
     "HELP_MODE",
     "K1_RELATIVE_CUT",
     "PROPAGATIONS",

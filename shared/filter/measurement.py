@@ -18,13 +18,14 @@ _LOG_SQRT_2PI = 0.5 * np.log(2.0 * np.pi)
 class GaussianMeasurement:
     """``p(z|x) = (1 − ε)·Π_d N(z_d; x_d, std_d²) + ε·Π_d N(z_d; c_d, outlier_std_d²)``.
 
-    The outlier component (a sensor that sometimes returns ``c`` regardless of the pose) is the one of the
-    authors' 1-D code: ε = 0.05, c = 0, outlier std 0.001, std 0.05 (both standard deviations, as in
-    ``normpdf``). Residuals on periodic dimensions are wrapped to ``[−P/2, P/2)``. ``outlier_weight=0`` gives
-    a plain diagonal Gaussian.
+    The defaults are the model of the authors' 1-D code (P_measure_model.m), whose outlier component is a
+    sensor that sometimes returns ``c`` regardless of the pose: ε = 0.05, c = 0 and the *variances* 0.05 and
+    0.001 (``mvnpdf``'s third argument is a covariance), i.e. std √0.05 and outlier std √0.001. Residuals on
+    periodic dimensions are wrapped to ``[−P/2, P/2)``. ``outlier_weight=0`` gives a plain diagonal Gaussian.
     """
 
-    def __init__(self, std=0.05, outlier_weight=0.05, outlier_center=0.0, outlier_std=0.001, periodic=None):
+    def __init__(self, std=0.05**0.5, outlier_weight=0.05, outlier_center=0.0, outlier_std=0.001**0.5,
+                 periodic=None):
         self.std = std
         self.outlier_weight = outlier_weight
         self.outlier_center = outlier_center

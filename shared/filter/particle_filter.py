@@ -55,6 +55,9 @@ class ParticleFilter:
     n_candidates : N_q, candidates per particle for ``propagation="importance"``
     radius : η of the ball B_η(x) (scalar or per dimension); None = every move seen in the model's
         components plus 3 kernel widths, per dimension
+    candidate_modes : how ``propagation="importance"`` draws its candidate modes: "uniform" over the modes
+        (default; the authors' code) or "transition", from p(m_{t+1} | m_t) (the paper's text); see
+        ``ImportanceProposal``
     propagation : "sample" (default), "importance" (Algorithm 3) or "rao-blackwell": one class each in
         ``shared.filter.proposals``
     help_threshold : call for help when the majority share is below this (paper: 0.25)
@@ -72,7 +75,11 @@ class ParticleFilter:
         where the executed command takes the robot. Needed when modes differ in something the state does not
         show (the hexapod's gait height): sampled modes that disagree with the executed one would otherwise
         survive every correction; and without a measurement to weed them out (an occluded or dropped frame),
-        moves the robot did not make would bias the prediction. False (default) is Algorithm 1 as written.
+        moves the robot did not make would bias the prediction. "label": every particle takes the executed
+        command as its mode but keeps its move, as the authors' 1-D code does (map_mode1.m); a redrawn move is
+        worse where the state model knows no moves of the executed mode (past the end of the demonstrations the
+        redraw falls back to the last move it knows and holds the cloud back). False (default) is Algorithm 1
+        as written.
     max_measurement_lag : how many steps late a measurement may be (``step(z, lag=k)``). Each particle keeps
         the states its ancestors had over that many steps (resampling carries the history along), and a late
         measurement weights the particles by the state they had when it was taken: the correction is exact for
@@ -89,14 +96,15 @@ class ParticleFilter:
         model,
         measurement_model,
         n_particles: int = 200,
-        n_candidates: int = 32,
-        radius=None,
+        n_candidates: int = ProposalSettings.n_candidates,
+        radius=ProposalSettings.radius,
+        candidate_modes: str = ProposalSettings.candidate_modes,
         propagation: str = "sample",
         help_threshold: float = 0.25,
         init_spread=None,
-        backend: str = "numba",
+        backend: str = ProposalSettings.backend,
         measurement_injection: float = 0.0,
-        known_commands: bool = False,
+        known_commands: bool | str = False,
         max_measurement_lag: int = 0,
         rng=None,
     ):
@@ -105,6 +113,7 @@ class ParticleFilter:
         self.n_particles = n_particles
         self.n_candidates = n_candidates
         self.radius = radius
+        self.candidate_modes = candidate_modes
         self.propagation = propagation
         self.help_threshold = help_threshold
         self.init_spread = init_spread
@@ -118,6 +127,8 @@ class ParticleFilter:
     def _validate(self) -> None:
         if self.propagation not in PROPAGATIONS:
             raise ValueError(f"propagation must be one of {PROPAGATIONS}, got {self.propagation!r}")
+        if self.known_commands not in (False, True, "label"):
+            raise ValueError(f"known_commands must be False, True or 'label', got {self.known_commands!r}")
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         if self.backend == "numba" and not NUMBA_AVAILABLE:
@@ -168,7 +179,8 @@ class ParticleFilter:
         self.history_ = np.empty((0, n, self.n_dims_))
         self.t_ = 0
         self.done_: Decision | None = None
-        settings = ProposalSettings(n_candidates=int(self.n_candidates), radius=self.radius, backend=self.backend)
+        settings = ProposalSettings(n_candidates=int(self.n_candidates), radius=self.radius,
+                                    candidate_modes=self.candidate_modes, backend=self.backend)
         self.proposal_ = PROPOSALS[self.propagation](self.model, self.rng_, self._periods, self._lows, settings)
         return self
 
@@ -223,9 +235,10 @@ class ParticleFilter:
         if call_help:
             self.done_ = decision
         elif self.known_commands:
-            # the robot executes the decided mode: particles that moved under another one move again under it
+            # the robot executes the decided mode: every particle takes it, and one that moved under another mode
+            # moves again under it (True) or keeps its move ("label")
             moved_otherwise = np.flatnonzero(self.mode_columns_ != best)
-            if moved_otherwise.size:
+            if moved_otherwise.size and self.known_commands != "label":
                 self.particles_ = self.particles_.copy()
                 self.particles_[moved_otherwise] = self.model.state.sample(
                     corrected[moved_otherwise], int(self.modes_[best]), self.rng_)

@@ -29,18 +29,24 @@ from shared.filter.kernels import (
 )
 from shared.filter.periodic import min_image, wrap
 
+#: how ``ImportanceProposal`` draws candidate modes: uniformly over the modes (the authors' code), or from
+#: T[m, ·] = p(m_{t+1} | m_t) (the paper's text, Algorithm 3 line 2)
+CANDIDATE_MODES = ("uniform", "transition")
+
 
 @dataclass(frozen=True)
 class ProposalSettings:
     """The filter's hyper-parameters that a strategy may use (only ``ImportanceProposal`` uses any).
 
-    n_candidates -- N_q, candidates per particle
-    radius       -- η of the ball B_η(x), scalar or per dimension; None = every move of the state model + 3 widths
-    backend      -- "numba" or "numpy" kernels for the importance terms (identical choices)
+    n_candidates    -- N_q, candidates per particle
+    radius          -- η of the ball B_η(x), scalar or per dimension; None = every move of the state model + 3 widths
+    candidate_modes -- one of ``CANDIDATE_MODES``
+    backend         -- "numba" or "numpy" kernels for the importance terms (identical choices)
     """
 
     n_candidates: int = 32
     radius: float | np.ndarray | None = None
+    candidate_modes: str = "uniform"
     backend: str = "numba"
 
 
@@ -97,15 +103,19 @@ class SampleProposal(Proposal):
 
 
 class ImportanceProposal(Proposal):
-    """Algorithm 3 as written: per particle, N_q candidate states uniform in the ball B_η(x) (periodic dims
-    wrapped), N_q candidate modes from the transition matrix T[m, ·], importance ``p(m̃|x, m)·p(x̃|x, m̃)``,
-    keep the argmax.
+    """Algorithm 3: per particle, N_q candidate states uniform in the ball B_η(x) (periodic dims wrapped) paired
+    with N_q candidate modes, importance ``p(m̃|x, m)·p(x̃|x, m̃)``, keep the argmax.
+
+    Candidate modes are drawn as ``candidate_modes`` says: "uniform" over the modes, as the authors' code does
+    (map_mode1.m), or "transition", from T[m, ·] as the paper's text says. Drawn from T, a mode switch is
+    penalised twice (in the draw and in the score), so few candidates of the rare next mode are drawn and the
+    particles switch late; drawn uniformly, T enters once, through the score.
 
     Evaluated in the log domain, so the argmax stays meaningful when no candidate lands inside a narrow peak;
     p(m̃|x, m) is taken as its numerator ``T[m, m̃]·p(x | m, m̃)`` from the mode model's mixtures (the
-    normaliser is the same for all candidates of a particle). The "numba" and "numpy" backends choose
-    identical candidates. Keeping the argmax makes every particle take its most likely move, so the cloud
-    loses the process noise and is over-confident.
+    normaliser is the same for all candidates of a particle, so the argmax is that of the normalised mode
+    model). The "numba" and "numpy" backends choose identical candidates. Keeping the argmax makes every
+    particle take its most likely move, so the cloud loses the process noise and is over-confident.
     """
 
     def __init__(self, model, rng, periods, lows, settings: ProposalSettings):
@@ -113,13 +123,16 @@ class ImportanceProposal(Proposal):
         self.periods, self.lows = periods, lows
         self.n_candidates = int(settings.n_candidates)
         self.backend = settings.backend
+        if settings.candidate_modes not in CANDIDATE_MODES:
+            raise ValueError(f"candidate_modes must be one of {CANDIDATE_MODES}, got {settings.candidate_modes!r}")
+        self.uniform_modes = settings.candidate_modes == "uniform"
         radius = default_radius(model, periods) if settings.radius is None else settings.radius
         self.radius = np.broadcast_to(np.asarray(radius, dtype=float), (len(periods),)).copy()
         if not np.all(np.isfinite(self.radius) & (self.radius > 0)):
             raise ValueError(f"radius must be positive and finite, got {self.radius.tolist()}")
         self.packed_state = _PackedStateModel.from_model(model, periods)
         self.packed_mode = _PackedModeModel.from_model(model, periods)
-        self.candidate_modes = candidate_mode_table(model)
+        self.transition_table = None if self.uniform_modes else candidate_mode_table(model)
         self.pooled = getattr(model.mode, "pooling_", 0.0) > 0  # the kernels know the unpooled rule only
 
     def propagate(self, X, columns, belief, parents) -> Propagation:
@@ -129,9 +142,7 @@ class ImportanceProposal(Proposal):
         direction /= np.linalg.norm(direction, axis=2, keepdims=True)
         radius = self.rng.random((n, q, 1)) ** (1.0 / d)
         cand_x = wrap(X[:, None, :] + self.radius * radius * direction, self.periods, self.lows)
-        cum = self.candidate_modes[columns]  # (n, K)
-        cand_k = (cum[:, None, :] < self.rng.random((n, q, 1))).sum(axis=2).astype(np.int64)
-        np.minimum(cand_k, K - 1, out=cand_k)
+        cand_k = self.draw_modes(columns)
 
         rows = np.arange(n)
         needed = np.zeros((n, K), dtype=bool)
@@ -155,6 +166,15 @@ class ImportanceProposal(Proposal):
                 log_mode[unseen] = np.log(self.model.mode.proba(X[unseen], self.modes[columns[unseen]]))
         best = np.argmax(np.take_along_axis(log_mode, cand_k, axis=1) + log_state, axis=1)
         return _sampled(cand_x[rows, best], cand_k[rows, best], K)
+
+    def draw_modes(self, columns: np.ndarray) -> np.ndarray:
+        """(n, N_q) candidate mode columns for particles in mode columns ``columns`` (n,)."""
+        n, q, K = len(columns), self.n_candidates, len(self.modes)
+        if self.uniform_modes:
+            return self.rng.integers(K, size=(n, q), dtype=np.int64)
+        cum = self.transition_table[columns]  # (n, K)
+        cand_k = (cum[:, None, :] < self.rng.random((n, q, 1))).sum(axis=2).astype(np.int64)
+        return np.minimum(cand_k, K - 1, out=cand_k)
 
 
 class RaoBlackwellProposal(Proposal):

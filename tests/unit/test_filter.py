@@ -20,7 +20,7 @@ from shared.filter import (
     low_variance_resample,
 )
 from shared.models import HybridModel, KernelMixture, ModeModel, StateModel
-from shared.pipe import FAST, DemonstratorRule, PipeRobot, generate_demonstrations, imitate
+from shared.pipe import DEFAULT, FAST, DemonstratorRule, PipeRobot, generate_demonstrations, imitate, preset_setup
 
 
 @pytest.fixture(scope="module")
@@ -107,11 +107,13 @@ def test_low_variance_resampling_rejects_bad_input():
 
 
 def test_gaussian_measurement_with_outlier_matches_the_formula():
-    meas = GaussianMeasurement()  # 0.95 N(x, 0.05²) + 0.05 N(0, 0.001²)
+    meas = GaussianMeasurement()  # the authors': 0.95 N(x, 0.05) + 0.05 N(0, 0.001), variances
     X = np.array([[1.0], [1.03], [2.0]])
-    normal = lambda v, mu, s: np.exp(-0.5 * ((v - mu) / s) ** 2) / (s * np.sqrt(2 * np.pi))  # noqa: E731
+    normal = lambda v, mu, var: np.exp(-0.5 * (v - mu) ** 2 / var) / np.sqrt(2 * np.pi * var)
     expected = 0.95 * normal(1.01, X[:, 0], 0.05) + 0.05 * normal(1.01, 0.0, 0.001)
     np.testing.assert_allclose(np.exp(meas.logpdf([1.01], X)), expected, rtol=1e-12)
+    # Octave's mvnpdf(0.1, 0, 0.05), the main term of P_measure_model.m
+    assert np.exp(GaussianMeasurement(outlier_weight=0.0).logpdf([0.1], [[0.0]]))[0] == pytest.approx(1.6143, abs=1e-4)
     # at z = 0 the outlier term dominates and flattens the likelihood over far-away particles
     flat = meas.logpdf([0.0], np.array([[3.0], [5.0]]))
     assert flat[0] == pytest.approx(flat[1]) and flat[0] == pytest.approx(np.log(0.05 * normal(0, 0, 0.001)))
@@ -123,7 +125,7 @@ def test_gaussian_measurement_wraps_periodic_residuals_and_samples_outliers():
     expected = -0.5 * (0.1 / 0.2) ** 2 - np.log(0.1 * 0.2) - np.log(2 * np.pi)
     np.testing.assert_allclose(near_seam, [expected, expected + 0.5 * 0.25], rtol=1e-12)
     rng = np.random.default_rng(0)
-    draws = np.array([GaussianMeasurement().sample([4.0], rng)[0] for _ in range(4000)])
+    draws = np.array([GaussianMeasurement(std=0.05, outlier_std=0.001).sample([4.0], rng)[0] for _ in range(4000)])
     outliers = np.abs(draws) < 0.01
     assert 0.04 < outliers.mean() < 0.06
     assert abs(draws[~outliers].std() - 0.05) < 0.003 and abs(draws[~outliers].mean() - 4.0) < 0.003
@@ -176,12 +178,12 @@ def test_filter_tracks_a_known_linear_gaussian_system_like_the_kalman_filter(pro
         assert 0.8 < np.min(spreads) and np.max(spreads) < 1.25
 
 
-@pytest.mark.parametrize("propagation, floor", [("sample", 0.95), ("rao-blackwell", 0.95), ("importance", 0.8)])
+@pytest.mark.parametrize("propagation, floor", [("sample", 0.95), ("rao-blackwell", 0.95), ("importance", 0.95)])
 def test_each_propagation_strategy_imitates_the_pipe_demonstrator(pipe_model, propagation, floor):
     rng = np.random.default_rng(5)
-    rule, meas = DemonstratorRule(), GaussianMeasurement()
-    pf = ParticleFilter(pipe_model, meas, n_particles=100, propagation=propagation, rng=5)
-    run = imitate(pf, rule, PipeRobot(), meas, 100, rng)
+    rule, sensor = DemonstratorRule(), GaussianMeasurement(**preset_setup(DEFAULT).sensor)
+    pf = ParticleFilter(pipe_model, GaussianMeasurement(), n_particles=100, propagation=propagation, rng=5)
+    run = imitate(pf, rule, PipeRobot(), sensor, 100, rng)
     assert len(run.modes) == 100 and run.mode_agreement >= floor
     assert run.slowed_at((2.0, 6.0)) == [2.0, 6.0]
     np.testing.assert_allclose(run.probabilities.sum(axis=1), 1.0)
@@ -286,3 +288,17 @@ def test_mimic_pipe_json_meets_the_target(tmp_path, capsys, seed, points):
     assert result["fit_seconds"] > 0
     assert all((tmp_path / name).stat().st_size > 10_000 for name in
                ("fig2_state_model.png", "fig3_mode_model.png", "fig4_imitation.png"))
+
+
+def test_mimic_pipe_preset_authors_and_options_on_top(tmp_path, capsys):
+    assert cli.main(["pipe", "--json", "--preset", "authors", "--seed", "4", "--out", str(tmp_path)]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert (result["preset"], result["propagation"], result["candidate_modes"], result["particles"]) == (
+        "authors", "importance", "uniform", 50)
+    assert result["bandwidth"] ** 2 == pytest.approx(0.0005)
+    assert result["mode_agreement"] >= 0.97 and result["slowed_at"] == [2.0, 6.0]
+    argv = ["pipe", "--json", "--preset", "authors", "--particles", "60", "--propagation", "sample", "--steps", "40"]
+    assert cli.main([*argv, "--out", str(tmp_path)]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert (result["preset"], result["propagation"], result["particles"], result["steps"]) == (
+        "authors", "sample", 60, 40)

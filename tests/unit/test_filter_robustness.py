@@ -64,6 +64,23 @@ def test_known_commands_relabel_every_particle_with_the_executed_mode(model):
     assert mixed_seen  # without the option, particles keep their own sampled modes
 
 
+def test_known_commands_label_relabels_every_particle_and_keeps_its_move(model):
+    measurement = GaussianMeasurement(std=0.01, outlier_weight=0.0)
+    free, label, redrawn = (ParticleFilter(model, measurement, n_particles=400, known_commands=known, rng=1)
+                            .reset([2.0], 1) for known in (False, "label", True))
+    for t in range(8):  # identical until a step leaves the free filter's particles in both modes
+        z = [2.0 + 0.25 * t]
+        decision, _, _ = label.step(z), free.step(z), redrawn.step(z)
+        if len(np.unique(free.mode_columns_)) > 1:
+            break
+    assert len(np.unique(free.mode_columns_)) > 1
+    assert np.all(label.modes_[label.mode_columns_] == decision.mode)
+    np.testing.assert_array_equal(label.particles_, free.particles_)  # every move kept
+    assert not np.array_equal(redrawn.particles_, free.particles_)  # True draws the other mode's moves again
+    with pytest.raises(ValueError, match="known_commands must be False, True or 'label', got 'yes'"):
+        ParticleFilter(model, measurement, known_commands="yes").reset([2.0], 1)
+
+
 @pytest.mark.parametrize("propagation", ["importance", "sample", "rao-blackwell"])
 def test_every_propagation_uses_the_pooled_mode_rule(propagation):
     """With mode_pooling = 1 a particle's previous mode cannot matter: filters started in either mode agree."""

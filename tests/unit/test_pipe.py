@@ -1,9 +1,21 @@
-"""The 1-D pipe robot of §4: demonstrator rule, plant, demonstrations' indexing convention, imitation metrics."""
+"""The 1-D pipe robot of §4: demonstrator rule, plant, demonstrations' indexing convention, imitation metrics,
+the experiment's presets."""
 
 import numpy as np
 import pytest
 
-from shared.pipe import FAST, SLOW, DemonstratorRule, ImitationRun, PipeRobot, generate_demonstrations
+from shared.pipe import (
+    AUTHORS,
+    DEFAULT,
+    FAST,
+    SLOW,
+    DemonstratorRule,
+    ImitationRun,
+    PipeRobot,
+    generate_demonstrations,
+    preset_setup,
+    run_experiment,
+)
 
 
 def test_rule_slows_inside_the_bumps_around_each_point_of_interest():
@@ -90,3 +102,27 @@ def test_imitation_run_metrics():
     )
     assert run.mode_agreement == pytest.approx(0.8)
     assert run.slowed_at((2.0, 6.0)) == [2.0]
+
+
+def test_presets_are_set_ups_that_overrides_leave_intact():
+    authors = preset_setup(AUTHORS)
+    assert authors.sensor is None and authors.training["bandwidth"] ** 2 == pytest.approx(0.0005)
+    changed = authors.override(filter={"n_particles": 80}, training={"nu": 0.1}, n_demos=3)
+    assert changed.filter["n_particles"] == 80 and changed.filter["radius"] == 0.5 and changed.n_demos == 3
+    assert changed.training == {"bandwidth": authors.training["bandwidth"], "nu": 0.1}
+    assert preset_setup(AUTHORS) == authors and authors.filter["n_particles"] == 50
+    assert preset_setup(DEFAULT).sensor == {"std": 0.05, "outlier_std": 0.001}
+    with pytest.raises(ValueError, match=r"unknown pipe preset 'matlab'; expected one of \('default', 'authors'\)"):
+        preset_setup("matlab")
+
+
+@pytest.mark.parametrize("seed, points", [(31, (2.0, 6.0)), (32, (3.0, 7.0)), (33, (1.5, 5.0))])
+def test_the_authors_set_up_imitates_with_uniform_candidate_modes_not_with_modes_drawn_from_T(seed, points):
+    setup = preset_setup(AUTHORS)  # Algorithm 3 with the authors' uniform candidate modes
+    uniform = run_experiment(setup, points, seed).run
+    drawn_from_T = run_experiment(setup.override(filter={"candidate_modes": "transition"}), points, seed).run
+    np.testing.assert_array_equal(uniform.measurements, uniform.positions)  # the true positions, as they fed them
+    # measured on these seeds: uniform 0.99, 1.00, 0.99, slowing at both points; drawn from T 0.78, 0.82, 0.79
+    # (each slow zone left late)
+    assert uniform.mode_agreement >= 0.97 and uniform.slowed_at(points) == list(points)
+    assert drawn_from_T.mode_agreement <= 0.9 and drawn_from_T.mode_agreement <= uniform.mode_agreement - 0.1
