@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "record": ("services.commands.record", "record N expert demonstrations through the services as MCAP files"),
     "experiment": ("services.commands.experiment", "Table 1: demonstrate, train, imitate with bayes/knn/gmm/bc over the services"),
     "evaluate": ("services.commands.evaluate", "Table 1 of a model trained earlier, over the running services"),
+    "improve": ("services.commands.improve", "learning from help calls: takeovers recorded, retrained, hot-swapped, round by round"),
     "stress": ("services.commands.stress", "Table 1 under stress: occlusion, dropouts, slip, noise, wide starts, few or sloppy demos"),
 }
 

@@ -43,29 +43,34 @@ def _wrap(angle: np.ndarray) -> np.ndarray:
     return (np.asarray(angle, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def _pairs(demonstrations) -> tuple[np.ndarray, np.ndarray]:
-    """Stack ``[(Z (n, 3), C (n,)), ...]`` into poses (N, 3) and their commanded modes (N,)."""
+def _pairs(demonstrations, initial_mode: int = HS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stack ``[(Z (n, 3), C (n,)), ...]`` into poses (N, 3), their commanded modes (N,) and the mode commanded
+    before each (N,; ``initial_mode`` for each demonstration's C[-1]). A NaN row of Z (a step without
+    measurement) gives no sample, but its mode is still the previous mode of the next row."""
     if demonstrations is None or len(demonstrations) == 0:
         raise ValueError("need at least one demonstration (Z (n, 3), C (n,))")
-    poses, modes = [], []
+    poses, modes, previous = [], [], []
     for i, demo in enumerate(demonstrations):
         if len(demo) != 2:
             raise ValueError(f"demonstration {i} must be a pair (poses, modes)")
         Z, C = np.asarray(demo[0], dtype=float), np.asarray(demo[1])
         if Z.ndim != 2 or Z.shape[1] != STATE_DIMS or C.shape != (len(Z),):
             raise ValueError(f"demonstration {i}: expected poses (n, 3) and modes (n,), got {Z.shape} and {C.shape}")
-        if not np.all(np.isfinite(Z)):
-            raise ValueError(f"demonstration {i}: poses contain NaN or inf")
+        if np.any(np.isinf(Z)):
+            raise ValueError(f"demonstration {i}: poses contain inf")
         if C.size and not np.all(C == np.round(C)):
             raise ValueError(f"demonstration {i}: modes must be integer codes")
-        poses.append(Z)
-        modes.append(C.astype(int))
-    X, y = np.concatenate(poses), np.concatenate(modes)
+        C = C.astype(int)
+        measured = ~np.isnan(Z).any(axis=1)
+        poses.append(Z[measured])
+        modes.append(C[measured])
+        previous.append(np.concatenate([[initial_mode], C[:-1]])[measured])
+    X, y, before = np.concatenate(poses), np.concatenate(modes), np.concatenate(previous)
     if len(X) == 0:
-        raise ValueError("demonstrations hold no pose")
+        raise ValueError("demonstrations hold no measured pose")
     if np.any(y == HELP):
         raise ValueError(f"mode {HELP} is the 'call for help' output and cannot be a training label")
-    return X, y
+    return X, y, before
 
 
 def _check_X(X) -> np.ndarray:
@@ -132,7 +137,7 @@ class KNNPolicy:
 
     def fit(self, demonstrations):
         """Learn from ``[(Z (n, 3), C (n,)), ...]``: every pose Z[t] labelled with its command C[t]."""
-        X, y = _pairs(demonstrations)
+        X, y, _ = _pairs(demonstrations)
         self._check_params(len(X))
         return self._learn(X, y, self._resolve_scale(X))
 
@@ -238,7 +243,7 @@ class GMMPolicy:
 
     def fit(self, demonstrations):
         """Learn from ``[(Z (n, 3), C (n,)), ...]``: one mixture per commanded mode."""
-        X, y = _pairs(demonstrations)
+        X, y, _ = _pairs(demonstrations)
         self._check_params()
         self.classes_, counts = np.unique(y, return_counts=True)
         self.class_prior_ = counts / counts.sum()
@@ -430,11 +435,8 @@ class BCPolicy:
 
     def fit(self, demonstrations):
         """Learn from ``[(Z (n, 3), C (n,)), ...]``: the command C[t] at pose Z[t] after C[t-1]."""
-        X, y = _pairs(demonstrations)
         self._check_params()
-        lengths = np.array([len(demo[1]) for demo in demonstrations])
-        previous = np.roll(y, 1)
-        previous[(np.cumsum(lengths) - lengths)[lengths > 0]] = self.initial_mode  # each demonstration's C[-1]
+        X, y, previous = _pairs(demonstrations, self.initial_mode)
         self.classes_ = np.unique(y)
         unknown = sorted(set(self.classes_.tolist()) - set(WALK_MODES))
         if unknown:

@@ -16,7 +16,7 @@ disagree with what was fitted. Blob layout::
      "model": HybridModel.to_bytes(),
      "baselines": {"knn": KNNPolicy.to_dict(), "gmm": GMMPolicy.to_dict(), "bc": BCPolicy.to_dict()},
      "lineage": {"demos": [demo id, ...], "parent": model id or None},
-     "coverage": DemonstrationCoverage.to_dict() or None (fewer than two demonstrations)}
+     "coverage": DemonstrationCoverage.to_dict() or None (assembled without one)}
 """
 
 from __future__ import annotations
@@ -72,9 +72,9 @@ class Lineage:
 @dataclass(frozen=True)
 class ModelBundle:
     """A fitted ``HybridModel``, the ``KNNPolicy``, ``GMMPolicy`` and ``BCPolicy`` fitted on the same
-    demonstrations, their lineage, and the demonstrations' coverage (the Bayesian policy's fail-safe; None when
-    fewer than two demonstrations give no held-out threshold); the constructor refuses parts that cannot belong
-    together."""
+    demonstrations, their lineage, and the demonstrations' coverage (the Bayesian policy's fail-safe; None: a
+    bundle assembled without one, whose policy has only the majority rule); the constructor refuses parts that
+    cannot belong together."""
 
     model: HybridModel
     knn: KNNPolicy
@@ -193,9 +193,7 @@ def fit_bundle(
     if len(demo_ids) != len(pairs):
         raise ValueError(f"need one id per demonstration, got {len(demo_ids)} ids for {len(pairs)} demonstrations")
     model = build_model(params).fit(pairs, progress=progress)
-    coverage = None
-    if len(pairs) >= 2:
-        coverage = DemonstrationCoverage(model.metadata_["bandwidth_mode"], model.periodic_).fit(pairs)
+    coverage = DemonstrationCoverage(model.metadata_["bandwidth_mode"], model.periodic_).fit(pairs)
     return ModelBundle(model, KNNPolicy().fit(pairs), GMMPolicy(random_state=baseline_seed).fit(pairs),
                        BCPolicy(initial_mode=_initial_mode(model), random_state=baseline_seed).fit(pairs),
                        Lineage(demo_ids, parent), coverage)

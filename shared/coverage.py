@@ -14,7 +14,9 @@ its poses' distances to the other demonstrations are taken, over the poses past 
 demonstration (demonstrations start apart by design: the start region is wide, the route narrow). Each held-out
 demonstration gives its farthest distance; the threshold is the end of their range, estimated from the n
 demonstrations as ``max · (n + 1) / n`` (the unbiased estimate of the end of a uniform range from n draws): the
-largest of n held-out values understates how far the next run may go, by most when n is small.
+largest of n held-out values understates how far the next run may go, by most when n is small. A single
+demonstration has nothing to hold out: its threshold is ``SINGLE_DEMONSTRATION_THRESHOLD`` kernel widths, where a
+kernel's density has fallen below 1.2 % of its peak (the model has no data there).
 
 The rule, from the first step: the robot is farther from every demonstrated pose than the threshold, and its
 last step took it farther still. Then the policy calls for help rather than act. A start outside the
@@ -29,6 +31,8 @@ import numpy as np
 
 #: poses compared per block when measuring distances (bounds the memory of the distance matrix)
 _BLOCK = 256
+#: the threshold, in kernel widths, when one demonstration is all there is
+SINGLE_DEMONSTRATION_THRESHOLD = 3.0
 
 
 class DemonstrationCoverage:
@@ -65,12 +69,15 @@ class DemonstrationCoverage:
             poses.append(Z[measured])
             owners.append(np.full(int(measured.sum()), i))
             steps.append(np.flatnonzero(measured))
-        if len(poses) < 2:
-            raise ValueError("coverage needs at least 2 demonstrations (each is held out against the others)")
+        if not poses:
+            raise ValueError("coverage needs at least one demonstration")
         self.bandwidth_, self.periods_ = h, periods
         self.poses_ = np.concatenate(poses)
         owner, step = np.concatenate(owners), np.concatenate(steps)
         reference = (step >= self.start_steps)
+        if len(poses) == 1:
+            self.threshold_ = SINGLE_DEMONSTRATION_THRESHOLD
+            return self
         farthest = []
         for i in range(len(poses)):
             rows = np.flatnonzero((owner == i) & reference)

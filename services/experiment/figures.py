@@ -105,3 +105,24 @@ def stress_outcomes(result: dict, path: str | Path) -> str:
     ax.set_title(f"stress conditions on {result['course']!r}: {result['demos']} demonstrations, seed {result['seed']}")
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=4, frameon=False)
     return _save(fig, path)
+
+
+def learning_curve(course: str, rounds: Sequence[dict], fresh: Sequence[dict] | None, path: str | Path) -> str:
+    """Autonomous successes and operator steps per round of ``mimic improve`` (and of the fresh-demonstration
+    comparison, dashed, when there is one)."""
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.0, 5.0), sharex=True, layout="constrained")
+    for rows, style, label in ((rounds, "-o", "takeovers"), (fresh or (), "--s", "fresh demonstrations")):
+        if not rows:
+            continue
+        x = [row["round"] for row in rows]
+        top.plot(x, [row["autonomous_success"] for row in rows], style, label=label)
+        bottom.plot(x, [row["operator_steps"] for row in rows], style, label=label)
+    trials = max(row["trials"] for row in rounds)
+    top.set_ylim(-0.3, trials + 0.3)
+    top.set_ylabel(f"autonomous successes (of {trials})")
+    bottom.set_ylabel("operator steps in the trials")
+    bottom.set_xlabel("round")
+    bottom.set_xticks([row["round"] for row in rounds])
+    top.set_title(f"learning from help calls on {course!r}")
+    top.legend(frameon=False)
+    return _save(fig, path)

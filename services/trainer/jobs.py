@@ -38,6 +38,7 @@ from services.trainer.schemas import (
     TrainingJobPublic,
 )
 from shared import bundle
+from shared.demos import INTERVENTION
 
 log = logging.getLogger("mimic.trainer")
 
@@ -52,9 +53,12 @@ class FitResult:
     modes: list[int]
     n_dims: int
     fit_seconds: float
+    #: the ids among the recordings that are interventions (their operator segments were learned)
+    interventions: list[str] = field(default_factory=list)
 
 
-def fit_model_bundle(job_id: str, demos: list[tuple[str, str]], params: dict, progress: Mapping) -> FitResult:
+def fit_model_bundle(job_id: str, demos: list[tuple[str, str]], params: dict, progress: Mapping,
+                     parent: str | None = None) -> FitResult:
     """Worker entry point: read the demonstrations ``[(id, path), ...]``, fit the bundle with ``params``
     (``shared.training.resolve_params``), return its blob.
 
@@ -63,17 +67,19 @@ def fit_model_bundle(job_id: str, demos: list[tuple[str, str]], params: dict, pr
     """
     started = time.time()
     progress[job_id] = (started, 0, 0)
-    pairs = []
-    for _, path in demos:
+    pairs, interventions = [], []
+    for demo_id, path in demos:
         recording = read_recording(path)
         if recording.demonstration is None:
             raise ValueError(f"demonstration {recording.id} is unreadable: {recording.problem}")
         if recording.training is None:
             raise ValueError(f"{recording.id} is a policy trial: the operator drove no step of it")
         pairs.append((recording.training.Z, recording.training.C))
+        if recording.kind == INTERVENTION:
+            interventions.append(demo_id)
     clock = time.perf_counter()
     fitted = bundle.fit_bundle(
-        pairs, params, [demo_id for demo_id, _ in demos],
+        pairs, params, [demo_id for demo_id, _ in demos], parent,
         progress=lambda done, total: progress.__setitem__(job_id, (started, done, total)),
     )
     return FitResult(
@@ -83,6 +89,7 @@ def fit_model_bundle(job_id: str, demos: list[tuple[str, str]], params: dict, pr
         modes=fitted.model.modes_.tolist(),
         n_dims=int(fitted.model.n_dims_),
         fit_seconds=time.perf_counter() - clock,
+        interventions=interventions,
     )
 
 
@@ -152,7 +159,7 @@ class JobManager:
         for attempt in range(2):
             try:
                 demos = list(zip(job.demo_ids, job.demo_paths))
-                future = self._executor.submit(self._fit, job.id, demos, job.params, self._progress)
+                future = self._executor.submit(self._fit, job.id, demos, job.params, self._progress, job.request.parent)
                 break
             except BrokenProcessPool:  # died before its done-callbacks ran: replace it once
                 if attempt:
@@ -264,6 +271,8 @@ def model_record(job: Job, result: FitResult, model_id: str) -> ModelPublic:
         created=time.time(),
         job_id=job.id,
         demos=job.demo_ids,
+        interventions=result.interventions,
+        parent=job.request.parent,
         preset=job.request.preset,
         params=result.params,
         n_demonstrations=meta["n_demonstrations"],

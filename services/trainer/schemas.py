@@ -63,6 +63,9 @@ class TrainingJobCreate(BaseModel):
         max_length=10_000,
         description="demonstration ids (GET /v1/demos); default: every complete demonstration that reached the goal",
     )
+    parent: ResourceId | None = Field(
+        None, description="the model this one improves on (GET /v1/models); recorded in its lineage",
+    )
     preset: Literal[training.PRESET_NAMES] = Field(  # type: ignore[valid-type]
         training.DEFAULT_PRESET,
         description="the hyper-parameters the fields below override: 'hexapod' (measured best on the hexapod "
@@ -110,7 +113,7 @@ class TrainingJobCreate(BaseModel):
 
     def overrides(self) -> dict:
         """The hyper-parameters this request sets (encoded as ``shared.training`` takes them)."""
-        return self.model_dump(mode="json", exclude={"demos", "preset"}, exclude_none=True)
+        return self.model_dump(mode="json", exclude={"demos", "preset", "parent"}, exclude_none=True)
 
     def params(self) -> dict:
         """The model's parameters: the preset with this request's overrides."""
@@ -180,7 +183,9 @@ class ModelPublic(BaseModel):
     id: str
     created: float
     job_id: str | None = None
-    demos: list[str] = Field(description="the demonstrations the model and its baselines were fitted on")
+    demos: list[str] = Field(description="the recordings the model and its baselines were fitted on")
+    interventions: list[str] = Field(description="those of ``demos`` that are interventions (takeovers)")
+    parent: str | None = Field(None, description="the model this one improves on")
     preset: str = Field(description="the preset the training request started from")
     params: ModelParams = Field(description="the hyper-parameters: the preset with the request's overrides")
     n_demonstrations: int

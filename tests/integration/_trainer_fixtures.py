@@ -97,7 +97,7 @@ def gate_path(demo_paths: list[str]) -> Path:
     return Path(demo_paths[0]).parent / "gate"
 
 
-def scripted_fit(job_id: str, demos: list[tuple[str, str]], params: dict, progress):
+def scripted_fit(job_id: str, demos: list[tuple[str, str]], params: dict, progress, parent=None):
     """Worker entry point: dies mid-fit (as a segfault or the OOM killer would) when ``nu == CRASH_NU``; holds
     at progress 1/4 until the gate file appears when ``nu == GATED_NU``; fits normally otherwise."""
     if params["nu"] == CRASH_NU:
@@ -108,4 +108,4 @@ def scripted_fit(job_id: str, demos: list[tuple[str, str]], params: dict, progre
         deadline = time.monotonic() + 30
         while not gate_path([path for _, path in demos]).exists() and time.monotonic() < deadline:
             time.sleep(0.02)
-    return fit_model_bundle(job_id, demos, params, progress)
+    return fit_model_bundle(job_id, demos, params, progress, parent)

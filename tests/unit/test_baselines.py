@@ -11,7 +11,7 @@ from sklearn.ensemble import HistGradientBoostingClassifier
 from sklearn.mixture import GaussianMixture
 from threadpoolctl import threadpool_limits
 
-from shared.baselines import BCPolicy, GMMPolicy, KNNPolicy
+from shared.baselines import BCPolicy, GMMPolicy, KNNPolicy, _pairs
 from shared.gait import HELP, HF, HR, HS, LF, LS
 
 
@@ -468,3 +468,19 @@ def test_bc_from_dict_rejects_malformed_data(bc_three_regions, mangle, match):
     mangle(data)
     with pytest.raises(ValueError, match=match):
         BCPolicy.from_dict(data)
+
+
+def test_unmeasured_rows_train_nothing_but_keep_the_previous_mode_of_the_next_row():
+    Z = np.column_stack([np.linspace(0, 1, 8), np.zeros(8), np.zeros(8)])
+    C = np.array([HS, HS, LS, LS, HS, HS, LS, LS])
+    holed = Z.copy()
+    holed[2] = np.nan  # a step without measurement
+    assert len(KNNPolicy().fit([(holed, C)]).poses_) == 7
+    GMMPolicy(random_state=0).fit([(holed, C)])
+    bc = BCPolicy(random_state=0).fit([(holed, C)])
+    assert bc.n_samples_ == 7
+    X, y, previous = _pairs([(holed, C)])
+    np.testing.assert_array_equal(y, np.delete(C, 2))
+    np.testing.assert_array_equal(previous, [HS, HS, LS, LS, HS, HS, LS])  # row 3 still follows row 2's LS
+    with pytest.raises(ValueError, match="inf"):
+        _pairs([(np.where(np.isnan(holed), np.inf, holed), C)])

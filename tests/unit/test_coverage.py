@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from shared.coverage import DemonstrationCoverage
+from shared.coverage import SINGLE_DEMONSTRATION_THRESHOLD, DemonstrationCoverage
 
 
 def line(y: float, n: int = 30, theta: float = 0.0) -> np.ndarray:
@@ -71,5 +71,7 @@ def test_round_trip_and_refusals():
                        ({**good, "poses": np.full(3, np.nan).tobytes()}, "NaN")]:
         with pytest.raises(ValueError, match=match):
             DemonstrationCoverage.from_dict(bad)
-    with pytest.raises(ValueError, match="at least 2 demonstrations"):
-        DemonstrationCoverage((0.1, 0.1, 0.1)).fit(demos(0.0))
+    single = DemonstrationCoverage((0.1, 0.1, 0.1)).fit(demos(0.0))
+    assert single.threshold_ == SINGLE_DEMONSTRATION_THRESHOLD  # nothing to hold out
+    with pytest.raises(ValueError, match="at least one"):
+        DemonstrationCoverage((0.1, 0.1, 0.1)).fit([])

@@ -55,6 +55,9 @@ def create_training_job(
 ) -> TrainingJobPublic:
     """Queue a fit of the model bundle (``HybridModel`` and its baselines) on the chosen demonstrations, with the
     preset's hyper-parameters and the request's overrides; poll the Location header's URL."""
+    if job_in.parent is not None and resources.store.get(job_in.parent) is None:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
+                            detail=f"unknown parent model {job_in.parent!r} (GET /v1/models lists them)")
     job = resources.jobs.submit(job_in, _select_demos(job_in, resources))
     response.headers["Location"] = request.app.url_path_for("read_training_job", job_id=job.id)
     return resources.jobs.public(job.id)
