@@ -66,12 +66,15 @@ def supervised_trial(session: zenoh.Session, robot: str, course: str, start, see
             "policy_steps": log.steps_by("policy"), "operator_steps": log.steps_by("operator")}
 
 
-def summarise_round(number: int, model_id: str, trials: list[dict], taught: int) -> dict:
-    """One row of the learning curve. ``taught``: the operator steps the round's model learned from beyond the
-    initial demonstrations."""
+def summarise_round(number: int, record: dict, trials: list[dict], taught: int) -> dict:
+    """One row of the learning curve from the round's model record and trials. ``taught``: the operator steps the
+    round's model learned from beyond the initial demonstrations."""
     return {
         "round": number,
-        "model_id": model_id,
+        "model_id": record["id"],
+        "parent": record["parent"],
+        "recordings": len(record["demos"]),
+        "interventions": len(record["interventions"]),
         "autonomous_success": sum(t["outcome"] == "goal" and t["takeover_seq"] is None for t in trials),
         "help": sum(t["takeover_seq"] is not None for t in trials),
         "collision": sum(t["outcome"] == "collision" for t in trials),
@@ -92,11 +95,12 @@ class _Rounds:
         self.seeds = [offline.trial_seeds(options.seed + 1000 * (k + 1), options.runs)
                       for k in range(options.rounds + 1)]
 
-    def train(self, demo_ids: list[str], parent: str | None) -> str:
+    def train(self, demo_ids: list[str], parent: str | None) -> dict:
+        """Train on ``demo_ids`` (REST), wait until the policy runs the new model; its record."""
         model_id = self.trainer.train({"demos": demo_ids, **({"parent": parent} if parent else {})},
                                       timeout=self.options.training_timeout)
         bus.wait_for_policy_model(self.session, self.options.robot, model_id, timeout=120.0)
-        return model_id
+        return self.trainer.model(model_id)
 
     def trials(self, number: int, arm: str) -> list[dict]:
         options, found = self.options, []
@@ -127,15 +131,15 @@ def _record(session: zenoh.Session, trainer: TrainerClient, robot: str, course: 
 
 def _takeover_arm(rounds: _Rounds, initial: list[dict]) -> list[dict]:
     options, trainer = rounds.options, rounds.trainer
-    rows, model_id, taught = [], None, 0
+    rows, record, taught = [], None, 0
     for number in range(options.rounds + 1):
         if number == 0:
-            model_id = rounds.train([d["id"] for d in initial], None)
+            record = rounds.train([d["id"] for d in initial], None)
         else:
             interventions = _usable(trainer, options.robot, options.course, demos.INTERVENTION)
             taught = sum(d["operator_steps"] for d in interventions)
-            model_id = rounds.train([d["id"] for d in initial + interventions], model_id)
-        rows.append(summarise_round(number, model_id, rounds.trials(number, "takeover"), taught))
+            record = rounds.train([d["id"] for d in initial + interventions], record["id"])
+        rows.append(summarise_round(number, record, rounds.trials(number, "takeover"), taught))
         progress(f"takeover round {number}: {json.dumps(rows[-1])}")
     return rows
 
@@ -151,9 +155,9 @@ def _fresh_arm(rounds: _Rounds, initial: list[dict], takeover_rows: list[dict]) 
         while sum(d["steps"] for d in fresh) < budget:
             fresh += _record(rounds.session, trainer, fresh_robot, options.course, [next_seed])
             next_seed += 1
-        model_id = rounds.train([d["id"] for d in initial + fresh], model_id)
-        taught = sum(d["steps"] for d in fresh)
-        rows.append(summarise_round(number, model_id, rounds.trials(number, "fresh"), taught) | {"arm": "fresh"})
+        record = rounds.train([d["id"] for d in initial + fresh], model_id)
+        model_id, taught = record["id"], sum(d["steps"] for d in fresh)
+        rows.append(summarise_round(number, record, rounds.trials(number, "fresh"), taught) | {"arm": "fresh"})
         progress(f"fresh round {number}: {json.dumps(rows[-1])}")
     return rows
 
