@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 
 from services import recordings
+from services.courses import load_course
 from services.plant.service import Plant
-from services.policy.service import PolicyService
 from services.policy.policies import BayesConfig
+from services.policy.service import PolicyService
 from services.recordings import EpisodeWriter, read_recording
 from services.teleop.service import ExpertTeleop
 from shared import demos, gait, messages
 from shared.operator import ExpertOperator
-from services.courses import load_course
 
 NOISE = (0.002, 0.002, 0.01)
 START = (0.4, 0.475, 0.0)
