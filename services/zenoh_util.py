@@ -175,14 +175,22 @@ class Inbox:
 
 class RejectCounter:
     """Counts rejected payloads per kind (e.g. the key they came on) and logs the first one of each kind,
-    so a flood of garbage costs one log line per kind instead of one per message."""
+    so a flood of garbage costs one log line per kind instead of one per message. At most ``max_kinds`` kinds
+    are told apart; rejects of any further kind are counted together under ``OTHER`` (one more log line), so a
+    flood over ever new keys keeps the counter, the stats reply and the log bounded."""
 
-    def __init__(self, logger: logging.Logger, service: str):
+    #: the kind the rejects beyond ``max_kinds`` distinct kinds are counted under
+    OTHER = "(other kinds)"
+
+    def __init__(self, logger: logging.Logger, service: str, max_kinds: int = 64):
         self.logger = logger
         self.service = service
+        self.max_kinds = max_kinds
         self.counts: Counter[str] = Counter()
 
     def reject(self, kind: str, error: Exception) -> None:
+        if kind not in self.counts and len(self.counts) >= self.max_kinds:
+            kind = self.OTHER
         self.counts[kind] += 1
         if self.counts[kind] == 1:
             self.logger.warning(

@@ -28,7 +28,7 @@ import msgpack
 
 from shared.baselines import STATE_DIMS, BCPolicy, GMMPolicy, KNNPolicy
 from shared.coverage import DemonstrationCoverage
-from shared.gait import HS
+from shared.gait import HS, WALK_MODES
 from shared.models import HybridModel, encode_params
 from shared.training import build_model
 
@@ -87,6 +87,9 @@ class ModelBundle:
         model, modes = self.model, set(self.model.modes_.tolist())
         if model.n_dims_ != STATE_DIMS:
             raise ValueError(f"the model has {model.n_dims_} state dimensions, the baselines' (x, y, θ) {STATE_DIMS}")
+        if not modes <= set(WALK_MODES):
+            raise ValueError(f"the model knows mode codes {sorted(modes - set(WALK_MODES))} that are no gait "
+                             f"of the hexapod {WALK_MODES}")
         for name, baseline in (("knn", self.knn), ("gmm", self.gmm), ("bc", self.bc)):
             unknown = sorted(set(baseline.classes_.tolist()) - modes)
             if unknown:

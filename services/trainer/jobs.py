@@ -11,7 +11,9 @@ the same demonstrations), reports progress (model densities done / total) into a
 dict and returns the bundle's blob. A fit that raises fails its job; a worker that dies (crash, kill) breaks
 the pool: the job it was running fails, a fresh pool is started and jobs that had not started yet are
 resubmitted to it (once).
-Closing cancels the queued jobs and waits for the fit in progress. Job records live in memory only.
+Closing cancels the queued jobs and waits for the fit in progress. Job records live in memory only, bounded:
+at most ``max_pending`` jobs wait or run at once (``submit`` raises ``QueueFull`` beyond them) and only the
+newest ``keep_finished`` finished records are kept (their models stay in the store).
 """
 
 from __future__ import annotations
@@ -117,6 +119,10 @@ def _describe_error(error: BaseException) -> str:
     return f"{type(error).__name__}: {error}"
 
 
+class QueueFull(RuntimeError):
+    """``max_pending`` jobs are queued or running already."""
+
+
 class JobManager:
     """Queue of training jobs over a process pool; job records live in memory (models persist in the store)."""
 
@@ -125,7 +131,11 @@ class JobManager:
         workers: int,
         on_success: Callable[[Job, FitResult], str],
         fit: Callable[..., FitResult] = fit_model_bundle,
+        max_pending: int = 32,
+        keep_finished: int = 1000,
     ):
+        self.max_pending = max_pending
+        self.keep_finished = keep_finished
         self._context = multiprocessing.get_context("spawn")
         self._workers = workers
         self._on_success = on_success
@@ -150,9 +160,18 @@ class JobManager:
             demo_paths=[str(path) for _, path in demos],
         )
         with self._lock:
+            pending = sum(j.status is JobStatus.queued for j in self._jobs.values())
+            if pending >= self.max_pending:
+                raise QueueFull(f"{pending} training jobs are queued or running (at most {self.max_pending})")
             self._jobs[job.id] = job
             self._start(job)
         return job
+
+    def _forget_old(self) -> None:
+        """Drop the oldest finished records beyond ``keep_finished`` (called with the lock held)."""
+        finished = [job_id for job_id, job in self._jobs.items() if job.status is not JobStatus.queued]
+        for job_id in finished[: max(0, len(finished) - self.keep_finished)]:
+            del self._jobs[job_id]
 
     def _start(self, job: Job) -> None:
         """Hand ``job`` to the current pool (called with the lock held)."""
@@ -204,11 +223,13 @@ class JobManager:
             return
         with self._lock:
             job.status, job.model_id, job.finished = JobStatus.succeeded, model_id, time.time()
+            self._forget_old()
         log.info("job %s succeeded: model %s", job.id, model_id)
 
     def _fail(self, job: Job, message: str) -> None:
         with self._lock:
             job.status, job.error, job.finished = JobStatus.failed, message, time.time()
+            self._forget_old()
         log.info("job %s failed: %s", job.id, message)
 
     # ------------------------------------------------------------------ views

@@ -22,6 +22,9 @@ class TrainerSettings(ServiceSettings):
         None, description="bearer token required by write requests (env MIMIC_TRAINER_TOKEN); unset: no check"
     )
     workers: int = Field(1, ge=1, le=32, description="worker processes fitting models in parallel")
+    max_pending_jobs: int = Field(32, ge=1, description="training jobs queued or running at once (more: 429)")
+    keep_finished_jobs: int = Field(1000, ge=1, description="finished job records kept (the oldest are dropped)")
+    max_body_bytes: int = Field(1 << 20, ge=1024, description="largest request body accepted (more: 413)")
 
     @property
     def model_store_dir(self) -> Path:

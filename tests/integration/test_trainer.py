@@ -175,6 +175,49 @@ def test_bad_requests_say_what_is_wrong(client, body, status, words):
     assert words in response.text
 
 
+@pytest.mark.parametrize("raw, field", [(b'{"nu": NaN}', "nu"), (b'{"bandwidth": Infinity}', "bandwidth"),
+                                        (b'{"mode_pooling": -Infinity}', "mode_pooling")])
+def test_nan_and_infinity_are_422_with_a_json_body(client, raw, field):
+    response = client.post("/v1/training-jobs", content=raw, headers={"content-type": "application/json"})
+    assert response.status_code == 422
+    assert any(field in problem["loc"] for problem in response.json()["detail"])  # valid JSON, naming the field
+
+
+def test_an_oversize_body_is_413_declared_or_chunked(client):
+    big = b'{"demos": [' + b'"d",' * 400_000 + b'"d"]}'
+    response = client.post("/v1/training-jobs", content=big, headers={"content-type": "application/json"})
+    assert response.status_code == 413 and "request body over" in response.json()["detail"]
+    chunked = client.post("/v1/training-jobs", content=iter([big[:600_000], big[600_000:]]),
+                          headers={"content-type": "application/json"})
+    assert chunked.status_code == 413
+    assert client.get("/healthz").status_code == 200
+
+
+def test_the_queue_is_bounded_with_retry_after_and_old_records_expire(recorded):
+    data_dir, good, _ = recorded
+    found = DemoCatalog(data_dir).scan()
+    chosen = [(demo_id, found[demo_id][0]) for demo_id in good]
+    gate_path([str(path) for _, path in chosen]).unlink(missing_ok=True)
+    settings = _settings(data_dir, max_pending_jobs=2, keep_finished_jobs=2)
+    try:
+        with TestClient(create_app(settings)) as bounded:
+            accepted = [bounded.post("/v1/training-jobs", json={"demos": good, "nu": GATED_NU}) for _ in range(2)]
+            assert [r.status_code for r in accepted] == [202, 202]
+            refused = bounded.post("/v1/training-jobs", json={"demos": good})
+            assert refused.status_code == 429 and refused.headers["Retry-After"].isdigit()
+            assert "at most 2" in refused.json()["detail"]
+    finally:
+        gate_path([str(path) for _, path in chosen]).unlink(missing_ok=True)
+    manager = JobManager(1, on_success=lambda job, result: "m-1", fit=scripted_fit, keep_finished=2)
+    try:
+        jobs = [manager.submit(TrainingJobCreate(nu=CRASH_NU), chosen) for _ in range(4)]
+        wait_for(lambda: all(manager.public(j.id) is None or manager.public(j.id).status.value == "failed"
+                             for j in jobs), 60, "the jobs to fail")
+        assert len(manager.list()) == 2 and manager.public(jobs[-1].id) is not None  # the newest two kept
+    finally:
+        manager.close()
+
+
 def test_unusable_demos_conflict(recorded, client, tmp_path):
     _, _, skipped = recorded
     response = client.post("/v1/training-jobs", json={"demos": [skipped["short"], skipped["incomplete"]]})

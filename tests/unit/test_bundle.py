@@ -133,3 +133,11 @@ def test_a_bundle_nobody_could_load_is_not_written(bundle, monkeypatch):
     monkeypatch.setattr(bundle_module, "MAX_BUNDLE_BYTES", 1000)
     with pytest.raises(ValueError, match="over the 1000-byte cap"):
         bundle.to_bytes()
+
+
+def test_a_model_of_mode_codes_that_are_no_gait_is_refused(pairs):
+    relabelled = [(Z, np.where(C == LS, 9, C)) for Z, C in pairs]  # a forged or foreign model: mode 9
+    model = training.build_model(training.resolve_params()).fit(relabelled)
+    good = fit_bundle(pairs, training.resolve_params(), IDS)
+    with pytest.raises(ValueError, match=r"mode codes \[9\] that are no gait"):
+        ModelBundle(model, good.knn, good.gmm, good.bc, good.lineage, good.coverage)

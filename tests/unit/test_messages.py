@@ -207,3 +207,12 @@ def test_reject_counter_counts_per_kind_and_logs_once(caplog):
     assert counter.counts == {"mimic/a/cmd/mode": 5, "mimic/a/plant/reset": 1}
     assert counter.total == 6
     assert len(caplog.records) == 2
+
+
+def test_a_flood_over_ever_new_keys_keeps_the_reject_counter_and_the_log_bounded(caplog):
+    counter = RejectCounter(logging.getLogger("test"), "policy", max_kinds=64)
+    with caplog.at_level(logging.WARNING):
+        for i in range(50_000):
+            counter.reject(f"mimic/r{i}/mocap/pose", msg.MessageError("garbage"))
+    assert len(counter.counts) == 65 and counter.counts[RejectCounter.OTHER] == 50_000 - 64
+    assert counter.total == 50_000 and len(caplog.records) == 65

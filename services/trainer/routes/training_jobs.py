@@ -6,12 +6,15 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, HTTPException, Path, Request, Response, status
 
 from services.trainer.deps import Resources, ResourcesDep, require_write_token
+from services.trainer.jobs import QueueFull
 from services.trainer.schemas import ID_PATTERN, TrainingJobCreate, TrainingJobPublic, TrainingJobsPublic
 from shared.demos import MIN_STEPS, SUCCESS_OUTCOME
 
 router = APIRouter(prefix="/training-jobs", tags=["training-jobs"])
 
 JobId = Annotated[str, Path(pattern=ID_PATTERN, description="job id")]
+#: what a 429 tells the client to wait: about one fit of a few demonstrations
+RETRY_AFTER_SECONDS = 5
 
 
 def _select_demos(request: TrainingJobCreate, resources: Resources) -> list[tuple[str, pathlib.Path]]:
@@ -47,6 +50,7 @@ def _select_demos(request: TrainingJobCreate, resources: Resources) -> list[tupl
     responses={
         401: {"description": "missing or wrong bearer token"},
         409: {"description": "no usable demonstrations"},
+        429: {"description": "too many training jobs queued or running; retry after the Retry-After seconds"},
         422: {"description": "invalid request or unknown demonstration id"},
     },
 )
@@ -58,7 +62,11 @@ def create_training_job(
     if job_in.parent is not None and resources.store.get(job_in.parent) is None:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
                             detail=f"unknown parent model {job_in.parent!r} (GET /v1/models lists them)")
-    job = resources.jobs.submit(job_in, _select_demos(job_in, resources))
+    try:
+        job = resources.jobs.submit(job_in, _select_demos(job_in, resources))
+    except QueueFull as error:
+        raise HTTPException(status.HTTP_429_TOO_MANY_REQUESTS, detail=str(error),
+                            headers={"Retry-After": str(RETRY_AFTER_SECONDS)}) from None
     response.headers["Location"] = request.app.url_path_for("read_training_job", job_id=job.id)
     return resources.jobs.public(job.id)
 
