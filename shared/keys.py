@@ -75,6 +75,12 @@ def reset_key(robot: str) -> str:
     return _robot_key(robot, "plant", "reset")
 
 
+def episode_key(robot: str) -> str:
+    """Queryable of the plant that answers the running episode's ``reset`` event (for a follower that starts
+    mid-episode)."""
+    return _robot_key(robot, "plant", "episode")
+
+
 def belief_key(robot: str) -> str:
     """Particle-filter belief of the policy driving ``robot``."""
     return _robot_key(robot, "policy", "belief")

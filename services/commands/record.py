@@ -40,7 +40,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     running = running_services(args.endpoint, args.robot)
     missing = [name for name in RECORDING_SERVICES if name not in running]
-    with Supervisor(args.endpoint, args.robot, args.data, extra_env={"MIMIC_COURSE": args.course}, echo=False) as group:
+    with Supervisor(args.endpoint, args.robot, args.data, extra_env={"MIMIC_COURSE": args.course}, echo=False,
+                    restart=True) as group:
         try:
             if missing:
                 print(f"mimic record: starting {', '.join(missing)} on {args.endpoint}", file=sys.stderr)

@@ -175,13 +175,13 @@ def run_improve(options: ImproveOptions) -> dict:
     with contextlib.ExitStack() as stack:
         progress(f"starting the services on {endpoint} (trainer on port {trainer_port})")
         main = stack.enter_context(Supervisor(endpoint, options.robot, options.data, extra_env=env,
-                                              echo=options.verbose))
+                                              echo=options.verbose, restart=True))
         main.start(["router"])
         main.wait_alive(timeout=60.0)
         main.start(["plant", "logger", "teleop", "trainer", "policy"])
         if options.compare:
             fresh = stack.enter_context(Supervisor(endpoint, f"{options.robot}-fresh", options.data, extra_env=env,
-                                                   echo=options.verbose))
+                                                   echo=options.verbose, restart=True))
             fresh.start(["plant", "logger", "teleop"])
             fresh.wait_alive(timeout=120.0)
         main.wait_alive(timeout=120.0)

@@ -170,11 +170,11 @@ def _start_evaluation(stack: contextlib.ExitStack, endpoint: str, robot: str, co
     if model_id is not None:
         env["MIMIC_MODEL_ID"] = model_id
     # the evaluation processes keep no data: their data directory is never written
-    groups = [stack.enter_context(Supervisor(endpoint, robot, Path("."), extra_env=env, echo=verbose))]
+    groups = [stack.enter_context(Supervisor(endpoint, robot, Path("."), extra_env=env, echo=verbose, restart=True))]
     groups[0].start(["policy"])
     for kind in policies:
         group = stack.enter_context(Supervisor(endpoint, imitator(robot, kind), Path("."), extra_env=env,
-                                               echo=verbose))
+                                               echo=verbose, restart=True))
         group.start(["plant"])
         groups.append(group)
     for group in groups:
@@ -279,7 +279,7 @@ def run_experiment(options: ExperimentOptions) -> dict:
         progress(f"starting the services on {endpoint} (trainer on port {trainer_port})")
         env = {"MIMIC_COURSE": options.course, "MIMIC_PORT": str(trainer_port)}
         main = stack.enter_context(Supervisor(endpoint, options.robot, options.data, extra_env=env,
-                                              echo=options.verbose))
+                                              echo=options.verbose, restart=True))
         main.start(["router"])
         main.wait_alive(timeout=60.0)
         main.start(["plant", "logger", "teleop", "trainer"])

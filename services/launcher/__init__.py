@@ -7,9 +7,10 @@
 
     run_stack(["router", "plant", "logger", "trainer"], endpoint, "hex1", Path("data"), stop=stop)   # `mimic up`
 
-A child's output is copied line by line to our stderr with a ``[name]`` prefix. Stopping sends SIGINT in
-reverse start order (so the logger closes its file before the plant and router go), then SIGKILL after
-a grace period.
+A child's output is copied line by line to our stderr with a ``[name]`` prefix. With ``restart=True`` a child
+that exits is started again, as systemd's ``Restart=always`` would: after 1 s, doubling with each exit up to
+``MAX_BACKOFF`` seconds, back to 1 s once it has run ``HEALTHY_SECONDS``. Stopping sends SIGINT in reverse start
+order (so the logger closes its file before the plant and router go), then SIGKILL after a grace period.
 """
 
 from __future__ import annotations
@@ -29,20 +30,31 @@ from shared import keys
 
 #: what ``mimic record`` needs running: router, a plant, its logger and the expert teleop (in start order)
 RECORDING_SERVICES = ("router", "plant", "logger", "teleop")
+#: seconds between a child's exit and its restart: 1, 2, 4, ... up to this
+MAX_BACKOFF = 30.0
+#: a child that ran this long before exiting is restarted after 1 s again
+HEALTHY_SECONDS = 60.0
 
 
 class Supervisor:
     """A group of child services sharing one router endpoint, one robot and one data directory."""
 
     def __init__(self, endpoint: str, robot: str, data_dir: Path, extra_env: dict[str, str] | None = None,
-                 echo: bool = True):
+                 echo: bool = True, restart: bool = False):
+        self.restart = restart
         self.endpoint = endpoint
         self.robot = keys.validate_robot(robot)
         self.data_dir = Path(data_dir)
         self.extra_env = dict(extra_env or {})
         self.echo = echo
         self.children: dict[str, subprocess.Popen] = {}
+        self.restarts: dict[str, int] = {}
+        self._commands: dict[str, list[str]] = {}
+        self._started: dict[str, float] = {}
         self._pumps: list[threading.Thread] = []
+        self._lock = threading.Lock()
+        self._stopping = threading.Event()
+        self._monitor: threading.Thread | None = None
 
     def __enter__(self) -> Supervisor:
         return self
@@ -71,13 +83,43 @@ class Supervisor:
     def start(self, names: list[str] | tuple[str, ...], args: dict[str, list[str]] | None = None) -> None:
         """Launch ``python -m services.<name>`` for each name, with optional extra CLI ``args`` per name."""
         for name in names:
-            command = [sys.executable, "-m", f"services.{name}", *(args or {}).get(name, [])]
-            child = subprocess.Popen(command, env=self._env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, text=True, bufsize=1, start_new_session=True)
-            self.children[name] = child
-            pump = threading.Thread(target=self._pump, args=(name, child.stdout), daemon=True)
-            pump.start()
-            self._pumps.append(pump)
+            self._commands[name] = [sys.executable, "-m", f"services.{name}", *(args or {}).get(name, [])]
+            with self._lock:
+                self._launch(name)
+        if self.restart and self._monitor is None:
+            self._monitor = threading.Thread(target=self._restart_exited, daemon=True)
+            self._monitor.start()
+
+    def _launch(self, name: str) -> None:
+        child = subprocess.Popen(self._commands[name], env=self._env(), stdout=subprocess.PIPE,
+                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True, bufsize=1,
+                                 start_new_session=True)
+        self.children[name] = child
+        self._started[name] = time.monotonic()
+        pump = threading.Thread(target=self._pump, args=(name, child.stdout), daemon=True)
+        pump.start()
+        self._pumps.append(pump)
+
+    def _restart_exited(self) -> None:
+        """Monitor thread: start every exited child again after its back-off."""
+        due: dict[str, float] = {}
+        backoff: dict[str, float] = {}
+        while not self._stopping.wait(0.1):
+            now = time.monotonic()
+            with self._lock:
+                for name, child in list(self.children.items()):
+                    if child.poll() is None or self._stopping.is_set():
+                        continue
+                    if name not in due:
+                        ran = now - self._started[name]
+                        backoff[name] = 1.0 if ran >= HEALTHY_SECONDS else min(2 * backoff.get(name, 0.5), MAX_BACKOFF)
+                        due[name] = now + backoff[name]
+                        sys.stderr.write(f"mimic: {name} exited with code {child.returncode}; restarting it in "
+                                         f"{backoff[name]:.0f} s\n")
+                    elif now >= due[name]:
+                        del due[name]
+                        self.restarts[name] = self.restarts.get(name, 0) + 1
+                        self._launch(name)
 
     def wait_alive(self, timeout: float = 30.0) -> None:
         """Block until every child's liveliness token is visible; ``RuntimeError`` if one dies or time runs out."""
@@ -97,8 +139,10 @@ class Supervisor:
                 time.sleep(0.1)
 
     def watch(self, stop: threading.Event) -> int:
-        """Wait until ``stop`` is set (0) or a child exits (1, after naming it)."""
+        """Wait until ``stop`` is set (0) or, without ``restart``, a child exits (1, after naming it)."""
         while not stop.wait(0.2):
+            if self.restart:
+                continue
             for name, child in self.children.items():
                 if child.poll() is not None:
                     sys.stderr.write(f"mimic: {name} exited with code {child.returncode}; stopping the others\n")
@@ -107,6 +151,10 @@ class Supervisor:
 
     def stop(self, grace: float = 5.0) -> None:
         """SIGINT every child (last started first), SIGKILL those still running after ``grace`` seconds."""
+        self._stopping.set()
+        if self._monitor is not None:
+            self._monitor.join()
+            self._monitor = None
         for name in reversed(list(self.children)):
             child = self.children[name]
             if child.poll() is None:
@@ -130,9 +178,9 @@ def alive_services(session: zenoh.Session, robot: str) -> set[str]:
 
 def run_stack(names: list[str], endpoint: str, robot: str, data_dir: Path, stop: threading.Event,
               extra_env: dict[str, str] | None = None, timeout: float = 30.0) -> int:
-    """Start ``names``, wait until all are alive, then stream their logs until ``stop`` is set (0) or one of them
-    exits or fails to start (1)."""
-    with Supervisor(endpoint, robot, data_dir, extra_env=extra_env) as group:
+    """Start ``names``, wait until all are alive, then stream their logs until ``stop`` is set (0; a child that
+    exits meanwhile is restarted) or one fails to start (1)."""
+    with Supervisor(endpoint, robot, data_dir, extra_env=extra_env, restart=True) as group:
         group.start(names)
         try:
             group.wait_alive(timeout)

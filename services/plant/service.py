@@ -5,6 +5,8 @@
                                         episode; publishes the new pose at once, then the outcome Event (goal,
                                         collision, help, timeout) if the step ended the run
     mocap/pose                        <- the latest pose re-published at ``pose_rate_hz`` (same ``seq``)
+    plant/episode (query)             -> the running episode's ``reset`` Event (a follower restarted mid-episode
+                                        joins it from there), an error when none runs
 
 A supervised episode (``ResetRequest.supervised``) is a policy trial an operator watches: the policy drives, and
 its call for help does not end the episode: the robot stands where it is, the plant publishes a ``takeover``
@@ -63,6 +65,7 @@ class Plant:
         #: this process's part of every episode id
         self.instance = secrets.token_hex(4)
         self.episode = ""
+        self.reset_event: messages.Event | None = None
         self.pose: messages.Pose | None = None
         self.active = False
         #: whose commands the running episode executes: None anyone's, "policy" or "operator" (supervised)
@@ -121,6 +124,7 @@ class Plant:
         event = self.event("reset", course=request.course, seed=request.seed, height=info["height"],
                            supervised=request.supervised, **self._true_pose_detail(info),
                            **self.conditions.metadata())
+        self.reset_event = event
         return self.pose, event
 
     def command(self, command: messages.ModeCommand) -> tuple[messages.Pose, messages.Event | None] | None:
@@ -204,6 +208,7 @@ def main(
         event_pub = session.declare_publisher(keys.events_key(robot), encoding=messages.encoding_of(messages.Event))
         cmd_sub = inbox.subscribe(session, keys.cmd_key(robot), "cmd")
         reset_queryable = inbox.serve(session, keys.reset_key(robot), "reset")
+        episode_queryable = inbox.serve(session, keys.episode_key(robot), "episode")
         stats = declare_stats(session, keys.stats_key(robot, "plant"), plant.stats, inbox)
         token = session.liveliness().declare_token(keys.alive_key(robot, "plant"))
         log.info("plant for %s on course %r (pose %.0f Hz, realtime factor %g, %s)", robot, course, pose_rate_hz,
@@ -216,6 +221,8 @@ def main(
                     command = decode_command(item[1], plant, robot)
                     if command is not None:  # commands arriving during a real-time step wait in the inbox
                         step(plant, command, pose_pub, event_pub, realtime_factor, period, stop)
+                elif item is not None and item[0] == "episode":
+                    reply_with_episode(item[1], plant, robot)
                 elif item is not None:
                     reply_to_reset(item[1], plant, pose_pub, event_pub, robot)
                 now = time.monotonic()
@@ -228,7 +235,7 @@ def main(
                     next_tick = max(next_tick + period, now)
         finally:
             token.undeclare()
-            for entity in (cmd_sub, reset_queryable, stats, pose_pub, event_pub):
+            for entity in (cmd_sub, reset_queryable, episode_queryable, stats, pose_pub, event_pub):
                 entity.undeclare()
     log.info("plant stopped")
 
@@ -264,6 +271,18 @@ def step(plant: Plant, command: messages.ModeCommand, pose_pub, event_pub, realt
     pose_pub.put(messages.encode(pose))
     if event is not None:
         event_pub.put(messages.encode(event))
+
+
+def reply_with_episode(query: zenoh.Query, plant: Plant, robot: str) -> None:
+    """Answer one ``plant/episode`` query with the running episode's reset event."""
+    try:
+        if plant.active and plant.reset_event is not None:
+            query.reply(keys.episode_key(robot), messages.encode(plant.reset_event),
+                        encoding=messages.encoding_of(messages.Event))
+        else:
+            query.reply_err(b"no episode is running")
+    finally:
+        query.drop()
 
 
 def reply_to_reset(query: zenoh.Query, plant: Plant, pose_pub, event_pub, robot: str) -> None:

@@ -84,6 +84,8 @@ class RobotState:
         #: the policy called for help in the running episode: it answers no more of its poses (in a supervised
         #: episode the operator drives on, shared/messages.py ResetRequest)
         self.handed_over = False
+        #: the episode last asked of the plant (a pose past the start of an episode whose reset was never seen)
+        self.asked: str | None = None
 
 
 class PolicyService:
@@ -105,6 +107,8 @@ class PolicyService:
         self.counters: Counter[str] = Counter()
         self.rejects = RejectCounter(log, "policy")
         self.seq = 0
+        #: robot -> episode to ask its plant for (``join``): this process started, or restarted, mid-episode
+        self.lookups: dict[str, str] = {}
 
     # ------------------------------------------------------------------ models
     def on_model(self, key: str, payload: bytes, attachment: bytes | None) -> list:
@@ -159,9 +163,23 @@ class PolicyService:
     def on_pose(self, pose: messages.Pose) -> list:
         """``[Belief, ModeCommand]`` when ``pose`` is due (a pose of the running episode not answered yet)."""
         state = self._state(pose.robot)
-        if state is None or state.handed_over or not state.tracker.on_pose(pose):
+        if state is None or state.handed_over:
+            return []
+        if not state.tracker.on_pose(pose):
+            if pose.seq > 0 and not state.tracker.is_current(pose.episode) and state.asked != pose.episode:
+                state.asked = pose.episode  # its reset went by before this process listened: ask the plant
+                self.lookups[pose.robot] = pose.episode
             return []
         return self._decide(state, pose)
+
+    def join(self, robot: str, episode: str, reset: messages.Event) -> list:
+        """Join a running episode from the reset event its plant answered (``plant/episode``), then answer the
+        pose that was waiting; a reply for another robot, episode or kind is refused."""
+        if reset.robot != robot or reset.episode != episode or reset.kind != "reset":
+            raise ValueError(f"plant/episode of {robot} answered {reset.kind} of {reset.robot}/{reset.episode}, "
+                             f"not the reset of {episode}")
+        self.counters["joined_mid_episode"] += 1
+        return self.on_event(reset)
 
     def _decide(self, state: RobotState, pose: messages.Pose) -> list:
         z = pose.measurement  # None: this step brought no measurement
@@ -176,8 +194,10 @@ class PolicyService:
                 return []
             state.policy = self.current.policies.make(state.kind)
             state.model_id = self.current.model_id
+            # joined mid-episode, the robot stands in the mode it last executed (the pose says which)
+            initial_mode = self.current.policies.initial_mode if pose.seq == 0 else pose.mode
             # seeded by the episode's plant seed (else BayesConfig.seed), so an episode can be replayed offline
-            state.policy.reset(z, self.current.policies.initial_mode, seed=state.tracker.current.seed)
+            state.policy.reset(z, initial_mode, seed=state.tracker.current.seed)
         decision: PolicyDecision = state.policy.act(z, lag=lag)
         self.counters["decisions"] += 1
         if decision.help:
@@ -222,6 +242,22 @@ def _query_model(session: zenoh.Session, service: PolicyService) -> list:
         if reply.ok is not None:
             attachment = reply.ok.attachment.to_bytes() if reply.ok.attachment is not None else None
             out += service.on_model(str(reply.ok.key_expr), reply.ok.payload.to_bytes(), attachment)
+    return out
+
+
+def _join_running_episodes(session: zenoh.Session, service: PolicyService) -> list:
+    """Ask each plant in ``service.lookups`` for its running episode's reset event and join it."""
+    out = []
+    lookups, service.lookups = service.lookups, {}
+    for robot, episode in lookups.items():
+        key = keys.episode_key(robot)
+        for reply in session.get(key, timeout=1.0):
+            if reply.ok is None:
+                continue
+            try:
+                out += service.join(robot, episode, _decode_on(key, reply.ok.payload.to_bytes(), messages.Event))
+            except ValueError as error:
+                service.rejects.reject(key, error)
     return out
 
 
@@ -302,6 +338,8 @@ def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Log
                     batch.append(item[1])
                     item = inbox.get(timeout=0.0)
                 for message in handle_batch(service, batch):
+                    publish(message)
+                for message in _join_running_episodes(session, service):
                     publish(message)
         finally:
             for token in tokens:

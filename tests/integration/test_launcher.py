@@ -1,4 +1,4 @@
-"""`mimic up`: children come alive, logs are prefixed, Ctrl-C or a child's death stops them all."""
+"""`mimic up`: children come alive, logs are prefixed, a child that dies is restarted, Ctrl-C stops them all."""
 
 import os
 import signal
@@ -16,9 +16,11 @@ from .conftest import ROBOT, free_port, wait_for
 
 
 def children_of(pid: int) -> dict[str, int]:
-    """service name -> pid of the direct children of ``pid`` that run ``python -m services.<name>``."""
+    """service name -> pid of the direct children of ``pid`` (of any of its threads) that run
+    ``python -m services.<name>``."""
     found = {}
-    for child in Path(f"/proc/{pid}/task/{pid}/children").read_text().split():
+    tasks = Path(f"/proc/{pid}/task").iterdir()  # a child restarted by the supervisor's thread is that thread's
+    for child in [c for task in tasks for c in (task / "children").read_text().split()]:
         argv = Path(f"/proc/{child}/cmdline").read_bytes().split(b"\0")
         if b"-m" in argv:
             found[argv[argv.index(b"-m") + 1].decode().removeprefix("services.")] = int(child)
@@ -69,10 +71,19 @@ def test_up_starts_all_and_ctrl_c_stops_them(up):
     assert all(gone(pid) for pid in children.values())
 
 
-def test_up_stops_the_others_when_one_dies(up):
-    process, _, _ = up
+def test_up_restarts_a_child_that_dies_and_keeps_the_others(up):
+    process, endpoint, _ = up
     children = children_of(process.pid)
     os.kill(children["plant"], signal.SIGKILL)
-    assert process.wait(30) == 1
-    assert "plant exited with code -9; stopping the others" in process.stderr.read()
-    wait_for(lambda: all(gone(pid) for pid in children.values()), 5, "every child to exit")
+    with zenoh.open(client_config([endpoint], wait_seconds=10)) as session:
+        wait_for(lambda: (now := children_of(process.pid)).get("plant") not in (None, children["plant"]) and now,
+                 10, "a new plant process")
+        wait_for(lambda: "plant" in alive_services(session, ROBOT), 15, "the new plant's token")
+    assert process.poll() is None
+    again = children_of(process.pid)
+    assert {name: pid for name, pid in again.items() if name != "plant"} == \
+        {name: pid for name, pid in children.items() if name != "plant"}  # nobody else was touched
+    process.send_signal(signal.SIGINT)
+    assert process.wait(30) == 0
+    assert "plant exited with code -9; restarting it in 1 s" in process.stderr.read()
+    wait_for(lambda: all(gone(pid) for pid in again.values()), 5, "every child to exit")

@@ -1,0 +1,51 @@
+"""Recovery without manual steps: a policy killed mid-episode is restarted by its supervisor and picks the running
+episode up from the robot's next pose; the episode ends as it would, nobody resets anything."""
+
+import os
+import signal
+import threading
+
+from services.clients.bus import run_episode, serve_bundle
+from services.courses import load_course
+from services.experiment import offline
+from services.launcher import Supervisor
+from shared import keys, messages
+
+from .conftest import ROBOT, alive, stats, wait_for
+
+
+def test_a_policy_killed_mid_episode_comes_back_and_finishes_the_episode(stack, bus):
+    course = load_course("default")
+    demos = offline.expert_demonstrations(course, n=10, seed=0)
+    blob = offline.train(demos.pairs).bundle.to_bytes()
+    start = offline.trial_starts(course, 1, seed=4, avoid=demos.starts)[0]
+    env = {"MIMIC_POLICY": "bayes", "MIMIC_REALTIME_FACTOR": "20"}  # a step takes 25 ms: time to kill mid-way
+    with Supervisor(stack.endpoint, ROBOT, stack.data_dir, extra_env=env, echo=False, restart=True) as group, \
+            serve_bundle(bus, "m-recover", blob):
+        group.start(["plant", "policy"])
+        group.wait_alive(timeout=60)
+        wait_for(lambda: stats(bus, "policy")["model_id"] == "m-recover", 30, "the policy to load the model")
+        first_policy = group.children["policy"].pid
+        killed_at: list[int] = []
+
+        def kill_at_step_10(sample):
+            pose = messages.decode(sample.payload.to_bytes(), messages.Pose)
+            if pose.seq >= 10 and not killed_at:
+                killed_at.append(pose.seq)
+                os.kill(first_policy, signal.SIGKILL)
+
+        watcher = bus.declare_subscriber(keys.pose_key(ROBOT), kill_at_step_10)
+        result: list = []
+        runner = threading.Thread(target=lambda: result.append(run_episode(bus, ROBOT, "default", start=start,
+                                                                           seed=7, timeout=90.0)))
+        runner.start()
+        runner.join(100)
+        watcher.undeclare()
+        assert result, "the episode never ended"
+        episode = result[0]
+        assert killed_at and episode.outcome.kind in ("goal", "collision", "help")
+        assert int(episode.outcome.detail["steps"]) > killed_at[0]  # it drove on after the kill
+        assert group.restarts == {"policy": 1} and group.children["policy"].pid != first_policy
+        report = stats(bus, "policy")
+        assert report["counters"]["joined_mid_episode"] == 1 and "policy" in alive(bus)
+        assert {c.source for c in episode.commands} == {"policy"}
