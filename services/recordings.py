@@ -23,6 +23,7 @@ records or messages cannot be decoded, or that mixes robots or episodes, comes b
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import struct
@@ -36,6 +37,7 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from services.courses import load_course, shipped_courses
 from shared import demos, messages
 
 COMPLETE_SUFFIX = ".mcap"
@@ -275,6 +277,11 @@ def read_recording(path: str | Path) -> Recording:
     if problem is None:
         try:
             demonstration = demos.from_poses(poses)
+            course = metadata.get("course", "")
+            if course in shipped_courses():
+                strange = demos.outside(demonstration, _bounds_of(course))
+                if strange:
+                    raise ValueError(strange)
             if demos.kind_of(demonstration) == demos.INTERVENTION:
                 if not isinstance(takeover_seq, int) or isinstance(takeover_seq, bool):
                     raise ValueError("the operator drove after the policy, but no takeover event names the pose")
@@ -283,6 +290,11 @@ def read_recording(path: str | Path) -> Recording:
             problem = str(error)
             demonstration = None
     return Recording(path, metadata, demonstration, counts, truncated, problem, takeover_seq, model_id)
+
+
+@functools.cache
+def _bounds_of(course: str) -> tuple[float, float, float, float]:
+    return load_course(course).bounds
 
 
 def recording_files(data_dir: str | Path, robot: str | None = None) -> list[Path]:

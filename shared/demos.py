@@ -85,6 +85,26 @@ def from_poses(poses: Iterable[messages.Pose]) -> Demonstration:
     )
 
 
+#: metres a recorded pose may lie beyond its course's geometry (a measurement near a wall, noise) before the file
+#: is taken for corrupt
+BOUNDS_MARGIN = 0.5
+
+
+def outside(demo: Demonstration, bounds: tuple[float, float, float, float]) -> str | None:
+    """Why ``demo`` cannot be a recording of a run within ``bounds`` (xmin, ymin, xmax, ymax), widened by
+    ``BOUNDS_MARGIN``: the first measured pose outside them; None when every one is inside."""
+    xmin, ymin, xmax, ymax = bounds
+    measured = ~np.isnan(demo.Z).any(axis=1)
+    x, y = demo.Z[:, 0], demo.Z[:, 1]
+    bad = measured & ((x < xmin - BOUNDS_MARGIN) | (x > xmax + BOUNDS_MARGIN) | (y < ymin - BOUNDS_MARGIN)
+                      | (y > ymax + BOUNDS_MARGIN))
+    if not bad.any():
+        return None
+    t = int(np.flatnonzero(bad)[0])
+    return (f"pose {t} at ({x[t]:.6g}, {y[t]:.6g}) lies outside the course (x in [{xmin:g}, {xmax:g}], y in "
+            f"[{ymin:g}, {ymax:g}], {BOUNDS_MARGIN} m margin): {int(bad.sum())} such pose(s)")
+
+
 def kind_of(demo: Demonstration) -> str:
     """DEMONSTRATION, INTERVENTION or TRIAL, from who commanded each executed step."""
     if "policy" not in demo.sources:

@@ -45,10 +45,12 @@ def walk(n):
     return items
 
 
-def record(tmp_path, items, end="goal", chunk_size=4096):
-    writer = EpisodeWriter(tmp_path / recordings.DEMOS_SUBDIR / "hex1", "hex1", event("reset", course="default", seed=5),
+def record(tmp_path, items, end="goal", chunk_size=4096, course="synthetic"):
+    """The logger's file of ``items``; the course is none of the shipped ones unless named (the synthetic poses
+    walk far beyond any)."""
+    writer = EpisodeWriter(tmp_path / recordings.DEMOS_SUBDIR / "hex1", "hex1", event("reset", course=course, seed=5),
                            chunk_size)
-    write(writer, [event("reset", course="default", seed=5), *items])
+    write(writer, [event("reset", course=course, seed=5), *items])
     if end is None:
         return writer
     write(writer, [event(end)])
@@ -65,7 +67,7 @@ def test_a_finished_episode_reads_back_as_its_demonstration(tmp_path):
     np.testing.assert_array_equal(recording.demonstration.C, [1, 2, 3])
     np.testing.assert_allclose(recording.demonstration.Z[:, 0], [0.0, 1.0, 2.0])
     assert recording.counts == {"Pose": 4, "ModeCommand": 4, "Event": 2, "Belief": 0}
-    assert recording.metadata["course"] == "default" and recording.metadata["seed"] == "5"
+    assert recording.metadata["course"] == "synthetic" and recording.metadata["seed"] == "5"
     assert recording.metadata["episode"] == EPISODE and recording.metadata["operator"] == "operator"
     assert recording.id == writer.path.name[: -len(".mcap")] and recording.id.endswith(EPISODE)
     assert [r.path for r in list_recordings(tmp_path)] == [writer.path]
@@ -159,3 +161,14 @@ def test_a_reset_closes_the_open_episode_as_incomplete(tmp_path):
     logger.close()
     outcomes = sorted(r.outcome for r in list_recordings(tmp_path))
     assert outcomes == ["incomplete:reset", "incomplete:shutdown"]
+
+
+def test_a_pose_far_outside_its_course_marks_the_file_unusable_with_the_reason(tmp_path):
+    items = walk(2)  # Z holds the poses at x = 0 and 1 m (the final pose has no command after it)
+    items[2] = pose(1, 1e6)  # a corrupted value that still decodes: 1000 km down the corridor
+    writer = record(tmp_path, items, course="default")
+    recording = read_recording(writer.path)
+    assert recording.demonstration is None and "lies outside the course" in recording.unusable_reason
+    assert "pose 1 at (1e+06, 2e+06)" in recording.problem and "1 such pose(s)" in recording.problem
+    fine = read_recording(record(tmp_path / "ok", walk(2), course="default").path)
+    assert fine.problem is None and fine.unusable_reason is None
