@@ -28,7 +28,7 @@ def test_mimic_stress_prints_its_table_writes_its_files_and_checks_a_condition_o
     assert (tmp_path / "stress.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "| occluded |" in (tmp_path / "stress.md").read_text()
     assert json.loads((tmp_path / "result.json").read_text())["conditions"] == result["conditions"]
-    bad = subprocess.run([*command[:3], "--conditions", "nominal,fog"], capture_output=True, text=True, timeout=60)
+    bad = subprocess.run([*command[:4], "--conditions", "nominal,fog"], capture_output=True, text=True, timeout=60)
     assert bad.returncode == 1 and "subset of" in bad.stderr
 
 
