@@ -28,7 +28,7 @@ import numpy as np
 from shared.baselines import BCPolicy, GMMPolicy, KNNPolicy
 from shared.bundle import ModelBundle
 from shared.coverage import DemonstrationCoverage
-from shared.filter import PROPAGATIONS, GaussianMeasurement, ParticleFilter
+from shared.filter import CANDIDATE_MODES, PROPAGATIONS, GaussianMeasurement, ParticleFilter
 from shared.gait import HELP, check_code
 from shared.models import HybridModel
 
@@ -76,6 +76,8 @@ class BayesConfig:
 
     n_particles: int = 300
     propagation: str = "sample"
+    #: how "importance" draws its candidate modes (shared/filter ParticleFilter)
+    candidate_modes: str = "uniform"
     measurement_std: tuple[float, float, float] = (0.01, 0.01, 0.02)
     outlier_weight: float = 0.0
     help_threshold: float = 0.25
@@ -90,6 +92,8 @@ class BayesConfig:
             raise ValueError(f"n_particles must be a positive int, got {self.n_particles!r}")
         if self.propagation not in PROPAGATIONS:
             raise ValueError(f"propagation must be one of {PROPAGATIONS}, got {self.propagation!r}")
+        if self.candidate_modes not in CANDIDATE_MODES:
+            raise ValueError(f"candidate_modes must be one of {CANDIDATE_MODES}, got {self.candidate_modes!r}")
         std = tuple(float(s) for s in self.measurement_std)
         if len(std) != STATE_DIMS or not all(math.isfinite(s) and s > 0 for s in std):
             raise ValueError(f"measurement_std must be 3 positive numbers (x m, y m, θ rad), got {self.measurement_std!r}")
@@ -150,6 +154,7 @@ class BayesPolicy:
                                           periodic=periodic or None)
         self.filter_ = ParticleFilter(
             self.model, measurement, n_particles=config.n_particles, propagation=config.propagation,
+            candidate_modes=config.candidate_modes,
             help_threshold=config.help_threshold, measurement_injection=config.measurement_injection,
             known_commands=config.known_commands, max_measurement_lag=config.max_measurement_lag,
             rng=config.seed if seed is None else seed,

@@ -140,6 +140,8 @@ def test_config_and_factory_validation(policies):
         BayesConfig(measurement_std=(0.01, 0.0, 0.02))
     with pytest.raises(ValueError, match="propagation"):
         BayesConfig(propagation="magic")
+    with pytest.raises(ValueError, match="candidate_modes"):
+        BayesConfig(candidate_modes="random")
     with pytest.raises(ValueError, match="unknown BayesConfig"):
         BayesConfig.from_dict({"particles": 3})
     assert BayesConfig.from_dict({"n_particles": 50}).n_particles == 50
