@@ -33,7 +33,8 @@ def run(args: argparse.Namespace) -> int:
 
     from services.clients.bus import locate_files, record_demonstrations
     from services.launcher import RECORDING_SERVICES, Supervisor, running_services
-    from services.zenoh_util import client_config
+    from services.zenoh_util import client_config, query_json
+    from shared import keys
 
     if args.demos < 1:
         print("mimic record: --demos must be at least 1", file=sys.stderr)
@@ -53,13 +54,18 @@ def run(args: argparse.Namespace) -> int:
                 seeds = [args.seed + i for i in range(args.demos)]
                 results = record_demonstrations(session, args.robot, args.course, seeds, args.demo_timeout)
                 locate_files(session, args.robot, results)
+                write_errors = [reply.get("write_error") for reply in
+                                query_json(session, keys.stats_key(args.robot, "logger")) if reply.get("write_error")]
         except (RuntimeError, zenoh.ZError) as error:
             print(f"\nmimic record: {error}", file=sys.stderr)
             return 1
     files = [str(Path(result["file"]).resolve()) if result["file"] else None for result in results]
+    for error in write_errors:
+        print(f"mimic record: the logger could not write: {error}", file=sys.stderr)
     if args.json:
         print(json.dumps({
             "files": files,
+            "logger_write_errors": write_errors,
             "demos": [{"file": f, "id": r["id"], "episode": r["episode"], "seed": r["seed"], "outcome": r["outcome"],
                        "steps": r["steps"]} for f, r in zip(files, results)],
         }))

@@ -6,6 +6,11 @@ is written as received (after validation). Messages reach the logger from severa
 order, so after the outcome event the file stays open ``linger`` seconds for the episode's stragglers (a command
 answering its final pose, say); messages naming any other episode are never part of it. A new reset while an
 episode is open, or a shutdown, closes the open file as incomplete.
+
+A write that fails (a full or read-only disk, a directory gone) loses that episode's file, never the process or
+the files finished before: the episode is counted in ``write_failures`` and named in the stats' ``write_error``
+(which ``mimic record`` reports), one log line per failure; the next episode tries again, so recording resumes by
+itself when the disk has room again.
 """
 
 from __future__ import annotations
@@ -44,6 +49,9 @@ class EpisodeLogger:
         self.rejects = RejectCounter(log, "logger")
         self.received: Counter[str] = Counter()
         self.finished: list[str] = []
+        self.write_failures = 0
+        #: the last write failure ("<episode>: <error>"), None once an episode was recorded after it
+        self.write_error: str | None = None
 
     def handle(self, tag: str, key: str, payload: bytes, received_ns: int) -> None:
         message_type = _SCHEMA_OF_TAG[tag]
@@ -61,35 +69,70 @@ class EpisodeLogger:
                 self.log.warning("reset before the end of %s: kept as incomplete", self.writer.path.name)
                 self.writer.abandon("reset")
             self.tracker.on_event(message)
-            self.writer = EpisodeWriter(self.directory, self.robot, message, self.chunk_size)
-            self.log.info("recording %s", self.writer.path.name)
+            try:
+                self.writer = EpisodeWriter(self.directory, self.robot, message, self.chunk_size)
+            except OSError as error:
+                self._failed(message.episode, error)
+            else:
+                self.log.info("recording %s", self.writer.path.name)
         if self.writer is None or message.episode != self.writer.episode:
             self.received["outside_episode"] += 1
             return
-        self.writer.add(key, message_type.__name__, payload, received_ns, int(message.stamp * 1e9),
-                        getattr(message, "source", ""))
+        try:
+            self.writer.add(key, message_type.__name__, payload, received_ns, int(message.stamp * 1e9),
+                            getattr(message, "source", ""))
+        except OSError as error:
+            self._failed(self.writer.episode, error)
+            self._drop_writer()
+            return
         if tag == "event" and message.kind != "reset":
             self.tracker.on_event(message)
             if not self.tracker.running and self.close_at is None:  # the episode's outcome
                 self.close_at = time.monotonic() + self.linger
 
+    def _failed(self, episode: str, error: OSError) -> None:
+        self.write_failures += 1
+        self.write_error = f"{episode}: {type(error).__name__}: {error}"
+        self.log.error("cannot record episode %s (%s); the next episode tries again", episode, error)
+
+    def _drop_writer(self) -> None:
+        """Give up the open file after a failed write (its finished chunks stay readable)."""
+        try:
+            self.writer.abandon("write error")
+        except OSError:
+            pass
+        self.writer, self.close_at = None, None
+
     def tick(self, force: bool = False) -> None:
         """Finish an ended episode's file once its linger time is over (at once with ``force``)."""
         if self.close_at is None or (not force and time.monotonic() < self.close_at):
             return
-        path = self.writer.finish(self.tracker.outcome)
+        try:
+            path = self.writer.finish(self.tracker.outcome)
+        except OSError as error:
+            self._failed(self.writer.episode, error)
+            self._drop_writer()
+            return
         self.finished.append(str(path))
+        self.write_error = None
         self.log.info("episode ended (%s): %s", self.tracker.outcome.kind, path)
         self.writer, self.close_at = None, None
 
     def flush(self) -> None:
         if self.writer is not None:
-            self.writer.flush()
+            try:
+                self.writer.flush()
+            except OSError as error:
+                self._failed(self.writer.episode, error)
+                self._drop_writer()
 
     def close(self) -> None:
         self.tick(force=True)
         if self.writer is not None:
-            self.writer.abandon("shutdown")
+            try:
+                self.writer.abandon("shutdown")
+            except OSError as error:
+                self._failed(self.writer.episode, error)
             self.writer = None
 
     def listing(self) -> list[dict]:
@@ -108,6 +151,8 @@ class EpisodeLogger:
             "rejected_total": self.rejects.total,
             "finished": len(self.finished),
             "recording": None if self.writer is None else str(self.writer.path),
+            "write_failures": self.write_failures,
+            "write_error": self.write_error,
         }
 
 

@@ -172,3 +172,29 @@ def test_a_pose_far_outside_its_course_marks_the_file_unusable_with_the_reason(t
     assert "pose 1 at (1e+06, 2e+06)" in recording.problem and "1 such pose(s)" in recording.problem
     fine = read_recording(record(tmp_path / "ok", walk(2), course="default").path)
     assert fine.problem is None and fine.unusable_reason is None
+
+
+def test_a_logger_that_cannot_write_keeps_running_says_so_and_records_again_when_it_can(tmp_path):
+    logger = EpisodeLogger("hex1", tmp_path, 4096, logging.getLogger("test"))
+
+    def episode(number):
+        name = f"p1-{number}"
+        items = [event("reset", episode=name, course="synthetic"), pose(0, 0.0, episode=name),
+                 command(0, 1, episode=name), pose(1, 1.0, 1, episode=name), command(1, 2, episode=name),
+                 pose(2, 2.0, 2, episode=name), event("goal", episode=name)]
+        for item in items:
+            tag = {"Event": "event", "Pose": "pose", "ModeCommand": "cmd"}[type(item).__name__]
+            logger.handle(tag, KEYS[type(item).__name__], msg.encode(item), 0)
+        logger.tick(force=True)
+
+    episode(1)
+    (tmp_path / recordings.DEMOS_SUBDIR).rename(tmp_path / "kept")
+    (tmp_path / recordings.DEMOS_SUBDIR).write_text("not a directory")  # every write below it fails
+    episode(2)
+    assert logger.write_failures == 1 and logger.stats()["write_error"].startswith("p1-2: ")
+    (tmp_path / recordings.DEMOS_SUBDIR).unlink()
+    (tmp_path / "kept").rename(tmp_path / recordings.DEMOS_SUBDIR)
+    episode(3)
+    assert logger.stats()["write_error"] is None and logger.stats()["finished"] == 2
+    assert [r.metadata["episode"] for r in list_recordings(tmp_path)] == ["p1-1", "p1-3"]
+    assert all(r.complete for r in list_recordings(tmp_path))
