@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
             "files": files,
             "logger_write_errors": write_errors,
             "demos": [{"file": f, "id": r["id"], "episode": r["episode"], "seed": r["seed"], "outcome": r["outcome"],
-                       "steps": r["steps"]} for f, r in zip(files, results)],
+                       "steps": r["steps"], "lost": r["lost"]} for f, r in zip(files, results)],
         }))
     else:
         for file, result in zip(files, results):

@@ -1,17 +1,24 @@
 """Recovery without manual steps: a policy killed mid-episode is restarted by its supervisor and picks the running
-episode up from the robot's next pose; the episode ends as it would, nobody resets anything."""
+episode up from the robot's next pose; a plant killed mid-demonstration is restarted and `mimic record` records
+that demonstration again and the rest; nobody resets anything."""
 
+import json
 import os
 import signal
+import subprocess
+import sys
 import threading
+import time
+from pathlib import Path
 
 from services.clients.bus import run_episode, serve_bundle
 from services.courses import load_course
 from services.experiment import offline
 from services.launcher import Supervisor
+from services.recordings import list_recordings
 from shared import keys, messages
 
-from .conftest import ROBOT, alive, stats, wait_for
+from .conftest import ROBOT, alive, free_port, stats, wait_for
 
 
 def test_a_policy_killed_mid_episode_comes_back_and_finishes_the_episode(stack, bus):
@@ -49,3 +56,39 @@ def test_a_policy_killed_mid_episode_comes_back_and_finishes_the_episode(stack, 
         report = stats(bus, "policy")
         assert report["counters"]["joined_mid_episode"] == 1 and "policy" in alive(bus)
         assert {c.source for c in episode.commands} == {"policy"}
+
+
+def _children(pid: int) -> dict[str, int]:
+    """service name -> pid of the children of ``pid`` (any of its threads) that run ``python -m services.<name>``."""
+    found = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        for child in (task / "children").read_text().split():
+            argv = Path(f"/proc/{child}/cmdline").read_bytes().split(b"\0")
+            if b"-m" in argv:
+                found[argv[argv.index(b"-m") + 1].decode().removeprefix("services.")] = int(child)
+    return found
+
+
+def test_mimic_record_survives_a_plant_killed_mid_demonstration_and_records_the_rest(tmp_path):
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    env = {**os.environ, "MIMIC_REALTIME_FACTOR": "50"}  # steps in real time / 50: the kill lands mid-demonstration
+    process = subprocess.Popen([sys.executable, "-m", "services.cli", "record", "--demos", "3", "--seed", "30",
+                                "--data", str(tmp_path), "--endpoint", endpoint, "--json"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        plant = wait_for(lambda: _children(process.pid).get("plant"), 60, "the plant to start")
+        wait_for(lambda: list(tmp_path.rglob("*.incomplete.mcap")), 60, "the first demonstration to start")
+        time.sleep(1.0)
+        os.kill(plant, signal.SIGKILL)
+        out, err = process.communicate(timeout=300)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 0, err[-3000:]
+    result = json.loads(out.strip().splitlines()[-1])
+    assert [d["seed"] for d in result["demos"]] == [30, 31, 32] and all(result["files"])
+    lost = [episode for d in result["demos"] for episode in d["lost"]]
+    assert len(lost) == 1 and "restarting it" in err
+    complete = [r for r in list_recordings(tmp_path) if r.complete]
+    assert sorted(str(r.path) for r in complete) == sorted(result["files"])  # exactly the files it reports
+    assert all(r.metadata["episode"] not in lost for r in complete)
