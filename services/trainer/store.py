@@ -63,8 +63,13 @@ class ModelStore:
         return self.directory / f"{model_id}{BLOB_SUFFIX}"
 
     def save(self, model: ModelPublic, blob: bytes) -> None:
+        """Write the blob, then its record; when either write fails (a full disk) neither stays behind."""
         _atomic_write(self._blob_path(model.id), blob)
-        _atomic_write(self.directory / f"{model.id}{META_SUFFIX}", model.model_dump_json(indent=1).encode())
+        try:
+            _atomic_write(self.directory / f"{model.id}{META_SUFFIX}", model.model_dump_json(indent=1).encode())
+        except BaseException:
+            self._blob_path(model.id).unlink(missing_ok=True)
+            raise
         with self._lock:
             self._index[model.id] = model
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from types import SimpleNamespace
 
 import httpx
 import numpy as np
@@ -281,6 +282,27 @@ def test_models_survive_a_restart(trained, recorded, client):
         assert restarted.get(f"/v1/models/{model_id}").json() == before
         assert restarted.get(f"/v1/models/{model_id}/blob").content == blob
         assert restarted.get("/v1/training-jobs").json()["count"] == 0  # job records are not persisted
+
+
+def test_a_store_write_that_fails_leaves_no_orphan_blob(tmp_path, monkeypatch):
+    from services.trainer import store as store_module
+
+    store = store_module.ModelStore(tmp_path / "models")
+    writes = []
+
+    def full_disk_on_the_record(path, data):
+        writes.append(path.name)
+        if path.suffix == store_module.META_SUFFIX:
+            raise OSError(28, "No space left on device")
+        real_write(path, data)
+
+    real_write = store_module._atomic_write
+    monkeypatch.setattr(store_module, "_atomic_write", full_disk_on_the_record)
+    record = SimpleNamespace(id="hm-full", model_dump_json=lambda indent: "{}")
+    with pytest.raises(OSError, match="No space"):
+        store.save(record, b"blob")
+    assert writes == ["hm-full.msgpack", "hm-full.json"] and list((tmp_path / "models").iterdir()) == []
+    assert store.get("hm-full") is None
 
 
 def test_a_worker_crash_fails_the_job_and_the_pool_recovers(recorded):
