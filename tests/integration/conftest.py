@@ -6,6 +6,7 @@ from __future__ import annotations
 import socket
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 import zenoh
@@ -45,6 +46,26 @@ def bus(stack):
     session = zenoh.open(client_config([stack.endpoint], wait_seconds=30.0))
     yield session
     session.close()
+
+
+def children_of(pid: int) -> dict[str, int]:
+    """service name -> pid of the direct children of ``pid`` (of any of its threads: a supervisor restarts children
+    from its monitor thread) that run ``python -m services.<name>``; threads and children that end meanwhile are
+    skipped."""
+    found = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            children = (task / "children").read_text().split()
+        except FileNotFoundError:
+            continue
+        for child in children:
+            try:
+                argv = Path(f"/proc/{child}/cmdline").read_bytes().split(b"\0")
+            except FileNotFoundError:
+                continue
+            if b"-m" in argv:
+                found[argv[argv.index(b"-m") + 1].decode().removeprefix("services.")] = int(child)
+    return found
 
 
 def wait_for(condition: Callable[[], object], timeout: float, what: str, interval: float = 0.05):

@@ -12,19 +12,7 @@ import zenoh
 from services.launcher import alive_services
 from services.zenoh_util import client_config
 
-from .conftest import ROBOT, free_port, wait_for
-
-
-def children_of(pid: int) -> dict[str, int]:
-    """service name -> pid of the direct children of ``pid`` (of any of its threads) that run
-    ``python -m services.<name>``."""
-    found = {}
-    tasks = Path(f"/proc/{pid}/task").iterdir()  # a child restarted by the supervisor's thread is that thread's
-    for child in [c for task in tasks for c in (task / "children").read_text().split()]:
-        argv = Path(f"/proc/{child}/cmdline").read_bytes().split(b"\0")
-        if b"-m" in argv:
-            found[argv[argv.index(b"-m") + 1].decode().removeprefix("services.")] = int(child)
-    return found
+from .conftest import ROBOT, children_of, free_port, wait_for
 
 
 def gone(pid: int) -> bool:

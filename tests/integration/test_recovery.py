@@ -9,7 +9,6 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 from services.clients.bus import run_episode, serve_bundle
 from services.courses import load_course
@@ -18,7 +17,7 @@ from services.launcher import Supervisor
 from services.recordings import list_recordings
 from shared import keys, messages
 
-from .conftest import ROBOT, alive, free_port, stats, wait_for
+from .conftest import ROBOT, alive, children_of, free_port, stats, wait_for
 
 
 def test_a_policy_killed_mid_episode_comes_back_and_finishes_the_episode(stack, bus):
@@ -58,17 +57,6 @@ def test_a_policy_killed_mid_episode_comes_back_and_finishes_the_episode(stack, 
         assert {c.source for c in episode.commands} == {"policy"}
 
 
-def _children(pid: int) -> dict[str, int]:
-    """service name -> pid of the children of ``pid`` (any of its threads) that run ``python -m services.<name>``."""
-    found = {}
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        for child in (task / "children").read_text().split():
-            argv = Path(f"/proc/{child}/cmdline").read_bytes().split(b"\0")
-            if b"-m" in argv:
-                found[argv[argv.index(b"-m") + 1].decode().removeprefix("services.")] = int(child)
-    return found
-
-
 def test_mimic_record_survives_a_plant_killed_mid_demonstration_and_records_the_rest(tmp_path):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     env = {**os.environ, "MIMIC_REALTIME_FACTOR": "50"}  # steps in real time / 50: the kill lands mid-demonstration
@@ -76,7 +64,7 @@ def test_mimic_record_survives_a_plant_killed_mid_demonstration_and_records_the_
                                 "--data", str(tmp_path), "--endpoint", endpoint, "--json"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
-        plant = wait_for(lambda: _children(process.pid).get("plant"), 60, "the plant to start")
+        plant = wait_for(lambda: children_of(process.pid).get("plant"), 60, "the plant to start")
         wait_for(lambda: list(tmp_path.rglob("*.incomplete.mcap")), 60, "the first demonstration to start")
         time.sleep(1.0)
         os.kill(plant, signal.SIGKILL)
