@@ -158,6 +158,15 @@ class Inbox:
 
         return session.declare_queryable(key, enqueue)
 
+    def query(self, session: zenoh.Session, key: str, tag: str, timeout: float = 2.0) -> None:
+        """Ask ``key`` without waiting: each successful reply arrives later as ``(tag, reply)``."""
+
+        def enqueue(reply: zenoh.Reply) -> None:
+            if reply.ok is not None:
+                self._put(tag, reply.ok, len(reply.ok.payload), self.max_payload)
+
+        session.get(key, handler=enqueue, timeout=timeout)
+
     def get(self, timeout: float):
         """Next ``(tag, item)``, or ``None`` after ``timeout`` seconds."""
         try:

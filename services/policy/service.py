@@ -92,9 +92,11 @@ class PolicyService:
     """All decisions of the policy process; the Zenoh loop in ``main`` only feeds it decoded messages."""
 
     def __init__(self, default_kind: str, policy_map: dict[str, str], config: BayesConfig, log: logging.Logger,
-                 pinned_model: str | None = None):
+                 pinned_model: str | None = None, max_robots: int = 256):
         """``pinned_model``: drive with this model id only (ignore every other announcement), e.g. to evaluate a
-        model trained earlier; None follows the newest model."""
+        model trained earlier; None follows the newest model. ``max_robots``: robots not in the map that it
+        follows at most (a pose for one more is counted and ignored), so its state stays bounded."""
+        self.max_robots = max_robots
         if default_kind not in (*POLICY_KINDS, OFF):
             raise ValueError(f"policy must be one of {(*POLICY_KINDS, OFF)}, got {default_kind!r}")
         self.default_kind = default_kind
@@ -107,8 +109,9 @@ class PolicyService:
         self.counters: Counter[str] = Counter()
         self.rejects = RejectCounter(log, "policy")
         self.seq = 0
-        #: robot -> episode to ask its plant for (``join``): this process started, or restarted, mid-episode
-        self.lookups: dict[str, str] = {}
+        #: robots whose plant to ask for the running episode (``join``): this process started, or restarted,
+        #: mid-episode; the main loop asks and drains it
+        self.lookups: list[str] = []
 
     # ------------------------------------------------------------------ models
     def on_model(self, key: str, payload: bytes, attachment: bytes | None) -> list:
@@ -146,6 +149,9 @@ class PolicyService:
         if kind == OFF:
             return None
         if robot not in self.robots:
+            if robot not in self.policy_map and len(self.robots) >= self.max_robots:
+                self.counters["robots_over_limit"] += 1  # e.g. a flood of poses for ever new robot ids
+                return None
             self.robots[robot] = RobotState(robot, kind)
         return self.robots[robot]
 
@@ -168,16 +174,19 @@ class PolicyService:
         if not state.tracker.on_pose(pose):
             if pose.seq > 0 and not state.tracker.is_current(pose.episode) and state.asked != pose.episode:
                 state.asked = pose.episode  # its reset went by before this process listened: ask the plant
-                self.lookups[pose.robot] = pose.episode
+                self.lookups.append(pose.robot)
             return []
         return self._decide(state, pose)
 
-    def join(self, robot: str, episode: str, reset: messages.Event) -> list:
+    def join(self, reset: messages.Event) -> list:
         """Join a running episode from the reset event its plant answered (``plant/episode``), then answer the
-        pose that was waiting; a reply for another robot, episode or kind is refused."""
-        if reset.robot != robot or reset.episode != episode or reset.kind != "reset":
-            raise ValueError(f"plant/episode of {robot} answered {reset.kind} of {reset.robot}/{reset.episode}, "
-                             f"not the reset of {episode}")
+        pose that was waiting; anything but the reset of the episode asked about is refused."""
+        state = self.robots.get(reset.robot)
+        if reset.kind != "reset" or state is None or state.asked != reset.episode:
+            raise ValueError(f"plant/episode answered {reset.kind} of {reset.robot}/{reset.episode}, not the reset "
+                             f"of an episode asked about")
+        if state.tracker.is_current(reset.episode):
+            return []  # its reset event came by meanwhile
         self.counters["joined_mid_episode"] += 1
         return self.on_event(reset)
 
@@ -245,29 +254,14 @@ def _query_model(session: zenoh.Session, service: PolicyService) -> list:
     return out
 
 
-def _join_running_episodes(session: zenoh.Session, service: PolicyService) -> list:
-    """Ask each plant in ``service.lookups`` for its running episode's reset event and join it."""
-    out = []
-    lookups, service.lookups = service.lookups, {}
-    for robot, episode in lookups.items():
-        key = keys.episode_key(robot)
-        for reply in session.get(key, timeout=1.0):
-            if reply.ok is None:
-                continue
-            try:
-                out += service.join(robot, episode, _decode_on(key, reply.ok.payload.to_bytes(), messages.Event))
-            except ValueError as error:
-                service.rejects.reject(key, error)
-    return out
-
-
 def _route(key: str) -> str | None:
-    """What a key on ``mimic/**`` carries for the policy: "model", "pose", "event", or None (anything else,
-    e.g. its own commands and beliefs); ValueError for a per-robot key with a bad robot id."""
+    """What a key on ``mimic/**`` carries for the policy: "model", "pose", "event", "episode" (a plant's answer
+    to ``plant/episode``), or None (anything else, e.g. its own commands and beliefs); ValueError for a per-robot
+    key with a bad robot id."""
     if key.startswith(f"{keys.ROOT}/models/"):
         return "model"
     robot = keys.robot_of(key)
-    return {keys.pose_key(robot): "pose", keys.events_key(robot): "event"}.get(key)
+    return {keys.pose_key(robot): "pose", keys.events_key(robot): "event", keys.episode_key(robot): "episode"}.get(key)
 
 
 def handle_batch(service: PolicyService, batch: list) -> list:
@@ -291,6 +285,8 @@ def handle_batch(service: PolicyService, batch: list) -> list:
                 held[pose.robot] = pose
             elif kind == "event":
                 out += service.on_event(_decode_on(key, sample.payload.to_bytes(), messages.Event))
+            elif kind == "episode":
+                out += service.join(_decode_on(key, sample.payload.to_bytes(), messages.Event))
         except ValueError as error:  # MessageError, a bad key, a policy refusing its input
             service.rejects.reject(key, error)
     for pose in held.values():
@@ -339,8 +335,9 @@ def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Log
                     item = inbox.get(timeout=0.0)
                 for message in handle_batch(service, batch):
                     publish(message)
-                for message in _join_running_episodes(session, service):
-                    publish(message)
+                for lookup in service.lookups:  # the plants' answers arrive in the inbox
+                    inbox.query(session, keys.episode_key(lookup), "bus")
+                service.lookups.clear()
         finally:
             for token in tokens:
                 token.undeclare()

@@ -377,3 +377,25 @@ def test_the_bayesian_policy_calls_for_help_when_it_leaves_the_demonstrations(po
     assert at >= 10 and coverage.distance(path[at])[0] > coverage.threshold_
     assert not any(d.help_reason == "coverage" for d in outcomes[False])
     assert [d.mode for d in outcomes[False][:at]] == [d.mode for d in outcomes[True][:at]]  # nothing else changes
+
+
+def test_service_state_stays_bounded_under_poses_for_ever_new_robots():
+    service = PolicyService("bayes", {"hexmapped": "knn"}, BayesConfig(), logging.getLogger("test.policy"),
+                            max_robots=8)
+    for i in range(1000):
+        service.on_pose(_pose(f"hexflood{i}", 3, (0.4, 0.5, 0.0)))
+    assert len(service.robots) == 8 and service.counters["robots_over_limit"] == 992
+    service.on_pose(_pose("hexmapped", 3, (0.4, 0.5, 0.0)))  # a robot of the map is always followed
+    assert "hexmapped" in service.robots
+
+
+def test_service_joins_only_the_episode_it_asked_its_plant_about(policies, demos):
+    service = _service()
+    service.on_model("mimic/models/m-1", policies.bundle.to_bytes(), _announced("m-1", policies.bundle.to_bytes()))
+    z = demos.pairs[0][0][5]
+    assert service.on_pose(_pose("hex1", 5, z, episode="p-9")) == [] and service.lookups == ["hex1"]
+    with pytest.raises(ValueError, match="not the reset of an episode asked about"):
+        service.join(_reset("hex1", episode="p-8"))  # a forged or stale answer
+    belief, command = service.join(_reset("hex1", episode="p-9"))
+    assert (command.episode, command.pose_seq, command.source) == ("p-9", 5, "policy")
+    assert service.counters["joined_mid_episode"] == 1
