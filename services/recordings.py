@@ -277,11 +277,10 @@ def read_recording(path: str | Path) -> Recording:
     if problem is None:
         try:
             demonstration = demos.from_poses(poses)
-            course = metadata.get("course", "")
-            if course in shipped_courses():
-                strange = demos.outside(demonstration, _bounds_of(course))
-                if strange:
-                    raise ValueError(strange)
+            bounds = _shipped_bounds(metadata.get("course", ""))
+            strange = None if bounds is None else demos.outside(demonstration, bounds)
+            if strange:
+                raise ValueError(strange)
             if demos.kind_of(demonstration) == demos.INTERVENTION:
                 if not isinstance(takeover_seq, int) or isinstance(takeover_seq, bool):
                     raise ValueError("the operator drove after the policy, but no takeover event names the pose")
@@ -293,8 +292,9 @@ def read_recording(path: str | Path) -> Recording:
 
 
 @functools.cache
-def _bounds_of(course: str) -> tuple[float, float, float, float]:
-    return load_course(course).bounds
+def _shipped_bounds(course: str) -> tuple[float, float, float, float] | None:
+    """A shipped course's geometry bounds, None for any other name; looked up once per name, not per file."""
+    return load_course(course).bounds if course in shipped_courses() else None
 
 
 def recording_files(data_dir: str | Path, robot: str | None = None) -> list[Path]:

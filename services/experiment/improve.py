@@ -37,6 +37,7 @@ from services.experiment.runner import free_port, progress
 from services.launcher import Supervisor
 from services.zenoh_util import client_config
 from shared import demos
+from shared.course import Course
 
 
 @dataclass
@@ -87,9 +88,9 @@ def summarise_round(number: int, record: dict, trials: list[dict], taught: int) 
 class _Rounds:
     """The shared parts of both arms: the session, the trainer, the trial starts of each round."""
 
-    def __init__(self, session: zenoh.Session, trainer: TrainerClient, options: ImproveOptions, avoid: list):
+    def __init__(self, session: zenoh.Session, trainer: TrainerClient, options: ImproveOptions, course: Course,
+                 avoid: list):
         self.session, self.trainer, self.options = session, trainer, options
-        course = load_course(options.course)
         self.starts = [offline.trial_starts(course, options.runs, options.seed + 1000 * (k + 1), avoid=avoid)
                        for k in range(options.rounds + 1)]
         self.seeds = [offline.trial_seeds(options.seed + 1000 * (k + 1), options.runs)
@@ -194,7 +195,7 @@ def run_improve(options: ImproveOptions) -> dict:
                           [options.seed + i for i in range(options.demos)])
         if not initial:
             raise RuntimeError("no initial demonstration reached the goal")
-        rounds = _Rounds(session, trainer, options, avoid=[d["start"] for d in initial])
+        rounds = _Rounds(session, trainer, options, course, avoid=[d["start"] for d in initial])
         rows = _takeover_arm(rounds, initial)
         fresh_rows = _fresh_arm(rounds, initial, rows) if options.compare else None
         listing = [d for d in trainer.demos() if d["robot"] == options.robot and d["course"] == options.course]
