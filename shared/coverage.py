@@ -25,9 +25,11 @@ demonstrations' is no reason on its own (the robot may be heading back to them);
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 #: poses compared per block when measuring distances (bounds the memory of the distance matrix)
 _BLOCK = 256
@@ -97,6 +99,20 @@ class DemonstrationCoverage:
             nearest[start:start + _BLOCK] = np.sqrt(np.min(np.sum((diff / self.bandwidth_) ** 2, axis=2), axis=1))
         return nearest
 
+    def _in_widths(self, X: np.ndarray) -> np.ndarray:
+        """Poses (n, d) in kernel widths, periodic axes wrapped onto [0, period / width)."""
+        Y = X / self.bandwidth_
+        box = self.periods_ / self.bandwidth_
+        for dim in np.flatnonzero(self.periods_ > 0):
+            Y[:, dim] = np.mod(Y[:, dim], box[dim])
+            Y[Y[:, dim] >= box[dim], dim] = 0.0  # mod of a tiny negative value can round up to the period
+        return Y
+
+    @functools.cached_property
+    def _tree(self) -> cKDTree:
+        """The demonstrated poses in kernel widths on the torus of the periodic axes: a query costs O(log n)."""
+        return cKDTree(self._in_widths(self.poses_), boxsize=self.periods_ / self.bandwidth_)
+
     def distance(self, X) -> np.ndarray:
         """(n,) distance of each pose (n, d) to the nearest demonstrated pose, in kernel widths."""
         if not hasattr(self, "poses_"):
@@ -105,7 +121,7 @@ class DemonstrationCoverage:
         X = X.reshape(1, -1) if X.ndim == 1 else X
         if X.ndim != 2 or X.shape[1] != self.poses_.shape[1] or not np.all(np.isfinite(X)):
             raise ValueError(f"poses must be finite and shaped (n, {self.poses_.shape[1]}), got {np.shape(X)}")
-        return self._nearest(X, self.poses_)
+        return self._tree.query(self._in_widths(X))[0]
 
     def uncovered(self, distance: float, previous: float | None) -> bool:
         """The rule (module docstring): beyond the threshold, and moving away."""

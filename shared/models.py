@@ -52,6 +52,10 @@ STATE_MOVES = ("absolute", "displacement")
 
 Periodic = Mapping[int, tuple[float, float]]
 Progress = Callable[[int, int], None]
+#: ``(pairs, X) -> (n, len(pairs))`` log mode densities ``log p(x | l, k)``, pairs as columns (l, k) of modes_
+PairLogDensities = Callable[[Sequence[tuple[int, int]], np.ndarray], np.ndarray]
+#: ``(m, X, uniforms) -> (n,)`` the state-model components of mode m drawn for the rows of X
+ComponentPicks = Callable[[int, np.ndarray, np.ndarray], np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -235,21 +239,30 @@ class StateModel:
         """``p(x'|x, m)`` for each row; x_next and x are (n, d), m a label or (n,) labels."""
         return np.exp(self.log_density(x_next, x, m))
 
-    def sample(self, x, m, rng: np.random.Generator) -> np.ndarray:
-        """Draw x' exactly from the mixture: component ∝ w_i K1(x, z_i), then x' ~ K2(·, z'_i)."""
+    def component_picks(self, m: int, X: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
+        """(n,) the component of mode m's mixture drawn for each row of X with probability ∝ w_i K1(x, z_i): the
+        first whose cumulative responsibility (in component order) reaches ``uniforms`` (n,) of the total."""
+        next_half, prev_half = self._halves(m)
+        log_resp = prev_half.log_terms(X)
+        resp = np.exp(log_resp - log_resp.max(axis=1, keepdims=True))
+        cumulative = np.cumsum(resp, axis=1)
+        picks = (cumulative < uniforms[:, None] * cumulative[:, -1:]).sum(axis=1)
+        return np.minimum(picks, next_half.n_components - 1)
+
+    def sample(self, x, m, rng: np.random.Generator, component_picks: ComponentPicks | None = None) -> np.ndarray:
+        """Draw x' exactly from the mixture: component ∝ w_i K1(x, z_i), then x' ~ K2(·, z'_i).
+        ``component_picks(m, X, uniforms)`` draws the components, as ``StateModel.component_picks`` (the
+        default) does; the filter passes its truncated kernels."""
         X = _as_states(x, self.n_dims_, "x")
         labels = _as_labels(m, len(X))
         out = np.empty_like(X)
         uniforms = rng.random(len(X))
         noise = rng.standard_normal(X.shape)
+        picks_of = component_picks or self.component_picks
         for mode in np.unique(labels):
             rows = np.flatnonzero(labels == mode)
-            next_half, prev_half = self._halves(mode)
-            log_resp = prev_half.log_terms(X[rows])
-            resp = np.exp(log_resp - log_resp.max(axis=1, keepdims=True))
-            cumulative = np.cumsum(resp, axis=1)
-            picks = (cumulative < uniforms[rows, None] * cumulative[:, -1:]).sum(axis=1)
-            picks = np.minimum(picks, next_half.n_components - 1)
+            next_half, _ = self._halves(mode)
+            picks = picks_of(int(mode), X[rows], uniforms[rows])
             start = X[rows] if self.moves_ == "displacement" else 0.0
             out[rows] = start + next_half.centers[picks] + next_half.bandwidth * noise[rows]
         return wrap(out, self.periodic_)
@@ -295,29 +308,36 @@ class ModeModel:
         except KeyError:
             raise ValueError(f"unknown mode label {m}; known modes: {self.modes_.tolist()}") from None
 
-    def _pair_logpdf(self, l: int, k: int, X: np.ndarray) -> np.ndarray:
-        return self.mixtures_[(int(self.modes_[l]), int(self.modes_[k]))].logpdf(X)
+    def pair_log_densities(self, pairs: Sequence[tuple[int, int]], X: np.ndarray) -> np.ndarray:
+        """(n, len(pairs)) ``log p(x | l, k)`` of the mode densities of ``pairs`` (columns (l, k) of ``modes_``)."""
+        return np.column_stack([self.mixtures_[(int(self.modes_[l]), int(self.modes_[k]))].logpdf(X)
+                                for l, k in pairs])
 
-    def _normalised(self, weighted_pairs, n_rows: int, logpdf) -> np.ndarray:
-        """log of ``sum_pairs w · p(x | pair)`` per next mode, normalised over next modes."""
-        joint = np.full((n_rows, len(self.modes_)), -np.inf)
-        for (l, k), weight in weighted_pairs:
-            joint[:, k] = np.logaddexp(joint[:, k], np.log(weight) + logpdf(l, k))
+    def _normalised(self, weighted_pairs, log_densities: np.ndarray) -> np.ndarray:
+        """log of ``sum_pairs w · p(x | pair)`` per next mode, normalised over next modes; ``log_densities``
+        (n, len(weighted_pairs)) holds each pair's ``log p(x | pair)``."""
+        joint = np.full((len(log_densities), len(self.modes_)), -np.inf)
+        for j, ((_, k), weight) in enumerate(weighted_pairs):
+            joint[:, k] = np.logaddexp(joint[:, k], np.log(weight) + log_densities[:, j])
         return joint - logsumexp(joint, axis=1, keepdims=True)
 
     def _pooled_pairs(self):
         total = self.counts_.sum()
         return [((l, k), self.counts_[l, k] / total) for l, k in zip(*np.nonzero(self.counts_))]
 
-    def log_proba(self, x, m) -> np.ndarray:
+    def log_proba(self, x, m, pair_log_densities: PairLogDensities | None = None) -> np.ndarray:
+        """log of ``proba``. ``pair_log_densities(pairs, X)`` evaluates the mode densities, as
+        ``ModeModel.pair_log_densities`` (the default) does exactly; the filter passes its truncated kernels."""
         X = _as_states(x, self.n_dims_, "x")
         labels = _as_labels(m, len(X))
         previous = {int(mode): self.index_of(mode) for mode in np.unique(labels)}  # unknown labels raise here
+        densities = pair_log_densities or self.pair_log_densities
         K = len(self.modes_)
         if self.pooling_ > 0:  # every pair is needed on every row: evaluate each once
             pooled_pairs = self._pooled_pairs()
-            cache = {pair: self._pair_logpdf(*pair, X) for pair, _ in pooled_pairs}
-            pooled = self._normalised(pooled_pairs, len(X), lambda l, k: cache[(l, k)])
+            table = densities([pair for pair, _ in pooled_pairs], X)
+            column = {pair: j for j, (pair, _) in enumerate(pooled_pairs)}
+            pooled = self._normalised(pooled_pairs, table)
             if self.pooling_ == 1.0:  # the previous mode has no weight left
                 return pooled
         out = np.full((len(X), K), -np.inf)
@@ -328,18 +348,19 @@ class ModeModel:
             else:  # a previous mode never seen: judge by the state alone
                 pairs = self._pooled_pairs()
             if self.pooling_ > 0:
-                logpdf = lambda l, k: cache[(l, k)][rows]  # noqa: E731
+                log_densities = table[np.ix_(rows, [column[pair] for pair, _ in pairs])]
             else:
-                logpdf = lambda l, k: self._pair_logpdf(l, k, X[rows])  # noqa: E731
-            out[rows] = self._normalised(pairs, int(rows.sum()), logpdf)
+                log_densities = densities([pair for pair, _ in pairs], X[rows])
+            out[rows] = self._normalised(pairs, log_densities)
         if self.pooling_ > 0:
             with np.errstate(divide="ignore"):
                 out = np.logaddexp(np.log1p(-self.pooling_) + out, np.log(self.pooling_) + pooled)
         return out
 
-    def proba(self, x, m) -> np.ndarray:
-        """``p(m'|x, m)`` for each row of x: shape (n, K), columns in ``modes_`` order, rows summing to 1."""
-        return np.exp(self.log_proba(x, m))
+    def proba(self, x, m, pair_log_densities: PairLogDensities | None = None) -> np.ndarray:
+        """``p(m'|x, m)`` for each row of x: shape (n, K), columns in ``modes_`` order, rows summing to 1
+        (``pair_log_densities`` as for ``log_proba``)."""
+        return np.exp(self.log_proba(x, m, pair_log_densities))
 
 
 # ---------------------------------------------------------------------------------------------- parameters

@@ -40,6 +40,7 @@ Modules, one concept each:
 from shared.filter.kernels import (
     BACKENDS,
     K1_RELATIVE_CUT,
+    TRUNCATION_WIDTHS,
     _log_mode_term_numba,
     _log_mode_term_numpy,
     _log_state_term_numba,
@@ -80,6 +81,7 @@ __all__ = [
     "ProposalSettings",
     "RaoBlackwellProposal",
     "SampleProposal",
+    "TRUNCATION_WIDTHS",
     "_PackedModeModel",
     "_PackedStateModel",
     "_log_mode_term_numba",

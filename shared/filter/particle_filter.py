@@ -19,7 +19,7 @@ from shared.filter.kernels import BACKENDS, NUMBA_AVAILABLE
 from shared.filter.periodic import period_table, wrap
 from shared.filter.proposals import PROPAGATIONS, PROPOSALS, ProposalSettings
 from shared.filter.resampling import low_variance_resample
-from shared.models import HELP_MODE
+from shared.models import HELP_MODE, _is_number
 
 
 @dataclass(frozen=True)
@@ -62,7 +62,10 @@ class ParticleFilter:
         ``shared.filter.proposals``
     help_threshold : call for help when the majority share is below this (paper: 0.25)
     init_spread : std (scalar or (d,)) of the prior around z0; None = the measurement model's ``std``
-    backend : "numba" or "numpy" for the importance kernel (identical choices)
+    backend : "numba" or "numpy" for the mode densities and the importance kernel (identical choices)
+    truncation : the mode densities sum only the kernels within this many kernel widths of a particle
+        (default ``TRUNCATION_WIDTHS``, shared/filter/kernels.py), so that a step's cost depends on the kernels
+        near the particles rather than on all of them; None sums every kernel, exactly
     measurement_injection : fraction of the particles that each step, before the correction, are redrawn
         around the measurement (z + std·ε, the measurement model's ``std``): sensor resetting (Lenser &
         Veloso 2000; mixture MCL, Thrun et al. 2005 §8.3). A data-driven motion model predicts moves *seen
@@ -103,6 +106,7 @@ class ParticleFilter:
         help_threshold: float = 0.25,
         init_spread=None,
         backend: str = ProposalSettings.backend,
+        truncation: float | None = ProposalSettings.truncation,
         measurement_injection: float = 0.0,
         known_commands: bool | str = False,
         max_measurement_lag: int = 0,
@@ -118,6 +122,7 @@ class ParticleFilter:
         self.help_threshold = help_threshold
         self.init_spread = init_spread
         self.backend = backend
+        self.truncation = truncation
         self.measurement_injection = measurement_injection
         self.known_commands = known_commands
         self.max_measurement_lag = max_measurement_lag
@@ -137,6 +142,8 @@ class ParticleFilter:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if self.truncation is not None and not (_is_number(self.truncation) and 0 < self.truncation < np.inf):
+            raise ValueError(f"truncation must be None or a positive number of kernel widths, got {self.truncation!r}")
         lag = self.max_measurement_lag
         if isinstance(lag, bool) or not isinstance(lag, (int, np.integer)) or not 0 <= lag <= 100:
             raise ValueError(f"max_measurement_lag must be an integer in [0, 100], got {lag!r}")
@@ -180,7 +187,8 @@ class ParticleFilter:
         self.t_ = 0
         self.done_: Decision | None = None
         settings = ProposalSettings(n_candidates=int(self.n_candidates), radius=self.radius,
-                                    candidate_modes=self.candidate_modes, backend=self.backend)
+                                    candidate_modes=self.candidate_modes, backend=self.backend,
+                                    truncation=self.truncation)
         self.proposal_ = PROPOSALS[self.propagation](self.model, self.rng_, self._periods, self._lows, settings)
         return self
 
@@ -240,8 +248,8 @@ class ParticleFilter:
             moved_otherwise = np.flatnonzero(self.mode_columns_ != best)
             if moved_otherwise.size and self.known_commands != "label":
                 self.particles_ = self.particles_.copy()
-                self.particles_[moved_otherwise] = self.model.state.sample(
-                    corrected[moved_otherwise], int(self.modes_[best]), self.rng_)
+                self.particles_[moved_otherwise] = self.proposal_.sample_states(
+                    corrected[moved_otherwise], np.full(moved_otherwise.size, best))
             self.mode_columns_[:] = best
             self.mode_belief_ = np.zeros_like(self.mode_belief_)
             self.mode_belief_[:, best] = 1.0

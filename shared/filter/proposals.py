@@ -13,6 +13,7 @@ majority of. Every strategy draws from the filter's own generator, so a seed fix
 
 from __future__ import annotations
 
+import functools
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -20,12 +21,16 @@ from typing import NamedTuple
 import numpy as np
 
 from shared.filter.kernels import (
+    TRUNCATION_WIDTHS,
     _log_mode_term_numba,
     _log_mode_term_numpy,
     _log_state_term_numba,
     _log_state_term_numpy,
     _PackedModeModel,
     _PackedStateModel,
+    _component_picks_numba,
+    _pair_log_densities_numba,
+    _pair_log_densities_numpy,
 )
 from shared.filter.periodic import min_image, wrap
 
@@ -41,13 +46,17 @@ class ProposalSettings:
     n_candidates    -- N_q, candidates per particle
     radius          -- η of the ball B_η(x), scalar or per dimension; None = every move of the state model + 3 widths
     candidate_modes -- one of ``CANDIDATE_MODES``
-    backend         -- "numba" or "numpy" kernels for the importance terms (identical choices)
+    backend         -- "numba" or "numpy" kernels for the mode densities and the importance terms (identical
+                       choices); the state model's draws are truncated with "numba", exact with "numpy"
+    truncation      -- the mode densities and the state model's draws use the kernels within this many widths
+                       of a particle (``TRUNCATION_WIDTHS``, shared/filter/kernels.py); None = every kernel
     """
 
     n_candidates: int = 32
     radius: float | np.ndarray | None = None
     candidate_modes: str = "uniform"
     backend: str = "numba"
+    truncation: float | None = TRUNCATION_WIDTHS
 
 
 class Propagation(NamedTuple):
@@ -75,13 +84,32 @@ def _sampled(particles: np.ndarray, columns: np.ndarray, n_modes: int) -> Propag
 class Proposal(ABC):
     """One propagation strategy, bound at ``ParticleFilter.reset`` to a fitted model, its generator, the
     state's periodic dimensions (periods, lows: (d,) each, period 0 = not periodic) and the settings. Every
-    strategy takes the same arguments, so that ``PROPOSALS`` can build any of them, and keeps what it uses."""
+    strategy takes the same arguments, so that ``PROPOSALS`` can build any of them, and keeps what it uses.
+    Every strategy evaluates ``p(m'|x, m)`` through ``mode_log_proba`` and draws from p(x'|x, m) through
+    ``sample_states``: the model's rules on its packed, truncated kernels (``settings.truncation``)."""
 
     def __init__(self, model, rng: np.random.Generator, periods: np.ndarray, lows: np.ndarray,
                  settings: ProposalSettings):
         self.model = model
         self.rng = rng
         self.modes = np.asarray(model.modes_, dtype=int)
+        self.packed_mode = _PackedModeModel.from_model(model, periods, settings.truncation)
+        pair_log_densities = _pair_log_densities_numba if settings.backend == "numba" else _pair_log_densities_numpy
+        self.pair_log_densities = functools.partial(pair_log_densities, self.packed_mode)
+        self.packed_state = _PackedStateModel.from_model(model, periods)
+        self.component_picks = None  # the model's own draws, exact
+        if settings.backend == "numba":
+            column = {int(m): k for k, m in enumerate(self.modes)}
+            self.component_picks = lambda m, X, uniforms: _component_picks_numba(
+                self.packed_state, column[m], settings.truncation, X, uniforms)
+
+    def mode_log_proba(self, X: np.ndarray, columns: np.ndarray) -> np.ndarray:
+        """(n, K) ``log p(m'|x, m)`` for states X (n, d) that arrived under the mode columns ``columns``."""
+        return self.model.mode.log_proba(X, self.modes[columns], self.pair_log_densities)
+
+    def sample_states(self, X: np.ndarray, columns: np.ndarray) -> np.ndarray:
+        """(n, d) x' drawn from p(x'|x, m) for states X (n, d) and the mode columns ``columns`` (n,)."""
+        return np.asarray(self.model.state.sample(X, self.modes[columns], self.rng, self.component_picks), dtype=float)
 
     @abstractmethod
     def propagate(self, X: np.ndarray, columns: np.ndarray, belief: np.ndarray, parents: np.ndarray) -> Propagation:
@@ -96,10 +124,10 @@ class SampleProposal(Proposal):
     """
 
     def propagate(self, X, columns, belief, parents) -> Propagation:
-        P = self.model.mode.proba(X, self.modes[columns])
+        P = np.exp(self.mode_log_proba(X, columns))
         next_columns = _categorical(P, self.rng.random(len(X)))
-        X_next = self.model.state.sample(X, self.modes[next_columns], self.rng)
-        return _sampled(np.asarray(X_next, dtype=float), next_columns.astype(np.int64), len(self.modes))
+        X_next = self.sample_states(X, next_columns)
+        return _sampled(X_next, next_columns.astype(np.int64), len(self.modes))
 
 
 class ImportanceProposal(Proposal):
@@ -130,10 +158,8 @@ class ImportanceProposal(Proposal):
         self.radius = np.broadcast_to(np.asarray(radius, dtype=float), (len(periods),)).copy()
         if not np.all(np.isfinite(self.radius) & (self.radius > 0)):
             raise ValueError(f"radius must be positive and finite, got {self.radius.tolist()}")
-        self.packed_state = _PackedStateModel.from_model(model, periods)
-        self.packed_mode = _PackedModeModel.from_model(model, periods)
         self.transition_table = None if self.uniform_modes else candidate_mode_table(model)
-        self.pooled = getattr(model.mode, "pooling_", 0.0) > 0  # the kernels know the unpooled rule only
+        self.pooled = getattr(model.mode, "pooling_", 0.0) > 0  # the mode term knows the unpooled rule only
 
     def propagate(self, X, columns, belief, parents) -> Propagation:
         n, q, d, K = len(X), self.n_candidates, X.shape[1], len(self.modes)
@@ -162,8 +188,7 @@ class ImportanceProposal(Proposal):
             log_mode = _log_mode_term_numpy(self.packed_mode, X, columns, needed)
             unseen = np.flatnonzero(~self.packed_mode.seen[columns])
         if unseen.size:
-            with np.errstate(divide="ignore"):
-                log_mode[unseen] = np.log(self.model.mode.proba(X[unseen], self.modes[columns[unseen]]))
+            log_mode[unseen] = self.mode_log_proba(X[unseen], columns[unseen])
         best = np.argmax(np.take_along_axis(log_mode, cand_k, axis=1) + log_state, axis=1)
         return _sampled(cand_x[rows, best], cand_k[rows, best], K)
 
@@ -194,9 +219,9 @@ class RaoBlackwellProposal(Proposal):
         n, K = belief.shape
         beta = np.zeros((n, K))
         for l in np.flatnonzero(belief.sum(axis=0) > 0):
-            beta += belief[:, [l]] * self.model.mode.proba(X, int(self.modes[l]))
+            beta += belief[:, [l]] * np.exp(self.mode_log_proba(X, np.full(n, l)))
         next_columns = _categorical(beta, self.rng.random(n))
-        X_next = np.asarray(self.model.state.sample(X, self.modes[next_columns], self.rng), dtype=float)
+        X_next = self.sample_states(X, next_columns)
         likelihood = np.zeros((n, K))
         for k, m in enumerate(self.modes):
             if int(m) in self.with_state and np.any(beta[:, k] > 0):
