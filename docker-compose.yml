@@ -1,9 +1,15 @@
 # The mimic services on one Zenoh router (docker-compose 1.29 / compose file 3.8).
-#   docker-compose up --build          # demonstrate on hex1 (expert teleop), imitate on hex2 (policy)
-#   curl -X POST localhost:8000/v1/training-jobs -H 'content-type: application/json' -d '{}'   # hexapod preset
-# One image (deploy/Dockerfile); deploy/mimic.env points every client at tcp/router:7447. Demonstrations and
-# models live in named volumes mounted at the logger's and the trainer's directories; the policy mounts none:
-# it gets each model bundle over the bus.
+#   mimic secrets --out deploy/secrets --tls  # once: credentials, keys, token, certificates (not committed)
+#   docker-compose up --build                  # demonstrate on hex1 (expert teleop), imitate on hex2 (policy)
+#   curl -X POST localhost:8000/v1/training-jobs -H "Authorization: Bearer $(cat deploy/secrets/trainer.token)" \
+#        -H 'content-type: application/json' -d '{}'                                   # hexapod preset
+# One image (deploy/Dockerfile); deploy/mimic.env points every client at tls/router:7447 with mutual TLS. Each
+# service gets only its own secrets (/run/secrets/...): its role's Zenoh credentials and certificate; the router the
+# user dictionary and deploy/acl.json5 (default deny, one rule set per role); the trainer the model signing key
+# and its write token; the policy the key that verifies models. The containers run as uid 1000: the secrets
+# files must be readable by it (`sudo chown -R 1000 deploy/secrets`). Demonstrations and models live in named
+# volumes mounted at the logger's and the trainer's directories; the policy mounts none: it gets each model
+# bundle over the bus.
 version: "3.8"
 
 x-mimic: &mimic
@@ -28,7 +34,20 @@ services:
     depends_on: []
     command: ["python", "-m", "services.router"]
     environment:
-      MIMIC_ZENOH_LISTEN: tcp/0.0.0.0:7447
+      MIMIC_ZENOH_LISTEN: tls/0.0.0.0:7447
+      MIMIC_ZENOH_USERS_FILE: /run/secrets/zenoh_users
+      MIMIC_ZENOH_ACL_FILE: /run/secrets/zenoh_acl
+      MIMIC_ZENOH_TLS_CERTIFICATE: /run/secrets/router_tls_certificate
+      MIMIC_ZENOH_TLS_PRIVATE_KEY: /run/secrets/router_tls_key
+      # the healthcheck's own client session logs in as the read-only view role
+      MIMIC_ZENOH_CREDENTIALS_FILE: /run/secrets/view_credentials
+    secrets:
+      - zenoh_users
+      - zenoh_acl
+      - tls_ca
+      - router_tls_certificate
+      - router_tls_key
+      - view_credentials
     healthcheck:
       <<: *alive
       test: ["CMD", "python", "-m", "services.launcher.healthcheck", "router"]
@@ -39,6 +58,14 @@ services:
     environment:
       MIMIC_ROBOT: hex1
       MIMIC_COURSE: default
+      MIMIC_ZENOH_CREDENTIALS_FILE: /run/secrets/plant_credentials
+      MIMIC_ZENOH_TLS_CERTIFICATE: /run/secrets/plant_tls_certificate
+      MIMIC_ZENOH_TLS_PRIVATE_KEY: /run/secrets/plant_tls_key
+    secrets:
+      - plant_credentials
+      - tls_ca
+      - plant_tls_certificate
+      - plant_tls_key
     healthcheck:
       <<: *alive
       test: ["CMD", "python", "-m", "services.launcher.healthcheck", "plant"]
@@ -49,6 +76,14 @@ services:
     environment:
       MIMIC_ROBOT: hex2
       MIMIC_COURSE: default
+      MIMIC_ZENOH_CREDENTIALS_FILE: /run/secrets/plant_credentials
+      MIMIC_ZENOH_TLS_CERTIFICATE: /run/secrets/plant_tls_certificate
+      MIMIC_ZENOH_TLS_PRIVATE_KEY: /run/secrets/plant_tls_key
+    secrets:
+      - plant_credentials
+      - tls_ca
+      - plant_tls_certificate
+      - plant_tls_key
     healthcheck:
       <<: *alive
       test: ["CMD", "python", "-m", "services.launcher.healthcheck", "plant"]
@@ -58,6 +93,14 @@ services:
     command: ["python", "-m", "services.logger"]
     environment:
       MIMIC_ROBOT: hex1
+      MIMIC_ZENOH_CREDENTIALS_FILE: /run/secrets/logger_credentials
+      MIMIC_ZENOH_TLS_CERTIFICATE: /run/secrets/logger_tls_certificate
+      MIMIC_ZENOH_TLS_PRIVATE_KEY: /run/secrets/logger_tls_key
+    secrets:
+      - logger_credentials
+      - tls_ca
+      - logger_tls_certificate
+      - logger_tls_key
     volumes:
       - demos:/data/demos
     healthcheck:
@@ -69,6 +112,14 @@ services:
     command: ["python", "-m", "services.teleop"]
     environment:
       MIMIC_ROBOT: hex1
+      MIMIC_ZENOH_CREDENTIALS_FILE: /run/secrets/teleop_credentials
+      MIMIC_ZENOH_TLS_CERTIFICATE: /run/secrets/teleop_tls_certificate
+      MIMIC_ZENOH_TLS_PRIVATE_KEY: /run/secrets/teleop_tls_key
+    secrets:
+      - teleop_credentials
+      - tls_ca
+      - teleop_tls_certificate
+      - teleop_tls_key
     healthcheck:
       <<: *alive
       test: ["CMD", "python", "-m", "services.launcher.healthcheck", "teleop"]
@@ -80,8 +131,20 @@ services:
       MIMIC_ROBOT: hex1
       MIMIC_HOST: 0.0.0.0
       MIMIC_PORT: "8000"
+      MIMIC_ZENOH_CREDENTIALS_FILE: /run/secrets/trainer_credentials
+      MIMIC_ZENOH_TLS_CERTIFICATE: /run/secrets/trainer_tls_certificate
+      MIMIC_ZENOH_TLS_PRIVATE_KEY: /run/secrets/trainer_tls_key
+      MIMIC_TRAINER_TOKEN_FILE: /run/secrets/trainer_token
+      MIMIC_MODEL_SIGNING_KEY_FILE: /run/secrets/model_signing_key
+    secrets:
+      - trainer_credentials
+      - tls_ca
+      - trainer_tls_certificate
+      - trainer_tls_key
+      - trainer_token
+      - model_signing_key
     ports:
-      - "8000:8000"
+      - "127.0.0.1:8000:8000"
     volumes:
       - demos:/data/demos:ro
       - models:/data/models
@@ -96,10 +159,97 @@ services:
       MIMIC_ROBOT: hex2
       MIMIC_POLICY: "off"
       MIMIC_POLICY_MAP: hex2=bayes
+      MIMIC_ZENOH_CREDENTIALS_FILE: /run/secrets/policy_credentials
+      MIMIC_ZENOH_TLS_CERTIFICATE: /run/secrets/policy_tls_certificate
+      MIMIC_ZENOH_TLS_PRIVATE_KEY: /run/secrets/policy_tls_key
+      MIMIC_MODEL_VERIFY_KEY_FILE: /run/secrets/model_verify_key
+    secrets:
+      - policy_credentials
+      - tls_ca
+      - policy_tls_certificate
+      - policy_tls_key
+      - model_verify_key
     healthcheck:
       <<: *alive
       test: ["CMD", "python", "-m", "services.launcher.healthcheck", "policy"]
 
+  view:
+    <<: *mimic
+    command: ["python", "-m", "services.view"]
+    environment:
+      MIMIC_ROBOT: hex1
+      MIMIC_HOST: 0.0.0.0
+      MIMIC_PORT: "8080"
+      MIMIC_ZENOH_CREDENTIALS_FILE: /run/secrets/view_credentials
+      MIMIC_ZENOH_TLS_CERTIFICATE: /run/secrets/view_tls_certificate
+      MIMIC_ZENOH_TLS_PRIVATE_KEY: /run/secrets/view_tls_key
+    secrets:
+      - view_credentials
+      - tls_ca
+      - view_tls_certificate
+      - view_tls_key
+    ports:
+      - "127.0.0.1:8080:8080"
+    healthcheck:
+      <<: *alive
+      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8080/stats', timeout=5)"]
+
 volumes:
   demos:
   models:
+
+# made by `mimic secrets --out deploy/secrets --tls` (deploy/secrets/ is not committed); the ACL is the committed
+# deploy/acl.json5
+secrets:
+  zenoh_users:
+    file: ./deploy/secrets/users.txt
+  zenoh_acl:
+    file: ./deploy/acl.json5
+  tls_ca:
+    file: ./deploy/secrets/tls/ca.pem
+  router_tls_certificate:
+    file: ./deploy/secrets/tls/router.pem
+  router_tls_key:
+    file: ./deploy/secrets/tls/router.key
+  trainer_token:
+    file: ./deploy/secrets/trainer.token
+  model_signing_key:
+    file: ./deploy/secrets/model-signing.key
+  model_verify_key:
+    file: ./deploy/secrets/model-verify.pub
+  plant_credentials:
+    file: ./deploy/secrets/plant.credentials
+  plant_tls_certificate:
+    file: ./deploy/secrets/tls/plant.pem
+  plant_tls_key:
+    file: ./deploy/secrets/tls/plant.key
+  logger_credentials:
+    file: ./deploy/secrets/logger.credentials
+  logger_tls_certificate:
+    file: ./deploy/secrets/tls/logger.pem
+  logger_tls_key:
+    file: ./deploy/secrets/tls/logger.key
+  teleop_credentials:
+    file: ./deploy/secrets/teleop.credentials
+  teleop_tls_certificate:
+    file: ./deploy/secrets/tls/teleop.pem
+  teleop_tls_key:
+    file: ./deploy/secrets/tls/teleop.key
+  trainer_credentials:
+    file: ./deploy/secrets/trainer.credentials
+  trainer_tls_certificate:
+    file: ./deploy/secrets/tls/trainer.pem
+  trainer_tls_key:
+    file: ./deploy/secrets/tls/trainer.key
+  policy_credentials:
+    file: ./deploy/secrets/policy.credentials
+  policy_tls_certificate:
+    file: ./deploy/secrets/tls/policy.pem
+  policy_tls_key:
+    file: ./deploy/secrets/tls/policy.key
+  view_credentials:
+    file: ./deploy/secrets/view.credentials
+  view_tls_certificate:
+    file: ./deploy/secrets/tls/view.pem
+  view_tls_key:
+    file: ./deploy/secrets/tls/view.key

@@ -19,6 +19,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "experiment": ("services.commands.experiment", "Table 1: demonstrate, train, imitate with bayes/knn/gmm/bc over the services"),
     "evaluate": ("services.commands.evaluate", "Table 1 of a model trained earlier, over the running services"),
     "improve": ("services.commands.improve", "learning from help calls: takeovers recorded, retrained, hot-swapped, round by round"),
+    "view": ("services.commands.view", "a live web page of every robot, its trail, the filter's belief and each outcome"),
+    "secrets": ("services.commands.secrets", "make the credentials, keys, token and TLS certificates of a deployment"),
     "stress": ("services.commands.stress", "Table 1 under stress: occlusion, dropouts, slip, noise, wide starts, few or sloppy demos"),
 }
 

@@ -1,15 +1,23 @@
 """Episode recordings on disk: one MCAP file per episode, written by the logger and read back by the trainer.
 
     writer = EpisodeWriter(directory, robot="hex1", reset=reset_event, chunk_size=4096)
-    writer.add(key, "Pose", payload, log_time_ns, publish_time_ns)   # payload: the msgpack bytes as received
-    writer.finish(terminal_event)                                    # or writer.abandon("reason")
+    writer.add(key, pose, log_time_ns, publish_time_ns)   # a validated message received on key
+    writer.finish(terminal_event)                          # or writer.abandon("reason")
 
     recording = read_recording(path)       # Recording: metadata, the Demonstration, counts, why it is unusable
     recording.kind, recording.training     # demonstration / intervention / trial, and what training learns from it
     list_recordings(data_dir, robot)       # every episode file under data_dir/demos, oldest first
 
-Channels are the Zenoh keys, message encoding ``msgpack``, schema the message's JSON Schema (encoding
-``jsonschema``). The file is written in small uncompressed chunks handed to the OS after every chunk, so a kill
+Every channel is JSON with a JSON Schema (schema encoding ``jsonschema``, message encoding ``json``), which
+Foxglove decodes without extensions. The bus messages keep their Zenoh keys as topics and their wire map as the
+message (``shared.messages.to_json``); beside them, in Foxglove's schemas (services/foxglove.py), under
+``mimic/<robot>/foxglove/``: ``course`` (foxglove.SceneUpdate, a shipped course's walls, obstacles, goal and
+start region), ``tf`` (foxglove.FrameTransform world -> <robot>, per measured pose), ``pose``
+(foxglove.PoseInFrame), ``body`` (the robot as a cube coloured by gait height) and ``particles``
+(foxglove.PointCloud, per belief that carries particles). Files written before the JSON channels hold msgpack
+messages (message encoding ``msgpack``) and read the same.
+
+The file is written in small uncompressed chunks handed to the OS after every chunk, so a kill
 -9 leaves every finished chunk readable. Until a clean end the file is named ``*.incomplete.mcap``; ``finish``
 renames it to ``*.mcap``. A ``demo`` metadata record is written at the start (``complete: false``) and, on a
 clean end, again with the outcome and the sample counts; it names the plant's conditions as the reset event does
@@ -23,7 +31,6 @@ records or messages cannot be decoded, or that mixes robots or episodes, comes b
 
 from __future__ import annotations
 
-import functools
 import json
 import math
 import struct
@@ -37,8 +44,9 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from services.courses import load_course, shipped_courses
-from shared import demos, messages
+from services import foxglove
+from services.courses import shipped_course
+from shared import demos, keys, messages
 
 COMPLETE_SUFFIX = ".mcap"
 INCOMPLETE_SUFFIX = ".incomplete.mcap"
@@ -47,6 +55,8 @@ METADATA_NAME = "demo"
 DEMOS_SUBDIR = "demos"
 #: the schemas a recording holds, by the name of their MCAP schema record's first part
 RECORDED_SCHEMAS = ("Pose", "ModeCommand", "Event", "Belief")
+#: how each message encoding of a recording's bus channels is decoded (msgpack: files written before JSON)
+DECODERS = {"json": messages.from_json, "msgpack": messages.decode}
 #: the reset event's entries that name the plant's conditions (services.plant.sim.PlantConditions.metadata)
 CONDITION_PREFIX = "condition_"
 
@@ -97,34 +107,48 @@ class EpisodeWriter:
         self._file = open(self.path, "wb")
         self._writer = Writer(_FlushingStream(self._file), chunk_size=chunk_size, compression=CompressionType.NONE)
         self._writer.start(profile="mimic", library="mimic-logger")
-        self._schemas = {
-            name: self._writer.register_schema(
-                name=f"{name}/v{messages.VERSIONS[name]}",
-                encoding="jsonschema",
-                data=json.dumps(messages.json_schema(messages.SCHEMAS[name])).encode(),
-            )
-            for name in RECORDED_SCHEMAS
-        }
+        schemas = {f"{name}/v{messages.VERSIONS[name]}": messages.json_schema(messages.SCHEMAS[name])
+                   for name in RECORDED_SCHEMAS} | foxglove.SCHEMAS
+        self._schemas = {name: self._writer.register_schema(name=name, encoding="jsonschema",
+                                                            data=json.dumps(schema).encode())
+                         for name, schema in schemas.items()}
         self._channels: dict[str, int] = {}
+        self._sequences: Counter[str] = Counter()
         self._writer.add_metadata(METADATA_NAME, self.metadata)
+        course = shipped_course(self.metadata["course"])
+        if course is not None:
+            stamp_ns = int(reset.stamp * 1e9)
+            self._add_foxglove("course", "foxglove.SceneUpdate", foxglove.scene_update(course, stamp_ns), stamp_ns,
+                               stamp_ns)
 
-    def add(self, key: str, schema: str, payload: bytes, log_time_ns: int, publish_time_ns: int,
-            source: str = "") -> None:
-        """Append one already validated message received on ``key``."""
-        if key not in self._channels:
-            self._channels[key] = self._writer.register_channel(
-                topic=key, message_encoding="msgpack", schema_id=self._schemas[schema]
-            )
+    def _write(self, topic: str, schema: str, text: str, log_time_ns: int, publish_time_ns: int) -> None:
+        if topic not in self._channels:
+            self._channels[topic] = self._writer.register_channel(topic=topic, message_encoding="json",
+                                                                  schema_id=self._schemas[schema])
+        self._sequences[topic] += 1
+        self._writer.add_message(self._channels[topic], log_time=log_time_ns, publish_time=publish_time_ns,
+                                 data=text.encode(), sequence=self._sequences[topic])
+
+    def _add_foxglove(self, name: str, schema: str, message: dict, log_time_ns: int, publish_time_ns: int) -> None:
+        self._write(foxglove_topic(self.robot, name), schema, json.dumps(message, separators=(",", ":")),
+                    log_time_ns, publish_time_ns)
+
+    def add(self, key: str, message, log_time_ns: int, publish_time_ns: int) -> None:
+        """Append one validated bus message received on ``key``, and its Foxglove views (pose, particles)."""
+        schema = type(message).__name__
+        self._write(key, f"{schema}/v{messages.VERSIONS[schema]}", messages.to_json(message), log_time_ns,
+                    publish_time_ns)
         self.counts[schema] += 1
-        if source:
-            self.sources.add(source)
-        self._writer.add_message(
-            self._channels[key],
-            log_time=log_time_ns,
-            publish_time=publish_time_ns,
-            data=payload,
-            sequence=self.counts[schema],
-        )
+        if getattr(message, "source", ""):
+            self.sources.add(message.source)
+        if isinstance(message, messages.Pose) and message.measured:
+            for name, fox_schema, view in (("tf", "foxglove.FrameTransform", foxglove.frame_transform(message)),
+                                           ("pose", "foxglove.PoseInFrame", foxglove.pose_in_frame(message)),
+                                           ("body", "foxglove.SceneUpdate", foxglove.robot_body(message))):
+                self._add_foxglove(name, fox_schema, view, log_time_ns, publish_time_ns)
+        elif isinstance(message, messages.Belief) and message.particles:
+            self._add_foxglove("particles", "foxglove.PointCloud", foxglove.point_cloud(message), log_time_ns,
+                               publish_time_ns)
 
     def flush(self) -> None:
         """Close the chunk in progress so everything received so far survives a crash."""
@@ -157,6 +181,11 @@ class EpisodeWriter:
         """No clean end (new reset, shutdown): close the file but keep it flagged incomplete."""
         self._close(f"incomplete:{reason}", complete=False)
         return self.path
+
+
+def foxglove_topic(robot: str, name: str) -> str:
+    """Topic of one of a recording's Foxglove channels, beside the robot's bus keys."""
+    return f"{keys.ROOT}/{robot}/foxglove/{name}"
 
 
 def _metadata_text(value) -> str:
@@ -243,6 +272,7 @@ def read_recording(path: str | Path) -> Recording:
     path = Path(path)
     schema_names: dict[int, str] = {}
     channels: dict[int, str] = {}
+    decoders: dict[int, object] = {}
     metadata: dict[str, str] = {}
     counts = dict.fromkeys(RECORDED_SCHEMAS, 0)
     poses: list[messages.Pose] = []
@@ -257,9 +287,13 @@ def read_recording(path: str | Path) -> Recording:
                     schema_names[record.id] = record.name
                 elif isinstance(record, Channel):
                     channels[record.id] = schema_names.get(record.schema_id, "").split("/")[0]
+                    decoders[record.id] = DECODERS.get(record.message_encoding)
                 elif isinstance(record, Message) and channels.get(record.channel_id) in counts:
                     schema = channels[record.channel_id]
-                    message = messages.decode(record.data, messages.SCHEMAS[schema])
+                    decoder = decoders[record.channel_id]
+                    if decoder is None:
+                        raise messages.MessageError(f"channel {record.channel_id} has an unknown message encoding")
+                    message = decoder(record.data, messages.SCHEMAS[schema])
                     if schema == "Pose":
                         poses.append(message)
                     elif schema == "Event" and message.kind == "takeover" and takeover_seq is None:
@@ -291,10 +325,10 @@ def read_recording(path: str | Path) -> Recording:
     return Recording(path, metadata, demonstration, counts, truncated, problem, takeover_seq, model_id)
 
 
-@functools.cache
 def _shipped_bounds(course: str) -> tuple[float, float, float, float] | None:
-    """A shipped course's geometry bounds, None for any other name; looked up once per name, not per file."""
-    return load_course(course).bounds if course in shipped_courses() else None
+    """A shipped course's geometry bounds, None for any other name."""
+    shipped = shipped_course(course)
+    return None if shipped is None else shipped.bounds
 
 
 def recording_files(data_dir: str | Path, robot: str | None = None) -> list[Path]:

@@ -20,6 +20,7 @@ from collections.abc import Callable
 
 import zenoh
 
+from services.security.auth import BusAuth
 from shared.messages import MAX_MESSAGE_BYTES
 
 
@@ -44,10 +45,13 @@ def _base(mode: str, connect: list[str], listen: list[str]) -> zenoh.Config:
     return conf
 
 
-def client_config(connect: list[str], wait_seconds: float | None = None) -> zenoh.Config:
+def client_config(connect: list[str], wait_seconds: float | None = None, auth: BusAuth | None = None
+                  ) -> zenoh.Config:
     """A client that connects only to ``connect`` (its router) and reconnects whenever the router returns.
 
-    ``zenoh.open`` waits for the router forever, or at most ``wait_seconds`` and then raises ``ZError``.
+    ``zenoh.open`` waits for the router forever, or at most ``wait_seconds`` and then raises ``ZError`` (so does
+    a router that refuses the credentials). ``auth``: the process's identity, by default the one its
+    environment gives (services/security/auth.py).
     """
     if not connect:
         raise ValueError("a client needs at least one connect endpoint, e.g. 'tcp/127.0.0.1:7447'")
@@ -58,14 +62,15 @@ def client_config(connect: list[str], wait_seconds: float | None = None) -> zeno
     # retry quickly: services come up in any order and a restarted router is found again within ~0.5 s
     retry = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}
     conf.insert_json5("connect/retry", json.dumps(retry))
-    return conf
+    return (BusAuth.from_env() if auth is None else auth).apply(conf, router=False)
 
 
-def router_config(listen: list[str]) -> zenoh.Config:
-    """A router listening only on ``listen``."""
+def router_config(listen: list[str], auth: BusAuth | None = None) -> zenoh.Config:
+    """A router listening only on ``listen``, with the user dictionary, access control and TLS files of ``auth``
+    (by default its environment's)."""
     if not listen:
         raise ValueError("a router needs at least one listen endpoint, e.g. 'tcp/127.0.0.1:7447'")
-    return _base("router", [], listen)
+    return (BusAuth.from_env() if auth is None else auth).apply(_base("router", [], listen), router=True)
 
 
 def stop_on_signals() -> threading.Event:

@@ -6,9 +6,10 @@
     pose = msg.decode(data, msg.Pose)        # raises msg.MessageError (a ValueError) on any bad input
     msg.encoding_of(msg.Pose)                # 'application/msgpack;Pose/v1', the Zenoh encoding string
     msg.json_schema(msg.Pose)                # JSON Schema of the wire form (MCAP channel schema)
+    text = msg.to_json(pose); msg.from_json(text, msg.Pose)   # the same map as JSON (recordings, the live view)
 
 Every message travels as one msgpack map holding its fields plus ``_schema`` (the class name) and ``_v`` (the
-schema version). ``decode`` trusts nothing: it caps the size, checks the schema name and version, the exact
+schema version); its JSON form is the same map (mode keys as strings). ``decode`` trusts nothing: it caps the size, checks the schema name and version, the exact
 field set, each field's type, finiteness and range, and reports the first problem in one ``MessageError``.
 
 Episodes (the protocol every service follows, shared/episodes.py tracks it): the plant names each episode with
@@ -21,6 +22,7 @@ answers; the plant executes a command only if it answers its current pose of its
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from dataclasses import dataclass
 from typing import Any, TypeVar
@@ -28,7 +30,7 @@ from typing import Any, TypeVar
 import msgpack
 
 from shared.gait import HEIGHTS, MODE_NAMES
-from shared.keys import validate_id, validate_robot
+from shared.keys import robot_of, validate_id, validate_robot
 
 #: bytes; a bus message is a few hundred bytes, anything near this is hostile
 MAX_MESSAGE_BYTES = 64 * 1024
@@ -40,6 +42,8 @@ EVENT_KINDS = ("reset", "goal", "collision", "help", "timeout", "watchdog", "tak
 #: outcomes that end a demonstration
 TERMINAL_EVENT_KINDS = frozenset({"goal", "collision", "help", "timeout"})
 MAX_DETAIL_ITEMS = 32
+#: a belief carries at most this many particles (x, y, θ): a bounded cloud to draw, not the filter's state
+MAX_BELIEF_PARTICLES = 256
 MAX_TEXT = 256
 _SCHEMA_FIELD = "_schema"
 _VERSION_FIELD = "_v"
@@ -286,7 +290,8 @@ class ResetReply:
 @dataclass(frozen=True)
 class Belief:
     """The policy's belief when it answered pose ``pose_seq`` of ``episode``: next-mode probabilities, their
-    argmax, the pose estimate (particle mean) and its spread, and the model the policy ran."""
+    argmax, the pose estimate (particle mean) and its spread, the model the policy ran and, for a particle
+    filter, a sample of its particles (x, y, θ) to draw; empty for the baselines and in version 3 messages."""
 
     robot: str
     episode: str
@@ -298,6 +303,7 @@ class Belief:
     mean: tuple[float, float, float]
     spread: tuple[float, float, float]
     model_id: str
+    particles: tuple[tuple[float, float, float], ...] = ()
 
     def validated(self) -> Belief:
         probabilities = self.mode_probabilities
@@ -310,6 +316,8 @@ class Belief:
         total = sum(clean.values())
         if abs(total - 1.0) > 1e-3:
             raise MessageError(f"mode_probabilities must sum to 1 (within 1e-3), got {total}")
+        if not isinstance(self.particles, (list, tuple)) or len(self.particles) > MAX_BELIEF_PARTICLES:
+            raise MessageError(f"particles must be a list of at most {MAX_BELIEF_PARTICLES} (x, y, theta)")
         return Belief(
             robot=_robot("robot", self.robot),
             episode=_episode("episode", self.episode),
@@ -321,6 +329,7 @@ class Belief:
             mean=_vector("mean", self.mean, 3),  # type: ignore[arg-type]
             spread=_vector("spread", self.spread, 3, low=0.0),  # type: ignore[arg-type]
             model_id=_text("model_id", self.model_id),
+            particles=tuple(_vector(f"particles[{i}]", p, 3) for i, p in enumerate(self.particles)),
         )
 
 
@@ -350,8 +359,11 @@ SCHEMAS: dict[str, type] = {
     cls.__name__: cls for cls in (Pose, ModeCommand, Event, ResetRequest, ResetReply, Belief, ModelAnnouncement)
 }
 #: wire version of every schema; bump one when its fields change
-VERSIONS: dict[str, int] = {name: 1 for name in SCHEMAS} | {"Pose": 2, "ModeCommand": 2, "Event": 2, "Belief": 3,
+VERSIONS: dict[str, int] = {name: 1 for name in SCHEMAS} | {"Pose": 2, "ModeCommand": 2, "Event": 2, "Belief": 4,
                                                              "ResetReply": 2, "ResetRequest": 2}
+#: older versions still read (recordings outlive the code that wrote them): the fields they lack, with the value
+#: they mean
+OLDER_VERSIONS: dict[tuple[str, int], dict[str, Any]] = {("Belief", 3): {"particles": []}}
 
 Message = TypeVar("Message")
 
@@ -366,20 +378,25 @@ def _wire(message: Any) -> dict[str, Any]:
         if dataclasses.is_dataclass(value):
             value = _wire(value)
         elif isinstance(value, tuple):
-            value = list(value)
+            value = [list(item) if isinstance(item, tuple) else item for item in value]
         fields[field.name] = value
     return fields
 
 
 def encode(message: Any) -> bytes:
     """Validate ``message`` and pack it with its schema name and version; ``MessageError`` if invalid."""
+    return msgpack.packb(_tagged_wire(message), use_bin_type=True)
+
+
+def _tagged_wire(message: Any) -> dict[str, Any]:
+    """The validated message's wire map with its schema name and version."""
     name = type(message).__name__
     if SCHEMAS.get(name) is not type(message):
         raise MessageError(f"cannot encode {name}: expected one of {sorted(SCHEMAS)}")
     wire = _wire(message.validated())
     wire[_SCHEMA_FIELD] = name
     wire[_VERSION_FIELD] = VERSIONS[name]
-    return msgpack.packb(wire, use_bin_type=True)
+    return wire
 
 
 def _nested(expected_type: type[Message], name: str, fields: dict[str, Any]) -> Message:
@@ -408,18 +425,79 @@ def decode(data: bytes | bytearray | memoryview, expected_type: type[Message]) -
         raise MessageError(f"payload is not one msgpack object: {type(error).__name__}: {error}") from None
     if not isinstance(wire, dict):
         raise MessageError(f"payload must be a msgpack map, got {type(wire).__name__}")
+    return _from_wire(wire, expected_type)
+
+
+def decode_on(key: str, data: bytes | bytearray | memoryview, expected_type: type[Message]) -> Message:
+    """Decode a per-robot message received on ``key`` and check that its robot is the key's."""
+    message = decode(data, expected_type)
+    try:
+        robot = robot_of(key)
+    except ValueError as error:
+        raise MessageError(str(error)) from None
+    if message.robot != robot:
+        raise MessageError(f"robot {message.robot!r} does not match key {key!r}")
+    return message
+
+
+def _from_wire(wire: dict, expected_type: type[Message]) -> Message:
+    """Validate one unpacked wire map (msgpack or JSON) as a message of ``expected_type``."""
+    name = expected_type.__name__
     schema = wire.pop(_SCHEMA_FIELD, None)
     version = wire.pop(_VERSION_FIELD, None)
     if schema != name:
         raise MessageError(f"schema must be {name!r}, got {schema!r}")
     if version != VERSIONS[name]:
-        raise MessageError(f"{name} version must be {VERSIONS[name]}, got {version!r}")
+        if isinstance(version, bool) or not isinstance(version, int) or (name, version) not in OLDER_VERSIONS:
+            raise MessageError(f"{name} version must be {VERSIONS[name]}, got {version!r}")
+        absent = OLDER_VERSIONS[(name, version)]
+        if absent.keys() & wire.keys():
+            raise MessageError(f"{name} version {version} has no field {sorted(absent.keys() & wire.keys())}")
+        wire = {**wire, **absent}
     try:
         return _nested(expected_type, name, wire)
     except MessageError:
         raise
     except (TypeError, ValueError, OverflowError) as error:
         raise MessageError(f"{name}: {error}") from None
+
+
+def to_json(message: Any) -> str:
+    """The message's wire map as JSON text (mode keys as strings, JSON's only key type); validated first."""
+    wire = _tagged_wire(message)
+    if isinstance(message, Belief):
+        wire["mode_probabilities"] = {str(mode): p for mode, p in wire["mode_probabilities"].items()}
+    return json.dumps(wire, separators=(",", ":"), allow_nan=False)
+
+
+def from_json(text: str | bytes, expected_type: type[Message]) -> Message:
+    """Parse and validate the JSON form of one message; any problem raises ``MessageError``."""
+    name = getattr(expected_type, "__name__", repr(expected_type))
+    if SCHEMAS.get(name) is not expected_type:
+        raise MessageError(f"cannot decode into {name}: expected one of {sorted(SCHEMAS)}")
+    if len(text) > MAX_MESSAGE_BYTES:
+        raise MessageError(f"payload of {len(text)} bytes exceeds the {MAX_MESSAGE_BYTES}-byte cap")
+    try:
+        wire = json.loads(text, parse_constant=_no_constant)
+    except (ValueError, RecursionError) as error:
+        raise MessageError(f"payload is not one JSON object: {error}") from None
+    if not isinstance(wire, dict):
+        raise MessageError(f"payload must be a JSON object, got {type(wire).__name__}")
+    if name == "Belief" and isinstance(wire.get("mode_probabilities"), dict):
+        wire["mode_probabilities"] = {_mode_key(key): p for key, p in wire["mode_probabilities"].items()}
+    return _from_wire(wire, expected_type)
+
+
+def _no_constant(constant: str):
+    raise ValueError(f"{constant} is not a number JSON allows")
+
+
+def _mode_key(key: str) -> int:
+    """A JSON object key naming a mode code ("-1", "4") as the int the message holds."""
+    try:
+        return int(key)
+    except ValueError:
+        raise MessageError(f"mode_probabilities key must be a mode code, got {key!r}") from None
 
 
 def encoding_of(message_type: type) -> str:
@@ -494,13 +572,14 @@ _PROPERTIES: dict[str, dict[str, Any]] = {
         "stamp": {"type": "number", "minimum": 0},
         "mode_probabilities": {
             "type": "object",
-            "description": "mode code -> probability (msgpack integer keys)",
+            "description": "mode code -> probability (integer keys in msgpack, their decimal text in JSON)",
             "additionalProperties": {"type": "number", "minimum": 0, "maximum": 1},
         },
         "majority": _MODE,
         "mean": _TRIPLE,
         "spread": {"type": "array", "items": {"type": "number", "minimum": 0}, "minItems": 3, "maxItems": 3},
         "model_id": _STR,
+        "particles": {"type": "array", "items": _TRIPLE, "maxItems": MAX_BELIEF_PARTICLES},
     },
     "ModelAnnouncement": {
         "model_id": _ROBOT,

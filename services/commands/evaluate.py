@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 
 from services.commands.experiment import add_trial_arguments, format_table
 from shared.keys import validate_id
@@ -31,6 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the trainer's base URL (default: %(default)s)")
     parser.add_argument("--robot", default=os.environ.get("MIMIC_ROBOT", "hex1"),
                         help="robot id the evaluation plants are named after (default: %(default)s)")
+    parser.add_argument("--data", type=Path, default=Path(os.environ.get("MIMIC_DATA_DIR", "data")),
+                        help="the running services' data directory: trials are recorded there, and the bus credentials "
+                             "are its secrets/ (`mimic up` makes them; default: %(default)s)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -41,7 +45,8 @@ def run(args: argparse.Namespace) -> int:
 
     options = EvaluationOptions(model_id=args.model, course=args.course, runs=args.runs, policies=args.policies,
                                 seed=args.seed, out=args.out, endpoint=args.endpoint, trainer_url=args.trainer,
-                                robot=args.robot, verbose=args.verbose, bayes_config=args.bayes_config)
+                                robot=args.robot, verbose=args.verbose, bayes_config=args.bayes_config,
+                                data=args.data)
     try:
         result = run_evaluation(options)
     except (RuntimeError, ValueError) as error:

@@ -33,16 +33,18 @@ def run(args: argparse.Namespace) -> int:
 
     from services.clients.bus import locate_files, record_demonstrations
     from services.launcher import RECORDING_SERVICES, Supervisor, running_services
+    from services.security.local import SECRETS_SUBDIR, LocalSecrets
     from services.zenoh_util import client_config, query_json
     from shared import keys
 
     if args.demos < 1:
         print("mimic record: --demos must be at least 1", file=sys.stderr)
         return 2
-    running = running_services(args.endpoint, args.robot)
+    secrets = LocalSecrets.load_or_create(args.data / SECRETS_SUBDIR)
+    running = running_services(args.endpoint, args.robot, secrets.auth("experiment"))
     missing = [name for name in RECORDING_SERVICES if name not in running]
     with Supervisor(args.endpoint, args.robot, args.data, extra_env={"MIMIC_COURSE": args.course}, echo=False,
-                    restart=True) as group:
+                    restart=True, secrets=secrets) as group:
         try:
             if missing:
                 print(f"mimic record: starting {', '.join(missing)} on {args.endpoint}", file=sys.stderr)
@@ -50,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
                 group.wait_alive(timeout=60.0)
             if "logger" in running:
                 print("mimic record: using the running logger (its data directory, not --data)", file=sys.stderr)
-            with zenoh.open(client_config([args.endpoint], wait_seconds=10.0)) as session:
+            with zenoh.open(client_config([args.endpoint], wait_seconds=10.0, auth=group.client_auth)) as session:
                 seeds = [args.seed + i for i in range(args.demos)]
                 results = record_demonstrations(session, args.robot, args.course, seeds, args.demo_timeout)
                 locate_files(session, args.robot, results)

@@ -1,6 +1,7 @@
 """``mimic up [--teleop] [--endpoint tcp/127.0.0.1:7447] [--robot hex1] [--data DIR] [--course NAME]
 [--trainer-port 8000]``: run router + plant + logger + trainer (+ the expert teleop) until Ctrl-C or until one of
-them dies."""
+them dies. The bus is authenticated, access-controlled and models are signed with the secrets in
+``<data>/secrets`` (made at the first start; ``mimic evaluate`` and ``mimic record`` use the same)."""
 
 from __future__ import annotations
 
@@ -24,9 +25,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from services.launcher import run_stack
+    from services.security.local import SECRETS_SUBDIR, LocalSecrets
     from services.zenoh_util import stop_on_signals
 
     names = ["router", "plant", "logger", "trainer"] + (["teleop"] if args.teleop else [])
     env = {"MIMIC_COURSE": args.course, "MIMIC_PORT": str(args.trainer_port)}
+    secrets = LocalSecrets.load_or_create(args.data / SECRETS_SUBDIR)
     return run_stack(names, args.endpoint, args.robot, args.data, stop_on_signals(), extra_env=env,
-                     timeout=args.timeout)
+                     timeout=args.timeout, secrets=secrets)

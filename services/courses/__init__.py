@@ -3,12 +3,14 @@
     from services.courses import load_course, shipped_courses
     course = load_course("default")            # a shipped course by name, or a path to a TOML file
     shipped_courses()                          # ['default', 'long', 'mirrored']
+    shipped_course("default")                  # the shipped course of that name, None for any other name
 
 The file format and its validation are ``shared.course.Course``'s (``Course.from_toml``).
 """
 
 from __future__ import annotations
 
+import functools
 from importlib import resources
 from pathlib import Path
 
@@ -35,3 +37,10 @@ def load_course(path_or_name: str | Path, gait: GaitParams = GaitParams()) -> Co
             raise ValueError(f"unknown course {name!r}; expected a .toml path or one of {shipped_courses()}")
         text = resources.files("services.courses").joinpath(f"{name}.toml").read_text()
     return Course.from_toml(text, f"course {str(path_or_name)!r}", gait)
+
+
+@functools.cache
+def shipped_course(name: str) -> Course | None:
+    """The shipped course of that name, None for any other name (a course file named by a reset event need not
+    exist where its messages are recorded or shown); loaded once per name."""
+    return load_course(name) if name in shipped_courses() else None

@@ -35,6 +35,7 @@ from services.courses import load_course
 from services.experiment import figures, offline
 from services.experiment.runner import free_port, progress
 from services.launcher import Supervisor
+from services.security.local import throwaway_secrets
 from services.zenoh_util import client_config
 from shared import demos
 from shared.course import Course
@@ -175,19 +176,20 @@ def run_improve(options: ImproveOptions) -> dict:
            "MIMIC_POLICY_MAP": f"{options.robot}=bayes"}
     with contextlib.ExitStack() as stack:
         progress(f"starting the services on {endpoint} (trainer on port {trainer_port})")
+        secrets = throwaway_secrets(stack)
         main = stack.enter_context(Supervisor(endpoint, options.robot, options.data, extra_env=env,
-                                              echo=options.verbose, restart=True))
+                                              echo=options.verbose, restart=True, secrets=secrets))
         main.start(["router"])
         main.wait_alive(timeout=60.0)
         main.start(["plant", "logger", "teleop", "trainer", "policy"])
         if options.compare:
             fresh = stack.enter_context(Supervisor(endpoint, f"{options.robot}-fresh", options.data, extra_env=env,
-                                                   echo=options.verbose, restart=True))
+                                                   echo=options.verbose, restart=True, secrets=secrets))
             fresh.start(["plant", "logger", "teleop"])
             fresh.wait_alive(timeout=120.0)
         main.wait_alive(timeout=120.0)
-        session = stack.enter_context(zenoh.open(client_config([endpoint], wait_seconds=30.0)))
-        trainer = stack.enter_context(TrainerClient(f"http://127.0.0.1:{trainer_port}"))
+        session = stack.enter_context(zenoh.open(client_config([endpoint], wait_seconds=30.0, auth=main.client_auth)))
+        trainer = stack.enter_context(TrainerClient(f"http://127.0.0.1:{trainer_port}", token=main.trainer_token))
         trainer.wait_healthy()
 
         progress(f"recording {options.demos} initial demonstration(s) of {options.course!r}")

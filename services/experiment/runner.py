@@ -40,6 +40,7 @@ from services.clients.trainer import TrainerClient
 from services.courses import load_course
 from services.experiment import figures, offline
 from services.launcher import Supervisor
+from services.security.local import SECRETS_SUBDIR, LocalSecrets, throwaway_secrets
 from services.policy.policies import POLICY_KINDS, BayesConfig, PolicyDecision, TrainedPolicies
 from services.zenoh_util import client_config
 from shared import keys
@@ -60,6 +61,9 @@ class EvaluationOptions:
     out: Path = Path("out/evaluate")
     endpoint: str = "tcp/127.0.0.1:7447"
     trainer_url: str = "http://127.0.0.1:8000"
+    #: the running services' data directory: trials are recorded under it, and its ``secrets`` (``mimic up`` makes
+    #: them) are the bus credentials; no secrets there: an open bus
+    data: Path = Path("data")
     robot: str = "hex1"
     verbose: bool = False
     trial_timeout: float = 120.0
@@ -161,21 +165,22 @@ def run_trial(session: zenoh.Session, robot: str, kind: str, course: str, start,
 
 
 def _start_evaluation(stack: contextlib.ExitStack, endpoint: str, robot: str, course: str,
-                      policies: tuple[str, ...], model_id: str | None, bayes_config: dict, verbose: bool) -> None:
-    """One plant per policy kind (robot ``<robot>-<kind>``) and a policy process driving them; ``model_id`` pins
-    the policy to that model (None: it follows the newest)."""
+                      policies: tuple[str, ...], model_id: str | None, bayes_config: dict, verbose: bool,
+                      data: Path, secrets: LocalSecrets | None) -> None:
+    """One plant and one logger per policy kind (robot ``<robot>-<kind>``: every trial is recorded in ``data``)
+    and a policy process driving them; ``model_id`` pins the policy to that model (None: it follows the newest)."""
     policy_map = ",".join(f"{imitator(robot, kind)}={kind}" for kind in policies)
     env = {"MIMIC_COURSE": course, "MIMIC_POLICY": "off", "MIMIC_POLICY_MAP": policy_map,
            "MIMIC_BAYES_CONFIG": json.dumps(bayes_config)}
     if model_id is not None:
         env["MIMIC_MODEL_ID"] = model_id
-    # the evaluation processes keep no data: their data directory is never written
-    groups = [stack.enter_context(Supervisor(endpoint, robot, Path("."), extra_env=env, echo=verbose, restart=True))]
+    groups = [stack.enter_context(Supervisor(endpoint, robot, data, extra_env=env, echo=verbose, restart=True,
+                                             secrets=secrets))]
     groups[0].start(["policy"])
     for kind in policies:
-        group = stack.enter_context(Supervisor(endpoint, imitator(robot, kind), Path("."), extra_env=env,
-                                               echo=verbose, restart=True))
-        group.start(["plant"])
+        group = stack.enter_context(Supervisor(endpoint, imitator(robot, kind), data, extra_env=env,
+                                               echo=verbose, restart=True, secrets=secrets))
+        group.start(["plant", "logger"])
         groups.append(group)
     for group in groups:
         group.wait_alive(timeout=120.0)
@@ -252,14 +257,16 @@ def run_evaluation(options: EvaluationOptions) -> dict:
     load_course(options.course)  # a bad course fails here, before any process starts
     config = BayesConfig.from_dict(options.bayes_config)
     clock = time.monotonic()
+    secrets = LocalSecrets.load_if_made(options.data / SECRETS_SUBDIR)
     with contextlib.ExitStack() as stack:
-        trainer = stack.enter_context(TrainerClient(options.trainer_url))
+        trainer = stack.enter_context(TrainerClient(options.trainer_url, token=None if secrets is None else secrets.trainer_token))
         trainer.wait_healthy(timeout=10.0)
         trainer.model(options.model_id)  # an unknown model fails here
         progress(f"starting the evaluation plants and a policy pinned to {options.model_id} on {options.endpoint}")
         _start_evaluation(stack, options.endpoint, options.robot, options.course, options.policies,
-                          options.model_id, options.bayes_config, options.verbose)
-        session = stack.enter_context(zenoh.open(client_config([options.endpoint], wait_seconds=30.0)))
+                          options.model_id, options.bayes_config, options.verbose, options.data, secrets)
+        auth = None if secrets is None else secrets.auth("experiment")
+        session = stack.enter_context(zenoh.open(client_config([options.endpoint], wait_seconds=30.0, auth=auth)))
         result = evaluate(session, trainer, options.model_id, options.course, options.runs, options.policies,
                           options.seed, options.robot, options.out, config, options.trial_timeout)
     result["seconds"] = round(time.monotonic() - clock, 1)
@@ -278,14 +285,15 @@ def run_experiment(options: ExperimentOptions) -> dict:
     with contextlib.ExitStack() as stack:
         progress(f"starting the services on {endpoint} (trainer on port {trainer_port})")
         env = {"MIMIC_COURSE": options.course, "MIMIC_PORT": str(trainer_port)}
+        secrets = throwaway_secrets(stack)
         main = stack.enter_context(Supervisor(endpoint, options.robot, options.data, extra_env=env,
-                                              echo=options.verbose, restart=True))
+                                              echo=options.verbose, restart=True, secrets=secrets))
         main.start(["router"])
         main.wait_alive(timeout=60.0)
         main.start(["plant", "logger", "teleop", "trainer"])
         main.wait_alive(timeout=120.0)
-        session = stack.enter_context(zenoh.open(client_config([endpoint], wait_seconds=30.0)))
-        trainer = stack.enter_context(TrainerClient(f"http://127.0.0.1:{trainer_port}"))
+        session = stack.enter_context(zenoh.open(client_config([endpoint], wait_seconds=30.0, auth=main.client_auth)))
+        trainer = stack.enter_context(TrainerClient(f"http://127.0.0.1:{trainer_port}", token=main.trainer_token))
         trainer.wait_healthy()
         progress(f"services up after {time.monotonic() - clock:.0f} s")
 
@@ -295,7 +303,7 @@ def run_experiment(options: ExperimentOptions) -> dict:
         model_id = trainer.train(request, timeout=options.training_timeout)
         progress(f"model {model_id} trained ({time.monotonic() - clock:.0f} s)")
         _start_evaluation(stack, endpoint, options.robot, options.course, options.policies, model_id,
-                          options.bayes_config, options.verbose)
+                          options.bayes_config, options.verbose, options.data, secrets)
         result = evaluate(session, trainer, model_id, options.course, options.runs, options.policies, options.seed,
                           options.robot, options.out, config, options.trial_timeout)
     result["demos"] = [{"id": d["id"], "steps": d["steps"], "start": d["start"], "seed": d["seed"]} for d in used]

@@ -37,6 +37,7 @@ from services.clients.bus import serve_bundle
 from services.experiment import offline
 from services.experiment.runner import free_port, imitator, run_trial
 from services.launcher import Supervisor
+from services.security.local import throwaway_secrets
 from services.plant.sim import HexapodSim, PlantConditions
 from services.policy.policies import POLICY_KINDS, BayesConfig, TrainedPolicies
 from services.zenoh_util import client_config
@@ -160,18 +161,25 @@ def bus_check(course: Course, course_source: str, name: str, runs: int = 10, dem
     policy_map = ",".join(f"{imitator('stress', kind)}={kind}" for kind in policies)
     over_bus: dict[str, list[offline.Trial]] = {}
     with contextlib.ExitStack() as stack:
-        router = stack.enter_context(Supervisor(endpoint, "stress", Path("."), echo=False))
+        secrets = throwaway_secrets(stack)
+        router = stack.enter_context(Supervisor(endpoint, "stress", Path("."), echo=False, secrets=secrets))
         router.start(["router"])
         router.wait_alive(timeout=60.0)
-        session = stack.enter_context(zenoh.open(client_config([endpoint], wait_seconds=30.0)))
-        stack.enter_context(serve_bundle(session, model_id, ready.policies.bundle.to_bytes()))
+        session = stack.enter_context(zenoh.open(client_config([endpoint], wait_seconds=30.0,
+                                                               auth=router.client_auth)))
+        # this process stands in for the trainer: it signs the bundle and serves it as the trainer role
+        publisher = stack.enter_context(zenoh.open(client_config([endpoint], wait_seconds=30.0,
+                                                                 auth=secrets.auth("trainer"))))
+        signed = secrets.signer().sign(model_id, ready.policies.bundle.to_bytes())
+        stack.enter_context(serve_bundle(publisher, model_id, signed))
         env = {"MIMIC_COURSE": course_source, "MIMIC_POLICY": "off", "MIMIC_POLICY_MAP": policy_map,
                "MIMIC_MODEL_ID": model_id, "MIMIC_BAYES_CONFIG": json.dumps(config.to_dict()), **plant_env}
-        groups = [stack.enter_context(Supervisor(endpoint, "stress", Path("."), extra_env=env, echo=False))]
+        groups = [stack.enter_context(Supervisor(endpoint, "stress", Path("."), extra_env=env, echo=False,
+                                                 secrets=secrets))]
         groups[0].start(["policy"])
         for kind in policies:
             group = stack.enter_context(Supervisor(endpoint, imitator("stress", kind), Path("."), extra_env=env,
-                                                   echo=False))
+                                                   echo=False, secrets=secrets))
             group.start(["plant"])
             groups.append(group)
         for group in groups:

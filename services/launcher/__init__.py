@@ -7,6 +7,11 @@
 
     run_stack(["router", "plant", "logger", "trainer"], endpoint, "hex1", Path("data"), stop=stop)   # `mimic up`
 
+With ``secrets`` (services/security/local.py) every child runs with its own role's credentials only (the router
+with the user dictionary and the access-control policy, the trainer with the signing key and write token, a
+policy with the verify key), and ``client_auth`` is this process's identity (role ``experiment``). Without, the
+bus is open and models travel unsigned (``MIMIC_INSECURE_UNSIGNED_MODELS=1``): for tests of other things.
+
 A child's output is copied line by line to our stderr with a ``[name]`` prefix. With ``restart=True`` a child
 that exits is started again, as systemd's ``Restart=always`` would: after 1 s, doubling with each exit up to
 ``MAX_BACKOFF`` seconds, back to 1 s once it has run ``HEALTHY_SECONDS``. Stopping sends SIGINT in reverse start
@@ -25,6 +30,8 @@ from pathlib import Path
 
 import zenoh
 
+from services.security.auth import BusAuth
+from services.security.local import INSECURE_MODELS_ENV, LocalSecrets
 from services.zenoh_util import client_config
 from shared import keys
 
@@ -40,7 +47,8 @@ class Supervisor:
     """A group of child services sharing one router endpoint, one robot and one data directory."""
 
     def __init__(self, endpoint: str, robot: str, data_dir: Path, extra_env: dict[str, str] | None = None,
-                 echo: bool = True, restart: bool = False):
+                 echo: bool = True, restart: bool = False, secrets: LocalSecrets | None = None):
+        self.secrets = secrets
         self.restart = restart
         self.endpoint = endpoint
         self.robot = keys.validate_robot(robot)
@@ -62,7 +70,17 @@ class Supervisor:
     def __exit__(self, *exc) -> None:
         self.stop()
 
-    def _env(self) -> dict[str, str]:
+    @property
+    def client_auth(self) -> BusAuth | None:
+        """The bus identity of this process's own sessions (None: the environment's)."""
+        return None if self.secrets is None else self.secrets.auth("experiment")
+
+    @property
+    def trainer_token(self) -> str | None:
+        """The bearer token the trainer started by this group wants (None: no token)."""
+        return None if self.secrets is None else self.secrets.trainer_token
+
+    def _env(self, name: str) -> dict[str, str]:
         env = dict(os.environ)
         env.update(
             MIMIC_ZENOH_CONNECT=self.endpoint,
@@ -71,6 +89,10 @@ class Supervisor:
             MIMIC_DATA_DIR=str(self.data_dir),
             PYTHONUNBUFFERED="1",
         )
+        if self.secrets is None:
+            env[INSECURE_MODELS_ENV] = "1"
+        else:
+            env.update(self.secrets.child_env(name))
         env.update(self.extra_env)
         return env
 
@@ -91,7 +113,7 @@ class Supervisor:
             self._monitor.start()
 
     def _launch(self, name: str) -> None:
-        child = subprocess.Popen(self._commands[name], env=self._env(), stdout=subprocess.PIPE,
+        child = subprocess.Popen(self._commands[name], env=self._env(name), stdout=subprocess.PIPE,
                                  stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, text=True, bufsize=1,
                                  start_new_session=True)
         self.children[name] = child
@@ -125,7 +147,7 @@ class Supervisor:
         """Block until every child's liveliness token is visible; ``RuntimeError`` if one dies or time runs out."""
         deadline = time.monotonic() + timeout
         wanted = set(self.children)
-        conf = client_config([self.endpoint], wait_seconds=timeout)
+        conf = client_config([self.endpoint], wait_seconds=timeout, auth=self.client_auth)
         with zenoh.open(conf) as session:
             while True:
                 alive = alive_services(session, self.robot)
@@ -177,10 +199,11 @@ def alive_services(session: zenoh.Session, robot: str) -> set[str]:
 
 
 def run_stack(names: list[str], endpoint: str, robot: str, data_dir: Path, stop: threading.Event,
-              extra_env: dict[str, str] | None = None, timeout: float = 30.0) -> int:
+              extra_env: dict[str, str] | None = None, timeout: float = 30.0, secrets: LocalSecrets | None = None
+              ) -> int:
     """Start ``names``, wait until all are alive, then stream their logs until ``stop`` is set (0; a child that
     exits meanwhile is restarted) or one fails to start (1)."""
-    with Supervisor(endpoint, robot, data_dir, extra_env=extra_env, restart=True) as group:
+    with Supervisor(endpoint, robot, data_dir, extra_env=extra_env, restart=True, secrets=secrets) as group:
         group.start(names)
         try:
             group.wait_alive(timeout)
@@ -191,10 +214,11 @@ def run_stack(names: list[str], endpoint: str, robot: str, data_dir: Path, stop:
         return group.watch(stop)
 
 
-def running_services(endpoint: str, robot: str) -> set[str]:
-    """Services alive on ``endpoint`` for ``robot`` (the router included); empty when no router answers there."""
+def running_services(endpoint: str, robot: str, auth: BusAuth | None = None) -> set[str]:
+    """Services alive on ``endpoint`` for ``robot`` (the router included); empty when no router answers there (or
+    it refuses ``auth``)."""
     try:
-        with zenoh.open(client_config([endpoint], wait_seconds=1.0)) as session:
+        with zenoh.open(client_config([endpoint], wait_seconds=1.0, auth=auth)) as session:
             return alive_services(session, robot) | {"router"}
     except zenoh.ZError:
         return set()

@@ -2,10 +2,11 @@
 
 An episode starts with the plant's ``reset`` event and ends with its goal/collision/help/timeout event (the
 episode tracker of shared/episodes.py follows them); every pose, command, event and belief naming that episode
-is written as received (after validation). Messages reach the logger from several publishers in no guaranteed
-order, so after the outcome event the file stays open ``linger`` seconds for the episode's stragglers (a command
-answering its final pose, say); messages naming any other episode are never part of it. A new reset while an
-episode is open, or a shutdown, closes the open file as incomplete.
+is written once validated, as JSON with its Foxglove views (services/recordings.py). Messages reach the logger
+from several publishers in no guaranteed order, so after the outcome event the file stays open ``linger``
+seconds for the episode's stragglers (a command answering its final pose, say); messages naming any other
+episode are never part of it. A new reset while an episode is open, or a shutdown, closes the open file as
+incomplete. Policy trials are episodes like any other: a logger beside each trial robot's plant records them.
 
 A write that fails (a full or read-only disk, a directory gone) loses that episode's file, never the process or
 the files finished before: the episode is counted in ``write_failures`` and named in the stats' ``write_error``
@@ -56,10 +57,8 @@ class EpisodeLogger:
     def handle(self, tag: str, key: str, payload: bytes, received_ns: int) -> None:
         message_type = _SCHEMA_OF_TAG[tag]
         try:
-            message = messages.decode(payload, message_type)
-            if message.robot != keys.robot_of(key):
-                raise messages.MessageError(f"robot {message.robot!r} does not match key {key!r}")
-        except (messages.MessageError, ValueError) as error:
+            message = messages.decode_on(key, payload, message_type)
+        except messages.MessageError as error:
             self.rejects.reject(key, error)
             return
         self.received[tag] += 1
@@ -79,8 +78,7 @@ class EpisodeLogger:
             self.received["outside_episode"] += 1
             return
         try:
-            self.writer.add(key, message_type.__name__, payload, received_ns, int(message.stamp * 1e9),
-                            getattr(message, "source", ""))
+            self.writer.add(key, message, received_ns, int(message.stamp * 1e9))
         except OSError as error:
             self._failed(self.writer.episode, error)
             self._drop_writer()

@@ -5,11 +5,13 @@ come over the bus only: the process reads no files."""
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from pydantic import Field, field_validator
 
 from services.policy.policies import POLICY_KINDS, BayesConfig
 from services.policy.service import OFF, PolicyService, main, parse_policy_map
+from services.security.signing import ModelVerifier
 from services.settings import ServiceSettings
 from services.zenoh_util import client_config, stop_on_signals
 from shared import keys
@@ -20,6 +22,10 @@ class PolicySettings(ServiceSettings):
     policy_map: str = Field("", description="per-robot policies, e.g. 'hex2=bayes,hex3=knn'")
     bayes_config: dict = Field(default_factory=dict, description="BayesConfig fields to override (JSON object)")
     model_id: str | None = Field(None, description="drive with this model only (default: the newest one)")
+    model_verify_key_file: Path | None = Field(None, description="the trainer's Ed25519 public key (PEM): only "
+                                               "bundles it signed are loaded")
+    insecure_unsigned_models: bool = Field(False, description="INSECURE, for local experiments: also load "
+                                                 "unsigned model bundles")
 
     @field_validator("policy")
     @classmethod
@@ -49,6 +55,8 @@ class PolicySettings(ServiceSettings):
 if __name__ == "__main__":
     settings = PolicySettings.from_cli(sys.argv[1:])
     log = settings.configure_logging("policy")
+    verifier = ModelVerifier.from_file(settings.model_verify_key_file, settings.insecure_unsigned_models)
     service = PolicyService(settings.policy, parse_policy_map(settings.policy_map),
-                            BayesConfig.from_dict(settings.bayes_config), log, settings.model_id)
+                            BayesConfig.from_dict(settings.bayes_config), log, verifier=verifier,
+                            pinned_model=settings.model_id)
     main(client_config(settings.connect_endpoints), settings.robot, stop_on_signals(), log, service)

@@ -1,8 +1,8 @@
 """Policy process: imitates the demonstrations on every robot it is asked to drive, one policy per robot.
 
     mimic/models/*        -> a model bundle (shared/bundle.py: the Bayesian model and the KNN, GMM and BC
-                             baselines, + ModelAnnouncement attachment), on its own subscription capped at the
-                             bundle size;
+                             baselines, + ModelAnnouncement attachment) signed by the trainer
+                             (services/security/signing.py), on its own subscription capped at the bundle size;
                              a bad one is counted as rejected and the current model kept. At start-up (and every
                              few seconds while it has none) it asks the trainer's queryable for
                              ``mimic/models/latest``.
@@ -39,16 +39,17 @@ from dataclasses import dataclass
 import zenoh
 
 from services.policy.policies import POLICY_KINDS, BayesConfig, PolicyDecision, TrainedPolicies
+from services.security.signing import MAX_SIGNED_BYTES, ModelVerifier
 from services.zenoh_util import Inbox, RejectCounter, declare_stats
 from shared import keys, messages
-from shared.bundle import MAX_BUNDLE_BYTES, ModelBundle
+from shared.bundle import ModelBundle
 from shared.episodes import EpisodeTracker
 
 OFF = "off"
 #: seconds between queries for the latest model while the service has none
 MODEL_QUERY_PERIOD = 2.0
 #: payload bytes the inbox may hold: a few of the largest bundles besides the bus messages
-INBOX_BYTES = 4 * MAX_BUNDLE_BYTES
+INBOX_BYTES = 4 * MAX_SIGNED_BYTES
 
 
 def parse_policy_map(text: str) -> dict[str, str]:
@@ -92,10 +93,13 @@ class PolicyService:
     """All decisions of the policy process; the Zenoh loop in ``main`` only feeds it decoded messages."""
 
     def __init__(self, default_kind: str, policy_map: dict[str, str], config: BayesConfig, log: logging.Logger,
-                 pinned_model: str | None = None, max_robots: int = 256):
-        """``pinned_model``: drive with this model id only (ignore every other announcement), e.g. to evaluate a
-        model trained earlier; None follows the newest model. ``max_robots``: robots not in the map that it
-        follows at most (a pose for one more is counted and ignored), so its state stays bounded."""
+                 *, verifier: ModelVerifier, pinned_model: str | None = None, max_robots: int = 256):
+        """``verifier``: opens signed model blobs (services/security/signing.py); a blob it refuses is counted and
+        the current model kept. ``pinned_model``: drive with this model id only (ignore every other
+        announcement), e.g. to evaluate a model trained earlier; None follows the newest model. ``max_robots``:
+        robots not in the map that it follows at most (a pose for one more is counted and ignored), so its state
+        stays bounded."""
+        self.verifier = verifier
         self.max_robots = max_robots
         if default_kind not in (*POLICY_KINDS, OFF):
             raise ValueError(f"policy must be one of {(*POLICY_KINDS, OFF)}, got {default_kind!r}")
@@ -120,15 +124,15 @@ class PolicyService:
             if attachment is None:
                 raise ValueError("model sample has no ModelAnnouncement attachment")
             announcement = messages.decode(attachment, messages.ModelAnnouncement)
-            if announcement.size != len(payload):
+            if announcement.size != len(payload):  # the size of the signed blob
                 raise ValueError(f"announced {announcement.size} bytes, got {len(payload)}")
             if self.current is not None and announcement.model_id == self.current.model_id:
                 return []
             if self.pinned_model is not None and announcement.model_id != self.pinned_model:
                 self.counters["models_not_pinned"] += 1
                 return []
-            bundle = ModelBundle.from_bytes(payload)
-        except ValueError as error:  # MessageError, a malformed or oversize bundle
+            bundle = ModelBundle.from_bytes(self.verifier.open(announcement.model_id, payload))
+        except ValueError as error:  # SignatureError, MessageError, a malformed or oversize bundle
             self.counters["models_rejected"] += 1
             self.rejects.reject(key, error)
             return []
@@ -217,7 +221,8 @@ class PolicyService:
         self.seq += 1
         now = time.time()
         belief = messages.Belief(state.robot, pose.episode, pose.seq, self.seq, now, decision.probabilities,
-                                 decision.likeliest, decision.mean, decision.spread, state.model_id)
+                                 decision.likeliest, decision.mean, decision.spread, state.model_id,
+                                 _particle_sample(state.policy))
         command = messages.ModeCommand(state.robot, pose.episode, pose.seq, self.seq, now, decision.mode, "policy")
         return [belief, command]
 
@@ -235,12 +240,14 @@ class PolicyService:
         }
 
 
-def _decode_on(key: str, payload: bytes, message_type):
-    """Decode a per-robot message and check that its robot is the one in the key."""
-    message = messages.decode(payload, message_type)
-    if keys.robot_of(key) != message.robot:
-        raise messages.MessageError(f"robot {message.robot!r} does not match key {key!r}")
-    return message
+def _particle_sample(policy) -> tuple:
+    """Every k-th particle of a Bayesian policy, at most ``MAX_BELIEF_PARTICLES`` of them, for viewers and
+    recordings; the baselines have none."""
+    cloud = getattr(policy, "particles", None)
+    if cloud is None:
+        return ()
+    step = -(-len(cloud) // messages.MAX_BELIEF_PARTICLES)
+    return tuple(map(tuple, cloud[::step].tolist()))
 
 
 def _query_model(session: zenoh.Session, service: PolicyService) -> list:
@@ -281,12 +288,12 @@ def handle_batch(service: PolicyService, batch: list) -> list:
                 attachment = sample.attachment.to_bytes() if sample.attachment is not None else None
                 out += service.on_model(key, sample.payload.to_bytes(), attachment)
             elif kind == "pose":
-                pose = _decode_on(key, sample.payload.to_bytes(), messages.Pose)
+                pose = messages.decode_on(key, sample.payload.to_bytes(), messages.Pose)
                 held[pose.robot] = pose
             elif kind == "event":
-                out += service.on_event(_decode_on(key, sample.payload.to_bytes(), messages.Event))
+                out += service.on_event(messages.decode_on(key, sample.payload.to_bytes(), messages.Event))
             elif kind == "episode":
-                out += service.join(_decode_on(key, sample.payload.to_bytes(), messages.Event))
+                out += service.join(messages.decode_on(key, sample.payload.to_bytes(), messages.Event))
         except ValueError as error:  # MessageError, a bad key, a policy refusing its input
             service.rejects.reject(key, error)
     for pose in held.values():
@@ -315,7 +322,7 @@ def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Log
         # poses and events on one subscription: Zenoh keeps the arrival order within a subscription only, and a
         # pose must not be taken for a new step after its episode's outcome. Models, far bigger than any message,
         # have their own, with the bundle cap instead of the message cap.
-        models = inbox.subscribe(session, keys.MODELS_PATTERN, "model", max_payload=MAX_BUNDLE_BYTES)
+        models = inbox.subscribe(session, keys.MODELS_PATTERN, "model", max_payload=MAX_SIGNED_BYTES)
         subscriber = inbox.subscribe(session, f"{keys.ROOT}/**", "bus", exclude=keys.MODELS_PATTERN)
         stats = declare_stats(session, keys.stats_key(robot, "policy"), service.stats, inbox)
         tokens = [session.liveliness().declare_token(keys.alive_key(name, "policy"))

@@ -11,6 +11,7 @@ from fastapi import FastAPI, Request, status
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
+from services.security.signing import ModelSigner
 from services.trainer.deps import Resources
 from services.trainer.jobs import FitResult, Job, JobManager, model_record, new_model_id
 from services.trainer.publisher import ModelPublisher
@@ -24,7 +25,8 @@ log = logging.getLogger("mimic.trainer")
 
 def _open(settings: TrainerSettings) -> Resources:
     store = ModelStore(settings.model_store_dir)
-    publisher = ModelPublisher(settings.connect_endpoints, store, keys.alive_key(settings.robot, "trainer"))
+    signer = None if settings.model_signing_key_file is None else ModelSigner.from_file(settings.model_signing_key_file)
+    publisher = ModelPublisher(settings.connect_endpoints, store, keys.alive_key(settings.robot, "trainer"), signer)
 
     def register(job: Job, result: FitResult) -> str:
         record = model_record(job, result, new_model_id())

@@ -32,13 +32,13 @@ def get_resources(request: Request) -> Resources:
 
 ResourcesDep = Annotated[Resources, Depends(get_resources)]
 
-_bearer = HTTPBearer(auto_error=False, description="MIMIC_TRAINER_TOKEN, when the trainer was started with one")
+_bearer = HTTPBearer(auto_error=False, description="the token in MIMIC_TRAINER_TOKEN_FILE, when the trainer was started with one")
 
 
 def require_write_token(
     resources: ResourcesDep, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
 ) -> None:
-    """401 unless the request carries ``Authorization: Bearer <MIMIC_TRAINER_TOKEN>`` (when a token is set)."""
+    """401 unless the request carries ``Authorization: Bearer <token>`` (when a token is set)."""
     token = resources.settings.trainer_token
     if token is None:
         return
@@ -47,6 +47,6 @@ def require_write_token(
     ):
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED,
-            detail="writes need the header 'Authorization: Bearer <MIMIC_TRAINER_TOKEN>'",
+            detail="writes need the header 'Authorization: Bearer <the token in MIMIC_TRAINER_TOKEN_FILE>'",
             headers={"WWW-Authenticate": "Bearer"},
         )

@@ -5,8 +5,9 @@
   ``mimic/models/<id>`` with that one, so a policy started later still gets a model (``session.get``).
 
 Every sample and reply carries the model bundle (``ModelBundle.to_bytes()``, shared/bundle.py: the model, its
-baselines and lineage, all a policy needs) as payload, encoding ``application/msgpack;mimic.model-bundle/v2``,
-and an encoded ``ModelAnnouncement`` (id, created, schema, size) as attachment. A liveliness token ``mimic/<robot>/alive/trainer`` tells launchers the trainer is up.
+baselines and lineage, all a policy needs), signed with the trainer's key (services/security/signing.py), as
+payload, encoding ``application/msgpack;mimic.model-bundle/v2``, and an encoded ``ModelAnnouncement`` (id,
+created, schema, size of the payload) as attachment. A liveliness token ``mimic/<robot>/alive/trainer`` tells launchers the trainer is up.
 The session is opened in a background thread: the client waits for its router without
 holding up the REST API, and the latest stored model is put once the router is reached.
 """
@@ -18,6 +19,7 @@ import threading
 
 import zenoh
 
+from services.security.signing import ModelSigner
 from services.trainer.schemas import ModelPublic
 from services.trainer.store import ModelStore
 from services.zenoh_util import client_config
@@ -30,16 +32,18 @@ def blob_encoding(model: ModelPublic) -> str:
     return f"application/msgpack;{model.schema_name}"
 
 
-def announcement(model: ModelPublic) -> bytes:
+def announcement(model: ModelPublic, payload: bytes) -> bytes:
     return messages.encode(
-        messages.ModelAnnouncement(model_id=model.id, created=model.created, schema=model.schema_name, size=model.blob_bytes)
+        messages.ModelAnnouncement(model_id=model.id, created=model.created, schema=model.schema_name, size=len(payload))
     )
 
 
 class ModelPublisher:
     """Zenoh side of the trainer; with no endpoints it does nothing (``state == "disabled"``)."""
 
-    def __init__(self, endpoints: list[str], store: ModelStore, alive_key: str):
+    def __init__(self, endpoints: list[str], store: ModelStore, alive_key: str, signer: ModelSigner | None):
+        """``signer``: signs every bundle before it goes out; None publishes them unsigned (an insecure setting)."""
+        self._signer = signer
         self._endpoints = endpoints
         self._store = store
         self._alive_key = alive_key
@@ -70,12 +74,16 @@ class ModelPublisher:
         if latest is not None:
             self._put(latest, self._store.blob(latest.id))
 
+    def _payload(self, model: ModelPublic, blob: bytes) -> bytes:
+        return blob if self._signer is None else self._signer.sign(model.id, blob)
+
     def _put(self, model: ModelPublic, blob: bytes) -> None:
+        payload = self._payload(model, blob)
         with self._lock:
             if self._session is None:
                 return  # not connected yet: _connect puts the latest model once it is
             self._session.put(
-                keys.model_key(model.id), blob, encoding=blob_encoding(model), attachment=announcement(model)
+                keys.model_key(model.id), payload, encoding=blob_encoding(model), attachment=announcement(model, payload)
             )
 
     def publish(self, model: ModelPublic, blob: bytes) -> None:
@@ -91,8 +99,8 @@ class ModelPublisher:
         candidates += [(keys.model_key(model.id), model) for model in self._store.list()]
         for key, model in candidates:
             if query.key_expr.intersects(zenoh.KeyExpr(key)):
-                blob = self._store.blob(model.id)
-                query.reply(key, blob, encoding=blob_encoding(model), attachment=announcement(model))
+                payload = self._payload(model, self._store.blob(model.id))
+                query.reply(key, payload, encoding=blob_encoding(model), attachment=announcement(model, payload))
 
     def close(self) -> None:
         with self._lock:

@@ -52,7 +52,7 @@ def write_demo(
 
     def add(key: str, message) -> None:
         ns = int(message.stamp * 1e9)
-        writer.add(key, type(message).__name__, messages.encode(message), ns, ns, getattr(message, "source", ""))
+        writer.add(key, message, ns, ns)
 
     add(keys.events_key(robot), reset)
     executed = [gait.HS, *(int(mode) for mode in C)]

@@ -14,8 +14,8 @@ from services.clients.bus import run_episode, serve_bundle
 from services.courses import load_course
 from services.experiment import offline
 from services.launcher import Supervisor, alive_services
+from services.security.signing import MAX_SIGNED_BYTES
 from shared import keys, messages
-from shared.bundle import MAX_BUNDLE_BYTES
 from shared.messages import MAX_MESSAGE_BYTES
 
 from .conftest import ROBOT, alive, stats, wait_for
@@ -33,7 +33,9 @@ def _announce(model_id: str, blob: bytes) -> bytes:
 def _policy_in(workdir, endpoint: str, log_path):
     """``python -m services.policy`` started in ``workdir`` with no data directory set, driving ``ROBOTS``."""
     env = {key: value for key, value in os.environ.items() if not key.startswith("MIMIC_")}
+    # the stack is an open bus (signed models on a secured one: test_security.py)
     env.update(MIMIC_ZENOH_CONNECT=endpoint, MIMIC_ROBOT=ROBOT, MIMIC_POLICY="off", PYTHONUNBUFFERED="1",
+               MIMIC_INSECURE_UNSIGNED_MODELS="1",
                MIMIC_POLICY_MAP=",".join(f"{robot}={kind}" for kind, robot in ROBOTS.items()))
     with open(log_path, "w") as log:
         child = subprocess.Popen([sys.executable, "-m", "services.policy"], cwd=workdir, env=env, stdout=log,
@@ -81,7 +83,7 @@ def test_a_policy_with_nothing_but_the_bus_drives_every_kind_from_a_bundle(stack
             assert replay.outcome == episode.outcome.kind, kind
 
         # refusals: a bundle over the cap, a corrupt one, a message over the message cap on another key
-        oversize = bytes(MAX_BUNDLE_BYTES + 1)
+        oversize = bytes(MAX_SIGNED_BYTES + 1)
         bus.put(keys.model_key("m-huge"), oversize, attachment=_announce("m-huge", oversize))
         junk = b"\x82\xa6schema\xa4evil\xa7version\x01"
         bus.put(keys.model_key("m-junk"), junk, attachment=_announce("m-junk", junk))

@@ -4,9 +4,11 @@ import json
 import subprocess
 import sys
 
+import jsonschema
 import numpy as np
 from mcap.reader import make_reader
 
+from services import recordings
 from services.recordings import list_recordings
 from shared import gait, messages
 from shared.models import HybridModel
@@ -20,12 +22,17 @@ def run_record(*args: str) -> subprocess.CompletedProcess:
 
 
 def recorded_messages(path: str) -> dict[str, list]:
-    """Every message of one file decoded by its channel's schema, by schema name."""
+    """Every bus message of one file decoded by the decoder its channel's encoding names, by schema name; every
+    message of every channel (the Foxglove ones too) validated against its channel's JSON Schema."""
     found: dict[str, list] = {}
     with open(path, "rb") as stream:
-        for schema, _, message in make_reader(stream).iter_messages():
+        for schema, channel, message in make_reader(stream).iter_messages():
+            json_schema = json.loads(schema.data)
+            jsonschema.validators.validator_for(json_schema)(json_schema).validate(json.loads(message.data))
             name = schema.name.split("/")[0]
-            found.setdefault(name, []).append(messages.decode(message.data, messages.SCHEMAS[name]))
+            if name in messages.SCHEMAS:
+                decode = recordings.DECODERS[channel.message_encoding]
+                found.setdefault(name, []).append(decode(message.data, messages.SCHEMAS[name]))
     return found
 
 
@@ -64,8 +71,11 @@ def test_ten_demos_back_to_back_every_move_is_its_command_and_no_command_crosses
             counts = {topics[i]: n for i, n in summary.statistics.channel_message_counts.items()}
             [metadata] = [m.metadata for m in reader.iter_metadata() if m.name == "demo"][-1:]
             assert {s.encoding for s in summary.schemas.values()} == {"jsonschema"}
-            assert {c.message_encoding for c in summary.channels.values()} == {"msgpack"}
-        assert set(counts) == {f"mimic/{ROBOT}/mocap/pose", f"mimic/{ROBOT}/cmd/mode", f"mimic/{ROBOT}/events"}
+            assert {c.message_encoding for c in summary.channels.values()} == {"json"}
+        foxglove = [recordings.foxglove_topic(ROBOT, name) for name in ("course", "tf", "pose", "body")]
+        assert set(counts) == {f"mimic/{ROBOT}/mocap/pose", f"mimic/{ROBOT}/cmd/mode", f"mimic/{ROBOT}/events",
+                               *foxglove}
+        assert counts[foxglove[0]] == 1  # the course, once
         assert counts[f"mimic/{ROBOT}/events"] == 2  # reset + outcome
         assert counts[f"mimic/{ROBOT}/cmd/mode"] == int(metadata["n_commands"]) >= demo["steps"]
         assert counts[f"mimic/{ROBOT}/mocap/pose"] == int(metadata["n_poses"]) > demo["steps"]

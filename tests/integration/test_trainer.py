@@ -253,11 +253,13 @@ def test_a_fit_that_fails_fails_its_job_not_the_service(tmp_path):
 
 def test_writes_need_the_token_when_one_is_set(recorded, tmp_path):
     data_dir, good, _ = recorded
-    settings = _settings(data_dir, model_dir=tmp_path / "models", trainer_token="s3cret")
+    token_file = tmp_path / "trainer.token"
+    token_file.write_text("s3cret\n")
+    settings = _settings(data_dir, model_dir=tmp_path / "models", trainer_token_file=token_file)
     with TestClient(create_app(settings)) as guarded:
         assert guarded.post("/v1/training-jobs", json={}).status_code == 401
         wrong = guarded.post("/v1/training-jobs", json={}, headers={"Authorization": "Bearer guess"})
-        assert wrong.status_code == 401 and "MIMIC_TRAINER_TOKEN" in wrong.text
+        assert wrong.status_code == 401 and "MIMIC_TRAINER_TOKEN_FILE" in wrong.text
         assert wrong.headers["www-authenticate"] == "Bearer"
         assert guarded.get("/v1/models").status_code == 200  # reads stay open
         accepted = guarded.post(

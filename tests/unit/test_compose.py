@@ -10,27 +10,20 @@ import os
 from pathlib import Path, PurePosixPath
 
 import pytest
-import yaml
 
 from services.recordings import DEMOS_SUBDIR
+from services.security.auth import ENV_NAMES as IDENTITY_ENV_NAMES
+from services.security.local import LocalSecrets
 from services.settings import ServiceSettings
+from tests.integration._compose import COMPOSE, SECRETS, SERVICES, compose_env, secret_file, with_secrets
 
-ROOT = Path(__file__).resolve().parents[2]
-COMPOSE = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
-SERVICES = COMPOSE["services"]
-ROUTER = "tcp/router:7447"
+ROUTER = "tls/router:7447"
 
 
-def _env(service: dict) -> dict[str, str]:
-    env: dict[str, str] = {}
-    files = service.get("env_file", [])
-    for name in [files] if isinstance(files, str) else files:
-        for line in (ROOT / name).read_text().splitlines():
-            if line.strip() and not line.lstrip().startswith("#"):
-                key, _, value = line.partition("=")
-                env[key.strip()] = value.strip()
-    env.update({key: str(value) for key, value in (service.get("environment") or {}).items()})
-    return env
+@pytest.fixture(scope="module")
+def made(tmp_path_factory) -> Path:
+    """What `mimic secrets --out deploy/secrets --tls` makes, in a temporary directory."""
+    return LocalSecrets.create(tmp_path_factory.mktemp("deploy") / "secrets", tls=True).directory
 
 
 def _module(service: dict) -> str:
@@ -50,7 +43,7 @@ def _settings_class(module_name: str) -> type[ServiceSettings]:
 
 def _env_names(cls: type[ServiceSettings]) -> set[str]:
     prefix = cls.model_config.get("env_prefix", "")
-    return {f"{prefix}{name}".upper() for name in cls.model_fields}
+    return {f"{prefix}{name}".upper() for name in cls.model_fields} | set(IDENTITY_ENV_NAMES)
 
 
 @pytest.mark.parametrize("name", sorted(SERVICES))
@@ -61,10 +54,10 @@ def test_service_runs_a_package_entry_point(name):
 
 
 @pytest.mark.parametrize("name", sorted(SERVICES))
-def test_every_variable_is_read_by_the_service_settings(name, monkeypatch):
+def test_every_variable_is_read_by_the_service_settings(name, monkeypatch, made):
     service = SERVICES[name]
     cls = _settings_class(_module(service))
-    env = _env(service)
+    env = with_secrets(compose_env(service), service, made)
     unknown = sorted(set(env) - _env_names(cls))
     assert not unknown, f"{name}: {cls.__name__} does not read {unknown}"
     for key in [k for k in os.environ if k.startswith("MIMIC_")]:
@@ -73,19 +66,19 @@ def test_every_variable_is_read_by_the_service_settings(name, monkeypatch):
         monkeypatch.setenv(key, value)
     settings = cls()  # every value parses and validates
     if name == "router":
-        assert settings.listen_endpoints == ["tcp/0.0.0.0:7447"]
+        assert settings.listen_endpoints == ["tls/0.0.0.0:7447"]
     else:
         assert settings.connect_endpoints == [ROUTER], f"{name} does not connect to the router service"
         assert "router" in service["depends_on"]
 
 
 @pytest.mark.parametrize("name", sorted(SERVICES))
-def test_volumes_are_the_service_data_and_model_dirs(name, monkeypatch):
+def test_volumes_are_the_service_data_and_model_dirs(name, monkeypatch, made):
     service = SERVICES[name]
     cls = _settings_class(_module(service))
     for key in [k for k in os.environ if k.startswith("MIMIC_")]:
         monkeypatch.delenv(key)
-    for key, value in _env(service).items():
+    for key, value in with_secrets(compose_env(service), service, made).items():
         monkeypatch.setenv(key, value)
     settings = cls()
     used = {PurePosixPath(settings.data_dir) / DEMOS_SUBDIR}
@@ -99,11 +92,11 @@ def test_volumes_are_the_service_data_and_model_dirs(name, monkeypatch):
 
 def test_the_deployment_shape():
     assert {"router", "plant", "logger", "teleop", "trainer", "policy"} <= set(SERVICES)
-    assert SERVICES["trainer"]["ports"] == ["8000:8000"]
+    assert SERVICES["trainer"]["ports"] == ["127.0.0.1:8000:8000"]
     assert all("healthcheck" in service for service in SERVICES.values())
     assert "/healthz" in " ".join(SERVICES["trainer"]["healthcheck"]["test"])
     assert {tuple(_module(s).split(".")[:2]) for s in SERVICES.values()} <= {
-        ("services", name) for name in ("router", "plant", "logger", "teleop", "trainer", "policy")}
+        ("services", name) for name in ("router", "plant", "logger", "teleop", "trainer", "policy", "view")}
     writers = {name for name, s in SERVICES.items() for v in s.get("volumes", []) if not v.endswith(":ro")}
     assert writers == {"logger", "trainer"}  # demos are written by the logger only, models by the trainer only
     assert "volumes" not in SERVICES["policy"]  # the policy needs nothing but the bus
@@ -112,3 +105,21 @@ def test_the_deployment_shape():
         test = service["healthcheck"]["test"]
         if test[1:3] == ["python", "-m"]:
             assert importlib.util.find_spec(test[3]) is not None
+
+
+def test_every_secret_is_made_by_mimic_secrets_and_each_service_gets_only_its_own(made):
+    for name in SECRETS:
+        assert secret_file(name, made).is_file(), f"secret {name}: {SECRETS[name]['file']} is not made"
+    for name, service in SERVICES.items():
+        env = compose_env(service)
+        mounted = set(service.get("secrets", []))
+        role = env.get("MIMIC_ZENOH_CREDENTIALS_FILE", "").removeprefix("/run/secrets/").removesuffix("_credentials")
+        assert role, f"{name} logs in as no role"
+        foreign = {s for s in mounted if s.endswith(("_credentials", "_tls_key")) and not s.startswith(role)}
+        if name != "router":
+            assert not foreign, f"{name} ({role}) mounts others' secrets {foreign}"
+        assert ("model_signing_key" in mounted) == (name == "trainer")
+        assert ("trainer_token" in mounted) == (name == "trainer")
+        assert ("zenoh_users" in mounted) == (name == "router")
+        if env.get("MIMIC_HOST") == "0.0.0.0":
+            assert all(port.startswith("127.0.0.1:") for port in service.get("ports", [])), name

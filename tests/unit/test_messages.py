@@ -27,6 +27,9 @@ EXAMPLES = [
     msg.ModelAnnouncement("m1", 1700000000.0, "HybridModel/v1", 2048),
     UNMEASURED,
 ]
+CLOUDY = msg.Belief("hex1", "5f0c9a1e-2", 4, 1, 2.0, {-1: 0.5, 4: 0.5}, 4, (1.0, 2.0, 0.5), (0.1, 0.1, 0.0), "m-1",
+                    ((1.0, 2.0, 0.5), (1.1, 2.0, 0.4)))
+EXAMPLES.append(CLOUDY)
 
 
 def wire(message) -> dict:
@@ -216,3 +219,52 @@ def test_a_flood_over_ever_new_keys_keeps_the_reject_counter_and_the_log_bounded
             counter.reject(f"mimic/r{i}/mocap/pose", msg.MessageError("garbage"))
     assert len(counter.counts) == 65 and counter.counts[RejectCounter.OTHER] == 50_000 - 64
     assert counter.total == 50_000 and len(caplog.records) == 65
+
+
+@pytest.mark.parametrize("message", EXAMPLES, ids=lambda m: type(m).__name__)
+def test_the_json_form_round_trips_and_validates_against_the_json_schema(message):
+    import json
+
+    import jsonschema
+
+    text = msg.to_json(message)
+    assert msg.from_json(text, type(message)) == msg.decode(msg.encode(message), type(message))
+    jsonschema.Draft202012Validator(msg.json_schema(type(message))).validate(json.loads(text))
+
+
+@pytest.mark.parametrize("text, match", [
+    ('{"robot": NaN}', "not one JSON object"),
+    ("[1, 2]", "JSON object"),
+    ('{"_schema": "Belief", "_v": 4, "mode_probabilities": {"fast": 1.0}}', "mode code"),
+    ('{"_schema": "Pose", "_v": 2}', "fields differ"),
+])
+def test_bad_json_is_a_message_error(text, match):
+    expected = msg.Belief if "Belief" in text else msg.Pose
+    with pytest.raises(msg.MessageError, match=match):
+        msg.from_json(text, expected)
+
+
+def test_a_version_3_belief_still_decodes_without_particles_and_a_v3_with_particles_does_not():
+    belief = CLOUDY
+    old = {key: value for key, value in wire(belief).items() if key != "particles"} | {"_v": 3}
+    assert msg.decode(pack(old), msg.Belief).particles == ()
+    with pytest.raises(msg.MessageError, match="version 3 has no field"):
+        msg.decode(pack(old | {"particles": []}), msg.Belief)
+    with pytest.raises(msg.MessageError, match="version must be 4"):
+        msg.decode(pack(old | {"_v": 2}), msg.Belief)
+
+
+def test_a_belief_carries_a_bounded_particle_cloud():
+    belief = CLOUDY
+    too_many = wire(belief) | {"particles": [[0.0, 0.0, 0.0]] * (msg.MAX_BELIEF_PARTICLES + 1)}
+    with pytest.raises(msg.MessageError, match="at most"):
+        msg.decode(pack(too_many), msg.Belief)
+    with pytest.raises(msg.MessageError, match="particles\\[0\\]"):
+        msg.decode(pack(wire(belief) | {"particles": [[0.0, math.nan, 0.0]]}), msg.Belief)
+
+
+def test_decode_on_checks_the_robot_against_the_key():
+    assert msg.decode_on("mimic/hex1/mocap/pose", msg.encode(POSE), msg.Pose) == POSE
+    for key in ("mimic/hex2/mocap/pose", "elsewhere"):
+        with pytest.raises(msg.MessageError):
+            msg.decode_on(key, msg.encode(POSE), msg.Pose)

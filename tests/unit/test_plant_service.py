@@ -74,8 +74,8 @@ def test_the_reset_event_and_the_recording_name_the_conditions(tmp_path):
     assert faulty.sim.conditions == conditions
 
     writer = EpisodeWriter(tmp_path / recordings.DEMOS_SUBDIR / "hex1", "hex1", reset)
-    writer.add("mimic/hex1/events", "Event", messages.encode(reset), 0, 0)
-    writer.add("mimic/hex1/mocap/pose", "Pose", messages.encode(pose), 1, 1)
+    writer.add("mimic/hex1/events", reset, 0, 0)
+    writer.add("mimic/hex1/mocap/pose", pose, 1, 1)
     path = writer.finish(messages.Event("hex1", reset.episode, 2, 1.0, "help", {}))
     metadata = read_recording(path).metadata
     assert {key: metadata[key] for key in metadata if key.startswith("condition_")} == {

@@ -10,8 +10,12 @@ from services.courses import load_course
 from services.experiment import offline
 from services.policy.policies import POLICY_KINDS, BayesConfig, BayesPolicy, TrainedPolicies
 from services.policy.service import PolicyService, parse_policy_map
+from services.security.signing import ModelVerifier
 from shared import gait, messages, training
 from shared.bundle import ModelBundle, fit_bundle
+
+#: the policy service's unit tests feed it bundles directly, unsigned (signatures: tests/unit/test_signing.py)
+UNSIGNED_OK = ModelVerifier(None, allow_unsigned=True)
 
 FAR_AWAY = (3.9, 2.9, np.pi / 2)  # a corner of the pump hall no demonstration came near
 
@@ -211,7 +215,8 @@ def _announced(model_id: str, blob: bytes) -> bytes:
 
 
 def _service(default="bayes", policy_map=None):
-    return PolicyService(default, policy_map or {}, BayesConfig(), logging.getLogger("test.policy"))
+    return PolicyService(default, policy_map or {}, BayesConfig(), logging.getLogger("test.policy"),
+                         verifier=UNSIGNED_OK)
 
 
 def _pose(robot, seq, z, episode="p-1", height="high"):
@@ -381,7 +386,7 @@ def test_the_bayesian_policy_calls_for_help_when_it_leaves_the_demonstrations(po
 
 def test_service_state_stays_bounded_under_poses_for_ever_new_robots():
     service = PolicyService("bayes", {"hexmapped": "knn"}, BayesConfig(), logging.getLogger("test.policy"),
-                            max_robots=8)
+                            verifier=UNSIGNED_OK, max_robots=8)
     for i in range(1000):
         service.on_pose(_pose(f"hexflood{i}", 3, (0.4, 0.5, 0.0)))
     assert len(service.robots) == 8 and service.counters["robots_over_limit"] == 992

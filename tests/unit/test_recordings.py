@@ -1,11 +1,18 @@
 """Episode files: written as the logger writes them, read back as demonstrations; torn, abandoned, odd files."""
 
+import base64
+import json
 import logging
 
+import jsonschema
+import msgpack
 import numpy as np
 import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
 
 from services import recordings
+from services.courses import load_course
 from services.logger.service import EpisodeLogger
 from services.recordings import EpisodeWriter, list_recordings, read_recording
 from shared import gait
@@ -27,13 +34,13 @@ def event(kind, episode=EPISODE, **detail):
     return msg.Event("hex1", episode, 1, 0.0, kind, detail)
 
 
-KEYS = {"Pose": "mimic/hex1/mocap/pose", "ModeCommand": "mimic/hex1/cmd/mode", "Event": "mimic/hex1/events"}
+KEYS = {"Pose": "mimic/hex1/mocap/pose", "ModeCommand": "mimic/hex1/cmd/mode", "Event": "mimic/hex1/events",
+        "Belief": "mimic/hex1/policy/belief"}
 
 
 def write(writer, items):
     for t, item in enumerate(items):
-        name = type(item).__name__
-        writer.add(KEYS[name], name, msg.encode(item), t, t, getattr(item, "source", ""))
+        writer.add(KEYS[type(item).__name__], item, t, t)
 
 
 def walk(n):
@@ -78,7 +85,7 @@ def test_a_torn_file_keeps_its_finished_chunks(tmp_path):
     size = writer.path.stat().st_size
     assert size > 2000  # several chunks already on disk without any flush or close
     cut = tmp_path / "cut.incomplete.mcap"
-    cut.write_bytes(writer.path.read_bytes()[: size - 100])  # and a torn last record
+    cut.write_bytes(writer.path.read_bytes()[: size * 4 // 5])  # a fifth lost, the last record torn
     steps = []
     for path in (writer.path, cut):
         recording = read_recording(path)
@@ -112,12 +119,95 @@ def test_a_file_mixing_robots_or_episodes_or_with_gaps_is_refused_with_the_reaso
     assert not recording.complete and recording.unusable_reason == recording.problem
 
 
+def old_format_file(path, items, metadata):
+    """A recording as the logger wrote it before its JSON channels: msgpack messages (``bytes`` items are written
+    as they are), Belief at version 3."""
+    with open(path, "wb") as stream:
+        writer = Writer(stream)
+        writer.start(profile="mimic", library="mimic-logger")
+        writer.add_metadata(recordings.METADATA_NAME, metadata)
+        ids = {}
+        for t, (name, item) in enumerate(items):
+            if name not in ids:
+                schema = writer.register_schema(name=f"{name}/v{msg.VERSIONS[name]}", encoding="jsonschema",
+                                                data=json.dumps(msg.json_schema(msg.SCHEMAS[name])).encode())
+                ids[name] = writer.register_channel(topic=KEYS[name], message_encoding="msgpack", schema_id=schema)
+            if isinstance(item, msg.Belief):
+                wire = msgpack.unpackb(msg.encode(item), strict_map_key=False)
+                del wire["particles"]
+                data = msgpack.packb({**wire, "_v": 3})
+            else:
+                data = item if isinstance(item, bytes) else msg.encode(item)
+            writer.add_message(ids[name], log_time=t, publish_time=t, data=data, sequence=t)
+        writer.finish()
+    return path
+
+
+def belief(pose_seq, particles=()):
+    return msg.Belief("hex1", EPISODE, pose_seq, pose_seq, pose_seq + 0.5, {1: 0.25, 4: 0.75}, 4, (1.0, 2.0, 0.1),
+                      (0.1, 0.1, 0.05), "m-1", particles)
+
+
+def test_an_old_msgpack_file_reads_as_before(tmp_path):
+    items = [(type(item).__name__, item) for item in [event("reset", course="synthetic"), *walk(3), belief(3)]]
+    path = old_format_file(tmp_path / "old.mcap", items + [("Event", event("goal"))],
+                           {"robot": "hex1", "episode": EPISODE, "course": "synthetic", "outcome": "goal",
+                            "complete": "true"})
+    recording = read_recording(path)
+    assert recording.problem is None and recording.complete and recording.steps == 3
+    np.testing.assert_array_equal(recording.demonstration.C, [1, 2, 3])
+    assert recording.counts == {"Pose": 4, "ModeCommand": 3, "Event": 2, "Belief": 1}
+    assert recording.model_id == "m-1"
+
+
 def test_an_invalid_recorded_message_is_reported_not_raised(tmp_path):
-    writer = EpisodeWriter(tmp_path / "demos" / "hex1", "hex1", event("reset"), 4096)
-    writer.add("mimic/hex1/mocap/pose", "Pose", b"\xc1garbage", 0, 0)
-    writer.finish(event("goal"))
-    recording = read_recording(writer.path)
+    path = old_format_file(tmp_path / "bad.mcap", [("Event", event("reset")), ("Pose", b"\xc1garbage")], {})
+    recording = read_recording(path)
     assert "recorded message is invalid" in recording.problem and recording.demonstration is None
+
+
+def on_course(n):
+    """An episode of n straight steps from the default course's start region, with a belief and its particles
+    per decision."""
+    items = [msg.Pose("hex1", EPISODE, 0, 0.0, 0.4, 0.475, 0.0, 0, "high", gait.HS, "")]
+    for t in range(n):
+        items += [belief(t, [(0.4 + 0.1 * t, 0.475 + 0.01 * k, 0.0) for k in range(5)]), command(t, gait.HS),
+                  msg.Pose("hex1", EPISODE, t + 1, t + 1.0, 0.4 + 0.1 * (t + 1), 0.475, 0.0, t + 1,
+                           "low" if t % 2 else "high", gait.HS, "policy")]
+    return items
+
+
+def test_every_channel_is_json_that_validates_against_its_schema_and_the_course_is_a_scene(tmp_path):
+    writer = EpisodeWriter(tmp_path / recordings.DEMOS_SUBDIR / "hex1", "hex1", event("reset", course="default"))
+    write(writer, [event("reset", course="default"), *on_course(3), event("goal")])
+    writer.finish(event("goal"))
+    seen = {}
+    with open(writer.path, "rb") as stream:
+        for schema, channel, message in make_reader(stream).iter_messages():
+            assert (schema.encoding, channel.message_encoding) == ("jsonschema", "json")
+            body = json.loads(message.data)
+            jsonschema.validators.validator_for(json.loads(schema.data))(json.loads(schema.data)).validate(body)
+            seen.setdefault(channel.topic, []).append((schema.name, body))
+    fox = "mimic/hex1/foxglove/"
+    assert {topic: {name for name, _ in items} for topic, items in seen.items() if topic.startswith(fox)} == {
+        fox + "course": {"foxglove.SceneUpdate"}, fox + "tf": {"foxglove.FrameTransform"},
+        fox + "pose": {"foxglove.PoseInFrame"}, fox + "body": {"foxglove.SceneUpdate"},
+        fox + "particles": {"foxglove.PointCloud"}}
+    (_, scene), = seen[fox + "course"]
+    entities = {entity["id"]: entity for entity in scene["entities"]}
+    course = load_course("default")
+    assert len(entities["walls"]["cubes"]) == sum(len(wall.points) - 1 for wall in course.walls)
+    assert entities["overhead"]["triangles"] and entities["low"]["triangles"] and entities["goal"]["lines"]
+    assert entities["start"]["lines"][0]["points"][0] == {"x": 0.3, "y": 0.4, "z": 0.006}
+    assert [tf["translation"]["x"] for _, tf in seen[fox + "tf"]] == pytest.approx([0.4, 0.5, 0.6, 0.7])
+    assert {tf["child_frame_id"] for _, tf in seen[fox + "tf"]} == {"hex1"}
+    _, cloud = seen[fox + "particles"][-1]
+    points = np.frombuffer(base64.b64decode(cloud["data"]), dtype="<f4").reshape(-1, 3)
+    np.testing.assert_allclose(points[:, :2], [(0.6, 0.475 + 0.01 * k) for k in range(5)], atol=1e-6)
+    assert [body["mode"] for _, body in seen["mimic/hex1/cmd/mode"]] == [gait.HS] * 3  # plottable: .mode
+    recording = read_recording(writer.path)
+    assert recording.problem is None and recording.kind == "trial" and recording.model_id == "m-1"
+    assert recording.counts == {"Pose": 4, "ModeCommand": 3, "Event": 2, "Belief": 3}
 
 
 def test_a_missing_directory_lists_nothing(tmp_path):

@@ -12,10 +12,14 @@ from services.courses import load_course
 from services.plant.service import Plant
 from services.policy.policies import BayesConfig
 from services.policy.service import PolicyService
+from services.security.signing import ModelVerifier
 from services.recordings import EpisodeWriter, read_recording
 from services.teleop.service import ExpertTeleop
 from shared import demos, gait, messages
 from shared.operator import ExpertOperator
+
+#: the policy service's unit tests feed it bundles directly, unsigned (signatures: tests/unit/test_signing.py)
+UNSIGNED_OK = ModelVerifier(None, allow_unsigned=True)
 
 NOISE = (0.002, 0.002, 0.01)
 START = (0.4, 0.475, 0.0)
@@ -79,7 +83,8 @@ def test_taking_over_finds_the_route_point_anywhere_on_the_route():
 
 
 def test_the_policy_answers_no_pose_after_its_call_for_help():
-    service = PolicyService("bayes", {}, BayesConfig(), logging.getLogger("test.policy"))
+    service = PolicyService("bayes", {}, BayesConfig(), logging.getLogger("test.policy"),
+                         verifier=UNSIGNED_OK)
     state = service._state("hex1")
     state.handed_over = True
     state.tracker.on_event(messages.Event("hex1", "p-1", 1, 0.0, "reset", {"course": "default", "seed": 1}))
@@ -126,7 +131,7 @@ def test_a_recorded_takeover_reads_back_as_an_intervention_trained_on_the_operat
     writer = EpisodeWriter(tmp_path / recordings.DEMOS_SUBDIR / "hex1", "hex1", reset)
 
     def put(item, key):
-        writer.add(key, type(item).__name__, messages.encode(item), 0, 0, getattr(item, "source", ""))
+        writer.add(key, item, 0, 0)
 
     put(reset, "mimic/hex1/events")
     put(first, "mimic/hex1/mocap/pose")
@@ -163,7 +168,7 @@ def test_an_intervention_without_its_takeover_event_is_refused_with_the_reason(t
     poses = [messages.Pose("hex1", "p-1", t, float(t), 0.1 * t, 0.5, 0.0, t, "high", gait.HS,
                            "" if t == 0 else ("policy" if t < 3 else "operator")) for t in range(6)]
     for item in poses:
-        writer.add("mimic/hex1/mocap/pose", "Pose", messages.encode(item), 0, 0, item.source)
+        writer.add("mimic/hex1/mocap/pose", item, 0, 0)
     recording = read_recording(writer.finish(messages.Event("hex1", "p-1", 2, 1.0, "goal", {})))
     assert recording.demonstration is None and "no takeover event" in recording.unusable_reason
 

@@ -1,0 +1,27 @@
+"""``mimic view [--port 8080] [--endpoint tcp/127.0.0.1:7447] [--course NAME]``: the live view of the robots on
+a running bus (``mimic up``, ``mimic experiment``, ...) at http://127.0.0.1:PORT/ until Ctrl-C."""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--port", type=int, default=8080, help="port of the page on 127.0.0.1 (default: %(default)s)")
+    parser.add_argument("--endpoint", default=os.environ.get("MIMIC_ZENOH_CONNECT", "tcp/127.0.0.1:7447"),
+                        help="router endpoint to connect to (default: %(default)s)")
+    parser.add_argument("--course", default=os.environ.get("MIMIC_COURSE", "default"),
+                        help="shipped course drawn for a robot until a reset names its own (default: %(default)s)")
+
+
+def run(args: argparse.Namespace) -> int:
+    import logging
+
+    from services.view.service import main
+    from services.zenoh_util import client_config, parse_endpoints, stop_on_signals
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s view %(levelname)s %(message)s")
+    main(client_config(parse_endpoints(args.endpoint)), "127.0.0.1", args.port, args.course, stop_on_signals(),
+         logging.getLogger("mimic.view"))
+    return 0

@@ -1,0 +1,1 @@
+"""The live view: a web page on loopback drawing every robot, its trail, the filter's belief and the outcomes."""

@@ -1,0 +1,155 @@
+"""View process: a web page on loopback that draws every robot live, fed by the bus only.
+
+    main(conf, host="127.0.0.1", port=8080, default_course="default", stop=stop, log=log)
+
+It subscribes to ``mimic/*/mocap/pose``, ``mimic/*/events``, ``mimic/*/cmd/mode``, ``mimic/*/policy/belief``
+and the liveliness tokens ``mimic/*/alive/*``, and nothing else: it declares no token, queryable or publisher.
+One thread drains the inbox (decode, validate, ``ViewState``); malformed messages are counted per key and
+dropped. The page (``GET /``, one HTML file with its script) follows ``GET /events``, server-sent events of
+what changed since the page's last update, ten times a second at most; ``GET /stats`` has the counters.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import threading
+from collections import Counter
+from importlib import resources
+
+import uvicorn
+import zenoh
+from fastapi import FastAPI, HTTPException
+from fastapi.responses import HTMLResponse, StreamingResponse
+
+from services.courses import shipped_course
+from services.view.state import ViewState
+from services.zenoh_util import Inbox, RejectCounter
+from shared import keys, messages
+
+#: what the view subscribes to: tag -> (key expression, message type)
+SUBSCRIPTIONS = {
+    "pose": (keys.pose_key(keys.ANY_ROBOT), messages.Pose),
+    "event": (keys.events_key(keys.ANY_ROBOT), messages.Event),
+    "cmd": (keys.cmd_key(keys.ANY_ROBOT), messages.ModeCommand),
+    "belief": (keys.belief_key(keys.ANY_ROBOT), messages.Belief),
+}
+#: seconds between two updates of a page
+UPDATE_PERIOD = 0.1
+#: pages followed at once; one more gets 503
+MAX_PAGES = 16
+
+
+class LiveView:
+    """The view's state behind one lock, fed from the inbox thread and read by the pages' event streams."""
+
+    def __init__(self, default_course: str, log: logging.Logger):
+        self.state = ViewState(shipped_course, default_course)
+        self.lock = threading.Lock()
+        self.rejects = RejectCounter(log, "view")
+        self.received: Counter[str] = Counter()
+        self.pages = 0
+
+    def handle(self, tag: str, key: str, payload: bytes) -> None:
+        try:
+            message = messages.decode_on(key, payload, SUBSCRIPTIONS[tag][1])
+        except messages.MessageError as error:
+            self.rejects.reject(key, error)
+            return
+        self.received[tag] += 1
+        with self.lock:
+            getattr(self.state, f"on_{'command' if tag == 'cmd' else tag}")(message)
+
+    def handle_alive(self, key: str, alive: bool) -> None:
+        try:
+            robot, service = keys.robot_of(key), keys.service_of_alive(key)
+        except ValueError as error:
+            self.rejects.reject(key, error)
+            return
+        self.received["alive"] += 1
+        with self.lock:
+            self.state.on_alive(robot, service, alive)
+
+    def changes_since(self, version: int) -> tuple[int, dict | None]:
+        with self.lock:
+            return self.state.changes_since(version)
+
+    def stats(self) -> dict:
+        return {"service": "view", "received": dict(self.received), "rejected": dict(self.rejects.counts),
+                "rejected_total": self.rejects.total, "pages": self.pages,
+                "robots": len(self.state.robots), "robots_over_limit": self.state.robots_over_limit}
+
+
+def build_app(view: LiveView, inbox: Inbox | None = None) -> FastAPI:
+    """The page, its event stream and the counters."""
+    app = FastAPI(title="mimic view", docs_url=None, redoc_url=None, openapi_url=None)
+    page = resources.files("services.view").joinpath("index.html").read_text()
+
+    @app.get("/", response_class=HTMLResponse)
+    def index() -> str:
+        return page
+
+    @app.get("/stats")
+    def stats() -> dict:
+        return view.stats() | ({} if inbox is None else inbox.counters())
+
+    @app.get("/events")
+    async def events() -> StreamingResponse:
+        if view.pages >= MAX_PAGES:
+            raise HTTPException(503, f"at most {MAX_PAGES} pages follow the view at once")
+        view.pages += 1
+
+        async def stream():
+            version = 0
+            try:
+                while True:
+                    version, update = view.changes_since(version)
+                    if update is not None:
+                        yield f"data: {json.dumps(update, separators=(',', ':'))}\n\n"
+                    else:
+                        yield ": idle\n\n"  # a comment: finds a closed page
+                    await asyncio.sleep(UPDATE_PERIOD)
+            finally:
+                view.pages -= 1
+
+        return StreamingResponse(stream(), media_type="text/event-stream", headers={"Cache-Control": "no-store"})
+
+    return app
+
+
+def _drain(view: LiveView, inbox: Inbox, stop: threading.Event) -> None:
+    while not stop.is_set():
+        item = inbox.get(timeout=0.1)
+        if item is not None:
+            tag, sample = item
+            view.handle(tag, str(sample.key_expr), sample.payload.to_bytes())
+
+
+def main(conf: zenoh.Config, host: str, port: int, default_course: str, stop: threading.Event,
+         log: logging.Logger) -> None:
+    """Serve the page on ``host:port`` until ``stop`` is set."""
+    view = LiveView(default_course, log)
+    inbox = Inbox()
+    with zenoh.open(conf) as session:
+        subscribers = [inbox.subscribe(session, key, tag) for tag, (key, _) in SUBSCRIPTIONS.items()]
+
+        def on_alive(sample: zenoh.Sample) -> None:
+            view.handle_alive(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+
+        subscribers.append(session.liveliness().declare_subscriber(keys.alive_key(keys.ANY_ROBOT, "*"), on_alive,
+                                                                   history=True))
+        drain = threading.Thread(target=_drain, args=(view, inbox, stop), daemon=True)
+        drain.start()
+        server = uvicorn.Server(uvicorn.Config(build_app(view, inbox), host=host, port=port, log_level="warning",
+                                               timeout_graceful_shutdown=1))
+        threading.Thread(target=lambda: (stop.wait(), setattr(server, "should_exit", True)), daemon=True).start()
+        log.info("view on http://%s:%d/", host, port)
+        try:
+            server.run()
+        finally:
+            stop.set()
+            drain.join()
+            for subscriber in subscribers:
+                subscriber.undeclare()
+    log.info("view stopped")

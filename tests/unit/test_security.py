@@ -1,0 +1,141 @@
+"""The security pieces without a network: the access-control policy rendered from the role table, signed model
+bundles, bus credentials from the environment, the secrets directory and the trainer's refusal to start open."""
+
+from __future__ import annotations
+
+import json
+import stat
+from pathlib import Path
+
+import msgpack
+import pytest
+from pydantic import ValidationError
+
+from services.security import roles
+from services.security.auth import BusAuth, read_credentials
+from services.security.local import LocalSecrets
+from services.security.signing import MAX_SIGNED_BYTES, ModelSigner, ModelVerifier, SignatureError, generate_key_pair
+from services.trainer.settings import TrainerSettings
+
+ROOT = Path(__file__).resolve().parents[2]
+BUNDLE = msgpack.packb({"schema": "mimic.model-bundle", "version": 2, "model": b"\x01" * 500}, use_bin_type=True)
+
+
+def test_deploy_acl_is_the_role_table_rendered():
+    assert (ROOT / "deploy" / "acl.json5").read_text() == roles.render_acl()
+
+
+def test_the_policy_denies_by_default_and_gives_each_role_only_its_own_rows():
+    acl = roles.access_control()
+    assert acl["enabled"] is True and acl["default_permission"] == "deny"
+    rules = {rule["id"]: rule for rule in acl["rules"]}
+    assert all(rule["permission"] == "allow" for rule in rules.values())
+    by_role = {policy["subjects"][0]: [rules[r] for r in policy["rules"]] for policy in acl["policies"]}
+    assert set(by_role) == set(roles.ROLES) == {s["id"] for s in acl["subjects"]}
+
+    def allowed(role: str, message: str, flow: str) -> set[str]:
+        return {key for rule in by_role[role] if message in rule["messages"] and flow in rule["flows"]
+                for key in rule["key_exprs"]}
+
+    # only the teleop and the policy may command a robot; only the trainer may publish a model
+    assert {r for r in roles.ROLES if roles.COMMANDS in allowed(r, "put", "ingress")} == {"teleop", "policy"}
+    assert {r for r in roles.ROLES if "mimic/models/*" in allowed(r, "put", "ingress")} == {"trainer"}
+    assert {r for r in roles.ROLES if "mimic/models/*" in allowed(r, "declare_queryable", "ingress")} == {"trainer"}
+    assert {r for r in roles.ROLES if roles.EVENTS in allowed(r, "put", "ingress")} == {"plant"}
+    assert {r for r in roles.ROLES if roles.RESETS in allowed(r, "declare_queryable", "ingress")} == {"plant"}
+    # the plant never receives a model; the view puts nothing and serves nothing but its stats
+    assert "mimic/models/*" not in allowed("plant", "put", "egress")
+    assert allowed("view", "put", "ingress") == set()
+    assert allowed("view", "declare_queryable", "ingress") == {"mimic/*/stats/view"}
+    assert allowed("view", "query", "ingress") == set()
+    # a role declares only its own liveliness token
+    for name in roles.ROLES:
+        assert allowed(name, "liveliness_token", "ingress") == {f"mimic/*/alive/{name}"}
+
+
+def test_a_signed_bundle_opens_and_every_tampering_is_refused():
+    private, public = generate_key_pair()
+    signer, verifier = ModelSigner(private), ModelVerifier(public)
+    blob = signer.sign("m-1", BUNDLE)
+    assert verifier.open("m-1", blob) == BUNDLE
+    envelope = msgpack.unpackb(blob)
+    with pytest.raises(SignatureError, match="announced as"):
+        verifier.open("m-2", blob)  # replayed under another id
+    tampered = dict(envelope, bundle=BUNDLE[:-1] + b"\x02")
+    with pytest.raises(SignatureError, match="does not match"):
+        verifier.open("m-1", msgpack.packb(tampered, use_bin_type=True))
+    other = ModelSigner(generate_key_pair()[0]).sign("m-1", BUNDLE)
+    with pytest.raises(SignatureError, match="not the trusted"):
+        verifier.open("m-1", other)
+    forged_id = dict(msgpack.unpackb(other), key_id=envelope["key_id"])
+    with pytest.raises(SignatureError, match="does not match"):
+        verifier.open("m-1", msgpack.packb(forged_id, use_bin_type=True))
+    with pytest.raises(SignatureError, match="malformed"):
+        verifier.open("m-1", msgpack.packb(dict(envelope, extra=1), use_bin_type=True))
+    with pytest.raises(SignatureError, match="cap"):
+        verifier.open("m-1", bytes(MAX_SIGNED_BYTES + 1))
+
+
+def test_unsigned_bundles_need_the_insecure_setting():
+    _, public = generate_key_pair()
+    with pytest.raises(SignatureError, match="unsigned"):
+        ModelVerifier(public).open("m-1", BUNDLE)
+    assert ModelVerifier(public, allow_unsigned=True).open("m-1", BUNDLE) == BUNDLE
+    with pytest.raises(ValueError, match="MIMIC_MODEL_VERIFY_KEY_FILE"):
+        ModelVerifier(None)
+
+
+def test_credentials_come_from_a_file_or_the_environment(tmp_path):
+    path = tmp_path / "plant.credentials"
+    path.write_text("plant:pw\n")
+    assert read_credentials(path) == ("plant", "pw")
+    assert BusAuth.from_env({"MIMIC_ZENOH_CREDENTIALS_FILE": str(path)}).user == "plant"
+    assert BusAuth.from_env({"MIMIC_ZENOH_USER": "view", "MIMIC_ZENOH_PASSWORD": "x"}).password == "x"
+    assert BusAuth.from_env({}) == BusAuth()
+    with pytest.raises(ValueError, match="both"):
+        BusAuth.from_env({"MIMIC_ZENOH_USER": "view"})
+    path.write_text("no separator")
+    with pytest.raises(ValueError, match="user:password"):
+        read_credentials(path)
+    auth = BusAuth(user="plant", password="pw", root_ca=tmp_path / "ca.pem")
+    assert BusAuth.from_env(auth.env()) == auth
+
+
+def test_the_secrets_directory_is_private_and_each_process_gets_only_its_own(tmp_path):
+    secrets = LocalSecrets.create(tmp_path / "s", tls=True)
+    for path in secrets.directory.rglob("*"):
+        if path.is_file():
+            assert stat.S_IMODE(path.stat().st_mode) == 0o600, path
+    users = dict(line.split(":", 1) for line in (secrets.directory / "users.txt").read_text().split())
+    assert set(users) == set(roles.ROLES) and len(set(users.values())) == len(users)
+    plant = secrets.child_env("plant")
+    assert read_credentials(Path(plant["MIMIC_ZENOH_CREDENTIALS_FILE"]))[0] == "plant"
+    assert plant["MIMIC_MODEL_SIGNING_KEY_FILE"] == plant["MIMIC_TRAINER_TOKEN_FILE"] == ""
+    assert secrets.child_env("policy")["MIMIC_MODEL_VERIFY_KEY_FILE"].endswith("model-verify.pub")
+    assert secrets.child_env("policy")["MIMIC_MODEL_SIGNING_KEY_FILE"] == ""
+    trainer = secrets.child_env("trainer")
+    assert trainer["MIMIC_MODEL_SIGNING_KEY_FILE"] and trainer["MIMIC_TRAINER_TOKEN_FILE"]
+    router = secrets.child_env("router")
+    assert router["MIMIC_ZENOH_USERS_FILE"] and router["MIMIC_ZENOH_ACL_FILE"] and not router["MIMIC_ZENOH_USER"]
+    assert router["MIMIC_ZENOH_TLS_CERTIFICATE"].endswith("router.pem")
+    assert json.loads(Path(router["MIMIC_ZENOH_ACL_FILE"]).read_text().split("\n", 2)[2]) == roles.access_control()
+    assert LocalSecrets.load(secrets.directory).trainer_token == secrets.trainer_token
+    (secrets.directory / "view.credentials").unlink()
+    with pytest.raises(FileNotFoundError, match="view.credentials"):
+        LocalSecrets.load(secrets.directory)
+
+
+def test_the_trainer_refuses_to_listen_beyond_loopback_without_a_token(tmp_path):
+    with pytest.raises(ValidationError, match="beyond loopback"):
+        TrainerSettings(host="0.0.0.0", zenoh_connect="")
+    token = tmp_path / "token"
+    token.write_text("t0ken\n")
+    assert TrainerSettings(host="0.0.0.0", zenoh_connect="", trainer_token_file=token).trainer_token.get_secret_value() \
+        == "t0ken"
+    assert TrainerSettings(host="127.0.0.1", zenoh_connect="").trainer_token is None
+    token.write_text("\n")
+    with pytest.raises(ValidationError, match="empty"):
+        TrainerSettings(zenoh_connect="", trainer_token_file=token)
+    with pytest.raises(ValidationError, match="signing key"):
+        TrainerSettings()  # on the bus, models must be signed unless the insecure setting says otherwise
+    assert TrainerSettings(insecure_unsigned_models=True).model_signing_key_file is None

@@ -1,0 +1,100 @@
+"""The live view's state and service without a bus: coalesced updates, bounds, episodes, malformed messages."""
+
+import json
+import logging
+
+from fastapi.testclient import TestClient
+
+from services.courses import shipped_course
+from services.view.service import LiveView, build_app
+from services.view.state import ViewState
+from shared import gait
+from shared import messages as msg
+
+
+def pose(robot, seq, x, episode="p-1", height="high", measured=True):
+    if not measured:
+        return msg.Pose(robot, episode, seq, float(seq), None, None, None, None, height, gait.HS, "operator")
+    return msg.Pose(robot, episode, seq, float(seq), x, 0.5, 0.0, seq, height, gait.HS, "" if seq == 0 else "operator")
+
+
+def reset(robot, episode="p-1", course="default"):
+    return msg.Event(robot, episode, 0, 0.0, "reset", {"course": course, "seed": 1})
+
+
+def test_a_new_page_gets_everything_and_then_only_what_changed_once_per_robot():
+    state = ViewState(shipped_course)
+    robots = [f"hex{i}" for i in range(8)]
+    for robot in robots:
+        state.on_event(reset(robot))
+    version, first = state.changes_since(0)
+    assert set(first["robots"]) == set(robots) and list(first["courses"]) == ["default"]
+    assert first["modes"]["1"] == "HS" and first["body"]["length"] == gait.GaitParams().robot_length
+    for seq in range(1, 101):  # the plant's rate, eight robots, between two updates of the page
+        for robot in robots:
+            state.on_pose(pose(robot, seq, 0.01 * seq))
+            state.on_pose(pose(robot, seq, 0.01 * seq))  # re-published: no new trail point
+    version, update = state.changes_since(version)
+    assert set(update["robots"]) == set(robots) and update["courses"] == {}
+    for robot in robots:
+        change = update["robots"][robot]
+        assert len(change["trail"]) == 100 and not change["trail_restart"] and change["pose"]["seq"] == 100
+    assert state.changes_since(version) == (version, None)
+
+
+def test_a_new_episode_restarts_the_trail_and_its_outcome_is_listed_once():
+    state = ViewState(shipped_course)
+    state.on_event(reset("hex1"))
+    state.on_pose(pose("hex1", 0, 0.4))
+    state.on_pose(pose("hex1", 1, 0.5, height="low"))
+    state.on_pose(pose("hex1", 2, 0.6, measured=False))  # no measurement: no trail point
+    state.on_event(msg.Event("hex1", "p-1", 1, 3.0, "collision", {}))
+    version, update = state.changes_since(0)
+    assert update["robots"]["hex1"]["trail"] == [[0.4, 0.5, "high"], [0.5, 0.5, "low"]]
+    assert update["outcomes"] == [{"robot": "hex1", "episode": "p-1", "kind": "collision", "steps": 2, "stamp": 3.0}]
+    state.on_pose(pose("hex1", 0, 0.3, episode="p-2"))  # the next episode, its reset missed
+    version, update = state.changes_since(version)
+    change = update["robots"]["hex1"]
+    assert change["trail_restart"] and change["trail"] == [[0.3, 0.5, "high"]] and change["outcome"] is None
+    assert update["outcomes"] == []
+
+
+def test_beliefs_of_another_episode_are_ignored_and_a_course_file_is_not_read():
+    state = ViewState(shipped_course)
+    state.on_event(reset("hex1", course="/somewhere/course.toml"))
+    belief = msg.Belief("hex1", "p-1", 0, 1, 1.0, {1: 0.6, 4: 0.4}, 1, (0.4, 0.5, 0.0), (0.1, 0.1, 0.1), "m-1",
+                        ((0.4, 0.5, 0.0), (0.41, 0.5, 0.1)))
+    state.on_belief(belief)
+    state.on_belief(msg.Belief("hex1", "old-1", 0, 2, 1.0, {4: 1.0}, 4, (0, 0, 0), (0, 0, 0), "m-0"))
+    _, update = state.changes_since(0)
+    shown = update["robots"]["hex1"]["belief"]
+    assert shown["probabilities"] == {"1": 0.6, "4": 0.4} and shown["share"] == 0.6 and shown["model_id"] == "m-1"
+    assert shown["particles"] == [[0.4, 0.5], [0.41, 0.5]]
+    assert update["courses"] == {} and update["robots"]["hex1"]["course"] == ""
+
+
+def test_robots_beyond_the_limit_are_counted_not_kept():
+    state = ViewState(shipped_course, max_robots=2, trail_limit=3)
+    for i in range(5):
+        state.on_pose(pose(f"hex{i}", 0, 0.4))
+    for seq in range(1, 10):
+        state.on_pose(pose("hex0", seq, 0.4 + seq))
+    assert len(state.robots) == 2 and state.robots_over_limit == 3
+    assert [point[0] for point in state.changes_since(0)[1]["robots"]["hex0"]["trail"]] == [7.4, 8.4, 9.4]
+
+
+def test_malformed_messages_are_counted_and_dropped_and_the_page_streams_updates():
+    view = LiveView("default", logging.getLogger("test"))
+    view.handle("pose", "mimic/hex1/mocap/pose", b"\xc1garbage")
+    view.handle("pose", "mimic/hex2/mocap/pose", msg.encode(pose("hex1", 0, 0.4)))  # robot not the key's
+    view.handle("pose", "mimic/hex1/mocap/pose", msg.encode(pose("hex1", 0, 0.4)))
+    view.handle_alive("mimic/hex1/alive/plant", True)
+    client = TestClient(build_app(view))
+    assert "<canvas" in client.get("/").text
+    stats = client.get("/stats").json()
+    assert stats["rejected_total"] == 2 and stats["received"] == {"pose": 1, "alive": 1}
+    with client.stream("GET", "/events") as events:
+        line = next(line for line in events.iter_lines() if line.startswith("data: "))
+    update = json.loads(line[len("data: "):])
+    assert update["robots"]["hex1"]["pose"]["x"] == 0.4 and update["robots"]["hex1"]["services"] == ["plant"]
+    assert "default" in update["courses"]
