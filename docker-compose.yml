@@ -194,6 +194,84 @@ services:
       <<: *alive
       test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8080/stats', timeout=5)"]
 
+  # --- profile two-hosts (README "Two hosts"): the controller side's router links to the robot side's; a policy
+  # worker on it drives hex3, whose plant is on the robot side. On two machines, run `router`, the plants and the
+  # logger on the robot's and these on the controller's (with `router` resolving to the robot's host); the router
+  # certificate must name both routers: `mimic secrets --out deploy/secrets --tls --router-host router
+  # --router-host controller-router --router-host localhost --router-host 127.0.0.1`.
+  #   docker-compose --profile two-hosts up --build
+  controller-router:
+    <<: *mimic
+    profiles: ["two-hosts"]
+    command: ["python", "-m", "services.router"]
+    environment:
+      MIMIC_ZENOH_LISTEN: tls/0.0.0.0:7447
+      MIMIC_ZENOH_ROUTER_CONNECT: tls/router:7447
+      # the healthcheck probes this router itself
+      MIMIC_ZENOH_CONNECT: tls/localhost:7447
+      MIMIC_ZENOH_USERS_FILE: /run/secrets/zenoh_users
+      MIMIC_ZENOH_ACL_FILE: /run/secrets/zenoh_acl
+      MIMIC_ZENOH_TLS_CERTIFICATE: /run/secrets/router_tls_certificate
+      MIMIC_ZENOH_TLS_PRIVATE_KEY: /run/secrets/router_tls_key
+      # the link to the robot side logs in as the router role (allowed everything: each router enforces the
+      # rules on its own clients); its healthcheck session does too
+      MIMIC_ZENOH_CREDENTIALS_FILE: /run/secrets/router_credentials
+    secrets:
+      - zenoh_users
+      - zenoh_acl
+      - tls_ca
+      - router_tls_certificate
+      - router_tls_key
+      - router_credentials
+    healthcheck:
+      <<: *alive
+      test: ["CMD", "python", "-m", "services.launcher.healthcheck", "router"]
+
+  plant-fleet:
+    <<: *mimic
+    profiles: ["two-hosts"]
+    command: ["python", "-m", "services.plant"]
+    environment:
+      MIMIC_ROBOT: hex3
+      MIMIC_COURSE: default
+      MIMIC_ZENOH_CREDENTIALS_FILE: /run/secrets/plant_credentials
+      MIMIC_ZENOH_TLS_CERTIFICATE: /run/secrets/plant_tls_certificate
+      MIMIC_ZENOH_TLS_PRIVATE_KEY: /run/secrets/plant_tls_key
+    secrets:
+      - plant_credentials
+      - tls_ca
+      - plant_tls_certificate
+      - plant_tls_key
+    healthcheck:
+      <<: *alive
+      test: ["CMD", "python", "-m", "services.launcher.healthcheck", "plant"]
+
+  controller-policy:
+    <<: *mimic
+    profiles: ["two-hosts"]
+    command: ["python", "-m", "services.policy"]
+    depends_on:
+      - controller-router
+    environment:
+      MIMIC_ROBOT: controller-1
+      MIMIC_WORKER_ID: controller-1
+      MIMIC_POLICY: "off"
+      MIMIC_POLICY_MAP: hex3=bayes
+      MIMIC_ZENOH_CONNECT: tls/controller-router:7447
+      MIMIC_ZENOH_CREDENTIALS_FILE: /run/secrets/policy_credentials
+      MIMIC_ZENOH_TLS_CERTIFICATE: /run/secrets/policy_tls_certificate
+      MIMIC_ZENOH_TLS_PRIVATE_KEY: /run/secrets/policy_tls_key
+      MIMIC_MODEL_VERIFY_KEY_FILE: /run/secrets/model_verify_key
+    secrets:
+      - policy_credentials
+      - tls_ca
+      - policy_tls_certificate
+      - policy_tls_key
+      - model_verify_key
+    healthcheck:
+      <<: *alive
+      test: ["CMD", "python", "-m", "services.launcher.healthcheck", "policy"]
+
 volumes:
   demos:
   models:
@@ -211,6 +289,8 @@ secrets:
     file: ./deploy/secrets/tls/router.pem
   router_tls_key:
     file: ./deploy/secrets/tls/router.key
+  router_credentials:
+    file: ./deploy/secrets/router.credentials
   trainer_token:
     file: ./deploy/secrets/trainer.token
   model_signing_key:

@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "improve": ("services.commands.improve", "learning from help calls: takeovers recorded, retrained, hot-swapped, round by round"),
     "view": ("services.commands.view", "a live web page of every robot, its trail, the filter's belief and each outcome"),
     "secrets": ("services.commands.secrets", "make the credentials, keys, token and TLS certificates of a deployment"),
+    "fleet": ("services.commands.fleet", "a fleet of robots shared by policy workers: outcomes, latency, decisions/s, a worker killed"),
     "stress": ("services.commands.stress", "Table 1 under stress: occlusion, dropouts, slip, noise, wide starts, few or sloppy demos"),
 }
 

@@ -56,21 +56,31 @@ def client_config(connect: list[str], wait_seconds: float | None = None, auth: B
     if not connect:
         raise ValueError("a client needs at least one connect endpoint, e.g. 'tcp/127.0.0.1:7447'")
     conf = _base("client", connect, [])
-    timeout_ms = -1 if wait_seconds is None else max(int(wait_seconds * 1000), 1)
-    conf.insert_json5("connect/timeout_ms", json.dumps(timeout_ms))
-    conf.insert_json5("connect/exit_on_failure", json.dumps(wait_seconds is not None))
-    # retry quickly: services come up in any order and a restarted router is found again within ~0.5 s
-    retry = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}
-    conf.insert_json5("connect/retry", json.dumps(retry))
+    _retry_forever(conf, wait_seconds)
     return (BusAuth.from_env() if auth is None else auth).apply(conf, router=False)
 
 
-def router_config(listen: list[str], auth: BusAuth | None = None) -> zenoh.Config:
+def _retry_forever(conf: zenoh.Config, wait_seconds: float | None = None) -> None:
+    """Keep (re)connecting to ``connect`` quickly: services come up in any order and a restarted router is found
+    again within ~0.5 s; ``wait_seconds``: give up the first connection after that long instead."""
+    timeout_ms = -1 if wait_seconds is None else max(int(wait_seconds * 1000), 1)
+    conf.insert_json5("connect/timeout_ms", json.dumps(timeout_ms))
+    conf.insert_json5("connect/exit_on_failure", json.dumps(wait_seconds is not None))
+    retry = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}
+    conf.insert_json5("connect/retry", json.dumps(retry))
+
+
+def router_config(listen: list[str], auth: BusAuth | None = None, connect: list[str] | None = None
+                  ) -> zenoh.Config:
     """A router listening only on ``listen``, with the user dictionary, access control and TLS files of ``auth``
-    (by default its environment's)."""
+    (by default its environment's); ``connect``: other routers' listen endpoints to link to (README "Two hosts"),
+    retried forever, so the routers may start in any order."""
     if not listen:
         raise ValueError("a router needs at least one listen endpoint, e.g. 'tcp/127.0.0.1:7447'")
-    return (BusAuth.from_env() if auth is None else auth).apply(_base("router", [], listen), router=True)
+    conf = _base("router", connect or [], listen)
+    if connect:
+        _retry_forever(conf)
+    return (BusAuth.from_env() if auth is None else auth).apply(conf, router=True)
 
 
 def stop_on_signals() -> threading.Event:
@@ -151,6 +161,11 @@ class Inbox:
                 self._put(tag, sample, len(sample.payload), limit)
 
         return session.declare_subscriber(key, enqueue)
+
+    def watch(self, session: zenoh.Session, key: str, tag: str) -> zenoh.Subscriber:
+        """Liveliness tokens on ``key`` arrive as ``(tag, sample)``: ``SampleKind.PUT`` when one is declared,
+        ``DELETE`` when it goes (undeclared, or its session lost)."""
+        return session.liveliness().declare_subscriber(key, lambda sample: self._put(tag, sample, 0, self.max_payload))
 
     def serve(self, session: zenoh.Session, key: str, tag: str) -> zenoh.Queryable:
         """Queries on ``key`` arrive as ``(tag, query)``; the main thread replies, then calls ``query.drop()``."""

@@ -17,8 +17,8 @@ import re
 ROOT = "mimic"
 #: pass as ``robot`` to any per-robot key function to get the pattern matching every robot
 ANY_ROBOT = "*"
-#: ids that would collide with the fleet-wide keys ``mimic/models/...`` and ``mimic/demos``
-RESERVED_ROBOT_IDS = frozenset({"models", "demos"})
+#: ids that would collide with the fleet-wide keys ``mimic/models/...``, ``mimic/demos`` and ``mimic/fleet/...``
+RESERVED_ROBOT_IDS = frozenset({"models", "demos", "fleet"})
 #: model id reserved for the "latest model" key
 LATEST_MODEL_ID = "latest"
 
@@ -104,6 +104,21 @@ def model_key(model_id: str) -> str:
     if model_id == LATEST_MODEL_ID:
         raise ValueError(f"model id {LATEST_MODEL_ID!r} is reserved for the latest-model key")
     return f"{ROOT}/models/{model_id}"
+
+
+def worker_key(worker: str) -> str:
+    """Liveliness token of policy worker ``worker`` (the live set shared/fleet.py assigns robots over); ``worker``
+    may be ``*``."""
+    chunk = worker if worker == "*" else validate_id(worker, "worker id")
+    return f"{ROOT}/fleet/policy/{chunk}"
+
+
+def worker_of(key: str) -> str:
+    """The worker id in a worker liveliness key ``mimic/fleet/policy/<worker>``; ``ValueError`` otherwise."""
+    prefix = worker_key("*").removesuffix("*")
+    if not isinstance(key, str) or not key.startswith(prefix):
+        raise ValueError(f"{key!r} is not a worker key: expected '{prefix}<worker>'")
+    return validate_id(key.removeprefix(prefix), "worker id")
 
 
 def robot_of(key: str) -> str:

@@ -40,8 +40,16 @@ def run(args: argparse.Namespace) -> int:
     if args.demos < 1:
         print("mimic record: --demos must be at least 1", file=sys.stderr)
         return 2
-    secrets = LocalSecrets.load_or_create(args.data / SECRETS_SUBDIR)
-    running = running_services(args.endpoint, args.robot, secrets.auth("experiment"))
+    # the running services' secrets are the data directory's (`mimic up` made them); none there: an open bus,
+    # unless nothing runs yet and the services this command starts get fresh ones
+    secrets = LocalSecrets.load_if_made(args.data / SECRETS_SUBDIR)
+    try:
+        running = running_services(args.endpoint, args.robot, None if secrets is None else secrets.auth("experiment"))
+    except RuntimeError as error:
+        print(f"mimic record: {error} (--data {args.data})", file=sys.stderr)
+        return 1
+    if not running and secrets is None:
+        secrets = LocalSecrets.create(args.data / SECRETS_SUBDIR)
     missing = [name for name in RECORDING_SERVICES if name not in running]
     with Supervisor(args.endpoint, args.robot, args.data, extra_env={"MIMIC_COURSE": args.course}, echo=False,
                     restart=True, secrets=secrets) as group:

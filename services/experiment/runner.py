@@ -116,6 +116,22 @@ def _check(policies: tuple[str, ...], runs: int) -> None:
         raise ValueError(f"--runs must be at least 1, got {runs}")
 
 
+def router_serving_bundle(stack: contextlib.ExitStack, endpoint: str, robot: str, model_id: str, bundle: bytes,
+                          verbose: bool = False) -> tuple[LocalSecrets, zenoh.Session]:
+    """A router on ``endpoint`` secured with throw-away secrets, and this process standing in for the trainer: it
+    signs ``bundle`` and serves it as the trainer role while ``stack`` is open (for models fitted in-process).
+    Returns the secrets and this process's own session (role ``experiment``)."""
+    secrets = throwaway_secrets(stack)
+    router = stack.enter_context(Supervisor(endpoint, robot, Path("."), echo=verbose, secrets=secrets))
+    router.start(["router"])
+    router.wait_alive(timeout=60.0)
+    session = stack.enter_context(zenoh.open(client_config([endpoint], wait_seconds=30.0, auth=router.client_auth)))
+    publisher = stack.enter_context(zenoh.open(client_config([endpoint], wait_seconds=30.0,
+                                                             auth=secrets.auth("trainer"))))
+    stack.enter_context(bus.serve_bundle(publisher, model_id, secrets.signer().sign(model_id, bundle)))
+    return secrets, session
+
+
 # ---------------------------------------------------------------------------------------------- demonstrations
 
 

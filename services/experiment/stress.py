@@ -30,17 +30,12 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import zenoh
-
 from services.clients import bus
-from services.clients.bus import serve_bundle
 from services.experiment import offline
-from services.experiment.runner import free_port, imitator, run_trial
+from services.experiment.runner import free_port, imitator, router_serving_bundle, run_trial
 from services.launcher import Supervisor
-from services.security.local import throwaway_secrets
 from services.plant.sim import HexapodSim, PlantConditions
 from services.policy.policies import POLICY_KINDS, BayesConfig, TrainedPolicies
-from services.zenoh_util import client_config
 from shared.course import Course, StartRegion
 
 #: the expert personality of the ``sloppy`` condition: ExpertOperator settings (its defaults ×3)
@@ -161,17 +156,8 @@ def bus_check(course: Course, course_source: str, name: str, runs: int = 10, dem
     policy_map = ",".join(f"{imitator('stress', kind)}={kind}" for kind in policies)
     over_bus: dict[str, list[offline.Trial]] = {}
     with contextlib.ExitStack() as stack:
-        secrets = throwaway_secrets(stack)
-        router = stack.enter_context(Supervisor(endpoint, "stress", Path("."), echo=False, secrets=secrets))
-        router.start(["router"])
-        router.wait_alive(timeout=60.0)
-        session = stack.enter_context(zenoh.open(client_config([endpoint], wait_seconds=30.0,
-                                                               auth=router.client_auth)))
-        # this process stands in for the trainer: it signs the bundle and serves it as the trainer role
-        publisher = stack.enter_context(zenoh.open(client_config([endpoint], wait_seconds=30.0,
-                                                                 auth=secrets.auth("trainer"))))
-        signed = secrets.signer().sign(model_id, ready.policies.bundle.to_bytes())
-        stack.enter_context(serve_bundle(publisher, model_id, signed))
+        secrets, session = router_serving_bundle(stack, endpoint, "stress", model_id,
+                                                 ready.policies.bundle.to_bytes())
         env = {"MIMIC_COURSE": course_source, "MIMIC_POLICY": "off", "MIMIC_POLICY_MAP": policy_map,
                "MIMIC_MODEL_ID": model_id, "MIMIC_BAYES_CONFIG": json.dumps(config.to_dict()), **plant_env}
         groups = [stack.enter_context(Supervisor(endpoint, "stress", Path("."), extra_env=env, echo=False,

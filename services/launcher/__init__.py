@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -215,10 +216,16 @@ def run_stack(names: list[str], endpoint: str, robot: str, data_dir: Path, stop:
 
 
 def running_services(endpoint: str, robot: str, auth: BusAuth | None = None) -> set[str]:
-    """Services alive on ``endpoint`` for ``robot`` (the router included); empty when no router answers there (or
-    it refuses ``auth``)."""
+    """Services alive on ``endpoint`` for ``robot`` (the router included); empty when nothing listens there.
+    ``RuntimeError`` when something listens but refuses ``auth`` (a router with other credentials)."""
     try:
         with zenoh.open(client_config([endpoint], wait_seconds=1.0, auth=auth)) as session:
             return alive_services(session, robot) | {"router"}
     except zenoh.ZError:
-        return set()
+        host, _, port = endpoint.partition("/")[2].rpartition(":")
+        try:
+            socket.create_connection((host, int(port)), timeout=1.0).close()
+        except OSError:
+            return set()
+        raise RuntimeError(f"something listens on {endpoint} but refuses these credentials: is it a router started "
+                           "with another data directory's secrets?") from None

@@ -1,13 +1,14 @@
 """``python -m services.policy [--policy bayes|knn|gmm|bc|off] [--policy-map hex2=bayes,hex3=knn]
-[--bayes-config '{"n_particles": 400}'] [--model-id ID]``: drive robots with the imitation policies (see service.py). Models
-come over the bus only: the process reads no files."""
+[--bayes-config '{"n_particles": 400}'] [--model-id ID] [--worker-id ID]``: drive robots with the imitation policies
+(see service.py); with ``--worker-id`` only this worker's share of them among the live workers. Models come over the
+bus only: the process reads no files."""
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
 
-from pydantic import Field, field_validator
+from pydantic import Field, ValidationInfo, field_validator
 
 from services.policy.policies import POLICY_KINDS, BayesConfig
 from services.policy.service import OFF, PolicyService, main, parse_policy_map
@@ -24,6 +25,8 @@ class PolicySettings(ServiceSettings):
     model_id: str | None = Field(None, description="drive with this model only (default: the newest one)")
     model_verify_key_file: Path | None = Field(None, description="the trainer's Ed25519 public key (PEM): only "
                                                "bundles it signed are loaded")
+    worker_id: str | None = Field(None, description="be one policy worker of a fleet: drive only the robots "
+                                  "rendezvous hashing gives this worker among the live ones (default: every robot)")
     insecure_unsigned_models: bool = Field(False, description="INSECURE, for local experiments: also load "
                                                  "unsigned model bundles")
 
@@ -40,10 +43,10 @@ class PolicySettings(ServiceSettings):
         parse_policy_map(value)
         return value
 
-    @field_validator("model_id")
+    @field_validator("model_id", "worker_id")
     @classmethod
-    def _model_id(cls, value: str | None) -> str | None:
-        return None if value is None else keys.validate_id(value, "model id")
+    def _ids(cls, value: str | None, info: ValidationInfo) -> str | None:
+        return None if value is None else keys.validate_id(value, info.field_name.replace("_", " "))
 
     @field_validator("bayes_config")
     @classmethod
@@ -58,5 +61,5 @@ if __name__ == "__main__":
     verifier = ModelVerifier.from_file(settings.model_verify_key_file, settings.insecure_unsigned_models)
     service = PolicyService(settings.policy, parse_policy_map(settings.policy_map),
                             BayesConfig.from_dict(settings.bayes_config), log, verifier=verifier,
-                            pinned_model=settings.model_id)
+                            pinned_model=settings.model_id, worker_id=settings.worker_id)
     main(client_config(settings.connect_endpoints), settings.robot, stop_on_signals(), log, service)

@@ -22,6 +22,13 @@ events: a pose whose outcome event is already queued gets no command. A pose ans
 arrives still gets one (the plant ignores it: that episode has ended). Each episode's filter is seeded with the
 seed of its reset, so an episode can be replayed in-process (services/experiment/offline.py).
 
+Fleet: with a ``worker_id`` the process is one policy worker of several (README "The bus"). It declares the token
+``mimic/fleet/policy/<worker>``, watches the others' and drives only the robots rendezvous hashing
+(shared/fleet.py) gives it among the live workers it sees; a robot that leaves its share is forgotten at once (so
+two workers never keep answering one robot), and one that joins it is driven from its next pose (the plant's
+``plant/episode`` answer, as for a restarted policy). When a worker dies, its token goes and the survivors take its
+robots; a new worker learns the live set before it subscribes to any pose.
+
 Hot swap: a new model is used from each robot's next reset on; an episode in progress keeps the model it started
 with (a filter's particles and mode history belong to the model that produced them). Swaps happen between
 messages, so no step is dropped. Every policy kind comes out of the bundle ready to run: the process needs
@@ -41,7 +48,7 @@ import zenoh
 from services.policy.policies import POLICY_KINDS, BayesConfig, PolicyDecision, TrainedPolicies
 from services.security.signing import MAX_SIGNED_BYTES, ModelVerifier
 from services.zenoh_util import Inbox, RejectCounter, declare_stats
-from shared import keys, messages
+from shared import fleet, keys, messages
 from shared.bundle import ModelBundle
 from shared.episodes import EpisodeTracker
 
@@ -93,12 +100,14 @@ class PolicyService:
     """All decisions of the policy process; the Zenoh loop in ``main`` only feeds it decoded messages."""
 
     def __init__(self, default_kind: str, policy_map: dict[str, str], config: BayesConfig, log: logging.Logger,
-                 *, verifier: ModelVerifier, pinned_model: str | None = None, max_robots: int = 256):
+                 *, verifier: ModelVerifier, pinned_model: str | None = None, max_robots: int = 256,
+                 worker_id: str | None = None):
         """``verifier``: opens signed model blobs (services/security/signing.py); a blob it refuses is counted and
         the current model kept. ``pinned_model``: drive with this model id only (ignore every other
         announcement), e.g. to evaluate a model trained earlier; None follows the newest model. ``max_robots``:
         robots not in the map that it follows at most (a pose for one more is counted and ignored), so its state
-        stays bounded."""
+        stays bounded. ``worker_id``: drive only this worker's share of the robots (see the module docstring);
+        None: every robot."""
         self.verifier = verifier
         self.max_robots = max_robots
         if default_kind not in (*POLICY_KINDS, OFF):
@@ -116,6 +125,27 @@ class PolicyService:
         #: robots whose plant to ask for the running episode (``join``): this process started, or restarted,
         #: mid-episode; the main loop asks and drains it
         self.lookups: list[str] = []
+        self.worker_id = None if worker_id is None else keys.validate_id(worker_id, "worker id")
+        #: the live workers this one sees, itself included
+        self.workers: set[str] = set() if worker_id is None else {worker_id}
+        #: decisions per robot
+        self.served: Counter[str] = Counter()
+
+    # ------------------------------------------------------------------ fleet
+    def on_worker(self, worker: str, alive: bool) -> None:
+        """A worker's token appeared or went; robots no longer in this worker's share are forgotten."""
+        if self.worker_id is None or worker == self.worker_id:
+            return
+        if alive == (worker in self.workers):
+            return
+        (self.workers.add if alive else self.workers.discard)(worker)
+        self.counters["workers_joined" if alive else "workers_left"] += 1
+        for robot in [robot for robot in self.robots if not self._ours(robot)]:
+            del self.robots[robot]
+            self.counters["robots_handed_over"] += 1
+
+    def _ours(self, robot: str) -> bool:
+        return self.worker_id is None or fleet.owner(robot, self.workers) == self.worker_id
 
     # ------------------------------------------------------------------ models
     def on_model(self, key: str, payload: bytes, attachment: bytes | None) -> list:
@@ -150,7 +180,7 @@ class PolicyService:
     # ------------------------------------------------------------------ robots
     def _state(self, robot: str) -> RobotState | None:
         kind = self.policy_map.get(robot, self.default_kind)
-        if kind == OFF:
+        if kind == OFF or not self._ours(robot):
             return None
         if robot not in self.robots:
             if robot not in self.policy_map and len(self.robots) >= self.max_robots:
@@ -213,6 +243,7 @@ class PolicyService:
             state.policy.reset(z, initial_mode, seed=state.tracker.current.seed)
         decision: PolicyDecision = state.policy.act(z, lag=lag)
         self.counters["decisions"] += 1
+        self.served[state.robot] += 1
         if decision.help:
             state.handed_over = True
             self.counters["help"] += 1
@@ -231,6 +262,9 @@ class PolicyService:
             "service": "policy",
             "model_id": self.current.model_id if self.current else None,
             "pinned_model": self.pinned_model,
+            "worker": self.worker_id,
+            "workers": sorted(self.workers),
+            "served": dict(self.served),
             "counters": dict(self.counters),
             "rejected": dict(self.rejects.counts),
             "rejected_total": self.rejects.total,
@@ -263,10 +297,12 @@ def _query_model(session: zenoh.Session, service: PolicyService) -> list:
 
 def _route(key: str) -> str | None:
     """What a key on ``mimic/**`` carries for the policy: "model", "pose", "event", "episode" (a plant's answer
-    to ``plant/episode``), or None (anything else, e.g. its own commands and beliefs); ValueError for a per-robot
+    to ``plant/episode``), "worker" (a worker's token declared or undeclared), or None (anything else, e.g. its own commands and beliefs); ValueError for a per-robot
     key with a bad robot id."""
     if key.startswith(f"{keys.ROOT}/models/"):
         return "model"
+    if key.startswith(keys.worker_key("*").removesuffix("*")):
+        return "worker"
     robot = keys.robot_of(key)
     return {keys.pose_key(robot): "pose", keys.events_key(robot): "event", keys.episode_key(robot): "episode"}.get(key)
 
@@ -294,6 +330,8 @@ def handle_batch(service: PolicyService, batch: list) -> list:
                 out += service.on_event(messages.decode_on(key, sample.payload.to_bytes(), messages.Event))
             elif kind == "episode":
                 out += service.join(messages.decode_on(key, sample.payload.to_bytes(), messages.Event))
+            elif kind == "worker":
+                service.on_worker(keys.worker_of(key), sample.kind == zenoh.SampleKind.PUT)
         except ValueError as error:  # MessageError, a bad key, a policy refusing its input
             service.rejects.reject(key, error)
     for pose in held.values():
@@ -302,6 +340,18 @@ def handle_batch(service: PolicyService, batch: list) -> list:
         except ValueError as error:
             service.rejects.reject(keys.pose_key(pose.robot), error)
     return out
+
+
+def _join_fleet(session: zenoh.Session, service: PolicyService, inbox: Inbox) -> list:
+    """Declare this worker's token, learn the live workers (before any pose is subscribed to, so a new worker never
+    drives a robot its owner still drives) and follow their tokens through the inbox; returns what to undeclare."""
+    watcher = inbox.watch(session, keys.worker_key("*"), "bus")
+    token = session.liveliness().declare_token(keys.worker_key(service.worker_id))
+    for reply in session.liveliness().get(keys.worker_key("*"), timeout=1.0):
+        if reply.ok is not None:
+            service.on_worker(keys.worker_of(str(reply.ok.key_expr)), alive=True)
+    service.log.info("worker %s joins the fleet %s", service.worker_id, sorted(service.workers))
+    return [token, watcher]
 
 
 def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Logger, service: PolicyService) -> None:
@@ -319,6 +369,7 @@ def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Log
                                                              encoding=messages.encoding_of(type(message)))
             publishers[slot].put(messages.encode(message))
 
+        fleet_entities = [] if service.worker_id is None else _join_fleet(session, service, inbox)
         # poses and events on one subscription: Zenoh keeps the arrival order within a subscription only, and a
         # pose must not be taken for a new step after its episode's outcome. Models, far bigger than any message,
         # have their own, with the bundle cap instead of the message cap.
@@ -348,6 +399,6 @@ def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Log
         finally:
             for token in tokens:
                 token.undeclare()
-            for entity in (models, subscriber, stats, *publishers.values()):
+            for entity in (models, subscriber, stats, *fleet_entities, *publishers.values()):
                 entity.undeclare()
     log.info("policy stopped")

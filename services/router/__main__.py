@@ -1,5 +1,6 @@
-"""``python -m services.router [--zenoh-listen tcp/127.0.0.1:7447]``: run the embedded Zenoh router until
-SIGINT/SIGTERM. No zenohd binary is needed; scouting is off, so only explicit clients join."""
+"""``python -m services.router [--zenoh-listen tcp/127.0.0.1:7447] [--zenoh-router-connect tcp/hostA:7447]``: run
+the embedded Zenoh router until SIGINT/SIGTERM. No zenohd binary is needed; scouting is off, so only explicit
+clients join, and only the routers named in ``--zenoh-router-connect`` are linked to (README "Two hosts")."""
 
 from __future__ import annotations
 
@@ -9,8 +10,10 @@ import threading
 
 import zenoh
 
+from pydantic import Field, field_validator
+
 from services.settings import ServiceSettings
-from services.zenoh_util import router_config, stop_on_signals
+from services.zenoh_util import parse_endpoints, router_config, stop_on_signals
 from shared import keys
 
 
@@ -24,8 +27,20 @@ def main(conf: zenoh.Config, stop: threading.Event, alive_key: str, log: logging
     log.info("router stopped")
 
 
+class RouterSettings(ServiceSettings):
+    zenoh_router_connect: str = Field("", description="comma-separated listen endpoints of other routers to link "
+                                      "to (none: a bus of one router)")
+
+    @field_validator("zenoh_router_connect")
+    @classmethod
+    def _routers(cls, value: str) -> str:
+        parse_endpoints(value)
+        return value
+
+
 if __name__ == "__main__":
-    settings = ServiceSettings.from_cli(sys.argv[1:])
+    settings = RouterSettings.from_cli(sys.argv[1:])
     log = settings.configure_logging("router")
     stop = stop_on_signals()
-    main(router_config(settings.listen_endpoints), stop, keys.alive_key(settings.robot, "router"), log)
+    conf = router_config(settings.listen_endpoints, connect=parse_endpoints(settings.zenoh_router_connect))
+    main(conf, stop, keys.alive_key(settings.robot, "router"), log)

@@ -96,9 +96,10 @@ class BusAuth:
         if router and self.acl_file is not None:
             conf.insert_json5("access_control", Path(self.acl_file).read_text())
         tls = {"root_ca_certificate": self.root_ca, "enable_mtls": self.mtls}
-        side = "listen" if router else "connect"
-        if self.certificate is not None:
-            tls |= {f"{side}_certificate": self.certificate, f"{side}_private_key": self.private_key}
+        # a router's certificate also serves the links it opens to other routers
+        for side in ("listen", "connect") if router else ("connect",):
+            if self.certificate is not None:
+                tls |= {f"{side}_certificate": self.certificate, f"{side}_private_key": self.private_key}
         for name, value in tls.items():
             if value is not None and value is not False:
                 conf.insert_json5(f"transport/link/tls/{name}", json.dumps(str(value) if isinstance(value, Path)

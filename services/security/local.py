@@ -19,6 +19,7 @@ secrets). The directory holds, readable by its owner only:
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import datetime
 import ipaddress
 import os
@@ -110,16 +111,20 @@ class LocalSecrets:
         """The trainer's model signer."""
         return ModelSigner.from_file(self.directory / "model-signing.key")
 
-    def auth(self, role: str, mtls: bool = False) -> BusAuth:
-        """The bus identity of a client of ``role`` (with this directory's TLS files, if it has them)."""
+    def auth(self, role: str) -> BusAuth:
+        """The bus identity of a client of ``role`` (with this directory's TLS files, if it has them; with
+        ``mtls``, its client certificate too)."""
         if role not in ROLES:
             raise ValueError(f"unknown role {role!r}: expected one of {sorted(ROLES)}")
         user, password = read_credentials(self.directory / f"{role}.credentials")
-        return BusAuth(user=user, password=password, **self._tls_files(role, mtls))
+        return BusAuth(user=user, password=password, **self._tls_files(role, self.mtls))
 
-    def router_auth(self, mtls: bool = False) -> BusAuth:
-        return BusAuth(users_file=self.directory / "users.txt", acl_file=self.directory / "acl.json5",
-                       **self._tls_files("router", mtls))
+    def router_auth(self) -> BusAuth:
+        """A router's identity: the dictionary and policy it enforces, and the ``router`` role's credentials it
+        logs in with when it links to another router."""
+        user, password = read_credentials(self.directory / "router.credentials")
+        return BusAuth(user=user, password=password, users_file=self.directory / "users.txt",
+                       acl_file=self.directory / "acl.json5", **self._tls_files("router", self.mtls))
 
     def _tls_files(self, name: str, mtls: bool) -> dict:
         if not self.tls:
@@ -133,12 +138,12 @@ class LocalSecrets:
     def child_env(self, service: str) -> dict[str, str]:
         """The environment of ``python -m services.<service>``: its own credentials and nothing of anyone else's
         (the router: the dictionary and the ACL; the trainer: the signing key and token; a policy: the verify key)."""
+        role = service if service in SERVICE_ROLES else "experiment"
         if service == "router":
-            env = self.router_auth().env()
-        else:  # the password stays in its file: the environment names the file
-            role = service if service in SERVICE_ROLES else "experiment"
+            env = dataclasses.replace(self.router_auth(), user=None, password=None).env()
+        else:
             env = BusAuth(**self._tls_files(role, self.mtls)).env()
-            env[CREDENTIALS_ENV] = str(self.directory / f"{role}.credentials")
+        env[CREDENTIALS_ENV] = str(self.directory / f"{role}.credentials")  # the password stays in its file
         env |= {SIGNING_KEY_ENV: "", VERIFY_KEY_ENV: "", TOKEN_ENV: "", INSECURE_MODELS_ENV: "0"}
         if service == "trainer":
             env |= {SIGNING_KEY_ENV: str(self.directory / "model-signing.key"),
@@ -161,7 +166,7 @@ def write_certificates(folder: Path, router_hosts: tuple[str, ...] = DEFAULT_ROU
     from cryptography.hazmat.primitives.asymmetric import ec
     from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-    now = datetime.datetime.now(datetime.timezone.utc)
+    now = datetime.datetime.now(datetime.UTC)
 
     def name(common: str) -> x509.Name:
         return x509.Name([x509.NameAttribute(NameOID.ORGANIZATION_NAME, "mimic"),
@@ -189,7 +194,7 @@ def write_certificates(folder: Path, router_hosts: tuple[str, ...] = DEFAULT_ROU
         except ValueError:
             return x509.DNSName(host)
 
-    for stem in ("router", *ROLES):
+    for stem in ROLES:  # the router's own among them
         key = ec.generate_private_key(ec.SECP256R1())
         # the router's certificate also serves its own client sessions (a healthcheck, a link to another router)
         usage = [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH] if stem == "router" else \

@@ -7,6 +7,9 @@ Each role is a Zenoh username. The router denies by default; a role may put, sub
 queryable and reply) and query only on the key expressions of its row, and declare only its own liveliness
 token. The rows are README "The bus" table's. Every role may watch the liveliness tokens (launchers and episode
 runners wait for services) and nothing else by default.
+
+The ``router`` role is another router linked to this one (README "Two hosts"): the link carries everything,
+because each router enforces the rules on its own clients, on their way in and out.
 """
 
 from __future__ import annotations
@@ -25,6 +28,10 @@ RESETS = keys.reset_key(_ANY)
 EPISODES = keys.episode_key(_ANY)
 ALIVE = keys.alive_key(_ANY, "*")
 STATS = keys.stats_key(_ANY, "*")
+WORKERS = keys.worker_key("*")
+#: every message kind Zenoh's access control tells apart
+ALL_MESSAGES = ["put", "delete", "declare_subscriber", "declare_queryable", "query", "reply", "liveliness_token",
+                "liveliness_query", "declare_liveliness_subscriber"]
 
 
 @dataclass(frozen=True)
@@ -36,10 +43,16 @@ class Role:
     subscribes: tuple[str, ...] = ()
     serves: tuple[str, ...] = ()
     queries: tuple[str, ...] = ()
+    #: liveliness tokens it may declare besides its own ``token`` (a policy worker's fleet token)
+    tokens: tuple[str, ...] = ()
+    #: liveliness tokens it may watch besides every service's ``mimic/*/alive/*``
+    watches: tuple[str, ...] = ()
+    #: a linked router: allowed everything (see the module docstring)
+    relay: bool = False
 
     @property
     def token(self) -> str:
-        """The one liveliness token the role may declare: ``mimic/*/alive/<role>``."""
+        """The liveliness token every role may declare: ``mimic/*/alive/<role>``."""
         return keys.alive_key(_ANY, self.name)
 
     @property
@@ -56,15 +69,19 @@ ROLES: dict[str, Role] = {role.name: role for role in (
     Role("logger", subscribes=(POSES, EVENTS, COMMANDS, BELIEFS, f"{keys.ROOT}/*/**"), serves=(keys.DEMOS_KEY,)),
     Role("trainer", puts=(keys.MODELS_PATTERN,), serves=(keys.MODELS_PATTERN,)),
     # the policy subscribes to ``mimic/**`` (models under their own cap); the router forwards only these keys
+    # a policy worker (README "The bus") declares its fleet token and watches the other workers'
     Role("policy", puts=(COMMANDS, BELIEFS), subscribes=(keys.MODELS_PATTERN, POSES, EVENTS, f"{keys.ROOT}/**"),
-         queries=(keys.MODELS_PATTERN, EPISODES)),
+         queries=(keys.MODELS_PATTERN, EPISODES), tokens=(WORKERS,), watches=(WORKERS,)),
     # record / train / evaluate: starts episodes and watches them, never commands a robot or publishes a model
     Role("experiment", subscribes=(POSES, EVENTS, COMMANDS, BELIEFS, f"{keys.ROOT}/*/**"),
          queries=(RESETS, keys.DEMOS_KEY, STATS)),
     # a read-only observer (the live view)
     Role("view", subscribes=(POSES, EVENTS, COMMANDS, BELIEFS)),
+    Role("router", relay=True),
 )}
 
+#: the subject of a linked router known by its certificate (common name ``router``) rather than a login
+ROUTER_CERTIFICATE = "router-certificate"
 #: subscription key expressions that only widen what a process asks for; data reaches it on its other keys only
 _DECLARE_ONLY = frozenset({f"{keys.ROOT}/*/**", f"{keys.ROOT}/**"})
 
@@ -75,9 +92,11 @@ def _rule(rule_id: str, messages: list[str], flow: str, key_exprs: list[str]) ->
 
 def _rules_of(role: Role) -> list[dict]:
     name = role.name
+    if role.relay:
+        return [_rule(f"{name}:relay-{flow}", ALL_MESSAGES, flow, ["**"]) for flow in ("ingress", "egress")]
     delivered = [key for key in role.subscribes if key not in _DECLARE_ONLY]
     rules = [
-        _rule(f"{name}:token", ["liveliness_token"], "ingress", [role.token]),
+        _rule(f"{name}:token", ["liveliness_token"], "ingress", [role.token, *role.tokens]),
         _rule(f"{name}:stats", ["declare_queryable", "reply"], "ingress", [role.stats]),
         _rule(f"{name}:stats-asked", ["query"], "egress", [role.stats]),
     ]
@@ -93,6 +112,10 @@ def _rules_of(role: Role) -> list[dict]:
     if role.queries:
         rules.append(_rule(f"{name}:query", ["query"], "ingress", list(role.queries)))
         rules.append(_rule(f"{name}:answered", ["reply"], "egress", list(role.queries)))
+    if role.watches:
+        rules.append(_rule(f"{name}:watch", ["liveliness_query", "declare_liveliness_subscriber"], "ingress",
+                           list(role.watches)))
+        rules.append(_rule(f"{name}:see-watched", ["liveliness_token", "reply"], "egress", list(role.watches)))
     return rules
 
 
@@ -113,6 +136,11 @@ def access_control() -> dict:
         policies.append({"id": role.name, "subjects": [role.name],
                          "rules": [rule["id"] for rule in common + own]})
     subjects = [{"id": name, "usernames": [name]} for name in ROLES]
+    # the router a linked router opened its link to logs in to nobody: it is known by its TLS certificate
+    subjects.append({"id": ROUTER_CERTIFICATE, "cert_common_names": ["router"]})
+    for policy in policies:
+        if ROLES[policy["id"]].relay:
+            policy["subjects"].append(ROUTER_CERTIFICATE)
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}
 

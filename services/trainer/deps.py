@@ -11,7 +11,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from services.trainer.jobs import JobManager
 from services.trainer.publisher import ModelPublisher
-from services.trainer.settings import TrainerSettings
+from services.trainer.settings import TrainerSettings, is_loopback
 from services.trainer.store import DemoCatalog, ModelStore
 
 
@@ -35,10 +35,7 @@ ResourcesDep = Annotated[Resources, Depends(get_resources)]
 _bearer = HTTPBearer(auto_error=False, description="the token in MIMIC_TRAINER_TOKEN_FILE, when the trainer was started with one")
 
 
-def require_write_token(
-    resources: ResourcesDep, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
-) -> None:
-    """401 unless the request carries ``Authorization: Bearer <token>`` (when a token is set)."""
+def _check_token(resources: Resources, credentials: HTTPAuthorizationCredentials | None, what: str) -> None:
     token = resources.settings.trainer_token
     if token is None:
         return
@@ -47,6 +44,20 @@ def require_write_token(
     ):
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED,
-            detail="writes need the header 'Authorization: Bearer <the token in MIMIC_TRAINER_TOKEN_FILE>'",
+            detail=f"{what} need the header 'Authorization: Bearer <the token in MIMIC_TRAINER_TOKEN_FILE>'",
             headers={"WWW-Authenticate": "Bearer"},
         )
+
+
+CredentialsDep = Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
+
+
+def require_write_token(resources: ResourcesDep, credentials: CredentialsDep) -> None:
+    """401 unless the request carries ``Authorization: Bearer <token>`` (when a token is set)."""
+    _check_token(resources, credentials, "writes")
+
+
+def require_token_beyond_loopback(resources: ResourcesDep, credentials: CredentialsDep) -> None:
+    """A trainer reachable from other machines answers nobody without the token, reads included."""
+    if not is_loopback(resources.settings.host):
+        _check_token(resources, credentials, "requests to a trainer listening beyond loopback")

@@ -18,7 +18,7 @@ from services.launcher import alive_services
 from services.security.local import LocalSecrets
 from services.zenoh_util import client_config
 
-from ._compose import SERVICES, compose_env, with_secrets
+from ._compose import DEFAULT_SERVICES as SERVICES, compose_env, with_secrets
 from .conftest import free_port, wait_for
 
 

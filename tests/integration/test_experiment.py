@@ -11,8 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from services.recordings import list_recordings
+from services.recordings import list_recordings, recording_files
 from shared import gait
+
+from ._mcap import recorded_messages
 
 
 def test_short_experiment_prints_table_1_and_writes_its_figures(tmp_path):
@@ -38,6 +40,18 @@ def test_short_experiment_prints_table_1_and_writes_its_figures(tmp_path):
     assert len(result["starts"]) == 1
     assert result["starts"][0] not in [d["start"] for d in result["demos"]]
     assert result["trials"]["bayes"][0]["start"] == result["trials"]["knn"][0]["start"] == result["starts"][0]
+    # every trial is recorded too, one file each, every channel decodable; the Bayesian one with its beliefs
+    for kind in ("bayes", "knn"):
+        files = recording_files(data, f"hex1-{kind}")
+        assert len(files) == 1, files
+        trial = recorded_messages(str(files[0]))
+        steps = result["trials"][kind][0]["steps"]  # the last pose may be answered before its outcome arrives
+        assert steps <= len(trial["ModeCommand"]) <= steps + 1
+        assert len(trial["Belief"]) >= len(trial["ModeCommand"])
+        assert all(b.model_id == result["model_id"] for b in trial["Belief"])
+        clouds = [len(b.particles) for b in trial["Belief"]]
+        assert (min(clouds) > 100) if kind == "bayes" else (max(clouds) == 0)
+    assert {r.kind for r in list_recordings(data, "hex1-bayes")} == {"trial"}
     assert len(result["figures"]) == 2
     assert result["replay_identical"] is True  # Fig. 8's in-process replay took the bus trial's commands
     for figure in result["figures"]:
@@ -53,15 +67,16 @@ def test_short_experiment_prints_table_1_and_writes_its_figures(tmp_path):
 
 
 def test_the_documented_flow_up_record_train_over_rest_evaluate(tmp_path):
-    """README: ``mimic up --teleop``, ``mimic record``, ``curl -X POST /v1/training-jobs -d '{}'``,
-    ``mimic evaluate --model ID``."""
+    """README: ``mimic up --teleop``, ``mimic record``, ``curl -X POST /v1/training-jobs -d '{}'`` (with the token
+    ``mimic up`` made), ``mimic evaluate --model ID``, all on one data directory and so one set of secrets."""
     from services.clients.trainer import TrainerClient
+    from services.security.local import SECRETS_SUBDIR, LocalSecrets
 
     from ._trainer_fixtures import free_port
 
-    endpoint, port = f"tcp/127.0.0.1:{free_port()}", free_port()
+    endpoint, port, data = f"tcp/127.0.0.1:{free_port()}", free_port(), str(tmp_path / "data")
     cli = [sys.executable, "-m", "services.cli"]
-    up = subprocess.Popen([*cli, "up", "--teleop", "--endpoint", endpoint, "--data", str(tmp_path / "data"),
+    up = subprocess.Popen([*cli, "up", "--teleop", "--endpoint", endpoint, "--data", data,
                            "--trainer-port", str(port)], stderr=subprocess.PIPE, text=True)
     try:
         for line in up.stderr:
@@ -69,17 +84,21 @@ def test_the_documented_flow_up_record_train_over_rest_evaluate(tmp_path):
                 break
         assert up.poll() is None, "mimic up exited"
         threading.Thread(target=up.stderr.read, daemon=True).start()  # keep the services' logs flowing
-        recorded = subprocess.run([*cli, "record", "--demos", "3", "--seed", "20", "--endpoint", endpoint, "--json"],
-                                  capture_output=True, text=True, timeout=180)
+        recorded = subprocess.run([*cli, "record", "--demos", "3", "--seed", "20", "--endpoint", endpoint, "--data",
+                                   data, "--json"], capture_output=True, text=True, timeout=180)
         assert recorded.returncode == 0, recorded.stderr[-3000:]
-        with TrainerClient(f"http://127.0.0.1:{port}") as trainer:
+        token = LocalSecrets.load(tmp_path / "data" / SECRETS_SUBDIR).trainer_token
+        with TrainerClient(f"http://127.0.0.1:{port}") as anyone, pytest.raises(RuntimeError, match="401"):
+            anyone.train({})
+        with TrainerClient(f"http://127.0.0.1:{port}", token=token) as trainer:
             model_id = trainer.train({})
             record = trainer.model(model_id)
         assert record["preset"] == "hexapod"
         assert sorted(record["demos"]) == sorted(d["id"] for d in json.loads(recorded.stdout)["demos"]
                                                  if d["outcome"] == "goal")
         done = subprocess.run([*cli, "evaluate", "--model", model_id, "--runs", "1", "--endpoint", endpoint,
-                               "--trainer", f"http://127.0.0.1:{port}", "--out", str(tmp_path / "out"), "--json"],
+                               "--trainer", f"http://127.0.0.1:{port}", "--data", data, "--out", str(tmp_path / "out"),
+                               "--json"],
                               capture_output=True, text=True, timeout=240)
         assert done.returncode == 0, done.stderr[-3000:]
         result = json.loads(done.stdout)
@@ -88,7 +107,8 @@ def test_the_documented_flow_up_record_train_over_rest_evaluate(tmp_path):
                    for row in result["table"].values())
         assert result["replay_identical"] is True
         unknown = subprocess.run([*cli, "evaluate", "--model", "no-such-model", "--endpoint", endpoint,
-                                  "--trainer", f"http://127.0.0.1:{port}"], capture_output=True, text=True, timeout=60)
+                                  "--trainer", f"http://127.0.0.1:{port}", "--data", data], capture_output=True,
+                                 text=True, timeout=60)
         assert unknown.returncode == 1 and "404" in unknown.stderr
     finally:
         up.terminate()

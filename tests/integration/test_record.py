@@ -4,36 +4,21 @@ import json
 import subprocess
 import sys
 
-import jsonschema
 import numpy as np
 from mcap.reader import make_reader
 
 from services import recordings
 from services.recordings import list_recordings
-from shared import gait, messages
+from shared import gait
 from shared.models import HybridModel
 
+from ._mcap import recorded_messages
 from .conftest import ROBOT, free_port
 
 
 def run_record(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "services.cli", "record", *args], capture_output=True, text=True,
                           timeout=120)
-
-
-def recorded_messages(path: str) -> dict[str, list]:
-    """Every bus message of one file decoded by the decoder its channel's encoding names, by schema name; every
-    message of every channel (the Foxglove ones too) validated against its channel's JSON Schema."""
-    found: dict[str, list] = {}
-    with open(path, "rb") as stream:
-        for schema, channel, message in make_reader(stream).iter_messages():
-            json_schema = json.loads(schema.data)
-            jsonschema.validators.validator_for(json_schema)(json_schema).validate(json.loads(message.data))
-            name = schema.name.split("/")[0]
-            if name in messages.SCHEMAS:
-                decode = recordings.DECODERS[channel.message_encoding]
-                found.setdefault(name, []).append(decode(message.data, messages.SCHEMAS[name]))
-    return found
 
 
 def test_ten_demos_back_to_back_every_move_is_its_command_and_no_command_crosses_episodes(tmp_path):

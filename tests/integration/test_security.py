@@ -112,14 +112,15 @@ def test_wrong_roles_cannot_publish_events_answer_queryables_or_read_models(secu
             session_as(secured, "plant") as plant_role:
         # a forged goal event mid-episode never reaches the logger
         reply = run_reset(experiment)
-        before = _stats(experiment, ROBOT, "logger")["received"].get("event", 0)
+        recording = wait_for(lambda: (s := _stats(experiment, ROBOT, "logger"))["recording"] and s, 10,
+                             "the logger to record the episode")
         goal = messages.Event(robot=ROBOT, episode=reply.pose.episode, seq=99, stamp=time.time(), kind="goal",
                               detail={"steps": 10})
         teleop.put(keys.events_key(ROBOT), messages.encode(goal))
         experiment.put(keys.events_key(ROBOT), messages.encode(goal))
         time.sleep(1.0)
-        logger = _stats(experiment, ROBOT, "logger")
-        assert logger["received"].get("event", 0) == before and logger["recording"] is not None, logger
+        logger = _stats(experiment, ROBOT, "logger")  # still recording the same episode: no goal reached it
+        assert logger["recording"] == recording["recording"] and logger["finished"] == recording["finished"], logger
         # a fake plant/reset queryable and a fake mimic/models/latest answer nothing
         fakes = [teleop.declare_queryable(keys.reset_key(ROBOT), lambda q: q.reply(keys.reset_key(ROBOT), b"fake")),
                  experiment.declare_queryable(keys.LATEST_MODEL_KEY,
@@ -215,6 +216,9 @@ def test_the_trainer_wants_a_token_beyond_loopback_and_for_every_write(tmp_path)
         url = f"http://127.0.0.1:{port}"
         wait_for(lambda: _healthy(url), 30, "the trainer")
         assert httpx.post(f"{url}/v1/training-jobs", json={}).status_code == 401
+        assert httpx.get(f"{url}/v1/demos").status_code == 401  # beyond loopback, reads want the token too
+        assert httpx.get(f"{url}/v1/demos", headers={"Authorization": f"Bearer {secrets.trainer_token}"}
+                         ).status_code == 200
         assert httpx.post(f"{url}/v1/training-jobs", json={},
                           headers={"Authorization": "Bearer wrong"}).status_code == 401
         accepted = httpx.post(f"{url}/v1/training-jobs", json={"demos": []},

@@ -18,6 +18,8 @@ from services.settings import ServiceSettings
 from tests.integration._compose import COMPOSE, SECRETS, SERVICES, compose_env, secret_file, with_secrets
 
 ROUTER = "tls/router:7447"
+#: the Zenoh routers: the robot side's ``router`` and, in the two-hosts profile, the controller side's
+ROUTERS = {name for name, service in SERVICES.items() if service["command"][2:] == ["services.router"]}
 
 
 @pytest.fixture(scope="module")
@@ -65,11 +67,14 @@ def test_every_variable_is_read_by_the_service_settings(name, monkeypatch, made)
     for key, value in env.items():
         monkeypatch.setenv(key, value)
     settings = cls()  # every value parses and validates
-    if name == "router":
+    if name in ROUTERS:
         assert settings.listen_endpoints == ["tls/0.0.0.0:7447"]
-    else:
-        assert settings.connect_endpoints == [ROUTER], f"{name} does not connect to the router service"
-        assert "router" in service["depends_on"]
+        if name != "router":  # another router links to the robot side's
+            assert settings.zenoh_router_connect == ROUTER and "router" in service["depends_on"]
+    else:  # a client of its side's router, which it waits for
+        side = service["depends_on"][0]
+        assert side in ROUTERS and settings.connect_endpoints == [f"tls/{side}:7447"], \
+            f"{name} does not connect to the router it depends on"
 
 
 @pytest.mark.parametrize("name", sorted(SERVICES))
@@ -116,10 +121,10 @@ def test_every_secret_is_made_by_mimic_secrets_and_each_service_gets_only_its_ow
         role = env.get("MIMIC_ZENOH_CREDENTIALS_FILE", "").removeprefix("/run/secrets/").removesuffix("_credentials")
         assert role, f"{name} logs in as no role"
         foreign = {s for s in mounted if s.endswith(("_credentials", "_tls_key")) and not s.startswith(role)}
-        if name != "router":
+        if name not in ROUTERS:
             assert not foreign, f"{name} ({role}) mounts others' secrets {foreign}"
         assert ("model_signing_key" in mounted) == (name == "trainer")
         assert ("trainer_token" in mounted) == (name == "trainer")
-        assert ("zenoh_users" in mounted) == (name == "router")
+        assert ("zenoh_users" in mounted) == (name in ROUTERS)
         if env.get("MIMIC_HOST") == "0.0.0.0":
             assert all(port.startswith("127.0.0.1:") for port in service.get("ports", [])), name

@@ -68,3 +68,16 @@ def test_robot_of_rejects_foreign_keys(bad):
 def test_service_of_alive_rejects_other_keys():
     with pytest.raises(ValueError, match="liveliness key"):
         keys.service_of_alive(keys.pose_key("hex1"))
+
+
+def test_worker_keys():
+    assert keys.worker_key("w1") == "mimic/fleet/policy/w1"
+    assert keys.worker_key("*") == "mimic/fleet/policy/*"
+    assert keys.worker_of("mimic/fleet/policy/w1") == "w1"
+    for bad in ("mimic/fleet/policy/", "mimic/fleet/policy/a/b", "mimic/w1/alive/policy", None):
+        with pytest.raises(ValueError):
+            keys.worker_of(bad)
+    with pytest.raises(ValueError):
+        keys.worker_key("w/1")
+    with pytest.raises(ValueError, match="reserved"):
+        keys.pose_key("fleet")  # no robot may shadow the fleet keys

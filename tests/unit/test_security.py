@@ -31,7 +31,13 @@ def test_the_policy_denies_by_default_and_gives_each_role_only_its_own_rows():
     rules = {rule["id"]: rule for rule in acl["rules"]}
     assert all(rule["permission"] == "allow" for rule in rules.values())
     by_role = {policy["subjects"][0]: [rules[r] for r in policy["rules"]] for policy in acl["policies"]}
-    assert set(by_role) == set(roles.ROLES) == {s["id"] for s in acl["subjects"]}
+    assert set(by_role) == set(roles.ROLES) == {s["id"] for s in acl["subjects"]} - {roles.ROUTER_CERTIFICATE}
+    # a linked router, logged in or known by its certificate, is allowed everything; no other role is
+    relays = {role for role, rules_of in by_role.items() if any("**" in rule["key_exprs"] and "put" in rule["messages"]
+                                                                 for rule in rules_of)}
+    assert relays == {"router"}
+    assert {s for p in acl["policies"] for s in p["subjects"] if p["id"] == "router"} == {"router",
+                                                                                         roles.ROUTER_CERTIFICATE}
 
     def allowed(role: str, message: str, flow: str) -> set[str]:
         return {key for rule in by_role[role] if message in rule["messages"] and flow in rule["flows"]
@@ -48,9 +54,10 @@ def test_the_policy_denies_by_default_and_gives_each_role_only_its_own_rows():
     assert allowed("view", "put", "ingress") == set()
     assert allowed("view", "declare_queryable", "ingress") == {"mimic/*/stats/view"}
     assert allowed("view", "query", "ingress") == set()
-    # a role declares only its own liveliness token
-    for name in roles.ROLES:
-        assert allowed(name, "liveliness_token", "ingress") == {f"mimic/*/alive/{name}"}
+    # a role declares only its own liveliness token (and a policy worker its fleet token)
+    for name in set(roles.ROLES) - {"router"}:
+        fleet = {"mimic/fleet/policy/*"} if name == "policy" else set()
+        assert allowed(name, "liveliness_token", "ingress") == {f"mimic/*/alive/{name}"} | fleet
 
 
 def test_a_signed_bundle_opens_and_every_tampering_is_refused():
