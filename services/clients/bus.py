@@ -72,27 +72,32 @@ def reset(session: zenoh.Session, robot: str, course: str, start=None, seed: int
 
 
 class EpisodeLost(RuntimeError):
-    """The plant went away (its liveliness token was dropped) before the episode ended: it never will."""
+    """A service the episode needs went away (its liveliness token was dropped) before the episode ended: the
+    plant (it never will end) or, while recording, the logger (its file is lost)."""
 
-    def __init__(self, robot: str, episode: str):
-        super().__init__(f"the plant of {robot} went away during episode {episode}")
+    def __init__(self, robot: str, episode: str, service: str = "plant"):
+        super().__init__(f"the {service} of {robot} went away during episode {episode}")
         self.episode = episode
+        self.service = service
 
 
 def run_episode(session: zenoh.Session, robot: str, course: str, start=None, seed: int | None = None,
-                timeout: float = 120.0, supervised: bool = False) -> EpisodeLog:
-    """Reset ``robot`` and collect its episode's messages until the outcome; ``EpisodeLost`` when the plant goes
-    away meanwhile, RuntimeError after ``timeout``."""
+                timeout: float = 120.0, supervised: bool = False, needs: tuple[str, ...] = ("plant",)
+                ) -> EpisodeLog:
+    """Reset ``robot`` and collect its episode's messages until the outcome; ``EpisodeLost`` when one of the
+    services it ``needs`` goes away meanwhile, RuntimeError after ``timeout``."""
     subscriber = session.declare_subscriber(f"{keys.ROOT}/{robot}/**", zenoh.handlers.FifoChannel(65536))
-    plant = session.liveliness().declare_subscriber(keys.alive_key(robot, "plant"), zenoh.handlers.FifoChannel(64))
+    watched = session.liveliness().declare_subscriber(keys.alive_key(robot, "*"), zenoh.handlers.FifoChannel(256))
     try:
         log = EpisodeLog(robot, reset(session, robot, course, start, seed, supervised=supervised))
         log.poses.append(log.reset.pose)
         deadline = time.monotonic() + timeout
         while log.outcome is None:
-            change = plant.try_recv()
+            change = watched.try_recv()
             if change is not None and change.kind == zenoh.SampleKind.DELETE:
-                raise EpisodeLost(robot, log.episode)
+                service = keys.service_of_alive(str(change.key_expr))
+                if service in needs:
+                    raise EpisodeLost(robot, log.episode, service)
             sample = subscriber.try_recv()
             if sample is None:
                 if time.monotonic() > deadline:
@@ -102,7 +107,7 @@ def run_episode(session: zenoh.Session, robot: str, course: str, start=None, see
             _collect(log, str(sample.key_expr), sample.payload.to_bytes())
         return log
     finally:
-        plant.undeclare()
+        watched.undeclare()
         subscriber.undeclare()
 
 
@@ -139,10 +144,11 @@ def _progress_bar(done: int, total: int, note: str) -> None:
 
 def record_demonstrations(session: zenoh.Session, robot: str, course: str, seeds: list[int], timeout: float = 300.0,
                           progress: Callable[[int, int, str], None] | None = _progress_bar,
-                          plant_timeout: float = 60.0) -> list[dict]:
+                          restart_timeout: float = 60.0) -> list[dict]:
     """One demonstration per seed, back to back (the teleop drives, the logger records); returns
     ``{seed, episode, outcome, steps, lost}`` per demonstration, ``lost`` naming the episodes of that seed the
-    plant went away during: the seed is demonstrated again once a plant is back (within ``plant_timeout``)."""
+    plant or the logger went away during: the seed is demonstrated again once it is back (within
+    ``restart_timeout``)."""
     results = []
     for i, seed in enumerate(seeds):
         if progress:
@@ -150,13 +156,13 @@ def record_demonstrations(session: zenoh.Session, robot: str, course: str, seeds
         lost: list[str] = []
         while True:
             try:
-                log = run_episode(session, robot, course, seed=seed, timeout=timeout)
+                log = run_episode(session, robot, course, seed=seed, timeout=timeout, needs=("plant", "logger"))
                 break
             except EpisodeLost as error:
                 lost.append(error.episode)
                 if len(lost) > 2:
-                    raise RuntimeError(f"the plant of {robot} went away during {len(lost)} episodes of seed {seed}")
-                _wait_for_plant(session, robot, plant_timeout)
+                    raise RuntimeError(f"services of {robot} went away during {len(lost)} episodes of seed {seed}")
+                _wait_for_service(session, robot, error.service, restart_timeout)
         results.append({"seed": seed, "episode": log.episode, "outcome": log.outcome.kind,
                         "steps": int(log.outcome.detail.get("steps", 0)), "lost": lost})
         if progress:
@@ -164,14 +170,14 @@ def record_demonstrations(session: zenoh.Session, robot: str, course: str, seeds
     return results
 
 
-def _wait_for_plant(session: zenoh.Session, robot: str, timeout: float) -> None:
-    """Block until ``robot``'s plant token is declared again (a supervisor restarting it); RuntimeError after
+def _wait_for_service(session: zenoh.Session, robot: str, service: str, timeout: float) -> None:
+    """Block until ``robot``'s ``service`` token is declared again (a supervisor restarting it); RuntimeError after
     ``timeout``."""
     deadline = time.monotonic() + timeout
     while not any(reply.ok is not None
-                  for reply in session.liveliness().get(keys.alive_key(robot, "plant"), timeout=1.0)):
+                  for reply in session.liveliness().get(keys.alive_key(robot, service), timeout=1.0)):
         if time.monotonic() > deadline:
-            raise RuntimeError(f"no plant of {robot} came back within {timeout:.0f} s")
+            raise RuntimeError(f"no {service} of {robot} came back within {timeout:.0f} s")
         time.sleep(0.2)
 
 

@@ -54,7 +54,11 @@ class TrainerClient:
 
     def demos(self) -> list[dict]:
         """The recorded demonstrations (``GET /v1/demos``), oldest first."""
-        return self._get("/v1/demos").json()["data"]
+        return self.demos_response()["data"]
+
+    def demos_response(self) -> dict:
+        """``GET /v1/demos`` whole: the demonstrations, their count and the loggers' write errors."""
+        return self._get("/v1/demos").json()
 
     def model(self, model_id: str) -> dict:
         """A model's record (``GET /v1/models/{id}``)."""

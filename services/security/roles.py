@@ -67,7 +67,9 @@ ROLES: dict[str, Role] = {role.name: role for role in (
     Role("teleop", puts=(COMMANDS,), subscribes=(POSES, EVENTS), queries=(RESETS,)),
     # the logger subscribes to its robot's whole subtree; the router forwards only these keys to it
     Role("logger", subscribes=(POSES, EVENTS, COMMANDS, BELIEFS, f"{keys.ROOT}/*/**"), serves=(keys.DEMOS_KEY,)),
-    Role("trainer", puts=(keys.MODELS_PATTERN,), serves=(keys.MODELS_PATTERN,)),
+    # the trainer also asks the loggers whether they could write (GET /v1/demos says when one could not)
+    Role("trainer", puts=(keys.MODELS_PATTERN,), serves=(keys.MODELS_PATTERN,),
+         queries=(keys.stats_key(_ANY, "logger"),)),
     # the policy subscribes to ``mimic/**`` (models under their own cap); the router forwards only these keys
     # a policy worker (README "The bus") declares its fleet token and watches the other workers'
     Role("policy", puts=(COMMANDS, BELIEFS), subscribes=(keys.MODELS_PATTERN, POSES, EVENTS, f"{keys.ROOT}/**"),

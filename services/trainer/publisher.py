@@ -22,7 +22,7 @@ import zenoh
 from services.security.signing import ModelSigner
 from services.trainer.schemas import ModelPublic
 from services.trainer.store import ModelStore
-from services.zenoh_util import client_config
+from services.zenoh_util import client_config, query_json
 from shared import keys, messages
 
 log = logging.getLogger("mimic.trainer")
@@ -85,6 +85,15 @@ class ModelPublisher:
             self._session.put(
                 keys.model_key(model.id), payload, encoding=blob_encoding(model), attachment=announcement(model, payload)
             )
+
+    def logger_write_errors(self) -> dict[str, str]:
+        """robot -> the write error every logger on the bus reports in its stats (none: nothing to say)."""
+        with self._lock:
+            session = self._session
+        if session is None:
+            return {}
+        replies = query_json(session, keys.stats_key(keys.ANY_ROBOT, "logger"), timeout=0.5)
+        return {str(reply.get("robot")): str(reply["write_error"]) for reply in replies if reply.get("write_error")}
 
     def publish(self, model: ModelPublic, blob: bytes) -> None:
         """Put a newly stored model on ``mimic/models/<id>``."""

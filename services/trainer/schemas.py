@@ -229,6 +229,9 @@ class DemoPublic(BaseModel):
 class DemosPublic(BaseModel):
     data: list[DemoPublic]
     count: int
+    logger_write_errors: dict[str, str] = Field(
+        default_factory=dict, description="robot -> why its logger could not write its last file (from the loggers' "
+                                          "stats on the bus): demonstrations it recorded may be missing")
 
 
 class HealthPublic(BaseModel):

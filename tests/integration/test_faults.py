@@ -1,14 +1,16 @@
-"""Faults: kill -9 the logger or the teleop mid-demonstration, restart the router."""
+"""Faults: kill -9 the logger or the teleop mid-demonstration, restart the router, a logger that cannot write."""
 
 import time
 
 import zenoh
 from mcap.reader import make_reader
 
+from services.clients.bus import run_episode
+from services.clients.trainer import TrainerClient
 from services.recordings import DEMOS_SUBDIR, INCOMPLETE_SUFFIX, list_recordings, read_recording
 from shared import keys, messages
 
-from .conftest import ROBOT, alive, events, next_event, reset, stats, wait_for
+from .conftest import ROBOT, alive, events, free_port, next_event, reset, stats, wait_for
 
 
 def test_kill_9_logger_then_teleop_mid_demonstration(stack, bus):
@@ -75,3 +77,23 @@ def test_router_restart_services_reconnect(stack, bus):
         with open(demo.path, "rb") as stream:
             assert make_reader(stream).get_summary().statistics.message_count > 2 * first.detail["steps"]
     assert recorded[0].steps == recorded[1].steps
+
+
+def test_a_logger_that_cannot_write_is_named_by_the_trainer_and_records_again_when_it_can(stack, bus):
+    blocker = stack.data_dir / DEMOS_SUBDIR / ROBOT
+    blocker.parent.mkdir(parents=True)
+    blocker.write_text("a file where the logger's directory should be")  # every write fails (even for root)
+    port = free_port()
+    stack.start(["plant", "logger", "teleop", "trainer"], args={"trainer": ["--port", str(port)]})
+    stack.wait_alive(timeout=60)
+    with TrainerClient(f"http://127.0.0.1:{port}") as trainer:
+        trainer.wait_healthy()
+        assert run_episode(bus, ROBOT, "default", seed=1).outcome.kind == "goal"
+        listing = wait_for(lambda: (r := trainer.demos_response())["logger_write_errors"] and r, 10,
+                           "the trainer to name the logger's write error")
+        assert list(listing["logger_write_errors"]) == [ROBOT] and listing["count"] == 0
+        assert "logger" in alive(bus)
+        blocker.unlink()
+        assert run_episode(bus, ROBOT, "default", seed=2).outcome.kind == "goal"
+        wait_for(lambda: (r := trainer.demos_response())["count"] == 1 and not r["logger_write_errors"], 10,
+                 "the next demonstration recorded and the error gone")

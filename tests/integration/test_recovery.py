@@ -10,6 +10,8 @@ import sys
 import threading
 import time
 
+import pytest
+
 from services.clients.bus import run_episode, serve_bundle
 from services.courses import load_course
 from services.experiment import offline
@@ -57,17 +59,18 @@ def test_a_policy_killed_mid_episode_comes_back_and_finishes_the_episode(stack, 
         assert {c.source for c in episode.commands} == {"policy"}
 
 
-def test_mimic_record_survives_a_plant_killed_mid_demonstration_and_records_the_rest(tmp_path):
+@pytest.mark.parametrize("victim", ["plant", "logger"])
+def test_mimic_record_survives_a_service_killed_mid_demonstration_and_records_the_rest(tmp_path, victim):
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     env = {**os.environ, "MIMIC_REALTIME_FACTOR": "50"}  # steps in real time / 50: the kill lands mid-demonstration
     process = subprocess.Popen([sys.executable, "-m", "services.cli", "record", "--demos", "3", "--seed", "30",
                                 "--data", str(tmp_path), "--endpoint", endpoint, "--json"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     try:
-        plant = wait_for(lambda: children_of(process.pid).get("plant"), 60, "the plant to start")
+        pid = wait_for(lambda: children_of(process.pid).get(victim), 60, f"the {victim} to start")
         wait_for(lambda: list(tmp_path.rglob("*.incomplete.mcap")), 60, "the first demonstration to start")
         time.sleep(1.0)
-        os.kill(plant, signal.SIGKILL)
+        os.kill(pid, signal.SIGKILL)
         out, err = process.communicate(timeout=300)
     finally:
         if process.poll() is None:
@@ -76,7 +79,34 @@ def test_mimic_record_survives_a_plant_killed_mid_demonstration_and_records_the_
     result = json.loads(out.strip().splitlines()[-1])
     assert [d["seed"] for d in result["demos"]] == [30, 31, 32] and all(result["files"])
     lost = [episode for d in result["demos"] for episode in d["lost"]]
-    assert len(lost) == 1 and "restarting it" in err
+    assert len(lost) == 1 and f"{victim} exited with code -9; restarting it" in err
     complete = [r for r in list_recordings(tmp_path) if r.complete]
     assert sorted(str(r.path) for r in complete) == sorted(result["files"])  # exactly the files it reports
     assert all(r.metadata["episode"] not in lost for r in complete)
+    # whatever the dead service left of the lost episode is listed as not usable, never as a demonstration
+    assert all(r.unusable_reason for r in list_recordings(tmp_path) if r.metadata.get("episode") in lost)
+
+
+@pytest.mark.slow
+def test_mimic_experiment_finishes_every_trial_when_the_policy_is_killed_mid_evaluation(tmp_path):
+    out = tmp_path / "out"
+    process = subprocess.Popen([sys.executable, "-m", "services.cli", "experiment", "--demos", "3", "--runs", "3",
+                                "--policies", "bayes", "--seed", "6", "--data", str(tmp_path / "data"), "--out",
+                                str(out), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines: list[str] = []
+    threading.Thread(target=lambda: lines.extend(process.stderr), daemon=True).start()
+    try:
+        wait_for(lambda: any("bayes trial 1/3" in line for line in lines), 180, "the first trial to end")
+        os.kill(children_of(process.pid)["policy"], signal.SIGKILL)  # the second trial is under way
+        killed = time.monotonic()
+        stdout, _ = process.communicate(timeout=240)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 0, "".join(lines)[-3000:]
+    result = json.loads(stdout.strip().splitlines()[-1])
+    trials = result["trials"]["bayes"]
+    assert len(trials) == 3 and all(t["outcome"] in ("goal", "collision", "help", "timeout") for t in trials)
+    assert any("policy exited with code -9; restarting it" in line for line in lines)
+    assert json.loads((out / "result.json").read_text())["model_id"] == result["model_id"]
+    assert time.monotonic() - killed < 120

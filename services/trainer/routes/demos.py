@@ -11,4 +11,4 @@ router = APIRouter(prefix="/demos", tags=["demos"])
 @router.get("", response_model=DemosPublic)
 def list_demos(resources: ResourcesDep) -> DemosPublic:
     found = [info for _, info in resources.catalog.scan().values()]
-    return DemosPublic(data=found, count=len(found))
+    return DemosPublic(data=found, count=len(found), logger_write_errors=resources.publisher.logger_write_errors())
