@@ -72,26 +72,30 @@ def reset(session: zenoh.Session, robot: str, course: str, start=None, seed: int
 
 
 class EpisodeLost(RuntimeError):
-    """A service the episode needs went away (its liveliness token was dropped) before the episode ended: the
-    plant (it never will end) or, while recording, the logger (its file is lost)."""
+    """The episode will not end well: a service it needs went away (its liveliness token was dropped: the plant
+    will never end it, the logger lost its file), or the robot stands still waiting for a command that will not
+    come. ``service`` is the one to wait for before trying again."""
 
-    def __init__(self, robot: str, episode: str, service: str = "plant"):
-        super().__init__(f"the {service} of {robot} went away during episode {episode}")
+    def __init__(self, robot: str, episode: str, service: str = "plant", what: str = "went away"):
+        super().__init__(f"the {service} of {robot} {what} during episode {episode}")
         self.episode = episode
         self.service = service
 
 
 def run_episode(session: zenoh.Session, robot: str, course: str, start=None, seed: int | None = None,
-                timeout: float = 120.0, supervised: bool = False, needs: tuple[str, ...] = ("plant",)
-                ) -> EpisodeLog:
+                timeout: float = 120.0, supervised: bool = False, needs: tuple[str, ...] = ("plant",),
+                stall_seconds: float = 15.0) -> EpisodeLog:
     """Reset ``robot`` and collect its episode's messages until the outcome; ``EpisodeLost`` when one of the
-    services it ``needs`` goes away meanwhile, RuntimeError after ``timeout``."""
+    services it ``needs`` goes away meanwhile, or nothing is heard of the robot for ``stall_seconds`` (its plant
+    stands still for want of a command: a driver that restarts answers within seconds, but an answer lost with a
+    router that died is never sent again); RuntimeError after ``timeout``."""
     subscriber = session.declare_subscriber(f"{keys.ROOT}/{robot}/**", zenoh.handlers.FifoChannel(65536))
     watched = session.liveliness().declare_subscriber(keys.alive_key(robot, "*"), zenoh.handlers.FifoChannel(256))
     try:
         log = EpisodeLog(robot, reset(session, robot, course, start, seed, supervised=supervised))
         log.poses.append(log.reset.pose)
         deadline = time.monotonic() + timeout
+        heard = time.monotonic()
         while log.outcome is None:
             change = watched.try_recv()
             if change is not None and change.kind == zenoh.SampleKind.DELETE:
@@ -100,10 +104,14 @@ def run_episode(session: zenoh.Session, robot: str, course: str, start=None, see
                     raise EpisodeLost(robot, log.episode, service)
             sample = subscriber.try_recv()
             if sample is None:
-                if time.monotonic() > deadline:
+                now = time.monotonic()
+                if now > deadline:
                     raise RuntimeError(f"episode {log.episode} of {robot} did not end within {timeout:.0f} s")
+                if now - heard > stall_seconds:
+                    raise EpisodeLost(robot, log.episode, "plant", f"was silent for {stall_seconds:.0f} s")
                 time.sleep(0.002)
                 continue
+            heard = time.monotonic()
             _collect(log, str(sample.key_expr), sample.payload.to_bytes())
         return log
     finally:
@@ -142,12 +150,16 @@ def _progress_bar(done: int, total: int, note: str) -> None:
     sys.stderr.flush()
 
 
+#: the services a demonstration needs from its reset to its outcome: one that goes away loses it
+RECORDING_NEEDS = ("plant", "logger", "teleop")
+
+
 def record_demonstrations(session: zenoh.Session, robot: str, course: str, seeds: list[int], timeout: float = 300.0,
                           progress: Callable[[int, int, str], None] | None = _progress_bar,
                           restart_timeout: float = 60.0) -> list[dict]:
     """One demonstration per seed, back to back (the teleop drives, the logger records); returns
-    ``{seed, episode, outcome, steps, lost}`` per demonstration, ``lost`` naming the episodes of that seed the
-    plant or the logger went away during: the seed is demonstrated again once it is back (within
+    ``{seed, episode, outcome, steps, lost}`` per demonstration, ``lost`` naming the episodes of that seed one of
+    the ``RECORDING_NEEDS`` went away during: the seed is demonstrated again once it is back (within
     ``restart_timeout``)."""
     results = []
     for i, seed in enumerate(seeds):
@@ -156,13 +168,13 @@ def record_demonstrations(session: zenoh.Session, robot: str, course: str, seeds
         lost: list[str] = []
         while True:
             try:
-                log = run_episode(session, robot, course, seed=seed, timeout=timeout, needs=("plant", "logger"))
+                log = run_episode(session, robot, course, seed=seed, timeout=timeout, needs=RECORDING_NEEDS)
                 break
             except EpisodeLost as error:
                 lost.append(error.episode)
                 if len(lost) > 2:
                     raise RuntimeError(f"services of {robot} went away during {len(lost)} episodes of seed {seed}")
-                _wait_for_service(session, robot, error.service, restart_timeout)
+                wait_for_service(session, robot, error.service, restart_timeout)
         results.append({"seed": seed, "episode": log.episode, "outcome": log.outcome.kind,
                         "steps": int(log.outcome.detail.get("steps", 0)), "lost": lost})
         if progress:
@@ -170,7 +182,7 @@ def record_demonstrations(session: zenoh.Session, robot: str, course: str, seeds
     return results
 
 
-def _wait_for_service(session: zenoh.Session, robot: str, service: str, timeout: float) -> None:
+def wait_for_service(session: zenoh.Session, robot: str, service: str, timeout: float) -> None:
     """Block until ``robot``'s ``service`` token is declared again (a supervisor restarting it); RuntimeError after
     ``timeout``."""
     deadline = time.monotonic() + timeout

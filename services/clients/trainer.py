@@ -68,19 +68,37 @@ class TrainerClient:
         """A model's bundle (``GET /v1/models/{id}/blob``)."""
         return self._get(f"/v1/models/{model_id}/blob").content
 
-    def train(self, body: dict, timeout: float = 600.0) -> str:
-        """POST a training job and poll it until it succeeds; returns the model id."""
-        response = self._http.post("/v1/training-jobs", json=body)
-        if response.status_code != 202:
-            raise RuntimeError(f"training request refused: {response.status_code} {response.text[:2000]}")
-        location = response.headers["Location"]
+    def train(self, body: dict, timeout: float = 600.0, resubmissions: int = 2) -> str:
+        """POST a training job and poll it until it succeeds; returns the model id. A trainer that restarts
+        meanwhile has forgotten its jobs (they live in its memory; models are on disk): the job is submitted again
+        once it is back, at most ``resubmissions`` times."""
         deadline = time.monotonic() + timeout
+        for attempt in range(resubmissions + 1):
+            response = self._http.post("/v1/training-jobs", json=body)
+            if response.status_code != 202:
+                raise RuntimeError(f"training request refused: {response.status_code} {response.text[:2000]}")
+            model_id = self._follow(response.headers["Location"], deadline)
+            if model_id is not None:
+                return model_id
+            self.wait_healthy(timeout=max(deadline - time.monotonic(), 1.0))
+        raise RuntimeError(f"the trainer restarted during each of {resubmissions + 1} training jobs")
+
+    def _follow(self, location: str, deadline: float) -> str | None:
+        """Poll a job until it succeeds (its model id); None when the trainer went away or forgot it."""
         while True:
-            job = self._get(location).json()
+            try:
+                response = self._http.get(location)
+            except httpx.TransportError:
+                return None
+            if response.status_code == 404:
+                return None
+            if response.status_code != 200:
+                raise RuntimeError(f"GET {self.base_url}{location}: {response.status_code} {response.text[:500]}")
+            job = response.json()
             if job["status"] == "succeeded":
                 return job["model_id"]
             if job["status"] == "failed":
                 raise RuntimeError(f"training job {job['id']} failed: {job['error']}")
             if time.monotonic() > deadline:
-                raise RuntimeError(f"training job {job['id']} still {job['status']} after {timeout:.0f} s")
+                raise RuntimeError(f"training job {job['id']} still {job['status']} after the timeout")
             time.sleep(0.2)

@@ -1,10 +1,12 @@
 """``mimic view [--port 8080] [--endpoint tcp/127.0.0.1:7447] [--course NAME]``: the live view of the robots on
-a running bus (``mimic up``, ``mimic experiment``, ...) at http://127.0.0.1:PORT/ until Ctrl-C."""
+a running bus (``mimic up``, ``mimic experiment``, ...) at http://127.0.0.1:PORT/ until Ctrl-C. On the bus of
+``mimic up`` it logs in as the read-only ``view`` role with the secrets of ``--data`` (its data directory)."""
 
 from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -13,15 +15,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="router endpoint to connect to (default: %(default)s)")
     parser.add_argument("--course", default=os.environ.get("MIMIC_COURSE", "default"),
                         help="shipped course drawn for a robot until a reset names its own (default: %(default)s)")
+    parser.add_argument("--data", type=Path, default=Path(os.environ.get("MIMIC_DATA_DIR", "data")),
+                        help="the running services' data directory, whose secrets/ are the bus credentials (none "
+                             "there: the environment's, e.g. an open bus; default: %(default)s)")
 
 
 def run(args: argparse.Namespace) -> int:
     import logging
 
+    from services.security.local import SECRETS_SUBDIR, LocalSecrets
     from services.view.service import main
     from services.zenoh_util import client_config, parse_endpoints, stop_on_signals
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s view %(levelname)s %(message)s")
-    main(client_config(parse_endpoints(args.endpoint)), "127.0.0.1", args.port, args.course, stop_on_signals(),
-         logging.getLogger("mimic.view"))
+    secrets = LocalSecrets.load_if_made(args.data / SECRETS_SUBDIR)
+    auth = None if secrets is None else secrets.auth("view")
+    main(client_config(parse_endpoints(args.endpoint), auth=auth), "127.0.0.1", args.port, args.course,
+         stop_on_signals(), logging.getLogger("mimic.view"))
     return 0

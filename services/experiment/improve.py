@@ -35,7 +35,7 @@ from services.courses import load_course
 from services.experiment import figures, offline
 from services.experiment.runner import free_port, progress
 from services.launcher import Supervisor
-from services.security.local import throwaway_secrets
+from services.security.local import SECRETS_SUBDIR, LocalSecrets
 from services.zenoh_util import client_config
 from shared import demos
 from shared.course import Course
@@ -176,7 +176,7 @@ def run_improve(options: ImproveOptions) -> dict:
            "MIMIC_POLICY_MAP": f"{options.robot}=bayes"}
     with contextlib.ExitStack() as stack:
         progress(f"starting the services on {endpoint} (trainer on port {trainer_port})")
-        secrets = throwaway_secrets(stack)
+        secrets = LocalSecrets.load_or_create(options.data / SECRETS_SUBDIR)  # `mimic view --data` can log in
         main = stack.enter_context(Supervisor(endpoint, options.robot, options.data, extra_env=env,
                                               echo=options.verbose, restart=True, secrets=secrets))
         main.start(["router"])

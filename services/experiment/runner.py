@@ -162,8 +162,17 @@ def ensure_demos(session: zenoh.Session, trainer: TrainerClient, options: Experi
 
 def run_trial(session: zenoh.Session, robot: str, kind: str, course: str, start, seed: int,
               timeout: float) -> offline.Trial:
-    """One episode of ``robot`` from ``start``, driven by the policy service, as an ``offline.Trial``."""
-    log = bus.run_episode(session, robot, course, start=start, seed=seed, timeout=timeout)
+    """One episode of ``robot`` from ``start``, driven by the policy service, as an ``offline.Trial``. A trial
+    whose plant went away is run again from the same start and seed once the plant is back (twice at most)."""
+    for attempt in range(3):
+        try:
+            log = bus.run_episode(session, robot, course, start=start, seed=seed, timeout=timeout)
+            break
+        except bus.EpisodeLost as error:
+            if attempt == 2:
+                raise
+            progress(f"{kind} trial on {robot}: {error}; running it again once the plant is back")
+            bus.wait_for_service(session, robot, error.service, timeout=60.0)
     poses = log.measured_poses()
     commands = {c.pose_seq: c for c in log.commands}
     decisions = [
@@ -301,7 +310,7 @@ def run_experiment(options: ExperimentOptions) -> dict:
     with contextlib.ExitStack() as stack:
         progress(f"starting the services on {endpoint} (trainer on port {trainer_port})")
         env = {"MIMIC_COURSE": options.course, "MIMIC_PORT": str(trainer_port)}
-        secrets = throwaway_secrets(stack)
+        secrets = LocalSecrets.load_or_create(options.data / SECRETS_SUBDIR)  # `mimic view --data` can log in
         main = stack.enter_context(Supervisor(endpoint, options.robot, options.data, extra_env=env,
                                               echo=options.verbose, restart=True, secrets=secrets))
         main.start(["router"])

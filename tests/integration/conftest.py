@@ -4,8 +4,10 @@ services on it, and a client session for the test itself."""
 from __future__ import annotations
 
 import socket
+import subprocess
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -48,11 +50,9 @@ def bus(stack):
     session.close()
 
 
-def children_of(pid: int) -> dict[str, int]:
-    """service name -> pid of the direct children of ``pid`` (of any of its threads: a supervisor restarts children
-    from its monitor thread) that run ``python -m services.<name>``; threads and children that end meanwhile are
-    skipped."""
-    found = {}
+def _service_children(pid: int) -> Iterator[tuple[str, int]]:
+    """(service name, pid) of the direct children of ``pid`` (of any of its threads: a supervisor restarts children
+    from its monitor thread) that run ``python -m services.<name>``; children that end meanwhile are skipped."""
     for task in Path(f"/proc/{pid}/task").iterdir():
         try:
             children = (task / "children").read_text().split()
@@ -64,8 +64,57 @@ def children_of(pid: int) -> dict[str, int]:
             except FileNotFoundError:
                 continue
             if b"-m" in argv:
-                found[argv[argv.index(b"-m") + 1].decode().removeprefix("services.")] = int(child)
-    return found
+                yield argv[argv.index(b"-m") + 1].decode().removeprefix("services."), int(child)
+
+
+def children_of(pid: int) -> dict[str, int]:
+    """service name -> pid of the service children of ``pid`` (the last one of each name)."""
+    return dict(_service_children(pid))
+
+
+def child_serving(pid: int, service: str, robot: str) -> int | None:
+    """The pid of ``pid``'s child running ``service`` for ``robot`` (its ``MIMIC_ROBOT``), None if there is none."""
+    for name, child in _service_children(pid):
+        try:
+            environ = Path(f"/proc/{child}/environ").read_bytes().split(b"\0")
+        except (FileNotFoundError, ProcessLookupError):
+            continue
+        if name == service and f"MIMIC_ROBOT={robot}".encode() in environ:
+            return child
+    return None
+
+
+class Streamed:
+    """A command whose stdout and stderr lines are collected as they come, so a test can wait for a line (say, a
+    phase starting) and act on the process meanwhile; ``kill()`` at the end of the test in any case."""
+
+    def __init__(self, argv: list[str], env: dict[str, str] | None = None):
+        self.process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        self.out: list[str] = []
+        self.err: list[str] = []
+        self._readers = [threading.Thread(target=self.out.extend, args=(self.process.stdout,), daemon=True),
+                         threading.Thread(target=self.err.extend, args=(self.process.stderr,), daemon=True)]
+        for reader in self._readers:
+            reader.start()
+
+    @property
+    def pid(self) -> int:
+        return self.process.pid
+
+    def said(self, text: str) -> bool:
+        return any(text in line for line in self.err)
+
+    def wait(self, timeout: float) -> int:
+        """The exit code, once the command ended and all its output was read."""
+        code = self.process.wait(timeout=timeout)
+        for reader in self._readers:
+            reader.join(timeout=10)
+        return code
+
+    def kill(self) -> None:
+        if self.process.poll() is None:
+            self.process.kill()
+            self.process.wait()
 
 
 def wait_for(condition: Callable[[], object], timeout: float, what: str, interval: float = 0.05):

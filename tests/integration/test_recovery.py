@@ -19,7 +19,7 @@ from services.launcher import Supervisor
 from services.recordings import list_recordings
 from shared import keys, messages
 
-from .conftest import ROBOT, alive, children_of, free_port, stats, wait_for
+from .conftest import ROBOT, Streamed, alive, children_of, free_port, stats, wait_for
 
 
 def test_a_policy_killed_mid_episode_comes_back_and_finishes_the_episode(stack, bus):
@@ -90,23 +90,21 @@ def test_mimic_record_survives_a_service_killed_mid_demonstration_and_records_th
 @pytest.mark.slow
 def test_mimic_experiment_finishes_every_trial_when_the_policy_is_killed_mid_evaluation(tmp_path):
     out = tmp_path / "out"
-    process = subprocess.Popen([sys.executable, "-m", "services.cli", "experiment", "--demos", "3", "--runs", "3",
-                                "--policies", "bayes", "--seed", "6", "--data", str(tmp_path / "data"), "--out",
-                                str(out), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    lines: list[str] = []
-    threading.Thread(target=lambda: lines.extend(process.stderr), daemon=True).start()
+    run = Streamed([sys.executable, "-m", "services.cli", "experiment", "--demos", "3", "--runs", "3", "--policies",
+                    "bayes", "--seed", "6", "--data", str(tmp_path / "data"), "--out", str(out), "--json"],
+                   env={**os.environ, "MIMIC_REALTIME_FACTOR": "200"})  # about 1 s a trial: the kill lands in one
     try:
-        wait_for(lambda: any("bayes trial 1/3" in line for line in lines), 180, "the first trial to end")
-        os.kill(children_of(process.pid)["policy"], signal.SIGKILL)  # the second trial is under way
+        wait_for(lambda: run.said("bayes trial 1/3") or run.process.poll() is not None, 180, "the first trial to end")
+        assert run.said("bayes trial 1/3"), "".join(run.err)[-3000:]
+        os.kill(children_of(run.pid)["policy"], signal.SIGKILL)  # the second trial is under way
         killed = time.monotonic()
-        stdout, _ = process.communicate(timeout=240)
+        code = run.wait(timeout=240)
     finally:
-        if process.poll() is None:
-            process.kill()
-    assert process.returncode == 0, "".join(lines)[-3000:]
-    result = json.loads(stdout.strip().splitlines()[-1])
+        run.kill()
+    assert code == 0, "".join(run.err)[-3000:]
+    result = json.loads(run.out[-1])
     trials = result["trials"]["bayes"]
     assert len(trials) == 3 and all(t["outcome"] in ("goal", "collision", "help", "timeout") for t in trials)
-    assert any("policy exited with code -9; restarting it" in line for line in lines)
+    assert run.said("policy exited with code -9; restarting it")
     assert json.loads((out / "result.json").read_text())["model_id"] == result["model_id"]
     assert time.monotonic() - killed < 120

@@ -1,7 +1,6 @@
-"""The live view in a real browser: plant, expert teleop and logger over loopback Zenoh, the view, and headless
-Chromium driven over the DevTools protocol; the page itself must show the robot moving along the course, the
-particles, mode bars summing to one and the episode's outcome. The test stands in for a policy: it publishes a
-belief with particles for every pose, as the policy does for the robot it imitates."""
+"""The live view in a real browser: a plant, its logger and the policy imitating on it over loopback Zenoh, the
+view, and headless Chromium driven over the DevTools protocol; the page itself must show the robot moving along
+the course, the filter's particles, mode bars summing to one and the episode's outcome."""
 
 from __future__ import annotations
 
@@ -12,19 +11,39 @@ import os
 import shutil
 import subprocess
 import sys
-import time
 
 import httpx
 import jsonschema
 import numpy as np
 import pytest
+import zenoh
 from mcap.reader import make_reader
 from websockets.sync.client import connect
 
+from services.clients.bus import reset as bus_reset
+from services.clients.bus import serve_bundle
+from services.courses import load_course
+from services.experiment import offline
+from services.launcher import Supervisor
 from services.recordings import DECODERS, foxglove_topic, list_recordings
+from services.zenoh_util import query_json
 from shared import keys, messages
 
-from .conftest import ROBOT, events, free_port, next_event, reset, wait_for
+from .conftest import free_port, next_event, wait_for
+
+#: the robot the policy drives and the page shows
+IMITATOR = "hex2"
+
+
+def stack_of(stack: Supervisor, robot: str) -> Supervisor:
+    """Services for ``robot`` on ``stack``'s router (the policy driving it with the Bayesian filter)."""
+    return Supervisor(stack.endpoint, robot, stack.data_dir, echo=False,
+                      extra_env={"MIMIC_POLICY": "off", "MIMIC_POLICY_MAP": f"{robot}=bayes"})
+
+
+def stats_of(bus, robot: str, service: str) -> dict:
+    replies = query_json(bus, keys.stats_key(robot, service))
+    return replies[0] if replies else {}
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
@@ -102,73 +121,58 @@ def view(stack):
         process.wait(10)
 
 
-def stand_in_beliefs(bus):
-    """Answer every new pose of hex1 with a belief: particles around the pose, the pose's mode likeliest."""
-    publisher = bus.declare_publisher(keys.belief_key(ROBOT))
-    rng = np.random.default_rng(0)
-    seen, counter = set(), itertools.count(1)
-
-    def answer(sample):
-        pose = messages.decode(sample.payload.to_bytes(), messages.Pose)
-        if (pose.episode, pose.seq) in seen or not pose.measured:
-            return
-        seen.add((pose.episode, pose.seq))
-        other = 4 if pose.mode != 4 else 1
-        cloud = rng.normal([pose.x, pose.y, pose.theta], [0.04, 0.04, 0.05], size=(100, 3))
-        publisher.put(messages.encode(messages.Belief(
-            ROBOT, pose.episode, pose.seq, next(counter), time.time(), {pose.mode: 0.8, other: 0.2}, pose.mode,
-            (pose.x, pose.y, pose.theta), (0.04, 0.04, 0.05), "stand-in", tuple(map(tuple, cloud)))))
-
-    return publisher, bus.declare_subscriber(keys.pose_key(ROBOT), answer)
+@pytest.fixture(scope="module")
+def bundle() -> bytes:
+    demos = offline.expert_demonstrations(load_course("default"), n=5, seed=0)
+    return offline.train(demos.pairs).bundle.to_bytes()
 
 
 def test_the_page_shows_the_robot_moving_the_particles_the_mode_bars_and_the_outcome(stack, bus, view, browser,
-                                                                                      tmp_path):
-    stack.start(["plant", "teleop", "logger"])
-    stack.wait_alive(timeout=60)
-    publisher, subscriber = stand_in_beliefs(bus)
-    browser.call("Page.enable")
-    browser.call("Page.navigate", url=view + "/")
-    wait_for(lambda: browser.evaluate("(document.getElementById('status') || {}).textContent") == "live", 30,
-             "the page to follow the view's event stream")
-    outcomes = events(bus)
-    start = reset(bus, seed=3).pose
-    wait_for(lambda: browser.evaluate("(window.mimicView.robots.hex1 || {trail: []}).trail.length") > 10, 60,
-             "the page to draw ten steps of hex1")
-    midway = browser.evaluate("JSON.stringify(window.mimicView.drawn)")
-    end = next_event(outcomes, messages.TERMINAL_EVENT_KINDS, timeout=120)
+                                                                                      bundle, tmp_path):
+    with stack_of(stack, IMITATOR) as imitated, serve_bundle(bus, "m-view", bundle):
+        imitated.start(["plant", "logger", "policy"])
+        imitated.wait_alive(timeout=60)
+        wait_for(lambda: stats_of(bus, IMITATOR, "policy").get("model_id") == "m-view", 30, "the policy's model")
+        browser.call("Page.enable")
+        browser.call("Page.navigate", url=view + "/")
+        wait_for(lambda: browser.evaluate("(document.getElementById('status') || {}).textContent") == "live", 30,
+                 "the page to follow the view's event stream")
+        outcomes = bus.declare_subscriber(keys.events_key(IMITATOR), zenoh.handlers.FifoChannel(4096))
+        start = bus_reset(bus, IMITATOR, "default", seed=3).pose
+        trail_length = f"(window.mimicView.robots['{IMITATOR}'] || {{trail: []}}).trail.length"
+        wait_for(lambda: browser.evaluate(trail_length) > 10, 60, f"the page to draw ten steps of {IMITATOR}")
+        midway = browser.evaluate("JSON.stringify(window.mimicView.drawn)")
+        end = next_event(outcomes, messages.TERMINAL_EVENT_KINDS, timeout=120)
 
-    def shown():
-        item = browser.evaluate(f"({{...(document.querySelector('#outcomes li[data-episode=\"{end.episode}\"]') "
-                                "|| {dataset: {}}).dataset})")
-        return item if item.get("kind") else None
+        def shown():
+            item = browser.evaluate(f"({{...(document.querySelector('#outcomes li[data-episode=\"{end.episode}\"]') "
+                                    "|| {dataset: {}}).dataset})")
+            return item if item.get("kind") else None
 
-    outcome = wait_for(shown, 10, "the outcome on the page")
-    assert outcome == {"robot": ROBOT, "kind": end.kind, "episode": end.episode}
-    page = json.loads(browser.evaluate("""JSON.stringify({
-        drawn: window.mimicView.drawn, trail: window.mimicView.robots.hex1.trail,
-        item: {...document.querySelector('#robots li[data-robot="hex1"]').dataset},
-        bars: [...document.querySelectorAll('#mode-bars .bar')].map((bar) => Number(bar.dataset.p))})"""))
-    screenshot = tmp_path / "view.png"
-    screenshot.write_bytes(base64.b64decode(browser.call("Page.captureScreenshot", format="png")["data"]))
-    subscriber.undeclare()
-    publisher.undeclare()
+        outcome = wait_for(shown, 10, "the outcome on the page")
+        assert outcome == {"robot": IMITATOR, "kind": end.kind, "episode": end.episode}
+        page = json.loads(browser.evaluate("""JSON.stringify({
+            drawn: window.mimicView.drawn, trail: window.mimicView.robots.hex2.trail,
+            item: {...document.querySelector('#robots li[data-robot="hex2"]').dataset},
+            bars: [...document.querySelectorAll('#mode-bars .bar')].map((bar) => Number(bar.dataset.p))})"""))
+        screenshot = tmp_path / "view.png"
+        screenshot.write_bytes(base64.b64decode(browser.call("Page.captureScreenshot", format="png")["data"]))
 
     drawn = json.loads(midway)
-    assert drawn["course"] == "default" and drawn["robots"] == 1 and drawn["particles"] == 100
+    assert drawn["course"] == "default" and drawn["robots"] == 1 and drawn["particles"] > 100
     trail = np.array([point[:2] for point in page["trail"]], dtype=float)
     assert np.allclose(trail[0], [start.x, start.y], atol=1e-3)
     assert len(trail) > 20 and np.linalg.norm(trail[-1] - trail[0]) > 1.0  # it walked along the course
     assert {point[2] for point in page["trail"]} == {"high", "low"}  # under the pipe rack it ducked
     assert page["item"]["outcome"] == end.kind
-    assert len(page["bars"]) == 2 and sum(page["bars"]) == pytest.approx(1.0, abs=1e-6)
-    assert page["drawn"]["particles"] == 100 and page["drawn"]["trail"] == len(trail) - 1
+    assert len(page["bars"]) >= 2 and sum(page["bars"]) == pytest.approx(1.0, abs=1e-6)
+    assert page["drawn"]["particles"] > 100 and page["drawn"]["trail"] == len(trail) - 1
     assert screenshot.stat().st_size > 10_000
     stats = httpx.get(view + "/stats").json()
     assert stats["rejected_total"] == 0 and stats["received"]["belief"] > 10
 
     # the logger recorded the episode with the beliefs: every message decodes with its encoding and schema
-    recording = wait_for(lambda: [r for r in list_recordings(stack.data_dir)
+    recording = wait_for(lambda: [r for r in list_recordings(stack.data_dir, IMITATOR)
                                   if r.metadata.get("episode") == end.episode and r.complete],
                          10, "the episode's file")[0]
     topics = set()
@@ -179,5 +183,5 @@ def test_the_page_shows_the_robot_moving_the_particles_the_mode_bars_and_the_out
             if schema.name.split("/")[0] in messages.SCHEMAS:
                 DECODERS[channel.message_encoding](message.data, messages.SCHEMAS[schema.name.split("/")[0]])
             topics.add(channel.topic)
-    assert foxglove_topic(ROBOT, "particles") in topics and foxglove_topic(ROBOT, "course") in topics
-    assert recording.counts["Belief"] > 10 and recording.model_id == "stand-in"
+    assert foxglove_topic(IMITATOR, "particles") in topics and foxglove_topic(IMITATOR, "course") in topics
+    assert recording.counts["Belief"] > 10 and recording.model_id == "m-view" and recording.kind == "trial"
