@@ -288,3 +288,31 @@ def test_a_logger_that_cannot_write_keeps_running_says_so_and_records_again_when
     assert logger.stats()["write_error"] is None and logger.stats()["finished"] == 2
     assert [r.metadata["episode"] for r in list_recordings(tmp_path)] == ["p1-1", "p1-3"]
     assert all(r.complete for r in list_recordings(tmp_path))
+
+
+@pytest.mark.parametrize("damage", ["flip 9 bytes", "200 random bytes"])
+@pytest.mark.parametrize("where", [0.3, 0.6, 0.9])
+def test_a_damaged_file_is_never_read_wrong_and_the_others_stay_usable(tmp_path, damage, where):
+    """Damage in the messages makes the file unusable with the reason (chunk CRCs); damage past them (the summary
+    section) leaves every message readable as it was written."""
+    good = record(tmp_path, walk(60), chunk_size=512).path
+    bad = record(tmp_path, walk(60), chunk_size=512).path
+    data = bytearray(bad.read_bytes())
+    at = int(len(data) * where)
+    rng = np.random.default_rng(int(where * 10))
+    if damage == "flip 9 bytes":
+        for offset in range(at, at + 9):
+            data[offset] ^= 0xFF
+    else:
+        data[at:at + 200] = rng.integers(0, 256, 200, dtype=np.uint8).tobytes()
+    bad.write_bytes(bytes(data))
+    listed = {r.path: r for r in list_recordings(tmp_path)}  # reading raises nothing
+    assert set(listed) == {good, bad}
+    assert listed[good].unusable_reason is None
+    damaged, intact = listed[bad], listed[good]
+    if damaged.unusable_reason is None:
+        np.testing.assert_array_equal(damaged.demonstration.Z, intact.demonstration.Z)
+        np.testing.assert_array_equal(damaged.demonstration.C, intact.demonstration.C)
+    elif damaged.demonstration is not None:  # what was read before the damage is the episode's own beginning
+        np.testing.assert_allclose(damaged.demonstration.Z[:, 0], np.arange(len(damaged.demonstration.Z)))
+    assert where > 0.5 or damaged.unusable_reason, damaged  # the messages fill the first half of the file
