@@ -316,3 +316,17 @@ def test_a_damaged_file_is_never_read_wrong_and_the_others_stay_usable(tmp_path,
     elif damaged.demonstration is not None:  # what was read before the damage is the episode's own beginning
         np.testing.assert_allclose(damaged.demonstration.Z[:, 0], np.arange(len(damaged.demonstration.Z)))
     assert where > 0.5 or damaged.unusable_reason, damaged  # the messages fill the first half of the file
+
+
+@pytest.mark.parametrize("field", ["x", "theta"])
+def test_a_recorded_pose_that_is_not_finite_makes_the_file_unusable_with_the_reason(tmp_path, field):
+    wire = msgpack.unpackb(msg.encode(pose(2, 2.0)), strict_map_key=False)
+    items = [("Event", event("reset")), ("Pose", pose(0, 0.0)), ("ModeCommand", command(0, gait.HS)),
+             ("Pose", pose(1, 1.0)), ("ModeCommand", command(1, gait.HS)),
+             ("Pose", msgpack.packb({**wire, field: float("nan")})), ("Event", event("goal"))]
+    folder = tmp_path / recordings.DEMOS_SUBDIR / "hex1"
+    folder.mkdir(parents=True)
+    path = old_format_file(folder / "nan.mcap", items,
+                           {"robot": "hex1", "episode": EPISODE, "complete": "true", "outcome": "goal"})
+    [listed] = list_recordings(tmp_path)  # listed, never dropped
+    assert listed.path == path and "must be finite" in listed.unusable_reason
