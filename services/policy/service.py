@@ -206,8 +206,9 @@ class PolicyService:
         if state is None or state.handed_over:
             return []
         if not state.tracker.on_pose(pose):
-            if pose.seq > 0 and not state.tracker.is_current(pose.episode) and state.asked != pose.episode:
-                state.asked = pose.episode  # its reset went by before this process listened: ask the plant
+            if not state.tracker.is_current(pose.episode) and state.asked != pose.episode:
+                # its reset went by before this process listened (at any pose, the first one too): ask the plant
+                state.asked = pose.episode
                 self.lookups.append(pose.robot)
             return []
         return self._decide(state, pose)
