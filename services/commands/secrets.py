@@ -24,13 +24,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from services.security.local import DEFAULT_ROUTER_HOSTS, LocalSecrets
+    from services.security.local import DEFAULT_ROUTER_HOSTS, LocalSecrets, secrets_made
     from services.security.roles import render_acl
 
     if args.print_acl:
         sys.stdout.write(render_acl())
         return 0
-    if (args.out / "users.txt").exists() and not args.force:
+    if secrets_made(args.out) and not args.force:
         print(f"mimic secrets: {args.out} already holds secrets (--force replaces them)", file=sys.stderr)
         return 1
     hosts = tuple(args.router_host) if args.router_host else DEFAULT_ROUTER_HOSTS

@@ -92,12 +92,12 @@ class LocalSecrets:
     @classmethod
     def load_or_create(cls, directory: Path) -> LocalSecrets:
         """The secrets in ``directory``, made there first if it has none (``mimic up``, ``mimic record``)."""
-        return cls.load(directory) if (Path(directory) / "users.txt").is_file() else cls.create(directory)
+        return cls.load(directory) if secrets_made(directory) else cls.create(directory)
 
     @classmethod
     def load_if_made(cls, directory: Path) -> LocalSecrets | None:
         """The secrets in ``directory``, None if it has none (services on an open bus)."""
-        return cls.load(directory) if (Path(directory) / "users.txt").is_file() else None
+        return cls.load(directory) if secrets_made(directory) else None
 
     @property
     def tls(self) -> bool:
@@ -151,6 +151,11 @@ class LocalSecrets:
         if service == "policy":
             env[VERIFY_KEY_ENV] = str(self.directory / "model-verify.pub")
         return env
+
+
+def secrets_made(directory: Path) -> bool:
+    """Whether ``directory`` holds secrets (its user dictionary is the first file ``create`` writes)."""
+    return (Path(directory) / "users.txt").is_file()
 
 
 def throwaway_secrets(stack: contextlib.ExitStack) -> LocalSecrets:
