@@ -6,6 +6,8 @@
         first = tracker.release_held()     # its first pose, if that overtook the reset event
     if tracker.on_pose(pose):              # a pose of the running episode, not answered yet
         command = ModeCommand(..., episode=pose.episode, pose_seq=pose.seq, ...)
+        tracker.sent(command)
+    again = tracker.lost_command(event)    # the plant's watchdog still waits at the pose that command answered
 
 The plant (services/plant) names every episode with an id no earlier episode and no other plant process can
 have, stamps each pose and event with it and numbers the poses within the episode; a command names the episode
@@ -15,6 +17,11 @@ naming another episode is not. A pose may overtake its episode's ``reset`` event
 publishers): the latest pose of an episode not yet announced is held and released by that episode's reset.
 Only the plant's reset event starts an episode, so a pose with a made-up episode id or seq can occupy at most the
 one held slot and changes nothing for later episodes.
+
+A pose is answered once, but an answer can be lost (a router that dies with it in flight): the plant then stands
+at that pose and its ``watchdog`` event, repeated while it waits, names the pose. The follower sends the same
+command again (same ``seq``: one decision, delivered twice); the plant executes whichever copy arrives first
+and ignores the other.
 
 The tracker is pure state (no clock, no I/O); teleop, policy and logger each keep one per robot.
 """
@@ -57,16 +64,19 @@ class EpisodeTracker:
         self.running = False
         self.outcome: messages.Event | None = None
         self._answered: int | None = None
+        self._sent: messages.ModeCommand | None = None
         self._held: messages.Pose | None = None
 
     def on_event(self, event: messages.Event) -> Episode | None:
         """Follow a plant event; returns the new ``Episode`` when ``event`` is a reset."""
         if event.kind == "reset":
             self.current = Episode.from_reset(event)
-            self.running, self.outcome, self._answered = True, None, None
+            self.running, self.outcome, self._answered, self._sent = True, None, None, None
             return self.current
         if event.kind in messages.TERMINAL_EVENT_KINDS and self.is_current(event.episode) and self.running:
             self.running, self.outcome = False, event
+        if event.kind == "takeover" and self.is_current(event.episode):
+            self._sent = None  # the call for help was executed: the plant now waits for the operator
         return None
 
     def is_current(self, episode: str) -> bool:
@@ -80,6 +90,19 @@ class EpisodeTracker:
             self._held = pose  # perhaps the first pose of an episode whose reset is still on its way
             return False
         return self._answer(pose)
+
+    def sent(self, command: messages.ModeCommand) -> None:
+        """Remember the command answering a pose of the running episode, to send again if it is lost."""
+        if self.running and self.is_current(command.episode):
+            self._sent = command
+
+    def lost_command(self, event: messages.Event) -> messages.ModeCommand | None:
+        """The command to send again: ``event`` is the plant's watchdog still waiting at the pose it answered."""
+        sent = self._sent
+        if (event.kind != "watchdog" or not self.running or not self.is_current(event.episode) or sent is None
+                or event.detail.get("pose_seq") != sent.pose_seq):
+            return None
+        return sent
 
     def release_held(self) -> messages.Pose | None:
         """After a reset: the held pose if it belongs to the episode that just started and is to be answered."""

@@ -86,9 +86,10 @@ def run_episode(session: zenoh.Session, robot: str, course: str, start=None, see
                 timeout: float = 120.0, supervised: bool = False, needs: tuple[str, ...] = ("plant",),
                 stall_seconds: float = 15.0) -> EpisodeLog:
     """Reset ``robot`` and collect its episode's messages until the outcome; ``EpisodeLost`` when one of the
-    services it ``needs`` goes away meanwhile, or nothing is heard of the robot for ``stall_seconds`` (its plant
-    stands still for want of a command: a driver that restarts answers within seconds, but an answer lost with a
-    router that died is never sent again); RuntimeError after ``timeout``."""
+    services it ``needs`` goes away meanwhile, or nothing is heard of the robot for ``stall_seconds`` (a plant
+    re-publishes its pose at a fixed rate: silence means it is unreachable even if its token was not seen to go);
+    RuntimeError after ``timeout``. A command lost on the way costs a watchdog period, not the episode: the driver
+    sends it again (shared/episodes.py)."""
     subscriber = session.declare_subscriber(f"{keys.ROOT}/{robot}/**", zenoh.handlers.FifoChannel(65536))
     watched = session.liveliness().declare_subscriber(keys.alive_key(robot, "*"), zenoh.handlers.FifoChannel(256))
     try:

@@ -174,11 +174,15 @@ def _summary(phase: Phase, robots: list[str]) -> dict:
             stamps = {}
             for pose in log.poses:
                 stamps.setdefault(pose.seq, pose.stamp)
-            answered = set()
+            answered: dict[int, tuple[int, float]] = {}
             for command in log.commands:
+                decision = (command.seq, command.stamp)  # a command sent again after a watchdog is the same one
+                if answered.get(command.pose_seq, decision) != decision:
+                    doubles += 1
+                elif command.pose_seq in answered:
+                    continue
                 latencies.append(command.stamp - stamps.get(command.pose_seq, command.stamp))
-                doubles += command.pose_seq in answered
-                answered.add(command.pose_seq)
+                answered[command.pose_seq] = decision
                 if phase.kill_stamp is not None and command.stamp > phase.kill_stamp:
                     first_after_kill[robot] = min(first_after_kill.get(robot, np.inf), command.stamp)
             decisions += len(answered)

@@ -18,9 +18,11 @@ Episodes follow the protocol of shared/messages.py: each reset starts an episode
 an id), poses are numbered from 0 within it, and a command is executed only if it names this episode and its
 current pose. Anything else — an answer to the previous episode, to an older pose, a second answer to the same
 pose — is ignored and counted. One command is one step, so the robot never keeps walking on its own. The
-watchdog makes a stall visible: when an episode has had no command for ``watchdog_seconds`` it publishes one
-``watchdog`` event and counts it, and the robot holds still (nothing new is published) until a command or a
-reset arrives. With ``realtime_factor`` > 0 a step takes ``step_duration / realtime_factor`` seconds of wall
+watchdog makes a stall visible: when an episode has waited ``watchdog_seconds`` for the command to its current pose
+it publishes a ``watchdog`` event naming that pose, counts one trip, and repeats the event every
+``watchdog_seconds`` while it waits; the robot holds still (nothing new is published) until a command or a reset
+arrives. A driver whose command was lost (a router that died with it in flight) sends it again on the event
+(shared/episodes.py), so a lost message costs a stall, never the episode. With ``realtime_factor`` > 0 a step takes ``step_duration / realtime_factor`` seconds of wall
 time (its pose is published when it is done, and commands arriving meanwhile wait in the inbox); 0 means as fast
 as possible.
 
@@ -71,7 +73,9 @@ class Plant:
         #: whose commands the running episode executes: None anyone's, "policy" or "operator" (supervised)
         self.driver: str | None = None
         self.event_seq = 0
-        self.last_command = time.monotonic()
+        #: when the plant began waiting for the command to its current pose, and when it last said so
+        self.waiting_since = time.monotonic()
+        self.last_watchdog: float | None = None
         self.watchdog_tripped = False
         self.counters: Counter[str] = Counter()
         self.rejects = RejectCounter(log, "plant")
@@ -119,8 +123,7 @@ class Plant:
         self.pose = self._measurement(measured, info, 0, gait.walk_mode(info["height"], 0), "")
         self.active = True
         self.driver = "policy" if request.supervised else None
-        self.watchdog_tripped = False
-        self.last_command = time.monotonic()
+        self.wait_for_command()
         event = self.event("reset", course=request.course, seed=request.seed, height=info["height"],
                            supervised=request.supervised, **self._true_pose_detail(info),
                            **self.conditions.metadata())
@@ -145,13 +148,12 @@ class Plant:
         if self.driver == "policy" and command.mode == gait.HELP:  # the operator takes over at this pose
             self.driver = "operator"
             self.counters["takeovers"] += 1
-            self.last_command = time.monotonic()
+            self.wait_for_command()
             return self.pose, self.event("takeover", course=self.course, seed=self.seed, pose_seq=self.pose.seq)
         measured, _, _, _, info = self.sim.step(command.mode)
         outcome = info["outcome"]
         self.counters["steps"] += 1
-        self.last_command = time.monotonic()
-        self.watchdog_tripped = False
+        self.wait_for_command()
         self.pose = self._measurement(measured, info, self.pose.seq + 1, command.mode, command.source)
         if outcome is None:
             return self.pose, None
@@ -162,14 +164,23 @@ class Plant:
             detail["hit"] = str(info["hit"])
         return self.pose, self.event(outcome, course=self.course, seed=self.seed, mode=command.mode, **detail)
 
+    def wait_for_command(self) -> None:
+        """From now on the plant waits for the command to its current pose (the watchdog counts from here)."""
+        self.waiting_since, self.last_watchdog, self.watchdog_tripped = time.monotonic(), None, False
+
     def watchdog(self, now: float, timeout: float) -> messages.Event | None:
-        """One ``watchdog`` event when a running episode has waited ``timeout`` seconds for a command."""
-        if not self.active or self.watchdog_tripped or now - self.last_command < timeout:
+        """A ``watchdog`` event each ``timeout`` seconds a running episode waits for the command to its current
+        pose; the first of a wait counts a trip."""
+        if not self.active or now - self.waiting_since < timeout:
             return None
-        self.watchdog_tripped = True
-        self.counters["watchdog_trips"] += 1
-        self.log.warning("no command for %.1f s: holding still", now - self.last_command)
-        return self.event("watchdog", idle_seconds=round(now - self.last_command, 3), pose_seq=self.pose.seq)
+        if self.last_watchdog is not None and now - self.last_watchdog < timeout:
+            return None
+        if not self.watchdog_tripped:
+            self.watchdog_tripped = True
+            self.counters["watchdog_trips"] += 1
+            self.log.warning("no command for %.1f s: holding still", now - self.waiting_since)
+        self.last_watchdog = now
+        return self.event("watchdog", idle_seconds=round(now - self.waiting_since, 3), pose_seq=self.pose.seq)
 
     def stats(self) -> dict:
         return {
@@ -268,6 +279,7 @@ def step(plant: Plant, command: messages.ModeCommand, pose_pub, event_pub, realt
         while not stop.is_set() and time.monotonic() < done:
             time.sleep(min(period, max(done - time.monotonic(), 0.0)))
             pose_pub.put(messages.encode(before))
+        plant.wait_for_command()  # the step is over only now
     pose_pub.put(messages.encode(pose))
     if event is not None:
         event_pub.put(messages.encode(event))

@@ -7,7 +7,8 @@
                              few seconds while it has none) it asks the trainer's queryable for
                              ``mimic/models/latest``.
     mimic/*/events        -> ``reset``: a new episode; the robot's policy restarts at the episode's first pose
-                             (goal/collision/help/timeout end it)
+                             (goal/collision/help/timeout end it); ``watchdog`` at the pose it answered last:
+                             that command was lost, it is sent again
     mimic/*/mocap/pose    -> for each pose the robot's episode tracker says is due (shared/episodes.py: a pose of
                              the running episode not answered yet), one decision: mimic/<robot>/policy/belief
                              (Belief) and mimic/<robot>/cmd/mode (source=policy), both naming the episode and pose
@@ -193,8 +194,14 @@ class PolicyService:
         """Follow a plant event; a reset starts the robot's next episode with a fresh policy (and may release
         its first pose, which then gets its decision)."""
         state = self._state(event.robot)
-        if state is None or state.tracker.on_event(event) is None:
+        if state is None:
             return []
+        if state.tracker.on_event(event) is None:
+            again = state.tracker.lost_command(event)
+            if again is None:
+                return []
+            self.counters["commands_sent_again"] += 1
+            return [again]
         state.policy, state.waiting, state.handed_over = None, None, False
         self.counters["episodes"] += 1
         first = state.tracker.release_held()
@@ -256,6 +263,7 @@ class PolicyService:
                                  decision.likeliest, decision.mean, decision.spread, state.model_id,
                                  _particle_sample(state.policy))
         command = messages.ModeCommand(state.robot, pose.episode, pose.seq, self.seq, now, decision.mode, "policy")
+        state.tracker.sent(command)
         return [belief, command]
 
     def stats(self) -> dict:

@@ -60,7 +60,10 @@ class ExpertTeleop:
             return self._take_over(event)
         episode = self.tracker.on_event(event)
         if episode is None:
-            return None
+            again = self.tracker.lost_command(event)
+            if again is not None:
+                self.counters["commands_sent_again"] += 1
+            return again
         self.expert = ExpertOperator(self.courses[course_name], seed=episode.seed)
         self.counters["episodes"] += 1
         self.watching, self.latest, self.last_measurement = bool(episode.detail.get("supervised")), None, None
@@ -99,8 +102,10 @@ class ExpertTeleop:
         mode = self.expert.act(self.last_measurement, pose.height)
         self.command_seq += 1
         self.counters["commands"] += 1
-        return messages.ModeCommand(self.robot, pose.episode, pose.seq, self.command_seq, time.time(), int(mode),
-                                    "operator")
+        command = messages.ModeCommand(self.robot, pose.episode, pose.seq, self.command_seq, time.time(), int(mode),
+                                       "operator")
+        self.tracker.sent(command)
+        return command
 
     def stats(self) -> dict:
         return {

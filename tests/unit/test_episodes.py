@@ -64,3 +64,45 @@ def test_an_outcome_of_another_episode_does_not_end_the_running_one():
     tracker.on_event(event("reset", "p1-2"))
     tracker.on_event(event("collision", "p1-1"))
     assert tracker.running and tracker.on_pose(pose(0, "p1-2"))
+
+
+def answer(seq, episode="p1-1", mode=gait.HS):
+    return msg.ModeCommand("hex1", episode, seq, 10 + seq, 1.0, mode, "operator")
+
+
+def test_a_lost_command_is_sent_again_when_the_watchdog_names_its_pose():
+    tracker = EpisodeTracker()
+    tracker.on_event(event("reset"))
+    assert tracker.on_pose(pose(0))
+    tracker.sent(answer(0))
+    assert tracker.on_pose(pose(1))
+    tracker.sent(answer(1))
+    assert tracker.lost_command(event("watchdog", pose_seq=1)) == answer(1)  # the same decision, not a new one
+    assert tracker.lost_command(event("watchdog", pose_seq=1)) == answer(1)  # as often as the plant repeats it
+    assert tracker.lost_command(event("watchdog", pose_seq=2)) is None       # the plant waits at a pose not answered
+    assert tracker.lost_command(event("watchdog", "p0-9", pose_seq=1)) is None
+    assert tracker.lost_command(event("goal", pose_seq=1)) is None
+
+
+def test_nothing_is_sent_again_after_the_episode_or_across_episodes():
+    tracker = EpisodeTracker()
+    tracker.on_event(event("reset"))
+    tracker.on_pose(pose(0))
+    tracker.sent(answer(0, "p0-9"))                                          # not the running episode: not kept
+    assert tracker.lost_command(event("watchdog", pose_seq=0)) is None
+    tracker.sent(answer(0))
+    tracker.on_event(event("reset", "p1-2"))
+    assert tracker.lost_command(event("watchdog", "p1-2", pose_seq=0)) is None
+    tracker.on_pose(pose(0, "p1-2"))
+    tracker.sent(answer(0, "p1-2"))
+    tracker.on_event(event("collision", "p1-2"))
+    assert tracker.lost_command(event("watchdog", "p1-2", pose_seq=0)) is None
+
+
+def test_an_executed_call_for_help_is_not_sent_again():
+    tracker = EpisodeTracker()
+    tracker.on_event(event("reset", supervised=True))
+    tracker.on_pose(pose(0))
+    tracker.sent(answer(0, mode=gait.HELP))
+    tracker.on_event(event("takeover", pose_seq=0))                           # the plant now waits for the operator
+    assert tracker.lost_command(event("watchdog", pose_seq=0)) is None

@@ -113,3 +113,20 @@ def test_bad_condition_settings_name_the_field_and_value(flags, field):
     with pytest.raises(pydantic.ValidationError) as error:
         PlantSettings.from_cli(flags)
     assert field in str(error.value) and f"input_value='{flags[1]}'" in str(error.value)
+
+
+def test_the_watchdog_repeats_while_the_plant_waits_and_counts_one_trip():
+    waiting = plant()
+    waiting.reset(messages.ResetRequest(course="default", start=CORRIDOR_A, seed=3))
+    start = waiting.waiting_since
+    assert waiting.watchdog(start + 0.5, timeout=1.0) is None
+    first = waiting.watchdog(start + 1.0, timeout=1.0)
+    assert first.kind == "watchdog" and first.detail["pose_seq"] == 0 and first.episode == waiting.episode
+    assert waiting.watchdog(start + 1.5, timeout=1.0) is None               # once per timeout, not per tick
+    again = waiting.watchdog(start + 2.0, timeout=1.0)
+    assert again.detail["pose_seq"] == 0 and again.seq > first.seq
+    assert waiting.counters["watchdog_trips"] == 1 and waiting.watchdog_tripped
+    command(waiting, gait.HS)                                                # the command came: a new wait
+    assert not waiting.watchdog_tripped and waiting.watchdog(waiting.waiting_since + 0.9, timeout=1.0) is None
+    assert waiting.watchdog(waiting.waiting_since + 1.0, timeout=1.0).detail["pose_seq"] == 1
+    assert waiting.counters["watchdog_trips"] == 2

@@ -256,6 +256,22 @@ def test_service_decides_once_per_new_measurement(policies, demos):
     assert service.stats()["counters"]["decisions"] == 2
 
 
+def test_service_sends_a_lost_command_again_without_deciding_again(policies, demos):
+    service = _service()
+    blob = policies.bundle.to_bytes()
+    service.on_model("mimic/models/m1", blob, _announced("m1", blob))
+    Z, _ = demos.pairs[0]
+    service.on_event(_reset("hex9"))
+    service.on_pose(_pose("hex9", 0, Z[0]))
+    _, command = service.on_pose(_pose("hex9", 1, Z[1]))
+    watchdog = messages.Event("hex9", "p-1", 3, 2.0, "watchdog", {"pose_seq": 1, "idle_seconds": 1.0})
+    assert service.on_event(watchdog) == [command]  # the very command, its seq too: one decision
+    assert service.on_event(watchdog) == [command]
+    assert service.counters["decisions"] == 2 and service.counters["commands_sent_again"] == 2
+    waiting_elsewhere = messages.Event("hex9", "p-1", 4, 2.0, "watchdog", {"pose_seq": 2, "idle_seconds": 1.0})
+    assert service.on_event(waiting_elsewhere) == []
+
+
 def test_service_refuses_bad_models_and_keeps_the_current_one(policies):
     service = _service()
     blob = policies.bundle.to_bytes()

@@ -73,6 +73,18 @@ def test_the_teleop_watches_a_supervised_episode_and_takes_over_from_where_the_r
     assert event is None and robot.pose.source == "operator"
 
 
+def test_the_operators_command_lost_after_a_takeover_is_sent_again_on_the_watchdog():
+    robot, teleop = plant(), ExpertTeleop("hex1", logging.getLogger("test.teleop"))
+    first, reset = robot.reset(messages.ResetRequest(course="default", start=START, seed=2, supervised=True))
+    teleop.on_event(reset), teleop.on_pose(first)
+    _, takeover = answer(robot, gait.HELP, "policy")
+    command = teleop.on_event(takeover)  # lost on its way to the plant
+    watchdog = robot.watchdog(robot.waiting_since + 1.0, timeout=1.0)
+    assert watchdog.detail["pose_seq"] == takeover.detail["pose_seq"]
+    assert teleop.on_event(watchdog) == command and teleop.counters["commands"] == 1
+    assert robot.command(command) is not None and robot.pose.source == "operator"
+
+
 def test_taking_over_finds_the_route_point_anywhere_on_the_route():
     course = load_course("long")
     expert = ExpertOperator(course, seed=0)
