@@ -10,7 +10,8 @@ process boundary), fits the model bundle (``shared.bundle.fit_bundle``: the mode
 the same demonstrations), reports progress (model densities done / total) into a ``multiprocessing.Manager``
 dict and returns the bundle's blob. A fit that raises fails its job; a worker that dies (crash, kill) breaks
 the pool: the job it was running fails, a fresh pool is started and jobs that had not started yet are
-resubmitted to it (once).
+resubmitted to it (once). The pool's workers and the manager's process exit by themselves when the trainer is
+gone (``exit_with_parent``): a trainer killed with -9 leaves no orphan fitting on.
 Closing cancels the queued jobs and waits for the fit in progress. Job records live in memory only, bounded:
 at most ``max_pending`` jobs wait or run at once (``submit`` raises ``QueueFull`` beyond them) and only the
 newest ``keep_finished`` finished records are kept (their models stay in the store).
@@ -20,12 +21,14 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import os
 import secrets
 import threading
 import time
 from collections import Counter
 from collections.abc import Callable, Mapping
 from concurrent.futures import Future, ProcessPoolExecutor
+from multiprocessing.managers import SyncManager
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -119,6 +122,22 @@ def _describe_error(error: BaseException) -> str:
     return f"{type(error).__name__}: {error}"
 
 
+#: seconds between a helper process's checks that the trainer that started it still runs
+PARENT_CHECK_SECONDS = 0.5
+
+
+def exit_with_parent(parent: int) -> None:
+    """In a process the trainer spawned: exit as soon as the trainer (``parent``) is gone, rather than live on as
+    an orphan. A watching thread, so a fit in progress ends at its next bytecode after the check."""
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_CHECK_SECONDS)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
 class QueueFull(RuntimeError):
     """``max_pending`` jobs are queued or running already."""
 
@@ -140,7 +159,8 @@ class JobManager:
         self._workers = workers
         self._on_success = on_success
         self._fit = fit
-        self._sync = self._context.Manager()
+        self._sync = SyncManager(ctx=self._context)
+        self._sync.start(exit_with_parent, (os.getpid(),))
         self._progress = self._sync.dict()
         self._lock = threading.RLock()
         self._jobs: dict[str, Job] = {}
@@ -148,7 +168,8 @@ class JobManager:
         self._closed = False
 
     def _new_executor(self) -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(max_workers=self._workers, mp_context=self._context)
+        return ProcessPoolExecutor(max_workers=self._workers, mp_context=self._context,
+                                   initializer=exit_with_parent, initargs=(os.getpid(),))
 
     # ------------------------------------------------------------------ submission
     def submit(self, request: TrainingJobCreate, demos: list[tuple[str, Path]]) -> Job:

@@ -67,6 +67,33 @@ def _service_children(pid: int) -> Iterator[tuple[str, int]]:
                 yield argv[argv.index(b"-m") + 1].decode().removeprefix("services."), int(child)
 
 
+def descendants(pid: int) -> set[int]:
+    """Every process below ``pid`` (children of any of its threads, their children, ...), as seen now."""
+    found: set[int] = set()
+    todo = [pid]
+    while todo:
+        try:
+            tasks = list(Path(f"/proc/{todo.pop()}/task").iterdir())
+        except FileNotFoundError:
+            continue
+        for task in tasks:
+            try:
+                children = {int(child) for child in (task / "children").read_text().split()}
+            except FileNotFoundError:
+                continue
+            todo += children - found
+            found |= children
+    return found
+
+
+def running(pid: int) -> bool:
+    """``pid`` is a live process (not a zombie waiting for its parent)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0] != "Z"
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+
+
 def children_of(pid: int) -> dict[str, int]:
     """service name -> pid of the service children of ``pid`` (the last one of each name)."""
     return dict(_service_children(pid))

@@ -17,7 +17,7 @@ from services.recordings import list_recordings
 from services.trainer.store import ModelStore
 from shared.bundle import ModelBundle
 
-from .conftest import Streamed, child_serving, wait_for
+from .conftest import Streamed, child_serving, descendants, running, wait_for
 
 RUNS = 2
 #: (phase, service, robot whose service it is, the stderr line that says the phase is under way)
@@ -47,8 +47,10 @@ def test_a_service_killed_mid_phase_loses_nothing_finished_and_the_run_completes
             wait_for(lambda: list(data.rglob("*.incomplete.mcap")), 60, "a demonstration under way")
         time.sleep({"recording": 0.1, "training": 0.3}.get(phase, 0.0))
         victim = wait_for(lambda: child_serving(run.pid, service, robot), 10, f"the {service} of {robot}")
+        helpers = descendants(victim)  # e.g. the trainer's fitting pool
         os.kill(victim, signal.SIGKILL)
         killed = time.monotonic()
+        wait_for(lambda: not any(map(running, helpers)), 30, f"the processes the {service} started to exit")
         code = run.wait(timeout=300)
         finished = time.monotonic() - killed
     finally:
