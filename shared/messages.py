@@ -28,6 +28,7 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 import msgpack
+import numpy as np
 
 from shared.gait import HEIGHTS, MODE_NAMES
 from shared.keys import robot_of, validate_id, validate_robot
@@ -114,6 +115,21 @@ def _vector(name: str, value: Any, length: int, *, low: float = -math.inf) -> tu
     if len(value) != length:
         raise MessageError(f"{name} must have {length} numbers, got {len(value)}")
     return tuple(_float(f"{name}[{i}]", item, low=low) for i, item in enumerate(value))
+
+
+def _points(name: str, value: Any, limit: int) -> tuple[tuple[float, float, float], ...]:
+    """At most ``limit`` finite (x, y, θ) triples, checked as one array: a belief carries hundreds."""
+    if not isinstance(value, (list, tuple)) or len(value) > limit:
+        raise MessageError(f"{name} must be a list of at most {limit} (x, y, theta)")
+    if not all(isinstance(point, (list, tuple)) and len(point) == 3 for point in value):
+        raise MessageError(f"{name} must hold (x, y, theta) triples only")
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for point in value for v in point):
+        raise MessageError(f"{name} must hold numbers only")
+    array = np.array(value, dtype=float).reshape(-1, 3)
+    bad = np.flatnonzero(~np.isfinite(array).all(axis=1))
+    if bad.size:
+        raise MessageError(f"{name}[{bad[0]}] must be finite, got {value[bad[0]]}")
+    return tuple(map(tuple, array.tolist()))
 
 
 def _detail(name: str, value: Any) -> dict[str, Any]:
@@ -316,8 +332,6 @@ class Belief:
         total = sum(clean.values())
         if abs(total - 1.0) > 1e-3:
             raise MessageError(f"mode_probabilities must sum to 1 (within 1e-3), got {total}")
-        if not isinstance(self.particles, (list, tuple)) or len(self.particles) > MAX_BELIEF_PARTICLES:
-            raise MessageError(f"particles must be a list of at most {MAX_BELIEF_PARTICLES} (x, y, theta)")
         return Belief(
             robot=_robot("robot", self.robot),
             episode=_episode("episode", self.episode),
@@ -329,7 +343,7 @@ class Belief:
             mean=_vector("mean", self.mean, 3),  # type: ignore[arg-type]
             spread=_vector("spread", self.spread, 3, low=0.0),  # type: ignore[arg-type]
             model_id=_text("model_id", self.model_id),
-            particles=tuple(_vector(f"particles[{i}]", p, 3) for i, p in enumerate(self.particles)),
+            particles=_points("particles", self.particles, MAX_BELIEF_PARTICLES),
         )
 
 

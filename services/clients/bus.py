@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import zenoh
 
-from services.zenoh_util import query_json
+from services.zenoh_util import Inbox, query_json
 from shared import keys, messages
 
 _TYPES = {"mocap/pose": messages.Pose, "cmd/mode": messages.ModeCommand, "events": messages.Event,
@@ -84,40 +84,44 @@ class EpisodeLost(RuntimeError):
 
 def run_episode(session: zenoh.Session, robot: str, course: str, start=None, seed: int | None = None,
                 timeout: float = 120.0, supervised: bool = False, needs: tuple[str, ...] = ("plant",),
-                stall_seconds: float = 15.0) -> EpisodeLog:
+                stall_seconds: float = 15.0, with_beliefs: bool = True) -> EpisodeLog:
     """Reset ``robot`` and collect its episode's messages until the outcome; ``EpisodeLost`` when one of the
     services it ``needs`` goes away meanwhile, or nothing is heard of the robot for ``stall_seconds`` (a plant
     re-publishes its pose at a fixed rate: silence means it is unreachable even if its token was not seen to go);
     RuntimeError after ``timeout``. A command lost on the way costs a watchdog period, not the episode: the driver
-    sends it again (shared/episodes.py)."""
-    subscriber = session.declare_subscriber(f"{keys.ROOT}/{robot}/**", zenoh.handlers.FifoChannel(65536))
-    watched = session.liveliness().declare_subscriber(keys.alive_key(robot, "*"), zenoh.handlers.FifoChannel(256))
+    sends it again (shared/episodes.py). ``with_beliefs=False`` leaves the policy's beliefs out (the largest
+    messages, for a caller that needs only what the robot did)."""
+    inbox = Inbox()  # woken by each message, no polling: a fleet runs one of these per robot
+    watched = inbox.watch(session, keys.alive_key(robot, "*"), "alive")
+    # one subscription: Zenoh keeps the arrival order within it, so the final pose comes before the outcome
+    subscriber = inbox.subscribe(session, f"{keys.ROOT}/{robot}/**", "bus",
+                                 exclude=None if with_beliefs else keys.belief_key(robot))
     try:
         log = EpisodeLog(robot, reset(session, robot, course, start, seed, supervised=supervised))
         log.poses.append(log.reset.pose)
         deadline = time.monotonic() + timeout
         heard = time.monotonic()
         while log.outcome is None:
-            change = watched.try_recv()
-            if change is not None and change.kind == zenoh.SampleKind.DELETE:
-                service = keys.service_of_alive(str(change.key_expr))
-                if service in needs:
+            now = time.monotonic()
+            if now > deadline:
+                raise RuntimeError(f"episode {log.episode} of {robot} did not end within {timeout:.0f} s")
+            if now - heard > stall_seconds:
+                raise EpisodeLost(robot, log.episode, "plant", f"was silent for {stall_seconds:.0f} s")
+            item = inbox.get(timeout=min(deadline, heard + stall_seconds) - now + 0.001)
+            if item is None:
+                continue
+            tag, sample = item
+            if tag == "alive":
+                service = keys.service_of_alive(str(sample.key_expr))
+                if sample.kind == zenoh.SampleKind.DELETE and service in needs:
                     raise EpisodeLost(robot, log.episode, service)
-            sample = subscriber.try_recv()
-            if sample is None:
-                now = time.monotonic()
-                if now > deadline:
-                    raise RuntimeError(f"episode {log.episode} of {robot} did not end within {timeout:.0f} s")
-                if now - heard > stall_seconds:
-                    raise EpisodeLost(robot, log.episode, "plant", f"was silent for {stall_seconds:.0f} s")
-                time.sleep(0.002)
                 continue
             heard = time.monotonic()
             _collect(log, str(sample.key_expr), sample.payload.to_bytes())
         return log
     finally:
-        watched.undeclare()
-        subscriber.undeclare()
+        for entity in (watched, subscriber):
+            entity.undeclare()
 
 
 def _collect(log: EpisodeLog, key: str, payload: bytes) -> None:

@@ -136,7 +136,8 @@ def _run_phase(session: zenoh.Session, robots: list[str], workers: list[str], op
             for run in range(options.runs):
                 slot = index * options.runs + run
                 logs[robot].append(bus.run_episode(session, robot, options.course, start=starts[slot],
-                                                   seed=seeds[slot], timeout=options.episode_timeout))
+                                                   seed=seeds[slot], timeout=options.episode_timeout,
+                                                   with_beliefs=False))
         except Exception as error:  # reported once every thread has ended
             errors.append(error)
 
