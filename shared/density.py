@@ -38,7 +38,7 @@ from scipy import sparse
 from scipy.special import logsumexp, ndtr
 
 #: the LP solvers ``LPDensity(solver=...)`` accepts
-SOLVERS = ("auto", "dense", "colgen")
+SOLVERS = ("auto", "dense", "colgen", "interior")
 _LOG_SQRT_2PI = 0.5 * np.log(2.0 * np.pi)
 #: image terms are kept while they can contribute more than about exp(-32) relative mass
 _IMAGE_REACH_SIGMAS = 8.0
@@ -184,8 +184,12 @@ def _highs(**options) -> highspy._core._Highs:
     return solver
 
 
-def _solve_dense(Kt: np.ndarray, target: np.ndarray, nu: float) -> tuple[np.ndarray, float, float]:
-    """Solve Eq. 9 exactly as written (variables π, σ, ξ⁺, ξ⁻) with HiGHS interior point + crossover.
+def _solve_dense(Kt: np.ndarray, target: np.ndarray, nu: float,
+                 crossover: bool = True) -> tuple[np.ndarray, float, float]:
+    """Solve Eq. 9 exactly as written (variables π, σ, ξ⁺, ξ⁻) with HiGHS interior point, then crossover to a
+    vertex of the optimal face (the sparsest kind of optimum); ``crossover=False`` keeps the interior point's own
+    optimum, inside that face where it is degenerate (many small weights, as a MOSEK interior-point solve without
+    crossover returns).
 
     Returns (π, σ, objective).
     """
@@ -215,7 +219,7 @@ def _solve_dense(Kt: np.ndarray, target: np.ndarray, nu: float) -> tuple[np.ndar
     lp.a_matrix_.index_ = matrix.indices.astype(np.int32)
     lp.a_matrix_.value_ = matrix.data
 
-    solver = _highs(solver="ipm", run_crossover="on", primal_feasibility_tolerance=1e-10,
+    solver = _highs(solver="ipm", run_crossover="on" if crossover else "off", primal_feasibility_tolerance=1e-10,
                     dual_feasibility_tolerance=1e-10, ipm_optimality_tolerance=1e-10)
     solver.passModel(lp)
     solver.run()
@@ -472,7 +476,8 @@ class LPDensity:
     bandwidth: kernel std per dimension — a scalar, an array (d,), or ``"cv"`` (chosen by k-fold held-out
     log-likelihood over a grid of multiples of Scott's rule). nu ∈ (0, 1] weighs the margin σ. solver:
     ``"dense"`` (full LP, HiGHS IPM with crossover), ``"colgen"`` (column and row generation, same optimum, for
-    large N) or ``"auto"`` (dense up to 500 samples). periodic: ``{dim: (low, high)}`` for circular dimensions.
+    large N), ``"auto"`` (dense up to 500 samples) or ``"interior"`` (the full LP's interior-point optimum without
+    crossover: the same objective, but where the optimum is degenerate a mixture of many more components). periodic: ``{dim: (low, high)}`` for circular dimensions.
     """
 
     def __init__(self, bandwidth=0.1, nu=0.01, solver="auto", periodic=None):
@@ -692,4 +697,4 @@ def _fit_lp(Y, h, periodic, nu, solver):
     target = empirical_cdf(Y)
     if solver == "colgen":
         return _solve_colgen(Y, target, h, periodic, nu)
-    return _solve_dense(kernel_cdf_matrix(Y, Y, h, periodic), target, nu)
+    return _solve_dense(kernel_cdf_matrix(Y, Y, h, periodic), target, nu, crossover=solver != "interior")

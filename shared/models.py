@@ -501,7 +501,9 @@ class HybridModel:
         (x', x) and for the mode model), or "cv" to pick it per density by held-out log-likelihood.
     nu : float in (0, 1]
         Weight of the error margin σ in the LP.
-    solver : "auto" | "dense" | "colgen"
+    solver : "auto" | "dense" | "colgen" | "interior"
+        How each LP is solved (``LPDensity``); "interior" keeps the interior-point optimum (no crossover), as the
+        authors' MOSEK call does.
     periodic : {dim: (low, high)} or None
         Periodic state dimensions (e.g. yaw on [-π, π)).
     mode_pooling : float in [0, 1]

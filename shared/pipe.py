@@ -246,7 +246,8 @@ AUTHORS = "authors"
 _AUTHORS_CANDIDATES = {"n_candidates": 50, "radius": 0.5}
 #: the pipe experiment's presets. "default": h = 0.01, 200 particles, readings with noise std 0.05 and 5 % outliers
 #: at 0 (narrower than the filter's model, the authors'). "authors": the set-up of the authors' MATLAB code
-#: (one_dim_particle_filter.m, map_mode1.m): kernel covariance 0.0005, i.e. h = √0.0005, ν = 0.01, 50 particles,
+#: (one_dim_particle_filter.m, map_mode1.m): kernel covariance 0.0005, i.e. h = √0.0005, ν = 0.01, each LP's
+#: interior-point optimum without crossover (their MOSEK call; the optimum is degenerate), 50 particles,
 #: Algorithm 3 with their candidates and uniform candidate modes, the prior spread 1 around x0, the true
 #: positions as measurements, and every particle relabelled with the executed mode, its move kept.
 _PRESETS = {
@@ -256,7 +257,7 @@ _PRESETS = {
         sensor={"std": 0.05, "outlier_std": 0.001},
     ),
     AUTHORS: PipeSetup(
-        training={"bandwidth": 0.0005**0.5, "nu": 0.01},
+        training={"bandwidth": 0.0005**0.5, "nu": 0.01, "solver": "interior"},
         filter={"n_particles": 50, **_AUTHORS_CANDIDATES, "propagation": "importance", "candidate_modes": "uniform",
                 "init_spread": 1.0, "known_commands": "label"},
         sensor=None,

@@ -79,6 +79,16 @@ def test_colgen_reaches_the_dense_optimum(n, d, h, periodic):
     np.testing.assert_allclose(colgen.pdf(Y[:50]), dense.pdf(Y[:50]), rtol=1e-3)
 
 
+def test_interior_reaches_the_same_optimum_with_more_components_where_it_is_degenerate():
+    Y = np.sort(np.random.default_rng(3).uniform(0.0, 3.0, size=(300, 1)), axis=0)  # a narrow kernel: degenerate
+    vertex = LPDensity(bandwidth=0.02, nu=0.01, solver="dense").fit(Y)
+    interior = LPDensity(bandwidth=0.02, nu=0.01, solver="interior").fit(Y)
+    assert interior.solver_ == "interior"
+    assert interior.objective_ == pytest.approx(vertex.objective_, rel=1e-5, abs=1e-9)
+    assert len(interior.weights_) > 1.5 * len(vertex.weights_)
+    assert interior.weights_.sum() == pytest.approx(1.0)
+
+
 def test_auto_solver_switches_by_sample_count():
     assert LPDensity(bandwidth=0.3).fit(mixture(80, 1, 1)).solver_ == "dense"
     assert LPDensity(bandwidth=0.3).fit(mixture(900, 1, 1)).solver_ == "colgen"

@@ -109,7 +109,7 @@ def test_presets_are_set_ups_that_overrides_leave_intact():
     assert authors.sensor is None and authors.training["bandwidth"] ** 2 == pytest.approx(0.0005)
     changed = authors.override(filter={"n_particles": 80}, training={"nu": 0.1}, n_demos=3)
     assert changed.filter["n_particles"] == 80 and changed.filter["radius"] == 0.5 and changed.n_demos == 3
-    assert changed.training == {"bandwidth": authors.training["bandwidth"], "nu": 0.1}
+    assert changed.training == {"bandwidth": authors.training["bandwidth"], "nu": 0.1, "solver": "interior"}
     assert preset_setup(AUTHORS) == authors and authors.filter["n_particles"] == 50
     assert preset_setup(DEFAULT).sensor == {"std": 0.05, "outlier_std": 0.001}
     with pytest.raises(ValueError, match=r"unknown pipe preset 'matlab'; expected one of \('default', 'authors'\)"):
@@ -122,7 +122,7 @@ def test_the_authors_set_up_imitates_with_uniform_candidate_modes_not_with_modes
     uniform = run_experiment(setup, points, seed).run
     drawn_from_T = run_experiment(setup.override(filter={"candidate_modes": "transition"}), points, seed).run
     np.testing.assert_array_equal(uniform.measurements, uniform.positions)  # the true positions, as they fed them
-    # measured on these seeds: uniform 0.99, 1.00, 0.99, slowing at both points; drawn from T 0.78, 0.82, 0.79
+    # measured on these seeds: uniform 1.00, 0.99, 1.00, slowing at both points; drawn from T 0.83, 0.82, 0.81
     # (each slow zone left late)
     assert uniform.mode_agreement >= 0.97 and uniform.slowed_at(points) == list(points)
     assert drawn_from_T.mode_agreement <= 0.9 and drawn_from_T.mode_agreement <= uniform.mode_agreement - 0.1
