@@ -256,13 +256,19 @@ def test_service_decides_once_per_new_measurement(policies, demos):
     assert service.stats()["counters"]["decisions"] == 2
 
 
-def test_service_sends_a_lost_command_again_without_deciding_again(policies, demos):
+def _driving_hex9(policies, demos) -> tuple[PolicyService, np.ndarray]:
+    """A service with model m1 that has answered the first pose of hex9's episode p-1; the episode's poses."""
     service = _service()
     blob = policies.bundle.to_bytes()
     service.on_model("mimic/models/m1", blob, _announced("m1", blob))
     Z, _ = demos.pairs[0]
     service.on_event(_reset("hex9"))
     service.on_pose(_pose("hex9", 0, Z[0]))
+    return service, Z
+
+
+def test_service_sends_a_lost_command_again_without_deciding_again(policies, demos):
+    service, Z = _driving_hex9(policies, demos)
     _, command = service.on_pose(_pose("hex9", 1, Z[1]))
     watchdog = messages.Event("hex9", "p-1", 3, 2.0, "watchdog", {"pose_seq": 1, "idle_seconds": 1.0})
     assert service.on_event(watchdog) == [command]  # the very command, its seq too: one decision
@@ -287,12 +293,7 @@ def test_service_refuses_bad_models_and_keeps_the_current_one(policies):
 
 
 def test_service_hot_swap_keeps_the_episode_model_until_reset(policies, demos):
-    service = _service()
-    blob = policies.bundle.to_bytes()
-    service.on_model("mimic/models/m1", blob, _announced("m1", blob))
-    Z, _ = demos.pairs[0]
-    service.on_event(_reset("hex9"))
-    service.on_pose(_pose("hex9", 0, Z[0]))
+    service, Z = _driving_hex9(policies, demos)
     other = fit_bundle(demos.pairs, training.resolve_params({"bandwidth": 0.08}), ["a", "b", "c"])
     blob2 = other.to_bytes()
     service.on_model("mimic/models/m2", blob2, _announced("m2", blob2))
