@@ -374,10 +374,8 @@ def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Log
             make_key = keys.belief_key if isinstance(message, messages.Belief) else keys.cmd_key
             slot = (message.robot, type(message).__name__)
             if slot not in publishers:
-                # for the plant, loggers and viewers: never looped back into this process's own subscription
                 publishers[slot] = session.declare_publisher(make_key(message.robot),
-                                                             encoding=messages.encoding_of(type(message)),
-                                                             allowed_destination=zenoh.Locality.REMOTE)
+                                                             encoding=messages.encoding_of(type(message)))
             publishers[slot].put(messages.encode(message))
 
         fleet_entities = [] if service.worker_id is None else _join_fleet(session, service, inbox)
