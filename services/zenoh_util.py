@@ -21,6 +21,7 @@ from collections.abc import Callable
 import zenoh
 
 from services.security.auth import BusAuth
+from shared import messages
 from shared.messages import MAX_MESSAGE_BYTES
 
 
@@ -81,6 +82,24 @@ def router_config(listen: list[str], auth: BusAuth | None = None, connect: list[
     if connect:
         _retry_forever(conf)
     return (BusAuth.from_env() if auth is None else auth).apply(conf, router=True)
+
+
+#: how each message kind travels. What must arrive (commands, plant events) waits for room in a full queue rather
+#: than being dropped: a lost outcome leaves its follower waiting. Commands go ahead of the bulky beliefs. Poses and
+#: events share one priority, because Zenoh keeps the order within a priority only and an outcome must never
+#: overtake the pose before it; poses may be dropped under congestion (the plant re-publishes them).
+_QOS = {
+    messages.ModeCommand: {"congestion_control": zenoh.CongestionControl.BLOCK,
+                           "priority": zenoh.Priority.INTERACTIVE_HIGH},
+    messages.Event: {"congestion_control": zenoh.CongestionControl.BLOCK, "priority": zenoh.Priority.DATA},
+    messages.Pose: {"congestion_control": zenoh.CongestionControl.DROP, "priority": zenoh.Priority.DATA},
+    messages.Belief: {"congestion_control": zenoh.CongestionControl.DROP, "priority": zenoh.Priority.DATA_LOW},
+}
+
+
+def message_publisher(session: zenoh.Session, key: str, message_type: type) -> zenoh.Publisher:
+    """A publisher of ``message_type`` messages on ``key``, with its encoding and its kind's QoS (``_QOS``)."""
+    return session.declare_publisher(key, encoding=messages.encoding_of(message_type), **_QOS[message_type])
 
 
 def stop_on_signals() -> threading.Event:

@@ -45,7 +45,7 @@ import zenoh
 
 from services.courses import shipped_courses
 from services.plant.sim import HexapodSim, PlantConditions
-from services.zenoh_util import Inbox, RejectCounter, declare_stats
+from services.zenoh_util import Inbox, RejectCounter, declare_stats, message_publisher
 from shared import gait, keys, messages
 
 
@@ -215,8 +215,8 @@ def main(
     period = 1.0 / pose_rate_hz
     inbox = Inbox()
     with zenoh.open(conf) as session:
-        pose_pub = session.declare_publisher(keys.pose_key(robot), encoding=messages.encoding_of(messages.Pose))
-        event_pub = session.declare_publisher(keys.events_key(robot), encoding=messages.encoding_of(messages.Event))
+        pose_pub = message_publisher(session, keys.pose_key(robot), messages.Pose)
+        event_pub = message_publisher(session, keys.events_key(robot), messages.Event)
         cmd_sub = inbox.subscribe(session, keys.cmd_key(robot), "cmd")
         reset_queryable = inbox.serve(session, keys.reset_key(robot), "reset")
         episode_queryable = inbox.serve(session, keys.episode_key(robot), "episode")

@@ -48,7 +48,7 @@ import zenoh
 
 from services.policy.policies import POLICY_KINDS, BayesConfig, PolicyDecision, TrainedPolicies
 from services.security.signing import MAX_SIGNED_BYTES, ModelVerifier
-from services.zenoh_util import Inbox, RejectCounter, declare_stats
+from services.zenoh_util import Inbox, RejectCounter, declare_stats, message_publisher
 from shared import fleet, keys, messages
 from shared.bundle import ModelBundle
 from shared.episodes import EpisodeTracker
@@ -374,8 +374,7 @@ def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Log
             make_key = keys.belief_key if isinstance(message, messages.Belief) else keys.cmd_key
             slot = (message.robot, type(message).__name__)
             if slot not in publishers:
-                publishers[slot] = session.declare_publisher(make_key(message.robot),
-                                                             encoding=messages.encoding_of(type(message)))
+                publishers[slot] = message_publisher(session, make_key(message.robot), type(message))
             publishers[slot].put(messages.encode(message))
 
         fleet_entities = [] if service.worker_id is None else _join_fleet(session, service, inbox)

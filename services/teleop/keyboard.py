@@ -20,6 +20,7 @@ import tty
 
 import zenoh
 
+from services.zenoh_util import message_publisher
 from shared import gait, keys, messages
 from shared.episodes import EpisodeTracker
 
@@ -69,7 +70,7 @@ def main(conf: zenoh.Config, robot: str, course: str, stop: threading.Event) -> 
     latest = LatestPose()
     saved = termios.tcgetattr(sys.stdin)
     with zenoh.open(conf) as session:
-        cmd_pub = session.declare_publisher(keys.cmd_key(robot), encoding=messages.encoding_of(messages.ModeCommand))
+        cmd_pub = message_publisher(session, keys.cmd_key(robot), messages.ModeCommand)
         subscriber = session.declare_subscriber(f"{keys.ROOT}/{robot}/**", latest.on_sample)
         token = session.liveliness().declare_token(keys.alive_key(robot, "teleop"))
         print(__doc__.split("\n\n")[1], end="\r\n")

@@ -22,7 +22,7 @@ from collections import Counter
 import zenoh
 
 from services.courses import load_course, shipped_courses
-from services.zenoh_util import Inbox, RejectCounter, declare_stats
+from services.zenoh_util import Inbox, RejectCounter, declare_stats, message_publisher
 from shared import keys, messages
 from shared.course import Course
 from shared.episodes import EpisodeTracker
@@ -125,7 +125,7 @@ def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Log
     teleop = ExpertTeleop(robot, log, course)
     inbox = Inbox()
     with zenoh.open(conf) as session:
-        cmd_pub = session.declare_publisher(keys.cmd_key(robot), encoding=messages.encoding_of(messages.ModeCommand))
+        cmd_pub = message_publisher(session, keys.cmd_key(robot), messages.ModeCommand)
         subscribers = [
             inbox.subscribe(session, keys.pose_key(robot), "pose"),
             inbox.subscribe(session, keys.events_key(robot), "event"),
