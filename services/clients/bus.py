@@ -59,27 +59,30 @@ class EpisodeLog:
         return [by_seq[seq] for seq in sorted(by_seq)]
 
 
+class EpisodeLost(RuntimeError):
+    """The episode will not end well: a service it needs went away (its liveliness token was dropped: the plant
+    will never end it, the logger lost its file), no plant answered its reset (``episode`` ""), or nothing is
+    heard of the robot. ``service`` is the one to wait for before trying again."""
+
+    def __init__(self, robot: str, episode: str, service: str = "plant", what: str = "went away"):
+        super().__init__(f"the {service} of {robot} {what}" + (f" during episode {episode}" if episode else ""))
+        self.episode = episode
+        self.service = service
+
+
 def reset(session: zenoh.Session, robot: str, course: str, start=None, seed: int | None = None,
           timeout: float = 10.0, supervised: bool = False) -> messages.ResetReply:
-    """Start an episode on ``robot``'s plant; RuntimeError with the plant's reason when it refuses."""
+    """Start an episode on ``robot``'s plant; RuntimeError with the plant's reason when it refuses, ``EpisodeLost``
+    when no plant answers (none runs, or it died with the query: wait for it and ask again)."""
     request = messages.encode(messages.ResetRequest(course=course, start=None if start is None else tuple(start),
                                                     seed=seed, supervised=supervised))
     replies = list(session.get(keys.reset_key(robot), payload=request, timeout=timeout))
-    if not replies or replies[0].ok is None:
-        reason = replies[0].err.payload.to_bytes().decode(errors="replace") if replies else "no plant answered"
+    if not replies:
+        raise EpisodeLost(robot, "", "plant", f"did not answer the reset within {timeout:.0f} s")
+    if replies[0].ok is None:
+        reason = replies[0].err.payload.to_bytes().decode(errors="replace")
         raise RuntimeError(f"reset of {robot} failed: {reason}")
     return messages.decode(replies[0].ok.payload.to_bytes(), messages.ResetReply)
-
-
-class EpisodeLost(RuntimeError):
-    """The episode will not end well: a service it needs went away (its liveliness token was dropped: the plant
-    will never end it, the logger lost its file), or the robot stands still waiting for a command that will not
-    come. ``service`` is the one to wait for before trying again."""
-
-    def __init__(self, robot: str, episode: str, service: str = "plant", what: str = "went away"):
-        super().__init__(f"the {service} of {robot} {what} during episode {episode}")
-        self.episode = episode
-        self.service = service
 
 
 def run_episode(session: zenoh.Session, robot: str, course: str, start=None, seed: int | None = None,
@@ -171,14 +174,15 @@ def record_demonstrations(session: zenoh.Session, robot: str, course: str, seeds
         if progress:
             progress(i, len(seeds), "")
         lost: list[str] = []
-        while True:
+        for attempt in range(3):
             try:
                 log = run_episode(session, robot, course, seed=seed, timeout=timeout, needs=RECORDING_NEEDS)
                 break
             except EpisodeLost as error:
-                lost.append(error.episode)
-                if len(lost) > 2:
-                    raise RuntimeError(f"services of {robot} went away during {len(lost)} episodes of seed {seed}")
+                if error.episode:  # "": its reset went unanswered, so no episode began
+                    lost.append(error.episode)
+                if attempt == 2:
+                    raise RuntimeError(f"services of {robot} went away during 3 attempts at seed {seed}") from error
                 wait_for_service(session, robot, error.service, restart_timeout)
         results.append({"seed": seed, "episode": log.episode, "outcome": log.outcome.kind,
                         "steps": int(log.outcome.detail.get("steps", 0)), "lost": lost})

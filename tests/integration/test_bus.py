@@ -3,8 +3,10 @@
 import signal
 import time
 
+import pytest
 import zenoh
 
+from services.clients import bus as bus_client
 from shared import keys, messages
 
 from .conftest import ROBOT, alive, reset, stats, wait_for
@@ -61,6 +63,17 @@ def test_reset_with_bad_request_replies_with_an_error(stack, bus):
     replies = list(bus.get(keys.reset_key(ROBOT), payload=b"\x00garbage", timeout=5.0))
     assert replies[0].err is not None and "msgpack" in replies[0].err.payload.to_bytes().decode()
     assert stats(bus, "plant")["rejected_total"] == 2
+
+
+def test_a_reset_nobody_answers_is_an_episode_lost_to_wait_out_and_a_refusal_is_not(stack, bus):
+    stack.start(["plant"])
+    stack.wait_alive(timeout=30)
+    with pytest.raises(bus_client.EpisodeLost, match="plant of nobody did not answer the reset") as lost:
+        bus_client.reset(bus, "nobody", "default", timeout=0.5)  # no plant: wait for one, then ask again
+    assert lost.value.service == "plant" and lost.value.episode == ""
+    with pytest.raises(RuntimeError, match="unknown course 'nowhere'") as refused:
+        bus_client.reset(bus, ROBOT, "nowhere")
+    assert not isinstance(refused.value, bus_client.EpisodeLost)  # asking again changes nothing
 
 
 def test_liveliness_appears_and_disappears(stack, bus):
