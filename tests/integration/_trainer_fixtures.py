@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from services.experiment.runner import free_port  # noqa: F401 (the tests' one free-port rule)
 from services.recordings import DEMOS_SUBDIR, EpisodeWriter, read_recording
 from services.trainer.jobs import fit_model_bundle
 from shared import gait, keys, messages
@@ -68,12 +69,6 @@ def write_demo(
         path = writer.finish(event(outcome, 2))
     time.sleep(0.002)  # distinct file names (microsecond stamps) and mtimes
     return read_recording(path).id
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def wait_for_port(port: int, timeout: float = 20.0) -> None:

@@ -3,7 +3,6 @@ services on it, and a client session for the test itself."""
 
 from __future__ import annotations
 
-import socket
 import subprocess
 import threading
 import time
@@ -13,17 +12,12 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from services.experiment.runner import free_port
 from services.launcher import Supervisor, alive_services
 from services.zenoh_util import client_config, query_json
 from shared import keys, messages
 
 ROBOT = "hex1"
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
 
 
 @pytest.fixture
