@@ -174,21 +174,32 @@ def record_demonstrations(session: zenoh.Session, robot: str, course: str, seeds
         if progress:
             progress(i, len(seeds), "")
         lost: list[str] = []
-        for attempt in range(3):
-            try:
-                log = run_episode(session, robot, course, seed=seed, timeout=timeout, needs=RECORDING_NEEDS)
-                break
-            except EpisodeLost as error:
-                if error.episode:  # "": its reset went unanswered, so no episode began
-                    lost.append(error.episode)
-                if attempt == 2:
-                    raise RuntimeError(f"services of {robot} went away during 3 attempts at seed {seed}") from error
-                wait_for_service(session, robot, error.service, restart_timeout)
+        log = run_episode_until_done(session, robot, course, seed=seed, timeout=timeout, needs=RECORDING_NEEDS,
+                                     restart_timeout=restart_timeout,
+                                     # "": its reset went unanswered, so no episode began
+                                     on_lost=lambda error: error.episode and lost.append(error.episode))
         results.append({"seed": seed, "episode": log.episode, "outcome": log.outcome.kind,
                         "steps": int(log.outcome.detail.get("steps", 0)), "lost": lost})
         if progress:
             progress(i + 1, len(seeds), log.outcome.kind)
     return results
+
+
+def run_episode_until_done(session: zenoh.Session, robot: str, course: str, *, attempts: int = 3,
+                           restart_timeout: float = 60.0, on_lost: Callable[[EpisodeLost], None] | None = None,
+                           **episode) -> EpisodeLog:
+    """``run_episode`` again (same start and seed) each time it is lost, once the service it lost is back, at most
+    ``attempts`` times in all; ``on_lost`` hears of each loss. The last loss is raised."""
+    for attempt in range(attempts):
+        try:
+            return run_episode(session, robot, course, **episode)
+        except EpisodeLost as error:
+            if on_lost is not None:
+                on_lost(error)
+            if attempt == attempts - 1:
+                raise
+            wait_for_service(session, robot, error.service, restart_timeout)
+    raise ValueError(f"attempts must be at least 1, got {attempts}")
 
 
 def wait_for_service(session: zenoh.Session, robot: str, service: str, timeout: float) -> None:

@@ -187,15 +187,9 @@ def run_trial(session: zenoh.Session, robot: str, kind: str, course: str, start,
               timeout: float) -> offline.Trial:
     """One episode of ``robot`` from ``start``, driven by the policy service, as an ``offline.Trial``. A trial
     whose plant went away is run again from the same start and seed once the plant is back (twice at most)."""
-    for attempt in range(3):
-        try:
-            log = bus.run_episode(session, robot, course, start=start, seed=seed, timeout=timeout)
-            break
-        except bus.EpisodeLost as error:
-            if attempt == 2:
-                raise
-            progress(f"{kind} trial on {robot}: {error}; running it again once the plant is back")
-            bus.wait_for_service(session, robot, error.service, timeout=60.0)
+    log = bus.run_episode_until_done(
+        session, robot, course, start=start, seed=seed, timeout=timeout,
+        on_lost=lambda error: progress(f"{kind} trial on {robot}: {error}; running it again once it is back"))
     poses = log.measured_poses()
     commands = {c.pose_seq: c for c in log.commands}
     decisions = [

@@ -76,7 +76,6 @@ class Plant:
         #: when the plant began waiting for the command to its current pose, and when it last said so
         self.waiting_since = time.monotonic()
         self.last_watchdog: float | None = None
-        self.watchdog_tripped = False
         self.counters: Counter[str] = Counter()
         self.rejects = RejectCounter(log, "plant")
 
@@ -166,7 +165,12 @@ class Plant:
 
     def wait_for_command(self) -> None:
         """From now on the plant waits for the command to its current pose (the watchdog counts from here)."""
-        self.waiting_since, self.last_watchdog, self.watchdog_tripped = time.monotonic(), None, False
+        self.waiting_since, self.last_watchdog = time.monotonic(), None
+
+    @property
+    def watchdog_tripped(self) -> bool:
+        """The watchdog has spoken during the current wait."""
+        return self.last_watchdog is not None
 
     def watchdog(self, now: float, timeout: float) -> messages.Event | None:
         """A ``watchdog`` event each ``timeout`` seconds a running episode waits for the command to its current
@@ -176,7 +180,6 @@ class Plant:
         if self.last_watchdog is not None and now - self.last_watchdog < timeout:
             return None
         if not self.watchdog_tripped:
-            self.watchdog_tripped = True
             self.counters["watchdog_trips"] += 1
             self.log.warning("no command for %.1f s: holding still", now - self.waiting_since)
         self.last_watchdog = now
