@@ -150,9 +150,12 @@ class Inbox:
         self.dropped = 0
         self.oversize = 0
         self.oversize_by_tag: Counter[str] = Counter()
+        #: everything that reached the inbox, per tag (what the service's subscriptions cost it)
+        self.received_by_tag: Counter[str] = Counter()
 
     def _put(self, tag: str, item, size: int, max_payload: int) -> None:
         with self._lock:
+            self.received_by_tag[tag] += 1
             if size > max_payload:
                 self.oversize += 1
                 self.oversize_by_tag[tag] += 1
@@ -167,17 +170,13 @@ class Inbox:
                 return
             self.queued_bytes += size
 
-    def subscribe(self, session: zenoh.Session, key: str, tag: str, max_payload: int | None = None,
-                  exclude: str | None = None) -> zenoh.Subscriber:
+    def subscribe(self, session: zenoh.Session, key: str, tag: str, max_payload: int | None = None) -> zenoh.Subscriber:
         """Samples on ``key`` arrive as ``(tag, sample)``. ``max_payload`` caps this subscription's payloads
-        (default: the inbox's ``max_payload``); samples on keys that ``exclude`` includes are left out (another
-        subscription of the inbox takes them, under its own cap)."""
+        (default: the inbox's ``max_payload``)."""
         limit = self.max_payload if max_payload is None else max_payload
-        skipped = None if exclude is None else zenoh.KeyExpr(exclude)
 
         def enqueue(sample: zenoh.Sample) -> None:
-            if skipped is None or not skipped.includes(sample.key_expr):
-                self._put(tag, sample, len(sample.payload), limit)
+            self._put(tag, sample, len(sample.payload), limit)
 
         return session.declare_subscriber(key, enqueue)
 
@@ -218,7 +217,7 @@ class Inbox:
 
     def counters(self) -> dict:
         return {"inbox_dropped": self.dropped, "inbox_oversize": self.oversize,
-                "inbox_oversize_by_tag": dict(self.oversize_by_tag)}
+                "inbox_oversize_by_tag": dict(self.oversize_by_tag), "inbox_received_by_tag": dict(self.received_by_tag)}
 
 
 class RejectCounter:

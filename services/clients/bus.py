@@ -96,9 +96,11 @@ def run_episode(session: zenoh.Session, robot: str, course: str, start=None, see
     messages, for a caller that needs only what the robot did)."""
     inbox = Inbox()  # woken by each message, no polling: a fleet runs one of these per robot
     watched = inbox.watch(session, keys.alive_key(robot, "*"), "alive")
-    # one subscription: Zenoh keeps the arrival order within it, so the final pose comes before the outcome
-    subscriber = inbox.subscribe(session, f"{keys.ROOT}/{robot}/**", "bus",
-                                 exclude=None if with_beliefs else keys.belief_key(robot))
+    if with_beliefs:  # one subscription: Zenoh keeps the arrival order within it, so the final pose comes first
+        subscribers = [inbox.subscribe(session, f"{keys.ROOT}/{robot}/**", "bus")]
+    else:  # the beliefs are not even sent here; what the robot did is in its commands, poses and outcome
+        subscribers = [inbox.subscribe(session, make_key(robot), "bus")
+                       for make_key in (keys.pose_key, keys.cmd_key, keys.events_key)]
     try:
         log = EpisodeLog(robot, reset(session, robot, course, start, seed, supervised=supervised))
         log.poses.append(log.reset.pose)
@@ -123,7 +125,7 @@ def run_episode(session: zenoh.Session, robot: str, course: str, start=None, see
             _collect(log, str(sample.key_expr), sample.payload.to_bytes())
         return log
     finally:
-        for entity in (watched, subscriber):
+        for entity in (watched, *subscribers):
             entity.undeclare()
 
 

@@ -305,9 +305,9 @@ def _query_model(session: zenoh.Session, service: PolicyService) -> list:
 
 
 def _route(key: str) -> str | None:
-    """What a key on ``mimic/**`` carries for the policy: "model", "pose", "event", "episode" (a plant's answer
-    to ``plant/episode``), "worker" (a worker's token declared or undeclared), or None (anything else, e.g. its own commands and beliefs); ValueError for a per-robot
-    key with a bad robot id."""
+    """What a key reaching the policy carries: "model", "pose", "event", "episode" (a plant's answer to
+    ``plant/episode``), "worker" (a worker's token declared or undeclared), or None (a key it does not act on);
+    ValueError for a per-robot key with a bad robot id."""
     if key.startswith(f"{keys.ROOT}/models/"):
         return "model"
     if key.startswith(keys.worker_key("*").removesuffix("*")):
@@ -378,11 +378,13 @@ def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Log
             publishers[slot].put(messages.encode(message))
 
         fleet_entities = [] if service.worker_id is None else _join_fleet(session, service, inbox)
-        # poses and events on one subscription: Zenoh keeps the arrival order within a subscription only, and a
-        # pose must not be taken for a new step after its episode's outcome. Models, far bigger than any message,
-        # have their own, with the bundle cap instead of the message cap.
+        # only the poses and the plants' events (not every message on the bus: in a fleet, the other workers'
+        # beliefs would be most of it). Their order does not matter: a pose that comes after its episode's
+        # outcome is not answered (shared/episodes.py). Models, far bigger than any message, come under the
+        # bundle cap instead of the message cap.
         models = inbox.subscribe(session, keys.MODELS_PATTERN, "model", max_payload=MAX_SIGNED_BYTES)
-        subscriber = inbox.subscribe(session, f"{keys.ROOT}/**", "bus", exclude=keys.MODELS_PATTERN)
+        poses = inbox.subscribe(session, keys.pose_key(keys.ANY_ROBOT), "bus")
+        events = inbox.subscribe(session, keys.events_key(keys.ANY_ROBOT), "bus")
         stats = declare_stats(session, keys.stats_key(robot, "policy"), service.stats, inbox)
         tokens = [session.liveliness().declare_token(keys.alive_key(name, "policy"))
                   for name in dict.fromkeys([robot, *service.policy_map])]
@@ -407,6 +409,6 @@ def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Log
         finally:
             for token in tokens:
                 token.undeclare()
-            for entity in (models, subscriber, stats, *fleet_entities, *publishers.values()):
+            for entity in (models, poses, events, stats, *fleet_entities, *publishers.values()):
                 entity.undeclare()
     log.info("policy stopped")

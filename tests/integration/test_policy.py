@@ -72,3 +72,19 @@ def test_policy_drives_a_plant_and_publishes_its_belief(stack, bus, tmp_path):
     # the same episode in-process: identical commands (the filter is seeded with the episode's seed)
     replay = offline.run_trials(lambda: policies.make("bayes"), course, [start], seeds=[11])[0]
     assert replay.modes == [c.mode for c in commands[:steps]] and replay.outcome == end.kind
+
+
+def test_policy_receives_only_poses_and_events(stack, bus):
+    """A worker subscribes to what it answers: the beliefs and commands of the robots (in a fleet, mostly other
+    workers') never reach its inbox."""
+    stack.start(["policy"])
+    stack.wait_alive(timeout=60)
+    before = _policy_stats(bus)
+    for _ in range(100):
+        bus.put(keys.belief_key(ROBOT), b"\x00" * 64)
+        bus.put(keys.cmd_key(ROBOT), b"\x00" * 16)
+    bus.put(keys.events_key(ROBOT), b"not an event")  # comes after them, and is counted as rejected
+    after = wait_for(lambda: (s := _policy_stats(bus))["rejected_total"] > before["rejected_total"] and s, 15,
+                     "the policy to reject the malformed event")
+    received = after["inbox_received_by_tag"].get("bus", 0) - before["inbox_received_by_tag"].get("bus", 0)
+    assert received == 1

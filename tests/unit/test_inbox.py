@@ -40,7 +40,7 @@ def _drain(inbox: Inbox) -> list[tuple[str, str, int]]:
 def test_models_have_their_own_cap_and_reach_the_inbox_once():
     session, inbox = _Session(), Inbox(max_payload=100, max_bytes=20_000)
     inbox.subscribe(session, "mimic/models/*", "model", max_payload=5_000)
-    inbox.subscribe(session, "mimic/**", "bus", exclude="mimic/models/*")
+    inbox.subscribe(session, "mimic/*/mocap/pose", "bus")
     _deliver(session, "mimic/models/m1", 4_000)      # far over the message cap, under the model cap
     _deliver(session, "mimic/hex1/mocap/pose", 50)
     assert _drain(inbox) == [("model", "mimic/models/m1", 4_000), ("bus", "mimic/hex1/mocap/pose", 50)]
@@ -48,7 +48,8 @@ def test_models_have_their_own_cap_and_reach_the_inbox_once():
     _deliver(session, "mimic/hex1/mocap/pose", 101)  # over the message cap
     assert _drain(inbox) == []
     assert inbox.counters() == {"inbox_dropped": 0, "inbox_oversize": 2,
-                                "inbox_oversize_by_tag": {"model": 1, "bus": 1}}
+                                "inbox_oversize_by_tag": {"model": 1, "bus": 1},
+                                "inbox_received_by_tag": {"model": 2, "bus": 2}}
 
 
 def test_a_full_inbox_drops_and_counts():
