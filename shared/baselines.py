@@ -210,6 +210,10 @@ class KNNPolicy:
             return policy._learn(X, y, scale)
 
 
+#: fewest poses a mode needs for a Gaussian mixture of its own (GMMPolicy)
+MIN_MODE_SAMPLES = 2
+
+
 class GMMPolicy:
     """Gaussian-mixture class-conditional densities, Bayes rule, and a density floor for −1.
 
@@ -217,7 +221,9 @@ class GMMPolicy:
     μ_m, so a mode whose poses straddle ±π is not split in two; queries are unwrapped around the same μ_m.
     Each mode's component count is the one of 1..max_components (at most its sample count) with the lowest
     AIC (or BIC) — ``criteria_[k][n - 1]`` keeps each candidate's score; class priors are the modes' sample
-    shares. ``min_density`` is only read by ``predict``, so it can be changed without refitting.
+    shares. A mode commanded at fewer than ``MIN_MODE_SAMPLES`` poses has no mixture (one pose has no covariance
+    to estimate): it is not one of ``classes_`` and the policy never commands it (a single demonstration may turn
+    left only once). ``min_density`` is only read by ``predict``, so it can be changed without refitting.
 
     −1 rule. The paper assigns −1 "when the output mode probability is less than 1e-10". A posterior of the
     best mode can never be below 1/K, so we read it as the best mode's joint density
@@ -245,7 +251,14 @@ class GMMPolicy:
         """Learn from ``[(Z (n, 3), C (n,)), ...]``: one mixture per commanded mode."""
         X, y, _ = _pairs(demonstrations)
         self._check_params()
-        self.classes_, counts = np.unique(y, return_counts=True)
+        modes, counts = np.unique(y, return_counts=True)
+        kept = counts >= MIN_MODE_SAMPLES
+        if not kept.any():
+            raise ValueError(f"GMMPolicy needs a mode commanded at {MIN_MODE_SAMPLES} poses or more, got counts "
+                             f"{dict(zip(modes.tolist(), counts.tolist()))}")
+        self.n_samples_ = len(X)  # the poses it was given, those of a mode left out too (the bundle checks it)
+        X, y = X[np.isin(y, modes[kept])], y[np.isin(y, modes[kept])]
+        self.classes_, counts = modes[kept], counts[kept]
         self.class_prior_ = counts / counts.sum()
         self.heading_offset_ = np.empty(len(self.classes_))
         self.mixtures_: list[GaussianMixture] = []
@@ -257,7 +270,6 @@ class GMMPolicy:
             self.mixtures_.append(best)
             self.criteria_.append(scores)
         self.n_components_ = np.array([gm.n_components for gm in self.mixtures_])
-        self.n_samples_ = len(X)
         return self
 
     def _check_params(self) -> None:

@@ -201,6 +201,20 @@ def test_gmm_rejects_bad_hyper_parameters(params, match):
         GMMPolicy(**params).fit([(np.zeros((3, 3)), np.array([HS, HS, HF]))])
 
 
+def test_gmm_leaves_out_a_mode_commanded_once(two_regions):
+    """One demonstration may turn only once: that mode has no covariance to estimate, so it gets no mixture (the
+    fit used to fail and with it the whole bundle); the other modes are fitted as before."""
+    Z, C = two_regions[0]
+    once = (np.array([[1.0, 0.5, 0.3]]), np.array([HR]))
+    fitted = GMMPolicy(max_components=2, random_state=0).fit([(np.concatenate([Z, once[0]]), np.concatenate([C, once[1]]))])
+    alone = GMMPolicy(max_components=2, random_state=0).fit([(Z, C)])
+    assert fitted.classes_.tolist() == [HS, HF] and fitted.n_samples_ == len(Z) + 1
+    X = np.random.default_rng(3).uniform([-1, -1, -3], [3, 1, 3], size=(20, 3))
+    assert np.array_equal(fitted.predict_proba(X), alone.predict_proba(X))
+    with pytest.raises(ValueError, match="commanded at 2 poses or more"):
+        GMMPolicy().fit([(np.zeros((2, 3)), np.array([HS, HF]))])
+
+
 def test_gmm_is_reproducible_with_a_seed(gmm_two_regions):
     demos, fitted = gmm_two_regions
     X = np.random.default_rng(5).uniform([-1, -1, -3], [3, 1, 3], size=(50, 3))

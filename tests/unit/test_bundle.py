@@ -39,6 +39,19 @@ def test_the_bundle_holds_the_model_and_the_baselines_fitted_on_the_same_demonst
         fit_bundle(pairs, training.resolve_params(), IDS[:2])
 
 
+def test_one_demonstration_with_a_mode_commanded_once_trains():
+    """A third of single expert demonstrations turn one way only once (25 of 75 on the shipped courses): the
+    bundle still fits (``mimic improve --demos 1`` trained nothing on those seeds), the GMM leaving that mode out."""
+    Z, C = offline.expert_demonstrations(load_course("mirrored"), n=1, seed=2).pairs[0]
+    modes, counts = np.unique(C, return_counts=True)
+    once = modes[counts == 1]
+    assert once.size  # the case this test is about
+    fitted = fit_bundle([(Z, C)], training.resolve_params(), IDS[:1])
+    assert not set(once.tolist()) & set(fitted.gmm.classes_.tolist())
+    assert set(once.tolist()) <= set(fitted.knn.classes_.tolist()) and fitted.gmm.n_samples_ == len(Z)
+    ModelBundle.from_bytes(fitted.to_bytes())
+
+
 def test_round_trip_gives_the_same_bundle(bundle, pairs):
     blob = bundle.to_bytes()
     clone = ModelBundle.from_bytes(blob)
