@@ -257,7 +257,8 @@ class GMMPolicy:
             raise ValueError(f"GMMPolicy needs a mode commanded at {MIN_MODE_SAMPLES} poses or more, got counts "
                              f"{dict(zip(modes.tolist(), counts.tolist()))}")
         self.n_samples_ = len(X)  # the poses it was given, those of a mode left out too (the bundle checks it)
-        X, y = X[np.isin(y, modes[kept])], y[np.isin(y, modes[kept])]
+        fitted = np.isin(y, modes[kept])
+        X, y = X[fitted], y[fitted]
         self.classes_, counts = modes[kept], counts[kept]
         self.class_prior_ = counts / counts.sum()
         self.heading_offset_ = np.empty(len(self.classes_))
