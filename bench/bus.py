@@ -21,17 +21,10 @@ import time
 
 import numpy as np
 
+from services.launcher import free_port
 from shared import keys, messages
 
 ROBOT = "bench"
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
-
-
 EPISODE = "bench-1"
 
 

@@ -38,8 +38,8 @@ import zenoh
 from services.clients import bus
 from services.courses import load_course
 from services.experiment import offline
-from services.experiment.runner import free_port, progress, router_serving_bundle
-from services.launcher import Supervisor
+from services.experiment.runner import progress, router_serving_bundle
+from services.launcher import Supervisor, free_port
 from services.policy.policies import POLICY_KINDS, BayesConfig
 from services.security.local import LocalSecrets
 from services.zenoh_util import query_json

@@ -33,8 +33,8 @@ from services.clients import bus
 from services.clients.trainer import TrainerClient
 from services.courses import load_course
 from services.experiment import figures, offline
-from services.experiment.runner import free_port, progress
-from services.launcher import Supervisor
+from services.experiment.runner import progress
+from services.launcher import Supervisor, free_port
 from services.security.local import SECRETS_SUBDIR, LocalSecrets
 from services.zenoh_util import client_config
 from shared import demos

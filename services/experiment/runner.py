@@ -26,8 +26,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import random
-import socket
 import sys
 import time
 from dataclasses import dataclass, field
@@ -40,7 +38,7 @@ from services.clients import bus
 from services.clients.trainer import TrainerClient
 from services.courses import load_course
 from services.experiment import figures, offline
-from services.launcher import Supervisor
+from services.launcher import Supervisor, free_port
 from services.security.local import SECRETS_SUBDIR, LocalSecrets, throwaway_secrets
 from services.policy.policies import POLICY_KINDS, BayesConfig, PolicyDecision, TrainedPolicies
 from services.zenoh_util import client_config
@@ -96,34 +94,6 @@ class ExperimentOptions:
 def progress(text: str) -> None:
     sys.stderr.write(f"mimic: {text}\n")
     sys.stderr.flush()
-
-
-#: where the kernel says which local ports outgoing connections take
-EPHEMERAL_RANGE_FILE = Path("/proc/sys/net/ipv4/ip_local_port_range")
-#: the lowest port ``free_port`` hands out
-LOWEST_FREE_PORT = 10_000
-
-
-def free_port() -> int:
-    """A loopback TCP port free now, for a service to listen on. Drawn below the kernel's ephemeral range where
-    there is one: a port the kernel picks for ``bind(0)`` comes from that range, so any outgoing connection (every
-    Zenoh client opens some) may take it before the service binds it."""
-    try:
-        first_ephemeral = int(EPHEMERAL_RANGE_FILE.read_text().split()[0])
-    except (OSError, ValueError, IndexError):
-        first_ephemeral = LOWEST_FREE_PORT
-    draw = random.SystemRandom()
-    for _ in range(100 if first_ephemeral > LOWEST_FREE_PORT else 0):
-        port = draw.randrange(LOWEST_FREE_PORT, first_ephemeral)
-        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-            try:
-                probe.bind(("127.0.0.1", port))
-            except OSError:
-                continue
-            return port
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-        probe.bind(("127.0.0.1", 0))
-        return probe.getsockname()[1]
 
 
 def imitator(robot: str, kind: str) -> str:

@@ -32,8 +32,8 @@ from pathlib import Path
 
 from services.clients import bus
 from services.experiment import offline
-from services.experiment.runner import free_port, imitator, router_serving_bundle, run_trial
-from services.launcher import Supervisor
+from services.experiment.runner import imitator, router_serving_bundle, run_trial
+from services.launcher import Supervisor, free_port
 from services.plant.sim import HexapodSim, PlantConditions
 from services.policy.policies import POLICY_KINDS, BayesConfig, TrainedPolicies
 from shared.course import Course, StartRegion

@@ -21,6 +21,7 @@ order (so the logger closes its file before the plant and router go), then SIGKI
 from __future__ import annotations
 
 import os
+import random
 import signal
 import socket
 import subprocess
@@ -42,6 +43,34 @@ RECORDING_SERVICES = ("router", "plant", "logger", "teleop")
 MAX_BACKOFF = 30.0
 #: a child that ran this long before exiting is restarted after 1 s again
 HEALTHY_SECONDS = 60.0
+
+
+#: where the kernel says which local ports outgoing connections take
+EPHEMERAL_RANGE_FILE = Path("/proc/sys/net/ipv4/ip_local_port_range")
+#: the lowest port ``free_port`` hands out
+LOWEST_FREE_PORT = 10_000
+
+
+def free_port() -> int:
+    """A loopback TCP port free now, for a service to listen on. Drawn below the kernel's ephemeral range where
+    there is one: a port the kernel picks for ``bind(0)`` comes from that range, so any outgoing connection (every
+    Zenoh client opens some) may take it before the service binds it."""
+    try:
+        first_ephemeral = int(EPHEMERAL_RANGE_FILE.read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        first_ephemeral = LOWEST_FREE_PORT
+    draw = random.SystemRandom()
+    for _ in range(100 if first_ephemeral > LOWEST_FREE_PORT else 0):
+        port = draw.randrange(LOWEST_FREE_PORT, first_ephemeral)
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+            try:
+                probe.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return port
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
 
 
 class Supervisor:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from services.experiment.runner import free_port  # noqa: F401 (the tests' one free-port rule)
+from services.launcher import free_port  # noqa: F401 (the tests' one free-port rule)
 from services.recordings import DEMOS_SUBDIR, EpisodeWriter, read_recording
 from services.trainer.jobs import fit_model_bundle
 from shared import gait, keys, messages

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from services.experiment.runner import free_port
+from services.launcher import free_port
 from services.launcher import Supervisor, alive_services
 from services.zenoh_util import client_config, query_json
 from shared import keys, messages
