@@ -126,3 +126,12 @@ def test_the_authors_set_up_imitates_with_uniform_candidate_modes_not_with_modes
     # (each slow zone left late)
     assert uniform.mode_agreement >= 0.97 and uniform.slowed_at(points) == list(points)
     assert drawn_from_T.mode_agreement <= 0.9 and drawn_from_T.mode_agreement <= uniform.mode_agreement - 0.1
+
+
+@pytest.mark.parametrize("seed", [34, 35, 36])
+def test_the_default_set_up_imitates_with_importance_propagation(seed):
+    """Algorithm 3 on the default preset (noisy readings with outliers) keeps the ≥ 0.97 of the authors' set-up.
+    Measured on these seeds at (2.5, 6.5): 0.99, 0.99, 0.98, slowing at both points."""
+    points = (2.5, 6.5)
+    run = run_experiment(preset_setup(DEFAULT).override(filter={"propagation": "importance"}), points, seed).run
+    assert run.mode_agreement >= 0.97 and run.slowed_at(points) == list(points)
