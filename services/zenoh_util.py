@@ -22,7 +22,6 @@ import zenoh
 
 from services.security.auth import BusAuth
 from shared import messages
-from shared.messages import MAX_MESSAGE_BYTES
 
 
 def parse_endpoints(text: str | list[str]) -> list[str]:
@@ -141,7 +140,7 @@ class Inbox:
     payload) drops new items (counted in ``dropped``) instead of blocking Zenoh.
     """
 
-    def __init__(self, maxsize: int = 50_000, max_payload: int = MAX_MESSAGE_BYTES, max_bytes: int = 32 << 20):
+    def __init__(self, maxsize: int = 50_000, max_payload: int = messages.MAX_MESSAGE_BYTES, max_bytes: int = 32 << 20):
         self._queue: queue.Queue = queue.Queue(maxsize)
         self._lock = threading.Lock()
         self.max_payload = max_payload

@@ -176,10 +176,13 @@ def record_demonstrations(session: zenoh.Session, robot: str, course: str, seeds
         if progress:
             progress(i, len(seeds), "")
         lost: list[str] = []
+
+        def note_lost(error: EpisodeLost) -> None:
+            if error.episode:  # "" : its reset went unanswered, so no episode began
+                lost.append(error.episode)
+
         log = run_episode_until_done(session, robot, course, seed=seed, timeout=timeout, needs=RECORDING_NEEDS,
-                                     restart_timeout=restart_timeout,
-                                     # "": its reset went unanswered, so no episode began
-                                     on_lost=lambda error: error.episode and lost.append(error.episode))
+                                     restart_timeout=restart_timeout, on_lost=note_lost)
         results.append({"seed": seed, "episode": log.episode, "outcome": log.outcome.kind,
                         "steps": int(log.outcome.detail.get("steps", 0)), "lost": lost})
         if progress:
@@ -192,6 +195,8 @@ def run_episode_until_done(session: zenoh.Session, robot: str, course: str, *, a
                            **episode) -> EpisodeLog:
     """``run_episode`` again (same start and seed) each time it is lost, once the service it lost is back, at most
     ``attempts`` times in all; ``on_lost`` hears of each loss. The last loss is raised."""
+    if attempts < 1:
+        raise ValueError(f"attempts must be at least 1, got {attempts}")
     for attempt in range(attempts):
         try:
             return run_episode(session, robot, course, **episode)
@@ -201,7 +206,6 @@ def run_episode_until_done(session: zenoh.Session, robot: str, course: str, *, a
             if attempt == attempts - 1:
                 raise
             wait_for_service(session, robot, error.service, restart_timeout)
-    raise ValueError(f"attempts must be at least 1, got {attempts}")
 
 
 def wait_for_service(session: zenoh.Session, robot: str, service: str, timeout: float) -> None:

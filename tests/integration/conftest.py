@@ -12,8 +12,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from services.launcher import free_port
-from services.launcher import Supervisor, alive_services
+from services.launcher import Supervisor, alive_services, free_port
 from services.zenoh_util import client_config, query_json
 from shared import keys, messages
 
