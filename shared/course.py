@@ -386,6 +386,24 @@ class Course:
             raise ValueError(f"{source} is not valid TOML: {error}") from error
         return cls.from_dict(data, gait)
 
+    def to_dict(self) -> dict:
+        """The course as ``from_dict`` reads it (lists of floats: TOML- and msgpack-ready); a closed wall comes
+        back as its points with the first repeated at the end."""
+        def points(array) -> list:
+            return np.asarray(array, dtype=float).tolist()
+
+        return {
+            "name": self.name,
+            "description": self.description,
+            "walls": [{"points": points(wall.points), "thickness": float(wall.thickness)} for wall in self.walls],
+            "overhead": [{"polygon": points(polygon)} for polygon in self.overhead],
+            "low": [{"polygon": points(polygon)} for polygon in self.low],
+            "occluded": [{"polygon": points(polygon)} for polygon in self.occluded],
+            "start": {"x": list(self.start.x), "y": list(self.start.y), "heading": list(self.start.heading)},
+            "goal": {"polygon": points(self.goal)},
+            "route": [{"point": [point.x, point.y], "height": point.height} for point in self.route],
+        }
+
     # ---------------------------------------------------------------- queries
 
     @property

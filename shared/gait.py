@@ -151,6 +151,17 @@ def apply_step(pose, forward, lateral, dtheta) -> np.ndarray:
     return out
 
 
+#: where along a step its footprint is checked against the course: where it starts, half-way and where it ends
+STEP_FRACTIONS = (0.0, 0.5, 1.0)
+
+
+def step_poses(pose, codes, params: GaitParams = GaitParams()) -> np.ndarray:
+    """(len(codes), len(STEP_FRACTIONS), 3) poses along a slip-free step of each mode from ``pose``."""
+    steps = np.array([params.nominal_step(code) for code in codes]).reshape(-1, 2)
+    fractions = np.asarray(STEP_FRACTIONS)
+    return apply_step(pose, steps[:, :1] * fractions, 0.0, steps[:, 1:] * fractions)
+
+
 def nominal_pose(pose, code: int, params: GaitParams = GaitParams()) -> np.ndarray:
     """Pose after one slip-free step of mode ``code`` from ``pose`` (HELP leaves it unchanged)."""
     forward, dtheta = params.nominal_step(code)

@@ -81,6 +81,11 @@ def episode_key(robot: str) -> str:
     return _robot_key(robot, "plant", "episode")
 
 
+def course_key(robot: str) -> str:
+    """Queryable of the plant that answers the map of the course its episode runs on (a ``CourseMap``)."""
+    return _robot_key(robot, "plant", "course")
+
+
 def belief_key(robot: str) -> str:
     """Particle-filter belief of the policy driving ``robot``."""
     return _robot_key(robot, "policy", "belief")

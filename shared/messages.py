@@ -46,6 +46,8 @@ MAX_DETAIL_ITEMS = 32
 #: a belief carries at most this many particles (x, y, θ): a bounded cloud to draw, not the filter's state
 MAX_BELIEF_PARTICLES = 256
 MAX_TEXT = 256
+#: how deep a course layout nests (course -> walls -> wall -> points -> point -> coordinate)
+MAX_PLAIN_DEPTH = 5
 _SCHEMA_FIELD = "_schema"
 _VERSION_FIELD = "_v"
 
@@ -149,6 +151,23 @@ def _detail(name: str, value: Any) -> dict[str, Any]:
         else:
             raise MessageError(f"{name}[{key!r}] must be null, bool, int, float or str, got {type(item).__name__}")
     return clean
+
+
+def _plain(name: str, value: Any, depth: int = 0) -> Any:
+    """Nested maps (text keys) and lists of text, finite numbers and booleans, at most ``MAX_PLAIN_DEPTH`` deep."""
+    if depth > MAX_PLAIN_DEPTH:
+        raise MessageError(f"{name} is nested more than {MAX_PLAIN_DEPTH} levels deep")
+    if isinstance(value, dict):
+        return {_text(f"{name} key", key): _plain(f"{name}[{key!r}]", item, depth + 1) for key, item in value.items()}
+    if isinstance(value, list):
+        return [_plain(f"{name}[{i}]", item, depth + 1) for i, item in enumerate(value)]
+    if isinstance(value, str):
+        return _text(name, value)
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, (int, float)):
+        return _float(name, value)
+    raise MessageError(f"{name} must be a map, list, text, number or bool, got {type(value).__name__}")
 
 
 # ---------------------------------------------------------------------------------------------- schemas
@@ -369,8 +388,26 @@ class ModelAnnouncement:
         )
 
 
+@dataclass(frozen=True)
+class CourseMap:
+    """Answer of ``plant/course``: the map of the course the plant's episode runs on, as ``Course.to_dict`` writes
+    it (walls, obstacles, start, goal, route; shared/course.py), for a policy's step guard (shared/guard.py).
+    Only its form is checked here; ``Course.from_dict(layout)`` checks the course itself."""
+
+    robot: str
+    course: str
+    layout: dict[str, Any]
+
+    def validated(self) -> CourseMap:
+        if not isinstance(self.layout, dict):
+            raise MessageError(f"layout must be a map, got {type(self.layout).__name__}")
+        return CourseMap(robot=_robot("robot", self.robot), course=_text("course", self.course),
+                         layout=_plain("layout", self.layout))
+
+
 SCHEMAS: dict[str, type] = {
-    cls.__name__: cls for cls in (Pose, ModeCommand, Event, ResetRequest, ResetReply, Belief, ModelAnnouncement)
+    cls.__name__: cls
+    for cls in (Pose, ModeCommand, Event, ResetRequest, ResetReply, Belief, ModelAnnouncement, CourseMap)
 }
 #: wire version of every schema; bump one when its fields change
 VERSIONS: dict[str, int] = {name: 1 for name in SCHEMAS} | {"Pose": 2, "ModeCommand": 2, "Event": 2, "Belief": 4,
@@ -594,6 +631,11 @@ _PROPERTIES: dict[str, dict[str, Any]] = {
         "spread": {"type": "array", "items": {"type": "number", "minimum": 0}, "minItems": 3, "maxItems": 3},
         "model_id": _STR,
         "particles": {"type": "array", "items": _TRIPLE, "maxItems": MAX_BELIEF_PARTICLES},
+    },
+    "CourseMap": {
+        "robot": _ROBOT,
+        "course": _STR,
+        "layout": {"type": "object"},
     },
     "ModelAnnouncement": {
         "model_id": _ROBOT,

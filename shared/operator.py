@@ -24,6 +24,7 @@ import numpy as np
 from shared import gait
 from shared.course import Course
 from shared.gait import GaitParams, wrap_angle
+from shared.guard import step_is_safe
 
 _TURNS = (0, 1, -1)
 
@@ -64,7 +65,6 @@ class ExpertOperator:
         points = course.route_points
         self._route = points
         self._route_s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
-        self._steps = np.array([gait_params.nominal_step(mode) for mode in gait.WALK_MODES])
         self._low_rows = np.array([gait.is_low(mode) for mode in gait.WALK_MODES])
         self.reset()
 
@@ -105,7 +105,7 @@ class ExpertOperator:
             )
             for candidate_turn in [turn, *others]:
                 mode = gait.walk_mode(candidate_height, candidate_turn)
-                if self._is_safe(clearances[gait.WALK_MODES.index(mode)], mode, height):
+                if step_is_safe(clearances[gait.WALK_MODES.index(mode)], mode, height, self.safety_margin):
                     return mode
         return gait.HELP
 
@@ -155,22 +155,10 @@ class ExpertOperator:
     def _step_clearances(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """For each walking mode (rows in ``gait.WALK_MODES`` order), the clearance at the current pose,
         mid-step and end of a nominal step, at that mode's height; and the same poses' overhead clearance."""
-        fractions = np.array([0.0, 0.5, 1.0])
-        poses = gait.apply_step(pose, self._steps[:, :1] * fractions, 0.0, self._steps[:, 1:] * fractions)
+        poses = gait.step_poses(pose, gait.WALK_MODES, self.gait_params)
         # Nothing farther than the widest margin matters to the decision.
         within = 2.0 * max(self.lower_margin[1], self.rise_margin[1], self.safety_margin)
         low = self.course.clearance(poses, "low", within)
         overhead = self.course.overhead_clearance(poses, within)
         high = np.minimum(low, overhead)
         return np.where(self._low_rows[:, None], low, high), overhead
-
-    def _is_safe(self, clearance: np.ndarray, mode: int, height: str) -> bool:
-        """Whether the step keeps ``safety_margin`` from everything at its height, mid-step and at its end,
-        or, when already closer than that, backs away while keeping a third of it (a correction).
-        Standing up happens where the robot is, so rising also checks the current pose."""
-        now, mid, end = clearance
-        if gait.height_of(mode) != height and now <= self.safety_margin:
-            return False
-        if min(mid, end) > self.safety_margin:
-            return True
-        return min(mid, end) > self.safety_margin / 3 and end > now

@@ -7,8 +7,8 @@
     trials = offline.run_trials(lambda: policies.make("bayes"), course, starts, seed=0)
     offline.summarise(trials)                                           # one row of Table 1
 
-A trial resets the simulator at its start pose, resets the policy with the first measured pose and the mode
-the robot stands in (HS), then feeds the policy every new measured pose until the plant reports an outcome:
+A trial resets the simulator at its start pose, resets the policy with the first measured pose, the mode
+the robot stands in (HS) and the course's map (the Bayesian policy's step guard), then feeds the policy every new measured pose until the plant reports an outcome:
 goal, collision, help (the policy answered -1) or timeout. Trial i uses seeds spawned from ``seed``, so a call
 is reproducible. ``train`` fits the bundle the trainer would for the same request (shared/training.py: a preset,
 by default the hexapod's, and overrides), so offline and service runs share one set of hyper-parameters.
@@ -152,7 +152,7 @@ def run_trials(
 
         def act(pose: np.ndarray | None, height: str) -> int:
             if not decisions:  # the reset pose: always measured, never late
-                policy.reset(pose, initial_mode, seed=trial_seed)
+                policy.reset(pose, initial_mode, seed=trial_seed, course=sim.course)
                 decision = policy.act(pose)
             else:  # the sim delivers every measurement latency_steps late, or none
                 decision = policy.act(pose, lag=sim.conditions.latency_steps)

@@ -7,6 +7,8 @@
     mocap/pose                        <- the latest pose re-published at ``pose_rate_hz`` (same ``seq``)
     plant/episode (query)             -> the running episode's ``reset`` Event (a follower restarted mid-episode
                                         joins it from there), an error when none runs
+    plant/course (query)              -> ``CourseMap``: the map of the course of the running (else the last, else
+                                        the default) episode, for a policy's step guard
 
 A supervised episode (``ResetRequest.supervised``) is a policy trial an operator watches: the policy drives, and
 its call for help does not end the episode: the robot stands where it is, the plant publishes a ``takeover``
@@ -106,6 +108,11 @@ class Plant:
         x, y, theta = (float(v) for v in info["true_pose"])
         return {"true_x": x, "true_y": y, "true_theta": theta, "steps": int(info["steps"]),
                 "distance": float(info["distance"])}
+
+    def course_map(self) -> messages.CourseMap:
+        """The map of the current course: the running or last episode's, else the default one."""
+        sim = self.sim or self._sim_for(self.course)
+        return messages.CourseMap(self.robot, self.course, sim.course.to_dict())
 
     def reset(self, request: messages.ResetRequest) -> tuple[messages.Pose, messages.Event]:
         """Start an episode; ``ValueError`` for an unknown course or a blocked start pose."""
@@ -223,6 +230,7 @@ def main(
         cmd_sub = inbox.subscribe(session, keys.cmd_key(robot), "cmd")
         reset_queryable = inbox.serve(session, keys.reset_key(robot), "reset")
         episode_queryable = inbox.serve(session, keys.episode_key(robot), "episode")
+        course_queryable = inbox.serve(session, keys.course_key(robot), "course")
         stats = declare_stats(session, keys.stats_key(robot, "plant"), plant.stats, inbox)
         token = session.liveliness().declare_token(keys.alive_key(robot, "plant"))
         log.info("plant for %s on course %r (pose %.0f Hz, realtime factor %g, %s)", robot, course, pose_rate_hz,
@@ -237,6 +245,8 @@ def main(
                         step(plant, command, pose_pub, event_pub, realtime_factor, period, stop)
                 elif item is not None and item[0] == "episode":
                     reply_with_episode(item[1], plant, robot)
+                elif item is not None and item[0] == "course":
+                    reply_with_course(item[1], plant, robot)
                 elif item is not None:
                     reply_to_reset(item[1], plant, pose_pub, event_pub, robot)
                 now = time.monotonic()
@@ -249,7 +259,7 @@ def main(
                     next_tick = max(next_tick + period, now)
         finally:
             token.undeclare()
-            for entity in (cmd_sub, reset_queryable, episode_queryable, stats, pose_pub, event_pub):
+            for entity in (cmd_sub, reset_queryable, episode_queryable, course_queryable, stats, pose_pub, event_pub):
                 entity.undeclare()
     log.info("plant stopped")
 
@@ -296,6 +306,15 @@ def reply_with_episode(query: zenoh.Query, plant: Plant, robot: str) -> None:
                         encoding=messages.encoding_of(messages.Event))
         else:
             query.reply_err(b"no episode is running")
+    finally:
+        query.drop()
+
+
+def reply_with_course(query: zenoh.Query, plant: Plant, robot: str) -> None:
+    """Answer one ``plant/course`` query with the map of the plant's current course."""
+    try:
+        query.reply(keys.course_key(robot), messages.encode(plant.course_map()),
+                    encoding=messages.encoding_of(messages.CourseMap))
     finally:
         query.drop()
 

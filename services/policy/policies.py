@@ -2,7 +2,7 @@
 
     from services.policy.policies import BayesConfig, BayesPolicy, TrainedPolicies
     policy = BayesPolicy(model, BayesConfig())          # particle filter (paper §3.3) over a HybridModel
-    policy.reset(pose, initial_mode=gait.HS)            # start of an episode: first pose, mode before it
+    policy.reset(pose, initial_mode=gait.HS, course=c)  # start of an episode: first pose, mode before it, map
     decision = policy.act(pose)                         # PolicyDecision; decision.mode == -1: call for help
 
     policies = TrainedPolicies(ModelBundle.from_bytes(blob))  # a model bundle (shared/bundle.py)
@@ -29,7 +29,9 @@ from shared.baselines import BCPolicy, GMMPolicy, KNNPolicy
 from shared.bundle import ModelBundle
 from shared.coverage import DemonstrationCoverage
 from shared.filter import CANDIDATE_MODES, PROPAGATIONS, GaussianMeasurement, ParticleFilter
-from shared.gait import HELP, check_code
+from shared.course import Course
+from shared.gait import HELP, check_code, height_of
+from shared.guard import StepGuard
 from shared.models import HybridModel
 
 #: the policy kinds, in the order of the paper's Table 1
@@ -46,7 +48,8 @@ class PolicyDecision:
     majority      -- probability of the most likely mode (the filter: share of particles agreeing)
     mean, spread  -- (x, y, θ) the pose estimate and its spread (baselines: the last measured pose, zero spread)
     help_reason   -- why it calls for help: "majority" (too few particles agree), "coverage" (out of the
-                     demonstrations, shared/coverage.py), the baselines' own rule ("classifier"); "" otherwise
+                     demonstrations, shared/coverage.py), "clearance" (the step would come too close to an
+                     obstacle, shared/guard.py), the baselines' own rule ("classifier"); "" otherwise
     """
 
     mode: int
@@ -85,6 +88,9 @@ class BayesConfig:
     known_commands: bool = True
     max_measurement_lag: int = 5
     coverage_help: bool = True
+    #: standard deviations of the measured step error a commanded step keeps from obstacles (shared/guard.py);
+    #: None: no step guard
+    guard_sigmas: float | None = 2.0
     seed: int | None = 0
 
     def __post_init__(self) -> None:
@@ -104,6 +110,10 @@ class BayesConfig:
             raise ValueError(f"help_threshold must lie in [0, 1], got {self.help_threshold!r}")
         if not 0.0 <= self.measurement_injection < 1.0:
             raise ValueError(f"measurement_injection must lie in [0, 1), got {self.measurement_injection!r}")
+        sigmas = self.guard_sigmas
+        if sigmas is not None and (isinstance(sigmas, bool) or not isinstance(sigmas, (int, float))
+                                   or not 0.0 <= sigmas <= 10.0):
+            raise ValueError(f"guard_sigmas must be None or a number in [0, 10], got {sigmas!r}")
         lag = self.max_measurement_lag
         if isinstance(lag, bool) or not isinstance(lag, int) or not 0 <= lag <= 100:
             raise ValueError(f"max_measurement_lag must be an int in [0, 100], got {lag!r}")
@@ -134,9 +144,12 @@ def _triple(values) -> tuple[float, float, float]:
 
 
 class BayesPolicy:
-    """The particle filter with mode prediction over a fitted ``HybridModel`` (Algorithm 1), and its two reasons
-    to call for help: too few particles agree (the paper's majority rule), or the robot has left what the
-    demonstrations cover (``coverage``, shared/coverage.py; ``BayesConfig.coverage_help`` switches it off)."""
+    """The particle filter with mode prediction over a fitted ``HybridModel`` (Algorithm 1), and its three reasons
+    to call for help: too few particles agree (the paper's majority rule), the robot has left what the
+    demonstrations cover (``coverage``, shared/coverage.py; ``BayesConfig.coverage_help`` switches it off), or the
+    commanded step would come closer to an obstacle of the episode's course than ``BayesConfig.guard_sigmas``
+    standard deviations of the step error measured so far (``clearance``, shared/guard.py; only when ``reset`` is
+    given the course's map)."""
 
     kind = "bayes"
 
@@ -146,8 +159,9 @@ class BayesPolicy:
         self.config = config
         self.coverage = coverage
 
-    def reset(self, pose, initial_mode: int, seed: int | None = None) -> None:
-        """New episode at ``pose``, the robot having arrived under ``initial_mode`` (C[-1])."""
+    def reset(self, pose, initial_mode: int, seed: int | None = None, course: Course | None = None) -> None:
+        """New episode at ``pose``, the robot having arrived under ``initial_mode`` (C[-1]), on ``course`` (its
+        map, for the step guard; None: no guard)."""
         config = self.config
         periodic = dict(getattr(self.model, "periodic_", {}) or {})
         measurement = GaussianMeasurement(std=config.measurement_std, outlier_weight=config.outlier_weight,
@@ -160,6 +174,9 @@ class BayesPolicy:
             rng=config.seed if seed is None else seed,
         ).reset(_pose(pose), check_code(initial_mode))
         self.distance_: float | None = None  # to the nearest demonstrated pose at the last step, in kernel widths
+        self.guard_ = None if course is None or config.guard_sigmas is None else StepGuard(course, config.guard_sigmas)
+        self.height_ = height_of(check_code(initial_mode))  # the gait height the robot stands at
+        self.last_step_: tuple[np.ndarray, int] | None = None  # the measured pose a command was executed from
         self.helped_: PolicyDecision | None = None
 
     def act(self, pose, lag: int = 0) -> PolicyDecision:
@@ -173,13 +190,20 @@ class BayesPolicy:
         decision = self.filter_.step(_pose(pose), lag=lag) if measured else self.filter_.step(None)
         probabilities = {int(m): float(p) for m, p in zip(decision.modes, decision.probabilities)}
         mode, reason = int(decision.mode), "majority" if decision.help else ""
-        if not decision.help and self.config.coverage_help and self.coverage is not None:
-            # where the robot is: the measurement if it is of now, else the filter's estimate
-            where = _pose(pose) if measured and lag == 0 else np.asarray(decision.mean)
+        now = _pose(pose) if measured and lag == 0 else None
+        where = np.asarray(decision.mean) if now is None else now  # the measurement of now, else the estimate
+        if mode != HELP and self.config.coverage_help and self.coverage is not None:
             distance = float(self.coverage.distance(where)[0])
             if self.coverage.uncovered(distance, self.distance_):
                 mode, reason = HELP, "coverage"
             self.distance_ = distance
+        if mode != HELP and self.guard_ is not None:
+            if now is not None and self.last_step_ is not None:
+                self.guard_.observe(*self.last_step_, now)
+            if self.guard_.is_safe(where, mode, self.height_):
+                self.height_, self.last_step_ = height_of(mode), None if now is None else (now, mode)
+            else:
+                mode, reason = HELP, "clearance"
         result = PolicyDecision(mode, probabilities, float(decision.majority), _triple(decision.mean),
                                 _triple(decision.spread), reason)
         if result.help:
@@ -199,9 +223,10 @@ class ClassifierPolicy:
         self.classifier = classifier
         self.kind = kind
 
-    def reset(self, pose, initial_mode: int, seed: int | None = None) -> None:
+    def reset(self, pose, initial_mode: int, seed: int | None = None, course: Course | None = None) -> None:
         """New episode at ``pose``, its last measurement so far. KNN and GMM have no memory: the help latch is
-        cleared, ``initial_mode`` and ``seed`` are unused."""
+        cleared, ``initial_mode`` and ``seed`` are unused. ``course`` is unused too: the baselines are the
+        paper's, with no step guard."""
         self.pose_ = _pose(pose)
         check_code(initial_mode)
         self.helped_: PolicyDecision | None = None
@@ -234,12 +259,13 @@ class MemoryClassifierPolicy(ClassifierPolicy):
     """A (pose, previous mode) -> mode classifier (``BCPolicy``) behind the policy interface. Its memory is the
     mode it commanded last, the initial mode after ``reset``; it never calls for help (shared/baselines.py)."""
 
-    def reset(self, pose, initial_mode: int, seed: int | None = None) -> None:
-        """New episode at ``pose``, the robot standing in ``initial_mode`` (``seed`` unused: BC draws nothing)."""
+    def reset(self, pose, initial_mode: int, seed: int | None = None, course: Course | None = None) -> None:
+        """New episode at ``pose``, the robot standing in ``initial_mode`` (``seed`` unused: BC draws nothing;
+        ``course`` unused: no step guard)."""
         if initial_mode not in self.classifier.previous_modes_:
             raise ValueError(f"initial mode {initial_mode} is none the {self.kind} policy was fitted to follow "
                              f"({self.classifier.previous_modes_.tolist()})")
-        super().reset(pose, initial_mode, seed)
+        super().reset(pose, initial_mode, seed, course)
         self.previous_mode_ = int(initial_mode)
 
     def _classify(self, X: np.ndarray) -> tuple[np.ndarray, int]:

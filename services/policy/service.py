@@ -8,7 +8,10 @@
                              ``mimic/models/latest``.
     mimic/*/events        -> ``reset``: a new episode; the robot's policy restarts at the episode's first pose
                              (goal/collision/help/timeout end it); ``watchdog`` at the pose it answered last:
-                             that command was lost, it is sent again
+                             that command was lost, it is sent again. A Bayesian policy's step guard
+                             (shared/guard.py) needs the course's map: at a reset on a course it has no map of,
+                             the process asks the plant (``mimic/<robot>/plant/course``, a ``CourseMap``); with
+                             no answer the episode runs without the guard (counted: ``course_maps_missing``)
     mimic/*/mocap/pose    -> for each pose the robot's episode tracker says is due (shared/episodes.py: a pose of
                              the running episode not answered yet), one decision: mimic/<robot>/policy/belief
                              (Belief) and mimic/<robot>/cmd/mode (source=policy), both naming the episode and pose
@@ -38,10 +41,12 @@ nothing but the bus (no data directory, no fitting).
 
 from __future__ import annotations
 
+import functools
 import logging
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import zenoh
@@ -51,11 +56,14 @@ from services.security.signing import MAX_SIGNED_BYTES, ModelVerifier
 from services.zenoh_util import Inbox, RejectCounter, declare_stats, message_publisher
 from shared import fleet, keys, messages
 from shared.bundle import ModelBundle
+from shared.course import Course
 from shared.episodes import EpisodeTracker
 
 OFF = "off"
 #: seconds between queries for the latest model while the service has none
 MODEL_QUERY_PERIOD = 2.0
+#: seconds a plant has to answer for its course's map
+COURSE_QUERY_TIMEOUT = 1.0
 #: payload bytes the inbox may hold: a few of the largest bundles besides the bus messages
 INBOX_BYTES = 4 * MAX_SIGNED_BYTES
 
@@ -95,6 +103,9 @@ class RobotState:
         self.handed_over = False
         #: the episode last asked of the plant (a pose past the start of an episode whose reset was never seen)
         self.asked: str | None = None
+        #: the maps of the courses its plant ran episodes on, by the course its reset names; the running one's
+        self.maps: dict[str, Course] = {}
+        self.course: Course | None = None
 
 
 class PolicyService:
@@ -131,6 +142,8 @@ class PolicyService:
         self.workers: set[str] = set() if worker_id is None else {worker_id}
         #: decisions per robot
         self.served: Counter[str] = Counter()
+        #: asks a robot's plant for its course's map (``plant/course``), None when nothing answers; main sets it
+        self.fetch_course: Callable[[str], messages.CourseMap | None] | None = None
 
     # ------------------------------------------------------------------ fleet
     def on_worker(self, worker: str, alive: bool) -> None:
@@ -203,6 +216,7 @@ class PolicyService:
             self.counters["commands_sent_again"] += 1
             return [again]
         state.policy, state.waiting, state.handed_over = None, None, False
+        state.course = self._course_map(state)
         self.counters["episodes"] += 1
         first = state.tracker.release_held()
         return [] if first is None else self._decide(state, first)
@@ -219,6 +233,25 @@ class PolicyService:
                 self.lookups.append(pose.robot)
             return []
         return self._decide(state, pose)
+
+    def _course_map(self, state: RobotState) -> Course | None:
+        """The map of the running episode's course for the Bayesian policy's step guard: asked of the plant once
+        per course; None (counted) when the plant does not answer with that course's map."""
+        if state.kind != "bayes" or self.config.guard_sigmas is None or self.fetch_course is None:
+            return None
+        name = state.tracker.current.course
+        if name not in state.maps:
+            try:
+                answer = self.fetch_course(state.robot)
+                if answer is None or answer.course != name:
+                    raise ValueError(f"the plant answered no map of course {name!r}")
+                state.maps[name] = Course.from_dict(answer.layout)
+            except ValueError as error:  # MessageError, a malformed course
+                self.counters["course_maps_missing"] += 1
+                self.rejects.reject(keys.course_key(state.robot), error)
+                return None
+            self.counters["course_maps_loaded"] += 1
+        return state.maps[name]
 
     def join(self, reset: messages.Event) -> list:
         """Join a running episode from the reset event its plant answered (``plant/episode``), then answer the
@@ -248,7 +281,7 @@ class PolicyService:
             # joined mid-episode, the robot stands in the mode it last executed (the pose says which)
             initial_mode = self.current.policies.initial_mode if pose.seq == 0 else pose.mode
             # seeded by the episode's plant seed (else BayesConfig.seed), so an episode can be replayed offline
-            state.policy.reset(z, initial_mode, seed=state.tracker.current.seed)
+            state.policy.reset(z, initial_mode, seed=state.tracker.current.seed, course=state.course)
         decision: PolicyDecision = state.policy.act(z, lag=lag)
         self.counters["decisions"] += 1
         self.served[state.robot] += 1
@@ -302,6 +335,14 @@ def _query_model(session: zenoh.Session, service: PolicyService) -> list:
             attachment = reply.ok.attachment.to_bytes() if reply.ok.attachment is not None else None
             out += service.on_model(str(reply.ok.key_expr), reply.ok.payload.to_bytes(), attachment)
     return out
+
+
+def _fetch_course(session: zenoh.Session, robot: str) -> messages.CourseMap | None:
+    """Ask ``robot``'s plant for the map of its course (``plant/course``)."""
+    for reply in session.get(keys.course_key(robot), timeout=COURSE_QUERY_TIMEOUT):
+        if reply.ok is not None:
+            return messages.decode_on(str(reply.ok.key_expr), reply.ok.payload.to_bytes(), messages.CourseMap)
+    return None
 
 
 def _route(key: str) -> str | None:
@@ -368,6 +409,7 @@ def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Log
     robot gets a token too)."""
     inbox = Inbox(max_bytes=INBOX_BYTES)
     with zenoh.open(conf) as session:
+        service.fetch_course = functools.partial(_fetch_course, session)
         publishers: dict[tuple[str, str], zenoh.Publisher] = {}
 
         def publish(message) -> None:

@@ -26,6 +26,7 @@ EVENTS = keys.events_key(_ANY)
 BELIEFS = keys.belief_key(_ANY)
 RESETS = keys.reset_key(_ANY)
 EPISODES = keys.episode_key(_ANY)
+COURSES = keys.course_key(_ANY)
 ALIVE = keys.alive_key(_ANY, "*")
 STATS = keys.stats_key(_ANY, "*")
 WORKERS = keys.worker_key("*")
@@ -63,17 +64,18 @@ class Role:
 
 #: every role, by name; services run as the role of their own name, the ``mimic`` commands as ``experiment``
 ROLES: dict[str, Role] = {role.name: role for role in (
-    Role("plant", puts=(POSES, EVENTS), subscribes=(COMMANDS,), serves=(RESETS, EPISODES)),
+    Role("plant", puts=(POSES, EVENTS), subscribes=(COMMANDS,), serves=(RESETS, EPISODES, COURSES)),
     Role("teleop", puts=(COMMANDS,), subscribes=(POSES, EVENTS), queries=(RESETS,)),
     # the logger subscribes to its robot's whole subtree; the router forwards only these keys to it
     Role("logger", subscribes=(POSES, EVENTS, COMMANDS, BELIEFS, f"{keys.ROOT}/*/**"), serves=(keys.DEMOS_KEY,)),
     # the trainer also asks the loggers whether they could write (GET /v1/demos says when one could not)
     Role("trainer", puts=(keys.MODELS_PATTERN,), serves=(keys.MODELS_PATTERN,),
          queries=(keys.stats_key(_ANY, "logger"),)),
-    # the policy subscribes to ``mimic/**`` (models under their own cap); the router forwards only these keys
+    # the policy subscribes to ``mimic/**`` (models under their own cap); the router forwards only these keys.
+    # It asks the plants for the running episode (a restart mid-episode) and for their course's map (step guard)
     # a policy worker (README "The bus") declares its fleet token and watches the other workers'
     Role("policy", puts=(COMMANDS, BELIEFS), subscribes=(keys.MODELS_PATTERN, POSES, EVENTS, f"{keys.ROOT}/**"),
-         queries=(keys.MODELS_PATTERN, EPISODES), tokens=(WORKERS,), watches=(WORKERS,)),
+         queries=(keys.MODELS_PATTERN, EPISODES, COURSES), tokens=(WORKERS,), watches=(WORKERS,)),
     # record / train / evaluate: starts episodes and watches them, never commands a robot or publishes a model
     Role("experiment", subscribes=(POSES, EVENTS, COMMANDS, BELIEFS, f"{keys.ROOT}/*/**"),
          queries=(RESETS, keys.DEMOS_KEY, STATS)),

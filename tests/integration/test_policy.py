@@ -69,9 +69,12 @@ def test_policy_drives_a_plant_and_publishes_its_belief(stack, bus, tmp_path):
     assert all(c.source == "policy" for c in commands)
     assert [(b.seq, b.pose_seq) for b in beliefs] == [(c.seq, c.pose_seq) for c in commands]
     assert [c.pose_seq for c in commands[:steps]] == list(range(steps))
-    # the same episode in-process: identical commands (the filter is seeded with the episode's seed)
+    # the same episode in-process: identical commands (the filter is seeded with the episode's seed; the step
+    # guard runs on the map the policy asked the plant for, as run_trials gives it the course)
     replay = offline.run_trials(lambda: policies.make("bayes"), course, [start], seeds=[11])[0]
     assert replay.modes == [c.mode for c in commands[:steps]] and replay.outcome == end.kind
+    counters = _policy_stats(bus)["counters"]
+    assert counters["course_maps_loaded"] == 1 and "course_maps_missing" not in counters
 
 
 def test_policy_receives_only_poses_and_events(stack, bus):

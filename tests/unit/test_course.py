@@ -180,3 +180,14 @@ def test_occluded_regions_are_optional_polygons(default_dict):
 def test_bad_occluded_regions_are_refused_by_name(default_dict, occluded, message):
     with pytest.raises(ValueError, match=message):
         Course.from_dict(edited(default_dict, occluded=occluded))
+
+
+@pytest.mark.parametrize("name", shipped_courses())
+def test_a_course_travels_as_its_dict_and_comes_back_the_same(name):
+    course = load_course(name)
+    again = Course.from_dict(course.to_dict())
+    assert again.to_dict() == course.to_dict()
+    poses = np.random.default_rng(0).uniform([-0.5, -3.5, -math.pi], [4.5, 3.5, math.pi], (300, 3))
+    for height in ("high", "low"):
+        assert np.array_equal(again.clearance(poses, height), course.clearance(poses, height))
+    assert np.array_equal(again.in_goal(poses[:, :2]), course.in_goal(poses[:, :2]))

@@ -30,6 +30,9 @@ EXAMPLES = [
 CLOUDY = msg.Belief("hex1", "5f0c9a1e-2", 4, 1, 2.0, {-1: 0.5, 4: 0.5}, 4, (1.0, 2.0, 0.5), (0.1, 0.1, 0.0), "m-1",
                     ((1.0, 2.0, 0.5), (1.1, 2.0, 0.4)))
 EXAMPLES.append(CLOUDY)
+COURSE_MAP = msg.CourseMap("hex1", "default", {"name": "box", "walls": [{"points": [[0.0, 0.0], [1.0, 0.0]],
+                                                                        "thickness": 0.05, "closed": True}]})
+EXAMPLES.append(COURSE_MAP)
 
 
 def wire(message) -> dict:
@@ -152,6 +155,11 @@ BAD = [
     (msg.Belief, mutate(BELIEF, mean=[0.0] * 1000), "mean must have 3 numbers"),
     (msg.ModelAnnouncement, mutate(EXAMPLES[9], model_id="a b"), "invalid model id"),
     (msg.ModelAnnouncement, mutate(EXAMPLES[9], size=-1), "size must be >= 0"),
+    (msg.CourseMap, mutate(COURSE_MAP, layout=[1]), "layout must be a map"),
+    (msg.CourseMap, mutate(COURSE_MAP, layout={"walls": [{"points": [[0.0, math.inf]]}]}), "must be finite"),
+    (msg.CourseMap, mutate(COURSE_MAP, layout={"a": [[[[[[1.0]]]]]]}), "nested more than 5 levels"),
+    (msg.CourseMap, mutate(COURSE_MAP, layout={"a": None}), "must be a map, list, text, number or bool"),
+    (msg.CourseMap, mutate(COURSE_MAP, layout={2: 1.0}), "layout key must be a str"),
 ]
 
 

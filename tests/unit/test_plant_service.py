@@ -13,7 +13,8 @@ from services.plant.service import Plant
 from services.plant.sim import PlantConditions
 from services.recordings import EpisodeWriter, read_recording
 from shared import gait, messages
-from shared.course import points_in_polygon
+from services.courses import load_course
+from shared.course import Course, points_in_polygon
 
 CORRIDOR_A = (0.4, 0.475, 0.0)  # facing the pipe rack (overhead, x from 1.0 to 1.5)
 NOISE = (0.002, 0.002, 0.01)
@@ -130,3 +131,12 @@ def test_the_watchdog_repeats_while_the_plant_waits_and_counts_one_trip():
     assert not waiting.watchdog_tripped and waiting.watchdog(waiting.waiting_since + 0.9, timeout=1.0) is None
     assert waiting.watchdog(waiting.waiting_since + 1.0, timeout=1.0).detail["pose_seq"] == 1
     assert waiting.counters["watchdog_trips"] == 2
+
+
+def test_the_plant_answers_the_map_of_its_current_course():
+    robot = plant()
+    assert robot.course_map().course == "default"  # before any episode: the default course
+    robot.reset(messages.ResetRequest("long", seed=1))
+    answer = messages.decode(messages.encode(robot.course_map()), messages.CourseMap)
+    assert answer.robot == "hex1" and answer.course == "long"
+    assert Course.from_dict(answer.layout).to_dict() == load_course("long").to_dict()

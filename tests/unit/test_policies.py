@@ -13,6 +13,7 @@ from services.policy.service import PolicyService, parse_policy_map
 from services.security.signing import ModelVerifier
 from shared import gait, messages, training
 from shared.bundle import ModelBundle, fit_bundle
+from shared.course import Course
 
 #: the policy service's unit tests feed it bundles directly, unsigned (signatures: tests/unit/test_signing.py)
 UNSIGNED_OK = ModelVerifier(None, allow_unsigned=True)
@@ -421,3 +422,74 @@ def test_service_joins_only_the_episode_it_asked_its_plant_about(policies, demos
     belief, command = service.join(_reset("hex1", episode="p-9"))
     assert (command.episode, command.pose_seq, command.source) == ("p-9", 5, "policy")
     assert service.counters["joined_mid_episode"] == 1
+
+
+def test_the_bayesian_policy_refuses_a_step_into_an_obstacle_of_the_episodes_course(course, policies, demos):
+    Z, _ = demos.pairs[0]
+
+    def run(on):
+        policy, decisions = policies.make("bayes"), []
+        policy.reset(Z[0], gait.HS, seed=1, course=on)
+        for pose in Z[:20]:
+            decisions.append(policy.act(pose))
+            if decisions[-1].help:
+                break
+        return decisions
+
+    unguarded = run(None)
+    # a crate dropped 1 cm past where the robot's 11th step would end
+    x, y, theta = gait.nominal_pose(Z[10], unguarded[10].mode)
+    front = np.array([x, y]) + (course.gait.robot_length / 2 + 0.01) * np.array([np.cos(theta), np.sin(theta)])
+    layout = course.to_dict()
+    layout["low"].append({"polygon": (front + [[0, -0.05], [0.1, -0.05], [0.1, 0.05], [0, 0.05]]).tolist()})
+    blocked, clear = run(Course.from_dict(layout)), run(course)
+    assert len(blocked) == 11 and blocked[-1].help and blocked[-1].help_reason == "clearance"
+    assert blocked[-1].likeliest == unguarded[10].mode  # the step it refused
+    assert [d.mode for d in blocked[:10]] == [d.mode for d in unguarded[:10]]
+    assert not any(d.help for d in clear + unguarded)
+    assert [d.mode for d in clear] == [d.mode for d in unguarded]
+
+
+def _course_map_service(answers):
+    """A service whose plant answers ``plant/course`` queries with ``answers`` in turn; the robots it asked for."""
+    service, asked = _service(), []
+
+    def fetch(robot):
+        asked.append(robot)
+        return answers.pop(0)
+
+    service.fetch_course = fetch
+    return service, asked
+
+
+def test_service_asks_the_plant_for_the_course_map_once_and_guards_with_it(course, policies, demos):
+    service, asked = _course_map_service([messages.CourseMap("hex9", "default", course.to_dict())])
+    blob = policies.bundle.to_bytes()
+    service.on_model("mimic/models/m1", blob, _announced("m1", blob))
+    Z, _ = demos.pairs[0]
+    for episode in ("p-1", "p-2"):
+        service.on_event(_reset("hex9", episode=episode))
+        service.on_pose(_pose("hex9", 0, Z[0], episode=episode))
+        assert service.robots["hex9"].policy.guard_.course is service.robots["hex9"].maps["default"]
+    assert asked == ["hex9"] and service.counters["course_maps_loaded"] == 1
+    knn = _service("knn")
+    knn.fetch_course = lambda robot: pytest.fail("a baseline has no step guard: it needs no map")
+    knn.on_event(_reset("hex9"))
+
+
+@pytest.mark.parametrize("answer", [None, "other course", "bad layout"])
+def test_service_without_a_map_of_the_episodes_course_runs_it_unguarded_and_counts_it(course, policies, demos,
+                                                                                       answer):
+    layout = course.to_dict()
+    if answer == "bad layout":
+        layout["walls"] = "none"
+    reply = None if answer is None else messages.CourseMap("hex9", "long" if answer == "other course" else "default",
+                                                           layout)
+    service, _ = _course_map_service([reply])
+    blob = policies.bundle.to_bytes()
+    service.on_model("mimic/models/m1", blob, _announced("m1", blob))
+    Z, _ = demos.pairs[0]
+    service.on_event(_reset("hex9"))
+    assert service.on_pose(_pose("hex9", 0, Z[0])) != []  # it drives all the same
+    assert service.robots["hex9"].policy.guard_ is None
+    assert service.counters["course_maps_missing"] == 1 and service.rejects.total == 1

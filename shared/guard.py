@@ -1,0 +1,92 @@
+"""The commanded step against the course map: the fail-safe that sees walls.
+
+    from shared.guard import StepGuard, step_is_safe
+    guard = StepGuard(course, sigmas=2.0)    # one per episode
+    guard.observe(before, mode, after)       # a measured step: how far the robot strayed from its nominal step
+    guard.margin_                            # metres a step must keep from obstacles, from the steps seen so far
+    guard.is_safe(pose, mode, height)        # the step of ``mode`` from ``pose`` keeps the margin
+    step_is_safe(clearance, mode, height, margin)   # the rule itself, shared with the scripted expert
+
+A data-driven policy imitates the demonstrations' route, but its imitation error is larger than the room the
+expert kept from the walls, and under heavier slip a robot drifts into a wall over a few steps while its poses
+stay as close to the demonstrated ones as on any successful run (README, "Under stress"). What the policy does
+know is where it is and the map of the course it is on. The guard places the robot's footprint where the
+commanded mode's slip-free step starts, half-way and where it ends (``gait.step_poses``, the poses the scripted
+expert checks) and applies the expert's own rule (``step_is_safe``): keep the margin from everything that stops
+the step's gait height, mid-step and at its end, or, when already closer, back away; and never stand up closer
+than the margin to an overhead obstacle.
+
+The margin is what the nominal step leaves out: ``sigmas`` standard deviations of the footprint's error, from
+the errors of the steps measured in this episode (forward, lateral and heading residuals against the nominal
+step; the heading error moves a corner by the body's half diagonal), pooled with ``prior_steps`` steps of the
+gait's nominal slip. A robot that slips more than its gait says gets a wider margin within a few steps.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from shared import gait
+from shared.course import Course
+
+
+def step_is_safe(clearance, mode: int, height: str, margin: float) -> bool:
+    """Whether a step whose footprint clears obstacles by ``clearance`` = (now, mid-step, end) metres, at the
+    height of ``mode``, keeps ``margin``: at mid-step and at its end, or, when already closer than that, while
+    backing away with a third of it; rising from ``height`` also needs the margin where the robot stands."""
+    now, mid, end = clearance
+    if gait.height_of(mode) != height and now <= margin:
+        return False
+    if min(mid, end) > margin:
+        return True
+    return min(mid, end) > margin / 3 and end > now
+
+
+class StepGuard:
+    """One episode's step guard on ``course``: learns its margin from the measured steps (module docstring)."""
+
+    def __init__(self, course: Course, sigmas: float = 2.0, prior_steps: int = 10):
+        if not isinstance(course, Course):
+            raise ValueError(f"course must be a Course, got {type(course).__name__}")
+        if isinstance(sigmas, bool) or not isinstance(sigmas, (int, float)) or not math.isfinite(sigmas) or sigmas < 0:
+            raise ValueError(f"sigmas must be a non-negative number, got {sigmas!r}")
+        if isinstance(prior_steps, bool) or not isinstance(prior_steps, int) or prior_steps < 1:
+            raise ValueError(f"prior_steps must be a positive int, got {prior_steps!r}")
+        self.course = course
+        self.sigmas = float(sigmas)
+        self.prior_steps = prior_steps
+        params = course.gait
+        #: summed squared (forward m, lateral m, heading rad) step errors, the prior's included
+        self.squares_ = prior_steps * np.array([params.slip_distance_std, params.slip_lateral_std,
+                                                params.slip_heading_std]) ** 2
+        self.steps_ = prior_steps
+
+    def observe(self, before, mode: int, after) -> None:
+        """A step of ``mode`` measured from ``before`` to ``after`` (x, y, θ): its error against the nominal step,
+        in the frame of the step's mid heading."""
+        before, after = np.asarray(before, dtype=float), np.asarray(after, dtype=float)
+        forward, turn = self.course.gait.nominal_step(mode)
+        error = after - gait.apply_step(before, forward, 0.0, turn)
+        heading = before[2] + 0.5 * turn
+        cos, sin = math.cos(heading), math.sin(heading)
+        residual = np.array([error[0] * cos + error[1] * sin, -error[0] * sin + error[1] * cos,
+                             float(gait.wrap_angle(error[2]))])
+        self.squares_ = self.squares_ + residual ** 2
+        self.steps_ += 1
+
+    @property
+    def margin_(self) -> float:
+        """Metres a step keeps from obstacles: ``sigmas`` standard deviations of the footprint's step error."""
+        forward, lateral, heading = self.squares_ / self.steps_
+        return self.sigmas * math.sqrt(forward + lateral + self.course.gait.half_diagonal ** 2 * heading)
+
+    def is_safe(self, pose, mode: int, height: str) -> bool:
+        """The rule (``step_is_safe``) for the slip-free step of ``mode`` from ``pose``, the robot at ``height``."""
+        if height not in gait.HEIGHTS:
+            raise ValueError(f"height must be one of {gait.HEIGHTS}, got {height!r}")
+        margin = self.margin_
+        clearance = self.course.clearance(gait.step_poses(pose, (mode,), self.course.gait)[0], gait.height_of(mode),
+                                          within=2.0 * margin + 1e-3)
+        return step_is_safe(clearance, mode, height, margin)

@@ -1,0 +1,76 @@
+"""The step guard (shared/guard.py): the expert's step rule, the margin learned from measured steps, and the
+commanded step checked against the course map."""
+
+import math
+
+import numpy as np
+import pytest
+
+from services.courses import load_course
+from shared import gait
+from shared.guard import StepGuard, step_is_safe
+
+MARGIN = 0.03
+
+
+@pytest.fixture(scope="module")
+def course():
+    return load_course("default")
+
+
+def test_the_rule_keeps_the_margin_or_backs_away_and_never_rises_close_to_an_obstacle():
+    assert step_is_safe((0.10, 0.08, 0.05), gait.HS, "high", MARGIN)
+    assert not step_is_safe((0.10, 0.05, 0.02), gait.HS, "high", MARGIN)  # ends inside the margin
+    assert not step_is_safe((0.03, 0.025, 0.025), gait.HS, "high", MARGIN)  # into the margin, not away
+    assert step_is_safe((0.015, 0.02, 0.025), gait.HS, "high", MARGIN)  # already close: backs away
+    assert not step_is_safe((0.02, 0.015, 0.005), gait.HS, "high", MARGIN)  # closer still
+    assert not step_is_safe((0.0, 0.2, 0.2), gait.HS, "low", MARGIN)  # standing up under an obstacle
+    assert step_is_safe((0.0, 0.2, 0.2), gait.HS, "high", MARGIN)  # the same step without rising
+
+
+def test_the_margin_starts_at_the_gaits_slip_and_widens_with_the_slip_measured(course):
+    params = course.gait
+    guard = StepGuard(course, sigmas=2.0, prior_steps=10)
+    nominal = 2.0 * math.sqrt(params.slip_distance_std ** 2 + params.slip_lateral_std ** 2
+                              + (params.half_diagonal * params.slip_heading_std) ** 2)
+    assert guard.margin_ == pytest.approx(nominal)
+    pose = np.array([1.0, 1.0, 0.3])
+    for _ in range(10):  # exact nominal steps: the pooled error shrinks
+        after = gait.nominal_pose(pose, gait.HF, params)
+        guard.observe(pose, gait.HF, after)
+        pose = after
+    assert guard.margin_ == pytest.approx(nominal / math.sqrt(2))
+    for _ in range(20):  # each step 6 cm to the side of where it should have ended
+        after = gait.nominal_pose(pose, gait.HS, params)
+        after[:2] += 0.06 * np.array([-math.sin(pose[2]), math.cos(pose[2])])
+        guard.observe(pose, gait.HS, after)
+        pose = after
+    assert guard.margin_ > 2.0 * 0.06 * math.sqrt(20 / 40)
+
+
+def test_a_step_into_a_wall_is_refused_and_one_along_the_corridor_is_not(course):
+    guard = StepGuard(course, sigmas=2.0)
+    wall_x = 2.6  # the default course's first corridor ends in a wall at x = 2.6 (thickness 0.05)
+    facing = np.array([wall_x - 0.025 - course.gait.robot_length / 2 - course.gait.step_length - 0.01, 0.475, 0.0])
+    assert not guard.is_safe(facing, gait.HS, "high")  # its end would stop 1 cm short of the wall
+    back = facing - [0.2, 0.0, 0.0]
+    assert guard.is_safe(back, gait.HS, "high")
+    with pytest.raises(ValueError, match="height"):
+        guard.is_safe(back, gait.HS, "middle")
+
+
+def test_standing_up_under_the_pipe_rack_is_refused(course):
+    guard = StepGuard(course, sigmas=2.0)
+    rack = course.overhead[0]
+    under = np.array([*rack.mean(axis=0), 0.0])
+    assert guard.is_safe(under, gait.LS, "low")
+    assert not guard.is_safe(under, gait.HS, "low")
+
+
+@pytest.mark.parametrize("kwargs, message", [({"sigmas": -1.0}, "sigmas"), ({"sigmas": True}, "sigmas"),
+                                             ({"prior_steps": 0}, "prior_steps")])
+def test_bad_settings_are_refused(course, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        StepGuard(course, **kwargs)
+    with pytest.raises(ValueError, match="Course"):
+        StepGuard("default")
