@@ -6,10 +6,12 @@ Set-up: the default training preset ("hexapod", shared/training.py) on 10 expert
 ``BayesConfig()`` (300 particles, "sample" propagation). Each repeat replays the measured poses of the first
 demonstration through a fresh policy and times every ``act``. Rows, all in the same run:
 
-* ``current``: the preset and config as they are (moves applied where the robot is, the coverage fail-safe on);
-* ``without_coverage``: the same, the fail-safe switched off (``coverage_help=False``): what the rule costs;
-* ``baseline``: absolute moves (``state_moves="absolute"``) and no fail-safe: the decision as it was before the
-  fail-safe work (its known-command re-propagation cannot be switched off and is in every row);
+* ``current``: the preset and config as they are (moves applied where the robot is, the coverage fail-safe and
+  the step guard on the course's map on);
+* ``without_coverage``: the same, the coverage fail-safe switched off (``coverage_help=False``): what it costs;
+* ``without_guard``: the same, the step guard switched off (``guard_sigmas=None``): what the guard costs;
+* ``baseline``: absolute moves (``state_moves="absolute"``), no fail-safe and no guard: the decision as it was
+  before the fail-safe work (its known-command re-propagation cannot be switched off and is in every row);
 * ``lp_mode``: the paper's Eq. 9 mode densities instead of a kernel on every decision pose.
 
 Printed: the mode model's kernel count, the median and 95th percentile step time, and current / baseline.
@@ -30,16 +32,17 @@ from services.policy.policies import BayesConfig
 ROWS = {
     "current": ({}, {}),
     "without_coverage": ({}, {"coverage_help": False}),
-    "baseline": ({"state_moves": "absolute"}, {"coverage_help": False}),
+    "without_guard": ({}, {"guard_sigmas": None}),
+    "baseline": ({"state_moves": "absolute"}, {"coverage_help": False, "guard_sigmas": None}),
     "lp_mode": ({"mode_density": "lp"}, {}),
 }
 
 
-def time_steps(policies, poses: np.ndarray, repeats: int) -> np.ndarray:
+def time_steps(policies, course, poses: np.ndarray, repeats: int) -> np.ndarray:
     times = []
     for repeat in range(repeats):
         policy = policies.make("bayes")
-        policy.reset(poses[0], policies.initial_mode, seed=repeat)
+        policy.reset(poses[0], policies.initial_mode, seed=repeat, course=course)
         for pose in poses:
             start = time.perf_counter()
             policy.act(pose)
@@ -61,7 +64,7 @@ def main() -> None:
     rows = {}
     for name, (training, config) in ROWS.items():
         policies = offline.train(demos.pairs, config=BayesConfig(**config), training=training)
-        times = time_steps(policies, poses, args.repeats)
+        times = time_steps(policies, course, poses, args.repeats)
         kernels = sum(mix.n_components for mix in policies.bundle.model.mode.mixtures_.values())
         rows[name] = {"mode_kernels": kernels, "steps": len(times),
                       "median_ms": round(1e3 * float(np.median(times)), 2),

@@ -1,7 +1,7 @@
 """The commanded step against the course map: the fail-safe that sees walls.
 
     from shared.guard import StepGuard, step_is_safe
-    guard = StepGuard(course, sigmas=2.0)    # one per episode
+    guard = StepGuard(course, sigmas=1.5)    # one per episode
     guard.observe(before, mode, after)       # a measured step: how far the robot strayed from its nominal step
     guard.margin_                            # metres a step must keep from obstacles, from the steps seen so far
     guard.is_safe(pose, mode, height)        # the step of ``mode`` from ``pose`` keeps the margin
@@ -12,9 +12,10 @@ expert kept from the walls, and under heavier slip a robot drifts into a wall ov
 stay as close to the demonstrated ones as on any successful run (README, "Under stress"). What the policy does
 know is where it is and the map of the course it is on. The guard places the robot's footprint where the
 commanded mode's slip-free step starts, half-way and where it ends (``gait.step_poses``, the poses the scripted
-expert checks) and applies the expert's own rule (``step_is_safe``): keep the margin from everything that stops
-the step's gait height, mid-step and at its end, or, when already closer, back away; and never stand up closer
-than the margin to an overhead obstacle.
+expert checks) and applies the expert's rule (``step_is_safe``): keep the margin from everything that stops the
+step's gait height, mid-step and at its end, and never stand up closer than the margin to an obstacle overhead.
+The expert, who knows where it is, may also back away from closer than the margin; the guard may not: a step
+along a wall that ends a few millimetres farther from it is no safer under slip.
 
 The margin is what the nominal step leaves out: ``sigmas`` standard deviations of the footprint's error, from
 the errors of the steps measured in this episode (forward, lateral and heading residuals against the nominal
@@ -32,22 +33,23 @@ from shared import gait
 from shared.course import Course
 
 
-def step_is_safe(clearance, mode: int, height: str, margin: float) -> bool:
+def step_is_safe(clearance, mode: int, height: str, margin: float, backing_away: bool = False) -> bool:
     """Whether a step whose footprint clears obstacles by ``clearance`` = (now, mid-step, end) metres, at the
-    height of ``mode``, keeps ``margin``: at mid-step and at its end, or, when already closer than that, while
-    backing away with a third of it; rising from ``height`` also needs the margin where the robot stands."""
+    height of ``mode``, keeps ``margin`` at mid-step and at its end; rising from ``height`` also needs the margin
+    where the robot stands. With ``backing_away`` (the scripted expert's correction), a robot already closer than
+    the margin may also take a step that ends farther away and keeps a third of it."""
     now, mid, end = clearance
     if gait.height_of(mode) != height and now <= margin:
         return False
     if min(mid, end) > margin:
         return True
-    return min(mid, end) > margin / 3 and end > now
+    return backing_away and min(mid, end) > margin / 3 and end > now
 
 
 class StepGuard:
     """One episode's step guard on ``course``: learns its margin from the measured steps (module docstring)."""
 
-    def __init__(self, course: Course, sigmas: float = 2.0, prior_steps: int = 10):
+    def __init__(self, course: Course, sigmas: float = 1.5, prior_steps: int = 10):
         if not isinstance(course, Course):
             raise ValueError(f"course must be a Course, got {type(course).__name__}")
         if isinstance(sigmas, bool) or not isinstance(sigmas, (int, float)) or not math.isfinite(sigmas) or sigmas < 0:

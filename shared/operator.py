@@ -105,7 +105,8 @@ class ExpertOperator:
             )
             for candidate_turn in [turn, *others]:
                 mode = gait.walk_mode(candidate_height, candidate_turn)
-                if step_is_safe(clearances[gait.WALK_MODES.index(mode)], mode, height, self.safety_margin):
+                clearance = clearances[gait.WALK_MODES.index(mode)]
+                if step_is_safe(clearance, mode, height, self.safety_margin, backing_away=True):
                     return mode
         return gait.HELP
 

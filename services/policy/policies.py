@@ -90,7 +90,7 @@ class BayesConfig:
     coverage_help: bool = True
     #: standard deviations of the measured step error a commanded step keeps from obstacles (shared/guard.py);
     #: None: no step guard
-    guard_sigmas: float | None = 2.0
+    guard_sigmas: float | None = 1.5
     seed: int | None = 0
 
     def __post_init__(self) -> None:

@@ -22,7 +22,8 @@ def test_the_rule_keeps_the_margin_or_backs_away_and_never_rises_close_to_an_obs
     assert step_is_safe((0.10, 0.08, 0.05), gait.HS, "high", MARGIN)
     assert not step_is_safe((0.10, 0.05, 0.02), gait.HS, "high", MARGIN)  # ends inside the margin
     assert not step_is_safe((0.03, 0.025, 0.025), gait.HS, "high", MARGIN)  # into the margin, not away
-    assert step_is_safe((0.015, 0.02, 0.025), gait.HS, "high", MARGIN)  # already close: backs away
+    assert step_is_safe((0.015, 0.02, 0.025), gait.HS, "high", MARGIN, backing_away=True)  # the expert backs away
+    assert not step_is_safe((0.015, 0.02, 0.025), gait.HS, "high", MARGIN)  # the guard does not let it
     assert not step_is_safe((0.02, 0.015, 0.005), gait.HS, "high", MARGIN)  # closer still
     assert not step_is_safe((0.0, 0.2, 0.2), gait.HS, "low", MARGIN)  # standing up under an obstacle
     assert step_is_safe((0.0, 0.2, 0.2), gait.HS, "high", MARGIN)  # the same step without rising
