@@ -4,7 +4,7 @@
     coverage = DemonstrationCoverage(bandwidth=(0.04, 0.04, 0.07), periodic={2: (-pi, pi)}).fit(pairs)
     coverage.distance(poses)          # (n,) distance to the nearest demonstrated pose, in kernel widths
     coverage.threshold_               # how far from the others a demonstration may go (held-out estimate)
-    coverage.uncovered(r, previous_r) # the rule: call for help
+    coverage.uncovered(r, previous_r) # the rule: call for help (``scale=1.5``: 1.5 times as far out)
 
 A data-driven policy only knows what the demonstrations show; where none went, its decisions are guesses, and
 the guesses that end in collisions are made there. The distance of a pose to the nearest demonstrated pose is
@@ -123,9 +123,9 @@ class DemonstrationCoverage:
             raise ValueError(f"poses must be finite and shaped (n, {self.poses_.shape[1]}), got {np.shape(X)}")
         return self._tree.query(self._in_widths(X))[0]
 
-    def uncovered(self, distance: float, previous: float | None) -> bool:
-        """The rule (module docstring): beyond the threshold, and moving away."""
-        return distance > self.threshold_ and previous is not None and distance > previous
+    def uncovered(self, distance: float, previous: float | None, scale: float = 1.0) -> bool:
+        """The rule (module docstring): beyond ``scale`` times the threshold, and moving away."""
+        return distance > scale * self.threshold_ and previous is not None and distance > previous
 
     # ------------------------------------------------------------------ serialisation (no pickle)
     def to_dict(self) -> dict:

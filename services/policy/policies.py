@@ -88,6 +88,8 @@ class BayesConfig:
     known_commands: bool = True
     max_measurement_lag: int = 5
     coverage_help: bool = True
+    #: with the step guard on, the coverage rule calls for help only this many times beyond its threshold
+    coverage_scale_guarded: float = 1.5
     #: standard deviations of the measured step error a commanded step keeps from obstacles (shared/guard.py);
     #: None: no step guard
     guard_sigmas: float | None = 1.5
@@ -110,6 +112,9 @@ class BayesConfig:
             raise ValueError(f"help_threshold must lie in [0, 1], got {self.help_threshold!r}")
         if not 0.0 <= self.measurement_injection < 1.0:
             raise ValueError(f"measurement_injection must lie in [0, 1), got {self.measurement_injection!r}")
+        if isinstance(self.coverage_scale_guarded, bool) or not isinstance(self.coverage_scale_guarded, (int, float)) \
+                or not 1.0 <= self.coverage_scale_guarded <= 10.0:
+            raise ValueError(f"coverage_scale_guarded must be a number in [1, 10], got {self.coverage_scale_guarded!r}")
         sigmas = self.guard_sigmas
         if sigmas is not None and (isinstance(sigmas, bool) or not isinstance(sigmas, (int, float))
                                    or not 0.0 <= sigmas <= 10.0):
@@ -149,7 +154,9 @@ class BayesPolicy:
     demonstrations cover (``coverage``, shared/coverage.py; ``BayesConfig.coverage_help`` switches it off), or the
     commanded step would come closer to an obstacle of the episode's course than ``BayesConfig.guard_sigmas``
     standard deviations of the step error measured so far (``clearance``, shared/guard.py; only when ``reset`` is
-    given the course's map)."""
+    given the course's map). With the guard on, the coverage rule, there for the collisions it cannot see, is
+    left for what only it sees, a robot far out of the demonstrations: it applies ``coverage_scale_guarded``
+    times beyond its threshold."""
 
     kind = "bayes"
 
@@ -194,7 +201,8 @@ class BayesPolicy:
         where = np.asarray(decision.mean) if now is None else now  # the measurement of now, else the estimate
         if mode != HELP and self.config.coverage_help and self.coverage is not None:
             distance = float(self.coverage.distance(where)[0])
-            if self.coverage.uncovered(distance, self.distance_):
+            scale = 1.0 if self.guard_ is None else self.config.coverage_scale_guarded
+            if self.coverage.uncovered(distance, self.distance_, scale):
                 mode, reason = HELP, "coverage"
             self.distance_ = distance
         if mode != HELP and self.guard_ is not None:

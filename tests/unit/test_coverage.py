@@ -56,6 +56,8 @@ def test_the_rule_needs_beyond_the_threshold_and_moving_away():
     assert not coverage.uncovered(threshold - 0.1, previous=threshold - 0.5)   # covered
     assert not coverage.uncovered(threshold + 1, previous=threshold + 2)       # coming back
     assert not coverage.uncovered(threshold + 1, previous=None)                # the first step
+    assert not coverage.uncovered(1.2 * threshold, previous=threshold, scale=1.5)  # relaxed: not yet
+    assert coverage.uncovered(1.5 * threshold + 1, previous=1.5 * threshold + 0.5, scale=1.5)
 
 
 def test_round_trip_and_refusals():
