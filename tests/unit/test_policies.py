@@ -400,15 +400,16 @@ def test_the_bayesian_policy_calls_for_help_when_it_leaves_the_demonstrations(po
     assert at >= 10 and coverage.distance(path[at])[0] > coverage.threshold_
     assert not any(d.help_reason == "coverage" for d in outcomes[False])
     assert [d.mode for d in outcomes[False][:at]] == [d.mode for d in outcomes[True][:at]]  # nothing else changes
-    # with the step guard on (the policy has the course's map) the coverage rule applies 1.5 times as far out
+    # with the step guard on (a map, here with its walls far away) the coverage rule applies 1.5 times as far out
+    layout = {**load_course("default").to_dict(), "overhead": [], "low": [],
+              "walls": [{"points": [[-10.0, -10.0], [20.0, -10.0], [20.0, 20.0], [-10.0, 20.0], [-10.0, -10.0]],
+                         "thickness": 0.05}]}
     guarded = BayesPolicy(policies.bundle.model, BayesConfig(), coverage)
-    guarded.reset(path[0], gait.HS, seed=1, course=load_course("default"))
-    for k, pose in enumerate(path):
-        decision = guarded.act(pose)
-        if decision.help_reason == "coverage":
-            assert coverage.distance(pose)[0] > 1.5 * coverage.threshold_ and k > at
-        if decision.help:
-            break
+    guarded.reset(path[0], gait.HS, seed=1, course=Course.from_dict(layout))
+    decisions = [guarded.act(pose) for pose in path]
+    later = next(k for k, d in enumerate(decisions) if d.help)
+    assert decisions[later].help_reason == "coverage" and later > at
+    assert coverage.distance(path[later])[0] > 1.5 * coverage.threshold_
 
 
 def test_service_state_stays_bounded_under_poses_for_ever_new_robots():
