@@ -338,10 +338,13 @@ def _query_model(session: zenoh.Session, service: PolicyService) -> list:
 
 
 def _fetch_course(session: zenoh.Session, robot: str) -> messages.CourseMap | None:
-    """Ask ``robot``'s plant for the map of its course (``plant/course``)."""
-    for reply in session.get(keys.course_key(robot), timeout=COURSE_QUERY_TIMEOUT):
-        if reply.ok is not None:
-            return messages.decode_on(str(reply.ok.key_expr), reply.ok.payload.to_bytes(), messages.CourseMap)
+    """Ask ``robot``'s plant for the map of its course (``plant/course``); None when no plant answers."""
+    try:
+        for reply in session.get(keys.course_key(robot), timeout=COURSE_QUERY_TIMEOUT):
+            if reply.ok is not None:
+                return messages.decode_on(str(reply.ok.key_expr), reply.ok.payload.to_bytes(), messages.CourseMap)
+    except zenoh.ZError as error:  # a failed query is a missing map (counted), not a dead policy
+        raise ValueError(f"asking for the map of {robot}'s course failed: {error}") from None
     return None
 
 
