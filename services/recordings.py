@@ -6,7 +6,7 @@
 
     recording = read_recording(path)       # Recording: metadata, the Demonstration, counts, why it is unusable
     recording.kind, recording.training     # demonstration / intervention / trial, and what training learns from it
-    list_recordings(data_dir, robot)       # every episode file under data_dir/demos, oldest first
+    list_recordings(data_dir, robot)       # every episode file under data_dir/demos, oldest first (cache=: reuse)
 
 Every channel is JSON with a JSON Schema (schema encoding ``jsonschema``, message encoding ``json``), which
 Foxglove decodes without extensions. The bus messages keep their Zenoh keys as topics and their wire map as the
@@ -348,14 +348,24 @@ def recording_files(data_dir: str | Path, robot: str | None = None) -> list[Path
     return sorted(root.rglob(f"*{COMPLETE_SUFFIX}"), key=age)
 
 
-def list_recordings(data_dir: str | Path, robot: str | None = None) -> list[Recording]:
+def list_recordings(data_dir: str | Path, robot: str | None = None, cache: dict | None = None) -> list[Recording]:
     """Every episode file with what was read of it. A file that disappears between the listing and the read
     (the logger renames ``.incomplete.mcap`` to ``.mcap`` when an episode ends) is skipped: its finished version
-    is listed by the next call."""
-    found = []
+    is listed by the next call. ``cache``, a dict the caller keeps between calls, holds what was read of each file
+    by its size and modification time, so a listing reads again only the files that changed since the last one
+    (reading every file each time grows with the recordings: 85 files took 2.7 s)."""
+    found, seen = [], {}
     for path in recording_files(data_dir, robot):
         try:
-            found.append(read_recording(path))
+            stat = path.stat()
+            signature = (stat.st_size, stat.st_mtime_ns)
+            cached = (cache or {}).get(path)
+            recording = cached[1] if cached is not None and cached[0] == signature else read_recording(path)
         except FileNotFoundError:
             continue
+        seen[path] = (signature, recording)
+        found.append(recording)
+    if cache is not None:
+        cache.clear()
+        cache.update(seen)
     return found

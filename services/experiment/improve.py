@@ -96,6 +96,8 @@ class _Rounds:
                        for k in range(options.rounds + 1)]
         self.seeds = [offline.trial_seeds(options.seed + 1000 * (k + 1), options.runs)
                       for k in range(options.rounds + 1)]
+        #: the recordings of this run's trials: a data directory may hold an earlier run's, never learned from here
+        self.recorded: set[str] = set()
 
     def train(self, demo_ids: list[str], parent: str | None) -> dict:
         """Train on ``demo_ids`` (REST), wait until the policy runs the new model; its record."""
@@ -115,6 +117,7 @@ class _Rounds:
         missing = [t["episode"] for t in found if not t["file"]]
         if missing:
             raise RuntimeError(f"the logger did not finish the files of episodes {missing}")
+        self.recorded.update(t["id"] for t in found)
         return found
 
 
@@ -138,7 +141,8 @@ def _takeover_arm(rounds: _Rounds, initial: list[dict]) -> list[dict]:
         if number == 0:
             record = rounds.train([d["id"] for d in initial], None)
         else:
-            interventions = _usable(trainer, options.robot, options.course, demos.INTERVENTION)
+            interventions = [d for d in _usable(trainer, options.robot, options.course, demos.INTERVENTION)
+                             if d["id"] in rounds.recorded]
             taught = sum(d["operator_steps"] for d in interventions)
             record = rounds.train([d["id"] for d in initial + interventions], record["id"])
         rows.append(summarise_round(number, record, rounds.trials(number, "takeover"), taught))

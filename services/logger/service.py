@@ -53,6 +53,8 @@ class EpisodeLogger:
         self.write_failures = 0
         #: the last write failure ("<episode>: <error>"), None once an episode was recorded after it
         self.write_error: str | None = None
+        #: what the listing read of each recording, reused while the file is unchanged (services/recordings.py)
+        self.listed: dict = {}
 
     def handle(self, tag: str, key: str, payload: bytes, received_ns: int) -> None:
         message_type = _SCHEMA_OF_TAG[tag]
@@ -137,7 +139,7 @@ class EpisodeLogger:
         return [
             {**recording.metadata, "id": recording.id, "path": str(recording.path), "complete": recording.complete,
              "truncated": recording.truncated, "steps": recording.steps, "unusable": recording.unusable_reason}
-            for recording in list_recordings(self.data_dir, self.robot)
+            for recording in list_recordings(self.data_dir, self.robot, self.listed)
         ]
 
     def stats(self) -> dict:

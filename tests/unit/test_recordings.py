@@ -3,6 +3,7 @@
 import base64
 import json
 import logging
+import os
 
 import jsonschema
 import msgpack
@@ -330,3 +331,18 @@ def test_a_recorded_pose_that_is_not_finite_makes_the_file_unusable_with_the_rea
                            {"robot": "hex1", "episode": EPISODE, "complete": "true", "outcome": "goal"})
     [listed] = list_recordings(tmp_path)  # listed, never dropped
     assert listed.path == path and "must be finite" in listed.unusable_reason
+
+
+def test_a_cached_listing_reads_again_only_the_files_that_changed(tmp_path, monkeypatch):
+    writer = record(tmp_path, walk(3))
+    reads = []
+    real = recordings.read_recording
+    monkeypatch.setattr(recordings, "read_recording", lambda path: reads.append(path) or real(path))
+    cache: dict = {}
+    first = list_recordings(tmp_path, cache=cache)
+    assert list_recordings(tmp_path, cache=cache) == first and reads == [writer.path]  # the second read nothing
+    stat = writer.path.stat()
+    os.utime(writer.path, ns=(stat.st_atime_ns, stat.st_mtime_ns + 1_000_000))  # the file changed
+    assert [r.path for r in list_recordings(tmp_path, cache=cache)] == [writer.path] and len(reads) == 2
+    writer.path.unlink()
+    assert list_recordings(tmp_path, cache=cache) == [] and cache == {}  # a file gone is forgotten
