@@ -9,8 +9,8 @@
     mimic/*/events        -> ``reset``: a new episode; the robot's policy restarts at the episode's first pose
                              (goal/collision/help/timeout end it); ``watchdog`` at the pose it answered last:
                              that command was lost, it is sent again. A Bayesian policy's step guard
-                             (shared/guard.py) needs the course's map: at a reset on a course it has no map of,
-                             the process asks the plant (``mimic/<robot>/plant/course``, a ``CourseMap``); with
+                             (shared/guard.py) needs the course's map: when an episode on a course it has no map
+                             of starts its policy, the process asks the plant (``mimic/<robot>/plant/course``, a ``CourseMap``); with
                              no answer the episode runs without the guard (counted: ``course_maps_missing``)
     mimic/*/mocap/pose    -> for each pose the robot's episode tracker says is due (shared/episodes.py: a pose of
                              the running episode not answered yet), one decision: mimic/<robot>/policy/belief
@@ -103,9 +103,8 @@ class RobotState:
         self.handed_over = False
         #: the episode last asked of the plant (a pose past the start of an episode whose reset was never seen)
         self.asked: str | None = None
-        #: the maps of the courses its plant ran episodes on, by the course its reset names; the running one's
+        #: the maps of the courses its plant ran episodes on, by the course its reset names
         self.maps: dict[str, Course] = {}
-        self.course: Course | None = None
 
 
 class PolicyService:
@@ -216,7 +215,6 @@ class PolicyService:
             self.counters["commands_sent_again"] += 1
             return [again]
         state.policy, state.waiting, state.handed_over = None, None, False
-        state.course = self._course_map(state)
         self.counters["episodes"] += 1
         first = state.tracker.release_held()
         return [] if first is None else self._decide(state, first)
@@ -281,7 +279,7 @@ class PolicyService:
             # joined mid-episode, the robot stands in the mode it last executed (the pose says which)
             initial_mode = self.current.policies.initial_mode if pose.seq == 0 else pose.mode
             # seeded by the episode's plant seed (else BayesConfig.seed), so an episode can be replayed offline
-            state.policy.reset(z, initial_mode, seed=state.tracker.current.seed, course=state.course)
+            state.policy.reset(z, initial_mode, seed=state.tracker.current.seed, course=self._course_map(state))
         decision: PolicyDecision = state.policy.act(z, lag=lag)
         self.counters["decisions"] += 1
         self.served[state.robot] += 1
