@@ -353,7 +353,7 @@ def list_recordings(data_dir: str | Path, robot: str | None = None, cache: dict 
     (the logger renames ``.incomplete.mcap`` to ``.mcap`` when an episode ends) is skipped: its finished version
     is listed by the next call. ``cache``, a dict the caller keeps between calls, holds what was read of each file
     by its size and modification time, so a listing reads again only the files that changed since the last one
-    (reading every file each time grows with the recordings: 85 files took 2.7 s)."""
+    (reading every file each time grows with the recordings)."""
     found, seen = [], {}
     for path in recording_files(data_dir, robot):
         try:
