@@ -93,6 +93,9 @@ class BayesConfig:
     #: standard deviations of the measured step error a commanded step keeps from obstacles (shared/guard.py);
     #: None: no step guard
     guard_sigmas: float | None = 1.5
+    #: when the guard refuses the likeliest mode, it takes the likeliest other mode whose step it passes and that
+    #: holds at least this share of the particles (and some) before it calls for help; None: it calls for help
+    guard_fallback: float | None = 0.0
     seed: int | None = 0
 
     def __post_init__(self) -> None:
@@ -119,6 +122,10 @@ class BayesConfig:
         if sigmas is not None and (isinstance(sigmas, bool) or not isinstance(sigmas, (int, float))
                                    or not 0.0 <= sigmas <= 10.0):
             raise ValueError(f"guard_sigmas must be None or a number in [0, 10], got {sigmas!r}")
+        share = self.guard_fallback
+        if share is not None and (isinstance(share, bool) or not isinstance(share, (int, float))
+                                  or not 0.0 <= share <= 1.0):
+            raise ValueError(f"guard_fallback must be None or a share in [0, 1], got {share!r}")
         lag = self.max_measurement_lag
         if isinstance(lag, bool) or not isinstance(lag, int) or not 0 <= lag <= 100:
             raise ValueError(f"max_measurement_lag must be an int in [0, 100], got {lag!r}")
@@ -149,14 +156,15 @@ def _triple(values) -> tuple[float, float, float]:
 
 
 class BayesPolicy:
-    """The particle filter with mode prediction over a fitted ``HybridModel`` (Algorithm 1), and its three reasons
-    to call for help: too few particles agree (the paper's majority rule), the robot has left what the
-    demonstrations cover (``coverage``, shared/coverage.py; ``BayesConfig.coverage_help`` switches it off), or the
-    commanded step would come closer to an obstacle of the episode's course than ``BayesConfig.guard_sigmas``
-    standard deviations of the step error measured so far (``clearance``, shared/guard.py; only when ``reset`` is
-    given the course's map). With the guard on, the coverage rule, there for the collisions it cannot see, is
-    left for what only it sees, a robot far out of the demonstrations: it applies ``coverage_scale_guarded``
-    times beyond its threshold."""
+    """The particle filter with mode prediction over a fitted ``HybridModel`` (Algorithm 1), and its three reasons to
+    call for help: too few particles agree (the paper's majority rule), the robot has left what the demonstrations
+    cover (``coverage``, shared/coverage.py; ``BayesConfig.coverage_help`` switches it off), or the commanded step
+    would come closer to an obstacle of the episode's course than ``BayesConfig.guard_sigmas`` standard deviations
+    of the step error measured so far (``clearance``, shared/guard.py; only when ``reset`` is given the course's
+    map; first it tries the likeliest other mode that holds ``BayesConfig.guard_fallback`` of the particles and
+    whose step it passes). With the guard on, the coverage rule, there for the collisions it cannot see, is left for
+    what only it sees, a robot far out of the demonstrations: it applies ``coverage_scale_guarded`` times beyond its
+    threshold."""
 
     kind = "bayes"
 
@@ -208,15 +216,31 @@ class BayesPolicy:
         if mode != HELP and self.guard_ is not None:
             if now is not None and self.last_step_ is not None:
                 self.guard_.observe(*self.last_step_, now)
-            if self.guard_.is_safe(where, mode, self.height_):
-                self.height_, self.last_step_ = height_of(mode), None if now is None else (now, mode)
+            mode = self._safe_mode(where, mode, probabilities)
+            if mode == HELP:
+                reason = "clearance"
             else:
-                mode, reason = HELP, "clearance"
+                self.height_, self.last_step_ = height_of(mode), None if now is None else (now, mode)
         result = PolicyDecision(mode, probabilities, float(decision.majority), _triple(decision.mean),
                                 _triple(decision.spread), reason)
         if result.help:
             self.helped_ = result
         return result
+
+    def _safe_mode(self, where: np.ndarray, mode: int, probabilities: dict[int, float]) -> int:
+        """``mode`` if the guard passes its step from ``where``; else the likeliest other mode whose step it passes
+        and that holds at least ``guard_fallback`` of the particles; else HELP."""
+        if self.guard_.is_safe(where, mode, self.height_):
+            return mode
+        share = self.config.guard_fallback
+        if share is not None:
+            others = sorted(((p, m) for m, p in probabilities.items()
+                             if m not in (mode, HELP) and p > 0 and p >= share), reverse=True)
+            for _, other in others:
+                if self.guard_.is_safe(where, other, self.height_):
+                    self.filter_.execute(other)
+                    return other
+        return HELP
 
     @property
     def particles(self) -> np.ndarray:

@@ -186,6 +186,7 @@ class ParticleFilter:
         self.history_ = np.empty((0, n, self.n_dims_))
         self.t_ = 0
         self.done_: Decision | None = None
+        self.corrected_: np.ndarray | None = None  # the last step's resampled states before they moved
         settings = ProposalSettings(n_candidates=int(self.n_candidates), radius=self.radius,
                                     candidate_modes=self.candidate_modes, backend=self.backend,
                                     truncation=self.truncation)
@@ -240,20 +241,34 @@ class ParticleFilter:
             mean=mean,
             spread=spread,
         )
+        self.corrected_ = corrected
         if call_help:
             self.done_ = decision
         elif self.known_commands:
-            # the robot executes the decided mode: every particle takes it, and one that moved under another mode
-            # moves again under it (True) or keeps its move ("label")
-            moved_otherwise = np.flatnonzero(self.mode_columns_ != best)
-            if moved_otherwise.size and self.known_commands != "label":
-                self.particles_ = self.particles_.copy()
-                self.particles_[moved_otherwise] = self.proposal_.sample_states(
-                    corrected[moved_otherwise], np.full(moved_otherwise.size, best))
-            self.mode_columns_[:] = best
-            self.mode_belief_ = np.zeros_like(self.mode_belief_)
-            self.mode_belief_[:, best] = 1.0
+            self._take_command(best)
         return decision
+
+    def execute(self, mode: int) -> None:
+        """The robot executes ``mode`` instead of the decided command (a fail-safe above the filter chose another
+        one the particles hold): with ``known_commands`` the particles take it as after a decision."""
+        if getattr(self, "corrected_", None) is None or self.done_ is not None:
+            raise ValueError("execute(mode) follows a step(z) that decided a mode")
+        if int(mode) not in self._index:
+            raise ValueError(f"mode {mode!r} is not one of the model's modes {self.modes_.tolist()}")
+        if self.known_commands:
+            self._take_command(self._index[int(mode)])
+
+    def _take_command(self, column: int) -> None:
+        """The robot executes the mode in ``column``: every particle takes it, and one that moved under another
+        mode moves again under it (``known_commands`` True) or keeps its move ("label")."""
+        moved_otherwise = np.flatnonzero(self.mode_columns_ != column)
+        if moved_otherwise.size and self.known_commands != "label":
+            self.particles_ = self.particles_.copy()
+            self.particles_[moved_otherwise] = self.proposal_.sample_states(
+                self.corrected_[moved_otherwise], np.full(moved_otherwise.size, column))
+        self.mode_columns_[:] = column
+        self.mode_belief_ = np.zeros_like(self.mode_belief_)
+        self.mode_belief_[:, column] = 1.0
 
     def _inject_around(self, z) -> None:
         """Redraw a share of the particles (chosen at random, keeping their modes) around the measurement z."""

@@ -81,6 +81,22 @@ def test_known_commands_label_relabels_every_particle_and_keeps_its_move(model):
         ParticleFilter(model, measurement, known_commands="yes").reset([2.0], 1)
 
 
+def test_an_executed_mode_other_than_the_decided_one_relabels_and_moves_every_particle_again(model):
+    measurement = GaussianMeasurement(std=0.01, outlier_weight=0.0)
+    pf = ParticleFilter(model, measurement, n_particles=400, known_commands=True, rng=1).reset([2.0], 1)
+    with pytest.raises(ValueError, match="follows a step"):
+        pf.execute(2)
+    decision = pf.step([2.0])
+    other = 2 if decision.mode == 1 else 1
+    decided = pf.particles_.copy()
+    pf.execute(other)
+    assert np.all(pf.modes_[pf.mode_columns_] == other)
+    assert np.all(pf.mode_belief_[:, list(pf.modes_).index(other)] == 1.0)
+    assert not np.array_equal(pf.particles_, decided)  # every particle drew its move under the executed mode
+    with pytest.raises(ValueError, match="mode 7 is not one of the model's modes"):
+        pf.execute(7)
+
+
 @pytest.mark.parametrize("propagation", ["importance", "sample", "rao-blackwell"])
 def test_every_propagation_uses_the_pooled_mode_rule(propagation):
     """With mode_pooling = 1 a particle's previous mode cannot matter: filters started in either mode agree."""

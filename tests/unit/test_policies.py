@@ -437,8 +437,9 @@ def test_service_joins_only_the_episode_it_asked_its_plant_about(policies, demos
 def test_the_bayesian_policy_refuses_a_step_into_an_obstacle_of_the_episodes_course(course, policies, demos):
     Z, _ = demos.pairs[0]
 
-    def run(on):
-        policy, decisions = policies.make("bayes"), []
+    def run(on, fallback=None):
+        policy = TrainedPolicies(policies.bundle, BayesConfig(guard_fallback=fallback)).make("bayes")
+        decisions = []
         policy.reset(Z[0], gait.HS, seed=1, course=on)
         for pose in Z[:20]:
             decisions.append(policy.act(pose))
@@ -458,6 +459,36 @@ def test_the_bayesian_policy_refuses_a_step_into_an_obstacle_of_the_episodes_cou
     assert [d.mode for d in blocked[:10]] == [d.mode for d in unguarded[:10]]
     assert not any(d.help for d in clear + unguarded)
     assert [d.mode for d in clear] == [d.mode for d in unguarded]
+    turned = run(Course.from_dict(layout), fallback=0.0)  # as shipped: a mode the particles hold that clears it
+    assert not turned[10].help and turned[10].mode != unguarded[10].mode
+    assert [d.mode for d in turned[:10]] == [d.mode for d in unguarded[:10]]
+
+
+def test_a_refused_step_falls_back_to_the_likeliest_safe_mode_enough_particles_hold(course, policies, demos):
+    Z, C = demos.pairs[0]
+    assert C[9] == gait.LS  # the 11th pose is under the rack, in the low gait
+    # a crate 1 cm past the end of a straight low step from the 11th pose: a turn in place still clears it
+    x, y, theta = gait.nominal_pose(Z[10], gait.LS)
+    front = np.array([x, y]) + (course.gait.robot_length / 2 + 0.01) * np.array([np.cos(theta), np.sin(theta)])
+    layout = course.to_dict()
+    layout["low"].append({"polygon": (front + [[0, -0.05], [0.1, -0.05], [0.1, 0.05], [0, 0.05]]).tolist()})
+    blocked = Course.from_dict(layout)
+
+    def policy_at_the_11th_pose(fallback):
+        policy = TrainedPolicies(policies.bundle, BayesConfig(guard_fallback=fallback)).make("bayes")
+        policy.reset(Z[0], gait.HS, seed=1, course=blocked)
+        for pose in Z[:10]:
+            assert not policy.act(pose).help
+        return policy
+
+    policy, where = policy_at_the_11th_pose(0.25), np.asarray(Z[10], dtype=float)
+    assert policy.height_ == "low"
+    assert not policy.guard_.is_safe(where, gait.LS, "low") and policy.guard_.is_safe(where, gait.LF, "low")
+    assert policy._safe_mode(where, gait.LS, {gait.LS: 0.6, gait.LF: 0.2, gait.LR: 0.2}) == gait.HELP  # too few
+    assert policy._safe_mode(where, gait.LS, {gait.LS: 0.5, gait.LF: 0.3, gait.LR: 0.2}) == gait.LF
+    assert np.all(policy.filter_.modes_[policy.filter_.mode_columns_] == gait.LF)  # the filter knows what ran
+    strict = policy_at_the_11th_pose(None)
+    assert strict._safe_mode(where, gait.LS, {gait.LS: 0.5, gait.LF: 0.3, gait.LR: 0.2}) == gait.HELP
 
 
 def _course_map_service(answers):
