@@ -1,7 +1,7 @@
 """The commanded step against the course map: the fail-safe that sees walls.
 
     from shared.guard import StepGuard, step_is_safe
-    guard = StepGuard(course, sigmas=1.5)    # one per episode
+    guard = StepGuard(course, sigmas=1.75)   # one per episode (BayesConfig.guard_sigmas)
     guard.observe(before, mode, after)       # a measured step: how far the robot strayed from its nominal step
     guard.margin_                            # metres a step must keep from obstacles, from the steps seen so far
     guard.is_safe(pose, mode, height)        # the step of ``mode`` from ``pose`` keeps the margin
@@ -49,7 +49,7 @@ def step_is_safe(clearance, mode: int, height: str, margin: float, backing_away:
 class StepGuard:
     """One episode's step guard on ``course``: learns its margin from the measured steps (module docstring)."""
 
-    def __init__(self, course: Course, sigmas: float = 1.5, prior_steps: int = 10):
+    def __init__(self, course: Course, sigmas: float, prior_steps: int = 10):
         if not isinstance(course, Course):
             raise ValueError(f"course must be a Course, got {type(course).__name__}")
         if isinstance(sigmas, bool) or not isinstance(sigmas, (int, float)) or not math.isfinite(sigmas) or sigmas < 0:

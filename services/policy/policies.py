@@ -92,7 +92,7 @@ class BayesConfig:
     coverage_scale_guarded: float = 1.5
     #: standard deviations of the measured step error a commanded step keeps from obstacles (shared/guard.py);
     #: None: no step guard
-    guard_sigmas: float | None = 1.5
+    guard_sigmas: float | None = 1.75
     #: when the guard refuses the likeliest mode, it takes the likeliest other mode whose step it passes and that
     #: holds at least this share of the particles (and some) before it calls for help; None: it calls for help
     guard_fallback: float | None = 0.0

@@ -69,9 +69,9 @@ def test_standing_up_under_the_pipe_rack_is_refused(course):
 
 
 @pytest.mark.parametrize("kwargs, message", [({"sigmas": -1.0}, "sigmas"), ({"sigmas": True}, "sigmas"),
-                                             ({"prior_steps": 0}, "prior_steps")])
+                                             ({"sigmas": 1.0, "prior_steps": 0}, "prior_steps")])
 def test_bad_settings_are_refused(course, kwargs, message):
     with pytest.raises(ValueError, match=message):
         StepGuard(course, **kwargs)
     with pytest.raises(ValueError, match="Course"):
-        StepGuard("default")
+        StepGuard("default", 1.0)

@@ -434,6 +434,15 @@ def test_service_joins_only_the_episode_it_asked_its_plant_about(policies, demos
     assert service.counters["joined_mid_episode"] == 1
 
 
+def _crate_past_the_step(course, pose, mode):
+    """``course`` with a crate dropped 1 cm past the front of the slip-free step of ``mode`` from ``pose``."""
+    x, y, theta = gait.nominal_pose(pose, mode)
+    front = np.array([x, y]) + (course.gait.robot_length / 2 + 0.01) * np.array([np.cos(theta), np.sin(theta)])
+    layout = course.to_dict()
+    layout["low"].append({"polygon": (front + [[0, -0.05], [0.1, -0.05], [0.1, 0.05], [0, 0.05]]).tolist()})
+    return Course.from_dict(layout)
+
+
 def test_the_bayesian_policy_refuses_a_step_into_an_obstacle_of_the_episodes_course(course, policies, demos):
     Z, _ = demos.pairs[0]
 
@@ -448,18 +457,14 @@ def test_the_bayesian_policy_refuses_a_step_into_an_obstacle_of_the_episodes_cou
         return decisions
 
     unguarded = run(None)
-    # a crate dropped 1 cm past where the robot's 11th step would end
-    x, y, theta = gait.nominal_pose(Z[10], unguarded[10].mode)
-    front = np.array([x, y]) + (course.gait.robot_length / 2 + 0.01) * np.array([np.cos(theta), np.sin(theta)])
-    layout = course.to_dict()
-    layout["low"].append({"polygon": (front + [[0, -0.05], [0.1, -0.05], [0.1, 0.05], [0, 0.05]]).tolist()})
-    blocked, clear = run(Course.from_dict(layout)), run(course)
+    crated = _crate_past_the_step(course, Z[10], unguarded[10].mode)  # where the robot's 11th step would end
+    blocked, clear = run(crated), run(course)
     assert len(blocked) == 11 and blocked[-1].help and blocked[-1].help_reason == "clearance"
     assert blocked[-1].likeliest == unguarded[10].mode  # the step it refused
     assert [d.mode for d in blocked[:10]] == [d.mode for d in unguarded[:10]]
     assert not any(d.help for d in clear + unguarded)
     assert [d.mode for d in clear] == [d.mode for d in unguarded]
-    turned = run(Course.from_dict(layout), fallback=0.0)  # as shipped: a mode the particles hold that clears it
+    turned = run(crated, fallback=0.0)  # as shipped: a mode the particles hold that clears it
     assert not turned[10].help and turned[10].mode != unguarded[10].mode
     assert [d.mode for d in turned[:10]] == [d.mode for d in unguarded[:10]]
 
@@ -467,12 +472,7 @@ def test_the_bayesian_policy_refuses_a_step_into_an_obstacle_of_the_episodes_cou
 def test_a_refused_step_falls_back_to_the_likeliest_safe_mode_enough_particles_hold(course, policies, demos):
     Z, C = demos.pairs[0]
     assert C[9] == gait.LS  # the 11th pose is under the rack, in the low gait
-    # a crate 1 cm past the end of a straight low step from the 11th pose: a turn in place still clears it
-    x, y, theta = gait.nominal_pose(Z[10], gait.LS)
-    front = np.array([x, y]) + (course.gait.robot_length / 2 + 0.01) * np.array([np.cos(theta), np.sin(theta)])
-    layout = course.to_dict()
-    layout["low"].append({"polygon": (front + [[0, -0.05], [0.1, -0.05], [0.1, 0.05], [0, 0.05]]).tolist()})
-    blocked = Course.from_dict(layout)
+    blocked = _crate_past_the_step(course, Z[10], gait.LS)  # a turn in place from the 11th pose still clears it
 
     def policy_at_the_11th_pose(fallback):
         policy = TrainedPolicies(policies.bundle, BayesConfig(guard_fallback=fallback)).make("bayes")
@@ -516,6 +516,19 @@ def test_service_asks_the_plant_for_the_course_map_once_and_guards_with_it(cours
     knn = _service("knn")
     knn.fetch_course = lambda robot: pytest.fail("a baseline has no step guard: it needs no map")
     knn.on_event(_reset("hex9"))
+
+
+def test_service_counts_the_steps_the_guard_turned_aside(course, policies, demos):
+    Z, _ = demos.pairs[0]
+    crated = _crate_past_the_step(course, Z[10], gait.LS)
+    service, _ = _course_map_service([messages.CourseMap("hex9", "default", crated.to_dict())])
+    blob = policies.bundle.to_bytes()
+    service.on_model("mimic/models/m1", blob, _announced("m1", blob))
+    service.on_event(_reset("hex9", seed=1))
+    sent = [service.on_pose(_pose("hex9", seq, Z[seq])) for seq in range(11)]
+    belief, command = sent[-1]
+    assert command.mode != gait.HELP and command.mode != belief.majority == gait.LS
+    assert service.counters["steps_turned_aside"] == 1
 
 
 @pytest.mark.parametrize("answer", [None, "other course", "bad layout"])
