@@ -94,7 +94,7 @@ class BayesConfig:
     #: None: no step guard
     guard_sigmas: float | None = 1.75
     #: when the guard refuses the likeliest mode, it takes the likeliest other mode whose step it passes and that
-    #: holds at least this share of the particles (and some) before it calls for help; None: it calls for help
+    #: some particles hold, at least this share of them, before it calls for help; None: it calls for help
     guard_fallback: float | None = 0.0
     seed: int | None = 0
 
@@ -216,11 +216,13 @@ class BayesPolicy:
         if mode != HELP and self.guard_ is not None:
             if now is not None and self.last_step_ is not None:
                 self.guard_.observe(*self.last_step_, now)
-            mode = self._safe_mode(where, mode, probabilities)
-            if mode == HELP:
-                reason = "clearance"
+            safe = self._safe_mode(where, mode, probabilities)
+            if safe == HELP:
+                mode, reason = HELP, "clearance"
             else:
-                self.height_, self.last_step_ = height_of(mode), None if now is None else (now, mode)
+                if safe != mode:
+                    self.filter_.execute(safe)  # the particles move under the mode the robot will execute
+                mode, self.height_, self.last_step_ = safe, height_of(safe), None if now is None else (now, safe)
         result = PolicyDecision(mode, probabilities, float(decision.majority), _triple(decision.mean),
                                 _triple(decision.spread), reason)
         if result.help:
@@ -238,7 +240,6 @@ class BayesPolicy:
                              if m not in (mode, HELP) and p > 0 and p >= share), reverse=True)
             for _, other in others:
                 if self.guard_.is_safe(where, other, self.height_):
-                    self.filter_.execute(other)
                     return other
         return HELP
 

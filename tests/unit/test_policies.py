@@ -486,7 +486,6 @@ def test_a_refused_step_falls_back_to_the_likeliest_safe_mode_enough_particles_h
     assert not policy.guard_.is_safe(where, gait.LS, "low") and policy.guard_.is_safe(where, gait.LF, "low")
     assert policy._safe_mode(where, gait.LS, {gait.LS: 0.6, gait.LF: 0.2, gait.LR: 0.2}) == gait.HELP  # too few
     assert policy._safe_mode(where, gait.LS, {gait.LS: 0.5, gait.LF: 0.3, gait.LR: 0.2}) == gait.LF
-    assert np.all(policy.filter_.modes_[policy.filter_.mode_columns_] == gait.LF)  # the filter knows what ran
     strict = policy_at_the_11th_pose(None)
     assert strict._safe_mode(where, gait.LS, {gait.LS: 0.5, gait.LF: 0.3, gait.LR: 0.2}) == gait.HELP
 
@@ -529,6 +528,8 @@ def test_service_counts_the_steps_the_guard_turned_aside(course, policies, demos
     belief, command = sent[-1]
     assert command.mode != gait.HELP and command.mode != belief.majority == gait.LS
     assert service.counters["steps_turned_aside"] == 1
+    filter_ = service.robots["hex9"].policy.filter_
+    assert np.all(filter_.modes_[filter_.mode_columns_] == command.mode)  # the particles moved under what runs
 
 
 @pytest.mark.parametrize("answer", [None, "other course", "bad layout"])
