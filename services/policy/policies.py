@@ -115,17 +115,9 @@ class BayesConfig:
             raise ValueError(f"help_threshold must lie in [0, 1], got {self.help_threshold!r}")
         if not 0.0 <= self.measurement_injection < 1.0:
             raise ValueError(f"measurement_injection must lie in [0, 1), got {self.measurement_injection!r}")
-        if isinstance(self.coverage_scale_guarded, bool) or not isinstance(self.coverage_scale_guarded, (int, float)) \
-                or not 1.0 <= self.coverage_scale_guarded <= 10.0:
-            raise ValueError(f"coverage_scale_guarded must be a number in [1, 10], got {self.coverage_scale_guarded!r}")
-        sigmas = self.guard_sigmas
-        if sigmas is not None and (isinstance(sigmas, bool) or not isinstance(sigmas, (int, float))
-                                   or not 0.0 <= sigmas <= 10.0):
-            raise ValueError(f"guard_sigmas must be None or a number in [0, 10], got {sigmas!r}")
-        share = self.guard_fallback
-        if share is not None and (isinstance(share, bool) or not isinstance(share, (int, float))
-                                  or not 0.0 <= share <= 1.0):
-            raise ValueError(f"guard_fallback must be None or a share in [0, 1], got {share!r}")
+        _check_in("coverage_scale_guarded", self.coverage_scale_guarded, 1.0, 10.0)
+        _check_in("guard_sigmas", self.guard_sigmas, 0.0, 10.0, optional=True)
+        _check_in("guard_fallback", self.guard_fallback, 0.0, 1.0, optional=True)
         lag = self.max_measurement_lag
         if isinstance(lag, bool) or not isinstance(lag, int) or not 0 <= lag <= 100:
             raise ValueError(f"max_measurement_lag must be an int in [0, 100], got {lag!r}")
@@ -141,6 +133,15 @@ class BayesConfig:
         if unknown:
             raise ValueError(f"unknown BayesConfig field(s) {unknown}; expected some of {sorted(known)}")
         return cls(**values)
+
+
+def _check_in(name: str, value, low: float, high: float, optional: bool = False) -> None:
+    """A number (not a bool) in [low, high], or None when ``optional``; else a ValueError naming the setting."""
+    if optional and value is None:
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
+        either = "None or " if optional else ""
+        raise ValueError(f"{name} must be {either}a number in [{low:g}, {high:g}], got {value!r}")
 
 
 def _pose(pose) -> np.ndarray:

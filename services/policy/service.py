@@ -10,8 +10,9 @@
                              (goal/collision/help/timeout end it); ``watchdog`` at the pose it answered last:
                              that command was lost, it is sent again. A Bayesian policy's step guard
                              (shared/guard.py) needs the course's map: when an episode on a course it has no map
-                             of starts its policy, the process asks the plant (``mimic/<robot>/plant/course``, a ``CourseMap``); with
-                             no answer the episode runs without the guard (counted: ``course_maps_missing``)
+                             of starts its policy, the process asks the plant (``mimic/<robot>/plant/course``, a
+                             ``CourseMap``); with no answer the episode runs without the guard (counted:
+                             ``course_maps_missing``); a step the guard turned aside counts as ``steps_turned_aside``
     mimic/*/mocap/pose    -> for each pose the robot's episode tracker says is due (shared/episodes.py: a pose of
                              the running episode not answered yet), one decision: mimic/<robot>/policy/belief
                              (Belief) and mimic/<robot>/cmd/mode (source=policy), both naming the episode and pose
