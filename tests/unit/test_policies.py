@@ -157,6 +157,15 @@ def test_config_and_factory_validation(policies):
     assert policies.initial_mode == gait.HS
 
 
+@pytest.mark.parametrize("setting, value", [("coverage_scale_guarded", 0.5), ("coverage_scale_guarded", None),
+                                            ("guard_sigmas", -1.0), ("guard_sigmas", True),
+                                            ("guard_fallback", 1.5), ("guard_fallback", "any")])
+def test_fail_safe_settings_out_of_range_are_refused(setting, value):
+    with pytest.raises(ValueError, match=f"{setting} must be"):
+        BayesConfig(**{setting: value})
+    assert BayesConfig(guard_sigmas=None, guard_fallback=None).guard_fallback is None  # None switches them off
+
+
 def test_trained_policies_come_from_the_bundle_alone(policies, demos):
     """Every kind is ready from the bundle's bytes: the same decisions as the in-process bundle, no demos."""
     travelled = TrainedPolicies(ModelBundle.from_bytes(policies.bundle.to_bytes()))
