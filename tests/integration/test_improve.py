@@ -5,6 +5,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from services.recordings import list_recordings
 from shared import demos
 
@@ -38,3 +40,15 @@ def test_mimic_improve_records_takeovers_trains_on_them_and_swaps_the_model(tmp_
             assert set(sources[:recording.takeover_seq]) <= {"policy"} and set(sources[recording.takeover_seq:]) == {"operator"}
             assert recording.unusable_reason is None or recording.outcome != "goal"
     assert (tmp_path / "out" / "learning_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("course, seed", [("long", 5), ("mirrored", 9)])
+def test_three_rounds_of_takeovers_make_the_policy_drive_alone_without_collisions(tmp_path, course, seed):
+    command = [sys.executable, "-m", "services.cli", "improve", "--course", course, "--demos", "1", "--rounds", "3",
+               "--runs", "10", "--seed", str(seed), "--json", "--data", str(tmp_path / "data")]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    rounds = json.loads(done.stdout.strip().splitlines()[-1])["rounds"]
+    assert [row["collision"] for row in rounds[1:]] == [0, 0, 0]
+    assert rounds[3]["autonomous_success"] >= 9 and rounds[3]["operator_steps"] <= rounds[1]["operator_steps"]
