@@ -84,6 +84,14 @@ def walk_mode(height: str, turn: int) -> int:
     return (high if height == "high" else low)[turn]
 
 
+def nearest_modes(code: int) -> list[int]:
+    """The other walking modes, nearest ``code`` first: the same height before the other, then by how many turn steps
+    away (straight is one from either turn); ties in mode order."""
+    height, turn = height_of(code), turn_of(code)
+    others = [mode for mode in WALK_MODES if mode != code]
+    return sorted(others, key=lambda mode: (height_of(mode) != height, abs(turn_of(mode) - turn)))
+
+
 def wrap_angle(angle):
     """Wrap angle(s) in radians to [−π, π)."""
     return (np.asarray(angle, dtype=float) + math.pi) % (2.0 * math.pi) - math.pi

@@ -30,7 +30,7 @@ from shared.bundle import ModelBundle
 from shared.coverage import DemonstrationCoverage
 from shared.filter import CANDIDATE_MODES, PROPAGATIONS, GaussianMeasurement, ParticleFilter
 from shared.course import Course
-from shared.gait import HELP, check_code, height_of
+from shared.gait import HELP, check_code, height_of, nearest_modes
 from shared.guard import StepGuard
 from shared.models import HybridModel
 
@@ -96,6 +96,9 @@ class BayesConfig:
     #: when the guard refuses the likeliest mode, it takes the likeliest other mode whose step it passes and that
     #: some particles hold, at least this share of them, before it calls for help; None: it calls for help
     guard_fallback: float | None = 0.0
+    #: when no mode the particles hold passes (and guard_fallback is not None), the guard takes the walking mode
+    #: nearest the likeliest one whose step it passes (gait.nearest_modes), before it calls for help
+    guard_unheld: bool = True
     seed: int | None = 0
 
     def __post_init__(self) -> None:
@@ -118,6 +121,8 @@ class BayesConfig:
         _check_in("coverage_scale_guarded", self.coverage_scale_guarded, 1.0, 10.0)
         _check_in("guard_sigmas", self.guard_sigmas, 0.0, 10.0, optional=True)
         _check_in("guard_fallback", self.guard_fallback, 0.0, 1.0, optional=True)
+        if not isinstance(self.guard_unheld, bool):
+            raise ValueError(f"guard_unheld must be a bool, got {self.guard_unheld!r}")
         lag = self.max_measurement_lag
         if isinstance(lag, bool) or not isinstance(lag, int) or not 0 <= lag <= 100:
             raise ValueError(f"max_measurement_lag must be an int in [0, 100], got {lag!r}")
@@ -163,9 +168,9 @@ class BayesPolicy:
     would come closer to an obstacle of the episode's course than ``BayesConfig.guard_sigmas`` standard deviations
     of the step error measured so far (``clearance``, shared/guard.py; only when ``reset`` is given the course's
     map; first it tries the likeliest other mode that holds ``BayesConfig.guard_fallback`` of the particles and
-    whose step it passes). With the guard on, the coverage rule, there for the collisions it cannot see, is left for
-    what only it sees, a robot far out of the demonstrations: it applies ``coverage_scale_guarded`` times beyond its
-    threshold."""
+    whose step it passes, then, with ``BayesConfig.guard_unheld``, the nearest mode whose step it passes). With the
+    guard on, the coverage rule, there for the collisions it cannot see, is left for what only it sees, a robot far
+    out of the demonstrations: it applies ``coverage_scale_guarded`` times beyond its threshold."""
 
     kind = "bayes"
 
@@ -232,7 +237,8 @@ class BayesPolicy:
 
     def _safe_mode(self, where: np.ndarray, mode: int, probabilities: dict[int, float]) -> int:
         """``mode`` if the guard passes its step from ``where``; else the likeliest other mode whose step it passes
-        and that holds at least ``guard_fallback`` of the particles; else HELP."""
+        and that holds at least ``guard_fallback`` of the particles; else (``guard_unheld``) the first of
+        ``gait.nearest_modes(mode)`` whose step it passes; else HELP."""
         if self.guard_.is_safe(where, mode, self.height_):
             return mode
         share = self.config.guard_fallback
@@ -242,6 +248,11 @@ class BayesPolicy:
             for _, other in others:
                 if self.guard_.is_safe(where, other, self.height_):
                     return other
+            if self.config.guard_unheld:
+                tried = {mode, *(other for _, other in others)}
+                for other in nearest_modes(mode):
+                    if other not in tried and self.guard_.is_safe(where, other, self.height_):
+                        return other
         return HELP
 
     @property

@@ -31,6 +31,16 @@ def test_height_and_turn_of_each_mode():
         gait.height_of(gait.HELP)
 
 
+def test_nearest_modes_keep_the_height_then_turn_the_least():
+    assert gait.nearest_modes(gait.HS) == [gait.HR, gait.HF, gait.LS, gait.LF, gait.LR]
+    assert gait.nearest_modes(gait.HR) == [gait.HS, gait.HF, gait.LR, gait.LS, gait.LF]
+    assert gait.nearest_modes(gait.LF) == [gait.LS, gait.LR, gait.HF, gait.HS, gait.HR]
+    for mode in gait.WALK_MODES:
+        assert sorted(gait.nearest_modes(mode) + [mode]) == sorted(gait.WALK_MODES)
+    with pytest.raises(ValueError):
+        gait.nearest_modes(gait.HELP)
+
+
 def test_wrap_angle_range():
     angles = gait.wrap_angle(np.array([-3 * math.pi, -math.pi, 0.0, math.pi, 7.0]))
     assert np.all(angles >= -math.pi) and np.all(angles < math.pi)

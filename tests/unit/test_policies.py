@@ -159,7 +159,8 @@ def test_config_and_factory_validation(policies):
 
 @pytest.mark.parametrize("setting, value", [("coverage_scale_guarded", 0.5), ("coverage_scale_guarded", None),
                                             ("guard_sigmas", -1.0), ("guard_sigmas", True),
-                                            ("guard_fallback", 1.5), ("guard_fallback", "any")])
+                                            ("guard_fallback", 1.5), ("guard_fallback", "any"),
+                                            ("guard_unheld", 1)])
 def test_fail_safe_settings_out_of_range_are_refused(setting, value):
     with pytest.raises(ValueError, match=f"{setting} must be"):
         BayesConfig(**{setting: value})
@@ -483,8 +484,9 @@ def test_a_refused_step_falls_back_to_the_likeliest_safe_mode_enough_particles_h
     assert C[9] == gait.LS  # the 11th pose is under the rack, in the low gait
     blocked = _crate_past_the_step(course, Z[10], gait.LS)  # a turn in place from the 11th pose still clears it
 
-    def policy_at_the_11th_pose(fallback):
-        policy = TrainedPolicies(policies.bundle, BayesConfig(guard_fallback=fallback)).make("bayes")
+    def policy_at_the_11th_pose(fallback, unheld=False):
+        config = BayesConfig(guard_fallback=fallback, guard_unheld=unheld)
+        policy = TrainedPolicies(policies.bundle, config).make("bayes")
         policy.reset(Z[0], gait.HS, seed=1, course=blocked)
         for pose in Z[:10]:
             assert not policy.act(pose).help
@@ -495,8 +497,29 @@ def test_a_refused_step_falls_back_to_the_likeliest_safe_mode_enough_particles_h
     assert not policy.guard_.is_safe(where, gait.LS, "low") and policy.guard_.is_safe(where, gait.LF, "low")
     assert policy._safe_mode(where, gait.LS, {gait.LS: 0.6, gait.LF: 0.2, gait.LR: 0.2}) == gait.HELP  # too few
     assert policy._safe_mode(where, gait.LS, {gait.LS: 0.5, gait.LF: 0.3, gait.LR: 0.2}) == gait.LF
-    strict = policy_at_the_11th_pose(None)
+    strict = policy_at_the_11th_pose(None, unheld=True)
     assert strict._safe_mode(where, gait.LS, {gait.LS: 0.5, gait.LF: 0.3, gait.LR: 0.2}) == gait.HELP
+
+
+def test_with_no_held_mode_safe_the_guard_takes_the_nearest_mode_it_passes(course, policies, demos):
+    Z, _ = demos.pairs[0]
+    blocked = _crate_past_the_step(course, Z[10], gait.LS)
+    policy = TrainedPolicies(policies.bundle, BayesConfig()).make("bayes")  # as shipped: guard_unheld
+    policy.reset(Z[0], gait.HS, seed=1, course=blocked)
+    for pose in Z[:10]:
+        assert not policy.act(pose).help
+    where = np.asarray(Z[10], dtype=float)
+    passes = [mode for mode in gait.WALK_MODES if policy.guard_.is_safe(where, mode, "low")]
+    assert gait.LS not in passes and passes
+    nearest = next(mode for mode in gait.nearest_modes(gait.LS) if mode in passes)
+    assert policy._safe_mode(where, gait.LS, {gait.LS: 1.0}) == nearest  # no particle holds it
+    assert policy._safe_mode(where, gait.LS, {gait.LS: 0.6, gait.LR: 0.4}) == (gait.LR if gait.LR in passes
+                                                                               else nearest)  # held ones first
+    unheld_off = TrainedPolicies(policies.bundle, BayesConfig(guard_unheld=False)).make("bayes")
+    unheld_off.reset(Z[0], gait.HS, seed=1, course=blocked)
+    for pose in Z[:10]:
+        unheld_off.act(pose)
+    assert unheld_off._safe_mode(where, gait.LS, {gait.LS: 1.0}) == gait.HELP
 
 
 def _course_map_service(answers):
