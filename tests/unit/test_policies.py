@@ -479,46 +479,40 @@ def test_the_bayesian_policy_refuses_a_step_into_an_obstacle_of_the_episodes_cou
     assert [d.mode for d in turned[:10]] == [d.mode for d in unguarded[:10]]
 
 
+def _at_the_11th_pose(policies, demos, blocked, **settings):
+    """A Bayesian policy (``settings`` of ``BayesConfig``) on ``blocked`` after the first 10 poses of the first
+    demonstration, and the 11th pose."""
+    Z, _ = demos.pairs[0]
+    policy = TrainedPolicies(policies.bundle, BayesConfig(**settings)).make("bayes")
+    policy.reset(Z[0], gait.HS, seed=1, course=blocked)
+    for pose in Z[:10]:
+        assert not policy.act(pose).help
+    return policy, np.asarray(Z[10], dtype=float)
+
+
 def test_a_refused_step_falls_back_to_the_likeliest_safe_mode_enough_particles_hold(course, policies, demos):
     Z, C = demos.pairs[0]
     assert C[9] == gait.LS  # the 11th pose is under the rack, in the low gait
     blocked = _crate_past_the_step(course, Z[10], gait.LS)  # a turn in place from the 11th pose still clears it
-
-    def policy_at_the_11th_pose(fallback, unheld=False):
-        config = BayesConfig(guard_fallback=fallback, guard_unheld=unheld)
-        policy = TrainedPolicies(policies.bundle, config).make("bayes")
-        policy.reset(Z[0], gait.HS, seed=1, course=blocked)
-        for pose in Z[:10]:
-            assert not policy.act(pose).help
-        return policy
-
-    policy, where = policy_at_the_11th_pose(0.25), np.asarray(Z[10], dtype=float)
+    policy, where = _at_the_11th_pose(policies, demos, blocked, guard_fallback=0.25, guard_unheld=False)
     assert policy.height_ == "low"
     assert not policy.guard_.is_safe(where, gait.LS, "low") and policy.guard_.is_safe(where, gait.LF, "low")
     assert policy._safe_mode(where, gait.LS, {gait.LS: 0.6, gait.LF: 0.2, gait.LR: 0.2}) == gait.HELP  # too few
     assert policy._safe_mode(where, gait.LS, {gait.LS: 0.5, gait.LF: 0.3, gait.LR: 0.2}) == gait.LF
-    strict = policy_at_the_11th_pose(None, unheld=True)
+    strict, _ = _at_the_11th_pose(policies, demos, blocked, guard_fallback=None)  # guard_unheld does not apply
     assert strict._safe_mode(where, gait.LS, {gait.LS: 0.5, gait.LF: 0.3, gait.LR: 0.2}) == gait.HELP
 
 
 def test_with_no_held_mode_safe_the_guard_takes_the_nearest_mode_it_passes(course, policies, demos):
     Z, _ = demos.pairs[0]
     blocked = _crate_past_the_step(course, Z[10], gait.LS)
-    policy = TrainedPolicies(policies.bundle, BayesConfig()).make("bayes")  # as shipped: guard_unheld
-    policy.reset(Z[0], gait.HS, seed=1, course=blocked)
-    for pose in Z[:10]:
-        assert not policy.act(pose).help
-    where = np.asarray(Z[10], dtype=float)
+    policy, where = _at_the_11th_pose(policies, demos, blocked)  # as shipped: guard_unheld
     passes = [mode for mode in gait.WALK_MODES if policy.guard_.is_safe(where, mode, "low")]
-    assert gait.LS not in passes and passes
-    nearest = next(mode for mode in gait.nearest_modes(gait.LS) if mode in passes)
-    assert policy._safe_mode(where, gait.LS, {gait.LS: 1.0}) == nearest  # no particle holds it
-    assert policy._safe_mode(where, gait.LS, {gait.LS: 0.6, gait.LR: 0.4}) == (gait.LR if gait.LR in passes
-                                                                               else nearest)  # held ones first
-    unheld_off = TrainedPolicies(policies.bundle, BayesConfig(guard_unheld=False)).make("bayes")
-    unheld_off.reset(Z[0], gait.HS, seed=1, course=blocked)
-    for pose in Z[:10]:
-        unheld_off.act(pose)
+    assert gait.nearest_modes(gait.LS)[:2] == [gait.LF, gait.LR] and {gait.LF, gait.LR} <= set(passes)
+    assert gait.LS not in passes
+    assert policy._safe_mode(where, gait.LS, {gait.LS: 1.0}) == gait.LF  # the nearest, though no particle holds it
+    assert policy._safe_mode(where, gait.LS, {gait.LS: 0.6, gait.LR: 0.4}) == gait.LR  # a held mode first
+    unheld_off, _ = _at_the_11th_pose(policies, demos, blocked, guard_unheld=False)
     assert unheld_off._safe_mode(where, gait.LS, {gait.LS: 1.0}) == gait.HELP
 
 
