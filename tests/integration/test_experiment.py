@@ -46,8 +46,9 @@ def test_short_experiment_prints_table_1_and_writes_its_figures(tmp_path):
         assert len(files) == 1, files
         trial = recorded_messages(str(files[0]))
         steps = result["trials"][kind][0]["steps"]  # the last pose may be answered before its outcome arrives
-        assert steps <= len(trial["ModeCommand"]) <= steps + 1
-        assert len(trial["Belief"]) >= len(trial["ModeCommand"])
+        decided = {command.seq for command in trial["ModeCommand"]}  # a command sent again on a watchdog is one
+        assert steps <= len(decided) <= steps + 1
+        assert len(trial["Belief"]) >= len(decided)
         assert all(b.model_id == result["model_id"] for b in trial["Belief"])
         clouds = [len(b.particles) for b in trial["Belief"]]
         assert (min(clouds) > 100) if kind == "bayes" else (max(clouds) == 0)
