@@ -98,7 +98,7 @@ class BayesConfig:
     guard_fallback: float | None = 0.0
     #: when no mode the particles hold passes (and guard_fallback is not None), the guard takes the walking mode
     #: nearest the likeliest one whose step it passes (gait.nearest_modes), before it calls for help
-    guard_unheld: bool = True
+    guard_unheld: bool = False
     seed: int | None = 0
 
     def __post_init__(self) -> None:

@@ -506,7 +506,7 @@ def test_a_refused_step_falls_back_to_the_likeliest_safe_mode_enough_particles_h
 def test_with_no_held_mode_safe_the_guard_takes_the_nearest_mode_it_passes(course, policies, demos):
     Z, _ = demos.pairs[0]
     blocked = _crate_past_the_step(course, Z[10], gait.LS)
-    policy, where = _at_the_11th_pose(policies, demos, blocked)  # as shipped: guard_unheld
+    policy, where = _at_the_11th_pose(policies, demos, blocked, guard_unheld=True)
     passes = [mode for mode in gait.WALK_MODES if policy.guard_.is_safe(where, mode, "low")]
     assert gait.nearest_modes(gait.LS)[:2] == [gait.LF, gait.LR] and {gait.LF, gait.LR} <= set(passes)
     assert gait.LS not in passes
