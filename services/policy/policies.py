@@ -242,18 +242,14 @@ class BayesPolicy:
         if self.guard_.is_safe(where, mode, self.height_):
             return mode
         share = self.config.guard_fallback
-        if share is not None:
-            others = sorted(((p, m) for m, p in probabilities.items()
-                             if m not in (mode, HELP) and p > 0 and p >= share), reverse=True)
-            for _, other in others:
-                if self.guard_.is_safe(where, other, self.height_):
-                    return other
-            if self.config.guard_unheld:
-                tried = {mode, *(other for _, other in others)}
-                for other in nearest_modes(mode):
-                    if other not in tried and self.guard_.is_safe(where, other, self.height_):
-                        return other
-        return HELP
+        if share is None:
+            return HELP
+        held = sorted(((p, m) for m, p in probabilities.items() if m not in (mode, HELP) and p > 0 and p >= share),
+                      reverse=True)
+        candidates = [other for _, other in held]
+        if self.config.guard_unheld:
+            candidates += [other for other in nearest_modes(mode) if other not in candidates]
+        return next((other for other in candidates if self.guard_.is_safe(where, other, self.height_)), HELP)
 
     @property
     def particles(self) -> np.ndarray:

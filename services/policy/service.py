@@ -290,7 +290,7 @@ class PolicyService:
             self.log.info("%s (%s): call for help at pose %d of %s (majority %.2f)", state.robot, state.kind,
                           pose.seq, pose.episode, decision.majority)
         elif state.kind == "bayes" and decision.mode != decision.likeliest:
-            self.counters["steps_turned_aside"] += 1  # the step guard took another mode the particles hold
+            self.counters["steps_turned_aside"] += 1  # the step guard took another mode than the likeliest
         self.seq += 1
         now = time.time()
         belief = messages.Belief(state.robot, pose.episode, pose.seq, self.seq, now, decision.probabilities,
