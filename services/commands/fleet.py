@@ -7,7 +7,7 @@ the pose→command latency p50/p99 and the decisions per second. ``--kill-worker
 into the run and reports how long its robots waited for a survivor; ``--compare-workers`` runs the same episodes
 with one worker first. ``--json`` prints one object as the last line: ``{"robots", "workers", "episodes",
 "success", "collision", "help", "timeout", "latency_ms": {"p50", "p99"}, "decisions_per_s",
-"reassigned_after_kill_s", "double_answers", "ignored_not_current_pose", "per_robot", "per_worker", "phases",
+"reassigned_after_kill_s", "double_answers", "sent_again", "ignored_not_current_pose", "per_robot", "per_worker", "phases",
 ...}``.
 """
 
@@ -45,7 +45,7 @@ def report(result: dict) -> str:
     for phase in result["phases"]:
         lines.append(f"{phase['workers']} worker(s): {phase['decisions_per_s']} decisions/s, latency p50 "
                      f"{phase['latency_ms']['p50']} ms, p99 {phase['latency_ms']['p99']} ms, "
-                     f"{phase['double_answers']} double answers")
+                     f"{phase['double_answers']} double answers, {phase['sent_again']} sent again after a watchdog")
     if "speedup_vs_1_worker" in result:
         lines.append(f"speed-up over 1 worker: {result['speedup_vs_1_worker']}x")
     if result["reassigned_after_kill_s"] is not None:

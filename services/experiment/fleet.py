@@ -18,7 +18,9 @@ it drove got a command again, from a survivor.
 Latency is ``command.stamp − pose.stamp`` (both the wall clock of this host: the plant stamps the pose when the step
 ends, the worker its command when it is decided), over every command; a decision is the first command answering a
 pose, and a second one for the same pose is counted as a double answer (the plant ignores it and counts it too:
-``ignored_not_current_pose``).
+``ignored_not_current_pose``). The same command seen again is a resend after the plant's watchdog
+(``sent_again``): when the first one was only late, not lost, the plant ignores whichever comes second, so
+``ignored_not_current_pose`` can reach ``double_answers + sent_again`` and no more.
 """
 
 from __future__ import annotations
@@ -168,7 +170,7 @@ def _run_phase(session: zenoh.Session, robots: list[str], workers: list[str], op
 def _summary(phase: Phase, robots: list[str]) -> dict:
     """Outcomes, latency, decision rate, double answers and the time to reassignment of one phase."""
     outcomes = {robot: [log.outcome.kind for log in logs] for robot, logs in phase.logs.items()}
-    latencies, decisions, doubles = [], 0, 0
+    latencies, decisions, doubles, again = [], 0, 0, 0
     first_after_kill: dict[str, float] = {}
     for robot, logs in phase.logs.items():
         for log in logs:
@@ -181,6 +183,7 @@ def _summary(phase: Phase, robots: list[str]) -> dict:
                 if answered.get(command.pose_seq, decision) != decision:
                     doubles += 1
                 elif command.pose_seq in answered:
+                    again += 1
                     continue
                 latencies.append(command.stamp - stamps.get(command.pose_seq, command.stamp))
                 answered[command.pose_seq] = decision
@@ -203,6 +206,7 @@ def _summary(phase: Phase, robots: list[str]) -> dict:
                        "p99": round(float(np.percentile(latency_ms, 99)), 2)},
         "decisions": decisions, "seconds": round(phase.seconds, 2),
         "decisions_per_s": round(decisions / phase.seconds, 1), "double_answers": doubles,
+        "sent_again": again,
         "reassigned_after_kill_s": reassigned, "killed": phase.killed,
         "shares": shares, "outcomes": outcomes,
     }
@@ -260,6 +264,7 @@ def run_fleet(options: FleetOptions) -> dict:
         "robots": options.robots, "workers": options.workers,
         **{key: last[key] for key in ("episodes", "success", "collision", "help", "timeout", "latency_ms",
                                       "decisions_per_s", "reassigned_after_kill_s", "double_answers")},
+        "sent_again": sum(summary["sent_again"] for summary in summaries),
         "ignored_not_current_pose": sum(c.get("ignored_not_current_pose", 0) for c in plant_counters.values()),
         "course": options.course, "runs": options.runs, "policy": options.policy, "model_id": model_id,
         "per_robot": {robot: {"outcomes": last["outcomes"][robot],
