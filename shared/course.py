@@ -36,7 +36,8 @@ A course file is TOML::
 
 ``Course.from_dict`` validates everything and raises ValueError naming the field and what was expected. Reading
 course files (a path, or a course shipped with mimic) is the services' side: ``services.courses``.
-The geometry helpers at the top of this module are vectorised numpy and shared by the sim and the expert.
+The geometry helpers at the top of this module are vectorised numpy, the footprint clearance their compiled (numba)
+form, and they are shared by the sim, the expert and the policy's step guard.
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ import math
 import tomllib
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy import ndimage
 
@@ -111,6 +113,72 @@ def footprint(poses, length: float, width: float) -> np.ndarray:
     x = poses[..., 0][..., None] + local[:, 0] * cos_t - local[:, 1] * sin_t
     y = poses[..., 1][..., None] + local[:, 0] * sin_t + local[:, 1] * cos_t
     return np.stack([x, y], axis=-1)
+
+
+@numba.njit(cache=True)
+def _point_segment_gap(px, py, ax, ay, bx, by) -> float:
+    """``point_segment_distance`` for one point and one segment."""
+    abx, aby = bx - ax, by - ay
+    length_sq = abx * abx + aby * aby
+    t = ((px - ax) * abx + (py - ay) * aby) / (length_sq if length_sq > 0 else 1.0)
+    t = min(max(t, 0.0), 1.0)
+    dx, dy = px - (ax + t * abx), py - (ay + t * aby)
+    return math.sqrt(dx * dx + dy * dy)
+
+
+@numba.njit(cache=True)
+def _segment_gap(p1x, p1y, p2x, p2y, q1x, q1y, q2x, q2y) -> float:
+    """``segment_distance`` for one pair of segments."""
+    d1 = (q2x - q1x) * (p1y - q1y) - (q2y - q1y) * (p1x - q1x)
+    d2 = (q2x - q1x) * (p2y - q1y) - (q2y - q1y) * (p2x - q1x)
+    d3 = (p2x - p1x) * (q1y - p1y) - (p2y - p1y) * (q1x - p1x)
+    d4 = (p2x - p1x) * (q2y - p1y) - (p2y - p1y) * (q2x - p1x)
+    if d1 * d2 < 0 and d3 * d4 < 0:
+        return 0.0
+    return min(min(_point_segment_gap(p1x, p1y, q1x, q1y, q2x, q2y), _point_segment_gap(p2x, p2y, q1x, q1y, q2x, q2y)),
+               min(_point_segment_gap(q1x, q1y, p1x, p1y, p2x, p2y), _point_segment_gap(q2x, q2y, p1x, p1y, p2x, p2y)))
+
+
+@numba.njit(cache=True)
+def _inside(px, py, corners, start, stop) -> bool:
+    """``points_in_polygon`` for one point and the polygon ``corners[start:stop]``."""
+    crossings = 0
+    for i in range(start, stop):
+        j = i + 1 if i + 1 < stop else start
+        ax, ay, bx, by = corners[i, 0], corners[i, 1], corners[j, 0], corners[j, 1]
+        if (ay > py) != (by > py) and px < ax + (py - ay) * (bx - ax) / (by - ay):
+            crossings += 1
+    return crossings % 2 == 1
+
+
+@numba.njit(cache=True)
+def _polygon_gaps(polys, starts, ends, radii, vertices, corners, offsets, within):
+    """Per polygon of ``polys`` (n, k, 2): its distance to the edges (minus their radii), at most ``within``, 0 if
+    it overlaps an obstacle (one of the obstacles' vertices inside it, or one of its corners inside an obstacle
+    polygon); the compiled form of the numpy helpers above, one pass per polygon."""
+    n, k = polys.shape[0], polys.shape[1]
+    out = np.empty(n)
+    for i in range(n):
+        poly = polys[i]
+        gap = np.inf
+        for j in range(k):
+            nxt = j + 1 if j + 1 < k else 0
+            for e in range(starts.shape[0]):
+                d = _segment_gap(poly[j, 0], poly[j, 1], poly[nxt, 0], poly[nxt, 1],
+                                 starts[e, 0], starts[e, 1], ends[e, 0], ends[e, 1]) - radii[e]
+                gap = min(gap, d)
+        gap = min(max(gap, 0.0), within)
+        overlap = False
+        for v in range(vertices.shape[0]):
+            if _inside(vertices[v, 0], vertices[v, 1], poly, 0, k):
+                overlap = True
+                break
+        for p in range(offsets.shape[0] - 1):
+            for j in range(k):
+                if not overlap and _inside(poly[j, 0], poly[j, 1], corners, offsets[p], offsets[p + 1]):
+                    overlap = True
+        out[i] = 0.0 if overlap else gap
+    return out
 
 
 def polygon_self_intersects(polygon) -> bool:
@@ -217,6 +285,8 @@ class _Obstacles:
     edge_radius: np.ndarray  # (m,) half wall thickness, 0 for polygon edges
     vertices: np.ndarray  # (v, 2) wall points and polygon corners
     polygons: tuple[np.ndarray, ...]
+    polygon_points: np.ndarray  # (p, 2) the polygons' corners, one after the other
+    polygon_offsets: np.ndarray  # (len(polygons) + 1,) where each polygon's corners start in polygon_points
 
 
 # --------------------------------------------------------------------------------------------------
@@ -445,26 +515,10 @@ class Course:
     def _clearance_to(polygons, obstacles: _Obstacles, within: float | None) -> np.ndarray:
         polys = np.asarray(polygons, dtype=float)
         lead = polys.shape[:-2]
-        polys = polys.reshape((-1,) + polys.shape[-2:])
-        starts, ends, radii, vertices = obstacles.edge_start, obstacles.edge_end, obstacles.edge_radius, obstacles.vertices
-        if within is not None:
-            # An edge farther than (reach + within) from the centre of all vertices is farther than within.
-            centre = polys.reshape(-1, 2).mean(axis=0)
-            reach = float(np.max(np.linalg.norm(polys - centre, axis=-1)))
-            near = point_segment_distance(centre, starts, ends) - radii <= reach + within
-            starts, ends, radii = starts[near], ends[near], radii[near]
-            vertices = vertices[np.linalg.norm(vertices - centre, axis=1) <= reach]
-        if len(starts):
-            a, b = polys[:, :, None, :], np.roll(polys, -1, axis=1)[:, :, None, :]
-            gap = np.maximum((segment_distance(a, b, starts, ends) - radii).min(axis=(1, 2)), 0.0)
-        else:
-            gap = np.full(len(polys), np.inf)
-        if within is not None:
-            gap = np.minimum(gap, within)
-        overlap = np.any(points_in_polygon(vertices[None, :, :], polys[:, None, :, :]), axis=1)
-        for obstacle in obstacles.polygons:
-            overlap |= np.any(points_in_polygon(polys, obstacle), axis=1)
-        return np.where(overlap, 0.0, gap).reshape(lead)
+        flat = np.ascontiguousarray(polys.reshape((-1,) + polys.shape[-2:]))
+        gap = _polygon_gaps(flat, obstacles.edge_start, obstacles.edge_end, obstacles.edge_radius, obstacles.vertices,
+                            obstacles.polygon_points, obstacles.polygon_offsets, np.inf if within is None else within)
+        return gap.reshape(lead)
 
     def footprint(self, poses) -> np.ndarray:
         """Corners (..., 4, 2) of the robot's rectangle at poses (..., 3)."""
@@ -489,7 +543,10 @@ class Course:
             ends.append(np.roll(poly, -1, axis=0))
             radii.append(np.zeros(len(poly)))
             vertices.append(poly)
-        return _Obstacles(np.vstack(starts), np.vstack(ends), np.concatenate(radii), np.vstack(vertices), tuple(polygons))
+        offsets = np.cumsum([0] + [len(poly) for poly in polygons]).astype(np.int64)
+        points = np.vstack(polygons) if polygons else np.zeros((0, 2))
+        return _Obstacles(np.vstack(starts), np.vstack(ends), np.concatenate(radii), np.vstack(vertices),
+                          tuple(polygons), np.ascontiguousarray(points, dtype=float), offsets)
 
     def _validate_layout(self) -> None:
         margin = self.gait.half_diagonal

@@ -31,6 +31,39 @@ def edited(data, **changes):
 # ---------------------------------------------------------------- geometry helpers
 
 
+def _reference_clearance(course, poses, height, within=None):
+    """The footprint clearance from the vectorised numpy helpers, every edge and polygon examined."""
+    polys = course.footprint(poses)
+    walls = [(w.points[:-1], w.points[1:], 0.5 * w.thickness) for w in course.walls]
+    polygons = list(course.low) + (list(course.overhead) if height == "high" else [])
+    edges = walls + [(p, np.roll(p, -1, axis=0), 0.0) for p in polygons]
+    a, b = polys[:, :, None, :], np.roll(polys, -1, axis=1)[:, :, None, :]
+    gap = np.full(len(polys), np.inf)
+    for starts, ends, radius in edges:
+        gap = np.minimum(gap, (geo.segment_distance(a, b, starts, ends) - radius).min(axis=(1, 2)))
+    gap = np.maximum(gap, 0.0) if within is None else np.minimum(np.maximum(gap, 0.0), within)
+    vertices = np.vstack([w.points for w in course.walls] + polygons)
+    overlap = np.any(geo.points_in_polygon(vertices[None, :, :], polys[:, None, :, :]), axis=1)
+    for polygon in polygons:
+        overlap |= np.any(geo.points_in_polygon(polys, polygon), axis=1)
+    return np.where(overlap, 0.0, gap)
+
+
+@pytest.mark.parametrize("name", shipped_courses())
+def test_the_compiled_footprint_clearance_is_the_numpy_helpers(name):
+    course = load_course(name)
+    xmin, ymin, xmax, ymax = course.bounds
+    rng = np.random.default_rng(3)
+    poses = np.column_stack([rng.uniform(xmin, xmax, 400), rng.uniform(ymin, ymax, 400), rng.uniform(-np.pi, np.pi, 400)])
+    for height in ("high", "low"):
+        expected = _reference_clearance(course, poses, height)
+        assert np.any(expected == 0.0) and np.any(expected > 0.1)  # both overlaps and open floor are checked
+        np.testing.assert_allclose(course.clearance(poses, height), expected, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(course.clearance(poses, height, within=0.05),
+                                   _reference_clearance(course, poses, height, within=0.05), rtol=0, atol=1e-12)
+    assert course.clearance(poses[:6].reshape(2, 3, 3), "low").shape == (2, 3)
+
+
 def test_points_in_polygon_handles_concave_shapes():
     l_shape = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], dtype=float)
     points = np.array([[0.5, 0.5], [1.5, 0.5], [0.5, 1.5], [1.5, 1.5], [3.0, 0.5]])
