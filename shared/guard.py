@@ -5,6 +5,7 @@
     guard.observe(before, mode, after)       # a measured step: how far the robot strayed from its nominal step
     guard.margin_                            # metres a step must keep from obstacles, from the steps seen so far
     guard.is_safe(pose, mode, height)        # the step of ``mode`` from ``pose`` keeps the margin
+    guard.is_safe(pose, mode, height, lookahead=True)   # ... and some step from where it ends keeps it too
     step_is_safe(clearance, mode, height, margin)   # the rule itself, shared with the scripted expert
 
 A data-driven policy imitates the demonstrations' route, but its imitation error is larger than the room the
@@ -16,6 +17,13 @@ expert checks) and applies the expert's rule (``step_is_safe``): keep the margin
 step's gait height, mid-step and at its end, and never stand up closer than the margin to an obstacle overhead.
 The expert, who knows where it is, may also back away from closer than the margin; the guard may not: a step
 along a wall that ends a few millimetres farther from it is no safer under slip.
+
+Under slip a robot can keep the margin step after step and still walk itself into a corner: a step along or
+towards a wall that ends just outside the margin leaves, from there, no step that keeps it (every one ends
+nearer the wall, or turns away too little). With ``lookahead`` a step passes only if, from where its slip-free
+step ends, at that gait height, at least one step passes too, at the margin widened by one standard deviation of
+the step error (the robot may well end that much nearer than the slip-free step): the policy is told a step
+leads into a dead end while a step that turns away is still open to it.
 
 The margin is what the nominal step leaves out: ``sigmas`` standard deviations of the footprint's error, from
 the errors of the steps measured in this episode (forward, lateral and heading residuals against the nominal
@@ -79,16 +87,43 @@ class StepGuard:
         self.steps_ += 1
 
     @property
+    def step_std_(self) -> float:
+        """Metres: the standard deviation of the footprint's step error, from the steps seen so far."""
+        forward, lateral, heading = self.squares_ / self.steps_
+        return math.sqrt(forward + lateral + self.course.gait.half_diagonal ** 2 * heading)
+
+    @property
     def margin_(self) -> float:
         """Metres a step keeps from obstacles: ``sigmas`` standard deviations of the footprint's step error."""
-        forward, lateral, heading = self.squares_ / self.steps_
-        return self.sigmas * math.sqrt(forward + lateral + self.course.gait.half_diagonal ** 2 * heading)
+        return self.sigmas * self.step_std_
 
-    def is_safe(self, pose, mode: int, height: str) -> bool:
-        """The rule (``step_is_safe``) for the slip-free step of ``mode`` from ``pose``, the robot at ``height``."""
+    def is_safe(self, pose, mode: int, height: str, lookahead: bool = False) -> bool:
+        """The rule (``step_is_safe``) for the slip-free step of ``mode`` from ``pose``, the robot at ``height``;
+        with ``lookahead``, some step from where that step ends must pass it too (module docstring)."""
         if height not in gait.HEIGHTS:
             raise ValueError(f"height must be one of {gait.HEIGHTS}, got {height!r}")
         margin = self.margin_
-        clearance = self.course.clearance(gait.step_poses(pose, (mode,), self.course.gait)[0], gait.height_of(mode),
-                                          within=2.0 * margin + 1e-3)
-        return step_is_safe(clearance, mode, height, margin)
+        ahead = margin + self.step_std_  # the robot may end a standard deviation nearer than the slip-free step
+        height_then = gait.height_of(mode)
+        # ending farther than this from everything, the straight step from there passes at ``ahead``: a footprint
+        # moved by d comes at most d nearer
+        room = ahead + self.course.gait.nominal_step(gait.walk_mode(height_then, 0))[0]
+        clearance = self._clearances(pose, (mode,), max(2.0 * margin, room) if lookahead else 2.0 * margin)[0]
+        if not step_is_safe(clearance, mode, height, margin):
+            return False
+        if not lookahead or clearance[-1] > room:
+            return True
+        end = gait.nominal_pose(pose, mode, self.course.gait)
+        heights = sorted(gait.HEIGHTS, key=lambda h: h != height_then)  # the same gait first: it mostly passes
+        for then in heights:
+            modes = [m for m in gait.WALK_MODES if gait.height_of(m) == then]
+            clearances = self._clearances(end, modes, 2.0 * ahead)
+            if any(step_is_safe(c, m, height_then, ahead) for c, m in zip(clearances, modes)):
+                return True
+        return False
+
+    def _clearances(self, pose, modes, within: float) -> np.ndarray:
+        """(len(modes), 3) clearances of the slip-free steps of ``modes`` (all of one gait height) from ``pose``;
+        anything beyond ``within`` comes back as ``within``."""
+        return self.course.clearance(gait.step_poses(pose, modes, self.course.gait), gait.height_of(modes[0]),
+                                     within=within + 1e-3)

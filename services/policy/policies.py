@@ -99,6 +99,9 @@ class BayesConfig:
     #: when no mode the particles hold passes (and guard_fallback is not None), the guard takes the walking mode
     #: nearest the likeliest one whose step it passes (gait.nearest_modes), before it calls for help
     guard_unheld: bool = False
+    #: a step passes the guard only if some step from where it ends passes too (shared/guard.py); the guard then
+    #: tries every candidate so, and only when none leaves a step open, the first that passes alone
+    guard_lookahead: bool = True
     seed: int | None = 0
 
     def __post_init__(self) -> None:
@@ -121,8 +124,9 @@ class BayesConfig:
         _check_in("coverage_scale_guarded", self.coverage_scale_guarded, 1.0, 10.0)
         _check_in("guard_sigmas", self.guard_sigmas, 0.0, 10.0, optional=True)
         _check_in("guard_fallback", self.guard_fallback, 0.0, 1.0, optional=True)
-        if not isinstance(self.guard_unheld, bool):
-            raise ValueError(f"guard_unheld must be a bool, got {self.guard_unheld!r}")
+        for name in ("guard_unheld", "guard_lookahead"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         lag = self.max_measurement_lag
         if isinstance(lag, bool) or not isinstance(lag, int) or not 0 <= lag <= 100:
             raise ValueError(f"max_measurement_lag must be an int in [0, 100], got {lag!r}")
@@ -168,7 +172,8 @@ class BayesPolicy:
     would come closer to an obstacle of the episode's course than ``BayesConfig.guard_sigmas`` standard deviations
     of the step error measured so far (``clearance``, shared/guard.py; only when ``reset`` is given the course's
     map; first it tries the likeliest other mode that holds ``BayesConfig.guard_fallback`` of the particles and
-    whose step it passes, then, with ``BayesConfig.guard_unheld``, the nearest mode whose step it passes). With the
+    whose step it passes, then, with ``BayesConfig.guard_unheld``, the nearest mode whose step it passes; with
+    ``BayesConfig.guard_lookahead`` it prefers, among those, a step that leaves a step open after it). With the
     guard on, the coverage rule, there for the collisions it cannot see, is left for what only it sees, a robot far
     out of the demonstrations: it applies ``coverage_scale_guarded`` times beyond its threshold."""
 
@@ -236,20 +241,21 @@ class BayesPolicy:
         return result
 
     def _safe_mode(self, where: np.ndarray, mode: int, probabilities: dict[int, float]) -> int:
-        """``mode`` if the guard passes its step from ``where``; else the likeliest other mode whose step it passes
-        and that holds at least ``guard_fallback`` of the particles; else (``guard_unheld``) the first of
-        ``gait.nearest_modes(mode)`` whose step it passes; else HELP."""
-        if self.guard_.is_safe(where, mode, self.height_):
-            return mode
+        """The first candidate whose step the guard passes from ``where``: ``mode``, then the other modes that hold
+        at least ``guard_fallback`` of the particles, likeliest first, then (``guard_unheld``) the rest in
+        ``gait.nearest_modes(mode)`` order; with ``guard_lookahead``, first the first that leaves a step open
+        after it; HELP when none passes."""
         share = self.config.guard_fallback
-        if share is None:
-            return HELP
-        held = sorted(((p, m) for m, p in probabilities.items() if m not in (mode, HELP) and p > 0 and p >= share),
-                      reverse=True)
-        candidates = [other for _, other in held]
-        if self.config.guard_unheld:
-            candidates += [other for other in nearest_modes(mode) if other not in candidates]
-        return next((other for other in candidates if self.guard_.is_safe(where, other, self.height_)), HELP)
+        candidates = [mode]
+        if share is not None:
+            held = sorted(((p, m) for m, p in probabilities.items() if m not in (mode, HELP) and p > 0 and p >= share),
+                          reverse=True)
+            candidates += [other for _, other in held]
+            if self.config.guard_unheld:
+                candidates += [other for other in nearest_modes(mode) if other not in candidates]
+        tiers = (True, False) if self.config.guard_lookahead else (False,)
+        return next((other for lookahead in tiers for other in candidates
+                     if self.guard_.is_safe(where, other, self.height_, lookahead=lookahead)), HELP)
 
     @property
     def particles(self) -> np.ndarray:

@@ -60,6 +60,24 @@ def test_a_step_into_a_wall_is_refused_and_one_along_the_corridor_is_not(course)
         guard.is_safe(back, gait.HS, "middle")
 
 
+def test_with_lookahead_a_step_into_a_dead_end_is_refused_while_a_turn_away_is_not(course):
+    guard = StepGuard(course, sigmas=2.0)
+    params = course.gait
+    wall_x = 2.6
+
+    def facing_the_wall(room):
+        """Facing the wall at the first corridor's end; the straight step ends ``room`` outside the margin."""
+        return np.array([wall_x - 0.025 - params.robot_length / 2 - params.step_length - guard.margin_ - room,
+                         0.475, 0.0])
+
+    cornered = facing_the_wall(0.02)
+    assert guard.is_safe(cornered, gait.HS, "high")  # the step alone keeps the margin
+    assert not guard.is_safe(cornered, gait.HS, "high", lookahead=True)  # but from its end every step closes in
+    assert guard.is_safe(cornered, gait.HR, "high", lookahead=True)  # a turn leaves room to go on
+    assert guard.is_safe(facing_the_wall(0.2), gait.HS, "high", lookahead=True)
+    assert guard.step_std_ == pytest.approx(guard.margin_ / 2.0)
+
+
 def test_standing_up_under_the_pipe_rack_is_refused(course):
     guard = StepGuard(course, sigmas=2.0)
     rack = course.overhead[0]

@@ -160,7 +160,7 @@ def test_config_and_factory_validation(policies):
 @pytest.mark.parametrize("setting, value", [("coverage_scale_guarded", 0.5), ("coverage_scale_guarded", None),
                                             ("guard_sigmas", -1.0), ("guard_sigmas", True),
                                             ("guard_fallback", 1.5), ("guard_fallback", "any"),
-                                            ("guard_unheld", 1)])
+                                            ("guard_unheld", 1), ("guard_lookahead", None)])
 def test_fail_safe_settings_out_of_range_are_refused(setting, value):
     with pytest.raises(ValueError, match=f"{setting} must be"):
         BayesConfig(**{setting: value})
@@ -514,6 +514,21 @@ def test_with_no_held_mode_safe_the_guard_takes_the_nearest_mode_it_passes(cours
     assert policy._safe_mode(where, gait.LS, {gait.LS: 0.6, gait.LR: 0.4}) == gait.LR  # a held mode first
     unheld_off, _ = _at_the_11th_pose(policies, demos, blocked, guard_unheld=False)
     assert unheld_off._safe_mode(where, gait.LS, {gait.LS: 1.0}) == gait.HELP
+
+
+def test_with_lookahead_the_guard_prefers_a_mode_that_leaves_a_step_open(course, policies, demos):
+    policy, _ = _at_the_11th_pose(policies, demos, course)  # in the low gait, under the rack
+    guard, params = policy.guard_, course.gait
+    # facing the wall that ends the first corridor (x = 2.6, 5 cm thick): a straight step ends 2 cm outside the
+    # margin, and from there every step closes in on the wall
+    cornered = np.array([2.6 - 0.025 - params.robot_length / 2 - params.nominal_step(gait.LS)[0] - guard.margin_
+                         - 0.02, 0.475, 0.0])
+    assert guard.is_safe(cornered, gait.LS, "low") and not guard.is_safe(cornered, gait.LS, "low", lookahead=True)
+    assert guard.is_safe(cornered, gait.LR, "low", lookahead=True)
+    assert policy._safe_mode(cornered, gait.LS, {gait.LS: 0.7, gait.LR: 0.3}) == gait.LR  # the turn, though less likely
+    assert policy._safe_mode(cornered, gait.LS, {gait.LS: 1.0}) == gait.LS  # nothing held leaves room: it still steps
+    one_step, _ = _at_the_11th_pose(policies, demos, course, guard_lookahead=False)
+    assert one_step._safe_mode(cornered, gait.LS, {gait.LS: 0.7, gait.LR: 0.3}) == gait.LS
 
 
 def _course_map_service(answers):
