@@ -4,7 +4,8 @@
 
 Set-up: the default training preset ("hexapod", shared/training.py) on 10 expert demonstrations of the course and
 ``BayesConfig()`` (300 particles, "sample" propagation). Each repeat replays the measured poses of the first
-demonstration through a fresh policy and times every ``act``. Rows, all in the same run:
+demonstration through a fresh policy and times every ``act``; the rows take turns, one replay each, so a busy spell
+of the machine slows them alike. Rows, all in the same run:
 
 * ``current``: the preset and config as they are (moves applied where the robot is, the coverage fail-safe and
   the step guard on the course's map on);
