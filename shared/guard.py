@@ -21,8 +21,8 @@ along a wall that ends a few millimetres farther from it is no safer under slip.
 Under slip a robot can keep the margin step after step and still walk itself into a corner: a step along or
 towards a wall that ends just outside the margin leaves, from there, no step that keeps it (every one ends
 nearer the wall, or turns away too little). With ``lookahead`` a step passes only if, from where its slip-free
-step ends, at that gait height, at least one step passes too, at the margin widened by one standard deviation of
-the step error (the robot may well end that much nearer than the slip-free step): the policy is told a step
+step ends, at least one step passes too (at either gait height, rising or lowering by the usual rule), at the
+margin widened by one standard deviation of the step error (the robot may well end that much nearer than the slip-free step): the policy is told a step
 leads into a dead end while a step that turns away is still open to it.
 
 The margin is what the nominal step leaves out: ``sigmas`` standard deviations of the footprint's error, from
