@@ -152,14 +152,31 @@ def _inside(px, py, corners, start, stop) -> bool:
 
 
 @numba.njit(cache=True)
+def _overlaps(poly, vertices, corners, offsets) -> bool:
+    """Whether ``poly`` (k, 2) overlaps an obstacle: one of the obstacles' vertices inside it, or one of its corners
+    inside an obstacle polygon (``corners[offsets[p]:offsets[p + 1]]``)."""
+    k = poly.shape[0]
+    for v in range(vertices.shape[0]):
+        if _inside(vertices[v, 0], vertices[v, 1], poly, 0, k):
+            return True
+    for p in range(offsets.shape[0] - 1):
+        for j in range(k):
+            if _inside(poly[j, 0], poly[j, 1], corners, offsets[p], offsets[p + 1]):
+                return True
+    return False
+
+
+@numba.njit(cache=True)
 def _polygon_gaps(polys, starts, ends, radii, vertices, corners, offsets, within):
     """Per polygon of ``polys`` (n, k, 2): its distance to the edges (minus their radii), at most ``within``, 0 if
-    it overlaps an obstacle (one of the obstacles' vertices inside it, or one of its corners inside an obstacle
-    polygon); the compiled form of the numpy helpers above, one pass per polygon."""
+    it overlaps an obstacle; the compiled form of the numpy helpers above, one pass per polygon."""
     n, k = polys.shape[0], polys.shape[1]
     out = np.empty(n)
     for i in range(n):
         poly = polys[i]
+        if _overlaps(poly, vertices, corners, offsets):
+            out[i] = 0.0
+            continue
         gap = np.inf
         for j in range(k):
             nxt = j + 1 if j + 1 < k else 0
@@ -167,17 +184,7 @@ def _polygon_gaps(polys, starts, ends, radii, vertices, corners, offsets, within
                 d = _segment_gap(poly[j, 0], poly[j, 1], poly[nxt, 0], poly[nxt, 1],
                                  starts[e, 0], starts[e, 1], ends[e, 0], ends[e, 1]) - radii[e]
                 gap = min(gap, d)
-        gap = min(max(gap, 0.0), within)
-        overlap = False
-        for v in range(vertices.shape[0]):
-            if _inside(vertices[v, 0], vertices[v, 1], poly, 0, k):
-                overlap = True
-                break
-        for p in range(offsets.shape[0] - 1):
-            for j in range(k):
-                if not overlap and _inside(poly[j, 0], poly[j, 1], corners, offsets[p], offsets[p + 1]):
-                    overlap = True
-        out[i] = 0.0 if overlap else gap
+        out[i] = min(max(gap, 0.0), within)
     return out
 
 
@@ -493,8 +500,7 @@ class Course:
 
     def polygon_clearance(self, polygons, height: str, within: float | None = None) -> np.ndarray:
         """Distance (m) from polygons (..., k, 2) to everything that stops the ``height`` gait; 0 if touching.
-        With ``within``, only geometry that close is examined and larger distances come back as ``within``
-        (much faster for queries around one spot)."""
+        With ``within``, larger distances come back as ``within``."""
         if height not in HEIGHTS:
             raise ValueError(f"height must be one of {HEIGHTS}, got {height!r}")
         return self._clearance_to(polygons, self._obstacles[height], within)

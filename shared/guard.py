@@ -102,13 +102,14 @@ class StepGuard:
         with ``lookahead``, some step from where that step ends must pass it too (module docstring)."""
         if height not in gait.HEIGHTS:
             raise ValueError(f"height must be one of {gait.HEIGHTS}, got {height!r}")
-        margin = self.margin_
-        ahead = margin + self.step_std_  # the robot may end a standard deviation nearer than the slip-free step
+        std = self.step_std_
+        margin = self.sigmas * std
+        ahead = margin + std  # the robot may end a standard deviation nearer than the slip-free step
         height_then = gait.height_of(mode)
         # ending farther than this from everything, the straight step from there passes at ``ahead``: a footprint
         # moved by d comes at most d nearer
         room = ahead + self.course.gait.nominal_step(gait.walk_mode(height_then, 0))[0]
-        clearance = self._clearances(pose, (mode,), max(2.0 * margin, room) if lookahead else 2.0 * margin)[0]
+        clearance = self._clearances(pose, (mode,))[0]
         if not step_is_safe(clearance, mode, height, margin):
             return False
         if not lookahead or clearance[-1] > room:
@@ -117,13 +118,11 @@ class StepGuard:
         heights = sorted(gait.HEIGHTS, key=lambda h: h != height_then)  # the same gait first: it mostly passes
         for then in heights:
             modes = [m for m in gait.WALK_MODES if gait.height_of(m) == then]
-            clearances = self._clearances(end, modes, 2.0 * ahead)
+            clearances = self._clearances(end, modes)
             if any(step_is_safe(c, m, height_then, ahead) for c, m in zip(clearances, modes)):
                 return True
         return False
 
-    def _clearances(self, pose, modes, within: float) -> np.ndarray:
-        """(len(modes), 3) clearances of the slip-free steps of ``modes`` (all of one gait height) from ``pose``;
-        anything beyond ``within`` comes back as ``within``."""
-        return self.course.clearance(gait.step_poses(pose, modes, self.course.gait), gait.height_of(modes[0]),
-                                     within=within + 1e-3)
+    def _clearances(self, pose, modes) -> np.ndarray:
+        """(len(modes), 3) clearances of the slip-free steps of ``modes`` (all of one gait height) from ``pose``."""
+        return self.course.clearance(gait.step_poses(pose, modes, self.course.gait), gait.height_of(modes[0]))
