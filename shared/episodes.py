@@ -14,7 +14,8 @@ have, stamps each pose and event with it and numbers the poses within the episod
 and the pose it answers, and the plant executes only the one answering its current pose. So a follower needs
 no clock and no settle time: a pose of the running episode that was not answered yet is answered once; anything
 naming another episode is not. A pose may overtake its episode's ``reset`` event (they come from two
-publishers): the latest pose of an episode not yet announced is held and released by that episode's reset.
+publishers): the latest pose of an episode not yet announced is held and released by that episode's reset. A pose
+may also come after the next episode's reset: a pose of an episode that has ended is stale and dropped.
 Only the plant's reset event starts an episode, so a pose with a made-up episode id or seq can occupy at most the
 one held slot and changes nothing for later episodes.
 
@@ -28,6 +29,7 @@ The tracker is pure state (no clock, no I/O); teleop, policy and logger each kee
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -56,6 +58,10 @@ class Episode:
         )
 
 
+#: how many ended episodes a tracker remembers, to tell a late pose of one from a pose of an episode to come
+PAST_EPISODES_KEPT = 16
+
+
 class EpisodeTracker:
     """The episodes of one robot: the current one, whether it is running, the last pose answered in it."""
 
@@ -66,10 +72,14 @@ class EpisodeTracker:
         self._answered: int | None = None
         self._sent: messages.ModeCommand | None = None
         self._held: messages.Pose | None = None
+        #: the ids of the episodes that ran before the current one, newest last (a late pose of one is stale)
+        self._past: deque[str] = deque(maxlen=PAST_EPISODES_KEPT)
 
     def on_event(self, event: messages.Event) -> Episode | None:
         """Follow a plant event; returns the new ``Episode`` when ``event`` is a reset."""
         if event.kind == "reset":
+            if self.current is not None:
+                self._past.append(self.current.id)
             self.current = Episode.from_reset(event)
             self.running, self.outcome, self._answered, self._sent = True, None, None, None
             return self.current
@@ -82,10 +92,16 @@ class EpisodeTracker:
     def is_current(self, episode: str) -> bool:
         return self.current is not None and episode == self.current.id
 
+    def is_past(self, episode: str) -> bool:
+        """True for an episode that ran before the current one (of the last ``PAST_EPISODES_KEPT``)."""
+        return episode in self._past and not self.is_current(episode)
+
     def on_pose(self, pose: messages.Pose) -> bool:
         """True when ``pose`` is to be answered now: a pose of the running episode other than the one answered
         last (the plant's re-publications of a pose keep its seq). A pose of an episode not announced yet is
         held for ``release_held``."""
+        if self.is_past(pose.episode):
+            return False  # a late pose of an episode that has ended: stale, not to be held
         if not self.is_current(pose.episode):
             self._held = pose  # perhaps the first pose of an episode whose reset is still on its way
             return False

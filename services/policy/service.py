@@ -226,7 +226,8 @@ class PolicyService:
         if state is None or state.handed_over:
             return []
         if not state.tracker.on_pose(pose):
-            if not state.tracker.is_current(pose.episode) and state.asked != pose.episode:
+            unknown = not state.tracker.is_current(pose.episode) and not state.tracker.is_past(pose.episode)
+            if unknown and state.asked != pose.episode:
                 # its reset went by before this process listened (at any pose, the first one too): ask the plant
                 state.asked = pose.episode
                 self.lookups.append(pose.robot)

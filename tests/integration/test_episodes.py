@@ -139,5 +139,5 @@ def test_a_running_policy_hot_swaps_to_a_model_of_100_demonstrations_between_epi
         assert int(episode.outcome.detail["steps"]) >= 10 and {c.source for c in episode.commands} == {"policy"}
         assert _policy_robot(bus)["model_id"] == big
         report = stats(bus, "policy")
-        assert report["counters"]["models_loaded"] == 2 and report["rejected_total"] == 0
+        assert report["counters"]["models_loaded"] == 2 and report["rejected"] == {}  # what was rejected, on failure
         assert report["inbox_oversize"] == 0 and report["inbox_dropped"] == 0

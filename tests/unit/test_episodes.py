@@ -48,6 +48,17 @@ def test_poses_of_other_episodes_are_never_answered():
     assert tracker.on_pose(pose(0, "new-1"))
 
 
+def test_a_late_pose_of_the_episode_before_is_stale_and_not_held():
+    tracker = EpisodeTracker()
+    tracker.on_event(event("reset", "p1-1"))
+    tracker.on_event(event("reset", "p1-2"))
+    assert not tracker.on_pose(pose(0, "p1-3"))    # the next episode's first pose, its reset on the way
+    assert tracker.is_past("p1-1") and not tracker.is_past("p1-2") and not tracker.is_past("p1-3")
+    assert not tracker.on_pose(pose(9, "p1-1"))    # a late pose of the episode before
+    tracker.on_event(event("reset", "p1-3"))
+    assert tracker.release_held() == pose(0, "p1-3")  # the late pose did not take the held slot
+
+
 def test_an_absurd_seq_changes_nothing_for_the_poses_after_it():
     tracker = EpisodeTracker()
     tracker.on_event(event("reset"))

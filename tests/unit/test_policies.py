@@ -444,6 +444,16 @@ def test_service_joins_only_the_episode_it_asked_its_plant_about(policies, demos
     assert service.counters["joined_mid_episode"] == 1
 
 
+def test_service_does_not_ask_its_plant_about_a_late_pose_of_an_episode_that_has_ended(policies, demos):
+    service = _service()
+    service.on_model("mimic/models/m-1", policies.bundle.to_bytes(), _announced("m-1", policies.bundle.to_bytes()))
+    z = demos.pairs[0][0][5]
+    service.on_event(_reset("hex1", episode="p-1"))
+    service.on_event(_reset("hex1", episode="p-2"))
+    assert service.on_pose(_pose("hex1", 5, z, episode="p-1")) == [] and service.lookups == []
+    assert service.on_pose(_pose("hex1", 5, z, episode="p-3")) == [] and service.lookups == ["hex1"]
+
+
 def _crate_past_the_step(course, pose, mode):
     """``course`` with a crate dropped 1 cm past the front of the slip-free step of ``mode`` from ``pose``."""
     x, y, theta = gait.nominal_pose(pose, mode)
