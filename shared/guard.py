@@ -6,6 +6,7 @@
     guard.margin_                            # metres a step must keep from obstacles, from the steps seen so far
     guard.is_safe(pose, mode, height)        # the step of ``mode`` from ``pose`` keeps the margin
     guard.is_safe(pose, mode, height, lookahead=True)   # ... and some step from where it ends keeps it too
+    guard.is_safe(pose, mode, height, unmeasured=3)     # ``pose`` dead-reckoned over 3 unmeasured steps
     step_is_safe(clearance, mode, height, margin)   # the rule itself, shared with the scripted expert
 
 A data-driven policy imitates the demonstrations' route, but its imitation error is larger than the room the
@@ -29,6 +30,14 @@ The margin is what the nominal step leaves out: ``sigmas`` standard deviations o
 the errors of the steps measured in this episode (forward, lateral and heading residuals against the nominal
 step; the heading error moves a corner by the body's half diagonal), pooled with ``prior_steps`` steps of the
 gait's nominal slip. A robot that slips more than its gait says gets a wider margin within a few steps.
+
+Without a measurement (occluded, dropped, or too late) the step is checked from a pose dead-reckoned with the
+gait's slip-free steps of the modes executed since the last measurement, not from the filter's estimate: the
+learned state model predicts from the demonstrated moves near the estimate, which head the demonstrations' way
+even where the robot does not (README, "Without a measurement"). The errors of the ``k`` dead-reckoned steps and
+of the checked step add up: ``n = k + 1`` steps of forward and lateral error, ``n`` of heading error at the body's
+half diagonal, and each heading error turns every later step (``step_length² · σ_θ² · n(n − 1)/2``), so the margin
+widens with every step the robot goes unseen and the policy calls for help rather than walk blind along a wall.
 """
 
 from __future__ import annotations
@@ -89,20 +98,31 @@ class StepGuard:
     @property
     def step_std_(self) -> float:
         """Metres: the standard deviation of the footprint's step error, from the steps seen so far."""
+        return self.std_after(0)
+
+    def std_after(self, unmeasured: int) -> float:
+        """Metres: the standard deviation of the footprint's error at the end of the next step, when the pose it
+        starts from was dead-reckoned over ``unmeasured`` steps since the last measurement (module docstring)."""
         forward, lateral, heading = self.squares_ / self.steps_
-        return math.sqrt(forward + lateral + self.course.gait.half_diagonal ** 2 * heading)
+        n = unmeasured + 1  # steps whose errors add up
+        params = self.course.gait
+        return math.sqrt(n * (forward + lateral) + params.step_length ** 2 * heading * n * (n - 1) / 2
+                         + params.half_diagonal ** 2 * n * heading)
 
     @property
     def margin_(self) -> float:
         """Metres a step keeps from obstacles: ``sigmas`` standard deviations of the footprint's step error."""
         return self.sigmas * self.step_std_
 
-    def is_safe(self, pose, mode: int, height: str, lookahead: bool = False) -> bool:
+    def is_safe(self, pose, mode: int, height: str, lookahead: bool = False, unmeasured: int = 0) -> bool:
         """The rule (``step_is_safe``) for the slip-free step of ``mode`` from ``pose``, the robot at ``height``;
-        with ``lookahead``, some step from where that step ends must pass it too (module docstring)."""
+        with ``lookahead``, some step from where that step ends must pass it too; ``unmeasured``: ``pose`` was
+        dead-reckoned over that many steps, which widens the margin (module docstring)."""
         if height not in gait.HEIGHTS:
             raise ValueError(f"height must be one of {gait.HEIGHTS}, got {height!r}")
-        std = self.step_std_
+        if isinstance(unmeasured, bool) or not isinstance(unmeasured, int) or unmeasured < 0:
+            raise ValueError(f"unmeasured must be a non-negative int, got {unmeasured!r}")
+        std = self.std_after(unmeasured)
         margin = self.sigmas * std
         ahead = margin + std  # the robot may end a standard deviation nearer than the slip-free step
         height_then = gait.height_of(mode)

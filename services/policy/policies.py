@@ -21,6 +21,7 @@ cloning (bc) also at the mode it commanded last, its one memory, and never calls
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
@@ -30,7 +31,7 @@ from shared.bundle import ModelBundle
 from shared.coverage import DemonstrationCoverage
 from shared.filter import CANDIDATE_MODES, PROPAGATIONS, GaussianMeasurement, ParticleFilter
 from shared.course import Course
-from shared.gait import HELP, check_code, height_of, nearest_modes
+from shared.gait import HELP, check_code, height_of, nearest_modes, nominal_pose
 from shared.guard import StepGuard
 from shared.models import HybridModel
 
@@ -98,7 +99,7 @@ class BayesConfig:
     guard_fallback: float | None = 0.0
     #: when no mode the particles hold passes (and guard_fallback is not None), the guard takes the walking mode
     #: nearest the likeliest one whose step it passes (gait.nearest_modes), before it calls for help
-    guard_unheld: bool = False
+    guard_unheld: bool = True
     #: a step passes the guard only if some step from where it ends passes too (shared/guard.py); the guard then
     #: tries every candidate so, and only when none leaves a step open, the first that passes alone
     guard_lookahead: bool = True
@@ -203,6 +204,10 @@ class BayesPolicy:
         self.guard_ = None if course is None or config.guard_sigmas is None else StepGuard(course, config.guard_sigmas)
         self.height_ = height_of(check_code(initial_mode))  # the gait height the robot stands at
         self.last_step_: tuple[np.ndarray, int] | None = None  # the measured pose a command was executed from
+        #: the guard's pose at the last decision (measured or dead-reckoned), the steps since a measurement, and
+        #: the modes executed lately (a late measurement is dead-reckoned forward through them)
+        self.reckoned_, self.unmeasured_ = _pose(pose), 0
+        self.executed_: deque[int] = deque(maxlen=max(config.max_measurement_lag, 1))
         self.helped_: PolicyDecision | None = None
 
     def act(self, pose, lag: int = 0) -> PolicyDecision:
@@ -227,20 +232,36 @@ class BayesPolicy:
         if mode != HELP and self.guard_ is not None:
             if now is not None and self.last_step_ is not None:
                 self.guard_.observe(*self.last_step_, now)
-            safe = self._safe_mode(where, mode, probabilities)
+            here, unmeasured = self._reckon(_pose(pose) if measured else None, lag)
+            safe = self._safe_mode(here, mode, probabilities, unmeasured)
             if safe == HELP:
                 mode, reason = HELP, "clearance"
             else:
                 if safe != mode:
                     self.filter_.execute(safe)  # the particles move under the mode the robot will execute
                 mode, self.height_, self.last_step_ = safe, height_of(safe), None if now is None else (now, safe)
+                self.reckoned_, self.unmeasured_ = here, unmeasured
+                self.executed_.append(safe)
         result = PolicyDecision(mode, probabilities, float(decision.majority), _triple(decision.mean),
                                 _triple(decision.spread), reason)
         if result.help:
             self.helped_ = result
         return result
 
-    def _safe_mode(self, where: np.ndarray, mode: int, probabilities: dict[int, float]) -> int:
+    def _reckon(self, measured: np.ndarray | None, lag: int) -> tuple[np.ndarray, int]:
+        """Where the guard checks this step from, and over how many steps that pose was dead-reckoned: the
+        measurement, moved on by the slip-free steps of the ``lag`` modes executed since it was taken; without
+        one, the last such pose moved on by the step executed from it."""
+        params = self.guard_.course.gait
+        if measured is not None:
+            here, since = measured, list(self.executed_)[max(len(self.executed_) - lag, 0):] if lag else []
+        else:
+            here, since, lag = self.reckoned_, list(self.executed_)[-1:], self.unmeasured_ + 1
+        for executed in since:
+            here = nominal_pose(here, executed, params)
+        return here, lag
+
+    def _safe_mode(self, where: np.ndarray, mode: int, probabilities: dict[int, float], unmeasured: int = 0) -> int:
         """The first candidate whose step the guard passes from ``where``: ``mode``, then the other modes that hold
         at least ``guard_fallback`` of the particles, likeliest first, then (``guard_unheld``) the rest in
         ``gait.nearest_modes(mode)`` order; with ``guard_lookahead``, first the first that leaves a step open
@@ -255,7 +276,8 @@ class BayesPolicy:
                 candidates += [other for other in nearest_modes(mode) if other not in candidates]
         tiers = (True, False) if self.config.guard_lookahead else (False,)
         return next((other for lookahead in tiers for other in candidates
-                     if self.guard_.is_safe(where, other, self.height_, lookahead=lookahead)), HELP)
+                     if self.guard_.is_safe(where, other, self.height_, lookahead=lookahead, unmeasured=unmeasured)),
+                    HELP)
 
     @property
     def particles(self) -> np.ndarray:

@@ -93,3 +93,21 @@ def test_bad_settings_are_refused(course, kwargs, message):
         StepGuard(course, **kwargs)
     with pytest.raises(ValueError, match="Course"):
         StepGuard("default", 1.0)
+
+
+def test_a_dead_reckoned_pose_widens_the_margin_with_every_step_unseen(course):
+    guard = StepGuard(course, sigmas=2.0)
+    params = course.gait
+    forward, lateral, heading = params.slip_distance_std, params.slip_lateral_std, params.slip_heading_std
+    assert guard.std_after(0) == pytest.approx(guard.step_std_)
+    for unseen in (1, 4):
+        n = unseen + 1  # the errors of n steps add up, and each heading error turns the steps after it
+        expected = math.sqrt(n * (forward ** 2 + lateral ** 2) + params.step_length ** 2 * heading ** 2 * n * (n - 1) / 2
+                             + params.half_diagonal ** 2 * n * heading ** 2)
+        assert guard.std_after(unseen) == pytest.approx(expected)
+    assert guard.std_after(0) < guard.std_after(1) < guard.std_after(4)
+    wall_x = 2.6  # facing the first corridor's end: the straight step ends 1 cm outside the measured margin
+    near = np.array([wall_x - 0.025 - params.robot_length / 2 - params.step_length - guard.margin_ - 0.01, 0.475, 0.0])
+    assert guard.is_safe(near, gait.HS, "high") and not guard.is_safe(near, gait.HS, "high", unmeasured=1)
+    with pytest.raises(ValueError, match="unmeasured"):
+        guard.is_safe(near, gait.HS, "high", unmeasured=-1)

@@ -1,6 +1,7 @@
 """The scripted expert: success rate on every shipped course, human-like variety, and its safety rules."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -32,6 +33,16 @@ def test_expert_reaches_the_goal_on_every_shipped_course(name):
     outcomes = [run.outcome for run in runs]
     assert outcomes.count("goal") >= 19, outcomes
     assert outcomes.count("collision") == 0
+
+
+#: courses no setting was chosen on, to check the policy on (README, "Two more courses")
+VALIDATION_COURSES = sorted((Path(__file__).parents[1] / "data" / "courses").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", VALIDATION_COURSES, ids=lambda path: path.stem)
+def test_expert_reaches_the_goal_on_every_validation_course(path):
+    outcomes = [run.outcome for run in demonstrations(load_course(path), 20)]
+    assert outcomes.count("goal") >= 19 and outcomes.count("collision") == 0, outcomes
 
 
 def test_demonstrations_are_alike_but_not_identical(course):

@@ -536,9 +536,32 @@ def test_with_lookahead_the_guard_prefers_a_mode_that_leaves_a_step_open(course,
     assert guard.is_safe(cornered, gait.LS, "low") and not guard.is_safe(cornered, gait.LS, "low", lookahead=True)
     assert guard.is_safe(cornered, gait.LR, "low", lookahead=True)
     assert policy._safe_mode(cornered, gait.LS, {gait.LS: 0.7, gait.LR: 0.3}) == gait.LR  # the turn, though less likely
-    assert policy._safe_mode(cornered, gait.LS, {gait.LS: 1.0}) == gait.LS  # nothing held leaves room: it still steps
+    assert policy._safe_mode(cornered, gait.LS, {gait.LS: 1.0}) == gait.LF  # a turn no particle holds leaves room
+    held_only, _ = _at_the_11th_pose(policies, demos, course, guard_unheld=False)
+    assert held_only._safe_mode(cornered, gait.LS, {gait.LS: 1.0}) == gait.LS  # nothing held leaves room: it steps
     one_step, _ = _at_the_11th_pose(policies, demos, course, guard_lookahead=False)
     assert one_step._safe_mode(cornered, gait.LS, {gait.LS: 0.7, gait.LR: 0.3}) == gait.LS
+
+
+def test_without_a_measurement_the_guard_checks_from_the_pose_dead_reckoned_from_the_last_one(course, policies,
+                                                                                               demos):
+    policy, z = _at_the_11th_pose(policies, demos, course)
+    params = course.gait
+    first = policy.act(z)
+    assert (policy.unmeasured_, policy.reckoned_.tolist()) == (0, list(z))
+    second = policy.act(None)  # occluded: the step just executed from z, the next from where it ends
+    reckoned = gait.nominal_pose(z, first.mode, params)
+    assert policy.unmeasured_ == 1 and np.allclose(policy.reckoned_, reckoned)
+    policy.act(None)
+    assert policy.unmeasured_ == 2 and np.allclose(policy.reckoned_, gait.nominal_pose(reckoned, second.mode, params))
+    late = np.asarray(demos.pairs[0][0][11], dtype=float)  # a measurement of the pose two steps back comes in late
+    executed = list(policy.executed_)[-2:]
+    policy.act(late, lag=2)
+    assert policy.unmeasured_ == 2
+    assert np.allclose(policy.reckoned_, gait.nominal_pose(gait.nominal_pose(late, executed[0], params), executed[1],
+                                                           params))
+    policy.act(np.asarray(demos.pairs[0][0][12], dtype=float))
+    assert policy.unmeasured_ == 0
 
 
 def _course_map_service(answers):
