@@ -23,8 +23,8 @@ Under slip a robot can keep the margin step after step and still walk itself int
 towards a wall that ends just outside the margin leaves, from there, no step that keeps it (every one ends
 nearer the wall, or turns away too little). With ``lookahead`` a step passes only if, from where its slip-free
 step ends, at least one step passes too (at either gait height, rising or lowering by the usual rule), at the
-margin widened by one standard deviation of the step error (the robot may well end that much nearer than the slip-free step): the policy is told a step
-leads into a dead end while a step that turns away is still open to it.
+margin widened by one standard deviation of the step error (the robot may well end that much nearer than the
+slip-free step): the policy is told a step leads into a dead end while a step that turns away is still open to it.
 
 The margin is what the nominal step leaves out: ``sigmas`` standard deviations of the footprint's error, from
 the errors of the steps measured in this episode (forward, lateral and heading residuals against the nominal
@@ -34,10 +34,11 @@ gait's nominal slip. A robot that slips more than its gait says gets a wider mar
 Without a measurement (occluded, dropped, or too late) the step is checked from a pose dead-reckoned with the
 gait's slip-free steps of the modes executed since the last measurement, not from the filter's estimate: the
 learned state model predicts from the demonstrated moves near the estimate, which head the demonstrations' way
-even where the robot does not (README, "Without a measurement"). The errors of the ``k`` dead-reckoned steps and
-of the checked step add up: ``n = k + 1`` steps of forward and lateral error, ``n`` of heading error at the body's
-half diagonal, and each heading error turns every later step (``step_length² · σ_θ² · n(n − 1)/2``), so the margin
-widens with every step the robot goes unseen and the policy calls for help rather than walk blind along a wall.
+even where the robot does not (README, "Without a measurement, and two more courses"). The errors of the ``k``
+dead-reckoned steps and of the checked step add up: ``n = k + 1`` steps of forward and lateral error, ``n`` of
+heading error at the body's half diagonal, and each heading error turns every later step
+(``step_length² · σ_θ² · n(n − 1)/2``), so the margin widens with every step the robot goes unseen and the policy
+calls for help rather than walk blind along a wall.
 """
 
 from __future__ import annotations

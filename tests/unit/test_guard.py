@@ -102,8 +102,8 @@ def test_a_dead_reckoned_pose_widens_the_margin_with_every_step_unseen(course):
     assert guard.std_after(0) == pytest.approx(guard.step_std_)
     for unseen in (1, 4):
         n = unseen + 1  # the errors of n steps add up, and each heading error turns the steps after it
-        expected = math.sqrt(n * (forward ** 2 + lateral ** 2) + params.step_length ** 2 * heading ** 2 * n * (n - 1) / 2
-                             + params.half_diagonal ** 2 * n * heading ** 2)
+        turned = params.step_length ** 2 * heading ** 2 * n * (n - 1) / 2
+        expected = math.sqrt(n * (forward ** 2 + lateral ** 2) + turned + params.half_diagonal ** 2 * n * heading ** 2)
         assert guard.std_after(unseen) == pytest.approx(expected)
     assert guard.std_after(0) < guard.std_after(1) < guard.std_after(4)
     wall_x = 2.6  # facing the first corridor's end: the straight step ends 1 cm outside the measured margin
