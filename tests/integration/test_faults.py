@@ -17,7 +17,9 @@ def test_kill_9_logger_then_teleop_mid_demonstration(stack, bus):
     stack.start(
         ["plant", "logger", "teleop"],
         args={
-            "plant": ["--realtime-factor", "40", "--watchdog-seconds", "0.5"],  # 0.1 s per step
+            # 0.1 s per step; a watchdog of 2 s, not 0.5: on a busy machine the teleop's first answer took longer
+            # than 0.5 s, and the recording then held a watchdog event besides the reset
+            "plant": ["--realtime-factor", "40", "--watchdog-seconds", "2"],
             "logger": ["--chunk-size", "512", "--flush-seconds", "0.2"],
         },
     )
@@ -41,7 +43,7 @@ def test_kill_9_logger_then_teleop_mid_demonstration(stack, bus):
 
     stack.children["teleop"].kill()
     watchdog = next_event(subscriber, {"watchdog"}, timeout=5)
-    assert watchdog.detail["idle_seconds"] >= 0.5
+    assert watchdog.detail["idle_seconds"] >= 2.0
     held = stats(bus, "plant")
     assert held["watchdog_tripped"] and held["active"] and held["counters"]["watchdog_trips"] == 1
     poses = bus.declare_subscriber(keys.pose_key(ROBOT), zenoh.handlers.FifoChannel(256))
