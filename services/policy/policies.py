@@ -203,9 +203,9 @@ class BayesPolicy:
         self.distance_: float | None = None  # to the nearest demonstrated pose at the last step, in kernel widths
         self.guard_ = None if course is None or config.guard_sigmas is None else StepGuard(course, config.guard_sigmas)
         self.height_ = height_of(check_code(initial_mode))  # the gait height the robot stands at
-        self.last_step_: tuple[np.ndarray, int] | None = None  # the measured pose a command was executed from
         #: the guard's pose at the last decision (measured or dead-reckoned), the steps since a measurement, and
-        #: the modes executed lately (a late measurement is dead-reckoned forward through them)
+        #: the modes executed lately (a late measurement is dead-reckoned forward through them; the last one from a
+        #: measured pose is the step error the guard learns from)
         self.reckoned_, self.unmeasured_ = _pose(pose), 0
         self.executed_: deque[int] = deque(maxlen=max(config.max_measurement_lag, 1))
         self.helped_: PolicyDecision | None = None
@@ -230,8 +230,8 @@ class BayesPolicy:
                 mode, reason = HELP, "coverage"
             self.distance_ = distance
         if mode != HELP and self.guard_ is not None:
-            if now is not None and self.last_step_ is not None:
-                self.guard_.observe(*self.last_step_, now)
+            if now is not None and self.unmeasured_ == 0 and self.executed_:  # a measured step, start to end
+                self.guard_.observe(self.reckoned_, self.executed_[-1], now)
             here, unmeasured = self._reckon(_pose(pose) if measured else None, lag)
             safe = self._safe_mode(here, mode, probabilities, unmeasured)
             if safe == HELP:
@@ -239,7 +239,7 @@ class BayesPolicy:
             else:
                 if safe != mode:
                     self.filter_.execute(safe)  # the particles move under the mode the robot will execute
-                mode, self.height_, self.last_step_ = safe, height_of(safe), None if now is None else (now, safe)
+                mode, self.height_ = safe, height_of(safe)
                 self.reckoned_, self.unmeasured_ = here, unmeasured
                 self.executed_.append(safe)
         result = PolicyDecision(mode, probabilities, float(decision.majority), _triple(decision.mean),
@@ -254,7 +254,7 @@ class BayesPolicy:
         one, the last such pose moved on by the step executed from it."""
         params = self.guard_.course.gait
         if measured is not None:
-            here, since = measured, list(self.executed_)[max(len(self.executed_) - lag, 0):] if lag else []
+            here, since = measured, list(self.executed_)[len(self.executed_) - min(lag, len(self.executed_)):]
         else:
             here, since, lag = self.reckoned_, list(self.executed_)[-1:], self.unmeasured_ + 1
         for executed in since:
