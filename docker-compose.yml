@@ -1,16 +1,18 @@
-# The mimic services on one Zenoh router (docker-compose 1.29 / compose file 3.8).
-#   mimic secrets --out deploy/secrets --tls  # once: credentials, keys, token, certificates (not committed)
-#   docker-compose up --build                  # demonstrate on hex1 (expert teleop), imitate on hex2 (policy)
+# The mimic services on one Zenoh router (Docker Compose v2, `docker compose`; the Compose Specification, no
+# `version:` key).
+#   mimic secrets --out deploy/secrets --tls --owner 1000  # once: credentials, keys, token, certificates (not
+#                                                          # committed), owned by the containers' uid 1000
+#   docker compose up --build                  # demonstrate on hex1 (expert teleop), imitate on hex2 (policy)
 #   curl -X POST localhost:8000/v1/training-jobs -H "Authorization: Bearer $(cat deploy/secrets/trainer.token)" \
 #        -H 'content-type: application/json' -d '{}'                                   # hexapod preset
-# One image (deploy/Dockerfile); deploy/mimic.env points every client at tls/router:7447 with mutual TLS. Each
-# service gets only its own secrets (/run/secrets/...): its role's Zenoh credentials and certificate; the router the
-# user dictionary and deploy/acl.json5 (default deny, one rule set per role); the trainer the model signing key
-# and its write token; the policy the key that verifies models. The containers run as uid 1000: the secrets
-# files must be readable by it (`sudo chown -R 1000 deploy/secrets`). Demonstrations and models live in named
-# volumes mounted at the logger's and the trainer's directories; the policy mounts none: it gets each model
-# bundle over the bus.
-version: "3.8"
+# One image (deploy/Dockerfile; .dockerignore keeps the build context to the package); deploy/mimic.env points
+# every client at tls/router:7447 with mutual TLS. Each service gets only its own secrets (/run/secrets/...): its
+# role's Zenoh credentials and certificate; the router the user dictionary and deploy/acl.json5 (default deny, one
+# rule set per role); the trainer the model signing key and its write token; the policy the key that verifies
+# models. Compose mounts each secrets file as it is on the host, and the containers run as uid 1000 (the user
+# `mimic` of deploy/Dockerfile): the owner-only (0600) files `mimic secrets` writes must belong to uid 1000, which
+# `--owner 1000` makes so. Demonstrations and models live in named volumes mounted at the logger's and the
+# trainer's directories; the policy mounts none: it gets each model bundle over the bus.
 
 x-mimic: &mimic
   image: mimic:latest
@@ -197,9 +199,9 @@ services:
   # --- profile two-hosts (README "Two hosts"): the controller side's router links to the robot side's; a policy
   # worker on it drives hex3, whose plant is on the robot side. On two machines, run `router`, the plants and the
   # logger on the robot's and these on the controller's (with `router` resolving to the robot's host); the router
-  # certificate must name both routers: `mimic secrets --out deploy/secrets --tls --router-host router
+  # certificate must name both routers: `mimic secrets --out deploy/secrets --tls --owner 1000 --router-host router
   # --router-host controller-router --router-host localhost --router-host 127.0.0.1`.
-  #   docker-compose --profile two-hosts up --build
+  #   docker compose --profile two-hosts up --build
   controller-router:
     <<: *mimic
     profiles: ["two-hosts"]
@@ -276,8 +278,8 @@ volumes:
   demos:
   models:
 
-# made by `mimic secrets --out deploy/secrets --tls` (deploy/secrets/ is not committed); the ACL is the committed
-# deploy/acl.json5
+# made by `mimic secrets --out deploy/secrets --tls --owner 1000` (deploy/secrets/ is not committed); the ACL is the
+# committed deploy/acl.json5
 secrets:
   zenoh_users:
     file: ./deploy/secrets/users.txt

@@ -1,5 +1,8 @@
-# One image for every mimic service; docker-compose.yml picks the service with its command.
+# One image for every mimic service; docker-compose.yml picks the service with its command (`docker compose up
+# --build` builds it). By hand, from the repository root (.dockerignore keeps the context to what is copied here):
 #   docker build -f deploy/Dockerfile -t mimic .
+# The services run as uid 1000 (user mimic): the secrets compose mounts must belong to it
+# (`mimic secrets --out deploy/secrets --tls --owner 1000`).
 FROM python:3.11-slim
 
 ENV PYTHONUNBUFFERED=1 \

@@ -1,5 +1,5 @@
 """``python -m services.launcher.healthcheck SERVICE``: exit 0 when SERVICE's liveliness token for the robot in
-``MIMIC_ROBOT`` is visible through the router in ``MIMIC_ZENOH_CONNECT``, 1 otherwise (the docker-compose
+``MIMIC_ROBOT`` is visible through the router in ``MIMIC_ZENOH_CONNECT``, 1 otherwise (the compose
 healthcheck of the Zenoh services; the trainer's is its ``/healthz``)."""
 
 from __future__ import annotations

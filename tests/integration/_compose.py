@@ -10,7 +10,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[2]
 COMPOSE = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
 SERVICES = COMPOSE["services"]
-#: what `docker-compose up` starts: the services of no profile (the two-hosts profile's need `--profile two-hosts`)
+#: what `docker compose up` starts: the services of no profile (the two-hosts profile's need `--profile two-hosts`)
 DEFAULT_SERVICES = {name: service for name, service in SERVICES.items() if not service.get("profiles")}
 SECRETS = COMPOSE["secrets"]
 

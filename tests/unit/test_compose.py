@@ -7,6 +7,7 @@ import importlib
 import importlib.util
 import inspect
 import os
+import re
 from pathlib import Path, PurePosixPath
 
 import pytest
@@ -128,3 +129,25 @@ def test_every_secret_is_made_by_mimic_secrets_and_each_service_gets_only_its_ow
         assert ("zenoh_users" in mounted) == (name in ROUTERS)
         if env.get("MIMIC_HOST") == "0.0.0.0":
             assert all(port.startswith("127.0.0.1:") for port in service.get("ports", [])), name
+
+
+DOCKERFILE = Path(__file__).resolve().parents[2] / "deploy" / "Dockerfile"
+COMPOSE_TEXT = (Path(__file__).resolve().parents[2] / "docker-compose.yml").read_text()
+
+
+def test_the_secrets_are_made_for_the_containers_user():
+    """Compose mounts each secrets file as it is on the host and `mimic secrets` writes them 0600: every
+    `mimic secrets` line the compose file offers must give them to the uid the Dockerfile's user runs as."""
+    uid = re.search(r"useradd\b.*--uid (\d+)", DOCKERFILE.read_text())
+    assert uid, "deploy/Dockerfile creates no user with a fixed uid"
+    commands = re.findall(r"`?(mimic secrets [^`#]*?)(?:`|  #|$)", COMPOSE_TEXT.replace("\n  # ", " "), re.M)
+    assert commands, "docker-compose.yml tells nobody how to make its secrets"
+    for command in commands:
+        assert f"--owner {uid.group(1)}" in command, f"{command!r} does not make the secrets readable by uid {uid[1]}"
+
+
+@pytest.mark.parametrize("path", [DOCKERFILE, Path(__file__).resolve().parents[2] / "docker-compose.yml"])
+def test_compose_is_spelt_as_the_v2_command(path):
+    """`docker compose` (Compose v2), not the retired `docker-compose` binary; the file keeps its name."""
+    old = [line for line in path.read_text().splitlines() if re.search(r"docker-compose(?!\.yml)", line)]
+    assert not old, f"{path.name}: {old}"
