@@ -12,6 +12,8 @@ from services.zenoh_util import client_config, stop_on_signals
 
 
 class LoggerSettings(ServiceSettings):
+    """The demonstration logger: records each episode of the robot to an MCAP file under <data-dir>/demos."""
+
     chunk_size: int = Field(4096, gt=0, description="MCAP chunk size in bytes (a crash loses at most one chunk)")
     flush_seconds: float = Field(1.0, gt=0, description="close the open chunk at least this often")
     linger_seconds: float = Field(0.5, ge=0, description="keep a file open this long after its outcome for stragglers")

@@ -17,6 +17,8 @@ from services.zenoh_util import client_config, stop_on_signals
 
 
 class PlantSettings(ServiceSettings):
+    """The simulated hexapod on the bus; the last five flags are sensing and actuation faults, off by default."""
+
     course: str = Field("default", description="course used when a reset names no other shipped course")
     pose_rate_hz: float = Field(20.0, gt=0, le=1000, description="rate of mocap pose publication")
     realtime_factor: float = Field(0.0, ge=0, description="0: step as fast as commands come; r: step_duration/r s")

@@ -19,6 +19,8 @@ from shared import keys
 
 
 class PolicySettings(ServiceSettings):
+    """The imitation policies driving robots with the models that come over the bus (no files are read)."""
+
     policy: str = Field("bayes", description=f"policy for robots not in the map: bayes, knn, gmm, bc or {OFF}")
     policy_map: str = Field("", description="per-robot policies, e.g. 'hex2=bayes,hex3=knn'")
     bayes_config: dict = Field(default_factory=dict, description="BayesConfig fields to override (JSON object)")

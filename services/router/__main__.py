@@ -28,8 +28,10 @@ def main(conf: zenoh.Config, stop: threading.Event, alive_key: str, log: logging
 
 
 class RouterSettings(ServiceSettings):
+    """The embedded Zenoh router of one mimic bus (scouting off: only explicit clients and routers join)."""
+
     zenoh_router_connect: str = Field("", description="comma-separated listen endpoints of other routers to link "
-                                      "to (none: a bus of one router)")
+                                      "to (default: none, a bus of one router)")
 
     @field_validator("zenoh_router_connect")
     @classmethod

@@ -12,6 +12,8 @@ from services.zenoh_util import client_config, stop_on_signals
 
 
 class TeleopSettings(ServiceSettings):
+    """The expert operator: the scripted expert demonstrates on every reset, or a person drives with --keyboard."""
+
     keyboard: bool = Field(False, description="drive from the terminal instead of the scripted expert")
     course: str = Field("default", description="course of the keyboard's reset key (r); the expert also accepts it")
 

@@ -32,10 +32,12 @@ def get_resources(request: Request) -> Resources:
 
 ResourcesDep = Annotated[Resources, Depends(get_resources)]
 
-_bearer = HTTPBearer(auto_error=False, description="the token in MIMIC_TRAINER_TOKEN_FILE, when the trainer was started with one")
+_bearer = HTTPBearer(auto_error=False, description="the token in the trainer's token file (--trainer-token-file, "
+                                                   "MIMIC_TRAINER_TOKEN_FILE), when it was started with one")
 
 
 def _check_token(resources: Resources, credentials: HTTPAuthorizationCredentials | None, what: str) -> None:
+    """401 unless ``credentials`` carry the token; the answer names the file to read it from, never the token."""
     token = resources.settings.trainer_token
     if token is None:
         return
@@ -44,7 +46,9 @@ def _check_token(resources: Resources, credentials: HTTPAuthorizationCredentials
     ):
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED,
-            detail=f"{what} need the header 'Authorization: Bearer <the token in MIMIC_TRAINER_TOKEN_FILE>'",
+            detail=f"{what} need the header 'Authorization: Bearer <token>' with the token in "
+                   f"{resources.settings.trainer_token_file} (the trainer's --trainer-token-file, "
+                   "MIMIC_TRAINER_TOKEN_FILE)",
             headers={"WWW-Authenticate": "Bearer"},
         )
 

@@ -23,7 +23,7 @@ def is_loopback(host: str) -> bool:
 class TrainerSettings(ServiceSettings):
     """Where demonstrations and models live, where to listen, who may write, and where to publish models.
 
-    ``zenoh_connect=""`` turns Zenoh off: models are then only served over REST. The write token and the model
+    ``--zenoh-connect ""`` turns Zenoh off: models are then only served over REST. The write token and the model
     signing key are read from files (never given on the command line); a trainer bound beyond loopback refuses to
     start without a token.
     """
@@ -32,8 +32,8 @@ class TrainerSettings(ServiceSettings):
     port: int = Field(8000, ge=1, le=65535, description="HTTP port")
     model_dir: Path | None = Field(None, description="model store directory (default: <data-dir>/models)")
     trainer_token_file: Path | None = Field(
-        None, description="file holding the bearer token every write request needs (unset: no check; allowed on "
-                          "loopback only)"
+        None, description="file holding the bearer token every write request needs (default: none, no check; "
+                          "allowed on loopback only)"
     )
     model_signing_key_file: Path | None = Field(
         None, description="the Ed25519 private key (PEM) model bundles are signed with before they go on the bus"

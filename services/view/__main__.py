@@ -12,6 +12,8 @@ from services.zenoh_util import client_config, stop_on_signals
 
 
 class ViewSettings(ServiceSettings):
+    """The live view: a web page of every robot on the bus."""
+
     host: str = Field("127.0.0.1", description="address the page is served on (loopback unless told otherwise)")
     port: int = Field(8080, ge=1, le=65535, description="port the page is served on")
     course: str = Field("default", description="shipped course drawn for a robot until a reset names its own")
