@@ -8,7 +8,10 @@
 
 Walls are drawn at their real thickness, overhead obstacles hatched (only the high gait collides),
 low obstacles solid, the start region dashed and the goal green. Trajectories are coloured per step
-by the gait height of that step.
+by the gait height of that step and end in their outcome's marker. One colour means one thing in every
+figure: blue the high gait (and the high-gait modes, in shades of blue), orange the low gait (its modes in
+shades of orange), and each outcome its colour (``OUTCOME_COLOURS``). ``legend=False`` leaves the legend to
+the caller (``course_handles``, ``trajectory_handles``), e.g. one legend for a grid of panels.
 """
 
 from __future__ import annotations
@@ -21,17 +24,59 @@ from matplotlib.collections import LineCollection
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Polygon, Rectangle
 
+from shared import gait
 from shared.course import Course
 
 HEIGHT_COLOURS = {"high": "tab:blue", "low": "tab:orange"}
+#: the outcomes of a run (services.plant.sim.OUTCOMES), each with its own colour and marker in every figure
+OUTCOME_COLOURS = {"goal": "#2e7d32", "collision": "#c62828", "help": "#00acc1", "timeout": "#757575"}
+OUTCOME_MARKERS = {"goal": "*", "collision": "X", "help": "^", "timeout": "s"}
+#: every mode in its gait height's colour family (shades of blue: high; of orange: low); HELP in the help colour
+MODE_COLOURS = {gait.HS: "tab:blue", gait.HR: "#6baed6", gait.HF: "#08306b",
+                gait.LS: "tab:orange", gait.LR: "#fdae6b", gait.LF: "#8c2d04", gait.HELP: OUTCOME_COLOURS["help"]}
+_TURNS = {0: "straight", 1: "turn left", -1: "turn right"}
 _WALL_COLOUR = "0.25"
 _LOW_COLOUR = "saddlebrown"
 _OVERHEAD_COLOUR = "tab:purple"
 _GOAL_COLOUR = "tab:green"
 
 
-def plot_course(ax: Axes, course: Course, show_route: bool = False) -> None:
-    """Draw the course on ``ax`` (equal aspect) with a legend of its parts."""
+def mode_label(code: int) -> str:
+    """A mode code named for a reader: ``HR: high gait, turn right``, ``HELP: stop, call for help``."""
+    name = gait.mode_name(code)
+    if code == gait.HELP:
+        return f"{name}: stop, call for help"
+    return f"{name}: {gait.height_of(code)} gait, {_TURNS[gait.turn_of(code)]}"
+
+
+def course_handles() -> list:
+    """Legend entries of the parts ``plot_course`` draws."""
+    return [
+        Patch(color=_WALL_COLOUR, label="wall"),
+        Patch(facecolor=_OVERHEAD_COLOUR, alpha=0.3, hatch="///", edgecolor=_OVERHEAD_COLOUR,
+              label="overhead (high gait collides)"),
+        Patch(facecolor=_LOW_COLOUR, alpha=0.8, label="low obstacle"),
+        Patch(facecolor="none", edgecolor="black", ls="--", label="start region"),
+        Patch(facecolor=_GOAL_COLOUR, alpha=0.3, label="goal"),
+    ]
+
+
+def trajectory_handles(outcomes: Sequence[str] | None = None) -> list:
+    """Legend entries of ``plot_trajectories``: the two gait heights and the marker of each outcome in
+    ``outcomes`` (in the order of ``OUTCOME_MARKERS``)."""
+    handles = [Line2D([], [], color=colour, lw=1.5, label=f"{height} gait") for height, colour in HEIGHT_COLOURS.items()]
+    present = set(outcomes or ())
+    handles += [_outcome_marker(outcome, label=f"end: {outcome}") for outcome in OUTCOME_MARKERS if outcome in present]
+    return handles
+
+
+def _outcome_marker(outcome: str, x=(), y=(), **kwargs) -> Line2D:
+    return Line2D(x, y, ls="", marker=OUTCOME_MARKERS[outcome], color=OUTCOME_COLOURS[outcome],
+                  markeredgecolor="black", markeredgewidth=0.6, ms=9 if outcome == "goal" else 7, **kwargs)
+
+
+def plot_course(ax: Axes, course: Course, show_route: bool = False, legend: bool = True) -> None:
+    """Draw the course on ``ax`` (equal aspect), with a legend of its parts unless ``legend`` is False."""
     for wall in course.walls:
         for a, b in wall.segments:
             ax.add_patch(Polygon(_thick_segment(a, b, wall.thickness), closed=True, color=_WALL_COLOUR, lw=0))
@@ -62,14 +107,8 @@ def plot_course(ax: Axes, course: Course, show_route: bool = False) -> None:
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    _add_legend(ax, [
-        Patch(color=_WALL_COLOUR, label="wall"),
-        Patch(facecolor=_OVERHEAD_COLOUR, alpha=0.3, hatch="///", edgecolor=_OVERHEAD_COLOUR,
-              label="overhead (high gait collides)"),
-        Patch(facecolor=_LOW_COLOUR, alpha=0.8, label="low obstacle"),
-        Patch(facecolor="none", edgecolor="black", ls="--", label="start region"),
-        Patch(facecolor=_GOAL_COLOUR, alpha=0.3, label="goal"),
-    ])
+    if legend:
+        _add_legend(ax, course_handles())
 
 
 def plot_trajectories(
@@ -77,9 +116,10 @@ def plot_trajectories(
     trajectories: Sequence[np.ndarray],
     heights: Sequence[Sequence[str]],
     outcomes: Sequence[str] | None = None,
+    legend: bool = True,
 ) -> None:
     """Draw (n+1, 3) pose sequences; segment k (pose k -> k+1) takes the colour of ``heights[k + 1]``,
-    the height that step was walked in. Runs that did not reach the goal end in a red cross."""
+    the height that step was walked in. With ``outcomes``, each run ends in its outcome's marker."""
     if len(trajectories) != len(heights):
         raise ValueError(f"need one height sequence per trajectory, got {len(trajectories)} and {len(heights)}")
     for index, (poses, run_heights) in enumerate(zip(trajectories, heights)):
@@ -91,12 +131,10 @@ def plot_trajectories(
         colours = [HEIGHT_COLOURS[h] for h in run_heights[1:]]
         ax.add_collection(LineCollection(segments, colors=colours, linewidths=1.2, alpha=0.8))
         ax.plot(*poses[0, :2], "o", color="black", ms=2.5)
-        if outcomes is not None and outcomes[index] != "goal":
-            ax.plot(*poses[-1, :2], "x", color="red", ms=7, mew=2)
-    handles = [Line2D([], [], color=colour, lw=1.5, label=f"{height} gait") for height, colour in HEIGHT_COLOURS.items()]
-    if outcomes is not None and any(outcome != "goal" for outcome in outcomes):
-        handles.append(Line2D([], [], color="red", marker="x", ls="", mew=2, label="run failed"))
-    _add_legend(ax, handles)
+        if outcomes is not None:
+            ax.add_line(_outcome_marker(outcomes[index], poses[-1:, 0], poses[-1:, 1], zorder=3))
+    if legend:
+        _add_legend(ax, trajectory_handles(outcomes))
 
 
 def _thick_segment(a: np.ndarray, b: np.ndarray, thickness: float) -> np.ndarray:

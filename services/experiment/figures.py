@@ -8,6 +8,7 @@ and mode probabilities along its path (the paper's Fig. 8).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -16,6 +17,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.cm import ScalarMappable  # noqa: E402
+from matplotlib.colors import ListedColormap, Normalize  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from services import plots  # noqa: E402
 from services.experiment.offline import Trial  # noqa: E402
@@ -33,53 +38,116 @@ def _save(fig, path: str | Path) -> str:
     return str(path)
 
 
+def _grid(n: int, panel_aspect: float, target: float = 4 / 3) -> tuple[int, int]:
+    """(rows, columns) for ``n`` panels of width/height ``panel_aspect`` whose whole is closest to ``target``."""
+    shapes = [(math.ceil(n / cols), cols) for cols in range(1, n + 1)]
+    return min(shapes, key=lambda rc: abs(math.log(rc[1] * panel_aspect / rc[0] / target)))
+
+
 def trajectories(course: Course, trials_by_policy: Mapping[str, Sequence[Trial]], path: str | Path) -> str:
-    """One panel per policy: the course and every trial's measured path, coloured by gait height."""
+    """One panel per policy on a grid: the course and every trial's measured path, coloured by gait height and
+    ending in its outcome's marker (goal, collision, help, timeout); one legend for all panels, below them."""
     kinds = list(trials_by_policy)
-    fig, axes = plt.subplots(1, len(kinds), figsize=(6.0 * len(kinds), 4.8), layout="constrained", squeeze=False)
-    for ax, kind in zip(axes[0], kinds):
+    xmin, ymin, xmax, ymax = course.bounds
+    panel_width = 5.5
+    panel_height = panel_width * (ymax - ymin + 0.2) / (xmax - xmin + 0.2) + 0.5  # + title and axis labels
+    rows, cols = _grid(len(kinds), panel_width / panel_height)
+    fig, axes = plt.subplots(rows, cols, figsize=(panel_width * cols, panel_height * rows + 0.6),
+                             layout="constrained", squeeze=False)
+    outcomes: list[str] = []
+    for ax, kind in zip(axes.flat, kinds):
         trials = trials_by_policy[kind]
-        plots.plot_course(ax, course)
-        plots.plot_trajectories(ax, [t.poses for t in trials], [t.heights for t in trials], [t.outcome for t in trials])
-        successes = sum(t.outcome == "goal" for t in trials)
-        ax.set_title(f"{POLICY_TITLES.get(kind, kind)}: {successes}/{len(trials)} reached the goal")
+        plots.plot_course(ax, course, legend=False)
+        plots.plot_trajectories(ax, [t.poses for t in trials], [t.heights for t in trials],
+                                [t.outcome for t in trials], legend=False)
+        outcomes += [t.outcome for t in trials]
+        ax.set_title(f"{POLICY_TITLES.get(kind, kind)}: {_tally([t.outcome for t in trials])}", fontsize="medium")
+    for ax in axes.flat[len(kinds):]:
+        ax.remove()
+    handles = plots.course_handles() + plots.trajectory_handles(outcomes)
+    fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 6), fontsize=8, frameon=False)
     return _save(fig, path)
+
+
+def _tally(outcomes: Sequence[str]) -> str:
+    """``7/10 goal, 2 collision, 1 help``."""
+    counts = [(o, outcomes.count(o)) for o in plots.OUTCOME_MARKERS if o != "goal" and o in outcomes]
+    return ", ".join([f"{outcomes.count('goal')}/{len(outcomes)} goal"] + [f"{n} {o}" for o, n in counts])
+
+
+#: why a policy called for help (``PolicyDecision.help_reason``), in words
+HELP_RULES = {
+    "majority": "too few particles agree on the next mode",
+    "coverage": "out of the demonstrations (coverage)",
+    "clearance": "the next step would come too close to an obstacle (guard)",
+    "classifier": "the baseline's own rule",
+}
 
 
 def belief_along_path(course: Course, trial: Trial, path: str | Path, every: int = 3, note: str = "",
                       help_threshold: float | None = None) -> str:
-    """Left: the path with the particle cloud every ``every`` decisions; right: p(next mode) per decision, the
-    share of the particles behind the majority and (if given) the help threshold."""
+    """The paper's Fig. 8. Left: the course, the measured path (coloured by gait height, ending in its outcome's
+    marker) and the particle cloud after every ``every``-th decision, shaded by decision (colour bar). Right:
+    p(next mode) per decision drawn as steps (a decision holds until the next), each mode named and in its gait
+    height's colours, the share of the particles behind the majority and (if given) the help threshold; the
+    decision that called for help is marked with the rule that fired. Legends sit below the panels."""
     if not trial.particles:
         raise ValueError("the trial holds no particles (only the Bayesian policy records them)")
-    fig, (ax_path, ax_modes) = plt.subplots(1, 2, figsize=(13.0, 4.8), layout="constrained",
+    fig, (ax_path, ax_modes) = plt.subplots(1, 2, figsize=(13.0, 6.2), layout="constrained",
                                             gridspec_kw={"width_ratios": [1.3, 1.0]})
-    plots.plot_course(ax_path, course)
-    colours = plt.get_cmap("viridis")(np.linspace(0.0, 1.0, len(trial.particles)))
-    for k in range(0, len(trial.particles), every):
-        cloud = trial.particles[k]
-        ax_path.scatter(cloud[:, 0], cloud[:, 1], s=1.5, color=colours[k], alpha=0.35, lw=0)
-    plots.plot_trajectories(ax_path, [trial.poses], [trial.heights], [trial.outcome])
-    ax_path.set_title(f"particles (predicted next pose) every {every} steps\noutcome: {trial.outcome}{note}",
-                      fontsize="medium")
+    helped = next((k for k, d in enumerate(trial.decisions) if d.help), None)
+    rule = ""
+    if helped is not None:
+        reason = trial.decisions[helped].help_reason
+        rule = f"{reason}: {HELP_RULES[reason]}" if reason in HELP_RULES else (reason or "no reason recorded")
 
-    modes = sorted({m for d in trial.decisions for m in d.probabilities})
+    plots.plot_course(ax_path, course, legend=False)
+    n = len(trial.particles)
+    shades = ListedColormap(plt.get_cmap("Greys")(np.linspace(0.3, 1.0, 256)))
+    norm = Normalize(0, max(n - 1, 1))
+    for k in range(0, n, every):
+        cloud = trial.particles[k]
+        ax_path.scatter(cloud[:, 0], cloud[:, 1], s=1.5, color=shades(norm(k)), alpha=0.5, lw=0)
+    fig.colorbar(ScalarMappable(norm, shades), ax=ax_path, shrink=0.8, ticks=MaxNLocator(integer=True),
+                 label="decision (particles after it)")
+    plots.plot_trajectories(ax_path, [trial.poses], [trial.heights], [trial.outcome], legend=False)
+    cloud_handle = Line2D([], [], ls="", marker=".", color="0.4", label="particles (predicted next pose)")
+    ax_path.legend(handles=plots.course_handles() + plots.trajectory_handles([trial.outcome]) + [cloud_handle],
+                   loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3, fontsize=7, frameon=False)
+    title = f"particles every {every} decisions; outcome: {trial.outcome}{note}"
+    ax_path.set_title(title + (f"\nhelp called at decision {helped}: {rule}" if rule else ""), fontsize="medium")
+
+    modes = sorted({m for d in trial.decisions for m, p in d.probabilities.items() if p > 0},
+                   key=lambda m: (m == gait.HELP, m))
     P = np.array([[d.probabilities.get(m, 0.0) for m in modes] for d in trial.decisions])
-    steps = np.arange(len(P))
-    ax_modes.stackplot(steps, P.T, labels=[gait.mode_name(m) for m in modes], alpha=0.85)
-    ax_modes.plot(steps, [d.majority for d in trial.decisions], color="black", lw=1.0, label="majority share")
+    edges = np.arange(len(P) + 1)  # decision k holds from k to k + 1
+    held = np.vstack([P, P[-1:]])
+    ax_modes.stackplot(edges, held.T, labels=[plots.mode_label(m) for m in modes],
+                       colors=[plots.MODE_COLOURS[m] for m in modes], step="post", alpha=0.85)
+    majority = [d.majority for d in trial.decisions]
+    ax_modes.plot(edges, majority + majority[-1:], drawstyle="steps-post", color="black", lw=1.0,
+                  label="majority share")
+    help_colour = plots.OUTCOME_COLOURS["help"]
     if help_threshold is not None:
-        ax_modes.axhline(help_threshold, color="red", ls="--", lw=0.8, label="help threshold")
-    ax_modes.set_xlim(0, max(len(P) - 1, 1))
+        ax_modes.axhline(help_threshold, color=help_colour, ls="--", lw=1.0, label="help threshold")
+    if helped is not None:
+        ax_modes.axvspan(helped, helped + 1, facecolor="none", edgecolor=help_colour, hatch="xx", lw=1.5,
+                         label=f"help ({trial.decisions[helped].help_reason or 'no reason'})")
+        ax_modes.text(helped + 0.5, 0.5, f"help: {trial.decisions[helped].help_reason or 'no reason'}",
+                      rotation=90, ha="center", va="center", fontsize=8, clip_on=True,
+                      bbox={"facecolor": "white", "edgecolor": help_colour, "boxstyle": "round,pad=0.3"})
+    ax_modes.set_xlim(0, len(P))
     ax_modes.set_ylim(0, 1)
+    ax_modes.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax_modes.set_xlabel("decision (gait step)")
     ax_modes.set_ylabel("p(next mode | measurements)")
-    ax_modes.legend(loc="upper right", fontsize=7, ncol=2)
-    ax_modes.set_title("mode probabilities (Eq. 6)")
+    ax_modes.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, fontsize=7, frameon=False)
+    ax_modes.set_title("mode probabilities (Eq. 6)", fontsize="medium")
     return _save(fig, path)
 
 
-OUTCOME_COLOURS = {"success": "#2e7d32", "help": "#f9a825", "collision": "#c62828", "timeout": "#757575"}
+#: the outcome columns of a stress result, drawn in the colours of the trials' outcomes
+STRESS_OUTCOMES = {"success": "goal", "help": "help", "collision": "collision", "timeout": "timeout"}
 
 
 def stress_outcomes(result: dict, path: str | Path) -> str:
@@ -91,10 +159,10 @@ def stress_outcomes(result: dict, path: str | Path) -> str:
     for j, kind in enumerate(kinds):
         x = np.arange(len(conditions)) + (j - (len(kinds) - 1) / 2) * width
         bottom = np.zeros(len(conditions))
-        for outcome, colour in OUTCOME_COLOURS.items():
+        for outcome, drawn_as in STRESS_OUTCOMES.items():
             counts = np.array([result["conditions"][c][kind][outcome] for c in conditions], dtype=float)
-            ax.bar(x, counts, width * 0.92, bottom=bottom, color=colour, edgecolor="white", linewidth=0.5,
-                   label=outcome if j == 0 else None)
+            ax.bar(x, counts, width * 0.92, bottom=bottom, color=plots.OUTCOME_COLOURS[drawn_as], edgecolor="white",
+                   linewidth=0.5, label=outcome if j == 0 else None)
             bottom += counts
         for xi in x:
             ax.text(xi, -0.04 * result["runs"], kind, ha="center", va="top", fontsize=7, rotation=90)
@@ -102,6 +170,7 @@ def stress_outcomes(result: dict, path: str | Path) -> str:
     ax.tick_params(axis="x", pad=28)
     ax.set_ylabel(f"trials (of {result['runs']})")
     ax.set_ylim(0, result["runs"] * 1.05)
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_title(f"stress conditions on {result['course']!r}: {result['demos']} demonstrations, seed {result['seed']}")
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=4, frameon=False)
     return _save(fig, path)
@@ -119,6 +188,8 @@ def learning_curve(course: str, rounds: Sequence[dict], fresh: Sequence[dict] | 
         bottom.plot(x, [row["operator_steps"] for row in rows], style, label=label)
     trials = max(row["trials"] for row in rounds)
     top.set_ylim(-0.3, trials + 0.3)
+    for ax in (top, bottom):  # counts
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     top.set_ylabel(f"autonomous successes (of {trials})")
     bottom.set_ylabel("operator steps in the trials")
     bottom.set_xlabel("round")
