@@ -188,3 +188,48 @@ def test_learning_curve_counts_are_integers(drawn):
     figures.learning_curve("default", rounds, None, "learning_curve.png")
     for ax in drawn[0].axes:
         assert all(float(t).is_integer() for t in ax.get_yticks())
+
+
+# -- the pipe robot's Figs. 2-4
+
+
+class _PipeModel:
+    """Just what the pipe figures read of a fitted model: two modes, their densities and switching."""
+
+    modes_ = np.array([1, 2])
+
+    class state:
+        modes_ = np.array([1, 2])
+
+        @staticmethod
+        def density(grid, x, m):
+            return np.exp(-0.5 * ((grid[:, 0] - x[:, 0] - 0.1 * m) / 0.01) ** 2)
+
+    class mode:
+        @staticmethod
+        def proba(grid, m):
+            p = (grid[:, 0] > 3.0).astype(float)
+            return np.column_stack([1 - p, p])
+
+
+@pytest.mark.parametrize("which", ["state", "mode", "imitation"])
+def test_pipe_legends_are_off_the_data(monkeypatch, which):
+    from services import pipe_figures
+
+    figs = []
+    monkeypatch.setattr(pipe_figures, "_save", lambda fig, path: figs.append(fig) or fig.canvas.draw())
+    if which == "state":
+        pipe_figures.state_model_figure(_PipeModel, "fig2.png")
+    elif which == "mode":
+        pipe_figures.mode_model_figure(_PipeModel, 6.0, "fig3.png")
+    else:
+        steps = 20
+        probabilities = np.column_stack([np.linspace(0, 1, steps), np.linspace(1, 0, steps)])
+        pipe_figures.imitation_figure(np.linspace(0, 6, steps), probabilities, [1, 2], [1] * 10 + [2] * 10, "fig4.png")
+    fig = figs[0]
+    try:
+        legends = list(fig.legends) + [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
+        assert len(legends) == 1
+        assert all(_outside(legends[0], ax) for ax in fig.axes)
+    finally:
+        matplotlib.pyplot.close(fig)
