@@ -237,7 +237,7 @@ def _check(root: Path, context: set[str]) -> None:
         assert source in context, f"deploy/Dockerfile copies {source}, which the build context does not hold"
 
 
-def test_the_build_context_of_this_tree(tmp_path):
+def test_the_build_context_of_this_tree():
     """The checkout as it is (in CI: with the .venv .ci/run made, .git and the caches of this run)."""
     _check(ROOT, build_context(ROOT))
 
