@@ -8,6 +8,7 @@
         command = ModeCommand(..., episode=pose.episode, pose_seq=pose.seq, ...)
         tracker.sent(command)
     again = tracker.lost_command(event)    # the plant's watchdog still waits at the pose that command answered
+    tracker.observe(pose)                  # a follower that answers nothing (the logger) still shows it its poses
 
 The plant (services/plant) names every episode with an id no earlier episode and no other plant process can
 have, stamps each pose and event with it and numbers the poses within the episode; a command names the episode
@@ -24,12 +25,22 @@ at that pose and its ``watchdog`` event, repeated while it waits, names the pose
 command again (same ``seq``: one decision, delivered twice); the plant executes whichever copy arrives first
 and ignores the other.
 
+An outcome (goal, collision, help, timeout) ends the episode only when it names the pose the episode ended at:
+the plant's outcome event carries the final pose's seq as ``pose_seq``, and the tracker accepts it when that is
+the seq of the latest pose it saw of the episode. Poses and events come from two publishers, so the outcome may
+arrive just before its final pose: an outcome naming a pose ahead of the latest is held until that pose comes
+(the plant re-publishes its final pose, so a lost copy only delays it). Anything else (no ``pose_seq``, a pose
+already behind, a held outcome whose pose never came) is counted in ``dropped`` and ends nothing: a made-up
+outcome from someone with a plant's credentials cannot cut a recording short. Such a message needs the robot's
+own plant credentials (the router's access control: one login per robot, services/security/roles.py), and names
+the running episode, whose id is the plant's instance token: that is all the plant identity a message carries.
+
 The tracker is pure state (no clock, no I/O); teleop, policy and logger each keep one per robot.
 """
 
 from __future__ import annotations
 
-from collections import deque
+from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -72,6 +83,11 @@ class EpisodeTracker:
         self._answered: int | None = None
         self._sent: messages.ModeCommand | None = None
         self._held: messages.Pose | None = None
+        #: the seq of the latest pose of the current episode seen, and an outcome waiting for the pose it names
+        self._last_seq: int | None = None
+        self._held_outcome: messages.Event | None = None
+        #: outcomes that ended nothing, by reason (see the module docstring)
+        self.dropped: Counter[str] = Counter()
         #: the ids of the episodes that ran before the current one, newest last (a late pose of one is stale)
         self._past: deque[str] = deque(maxlen=PAST_EPISODES_KEPT)
 
@@ -80,14 +96,52 @@ class EpisodeTracker:
         if event.kind == "reset":
             if self.current is not None:
                 self._past.append(self.current.id)
+            self._drop_held_outcome()
             self.current = Episode.from_reset(event)
             self.running, self.outcome, self._answered, self._sent = True, None, None, None
+            self._last_seq = None
             return self.current
         if event.kind in messages.TERMINAL_EVENT_KINDS and self.is_current(event.episode) and self.running:
-            self.running, self.outcome = False, event
+            self._on_outcome(event)
         if event.kind == "takeover" and self.is_current(event.episode):
             self._sent = None  # the call for help was executed: the plant now waits for the operator
         return None
+
+    def _on_outcome(self, event: messages.Event) -> None:
+        pose_seq = event.detail.get("pose_seq")
+        if not isinstance(pose_seq, int) or isinstance(pose_seq, bool):
+            self.dropped["outcome_without_pose"] += 1
+        elif pose_seq == self._last_seq:
+            self._drop_held_outcome()
+            self._end(event)
+        elif self._last_seq is None or pose_seq > self._last_seq:
+            self._drop_held_outcome()
+            self._held_outcome = event  # its final pose may still be on its way
+        else:
+            self.dropped["outcome_behind_pose"] += 1
+
+    def _end(self, outcome: messages.Event) -> None:
+        self.running, self.outcome = False, outcome
+
+    def _drop_held_outcome(self) -> None:
+        if self._held_outcome is not None:
+            self.dropped["outcome_pose_never_seen"] += 1
+            self._held_outcome = None
+
+    def observe(self, pose: messages.Pose) -> None:
+        """See a pose without answering it: it becomes the episode's latest, and ends the episode if a held
+        outcome names it (``on_pose`` and ``release_held`` observe every pose they are given)."""
+        if not self.is_current(pose.episode):
+            return
+        self._last_seq = pose.seq
+        held = self._held_outcome
+        if held is None or not self.running:
+            return
+        if held.detail["pose_seq"] == pose.seq:
+            self._held_outcome = None
+            self._end(held)
+        elif held.detail["pose_seq"] < pose.seq:  # the episode went on past the pose it named
+            self._drop_held_outcome()
 
     def is_current(self, episode: str) -> bool:
         return self.current is not None and episode == self.current.id
@@ -105,6 +159,7 @@ class EpisodeTracker:
         if not self.is_current(pose.episode):
             self._held = pose  # perhaps the first pose of an episode whose reset is still on its way
             return False
+        self.observe(pose)
         return self._answer(pose)
 
     def sent(self, command: messages.ModeCommand) -> None:
@@ -123,9 +178,10 @@ class EpisodeTracker:
     def release_held(self) -> messages.Pose | None:
         """After a reset: the held pose if it belongs to the episode that just started and is to be answered."""
         held, self._held = self._held, None
-        if held is not None and self.is_current(held.episode) and self._answer(held):
-            return held
-        return None
+        if held is None or not self.is_current(held.episode):
+            return None
+        self.observe(held)
+        return held if self._answer(held) else None
 
     def _answer(self, pose: messages.Pose) -> bool:
         if not self.running or pose.seq == self._answered:

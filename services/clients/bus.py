@@ -21,6 +21,7 @@ import zenoh
 
 from services.zenoh_util import Inbox, query_json
 from shared import keys, messages
+from shared.episodes import EpisodeTracker
 
 _TYPES = {"mocap/pose": messages.Pose, "cmd/mode": messages.ModeCommand, "events": messages.Event,
           "policy/belief": messages.Belief}
@@ -37,6 +38,13 @@ class EpisodeLog:
     beliefs: list[messages.Belief] = field(default_factory=list)
     events: list[messages.Event] = field(default_factory=list)
     outcome: messages.Event | None = None
+    #: follows the episode from its reset reply: its outcome counts only at its final pose (shared/episodes.py)
+    tracker: EpisodeTracker = field(default_factory=EpisodeTracker)
+
+    def __post_init__(self) -> None:
+        first = self.reset.pose
+        self.tracker.on_event(messages.Event(self.robot, first.episode, 0, first.stamp, "reset", {}))
+        self.tracker.observe(first)
 
     @property
     def episode(self) -> str:
@@ -141,14 +149,17 @@ def _collect(log: EpisodeLog, key: str, payload: bytes) -> None:
         return
     if isinstance(message, messages.Pose):
         log.poses.append(message)
+        log.tracker.observe(message)
     elif isinstance(message, messages.ModeCommand):
         log.commands.append(message)
     elif isinstance(message, messages.Belief):
         log.beliefs.append(message)
     else:
         log.events.append(message)
-        if message.kind in messages.TERMINAL_EVENT_KINDS:
-            log.outcome = message
+        if message.kind != "reset":  # the tracker started from the reset reply
+            log.tracker.on_event(message)
+    if log.outcome is None and not log.tracker.running:
+        log.outcome = log.tracker.outcome
 
 
 def _progress_bar(done: int, total: int, note: str) -> None:

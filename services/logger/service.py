@@ -1,7 +1,8 @@
 """Logger process: record every episode of one robot as one MCAP file and list them on ``mimic/demos``.
 
-An episode starts with the plant's ``reset`` event and ends with its goal/collision/help/timeout event (the
-episode tracker of shared/episodes.py follows them); every pose, command, event and belief naming that episode
+An episode starts with the plant's ``reset`` event and ends with its goal/collision/help/timeout event at its
+final pose (the episode tracker of shared/episodes.py follows them: an outcome naming another pose, a forged one
+say, is counted in the stats' ``outcomes_dropped`` and ends nothing); every pose, command, event and belief naming that episode
 is written once validated, as JSON with its Foxglove views (services/recordings.py). Messages reach the logger
 from several publishers in no guaranteed order, so after the outcome event the file stays open ``linger``
 seconds for the episode's stragglers (a command answering its final pose, say); messages naming any other
@@ -85,10 +86,12 @@ class EpisodeLogger:
             self._failed(self.writer.episode, error)
             self._drop_writer()
             return
-        if tag == "event" and message.kind != "reset":
+        if tag == "pose":
+            self.tracker.observe(message)  # an outcome ends the episode only at its final pose
+        elif tag == "event" and message.kind != "reset":
             self.tracker.on_event(message)
-            if not self.tracker.running and self.close_at is None:  # the episode's outcome
-                self.close_at = time.monotonic() + self.linger
+        if not self.tracker.running and self.close_at is None:  # the episode's outcome
+            self.close_at = time.monotonic() + self.linger
 
     def _failed(self, episode: str, error: OSError) -> None:
         self.write_failures += 1
@@ -153,6 +156,7 @@ class EpisodeLogger:
             "recording": None if self.writer is None else str(self.writer.path),
             "write_failures": self.write_failures,
             "write_error": self.write_error,
+            "outcomes_dropped": dict(self.tracker.dropped),
         }
 
 

@@ -3,7 +3,8 @@
     plant/reset (query ResetRequest) -> a new episode; replies ResetReply, publishes a ``reset`` Event and the pose
     cmd/mode (ModeCommand)           -> one gait step for the command answering the current pose of the current
                                         episode; publishes the new pose at once, then the outcome Event (goal,
-                                        collision, help, timeout) if the step ended the run
+                                        collision, help, timeout, naming the final pose as
+                                        ``pose_seq``) if the step ended the run
     mocap/pose                        <- the latest pose re-published at ``pose_rate_hz`` (same ``seq``)
     plant/episode (query)             -> the running episode's ``reset`` Event (a follower restarted mid-episode
                                         joins it from there), an error when none runs
@@ -168,7 +169,9 @@ class Plant:
         detail = self._true_pose_detail(info)
         if "hit" in info:
             detail["hit"] = str(info["hit"])
-        return self.pose, self.event(outcome, course=self.course, seed=self.seed, mode=command.mode, **detail)
+        # the final pose's seq: followers accept the outcome only at that pose (shared/episodes.py)
+        return self.pose, self.event(outcome, course=self.course, seed=self.seed, mode=command.mode,
+                                     pose_seq=self.pose.seq, **detail)
 
     def wait_for_command(self) -> None:
         """From now on the plant waits for the command to its current pose (the watchdog counts from here)."""

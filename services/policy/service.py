@@ -223,7 +223,10 @@ class PolicyService:
     def on_pose(self, pose: messages.Pose) -> list:
         """``[Belief, ModeCommand]`` when ``pose`` is due (a pose of the running episode not answered yet)."""
         state = self._state(pose.robot)
-        if state is None or state.handed_over:
+        if state is None:
+            return []
+        if state.handed_over:
+            state.tracker.observe(pose)  # the operator drives on: the tracker still sees the episode end
             return []
         if not state.tracker.on_pose(pose):
             unknown = not state.tracker.is_current(pose.episode) and not state.tracker.is_past(pose.episode)

@@ -57,6 +57,7 @@ class LatestPose:
             if message_type is messages.Event:
                 self._tracker.on_event(message)
             elif self._tracker.is_current(message.episode):
+                self._tracker.observe(message)
                 self.pose = message
 
     def due(self) -> messages.Pose | None:

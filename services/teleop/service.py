@@ -75,6 +75,7 @@ class ExpertTeleop:
 
     def on_pose(self, pose: messages.Pose) -> messages.ModeCommand | None:
         if self.watching and self.tracker.is_current(pose.episode):
+            self.tracker.observe(pose)
             self.latest = pose
             if pose.measured:
                 self.last_measurement = pose.measurement

@@ -239,8 +239,9 @@ def _reset(robot, episode="p-1", seed=5):
     return messages.Event(robot, episode, 1, 1.0, "reset", {"seed": seed, "course": "default"})
 
 
-def _end(robot, kind, episode="p-1"):
-    return messages.Event(robot, episode, 2, 1.0, kind, {})
+def _end(robot, kind, pose_seq, episode="p-1"):
+    """The plant's outcome event at its final pose ``pose_seq``."""
+    return messages.Event(robot, episode, 2, 1.0, kind, {"pose_seq": pose_seq})
 
 
 def test_service_decides_once_per_new_measurement(policies, demos):
@@ -261,7 +262,7 @@ def test_service_decides_once_per_new_measurement(policies, demos):
     replay = BayesPolicy(policies.bundle.model, BayesConfig())
     replay.reset(Z[0], gait.HS, seed=5)
     assert [replay.act(Z[0]).mode, replay.act(Z[1]).mode] == [command.mode, second.mode]
-    service.on_event(_end("hex9", "goal"))
+    service.on_event(_end("hex9", "goal", 2))
     assert service.on_pose(_pose("hex9", 2, Z[2])) == []
     assert service.on_pose(_pose("hex9", 0, Z[2], episode="stale-9")) == []  # an episode never announced
     assert service.stats()["counters"]["decisions"] == 2
@@ -323,7 +324,7 @@ def test_service_help_stops_commanding_until_reset(policies, demos):
     service.on_event(_reset("hex9"))
     _, command = service.on_pose(_pose("hex9", 0, FAR_AWAY))
     assert command.mode == gait.HELP
-    service.on_event(_end("hex9", "help"))
+    service.on_event(_end("hex9", "help", 1))
     assert service.on_pose(_pose("hex9", 1, FAR_AWAY)) == []
     service.on_event(_reset("hex9", "p-2"))
     _, command = service.on_pose(_pose("hex9", 0, demos.pairs[0][0][0], "p-2"))
@@ -379,7 +380,7 @@ def test_batch_gives_no_command_for_a_pose_whose_outcome_came_with_it(policies, 
     assert [type(m).__name__ for m in out] == ["Belief", "ModeCommand"]
     out = handle_batch(service, [
         _Sample(keys.pose_key("hex9"), _pose("hex9", 1, Z[1])),
-        _Sample(keys.events_key("hex9"), _end("hex9", "collision")),
+        _Sample(keys.events_key("hex9"), _end("hex9", "collision", 1)),
     ])
     assert out == [] and service.stats()["counters"]["decisions"] == 1
     assert handle_batch(service, [_Sample("mimic/hex*/mocap/pose", payload=b"x"),

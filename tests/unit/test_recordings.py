@@ -228,7 +228,7 @@ def test_the_logger_keeps_only_its_episodes_messages(tmp_path):
         ("pose", KEYS["Pose"], pose(0, 0.0)),
         ("cmd", KEYS["ModeCommand"], command(0, 2)),
         ("pose", KEYS["Pose"], pose(1, 1.0, 2)),
-        ("event", KEYS["Event"], event("goal")),
+        ("event", KEYS["Event"], event("goal", pose_seq=1)),
         ("cmd", KEYS["ModeCommand"], command(1, 4)),  # answers the final pose, arrived after the outcome: kept
         ("pose", KEYS["Pose"], pose(0, 5.0, episode="p1-2")),  # the next episode, its reset still on the way
         ("cmd", KEYS["ModeCommand"], command(1, 1, robot="other")),  # a robot other than the key's: rejected
@@ -242,6 +242,23 @@ def test_the_logger_keeps_only_its_episodes_messages(tmp_path):
     assert recording.counts == {"Pose": 2, "ModeCommand": 2, "Event": 2, "Belief": 0}
     np.testing.assert_array_equal(recording.demonstration.C, [2])
     assert logger.received["outside_episode"] == 2 and logger.rejects.total == 1
+
+
+def test_the_logger_ends_an_episode_only_at_the_outcome_of_its_final_pose(tmp_path):
+    """A forged goal (issue #31: after 3 steps, seq 1000, no pose of the episode) leaves the recording open."""
+    logger = EpisodeLogger("hex1", tmp_path, 4096, logging.getLogger("test"), linger=0.0)
+    items = [event("reset", course="synthetic"), *walk(3), msg.Event("hex1", EPISODE, 1000, 0.0, "goal", {}),
+             msg.Event("hex1", EPISODE, 1000, 0.0, "goal", {"pose_seq": 1000})]
+    for item in items:
+        tag = {"Event": "event", "Pose": "pose", "ModeCommand": "cmd"}[type(item).__name__]
+        logger.handle(tag, KEYS[type(item).__name__], msg.encode(item), 0)
+    logger.tick(force=True)
+    assert logger.finished == [] and logger.stats()["outcomes_dropped"] == {"outcome_without_pose": 1}
+    logger.handle("event", KEYS["Event"], msg.encode(event("collision", pose_seq=3)), 0)  # the plant's own
+    logger.tick(force=True)
+    [recording] = list_recordings(tmp_path)
+    assert recording.complete and recording.outcome == "collision"
+    assert logger.stats()["outcomes_dropped"] == {"outcome_without_pose": 1, "outcome_pose_never_seen": 1}
 
 
 def test_a_reset_closes_the_open_episode_as_incomplete(tmp_path):
@@ -272,7 +289,7 @@ def test_a_logger_that_cannot_write_keeps_running_says_so_and_records_again_when
         name = f"p1-{number}"
         items = [event("reset", episode=name, course="synthetic"), pose(0, 0.0, episode=name),
                  command(0, 1, episode=name), pose(1, 1.0, 1, episode=name), command(1, 2, episode=name),
-                 pose(2, 2.0, 2, episode=name), event("goal", episode=name)]
+                 pose(2, 2.0, 2, episode=name), event("goal", episode=name, pose_seq=2)]
         for item in items:
             tag = {"Event": "event", "Pose": "pose", "ModeCommand": "cmd"}[type(item).__name__]
             logger.handle(tag, KEYS[type(item).__name__], msg.encode(item), 0)
