@@ -6,8 +6,11 @@
 # One image (deploy/Dockerfile); deploy/mimic.env points every client at tls/router:7447 with mutual TLS. Each
 # service gets only its own secrets (/run/secrets/...): its role's Zenoh credentials and certificate; the router the
 # user dictionary and deploy/acl.json5 (default deny, one rule set per role); the trainer the model signing key
-# and its write token; the policy the key that verifies models. The containers run as uid 1000: the secrets
-# files must be readable by it (`sudo chown -R 1000 deploy/secrets`). Demonstrations and models live in named
+# and its write token; the policy the key that verifies models. Each plant and teleop logs in as its own robot's
+# (plant-hex1, plant-hex2, teleop-hex1; plant-hex3 in the two-hosts profile) and may publish only under that
+# robot's keys. The containers run as uid 1000 and refuse a secret others may read: make the files theirs with
+# `sudo mimic secrets --out deploy/secrets --tls --owner 1000 --force` (or `sudo chown -R 1000
+# deploy/secrets`; every file stays 0600, every folder 0700). Demonstrations and models live in named
 # volumes mounted at the logger's and the trainer's directories; the policy mounts none: it gets each model
 # bundle over the bus.
 version: "3.8"
@@ -58,14 +61,14 @@ services:
     environment:
       MIMIC_ROBOT: hex1
       MIMIC_COURSE: default
-      MIMIC_ZENOH_CREDENTIALS_FILE: /run/secrets/plant_credentials
-      MIMIC_ZENOH_TLS_CERTIFICATE: /run/secrets/plant_tls_certificate
-      MIMIC_ZENOH_TLS_PRIVATE_KEY: /run/secrets/plant_tls_key
+      MIMIC_ZENOH_CREDENTIALS_FILE: /run/secrets/plant_hex1_credentials
+      MIMIC_ZENOH_TLS_CERTIFICATE: /run/secrets/plant_hex1_tls_certificate
+      MIMIC_ZENOH_TLS_PRIVATE_KEY: /run/secrets/plant_hex1_tls_key
     secrets:
-      - plant_credentials
+      - plant_hex1_credentials
       - tls_ca
-      - plant_tls_certificate
-      - plant_tls_key
+      - plant_hex1_tls_certificate
+      - plant_hex1_tls_key
     healthcheck:
       <<: *alive
       test: ["CMD", "python", "-m", "services.launcher.healthcheck", "plant"]
@@ -76,14 +79,14 @@ services:
     environment:
       MIMIC_ROBOT: hex2
       MIMIC_COURSE: default
-      MIMIC_ZENOH_CREDENTIALS_FILE: /run/secrets/plant_credentials
-      MIMIC_ZENOH_TLS_CERTIFICATE: /run/secrets/plant_tls_certificate
-      MIMIC_ZENOH_TLS_PRIVATE_KEY: /run/secrets/plant_tls_key
+      MIMIC_ZENOH_CREDENTIALS_FILE: /run/secrets/plant_hex2_credentials
+      MIMIC_ZENOH_TLS_CERTIFICATE: /run/secrets/plant_hex2_tls_certificate
+      MIMIC_ZENOH_TLS_PRIVATE_KEY: /run/secrets/plant_hex2_tls_key
     secrets:
-      - plant_credentials
+      - plant_hex2_credentials
       - tls_ca
-      - plant_tls_certificate
-      - plant_tls_key
+      - plant_hex2_tls_certificate
+      - plant_hex2_tls_key
     healthcheck:
       <<: *alive
       test: ["CMD", "python", "-m", "services.launcher.healthcheck", "plant"]
@@ -112,14 +115,14 @@ services:
     command: ["python", "-m", "services.teleop"]
     environment:
       MIMIC_ROBOT: hex1
-      MIMIC_ZENOH_CREDENTIALS_FILE: /run/secrets/teleop_credentials
-      MIMIC_ZENOH_TLS_CERTIFICATE: /run/secrets/teleop_tls_certificate
-      MIMIC_ZENOH_TLS_PRIVATE_KEY: /run/secrets/teleop_tls_key
+      MIMIC_ZENOH_CREDENTIALS_FILE: /run/secrets/teleop_hex1_credentials
+      MIMIC_ZENOH_TLS_CERTIFICATE: /run/secrets/teleop_hex1_tls_certificate
+      MIMIC_ZENOH_TLS_PRIVATE_KEY: /run/secrets/teleop_hex1_tls_key
     secrets:
-      - teleop_credentials
+      - teleop_hex1_credentials
       - tls_ca
-      - teleop_tls_certificate
-      - teleop_tls_key
+      - teleop_hex1_tls_certificate
+      - teleop_hex1_tls_key
     healthcheck:
       <<: *alive
       test: ["CMD", "python", "-m", "services.launcher.healthcheck", "teleop"]
@@ -234,14 +237,14 @@ services:
     environment:
       MIMIC_ROBOT: hex3
       MIMIC_COURSE: default
-      MIMIC_ZENOH_CREDENTIALS_FILE: /run/secrets/plant_credentials
-      MIMIC_ZENOH_TLS_CERTIFICATE: /run/secrets/plant_tls_certificate
-      MIMIC_ZENOH_TLS_PRIVATE_KEY: /run/secrets/plant_tls_key
+      MIMIC_ZENOH_CREDENTIALS_FILE: /run/secrets/plant_hex3_credentials
+      MIMIC_ZENOH_TLS_CERTIFICATE: /run/secrets/plant_hex3_tls_certificate
+      MIMIC_ZENOH_TLS_PRIVATE_KEY: /run/secrets/plant_hex3_tls_key
     secrets:
-      - plant_credentials
+      - plant_hex3_credentials
       - tls_ca
-      - plant_tls_certificate
-      - plant_tls_key
+      - plant_hex3_tls_certificate
+      - plant_hex3_tls_key
     healthcheck:
       <<: *alive
       test: ["CMD", "python", "-m", "services.launcher.healthcheck", "plant"]
@@ -276,13 +279,14 @@ volumes:
   demos:
   models:
 
-# made by `mimic secrets --out deploy/secrets --tls` (deploy/secrets/ is not committed); the ACL is the committed
-# deploy/acl.json5
+# made by `mimic secrets --out deploy/secrets --tls` (deploy/secrets/ is not committed), the ACL among them: the
+# committed deploy/acl.json5 for the default robots hex1, hex2, hex3, or for those of `--robots`. Each plant and
+# each teleop has its own robot's login (plant-hex1, ...), allowed that robot's keys only.
 secrets:
   zenoh_users:
     file: ./deploy/secrets/users.txt
   zenoh_acl:
-    file: ./deploy/acl.json5
+    file: ./deploy/secrets/acl.json5
   tls_ca:
     file: ./deploy/secrets/tls/ca.pem
   router_tls_certificate:
@@ -297,24 +301,36 @@ secrets:
     file: ./deploy/secrets/model-signing.key
   model_verify_key:
     file: ./deploy/secrets/model-verify.pub
-  plant_credentials:
-    file: ./deploy/secrets/plant.credentials
-  plant_tls_certificate:
-    file: ./deploy/secrets/tls/plant.pem
-  plant_tls_key:
-    file: ./deploy/secrets/tls/plant.key
+  plant_hex1_credentials:
+    file: ./deploy/secrets/plant-hex1.credentials
+  plant_hex1_tls_certificate:
+    file: ./deploy/secrets/tls/plant-hex1.pem
+  plant_hex1_tls_key:
+    file: ./deploy/secrets/tls/plant-hex1.key
+  plant_hex2_credentials:
+    file: ./deploy/secrets/plant-hex2.credentials
+  plant_hex2_tls_certificate:
+    file: ./deploy/secrets/tls/plant-hex2.pem
+  plant_hex2_tls_key:
+    file: ./deploy/secrets/tls/plant-hex2.key
+  plant_hex3_credentials:
+    file: ./deploy/secrets/plant-hex3.credentials
+  plant_hex3_tls_certificate:
+    file: ./deploy/secrets/tls/plant-hex3.pem
+  plant_hex3_tls_key:
+    file: ./deploy/secrets/tls/plant-hex3.key
   logger_credentials:
     file: ./deploy/secrets/logger.credentials
   logger_tls_certificate:
     file: ./deploy/secrets/tls/logger.pem
   logger_tls_key:
     file: ./deploy/secrets/tls/logger.key
-  teleop_credentials:
-    file: ./deploy/secrets/teleop.credentials
-  teleop_tls_certificate:
-    file: ./deploy/secrets/tls/teleop.pem
-  teleop_tls_key:
-    file: ./deploy/secrets/tls/teleop.key
+  teleop_hex1_credentials:
+    file: ./deploy/secrets/teleop-hex1.credentials
+  teleop_hex1_tls_certificate:
+    file: ./deploy/secrets/tls/teleop-hex1.pem
+  teleop_hex1_tls_key:
+    file: ./deploy/secrets/tls/teleop-hex1.key
   trainer_credentials:
     file: ./deploy/secrets/trainer.credentials
   trainer_tls_certificate:

@@ -48,9 +48,14 @@ def run(args: argparse.Namespace) -> int:
     except RuntimeError as error:
         print(f"mimic record: {error} (--data {args.data})", file=sys.stderr)
         return 1
-    if not running and secrets is None:
-        secrets = LocalSecrets.create(args.data / SECRETS_SUBDIR)
+    if not running:  # the router this command starts knows the robot's plant and teleop logins
+        secrets = LocalSecrets.load_or_create(args.data / SECRETS_SUBDIR, [args.robot])
     missing = [name for name in RECORDING_SERVICES if name not in running]
+    if secrets is not None and args.robot not in secrets.robots and {"plant", "teleop"} & set(missing):
+        print(f"mimic record: the running router knows no plant or teleop login for {args.robot} (its secrets in "
+              f"{args.data / SECRETS_SUBDIR} are for {secrets.robots}): start `mimic up --robot {args.robot}`",
+              file=sys.stderr)
+        return 1
     with Supervisor(args.endpoint, args.robot, args.data, extra_env={"MIMIC_COURSE": args.course}, echo=False,
                     restart=True, secrets=secrets) as group:
         try:

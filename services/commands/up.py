@@ -24,12 +24,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from services.experiment.runner import stack_robots
     from services.launcher import run_stack
     from services.security.local import SECRETS_SUBDIR, LocalSecrets
     from services.zenoh_util import stop_on_signals
 
     names = ["router", "plant", "logger", "trainer"] + (["teleop"] if args.teleop else [])
     env = {"MIMIC_COURSE": args.course, "MIMIC_PORT": str(args.trainer_port)}
-    secrets = LocalSecrets.load_or_create(args.data / SECRETS_SUBDIR)
+    # the plant and teleop logins of the robot and of the trial robots `mimic evaluate` starts beside it
+    secrets = LocalSecrets.load_or_create(args.data / SECRETS_SUBDIR, stack_robots(args.robot))
     return run_stack(names, args.endpoint, args.robot, args.data, stop_on_signals(), extra_env=env,
                      timeout=args.timeout, secrets=secrets)

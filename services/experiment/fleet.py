@@ -232,7 +232,9 @@ def run_fleet(options: FleetOptions) -> dict:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     phases: list[Phase] = []
     with contextlib.ExitStack() as stack:
-        secrets, session = router_serving_bundle(stack, endpoint, ROUTER_GROUP, model_id, bundle, options.verbose)
+        # one plant login per robot: each plant may publish under its own robot's keys only
+        secrets, session = router_serving_bundle(stack, endpoint, ROUTER_GROUP, model_id, bundle, robots,
+                                                 options.verbose)
         progress(f"starting {len(robots)} plants and {len(workers)} workers on {endpoint}")
         plants = [stack.enter_context(Supervisor(endpoint, robot, Path("."), extra_env={"MIMIC_COURSE": options.course},
                                                  echo=options.verbose, secrets=secrets)) for robot in robots]

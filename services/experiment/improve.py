@@ -33,7 +33,7 @@ from services.clients import bus
 from services.clients.trainer import TrainerClient
 from services.courses import load_course
 from services.experiment import figures, offline
-from services.experiment.runner import progress
+from services.experiment.runner import fresh_robot, progress, stack_robots
 from services.launcher import Supervisor, free_port
 from services.security.local import SECRETS_SUBDIR, LocalSecrets
 from services.zenoh_util import client_config
@@ -180,14 +180,15 @@ def run_improve(options: ImproveOptions) -> dict:
            "MIMIC_POLICY_MAP": f"{options.robot}=bayes"}
     with contextlib.ExitStack() as stack:
         progress(f"starting the services on {endpoint} (trainer on port {trainer_port})")
-        secrets = LocalSecrets.load_or_create(options.data / SECRETS_SUBDIR)  # `mimic view --data` can log in
+        # `mimic view --data` can log in; the logins of every plant this stack runs
+        secrets = LocalSecrets.load_or_create(options.data / SECRETS_SUBDIR, stack_robots(options.robot))
         main = stack.enter_context(Supervisor(endpoint, options.robot, options.data, extra_env=env,
                                               echo=options.verbose, restart=True, secrets=secrets))
         main.start(["router"])
         main.wait_alive(timeout=60.0)
         main.start(["plant", "logger", "teleop", "trainer", "policy"])
         if options.compare:
-            fresh = stack.enter_context(Supervisor(endpoint, f"{options.robot}-fresh", options.data, extra_env=env,
+            fresh = stack.enter_context(Supervisor(endpoint, fresh_robot(options.robot), options.data, extra_env=env,
                                                    echo=options.verbose, restart=True, secrets=secrets))
             fresh.start(["plant", "logger", "teleop"])
             fresh.wait_alive(timeout=120.0)

@@ -101,6 +101,17 @@ def imitator(robot: str, kind: str) -> str:
     return keys.validate_robot(f"{robot}-{kind}")
 
 
+def fresh_robot(robot: str) -> str:
+    """Robot id of ``mimic improve``'s plant that no policy drives (``--compare``)."""
+    return keys.validate_robot(f"{robot}-fresh")
+
+
+def stack_robots(robot: str) -> list[str]:
+    """Every robot a stack on ``robot`` runs plants for: its own, one imitator per policy kind (evaluate) and the
+    fresh one of improve; their logins (services/security/roles.py) must be made before the router starts."""
+    return [keys.validate_robot(robot), *(imitator(robot, kind) for kind in POLICY_KINDS), fresh_robot(robot)]
+
+
 def _check(policies: tuple[str, ...], runs: int) -> None:
     unknown = sorted(set(policies) - set(POLICY_KINDS))
     if unknown or not policies:
@@ -110,11 +121,12 @@ def _check(policies: tuple[str, ...], runs: int) -> None:
 
 
 def router_serving_bundle(stack: contextlib.ExitStack, endpoint: str, robot: str, model_id: str, bundle: bytes,
-                          verbose: bool = False) -> tuple[LocalSecrets, zenoh.Session]:
-    """A router on ``endpoint`` secured with throw-away secrets, and this process standing in for the trainer: it
-    signs ``bundle`` and serves it as the trainer role while ``stack`` is open (for models fitted in-process).
-    Returns the secrets and this process's own session (role ``experiment``)."""
-    secrets = throwaway_secrets(stack)
+                          robots: list[str], verbose: bool = False) -> tuple[LocalSecrets, zenoh.Session]:
+    """A router on ``endpoint`` secured with throw-away secrets with logins for the plants of ``robots``, and this
+    process standing in for the trainer: it signs ``bundle`` and serves it as the trainer role while ``stack`` is
+    open (for models fitted in-process). Returns the secrets and this process's own session (role
+    ``experiment``)."""
+    secrets = throwaway_secrets(stack, robots)
     router = stack.enter_context(Supervisor(endpoint, robot, Path("."), echo=verbose, secrets=secrets))
     router.start(["router"])
     router.wait_alive(timeout=60.0)
@@ -297,7 +309,8 @@ def run_experiment(options: ExperimentOptions) -> dict:
     with contextlib.ExitStack() as stack:
         progress(f"starting the services on {endpoint} (trainer on port {trainer_port})")
         env = {"MIMIC_COURSE": options.course, "MIMIC_PORT": str(trainer_port)}
-        secrets = LocalSecrets.load_or_create(options.data / SECRETS_SUBDIR)  # `mimic view --data` can log in
+        # `mimic view --data` can log in; the logins of every plant this stack runs
+        secrets = LocalSecrets.load_or_create(options.data / SECRETS_SUBDIR, stack_robots(options.robot))
         main = stack.enter_context(Supervisor(endpoint, options.robot, options.data, extra_env=env,
                                               echo=options.verbose, restart=True, secrets=secrets))
         main.start(["router"])

@@ -157,7 +157,8 @@ def bus_check(course: Course, course_source: str, name: str, runs: int = 10, dem
     over_bus: dict[str, list[offline.Trial]] = {}
     with contextlib.ExitStack() as stack:
         secrets, session = router_serving_bundle(stack, endpoint, "stress", model_id,
-                                                 ready.policies.bundle.to_bytes())
+                                                 ready.policies.bundle.to_bytes(),
+                                                 [imitator("stress", kind) for kind in policies])
         env = {"MIMIC_COURSE": course_source, "MIMIC_POLICY": "off", "MIMIC_POLICY_MAP": policy_map,
                "MIMIC_MODEL_ID": model_id, "MIMIC_BAYES_CONFIG": json.dumps(config.to_dict()), **plant_env}
         groups = [stack.enter_context(Supervisor(endpoint, "stress", Path("."), extra_env=env, echo=False,

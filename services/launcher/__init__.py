@@ -122,7 +122,7 @@ class Supervisor:
         if self.secrets is None:
             env[INSECURE_MODELS_ENV] = "1"
         else:
-            env.update(self.secrets.child_env(name))
+            env.update(self.secrets.child_env(name, self.robot))
         env.update(self.extra_env)
         return env
 

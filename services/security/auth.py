@@ -13,12 +13,17 @@ dictionary and the access-control file, read from the environment, never from th
 | ``MIMIC_ZENOH_TLS_ROOT_CA`` | all | the CA certificate that signed the router's (and, with mTLS, the clients') |
 | ``MIMIC_ZENOH_TLS_CERTIFICATE``, ``MIMIC_ZENOH_TLS_PRIVATE_KEY`` | all | this process's certificate and key |
 | ``MIMIC_ZENOH_TLS_MTLS`` | all | ``1``: the router asks every client for a certificate signed by the CA |
+
+A secret file (credentials, the user dictionary, a TLS private key) readable by its group or anyone else is
+refused, as ssh refuses such a key: ``require_private`` raises a ``ValueError`` naming the file and the fix
+(``chmod 600``), so a service never starts on a secret others may have read.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import stat
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -39,9 +44,21 @@ USER_ENV, PASSWORD_ENV, MTLS_ENV = "MIMIC_ZENOH_USER", "MIMIC_ZENOH_PASSWORD", "
 ENV_NAMES = (*_ENV.values(), USER_ENV, PASSWORD_ENV, MTLS_ENV)
 
 
+def require_private(path: Path) -> Path:
+    """``path`` when only its owner may read it (a file without group or other bits, a folder likewise);
+    ``ValueError`` naming it and the fix otherwise."""
+    mode = stat.S_IMODE(os.stat(path).st_mode)
+    if mode & 0o077:
+        fix = "700" if Path(path).is_dir() else "600"
+        raise ValueError(f"permissions {mode:04o} for {str(path)!r} are too open: a secret must be readable by its "
+                         f"owner only; chmod {fix} {path}")
+    return Path(path)
+
+
 def read_credentials(path: Path) -> tuple[str, str]:
-    """``(user, password)`` from a ``user:password`` file; ``ValueError`` saying what is wrong."""
-    text = Path(path).read_text().strip()
+    """``(user, password)`` from a ``user:password`` file readable by its owner only; ``ValueError`` saying what
+    is wrong."""
+    text = require_private(path).read_text().strip()
     user, sep, password = text.partition(":")
     if not sep or not user or not password or "\n" in text:
         raise ValueError(f"{path}: expected one line 'user:password'")
@@ -71,6 +88,9 @@ class BusAuth:
             user, password = read_credentials(credentials)
         if (user is None) != (password is None):
             raise ValueError(f"set both {USER_ENV} and {PASSWORD_ENV}, or neither")
+        for secret in ("users_file", "private_key"):  # the CA, certificates and the ACL are not secret
+            if secret in paths:
+                require_private(paths[secret])
         return cls(user=user, password=password, mtls=env.get(MTLS_ENV, "0") == "1", **paths)
 
     def env(self) -> dict[str, str]:

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from pydantic import Field, PrivateAttr, SecretStr, model_validator
 
+from services.security.auth import require_private
 from services.settings import ServiceSettings
 
 
@@ -55,6 +56,9 @@ class TrainerSettings(ServiceSettings):
         if self.zenoh_connect and self.model_signing_key_file is None and not self.insecure_unsigned_models:
             raise ValueError("no model signing key: set MIMIC_MODEL_SIGNING_KEY_FILE (made by `mimic secrets`), or "
                              "MIMIC_INSECURE_UNSIGNED_MODELS=1 to publish unsigned models for a local experiment")
+        for secret in (self.trainer_token_file, self.model_signing_key_file):
+            if secret is not None:
+                require_private(secret)  # as ssh: a secret others may read is refused
         if self.trainer_token_file is not None:
             token = self.trainer_token_file.read_text().strip()
             if not token:

@@ -26,12 +26,16 @@ def test_deploy_acl_is_the_role_table_rendered():
 
 
 def test_the_policy_denies_by_default_and_gives_each_role_only_its_own_rows():
-    acl = roles.access_control()
+    acl = roles.access_control(["hex1"])
     assert acl["enabled"] is True and acl["default_permission"] == "deny"
     rules = {rule["id"]: rule for rule in acl["rules"]}
     assert all(rule["permission"] == "allow" for rule in rules.values())
-    by_role = {policy["subjects"][0]: [rules[r] for r in policy["rules"]] for policy in acl["policies"]}
-    assert set(by_role) == set(roles.ROLES) == {s["id"] for s in acl["subjects"]} - {roles.ROUTER_CERTIFICATE}
+    by_login = {policy["subjects"][0]: [rules[r] for r in policy["rules"]] for policy in acl["policies"]}
+    # the plant and the teleop log in once per robot
+    by_role = {login.removesuffix("-hex1"): rules_of for login, rules_of in by_login.items()}
+    assert set(by_login) == set(roles.identities(["hex1"])) == {s["id"] for s in acl["subjects"]} - {
+        roles.ROUTER_CERTIFICATE}
+    assert set(by_role) == set(roles.ROLES)
     # a linked router, logged in or known by its certificate, is allowed everything; no other role is
     relays = {role for role, rules_of in by_role.items() if any("**" in rule["key_exprs"] and "put" in rule["messages"]
                                                                  for rule in rules_of)}
@@ -44,11 +48,19 @@ def test_the_policy_denies_by_default_and_gives_each_role_only_its_own_rows():
                 for key in rule["key_exprs"]}
 
     # only the teleop and the policy may command a robot; only the trainer may publish a model
-    assert {r for r in roles.ROLES if roles.COMMANDS in allowed(r, "put", "ingress")} == {"teleop", "policy"}
+    def own(key: str) -> str:
+        return key.replace("/*/", "/hex1/")
+
+    assert {r for r in roles.ROLES if own(roles.COMMANDS) in allowed(r, "put", "ingress")
+            or roles.COMMANDS in allowed(r, "put", "ingress")} == {"teleop", "policy"}
     assert {r for r in roles.ROLES if "mimic/models/*" in allowed(r, "put", "ingress")} == {"trainer"}
     assert {r for r in roles.ROLES if "mimic/models/*" in allowed(r, "declare_queryable", "ingress")} == {"trainer"}
-    assert {r for r in roles.ROLES if roles.EVENTS in allowed(r, "put", "ingress")} == {"plant"}
-    assert {r for r in roles.ROLES if roles.RESETS in allowed(r, "declare_queryable", "ingress")} == {"plant"}
+    assert {r for r in roles.ROLES if own(roles.EVENTS) in allowed(r, "put", "ingress")} == {"plant"}
+    assert {r for r in roles.ROLES if own(roles.RESETS) in allowed(r, "declare_queryable", "ingress")} == {"plant"}
+    # a robot's plant and teleop name none but their own robot's keys (besides every login's common rules)
+    for role in ("plant", "teleop"):
+        exprs = {key for rule in by_role[role] if not rule["id"].startswith("any:") for key in rule["key_exprs"]}
+        assert exprs and all(key.startswith("mimic/hex1/") for key in exprs), (role, exprs)
     # the plant never receives a model; the view puts nothing and serves nothing but its stats
     assert "mimic/models/*" not in allowed("plant", "put", "egress")
     assert allowed("view", "put", "ingress") == set()
@@ -57,7 +69,23 @@ def test_the_policy_denies_by_default_and_gives_each_role_only_its_own_rows():
     # a role declares only its own liveliness token (and a policy worker its fleet token)
     for name in set(roles.ROLES) - {"router"}:
         fleet = {"mimic/fleet/policy/*"} if name == "policy" else set()
-        assert allowed(name, "liveliness_token", "ingress") == {f"mimic/*/alive/{name}"} | fleet
+        robot = "hex1" if roles.ROLES[name].per_robot else "*"
+        assert allowed(name, "liveliness_token", "ingress") == {f"mimic/{robot}/alive/{name}"} | fleet
+
+
+def test_each_robot_has_its_own_plant_and_teleop_login_allowed_its_own_keys_only():
+    acl = roles.access_control(["hex1", "hex2"])
+    rules = {rule["id"]: rule for rule in acl["rules"]}
+    for robot, other in (("hex1", "hex2"), ("hex2", "hex1")):
+        for role in ("plant", "teleop"):
+            [policy] = [p for p in acl["policies"] if p["subjects"] == [f"{role}-{robot}"]]
+            exprs = {key for rule_id in policy["rules"] if not rule_id.startswith("any:")
+                     for key in rules[rule_id]["key_exprs"]}
+            assert all(key.startswith(f"mimic/{robot}/") for key in exprs) and not any(other in k for k in exprs)
+    assert {"usernames": ["plant"]} not in [{k: v for k, v in s.items() if k != "id"} for s in acl["subjects"]]
+    assert roles.identity("plant", "hex2") == "plant-hex2" and roles.identity("trainer", "hex2") == "trainer"
+    with pytest.raises(ValueError, match="once per robot"):
+        roles.identity("teleop")
 
 
 def test_a_signed_bundle_opens_and_every_tampering_is_refused():
@@ -95,6 +123,7 @@ def test_unsigned_bundles_need_the_insecure_setting():
 def test_credentials_come_from_a_file_or_the_environment(tmp_path):
     path = tmp_path / "plant.credentials"
     path.write_text("plant:pw\n")
+    path.chmod(0o600)
     assert read_credentials(path) == ("plant", "pw")
     assert BusAuth.from_env({"MIMIC_ZENOH_CREDENTIALS_FILE": str(path)}).user == "plant"
     assert BusAuth.from_env({"MIMIC_ZENOH_USER": "view", "MIMIC_ZENOH_PASSWORD": "x"}).password == "x"
@@ -114,9 +143,13 @@ def test_the_secrets_directory_is_private_and_each_process_gets_only_its_own(tmp
         if path.is_file():
             assert stat.S_IMODE(path.stat().st_mode) == 0o600, path
     users = dict(line.split(":", 1) for line in (secrets.directory / "users.txt").read_text().split())
-    assert set(users) == set(roles.ROLES) and len(set(users.values())) == len(users)
-    plant = secrets.child_env("plant")
-    assert read_credentials(Path(plant["MIMIC_ZENOH_CREDENTIALS_FILE"]))[0] == "plant"
+    assert set(users) == set(roles.identities(roles.DEFAULT_ROBOTS)) and len(set(users.values())) == len(users)
+    assert secrets.robots == list(roles.DEFAULT_ROBOTS)
+    plant = secrets.child_env("plant", "hex2")
+    assert read_credentials(Path(plant["MIMIC_ZENOH_CREDENTIALS_FILE"]))[0] == "plant-hex2"
+    assert secrets.auth("teleop", "hex1").user == "teleop-hex1" and secrets.auth("trainer", "hex1").user == "trainer"
+    with pytest.raises(FileNotFoundError, match="no login 'plant-hex9'"):
+        secrets.child_env("plant", "hex9")
     assert plant["MIMIC_MODEL_SIGNING_KEY_FILE"] == plant["MIMIC_TRAINER_TOKEN_FILE"] == ""
     assert secrets.child_env("policy")["MIMIC_MODEL_VERIFY_KEY_FILE"].endswith("model-verify.pub")
     assert secrets.child_env("policy")["MIMIC_MODEL_SIGNING_KEY_FILE"] == ""
@@ -137,6 +170,7 @@ def test_the_trainer_refuses_to_listen_beyond_loopback_without_a_token(tmp_path)
         TrainerSettings(host="0.0.0.0", zenoh_connect="")
     token = tmp_path / "token"
     token.write_text("t0ken\n")
+    token.chmod(0o600)
     assert TrainerSettings(host="0.0.0.0", zenoh_connect="", trainer_token_file=token).trainer_token.get_secret_value() \
         == "t0ken"
     assert TrainerSettings(host="127.0.0.1", zenoh_connect="").trainer_token is None
@@ -146,3 +180,69 @@ def test_the_trainer_refuses_to_listen_beyond_loopback_without_a_token(tmp_path)
     with pytest.raises(ValidationError, match="signing key"):
         TrainerSettings()  # on the bus, models must be signed unless the insecure setting says otherwise
     assert TrainerSettings(insecure_unsigned_models=True).model_signing_key_file is None
+
+
+def test_a_rotation_over_a_world_readable_folder_leaves_every_path_private(tmp_path):
+    """Issue #31: `mimic secrets --force` over a folder made world-readable kept 0644 files and 0755 folders."""
+    from services.cli import main as mimic
+
+    out = tmp_path / "secrets"
+    assert mimic(["secrets", "--out", str(out), "--tls", "--robots", "hex1,hex2"]) == 0
+    for path in [out, *out.rglob("*")]:
+        path.chmod(0o755 if path.is_dir() else 0o644)
+    (out / "plant.credentials").write_text("plant:left-from-an-older-layout\n")
+    assert mimic(["secrets", "--out", str(out), "--tls", "--robots", "hex1,hex2,hex3", "--force"]) == 0
+    paths = [out, *out.rglob("*")]
+    assert len(paths) > 30
+    for path in paths:
+        assert stat.S_IMODE(path.stat().st_mode) == (0o700 if path.is_dir() else 0o600), path
+    assert not (out / "plant.credentials").exists()  # a login no router knows any more is gone
+    assert LocalSecrets.load(out).robots == ["hex1", "hex2", "hex3"]
+
+
+def test_load_or_create_over_an_open_folder_makes_it_private_and_load_refuses_an_open_secret(tmp_path):
+    folder = tmp_path / "secrets"
+    folder.mkdir(mode=0o755)
+    folder.chmod(0o755)
+    secrets = LocalSecrets.load_or_create(folder, ["hex4"])
+    assert stat.S_IMODE(folder.stat().st_mode) == 0o700 and secrets.robots == ["hex4"]
+    secrets.add_robots(["hex4", "hex5"])
+    assert LocalSecrets.load(folder).robots == ["hex4", "hex5"]
+    assert stat.S_IMODE((folder / "plant-hex5.credentials").stat().st_mode) == 0o600
+    (folder / "model-signing.key").chmod(0o640)
+    with pytest.raises(ValueError, match=r"permissions 0640 for '.*model-signing.key' are too open.*chmod 600"):
+        LocalSecrets.load_or_create(folder)
+
+
+def test_every_secret_a_service_reads_must_be_private(tmp_path):
+    secrets = LocalSecrets.create(tmp_path / "s", tls=True, mtls=True, robots=["hex1"])
+    env = secrets.child_env("plant", "hex1")
+    assert BusAuth.from_env(env).user == "plant-hex1"
+    for name, variable in (("plant-hex1.credentials", "MIMIC_ZENOH_CREDENTIALS_FILE"),
+                           ("tls/plant-hex1.key", "MIMIC_ZENOH_TLS_PRIVATE_KEY")):
+        path = secrets.directory / name
+        assert env[variable] == str(path)
+        path.chmod(0o604)
+        with pytest.raises(ValueError, match=f"permissions 0604 for '{path}' are too open: .*; chmod 600 {path}"):
+            BusAuth.from_env(env)
+        path.chmod(0o600)
+    router = secrets.child_env("router")
+    (secrets.directory / "users.txt").chmod(0o660)
+    with pytest.raises(ValueError, match="users.txt' are too open"):
+        BusAuth.from_env(router)
+    trainer = secrets.child_env("trainer")
+    (secrets.directory / "model-signing.key").chmod(0o644)
+    with pytest.raises(ValidationError, match="model-signing.key' are too open"):
+        TrainerSettings(zenoh_connect="", model_signing_key_file=trainer["MIMIC_MODEL_SIGNING_KEY_FILE"])
+
+
+def test_mimic_secrets_owner_gives_every_path_to_that_user(tmp_path, monkeypatch):
+    from services.cli import main as mimic
+
+    given = []
+    monkeypatch.setattr("os.chown", lambda path, uid, gid: given.append((Path(path), uid, gid)))
+    out = tmp_path / "secrets"
+    assert mimic(["secrets", "--out", str(out), "--owner", "1000"]) == 0
+    assert {path for path, _, _ in given} == {out, *out.rglob("*")} and {(u, g) for _, u, g in given} == {(1000, 1000)}
+    with pytest.raises(SystemExit):
+        mimic(["secrets", "--out", str(out), "--force", "--owner", "me"])
