@@ -58,8 +58,10 @@ def secured(tmp_path):
 
 
 @contextlib.contextmanager
-def session_as(group: Supervisor, role: str):
-    with zenoh.open(client_config([group.endpoint], wait_seconds=10.0, auth=group.secrets.auth(role))) as session:
+def session_as(group: Supervisor, role: str, robot: str = ROBOT):
+    """A session logged in as ``role`` (the plant's and teleop's: ``robot``'s login)."""
+    auth = group.secrets.auth(role, robot)
+    with zenoh.open(client_config([group.endpoint], wait_seconds=10.0, auth=auth)) as session:
         time.sleep(0.3)  # its declarations reach the router
         yield session
 
@@ -90,8 +92,9 @@ def test_only_the_teleop_and_the_policy_roles_move_a_robot(secured):
         reply = run_reset(experiment)
         command = messages.ModeCommand(robot=ROBOT, episode=reply.pose.episode, pose_seq=0, seq=1, stamp=time.time(),
                                        mode=gait.HS, source="policy")
-        for role in ("experiment", "view", "logger", "trainer", "plant"):
-            with session_as(secured, role) as forger:
+        for role, robot in (("experiment", ROBOT), ("view", ROBOT), ("logger", ROBOT), ("trainer", ROBOT),
+                            ("plant", ROBOT), ("teleop", IMITATOR)):  # another robot's teleop included
+            with session_as(secured, role, robot) as forger:
                 for _ in range(5):
                     forger.put(keys.cmd_key(ROBOT), messages.encode(command))
         time.sleep(1.0)
@@ -143,6 +146,49 @@ def test_wrong_roles_cannot_publish_events_answer_queryables_or_read_models(secu
             assert [r for r in plant_role.get(keys.LATEST_MODEL_KEY, timeout=2.0) if r.ok] == []
 
 
+def test_a_plant_credential_cannot_cut_a_demonstration_short(secured):
+    """Issue #31: a goal naming the running episode, sent after 3 steps with a made-up seq, ended the recording
+    (complete, goal, usable). With the robot's own plant login it names no pose of the episode and is dropped;
+    with another robot's plant login the router refuses it."""
+    with session_as(secured, "experiment") as experiment, session_as(secured, "teleop") as teleop, \
+            session_as(secured, "plant") as own_plant, session_as(secured, "plant", IMITATOR) as other_plant:
+        events = experiment.declare_subscriber(keys.events_key(ROBOT), zenoh.handlers.FifoChannel(64))
+        reply = run_reset(experiment)
+        episode = reply.pose.episode
+        for seq in range(3):
+            teleop.put(keys.cmd_key(ROBOT), messages.encode(messages.ModeCommand(
+                ROBOT, episode, seq, seq + 1, time.time(), gait.HS, "operator")))
+            wait_for(lambda: _stats(experiment, ROBOT, "plant")["pose_seq"] == seq + 1, 10, f"step {seq + 1}")
+        recording = wait_for(lambda: (s := _stats(experiment, ROBOT, "logger"))["recording"] and s, 10,
+                             "the logger to record the episode")
+
+        def goals_heard() -> list:  # the plant's own events are its watchdog's (it waits for a fourth command)
+            heard = []
+            while (sample := events.try_recv()) is not None:
+                heard.append(messages.decode(sample.payload.to_bytes(), messages.Event))
+            return [event for event in heard if event.kind == "goal"]
+
+        assert goals_heard() == []
+        for detail in ({"steps": 3}, {"steps": 3, "pose_seq": 1000}):
+            goal = messages.Event(ROBOT, episode, 1000, time.time(), "goal", detail)
+            other_plant.put(keys.events_key(ROBOT), messages.encode(goal))  # refused by the router
+        time.sleep(1.0)
+        assert goals_heard() == []  # nothing of hex2's plant reached a subscriber of hex1's events
+        assert _stats(experiment, ROBOT, "logger")["outcomes_dropped"] == {}
+        for detail in ({"steps": 3}, {"steps": 3, "pose_seq": 1000}, {"steps": 3, "pose_seq": 1}):
+            own_plant.put(keys.events_key(ROBOT), messages.encode(
+                messages.Event(ROBOT, episode, 1000, time.time(), "goal", detail)))
+        logger = wait_for(lambda: (s := _stats(experiment, ROBOT, "logger"))["outcomes_dropped"].get(
+            "outcome_behind_pose") and s, 10, "the logger to drop the forged outcomes")
+        assert logger["outcomes_dropped"] == {"outcome_without_pose": 1, "outcome_behind_pose": 1}, logger
+        time.sleep(1.0)  # longer than the logger's linger: a goal it accepted would have finished the file
+        logger = _stats(experiment, ROBOT, "logger")
+        assert logger["recording"] == recording["recording"] and logger["finished"] == recording["finished"], logger
+        listed = [d for reply in query_json(experiment, keys.DEMOS_KEY) for d in reply if d.get("episode") == episode]
+        assert not any(d["complete"] for d in listed), listed  # nothing usable was made of it
+        events.undeclare()
+
+
 def test_forged_or_tampered_models_are_refused_and_the_robot_drives_on(secured, bundle):
     with session_as(secured, "experiment") as experiment, session_as(secured, "trainer") as trainer:
         with serve_bundle(trainer, "m-good", secured.secrets.signer().sign("m-good", bundle)):
@@ -166,7 +212,7 @@ def test_a_thousand_hostile_payloads_per_key_from_authorised_clients_leave_every
     rng = random.Random(7)
     with session_as(secured, "experiment") as experiment:
         for role in ROLES.values():
-            with session_as(secured, role.name) as sender:
+            with session_as(secured, role.name, ROBOT) as sender:
                 for pattern in role.puts:
                     key = pattern.replace("*", ROBOT if pattern != keys.MODELS_PATTERN else "m-hostile")
                     for i in range(1000):
@@ -234,3 +280,18 @@ def _healthy(url: str) -> bool:
         return httpx.get(f"{url}/healthz").status_code == 200
     except httpx.TransportError:
         return False
+
+
+def test_a_service_refuses_to_start_on_a_secret_others_may_read(tmp_path):
+    """As ssh refuses a private key others may read: the plant exits at once, naming the file and the fix."""
+    secrets = LocalSecrets.create(tmp_path / "secrets", robots=[ROBOT])
+    base = {key: value for key, value in os.environ.items() if not key.startswith("MIMIC_")}
+    env = base | secrets.child_env("plant", ROBOT) | {"MIMIC_ZENOH_CONNECT": f"tcp/127.0.0.1:{free_port()}",
+                                                      "MIMIC_ROBOT": ROBOT, "PYTHONUNBUFFERED": "1"}
+    credentials = secrets.directory / f"plant-{ROBOT}.credentials"
+    credentials.chmod(0o644)
+    refused = subprocess.run([sys.executable, "-m", "services.plant"], env=env, capture_output=True, text=True,
+                             timeout=60)
+    assert refused.returncode != 0
+    assert f"permissions 0644 for '{credentials}' are too open" in refused.stderr
+    assert f"chmod 600 {credentials}" in refused.stderr
