@@ -282,6 +282,11 @@ def run_evaluation(options: EvaluationOptions) -> dict:
     config = BayesConfig.from_dict(options.bayes_config)
     clock = time.monotonic()
     secrets = LocalSecrets.load_if_made(options.data / SECRETS_SUBDIR)
+    trial_robots = [imitator(options.robot, kind) for kind in options.policies]
+    unknown = [] if secrets is None else [robot for robot in trial_robots if robot not in secrets.robots]
+    if unknown:  # the running router would refuse their plants
+        raise RuntimeError(f"the secrets in {options.data / SECRETS_SUBDIR} have no plant login for {unknown}: "
+                           f"start `mimic up --robot {options.robot} --data {options.data}` again (it makes them)")
     with contextlib.ExitStack() as stack:
         trainer = stack.enter_context(TrainerClient(options.trainer_url, token=None if secrets is None else secrets.trainer_token))
         trainer.wait_healthy(timeout=10.0)

@@ -2,8 +2,8 @@
 
 An episode starts with the plant's ``reset`` event and ends with its goal/collision/help/timeout event at its
 final pose (the episode tracker of shared/episodes.py follows them: an outcome naming another pose, a forged one
-say, is counted in the stats' ``outcomes_dropped`` and ends nothing); every pose, command, event and belief naming that episode
-is written once validated, as JSON with its Foxglove views (services/recordings.py). Messages reach the logger
+say, is counted in the stats' ``outcomes_dropped`` and ends nothing); every pose, command, event and belief
+naming that episode is written once validated, as JSON with its Foxglove views (services/recordings.py). Messages reach the logger
 from several publishers in no guaranteed order, so after the outcome event the file stays open ``linger``
 seconds for the episode's stragglers (a command answering its final pose, say); messages naming any other
 episode are never part of it. A new reset while an episode is open, or a shutdown, closes the open file as

@@ -246,3 +246,13 @@ def test_mimic_secrets_owner_gives_every_path_to_that_user(tmp_path, monkeypatch
     assert {path for path, _, _ in given} == {out, *out.rglob("*")} and {(u, g) for _, u, g in given} == {(1000, 1000)}
     with pytest.raises(SystemExit):
         mimic(["secrets", "--out", str(out), "--force", "--owner", "me"])
+
+
+def test_mimic_up_makes_the_trial_robots_logins_and_evaluate_refuses_a_trial_robot_without_one(tmp_path):
+    from services.experiment.runner import EvaluationOptions, run_evaluation, stack_robots
+
+    secrets = LocalSecrets.load_or_create(tmp_path / "up" / "secrets", stack_robots("hex7"))  # as `mimic up`
+    assert {"hex7", "hex7-bayes", "hex7-knn", "hex7-fresh"} <= set(secrets.robots)
+    LocalSecrets.create(tmp_path / "secrets", robots=["hex1"])  # made by an earlier `mimic secrets`
+    with pytest.raises(RuntimeError, match=r"no plant login for \['hex1-bayes'\]: start `mimic up --robot hex1"):
+        run_evaluation(EvaluationOptions(model_id="m-1", policies=("bayes",), data=tmp_path))
