@@ -30,10 +30,11 @@ the plant's outcome event carries the final pose's seq as ``pose_seq``, and the 
 the seq of the latest pose it saw of the episode. Poses and events come from two publishers, so the outcome may
 arrive just before its final pose: an outcome naming a pose ahead of the latest is held until that pose comes
 (the plant re-publishes its final pose, so a lost copy only delays it). Anything else (no ``pose_seq``, a pose
-already behind, a held outcome whose pose never came) is counted in ``dropped`` and ends nothing: a made-up
-outcome from someone with a plant's credentials cannot cut a recording short. Such a message needs the robot's
-own plant credentials (the router's access control: one login per robot, services/security/roles.py), and names
-the running episode, whose id is the plant's instance token: that is all the plant identity a message carries.
+already behind, a held outcome whose pose never came) is counted in ``dropped`` and ends nothing: an outcome
+made up without the episode's poses (issue #31: a goal with a seq of 1000 after 3 steps) cannot cut a recording
+short. An outcome that does name the latest pose must still come from the robot's own plant login (the router's
+access control gives each robot's plant its own, for its own keys only: services/security/roles.py) and name the
+running episode, whose id holds the plant's instance token: that is all the plant identity a message carries.
 
 The tracker is pure state (no clock, no I/O); teleop, policy and logger each keep one per robot.
 """
