@@ -128,3 +128,20 @@ def test_every_secret_is_made_by_mimic_secrets_and_each_service_gets_only_its_ow
         assert ("zenoh_users" in mounted) == (name in ROUTERS)
         if env.get("MIMIC_HOST") == "0.0.0.0":
             assert all(port.startswith("127.0.0.1:") for port in service.get("ports", [])), name
+
+
+def test_each_plant_and_teleop_logs_in_as_its_own_robot(made):
+    """One login per robot (issue #31): a compose plant or teleop uses its MIMIC_ROBOT's credentials."""
+    from services.security.auth import read_credentials
+
+    per_robot = 0
+    for name, service in SERVICES.items():
+        env = compose_env(service)
+        module = _module(service)
+        if module not in ("services.plant", "services.teleop"):
+            continue
+        path = with_secrets(env, service, made)["MIMIC_ZENOH_CREDENTIALS_FILE"]
+        role = module.removeprefix("services.")
+        assert read_credentials(Path(path))[0] == f"{role}-{env['MIMIC_ROBOT']}", name
+        per_robot += 1
+    assert per_robot >= 4  # plant, plant-imitation, teleop, plant-fleet
