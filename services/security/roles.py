@@ -214,6 +214,6 @@ def render_acl(robots: Iterable[str] = DEFAULT_ROBOTS) -> str:
     """The access-control section as the router loads it (deploy/acl.json5: for ``DEFAULT_ROBOTS``)."""
     robots = list(dict.fromkeys(robots))
     header = ("// mimic's Zenoh access control (the router's `access_control` section); default deny.\n"
-              f"// Generated from services/security/roles.py for robots {', '.join(robots)}: "
-              "`mimic secrets --print-acl [--robots ...]`; do not edit.\n")
+              f"// Generated from services/security/roles.py for robots {', '.join(robots)}:\n"
+              "// `mimic secrets --print-acl [--robots ...]`; do not edit.\n")
     return header + json.dumps(access_control(robots), indent=1) + "\n"

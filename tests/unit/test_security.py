@@ -158,7 +158,7 @@ def test_the_secrets_directory_is_private_and_each_process_gets_only_its_own(tmp
     router = secrets.child_env("router")
     assert router["MIMIC_ZENOH_USERS_FILE"] and router["MIMIC_ZENOH_ACL_FILE"] and not router["MIMIC_ZENOH_USER"]
     assert router["MIMIC_ZENOH_TLS_CERTIFICATE"].endswith("router.pem")
-    assert json.loads(Path(router["MIMIC_ZENOH_ACL_FILE"]).read_text().split("\n", 2)[2]) == roles.access_control()
+    assert json.loads(Path(router["MIMIC_ZENOH_ACL_FILE"]).read_text().split("\n", 3)[3]) == roles.access_control()
     assert LocalSecrets.load(secrets.directory).trainer_token == secrets.trainer_token
     (secrets.directory / "view.credentials").unlink()
     with pytest.raises(FileNotFoundError, match="view.credentials"):
