@@ -151,3 +151,20 @@ def test_compose_is_spelt_as_the_v2_command(path):
     """`docker compose` (Compose v2), not the retired `docker-compose` binary; the file keeps its name."""
     old = [line for line in path.read_text().splitlines() if re.search(r"docker-compose(?!\.yml)", line)]
     assert not old, f"{path.name}: {old}"
+
+
+def test_each_plant_and_teleop_logs_in_as_its_own_robot(made):
+    """One login per robot (issue #31): a compose plant or teleop uses its MIMIC_ROBOT's credentials."""
+    from services.security.auth import read_credentials
+
+    per_robot = 0
+    for name, service in SERVICES.items():
+        env = compose_env(service)
+        module = _module(service)
+        if module not in ("services.plant", "services.teleop"):
+            continue
+        path = with_secrets(env, service, made)["MIMIC_ZENOH_CREDENTIALS_FILE"]
+        role = module.removeprefix("services.")
+        assert read_credentials(Path(path))[0] == f"{role}-{env['MIMIC_ROBOT']}", name
+        per_robot += 1
+    assert per_robot >= 4  # plant, plant-imitation, teleop, plant-fleet
