@@ -7,8 +7,9 @@ Foxglove's 3D, Plot and Raw Messages panels show without extensions.
     point_cloud(belief)                    # foxglove.PointCloud of the belief's particles
     SCHEMAS["foxglove.SceneUpdate"]        # the JSON Schema each channel of that schema is written with
 
-The schemas hold the fields these messages use, under Foxglove's names and types, so Foxglove recognises each by
-its schema name. Coordinates are the course's (metres, ground frame ``world``, z up); heights of walls and
+The schemas are Foxglove's official ones (``@foxglove/schemas``) field by field, without their descriptions, and
+every message fills every field (empty primitive lists included), so Foxglove recognises each by its schema name
+and any validator of the official schema accepts it (tests/unit/test_foxglove_schemas.py checks both). Coordinates are the course's (metres, ground frame ``world``, z up); heights of walls and
 obstacles are drawn heights, not part of the course.
 """
 
@@ -46,7 +47,7 @@ COLOURS = {
 }
 #: bytes per point of the particle cloud: x, y, z as float32
 _POINT_STRIDE = 12
-_FLOAT32 = 7  # foxglove.NumericType.FLOAT32
+_FLOAT32 = 7  # foxglove.NumericType.FLOAT32 (NUMERIC_TYPES)
 
 
 # ---------------------------------------------------------------------------------------------- schemas
@@ -61,46 +62,63 @@ def _object(title: str | None, properties: dict[str, Any]) -> dict[str, Any]:
 
 _TIME = {"type": "object", "title": "time",
          "properties": {"sec": {"type": "integer", "minimum": 0},
-                        "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}},
-         "required": ["sec", "nsec"]}
-_DURATION = {**_TIME, "title": "duration"}
+                        "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}}}
+_DURATION = {"type": "object", "title": "duration",
+             "properties": {"sec": {"type": "integer"},
+                            "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}}}
 _VECTOR3 = _object("foxglove.Vector3", {"x": _NUMBER, "y": _NUMBER, "z": _NUMBER})
 _POINT3 = _object("foxglove.Point3", {"x": _NUMBER, "y": _NUMBER, "z": _NUMBER})
 _QUATERNION = _object("foxglove.Quaternion", {"x": _NUMBER, "y": _NUMBER, "z": _NUMBER, "w": _NUMBER})
 _POSE = _object("foxglove.Pose", {"position": _VECTOR3, "orientation": _QUATERNION})
 _COLOR = _object("foxglove.Color", {"r": _NUMBER, "g": _NUMBER, "b": _NUMBER, "a": _NUMBER})
+_BOOLEAN, _STRING = {"type": "boolean"}, {"type": "string"}
+_INDICES = {"type": "array", "items": {"type": "integer", "minimum": 0}}
+_ARROW = _object("foxglove.ArrowPrimitive", {"pose": _POSE, "shaft_length": _NUMBER, "shaft_diameter": _NUMBER,
+                                            "head_length": _NUMBER, "head_diameter": _NUMBER, "color": _COLOR})
 _CUBE = _object("foxglove.CubePrimitive", {"pose": _POSE, "size": _VECTOR3, "color": _COLOR})
+_SPHERE = _object("foxglove.SpherePrimitive", {"pose": _POSE, "size": _VECTOR3, "color": _COLOR})
+_CYLINDER = _object("foxglove.CylinderPrimitive", {"pose": _POSE, "size": _VECTOR3, "bottom_scale": _NUMBER,
+                                                  "top_scale": _NUMBER, "color": _COLOR})
 _LINE = _object("foxglove.LinePrimitive", {
     "type": {"title": "foxglove.LineType", "oneOf": [{"title": "LINE_STRIP", "const": 0},
                                                      {"title": "LINE_LOOP", "const": 1},
                                                      {"title": "LINE_LIST", "const": 2}]},
-    "pose": _POSE, "thickness": _NUMBER, "scale_invariant": {"type": "boolean"},
+    "pose": _POSE, "thickness": _NUMBER, "scale_invariant": _BOOLEAN,
     "points": {"type": "array", "items": _POINT3}, "color": _COLOR,
-    "colors": {"type": "array", "items": _COLOR}, "indices": {"type": "array", "items": {"type": "integer"}},
+    "colors": {"type": "array", "items": _COLOR}, "indices": _INDICES,
 })
 _TRIANGLES = _object("foxglove.TriangleListPrimitive", {
     "pose": _POSE, "points": {"type": "array", "items": _POINT3}, "color": _COLOR,
-    "colors": {"type": "array", "items": _COLOR}, "indices": {"type": "array", "items": {"type": "integer"}},
+    "colors": {"type": "array", "items": _COLOR}, "indices": _INDICES,
 })
 _TEXT = _object("foxglove.TextPrimitive", {
-    "pose": _POSE, "billboard": {"type": "boolean"}, "font_size": _NUMBER, "scale_invariant": {"type": "boolean"},
-    "color": _COLOR, "text": {"type": "string"},
+    "pose": _POSE, "billboard": _BOOLEAN, "font_size": _NUMBER, "scale_invariant": _BOOLEAN, "color": _COLOR,
+    "text": _STRING,
 })
+_MODEL = _object("foxglove.ModelPrimitive", {
+    "pose": _POSE, "scale": _VECTOR3, "color": _COLOR, "override_color": _BOOLEAN, "url": _STRING,
+    "media_type": _STRING, "data": {"type": "string", "contentEncoding": "base64"},
+})
+#: the primitive lists of a foxglove.SceneEntity, in the official schema's order
+PRIMITIVES = {"arrows": _ARROW, "cubes": _CUBE, "spheres": _SPHERE, "cylinders": _CYLINDER, "lines": _LINE,
+              "triangles": _TRIANGLES, "texts": _TEXT, "models": _MODEL}
 _ENTITY = _object("foxglove.SceneEntity", {
-    "timestamp": _TIME, "frame_id": {"type": "string"}, "id": {"type": "string"}, "lifetime": _DURATION,
-    "frame_locked": {"type": "boolean"},
-    "metadata": {"type": "array", "items": _object("foxglove.KeyValuePair", {"key": {"type": "string"},
-                                                                             "value": {"type": "string"}})},
-    "cubes": {"type": "array", "items": _CUBE}, "lines": {"type": "array", "items": _LINE},
-    "triangles": {"type": "array", "items": _TRIANGLES}, "texts": {"type": "array", "items": _TEXT},
+    "timestamp": _TIME, "frame_id": _STRING, "id": _STRING, "lifetime": _DURATION, "frame_locked": _BOOLEAN,
+    "metadata": {"type": "array", "items": _object("foxglove.KeyValuePair", {"key": _STRING, "value": _STRING})},
+    **{name: {"type": "array", "items": primitive} for name, primitive in PRIMITIVES.items()},
 })
 _DELETION = _object("foxglove.SceneEntityDeletion", {
-    "timestamp": _TIME, "type": {"oneOf": [{"title": "MATCHING_ID", "const": 0}, {"title": "ALL", "const": 1}]},
-    "id": {"type": "string"},
+    "timestamp": _TIME,
+    "type": {"title": "foxglove.SceneEntityDeletionType",
+             "oneOf": [{"title": "MATCHING_ID", "const": 0}, {"title": "ALL", "const": 1}]},
+    "id": _STRING,
 })
-_FIELD = _object("foxglove.PackedElementField", {"name": {"type": "string"},
-                                                 "offset": {"type": "integer", "minimum": 0},
-                                                 "type": {"type": "integer", "minimum": 0, "maximum": 8}})
+#: foxglove.NumericType, the type of a packed field
+NUMERIC_TYPES = ("UNKNOWN", "UINT8", "INT8", "UINT16", "INT16", "UINT32", "INT32", "FLOAT32", "FLOAT64")
+_FIELD = _object("foxglove.PackedElementField", {
+    "name": _STRING, "offset": {"type": "integer", "minimum": 0},
+    "type": {"title": "foxglove.NumericType",
+             "oneOf": [{"title": name, "const": code} for code, name in enumerate(NUMERIC_TYPES)]}})
 
 SCHEMAS: dict[str, dict[str, Any]] = {
     "foxglove.SceneUpdate": _object("foxglove.SceneUpdate", {"deletions": {"type": "array", "items": _DELETION},
@@ -143,11 +161,14 @@ def _colour(name: str) -> dict[str, float]:
 
 
 def _entity(entity_id: str, stamp_ns: int, frame: str = WORLD_FRAME, *, frame_locked: bool = False,
-            cubes=(), lines=(), triangles=(), texts=(), metadata: dict[str, str] | None = None) -> dict[str, Any]:
+            metadata: dict[str, str] | None = None, **primitives) -> dict[str, Any]:
+    """A foxglove.SceneEntity holding ``primitives`` (lists by their ``PRIMITIVES`` name; the others empty)."""
+    if primitives.keys() - PRIMITIVES.keys():
+        raise ValueError(f"no primitive list {sorted(primitives.keys() - PRIMITIVES.keys())} in a SceneEntity")
     return {"timestamp": _time(stamp_ns), "frame_id": frame, "id": entity_id, "lifetime": {"sec": 0, "nsec": 0},
             "frame_locked": frame_locked,
             "metadata": [{"key": k, "value": v} for k, v in (metadata or {}).items()],
-            "cubes": list(cubes), "lines": list(lines), "triangles": list(triangles), "texts": list(texts)}
+            **{name: list(primitives.get(name, ())) for name in PRIMITIVES}}
 
 
 def _loop(points, z: float, colour: str, thickness: float = 0.02) -> dict[str, Any]:
@@ -215,7 +236,8 @@ def pose_in_frame(pose: messages.Pose) -> dict[str, Any]:
 def robot_body(pose: messages.Pose, gait: GaitParams = GaitParams()) -> dict[str, Any]:
     """The body as a cube in the robot's frame, at and coloured by its gait height."""
     cube = {"pose": _pose(0.0, 0.0, BODY_CENTRE_Z[pose.height]),
-            "size": _vector(gait.robot_length, gait.robot_width, BODY_THICKNESS), "color": _colour(f"gait_{pose.height}")}
+            "size": _vector(gait.robot_length, gait.robot_width, BODY_THICKNESS),
+            "color": _colour(f"gait_{pose.height}")}
     return {"deletions": [], "entities": [
         _entity("body", int(pose.stamp * 1e9), robot_frame(pose.robot), frame_locked=True, cubes=[cube],
                 metadata={"height": pose.height, "mode": str(pose.mode), "seq": str(pose.seq)})]}

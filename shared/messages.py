@@ -5,12 +5,14 @@
                                measured_seq=3, height="high", mode=1, source="operator"))
     pose = msg.decode(data, msg.Pose)        # raises msg.MessageError (a ValueError) on any bad input
     msg.encoding_of(msg.Pose)                # 'application/msgpack;Pose/v1', the Zenoh encoding string
-    msg.json_schema(msg.Pose)                # JSON Schema of the wire form (MCAP channel schema)
+    msg.json_schema(msg.Pose)                # JSON Schema of the JSON form (MCAP channel schema)
     text = msg.to_json(pose); msg.from_json(text, msg.Pose)   # the same map as JSON (recordings, the live view)
 
 Every message travels as one msgpack map holding its fields plus ``_schema`` (the class name) and ``_v`` (the
-schema version); its JSON form is the same map (mode keys as strings). ``decode`` trusts nothing: it caps the size, checks the schema name and version, the exact
-field set, each field's type, finiteness and range, and reports the first problem in one ``MessageError``.
+schema version); its JSON form (recordings) is the same map as Foxglove's JSON-Schema parser takes it: mode keys as
+strings, None fields left out, particles as {"x", "y", "theta"} objects. ``decode`` trusts nothing: it caps the
+size, checks the schema name and version, the exact field set, each field's type, finiteness and range, and
+reports the first problem in one ``MessageError``.
 
 Episodes (the protocol every service follows, shared/episodes.py tracks it): the plant names each episode with
 an id that no other plant process, and no earlier episode of its own, can have (``<instance>-<reset counter>``,
@@ -514,15 +516,28 @@ def _from_wire(wire: dict, expected_type: type[Message]) -> Message:
 
 
 def to_json(message: Any) -> str:
-    """The message's wire map as JSON text (mode keys as strings, JSON's only key type); validated first."""
-    wire = _tagged_wire(message)
-    if isinstance(message, Belief):
+    """The message's JSON form as text (the wire map as Foxglove's JSON-Schema parser takes it: see
+    ``JSON_OMITTED_WHEN_NONE`` and ``json_schema``); validated first."""
+    return json.dumps(_json_form(type(message).__name__, _tagged_wire(message)), separators=(",", ":"),
+                      allow_nan=False)
+
+
+def _json_form(name: str, wire: dict[str, Any]) -> dict[str, Any]:
+    """A wire map in its JSON form: mode keys as strings (JSON's only key type), None fields left out, particles
+    as ``{"x", "y", "theta"}`` objects (Foxglove's parser takes no null, nor arrays of arrays)."""
+    wire = {key: value for key, value in wire.items()
+            if not (value is None and key in JSON_OMITTED_WHEN_NONE.get(name, ()))}
+    if name == "Belief":
         wire["mode_probabilities"] = {str(mode): p for mode, p in wire["mode_probabilities"].items()}
-    return json.dumps(wire, separators=(",", ":"), allow_nan=False)
+        wire["particles"] = [dict(zip(_POINT_KEYS, point)) for point in wire["particles"]]
+    elif name == "ResetReply":
+        wire["pose"] = _json_form("Pose", wire["pose"])
+    return wire
 
 
 def from_json(text: str | bytes, expected_type: type[Message]) -> Message:
-    """Parse and validate the JSON form of one message; any problem raises ``MessageError``."""
+    """Parse and validate the JSON form of one message, as ``to_json`` writes it or as it was written before (None
+    fields as null, particles as [x, y, theta]); any problem raises ``MessageError``."""
     name = getattr(expected_type, "__name__", repr(expected_type))
     if SCHEMAS.get(name) is not expected_type:
         raise MessageError(f"cannot decode into {name}: expected one of {sorted(SCHEMAS)}")
@@ -534,9 +549,29 @@ def from_json(text: str | bytes, expected_type: type[Message]) -> Message:
         raise MessageError(f"payload is not one JSON object: {error}") from None
     if not isinstance(wire, dict):
         raise MessageError(f"payload must be a JSON object, got {type(wire).__name__}")
-    if name == "Belief" and isinstance(wire.get("mode_probabilities"), dict):
-        wire["mode_probabilities"] = {_mode_key(key): p for key, p in wire["mode_probabilities"].items()}
-    return _from_wire(wire, expected_type)
+    return _from_wire(_wire_of_json(name, wire), expected_type)
+
+
+def _wire_of_json(name: str, wire: dict[str, Any]) -> dict[str, Any]:
+    """The wire map of a JSON form (``_json_form`` undone); what it cannot undo is left for validation to refuse."""
+    wire = {**dict.fromkeys(JSON_OMITTED_WHEN_NONE.get(name, ())), **wire}
+    if name == "Belief":
+        if isinstance(wire.get("mode_probabilities"), dict):
+            wire["mode_probabilities"] = {_mode_key(key): p for key, p in wire["mode_probabilities"].items()}
+        if isinstance(wire.get("particles"), list):
+            wire["particles"] = [_point_of_json(i, point) for i, point in enumerate(wire["particles"])]
+    elif name == "ResetReply" and isinstance(wire.get("pose"), dict):
+        wire["pose"] = _wire_of_json("Pose", wire["pose"])
+    return wire
+
+
+def _point_of_json(index: int, point: Any) -> Any:
+    """A particle's ``{"x", "y", "theta"}`` object as the (x, y, θ) triple of the wire map; a triple stays one."""
+    if not isinstance(point, dict):
+        return point
+    if set(point) != set(_POINT_KEYS):
+        raise MessageError(f"particles[{index}] must have the keys {list(_POINT_KEYS)}, got {sorted(point)}")
+    return [point[key] for key in _POINT_KEYS]
 
 
 def _no_constant(constant: str):
@@ -558,29 +593,37 @@ def encoding_of(message_type: type) -> str:
 
 
 # ---------------------------------------------------------------------------------------------- JSON Schema
+# The JSON Schemas are the channel schemas of the recordings, so they keep to what Foxglove's JSON-Schema parser
+# takes (tests/foxglove_parser.py has its rules): one "type" per field and no "null", constants with their type,
+# arrays of objects or of numbers only, every object with its "properties".
 
+#: fields a message's JSON form leaves out when they are None (the msgpack wire map holds them as nil)
+JSON_OMITTED_WHEN_NONE: dict[str, tuple[str, ...]] = {"Pose": ("x", "y", "theta", "measured_seq"),
+                                                      "ResetRequest": ("start", "seed"), "ResetReply": ("seed",)}
+#: the keys of one particle in the JSON form
+_POINT_KEYS = ("x", "y", "theta")
 _NUMBER = {"type": "number"}
-_OPTIONAL_NUMBER = {"type": ["number", "null"]}
-_INT = {"type": "integer"}
 _STR = {"type": "string", "maxLength": MAX_TEXT}
 _ROBOT = {"type": "string", "pattern": "^[A-Za-z0-9][A-Za-z0-9_.\\-]{0,63}$"}
 _MODE = {"type": "integer", "enum": sorted(MODE_CODES)}
 _EPISODE = _ROBOT
 _SEQ = {"type": "integer", "minimum": 0}
 _TRIPLE = {"type": "array", "items": _NUMBER, "minItems": 3, "maxItems": 3}
+_PROBABILITY = {"type": "number", "minimum": 0, "maximum": 1}
 _POSE_PROPERTIES = {
     "robot": _ROBOT,
     "episode": _EPISODE,
     "seq": _SEQ,
     "stamp": {"type": "number", "minimum": 0},
-    "x": _OPTIONAL_NUMBER,
-    "y": _OPTIONAL_NUMBER,
-    "theta": _OPTIONAL_NUMBER,
-    "measured_seq": {"type": ["integer", "null"], "minimum": 0},
+    "x": {**_NUMBER, "description": "absent when the step has no measurement (as are y, theta and measured_seq)"},
+    "y": _NUMBER,
+    "theta": _NUMBER,
+    "measured_seq": _SEQ,
     "height": {"type": "string", "enum": list(HEIGHTS)},
     "mode": _MODE,
     "source": {"type": "string", "enum": ["", *COMMAND_SOURCES]},
 }
+_SEED = {"type": "integer", "minimum": 0, "description": "absent when none was given"}
 _PROPERTIES: dict[str, dict[str, Any]] = {
     "Pose": _POSE_PROPERTIES,
     "ModeCommand": {
@@ -600,20 +643,23 @@ _PROPERTIES: dict[str, dict[str, Any]] = {
         "kind": {"type": "string", "enum": list(EVENT_KINDS)},
         "detail": {
             "type": "object",
+            "description": "free-form: text keys, each value null, a boolean, a number or text",
+            "properties": {},
             "maxProperties": MAX_DETAIL_ITEMS,
             "additionalProperties": {"type": ["null", "boolean", "integer", "number", "string"]},
         },
     },
     "ResetRequest": {
         "course": _STR,
-        "start": {"oneOf": [{"type": "null"}, _TRIPLE]},
-        "seed": {"type": ["integer", "null"], "minimum": 0},
+        "start": {**_TRIPLE, "description": "(x, y, theta); absent: the course's start region draws one"},
+        "seed": _SEED,
         "supervised": {"type": "boolean"},
     },
     "ResetReply": {
         "course": _STR,
-        "seed": {"type": ["integer", "null"], "minimum": 0},
-        "pose": {"type": "object", "properties": _POSE_PROPERTIES, "required": sorted(_POSE_PROPERTIES)},
+        "seed": _SEED,
+        "pose": {"type": "object", "properties": _POSE_PROPERTIES,
+                 "required": sorted(_POSE_PROPERTIES.keys() - set(JSON_OMITTED_WHEN_NONE["Pose"]))},
     },
     "Belief": {
         "robot": _ROBOT,
@@ -624,18 +670,23 @@ _PROPERTIES: dict[str, dict[str, Any]] = {
         "mode_probabilities": {
             "type": "object",
             "description": "mode code -> probability (integer keys in msgpack, their decimal text in JSON)",
-            "additionalProperties": {"type": "number", "minimum": 0, "maximum": 1},
+            "properties": {str(mode): _PROBABILITY for mode in sorted(MODE_CODES)},
+            "additionalProperties": False,
         },
         "majority": _MODE,
         "mean": _TRIPLE,
         "spread": {"type": "array", "items": {"type": "number", "minimum": 0}, "minItems": 3, "maxItems": 3},
         "model_id": _STR,
-        "particles": {"type": "array", "items": _TRIPLE, "maxItems": MAX_BELIEF_PARTICLES},
+        "particles": {"type": "array", "maxItems": MAX_BELIEF_PARTICLES,
+                      "description": "[x, y, theta] triples in msgpack, these objects in JSON",
+                      "items": {"type": "object", "properties": dict.fromkeys(_POINT_KEYS, _NUMBER),
+                                "required": list(_POINT_KEYS), "additionalProperties": False}},
     },
     "CourseMap": {
         "robot": _ROBOT,
         "course": _STR,
-        "layout": {"type": "object"},
+        "layout": {"type": "object", "description": "the course as shared.course.Course.to_dict writes it",
+                   "properties": {}},
     },
     "ModelAnnouncement": {
         "model_id": _ROBOT,
@@ -647,18 +698,18 @@ _PROPERTIES: dict[str, dict[str, Any]] = {
 
 
 def json_schema(message_type: type) -> dict[str, Any]:
-    """JSON Schema (draft 2020-12) of a schema's wire map, used as the MCAP channel schema."""
+    """JSON Schema (draft 2020-12) of a schema's JSON form (``to_json``), the MCAP channel schema."""
     name = message_type.__name__
     if SCHEMAS.get(name) is not message_type:
         raise ValueError(f"no JSON Schema for {name}: expected one of {sorted(SCHEMAS)}")
     properties = dict(_PROPERTIES[name])
-    properties[_SCHEMA_FIELD] = {"const": name}
-    properties[_VERSION_FIELD] = {"const": VERSIONS[name]}
+    properties[_SCHEMA_FIELD] = {"type": "string", "const": name}
+    properties[_VERSION_FIELD] = {"type": "integer", "const": VERSIONS[name]}
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": f"{name}/v{VERSIONS[name]}",
         "type": "object",
         "properties": properties,
-        "required": sorted(properties),
+        "required": sorted(properties.keys() - set(JSON_OMITTED_WHEN_NONE.get(name, ()))),
         "additionalProperties": False,
     }

@@ -52,9 +52,14 @@ def test_round_trip(message):
 
 
 @pytest.mark.parametrize("message", EXAMPLES, ids=lambda m: type(m).__name__)
-def test_json_schema_describes_the_wire_map(message):
+def test_json_schema_describes_the_json_form(message):
+    import json
+
     schema = msg.json_schema(type(message))
-    assert set(schema["properties"]) == set(wire(message)) == set(schema["required"])
+    optional = set(msg.JSON_OMITTED_WHEN_NONE.get(type(message).__name__, ()))
+    assert set(schema["properties"]) == set(wire(message)) and set(schema["required"]) == set(wire(message)) - optional
+    assert set(json.loads(msg.to_json(message))) == {key for key, value in wire(message).items()
+                                                      if value is not None or key not in optional}
     assert schema["additionalProperties"] is False
     assert schema["title"] == f"{type(message).__name__}/v{msg.VERSIONS[type(message).__name__]}"
 
@@ -238,6 +243,27 @@ def test_the_json_form_round_trips_and_validates_against_the_json_schema(message
     text = msg.to_json(message)
     assert msg.from_json(text, type(message)) == msg.decode(msg.encode(message), type(message))
     jsonschema.Draft202012Validator(msg.json_schema(type(message))).validate(json.loads(text))
+
+
+def test_the_json_form_written_before_still_reads():
+    """Recordings written before the JSON form took Foxglove's parser into account: nulls for a pose without
+    measurement, particles as [x, y, theta] triples."""
+    import json
+
+    for message in (UNMEASURED, CLOUDY, msg.ResetRequest("default"), msg.ResetReply("default", None, UNMEASURED)):
+        before = msg.decode(msg.encode(message), type(message))
+        old = wire(message)
+        if isinstance(message, msg.Belief):
+            old["mode_probabilities"] = {str(mode): p for mode, p in old["mode_probabilities"].items()}
+        assert msg.from_json(json.dumps(old), type(message)) == before
+    new = json.loads(msg.to_json(CLOUDY))
+    assert new["particles"] == [{"x": 1.0, "y": 2.0, "theta": 0.5}, {"x": 1.1, "y": 2.0, "theta": 0.4}]
+    assert "x" not in json.loads(msg.to_json(UNMEASURED))
+    with pytest.raises(msg.MessageError, match=r"particles\[1\] must have the keys"):
+        msg.from_json(json.dumps({**new, "particles": [new["particles"][0], {"x": 1.0}]}), msg.Belief)
+    half = {key: value for key, value in json.loads(msg.to_json(POSE)).items() if key != "theta"}
+    with pytest.raises(msg.MessageError, match="all set or all null"):
+        msg.from_json(json.dumps(half), msg.Pose)
 
 
 @pytest.mark.parametrize("text, match", [
