@@ -1,7 +1,7 @@
 """Episode recordings on disk: one MCAP file per episode, written by the logger and read back by the trainer.
 
     writer = EpisodeWriter(directory, robot="hex1", reset=reset_event, chunk_size=4096)
-    writer.add(key, pose, log_time_ns, publish_time_ns)   # a validated message received on key
+    writer.add(key, pose, log_time_ns, publish_time_ns)   # a validated message received on key (False: a repeat)
     writer.finish(terminal_event)                          # or writer.abandon("reason")
 
     recording = read_recording(path)       # Recording: metadata, the Demonstration, counts, why it is unusable
@@ -14,7 +14,8 @@ message (``shared.messages.to_json``); beside them, in Foxglove's schemas (servi
 ``mimic/<robot>/foxglove/``: ``course`` (foxglove.SceneUpdate, a shipped course's walls, obstacles, goal and
 start region), ``tf`` (foxglove.FrameTransform world -> <robot>, per measured pose), ``pose``
 (foxglove.PoseInFrame), ``body`` (the robot as a cube coloured by gait height) and ``particles``
-(foxglove.PointCloud, per belief that carries particles). Files written before the JSON channels hold msgpack
+(foxglove.PointCloud, per belief that carries particles). A file holds one pose per step: ``add`` writes a pose's
+first arrival and counts the plant's re-publications of it (metadata ``n_pose_repeats``) instead. Files written before the JSON channels hold msgpack
 messages (message encoding ``msgpack``) and read the same.
 
 The file is written in small uncompressed chunks handed to the OS after every chunk, so a kill
@@ -90,6 +91,9 @@ class EpisodeWriter:
         self.robot = robot
         self.episode = reset.episode
         self.counts: Counter[str] = Counter()
+        #: the pose seqs written, and how many re-publications of them were not
+        self._pose_seqs: set[int] = set()
+        self.repeated_poses = 0
         self.sources: set[str] = set()
         self.started = time.time()
         self.metadata = {
@@ -133,9 +137,16 @@ class EpisodeWriter:
         self._write(foxglove_topic(self.robot, name), schema, json.dumps(message, separators=(",", ":")),
                     log_time_ns, publish_time_ns)
 
-    def add(self, key: str, message, log_time_ns: int, publish_time_ns: int) -> None:
-        """Append one validated bus message received on ``key``, and its Foxglove views (pose, particles)."""
+    def add(self, key: str, message, log_time_ns: int, publish_time_ns: int) -> bool:
+        """Append one validated bus message received on ``key``, and its Foxglove views (pose, particles); False
+        (nothing written, counted in ``repeated_poses``) for a pose whose ``seq`` is already written: the plant
+        re-publishes its latest pose, and the file holds one pose per step."""
         schema = type(message).__name__
+        if isinstance(message, messages.Pose):
+            if message.seq in self._pose_seqs:
+                self.repeated_poses += 1
+                return False
+            self._pose_seqs.add(message.seq)
         self._write(key, f"{schema}/v{messages.VERSIONS[schema]}", messages.to_json(message), log_time_ns,
                     publish_time_ns)
         self.counts[schema] += 1
@@ -149,6 +160,7 @@ class EpisodeWriter:
         elif isinstance(message, messages.Belief) and message.particles:
             self._add_foxglove("particles", "foxglove.PointCloud", foxglove.point_cloud(message), log_time_ns,
                                publish_time_ns)
+        return True
 
     def flush(self) -> None:
         """Close the chunk in progress so everything received so far survives a crash."""
@@ -163,6 +175,7 @@ class EpisodeWriter:
             n_poses=str(self.counts["Pose"]),
             n_commands=str(self.counts["ModeCommand"]),
             n_events=str(self.counts["Event"]),
+            n_pose_repeats=str(self.repeated_poses),
         )
         self._writer.add_metadata(METADATA_NAME, self.metadata)
         self._writer.finish()

@@ -2,7 +2,9 @@
 
 An episode starts with the plant's ``reset`` event and ends with its goal/collision/help/timeout event (the
 episode tracker of shared/episodes.py follows them); every pose, command, event and belief naming that episode
-is written once validated, as JSON with its Foxglove views (services/recordings.py). Messages reach the logger
+is written once validated, as JSON with its Foxglove views (services/recordings.py); a pose once per step (the
+plant's re-publications of the same ``seq`` are counted in ``pose_repeats``, not written), with the time it was
+received as its log time and its stamp, the time of its measurement, as its publish time. Messages reach the logger
 from several publishers in no guaranteed order, so after the outcome event the file stays open ``linger``
 seconds for the episode's stragglers (a command answering its final pose, say); messages naming any other
 episode are never part of it. A new reset while an episode is open, or a shutdown, closes the open file as
@@ -80,7 +82,8 @@ class EpisodeLogger:
             self.received["outside_episode"] += 1
             return
         try:
-            self.writer.add(key, message, received_ns, int(message.stamp * 1e9))
+            if not self.writer.add(key, message, received_ns, int(message.stamp * 1e9)):
+                self.received["pose_repeats"] += 1  # a re-publication of a pose already written
         except OSError as error:
             self._failed(self.writer.episode, error)
             self._drop_writer()

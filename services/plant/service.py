@@ -24,9 +24,10 @@ watchdog makes a stall visible: when an episode has waited ``watchdog_seconds`` 
 it publishes a ``watchdog`` event naming that pose, counts one trip, and repeats the event every
 ``watchdog_seconds`` while it waits; the robot holds still (nothing new is published) until a command or a reset
 arrives. A driver whose command was lost (a router that died with it in flight) sends it again on the event
-(shared/episodes.py), so a lost message costs a stall, never the episode. With ``realtime_factor`` > 0 a step takes ``step_duration / realtime_factor`` seconds of wall
-time (its pose is published when it is done, and commands arriving meanwhile wait in the inbox); 0 means as fast
-as possible.
+(shared/episodes.py), so a lost message costs a stall, never the episode. With ``realtime_factor`` > 0 a step
+takes ``step_duration / realtime_factor`` seconds of wall time (its pose is measured, stamped and published when it
+is done, and commands arriving meanwhile wait in the inbox); 0 means as fast as possible. A pose's ``stamp`` is
+always the time of its measurement, the end of its step.
 
 The plant's ``conditions`` (``PlantConditions``: occlusion, dropout, latency, noise and slip scales) apply to every
 simulator it makes, and the reset event's detail names them (``condition_<field>`` entries). A step without a
@@ -36,6 +37,7 @@ measurement still publishes its pose, with ``x``, ``y``, ``theta`` and ``measure
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import secrets
 import threading
@@ -170,6 +172,12 @@ class Plant:
             detail["hit"] = str(info["hit"])
         return self.pose, self.event(outcome, course=self.course, seed=self.seed, mode=command.mode, **detail)
 
+    def measured_at(self, stamp: float, outcome: messages.Event | None) -> tuple[messages.Pose, messages.Event | None]:
+        """The current pose (and the outcome event of the step that reached it) stamped ``stamp``: a real-time
+        step's pose is measured when the step's duration is over, not when the command started it."""
+        self.pose = dataclasses.replace(self.pose, stamp=stamp)
+        return self.pose, None if outcome is None else dataclasses.replace(outcome, stamp=stamp)
+
     def wait_for_command(self) -> None:
         """From now on the plant waits for the command to its current pose (the watchdog counts from here)."""
         self.waiting_since, self.last_watchdog = time.monotonic(), None
@@ -293,6 +301,8 @@ def step(plant: Plant, command: messages.ModeCommand, pose_pub, event_pub, realt
             time.sleep(min(period, max(done - time.monotonic(), 0.0)))
             pose_pub.put(messages.encode(before))
         plant.wait_for_command()  # the step is over only now
+        if pose.seq != before.seq:  # and its pose measured only now (a takeover stands at a pose already stamped)
+            pose, event = plant.measured_at(time.time(), event)
     pose_pub.put(messages.encode(pose))
     if event is not None:
         event_pub.put(messages.encode(event))

@@ -140,3 +140,30 @@ def test_the_plant_answers_the_map_of_its_current_course():
     answer = messages.decode(messages.encode(robot.course_map()), messages.CourseMap)
     assert answer.robot == "hex1" and answer.course == "long"
     assert Course.from_dict(answer.layout).to_dict() == load_course("long").to_dict()
+
+
+def test_a_realtime_step_stamps_its_pose_when_the_step_is_over():
+    """The pose is measured at the end of the step, published then and re-published with that stamp."""
+    import threading
+
+    from services.plant.service import step
+
+    class Publisher:
+        def __init__(self):
+            self.sent = []
+
+        def put(self, data):
+            self.sent.append((time.time(), data))
+
+    robot, poses, events = plant(), Publisher(), Publisher()
+    before, _ = robot.reset(messages.ResetRequest(course="default", start=CORRIDOR_A, seed=3))
+    factor = 40.0
+    answer = messages.ModeCommand("hex1", robot.episode, 0, 1, time.time(), gait.HS, "operator")
+    started = time.time()
+    step(robot, answer, poses, events, factor, 0.02, threading.Event())
+    sent = [(at, messages.decode(data, messages.Pose)) for at, data in poses.sent]
+    assert [pose.seq for _, pose in sent[:-1]] == [0] * (len(sent) - 1) and sent[-1][1].seq == 1
+    assert all(pose.stamp == before.stamp for _, pose in sent[:-1])
+    sent_at, stepped = sent[-1]
+    assert started + robot.sim.gait.step_duration / factor <= stepped.stamp <= sent_at
+    assert robot.pose == stepped  # what the plant re-publishes from now on

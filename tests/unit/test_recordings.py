@@ -346,3 +346,30 @@ def test_a_cached_listing_reads_again_only_the_files_that_changed(tmp_path, monk
     assert [r.path for r in list_recordings(tmp_path, cache=cache)] == [writer.path] and len(reads) == 2
     writer.path.unlink()
     assert list_recordings(tmp_path, cache=cache) == [] and cache == {}  # a file gone is forgotten
+
+
+def test_a_re_published_pose_is_counted_not_written(tmp_path):
+    """The plant re-publishes its latest pose at a fixed rate: the file holds each step's pose once."""
+    items = walk(2)
+    repeated = [items[0], items[0], items[1], items[2], items[0], items[2], items[3], items[4], items[4]]
+    writer = record(tmp_path, repeated)
+    recording = read_recording(writer.path)
+    with open(writer.path, "rb") as stream:
+        seqs = [json.loads(message.data)["seq"] for _, channel, message in make_reader(stream).iter_messages()
+                if channel.topic == KEYS["Pose"]]
+    assert seqs == [0, 1, 2] and recording.counts["Pose"] == 3 and recording.steps == 2
+    assert writer.repeated_poses == 4 and recording.metadata["n_pose_repeats"] == "4"
+    assert recording.metadata["n_poses"] == "3"
+
+
+def test_the_logger_counts_the_re_published_poses(tmp_path):
+    logger = EpisodeLogger("hex1", tmp_path, 4096, logging.getLogger("test"), linger=0.0)
+    feed = [("event", event("reset", course="synthetic")), ("pose", pose(0, 0.0)), ("pose", pose(0, 0.0)),
+            ("cmd", command(0, 2)), ("pose", pose(0, 0.0)), ("pose", pose(1, 1.0, 2)), ("pose", pose(1, 1.0, 2)),
+            ("event", event("goal"))]
+    keys = {"event": KEYS["Event"], "pose": KEYS["Pose"], "cmd": KEYS["ModeCommand"]}
+    for tag, message in feed:
+        logger.handle(tag, keys[tag], msg.encode(message), 0)
+    logger.tick(force=True)
+    [recording] = list_recordings(tmp_path)
+    assert recording.counts["Pose"] == 2 and logger.received["pose"] == 5 and logger.received["pose_repeats"] == 3
