@@ -5,12 +5,15 @@ Foxglove's 3D, Plot and Raw Messages panels show without extensions.
     frame_transform(pose)                  # foxglove.FrameTransform world -> <robot> (the 3D panel follows it)
     pose_in_frame(pose), robot_body(pose, gait)   # foxglove.PoseInFrame; the body as a cube, coloured by height
     point_cloud(belief)                    # foxglove.PointCloud of the belief's particles
-    SCHEMAS["foxglove.SceneUpdate"]        # the JSON Schema each channel of that schema is written with
+    views(message)                         # [(channel name, message)]: the views above of one bus message
+    topic("hex1", "tf")                    # mimic/hex1/foxglove/tf; CHANNELS names each channel's schema
+    channel_schemas()                      # schema name -> JSON Schema of every channel (bus and Foxglove)
 
 The schemas are Foxglove's official ones (``@foxglove/schemas``) field by field, without their descriptions, and
 every message fills every field (empty primitive lists included), so Foxglove recognises each by its schema name
-and any validator of the official schema accepts it (tests/unit/test_foxglove_schemas.py checks both). Coordinates are the course's (metres, ground frame ``world``, z up); heights of walls and
-obstacles are drawn heights, not part of the course.
+and any validator of the official schema accepts it (tests/unit/test_foxglove_schemas.py checks both).
+Coordinates are the course's (metres, ground frame ``world``, z up); heights of walls and obstacles are drawn
+heights, not part of the course.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from shared import messages
+from shared import keys, messages
 from shared.course import Course, triangulate
 from shared.gait import GaitParams
 
@@ -133,6 +136,39 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "point_stride": {"type": "integer", "minimum": 0}, "fields": {"type": "array", "items": _FIELD},
         "data": {"type": "string", "contentEncoding": "base64"}}),
 }
+
+
+#: the Foxglove channels beside a robot's bus keys (``topic(robot, name)``): name -> schema
+CHANNELS = {"course": "foxglove.SceneUpdate", "tf": "foxglove.FrameTransform", "pose": "foxglove.PoseInFrame",
+            "body": "foxglove.SceneUpdate", "particles": "foxglove.PointCloud"}
+#: the bus messages a recording or the live server carries, by schema name
+BUS_SCHEMAS = ("Pose", "ModeCommand", "Event", "Belief")
+
+
+def topic(robot: str, name: str) -> str:
+    """Topic of one of the Foxglove channels of ``robot`` (``CHANNELS``), beside the robot's bus keys."""
+    return f"{keys.ROOT}/{robot}/foxglove/{name}"
+
+
+def bus_schema_name(message_type: type) -> str:
+    """The schema name of a bus message's channel: ``Pose/v2``."""
+    return f"{message_type.__name__}/v{messages.VERSIONS[message_type.__name__]}"
+
+
+def channel_schemas() -> dict[str, dict[str, Any]]:
+    """Every channel schema a recording or the live server uses, by name: the bus messages' and Foxglove's."""
+    return {bus_schema_name(messages.SCHEMAS[name]): messages.json_schema(messages.SCHEMAS[name])
+            for name in BUS_SCHEMAS} | SCHEMAS
+
+
+def views(message) -> list[tuple[str, dict[str, Any]]]:
+    """The Foxglove views of one bus message, as (channel name, message): a measured pose's frame, pose and body,
+    a belief's particles (when it carries some); none for the others."""
+    if isinstance(message, messages.Pose) and message.measured:
+        return [("tf", frame_transform(message)), ("pose", pose_in_frame(message)), ("body", robot_body(message))]
+    if isinstance(message, messages.Belief) and message.particles:
+        return [("particles", point_cloud(message))]
+    return []
 
 
 # ---------------------------------------------------------------------------------------------- messages

@@ -15,8 +15,8 @@ message (``shared.messages.to_json``); beside them, in Foxglove's schemas (servi
 start region), ``tf`` (foxglove.FrameTransform world -> <robot>, per measured pose), ``pose``
 (foxglove.PoseInFrame), ``body`` (the robot as a cube coloured by gait height) and ``particles``
 (foxglove.PointCloud, per belief that carries particles). A file holds one pose per step: ``add`` writes a pose's
-first arrival and counts the plant's re-publications of it (metadata ``n_pose_repeats``) instead. Files written before the JSON channels hold msgpack
-messages (message encoding ``msgpack``) and read the same.
+first arrival and counts the plant's re-publications of it (metadata ``n_pose_repeats``) instead. Files written
+before the JSON channels hold msgpack messages (message encoding ``msgpack``) and read the same.
 
 The file is written in small uncompressed chunks handed to the OS after every chunk, so a kill
 -9 leaves every finished chunk readable. Until a clean end the file is named ``*.incomplete.mcap``; ``finish``
@@ -47,7 +47,7 @@ from mcap.writer import CompressionType, Writer
 
 from services import foxglove
 from services.courses import shipped_course
-from shared import demos, keys, messages
+from shared import demos, messages
 
 COMPLETE_SUFFIX = ".mcap"
 INCOMPLETE_SUFFIX = ".incomplete.mcap"
@@ -55,7 +55,9 @@ INCOMPLETE_SUFFIX = ".incomplete.mcap"
 METADATA_NAME = "demo"
 DEMOS_SUBDIR = "demos"
 #: the schemas a recording holds, by the name of their MCAP schema record's first part
-RECORDED_SCHEMAS = ("Pose", "ModeCommand", "Event", "Belief")
+RECORDED_SCHEMAS = foxglove.BUS_SCHEMAS
+#: topic of one of a recording's Foxglove channels, beside the robot's bus keys
+foxglove_topic = foxglove.topic
 #: how each message encoding of a recording's bus channels is decoded (msgpack: files written before JSON)
 DECODERS = {"json": messages.from_json, "msgpack": messages.decode}
 #: the reset event's entries that name the plant's conditions (services.plant.sim.PlantConditions.metadata)
@@ -111,19 +113,16 @@ class EpisodeWriter:
         self._file = open(self.path, "wb")
         self._writer = Writer(_FlushingStream(self._file), chunk_size=chunk_size, compression=CompressionType.NONE)
         self._writer.start(profile="mimic", library="mimic-logger")
-        schemas = {f"{name}/v{messages.VERSIONS[name]}": messages.json_schema(messages.SCHEMAS[name])
-                   for name in RECORDED_SCHEMAS} | foxglove.SCHEMAS
         self._schemas = {name: self._writer.register_schema(name=name, encoding="jsonschema",
                                                             data=json.dumps(schema).encode())
-                         for name, schema in schemas.items()}
+                         for name, schema in foxglove.channel_schemas().items()}
         self._channels: dict[str, int] = {}
         self._sequences: Counter[str] = Counter()
         self._writer.add_metadata(METADATA_NAME, self.metadata)
         course = shipped_course(self.metadata["course"])
         if course is not None:
             stamp_ns = int(reset.stamp * 1e9)
-            self._add_foxglove("course", "foxglove.SceneUpdate", foxglove.scene_update(course, stamp_ns), stamp_ns,
-                               stamp_ns)
+            self._add_foxglove("course", foxglove.scene_update(course, stamp_ns), stamp_ns, stamp_ns)
 
     def _write(self, topic: str, schema: str, text: str, log_time_ns: int, publish_time_ns: int) -> None:
         if topic not in self._channels:
@@ -133,9 +132,9 @@ class EpisodeWriter:
         self._writer.add_message(self._channels[topic], log_time=log_time_ns, publish_time=publish_time_ns,
                                  data=text.encode(), sequence=self._sequences[topic])
 
-    def _add_foxglove(self, name: str, schema: str, message: dict, log_time_ns: int, publish_time_ns: int) -> None:
-        self._write(foxglove_topic(self.robot, name), schema, json.dumps(message, separators=(",", ":")),
-                    log_time_ns, publish_time_ns)
+    def _add_foxglove(self, name: str, message: dict, log_time_ns: int, publish_time_ns: int) -> None:
+        self._write(foxglove_topic(self.robot, name), foxglove.CHANNELS[name],
+                    json.dumps(message, separators=(",", ":")), log_time_ns, publish_time_ns)
 
     def add(self, key: str, message, log_time_ns: int, publish_time_ns: int) -> bool:
         """Append one validated bus message received on ``key``, and its Foxglove views (pose, particles); False
@@ -147,19 +146,13 @@ class EpisodeWriter:
                 self.repeated_poses += 1
                 return False
             self._pose_seqs.add(message.seq)
-        self._write(key, f"{schema}/v{messages.VERSIONS[schema]}", messages.to_json(message), log_time_ns,
+        self._write(key, foxglove.bus_schema_name(type(message)), messages.to_json(message), log_time_ns,
                     publish_time_ns)
         self.counts[schema] += 1
         if getattr(message, "source", ""):
             self.sources.add(message.source)
-        if isinstance(message, messages.Pose) and message.measured:
-            for name, fox_schema, view in (("tf", "foxglove.FrameTransform", foxglove.frame_transform(message)),
-                                           ("pose", "foxglove.PoseInFrame", foxglove.pose_in_frame(message)),
-                                           ("body", "foxglove.SceneUpdate", foxglove.robot_body(message))):
-                self._add_foxglove(name, fox_schema, view, log_time_ns, publish_time_ns)
-        elif isinstance(message, messages.Belief) and message.particles:
-            self._add_foxglove("particles", "foxglove.PointCloud", foxglove.point_cloud(message), log_time_ns,
-                               publish_time_ns)
+        for name, view in foxglove.views(message):
+            self._add_foxglove(name, view, log_time_ns, publish_time_ns)
         return True
 
     def flush(self) -> None:
@@ -194,11 +187,6 @@ class EpisodeWriter:
         """No clean end (new reset, shutdown): close the file but keep it flagged incomplete."""
         self._close(f"incomplete:{reason}", complete=False)
         return self.path
-
-
-def foxglove_topic(robot: str, name: str) -> str:
-    """Topic of one of a recording's Foxglove channels, beside the robot's bus keys."""
-    return f"{keys.ROOT}/{robot}/foxglove/{name}"
 
 
 def _metadata_text(value) -> str:

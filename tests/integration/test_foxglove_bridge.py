@@ -1,0 +1,125 @@
+"""The bus live in Foxglove: ``python -m services.foxglove_bridge`` on a secured bus (logged in as the read-only
+``view`` role), and a client speaking Foxglove's WebSocket protocol that subscribes to what the server advertises
+and decodes live poses, commands, beliefs and their Foxglove views."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import struct
+import time
+
+import websockets
+import zenoh
+
+from services import foxglove
+from services.clients.bus import reset, serve_bundle
+from services.courses import load_course
+from services.experiment import offline
+from services.foxglove_bridge.__main__ import bus_auth
+from services.launcher import Supervisor
+from services.security.local import LocalSecrets
+from services.zenoh_util import client_config, query_json
+from shared import keys, messages
+
+from .conftest import ROBOT, free_port
+
+#: the subprotocol of the foxglove-sdk 0.30 server (the Foxglove WebSocket protocol; it refuses a client that
+#: offers only the older name ``foxglove.websocket.v1``)
+SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
+BUS_TOPICS = {keys.pose_key(ROBOT): messages.Pose, keys.cmd_key(ROBOT): messages.ModeCommand,
+              keys.belief_key(ROBOT): messages.Belief, keys.events_key(ROBOT): messages.Event}
+VIEW_TOPICS = {foxglove.topic(ROBOT, name) for name in ("course", "tf", "body", "particles")}
+
+
+async def _connect(port: int, timeout: float):
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return await websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS, max_size=None)
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            await asyncio.sleep(0.2)
+
+
+async def _watch(port: int, start_episode, timeout: float = 60.0) -> tuple[dict, dict, dict]:
+    """Subscribe to every bus and view topic the server advertises; (server info, advertised channels by topic,
+    payloads received by topic) once poses, commands, beliefs and every view have arrived."""
+    ws = await _connect(port, 30.0)
+    async with ws:
+        info = json.loads(await asyncio.wait_for(ws.recv(), 10))
+        start_episode()
+        advertised, received = {}, {}
+        deadline = time.monotonic() + timeout
+
+        def counts() -> dict[str, int]:
+            return {topic: len(received.get(topic, [])) for topic in (*BUS_TOPICS, *VIEW_TOPICS)}
+
+        def enough() -> bool:
+            seen = counts()
+            return min(seen[keys.pose_key(ROBOT)], seen[keys.cmd_key(ROBOT)],
+                       seen[keys.belief_key(ROBOT)]) >= 3 and all(seen[topic] for topic in VIEW_TOPICS)
+
+        while not enough():
+            # the plant re-publishes its pose at 20 Hz: frames keep coming, so the deadline is checked here
+            assert time.monotonic() < deadline, f"after {timeout} s, messages per topic: {counts()}"
+            frame = await asyncio.wait_for(ws.recv(), max(deadline - time.monotonic(), 0.1))
+            if isinstance(frame, str):
+                op = json.loads(frame)
+                if op["op"] == "advertise":
+                    wanted = [channel for channel in op["channels"] if channel["topic"] in {*BUS_TOPICS, *VIEW_TOPICS}]
+                    advertised |= {channel["id"]: channel for channel in wanted}
+                    await ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                        {"id": channel["id"], "channelId": channel["id"]} for channel in wanted]}))
+                continue
+            opcode, subscription, log_time = struct.unpack_from("<BIQ", frame)
+            assert opcode == 1 and log_time > 0  # message data
+            received.setdefault(advertised[subscription]["topic"], []).append(frame[13:])
+        return info, {channel["topic"]: channel for channel in advertised.values()}, received
+
+
+def test_a_foxglove_client_receives_the_bus_live(tmp_path):
+    secrets = LocalSecrets.create(tmp_path / "secrets")
+    assert bus_auth(tmp_path) == secrets.auth("view")  # the bridge's identity on this bus: the read-only role
+    endpoint, port = f"tcp/127.0.0.1:{free_port()}", free_port()
+    course = load_course("default")
+    bundle = offline.train(offline.expert_demonstrations(course, n=3, seed=0).pairs).bundle.to_bytes()
+    with Supervisor(endpoint, ROBOT, tmp_path, secrets=secrets, echo=False) as group:
+        group.start(["router"])
+        group.wait_alive(30)
+        group.start(["plant", "policy"], args={"plant": ["--realtime-factor", "10", "--watchdog-seconds", "30"]})
+        group.wait_alive(60)
+        group.start(["foxglove_bridge"], args={"foxglove_bridge": ["--port", str(port)]})  # declares no token
+        conf = client_config([endpoint], wait_seconds=10.0, auth=secrets.auth("trainer"))
+        with zenoh.open(conf) as trainer, zenoh.open(
+                client_config([endpoint], wait_seconds=10.0, auth=secrets.auth("experiment"))) as experiment:
+            with serve_bundle(trainer, "m-live", secrets.signer().sign("m-live", bundle)):
+                deadline = time.monotonic() + 30
+                while query_json(experiment, keys.stats_key(ROBOT, "policy"))[0].get("model_id") != "m-live":
+                    assert time.monotonic() < deadline, "the policy did not load the model"
+                    time.sleep(0.2)
+            start = offline.trial_starts(course, 1, seed=0)[0]
+            info, channels, received = asyncio.run(
+                _watch(port, lambda: reset(experiment, ROBOT, "default", start=start, seed=11)))
+
+    assert info["op"] == "serverInfo" and info["metadata"]["fg-library"].startswith("foxglove-sdk-python/")
+    schemas = foxglove.channel_schemas()
+    for topic, channel in channels.items():  # the same channels and schemas as a recording's
+        assert channel["encoding"] == "json" and channel["schemaEncoding"] == "jsonschema"
+        assert json.loads(channel["schema"]) == schemas[channel["schemaName"]]
+    for topic, message_type in BUS_TOPICS.items():
+        assert channels[topic]["schemaName"] == foxglove.bus_schema_name(message_type)
+    decoded = {topic: [messages.from_json(data, message_type) for data in received.get(topic, [])]
+               for topic, message_type in BUS_TOPICS.items()}
+    episode = decoded[keys.pose_key(ROBOT)][-1].episode
+    assert all(message.episode == episode for messages_ in decoded.values() for message in messages_)
+    assert all(command.source == "policy" for command in decoded[keys.cmd_key(ROBOT)])
+    assert all(belief.model_id == "m-live" and belief.particles for belief in decoded[keys.belief_key(ROBOT)])
+    poses = [pose.seq for pose in decoded[keys.pose_key(ROBOT)]]
+    assert poses == sorted(poses) and poses[-1] >= 2
+    # the course reached this client though it subscribed after the reset had sent it once
+    [scene] = [json.loads(data) for data in received[foxglove.topic(ROBOT, "course")]][:1]
+    assert {entity["id"] for entity in scene["entities"]} >= {"walls", "goal", "start"}
+    cloud = json.loads(received[foxglove.topic(ROBOT, "particles")][0])
+    assert channels[foxglove.topic(ROBOT, "particles")]["schemaName"] == "foxglove.PointCloud" and cloud["data"]
