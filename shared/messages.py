@@ -593,9 +593,9 @@ def encoding_of(message_type: type) -> str:
 
 
 # ---------------------------------------------------------------------------------------------- JSON Schema
-# The JSON Schemas are the channel schemas of the recordings, so they keep to what Foxglove's JSON-Schema parser
-# takes (tests/foxglove_parser.py has its rules): one "type" per field and no "null", constants with their type,
-# arrays of objects or of numbers only, every object with its "properties".
+# The JSON Schemas are the channel schemas of the recordings and the live Foxglove server, so they keep to what
+# Foxglove's JSON-Schema parser takes (tests/unit/_foxglove_parser.py has its rules): one "type" per field and no
+# "null", constants with their type, arrays of objects or of numbers only, every object with its "properties".
 
 #: fields a message's JSON form leaves out when they are None (the msgpack wire map holds them as nil)
 JSON_OMITTED_WHEN_NONE: dict[str, tuple[str, ...]] = {"Pose": ("x", "y", "theta", "measured_seq"),
