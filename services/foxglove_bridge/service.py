@@ -9,8 +9,8 @@ recording holds it on (services/recordings.py): its key as topic, its JSON form 
 same JSON Schema, and beside them the Foxglove views of services/foxglove.py under ``mimic/<robot>/foxglove/``
 (``tf``, ``pose``, ``body``, ``particles``, and ``course`` on each reset that names a shipped course, sent again
 every ``COURSE_PERIOD`` seconds for a client that connects later). A channel is advertised when its first message
-arrives; a message's log time is when the bridge received it. One thread drains the inbox; malformed messages are counted per key and
-dropped. Clients can only watch: no client publishing, services or parameters are offered.
+arrives; a message's log time is when the bridge received it. One thread drains the inbox; malformed messages are
+counted per key and dropped. Clients can only watch: no client publishing, services or parameters are offered.
 """
 
 from __future__ import annotations
