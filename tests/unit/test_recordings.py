@@ -383,7 +383,7 @@ def test_the_logger_counts_the_re_published_poses(tmp_path):
     logger = EpisodeLogger("hex1", tmp_path, 4096, logging.getLogger("test"), linger=0.0)
     feed = [("event", event("reset", course="synthetic")), ("pose", pose(0, 0.0)), ("pose", pose(0, 0.0)),
             ("cmd", command(0, 2)), ("pose", pose(0, 0.0)), ("pose", pose(1, 1.0, 2)), ("pose", pose(1, 1.0, 2)),
-            ("event", event("goal"))]
+            ("event", event("goal", pose_seq=1))]
     keys = {"event": KEYS["Event"], "pose": KEYS["Pose"], "cmd": KEYS["ModeCommand"]}
     for tag, message in feed:
         logger.handle(tag, keys[tag], msg.encode(message), 0)
