@@ -40,6 +40,7 @@ from services.courses import load_course
 from services.experiment import figures, offline
 from services.launcher import Supervisor, free_port
 from services.security.local import SECRETS_SUBDIR, LocalSecrets, throwaway_secrets
+from services.security.signing import fresh_sequence
 from services.policy.policies import POLICY_KINDS, BayesConfig, PolicyDecision, TrainedPolicies
 from services.zenoh_util import client_config
 from shared import keys
@@ -121,7 +122,7 @@ def router_serving_bundle(stack: contextlib.ExitStack, endpoint: str, robot: str
     session = stack.enter_context(zenoh.open(client_config([endpoint], wait_seconds=30.0, auth=router.client_auth)))
     publisher = stack.enter_context(zenoh.open(client_config([endpoint], wait_seconds=30.0,
                                                              auth=secrets.auth("trainer"))))
-    stack.enter_context(bus.serve_bundle(publisher, model_id, secrets.signer().sign(model_id, bundle)))
+    stack.enter_context(bus.serve_bundle(publisher, model_id, secrets.signer().sign(model_id, bundle, fresh_sequence())))
     return secrets, session
 
 

@@ -273,7 +273,8 @@ class BayesPolicy:
                           reverse=True)
             candidates += [other for _, other in held]
             if self.config.guard_unheld:
-                candidates += [other for other in nearest_modes(mode) if other not in candidates]
+                known = set(self.filter_.modes_.tolist())  # the particles cannot move under any other mode
+                candidates += [other for other in nearest_modes(mode) if other not in candidates and other in known]
         tiers = (True, False) if self.config.guard_lookahead else (False,)
         return next((other for lookahead in tiers for other in candidates
                      if self.guard_.is_safe(where, other, self.height_, lookahead=lookahead, unmeasured=unmeasured)),

@@ -3,8 +3,16 @@
     mimic/models/*        -> a model bundle (shared/bundle.py: the Bayesian model and the KNN, GMM and BC
                              baselines, + ModelAnnouncement attachment) signed by the trainer
                              (services/security/signing.py), on its own subscription capped at the bundle size;
-                             a bad one is counted as rejected and the current model kept. At start-up (and every
-                             few seconds while it has none) it asks the trainer's queryable for
+                             a bad one is counted as rejected and the current model kept. Models only move
+                             forward: one whose signed sequence number is not larger than the current model's (an
+                             old signed model sent again) is refused and counted (``models_not_newer``); going back
+                             is the trainer's signed rollback, a newer signature of the older bundle
+                             (``models_rolled_back``). A model that cannot drive the robot (its dimensions are not
+                             the pose's, its modes lack a gait height the episode's course needs, or its policy
+                             fails on the robot's poses) is refused (``models_unfit``, ``stats()["models_refused"]``
+                             says why) at load or at the first pose it fails on; the model before it drives on, and
+                             with none the episode's policy calls for help once, so the episode ends. At start-up
+                             (and every few seconds while it has none) it asks the trainer's queryable for
                              ``mimic/models/latest``.
     mimic/*/events        -> ``reset``: a new episode; the robot's policy restarts at the episode's first pose
                              (goal/collision/help/timeout end it); ``watchdog`` at the pose it answered last:
@@ -55,7 +63,7 @@ import zenoh
 from services.policy.policies import POLICY_KINDS, BayesConfig, PolicyDecision, TrainedPolicies
 from services.security.signing import MAX_SIGNED_BYTES, ModelVerifier
 from services.zenoh_util import Inbox, RejectCounter, declare_stats, message_publisher
-from shared import fleet, keys, messages
+from shared import fleet, gait, keys, messages
 from shared.bundle import ModelBundle
 from shared.course import Course
 from shared.episodes import EpisodeTracker
@@ -67,6 +75,27 @@ MODEL_QUERY_PERIOD = 2.0
 COURSE_QUERY_TIMEOUT = 1.0
 #: payload bytes the inbox may hold: a few of the largest bundles besides the bus messages
 INBOX_BYTES = 4 * MAX_SIGNED_BYTES
+#: what a plant's pose measures: x, y, θ
+POSE_DIMS = 3
+#: refused model ids remembered (and their reasons), so a refused model sent again is not loaded again
+MAX_REFUSED_MODELS = 64
+
+
+def unfit_reason(bundle: ModelBundle, course: Course | None) -> str | None:
+    """Why a model cannot drive a robot on ``course`` (None: it can): its state is not the pose the plant measures,
+    or its modes have no gait of a height the course's route needs (a model that knows only the high gait can never
+    pass under an overhead obstacle the route ducks under)."""
+    n_dims = int(bundle.model.n_dims_)
+    if n_dims != POSE_DIMS:
+        return f"the model has {n_dims} state dimensions, the plant's poses carry {POSE_DIMS} (x, y, theta)"
+    if course is None:
+        return None
+    modes = [int(m) for m in bundle.model.modes_]
+    missing = sorted({point.height for point in course.route} - {gait.height_of(m) for m in modes})
+    if missing:
+        return (f"course {course.name!r} needs the {' and '.join(missing)} gait on its route; the model knows the "
+                f"modes {modes} only")
+    return None
 
 
 def parse_policy_map(text: str) -> dict[str, str]:
@@ -86,6 +115,8 @@ def parse_policy_map(text: str) -> dict[str, str]:
 class LoadedModel:
     model_id: str
     policies: TrainedPolicies
+    #: the sequence number signed with it (None: unsigned, not ordered)
+    sequence: int | None = None
 
 
 class RobotState:
@@ -130,6 +161,10 @@ class PolicyService:
         self.log = log
         self.pinned_model = None if pinned_model is None else keys.validate_id(pinned_model, "model id")
         self.current: LoadedModel | None = None
+        #: the model loaded before the current one: it drives on when the current one turns out unfit
+        self.previous: LoadedModel | None = None
+        #: model id -> why it was refused as unfit for the robots (not loaded again)
+        self.refused_models: dict[str, str] = {}
         self.robots: dict[str, RobotState] = {}
         self.counters: Counter[str] = Counter()
         self.rejects = RejectCounter(log, "policy")
@@ -175,21 +210,68 @@ class PolicyService:
             if self.pinned_model is not None and announcement.model_id != self.pinned_model:
                 self.counters["models_not_pinned"] += 1
                 return []
-            bundle = ModelBundle.from_bytes(self.verifier.open(announcement.model_id, payload))
-        except ValueError as error:  # SignatureError, MessageError, a malformed or oversize bundle
+            if announcement.model_id in self.refused_models:
+                self.counters["models_refused_again"] += 1
+                return []
+            opened = self.verifier.open(announcement.model_id, payload)
+            if self.current is not None and self.current.sequence is not None and (
+                    opened.sequence is None or opened.sequence <= self.current.sequence):
+                self.counters["models_not_newer"] += 1
+                raise ValueError(f"model {announcement.model_id} (sequence {opened.sequence}) is not newer than the "
+                                 f"current model {self.current.model_id} (sequence {self.current.sequence}): an old "
+                                 f"model sent again is refused (the trainer's rollback signs it anew)")
+            bundle = ModelBundle.from_bytes(opened.bundle)
+        except ValueError as error:  # SignatureError, MessageError, a malformed, oversize or older bundle
             self.counters["models_rejected"] += 1
             self.rejects.reject(key, error)
             return []
-        self.current = LoadedModel(announcement.model_id, TrainedPolicies(bundle, config=self.config))
+        reason = next(filter(None, (unfit_reason(bundle, course) for state in self.robots.values()
+                                    for course in state.maps.values())), unfit_reason(bundle, None))
+        if reason is not None:
+            return self._refuse_model(announcement.model_id, reason)
+        self.previous = self.current
+        self.current = LoadedModel(announcement.model_id, TrainedPolicies(bundle, config=self.config), opened.sequence)
         self.counters["models_loaded"] += 1
-        self.log.info("model %s loaded (modes %s, %d demonstrations); new episodes use it", announcement.model_id,
-                      bundle.model.modes_.tolist(), len(bundle.lineage.demos))
+        if opened.rollback_of is not None:
+            self.counters["models_rolled_back"] += 1
+        self.log.info("model %s loaded (modes %s, %d demonstrations%s); new episodes use it", announcement.model_id,
+                      bundle.model.modes_.tolist(), len(bundle.lineage.demos),
+                      "" if opened.rollback_of is None else f", a rollback of {opened.rollback_of}")
         out = []
         for state in self.robots.values():  # episodes that waited for a model start at their due pose
             pose, state.waiting = state.waiting, None
             if pose is not None and state.tracker.running and state.tracker.is_current(pose.episode):
                 out += self._decide(state, pose)
         return out
+
+    def _refuse_model(self, model_id: str, reason: str) -> list:
+        """``model_id`` cannot drive the robots: never load it again, fall back to the model before it if it was
+        the current one, and answer the poses that waited for a model with a call for help when none is left."""
+        self.counters["models_unfit"] += 1
+        self.log.warning("model %s refused: %s", model_id, reason)
+        if len(self.refused_models) >= MAX_REFUSED_MODELS:
+            del self.refused_models[next(iter(self.refused_models))]
+        self.refused_models[model_id] = reason
+        if self.current is not None and self.current.model_id == model_id:
+            self.current, self.previous = self.previous, None
+            if self.current is not None:
+                self.log.info("model %s drives on", self.current.model_id)
+        out = []
+        if self.current is None:
+            for state in self.robots.values():
+                pose, state.waiting = state.waiting, None
+                if pose is not None and state.tracker.running and state.tracker.is_current(pose.episode):
+                    out += self._help_without_model(state, pose)
+        return out
+
+    def _help_without_model(self, state: RobotState, pose: messages.Pose) -> list:
+        """Call for help once on ``pose``: no usable model is left to drive its episode (the plant ends it)."""
+        state.policy, state.handed_over = None, True
+        self.counters["help_without_usable_model"] += 1
+        self.seq += 1
+        command = messages.ModeCommand(state.robot, pose.episode, pose.seq, self.seq, time.time(), gait.HELP, "policy")
+        state.tracker.sent(command)
+        return [command]
 
     # ------------------------------------------------------------------ robots
     def _state(self, robot: str) -> RobotState | None:
@@ -280,9 +362,18 @@ class PolicyService:
             state.model_id = self.current.model_id
             # joined mid-episode, the robot stands in the mode it last executed (the pose says which)
             initial_mode = self.current.policies.initial_mode if pose.seq == 0 else pose.mode
-            # seeded by the episode's plant seed (else BayesConfig.seed), so an episode can be replayed offline
-            state.policy.reset(z, initial_mode, seed=state.tracker.current.seed, course=self._course_map(state))
-        decision: PolicyDecision = state.policy.act(z, lag=lag)
+            course = self._course_map(state)
+            reason = unfit_reason(self.current.policies.bundle, course)
+            if reason is not None:
+                return self._unfit_for(state, pose, reason)
+            try:  # seeded by the episode's plant seed (else BayesConfig.seed), so an episode can be replayed offline
+                state.policy.reset(z, initial_mode, seed=state.tracker.current.seed, course=course)
+            except ValueError as error:  # e.g. the robot stands in a mode the model does not know
+                return self._unfit_for(state, pose, str(error))
+        try:
+            decision: PolicyDecision = state.policy.act(z, lag=lag)
+        except ValueError as error:  # the model fails on this robot's pose: it cannot drive it
+            return self._unfit_for(state, pose, str(error))
         self.counters["decisions"] += 1
         self.served[state.robot] += 1
         if decision.help:
@@ -301,11 +392,22 @@ class PolicyService:
         state.tracker.sent(command)
         return [belief, command]
 
+    def _unfit_for(self, state: RobotState, pose: messages.Pose, reason: str) -> list:
+        """The model of ``state``'s episode failed on its robot: refuse it, and drive the episode on from ``pose``
+        with the model before it (or call for help when none is left)."""
+        failed, state.policy = state.model_id, None
+        out = self._refuse_model(failed, f"on {state.robot}'s episode {pose.episode}: {reason}")
+        if self.current is None or self.current.model_id == failed:
+            return out + self._help_without_model(state, pose)
+        return out + self._decide(state, pose)
+
     def stats(self) -> dict:
         return {
             "service": "policy",
             "model_id": self.current.model_id if self.current else None,
             "pinned_model": self.pinned_model,
+            "model_sequence": self.current.sequence if self.current else None,
+            "models_refused": dict(self.refused_models),
             "worker": self.worker_id,
             "workers": sorted(self.workers),
             "served": dict(self.served),

@@ -24,15 +24,15 @@ log = logging.getLogger("mimic.trainer")
 
 
 def _open(settings: TrainerSettings) -> Resources:
-    store = ModelStore(settings.model_store_dir)
     signer = None if settings.model_signing_key_file is None else ModelSigner.from_file(settings.model_signing_key_file)
-    publisher = ModelPublisher(settings.connect_endpoints, store, keys.alive_key(settings.robot, "trainer"), signer)
+    store = ModelStore(settings.model_store_dir, signer)
+    publisher = ModelPublisher(settings.connect_endpoints, store, keys.alive_key(settings.robot, "trainer"))
 
     def register(job: Job, result: FitResult) -> str:
-        record = model_record(job, result, new_model_id())
-        store.save(record, result.blob)
+        """A finished fit: signed and stored (its signature made now, from the fit's own bytes), then announced."""
+        record = store.add(model_record(job, result, new_model_id()), result.blob)
         try:
-            publisher.publish(record, result.blob)
+            publisher.publish(record)
         except Exception:  # the model is stored and served by the queryable: a failed put is not fatal
             log.exception("could not put model %s on Zenoh", record.id)
         return record.id

@@ -5,7 +5,8 @@
   ``mimic/models/<id>`` with that one, so a policy started later still gets a model (``session.get``).
 
 Every sample and reply carries the model bundle (``ModelBundle.to_bytes()``, shared/bundle.py: the model, its
-baselines and lineage, all a policy needs), signed with the trainer's key (services/security/signing.py), as
+baselines and lineage, all a policy needs) in the envelope the trainer signed it in when its fit finished
+(services/security/signing.py; the store checks it on every read and never hands out one that fails), as
 payload, encoding ``application/msgpack;mimic.model-bundle/v2``, and an encoded ``ModelAnnouncement`` (id,
 created, schema, size of the payload) as attachment. A liveliness token ``mimic/<robot>/alive/trainer`` tells launchers the trainer is up.
 The session is opened in a background thread: the client waits for its router without
@@ -19,7 +20,6 @@ import threading
 
 import zenoh
 
-from services.security.signing import ModelSigner
 from services.trainer.schemas import ModelPublic
 from services.trainer.store import ModelStore
 from services.zenoh_util import client_config, query_json
@@ -41,9 +41,7 @@ def announcement(model: ModelPublic, payload: bytes) -> bytes:
 class ModelPublisher:
     """Zenoh side of the trainer; with no endpoints it does nothing (``state == "disabled"``)."""
 
-    def __init__(self, endpoints: list[str], store: ModelStore, alive_key: str, signer: ModelSigner | None):
-        """``signer``: signs every bundle before it goes out; None publishes them unsigned (an insecure setting)."""
-        self._signer = signer
+    def __init__(self, endpoints: list[str], store: ModelStore, alive_key: str):
         self._endpoints = endpoints
         self._store = store
         self._alive_key = alive_key
@@ -70,15 +68,11 @@ class ModelPublisher:
             ]
             self.state = "connected"
         log.info("zenoh connected to %s; serving %s", self._endpoints, keys.LATEST_MODEL_KEY)
-        latest = self._store.latest()
+        latest = self._store.latest_envelope()
         if latest is not None:
-            self._put(latest, self._store.blob(latest.id))
+            self._put(*latest)
 
-    def _payload(self, model: ModelPublic, blob: bytes) -> bytes:
-        return blob if self._signer is None else self._signer.sign(model.id, blob)
-
-    def _put(self, model: ModelPublic, blob: bytes) -> None:
-        payload = self._payload(model, blob)
+    def _put(self, model: ModelPublic, payload: bytes) -> None:
         with self._lock:
             if self._session is None:
                 return  # not connected yet: _connect puts the latest model once it is
@@ -95,21 +89,30 @@ class ModelPublisher:
         replies = query_json(session, keys.stats_key(keys.ANY_ROBOT, "logger"), timeout=0.5)
         return {str(reply.get("robot")): str(reply["write_error"]) for reply in replies if reply.get("write_error")}
 
-    def publish(self, model: ModelPublic, blob: bytes) -> None:
-        """Put a newly stored model on ``mimic/models/<id>``."""
-        self._put(model, blob)
+    def publish(self, model: ModelPublic) -> None:
+        """Put a newly stored model (a fit, a rollback) on ``mimic/models/<id>``, as the store checks it."""
+        payload = self._store.envelope(model.id)
+        if payload is not None:
+            self._put(model, payload)
 
     def _answer(self, query: zenoh.Query) -> None:
-        """Reply with every stored model whose key (or ``latest``) the query's key expression matches."""
-        latest = self._store.latest()
-        if latest is None:
-            return
-        candidates = [(keys.LATEST_MODEL_KEY, latest)]
+        """Reply with every stored model whose key (or ``latest``) the query's key expression matches; a model
+        whose stored blob fails its check is refused by the store and left out."""
+        candidates = [(keys.LATEST_MODEL_KEY, None)]
         candidates += [(keys.model_key(model.id), model) for model in self._store.list()]
         for key, model in candidates:
-            if query.key_expr.intersects(zenoh.KeyExpr(key)):
-                payload = self._payload(model, self._store.blob(model.id))
-                query.reply(key, payload, encoding=blob_encoding(model), attachment=announcement(model, payload))
+            if not query.key_expr.intersects(zenoh.KeyExpr(key)):
+                continue
+            if model is None:
+                latest = self._store.latest_envelope()
+                if latest is None:
+                    continue
+                model, payload = latest
+            else:
+                payload = self._store.envelope(model.id)
+                if payload is None:
+                    continue
+            query.reply(key, payload, encoding=blob_encoding(model), attachment=announcement(model, payload))
 
     def close(self) -> None:
         with self._lock:

@@ -198,11 +198,23 @@ class ModelPublic(BaseModel):
     densities: list[DensityPublic]
     blob_bytes: int
     schema_name: str = Field(description="schema of the blob (GET .../blob): a model bundle")
+    sequence: int | None = Field(None, description="the number signed with the bundle (larger: newer); a policy takes "
+                                                   "only a model with a larger one than it runs")
+    rollback_of: str | None = Field(None, description="the model a rollback to this one undid (POST .../rollback)")
+
+
+class RefusedModelPublic(BaseModel):
+    """A model found in the store folder that the trainer does not serve: unsigned, foreign or corrupted."""
+
+    id: str
+    file: str
+    reason: str
 
 
 class ModelsPublic(BaseModel):
     data: list[ModelPublic]
     count: int
+    refused: list[RefusedModelPublic] = Field(default_factory=list, description="models in the store not served, and why")
 
 
 class DemoPublic(BaseModel):
@@ -239,3 +251,4 @@ class HealthPublic(BaseModel):
     zenoh: Literal["disabled", "connecting", "connected"]
     models: int
     jobs: dict[str, int]
+    refused: list[RefusedModelPublic] = Field(default_factory=list, description="models in the store not served, and why")

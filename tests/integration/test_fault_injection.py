@@ -14,6 +14,7 @@ import time
 import pytest
 
 from services.recordings import list_recordings
+from services.security.local import SECRETS_SUBDIR, LocalSecrets
 from services.trainer.store import ModelStore
 from shared.bundle import ModelBundle
 
@@ -66,7 +67,7 @@ def test_a_service_killed_mid_phase_loses_nothing_finished_and_the_run_completes
     complete = [r for r in list_recordings(data) if r.complete]
     assert complete and all(r.problem is None for r in complete)
     assert {d["id"] for d in result["demos"]} <= {r.id for r in complete}
-    store = ModelStore(data / "models")
-    assert store.get(result["model_id"]) is not None
-    assert ModelBundle.from_bytes(store.blob(result["model_id"])).lineage.demos
+    store = ModelStore(data / "models", LocalSecrets.load(data / SECRETS_SUBDIR).signer())
+    assert store.get(result["model_id"]) is not None and not store.refused()
+    assert ModelBundle.from_bytes(store.bundle(result["model_id"])).lineage.demos
     assert finished < 240

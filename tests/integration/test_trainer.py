@@ -301,8 +301,9 @@ def test_a_store_write_that_fails_leaves_no_orphan_blob(tmp_path, monkeypatch):
     real_write = store_module._atomic_write
     monkeypatch.setattr(store_module, "_atomic_write", full_disk_on_the_record)
     record = SimpleNamespace(id="hm-full", model_dump_json=lambda indent: "{}")
+    record.model_copy = lambda update: record
     with pytest.raises(OSError, match="No space"):
-        store.save(record, b"blob")
+        store.add(record, b"blob")
     assert writes == ["hm-full.msgpack", "hm-full.json"] and list((tmp_path / "models").iterdir()) == []
     assert store.get("hm-full") is None
 

@@ -14,7 +14,9 @@ from pydantic import ValidationError
 from services.security import roles
 from services.security.auth import BusAuth, read_credentials
 from services.security.local import LocalSecrets
-from services.security.signing import MAX_SIGNED_BYTES, ModelSigner, ModelVerifier, SignatureError, generate_key_pair
+from services.security import signing
+from services.security.signing import (MAX_SIGNED_BYTES, ModelSigner, ModelVerifier, OpenedBundle, SignatureError,
+                                          fresh_sequence, generate_key_pair)
 from services.trainer.settings import TrainerSettings
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -63,15 +65,18 @@ def test_the_policy_denies_by_default_and_gives_each_role_only_its_own_rows():
 def test_a_signed_bundle_opens_and_every_tampering_is_refused():
     private, public = generate_key_pair()
     signer, verifier = ModelSigner(private), ModelVerifier(public)
-    blob = signer.sign("m-1", BUNDLE)
-    assert verifier.open("m-1", blob) == BUNDLE
+    blob = signer.sign("m-1", BUNDLE, sequence=7)
+    assert verifier.open("m-1", blob) == OpenedBundle(BUNDLE, 7, None)
     envelope = msgpack.unpackb(blob)
     with pytest.raises(SignatureError, match="announced as"):
         verifier.open("m-2", blob)  # replayed under another id
     tampered = dict(envelope, bundle=BUNDLE[:-1] + b"\x02")
     with pytest.raises(SignatureError, match="does not match"):
         verifier.open("m-1", msgpack.packb(tampered, use_bin_type=True))
-    other = ModelSigner(generate_key_pair()[0]).sign("m-1", BUNDLE)
+    for field, value in (("sequence", 8), ("rollback_of", "m-0")):  # an old signature passed off as newer
+        with pytest.raises(SignatureError, match="does not match"):
+            verifier.open("m-1", msgpack.packb(dict(envelope, **{field: value}), use_bin_type=True))
+    other = ModelSigner(generate_key_pair()[0]).sign("m-1", BUNDLE, sequence=7)
     with pytest.raises(SignatureError, match="not the trusted"):
         verifier.open("m-1", other)
     forged_id = dict(msgpack.unpackb(other), key_id=envelope["key_id"])
@@ -79,15 +84,34 @@ def test_a_signed_bundle_opens_and_every_tampering_is_refused():
         verifier.open("m-1", msgpack.packb(forged_id, use_bin_type=True))
     with pytest.raises(SignatureError, match="malformed"):
         verifier.open("m-1", msgpack.packb(dict(envelope, extra=1), use_bin_type=True))
+    for bad in (0, -1, True, "7"):
+        with pytest.raises(SignatureError, match="sequence"):
+            verifier.open("m-1", msgpack.packb(dict(envelope, sequence=bad), use_bin_type=True))
     with pytest.raises(SignatureError, match="cap"):
         verifier.open("m-1", bytes(MAX_SIGNED_BYTES + 1))
+    rollback = verifier.open("m-1", signer.sign("m-1", BUNDLE, sequence=9, rollback_of="m-2"))
+    assert (rollback.sequence, rollback.rollback_of) == (9, "m-2")
+    with pytest.raises(ValueError, match="positive integer"):
+        signer.sign("m-1", BUNDLE, sequence=0)
+    assert fresh_sequence(after=10**18) == 10**18 + 1 and fresh_sequence() > 1_700_000_000 * 10**6
+
+
+def test_a_version_1_signature_has_no_sequence_and_is_refused_unless_unsigned_models_are_allowed():
+    private, public = generate_key_pair()
+    signer = ModelSigner(private)
+    old = signing._signed_bytes(1, "m-1", BUNDLE)
+    blob = msgpack.packb({"format": signing.FORMAT, "version": 1, "key_id": signer.key_id, "model_id": "m-1",
+                          "bundle": BUNDLE, "signature": signer._key.sign(old)}, use_bin_type=True)
+    with pytest.raises(SignatureError, match="version 1 carries no sequence"):
+        ModelVerifier(public).open("m-1", blob)
+    assert ModelVerifier(public, allow_unsigned=True).open("m-1", blob) == OpenedBundle(BUNDLE, None, None)
 
 
 def test_unsigned_bundles_need_the_insecure_setting():
     _, public = generate_key_pair()
     with pytest.raises(SignatureError, match="unsigned"):
         ModelVerifier(public).open("m-1", BUNDLE)
-    assert ModelVerifier(public, allow_unsigned=True).open("m-1", BUNDLE) == BUNDLE
+    assert ModelVerifier(public, allow_unsigned=True).open("m-1", BUNDLE) == OpenedBundle(BUNDLE)
     with pytest.raises(ValueError, match="MIMIC_MODEL_VERIFY_KEY_FILE"):
         ModelVerifier(None)
 

@@ -1,4 +1,4 @@
-"""``GET /healthz``: liveness plus what the trainer holds."""
+"""``GET /healthz``: liveness plus what the trainer holds, and the stored models it refuses to serve."""
 
 from fastapi import APIRouter
 
@@ -11,5 +11,6 @@ router = APIRouter(tags=["health"])
 @router.get("/healthz", response_model=HealthPublic)
 def healthz(resources: ResourcesDep) -> HealthPublic:
     return HealthPublic(
-        status="ok", zenoh=resources.publisher.state, models=len(resources.store), jobs=resources.jobs.counts()
+        status="ok", zenoh=resources.publisher.state, models=len(resources.store), jobs=resources.jobs.counts(),
+        refused=resources.store.refused(),
     )
