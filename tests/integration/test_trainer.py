@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import shutil
 import time
 from types import SimpleNamespace
 
@@ -12,6 +14,7 @@ import zenoh
 from fastapi.testclient import TestClient
 
 from services.recordings import list_recordings
+from services.security.signing import ModelSigner, ModelVerifier, generate_key_pair
 from services.trainer.app import create_app
 from services.trainer.jobs import JobManager
 from services.trainer.schemas import TrainingJobCreate
@@ -426,3 +429,110 @@ def test_the_demo_listing_says_which_demos_are_usable_and_why_not(recorded, clie
     assert not any(listing[demo_id]["usable"] for demo_id in skipped.values())
     assert "'collision'" in reasons["collision"] and "'timeout'" in reasons["timeout"]
     assert reasons["incomplete"].startswith("incomplete") and "fewer than 2" in reasons["short"]
+
+
+# ---------------------------------------------------------------------------------------------- the signed store
+
+
+@pytest.fixture(scope="module")
+def signed_store(recorded, tmp_path_factory):
+    """Settings of a trainer that signs its models (key and token files), and its two models, fitted in turn."""
+    folder = tmp_path_factory.mktemp("signed-trainer")
+    private, public = generate_key_pair()
+    (folder / "model-signing.key").write_bytes(private)
+    (folder / "model-verify.pub").write_bytes(public)
+    (folder / "trainer.token").write_text("s3cret\n")
+    settings = _settings(recorded[0], model_dir=folder / "models", model_signing_key_file=folder / "model-signing.key",
+                         trainer_token_file=folder / "trainer.token")
+    with TestClient(create_app(settings)) as signed:
+        ids = []
+        for nu in (0.1, 0.2):
+            accepted = signed.post("/v1/training-jobs", json={"nu": nu}, headers={"Authorization": "Bearer s3cret"})
+            job = _finished(signed, accepted.headers["location"])
+            assert job["status"] == "succeeded", job["error"]
+            ids.append(job["model_id"])
+    return SimpleNamespace(settings=settings, folder=folder, models=folder / "models", ids=ids,
+                           verifier=ModelVerifier(public))
+
+
+def _drop(models, model_id: str, record: dict, blob: bytes) -> None:
+    (models / f"{model_id}.msgpack").write_bytes(blob)
+    (models / f"{model_id}.json").write_text(json.dumps(dict(record, id=model_id)))
+
+
+def test_the_trainer_signs_at_fit_time_and_serves_nothing_it_did_not_sign(signed_store):
+    models, (first, second) = signed_store.models, signed_store.ids
+    stored = (models / f"{second}.msgpack").read_bytes()
+    opened = signed_store.verifier.open(second, stored)  # what is on disk is the envelope signed when the fit ended
+    record = json.loads((models / f"{second}.json").read_text())
+    assert opened.sequence == record["sequence"] and ModelBundle.from_bytes(opened.bundle).model.modes_.tolist()
+    bare = opened.bundle
+    _drop(models, "hm-dropped-unsigned", record, bare)  # a bundle and record dropped in: never signed by it
+    _drop(models, "hm-dropped-foreign", record, ModelSigner(generate_key_pair()[0]).sign("hm-dropped-foreign", bare,
+                                                                                         sequence=2**60))
+    _drop(models, "hm-dropped-replayed", record, stored)  # a genuine envelope under another id
+    try:
+        with TestClient(create_app(signed_store.settings)) as restarted:
+            listing = restarted.get("/v1/models").json()
+            assert [m["id"] for m in listing["data"]] == [first, second]
+            refused = {r["id"]: r["reason"] for r in listing["refused"]}
+            assert set(refused) == {"hm-dropped-unsigned", "hm-dropped-foreign", "hm-dropped-replayed"}
+            assert "unsigned" in refused["hm-dropped-unsigned"]
+            assert "not the trusted" in refused["hm-dropped-foreign"]
+            assert "signed for model" in refused["hm-dropped-replayed"]
+            assert {r["id"] for r in restarted.get("/healthz").json()["refused"]} == set(refused)
+            blob = restarted.get("/v1/models/hm-dropped-foreign/blob")
+            assert blob.status_code == 409 and "refused" in blob.json()["detail"]
+            resources = restarted.app.state.resources
+            latest, envelope = resources.store.latest_envelope()  # what the trainer publishes as latest
+            assert latest.id == second and envelope == stored
+    finally:
+        for name in ("hm-dropped-unsigned", "hm-dropped-foreign", "hm-dropped-replayed"):
+            for suffix in (".msgpack", ".json"):
+                (models / f"{name}{suffix}").unlink(missing_ok=True)
+
+
+def test_a_corrupted_store_file_is_reported_and_not_served(signed_store, tmp_path):
+    models = tmp_path / "models"
+    shutil.copytree(signed_store.models, models)
+    settings = signed_store.settings.model_copy(update={"model_dir": models})
+    first, second = signed_store.ids
+    with TestClient(create_app(settings)) as trainer:
+        path = models / f"{second}.msgpack"
+        blob = bytearray(path.read_bytes())
+        blob[len(blob) // 2] ^= 0xFF
+        path.write_bytes(bytes(blob))
+        assert trainer.get("/healthz").json()["refused"] == []  # read when it is served
+        assert trainer.get(f"/v1/models/{second}/blob").status_code == 409
+        health = trainer.get("/healthz").json()
+        assert [r["id"] for r in health["refused"]] == [second] and "does not match" in health["refused"][0]["reason"]
+        assert health["models"] == 1
+        assert trainer.app.state.resources.store.latest_envelope()[0].id == first  # the one before is published
+    with TestClient(create_app(settings)) as restarted:
+        assert [r["id"] for r in restarted.get("/healthz").json()["refused"]] == [second]
+        assert restarted.get(f"/v1/models/{second}").status_code == 409
+
+
+def test_a_rollback_signs_the_older_model_anew_and_makes_it_the_latest(signed_store, tmp_path):
+    models = tmp_path / "models"
+    shutil.copytree(signed_store.models, models)
+    settings = signed_store.settings.model_copy(update={"model_dir": models})
+    first, second = signed_store.ids
+    token = {"Authorization": "Bearer s3cret"}
+    with TestClient(create_app(settings)) as trainer:
+        before = trainer.get(f"/v1/models/{second}").json()["sequence"]
+        assert trainer.post(f"/v1/models/{first}/rollback").status_code == 401
+        response = trainer.post(f"/v1/models/{first}/rollback", headers=token)
+        assert response.status_code == 200, response.text
+        rolled = response.json()
+        assert rolled["id"] == first and rolled["rollback_of"] == second and rolled["sequence"] > before
+        opened = signed_store.verifier.open(first, trainer.app.state.resources.store.envelope(first))
+        assert (opened.sequence, opened.rollback_of) == (rolled["sequence"], second)
+        assert trainer.app.state.resources.store.latest().id == first
+        again = trainer.post(f"/v1/models/{first}/rollback", headers=token)
+        assert again.status_code == 409 and "latest already" in again.json()["detail"]
+        assert trainer.post("/v1/models/hm-nope/rollback", headers=token).status_code == 404
+    with TestClient(create_app(settings)) as restarted:  # the rollback survives a restart
+        assert restarted.get(f"/v1/models/{first}").json()["sequence"] == rolled["sequence"]
+        assert restarted.app.state.resources.store.latest().id == first
+        assert restarted.get("/healthz").json()["refused"] == []
