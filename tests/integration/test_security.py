@@ -107,7 +107,7 @@ def run_reset(session) -> messages.ResetReply:
 
 
 def test_wrong_roles_cannot_publish_events_answer_queryables_or_read_models(secured, bundle):
-    signed = secured.secrets.signer().sign("m-good", bundle)
+    signed = secured.secrets.signer().sign("m-good", bundle, sequence=1)
     with session_as(secured, "experiment") as experiment, session_as(secured, "teleop") as teleop, \
             session_as(secured, "plant") as plant_role:
         # a forged goal event mid-episode never reaches the logger
@@ -145,10 +145,10 @@ def test_wrong_roles_cannot_publish_events_answer_queryables_or_read_models(secu
 
 def test_forged_or_tampered_models_are_refused_and_the_robot_drives_on(secured, bundle):
     with session_as(secured, "experiment") as experiment, session_as(secured, "trainer") as trainer:
-        with serve_bundle(trainer, "m-good", secured.secrets.signer().sign("m-good", bundle)):
+        with serve_bundle(trainer, "m-good", secured.secrets.signer().sign("m-good", bundle, sequence=1)):
             wait_for(lambda: _stats(experiment, ROBOT, "policy")["model_id"] == "m-good", 30, "the signed model")
-        forged = ModelSigner(generate_key_pair()[0]).sign("m-forged", bundle)
-        envelope = msgpack.unpackb(secured.secrets.signer().sign("m-tampered", bundle))
+        forged = ModelSigner(generate_key_pair()[0]).sign("m-forged", bundle, sequence=2)
+        envelope = msgpack.unpackb(secured.secrets.signer().sign("m-tampered", bundle, sequence=2))
         envelope["bundle"] = envelope["bundle"][:-1] + bytes([envelope["bundle"][-1] ^ 1])
         tampered = msgpack.packb(envelope, use_bin_type=True)
         for model_id, blob in (("m-forged", forged), ("m-tampered", tampered), ("m-unsigned", bundle)):
@@ -160,6 +160,27 @@ def test_forged_or_tampered_models_are_refused_and_the_robot_drives_on(secured, 
         assert episode.commands and all(c.source == "policy" for c in episode.commands)
         assert episode.outcome.kind in ("goal", "collision", "help", "timeout")
         assert _stats(experiment, ROBOT, "policy")["model_id"] == "m-good"
+
+
+def test_an_old_signed_model_sent_again_is_refused_and_only_a_signed_rollback_goes_back(secured, bundle):
+    signer = secured.secrets.signer()
+    old, new = signer.sign("m-old", bundle, sequence=10), signer.sign("m-new", bundle, sequence=20)
+    with session_as(secured, "experiment") as experiment, session_as(secured, "trainer") as trainer:
+        with serve_bundle(trainer, "m-old", old):
+            wait_for(lambda: _stats(experiment, ROBOT, "policy")["model_id"] == "m-old", 30, "the first model")
+        trainer.put(keys.model_key("m-new"), new, attachment=_announce("m-new", new))
+        wait_for(lambda: _stats(experiment, ROBOT, "policy")["model_id"] == "m-new", 10, "the newer model")
+        trainer.put(keys.model_key("m-old"), old, attachment=_announce("m-old", old))  # the replay
+        policy = wait_for(lambda: (s := _stats(experiment, ROBOT, "policy"))["counters"].get("models_not_newer")
+                          and s, 10, "the replay's refusal")
+        assert policy["model_id"] == "m-new" and policy["counters"]["models_loaded"] == 2
+        episode = run_episode(experiment, IMITATOR, "default", seed=5, timeout=90.0)
+        assert episode.commands and {b.model_id for b in episode.beliefs} == {"m-new"}
+        rollback = signer.sign("m-old", bundle, sequence=30, rollback_of="m-new")
+        trainer.put(keys.model_key("m-old"), rollback, attachment=_announce("m-old", rollback))
+        policy = wait_for(lambda: (s := _stats(experiment, ROBOT, "policy"))["model_id"] == "m-old" and s, 10,
+                          "the rollback")
+        assert policy["counters"]["models_rolled_back"] == 1 and policy["model_sequence"] == 30
 
 
 def test_a_thousand_hostile_payloads_per_key_from_authorised_clients_leave_every_service_running(secured):
