@@ -6,23 +6,36 @@
         model_id = trainer.train({"demos": [d["id"] for d in usable]})   # POST, then poll the job
         blob = trainer.bundle(model_id)                                   # the model bundle's bytes
 
-Every failure is a RuntimeError saying what the trainer answered.
+A trainer that restarts (a supervisor brings it back after a crash or a kill) is waited for: every request that
+meets a connection error or a 5xx answer is sent again, twice a second, for up to ``retry_seconds`` (60 s), each
+wait told to ``on_retry`` once. Every other failure, and one that outlasts the wait, is a RuntimeError saying what
+the trainer answered.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import httpx
 
+#: seconds a request waits for a trainer that went away (a restart takes a few)
+RETRY_SECONDS = 60.0
+#: seconds between attempts
+RETRY_PERIOD = 0.5
+
 
 class TrainerClient:
-    """A small synchronous client; ``token`` is sent as the bearer token of write requests."""
+    """A small synchronous client; ``token`` is sent as the bearer token of write requests; ``on_retry`` hears,
+    once per wait, that the trainer is unreachable and is being waited for."""
 
-    def __init__(self, base_url: str, token: str | None = None, timeout: float = 30.0):
+    def __init__(self, base_url: str, token: str | None = None, timeout: float = 30.0,
+                 retry_seconds: float = RETRY_SECONDS, on_retry: Callable[[str], None] | None = None):
         headers = {"Authorization": f"Bearer {token}"} if token else {}
         self._http = httpx.Client(base_url=base_url, timeout=timeout, headers=headers)
         self.base_url = base_url
+        self.retry_seconds = retry_seconds
+        self.on_retry = on_retry
 
     def __enter__(self) -> TrainerClient:
         return self
@@ -33,8 +46,29 @@ class TrainerClient:
     def close(self) -> None:
         self._http.close()
 
+    def _request(self, method: str, path: str, **kwargs) -> httpx.Response:
+        """``method path``, sent again while the trainer is unreachable or answers 5xx, for up to
+        ``retry_seconds``; the last answer (any status below 500), or RuntimeError when the wait runs out."""
+        deadline, told = time.monotonic() + self.retry_seconds, False
+        while True:
+            try:
+                response = self._http.request(method, path, **kwargs)
+                if response.status_code < 500:
+                    return response
+                problem = f"{response.status_code} {response.text[:200]}"
+            except httpx.TransportError as error:
+                problem = f"{type(error).__name__}: {error}"
+            if time.monotonic() + RETRY_PERIOD > deadline:
+                raise RuntimeError(f"{method} {self.base_url}{path}: the trainer did not answer within "
+                                   f"{self.retry_seconds:.0f} s ({problem})")
+            if not told and self.on_retry is not None:
+                self.on_retry(f"trainer at {self.base_url} unreachable on {method} {path} ({problem}); waiting up "
+                              f"to {self.retry_seconds:.0f} s for it to come back")
+            told = True
+            time.sleep(RETRY_PERIOD)
+
     def _get(self, path: str) -> httpx.Response:
-        response = self._http.get(path)
+        response = self._request("GET", path)
         if response.status_code != 200:
             raise RuntimeError(f"GET {self.base_url}{path}: {response.status_code} {response.text[:500]}")
         return response
@@ -74,7 +108,7 @@ class TrainerClient:
         once it is back, at most ``resubmissions`` times."""
         deadline = time.monotonic() + timeout
         for attempt in range(resubmissions + 1):
-            response = self._http.post("/v1/training-jobs", json=body)
+            response = self._request("POST", "/v1/training-jobs", json=body)
             if response.status_code != 202:
                 raise RuntimeError(f"training request refused: {response.status_code} {response.text[:2000]}")
             model_id = self._follow(response.headers["Location"], deadline)

@@ -53,4 +53,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"mimic evaluate: {error}", file=sys.stderr)
         return 1
     print(json.dumps(result) if args.json else format_table(result))
+    if result["missing_recordings"]:  # the results stand (result.json is written), the recordings do not
+        print(f"mimic evaluate: not recorded: {', '.join(result['missing_recordings'])} (the logger lost them; "
+              f"result.json lists each trial's recording)", file=sys.stderr)
+        return 1
     return 0

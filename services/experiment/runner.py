@@ -158,9 +158,40 @@ def run_trial(session: zenoh.Session, robot: str, kind: str, course: str, start,
               timeout: float) -> offline.Trial:
     """One episode of ``robot`` from ``start``, driven by the policy service, as an ``offline.Trial``. A trial
     whose plant went away is run again from the same start and seed once the plant is back (twice at most)."""
-    log = bus.run_episode_until_done(
-        session, robot, course, start=start, seed=seed, timeout=timeout,
+    return _trial(_run_episode(session, robot, kind, course, start, seed, timeout, ("plant",)), kind, start)
+
+
+#: attempts at a recorded trial whose recording is lost after its outcome (the logger died before closing it)
+RECORDING_ATTEMPTS = 2
+#: seconds the robot's logger has to come back before a recorded trial (a supervisor restarts it)
+LOGGER_WAIT_SECONDS = 60.0
+
+
+def run_recorded_trial(session: zenoh.Session, robot: str, kind: str, course: str, start, seed: int,
+                       timeout: float) -> tuple[offline.Trial, str | None]:
+    """``run_trial`` with the robot's logger recording it: the logger is waited for before the trial starts, a
+    trial it went away during is run again once it is back, and one whose file it did not finish is run again
+    (``RECORDING_ATTEMPTS`` in all). Returns the trial and its recording's path, None when it was not recorded."""
+    for attempt in range(RECORDING_ATTEMPTS):
+        bus.wait_for_service(session, robot, "logger", LOGGER_WAIT_SECONDS)
+        log = _run_episode(session, robot, kind, course, start, seed, timeout, ("plant", "logger"))
+        located = [{"episode": log.episode}]
+        bus.locate_files(session, robot, located)
+        if located[0]["file"] is not None:
+            return _trial(log, kind, start), located[0]["file"]
+        progress(f"{kind} trial on {robot}: the logger holds no finished recording of episode {log.episode}"
+                 + ("; running it again" if attempt + 1 < RECORDING_ATTEMPTS else ""))
+    return _trial(log, kind, start), None
+
+
+def _run_episode(session: zenoh.Session, robot: str, kind: str, course: str, start, seed: int, timeout: float,
+                 needs: tuple[str, ...]) -> bus.EpisodeLog:
+    return bus.run_episode_until_done(
+        session, robot, course, start=start, seed=seed, timeout=timeout, needs=needs,
         on_lost=lambda error: progress(f"{kind} trial on {robot}: {error}; running it again once it is back"))
+
+
+def _trial(log: bus.EpisodeLog, kind: str, start) -> offline.Trial:
     poses = log.measured_poses()
     commands = {c.pose_seq: c for c in log.commands}
     decisions = [
@@ -213,12 +244,16 @@ def evaluate(session: zenoh.Session, trainer: TrainerClient, model_id: str, cour
     starts = offline.trial_starts(course, runs, seed, avoid=demo_starts)
     seeds = offline.trial_seeds(seed, runs)
     trials: dict[str, list[offline.Trial]] = {}
+    recordings: dict[str, list[str | None]] = {}
     for kind in policies:
-        trials[kind] = []
+        trials[kind], recordings[kind] = [], []
         for i, (start, trial_seed) in enumerate(zip(starts, seeds)):
-            trial = run_trial(session, imitator(robot, kind), kind, course_name, start, trial_seed, trial_timeout)
+            trial, recording = run_recorded_trial(session, imitator(robot, kind), kind, course_name, start,
+                                                  trial_seed, trial_timeout)
             trials[kind].append(trial)
-            progress(f"{kind} trial {i + 1}/{runs}: {trial.outcome} after {trial.steps} steps, {trial.distance:.2f} m")
+            recordings[kind].append(recording)
+            progress(f"{kind} trial {i + 1}/{runs}: {trial.outcome} after {trial.steps} steps, {trial.distance:.2f} m"
+                     + ("" if recording else "; NOT RECORDED"))
 
     out = Path(out)
     figure_paths = [figures.trajectories(course, trials, out / "trajectories.png")]
@@ -238,8 +273,16 @@ def evaluate(session: zenoh.Session, trainer: TrainerClient, model_id: str, cour
         "replay_identical": replay_identical,
         "starts": [list(s) for s in starts],
         "trials": {kind: [t.to_dict() for t in runs] for kind, runs in trials.items()},
+        #: each trial's recording in the data directory (None: the logger did not record it)
+        "recordings": recordings,
+        "missing_recordings": missing_recordings(recordings),
     }
     return result
+
+
+def missing_recordings(recordings: dict[str, list[str | None]]) -> list[str]:
+    """``["bayes trial 2", ...]``: the trials the logger did not record."""
+    return [f"{kind} trial {i + 1}" for kind, files in recordings.items() for i, path in enumerate(files) if path is None]
 
 
 def _replay_figure(course: Course, blob: bytes, trial: offline.Trial, seed: int, out: Path,
@@ -272,7 +315,8 @@ def run_evaluation(options: EvaluationOptions) -> dict:
     clock = time.monotonic()
     secrets = LocalSecrets.load_if_made(options.data / SECRETS_SUBDIR)
     with contextlib.ExitStack() as stack:
-        trainer = stack.enter_context(TrainerClient(options.trainer_url, token=None if secrets is None else secrets.trainer_token))
+        trainer = stack.enter_context(TrainerClient(options.trainer_url, on_retry=progress,
+                                                    token=None if secrets is None else secrets.trainer_token))
         trainer.wait_healthy(timeout=10.0)
         trainer.model(options.model_id)  # an unknown model fails here
         progress(f"starting the evaluation plants and a policy pinned to {options.model_id} on {options.endpoint}")
@@ -306,7 +350,8 @@ def run_experiment(options: ExperimentOptions) -> dict:
         main.start(["plant", "logger", "teleop", "trainer"])
         main.wait_alive(timeout=120.0)
         session = stack.enter_context(zenoh.open(client_config([endpoint], wait_seconds=30.0, auth=main.client_auth)))
-        trainer = stack.enter_context(TrainerClient(f"http://127.0.0.1:{trainer_port}", token=main.trainer_token))
+        trainer = stack.enter_context(TrainerClient(f"http://127.0.0.1:{trainer_port}", token=main.trainer_token,
+                                                    on_retry=progress))
         trainer.wait_healthy()
         progress(f"services up after {time.monotonic() - clock:.0f} s")
 
