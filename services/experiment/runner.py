@@ -122,7 +122,8 @@ def router_serving_bundle(stack: contextlib.ExitStack, endpoint: str, robot: str
     session = stack.enter_context(zenoh.open(client_config([endpoint], wait_seconds=30.0, auth=router.client_auth)))
     publisher = stack.enter_context(zenoh.open(client_config([endpoint], wait_seconds=30.0,
                                                              auth=secrets.auth("trainer"))))
-    stack.enter_context(bus.serve_bundle(publisher, model_id, secrets.signer().sign(model_id, bundle, fresh_sequence())))
+    signed = secrets.signer().sign(model_id, bundle, fresh_sequence())
+    stack.enter_context(bus.serve_bundle(publisher, model_id, signed))
     return secrets, session
 
 
@@ -282,7 +283,8 @@ def evaluate(session: zenoh.Session, trainer: TrainerClient, model_id: str, cour
 
 def missing_recordings(recordings: dict[str, list[str | None]]) -> list[str]:
     """``["bayes trial 2", ...]``: the trials the logger did not record."""
-    return [f"{kind} trial {i + 1}" for kind, files in recordings.items() for i, path in enumerate(files) if path is None]
+    return [f"{kind} trial {i + 1}" for kind, files in recordings.items()
+            for i, path in enumerate(files) if path is None]
 
 
 def _replay_figure(course: Course, blob: bytes, trial: offline.Trial, seed: int, out: Path,

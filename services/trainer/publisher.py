@@ -1,7 +1,8 @@
 """Ship fitted models over Zenoh.
 
 * every new model is put on ``mimic/models/<id>`` (live subscribers get it at once);
-* a queryable on ``mimic/models/*`` answers ``mimic/models/latest`` with the newest model and
+* a queryable on ``mimic/models/*`` answers ``mimic/models/latest`` with the model signed last (the newest, or a
+  rollback's target) and
   ``mimic/models/<id>`` with that one, so a policy started later still gets a model (``session.get``).
 
 Every sample and reply carries the model bundle (``ModelBundle.to_bytes()``, shared/bundle.py: the model, its

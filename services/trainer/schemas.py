@@ -214,7 +214,8 @@ class RefusedModelPublic(BaseModel):
 class ModelsPublic(BaseModel):
     data: list[ModelPublic]
     count: int
-    refused: list[RefusedModelPublic] = Field(default_factory=list, description="models in the store not served, and why")
+    refused: list[RefusedModelPublic] = Field(default_factory=list,
+                                              description="models in the store not served, and why")
 
 
 class DemoPublic(BaseModel):
@@ -251,4 +252,5 @@ class HealthPublic(BaseModel):
     zenoh: Literal["disabled", "connecting", "connected"]
     models: int
     jobs: dict[str, int]
-    refused: list[RefusedModelPublic] = Field(default_factory=list, description="models in the store not served, and why")
+    refused: list[RefusedModelPublic] = Field(default_factory=list,
+                                              description="models in the store not served, and why")
