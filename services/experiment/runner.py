@@ -15,7 +15,9 @@ demonstrations) and the trainer (REST on a free port), then the evaluation proce
 3. evaluation, as ``run_evaluation`` does it for a model trained earlier: one plant per evaluated policy for robot
    ``hex1-<policy>`` and a policy process pinned to the model, driving those by its ``policy_map``; every policy
    from the same start poses (``offline.trial_starts``: the start region, on a seed stream the demonstrations do
-   not use, away from their starts), plant seed of trial i the same for every policy;
+   not use, away from their starts), plant seed of trial i the same for every policy; each trial is recorded by
+   its plant's logger (a trial the logger went away during, or left unfinished, is run again once it is back; one
+   still unrecorded is listed in ``missing_recordings``, and ``mimic evaluate`` exits 1);
 4. Fig. 8: the first Bayesian trial replayed in-process (``offline.run_trials`` with the model's bundle, fetched
    over REST, and the same start and seeds) to draw its particles, which do not travel on the bus.
 
