@@ -20,6 +20,7 @@ def resources(tmp_path, monkeypatch):
     token_file = tmp_path / "secrets" / "trainer.token"
     token_file.parent.mkdir()
     token_file.write_text("s3cret-t0ken\n")
+    token_file.chmod(0o600)  # the trainer refuses a token others may read
     settings = TrainerSettings(trainer_token_file=token_file, zenoh_connect="", data_dir=tmp_path)
     return SimpleNamespace(settings=settings)
 
