@@ -1,4 +1,4 @@
-"""The ``mimic`` command: one sub-command per job.
+"""mimic: imitation by Bayesian filtering over Zenoh services, one sub-command per job.
 
 Each sub-command lives in its own module exposing ``add_arguments(parser)`` and ``run(args) -> int``;
 modules are imported only when their sub-command runs, so ``mimic --help`` stays fast.
@@ -41,9 +41,17 @@ def build_parser(argv: list[str]) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the sub-command; Ctrl-C and SIGTERM stop it (its clean-up runs) with exit code 130, and no traceback."""
     argv = sys.argv[1:] if argv is None else argv
     args = build_parser(argv).parse_args(argv)
-    return int(args._run(args) or 0)
+    from services.zenoh_util import interrupt_on_signals
+
+    interrupt_on_signals()
+    try:
+        return int(args._run(args) or 0)
+    except KeyboardInterrupt:
+        print(f"mimic {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import queue
+import select
 import signal
 import threading
 from collections import Counter
@@ -101,12 +103,76 @@ def message_publisher(session: zenoh.Session, key: str, message_type: type) -> z
     return session.declare_publisher(key, encoding=messages.encoding_of(message_type), **_QOS[message_type])
 
 
-def stop_on_signals() -> threading.Event:
-    """An event set by SIGINT or SIGTERM, so a service leaves its loop and closes its session cleanly."""
+#: seconds a service may take to stop after SIGINT or SIGTERM before it exits anyway (``stop_on_signals``)
+STOP_GRACE_SECONDS = 3.0
+#: the same for a command that supervises services: time for each of them to stop in turn
+SUPERVISOR_STOP_GRACE_SECONDS = 20.0
+#: the signals that stop a process
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class _SignalWatcher:
+    """Wakes on SIGINT/SIGTERM even while the main thread waits in native code (``zenoh.open`` for a router that
+    is not there, a blocking query), where no Python handler can run: the C-level handler writes the signal's number
+    to ``signal.set_wakeup_fd``'s pipe, which this thread reads. It sets the stop events, and if the process has not
+    ended ``grace`` seconds later, or at a second signal, it exits at once with 128 + the signal's number (no
+    traceback; children of a supervisor die with it, services/launcher)."""
+
+    def __init__(self) -> None:
+        self.events: list[threading.Event] = []
+        self.grace = 0.0
+        read_fd, write_fd = os.pipe()
+        os.set_blocking(write_fd, False)
+        signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
+        self._read_fd = read_fd
+        threading.Thread(target=self._watch, name="signal-watcher", daemon=True).start()
+
+    def _watch(self) -> None:
+        signum = os.read(self._read_fd, 1)[0]
+        for event in self.events:
+            event.set()
+        if select.select([self._read_fd], [], [], self.grace)[0]:
+            signum = os.read(self._read_fd, 1)[0]
+            how = f"a second {signal.Signals(signum).name}"
+        else:
+            how = f"{self.grace:.0f} s after {signal.Signals(signum).name}, not stopped yet"
+        os.write(2, f"mimic: {how}: exiting now\n".encode())
+        os._exit(128 + signum)
+
+
+_watcher: _SignalWatcher | None = None
+
+
+def _watch_signals(grace: float, stop: threading.Event | None = None) -> None:
+    global _watcher
+    if _watcher is None:
+        _watcher = _SignalWatcher()
+    _watcher.grace = max(_watcher.grace, grace)
+    if stop is not None:
+        _watcher.events.append(stop)
+
+
+def stop_on_signals(grace: float = STOP_GRACE_SECONDS) -> threading.Event:
+    """An event set by SIGINT or SIGTERM, so a service leaves its loop and closes its session cleanly; a process
+    that has not ended ``grace`` seconds later (or gets a second signal) exits anyway (``_SignalWatcher``)."""
     stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
+    for signum in STOP_SIGNALS:
         signal.signal(signum, lambda *_: stop.set())
+    _watch_signals(grace, stop)
     return stop
+
+
+def _interrupt(signum: int, frame) -> None:
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
+def interrupt_on_signals(grace: float = SUPERVISOR_STOP_GRACE_SECONDS) -> None:
+    """SIGTERM raises ``KeyboardInterrupt`` in the main thread as SIGINT does, so a command's ``with`` blocks (its
+    services, sessions, files) close on either; a process that has not ended ``grace`` seconds later (or gets a
+    second signal) exits anyway. A command may still take the signals over with ``stop_on_signals``."""
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
+    _watch_signals(grace)
 
 
 def declare_stats(session: zenoh.Session, key: str, snapshot: Callable[[], dict], inbox: Inbox | None = None

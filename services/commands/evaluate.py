@@ -28,8 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_trial_arguments(parser, "out/evaluate")
     parser.add_argument("--endpoint", default=os.environ.get("MIMIC_ZENOH_CONNECT", "tcp/127.0.0.1:7447"),
                         help="router endpoint (default: %(default)s)")
-    parser.add_argument("--trainer", default=f"http://127.0.0.1:{os.environ.get('MIMIC_PORT', '8000')}",
-                        help="the trainer's base URL (default: %(default)s)")
+    parser.add_argument("--trainer", help="the trainer's base URL (default: that of the `mimic up` running on --data, "
+                        "else http://127.0.0.1:$MIMIC_PORT, port 8000 without MIMIC_PORT)")
     parser.add_argument("--robot", default=os.environ.get("MIMIC_ROBOT", "hex1"),
                         help="robot id the evaluation plants are named after (default: %(default)s)")
     parser.add_argument("--data", type=Path, default=Path(os.environ.get("MIMIC_DATA_DIR", "data")),
@@ -42,10 +42,12 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from services.experiment.runner import EvaluationOptions, run_evaluation
+    from services.launcher.instance import running_trainer_url
 
     options = EvaluationOptions(model_id=args.model, course=args.course, runs=args.runs, policies=args.policies,
-                                seed=args.seed, out=args.out, endpoint=args.endpoint, trainer_url=args.trainer,
-                                robot=args.robot, verbose=args.verbose, bayes_config=args.bayes_config,
+                                seed=args.seed, out=args.out, endpoint=args.endpoint,
+                                trainer_url=args.trainer or running_trainer_url(args.data), robot=args.robot,
+                                verbose=args.verbose, bayes_config=args.bayes_config,
                                 data=args.data)
     try:
         result = run_evaluation(options)

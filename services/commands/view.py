@@ -1,6 +1,8 @@
 """``mimic view [--port 8080] [--endpoint tcp/127.0.0.1:7447] [--course NAME]``: the live view of the robots on
-a running bus (``mimic up``, ``mimic experiment``, ...) at http://127.0.0.1:PORT/ until Ctrl-C. On the bus of
-``mimic up`` it logs in as the read-only ``view`` role with the secrets of ``--data`` (its data directory)."""
+a running bus (``mimic up``, ``mimic experiment``, ...) at http://127.0.0.1:PORT/ until Ctrl-C or SIGTERM. The
+page is served at once; while no router answers, stderr and the page's status line say so and the view keeps
+trying. On the bus of ``mimic up`` it logs in as the read-only ``view`` role with the secrets of ``--data`` (its
+data directory)."""
 
 from __future__ import annotations
 
@@ -25,11 +27,11 @@ def run(args: argparse.Namespace) -> int:
 
     from services.security.local import SECRETS_SUBDIR, LocalSecrets
     from services.view.service import main
-    from services.zenoh_util import client_config, parse_endpoints, stop_on_signals
+    from services.zenoh_util import parse_endpoints, stop_on_signals
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s view %(levelname)s %(message)s")
     secrets = LocalSecrets.load_if_made(args.data / SECRETS_SUBDIR)
     auth = None if secrets is None else secrets.auth("view")
-    main(client_config(parse_endpoints(args.endpoint), auth=auth), "127.0.0.1", args.port, args.course,
-         stop_on_signals(), logging.getLogger("mimic.view"))
+    main(parse_endpoints(args.endpoint), auth, "127.0.0.1", args.port, args.course, stop_on_signals(),
+         logging.getLogger("mimic.view"))
     return 0

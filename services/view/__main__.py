@@ -8,7 +8,7 @@ from pydantic import Field
 
 from services.settings import ServiceSettings
 from services.view.service import main
-from services.zenoh_util import client_config, stop_on_signals
+from services.zenoh_util import stop_on_signals
 
 
 class ViewSettings(ServiceSettings):
@@ -20,5 +20,4 @@ class ViewSettings(ServiceSettings):
 if __name__ == "__main__":
     settings = ViewSettings.from_cli(sys.argv[1:])
     log = settings.configure_logging("view")
-    main(client_config(settings.connect_endpoints), settings.host, settings.port, settings.course,
-         stop_on_signals(), log)
+    main(settings.connect_endpoints, None, settings.host, settings.port, settings.course, stop_on_signals(), log)

@@ -7,6 +7,9 @@ and the liveliness tokens ``mimic/*/alive/*``, and nothing else: it declares no 
 One thread drains the inbox (decode, validate, ``ViewState``); malformed messages are counted per key and
 dropped. The page (``GET /``, one HTML file with its script) follows ``GET /events``, server-sent events of
 what changed since the page's last update, ten times a second at most; ``GET /stats`` has the counters.
+
+The page is served at once; the bus is joined by a thread that keeps trying (every ``CONNECT_SECONDS``) while no
+router answers, saying so on stderr and in the page's status line (``bus`` in the events and ``/stats``).
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import asyncio
 import json
 import logging
 import threading
+import time
 from collections import Counter
 from importlib import resources
 
@@ -24,8 +28,9 @@ from fastapi import FastAPI, HTTPException
 from fastapi.responses import HTMLResponse, StreamingResponse
 
 from services.courses import shipped_course
+from services.security.auth import BusAuth
 from services.view.state import ViewState
-from services.zenoh_util import Inbox, RejectCounter
+from services.zenoh_util import Inbox, RejectCounter, client_config
 from shared import keys, messages
 
 #: what the view subscribes to: tag -> (key expression, message type)
@@ -39,6 +44,8 @@ SUBSCRIPTIONS = {
 UPDATE_PERIOD = 0.1
 #: pages followed at once; one more gets 503
 MAX_PAGES = 16
+#: seconds one attempt to reach the router may take before the view says so and tries again
+CONNECT_SECONDS = 3.0
 
 
 class LiveView:
@@ -50,6 +57,8 @@ class LiveView:
         self.rejects = RejectCounter(log, "view")
         self.received: Counter[str] = Counter()
         self.pages = 0
+        #: what the page's status line says about the bus
+        self.bus = "connecting to the router…"
 
     def handle(self, tag: str, key: str, payload: bytes) -> None:
         try:
@@ -77,7 +86,7 @@ class LiveView:
 
     def stats(self) -> dict:
         return {"service": "view", "received": dict(self.received), "rejected": dict(self.rejects.counts),
-                "rejected_total": self.rejects.total, "pages": self.pages,
+                "rejected_total": self.rejects.total, "pages": self.pages, "bus": self.bus,
                 "robots": len(self.state.robots), "robots_over_limit": self.state.robots_over_limit}
 
 
@@ -101,10 +110,13 @@ def build_app(view: LiveView, inbox: Inbox | None = None) -> FastAPI:
         view.pages += 1
 
         async def stream():
-            version = 0
+            version, bus = 0, None
             try:
                 while True:
                     version, update = view.changes_since(version)
+                    if view.bus != bus:
+                        bus = view.bus
+                        update = (update or {}) | {"bus": bus}
                     if update is not None:
                         yield f"data: {json.dumps(update, separators=(',', ':'))}\n\n"
                     else:
@@ -118,20 +130,25 @@ def build_app(view: LiveView, inbox: Inbox | None = None) -> FastAPI:
     return app
 
 
-def _drain(view: LiveView, inbox: Inbox, stop: threading.Event) -> None:
+def _follow_bus(view: LiveView, inbox: Inbox, endpoints: list[str], auth: BusAuth | None, stop: threading.Event,
+                log: logging.Logger) -> None:
+    """Join the bus (trying again while no router answers), subscribe, and drain the inbox until ``stop``."""
+    where = ", ".join(endpoints)
+    attempts = 0
     while not stop.is_set():
-        item = inbox.get(timeout=0.1)
-        if item is not None:
-            tag, sample = item
-            view.handle(tag, str(sample.key_expr), sample.payload.to_bytes())
-
-
-def main(conf: zenoh.Config, host: str, port: int, default_course: str, stop: threading.Event,
-         log: logging.Logger) -> None:
-    """Serve the page on ``host:port`` until ``stop`` is set."""
-    view = LiveView(default_course, log)
-    inbox = Inbox()
-    with zenoh.open(conf) as session:
+        try:
+            session = zenoh.open(client_config(endpoints, wait_seconds=CONNECT_SECONDS, auth=auth))
+            break
+        except zenoh.ZError as error:
+            attempts += 1
+            view.bus = f"no router answers on {where} (tried {attempts}×, trying again)"
+            if attempts == 1:
+                log.warning("cannot reach a router on %s (%s); trying again every %.0f s", where, error,
+                            CONNECT_SECONDS)
+            stop.wait(0.5)
+    else:
+        return
+    with session:
         subscribers = [inbox.subscribe(session, key, tag) for tag, (key, _) in SUBSCRIPTIONS.items()]
 
         def on_alive(sample: zenoh.Sample) -> None:
@@ -139,17 +156,37 @@ def main(conf: zenoh.Config, host: str, port: int, default_course: str, stop: th
 
         subscribers.append(session.liveliness().declare_subscriber(keys.alive_key(keys.ANY_ROBOT, "*"), on_alive,
                                                                    history=True))
-        drain = threading.Thread(target=_drain, args=(view, inbox, stop), daemon=True)
-        drain.start()
-        server = uvicorn.Server(uvicorn.Config(build_app(view, inbox), host=host, port=port, log_level="warning",
-                                               timeout_graceful_shutdown=1))
-        threading.Thread(target=lambda: (stop.wait(), setattr(server, "should_exit", True)), daemon=True).start()
-        log.info("view on http://%s:%d/", host, port)
-        try:
-            server.run()
-        finally:
-            stop.set()
-            drain.join()
-            for subscriber in subscribers:
-                subscriber.undeclare()
+        log.info("view on the bus of %s", where)
+        checked = 0.0
+        while not stop.is_set():
+            if time.monotonic() - checked > 1.0:  # is the router still there? (the session reconnects by itself)
+                checked = time.monotonic()
+                routers = list(session.info.routers_zid())
+                view.bus = f"live on {where}" if routers else f"router on {where} lost, reconnecting…"
+            item = inbox.get(timeout=0.1)
+            if item is not None:
+                tag, sample = item
+                view.handle(tag, str(sample.key_expr), sample.payload.to_bytes())
+        for subscriber in subscribers:
+            subscriber.undeclare()
+
+
+def main(endpoints: list[str], auth: BusAuth | None, host: str, port: int, default_course: str,
+         stop: threading.Event, log: logging.Logger) -> None:
+    """Serve the page on ``host:port`` until ``stop`` is set, fed by the bus of the router on ``endpoints``
+    (``auth``: this process's bus identity, None: its environment's)."""
+    view = LiveView(default_course, log)
+    inbox = Inbox()
+    bus = threading.Thread(target=_follow_bus, args=(view, inbox, endpoints, auth, stop, log), name="view-bus",
+                           daemon=True)
+    bus.start()
+    server = uvicorn.Server(uvicorn.Config(build_app(view, inbox), host=host, port=port, log_level="warning",
+                                           timeout_graceful_shutdown=1))
+    threading.Thread(target=lambda: (stop.wait(), setattr(server, "should_exit", True)), daemon=True).start()
+    log.info("view on http://%s:%d/", host, port)
+    try:
+        server.run()
+    finally:
+        stop.set()
+        bus.join(CONNECT_SECONDS + 2)
     log.info("view stopped")

@@ -135,8 +135,9 @@ def test_the_page_shows_the_robot_moving_the_particles_the_mode_bars_and_the_out
         wait_for(lambda: stats_of(bus, IMITATOR, "policy").get("model_id") == "m-view", 30, "the policy's model")
         browser.call("Page.enable")
         browser.call("Page.navigate", url=view + "/")
-        wait_for(lambda: browser.evaluate("(document.getElementById('status') || {}).textContent") == "live", 30,
-                 "the page to follow the view's event stream")
+        status = "(document.getElementById('status') || {}).textContent"
+        wait_for(lambda: (browser.evaluate(status) or "").startswith("live on "), 30,
+                 "the page to follow the view's event stream and the view the bus")
         outcomes = bus.declare_subscriber(keys.events_key(IMITATOR), zenoh.handlers.FifoChannel(4096))
         start = bus_reset(bus, IMITATOR, "default", seed=3).pose
         trail_length = f"(window.mimicView.robots['{IMITATOR}'] || {{trail: []}}).trail.length"
