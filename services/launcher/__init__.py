@@ -17,8 +17,8 @@ are kept to say why it died. With ``restart=True`` a child that exits is started
 ``Restart=always`` would: after 1 s, doubling with each exit up to ``MAX_BACKOFF`` seconds, back to 1 s once it has
 run ``HEALTHY_SECONDS``; one that was started ``START_LIMIT_BURST`` times within ``START_LIMIT_SECONDS`` is given up
 (systemd's ``StartLimitBurst``/``StartLimitIntervalSec``), and ``watch`` then returns 1 naming it and its last
-output. Stopping sends SIGINT in reverse start order (so the logger closes its file before the plant and router
-go), then SIGKILL after a grace period.
+output. Stopping sends SIGINT to every child but the router at once, then to the router (the others close their
+sessions through it), then SIGKILL after a grace period.
 
 Children die with their supervisor, SIGKILL included: each is started with the kernel's parent-death signal
 (``PR_SET_PDEATHSIG``, SIGKILL). The kernel sends it when the *thread* that forked the child ends, so every child is
@@ -271,10 +271,12 @@ class Supervisor:
                         self.restarts[name] = self.restarts.get(name, 0) + 1
                         self._launch(name)
 
-    def wait_alive(self, timeout: float = 30.0, health_urls: dict[str, str] | None = None) -> None:
+    def wait_alive(self, timeout: float = 30.0, health_urls: dict[str, str] | None = None,
+                   stop: threading.Event | None = None) -> None:
         """Block until every child's liveliness token is visible and each URL of ``health_urls`` (service name ->
-        URL, e.g. the trainer's ``/healthz``, whose token may come before its HTTP server listens) answers 200;
-        ``RuntimeError`` naming the service and its last output if one exits meanwhile, or when time runs out."""
+        URL, e.g. the trainer's ``/healthz``, whose token may come before its HTTP server listens) answers 200, or
+        until ``stop`` is set; ``RuntimeError`` naming the service and its last output if one exits meanwhile, or
+        when time runs out."""
         deadline = time.monotonic() + timeout
         wanted = set(self.children)
         exits_before = {name: len(codes) for name, codes in self.exit_codes.items()}
@@ -288,7 +290,7 @@ class Supervisor:
                         raise RuntimeError(f"{name} exited during start-up (code {code}){self._why(name)}")
                 urls = health_urls or {}
                 healthy = {name for name in alive_services(session, self.robot) if name not in urls or answers(urls[name])}
-                if wanted <= healthy:
+                if wanted <= healthy or (stop is not None and stop.is_set()):
                     return
                 if time.monotonic() > deadline:
                     raise RuntimeError(f"{', '.join(sorted(wanted - healthy))} not alive after {timeout:.0f} s")
@@ -309,17 +311,21 @@ class Supervisor:
         return 0
 
     def stop(self, grace: float = 5.0) -> None:
-        """SIGINT every child (last started first), SIGKILL those still running after ``grace`` seconds."""
+        """SIGINT every child but the router at once, then the router (their sessions close through it); SIGKILL
+        whoever still runs ``grace`` seconds after its SIGINT."""
         self._stopping.set()
         if self._monitor is not None:
             self._monitor.join()
             self._monitor = None
-        for name in reversed(list(self.children)):
-            child = self.children[name]
-            if child.poll() is None:
-                child.send_signal(signal.SIGINT)
+        services = [child for name, child in self.children.items() if name != "router"]
+        for wave in (services, [self.children["router"]] if "router" in self.children else []):
+            for child in wave:
+                if child.poll() is None:
+                    child.send_signal(signal.SIGINT)
+            deadline = time.monotonic() + grace
+            for child in wave:
                 try:
-                    child.wait(grace)
+                    child.wait(max(deadline - time.monotonic(), 0.0))
                 except subprocess.TimeoutExpired:
                     child.kill()
                     child.wait()
@@ -353,10 +359,13 @@ def run_stack(names: list[str], endpoint: str, robot: str, data_dir: Path, stop:
     with Supervisor(endpoint, robot, data_dir, extra_env=extra_env, restart=True, secrets=secrets) as group:
         group.start(names)
         try:
-            group.wait_alive(timeout, health_urls)
+            group.wait_alive(timeout, health_urls, stop)
         except RuntimeError as error:
             sys.stderr.write(f"mimic up: {error}\nmimic up: stopping everything\n")
             return 1
+        if stop.is_set():
+            sys.stderr.write("mimic up: stopped during start-up\n")
+            return 0
         sys.stderr.write(f"mimic up: {', '.join(names)} alive on {endpoint} (Ctrl-C stops)\n")
         code = group.watch(stop)
         if group.failed is not None:

@@ -13,7 +13,7 @@ import pytest
 
 from services.launcher import Supervisor
 
-from .conftest import ROBOT, Streamed, free_port, wait_for
+from .conftest import ROBOT, Streamed, descendants, free_port, running, wait_for
 
 #: seconds a command may take to end after the signal (services/zenoh_util.py STOP_GRACE_SECONDS is 3)
 STOP_WITHIN = 6.0
@@ -28,8 +28,10 @@ def handles_sigterm(pid: int) -> bool:
 
 
 def stop_and_time(command: Streamed, signum: int) -> float:
+    """Seconds ``command`` took to end after ``signum`` (sent once its handlers are in); its children ended too."""
     wait_for(lambda: handles_sigterm(command.pid), 60, "the command's signal handlers")
     time.sleep(1.0)  # into its wait (for a router, in a loop, ...)
+    children = descendants(command.pid)
     sent = time.monotonic()
     command.process.send_signal(signum)
     try:
@@ -37,7 +39,9 @@ def stop_and_time(command: Streamed, signum: int) -> float:
     except Exception:
         command.kill()
         raise
-    return time.monotonic() - sent
+    took = time.monotonic() - sent
+    wait_for(lambda: not any(running(pid) for pid in children), 5, "the command's children to end")
+    return took
 
 
 NO_ROUTER = "tcp/127.0.0.1:{port}"  # a port nothing listens on
@@ -48,9 +52,11 @@ NO_ROUTER = "tcp/127.0.0.1:{port}"  # a port nothing listens on
     ["-m", "services.plant", "--zenoh-connect", NO_ROUTER],    # blocked in zenoh.open
     ["-m", "services.cli", "view", "--endpoint", NO_ROUTER, "--port", "{port2}"],
     ["-m", "services.cli", "sim", "--runs", "1000"],           # busy computing
-], ids=["plant-without-router", "view-without-router", "sim"])
+    ["-m", "services.cli", "up", "--endpoint", "tcp/127.0.0.1:{port}", "--trainer-port", "{port2}", "--data",
+     "{data}"],                                                 # starting its services
+], ids=["plant-without-router", "view-without-router", "sim", "up-starting"])
 def test_a_command_stops_on_a_signal_quickly_and_without_a_traceback(argv, signum, tmp_path):
-    ports = {"port": free_port(), "port2": free_port()}
+    ports = {"port": free_port(), "port2": free_port(), "data": tmp_path}
     command = Streamed([sys.executable, *(arg.format(**ports) for arg in argv)])
     try:
         took = stop_and_time(command, signum)
