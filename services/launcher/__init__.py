@@ -155,8 +155,9 @@ class Supervisor:
         self.restarts: dict[str, int] = {}
         #: exit codes of each child's processes that ended, oldest first (seen by the restart monitor)
         self.exit_codes: dict[str, list[int]] = {}
-        #: (name, exit code, its last lines of output) of a child given up after too many restarts
+        #: (name, exit code, its last lines of output) of the first child given up after too many restarts
         self.failed: tuple[str, int, list[str]] | None = None
+        self._given_up: set[str] = set()
         self._commands: dict[str, list[str]] = {}
         self._started: dict[str, float] = {}
         self._starts: dict[str, collections.deque] = {}
@@ -249,12 +250,13 @@ class Supervisor:
             now = time.monotonic()
             with self._lock:
                 for name, child in list(self.children.items()):
-                    if child.poll() is None or self._stopping.is_set() or name == (self.failed or ("",))[0]:
+                    if child.poll() is None or self._stopping.is_set() or name in self._given_up:
                         continue
                     starts = self._starts[name]
                     if name not in due and len(starts) == START_LIMIT_BURST and now - starts[0] < START_LIMIT_SECONDS:
                         self.exit_codes.setdefault(name, []).append(child.returncode)
-                        self.failed = (name, child.returncode, self.last_output(name))
+                        self._given_up.add(name)
+                        self.failed = self.failed or (name, child.returncode, self.last_output(name))
                         sys.stderr.write(f"mimic: {name} exited with code {child.returncode}, started "
                                          f"{START_LIMIT_BURST} times within {START_LIMIT_SECONDS:.0f} s: giving up on "
                                          f"it{self._why(name)}\n")
