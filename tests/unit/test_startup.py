@@ -53,11 +53,22 @@ def test_one_up_per_data_folder_and_its_trainer_is_found_while_it_runs(tmp_path,
         assert running_trainer_url(tmp_path) == "http://127.0.0.1:18001"
 
 
-def test_evaluate_takes_its_trainer_from_the_running_up_unless_told():
-    args = cli.build_parser(["evaluate"]).parse_args(["evaluate", "--model", "m1"])
-    assert args.trainer is None  # resolved at run time: running_trainer_url(args.data)
-    args = cli.build_parser(["evaluate"]).parse_args(["evaluate", "--model", "m1", "--trainer", "http://h:1"])
-    assert args.trainer == "http://h:1"
+def test_evaluate_takes_its_trainer_from_the_running_up_unless_told(tmp_path, monkeypatch):
+    from services.experiment import runner
+
+    asked = []
+
+    def evaluation(options):
+        asked.append(options.trainer_url)
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr(runner, "run_evaluation", evaluation)
+    parser = cli.build_parser(["evaluate"])
+    evaluate = parser.parse_args(["evaluate", "--model", "m1", "--data", str(tmp_path)])
+    told = parser.parse_args(["evaluate", "--model", "m1", "--data", str(tmp_path), "--trainer", "http://h:1"])
+    with UpLock(tmp_path, {"trainer_url": "http://127.0.0.1:18002"}):
+        assert evaluate._run(evaluate) == 1 and told._run(told) == 1
+    assert asked == ["http://127.0.0.1:18002", "http://h:1"]
 
 
 def test_help_is_plain_text():
