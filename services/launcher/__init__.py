@@ -291,7 +291,8 @@ class Supervisor:
                         code = child.returncode if child.returncode is not None else codes[-1]
                         raise RuntimeError(f"{name} exited during start-up (code {code}){self._why(name)}")
                 urls = health_urls or {}
-                healthy = {name for name in alive_services(session, self.robot) if name not in urls or answers(urls[name])}
+                healthy = {name for name in alive_services(session, self.robot)
+                           if name not in urls or answers(urls[name])}
                 if wanted <= healthy or (stop is not None and stop.is_set()):
                     return
                 if time.monotonic() > deadline:
