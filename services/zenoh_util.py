@@ -17,6 +17,7 @@ import queue
 import select
 import signal
 import threading
+import time
 from collections import Counter
 from collections.abc import Callable
 
@@ -127,17 +128,28 @@ class _SignalWatcher:
         self._read_fd = read_fd
         threading.Thread(target=self._watch, name="signal-watcher", daemon=True).start()
 
+    def _next_stop_signal(self, timeout: float | None) -> int | None:
+        """The next SIGINT/SIGTERM written to the pipe (other handled signals are skipped), None after ``timeout``."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            left = None if deadline is None else max(deadline - time.monotonic(), 0.0)
+            if not select.select([self._read_fd], [], [], left)[0]:
+                return None
+            signum = os.read(self._read_fd, 1)[0]
+            if signum in STOP_SIGNALS:
+                return signum
+
     def _watch(self) -> None:
-        signum = os.read(self._read_fd, 1)[0]
+        first = self._next_stop_signal(None)
         for event in self.events:
             event.set()
-        if select.select([self._read_fd], [], [], self.grace)[0]:
-            signum = os.read(self._read_fd, 1)[0]
-            how = f"a second {signal.Signals(signum).name}"
+        second = self._next_stop_signal(self.grace)
+        if second is not None:
+            how = f"a second {signal.Signals(second).name}"
         else:
-            how = f"{self.grace:.0f} s after {signal.Signals(signum).name}, not stopped yet"
+            how = f"{self.grace:.0f} s after {signal.Signals(first).name}, not stopped yet"
         os.write(2, f"mimic: {how}: exiting now\n".encode())
-        os._exit(128 + signum)
+        os._exit(128 + (second or first))
 
 
 _watcher: _SignalWatcher | None = None
