@@ -194,3 +194,17 @@ def test_alive_waits_for_the_health_url_too(endpoint, tmp_path):
         group.wait_alive(30)  # its token is there
         with pytest.raises(RuntimeError, match="router not alive after 3 s"):
             group.wait_alive(3, health_urls={"router": f"http://127.0.0.1:{free_port()}/healthz"})
+
+
+def test_up_names_a_service_that_dies_at_start_with_its_last_output_and_stops_the_rest(tmp_path):
+    env = dict(os.environ, MIMIC_POSE_RATE_HZ="-1")  # the plant refuses its settings and exits
+    up = Streamed([*MIMIC, "up", "--endpoint", f"tcp/127.0.0.1:{free_port()}", "--data", str(tmp_path),
+                   "--trainer-port", str(free_port())], env=env)
+    try:
+        assert up.wait(90) == 1
+    finally:
+        up.kill()
+    stderr = "".join(up.err)
+    assert "mimic up: plant exited during start-up (code 1); its last output:" in stderr
+    assert "Input should be greater than 0" in stderr and "mimic up: stopping everything" in stderr
+    assert "alive on" not in stderr
