@@ -188,15 +188,28 @@ def fit_bundle(
     parent: str | None = None,
     progress: Callable[[int, int], None] | None = None,
     baseline_seed: int = 0,
+    stage: Callable[[str], None] | None = None,
 ) -> ModelBundle:
     """Fit the model with ``params`` (``shared.training.resolve_params``) and the baselines on the same
     demonstrations ``pairs`` ``[(Z, C), ...]``, named ``demo_ids`` in the lineage; ``progress(done, total)``
-    follows the model's densities, ``baseline_seed`` seeds the GMM and BC."""
+    follows the model's densities, ``stage(name)`` names each part as its fit begins (``FIT_STAGES``: the GMM's
+    takes most of the time), ``baseline_seed`` seeds the GMM and BC."""
     pairs, demo_ids = list(pairs), tuple(demo_ids)
     if len(demo_ids) != len(pairs):
         raise ValueError(f"need one id per demonstration, got {len(demo_ids)} ids for {len(pairs)} demonstrations")
+    tell = stage or (lambda name: None)
+    tell(FIT_STAGES[0])
     model = build_model(params).fit(pairs, progress=progress)
+    tell(FIT_STAGES[1])
     coverage = DemonstrationCoverage(model.metadata_["bandwidth_mode"], model.periodic_).fit(pairs)
-    return ModelBundle(model, KNNPolicy().fit(pairs), GMMPolicy(random_state=baseline_seed).fit(pairs),
-                       BCPolicy(initial_mode=_initial_mode(model), random_state=baseline_seed).fit(pairs),
-                       Lineage(demo_ids, parent), coverage)
+    tell(FIT_STAGES[2])
+    knn = KNNPolicy().fit(pairs)
+    tell(FIT_STAGES[3])
+    gmm = GMMPolicy(random_state=baseline_seed).fit(pairs)
+    tell(FIT_STAGES[4])
+    bc = BCPolicy(initial_mode=_initial_mode(model), random_state=baseline_seed).fit(pairs)
+    return ModelBundle(model, knn, gmm, bc, Lineage(demo_ids, parent), coverage)
+
+
+#: the parts of ``fit_bundle`` in the order it fits them
+FIT_STAGES = ("model densities", "coverage", "knn baseline", "gmm baseline", "bc baseline")

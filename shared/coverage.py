@@ -16,7 +16,9 @@ demonstration gives its farthest distance; the threshold is the end of their ran
 demonstrations as ``max · (n + 1) / n`` (the unbiased estimate of the end of a uniform range from n draws): the
 largest of n held-out values understates how far the next run may go, by most when n is small. A single
 demonstration has nothing to hold out: its threshold is ``SINGLE_DEMONSTRATION_THRESHOLD`` kernel widths, where a
-kernel's density has fallen below 1.2 % of its peak (the model has no data there).
+kernel's density has fallen below 1.2 % of its peak (the model has no data there). Identical demonstrations (the
+same seed recorded twice) count as one, held out together; a threshold of 0 (every held-out pose on another
+demonstration's) is refused: that policy would call for help at its first step off the demonstrated poses.
 
 The rule, from the first step: the robot is farther from every demonstrated pose than the threshold, and its
 last step took it farther still. Then the policy calls for help rather than act. A start outside the
@@ -75,19 +77,27 @@ class DemonstrationCoverage:
             raise ValueError("coverage needs at least one demonstration")
         self.bandwidth_, self.periods_ = h, periods
         self.poses_ = np.concatenate(poses)
-        owner, step = np.concatenate(owners), np.concatenate(steps)
+        # identical demonstrations (a seed recorded twice) are one: held out against its twin, a demonstration
+        # would be at distance 0 from the others, and so would the threshold
+        group_of: dict[bytes, int] = {}
+        groups = np.array([group_of.setdefault(np.ascontiguousarray(Z).tobytes(), len(group_of)) for Z in poses])
+        owner, step = groups[np.concatenate(owners)], np.concatenate(steps)
         reference = (step >= self.start_steps)
-        if len(poses) == 1:
+        if len(group_of) == 1:
             self.threshold_ = SINGLE_DEMONSTRATION_THRESHOLD
             return self
         farthest = []
-        for i in range(len(poses)):
+        for i in range(len(group_of)):
             rows = np.flatnonzero((owner == i) & reference)
             if rows.size:
                 farthest.append(float(self._nearest(self.poses_[rows], self.poses_[owner != i]).max()))
         if not farthest:
             raise ValueError(f"no demonstration is longer than start_steps={self.start_steps}: nothing to hold out")
         self.threshold_ = max(farthest) * (len(farthest) + 1) / len(farthest)
+        if not (np.isfinite(self.threshold_) and self.threshold_ > 0):
+            raise ValueError(f"the coverage threshold is {self.threshold_:g} kernel widths: every held-out "
+                             "demonstration's poses past its start lie on another demonstration's, so the policy "
+                             "would call for help at its first step off them; record distinct demonstrations")
         return self
 
     def _nearest(self, X: np.ndarray, P: np.ndarray) -> np.ndarray:

@@ -6,6 +6,8 @@
     demos.unusable_reason(complete=True, outcome="goal", steps=len(demo.C))   # None: a training job may use it
     demos.kind_of(demo)                    # "demonstration", "intervention" or "trial": who drove it
     demos.operator_segment(demo, takeover_seq)   # what an intervention teaches: the operator's part
+    demos.drop_duplicates([demos.Candidate(id, course, seed, digest), ...])   # kept ids, {dropped id: why}
+    demos.next_seeds(recorded_seeds, 10)   # the seeds of the next 10 demonstrations of a course
 
 Following paper §2.1 a demonstration is the sequence of pairs (z_t, m_t). Each Pose message says which mode the
 robot executed to reach it (shared/messages.py), so pose seq t+1 gives the mode commanded at pose t: ``C[t]`` is
@@ -17,6 +19,7 @@ command after it and is not in Z (the models' indexing convention, shared/models
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -143,3 +146,61 @@ def unusable_reason(complete: bool, outcome: str, steps: int, kind: str = DEMONS
     if steps < MIN_STEPS:
         return f"{steps} step(s), fewer than {MIN_STEPS}"
     return None
+
+
+def training_digest(Z: np.ndarray, C: np.ndarray, previous_mode: int | None) -> str:
+    """A fingerprint of what a training job learns from one recording (its poses, modes and the mode before the
+    first): two recordings with the same digest teach exactly the same thing (a seed recorded twice)."""
+    h = hashlib.blake2b(digest_size=16)
+    for array in (np.ascontiguousarray(Z, dtype="<f8"), np.ascontiguousarray(C, dtype="<i8")):
+        h.update(str(array.shape).encode())
+        h.update(array.tobytes())
+    h.update(str(previous_mode).encode())
+    return h.hexdigest()
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """What deduplication looks at of one recording: its id, the plant's course and seed, its training digest and
+    who drove it (``kind_of``)."""
+
+    id: str
+    course: str
+    seed: int | None
+    digest: str | None
+    kind: str = DEMONSTRATION
+
+
+def drop_duplicates(candidates: Iterable[Candidate]) -> tuple[list[str], dict[str, str]]:
+    """The ids to train on, in order, and ``{id: why}`` of those dropped: a recording whose training sequence is
+    identical to an earlier one's, or a demonstration whose (course, seed) an earlier demonstration had (the plant
+    and the expert are deterministic per seed, so it can only repeat it; a supervised episode starts where it was
+    told, so its seed alone does not make it a repeat). The first of each is kept: a held-out demonstration with an
+    identical twin has distance 0 to the others, which makes the coverage threshold (shared/coverage.py) 0."""
+    kept: list[str] = []
+    dropped: dict[str, str] = {}
+    by_digest: dict[str, str] = {}
+    by_seed: dict[tuple[str, int], str] = {}
+    for candidate in candidates:
+        twin = by_digest.get(candidate.digest) if candidate.digest is not None else None
+        if twin is not None:
+            dropped[candidate.id] = f"identical to {twin} (the same training sequence)"
+            continue
+        seeded = ((candidate.course, candidate.seed) if candidate.seed is not None and candidate.kind == DEMONSTRATION
+                  else None)
+        if seeded in by_seed:
+            dropped[candidate.id] = f"course {candidate.course!r} seed {candidate.seed} repeats {by_seed[seeded]}"
+            continue
+        kept.append(candidate.id)
+        if candidate.digest is not None:
+            by_digest[candidate.digest] = candidate.id
+        if seeded is not None:
+            by_seed[seeded] = candidate.id
+    return kept, dropped
+
+
+def next_seeds(recorded: Iterable[int], count: int, at_least: int = 0) -> list[int]:
+    """``count`` consecutive plant seeds after the highest of ``recorded`` (and from ``at_least`` on): seeds a
+    course has not been demonstrated with, so a new recording never repeats an earlier one."""
+    start = max([at_least, *(seed + 1 for seed in recorded)])
+    return list(range(start, start + count))

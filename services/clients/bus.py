@@ -219,12 +219,27 @@ def wait_for_service(session: zenoh.Session, robot: str, service: str, timeout: 
         time.sleep(0.2)
 
 
+def logger_listing(session: zenoh.Session) -> list[dict]:
+    """Every recording the loggers on the bus list (``mimic/demos``): its metadata (robot, course, seed, ...), id,
+    path and whether it is complete."""
+    return [entry for reply in query_json(session, keys.DEMOS_KEY) for entry in reply]
+
+
+def recorded_seeds(listing: list[dict], robot: str, course: str) -> set[int]:
+    """The plant seeds ``robot``'s demonstrations of ``course`` were made with, from a listing (the logger's
+    ``logger_listing`` or the trainer's ``GET /v1/demos``); episodes a policy drove (trials, supervised ones: they
+    start where they were told) are not counted."""
+    return {int(entry["seed"]) for entry in listing if entry.get("robot") == robot and entry.get("course") == course
+            and str(entry.get("seed", "")).isdigit() and entry.get("kind", "demonstration") == "demonstration"
+            and "policy" not in entry.get("operator", "") and entry.get("supervised") != "true"}
+
+
 def locate_files(session: zenoh.Session, robot: str, results: list[dict], timeout: float = 10.0) -> None:
     """Add each demonstration's ``file`` (and ``id``) from the logger's ``mimic/demos`` listing, waiting until the
     logger has closed them all (``None`` for one it never finished)."""
     deadline = time.monotonic() + timeout
     while True:
-        listing = [entry for reply in query_json(session, keys.DEMOS_KEY) for entry in reply]
+        listing = logger_listing(session)
         by_episode = {entry.get("episode"): entry for entry in listing
                       if entry.get("robot") == robot and entry.get("complete") is True}
         for result in results:

@@ -11,9 +11,36 @@ Every failure is a RuntimeError saying what the trainer answered.
 
 from __future__ import annotations
 
+import sys
 import time
+from collections.abc import Callable
 
 import httpx
+
+#: seconds between two progress lines of a job whose stage and count have not changed
+PROGRESS_EVERY = 10.0
+
+
+def job_progress(job: dict, now: float | None = None) -> str:
+    """One human-readable line of a training job's state (``GET /v1/training-jobs/{id}``), e.g.
+    ``training: model densities 12/29, 40 s`` or ``training: gmm baseline (29 densities), 52 s``."""
+    now = time.time() if now is None else now
+    since = f", {now - job['started']:.0f} s" if job.get("started") else ""
+    progress = job.get("progress") or {}
+    stage, done, total = progress.get("stage", ""), progress.get("done", 0), progress.get("total", 0)
+    if job["status"] == "queued" or not stage:
+        return f"training: {job['status']} ({len(job['demos'])} demonstrations){since}"
+    if stage == "reading demonstrations":
+        return f"training: reading demonstrations {done}/{total}{since}"
+    if stage == "model densities":
+        return f"training: model densities {done}/{total}{since}"
+    return f"training: {stage} ({total} densities fitted){since}"
+
+
+def print_progress(line: str) -> None:
+    """The default progress sink: a line on stderr."""
+    sys.stderr.write(f"mimic: {line}\n")
+    sys.stderr.flush()
 
 
 class TrainerClient:
@@ -68,23 +95,31 @@ class TrainerClient:
         """A model's bundle (``GET /v1/models/{id}/blob``)."""
         return self._get(f"/v1/models/{model_id}/blob").content
 
-    def train(self, body: dict, timeout: float = 600.0, resubmissions: int = 2) -> str:
+    def train(self, body: dict, timeout: float = 600.0, resubmissions: int = 2,
+              progress: Callable[[str], None] | None = None) -> str:
         """POST a training job and poll it until it succeeds; returns the model id. A trainer that restarts
         meanwhile has forgotten its jobs (they live in its memory; models are on disk): the job is submitted again
-        once it is back, at most ``resubmissions`` times."""
+        once it is back, at most ``resubmissions`` times. ``progress`` gets a line (``job_progress``) whenever the
+        job's stage or count changes, at least every ``PROGRESS_EVERY`` seconds, and one naming the duplicates the
+        trainer left out."""
         deadline = time.monotonic() + timeout
         for attempt in range(resubmissions + 1):
             response = self._http.post("/v1/training-jobs", json=body)
             if response.status_code != 202:
                 raise RuntimeError(f"training request refused: {response.status_code} {response.text[:2000]}")
-            model_id = self._follow(response.headers["Location"], deadline)
+            dropped = response.json().get("dropped") or {}
+            if dropped and progress is not None:
+                progress(f"training: {len(dropped)} duplicate demonstration(s) left out: "
+                         + "; ".join(f"{demo_id}: {why}" for demo_id, why in dropped.items()))
+            model_id = self._follow(response.headers["Location"], deadline, progress)
             if model_id is not None:
                 return model_id
             self.wait_healthy(timeout=max(deadline - time.monotonic(), 1.0))
         raise RuntimeError(f"the trainer restarted during each of {resubmissions + 1} training jobs")
 
-    def _follow(self, location: str, deadline: float) -> str | None:
+    def _follow(self, location: str, deadline: float, progress: Callable[[str], None] | None = None) -> str | None:
         """Poll a job until it succeeds (its model id); None when the trainer went away or forgot it."""
+        told, told_at = None, 0.0
         while True:
             try:
                 response = self._http.get(location)
@@ -95,6 +130,11 @@ class TrainerClient:
             if response.status_code != 200:
                 raise RuntimeError(f"GET {self.base_url}{location}: {response.status_code} {response.text[:500]}")
             job = response.json()
+            if progress is not None:
+                state = (job["status"], job.get("progress"))
+                if state[0] != "succeeded" and (state != told or time.monotonic() - told_at >= PROGRESS_EVERY):
+                    progress(job_progress(job))
+                    told, told_at = state, time.monotonic()
             if job["status"] == "succeeded":
                 return job["model_id"]
             if job["status"] == "failed":

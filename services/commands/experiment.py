@@ -38,6 +38,35 @@ def json_object(text: str) -> dict:
     return value
 
 
+def course_argument(text: str) -> str:
+    """``--course``: a shipped course's name, or a course TOML file, named by its absolute path
+    (``services.courses.resolve_course``) so the services and the recordings name it the same from any directory."""
+    from services.courses import resolve_course
+
+    try:
+        return resolve_course(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def training_request(text: str) -> dict:
+    """``--training``: a JSON object of training request fields, checked against the trainer's request schema
+    (``TrainingJobCreate``) before anything starts; the demonstrations are the command's to choose."""
+    from pydantic import ValidationError
+
+    from services.trainer.schemas import TrainingJobCreate
+
+    value = json_object(text)
+    if "demos" in value:
+        raise argparse.ArgumentTypeError("the command chooses the demonstrations: leave \"demos\" out of --training")
+    try:
+        TrainingJobCreate.model_validate(value)
+    except ValidationError as error:
+        problems = "; ".join(f"{'.'.join(map(str, e['loc'])) or 'request'}: {e['msg']}" for e in error.errors())
+        raise argparse.ArgumentTypeError(f"{problems} (fields: {', '.join(TrainingJobCreate.model_fields)})") from None
+    return value
+
+
 def positive(text: str) -> int:
     value = int(text)
     if value < 1:
@@ -47,8 +76,8 @@ def positive(text: str) -> int:
 
 def add_trial_arguments(parser: argparse.ArgumentParser, out: str) -> None:
     """The options ``mimic experiment`` and ``mimic evaluate`` share: what to run and where results go."""
-    parser.add_argument("--course", default="default", help="shipped course name or a course TOML path "
-                        "(default: %(default)s)")
+    parser.add_argument("--course", type=course_argument, default="default",
+                        help="shipped course name or a course TOML file (default: %(default)s)")
     parser.add_argument("--runs", type=positive, default=10, help="trials per policy (default: %(default)s)")
     parser.add_argument("--policies", type=policy_list, default=KINDS,
                         help="comma-separated: bayes (particle filter), knn, gmm, bc (behaviour cloning with memory) "
@@ -66,7 +95,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--demos", type=positive, default=10, help="expert demonstrations (default: %(default)s)")
     parser.add_argument("--data", type=Path, default=Path(os.environ.get("MIMIC_DATA_DIR", "data")),
                         help="demonstrations and models (default: %(default)s)")
-    parser.add_argument("--training", type=json_object, default={}, metavar="JSON",
+    parser.add_argument("--training", type=training_request, default={}, metavar="JSON",
                         help="training request fields besides the demonstrations, e.g. '{\"preset\": \"paper\"}' or "
                         "'{\"bandwidth\": [0.03, 0.03, 0.08]}' (default: none, the trainer's default preset)")
 

@@ -15,11 +15,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from services.commands.experiment import positive
+from services.commands.experiment import course_argument, positive
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--course", default="default", help="shipped course name or a course TOML path")
+    parser.add_argument("--course", type=course_argument, default="default",
+                        help="shipped course name or a course TOML file (default: %(default)s)")
     parser.add_argument("--demos", type=positive, default=1, help="initial expert demonstrations")
     parser.add_argument("--rounds", type=int, default=3, help="rounds after round 0 (default: %(default)s)")
     parser.add_argument("--runs", type=positive, default=10, help="supervised trials per round")

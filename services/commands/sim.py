@@ -11,9 +11,12 @@ from __future__ import annotations
 
 import argparse
 
+from services.commands.experiment import course_argument
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--course", default="default", help="shipped course name or path to a course TOML file")
+    parser.add_argument("--course", type=course_argument, default="default",
+                        help="shipped course name or a course TOML file (default: %(default)s)")
     parser.add_argument("--runs", type=int, default=10, help="number of demonstrations to run (default 10)")
     parser.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
     parser.add_argument("--max-steps", type=int, default=150, help="steps before a run times out (default 150)")

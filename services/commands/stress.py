@@ -14,13 +14,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from services.commands.experiment import KINDS, policy_list, positive
+from services.commands.experiment import course_argument, KINDS, policy_list, positive
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from services.experiment.stress import CONDITIONS
 
-    parser.add_argument("--course", default="default", help="shipped course name or a course TOML path")
+    parser.add_argument("--course", type=course_argument, default="default",
+                        help="shipped course name or a course TOML file (default: %(default)s)")
     parser.add_argument("--conditions", default=",".join(CONDITIONS),
                         help=f"comma-separated subset of {','.join(CONDITIONS)} (default: all)")
     parser.add_argument("--runs", type=positive, default=10, help="trials per policy and condition")
@@ -57,15 +58,14 @@ def run(args: argparse.Namespace) -> int:
         if check is not None and len(check) != 1:
             raise ValueError(f"--bus-check names one condition, got {args.bus_check!r}")
 
-        def progress(name: str, row: dict) -> None:
-            cells = ", ".join(f"{k} {v['success']}/{v['collision']}/{v['help']}/{v['timeout']}" for k, v in row.items())
-            print(f"mimic stress: {name}: {cells}", file=sys.stderr, flush=True)
+        def progress(text: str) -> None:
+            print(f"mimic stress: {text}", file=sys.stderr, flush=True)
 
         result = stress.run_stress(course, conditions, runs=args.runs, demos=args.demos, seed=args.seed,
                                    policies=args.policies, progress=progress, course_source=args.course)
         if check is not None:
             result["bus_check"] = stress.bus_check(course, args.course, check[0], runs=args.runs, demos=args.demos,
-                                                   seed=args.seed, policies=args.policies)
+                                                   seed=args.seed, policies=args.policies, progress=progress)
     except (RuntimeError, ValueError) as error:
         print(f"mimic stress: {error}", file=sys.stderr)
         return 1

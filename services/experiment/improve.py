@@ -102,7 +102,7 @@ class _Rounds:
     def train(self, demo_ids: list[str], parent: str | None) -> dict:
         """Train on ``demo_ids`` (REST), wait until the policy runs the new model; its record."""
         model_id = self.trainer.train({"demos": demo_ids, **({"parent": parent} if parent else {})},
-                                      timeout=self.options.training_timeout)
+                                      timeout=self.options.training_timeout, progress=progress)
         bus.wait_for_policy_model(self.session, self.options.robot, model_id, timeout=120.0)
         return self.trainer.model(model_id)
 
@@ -119,6 +119,13 @@ class _Rounds:
             raise RuntimeError(f"the logger did not finish the files of episodes {missing}")
         self.recorded.update(t["id"] for t in found)
         return found
+
+
+def describe_round(row: dict) -> str:
+    """A round's row as one line of progress."""
+    return (f"model {row['model_id']}: {row['autonomous_success']}/{row['trials']} autonomous successes, "
+            f"{row['help']} help, {row['collision']} collision(s), {row['operator_steps']} operator steps "
+            f"({row['operator_steps_taught']} taught)")
 
 
 def _usable(trainer: TrainerClient, robot: str, course: str, kind: str) -> list[dict]:
@@ -146,7 +153,7 @@ def _takeover_arm(rounds: _Rounds, initial: list[dict]) -> list[dict]:
             taught = sum(d["operator_steps"] for d in interventions)
             record = rounds.train([d["id"] for d in initial + interventions], record["id"])
         rows.append(summarise_round(number, record, rounds.trials(number, "takeover"), taught))
-        progress(f"takeover round {number}: {json.dumps(rows[-1])}")
+        progress(f"takeover round {number}: {describe_round(rows[-1])}")
     return rows
 
 
@@ -164,7 +171,7 @@ def _fresh_arm(rounds: _Rounds, initial: list[dict], takeover_rows: list[dict]) 
         record = rounds.train([d["id"] for d in initial + fresh], model_id)
         model_id, taught = record["id"], sum(d["steps"] for d in fresh)
         rows.append(summarise_round(number, record, rounds.trials(number, "fresh"), taught) | {"arm": "fresh"})
-        progress(f"fresh round {number}: {json.dumps(rows[-1])}")
+        progress(f"fresh round {number}: {describe_round(rows[-1])}")
     return rows
 
 

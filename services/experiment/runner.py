@@ -42,7 +42,7 @@ from services.launcher import Supervisor, free_port
 from services.security.local import SECRETS_SUBDIR, LocalSecrets, throwaway_secrets
 from services.policy.policies import POLICY_KINDS, BayesConfig, PolicyDecision, TrainedPolicies
 from services.zenoh_util import client_config
-from shared import keys
+from shared import demos, keys
 from shared.bundle import ModelBundle
 from shared.course import Course
 
@@ -129,17 +129,22 @@ def router_serving_bundle(stack: contextlib.ExitStack, endpoint: str, robot: str
 
 
 def course_demos(trainer: TrainerClient, robot: str, course: str) -> list[dict]:
-    """The usable demonstrations of ``course`` by ``robot`` the trainer lists, oldest first."""
-    return [d for d in trainer.demos() if d["usable"] and d["course"] == course and d["robot"] == robot]
+    """The distinct usable demonstrations of ``course`` by ``robot`` the trainer lists, oldest first (a repeat of
+    an earlier one, which the trainer would leave out, is left out: ``shared.demos.drop_duplicates``)."""
+    usable = [d for d in trainer.demos() if d["usable"] and d["course"] == course and d["robot"] == robot]
+    kept, _ = demos.drop_duplicates(demos.Candidate(d["id"], d["course"], d["seed"], d.get("digest"), d["kind"]) for d in usable)
+    return [d for d in usable if d["id"] in set(kept)]
 
 
 def ensure_demos(session: zenoh.Session, trainer: TrainerClient, options: ExperimentOptions) -> list[dict]:
-    """The first ``options.demos`` usable demonstrations of the course, recording the missing ones."""
+    """The first ``options.demos`` usable demonstrations of the course, recording the missing ones with seeds the
+    course was not recorded with yet (from ``options.seed`` on)."""
     found = course_demos(trainer, options.robot, options.course)
     missing = options.demos - len(found)
     if missing > 0:
         progress(f"{len(found)} demonstration(s) of {options.course!r} found; recording {missing}")
-        seeds = [options.seed + len(found) + i for i in range(missing)]
+        seeds = demos.next_seeds(bus.recorded_seeds(trainer.demos(), options.robot, options.course), missing,
+                                 at_least=options.seed)
         results = bus.record_demonstrations(session, options.robot, options.course, seeds, timeout=300.0)
         bus.locate_files(session, options.robot, results)  # until the logger has closed every file
         found = course_demos(trainer, options.robot, options.course)
@@ -312,7 +317,7 @@ def run_experiment(options: ExperimentOptions) -> dict:
         used = ensure_demos(session, trainer, options)
         request = {"demos": [d["id"] for d in used], **options.training}
         progress(f"training on {len(used)} demonstration(s) through the trainer's REST API")
-        model_id = trainer.train(request, timeout=options.training_timeout)
+        model_id = trainer.train(request, timeout=options.training_timeout, progress=progress)
         progress(f"model {model_id} trained ({time.monotonic() - clock:.0f} s)")
         _start_evaluation(stack, endpoint, options.robot, options.course, options.policies, model_id,
                           options.bayes_config, options.verbose, options.data, secrets)

@@ -27,6 +27,8 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -94,14 +96,16 @@ class Setup:
 
 
 def setup(course: Course, name: str, runs: int, demos: int, seed: int, config: BayesConfig = BayesConfig(),
-          fitted: dict | None = None) -> Setup:
+          fitted: dict | None = None, note: Callable[[str], None] | None = None) -> Setup:
     """The set-up of condition ``name``; ``fitted`` caches fitted policies by demonstration set (the conditions
-    that keep the nominal demonstrations share one fit)."""
+    that keep the nominal demonstrations share one fit); ``note`` hears of each fit before it starts."""
     condition = CONDITIONS[name]
     n_demos = condition.demos or demos
     key = (n_demos, tuple(sorted((condition.expert or {}).items())))
     fitted = {} if fitted is None else fitted
     if key not in fitted:
+        if note:
+            note(f"{name}: {n_demos} expert demonstrations, then the model and its baselines fitted on them")
         shown = offline.expert_demonstrations(course, n=n_demos, seed=seed, personality=condition.expert)
         if not shown.pairs:
             raise RuntimeError(f"no demonstration of {name!r} reached the goal on {course.name!r}")
@@ -112,42 +116,61 @@ def setup(course: Course, name: str, runs: int, demos: int, seed: int, config: B
     return Setup(shown, policies, starts, condition.plant)
 
 
-def condition_trials(course: Course, ready: Setup, seed: int, policies: tuple[str, ...]) -> dict[str, list[offline.Trial]]:
-    """Every policy's trials on a condition's set-up, in-process."""
+def condition_trials(course: Course, ready: Setup, seed: int, policies: tuple[str, ...],
+                     on_cell: Callable[[str, list[offline.Trial], float], None] | None = None
+                     ) -> dict[str, list[offline.Trial]]:
+    """Every policy's trials on a condition's set-up, in-process; ``on_cell(policy, trials, seconds)`` after each
+    policy's."""
     sim = HexapodSim(course, conditions=ready.plant)
-    return {kind: offline.run_trials(lambda kind=kind: ready.policies.make(kind), course, ready.starts, seed=seed,
-                                     sim=sim)
-            for kind in policies}
+    found = {}
+    for kind in policies:
+        clock = time.monotonic()
+        found[kind] = offline.run_trials(lambda kind=kind: ready.policies.make(kind), course, ready.starts, seed=seed,
+                                         sim=sim)
+        if on_cell:
+            on_cell(kind, found[kind], time.monotonic() - clock)
+    return found
 
 
 def run_stress(course: Course, conditions: list[str], runs: int = 10, demos: int = 10, seed: int = 0,
                policies: tuple[str, ...] = POLICY_KINDS, config: BayesConfig = BayesConfig(),
-               progress=None, course_source: str | None = None) -> dict:
+               progress: Callable[[str], None] | None = None, course_source: str | None = None) -> dict:
     """Outcome counts per condition and policy, with each trial's outcome; JSON-ready. ``course_source`` is how
-    the course was named (a shipped name or a path), reported as ``course``."""
+    the course was named (a shipped name or a path), reported as ``course``. ``progress`` gets a line before each
+    fit and after each cell (a condition's trials of one policy)."""
     _check_policies(policies)
     fitted: dict = {}
     table: dict[str, dict] = {}
     trials: dict[str, dict] = {}
+    cells, done = len(conditions) * len(policies), 0
     for name in conditions:
-        found = condition_trials(course, setup(course, name, runs, demos, seed, config, fitted), seed, policies)
+        def on_cell(kind: str, runs_of: list[offline.Trial], seconds: float, name: str = name) -> None:
+            nonlocal done
+            done += 1
+            if progress:
+                counts = _counts(runs_of)
+                progress(f"cell {done}/{cells}: {name} {kind}: {counts['success']}/{counts['collision']}/"
+                         f"{counts['help']}/{counts['timeout']} (success/collision/help/timeout), {seconds:.0f} s")
+
+        ready = setup(course, name, runs, demos, seed, config, fitted, note=progress)
+        found = condition_trials(course, ready, seed, policies, on_cell)
         table[name] = {kind: _counts(runs_of) for kind, runs_of in found.items()}
         trials[name] = {kind: [t.to_dict() for t in runs_of] for kind, runs_of in found.items()}
-        if progress:
-            progress(name, table[name])
     return {"course": course_source or course.name, "runs": runs, "demos": demos, "seed": seed,
             "conditions": table, "trials": trials}
 
 
 def bus_check(course: Course, course_source: str, name: str, runs: int = 10, demos: int = 10, seed: int = 0,
               policies: tuple[str, ...] = POLICY_KINDS, config: BayesConfig = BayesConfig(),
-              trial_timeout: float = 120.0) -> dict:
+              trial_timeout: float = 120.0, progress: Callable[[str], None] | None = None) -> dict:
     """Condition ``name`` in-process and over the real services (a router, one plant per policy started with the
     condition's settings, a policy process given the same bundle over the bus): the outcomes of both and
-    whether every trial ended the same way after the same number of steps."""
+    whether every trial ended the same way after the same number of steps. ``progress`` gets a line per step."""
     _check_policies(policies)
-    ready = setup(course, name, runs, demos, seed, config)
+    tell = progress or (lambda text: None)
+    ready = setup(course, name, runs, demos, seed, config, note=lambda text: tell(f"bus check: {text}"))
     in_process = condition_trials(course, ready, seed, policies)
+    tell(f"bus check: {name} in-process done; starting a router, {len(policies)} plant(s) and a policy")
     seeds = offline.trial_seeds(seed, runs)
     model_id = f"stress-{seed}"
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -174,6 +197,7 @@ def bus_check(course: Course, course_source: str, name: str, runs: int = 10, dem
         for kind in policies:
             over_bus[kind] = [run_trial(session, imitator("stress", kind), kind, course_source, start, trial_seed,
                                         trial_timeout) for start, trial_seed in zip(ready.starts, seeds)]
+            tell(f"bus check: {name} {kind} over the services: {'/'.join(map(str, _counts(over_bus[kind]).values()))}")
     same = all(a.outcome == b.outcome and a.steps == b.steps
                for kind in policies for a, b in zip(in_process[kind], over_bus[kind]))
     return {"condition": name, "identical": same,

@@ -45,7 +45,7 @@ from collections import Counter
 import numpy as np
 import zenoh
 
-from services.courses import shipped_courses
+from services.courses import default_names, shipped_courses
 from services.plant.sim import HexapodSim, PlantConditions
 from services.zenoh_util import Inbox, RejectCounter, declare_stats, message_publisher
 from shared import gait, keys, messages
@@ -82,7 +82,7 @@ class Plant:
         self.rejects = RejectCounter(log, "plant")
 
     def _sim_for(self, course: str) -> HexapodSim:
-        if course != self.default_course and course not in shipped_courses():
+        if course not in default_names(self.default_course) and course not in shipped_courses():
             raise ValueError(
                 f"unknown course {course!r}; expected one of {shipped_courses()} or {self.default_course!r}"
             )

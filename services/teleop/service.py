@@ -21,7 +21,7 @@ from collections import Counter
 
 import zenoh
 
-from services.courses import load_course, shipped_courses
+from services.courses import default_names, load_course, shipped_courses
 from services.zenoh_util import Inbox, RejectCounter, declare_stats, message_publisher
 from shared import keys, messages
 from shared.course import Course
@@ -51,7 +51,7 @@ class ExpertTeleop:
         """Follow a plant event; a reset may release the episode's first pose, which is answered at once."""
         if event.kind == "reset":
             course_name = str(event.detail.get("course", self.default_course))
-            if course_name != self.default_course and course_name not in shipped_courses():
+            if course_name not in default_names(self.default_course) and course_name not in shipped_courses():
                 # never open a file path that arrived over the bus
                 raise ValueError(f"unknown course {course_name!r}; expected one of {shipped_courses()}")
             if course_name not in self.courses:

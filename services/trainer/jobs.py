@@ -8,7 +8,7 @@ The request is mapped to the model's parameters once, at submission (``TrainingJ
 ``shared.training.resolve_params``). A worker reads the MCAP files itself (so only ids and paths cross the
 process boundary), fits the model bundle (``shared.bundle.fit_bundle``: the model and the KNN/GMM/BC baselines on
 the same demonstrations), reports progress (model densities done / total) into a ``multiprocessing.Manager``
-dict and returns the bundle's blob. A fit that raises fails its job; a worker that dies (crash, kill) breaks
+dict (the stage of the fit and its count: recordings read, densities fitted) and returns the bundle's blob. A fit that raises fails its job; a worker that dies (crash, kill) breaks
 the pool: the job it was running fails, a fresh pool is started and jobs that had not started yet are
 resubmitted to it (once). The pool's workers and the manager's process exit by themselves when the trainer is
 gone (``exit_with_parent``): a trainer killed with -9 leaves no orphan fitting on.
@@ -48,6 +48,10 @@ from shared.demos import INTERVENTION
 log = logging.getLogger("mimic.trainer")
 
 
+#: the stage of a job while its worker reads the demonstrations (the fit's own stages: ``bundle.FIT_STAGES``)
+READING = "reading demonstrations"
+
+
 @dataclass(frozen=True)
 class FitResult:
     """What a worker sends back: the bundle's blob and what the model record needs."""
@@ -67,13 +71,21 @@ def fit_model_bundle(job_id: str, demos: list[tuple[str, str]], params: dict, pr
     """Worker entry point: read the demonstrations ``[(id, path), ...]``, fit the bundle with ``params``
     (``shared.training.resolve_params``), return its blob.
 
-    ``progress[job_id] = (started, done, total)`` is written when the worker picks the job up and after
-    every fitted density of the model.
+    ``progress[job_id] = (started, done, total, stage)`` is written when the worker picks the job up, after
+    every demonstration read (stage ``READING``, done/total recordings), after every fitted density of the model
+    (``shared.bundle.FIT_STAGES[0]``, done/total densities) and as each later part of the fit begins (the
+    densities' count stays).
     """
     started = time.time()
-    progress[job_id] = (started, 0, 0)
+    state = {"done": 0, "total": len(demos), "stage": READING}
+
+    def report(**changes) -> None:
+        state.update(changes)
+        progress[job_id] = (started, state["done"], state["total"], state["stage"])
+
+    report()
     pairs, interventions = [], []
-    for demo_id, path in demos:
+    for read, (demo_id, path) in enumerate(demos, 1):
         recording = read_recording(path)
         if recording.demonstration is None:
             raise ValueError(f"demonstration {recording.id} is unreadable: {recording.problem}")
@@ -82,10 +94,12 @@ def fit_model_bundle(job_id: str, demos: list[tuple[str, str]], params: dict, pr
         pairs.append((recording.training.Z, recording.training.C))
         if recording.kind == INTERVENTION:
             interventions.append(demo_id)
+        report(done=read)
     clock = time.perf_counter()
     fitted = bundle.fit_bundle(
         pairs, params, [demo_id for demo_id, _ in demos], parent,
-        progress=lambda done, total: progress.__setitem__(job_id, (started, done, total)),
+        progress=lambda done, total: report(done=done, total=total),
+        stage=lambda name: report(stage=name, **({"done": 0, "total": 0} if name == bundle.FIT_STAGES[0] else {})),
     )
     return FitResult(
         blob=fitted.to_bytes(),
@@ -105,6 +119,10 @@ class Job:
     params: dict
     demo_ids: list[str]
     demo_paths: list[str]
+    #: the course of the demonstrations, the robots they are of, and the duplicates left out (id -> why)
+    course: str = ""
+    robots: list[str] = field(default_factory=list)
+    dropped: dict[str, str] = field(default_factory=dict)
     created: float = field(default_factory=time.time)
     status: JobStatus = JobStatus.queued
     started: float | None = None
@@ -172,13 +190,17 @@ class JobManager:
                                    initializer=exit_with_parent, initargs=(os.getpid(),))
 
     # ------------------------------------------------------------------ submission
-    def submit(self, request: TrainingJobCreate, demos: list[tuple[str, Path]]) -> Job:
+    def submit(self, request: TrainingJobCreate, demos: list[tuple[str, Path]], course: str = "",
+               robots: list[str] | None = None, dropped: dict[str, str] | None = None) -> Job:
         job = Job(
             id=secrets.token_hex(8),
             request=request,
             params=request.params(),
             demo_ids=[demo_id for demo_id, _ in demos],
             demo_paths=[str(path) for _, path in demos],
+            course=course,
+            robots=list(robots or []),
+            dropped=dict(dropped or {}),
         )
         with self._lock:
             pending = sum(j.status is JobStatus.queued for j in self._jobs.values())
@@ -219,7 +241,7 @@ class JobManager:
         progress = self._progress.pop(job.id, None) if not self._closed else None
         if progress is not None:
             job.started = progress[0]
-            job.progress = JobProgress(done=progress[1], total=progress[2])
+            job.progress = JobProgress(done=progress[1], total=progress[2], stage=progress[3])
         if future.cancelled():
             self._fail(job, "the trainer shut down before the job ran")
             return
@@ -257,8 +279,8 @@ class JobManager:
     def _public(self, job: Job, running: Mapping) -> TrainingJobPublic:
         status, started, progress = job.status, job.started, job.progress
         if status is JobStatus.queued and job.id in running:
-            started, done, total = running[job.id]
-            status, progress = JobStatus.running, JobProgress(done=done, total=total)
+            started, done, total, stage = running[job.id]
+            status, progress = JobStatus.running, JobProgress(done=done, total=total, stage=stage)
         return TrainingJobPublic(
             id=job.id,
             status=status,
@@ -269,6 +291,8 @@ class JobManager:
             model_id=job.model_id,
             error=job.error,
             demos=job.demo_ids,
+            course=job.course,
+            dropped=job.dropped,
             request=job.request,
         )
 
@@ -313,6 +337,9 @@ def model_record(job: Job, result: FitResult, model_id: str) -> ModelPublic:
         created=time.time(),
         job_id=job.id,
         demos=job.demo_ids,
+        course=job.course,
+        robots=job.robots,
+        dropped=job.dropped,
         interventions=result.interventions,
         parent=job.request.parent,
         preset=job.request.preset,

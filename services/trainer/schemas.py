@@ -66,6 +66,11 @@ class TrainingJobCreate(BaseModel):
     parent: ResourceId | None = Field(
         None, description="the model this one improves on (GET /v1/models); recorded in its lineage",
     )
+    course: Annotated[str, StringConstraints(min_length=1, max_length=1024)] | None = Field(
+        None, description="the course whose demonstrations to fit (a shipped name or the course file's path, as GET "
+        "/v1/demos lists it); default: the course of the newest usable demonstration. A model learns one course: "
+        "demonstrations of several are refused",
+    )
     preset: Literal[training.PRESET_NAMES] = Field(  # type: ignore[valid-type]
         training.DEFAULT_PRESET,
         description="the hyper-parameters the fields below override: 'hexapod' (measured best on the hexapod "
@@ -113,7 +118,7 @@ class TrainingJobCreate(BaseModel):
 
     def overrides(self) -> dict:
         """The hyper-parameters this request sets (encoded as ``shared.training`` takes them)."""
-        return self.model_dump(mode="json", exclude={"demos", "preset", "parent"}, exclude_none=True)
+        return self.model_dump(mode="json", exclude={"demos", "preset", "parent", "course"}, exclude_none=True)
 
     def params(self) -> dict:
         """The model's parameters: the preset with this request's overrides."""
@@ -128,10 +133,13 @@ class JobStatus(str, Enum):
 
 
 class JobProgress(BaseModel):
-    """Densities fitted so far out of all the model needs (0/0 while the demonstrations are being read)."""
+    """Where a running job is: its stage and that stage's count (the demonstrations read; then the model's
+    densities fitted out of all it needs, a count that stays while the coverage and the baselines are fitted)."""
 
     done: int
     total: int
+    stage: str = Field("", description="'reading demonstrations', 'model densities', 'coverage', 'knn baseline', "
+                       "'gmm baseline' (most of the time) or 'bc baseline'")
 
 
 class TrainingJobPublic(BaseModel):
@@ -144,6 +152,10 @@ class TrainingJobPublic(BaseModel):
     model_id: str | None = Field(None, description="the fitted model, once succeeded")
     error: str | None = Field(None, description="why the job failed")
     demos: list[str] = Field(description="demonstrations the job fits")
+    course: str = Field(description="the course of those demonstrations")
+    dropped: dict[str, str] = Field(
+        default_factory=dict, description="demonstration id -> why the job left it out: a duplicate of one it fits "
+        "(the same training sequence, or the same course and seed)")
     request: TrainingJobCreate
 
 
@@ -184,6 +196,11 @@ class ModelPublic(BaseModel):
     created: float
     job_id: str | None = None
     demos: list[str] = Field(description="the recordings the model and its baselines were fitted on")
+    course: str = Field("", description="the course of those recordings ('' for a model recorded before courses "
+                        "were named)")
+    robots: list[str] = Field(default_factory=list, description="the robots those recordings are of")
+    dropped: dict[str, str] = Field(default_factory=dict, description="recordings the job left out as duplicates, "
+                                    "and why")
     interventions: list[str] = Field(description="those of ``demos`` that are interventions (takeovers)")
     parent: str | None = Field(None, description="the model this one improves on")
     preset: str = Field(description="the preset the training request started from")
@@ -221,6 +238,8 @@ class DemoPublic(BaseModel):
     takeover_seq: int | None = Field(description="an intervention's takeover pose")
     model_id: str = Field(description="the model the policy ran, '' when no policy drove")
     start: list[float] | None = Field(description="the first pose (x, y, θ), if any was recorded")
+    digest: str | None = Field(None, description="fingerprint of its training sequence (shared/demos.py "
+                               "training_digest): equal for recordings that teach the same; None if unreadable")
     usable: bool = Field(description="a training job may use it (complete, reached the goal, an operator drove "
                                      "≥ 2 steps)")
     unusable_reason: str | None = Field(description="why it is not usable (None when it is)")

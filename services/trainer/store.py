@@ -20,6 +20,7 @@ from pydantic import ValidationError
 
 from services.trainer.schemas import DemoPublic, ModelPublic
 from services.recordings import read_recording, recording_files
+from shared import demos
 
 log = logging.getLogger("mimic.trainer")
 
@@ -107,7 +108,7 @@ class DemoCatalog:
     @staticmethod
     def _describe(path: Path) -> DemoPublic:
         recording = read_recording(path)
-        demonstration = recording.demonstration
+        demonstration, training = recording.demonstration, recording.training
         seed = recording.metadata.get("seed", "")
         return DemoPublic(
             id=recording.id,
@@ -123,6 +124,7 @@ class DemoCatalog:
             takeover_seq=recording.takeover_seq,
             model_id=recording.model_id,
             start=None if demonstration is None or not len(demonstration.Z) else demonstration.Z[0].tolist(),
+            digest=None if training is None else demos.training_digest(training.Z, training.C, training.previous_mode),
             usable=recording.unusable_reason is None,
             unusable_reason=recording.unusable_reason,
         )

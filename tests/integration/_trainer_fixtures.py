@@ -96,10 +96,10 @@ def scripted_fit(job_id: str, demos: list[tuple[str, str]], params: dict, progre
     """Worker entry point: dies mid-fit (as a segfault or the OOM killer would) when ``nu == CRASH_NU``; holds
     at progress 1/4 until the gate file appears when ``nu == GATED_NU``; fits normally otherwise."""
     if params["nu"] == CRASH_NU:
-        progress[job_id] = (time.time(), 0, 0)
+        progress[job_id] = (time.time(), 0, 0, "reading demonstrations")
         os._exit(3)
     if params["nu"] == GATED_NU:
-        progress[job_id] = (time.time(), 1, 4)
+        progress[job_id] = (time.time(), 1, 4, "model densities")
         deadline = time.monotonic() + 30
         while not gate_path([path for _, path in demos]).exists() and time.monotonic() < deadline:
             time.sleep(0.02)

@@ -1,6 +1,8 @@
 """``/v1/training-jobs``: ask for a model to be fitted, then poll the job until it succeeds or fails."""
 
 import pathlib
+from collections import Counter
+from dataclasses import dataclass
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, HTTPException, Path, Request, Response, status
@@ -8,6 +10,7 @@ from fastapi import APIRouter, Depends, HTTPException, Path, Request, Response, 
 from services.trainer.deps import Resources, ResourcesDep, require_write_token
 from services.trainer.jobs import QueueFull
 from services.trainer.schemas import ID_PATTERN, TrainingJobCreate, TrainingJobPublic, TrainingJobsPublic
+from shared import demos
 from shared.demos import MIN_STEPS, SUCCESS_OUTCOME
 
 router = APIRouter(prefix="/training-jobs", tags=["training-jobs"])
@@ -17,29 +20,63 @@ JobId = Annotated[str, Path(pattern=ID_PATTERN, description="job id")]
 RETRY_AFTER_SECONDS = 5
 
 
-def _select_demos(request: TrainingJobCreate, resources: Resources) -> list[tuple[str, pathlib.Path]]:
-    """``[(id, path), ...]`` the job fits; 422 for unknown ids, 409 when a named one is not usable or nothing
-    usable is recorded (the rule: shared/demos.py ``unusable_reason``)."""
+@dataclass(frozen=True)
+class Selection:
+    """What a job fits: ``[(id, path), ...]``, their course and robots, and the duplicates left out (id -> why)."""
+
+    demos: list[tuple[str, pathlib.Path]]
+    course: str
+    robots: list[str]
+    dropped: dict[str, str]
+
+
+def _courses(infos) -> str:
+    counts = Counter(info.course for info in infos)
+    return ", ".join(f"{course!r} ({n})" for course, n in sorted(counts.items()))
+
+
+def _select_demos(request: TrainingJobCreate, resources: Resources) -> Selection:
+    """The demonstrations the job fits: 422 for unknown ids, 409 when a named one is not usable, when they mix
+    courses or when nothing usable is recorded (the rule: shared/demos.py ``unusable_reason``). Without ids:
+    the usable ones of the request's course, else of the newest usable demonstration's course. Duplicates (the
+    same training sequence, or the same course and seed: shared/demos.py ``drop_duplicates``) are left out."""
     found = resources.catalog.scan()
     if request.demos is None:
-        chosen = [(demo_id, path) for demo_id, (path, info) in found.items() if info.usable]
-        if not chosen:
+        usable = [(demo_id, info) for demo_id, (_, info) in found.items() if info.usable]
+        if not usable:
             raise HTTPException(
                 status.HTTP_409_CONFLICT,
                 detail=f"no usable demonstrations: {len(found)} recorded, none complete with outcome "
                 f"{SUCCESS_OUTCOME!r} and at least {MIN_STEPS} steps (GET /v1/demos lists them and why)",
             )
-        return chosen
-    unknown = [demo_id for demo_id in request.demos if demo_id not in found]
-    if unknown:
-        raise HTTPException(
-            status.HTTP_422_UNPROCESSABLE_CONTENT,
-            detail=f"unknown demonstration ids {unknown} (GET /v1/demos lists the {len(found)} recorded ones)",
-        )
-    unusable = {demo_id: found[demo_id][1].unusable_reason for demo_id in request.demos if not found[demo_id][1].usable}
-    if unusable:
-        raise HTTPException(status.HTTP_409_CONFLICT, detail=f"demonstrations not usable for training: {unusable}")
-    return [(demo_id, found[demo_id][0]) for demo_id in request.demos]
+        course = request.course if request.course is not None else usable[-1][1].course
+        chosen = [(demo_id, info) for demo_id, info in usable if info.course == course]
+        if not chosen:
+            raise HTTPException(status.HTTP_409_CONFLICT,
+                                detail=f"no usable demonstration of course {course!r}; the usable ones are of "
+                                f"{_courses(info for _, info in usable)}")
+    else:
+        unknown = [demo_id for demo_id in request.demos if demo_id not in found]
+        if unknown:
+            raise HTTPException(
+                status.HTTP_422_UNPROCESSABLE_CONTENT,
+                detail=f"unknown demonstration ids {unknown} (GET /v1/demos lists the {len(found)} recorded ones)",
+            )
+        chosen = [(demo_id, found[demo_id][1]) for demo_id in request.demos]
+        unusable = {demo_id: info.unusable_reason for demo_id, info in chosen if not info.usable}
+        if unusable:
+            raise HTTPException(status.HTTP_409_CONFLICT, detail=f"demonstrations not usable for training: {unusable}")
+        courses = {info.course for _, info in chosen} | ({request.course} if request.course is not None else set())
+        if len(courses) > 1:
+            named = f"; the request names course {request.course!r}" if request.course is not None else ""
+            raise HTTPException(status.HTTP_409_CONFLICT,
+                                detail=f"the demonstrations are of several courses: {_courses(i for _, i in chosen)}"
+                                f"{named}; a model learns one course (name its demonstrations, or \"course\")")
+        course = courses.pop()
+    kept, dropped = demos.drop_duplicates(demos.Candidate(demo_id, info.course, info.seed, info.digest, info.kind)
+                                          for demo_id, info in chosen)
+    return Selection(demos=[(demo_id, found[demo_id][0]) for demo_id in kept], course=course,
+                     robots=sorted({found[demo_id][1].robot for demo_id in kept}), dropped=dropped)
 
 
 @router.post(
@@ -49,7 +86,7 @@ def _select_demos(request: TrainingJobCreate, resources: Resources) -> list[tupl
     dependencies=[Depends(require_write_token)],
     responses={
         401: {"description": "missing or wrong bearer token"},
-        409: {"description": "no usable demonstrations"},
+        409: {"description": "no usable demonstrations, or demonstrations of several courses"},
         429: {"description": "too many training jobs queued or running; retry after the Retry-After seconds"},
         422: {"description": "invalid request or unknown demonstration id"},
     },
@@ -63,7 +100,9 @@ def create_training_job(
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
                             detail=f"unknown parent model {job_in.parent!r} (GET /v1/models lists them)")
     try:
-        job = resources.jobs.submit(job_in, _select_demos(job_in, resources))
+        selection = _select_demos(job_in, resources)
+        job = resources.jobs.submit(job_in, selection.demos, course=selection.course, robots=selection.robots,
+                                    dropped=selection.dropped)
     except QueueFull as error:
         raise HTTPException(status.HTTP_429_TOO_MANY_REQUESTS, detail=str(error),
                             headers={"Retry-After": str(RETRY_AFTER_SECONDS)}) from None
