@@ -30,7 +30,8 @@ def synthetic_demo(rng: np.random.Generator, route=ROUTE, start=(0.0, 0.0, 0.0))
 
 
 def write_demo(
-    data_dir: Path, Z: np.ndarray, C: np.ndarray, outcome: str = "goal", robot: str = "hex1", episode: int = 0
+    data_dir: Path, Z: np.ndarray, C: np.ndarray, outcome: str = "goal", robot: str = "hex1", episode: int = 0,
+    course: str = "synthetic", seed: int | None = None,
 ) -> str:
     """Record (Z, C) as the logger would record the plant's episode ``synthetic-<episode>``: the reset pose,
     then for each step the command answering the pose and the pose it led to; returns the demo id. Read back,
@@ -46,7 +47,8 @@ def write_demo(
         return clock[0]
 
     def event(kind: str, seq: int) -> messages.Event:
-        return messages.Event(robot, episode_id, seq, stamp(), kind, {"course": "synthetic"})
+        return messages.Event(robot, episode_id, seq, stamp(), kind,
+                              {"course": course, **({} if seed is None else {"seed": seed})})
 
     reset = event("reset", 1)
     writer = EpisodeWriter(Path(data_dir) / DEMOS_SUBDIR / robot, robot, reset)

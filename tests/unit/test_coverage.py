@@ -77,3 +77,19 @@ def test_round_trip_and_refusals():
     assert single.threshold_ == SINGLE_DEMONSTRATION_THRESHOLD  # nothing to hold out
     with pytest.raises(ValueError, match="at least one"):
         DemonstrationCoverage((0.1, 0.1, 0.1)).fit([])
+
+
+def test_identical_demonstrations_count_once_and_a_zero_threshold_is_refused():
+    """A seed recorded twice gives the same demonstration twice: held out against its twin it lies at distance 0
+    from the others, and the threshold was 0 (the policy then called for help after a few steps)."""
+    distinct = DemonstrationCoverage((0.1, 0.1, 0.1), start_steps=8).fit(demos(0.0, 0.1, 0.2))
+    twinned = DemonstrationCoverage((0.1, 0.1, 0.1), start_steps=8).fit(demos(0.0, 0.1, 0.2, 0.2, 0.0))
+    assert twinned.threshold_ == distinct.threshold_ > 0
+    assert len(twinned.poses_) == 5 * 30  # every pose still counts for the distances
+    alone = DemonstrationCoverage((0.1, 0.1, 0.1)).fit(demos(0.1, 0.1))
+    assert alone.threshold_ == SINGLE_DEMONSTRATION_THRESHOLD  # two copies of one: one demonstration
+    # different only before start_steps: every held-out pose lies on the other's, so the threshold would be 0
+    first, second = line(0.0), line(0.0)
+    second[:3, 1] += 0.5
+    with pytest.raises(ValueError, match="coverage threshold is 0"):
+        DemonstrationCoverage((0.1, 0.1, 0.1), start_steps=8).fit([(first, np.ones(30)), (second, np.ones(30))])

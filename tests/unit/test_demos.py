@@ -68,3 +68,28 @@ def test_a_step_without_measurement_is_a_nan_row_and_a_late_one_lands_on_its_ste
     np.testing.assert_array_equal(demo.C, [gait.HF, gait.LS, gait.LS, gait.HR])
     np.testing.assert_allclose(demo.Z[[0, 1]], [[0.0, 0.0, 0.0], [1.0, 2.0, 0.1]])
     assert np.isnan(demo.Z[2]).all() and np.isnan(demo.Z[3]).all()
+
+
+def test_duplicates_are_dropped_the_first_kept_and_each_drop_says_why():
+    Z, C = np.arange(12.0).reshape(4, 3), np.array([1, 2, 2, 1])
+    same = demos.training_digest(Z, C, gait.HS)
+    assert same == demos.training_digest(Z.copy(), C.copy(), gait.HS)
+    assert same != demos.training_digest(Z, C, gait.LS) != demos.training_digest(Z + 1e-9, C, gait.HS)
+    kept, dropped = demos.drop_duplicates([
+        demos.Candidate("a", "default", 0, same),
+        demos.Candidate("b", "default", 1, "other"),
+        demos.Candidate("a2", "default", 7, same),               # the same training sequence as a
+        demos.Candidate("b2", "default", 1, "third"),            # the same course and seed as b
+        demos.Candidate("m", "mirrored", 1, "fourth"),           # seed 1 of another course
+        demos.Candidate("i", "default", 0, "fifth", demos.INTERVENTION),  # told where to start: not a repeat
+        demos.Candidate("u", "default", None, None),
+    ])
+    assert kept == ["a", "b", "m", "i", "u"]
+    assert dropped == {"a2": "identical to a (the same training sequence)",
+                       "b2": "course 'default' seed 1 repeats b"}
+
+
+def test_next_seeds_continue_after_the_highest_recorded():
+    assert demos.next_seeds([], 3) == [0, 1, 2]
+    assert demos.next_seeds({0, 1, 2, 5}, 2) == [6, 7]
+    assert demos.next_seeds({0, 1}, 2, at_least=10) == [10, 11]

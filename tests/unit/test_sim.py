@@ -205,5 +205,7 @@ def test_mimic_sim_json_end_to_end(capsys, tmp_path):
 
 
 def test_mimic_sim_rejects_a_bad_course(capsys):
-    assert cli.main(["sim", "--course", "nowhere", "--runs", "1"]) == 2
+    with pytest.raises(SystemExit) as refused:  # argparse's --course check: usage, the reason, exit 2
+        cli.main(["sim", "--course", "nowhere", "--runs", "1"])
+    assert refused.value.code == 2
     assert "unknown course" in capsys.readouterr().err

@@ -90,7 +90,7 @@ def test_build_model_gives_the_unfitted_estimator_with_those_parameters():
 
 
 def test_the_trainers_schemas_carry_exactly_the_models_parameters():
-    assert set(TrainingJobCreate.model_fields) == {"demos", "preset", "parent", *PARAM_NAMES}
+    assert set(TrainingJobCreate.model_fields) == {"demos", "preset", "parent", "course", *PARAM_NAMES}
     assert list(ModelParams.model_fields) == list(PARAM_NAMES)
     assert TrainingJobCreate().params() == HEXAPOD
     assert TrainingJobCreate(preset="paper").params() == training.preset_params("paper")
