@@ -152,6 +152,12 @@ def _collect(log: EpisodeLog, key: str, payload: bytes) -> None:
 
 
 def _progress_bar(done: int, total: int, note: str) -> None:
+    """A bar redrawn in place on a terminal; a line per finished demonstration anywhere else (a log file)."""
+    if not sys.stderr.isatty():
+        if done:
+            sys.stderr.write(f"recording: {done}/{total} demonstrations, the last: {note}\n")
+            sys.stderr.flush()
+        return
     width = 30
     filled = width * done // max(total, 1)
     sys.stderr.write(f"\rrecording [{'#' * filled}{'.' * (width - filled)}] {done}/{total} {note:<12}")

@@ -25,7 +25,7 @@ def _model_id(text: str) -> str:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", type=_model_id, required=True, help="model id (GET /v1/models lists them)")
-    add_trial_arguments(parser, "out/evaluate")
+    add_trial_arguments(parser, "out/evaluate", course_default=None)
     parser.add_argument("--endpoint", default=os.environ.get("MIMIC_ZENOH_CONNECT", "tcp/127.0.0.1:7447"),
                         help="router endpoint (default: %(default)s)")
     parser.add_argument("--trainer", default=f"http://127.0.0.1:{os.environ.get('MIMIC_PORT', '8000')}",

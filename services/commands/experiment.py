@@ -74,10 +74,12 @@ def positive(text: str) -> int:
     return value
 
 
-def add_trial_arguments(parser: argparse.ArgumentParser, out: str) -> None:
-    """The options ``mimic experiment`` and ``mimic evaluate`` share: what to run and where results go."""
-    parser.add_argument("--course", type=course_argument, default="default",
-                        help="shipped course name or a course TOML file (default: %(default)s)")
+def add_trial_arguments(parser: argparse.ArgumentParser, out: str, course_default: str | None = "default") -> None:
+    """The options ``mimic experiment`` and ``mimic evaluate`` share: what to run and where results go
+    (``course_default`` None: the course the model was trained on)."""
+    parser.add_argument("--course", type=course_argument, default=course_default,
+                        help="shipped course name or a course TOML file (default: "
+                        f"{course_default or 'the course the model was trained on'})")
     parser.add_argument("--runs", type=positive, default=10, help="trials per policy (default: %(default)s)")
     parser.add_argument("--policies", type=policy_list, default=KINDS,
                         help="comma-separated: bayes (particle filter), knn, gmm, bc (behaviour cloning with memory) "

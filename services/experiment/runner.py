@@ -8,10 +8,11 @@
 ``services.launcher.Supervisor``): router, plant, logger and teleop for robot ``hex1`` (the expert's
 demonstrations) and the trainer (REST on a free port), then the evaluation processes; steps:
 
-1. demonstrations: the usable ones of this course the trainer lists (``GET /v1/demos``) are reused; the missing
-   ones are recorded over the bus (``services.clients.bus``), plant seeds ``seed + i``, back to back;
+1. demonstrations: the distinct usable ones of this course the trainer lists (``GET /v1/demos``) are reused; the
+   missing ones are recorded over the bus (``services.clients.bus``), back to back, with plant seeds the course
+   was not recorded with yet (from ``seed`` on: ``shared.demos.next_seeds``);
 2. training: ``POST /v1/training-jobs`` with those demo ids and only the overrides the user gave (the trainer's
-   default preset does the rest), polled until it succeeds;
+   default preset does the rest), polled until it succeeds, its progress on stderr;
 3. evaluation, as ``run_evaluation`` does it for a model trained earlier: one plant per evaluated policy for robot
    ``hex1-<policy>`` and a policy process pinned to the model, driving those by its ``policy_map``; every policy
    from the same start poses (``offline.trial_starts``: the start region, on a seed stream the demonstrations do
@@ -25,6 +26,7 @@ Everything arrives over the bus or the trainer's REST API: the runner reads no s
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import sys
 import time
@@ -53,7 +55,8 @@ class EvaluationOptions:
     (a router, the trainer at ``trainer_url``); it starts the evaluation plants and policy itself."""
 
     model_id: str = ""
-    course: str = "default"
+    #: None: the course the model was trained on (its record names it; "default" for a record that does not)
+    course: str | None = None
     runs: int = 10
     policies: tuple[str, ...] = POLICY_KINDS
     seed: int = 0
@@ -271,14 +274,22 @@ def _write(result: dict, out: Path) -> dict:
 def run_evaluation(options: EvaluationOptions) -> dict:
     """Trials of a model trained earlier, over the running router and trainer; returns the JSON-ready result."""
     _check(options.policies, options.runs)
-    load_course(options.course)  # a bad course fails here, before any process starts
+    if options.course is not None:
+        load_course(options.course)  # a bad course fails here, before any process starts
     config = BayesConfig.from_dict(options.bayes_config)
     clock = time.monotonic()
     secrets = LocalSecrets.load_if_made(options.data / SECRETS_SUBDIR)
     with contextlib.ExitStack() as stack:
         trainer = stack.enter_context(TrainerClient(options.trainer_url, token=None if secrets is None else secrets.trainer_token))
         trainer.wait_healthy(timeout=10.0)
-        trainer.model(options.model_id)  # an unknown model fails here
+        trained_on = trainer.model(options.model_id).get("course")  # an unknown model fails here
+        if options.course is None:
+            options = dataclasses.replace(options, course=trained_on or "default")
+            load_course(options.course)
+            progress(f"evaluating on {options.course!r}, the course model {options.model_id} was trained on")
+        elif trained_on and trained_on != options.course:
+            progress(f"warning: model {options.model_id} was trained on {trained_on!r}, evaluated on "
+                     f"{options.course!r}")
         progress(f"starting the evaluation plants and a policy pinned to {options.model_id} on {options.endpoint}")
         _start_evaluation(stack, options.endpoint, options.robot, options.course, options.policies,
                           options.model_id, options.bayes_config, options.verbose, options.data, secrets)
