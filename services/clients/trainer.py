@@ -11,7 +11,6 @@ Every failure is a RuntimeError saying what the trainer answered.
 
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Callable
 
@@ -35,12 +34,6 @@ def job_progress(job: dict, now: float | None = None) -> str:
     if stage == "model densities":
         return f"training: model densities {done}/{total}{since}"
     return f"training: {stage} ({total} densities fitted){since}"
-
-
-def print_progress(line: str) -> None:
-    """The default progress sink: a line on stderr."""
-    sys.stderr.write(f"mimic: {line}\n")
-    sys.stderr.flush()
 
 
 class TrainerClient:

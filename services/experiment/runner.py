@@ -135,7 +135,8 @@ def course_demos(trainer: TrainerClient, robot: str, course: str) -> list[dict]:
     """The distinct usable demonstrations of ``course`` by ``robot`` the trainer lists, oldest first (a repeat of
     an earlier one, which the trainer would leave out, is left out: ``shared.demos.drop_duplicates``)."""
     usable = [d for d in trainer.demos() if d["usable"] and d["course"] == course and d["robot"] == robot]
-    kept, _ = demos.drop_duplicates(demos.Candidate(d["id"], d["course"], d["seed"], d.get("digest"), d["kind"]) for d in usable)
+    kept, _ = demos.drop_duplicates(demos.Candidate(d["id"], d["course"], d["seed"], d.get("digest"), d["kind"])
+                                    for d in usable)
     return [d for d in usable if d["id"] in set(kept)]
 
 

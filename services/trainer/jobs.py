@@ -7,11 +7,11 @@
 The request is mapped to the model's parameters once, at submission (``TrainingJobCreate.params()``, i.e.
 ``shared.training.resolve_params``). A worker reads the MCAP files itself (so only ids and paths cross the
 process boundary), fits the model bundle (``shared.bundle.fit_bundle``: the model and the KNN/GMM/BC baselines on
-the same demonstrations), reports progress (model densities done / total) into a ``multiprocessing.Manager``
-dict (the stage of the fit and its count: recordings read, densities fitted) and returns the bundle's blob. A fit that raises fails its job; a worker that dies (crash, kill) breaks
-the pool: the job it was running fails, a fresh pool is started and jobs that had not started yet are
-resubmitted to it (once). The pool's workers and the manager's process exit by themselves when the trainer is
-gone (``exit_with_parent``): a trainer killed with -9 leaves no orphan fitting on.
+the same demonstrations), reports progress (the stage of the fit and its count: recordings read, model densities
+fitted) into a ``multiprocessing.Manager`` dict and returns the bundle's blob. A fit that raises fails its job; a
+worker that dies (crash, kill) breaks the pool: the job it was running fails, a fresh pool is started and jobs
+that had not started yet are resubmitted to it (once). The pool's workers and the manager's process exit by
+themselves when the trainer is gone (``exit_with_parent``): a trainer killed with -9 leaves no orphan fitting on.
 Closing cancels the queued jobs and waits for the fit in progress. Job records live in memory only, bounded:
 at most ``max_pending`` jobs wait or run at once (``submit`` raises ``QueueFull`` beyond them) and only the
 newest ``keep_finished`` finished records are kept (their models stay in the store).

@@ -38,8 +38,8 @@ def test_duplicates_are_left_out_and_named_and_the_threshold_is_not_zero(tmp_pat
         assert response.status_code == 202, response.text
         accepted = response.json()
         assert accepted["demos"] == ids and accepted["course"] == "synthetic"
-        assert accepted["dropped"] == {**{copy: f"identical to {ids[0]} (the same training sequence)" for copy in copies},
-                                       same_seed: f"course 'synthetic' seed 1 repeats {ids[1]}"}
+        twins = {copy: f"identical to {ids[0]} (the same training sequence)" for copy in copies}
+        assert accepted["dropped"] == {**twins, same_seed: f"course 'synthetic' seed 1 repeats {ids[1]}"}
         job = _finished(client, response.headers["location"])
         assert job["status"] == "succeeded", job["error"]
         assert job["dropped"] == accepted["dropped"]
@@ -64,7 +64,8 @@ def test_one_course_per_model_the_newest_by_default_and_a_mix_is_refused(tmp_pat
         assert named["course"] == "/courses/west.toml" and named["demos"] == west
         mixed = client.post("/v1/training-jobs", json={"demos": [west[0], default[0]]})
         assert mixed.status_code == 409
-        assert "several courses" in mixed.text and "'/courses/west.toml' (1)" in mixed.text and "'default' (1)" in mixed.text
+        assert "several courses" in mixed.text
+        assert "'/courses/west.toml' (1)" in mixed.text and "'default' (1)" in mixed.text
         other = client.post("/v1/training-jobs", json={"demos": west, "course": "default"})
         assert other.status_code == 409 and "the request names course 'default'" in other.text
         unknown = client.post("/v1/training-jobs", json={"course": "mirrored"})
