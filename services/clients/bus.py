@@ -154,7 +154,7 @@ def _collect(log: EpisodeLog, key: str, payload: bytes) -> None:
 def _progress_bar(done: int, total: int, note: str) -> None:
     """A bar redrawn in place on a terminal; a line per finished demonstration anywhere else (a log file)."""
     if not sys.stderr.isatty():
-        if done:
+        if note:  # (done, total, "") announces the next demonstration; a line says how the last one ended
             sys.stderr.write(f"recording: {done}/{total} demonstrations, the last: {note}\n")
             sys.stderr.flush()
         return
@@ -225,10 +225,14 @@ def wait_for_service(session: zenoh.Session, robot: str, service: str, timeout: 
         time.sleep(0.2)
 
 
-def logger_listing(session: zenoh.Session) -> list[dict]:
+def logger_listing(session: zenoh.Session, timeout: float = 2.0, required: bool = False) -> list[dict]:
     """Every recording the loggers on the bus list (``mimic/demos``): its metadata (robot, course, seed, ...), id,
-    path and whether it is complete."""
-    return [entry for reply in query_json(session, keys.DEMOS_KEY) for entry in reply]
+    path and whether it is complete. A logger reads its files on its first listing, which can take seconds on a
+    busy machine: ``required`` waits up to ``timeout`` for the answers and raises RuntimeError when none came."""
+    replies = query_json(session, keys.DEMOS_KEY, timeout=timeout)
+    if required and not replies:
+        raise RuntimeError(f"no logger listed its recordings within {timeout:.0f} s (mimic/demos)")
+    return [entry for reply in replies for entry in reply]
 
 
 def recorded_seeds(listing: list[dict], robot: str, course: str) -> set[int]:

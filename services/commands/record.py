@@ -71,7 +71,8 @@ def run(args: argparse.Namespace) -> int:
             if "logger" in running:
                 print("mimic record: using the running logger (its data directory, not --data)", file=sys.stderr)
             with zenoh.open(client_config([args.endpoint], wait_seconds=10.0, auth=group.client_auth)) as session:
-                recorded = recorded_seeds(logger_listing(session), args.robot, args.course)
+                recorded = recorded_seeds(logger_listing(session, timeout=60.0, required=True), args.robot,
+                                          args.course)
                 if args.seed is None:
                     seeds = next_seeds(recorded, args.demos)
                     if recorded:

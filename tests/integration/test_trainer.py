@@ -336,7 +336,7 @@ def test_running_jobs_report_progress_and_queued_ones_wait(recorded):
         held = manager.submit(TrainingJobCreate(nu=GATED_NU), chosen)
         behind = manager.submit(TrainingJobCreate(), chosen)
         running = wait_for(lambda: (j := manager.public(held.id)).status.value == "running" and j, 30, "a running job")
-        assert running.progress.model_dump() == {"done": 1, "total": 4} and running.started is not None
+        assert running.progress.model_dump() == {"done": 1, "total": 4, "stage": "model densities"} and running.started is not None
         assert manager.public(behind.id).status.value == "queued" and manager.public(behind.id).progress is None
         assert manager.counts() == {"running": 1, "queued": 1}
         gate_path([str(path) for _, path in chosen]).touch()
