@@ -32,7 +32,7 @@ def job_progress(job: dict, now: float | None = None) -> str:
     if stage == "reading demonstrations":
         return f"training: reading demonstrations {done}/{total}{since}"
     if stage == "model densities":
-        return f"training: model densities {done}/{total}{since}"
+        return f"training: model densities {done}/{total}{since}" if total else f"training: model densities{since}"
     return f"training: {stage} ({total} densities fitted){since}"
 
 
