@@ -117,3 +117,35 @@ def test_the_blob_and_the_record_hold_the_same_parameters(monkeypatch):
     assert hyper == result.params == record.params.model_dump() == expected
     assert record.preset == "hexapod" and record.demos == list(recordings)
     assert record.schema_name == "mimic.model-bundle/v2" and record.blob_bytes == len(result.blob)
+
+
+class _Writes(dict):
+    """A progress dict that keeps every value written to it."""
+
+    def __init__(self):
+        super().__init__()
+        self.history: list[tuple] = []
+
+    def __setitem__(self, key, value):
+        self.history.append(value[1:])
+        super().__setitem__(key, value)
+
+
+def test_a_job_reports_each_recording_read_each_density_fitted_and_each_later_stage(monkeypatch):
+    """Progress used to go from 0/0 to every density at once: the densities take a fraction of a second and the
+    GMM baseline most of the fit, which nothing named."""
+    pairs = offline.expert_demonstrations(load_course("default"), n=2, seed=0).pairs
+    recordings = {f"demo-{i}": SimpleNamespace(id=f"demo-{i}", demonstration=SimpleNamespace(Z=Z, C=C),
+                                               training=SimpleNamespace(Z=Z, C=C), kind="demonstration", problem=None)
+                  for i, (Z, C) in enumerate(pairs)}
+    monkeypatch.setattr(jobs, "read_recording", recordings.__getitem__)
+    progress = _Writes()
+    jobs.fit_model_bundle("job-1", [(demo_id, demo_id) for demo_id in recordings], training.resolve_params(), progress)
+    history = progress.history
+    assert history[:3] == [(0, 2, jobs.READING), (1, 2, jobs.READING), (2, 2, jobs.READING)]
+    densities = [(done, total) for done, total, stage in history if stage == "model densities" and total]
+    total = densities[-1][1]
+    assert total > 2 and densities == [(done, total) for done in range(1, total + 1)]
+    later = [stage for _, _, stage in history[history.index((total, total, "model densities")) + 1:]]
+    assert later == ["coverage", "knn baseline", "gmm baseline", "bc baseline"]
+    assert history[-1] == (total, total, "bc baseline")
