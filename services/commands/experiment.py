@@ -52,18 +52,23 @@ def course_argument(text: str) -> str:
 def training_request(text: str) -> dict:
     """``--training``: a JSON object of training request fields, checked against the trainer's request schema
     (``TrainingJobCreate``) before anything starts; the demonstrations are the command's to choose."""
+    import json
+
     from pydantic import ValidationError
 
     from services.trainer.schemas import TrainingJobCreate
 
     value = json_object(text)
-    if "demos" in value:
-        raise argparse.ArgumentTypeError("the command chooses the demonstrations: leave \"demos\" out of --training")
+    chosen = sorted({"demos", "course"} & set(value))
+    if chosen:
+        raise argparse.ArgumentTypeError(f"the command chooses the demonstrations (--demos, --course): leave "
+                                         f"{', '.join(map(json.dumps, chosen))} out of --training")
     try:
         TrainingJobCreate.model_validate(value)
     except ValidationError as error:
         problems = "; ".join(f"{'.'.join(map(str, e['loc'])) or 'request'}: {e['msg']}" for e in error.errors())
-        raise argparse.ArgumentTypeError(f"{problems} (fields: {', '.join(TrainingJobCreate.model_fields)})") from None
+        fields = [name for name in TrainingJobCreate.model_fields if name not in ("demos", "course")]
+        raise argparse.ArgumentTypeError(f"{problems} (fields: {', '.join(fields)})") from None
     return value
 
 

@@ -37,6 +37,7 @@ def test_a_course_that_is_neither_is_refused_before_anything_starts(command, cap
     ('{"nu": 5}', "nu: Input should be less than or equal to 1"),
     ('{"preset": "fast"}', "preset: Input should be 'hexapod' or 'paper'"),
     ('{"demos": ["a"]}', "leave \"demos\" out"),
+    ('{"course": "mirrored"}', "leave \"course\" out"),
 ])
 def test_a_bad_training_field_is_refused_at_once(training, named, capsys):
     clock = time.monotonic()
