@@ -52,3 +52,14 @@ def test_the_markdown_table_has_a_row_per_condition():
     table = markdown_table({"runs": 10, "conditions": {"nominal": {"bayes": row, "knn": row},
                                                        "occluded": {"bayes": row, "knn": row}}})
     assert "| condition | bayes | knn |" in table and "| occluded | 9/0/1/0 | 9/0/1/0 |" in table
+
+
+def test_progress_names_each_fit_before_it_and_each_cell_after_it():
+    """``mimic stress`` was silent for its first minute or so: the fit, then every cell, said nothing."""
+    lines: list[str] = []
+    result = stress.run_stress(load_course("default"), ["nominal", "occluded"], runs=1, demos=2, seed=1,
+                               policies=("knn",), progress=lines.append)
+    assert lines[0] == "nominal: 2 expert demonstrations, then the model and its baselines fitted on them"
+    assert lines[1].startswith("cell 1/2: nominal knn: ") and "(success/collision/help/timeout)" in lines[1]
+    assert lines[2].startswith("cell 2/2: occluded knn: ") and len(lines) == 3  # occluded shares nominal's fit
+    assert set(result["conditions"]) == {"nominal", "occluded"}
