@@ -24,7 +24,8 @@ def job_progress(job: dict, now: float | None = None) -> str:
     """One human-readable line of a training job's state (``GET /v1/training-jobs/{id}``), e.g.
     ``training: model densities 12/29, 40 s`` or ``training: gmm baseline (29 densities), 52 s``."""
     now = time.time() if now is None else now
-    since = f", {now - job['started']:.0f} s" if job.get("started") else ""
+    began = job.get("started") or job.get("created")  # queued: since it was accepted
+    since = f", {now - began:.0f} s" if began else ""
     progress = job.get("progress") or {}
     stage, done, total = progress.get("stage", ""), progress.get("done", 0), progress.get("total", 0)
     if job["status"] == "queued" or not stage:

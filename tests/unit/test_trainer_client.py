@@ -4,11 +4,11 @@ from services.clients.trainer import job_progress
 
 
 def job(status: str, progress: dict | None, started: float | None = 100.0) -> dict:
-    return {"status": status, "progress": progress, "started": started, "demos": ["a", "b", "c"]}
+    return {"status": status, "progress": progress, "created": 90.0, "started": started, "demos": ["a", "b", "c"]}
 
 
 def test_each_stage_reads_as_a_line():
-    assert job_progress(job("queued", None, None), now=130) == "training: queued (3 demonstrations)"
+    assert job_progress(job("queued", None, None), now=130) == "training: queued (3 demonstrations), 40 s"
     reading = {"done": 2, "total": 3, "stage": "reading demonstrations"}
     assert job_progress(job("running", reading), now=101) == "training: reading demonstrations 2/3, 1 s"
     densities = {"done": 12, "total": 30, "stage": "model densities"}
