@@ -163,6 +163,12 @@ def _collect(log: EpisodeLog, key: str, payload: bytes) -> None:
 
 
 def _progress_bar(done: int, total: int, note: str) -> None:
+    """A bar redrawn in place on a terminal; a line per finished demonstration anywhere else (a log file)."""
+    if not sys.stderr.isatty():
+        if note:  # (done, total, "") announces the next demonstration; a line says how the last one ended
+            sys.stderr.write(f"recording: {done}/{total} demonstrations, the last: {note}\n")
+            sys.stderr.flush()
+        return
     width = 30
     filled = width * done // max(total, 1)
     sys.stderr.write(f"\rrecording [{'#' * filled}{'.' * (width - filled)}] {done}/{total} {note:<12}")
@@ -230,12 +236,31 @@ def wait_for_service(session: zenoh.Session, robot: str, service: str, timeout: 
         time.sleep(0.2)
 
 
+def logger_listing(session: zenoh.Session, timeout: float = 2.0, required: bool = False) -> list[dict]:
+    """Every recording the loggers on the bus list (``mimic/demos``): its metadata (robot, course, seed, ...), id,
+    path and whether it is complete. A logger reads its files on its first listing, which can take seconds on a
+    busy machine: ``required`` waits up to ``timeout`` for the answers and raises RuntimeError when none came."""
+    replies = query_json(session, keys.DEMOS_KEY, timeout=timeout)
+    if required and not replies:
+        raise RuntimeError(f"no logger listed its recordings within {timeout:.0f} s (mimic/demos)")
+    return [entry for reply in replies for entry in reply]
+
+
+def recorded_seeds(listing: list[dict], robot: str, course: str) -> set[int]:
+    """The plant seeds ``robot``'s demonstrations of ``course`` were made with, from a listing (the logger's
+    ``logger_listing`` or the trainer's ``GET /v1/demos``); episodes a policy drove (trials, supervised ones: they
+    start where they were told) are not counted."""
+    return {int(entry["seed"]) for entry in listing if entry.get("robot") == robot and entry.get("course") == course
+            and str(entry.get("seed", "")).isdigit() and entry.get("kind", "demonstration") == "demonstration"
+            and "policy" not in entry.get("operator", "") and entry.get("supervised") != "true"}
+
+
 def locate_files(session: zenoh.Session, robot: str, results: list[dict], timeout: float = 10.0) -> None:
     """Add each demonstration's ``file`` (and ``id``) from the logger's ``mimic/demos`` listing, waiting until the
     logger has closed them all (``None`` for one it never finished)."""
     deadline = time.monotonic() + timeout
     while True:
-        listing = [entry for reply in query_json(session, keys.DEMOS_KEY) for entry in reply]
+        listing = logger_listing(session)
         by_episode = {entry.get("episode"): entry for entry in listing
                       if entry.get("robot") == robot and entry.get("complete") is True}
         for result in results:

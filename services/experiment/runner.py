@@ -8,10 +8,11 @@
 ``services.launcher.Supervisor``): router, plant, logger and teleop for robot ``hex1`` (the expert's
 demonstrations) and the trainer (REST on a free port), then the evaluation processes; steps:
 
-1. demonstrations: the usable ones of this course the trainer lists (``GET /v1/demos``) are reused; the missing
-   ones are recorded over the bus (``services.clients.bus``), plant seeds ``seed + i``, back to back;
+1. demonstrations: the distinct usable ones of this course the trainer lists (``GET /v1/demos``) are reused; the
+   missing ones are recorded over the bus (``services.clients.bus``), back to back, with plant seeds the course
+   was not recorded with yet (from ``seed`` on: ``shared.demos.next_seeds``);
 2. training: ``POST /v1/training-jobs`` with those demo ids and only the overrides the user gave (the trainer's
-   default preset does the rest), polled until it succeeds;
+   default preset does the rest), polled until it succeeds, its progress on stderr;
 3. evaluation, as ``run_evaluation`` does it for a model trained earlier: one plant per evaluated policy for robot
    ``hex1-<policy>`` and a policy process pinned to the model, driving those by its ``policy_map``; every policy
    from the same start poses (``offline.trial_starts``: the start region, on a seed stream the demonstrations do
@@ -27,6 +28,7 @@ Everything arrives over the bus or the trainer's REST API: the runner reads no s
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import sys
 import time
@@ -45,7 +47,7 @@ from services.security.local import SECRETS_SUBDIR, LocalSecrets, throwaway_secr
 from services.security.signing import fresh_sequence
 from services.policy.policies import POLICY_KINDS, BayesConfig, PolicyDecision, TrainedPolicies
 from services.zenoh_util import client_config
-from shared import keys
+from shared import demos, keys
 from shared.bundle import ModelBundle
 from shared.course import Course
 
@@ -56,7 +58,8 @@ class EvaluationOptions:
     (a router, the trainer at ``trainer_url``); it starts the evaluation plants and policy itself."""
 
     model_id: str = ""
-    course: str = "default"
+    #: None: the course the model was trained on (its record names it; "default" for a record that does not)
+    course: str | None = None
     runs: int = 10
     policies: tuple[str, ...] = POLICY_KINDS
     seed: int = 0
@@ -145,17 +148,23 @@ def router_serving_bundle(stack: contextlib.ExitStack, endpoint: str, robot: str
 
 
 def course_demos(trainer: TrainerClient, robot: str, course: str) -> list[dict]:
-    """The usable demonstrations of ``course`` by ``robot`` the trainer lists, oldest first."""
-    return [d for d in trainer.demos() if d["usable"] and d["course"] == course and d["robot"] == robot]
+    """The distinct usable demonstrations of ``course`` by ``robot`` the trainer lists, oldest first (a repeat of
+    an earlier one, which the trainer would leave out, is left out: ``shared.demos.drop_duplicates``)."""
+    usable = [d for d in trainer.demos() if d["usable"] and d["course"] == course and d["robot"] == robot]
+    kept, _ = demos.drop_duplicates(demos.Candidate(d["id"], d["course"], d["seed"], d.get("digest"), d["kind"])
+                                    for d in usable)
+    return [d for d in usable if d["id"] in set(kept)]
 
 
 def ensure_demos(session: zenoh.Session, trainer: TrainerClient, options: ExperimentOptions) -> list[dict]:
-    """The first ``options.demos`` usable demonstrations of the course, recording the missing ones."""
+    """The first ``options.demos`` usable demonstrations of the course, recording the missing ones with seeds the
+    course was not recorded with yet (from ``options.seed`` on)."""
     found = course_demos(trainer, options.robot, options.course)
     missing = options.demos - len(found)
     if missing > 0:
         progress(f"{len(found)} demonstration(s) of {options.course!r} found; recording {missing}")
-        seeds = [options.seed + len(found) + i for i in range(missing)]
+        seeds = demos.next_seeds(bus.recorded_seeds(trainer.demos(), options.robot, options.course), missing,
+                                 at_least=options.seed)
         results = bus.record_demonstrations(session, options.robot, options.course, seeds, timeout=300.0)
         bus.locate_files(session, options.robot, results)  # until the logger has closed every file
         found = course_demos(trainer, options.robot, options.course)
@@ -326,7 +335,8 @@ def _write(result: dict, out: Path) -> dict:
 def run_evaluation(options: EvaluationOptions) -> dict:
     """Trials of a model trained earlier, over the running router and trainer; returns the JSON-ready result."""
     _check(options.policies, options.runs)
-    load_course(options.course)  # a bad course fails here, before any process starts
+    if options.course is not None:
+        load_course(options.course)  # a bad course fails here, before any process starts
     config = BayesConfig.from_dict(options.bayes_config)
     clock = time.monotonic()
     secrets = LocalSecrets.load_if_made(options.data / SECRETS_SUBDIR)
@@ -339,7 +349,14 @@ def run_evaluation(options: EvaluationOptions) -> dict:
         trainer = stack.enter_context(TrainerClient(options.trainer_url, on_retry=progress,
                                                     token=None if secrets is None else secrets.trainer_token))
         trainer.wait_healthy(timeout=10.0)
-        trainer.model(options.model_id)  # an unknown model fails here
+        trained_on = trainer.model(options.model_id).get("course")  # an unknown model fails here
+        if options.course is None:
+            options = dataclasses.replace(options, course=trained_on or "default")
+            load_course(options.course)
+            progress(f"evaluating on {options.course!r}, the course model {options.model_id} was trained on")
+        elif trained_on and trained_on != options.course:
+            progress(f"warning: model {options.model_id} was trained on {trained_on!r}, evaluated on "
+                     f"{options.course!r}")
         progress(f"starting the evaluation plants and a policy pinned to {options.model_id} on {options.endpoint}")
         _start_evaluation(stack, options.endpoint, options.robot, options.course, options.policies,
                           options.model_id, options.bayes_config, options.verbose, options.data, secrets)
@@ -380,7 +397,7 @@ def run_experiment(options: ExperimentOptions) -> dict:
         used = ensure_demos(session, trainer, options)
         request = {"demos": [d["id"] for d in used], **options.training}
         progress(f"training on {len(used)} demonstration(s) through the trainer's REST API")
-        model_id = trainer.train(request, timeout=options.training_timeout)
+        model_id = trainer.train(request, timeout=options.training_timeout, progress=progress)
         progress(f"model {model_id} trained ({time.monotonic() - clock:.0f} s)")
         _start_evaluation(stack, endpoint, options.robot, options.course, options.policies, model_id,
                           options.bayes_config, options.verbose, options.data, secrets)

@@ -30,7 +30,8 @@ def synthetic_demo(rng: np.random.Generator, route=ROUTE, start=(0.0, 0.0, 0.0))
 
 
 def write_demo(
-    data_dir: Path, Z: np.ndarray, C: np.ndarray, outcome: str = "goal", robot: str = "hex1", episode: int = 0
+    data_dir: Path, Z: np.ndarray, C: np.ndarray, outcome: str = "goal", robot: str = "hex1", episode: int = 0,
+    course: str = "synthetic", seed: int | None = None,
 ) -> str:
     """Record (Z, C) as the logger would record the plant's episode ``synthetic-<episode>``: the reset pose,
     then for each step the command answering the pose and the pose it led to; returns the demo id. Read back,
@@ -46,7 +47,8 @@ def write_demo(
         return clock[0]
 
     def event(kind: str, seq: int) -> messages.Event:
-        return messages.Event(robot, episode_id, seq, stamp(), kind, {"course": "synthetic"})
+        return messages.Event(robot, episode_id, seq, stamp(), kind,
+                              {"course": course, **({} if seed is None else {"seed": seed})})
 
     reset = event("reset", 1)
     writer = EpisodeWriter(Path(data_dir) / DEMOS_SUBDIR / robot, robot, reset)
@@ -96,10 +98,10 @@ def scripted_fit(job_id: str, demos: list[tuple[str, str]], params: dict, progre
     """Worker entry point: dies mid-fit (as a segfault or the OOM killer would) when ``nu == CRASH_NU``; holds
     at progress 1/4 until the gate file appears when ``nu == GATED_NU``; fits normally otherwise."""
     if params["nu"] == CRASH_NU:
-        progress[job_id] = (time.time(), 0, 0)
+        progress[job_id] = (time.time(), 0, 0, "reading demonstrations")
         os._exit(3)
     if params["nu"] == GATED_NU:
-        progress[job_id] = (time.time(), 1, 4)
+        progress[job_id] = (time.time(), 1, 4, "model densities")
         deadline = time.monotonic() + 30
         while not gate_path([path for _, path in demos]).exists() and time.monotonic() < deadline:
             time.sleep(0.02)
