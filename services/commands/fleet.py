@@ -15,14 +15,15 @@ from __future__ import annotations
 
 import argparse
 
-from services.commands.experiment import KINDS, positive
+from services.commands.experiment import KINDS, course_argument, positive
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robots", type=positive, default=8, help="robots, one plant process each (default: 8)")
     parser.add_argument("--workers", type=positive, default=2, help="policy workers (default: 2)")
     parser.add_argument("--runs", type=positive, default=2, help="episodes per robot (default: 2)")
-    parser.add_argument("--course", default="default", help="shipped course name or a course TOML path")
+    parser.add_argument("--course", type=course_argument, default="default",
+                        help="shipped course name or a course TOML path")
     parser.add_argument("--demos", type=positive, default=10, help="expert demonstrations the model is fitted on")
     parser.add_argument("--policy", choices=KINDS, default="bayes", help="policy kind (default: bayes)")
     parser.add_argument("--seed", type=int, default=0, help="master seed (default: %(default)s)")

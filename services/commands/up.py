@@ -15,6 +15,8 @@ import os
 import sys
 from pathlib import Path
 
+from services.commands.experiment import course_argument
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--teleop", action="store_true", help="also start the scripted expert operator")
@@ -23,7 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", default=os.environ.get("MIMIC_ROBOT", "hex1"), help="robot id")
     parser.add_argument("--data", type=Path, default=Path(os.environ.get("MIMIC_DATA_DIR", "data")),
                         help="data directory for demonstrations and models (default: %(default)s)")
-    parser.add_argument("--course", default="default", help="the plant's default course")
+    parser.add_argument("--course", type=course_argument, default="default",
+                        help="the plant's default course: a shipped course's name or a course TOML file")
     parser.add_argument("--trainer-port", type=int,
                         help="the trainer's HTTP port on 127.0.0.1 (default: $MIMIC_PORT, else 8000)")
     parser.add_argument("--timeout", type=float, default=30.0, help="seconds to wait for every service to be alive")

@@ -10,13 +10,16 @@ import argparse
 import os
 from pathlib import Path
 
+from services.commands.experiment import course_argument
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--port", type=int, default=8080, help="port of the page on 127.0.0.1 (default: %(default)s)")
     parser.add_argument("--endpoint", default=os.environ.get("MIMIC_ZENOH_CONNECT", "tcp/127.0.0.1:7447"),
                         help="router endpoint to connect to (default: %(default)s)")
-    parser.add_argument("--course", default=os.environ.get("MIMIC_COURSE", "default"),
-                        help="shipped course drawn for a robot until a reset names its own (default: %(default)s)")
+    parser.add_argument("--course", type=course_argument, default=os.environ.get("MIMIC_COURSE", "default"),
+                        help="shipped course or course TOML file drawn for a robot until a reset names its own "
+                             "(default: %(default)s)")
     parser.add_argument("--data", type=Path, default=Path(os.environ.get("MIMIC_DATA_DIR", "data")),
                         help="the running services' data directory, whose secrets/ are the bus credentials (none "
                              "there: the environment's, e.g. an open bus; default: %(default)s)")

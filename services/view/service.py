@@ -15,6 +15,7 @@ router answers, saying so on stderr and in the page's status line (``bus`` in th
 from __future__ import annotations
 
 import asyncio
+import functools
 import json
 import logging
 import threading
@@ -27,11 +28,12 @@ import zenoh
 from fastapi import FastAPI, HTTPException
 from fastapi.responses import HTMLResponse, StreamingResponse
 
-from services.courses import shipped_course
+from services.courses import default_names, load_course, shipped_course
 from services.security.auth import BusAuth
 from services.view.state import ViewState
 from services.zenoh_util import Inbox, RejectCounter, client_config
 from shared import keys, messages
+from shared.course import Course
 
 #: what the view subscribes to: tag -> (key expression, message type)
 SUBSCRIPTIONS = {
@@ -48,11 +50,19 @@ MAX_PAGES = 16
 CONNECT_SECONDS = 3.0
 
 
+def course_named(default_course: str, name: str) -> Course | None:
+    """The course a robot's reset names: a shipped one, or the view's own ``--course`` (a course file given to the
+    view is opened; a path that arrives over the bus is not)."""
+    if name in default_names(default_course):
+        return load_course(default_course)
+    return shipped_course(name)
+
+
 class LiveView:
     """The view's state behind one lock, fed from the inbox thread and read by the pages' event streams."""
 
     def __init__(self, default_course: str, log: logging.Logger):
-        self.state = ViewState(shipped_course, default_course)
+        self.state = ViewState(functools.partial(course_named, default_course), default_course)
         self.lock = threading.Lock()
         self.rejects = RejectCounter(log, "view")
         self.received: Counter[str] = Counter()

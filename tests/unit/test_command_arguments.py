@@ -11,7 +11,8 @@ import pytest
 from services import cli
 
 WEST = Path(__file__).resolve().parents[1] / "data" / "courses" / "west.toml"
-COURSE_COMMANDS = [["record"], ["experiment"], ["evaluate", "--model", "hm-1"], ["stress"], ["improve"], ["sim"]]
+COURSE_COMMANDS = [["record"], ["experiment"], ["evaluate", "--model", "hm-1"], ["stress"], ["improve"], ["sim"],
+                   ["up"], ["view"], ["fleet"]]
 
 
 def parse(argv: list[str]):
@@ -50,3 +51,12 @@ def test_a_bad_training_field_is_refused_at_once(training, named, capsys):
 def test_good_training_fields_pass():
     assert parse(["experiment", "--training", '{"preset": "paper", "nu": 0.5}']).training == {"preset": "paper",
                                                                                             "nu": 0.5}
+
+
+def test_the_view_draws_the_course_file_it_was_given_and_opens_no_path_from_the_bus():
+    from services.view.service import course_named
+
+    west = str(WEST)
+    assert course_named(west, west) is not None  # its own --course, a file
+    assert course_named(west, "mirrored") is not None  # a shipped course named by a reset
+    assert course_named("default", west) is None  # a file named by a reset, not its own setting
