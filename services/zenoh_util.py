@@ -24,7 +24,15 @@ from collections.abc import Callable
 import zenoh
 
 from services.security.auth import BusAuth
-from shared import messages
+from shared import keys, messages
+
+#: what a read-only observer of every robot (the view, the Foxglove bridge) subscribes to: tag -> (key, message type)
+OBSERVED = {
+    "pose": (keys.pose_key(keys.ANY_ROBOT), messages.Pose),
+    "event": (keys.events_key(keys.ANY_ROBOT), messages.Event),
+    "cmd": (keys.cmd_key(keys.ANY_ROBOT), messages.ModeCommand),
+    "belief": (keys.belief_key(keys.ANY_ROBOT), messages.Belief),
+}
 
 
 def parse_endpoints(text: str | list[str]) -> list[str]:

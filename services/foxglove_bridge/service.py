@@ -26,16 +26,9 @@ import zenoh
 
 from services import foxglove
 from services.courses import shipped_course
-from services.zenoh_util import Inbox, RejectCounter
+from services.zenoh_util import Inbox, OBSERVED, RejectCounter
 from shared import keys, messages
 
-#: what the bridge subscribes to: tag -> (key expression, message type)
-SUBSCRIPTIONS = {
-    "pose": (keys.pose_key(keys.ANY_ROBOT), messages.Pose),
-    "event": (keys.events_key(keys.ANY_ROBOT), messages.Event),
-    "cmd": (keys.cmd_key(keys.ANY_ROBOT), messages.ModeCommand),
-    "belief": (keys.belief_key(keys.ANY_ROBOT), messages.Belief),
-}
 DEFAULT_PORT = 8765
 #: seconds between two sends of each robot's course (a client sees it this long after it subscribes, at most)
 COURSE_PERIOD = 1.0
@@ -65,7 +58,7 @@ class FoxgloveBridge:
     def handle(self, tag: str, key: str, payload: bytes, received_ns: int) -> None:
         """Send one bus sample received on ``key``, and its Foxglove views."""
         try:
-            message = messages.decode_on(key, payload, SUBSCRIPTIONS[tag][1])
+            message = messages.decode_on(key, payload, OBSERVED[tag][1])
         except messages.MessageError as error:
             self.rejects.reject(key, error)
             return
@@ -97,7 +90,7 @@ def main(conf: zenoh.Config, host: str, port: int, stop: threading.Event, log: l
     inbox = Inbox()
     try:
         with zenoh.open(conf) as session:
-            subscribers = [inbox.subscribe(session, key, tag) for tag, (key, _) in SUBSCRIPTIONS.items()]
+            subscribers = [inbox.subscribe(session, key, tag) for tag, (key, _) in OBSERVED.items()]
             log.info("Foxglove WebSocket server on ws://%s:%d", host, server.port)
             next_course = time.monotonic() + COURSE_PERIOD
             try:

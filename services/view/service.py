@@ -31,17 +31,10 @@ from fastapi.responses import HTMLResponse, StreamingResponse
 from services.courses import default_names, load_course, shipped_course
 from services.security.auth import BusAuth
 from services.view.state import ViewState
-from services.zenoh_util import Inbox, RejectCounter, client_config
+from services.zenoh_util import Inbox, OBSERVED, RejectCounter, client_config
 from shared import keys, messages
 from shared.course import Course
 
-#: what the view subscribes to: tag -> (key expression, message type)
-SUBSCRIPTIONS = {
-    "pose": (keys.pose_key(keys.ANY_ROBOT), messages.Pose),
-    "event": (keys.events_key(keys.ANY_ROBOT), messages.Event),
-    "cmd": (keys.cmd_key(keys.ANY_ROBOT), messages.ModeCommand),
-    "belief": (keys.belief_key(keys.ANY_ROBOT), messages.Belief),
-}
 #: seconds between two updates of a page
 UPDATE_PERIOD = 0.1
 #: pages followed at once; one more gets 503
@@ -72,7 +65,7 @@ class LiveView:
 
     def handle(self, tag: str, key: str, payload: bytes) -> None:
         try:
-            message = messages.decode_on(key, payload, SUBSCRIPTIONS[tag][1])
+            message = messages.decode_on(key, payload, OBSERVED[tag][1])
         except messages.MessageError as error:
             self.rejects.reject(key, error)
             return
@@ -159,7 +152,7 @@ def _follow_bus(view: LiveView, inbox: Inbox, endpoints: list[str], auth: BusAut
     else:
         return
     with session:
-        subscribers = [inbox.subscribe(session, key, tag) for tag, (key, _) in SUBSCRIPTIONS.items()]
+        subscribers = [inbox.subscribe(session, key, tag) for tag, (key, _) in OBSERVED.items()]
 
         def on_alive(sample: zenoh.Sample) -> None:
             view.handle_alive(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
