@@ -27,7 +27,7 @@ import zenoh
 from services import foxglove
 from services.courses import shipped_course
 from services.zenoh_util import Inbox, OBSERVED, RejectCounter
-from shared import keys, messages
+from shared import messages
 
 DEFAULT_PORT = 8765
 #: seconds between two sends of each robot's course (a client sees it this long after it subscribes, at most)
