@@ -17,6 +17,7 @@ import pytest
 from services.clients.trainer import TrainerClient
 from services.courses import load_course
 from services.experiment import offline
+from services.experiment.runner import stack_robots
 from services.launcher import Supervisor
 from services.recordings import list_recordings
 from services.security.local import SECRETS_SUBDIR, LocalSecrets
@@ -30,9 +31,9 @@ def trained(tmp_path):
     """A router and a trainer (not restarted: the tests do that) on a secured bus, with a model fitted by the
     trainer on three expert demonstrations of the default course written as recordings."""
     data = tmp_path / "data"
-    secrets = LocalSecrets.create(data / SECRETS_SUBDIR)
+    secrets = LocalSecrets.create(data / SECRETS_SUBDIR, robots=stack_robots("hex1"))  # as `mimic up` makes them
     for i, (Z, C) in enumerate(offline.expert_demonstrations(load_course("default"), n=3, seed=0).pairs):
-        write_demo(data, np.asarray(Z), np.asarray(C)[:-1], episode=i)
+        write_demo(data, np.asarray(Z), np.asarray(C)[:-1], episode=i, course="default", seed=i)
     endpoint, port = f"tcp/127.0.0.1:{free_port()}", free_port()
     with Supervisor(endpoint, "hex1", data, extra_env={"MIMIC_PORT": str(port)}, echo=False,
                     secrets=secrets) as group:
