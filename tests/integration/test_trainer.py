@@ -258,6 +258,7 @@ def test_writes_need_the_token_when_one_is_set(recorded, tmp_path):
     data_dir, good, _ = recorded
     token_file = tmp_path / "trainer.token"
     token_file.write_text("s3cret\n")
+    token_file.chmod(0o600)  # the trainer refuses a secret others may read
     settings = _settings(data_dir, model_dir=tmp_path / "models", trainer_token_file=token_file)
     with TestClient(create_app(settings)) as guarded:
         assert guarded.post("/v1/training-jobs", json={}).status_code == 401
@@ -442,6 +443,8 @@ def signed_store(recorded, tmp_path_factory):
     (folder / "model-signing.key").write_bytes(private)
     (folder / "model-verify.pub").write_bytes(public)
     (folder / "trainer.token").write_text("s3cret\n")
+    for secret in ("model-signing.key", "trainer.token"):
+        (folder / secret).chmod(0o600)  # the trainer refuses a secret others may read
     settings = _settings(recorded[0], model_dir=folder / "models", model_signing_key_file=folder / "model-signing.key",
                          trainer_token_file=folder / "trainer.token")
     with TestClient(create_app(settings)) as signed:
