@@ -94,7 +94,7 @@ def test_a_foxglove_client_receives_the_bus_live(tmp_path):
         conf = client_config([endpoint], wait_seconds=10.0, auth=secrets.auth("trainer"))
         with zenoh.open(conf) as trainer, zenoh.open(
                 client_config([endpoint], wait_seconds=10.0, auth=secrets.auth("experiment"))) as experiment:
-            with serve_bundle(trainer, "m-live", secrets.signer().sign("m-live", bundle)):
+            with serve_bundle(trainer, "m-live", secrets.signer().sign("m-live", bundle, sequence=1)):
                 deadline = time.monotonic() + 30
                 while query_json(experiment, keys.stats_key(ROBOT, "policy"))[0].get("model_id") != "m-live":
                     assert time.monotonic() < deadline, "the policy did not load the model"
