@@ -1,8 +1,10 @@
-"""``mimic view [--port 8080] [--endpoint tcp/127.0.0.1:7447] [--course NAME]``: the live view of the robots on
-a running bus (``mimic up``, ``mimic experiment``, ...) at http://127.0.0.1:PORT/ until Ctrl-C or SIGTERM. The
-page is served at once; while no router answers, stderr and the page's status line say so and the view keeps
-trying. On the bus of ``mimic up`` it logs in as the read-only ``view`` role with the secrets of ``--data`` (its
-data directory)."""
+"""``mimic view [--port 8080] [--foxglove-port 8765] [--endpoint tcp/127.0.0.1:7447] [--course NAME]``: the live
+view of the robots on a running bus (``mimic up``, ``mimic experiment``, ...) at http://127.0.0.1:PORT/ and, beside
+it, the bus in Foxglove at ws://127.0.0.1:FOXGLOVE_PORT (services/foxglove_bridge; ``--foxglove-port 0``: none),
+until Ctrl-C or SIGTERM. The page is served at once; while no router answers, stderr and the page's status line say
+so and the view keeps trying. On the bus of ``mimic up`` both log in as the read-only ``view`` role with the
+secrets of ``--data`` (its data directory). A port something listens on already is refused before anything
+starts (exit 1, naming the process when it can)."""
 
 from __future__ import annotations
 
@@ -15,6 +17,8 @@ from services.commands.experiment import course_argument
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--port", type=int, default=8080, help="port of the page on 127.0.0.1 (default: %(default)s)")
+    parser.add_argument("--foxglove-port", type=int, default=8765,
+                        help="port of the Foxglove WebSocket server on 127.0.0.1, 0: none (default: %(default)s)")
     parser.add_argument("--endpoint", default=os.environ.get("MIMIC_ZENOH_CONNECT", "tcp/127.0.0.1:7447"),
                         help="router endpoint to connect to (default: %(default)s)")
     parser.add_argument("--course", type=course_argument, default=os.environ.get("MIMIC_COURSE", "default"),
@@ -27,14 +31,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     import logging
+    import sys
+    import threading
 
-    from services.security.local import SECRETS_SUBDIR, LocalSecrets
+    from services.foxglove_bridge.__main__ import bus_auth
+    from services.foxglove_bridge.service import main as serve_foxglove
+    from services.launcher.ports import port_problem
     from services.view.service import main
-    from services.zenoh_util import parse_endpoints, stop_on_signals
+    from services.zenoh_util import client_config, parse_endpoints, stop_on_signals
 
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s view %(levelname)s %(message)s")
-    secrets = LocalSecrets.load_if_made(args.data / SECRETS_SUBDIR)
-    auth = None if secrets is None else secrets.auth("view")
-    main(parse_endpoints(args.endpoint), auth, "127.0.0.1", args.port, args.course, stop_on_signals(),
-         logging.getLogger("mimic.view"))
+    try:
+        endpoints = parse_endpoints(args.endpoint)
+    except ValueError as error:
+        print(f"mimic view: --endpoint: {error}", file=sys.stderr)
+        return 2
+    ports = {"--port": args.port} | ({"--foxglove-port": args.foxglove_port} if args.foxglove_port else {})
+    problems = [f"mimic view: {flag} {port}: {problem}" for flag, port in ports.items()
+                if (problem := port_problem("127.0.0.1", port)) is not None]
+    if problems:
+        print("\n".join(problems + ["mimic view: nothing started; stop what holds the port or choose another"]),
+              file=sys.stderr)
+        return 1
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    auth = bus_auth(args.data)
+    stop = stop_on_signals()
+    if args.foxglove_port:
+        threading.Thread(target=serve_foxglove, name="foxglove-bridge", daemon=True,
+                         args=(client_config(endpoints, auth=auth), "127.0.0.1", args.foxglove_port, stop,
+                               logging.getLogger("mimic.foxglove_bridge"))).start()
+    main(endpoints, auth, "127.0.0.1", args.port, args.course, stop, logging.getLogger("mimic.view"))
     return 0

@@ -1,13 +1,19 @@
 """The bus live in Foxglove: ``python -m services.foxglove_bridge`` on a secured bus (logged in as the read-only
 ``view`` role), and a client speaking Foxglove's WebSocket protocol that subscribes to what the server advertises
-and decodes live poses, commands, beliefs and their Foxglove views."""
+and decodes live poses, commands, beliefs and their Foxglove views; and the same server started by ``mimic view``
+beside its page."""
 
 from __future__ import annotations
 
 import asyncio
 import json
+import os
 import struct
+import subprocess
+import sys
 import time
+
+import httpx
 
 import websockets
 import zenoh
@@ -43,9 +49,15 @@ async def _connect(port: int, timeout: float):
             await asyncio.sleep(0.2)
 
 
-async def _watch(port: int, start_episode, timeout: float = 60.0) -> tuple[dict, dict, dict]:
+def _imitated(seen: dict[str, int]) -> bool:
+    """Poses, commands and beliefs, three each, and every view have arrived."""
+    return min(seen[keys.pose_key(ROBOT)], seen[keys.cmd_key(ROBOT)],
+               seen[keys.belief_key(ROBOT)]) >= 3 and all(seen[topic] for topic in VIEW_TOPICS)
+
+
+async def _watch(port: int, start_episode, timeout: float = 60.0, enough=_imitated) -> tuple[dict, dict, dict]:
     """Subscribe to every bus and view topic the server advertises; (server info, advertised channels by topic,
-    payloads received by topic) once poses, commands, beliefs and every view have arrived."""
+    payloads received by topic) once ``enough`` says so of the messages per topic."""
     ws = await _connect(port, 30.0)
     async with ws:
         info = json.loads(await asyncio.wait_for(ws.recv(), 10))
@@ -56,12 +68,7 @@ async def _watch(port: int, start_episode, timeout: float = 60.0) -> tuple[dict,
         def counts() -> dict[str, int]:
             return {topic: len(received.get(topic, [])) for topic in (*BUS_TOPICS, *VIEW_TOPICS)}
 
-        def enough() -> bool:
-            seen = counts()
-            return min(seen[keys.pose_key(ROBOT)], seen[keys.cmd_key(ROBOT)],
-                       seen[keys.belief_key(ROBOT)]) >= 3 and all(seen[topic] for topic in VIEW_TOPICS)
-
-        while not enough():
+        while not enough(counts()):
             # the plant re-publishes its pose at 20 Hz: frames keep coming, so the deadline is checked here
             assert time.monotonic() < deadline, f"after {timeout} s, messages per topic: {counts()}"
             frame = await asyncio.wait_for(ws.recv(), max(deadline - time.monotonic(), 0.1))
@@ -123,3 +130,46 @@ def test_a_foxglove_client_receives_the_bus_live(tmp_path):
     assert {entity["id"] for entity in scene["entities"]} >= {"walls", "goal", "start"}
     cloud = json.loads(received[foxglove.topic(ROBOT, "particles")][0])
     assert channels[foxglove.topic(ROBOT, "particles")]["schemaName"] == "foxglove.PointCloud" and cloud["data"]
+
+
+def test_mimic_view_serves_the_bus_to_foxglove_beside_its_page(tmp_path):
+    secrets = LocalSecrets.create(tmp_path / "secrets")
+    endpoint, page_port, foxglove_port = f"tcp/127.0.0.1:{free_port()}", free_port(), free_port()
+    with Supervisor(endpoint, ROBOT, tmp_path, secrets=secrets, echo=False) as group:
+        group.start(["router"])
+        group.wait_alive(30)
+        group.start(["plant"], args={"plant": ["--realtime-factor", "10", "--watchdog-seconds", "30"]})
+        group.wait_alive(60)
+        view = subprocess.Popen([sys.executable, "-m", "services.cli", "view", "--endpoint", endpoint, "--data",
+                                 str(tmp_path), "--port", str(page_port), "--foxglove-port", str(foxglove_port)],
+                                env=dict(os.environ, PYTHONUNBUFFERED="1"), stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, text=True)
+        try:
+            with zenoh.open(client_config([endpoint], wait_seconds=10.0, auth=secrets.auth("experiment"))) as bus:
+                start = offline.trial_starts(load_course("default"), 1, seed=0)[0]
+                info, channels, received = asyncio.run(_watch(
+                    foxglove_port, lambda: reset(bus, ROBOT, "default", start=start, seed=5), timeout=30,
+                    enough=lambda seen: seen[keys.pose_key(ROBOT)] >= 1 and seen[foxglove.topic(ROBOT, "course")]))
+            assert httpx.get(f"http://127.0.0.1:{page_port}/stats", timeout=5).json()["service"] == "view"
+        finally:
+            view.terminate()
+            _, stderr = view.communicate(timeout=20)
+
+    assert view.returncode == 0, stderr
+    assert info["op"] == "serverInfo"
+    [first] = [messages.from_json(data, messages.Pose) for data in received[keys.pose_key(ROBOT)]][:1]
+    assert first.robot == ROBOT and channels[keys.pose_key(ROBOT)]["schemaName"] == foxglove.bus_schema_name(messages.Pose)
+    assert "Foxglove WebSocket server on ws://127.0.0.1:%d" % foxglove_port in stderr
+
+
+def test_mimic_view_refuses_a_foxglove_port_in_use(tmp_path):
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        result = subprocess.run([sys.executable, "-m", "services.cli", "view", "--port", str(free_port()),
+                                 "--foxglove-port", str(port), "--data", str(tmp_path)],
+                                capture_output=True, text=True, timeout=60)
+    assert result.returncode == 1 and f"--foxglove-port {port}" in result.stderr and "nothing started" in result.stderr
