@@ -6,7 +6,8 @@ It subscribes to ``mimic/*/mocap/pose``, ``mimic/*/events``, ``mimic/*/cmd/mode`
 and the liveliness tokens ``mimic/*/alive/*``, and nothing else: it declares no token, queryable or publisher.
 One thread drains the inbox (decode, validate, ``ViewState``); malformed messages are counted per key and
 dropped. The page (``GET /``, one HTML file with its script) follows ``GET /events``, server-sent events of
-what changed since the page's last update, ten times a second at most; ``GET /stats`` has the counters.
+what changed since the page's last update, ten times a second at most (a stream's first event is everything, marked
+``full``: a page whose stream reconnected replaces what it holds); ``GET /stats`` has the counters.
 
 The page is served at once; the bus is joined by a thread that keeps trying (every ``CONNECT_SECONDS``) while no
 router answers, saying so on stderr and in the page's status line (``bus`` in the events and ``/stats``).
@@ -60,8 +61,9 @@ class LiveView:
         self.rejects = RejectCounter(log, "view")
         self.received: Counter[str] = Counter()
         self.pages = 0
-        #: what the page's status line says about the bus
+        #: what the page's status line says about the bus, and whether it is live (else the page shows a banner)
         self.bus = "connecting to the router…"
+        self.bus_live = False
 
     def handle(self, tag: str, key: str, payload: bytes) -> None:
         try:
@@ -89,7 +91,7 @@ class LiveView:
 
     def stats(self) -> dict:
         return {"service": "view", "received": dict(self.received), "rejected": dict(self.rejects.counts),
-                "rejected_total": self.rejects.total, "pages": self.pages, "bus": self.bus,
+                "rejected_total": self.rejects.total, "pages": self.pages, "bus": self.bus, "bus_live": self.bus_live,
                 "robots": len(self.state.robots), "robots_over_limit": self.state.robots_over_limit}
 
 
@@ -119,7 +121,7 @@ def build_app(view: LiveView, inbox: Inbox | None = None) -> FastAPI:
                     version, update = view.changes_since(version)
                     if view.bus != bus:
                         bus = view.bus
-                        update = (update or {}) | {"bus": bus}
+                        update = (update or {}) | {"bus": bus, "bus_live": view.bus_live}
                     if update is not None:
                         yield f"data: {json.dumps(update, separators=(',', ':'))}\n\n"
                     else:
@@ -164,8 +166,8 @@ def _follow_bus(view: LiveView, inbox: Inbox, endpoints: list[str], auth: BusAut
         while not stop.is_set():
             if time.monotonic() - checked > 1.0:  # is the router still there? (the session reconnects by itself)
                 checked = time.monotonic()
-                routers = list(session.info.routers_zid())
-                view.bus = f"live on {where}" if routers else f"router on {where} lost, reconnecting…"
+                view.bus_live = bool(list(session.info.routers_zid()))
+                view.bus = f"live on {where}" if view.bus_live else f"router on {where} lost, reconnecting…"
             item = inbox.get(timeout=0.1)
             if item is not None:
                 tag, sample = item

@@ -1,9 +1,14 @@
-"""What the live view shows, built from decoded bus messages: per robot its latest pose, trail, command, belief
-and outcome, the courses they run on, and which services are alive.
+"""What the live view shows, built from decoded bus messages: per robot its latest pose and how long ago it came,
+trail, command, belief, the watchdog, help and takeover events where they happened, and the outcome; the courses
+they run on, and which services are alive.
 
     state = ViewState(course_of=shipped_course)
     state.on_pose(pose); state.on_event(event); state.on_command(cmd); state.on_belief(belief)
-    version, update = state.changes_since(0)       # everything (a new page); later: what changed since then
+    version, update = state.changes_since(0)       # everything (a new page, "full"); later: what changed since then
+
+A pose's and a belief's age (``pose_age``, ``belief_age``: seconds since the view received the latest, as of the
+update) let a page mark a robot whose plant went quiet or whose policy is gone; the plant re-publishes its pose
+every 50 ms, so a pose older than ``STALE_SECONDS`` means the plant or the bus is gone.
 
 Updates are coalesced per robot: a browser that asks ten times a second gets each changed robot's latest state
 once, with only the trail points it has not seen, so eight robots at the plant's pose rate cost the page a few
@@ -16,9 +21,16 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable
 
+import time
+
 from shared import messages
 from shared.course import Course
-from shared.gait import MODE_NAMES, GaitParams
+from shared.gait import HELP, MODE_NAMES, GaitParams
+
+#: seconds without a pose after which the page marks a robot stale (the plant re-publishes its pose at 20 Hz)
+STALE_SECONDS = 2.0
+#: events the page marks on the trail where they happened
+MARKED_EVENT_KINDS = ("watchdog", "takeover", "help")
 
 
 def course_geometry(course: Course) -> dict:
@@ -50,8 +62,14 @@ class _Robot:
         self.belief: dict | None = None
         self.outcome: str | None = None
         self.services: set[str] = set()
-        #: (version, x, y, height) of the episode's measured poses
-        self.trail: deque[tuple[int, float, float, str]] = deque(maxlen=trail_limit)
+        #: clock readings of the latest pose and belief received (None: none yet)
+        self.pose_at: float | None = None
+        self.belief_at: float | None = None
+        #: the episode's marked events: {"kind", "x", "y", "seq"}
+        self.marks: list[dict] = []
+        self.marks_version = 0
+        #: (version, x, y, height, seq) of the episode's measured poses
+        self.trail: deque[tuple[int, float, float, str, int]] = deque(maxlen=trail_limit)
         #: the version at which the trail last started again (a new episode)
         self.trail_started = 0
 
@@ -61,8 +79,11 @@ class ViewState:
 
     def __init__(self, course_of: Callable[[str], Course | None], default_course: str = "",
                  max_robots: int = 64, trail_limit: int = 2000, outcome_limit: int = 50,
-                 gait: GaitParams = GaitParams()):
+                 gait: GaitParams = GaitParams(), clock: Callable[[], float] = time.monotonic,
+                 mark_limit: int = 100):
         self.course_of = course_of
+        self.clock = clock
+        self.mark_limit = mark_limit
         self.default_course = default_course
         self.max_robots = max_robots
         self.trail_limit = trail_limit
@@ -100,18 +121,34 @@ class ViewState:
         robot.seq, robot.pose, robot.command, robot.belief, robot.outcome = -1, None, None, None, None
         robot.trail.clear()
         robot.trail_started = self.version
+        robot.marks, robot.marks_version = [], self.version
+
+    def _mark(self, robot: _Robot, event: messages.Event) -> None:
+        """Mark ``event`` where the robot stood: at the pose it names, else at the robot's latest measured pose."""
+        seq = int(event.detail.get("pose_seq", robot.seq))
+        at = next(((x, y) for v, x, y, _, point_seq in reversed(robot.trail) if point_seq <= seq), None)
+        if at is None or len(robot.marks) >= self.mark_limit:
+            return
+        robot.marks.append({"kind": event.kind, "x": at[0], "y": at[1], "seq": seq})
+        robot.marks_version = self.version
 
     def on_event(self, event: messages.Event) -> None:
         robot = self._robot(event.robot)
         if robot is None:
             return
         if event.kind == "reset":
-            self._start_episode(robot, event.episode)
+            if event.episode != robot.episode:  # (its first pose may have come first and started it)
+                self._start_episode(robot, event.episode)
             self._use_course(robot, str(event.detail.get("course", "")))
-        elif event.kind in messages.TERMINAL_EVENT_KINDS and event.episode == robot.episode:
+            return
+        if event.episode != robot.episode:
+            return
+        if event.kind in MARKED_EVENT_KINDS:
+            self._mark(robot, event)
+        if event.kind in messages.TERMINAL_EVENT_KINDS and robot.outcome is None:  # a repeated outcome: once
             robot.outcome = event.kind
             self.outcomes.append((self.version, {"robot": robot.name, "episode": event.episode, "kind": event.kind,
-                                                 "steps": max(robot.seq, 0), "stamp": event.stamp}))
+                                                 "steps": outcome_steps(event, robot.seq), "stamp": event.stamp}))
 
     def on_pose(self, pose: messages.Pose) -> None:
         robot = self._robot(pose.robot)
@@ -119,13 +156,14 @@ class ViewState:
             return
         if pose.episode != robot.episode:  # joined mid-episode, or its reset was missed
             self._start_episode(robot, pose.episode)
+        robot.pose_at = self.clock()
         if pose.seq <= robot.seq:  # the plant re-publishes its latest pose
             return
         robot.seq = pose.seq
         robot.pose = {"seq": pose.seq, "x": pose.x, "y": pose.y, "theta": pose.theta, "height": pose.height,
                       "mode": pose.mode, "source": pose.source, "measured": pose.measured}
         if pose.measured:
-            robot.trail.append((self.version, pose.x, pose.y, pose.height))
+            robot.trail.append((self.version, pose.x, pose.y, pose.height, pose.seq))
 
     def on_command(self, command: messages.ModeCommand) -> None:
         robot = self._robot(command.robot)
@@ -136,6 +174,7 @@ class ViewState:
         robot = self._robot(belief.robot)
         if robot is None or belief.episode != robot.episode:
             return
+        robot.belief_at = self.clock()
         robot.belief = {
             "pose_seq": belief.pose_seq,
             "probabilities": {str(mode): p for mode, p in sorted(belief.mode_probabilities.items())},
@@ -153,7 +192,7 @@ class ViewState:
         """(the current version, what changed after ``version``, None if nothing did)."""
         if version >= self.version:
             return self.version, None
-        robots = {}
+        robots, now = {}, self.clock()
         for robot in self.robots.values():
             if robot.version <= version:
                 continue
@@ -162,14 +201,28 @@ class ViewState:
                 "episode": robot.episode, "course": robot.course, "pose": robot.pose, "command": robot.command,
                 "belief": robot.belief, "outcome": robot.outcome, "services": sorted(robot.services),
                 "trail_restart": restarted,
-                "trail": [[x, y, height] for v, x, y, height in robot.trail if restarted or v > version],
+                "trail": [[x, y, height] for v, x, y, height, _ in robot.trail if restarted or v > version],
+                "pose_age": None if robot.pose_at is None else round(now - robot.pose_at, 3),
+                "belief_age": None if robot.belief_at is None else round(now - robot.belief_at, 3),
             }
+            if restarted or robot.marks_version > version:
+                robots[robot.name]["marks"] = list(robot.marks)
         update = {
             "robots": robots,
             "courses": {name: geometry for name, (v, geometry) in self.courses.items() if v >= version},
             "outcomes": [outcome for v, outcome in self.outcomes if v > version],
         }
-        if version == 0:
+        if version == 0:  # a new page, or one whose stream reconnected: this replaces what it holds
+            update["full"] = True
+            update["stale_seconds"] = STALE_SECONDS
             update["body"] = {"length": self.gait.robot_length, "width": self.gait.robot_width}
             update["modes"] = {str(code): name for code, name in sorted(MODE_NAMES.items())}
         return self.version, update
+
+
+def outcome_steps(event: messages.Event, latest_seq: int) -> int:
+    """The steps an outcome ends its episode after, as its recording counts them (shared/demos.from_poses: the
+    final pose's seq, less the call for help that made no move): from the event's ``pose_seq``, which the final
+    pose may reach the view after; else the latest pose seen."""
+    seq = int(event.detail.get("pose_seq", max(latest_seq, 0)))
+    return seq - 1 if event.detail.get("mode") == HELP and seq > 0 else seq

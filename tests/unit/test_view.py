@@ -98,3 +98,96 @@ def test_malformed_messages_are_counted_and_dropped_and_the_page_streams_updates
     update = json.loads(line[len("data: "):])
     assert update["robots"]["hex1"]["pose"]["x"] == 0.4 and update["robots"]["hex1"]["services"] == ["plant"]
     assert "default" in update["courses"]
+
+
+class Clock:
+    def __init__(self):
+        self.now = 100.0
+
+    def __call__(self):
+        return self.now
+
+
+def test_a_page_learns_how_old_each_robots_pose_and_belief_are():
+    clock = Clock()
+    state = ViewState(shipped_course, clock=clock)
+    state.on_event(reset("hex1"))
+    version, update = state.changes_since(0)
+    assert update["robots"]["hex1"]["pose_age"] is None and update["full"] and update["stale_seconds"] == 2.0
+    state.on_pose(pose("hex1", 0, 0.4))
+    clock.now += 1.5
+    state.on_pose(pose("hex1", 0, 0.4))  # a re-publication: the plant is there, so the pose is fresh
+    state.on_belief(msg.Belief("hex1", "p-1", 0, 0, 1.0, {1: 1.0}, 1, (0, 0, 0), (0, 0, 0), "m-1"))
+    clock.now += 0.25
+    version, update = state.changes_since(version)
+    assert "full" not in update
+    assert update["robots"]["hex1"]["pose_age"] == 0.25 and update["robots"]["hex1"]["belief_age"] == 0.25
+
+
+def final_pose_then_outcome(state, kind, mode, last_seq, late_final_pose):
+    state.on_event(reset("hex1"))
+    for seq in range(last_seq + (0 if late_final_pose else 1)):
+        state.on_pose(pose("hex1", seq, 0.4 + 0.1 * seq))
+    state.on_event(msg.Event("hex1", "p-1", 1, 9.0, kind, {"pose_seq": last_seq, "mode": mode}))
+    if late_final_pose:  # poses and events travel on two keys: the final pose may come after the outcome
+        state.on_pose(pose("hex1", last_seq, 0.4 + 0.1 * last_seq))
+
+
+def test_an_outcome_counts_the_steps_its_recording_counts_even_when_the_final_pose_comes_late():
+    from shared import demos
+
+    for kind, mode in (("goal", gait.HS), ("help", gait.HELP)):
+        state = ViewState(shipped_course)
+        final_pose_then_outcome(state, kind, mode, 5, late_final_pose=True)
+        poses = [pose("hex1", seq, 0.4 + 0.1 * seq) for seq in range(6)]
+        poses[-1] = msg.Pose(*list(poses[-1].__dict__.values())[:9], mode, "operator")
+        [outcome] = state.changes_since(0)[1]["outcomes"]
+        assert outcome["steps"] == len(demos.from_poses(poses).C) == (4 if kind == "help" else 5)
+
+
+def test_a_repeated_outcome_is_listed_once():
+    state = ViewState(shipped_course)
+    final_pose_then_outcome(state, "goal", gait.HS, 3, late_final_pose=False)
+    state.on_event(msg.Event("hex1", "p-1", 2, 9.5, "goal", {"pose_seq": 3}))
+    assert len(state.changes_since(0)[1]["outcomes"]) == 1
+
+
+def test_a_reset_after_the_episodes_first_pose_keeps_that_pose():
+    state = ViewState(shipped_course)
+    state.on_pose(pose("hex1", 0, 0.4))
+    state.on_event(reset("hex1"))
+    assert state.changes_since(0)[1]["robots"]["hex1"]["trail"] == [[0.4, 0.5, "high"]]
+
+
+def test_watchdog_takeover_and_help_are_marked_where_the_robot_stood_and_a_new_episode_clears_them():
+    state = ViewState(shipped_course)
+    state.on_event(reset("hex1"))
+    for seq in range(4):
+        state.on_pose(pose("hex1", seq, [0.4, 0.5, 0.6, 0.7][seq]))
+    version, _ = state.changes_since(0)
+    state.on_event(msg.Event("hex1", "p-1", 1, 5.0, "watchdog", {"idle_seconds": 3.0, "pose_seq": 1}))
+    state.on_event(msg.Event("hex1", "p-1", 2, 6.0, "takeover", {"pose_seq": 3}))
+    state.on_event(msg.Event("hex1", "other-1", 3, 6.0, "watchdog", {"pose_seq": 3}))  # another episode's
+    version, update = state.changes_since(version)
+    assert update["robots"]["hex1"]["marks"] == [{"kind": "watchdog", "x": 0.5, "y": 0.5, "seq": 1},
+                                                 {"kind": "takeover", "x": 0.7, "y": 0.5, "seq": 3}]
+    state.on_pose(pose("hex1", 4, 0.8))
+    version, update = state.changes_since(version)
+    assert "marks" not in update["robots"]["hex1"]  # unchanged: not sent again
+    state.on_event(msg.Event("hex1", "p-1", 4, 7.0, "help", {"pose_seq": 4, "mode": gait.HELP}))
+    assert [mark["kind"] for mark in state.changes_since(version)[1]["robots"]["hex1"]["marks"]] == ["watchdog",
+                                                                                                   "takeover", "help"]
+    state.on_event(reset("hex1", episode="p-2"))
+    assert state.changes_since(0)[1]["robots"]["hex1"]["marks"] == []
+
+
+def test_the_stream_says_whether_the_bus_is_live():
+    view = LiveView("default", logging.getLogger("test"))
+    view.handle("pose", "mimic/hex1/mocap/pose", msg.encode(pose("hex1", 0, 0.4)))
+    view.bus, view.bus_live = "router on tcp/127.0.0.1:7447 lost, reconnecting…", False
+    client = TestClient(build_app(view))
+    with client.stream("GET", "/events") as events:
+        line = next(line for line in events.iter_lines() if line.startswith("data: "))
+    update = json.loads(line[len("data: "):])
+    assert update["full"] and update["bus_live"] is False and update["bus"].startswith("router on")
+    assert client.get("/stats").json()["bus_live"] is False
