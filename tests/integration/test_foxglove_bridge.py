@@ -158,7 +158,8 @@ def test_mimic_view_serves_the_bus_to_foxglove_beside_its_page(tmp_path):
     assert view.returncode == 0, stderr
     assert info["op"] == "serverInfo"
     [first] = [messages.from_json(data, messages.Pose) for data in received[keys.pose_key(ROBOT)]][:1]
-    assert first.robot == ROBOT and channels[keys.pose_key(ROBOT)]["schemaName"] == foxglove.bus_schema_name(messages.Pose)
+    assert first.robot == ROBOT
+    assert channels[keys.pose_key(ROBOT)]["schemaName"] == foxglove.bus_schema_name(messages.Pose)
     assert "Foxglove WebSocket server on ws://127.0.0.1:%d" % foxglove_port in stderr
 
 

@@ -1,23 +1,34 @@
 """The live view in a real browser: a plant, its logger and the policy imitating on it over loopback Zenoh, the
 view, and headless Chromium driven over the DevTools protocol; the page itself must show the robot moving along
-the course, the filter's particles, mode bars summing to one and the episode's outcome."""
+the course, the filter's particles, mode bars summing to one and the episode's outcome, and mark a killed policy
+within 2 s. A second test feeds the view's state in-process (no bus) to check, on screenshots and in the DOM, what
+the page says when things go wrong: a robot gone quiet, a policy gone, the bus gone, a stream that reconnects
+(each outcome still listed once), events marked on the trail, labels of robots side by side that do not overlap."""
 
 from __future__ import annotations
 
 import base64
+import io
 import itertools
 import json
+import logging
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import threading
+import time
+from contextlib import contextmanager
 
 import httpx
 import jsonschema
 import numpy as np
 import pytest
+import uvicorn
 import zenoh
 from mcap.reader import make_reader
+from PIL import Image
 from websockets.sync.client import connect
 
 from services.clients.bus import reset as bus_reset
@@ -26,10 +37,11 @@ from services.courses import load_course
 from services.experiment import offline
 from services.launcher import Supervisor
 from services.recordings import DECODERS, foxglove_topic, list_recordings
+from services.view.service import LiveView, build_app
 from services.zenoh_util import query_json
-from shared import keys, messages
+from shared import gait, keys, messages
 
-from .conftest import free_port, next_event, wait_for
+from .conftest import child_serving, free_port, next_event, wait_for
 
 #: the robot the policy drives and the page shows
 IMITATOR = "hex2"
@@ -186,3 +198,178 @@ def test_the_page_shows_the_robot_moving_the_particles_the_mode_bars_and_the_out
             topics.add(channel.topic)
     assert foxglove_topic(IMITATOR, "particles") in topics and foxglove_topic(IMITATOR, "course") in topics
     assert recording.counts["Belief"] > 10 and recording.model_id == "m-view" and recording.kind == "trial"
+
+
+def test_the_page_marks_a_killed_policy_within_two_seconds(stack, bus, view, browser, bundle):
+    with stack_of(stack, IMITATOR) as imitated, serve_bundle(bus, "m-kill", bundle):
+        imitated.start(["plant", "policy"], args={"plant": ["--realtime-factor", "4"]})
+        imitated.wait_alive(timeout=60)
+        wait_for(lambda: stats_of(bus, IMITATOR, "policy").get("model_id") == "m-kill", 30, "the policy's model")
+        browser.call("Page.enable")
+        browser.call("Page.navigate", url=view + "/")
+        selector = json.dumps(f'#robots li[data-robot="{IMITATOR}"]')
+        item = f"({{...(document.querySelector({selector}) || {{dataset: {{}}}}).dataset}})"
+        bus_reset(bus, IMITATOR, "default", seed=3)
+        wait_for(lambda: browser.evaluate(item).get("policy") == "alive" and int(browser.evaluate(item)["seq"]) >= 2,
+                 60, "two steps of the policy on the page")
+        policy = child_serving(os.getpid(), "policy", IMITATOR)
+        assert policy is not None
+        os.kill(policy, signal.SIGKILL)
+        killed = time.monotonic()
+        wait_for(lambda: browser.evaluate(item).get("policy") == "gone", 2, "the killed policy marked on the page")
+        marked_after = time.monotonic() - killed
+        badge = element_box(browser, f'#robots li[data-robot="{IMITATOR}"] [data-mark="policy-gone"]')
+        assert share_of_colour(screenshot(browser), badge, STALE_RED) > 0.4
+        assert element_box(browser, '#belief-robot [data-mark="belief-stale"]') is not None
+        # the plant is there still: its pose is fresh, the robot not stale
+        assert browser.evaluate(item)["stale"] == "false" and "plant" in browser.evaluate(item)["services"]
+    assert marked_after < 2.0
+
+
+def screenshot(browser) -> Image.Image:
+    return Image.open(io.BytesIO(base64.b64decode(browser.call("Page.captureScreenshot", format="png")["data"])))
+
+
+def share_of_colour(image: Image.Image, box: dict, colour: tuple[int, int, int], tolerance: int = 30) -> float:
+    """The share of the pixels of ``box`` (CSS pixels: x, y, w, h; the screenshot is at device scale 1) that are
+    ``colour``."""
+    crop = image.convert("RGB").crop((int(box["x"]), int(box["y"]), int(box["x"] + box["w"]), int(box["y"] + box["h"])))
+    pixels = list(crop.getdata())
+    return sum(all(abs(a - b) <= tolerance for a, b in zip(pixel, colour)) for pixel in pixels) / max(len(pixels), 1)
+
+
+def element_box(browser, selector: str) -> dict | None:
+    return browser.evaluate(f"(() => {{ const e = document.querySelector({json.dumps(selector)}); if (!e) return null;"
+                            " const r = e.getBoundingClientRect();"
+                            " return {x: r.x, y: r.y, w: r.width, h: r.height}; })()")
+
+
+#: the stale badge's and the banner's colours (services/view/index.html)
+STALE_RED, BANNER_RED = (0xE0, 0x24, 0x5E), (0xC0, 0x39, 0x2B)
+WATCHDOG_ORANGE = (0xFF, 0x9F, 0x1C)
+
+
+@contextmanager
+def serving(view: LiveView, port: int):
+    """The view's page on ``port`` until the block ends (its event streams cut, as when the view goes away)."""
+    server = uvicorn.Server(uvicorn.Config(build_app(view), host="127.0.0.1", port=port, log_level="warning",
+                                           timeout_graceful_shutdown=1))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    wait_for(lambda: server.started, 10, "the page's server")
+    try:
+        yield
+    finally:
+        server.should_exit = True
+        thread.join(10)
+
+
+class Plants(threading.Thread):
+    """What the plants of ``robots`` send the view: each its pose every 50 ms, a new step every 0.3 s (with a belief
+    of its policy for ``hex2``), until its robot is taken out of ``running``."""
+
+    def __init__(self, view: LiveView, robots: dict[str, tuple[float, float]]):
+        super().__init__(daemon=True)
+        self.view, self.robots, self.running = view, robots, set(robots)
+        self.seq = dict.fromkeys(robots, 0)
+        self.done = threading.Event()
+
+    def send(self, robot: str) -> None:
+        x, y = self.robots[robot]
+        seq = self.seq[robot]
+        self.view.handle("pose", keys.pose_key(robot), messages.encode(messages.Pose(
+            robot, f"{robot}-e1", seq, float(seq), x + 0.01 * seq, y, 0.0, seq, "high", gait.HS, "" if seq == 0 else
+            "policy")))
+
+    def run(self) -> None:
+        started = time.monotonic()
+        while not self.done.wait(0.05):
+            for robot in list(self.running):
+                seq = int((time.monotonic() - started) / 0.3)
+                if seq > self.seq[robot] and robot == "hex2":
+                    self.view.handle("belief", keys.belief_key(robot), messages.encode(messages.Belief(
+                        robot, f"{robot}-e1", seq, seq, float(seq), {gait.HS: 0.7, gait.LS: 0.3}, gait.HS,
+                        (0.5, 0.5, 0.0), (0.05, 0.05, 0.01), "m-1", ((0.5, 0.5, 0.0),))))
+                self.seq[robot] = seq
+                self.send(robot)
+
+
+def test_the_page_tells_the_truth_about_quiet_robots_a_gone_policy_and_bus_reconnects_and_marks(browser):
+    view = LiveView("default", logging.getLogger("test.view"))
+    view.bus, view.bus_live = "live on tcp/127.0.0.1:7447", True
+    robots = {"hex1": (0.6, 0.6), "hex2": (0.62, 0.6), "hex3": (0.64, 0.61)}  # side by side: labels would overlap
+    for robot in robots:
+        view.handle("event", keys.events_key(robot), messages.encode(messages.Event(
+            robot, f"{robot}-e1", 0, 0.0, "reset", {"course": "default"})))
+        view.handle_alive(keys.alive_key(robot, "plant"), True)
+    view.handle_alive(keys.alive_key("hex2", "policy"), True)
+    plants = Plants(view, robots)
+    plants.start()
+    port = free_port()
+    try:
+        with serving(view, port):
+            browser.call("Page.enable")
+            browser.call("Page.navigate", url=f"http://127.0.0.1:{port}/")
+            items = "document.querySelectorAll('#robots li').length"
+            wait_for(lambda: browser.evaluate(items) == 3, 20, "the three robots on the page")
+            wait_for(lambda: browser.evaluate("(window.mimicView.robots.hex2.pose || {seq: -1}).seq") >= 3, 10,
+                     "three steps of hex2")
+            watchdog_seq = plants.seq["hex2"]
+            view.handle("event", keys.events_key("hex2"), messages.encode(messages.Event(
+                "hex2", "hex2-e1", 1, 9.0, "watchdog", {"idle_seconds": 3.0, "pose_seq": watchdog_seq})))
+            goal_seq = plants.seq["hex3"]
+            view.handle("event", keys.events_key("hex3"), messages.encode(messages.Event(
+                "hex3", "hex3-e1", 1, 9.0, "goal", {"pose_seq": goal_seq, "mode": gait.HS})))
+            outcomes = "[...document.querySelectorAll('#outcomes li')].map((li) => ({...li.dataset}))"
+            wait_for(lambda: browser.evaluate(outcomes), 10, "the outcome on the page")
+            drawn = wait_for(lambda: (d := browser.evaluate("window.mimicView.drawn")) and d["marks"] and d, 10,
+                             "the watchdog mark")
+            image = screenshot(browser)
+            assert browser.evaluate(outcomes) == [{"robot": "hex3", "kind": "goal", "episode": "hex3-e1",
+                                                   "steps": str(goal_seq)}]
+            [mark] = drawn["marks"]
+            assert mark["robot"] == "hex2" and mark["kind"] == "watchdog"
+            ring = {"x": mark["x"] + 5, "y": mark["y"] - 2, "w": 3, "h": 4}  # inside the disc, beside its letter
+            assert share_of_colour(image, ring, WATCHDOG_ORANGE) > 0.8
+            labels = drawn["labels"]
+            assert {label["robot"] for label in labels} == set(robots)
+            for a, b in itertools.combinations(labels, 2):  # no two labels share a pixel
+                assert (a["x"] + a["w"] <= b["x"] or b["x"] + b["w"] <= a["x"] or a["y"] + a["h"] <= b["y"]
+                        or b["y"] + b["h"] <= a["y"]), (a, b)
+            ages = browser.evaluate("[...document.querySelectorAll('#robots li .age')].map((e) => e.textContent)")
+            assert all(age.startswith("last pose ") and age.endswith(" s ago") for age in ages), ages
+            services = browser.evaluate("document.querySelector('#robots li[data-robot=\"hex2\"]').dataset.services")
+            assert services == "plant policy"
+
+        # the view went away and came back: the page's stream reconnects and gets everything again, once
+        status = "document.getElementById('status').textContent"
+        wait_for(lambda: "not answering" in browser.evaluate(status), 10, "the page to see the view gone")
+        assert share_of_colour(screenshot(browser), element_box(browser, "#banner"), BANNER_RED) > 0.5
+        with serving(view, port):
+            wait_for(lambda: browser.evaluate(status).startswith("live on"), 20, "the stream to reconnect")
+            time.sleep(0.5)
+            assert len(browser.evaluate(outcomes)) == 1
+            assert not browser.evaluate("document.getElementById('banner').classList.contains('shown')")
+
+            # hex2's policy is killed (its token goes) and its plant falls silent: marked within 2 s
+            plants.running.discard("hex2")
+            view.handle_alive(keys.alive_key("hex2", "policy"), False)
+            gone_at = time.monotonic()
+            hex2 = "({...document.querySelector('#robots li[data-robot=\"hex2\"]').dataset})"
+            wait_for(lambda: browser.evaluate(hex2)["policy"] == "gone", 2, "the policy marked gone")
+            wait_for(lambda: browser.evaluate(hex2)["stale"] == "true", 3, "hex2 marked stale")
+            stale_after = time.monotonic() - gone_at
+            assert browser.evaluate("document.querySelector('#robots li[data-robot=\"hex1\"]').dataset.stale") == \
+                "false"
+            badge = element_box(browser, '#robots li[data-robot="hex2"] [data-mark="stale"]')
+            assert share_of_colour(screenshot(browser), badge, STALE_RED) > 0.4
+            assert element_box(browser, '#belief-robot [data-mark="belief-stale"]') is not None
+
+            # the router is gone: a banner over the course says so
+            view.bus, view.bus_live = "router on tcp/127.0.0.1:7447 lost, reconnecting…", False
+            wait_for(lambda: browser.evaluate("document.getElementById('banner').textContent").startswith(
+                "The bus is gone"), 5, "the banner")
+            assert share_of_colour(screenshot(browser), element_box(browser, "#banner"), BANNER_RED) > 0.5
+    finally:
+        plants.done.set()
+    assert 1.9 <= stale_after <= 2.5  # stale 2 s after the last pose (50 ms before), drawn every 250 ms
