@@ -4,7 +4,11 @@ it, the bus in Foxglove at ws://127.0.0.1:FOXGLOVE_PORT (services/foxglove_bridg
 until Ctrl-C or SIGTERM. The page is served at once; while no router answers, stderr and the page's status line say
 so and the view keeps trying. On the bus of ``mimic up`` both log in as the read-only ``view`` role with the
 secrets of ``--data`` (its data directory). A port something listens on already is refused before anything
-starts (exit 1, naming the process when it can)."""
+starts (exit 1, naming the process when it can).
+
+``mimic view --file X.mcap`` plays one recording instead, with no bus and no Foxglove server: the same drawing on a
+timeline (play, pause, scrub) with plots of the mode probabilities and of the commanded against the executed mode;
+a file that is not a readable recording is refused (exit 1, saying why)."""
 
 from __future__ import annotations
 
@@ -19,6 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--port", type=int, default=8080, help="port of the page on 127.0.0.1 (default: %(default)s)")
     parser.add_argument("--foxglove-port", type=int, default=8765,
                         help="port of the Foxglove WebSocket server on 127.0.0.1, 0: none (default: %(default)s)")
+    parser.add_argument("--file", type=Path, help="replay this recording (an episode's .mcap) instead of the bus")
     parser.add_argument("--endpoint", default=os.environ.get("MIMIC_ZENOH_CONNECT", "tcp/127.0.0.1:7447"),
                         help="router endpoint to connect to (default: %(default)s)")
     parser.add_argument("--course", type=course_argument, default=os.environ.get("MIMIC_COURSE", "default"),
@@ -30,6 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import functools
     import logging
     import sys
     import threading
@@ -37,7 +43,8 @@ def run(args: argparse.Namespace) -> int:
     from services.foxglove_bridge.__main__ import bus_auth
     from services.foxglove_bridge.service import main as serve_foxglove
     from services.launcher.ports import port_problem
-    from services.view.service import main
+    from services.view.replay import ReplayError, load_replay
+    from services.view.service import course_named, main, replay_main
     from services.zenoh_util import client_config, parse_endpoints, stop_on_signals
 
     try:
@@ -45,7 +52,15 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as error:
         print(f"mimic view: --endpoint: {error}", file=sys.stderr)
         return 2
-    ports = {"--port": args.port} | ({"--foxglove-port": args.foxglove_port} if args.foxglove_port else {})
+    replay = None
+    if args.file is not None:
+        try:
+            replay = load_replay(args.file, functools.partial(course_named, args.course), args.course)
+        except ReplayError as error:
+            print(f"mimic view: --file: {error}", file=sys.stderr)
+            return 1
+    serves_foxglove = replay is None and args.foxglove_port
+    ports = {"--port": args.port} | ({"--foxglove-port": args.foxglove_port} if serves_foxglove else {})
     problems = [f"mimic view: {flag} {port}: {problem}" for flag, port in ports.items()
                 if (problem := port_problem("127.0.0.1", port)) is not None]
     if problems:
@@ -53,9 +68,12 @@ def run(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 1
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    auth = bus_auth(args.data)
     stop = stop_on_signals()
-    if args.foxglove_port:
+    if replay is not None:
+        replay_main(replay, "127.0.0.1", args.port, args.course, stop, logging.getLogger("mimic.view"))
+        return 0
+    auth = bus_auth(args.data)
+    if serves_foxglove:
         threading.Thread(target=serve_foxglove, name="foxglove-bridge", daemon=True,
                          args=(client_config(endpoints, auth=auth), "127.0.0.1", args.foxglove_port, stop,
                                logging.getLogger("mimic.foxglove_bridge"))).start()

@@ -9,6 +9,8 @@ dropped. The page (``GET /``, one HTML file with its script) follows ``GET /even
 what changed since the page's last update, ten times a second at most (a stream's first event is everything, marked
 ``full``: a page whose stream reconnected replaces what it holds); ``GET /stats`` has the counters.
 
+``replay_main`` serves instead the player of one recording (services/view/replay.py), with no bus.
+
 The page is served at once; the bus is joined by a thread that keeps trying (every ``CONNECT_SECONDS``) while no
 router answers, saying so on stderr and in the page's status line (``bus`` in the events and ``/stats``).
 """
@@ -95,14 +97,21 @@ class LiveView:
                 "robots": len(self.state.robots), "robots_over_limit": self.state.robots_over_limit}
 
 
-def build_app(view: LiveView, inbox: Inbox | None = None) -> FastAPI:
-    """The page, its event stream and the counters."""
+def build_app(view: LiveView, inbox: Inbox | None = None, replay: dict | None = None) -> FastAPI:
+    """The page, its event stream and the counters; with ``replay`` (services/view/replay.py) also ``GET /replay``,
+    which turns the page into the player of that recording."""
     app = FastAPI(title="mimic view", docs_url=None, redoc_url=None, openapi_url=None)
     page = resources.files("services.view").joinpath("index.html").read_text()
 
     @app.get("/", response_class=HTMLResponse)
     def index() -> str:
         return page
+
+    @app.get("/replay")
+    def recording() -> dict:
+        if replay is None:
+            raise HTTPException(404, "the view is live: no recording to replay")
+        return replay
 
     @app.get("/stats")
     def stats() -> dict:
@@ -176,6 +185,26 @@ def _follow_bus(view: LiveView, inbox: Inbox, endpoints: list[str], auth: BusAut
             subscriber.undeclare()
 
 
+def _serve(app: FastAPI, host: str, port: int, stop: threading.Event) -> None:
+    server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning",
+                                           timeout_graceful_shutdown=1))
+    threading.Thread(target=lambda: (stop.wait(), setattr(server, "should_exit", True)), daemon=True).start()
+    server.run()
+
+
+def replay_main(replay: dict, host: str, port: int, default_course: str, stop: threading.Event,
+                log: logging.Logger) -> None:
+    """Serve the player of one recording (``load_replay``) on ``host:port`` until ``stop`` is set; no bus."""
+    view = LiveView(default_course, log)
+    view.bus = f"replaying {replay['file']}"
+    log.info("view of %s (%d frames) on http://%s:%d/", replay["file"], len(replay["frames"]), host, port)
+    try:
+        _serve(build_app(view, replay=replay), host, port, stop)
+    finally:
+        stop.set()
+    log.info("view stopped")
+
+
 def main(endpoints: list[str], auth: BusAuth | None, host: str, port: int, default_course: str,
          stop: threading.Event, log: logging.Logger) -> None:
     """Serve the page on ``host:port`` until ``stop`` is set, fed by the bus of the router on ``endpoints``
@@ -185,12 +214,9 @@ def main(endpoints: list[str], auth: BusAuth | None, host: str, port: int, defau
     bus = threading.Thread(target=_follow_bus, args=(view, inbox, endpoints, auth, stop, log), name="view-bus",
                            daemon=True)
     bus.start()
-    server = uvicorn.Server(uvicorn.Config(build_app(view, inbox), host=host, port=port, log_level="warning",
-                                           timeout_graceful_shutdown=1))
-    threading.Thread(target=lambda: (stop.wait(), setattr(server, "should_exit", True)), daemon=True).start()
     log.info("view on http://%s:%d/", host, port)
     try:
-        server.run()
+        _serve(build_app(view, inbox), host, port, stop)
     finally:
         stop.set()
         bus.join(CONNECT_SECONDS + 2)

@@ -191,3 +191,42 @@ def test_the_stream_says_whether_the_bus_is_live():
     update = json.loads(line[len("data: "):])
     assert update["full"] and update["bus_live"] is False and update["bus"].startswith("router on")
     assert client.get("/stats").json()["bus_live"] is False
+
+
+def test_a_recording_replays_through_the_views_own_state_one_frame_per_message(tmp_path):
+    from test_foxglove_schemas import write_recording
+
+    from services.recordings import read_recording
+    from services.view.replay import ReplayError, load_replay, recorded_messages
+
+    path = write_recording(tmp_path, "policy")
+    replay = load_replay(path, shipped_course, "default")
+    frames = replay["frames"]
+    assert len(frames) == len(recorded_messages(path)) and {frame["robot"] for frame in frames} == {"hex1"}
+    assert [frame["t"] for frame in frames] == sorted(frame["t"] for frame in frames)
+    assert [frame["trail"] for frame in frames] == sorted(frame["trail"] for frame in frames)
+    [outcome] = replay["final"]["outcomes"]
+    assert outcome["kind"] == frames[-1]["outcome"] == "goal" and outcome["steps"] == read_recording(path).steps
+    assert frames[-1]["trail"] == len(replay["final"]["robots"]["hex1"]["trail"])
+    assert frames[0]["outcomes"] == 0 and frames[-1]["outcomes"] == 1
+    assert any(frame["belief"] for frame in frames) and "default" in replay["final"]["courses"]
+
+    torn = tmp_path / "torn.mcap"
+    torn.write_bytes(path.read_bytes()[: path.stat().st_size * 2 // 3])
+    assert 0 < len(load_replay(torn, shipped_course)["frames"]) < len(frames)  # up to the tear
+    (tmp_path / "not.mcap").write_bytes(b"hello")
+    for bad in (tmp_path / "not.mcap", tmp_path / "missing.mcap"):
+        try:
+            load_replay(bad, shipped_course)
+        except ReplayError as error:
+            assert str(bad) in str(error)
+        else:
+            raise AssertionError(f"{bad} replayed")
+
+
+def test_only_a_replaying_view_serves_a_recording():
+    live = TestClient(build_app(LiveView("default", logging.getLogger("test"))))
+    assert live.get("/replay").status_code == 404
+    replay = {"file": "x.mcap", "frames": [{"t": 1.0}], "final": {}}
+    assert TestClient(build_app(LiveView("default", logging.getLogger("test")), replay=replay)).get(
+        "/replay").json() == replay
