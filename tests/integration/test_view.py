@@ -20,6 +20,7 @@ import sys
 import threading
 import time
 from contextlib import contextmanager
+from pathlib import Path
 
 import httpx
 import jsonschema
@@ -329,7 +330,7 @@ def test_the_page_tells_the_truth_about_quiet_robots_a_gone_policy_and_bus_recon
                                                    "steps": str(goal_seq)}]
             [mark] = drawn["marks"]
             assert mark["robot"] == "hex2" and mark["kind"] == "watchdog"
-            ring = {"x": mark["x"] + 5, "y": mark["y"] - 2, "w": 3, "h": 4}  # inside the disc, beside its letter
+            ring = {"x": mark["x"] - 1, "y": mark["y"] + 5, "w": 3, "h": 2}  # inside the disc, below its letter
             assert share_of_colour(image, ring, WATCHDOG_ORANGE) > 0.8
             labels = drawn["labels"]
             assert {label["robot"] for label in labels} == set(robots)
@@ -373,3 +374,57 @@ def test_the_page_tells_the_truth_about_quiet_robots_a_gone_policy_and_bus_recon
     finally:
         plants.done.set()
     assert 1.9 <= stale_after <= 2.5  # stale 2 s after the last pose (50 ms before), drawn every 250 ms
+
+
+def test_mimic_view_file_replays_a_recording_with_play_pause_and_scrub(browser, tmp_path):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "unit"))
+    from test_foxglove_schemas import write_recording  # the recording the schema tests build, a policy's trial
+
+    recording = write_recording(tmp_path, "policy")
+    port = free_port()
+    player = subprocess.Popen([sys.executable, "-m", "services.cli", "view", "--file", str(recording), "--port",
+                               str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        def up():
+            try:
+                return httpx.get(f"http://127.0.0.1:{port}/replay", timeout=1).status_code == 200
+            except httpx.HTTPError:
+                return False
+
+        wait_for(up, 30, "the player's page", interval=0.2)
+        browser.call("Page.enable")
+        browser.call("Page.navigate", url=f"http://127.0.0.1:{port}/")
+        frames = wait_for(lambda: browser.evaluate("window.mimicView.replay && window.mimicView.replay.frames"), 20,
+                          "the recording on the page")
+        seq = "Number(document.querySelector('#robots li[data-robot=\"hex1\"]').dataset.seq)"
+        outcomes = "document.querySelectorAll('#outcomes li').length"
+        assert browser.evaluate(seq) == 0 and browser.evaluate(outcomes) == 0
+        assert browser.evaluate("document.getElementById('banner').classList.contains('shown')") is False
+
+        def scrub_to(index):
+            browser.evaluate(f"(() => {{ const s = document.getElementById('scrub'); s.value = {index};"
+                             " s.dispatchEvent(new Event('input')); })()")
+            time.sleep(0.3)
+
+        scrub_to(frames - 1)  # the end: every step, the outcome once, the plots drawn
+        assert browser.evaluate(seq) == 6 and browser.evaluate(outcomes) == 1
+        end = json.loads(browser.evaluate("JSON.stringify(window.mimicView.drawn)"))
+        assert end["trail"] > 3 and end["plot"]["beliefs"] == 6
+        plot = element_box(browser, "#plots")
+        assert abs(end["plot"]["cursor"] - plot["w"]) < 2  # the cursor at the end of the plots
+        scrub_to(frames // 2)
+        middle = browser.evaluate(seq)
+        assert 0 < middle < 6 and browser.evaluate(outcomes) == 0
+        assert json.loads(browser.evaluate("JSON.stringify(window.mimicView.drawn)"))["trail"] < end["trail"]
+
+        browser.evaluate("document.getElementById('play').click()")  # play: the steps move on at the file's pace
+        assert browser.evaluate("document.getElementById('play').dataset.state") == "playing"
+        wait_for(lambda: browser.evaluate(seq) > middle, 5, "the replay to move on")
+        browser.evaluate("document.getElementById('play').click()")  # pause: they stop
+        paused = browser.evaluate("Number(document.getElementById('scrub').value)")
+        time.sleep(1.5)
+        assert browser.evaluate("Number(document.getElementById('scrub').value)") == paused
+        assert browser.evaluate("document.getElementById('play').dataset.state") == "paused"
+    finally:
+        player.terminate()
+        player.wait(10)
