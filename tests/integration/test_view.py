@@ -235,7 +235,8 @@ def share_of_colour(image: Image.Image, box: dict, colour: tuple[int, int, int],
     """The share of the pixels of ``box`` (CSS pixels: x, y, w, h; the screenshot is at device scale 1) that are
     ``colour``."""
     crop = image.convert("RGB").crop((int(box["x"]), int(box["y"]), int(box["x"] + box["w"]), int(box["y"] + box["h"])))
-    pixels = list(crop.getdata())
+    data = crop.tobytes()
+    pixels = [data[i:i + 3] for i in range(0, len(data), 3)]
     return sum(all(abs(a - b) <= tolerance for a, b in zip(pixel, colour)) for pixel in pixels) / max(len(pixels), 1)
 
 
@@ -394,11 +395,11 @@ def test_mimic_view_file_replays_a_recording_with_play_pause_and_scrub(browser, 
         wait_for(up, 30, "the player's page", interval=0.2)
         browser.call("Page.enable")
         browser.call("Page.navigate", url=f"http://127.0.0.1:{port}/")
-        frames = wait_for(lambda: browser.evaluate("window.mimicView.replay && window.mimicView.replay.frames"), 20,
+        frames = wait_for(lambda: browser.evaluate("(window.mimicView || {}).replay && window.mimicView.replay.frames"), 20,
                           "the recording on the page")
         seq = "Number(document.querySelector('#robots li[data-robot=\"hex1\"]').dataset.seq)"
         outcomes = "document.querySelectorAll('#outcomes li').length"
-        assert browser.evaluate(seq) == 0 and browser.evaluate(outcomes) == 0
+        assert browser.evaluate(seq) == -1 and browser.evaluate(outcomes) == 0  # the first frame: the reset
         assert browser.evaluate("document.getElementById('banner').classList.contains('shown')") is False
 
         def scrub_to(index):
