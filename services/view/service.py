@@ -18,6 +18,7 @@ router answers, saying so on stderr and in the page's status line (``bus`` in th
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import functools
 import json
 import logging
@@ -185,9 +186,17 @@ def _follow_bus(view: LiveView, inbox: Inbox, endpoints: list[str], auth: BusAut
             subscriber.undeclare()
 
 
+class _Server(uvicorn.Server):
+    """uvicorn's server without its own signal handling: the process's ``stop`` event (``stop_on_signals``) ends it,
+    where uvicorn's would raise the signal again once stopped (a second SIGTERM: exit 143 instead of 0)."""
+
+    @contextlib.contextmanager
+    def capture_signals(self):
+        yield
+
+
 def _serve(app: FastAPI, host: str, port: int, stop: threading.Event) -> None:
-    server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning",
-                                           timeout_graceful_shutdown=1))
+    server = _Server(uvicorn.Config(app, host=host, port=port, log_level="warning", timeout_graceful_shutdown=1))
     threading.Thread(target=lambda: (stop.wait(), setattr(server, "should_exit", True)), daemon=True).start()
     server.run()
 
