@@ -164,7 +164,8 @@ def test_the_page_shows_the_robot_moving_the_particles_the_mode_bars_and_the_out
             return item if item.get("kind") else None
 
         outcome = wait_for(shown, 10, "the outcome on the page")
-        assert outcome == {"robot": IMITATOR, "kind": end.kind, "episode": end.episode}
+        assert {key: outcome[key] for key in ("robot", "kind", "episode")} == {
+            "robot": IMITATOR, "kind": end.kind, "episode": end.episode}
         page = json.loads(browser.evaluate("""JSON.stringify({
             drawn: window.mimicView.drawn, trail: window.mimicView.robots.hex2.trail,
             item: {...document.querySelector('#robots li[data-robot="hex2"]').dataset},
@@ -199,6 +200,7 @@ def test_the_page_shows_the_robot_moving_the_particles_the_mode_bars_and_the_out
             topics.add(channel.topic)
     assert foxglove_topic(IMITATOR, "particles") in topics and foxglove_topic(IMITATOR, "course") in topics
     assert recording.counts["Belief"] > 10 and recording.model_id == "m-view" and recording.kind == "trial"
+    assert int(outcome["steps"]) == recording.steps  # the page counts the steps its recording holds
 
 
 def test_the_page_marks_a_killed_policy_within_two_seconds(stack, bus, view, browser, bundle):
@@ -224,6 +226,7 @@ def test_the_page_marks_a_killed_policy_within_two_seconds(stack, bus, view, bro
         assert element_box(browser, '#belief-robot [data-mark="belief-stale"]') is not None
         # the plant is there still: its pose is fresh, the robot not stale
         assert browser.evaluate(item)["stale"] == "false" and "plant" in browser.evaluate(item)["services"]
+    print(f"the killed policy was marked gone {marked_after:.2f} s after its kill")
     assert marked_after < 2.0
 
 
@@ -374,6 +377,7 @@ def test_the_page_tells_the_truth_about_quiet_robots_a_gone_policy_and_bus_recon
             assert share_of_colour(screenshot(browser), element_box(browser, "#banner"), BANNER_RED) > 0.5
     finally:
         plants.done.set()
+    print(f"the quiet robot was marked stale {stale_after:.2f} s after its last pose")
     assert 1.9 <= stale_after <= 2.5  # stale 2 s after the last pose (50 ms before), drawn every 250 ms
 
 
