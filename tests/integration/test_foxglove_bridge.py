@@ -70,7 +70,8 @@ async def _watch(port: int, start_episode, timeout: float = 60.0, enough=_imitat
 
         while not enough(counts()):
             # the plant re-publishes its pose at 20 Hz: frames keep coming, so the deadline is checked here
-            assert time.monotonic() < deadline, f"after {timeout} s, messages per topic: {counts()}"
+            assert time.monotonic() < deadline, (f"after {timeout} s, messages per topic: {counts()}; advertised: "
+                                                 f"{sorted(channel['topic'] for channel in advertised.values())}")
             frame = await asyncio.wait_for(ws.recv(), max(deadline - time.monotonic(), 0.1))
             if isinstance(frame, str):
                 op = json.loads(frame)
@@ -101,7 +102,7 @@ def test_a_foxglove_client_receives_the_bus_live(tmp_path):
         conf = client_config([endpoint], wait_seconds=10.0, auth=secrets.auth("trainer"))
         with zenoh.open(conf) as trainer, zenoh.open(
                 client_config([endpoint], wait_seconds=10.0, auth=secrets.auth("experiment"))) as experiment:
-            with serve_bundle(trainer, "m-live", secrets.signer().sign("m-live", bundle)):
+            with serve_bundle(trainer, "m-live", secrets.signer().sign("m-live", bundle, sequence=1)):
                 deadline = time.monotonic() + 30
                 while query_json(experiment, keys.stats_key(ROBOT, "policy"))[0].get("model_id") != "m-live":
                     assert time.monotonic() < deadline, "the policy did not load the model"
@@ -149,7 +150,7 @@ def test_mimic_view_serves_the_bus_to_foxglove_beside_its_page(tmp_path):
                 start = offline.trial_starts(load_course("default"), 1, seed=0)[0]
                 info, channels, received = asyncio.run(_watch(
                     foxglove_port, lambda: reset(bus, ROBOT, "default", start=start, seed=5), timeout=30,
-                    enough=lambda seen: seen[keys.pose_key(ROBOT)] >= 1 and seen[foxglove.topic(ROBOT, "course")]))
+                    enough=lambda seen: seen[keys.pose_key(ROBOT)] >= 3 and seen[foxglove.topic(ROBOT, "tf")]))
             assert httpx.get(f"http://127.0.0.1:{page_port}/stats", timeout=5).json()["service"] == "view"
         finally:
             view.terminate()
@@ -158,7 +159,7 @@ def test_mimic_view_serves_the_bus_to_foxglove_beside_its_page(tmp_path):
     assert view.returncode == 0, stderr
     assert info["op"] == "serverInfo"
     [first] = [messages.from_json(data, messages.Pose) for data in received[keys.pose_key(ROBOT)]][:1]
-    assert first.robot == ROBOT
+    assert first.robot == ROBOT and foxglove.topic(ROBOT, "course") in channels  # advertised on the reset
     assert channels[keys.pose_key(ROBOT)]["schemaName"] == foxglove.bus_schema_name(messages.Pose)
     assert "Foxglove WebSocket server on ws://127.0.0.1:%d" % foxglove_port in stderr
 
