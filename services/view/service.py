@@ -6,7 +6,10 @@ It subscribes to ``mimic/*/mocap/pose``, ``mimic/*/events``, ``mimic/*/cmd/mode`
 and the liveliness tokens ``mimic/*/alive/*``, and nothing else: it declares no token, queryable or publisher.
 One thread drains the inbox (decode, validate, ``ViewState``); malformed messages are counted per key and
 dropped. The page (``GET /``, one HTML file with its script) follows ``GET /events``, server-sent events of
-what changed since the page's last update, ten times a second at most; ``GET /stats`` has the counters.
+what changed since the page's last update, ten times a second at most (a stream's first event is everything, marked
+``full``: a page whose stream reconnected replaces what it holds); ``GET /stats`` has the counters.
+
+``replay_main`` serves instead the player of one recording (services/view/replay.py), with no bus.
 
 The page is served at once; the bus is joined by a thread that keeps trying (every ``CONNECT_SECONDS``) while no
 router answers, saying so on stderr and in the page's status line (``bus`` in the events and ``/stats``).
@@ -15,6 +18,7 @@ router answers, saying so on stderr and in the page's status line (``bus`` in th
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import functools
 import json
 import logging
@@ -60,8 +64,9 @@ class LiveView:
         self.rejects = RejectCounter(log, "view")
         self.received: Counter[str] = Counter()
         self.pages = 0
-        #: what the page's status line says about the bus
+        #: what the page's status line says about the bus, and whether it is live (else the page shows a banner)
         self.bus = "connecting to the router…"
+        self.bus_live = False
 
     def handle(self, tag: str, key: str, payload: bytes) -> None:
         try:
@@ -89,18 +94,25 @@ class LiveView:
 
     def stats(self) -> dict:
         return {"service": "view", "received": dict(self.received), "rejected": dict(self.rejects.counts),
-                "rejected_total": self.rejects.total, "pages": self.pages, "bus": self.bus,
+                "rejected_total": self.rejects.total, "pages": self.pages, "bus": self.bus, "bus_live": self.bus_live,
                 "robots": len(self.state.robots), "robots_over_limit": self.state.robots_over_limit}
 
 
-def build_app(view: LiveView, inbox: Inbox | None = None) -> FastAPI:
-    """The page, its event stream and the counters."""
+def build_app(view: LiveView, inbox: Inbox | None = None, replay: dict | None = None) -> FastAPI:
+    """The page, its event stream and the counters; with ``replay`` (services/view/replay.py) also ``GET /replay``,
+    which turns the page into the player of that recording."""
     app = FastAPI(title="mimic view", docs_url=None, redoc_url=None, openapi_url=None)
     page = resources.files("services.view").joinpath("index.html").read_text()
 
     @app.get("/", response_class=HTMLResponse)
     def index() -> str:
         return page
+
+    @app.get("/replay")
+    def recording() -> dict:
+        if replay is None:
+            raise HTTPException(404, "the view is live: no recording to replay")
+        return replay
 
     @app.get("/stats")
     def stats() -> dict:
@@ -119,7 +131,7 @@ def build_app(view: LiveView, inbox: Inbox | None = None) -> FastAPI:
                     version, update = view.changes_since(version)
                     if view.bus != bus:
                         bus = view.bus
-                        update = (update or {}) | {"bus": bus}
+                        update = (update or {}) | {"bus": bus, "bus_live": view.bus_live}
                     if update is not None:
                         yield f"data: {json.dumps(update, separators=(',', ':'))}\n\n"
                     else:
@@ -164,14 +176,42 @@ def _follow_bus(view: LiveView, inbox: Inbox, endpoints: list[str], auth: BusAut
         while not stop.is_set():
             if time.monotonic() - checked > 1.0:  # is the router still there? (the session reconnects by itself)
                 checked = time.monotonic()
-                routers = list(session.info.routers_zid())
-                view.bus = f"live on {where}" if routers else f"router on {where} lost, reconnecting…"
+                view.bus_live = bool(list(session.info.routers_zid()))
+                view.bus = f"live on {where}" if view.bus_live else f"router on {where} lost, reconnecting…"
             item = inbox.get(timeout=0.1)
             if item is not None:
                 tag, sample = item
                 view.handle(tag, str(sample.key_expr), sample.payload.to_bytes())
         for subscriber in subscribers:
             subscriber.undeclare()
+
+
+class _Server(uvicorn.Server):
+    """uvicorn's server without its own signal handling: the process's ``stop`` event (``stop_on_signals``) ends it,
+    where uvicorn's would raise the signal again once stopped (a second SIGTERM: exit 143 instead of 0)."""
+
+    @contextlib.contextmanager
+    def capture_signals(self):
+        yield
+
+
+def _serve(app: FastAPI, host: str, port: int, stop: threading.Event) -> None:
+    server = _Server(uvicorn.Config(app, host=host, port=port, log_level="warning", timeout_graceful_shutdown=1))
+    threading.Thread(target=lambda: (stop.wait(), setattr(server, "should_exit", True)), daemon=True).start()
+    server.run()
+
+
+def replay_main(replay: dict, host: str, port: int, default_course: str, stop: threading.Event,
+                log: logging.Logger) -> None:
+    """Serve the player of one recording (``load_replay``) on ``host:port`` until ``stop`` is set; no bus."""
+    view = LiveView(default_course, log)
+    view.bus = f"replaying {replay['file']}"
+    log.info("view of %s (%d frames) on http://%s:%d/", replay["file"], len(replay["frames"]), host, port)
+    try:
+        _serve(build_app(view, replay=replay), host, port, stop)
+    finally:
+        stop.set()
+    log.info("view stopped")
 
 
 def main(endpoints: list[str], auth: BusAuth | None, host: str, port: int, default_course: str,
@@ -183,12 +223,9 @@ def main(endpoints: list[str], auth: BusAuth | None, host: str, port: int, defau
     bus = threading.Thread(target=_follow_bus, args=(view, inbox, endpoints, auth, stop, log), name="view-bus",
                            daemon=True)
     bus.start()
-    server = uvicorn.Server(uvicorn.Config(build_app(view, inbox), host=host, port=port, log_level="warning",
-                                           timeout_graceful_shutdown=1))
-    threading.Thread(target=lambda: (stop.wait(), setattr(server, "should_exit", True)), daemon=True).start()
     log.info("view on http://%s:%d/", host, port)
     try:
-        server.run()
+        _serve(build_app(view, inbox), host, port, stop)
     finally:
         stop.set()
         bus.join(CONNECT_SECONDS + 2)
