@@ -12,7 +12,7 @@ import argparse
 import os
 from pathlib import Path
 
-from services.commands.experiment import add_trial_arguments, format_table
+from services.commands.experiment import add_trial_arguments, exit_code_for_recordings, format_table
 from shared.keys import validate_id
 
 
@@ -55,8 +55,4 @@ def run(args: argparse.Namespace) -> int:
         print(f"mimic evaluate: {error}", file=sys.stderr)
         return 1
     print(json.dumps(result) if args.json else format_table(result))
-    if result["missing_recordings"]:  # the results stand (result.json is written), the recordings do not
-        print(f"mimic evaluate: not recorded: {', '.join(result['missing_recordings'])} (the logger lost them; "
-              f"result.json lists each trial's recording)", file=sys.stderr)
-        return 1
-    return 0
+    return exit_code_for_recordings(result, "evaluate")

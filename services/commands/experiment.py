@@ -6,7 +6,8 @@ missing expert demonstrations, trains through the trainer's REST API, runs every
 start poses and prints, per policy, the runs ending in success / collision / call for help / timeout and the mean
 distance of successful and failed runs (``--json``: one object with ``table``, ``demos``, ``model_id``,
 ``figures``, ``starts``, ``trials``, the ``bayes_config`` used and ``training``, the request body it sent).
-Figures and ``result.json`` go to ``--out``; progress to stderr.
+Figures and ``result.json`` go to ``--out``; progress to stderr. Exits 1 when a trial was not recorded (its
+logger lost it), naming the trials (``missing_recordings``), as ``mimic evaluate`` does.
 """
 
 from __future__ import annotations
@@ -120,6 +121,18 @@ def format_table(result: dict) -> str:
     return "\n".join(lines)
 
 
+def exit_code_for_recordings(result: dict, command: str) -> int:
+    """1, after naming them on stderr, when a trial was not recorded (the results stand: result.json is written,
+    listing each trial's recording); else 0. ``mimic experiment`` and ``mimic evaluate`` end this way."""
+    import sys
+
+    if not result["missing_recordings"]:
+        return 0
+    print(f"mimic {command}: not recorded: {', '.join(result['missing_recordings'])} (the logger lost them; "
+          f"result.json lists each trial's recording)", file=sys.stderr)
+    return 1
+
+
 def run(args: argparse.Namespace) -> int:
     import json
     import sys
@@ -135,4 +148,4 @@ def run(args: argparse.Namespace) -> int:
         print(f"mimic experiment: {error}", file=sys.stderr)
         return 1
     print(json.dumps(result) if args.json else format_table(result))
-    return 0
+    return exit_code_for_recordings(result, "experiment")
