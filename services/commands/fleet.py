@@ -1,13 +1,14 @@
 """``mimic fleet [--robots 8] [--workers 2] [--runs 2] [--course C] [--kill-worker-at S] [--compare-workers]
-[--json]``: a fleet of robots shared by policy workers (services/experiment/fleet.py).
+[--busy-loops N] [--json]``: a fleet of robots shared by policy workers (services/experiment/fleet.py).
 
 Starts a router, one plant per robot and the policy workers, fits the model once and serves it as the trainer,
 runs ``--runs`` episodes per robot at once and prints per robot the outcomes and per worker the robots it drove,
 the pose→command latency p50/p99 and the decisions per second. ``--kill-worker-at S`` SIGKILLs one worker S seconds
-into the run and reports how long its robots waited for a survivor; ``--compare-workers`` runs the same episodes
-with one worker first. ``--json`` prints one object as the last line: ``{"robots", "workers", "episodes",
+into the run and reports how long its robots waited for a survivor (and how long until the bus said the worker
+was gone); ``--compare-workers`` runs the same episodes with one worker first; ``--busy-loops N`` runs N CPU-bound
+processes beside the (last) phase, to measure the fleet on an oversubscribed machine. ``--json`` prints one object as the last line: ``{"robots", "workers", "episodes",
 "success", "collision", "help", "timeout", "latency_ms": {"p50", "p99"}, "decisions_per_s",
-"reassigned_after_kill_s", "double_answers", "sent_again", "ignored_not_current_pose", "per_robot", "per_worker", "phases",
+"reassigned_after_kill_s", "worker_gone_after_kill_s", "double_answers", "sent_again", "ignored_not_current_pose", "per_robot", "per_worker", "phases",
 ...}``.
 """
 
@@ -31,6 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="SIGKILL the last worker S seconds into the run")
     parser.add_argument("--compare-workers", action="store_true",
                         help="run the same episodes with 1 worker first, for the speed-up in the same run")
+    parser.add_argument("--busy-loops", type=int, default=0, metavar="N",
+                        help="run N `while True: pass` processes beside the (last) phase (default: 0)")
     parser.add_argument("--json", action="store_true", help="print one JSON object as the last line")
     parser.add_argument("--verbose", action="store_true", help="echo the services' logs")
 
@@ -50,7 +53,8 @@ def report(result: dict) -> str:
     if "speedup_vs_1_worker" in result:
         lines.append(f"speed-up over 1 worker: {result['speedup_vs_1_worker']}x")
     if result["reassigned_after_kill_s"] is not None:
-        lines.append(f"every robot of the killed worker driven again after {result['reassigned_after_kill_s']} s")
+        lines.append(f"every robot of the killed worker driven again after {result['reassigned_after_kill_s']} s "
+                     f"(its token seen to go after {result['worker_gone_after_kill_s']} s)")
     lines.append(f"commands the plants ignored as not answering the current pose: {result['ignored_not_current_pose']}")
     return "\n".join(lines)
 
@@ -63,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
 
     options = FleetOptions(robots=args.robots, workers=args.workers, runs=args.runs, course=args.course,
                            demos=args.demos, seed=args.seed, policy=args.policy, kill_worker_at=args.kill_worker_at,
-                           compare_workers=args.compare_workers, verbose=args.verbose)
+                           compare_workers=args.compare_workers, busy_loops=args.busy_loops, verbose=args.verbose)
     try:
         result = run_fleet(options)
     except (RuntimeError, ValueError) as error:

@@ -13,7 +13,10 @@ trainer: it signs the bundle and serves it as the trainer role. Then every robot
 With ``compare_workers`` the same episodes run first with one worker alone, then again once the others have
 joined, so both decision rates come from one run on the same machine. ``kill_worker_at`` SIGKILLs the last worker
 that many seconds into the (last) phase; ``reassigned_after_kill_s`` is the time from the kill until every robot
-it drove got a command again, from a survivor.
+it drove got a command again, from a survivor, and ``worker_gone_after_kill_s`` the part of it until this process
+saw the killed worker's liveliness token go (the bus's notice; the rest is the survivor's takeover). ``busy_loops``
+runs that many ``while True: pass`` processes beside the (last) phase, to measure the fleet on an oversubscribed
+CPU (they die with this process, as every child does: services/launcher).
 
 Latency is ``command.stamp − pose.stamp`` (both the wall clock of this host: the plant stamps the pose when the step
 ends, the worker its command when it is decided), over every command; a decision is the first command answering a
@@ -29,6 +32,8 @@ import contextlib
 import json
 import os
 import signal
+import subprocess
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -41,7 +46,7 @@ from services.clients import bus
 from services.courses import load_course
 from services.experiment import offline
 from services.experiment.runner import progress, router_serving_bundle
-from services.launcher import Supervisor, free_port
+from services.launcher import Supervisor, free_port, spawn
 from services.policy.policies import POLICY_KINDS, BayesConfig
 from services.security.local import LocalSecrets
 from services.zenoh_util import query_json
@@ -67,6 +72,8 @@ class FleetOptions:
     #: run the episodes with one worker first, then with all of them
     compare_workers: bool = False
     bayes_config: dict = field(default_factory=dict)
+    #: CPU-bound processes run beside the (last) phase
+    busy_loops: int = 0
     verbose: bool = False
     episode_timeout: float = 300.0
 
@@ -79,6 +86,19 @@ def worker_names(n: int) -> list[str]:
     return [keys.validate_id(f"worker-{i + 1}", "worker id") for i in range(n)]
 
 
+@contextlib.contextmanager
+def busy_loops(n: int):
+    """``n`` processes spinning ``while True: pass`` while the block runs (an oversubscribed CPU), killed after."""
+    loops = [spawn([sys.executable, "-c", "while True: pass"], stdin=subprocess.DEVNULL) for _ in range(n)]
+    try:
+        yield loops
+    finally:
+        for loop in loops:
+            loop.kill()
+        for loop in loops:
+            loop.wait()
+
+
 @dataclass
 class Phase:
     """The episodes of one phase: each robot's logs, in order, and when the phase ran."""
@@ -88,11 +108,15 @@ class Phase:
     seconds: float
     killed: str | None = None
     kill_stamp: float | None = None
+    #: when this process saw the killed worker's liveliness token go
+    gone_stamp: float | None = None
 
 
 def _check(options: FleetOptions) -> None:
     if min(options.robots, options.workers, options.runs, options.demos) < 1:
         raise ValueError("--robots, --workers, --runs and --demos must be at least 1")
+    if options.busy_loops < 0:
+        raise ValueError(f"--busy-loops must be at least 0, got {options.busy_loops}")
     if options.policy not in POLICY_KINDS:
         raise ValueError(f"policy must be one of {POLICY_KINDS}, got {options.policy!r}")
     if options.kill_worker_at is not None and options.workers < 2:
@@ -143,6 +167,13 @@ def _run_phase(session: zenoh.Session, robots: list[str], workers: list[str], op
         except Exception as error:  # reported once every thread has ended
             errors.append(error)
 
+    gone: dict[str, float] = {}
+
+    def on_token(sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.DELETE:
+            gone.setdefault(keys.worker_of(str(sample.key_expr)), time.time())
+
+    tokens = session.liveliness().declare_subscriber(keys.worker_key("*"), on_token)
     threads = [threading.Thread(target=drive, args=(i, robot), daemon=True) for i, robot in enumerate(robots)]
     clock = time.monotonic()
     for thread in threads:
@@ -162,9 +193,10 @@ def _run_phase(session: zenoh.Session, robots: list[str], workers: list[str], op
     for thread in threads:
         thread.join()
     seconds = time.monotonic() - clock
+    tokens.undeclare()
     if errors:
         raise RuntimeError(f"{len(errors)} robot(s) did not finish their episodes: {errors[0]}")
-    return Phase(workers, logs, seconds, victim_name, kill_stamp)
+    return Phase(workers, logs, seconds, victim_name, kill_stamp, gone.get(victim_name))
 
 
 def _summary(phase: Phase, robots: list[str]) -> dict:
@@ -193,7 +225,9 @@ def _summary(phase: Phase, robots: list[str]) -> dict:
     ended = [kind for kinds in outcomes.values() for kind in kinds]
     counts = {"success": ended.count("goal"), **{kind: ended.count(kind) for kind in ("collision", "help", "timeout")}}
     shares = fleet.shares(robots, phase.workers)
-    reassigned = None
+    reassigned = gone_after = None
+    if phase.killed is not None and phase.gone_stamp is not None:
+        gone_after = round(phase.gone_stamp - phase.kill_stamp, 3)
     if phase.killed is not None:
         orphans = shares[phase.killed]
         waits = [first_after_kill.get(robot, np.nan) - phase.kill_stamp for robot in orphans]
@@ -207,7 +241,7 @@ def _summary(phase: Phase, robots: list[str]) -> dict:
         "decisions": decisions, "seconds": round(phase.seconds, 2),
         "decisions_per_s": round(decisions / phase.seconds, 1), "double_answers": doubles,
         "sent_again": again,
-        "reassigned_after_kill_s": reassigned, "killed": phase.killed,
+        "reassigned_after_kill_s": reassigned, "worker_gone_after_kill_s": gone_after, "killed": phase.killed,
         "shares": shares, "outcomes": outcomes,
     }
 
@@ -254,25 +288,32 @@ def run_fleet(options: FleetOptions) -> dict:
             groups |= _start_workers(stack, endpoint, workers[1:], env, secrets, options.verbose)
             _wait_for_fleet(session, workers, model_id)
         victim_name = workers[-1] if options.kill_worker_at is not None else None
-        phases.append(_run_phase(session, robots, workers, options, starts, seeds,
-                                 groups.get(victim_name), victim_name))
+        with busy_loops(options.busy_loops):
+            if options.busy_loops:
+                progress(f"{options.busy_loops} busy loop(s) running beside the fleet")
+            phases.append(_run_phase(session, robots, workers, options, starts, seeds,
+                                     groups.get(victim_name), victim_name))
         plant_counters = {robot: reply.get("counters", {}) for robot in robots
                           for reply in query_json(session, keys.stats_key(robot, "plant"))}
-        served = {worker: reply.get("served", {}) for worker in workers
-                  for reply in query_json(session, keys.stats_key(worker, "policy"))}
+        worker_stats = {worker: reply for worker in workers
+                        for reply in query_json(session, keys.stats_key(worker, "policy"))}
     summaries = [_summary(phase, robots) for phase in phases]
     last = summaries[-1]
     result = {
         "robots": options.robots, "workers": options.workers,
         **{key: last[key] for key in ("episodes", "success", "collision", "help", "timeout", "latency_ms",
-                                      "decisions_per_s", "reassigned_after_kill_s", "double_answers")},
+                                      "decisions_per_s", "reassigned_after_kill_s", "worker_gone_after_kill_s",
+                                      "double_answers")},
         "sent_again": sum(summary["sent_again"] for summary in summaries),
         "ignored_not_current_pose": sum(c.get("ignored_not_current_pose", 0) for c in plant_counters.values()),
         "course": options.course, "runs": options.runs, "policy": options.policy, "model_id": model_id,
         "per_robot": {robot: {"outcomes": last["outcomes"][robot],
                               "worker": fleet.owner(robot, workers)} for robot in robots},
-        "per_worker": {worker: {"robots": last["shares"][worker], "decisions_by_robot": served.get(worker),
+        "per_worker": {worker: {"robots": last["shares"][worker],
+                                "decisions_by_robot": worker_stats.get(worker, {}).get("served"),
+                                "counters": worker_stats.get(worker, {}).get("counters"),
                                 "killed": worker == last["killed"]} for worker in workers},
+        "busy_loops": options.busy_loops,
         "phases": [{key: value for key, value in summary.items() if key != "outcomes"} for summary in summaries],
         "seconds": round(time.monotonic() - clock, 1),
     }

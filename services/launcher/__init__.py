@@ -111,6 +111,12 @@ class _Spawner:
 _spawner = _Spawner()
 
 
+def spawn(command: list[str], **options) -> subprocess.Popen:
+    """``subprocess.Popen(command, **options)`` for a child that is no service (say, a load generator): forked by
+    the spawner thread, so it too dies with this process, SIGKILL included."""
+    return _spawner.popen(command, **options)
+
+
 #: where the kernel says which local ports outgoing connections take
 EPHEMERAL_RANGE_FILE = Path("/proc/sys/net/ipv4/ip_local_port_range")
 #: the lowest port ``free_port`` hands out
