@@ -4,11 +4,11 @@
 Starts a router, one plant per robot and the policy workers, fits the model once and serves it as the trainer,
 runs ``--runs`` episodes per robot at once and prints per robot the outcomes and per worker the robots it drove,
 the pose→command latency p50/p99 and the decisions per second. ``--kill-worker-at S`` SIGKILLs one worker S seconds
-into the run and reports how long its robots waited for a survivor (and how long until the bus said the worker
-was gone); ``--compare-workers`` runs the same episodes with one worker first; ``--busy-loops N`` runs N CPU-bound
+into the run and reports how long its robots (those with an episode running at the kill) waited for a survivor;
+``--compare-workers`` runs the same episodes with one worker first; ``--busy-loops N`` runs N CPU-bound
 processes beside the (last) phase, to measure the fleet on an oversubscribed machine. ``--json`` prints one object as the last line: ``{"robots", "workers", "episodes",
 "success", "collision", "help", "timeout", "latency_ms": {"p50", "p99"}, "decisions_per_s",
-"reassigned_after_kill_s", "worker_gone_after_kill_s", "double_answers", "sent_again", "ignored_not_current_pose", "per_robot", "per_worker", "phases",
+"reassigned_after_kill_s", "reassigned_by_robot", "double_answers", "sent_again", "ignored_not_current_pose", "per_robot", "per_worker", "phases",
 ...}``.
 """
 
@@ -53,8 +53,9 @@ def report(result: dict) -> str:
     if "speedup_vs_1_worker" in result:
         lines.append(f"speed-up over 1 worker: {result['speedup_vs_1_worker']}x")
     if result["reassigned_after_kill_s"] is not None:
+        waits = ", ".join(f"{robot} {wait} s" for robot, wait in result["reassigned_by_robot"].items())
         lines.append(f"every robot of the killed worker driven again after {result['reassigned_after_kill_s']} s "
-                     f"(its token seen to go after {result['worker_gone_after_kill_s']} s)")
+                     f"({waits})")
     lines.append(f"commands the plants ignored as not answering the current pose: {result['ignored_not_current_pose']}")
     return "\n".join(lines)
 

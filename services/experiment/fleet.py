@@ -13,8 +13,9 @@ trainer: it signs the bundle and serves it as the trainer role. Then every robot
 With ``compare_workers`` the same episodes run first with one worker alone, then again once the others have
 joined, so both decision rates come from one run on the same machine. ``kill_worker_at`` SIGKILLs the last worker
 that many seconds into the (last) phase; ``reassigned_after_kill_s`` is the time from the kill until every robot
-it drove got a command again, from a survivor, and ``worker_gone_after_kill_s`` the part of it until this process
-saw the killed worker's liveliness token go (the bus's notice; the rest is the survivor's takeover). ``busy_loops``
+it drove got a command again, from a survivor (``reassigned_by_robot``: each robot's). Only an episode that was
+running at the kill (reset before it) counts: one that starts after it is the survivor's from its reset, and the
+time until it starts is the episode threads', not the failover's. ``busy_loops``
 runs that many ``while True: pass`` processes beside the (last) phase, to measure the fleet on an oversubscribed
 CPU (they die with this process, as every child does: services/launcher).
 
@@ -108,8 +109,6 @@ class Phase:
     seconds: float
     killed: str | None = None
     kill_stamp: float | None = None
-    #: when this process saw the killed worker's liveliness token go
-    gone_stamp: float | None = None
 
 
 def _check(options: FleetOptions) -> None:
@@ -167,13 +166,6 @@ def _run_phase(session: zenoh.Session, robots: list[str], workers: list[str], op
         except Exception as error:  # reported once every thread has ended
             errors.append(error)
 
-    gone: dict[str, float] = {}
-
-    def on_token(sample: zenoh.Sample) -> None:
-        if sample.kind == zenoh.SampleKind.DELETE:
-            gone.setdefault(keys.worker_of(str(sample.key_expr)), time.time())
-
-    tokens = session.liveliness().declare_subscriber(keys.worker_key("*"), on_token)
     threads = [threading.Thread(target=drive, args=(i, robot), daemon=True) for i, robot in enumerate(robots)]
     clock = time.monotonic()
     for thread in threads:
@@ -193,16 +185,16 @@ def _run_phase(session: zenoh.Session, robots: list[str], workers: list[str], op
     for thread in threads:
         thread.join()
     seconds = time.monotonic() - clock
-    tokens.undeclare()
     if errors:
         raise RuntimeError(f"{len(errors)} robot(s) did not finish their episodes: {errors[0]}")
-    return Phase(workers, logs, seconds, victim_name, kill_stamp, gone.get(victim_name))
+    return Phase(workers, logs, seconds, victim_name, kill_stamp)
 
 
 def _summary(phase: Phase, robots: list[str]) -> dict:
     """Outcomes, latency, decision rate, double answers and the time to reassignment of one phase."""
     outcomes = {robot: [log.outcome.kind for log in logs] for robot, logs in phase.logs.items()}
     latencies, decisions, doubles, again = [], 0, 0, 0
+    #: per robot, its first command after the kill in the episode that was running at the kill
     first_after_kill: dict[str, float] = {}
     for robot, logs in phase.logs.items():
         for log in logs:
@@ -219,20 +211,19 @@ def _summary(phase: Phase, robots: list[str]) -> dict:
                     continue
                 latencies.append(command.stamp - stamps.get(command.pose_seq, command.stamp))
                 answered[command.pose_seq] = decision
-                if phase.kill_stamp is not None and command.stamp > phase.kill_stamp:
+                if phase.kill_stamp is not None and log.reset.pose.stamp < phase.kill_stamp < command.stamp:
                     first_after_kill[robot] = min(first_after_kill.get(robot, np.inf), command.stamp)
             decisions += len(answered)
     ended = [kind for kinds in outcomes.values() for kind in kinds]
     counts = {"success": ended.count("goal"), **{kind: ended.count(kind) for kind in ("collision", "help", "timeout")}}
     shares = fleet.shares(robots, phase.workers)
-    reassigned = gone_after = None
-    if phase.killed is not None and phase.gone_stamp is not None:
-        gone_after = round(phase.gone_stamp - phase.kill_stamp, 3)
+    reassigned, waits = None, {}
     if phase.killed is not None:
-        orphans = shares[phase.killed]
-        waits = [first_after_kill.get(robot, np.nan) - phase.kill_stamp for robot in orphans]
-        # a robot whose episodes had all ended before the kill had nothing to be reassigned: NaN, reported as None
-        reassigned = None if not orphans or np.isnan(waits).any() else round(float(max(waits)), 3)
+        # a robot with no episode running at the kill (or whose running one needed no command after it) had
+        # nothing to be reassigned; None when no robot of the killed worker had
+        waits = {robot: round(first_after_kill[robot] - phase.kill_stamp, 3) for robot in shares[phase.killed]
+                 if robot in first_after_kill}
+        reassigned = max(waits.values(), default=None)
     latency_ms = 1000 * np.asarray(latencies)
     return {
         "workers": len(phase.workers), "episodes": sum(map(len, outcomes.values())), **counts,
@@ -241,7 +232,7 @@ def _summary(phase: Phase, robots: list[str]) -> dict:
         "decisions": decisions, "seconds": round(phase.seconds, 2),
         "decisions_per_s": round(decisions / phase.seconds, 1), "double_answers": doubles,
         "sent_again": again,
-        "reassigned_after_kill_s": reassigned, "worker_gone_after_kill_s": gone_after, "killed": phase.killed,
+        "reassigned_after_kill_s": reassigned, "reassigned_by_robot": waits, "killed": phase.killed,
         "shares": shares, "outcomes": outcomes,
     }
 
@@ -302,7 +293,7 @@ def run_fleet(options: FleetOptions) -> dict:
     result = {
         "robots": options.robots, "workers": options.workers,
         **{key: last[key] for key in ("episodes", "success", "collision", "help", "timeout", "latency_ms",
-                                      "decisions_per_s", "reassigned_after_kill_s", "worker_gone_after_kill_s",
+                                      "decisions_per_s", "reassigned_after_kill_s", "reassigned_by_robot",
                                       "double_answers")},
         "sent_again": sum(summary["sent_again"] for summary in summaries),
         "ignored_not_current_pose": sum(c.get("ignored_not_current_pose", 0) for c in plant_counters.values()),
@@ -312,6 +303,7 @@ def run_fleet(options: FleetOptions) -> dict:
         "per_worker": {worker: {"robots": last["shares"][worker],
                                 "decisions_by_robot": worker_stats.get(worker, {}).get("served"),
                                 "counters": worker_stats.get(worker, {}).get("counters"),
+                                "inbox_dropped": worker_stats.get(worker, {}).get("inbox_dropped"),
                                 "killed": worker == last["killed"]} for worker in workers},
         "busy_loops": options.busy_loops,
         "phases": [{key: value for key, value in summary.items() if key != "outcomes"} for summary in summaries],
