@@ -5,11 +5,11 @@ Starts a router, one plant per robot and the policy workers, fits the model once
 runs ``--runs`` episodes per robot at once and prints per robot the outcomes and per worker the robots it drove,
 the pose→command latency p50/p99 and the decisions per second. ``--kill-worker-at S`` SIGKILLs one worker S seconds
 into the run and reports how long its robots (those with an episode running at the kill) waited for a survivor;
-``--compare-workers`` runs the same episodes with one worker first; ``--busy-loops N`` runs N CPU-bound
-processes beside the (last) phase, to measure the fleet on an oversubscribed machine. ``--json`` prints one object as the last line: ``{"robots", "workers", "episodes",
-"success", "collision", "help", "timeout", "latency_ms": {"p50", "p99"}, "decisions_per_s",
-"reassigned_after_kill_s", "reassigned_by_robot", "double_answers", "sent_again", "ignored_not_current_pose", "per_robot", "per_worker", "phases",
-...}``.
+``--compare-workers`` runs the same episodes with one worker first; ``--busy-loops N`` runs N CPU-bound processes
+beside the (last) phase, to measure the fleet on an oversubscribed machine. ``--json`` prints one object as the
+last line: ``{"robots", "workers", "episodes", "success", "collision", "help", "timeout", "latency_ms": {"p50",
+"p99"}, "decisions_per_s", "reassigned_after_kill_s", "reassigned_by_robot", "double_answers", "sent_again",
+"ignored_not_current_pose", "per_robot", "per_worker", "phases", ...}``.
 """
 
 from __future__ import annotations
