@@ -13,7 +13,11 @@ trainer: it signs the bundle and serves it as the trainer role. Then every robot
 With ``compare_workers`` the same episodes run first with one worker alone, then again once the others have
 joined, so both decision rates come from one run on the same machine. ``kill_worker_at`` SIGKILLs the last worker
 that many seconds into the (last) phase; ``reassigned_after_kill_s`` is the time from the kill until every robot
-it drove got a command again, from a survivor.
+it drove got a command again, from a survivor (``reassigned_by_robot``: each robot's). Only an episode that was
+running at the kill (reset before it) counts: one that starts after it is the survivor's from its reset, and the
+time until it starts is the episode threads', not the failover's. ``busy_loops``
+runs that many ``while True: pass`` processes beside the (last) phase, to measure the fleet on an oversubscribed
+CPU (they die with this process, as every child does: services/launcher).
 
 Latency is ``command.stamp − pose.stamp`` (both the wall clock of this host: the plant stamps the pose when the step
 ends, the worker its command when it is decided), over every command; a decision is the first command answering a
@@ -29,6 +33,8 @@ import contextlib
 import json
 import os
 import signal
+import subprocess
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -41,7 +47,7 @@ from services.clients import bus
 from services.courses import load_course
 from services.experiment import offline
 from services.experiment.runner import progress, router_serving_bundle
-from services.launcher import Supervisor, free_port
+from services.launcher import Supervisor, free_port, spawn
 from services.policy.policies import POLICY_KINDS, BayesConfig
 from services.security.local import LocalSecrets
 from services.zenoh_util import query_json
@@ -67,6 +73,8 @@ class FleetOptions:
     #: run the episodes with one worker first, then with all of them
     compare_workers: bool = False
     bayes_config: dict = field(default_factory=dict)
+    #: CPU-bound processes run beside the (last) phase
+    busy_loops: int = 0
     verbose: bool = False
     episode_timeout: float = 300.0
 
@@ -77,6 +85,19 @@ def robot_names(n: int) -> list[str]:
 
 def worker_names(n: int) -> list[str]:
     return [keys.validate_id(f"worker-{i + 1}", "worker id") for i in range(n)]
+
+
+@contextlib.contextmanager
+def busy_loops(n: int):
+    """``n`` processes spinning ``while True: pass`` while the block runs (an oversubscribed CPU), killed after."""
+    loops = [spawn([sys.executable, "-c", "while True: pass"], stdin=subprocess.DEVNULL) for _ in range(n)]
+    try:
+        yield loops
+    finally:
+        for loop in loops:
+            loop.kill()
+        for loop in loops:
+            loop.wait()
 
 
 @dataclass
@@ -93,6 +114,8 @@ class Phase:
 def _check(options: FleetOptions) -> None:
     if min(options.robots, options.workers, options.runs, options.demos) < 1:
         raise ValueError("--robots, --workers, --runs and --demos must be at least 1")
+    if options.busy_loops < 0:
+        raise ValueError(f"--busy-loops must be at least 0, got {options.busy_loops}")
     if options.policy not in POLICY_KINDS:
         raise ValueError(f"policy must be one of {POLICY_KINDS}, got {options.policy!r}")
     if options.kill_worker_at is not None and options.workers < 2:
@@ -171,6 +194,7 @@ def _summary(phase: Phase, robots: list[str]) -> dict:
     """Outcomes, latency, decision rate, double answers and the time to reassignment of one phase."""
     outcomes = {robot: [log.outcome.kind for log in logs] for robot, logs in phase.logs.items()}
     latencies, decisions, doubles, again = [], 0, 0, 0
+    #: per robot, its first command after the kill in the episode that was running at the kill
     first_after_kill: dict[str, float] = {}
     for robot, logs in phase.logs.items():
         for log in logs:
@@ -187,18 +211,19 @@ def _summary(phase: Phase, robots: list[str]) -> dict:
                     continue
                 latencies.append(command.stamp - stamps.get(command.pose_seq, command.stamp))
                 answered[command.pose_seq] = decision
-                if phase.kill_stamp is not None and command.stamp > phase.kill_stamp:
+                if phase.kill_stamp is not None and log.reset.pose.stamp < phase.kill_stamp < command.stamp:
                     first_after_kill[robot] = min(first_after_kill.get(robot, np.inf), command.stamp)
             decisions += len(answered)
     ended = [kind for kinds in outcomes.values() for kind in kinds]
     counts = {"success": ended.count("goal"), **{kind: ended.count(kind) for kind in ("collision", "help", "timeout")}}
     shares = fleet.shares(robots, phase.workers)
-    reassigned = None
+    reassigned, waits = None, {}
     if phase.killed is not None:
-        orphans = shares[phase.killed]
-        waits = [first_after_kill.get(robot, np.nan) - phase.kill_stamp for robot in orphans]
-        # a robot whose episodes had all ended before the kill had nothing to be reassigned: NaN, reported as None
-        reassigned = None if not orphans or np.isnan(waits).any() else round(float(max(waits)), 3)
+        # a robot with no episode running at the kill (or whose running one needed no command after it) had
+        # nothing to be reassigned; None when no robot of the killed worker had
+        waits = {robot: round(first_after_kill[robot] - phase.kill_stamp, 3) for robot in shares[phase.killed]
+                 if robot in first_after_kill}
+        reassigned = max(waits.values(), default=None)
     latency_ms = 1000 * np.asarray(latencies)
     return {
         "workers": len(phase.workers), "episodes": sum(map(len, outcomes.values())), **counts,
@@ -207,7 +232,7 @@ def _summary(phase: Phase, robots: list[str]) -> dict:
         "decisions": decisions, "seconds": round(phase.seconds, 2),
         "decisions_per_s": round(decisions / phase.seconds, 1), "double_answers": doubles,
         "sent_again": again,
-        "reassigned_after_kill_s": reassigned, "killed": phase.killed,
+        "reassigned_after_kill_s": reassigned, "reassigned_by_robot": waits, "killed": phase.killed,
         "shares": shares, "outcomes": outcomes,
     }
 
@@ -254,25 +279,33 @@ def run_fleet(options: FleetOptions) -> dict:
             groups |= _start_workers(stack, endpoint, workers[1:], env, secrets, options.verbose)
             _wait_for_fleet(session, workers, model_id)
         victim_name = workers[-1] if options.kill_worker_at is not None else None
-        phases.append(_run_phase(session, robots, workers, options, starts, seeds,
-                                 groups.get(victim_name), victim_name))
+        with busy_loops(options.busy_loops):
+            if options.busy_loops:
+                progress(f"{options.busy_loops} busy loop(s) running beside the fleet")
+            phases.append(_run_phase(session, robots, workers, options, starts, seeds,
+                                     groups.get(victim_name), victim_name))
         plant_counters = {robot: reply.get("counters", {}) for robot in robots
                           for reply in query_json(session, keys.stats_key(robot, "plant"))}
-        served = {worker: reply.get("served", {}) for worker in workers
-                  for reply in query_json(session, keys.stats_key(worker, "policy"))}
+        worker_stats = {worker: reply for worker in workers
+                        for reply in query_json(session, keys.stats_key(worker, "policy"))}
     summaries = [_summary(phase, robots) for phase in phases]
     last = summaries[-1]
     result = {
         "robots": options.robots, "workers": options.workers,
         **{key: last[key] for key in ("episodes", "success", "collision", "help", "timeout", "latency_ms",
-                                      "decisions_per_s", "reassigned_after_kill_s", "double_answers")},
+                                      "decisions_per_s", "reassigned_after_kill_s", "reassigned_by_robot",
+                                      "double_answers")},
         "sent_again": sum(summary["sent_again"] for summary in summaries),
         "ignored_not_current_pose": sum(c.get("ignored_not_current_pose", 0) for c in plant_counters.values()),
         "course": options.course, "runs": options.runs, "policy": options.policy, "model_id": model_id,
         "per_robot": {robot: {"outcomes": last["outcomes"][robot],
                               "worker": fleet.owner(robot, workers)} for robot in robots},
-        "per_worker": {worker: {"robots": last["shares"][worker], "decisions_by_robot": served.get(worker),
+        "per_worker": {worker: {"robots": last["shares"][worker],
+                                "decisions_by_robot": worker_stats.get(worker, {}).get("served"),
+                                "counters": worker_stats.get(worker, {}).get("counters"),
+                                "inbox_dropped": worker_stats.get(worker, {}).get("inbox_dropped"),
                                 "killed": worker == last["killed"]} for worker in workers},
+        "busy_loops": options.busy_loops,
         "phases": [{key: value for key, value in summary.items() if key != "outcomes"} for summary in summaries],
         "seconds": round(time.monotonic() - clock, 1),
     }
