@@ -28,7 +28,7 @@ from shared import gait
 from shared.course import Course
 
 HEIGHT_COLOURS = {"high": "tab:blue", "low": "tab:orange"}
-#: the outcomes of a run (services.plant.sim.OUTCOMES), each with its own colour and marker in every figure
+#: the outcomes of a run (shared.messages.OUTCOMES), each with its own colour and marker in every figure
 OUTCOME_COLOURS = {"goal": "#2e7d32", "collision": "#c62828", "help": "#00acc1", "timeout": "#757575"}
 OUTCOME_MARKERS = {"goal": "*", "collision": "X", "help": "^", "timeout": "s"}
 #: every mode in its gait height's colour family (shades of blue: high; of orange: low); HELP in the help colour

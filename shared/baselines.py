@@ -33,9 +33,8 @@ from sklearn.mixture import GaussianMixture
 from sklearn.neighbors import NearestNeighbors
 from threadpoolctl import threadpool_limits
 
-from shared.gait import HELP, HS, WALK_MODES
+from shared.gait import HELP, HS, STATE_DIMS, WALK_MODES
 
-STATE_DIMS = 3  # (x, y, θ)
 YAW = 2
 
 

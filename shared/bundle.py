@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import msgpack
 
-from shared.baselines import STATE_DIMS, BCPolicy, GMMPolicy, KNNPolicy
+from shared.baselines import BCPolicy, GMMPolicy, KNNPolicy
 from shared.coverage import DemonstrationCoverage
 from shared.gait import HS, WALK_MODES
 from shared.models import HybridModel, encode_params

@@ -22,7 +22,9 @@ RESERVED_ROBOT_IDS = frozenset({"models", "demos", "fleet"})
 #: model id reserved for the "latest model" key
 LATEST_MODEL_ID = "latest"
 
-_ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}")
+#: a robot, episode, model or job id: a safe Zenoh key chunk and file name (anchored, for regex and JSON Schema users)
+ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$"
+_ID_RE = re.compile(ID_PATTERN)
 _ID_RULE = "1-64 characters from [A-Za-z0-9_.-], starting with a letter or digit"
 
 DEMOS_KEY = f"{ROOT}/demos"
@@ -34,7 +36,7 @@ def validate_id(value: object, what: str = "robot id") -> str:
     """Return ``value`` if it is a safe key chunk, else raise ``ValueError`` saying why."""
     if not isinstance(value, str):
         raise ValueError(f"{what} must be a str, got {type(value).__name__}")
-    if not _ID_PATTERN.fullmatch(value):
+    if not _ID_RE.fullmatch(value):
         raise ValueError(f"invalid {what} {value!r}: expected {_ID_RULE}")
     return value
 

@@ -33,7 +33,7 @@ import msgpack
 import numpy as np
 
 from shared.gait import HEIGHTS, MODE_NAMES
-from shared.keys import robot_of, validate_id, validate_robot
+from shared.keys import ID_PATTERN, robot_of, validate_id, validate_robot
 
 #: bytes; a bus message is a few hundred bytes, anything near this is hostile
 MAX_MESSAGE_BYTES = 64 * 1024
@@ -41,9 +41,13 @@ MAX_MESSAGE_BYTES = 64 * 1024
 MODE_CODES = frozenset(MODE_NAMES)
 #: who issued a command: a human or scripted operator (teleop) or an imitation policy; "" = no command yet
 COMMAND_SOURCES = ("operator", "policy")
-EVENT_KINDS = ("reset", "goal", "collision", "help", "timeout", "watchdog", "takeover")
+#: how an episode ends (the plant's outcome events); goal, collision and help terminate it, timeout truncates it
+OUTCOMES = ("goal", "collision", "help", "timeout")
+#: each outcome's column in a results table (Table 1: a goal is a "success")
+OUTCOME_COLUMNS = {outcome: "success" if outcome == "goal" else outcome for outcome in OUTCOMES}
+EVENT_KINDS = ("reset", *OUTCOMES, "watchdog", "takeover")
 #: outcomes that end a demonstration
-TERMINAL_EVENT_KINDS = frozenset({"goal", "collision", "help", "timeout"})
+TERMINAL_EVENT_KINDS = frozenset(OUTCOMES)
 MAX_DETAIL_ITEMS = 32
 #: a belief carries at most this many particles (x, y, θ): a bounded cloud to draw, not the filter's state
 MAX_BELIEF_PARTICLES = 256
@@ -604,7 +608,7 @@ JSON_OMITTED_WHEN_NONE: dict[str, tuple[str, ...]] = {"Pose": ("x", "y", "theta"
 _POINT_KEYS = ("x", "y", "theta")
 _NUMBER = {"type": "number"}
 _STR = {"type": "string", "maxLength": MAX_TEXT}
-_ROBOT = {"type": "string", "pattern": "^[A-Za-z0-9][A-Za-z0-9_.\\-]{0,63}$"}
+_ROBOT = {"type": "string", "pattern": ID_PATTERN}
 _MODE = {"type": "integer", "enum": sorted(MODE_CODES)}
 _EPISODE = _ROBOT
 _SEQ = {"type": "integer", "minimum": 0}

@@ -36,13 +36,13 @@ import numpy as np
 from scipy.special import logsumexp
 
 from shared.density import SOLVERS, LPDensity, cv_kernel_bandwidth, log_gaussian_kernel_matrix, scott_bandwidth, wrap
+from shared.gait import HELP
 
 SCHEMA = "mimic.hybrid-model"
 SCHEMA_VERSION = 2
 #: versions ``HybridModel.from_bytes`` reads (1: "hyper" without periodic and initial_mode)
 READABLE_VERSIONS = (1, 2)
 DEFAULT_MAX_BLOB_BYTES = 64 * 1024 * 1024
-HELP_MODE = -1
 #: with bandwidth="cv", a density with fewer samples than this takes the width chosen on the pooled set
 MIN_CV_SAMPLES = 10
 #: estimators of the mode model's densities (HybridModel ``mode_density``)
@@ -444,9 +444,9 @@ def check_params(params: Mapping) -> dict:
     initial_mode = params["initial_mode"]
     if initial_mode is not None and (
         isinstance(initial_mode, (bool, np.bool_)) or not isinstance(initial_mode, (int, np.integer))
-        or initial_mode == HELP_MODE
+        or initial_mode == HELP
     ):
-        raise ValueError(f"initial_mode must be None or a mode code (an integer other than {HELP_MODE}), "
+        raise ValueError(f"initial_mode must be None or a mode code (an integer other than {HELP}), "
                          f"got {initial_mode!r}")
     return {
         "bandwidth": bandwidth,
@@ -698,8 +698,8 @@ class HybridModel:
         labels = seen if modes is None else [int(m) for m in modes]
         if len(set(labels)) != len(labels):
             raise ValueError(f"modes must be distinct, got {labels}")
-        if HELP_MODE in labels:
-            raise ValueError(f"mode {HELP_MODE} is reserved for 'call for help' and cannot be learned")
+        if HELP in labels:
+            raise ValueError(f"mode {HELP} is reserved for 'call for help' and cannot be learned")
         unknown = sorted(set(seen) - set(labels))
         if unknown:
             raise ValueError(f"demonstrations use mode labels {unknown} that are not in modes={labels}")
@@ -809,8 +809,8 @@ class HybridModel:
         params = decode_params(hyper)
         periodic = params["periodic"] or {}
         modes = [_mode_code(m, "modes") for m in payload["modes"]]
-        if len(set(modes)) != len(modes) or HELP_MODE in modes:
-            raise ValueError(f"modes must be distinct mode codes other than {HELP_MODE}, got {modes}")
+        if len(set(modes)) != len(modes) or HELP in modes:
+            raise ValueError(f"modes must be distinct mode codes other than {HELP}, got {modes}")
         state = {}
         for m, raw in payload["state"]:
             m = _mode_code(m, "state model mode")

@@ -55,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
 
     from services import pipe_figures
     from shared import pipe
+    from shared.gait import HELP
 
     setup = pipe.preset_setup(args.preset).override(
         training={} if args.bandwidth is None else {"bandwidth": args.bandwidth},
@@ -78,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
         "mode_agreement": result.mode_agreement,
         "slowed_at": result.slowed_at(args.points),
         "points": list(args.points),
-        "help_steps": int(np.sum(result.modes == -1)),
+        "help_steps": int(np.sum(result.modes == HELP)),
         "steps": len(result.modes),
         "final_position": float(result.positions[-1]),
         "components": {name: meta["components"] for name, meta in densities.items()},

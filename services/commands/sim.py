@@ -31,7 +31,8 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from services.courses import load_course
-    from services.plant.sim import OUTCOMES, HexapodSim, rollout
+    from services.plant.sim import HexapodSim, rollout
+    from shared.messages import OUTCOME_COLUMNS
     from shared.operator import ExpertOperator
 
     if args.runs < 1:
@@ -51,8 +52,7 @@ def run(args: argparse.Namespace) -> int:
         runs.append(rollout(sim, expert.act, seed=sim_seed))
 
     summary = {"runs": len(runs)}
-    summary.update({("success" if outcome == "goal" else outcome): sum(r.outcome == outcome for r in runs)
-                    for outcome in OUTCOMES})
+    summary.update({column: sum(r.outcome == outcome for r in runs) for outcome, column in OUTCOME_COLUMNS.items()})
     summary["mean_distance"] = float(np.mean([r.distance for r in runs]))
 
     if args.plot:
@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(summary))
     else:
         print(f"course {course.name!r}: {summary['runs']} runs")
-        for key in ("success", "collision", "help", "timeout"):
+        for key in OUTCOME_COLUMNS.values():
             print(f"  {key:<9} {summary[key]}")
         print(f"  mean distance {summary['mean_distance']:.2f} m")
         if args.plot:

@@ -26,6 +26,7 @@ from services import plots  # noqa: E402
 from services.experiment.offline import Trial  # noqa: E402
 from shared import gait  # noqa: E402
 from shared.course import Course  # noqa: E402
+from shared.messages import OUTCOME_COLUMNS  # noqa: E402
 
 POLICY_TITLES = {"bayes": "Bayesian (particle filter)", "knn": "KNN", "gmm": "GMM", "bc": "Behaviour cloning"}
 
@@ -146,8 +147,8 @@ def belief_along_path(course: Course, trial: Trial, path: str | Path, every: int
     return _save(fig, path)
 
 
-#: the outcome columns of a stress result, drawn in the colours of the trials' outcomes
-STRESS_OUTCOMES = {"success": "goal", "help": "help", "collision": "collision", "timeout": "timeout"}
+#: the outcome columns of a stress result, stacked in this order, drawn in the colours of the trials' outcomes
+STRESS_OUTCOMES = {OUTCOME_COLUMNS[outcome]: outcome for outcome in ("goal", "help", "collision", "timeout")}
 
 
 def stress_outcomes(result: dict, path: str | Path) -> str:

@@ -21,11 +21,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from services.plant.sim import OUTCOMES, HexapodSim, rollout
+from services.plant.sim import HexapodSim, rollout
 from services.policy.policies import BayesConfig, PolicyDecision, TrainedPolicies
 from shared import gait
 from shared.bundle import fit_bundle
 from shared.course import Course, StartRegion
+from shared.messages import OUTCOME_COLUMNS, OUTCOMES
 from shared.operator import ExpertOperator
 from shared.training import resolve_params
 
@@ -33,8 +34,6 @@ from shared.training import resolve_params
 DEMO_STREAM, START_STREAM, TRIAL_STREAM = 0, 1, 2
 #: a trial start closer than this (m, m, rad) on every axis to a demonstration's start is drawn again
 SAME_START = (0.005, 0.005, 0.01)
-#: Table 1's row labels of the outcomes
-OUTCOME_COLUMNS = {"goal": "success", "collision": "collision", "help": "help", "timeout": "timeout"}
 
 
 @dataclass

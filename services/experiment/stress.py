@@ -39,6 +39,7 @@ from services.launcher import Supervisor, free_port
 from services.plant.sim import HexapodSim, PlantConditions
 from services.policy.policies import POLICY_KINDS, BayesConfig, TrainedPolicies
 from shared.course import Course, StartRegion
+from shared.messages import OUTCOME_COLUMNS
 
 #: the expert personality of the ``sloppy`` condition: ExpertOperator settings (its defaults ×3)
 SLOPPY_EXPERT = {"judgement_noise": 0.12, "blunder_rate": 0.12}
@@ -214,4 +215,4 @@ def _check_policies(policies: tuple[str, ...]) -> None:
 
 def _counts(trials: list[offline.Trial]) -> dict[str, int]:
     row = offline.summarise_trials(trials)
-    return {key: row[key] for key in ("success", "collision", "help", "timeout")}
+    return {column: row[column] for column in OUTCOME_COLUMNS.values()}

@@ -34,8 +34,8 @@ from services.courses import load_course
 from shared import gait
 from shared.course import Course, footprint, points_in_polygon, triangulate
 from shared.gait import GaitParams, wrap_angle
+from shared.messages import OUTCOMES
 
-OUTCOMES = ("goal", "collision", "help", "timeout")
 
 # ShapeFilter categories: the robot is in exactly one of the first two, set by its gait height.
 _CAT_ROBOT_HIGH, _CAT_ROBOT_LOW, _CAT_SOLID, _CAT_OVERHEAD = 0b0001, 0b0010, 0b0100, 0b1000

@@ -31,13 +31,12 @@ from shared.bundle import ModelBundle
 from shared.coverage import DemonstrationCoverage
 from shared.filter import CANDIDATE_MODES, PROPAGATIONS, GaussianMeasurement, ParticleFilter
 from shared.course import Course
-from shared.gait import HELP, check_code, height_of, nearest_modes, nominal_pose
+from shared.gait import HELP, STATE_DIMS, check_code, height_of, nearest_modes, nominal_pose
 from shared.guard import StepGuard
 from shared.models import HybridModel
 
 #: the policy kinds, in the order of the paper's Table 1
 POLICY_KINDS = ("bayes", "knn", "gmm", "bc")
-STATE_DIMS = 3  # (x, y, θ)
 
 
 @dataclass(frozen=True)

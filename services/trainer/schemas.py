@@ -10,13 +10,9 @@ from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_vali
 
 from shared import training
 from shared.density import SOLVERS
-from shared.gait import WALK_MODES
+from shared.gait import STATE_DIMS, WALK_MODES
+from shared.keys import ID_PATTERN
 from shared.models import MODE_DENSITIES, STATE_MOVES
-
-#: the recorded state is (x, y, θ) — see shared/demos.py
-STATE_DIMS = 3
-#: same rule as Zenoh key chunks (shared/keys.py), so ids are safe in keys and file names
-ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$"
 
 ResourceId = Annotated[str, StringConstraints(pattern=ID_PATTERN)]
 #: kernel width in metres / radians: anything above MAX_BANDWIDTH is wider than any course or than 2π

@@ -62,13 +62,11 @@ from shared.filter.proposals import (
     SampleProposal,
 )
 from shared.filter.resampling import low_variance_indices, low_variance_resample
-from shared.models import HELP_MODE
 
 # the underscored names are the importance kernels' internals, exported for their tests and bench/filter.py
 __all__ = [
     "BACKENDS",
     "CANDIDATE_MODES",
-    "HELP_MODE",
     "K1_RELATIVE_CUT",
     "PROPAGATIONS",
     "PROPOSALS",

@@ -19,7 +19,8 @@ from shared.filter.kernels import BACKENDS, NUMBA_AVAILABLE
 from shared.filter.periodic import period_table, wrap
 from shared.filter.proposals import PROPAGATIONS, PROPOSALS, ProposalSettings
 from shared.filter.resampling import low_variance_resample
-from shared.models import HELP_MODE, _is_number
+from shared.gait import HELP
+from shared.models import _is_number
 
 
 @dataclass(frozen=True)
@@ -233,7 +234,7 @@ class ParticleFilter:
         majority = float(probabilities[best])
         call_help = majority < float(self.help_threshold)
         decision = Decision(
-            mode=HELP_MODE if call_help else int(self.modes_[best]),
+            mode=HELP if call_help else int(self.modes_[best]),
             probabilities=probabilities,
             modes=self.modes_,
             majority=majority,

@@ -15,7 +15,7 @@ from services import plots
 from services.courses import load_course
 from services.experiment import figures
 from services.experiment.offline import Trial
-from services.plant.sim import OUTCOMES
+from shared.messages import OUTCOMES
 from services.policy.policies import PolicyDecision
 from shared import gait
 

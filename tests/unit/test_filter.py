@@ -7,7 +7,6 @@ import pytest
 
 from services import cli
 from shared.filter import (
-    HELP_MODE,
     GaussianMeasurement,
     ParticleFilter,
     _log_mode_term_numba,
@@ -19,6 +18,7 @@ from shared.filter import (
     low_variance_indices,
     low_variance_resample,
 )
+from shared.gait import HELP
 from shared.models import HybridModel, KernelMixture, ModeModel, StateModel
 from shared.pipe import DEFAULT, FAST, DemonstratorRule, PipeRobot, generate_demonstrations, imitate, preset_setup
 
@@ -251,7 +251,7 @@ def test_help_is_called_below_the_threshold_and_is_terminal(propagation):
     pf = ParticleFilter(model, GaussianMeasurement(), n_particles=1000, propagation=propagation, rng=1)
     pf.reset([0.0], 3)
     decision = pf.step([0.0])
-    assert decision.mode == HELP_MODE and decision.help and decision.majority < 0.25
+    assert decision.mode == HELP and decision.help and decision.majority < 0.25
     particles = pf.particles_.copy()
     assert pf.step([5.0]) is decision and np.array_equal(pf.particles_, particles)  # the task is over
     pf.reset([0.0], 3)  # a reset starts a new task; with the threshold off no help is called
