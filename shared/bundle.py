@@ -28,7 +28,7 @@ import msgpack
 
 from shared.baselines import BCPolicy, GMMPolicy, KNNPolicy
 from shared.coverage import DemonstrationCoverage
-from shared.gait import HS, WALK_MODES
+from shared.gait import HS, STATE_DIMS, WALK_MODES
 from shared.models import HybridModel, encode_params
 from shared.training import build_model
 
