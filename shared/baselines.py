@@ -39,7 +39,8 @@ YAW = 2
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:
-    return (np.asarray(angle, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+    shifted = (np.asarray(angle, dtype=float) + np.pi) % (2.0 * np.pi)
+    return np.where(shifted >= 2.0 * np.pi, 0.0, shifted) - np.pi  # % rounds −π − ε up to π
 
 
 def _pairs(demonstrations, initial_mode: int = HS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

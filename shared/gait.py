@@ -97,7 +97,8 @@ def nearest_modes(code: int) -> list[int]:
 
 def wrap_angle(angle):
     """Wrap angle(s) in radians to [−π, π)."""
-    return (np.asarray(angle, dtype=float) + math.pi) % (2.0 * math.pi) - math.pi
+    shifted = (np.asarray(angle, dtype=float) + math.pi) % (2.0 * math.pi)
+    return (np.where(shifted >= 2.0 * math.pi, 0.0, shifted) - math.pi)[()]  # % rounds −π − ε up to π
 
 
 @dataclass(frozen=True)

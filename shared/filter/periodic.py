@@ -24,7 +24,8 @@ def wrap(X: np.ndarray, periods: np.ndarray, lows: np.ndarray) -> np.ndarray:
     dims = np.flatnonzero(periods > 0)
     if dims.size:
         X = X.copy()
-        X[..., dims] = lows[dims] + np.mod(X[..., dims] - lows[dims], periods[dims])
+        shifted = np.mod(X[..., dims] - lows[dims], periods[dims])
+        X[..., dims] = lows[dims] + np.where(shifted >= periods[dims], 0.0, shifted)  # np.mod rounds low − ε up
     return X
 
 
