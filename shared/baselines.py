@@ -34,13 +34,9 @@ from sklearn.neighbors import NearestNeighbors
 from threadpoolctl import threadpool_limits
 
 from shared.gait import HELP, HS, STATE_DIMS, WALK_MODES
+from shared.periodic import wrap_angle
 
 YAW = 2
-
-
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    shifted = (np.asarray(angle, dtype=float) + np.pi) % (2.0 * np.pi)
-    return np.where(shifted >= 2.0 * np.pi, 0.0, shifted) - np.pi  # % rounds −π − ε up to π
 
 
 def _pairs(demonstrations, initial_mode: int = HS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -304,7 +300,7 @@ class GMMPolicy:
 
     def _unwrap(self, X: np.ndarray, k: int) -> np.ndarray:
         out = X.copy()
-        out[:, YAW] = _wrap(X[:, YAW] - self.heading_offset_[k])
+        out[:, YAW] = wrap_angle(X[:, YAW] - self.heading_offset_[k])
         return out
 
     def joint_log_density(self, X) -> np.ndarray:

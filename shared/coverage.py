@@ -33,6 +33,8 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 
+from shared.periodic import min_image, wrap
+
 #: poses compared per block when measuring distances (bounds the memory of the distance matrix)
 _BLOCK = 256
 #: the threshold, in kernel widths, when one demonstration is all there is
@@ -104,19 +106,14 @@ class DemonstrationCoverage:
         nearest = np.empty(len(X))
         for start in range(0, len(X), _BLOCK):
             diff = X[start:start + _BLOCK, None, :] - P[None, :, :]
-            wrapped = self.periods_ > 0
-            diff[..., wrapped] -= self.periods_[wrapped] * np.floor(diff[..., wrapped] / self.periods_[wrapped] + 0.5)
+            min_image(diff, self.periods_)
             nearest[start:start + _BLOCK] = np.sqrt(np.min(np.sum((diff / self.bandwidth_) ** 2, axis=2), axis=1))
         return nearest
 
     def _in_widths(self, X: np.ndarray) -> np.ndarray:
         """Poses (n, d) in kernel widths, periodic axes wrapped onto [0, period / width)."""
-        Y = X / self.bandwidth_
         box = self.periods_ / self.bandwidth_
-        for dim in np.flatnonzero(self.periods_ > 0):
-            Y[:, dim] = np.mod(Y[:, dim], box[dim])
-            Y[Y[:, dim] >= box[dim], dim] = 0.0  # mod of a tiny negative value can round up to the period
-        return Y
+        return wrap(X / self.bandwidth_, box, np.zeros_like(box))
 
     @functools.cached_property
     def _tree(self) -> cKDTree:

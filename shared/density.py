@@ -37,6 +37,8 @@ import numpy as np
 from scipy import sparse
 from scipy.special import logsumexp, ndtr
 
+from shared.periodic import wrap_dims
+
 #: the LP solvers ``LPDensity(solver=...)`` accepts
 SOLVERS = ("auto", "dense", "colgen", "interior")
 _LOG_SQRT_2PI = 0.5 * np.log(2.0 * np.pi)
@@ -79,24 +81,14 @@ def _image_count(h: float, period: float) -> int:
     return int(np.ceil(_IMAGE_REACH_SIGMAS * h / period)) + 1
 
 
-def wrap(X, periodic) -> np.ndarray:
-    """Return a float copy of ``X`` (n, d) with each periodic dimension wrapped into ``[low, high)``."""
-    X = np.array(X, dtype=float, copy=True)
-    for dim, (low, high) in _check_periodic(periodic, X.shape[-1]).items():
-        period = high - low
-        shifted = np.mod(X[..., dim] - low, period)
-        shifted[shifted >= period] = 0.0  # np.mod of a tiny negative number rounds up to the period
-        X[..., dim] = low + shifted
-    return X
-
-
 def _log_kernel_1d(x: np.ndarray, c: np.ndarray, h: float, bounds) -> np.ndarray:
     """(n, S) log of the 1-D Gaussian (or wrapped Gaussian) kernel density at x for centres c."""
     diff = x[:, None] - c[None, :]
     if bounds is None:
         return -0.5 * (diff / h) ** 2 - np.log(h) - _LOG_SQRT_2PI
     period = bounds[1] - bounds[0]
-    diff = np.mod(diff + 0.5 * period, period) - 0.5 * period  # nearest image first, whatever the inputs' wrapping
+    # nearest image first, whatever the inputs' wrapping: into the centred box [−P/2, P/2)
+    diff = wrap_dims(diff[..., None], {0: (-0.5 * period, 0.5 * period)})[..., 0]
     if period >= 2.0 * _IMAGE_REACH_SIGMAS * h:
         # Narrow kernel: beyond the nearest image and the one across the cut, every image lies a period or more
         # away, over _IMAGE_REACH_SIGMAS widths further than those two: two terms are the whole sum.
@@ -114,7 +106,7 @@ def _kernel_cdf_1d(x: np.ndarray, c: np.ndarray, h: float, bounds) -> np.ndarray
         return ndtr((x[:, None] - c[None, :]) / h)
     low, high = bounds
     period = high - low
-    x, c = (wrap(v[:, None], {0: bounds})[:, 0] for v in (x, c))
+    x, c = (wrap_dims(v[:, None], {0: bounds})[:, 0] for v in (x, c))
     diff = x[:, None] - c[None, :]
     shifts = period * np.arange(-_image_count(h, period), _image_count(h, period) + 1)
     below = (low - c)[None, :, None]
@@ -516,7 +508,7 @@ class LPDensity:
         if self.solver not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS}, got {self.solver!r}")
         periodic = _check_periodic(self.periodic, Y.shape[1])
-        return wrap(Y, periodic), periodic, float(nu), self.solver
+        return wrap_dims(Y, periodic), periodic, float(nu), self.solver
 
     def _checked_bandwidth(self, n_dims: int) -> np.ndarray:
         h = np.asarray(self.bandwidth, dtype=float)
@@ -561,7 +553,7 @@ class LPDensity:
         X = np.asarray(X, dtype=float)
         if X.ndim != 2 or X.shape[1] != self.centers_.shape[1]:
             raise ValueError(f"X must have shape (n, {self.centers_.shape[1]}), got {X.shape}")
-        return wrap(X, self.periodic_)
+        return wrap_dims(X, self.periodic_)
 
     def logpdf(self, X) -> np.ndarray:
         """(n,) log density at the rows of X (stable in the far tails)."""
@@ -612,7 +604,7 @@ class LPDensity:
             raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
         chosen = rng.choice(self.weights_.size, size=int(n), p=self.weights_)
         draws = self.centers_[chosen] + rng.standard_normal((int(n), self.centers_.shape[1])) * self.bandwidth_
-        return wrap(draws, self.periodic_)
+        return wrap_dims(draws, self.periodic_)
 
 
 def _spread(Y: np.ndarray, periodic: dict) -> np.ndarray:
@@ -688,7 +680,7 @@ def cv_kernel_bandwidth(Y, periodic=None) -> np.ndarray:
     grid and folds as ``LPDensity(bandwidth="cv")``."""
     Y = np.atleast_2d(np.asarray(Y, dtype=float))
     periodic = _check_periodic(periodic, Y.shape[1])
-    Y = wrap(Y, periodic)
+    Y = wrap_dims(Y, periodic)
     bandwidths, scores = _cross_validate(Y, periodic, _parzen_logpdf)
     return bandwidths[int(np.argmax(scores))]
 

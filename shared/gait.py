@@ -18,6 +18,8 @@ import math
 
 import numpy as np
 
+from shared.periodic import wrap_angle
+
 HS, HR, HF, LS, LF, LR = 1, 2, 3, 4, 5, 6
 #: the mode code that calls for help (stop and hand over to an operator); never a learned mode
 HELP = -1
@@ -93,12 +95,6 @@ def nearest_modes(code: int) -> list[int]:
     height, turn = height_of(code), turn_of(code)
     others = [mode for mode in WALK_MODES if mode != code]
     return sorted(others, key=lambda mode: (height_of(mode) != height, abs(turn_of(mode) - turn)))
-
-
-def wrap_angle(angle):
-    """Wrap angle(s) in radians to [−π, π)."""
-    shifted = (np.asarray(angle, dtype=float) + math.pi) % (2.0 * math.pi)
-    return (np.where(shifted >= 2.0 * math.pi, 0.0, shifted) - math.pi)[()]  # % rounds −π − ε up to π
 
 
 @dataclass(frozen=True)

@@ -49,6 +49,7 @@ import numpy as np
 
 from shared import gait
 from shared.course import Course
+from shared.periodic import wrap_angle
 
 
 def step_is_safe(clearance, mode: int, height: str, margin: float, backing_away: bool = False) -> bool:
@@ -92,7 +93,7 @@ class StepGuard:
         heading = before[2] + 0.5 * turn
         cos, sin = math.cos(heading), math.sin(heading)
         residual = np.array([error[0] * cos + error[1] * sin, -error[0] * sin + error[1] * cos,
-                             float(gait.wrap_angle(error[2]))])
+                             float(wrap_angle(error[2]))])
         self.squares_ = self.squares_ + residual ** 2
         self.steps_ += 1
 

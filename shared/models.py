@@ -35,8 +35,9 @@ import msgpack
 import numpy as np
 from scipy.special import logsumexp
 
-from shared.density import SOLVERS, LPDensity, cv_kernel_bandwidth, log_gaussian_kernel_matrix, scott_bandwidth, wrap
+from shared.density import SOLVERS, LPDensity, cv_kernel_bandwidth, log_gaussian_kernel_matrix, scott_bandwidth
 from shared.gait import HELP
+from shared.periodic import wrap_dims
 
 SCHEMA = "mimic.hybrid-model"
 SCHEMA_VERSION = 2
@@ -98,7 +99,7 @@ class KernelMixture:
 
 def _min_image(diff: np.ndarray, periodic: Periodic) -> np.ndarray:
     """Differences with their periodic dims at the nearest image, in [-P/2, P/2)."""
-    return wrap(diff, {dim: (-(high - low) / 2, (high - low) / 2) for dim, (low, high) in periodic.items()})
+    return wrap_dims(diff, {dim: (-(high - low) / 2, (high - low) / 2) for dim, (low, high) in periodic.items()})
 
 
 def _tile_periodic(periodic: Periodic, n_dims: int) -> dict[int, tuple[float, float]]:
@@ -119,7 +120,7 @@ def _fit_mixture(Y: np.ndarray, bandwidth, nu: float, solver: str, periodic: Per
         if isinstance(bandwidth, str):
             bandwidth = cv_kernel_bandwidth(Y, dict(periodic) or None)
         h = np.broadcast_to(np.asarray(bandwidth, dtype=float), (Y.shape[1],)).copy()
-        mixture = KernelMixture(wrap(Y, periodic), np.full(len(Y), 1.0 / len(Y)), h, dict(periodic))
+        mixture = KernelMixture(wrap_dims(Y, periodic), np.full(len(Y), 1.0 / len(Y)), h, dict(periodic))
         sigma, objective = (None, None) if estimator == "kernel" else (0.0, 0.0)
     else:
         density = LPDensity(bandwidth=bandwidth, nu=nu, solver=solver, periodic=dict(periodic) or None).fit(Y)
@@ -265,7 +266,7 @@ class StateModel:
             picks = picks_of(int(mode), X[rows], uniforms[rows])
             start = X[rows] if self.moves_ == "displacement" else 0.0
             out[rows] = start + next_half.centers[picks] + next_half.bandwidth * noise[rows]
-        return wrap(out, self.periodic_)
+        return wrap_dims(out, self.periodic_)
 
 
 class ModeModel:

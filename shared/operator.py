@@ -23,8 +23,9 @@ import numpy as np
 
 from shared import gait
 from shared.course import Course
-from shared.gait import GaitParams, wrap_angle
+from shared.gait import GaitParams
 from shared.guard import step_is_safe
+from shared.periodic import wrap_angle
 
 _TURNS = (0, 1, -1)
 

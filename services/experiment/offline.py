@@ -28,6 +28,7 @@ from shared.bundle import fit_bundle
 from shared.course import Course, StartRegion
 from shared.messages import OUTCOME_COLUMNS, OUTCOMES
 from shared.operator import ExpertOperator
+from shared.periodic import wrap_angle
 from shared.training import resolve_params
 
 #: the seed streams drawn from ``--seed``: demonstrations and trial starts never share one
@@ -121,7 +122,7 @@ def trial_starts(course: Course, n: int, seed: int, avoid: Sequence[Sequence[flo
     while len(starts) < n:
         pose = region.sample(rng)
         delta = np.abs(avoid - pose)
-        delta[:, 2] = np.abs(gait.wrap_angle(delta[:, 2]))
+        delta[:, 2] = np.abs(wrap_angle(delta[:, 2]))
         if np.any(np.all(delta < SAME_START, axis=1)) or float(course.clearance(pose, "high")) <= 0.0:
             continue
         starts.append(tuple(float(v) for v in pose))

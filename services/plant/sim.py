@@ -33,8 +33,9 @@ import pymunk
 from services.courses import load_course
 from shared import gait
 from shared.course import Course, footprint, points_in_polygon, triangulate
-from shared.gait import GaitParams, wrap_angle
+from shared.gait import GaitParams
 from shared.messages import OUTCOMES
+from shared.periodic import wrap_angle
 
 
 # ShapeFilter categories: the robot is in exactly one of the first two, set by its gait height.

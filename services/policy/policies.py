@@ -28,9 +28,9 @@ import numpy as np
 
 from shared.baselines import BCPolicy, GMMPolicy, KNNPolicy
 from shared.bundle import ModelBundle
+from shared.course import Course
 from shared.coverage import DemonstrationCoverage
 from shared.filter import CANDIDATE_MODES, PROPAGATIONS, GaussianMeasurement, ParticleFilter
-from shared.course import Course
 from shared.gait import HELP, STATE_DIMS, check_code, height_of, nearest_modes, nominal_pose
 from shared.guard import StepGuard
 from shared.models import HybridModel

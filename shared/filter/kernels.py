@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.filter.periodic import min_image
+from shared.periodic import min_image
 
 try:  # only the "numba" backend of the importance propagation needs it
     import numba

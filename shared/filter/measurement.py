@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shared.filter.periodic import period_table, wrap
+from shared.periodic import min_image, period_table, wrap
 
 _LOG_SQRT_2PI = 0.5 * np.log(2.0 * np.pi)
 
@@ -46,11 +46,7 @@ class GaussianMeasurement:
         return std, out_std, center, eps
 
     def _residual(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        r = a - b
-        for dim, (low, high) in (self.periodic or {}).items():
-            period = high - low
-            r[..., dim] -= period * np.floor(r[..., dim] / period + 0.5)
-        return r
+        return min_image(a - b, period_table(self.periodic, np.shape(a)[-1])[0])
 
     def logpdf(self, z, X) -> np.ndarray:
         """``log p(z | x_i)`` for one measurement z (d,) and particle states X (Np, d) -> (Np,)."""

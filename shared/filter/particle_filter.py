@@ -16,11 +16,11 @@ import numpy as np
 from scipy.special import logsumexp
 
 from shared.filter.kernels import BACKENDS, NUMBA_AVAILABLE
-from shared.filter.periodic import period_table, wrap
 from shared.filter.proposals import PROPAGATIONS, PROPOSALS, ProposalSettings
 from shared.filter.resampling import low_variance_resample
 from shared.gait import HELP
 from shared.models import _is_number
+from shared.periodic import period_table, wrap
 
 
 @dataclass(frozen=True)

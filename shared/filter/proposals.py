@@ -32,7 +32,7 @@ from shared.filter.kernels import (
     _pair_log_densities_numba,
     _pair_log_densities_numpy,
 )
-from shared.filter.periodic import min_image, wrap
+from shared.periodic import min_image, wrap
 
 #: how ``ImportanceProposal`` draws candidate modes: uniformly over the modes (the authors' code), or from
 #: T[m, ·] = p(m_{t+1} | m_t) (the paper's text, Algorithm 3 line 2)

@@ -1,20 +1,59 @@
-"""Angle wrapping: every wrap lands in [low, high), also for values a rounding error below low."""
+"""shared.periodic, the one home of angle wrapping: every wrap lands in [low, high) (also for values a rounding
+error below low), its forms agree, and the numba kernels' compiled nearest image equals ``min_image``."""
 
 import numpy as np
+import pytest
 
-from shared import gait
-from shared.filter.periodic import wrap
+from shared.filter.kernels import NUMBA_AVAILABLE, _nb_log_kernels
+from shared.periodic import min_image, period_table, wrap, wrap_angle, wrap_dims
 
-BELOW_MINUS_PI = np.nextafter(-np.pi, -4.0)  # −π − ε: (x + π) % 2π rounds up to 2π, so a bare % wrap gives +π
+EPS = 1e-12
+#: −3π, −π, −π ± ε, 0, π ± ε, π, 3π, the neighbours of ±π in floating point, and random angles up to ±5π
+ANGLES = np.concatenate([
+    [-3 * np.pi, -np.pi, -np.pi - EPS, -np.pi + EPS, 0.0, np.pi - EPS, np.pi + EPS, np.pi, 3 * np.pi,
+     np.nextafter(-np.pi, -4.0), np.nextafter(-np.pi, 0.0), np.nextafter(np.pi, 0.0), np.nextafter(np.pi, 4.0)],
+    np.random.default_rng(27).uniform(-5 * np.pi, 5 * np.pi, 200),
+])
+TWO_PI = np.array([2 * np.pi])
 
 
-def test_wrap_angle_never_returns_pi():
-    for angle in (BELOW_MINUS_PI, -np.pi, np.pi, 3 * np.pi, -3 * np.pi):
-        assert -np.pi <= gait.wrap_angle(angle) < np.pi
-    assert gait.wrap_angle(BELOW_MINUS_PI) == -np.pi
+def test_wrap_angle_lands_in_minus_pi_to_pi_and_keeps_the_angle():
+    wrapped = wrap_angle(ANGLES)
+    assert np.all((-np.pi <= wrapped) & (wrapped < np.pi))
+    assert np.allclose(np.cos(wrapped), np.cos(ANGLES)) and np.allclose(np.sin(wrapped), np.sin(ANGLES))
+    assert wrap_angle(np.nextafter(-np.pi, -4.0)) == -np.pi  # a bare (x + π) % 2π − π gives +π here
+    assert wrap_angle(np.pi) == -np.pi and wrap_angle(3 * np.pi) == -np.pi
+    assert isinstance(wrap_angle(0.5), float) and wrap_angle([0.5, 7.0]).shape == (2,)
 
 
-def test_filter_wrap_never_returns_high():
-    X = np.array([[0.0, 0.0, BELOW_MINUS_PI], [0.0, 0.0, np.pi]])
-    wrapped = wrap(X, np.array([0.0, 0.0, 2 * np.pi]), np.array([0.0, 0.0, -np.pi]))
-    assert np.all(wrapped[:, 2] == -np.pi)
+def test_every_form_of_the_wrap_agrees_bit_for_bit():
+    X = np.stack([ANGLES, ANGLES, ANGLES], axis=1)
+    periods, lows = period_table({2: (-np.pi, np.pi)}, n_dims=3)
+    by_table = wrap(X, periods, lows)
+    assert np.array_equal(by_table[:, :2], X[:, :2])  # non-periodic dims untouched
+    assert np.array_equal(by_table[:, 2], wrap_angle(ANGLES))
+    assert np.array_equal(wrap_dims(X, {2: (-np.pi, np.pi)}), by_table)
+
+
+def test_min_image_is_the_nearest_image():
+    diff = min_image(ANGLES.copy()[:, None], TWO_PI)[:, 0]
+    assert np.all(np.abs(diff) <= np.pi + 1e-14)  # up to one rounding of d − kP
+    assert np.allclose(np.cos(diff), np.cos(ANGLES)) and np.allclose(np.sin(diff), np.sin(ANGLES))
+
+
+@pytest.mark.skipif(not NUMBA_AVAILABLE, reason="numba is not installed")
+@pytest.mark.parametrize("images", [0, 1])
+def test_numba_kernel_nearest_image_equals_min_image(images):
+    """The compiled kernel's periodic distance (its twin of min_image) gives min_image's value at ±π and beyond
+    (up to 3π, the kernel's inputs are wrapped so differ by less than one period)."""
+    diffs = ANGLES[np.abs(ANGLES) <= 3 * np.pi]
+    inv_h = np.array([2.0])
+    out = np.empty(diffs.size)
+    _nb_log_kernels(np.zeros(1), np.ascontiguousarray(-diffs[None, :]), 0, diffs.size, inv_h, TWO_PI,
+                    np.array([images], dtype=np.int64), out)
+    nearest = min_image(diffs.copy()[:, None], TWO_PI)[:, 0]
+    expected = -0.5 * inv_h[0] ** 2 * nearest**2
+    if images:
+        shifted = nearest[:, None] + np.array([-1.0, 1.0]) * TWO_PI
+        expected += np.log1p(np.exp(-0.5 * (shifted**2 - nearest[:, None] ** 2) * inv_h[0] ** 2).sum(axis=1))
+    np.testing.assert_allclose(out, expected, rtol=1e-12, atol=1e-12)
