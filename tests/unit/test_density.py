@@ -16,8 +16,8 @@ from shared.density import (
     gaussian_kernel_matrix,
     log_gaussian_kernel_matrix,
     scott_bandwidth,
-    wrap,
 )
+from shared.periodic import wrap_dims
 
 
 def mixture(n, d, seed):
@@ -161,7 +161,7 @@ def test_periodic_dimension_wraps_across_the_cut():
     draws = fit.sample(500, np.random.default_rng(1))
     assert np.all((draws[:, 0] >= -np.pi) & (draws[:, 0] < np.pi))
     # the same data without the periodic treatment would put a hole at the cut
-    flat = LPDensity(bandwidth=[0.3, 0.5]).fit(wrap(Y, periodic))
+    flat = LPDensity(bandwidth=[0.3, 0.5]).fit(wrap_dims(Y, periodic))
     assert flat.pdf(np.array([[np.pi - eps, 0.0]]))[0] < 0.7 * below_cut
 
 
@@ -215,10 +215,10 @@ def test_kernel_helpers_match_scipy_and_stay_finite_in_the_tails():
 
 def test_wrap_maps_into_the_half_open_period():
     X = np.array([[np.pi, 1.0], [-np.pi - 0.1, 2.0], [-1e-18, 3.0], [7.0, 4.0]])
-    wrapped = wrap(X, {0: (-np.pi, np.pi)})
+    wrapped = wrap_dims(X, {0: (-np.pi, np.pi)})
     np.testing.assert_allclose(wrapped[:, 0], [-np.pi, np.pi - 0.1, 0.0, 7.0 - 2 * np.pi], atol=1e-15)
     np.testing.assert_array_equal(wrapped[:, 1], X[:, 1])
-    assert np.all(wrap(np.array([[-1e-17]]), {0: (0.0, 1.0)}) < 1.0)
+    assert np.all(wrap_dims(np.array([[-1e-17]]), {0: (0.0, 1.0)}) < 1.0)
 
 
 @pytest.mark.parametrize("X, params, message", [
