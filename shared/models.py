@@ -37,7 +37,7 @@ from scipy.special import logsumexp
 
 from shared.density import SOLVERS, LPDensity, cv_kernel_bandwidth, log_gaussian_kernel_matrix, scott_bandwidth
 from shared.gait import HELP
-from shared.periodic import wrap_dims
+from shared.periodic import min_image, period_table, wrap_dims
 
 SCHEMA = "mimic.hybrid-model"
 SCHEMA_VERSION = 2
@@ -95,11 +95,6 @@ class KernelMixture:
 
     def logpdf(self, X: np.ndarray) -> np.ndarray:
         return logsumexp(self.log_terms(X), axis=1)
-
-
-def _min_image(diff: np.ndarray, periodic: Periodic) -> np.ndarray:
-    """Differences with their periodic dims at the nearest image, in [-P/2, P/2)."""
-    return wrap_dims(diff, {dim: (-(high - low) / 2, (high - low) / 2) for dim, (low, high) in periodic.items()})
 
 
 def _tile_periodic(periodic: Periodic, n_dims: int) -> dict[int, tuple[float, float]]:
@@ -186,7 +181,7 @@ class StateModel:
         d = self.n_dims_
         next_half, prev_half = mix.restrict(range(d)), mix.restrict(range(d, 2 * d))
         if self.moves_ == "displacement":
-            move = _min_image(next_half.centers - prev_half.centers, self.periodic_)
+            move = min_image(next_half.centers - prev_half.centers, period_table(self.periodic_, d)[0])
             next_half = KernelMixture(move, next_half.weights, next_half.bandwidth, next_half.periodic)
         return next_half, prev_half
 
@@ -214,7 +209,7 @@ class StateModel:
         ``x_next − x`` (periodic dims at their nearest image) with ``moves="displacement"``."""
         if self.moves_ == "absolute":
             return x_next
-        return _min_image(x_next - x, self.periodic_)
+        return min_image(x_next - x, period_table(self.periodic_, self.n_dims_)[0])
 
     def _halves(self, m: int) -> tuple[KernelMixture, KernelMixture]:
         self._mixture(m)  # a clear error for a mode without a state model
