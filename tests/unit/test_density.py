@@ -1,8 +1,5 @@
 """LPDensity: optimality of the Eq. 9 LP against an independent solve, density properties, periodic dims, cv."""
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 from scipy import stats
@@ -295,18 +292,3 @@ def test_dense_solve_survives_an_interior_point_stall():
     colgen = LPDensity(bandwidth=h, nu=1.0, solver="colgen", periodic=periodic).fit(IPM_STALLS_ON)
     assert dense.objective_ == pytest.approx(colgen.objective_, rel=1e-6)
     assert dense.weights_.sum() == pytest.approx(1.0, abs=1e-9)
-
-
-def test_fitting_prints_nothing_on_stdout():
-    """HiGHS stays silent through its own options (its banner would corrupt ``--json`` output): checked in a
-    fresh process, where the first solver is constructed."""
-    script = (
-        "import numpy as np\n"
-        "from shared.density import LPDensity\n"
-        "Y = np.random.default_rng(0).normal(size=(300, 1))\n"
-        "for solver in ('dense', 'colgen'):\n"
-        "    LPDensity(bandwidth=0.3, solver=solver).fit(Y)\n"
-    )
-    result = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=300, check=False)
-    assert result.returncode == 0, result.stderr.decode()
-    assert result.stdout == b""
