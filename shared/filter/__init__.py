@@ -34,7 +34,8 @@ Modules, one concept each:
 * ``kernels`` — the model's mixtures packed in flat arrays and the importance terms (numpy and numba);
 * ``proposals`` — the propagation strategies and their registry ``PROPOSALS``;
 * ``particle_filter`` — ``ParticleFilter`` (Algorithm 1) and ``Decision``;
-* ``periodic`` — wrapping and nearest images on periodic dimensions.
+
+wrapping and nearest images on periodic dimensions are ``shared.periodic``'s, as everywhere else.
 """
 
 from shared.filter.kernels import (
