@@ -35,14 +35,15 @@ import msgpack
 import numpy as np
 from scipy.special import logsumexp
 
-from shared.density import SOLVERS, LPDensity, cv_kernel_bandwidth, log_gaussian_kernel_matrix, scott_bandwidth, wrap
+from shared.density import SOLVERS, LPDensity, cv_kernel_bandwidth, log_gaussian_kernel_matrix, scott_bandwidth
+from shared.gait import HELP
+from shared.periodic import min_image, period_table, wrap_dims
 
 SCHEMA = "mimic.hybrid-model"
 SCHEMA_VERSION = 2
 #: versions ``HybridModel.from_bytes`` reads (1: "hyper" without periodic and initial_mode)
 READABLE_VERSIONS = (1, 2)
 DEFAULT_MAX_BLOB_BYTES = 64 * 1024 * 1024
-HELP_MODE = -1
 #: with bandwidth="cv", a density with fewer samples than this takes the width chosen on the pooled set
 MIN_CV_SAMPLES = 10
 #: estimators of the mode model's densities (HybridModel ``mode_density``)
@@ -96,11 +97,6 @@ class KernelMixture:
         return logsumexp(self.log_terms(X), axis=1)
 
 
-def _min_image(diff: np.ndarray, periodic: Periodic) -> np.ndarray:
-    """Differences with their periodic dims at the nearest image, in [-P/2, P/2)."""
-    return wrap(diff, {dim: (-(high - low) / 2, (high - low) / 2) for dim, (low, high) in periodic.items()})
-
-
 def _tile_periodic(periodic: Periodic, n_dims: int) -> dict[int, tuple[float, float]]:
     """Periodic dims of the joint (x', x): each state dim appears twice."""
     joint = {}
@@ -119,7 +115,7 @@ def _fit_mixture(Y: np.ndarray, bandwidth, nu: float, solver: str, periodic: Per
         if isinstance(bandwidth, str):
             bandwidth = cv_kernel_bandwidth(Y, dict(periodic) or None)
         h = np.broadcast_to(np.asarray(bandwidth, dtype=float), (Y.shape[1],)).copy()
-        mixture = KernelMixture(wrap(Y, periodic), np.full(len(Y), 1.0 / len(Y)), h, dict(periodic))
+        mixture = KernelMixture(wrap_dims(Y, periodic), np.full(len(Y), 1.0 / len(Y)), h, dict(periodic))
         sigma, objective = (None, None) if estimator == "kernel" else (0.0, 0.0)
     else:
         density = LPDensity(bandwidth=bandwidth, nu=nu, solver=solver, periodic=dict(periodic) or None).fit(Y)
@@ -185,7 +181,7 @@ class StateModel:
         d = self.n_dims_
         next_half, prev_half = mix.restrict(range(d)), mix.restrict(range(d, 2 * d))
         if self.moves_ == "displacement":
-            move = _min_image(next_half.centers - prev_half.centers, self.periodic_)
+            move = min_image(next_half.centers - prev_half.centers, period_table(self.periodic_, d)[0])
             next_half = KernelMixture(move, next_half.weights, next_half.bandwidth, next_half.periodic)
         return next_half, prev_half
 
@@ -213,7 +209,7 @@ class StateModel:
         ``x_next − x`` (periodic dims at their nearest image) with ``moves="displacement"``."""
         if self.moves_ == "absolute":
             return x_next
-        return _min_image(x_next - x, self.periodic_)
+        return min_image(x_next - x, period_table(self.periodic_, self.n_dims_)[0])
 
     def _halves(self, m: int) -> tuple[KernelMixture, KernelMixture]:
         self._mixture(m)  # a clear error for a mode without a state model
@@ -265,7 +261,7 @@ class StateModel:
             picks = picks_of(int(mode), X[rows], uniforms[rows])
             start = X[rows] if self.moves_ == "displacement" else 0.0
             out[rows] = start + next_half.centers[picks] + next_half.bandwidth * noise[rows]
-        return wrap(out, self.periodic_)
+        return wrap_dims(out, self.periodic_)
 
 
 class ModeModel:
@@ -444,9 +440,9 @@ def check_params(params: Mapping) -> dict:
     initial_mode = params["initial_mode"]
     if initial_mode is not None and (
         isinstance(initial_mode, (bool, np.bool_)) or not isinstance(initial_mode, (int, np.integer))
-        or initial_mode == HELP_MODE
+        or initial_mode == HELP
     ):
-        raise ValueError(f"initial_mode must be None or a mode code (an integer other than {HELP_MODE}), "
+        raise ValueError(f"initial_mode must be None or a mode code (an integer other than {HELP}), "
                          f"got {initial_mode!r}")
     return {
         "bandwidth": bandwidth,
@@ -698,8 +694,8 @@ class HybridModel:
         labels = seen if modes is None else [int(m) for m in modes]
         if len(set(labels)) != len(labels):
             raise ValueError(f"modes must be distinct, got {labels}")
-        if HELP_MODE in labels:
-            raise ValueError(f"mode {HELP_MODE} is reserved for 'call for help' and cannot be learned")
+        if HELP in labels:
+            raise ValueError(f"mode {HELP} is reserved for 'call for help' and cannot be learned")
         unknown = sorted(set(seen) - set(labels))
         if unknown:
             raise ValueError(f"demonstrations use mode labels {unknown} that are not in modes={labels}")
@@ -809,8 +805,8 @@ class HybridModel:
         params = decode_params(hyper)
         periodic = params["periodic"] or {}
         modes = [_mode_code(m, "modes") for m in payload["modes"]]
-        if len(set(modes)) != len(modes) or HELP_MODE in modes:
-            raise ValueError(f"modes must be distinct mode codes other than {HELP_MODE}, got {modes}")
+        if len(set(modes)) != len(modes) or HELP in modes:
+            raise ValueError(f"modes must be distinct mode codes other than {HELP}, got {modes}")
         state = {}
         for m, raw in payload["state"]:
             m = _mode_code(m, "state model mode")

@@ -21,20 +21,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from services.plant.sim import OUTCOMES, HexapodSim, rollout
+from services.plant.sim import HexapodSim, rollout
 from services.policy.policies import BayesConfig, PolicyDecision, TrainedPolicies
 from shared import gait
 from shared.bundle import fit_bundle
 from shared.course import Course, StartRegion
+from shared.messages import OUTCOME_COLUMNS, OUTCOMES
 from shared.operator import ExpertOperator
+from shared.periodic import wrap_angle
 from shared.training import resolve_params
 
 #: the seed streams drawn from ``--seed``: demonstrations and trial starts never share one
 DEMO_STREAM, START_STREAM, TRIAL_STREAM = 0, 1, 2
 #: a trial start closer than this (m, m, rad) on every axis to a demonstration's start is drawn again
 SAME_START = (0.005, 0.005, 0.01)
-#: Table 1's row labels of the outcomes
-OUTCOME_COLUMNS = {"goal": "success", "collision": "collision", "help": "help", "timeout": "timeout"}
 
 
 @dataclass
@@ -122,7 +122,7 @@ def trial_starts(course: Course, n: int, seed: int, avoid: Sequence[Sequence[flo
     while len(starts) < n:
         pose = region.sample(rng)
         delta = np.abs(avoid - pose)
-        delta[:, 2] = np.abs(gait.wrap_angle(delta[:, 2]))
+        delta[:, 2] = np.abs(wrap_angle(delta[:, 2]))
         if np.any(np.all(delta < SAME_START, axis=1)) or float(course.clearance(pose, "high")) <= 0.0:
             continue
         starts.append(tuple(float(v) for v in pose))

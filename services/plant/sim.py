@@ -33,9 +33,10 @@ import pymunk
 from services.courses import load_course
 from shared import gait
 from shared.course import Course, footprint, points_in_polygon, triangulate
-from shared.gait import GaitParams, wrap_angle
+from shared.gait import GaitParams
+from shared.messages import OUTCOMES
+from shared.periodic import wrap_angle
 
-OUTCOMES = ("goal", "collision", "help", "timeout")
 
 # ShapeFilter categories: the robot is in exactly one of the first two, set by its gait height.
 _CAT_ROBOT_HIGH, _CAT_ROBOT_LOW, _CAT_SOLID, _CAT_OVERHEAD = 0b0001, 0b0010, 0b0100, 0b1000

@@ -34,7 +34,8 @@ Modules, one concept each:
 * ``kernels`` — the model's mixtures packed in flat arrays and the importance terms (numpy and numba);
 * ``proposals`` — the propagation strategies and their registry ``PROPOSALS``;
 * ``particle_filter`` — ``ParticleFilter`` (Algorithm 1) and ``Decision``;
-* ``periodic`` — wrapping and nearest images on periodic dimensions.
+
+wrapping and nearest images on periodic dimensions are ``shared.periodic``'s, as everywhere else.
 """
 
 from shared.filter.kernels import (
@@ -62,13 +63,11 @@ from shared.filter.proposals import (
     SampleProposal,
 )
 from shared.filter.resampling import low_variance_indices, low_variance_resample
-from shared.models import HELP_MODE
 
 # the underscored names are the importance kernels' internals, exported for their tests and bench/filter.py
 __all__ = [
     "BACKENDS",
     "CANDIDATE_MODES",
-    "HELP_MODE",
     "K1_RELATIVE_CUT",
     "PROPAGATIONS",
     "PROPOSALS",

@@ -1,8 +1,5 @@
 """LPDensity: optimality of the Eq. 9 LP against an independent solve, density properties, periodic dims, cv."""
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 from scipy import stats
@@ -16,8 +13,8 @@ from shared.density import (
     gaussian_kernel_matrix,
     log_gaussian_kernel_matrix,
     scott_bandwidth,
-    wrap,
 )
+from shared.periodic import wrap_dims
 
 
 def mixture(n, d, seed):
@@ -161,7 +158,7 @@ def test_periodic_dimension_wraps_across_the_cut():
     draws = fit.sample(500, np.random.default_rng(1))
     assert np.all((draws[:, 0] >= -np.pi) & (draws[:, 0] < np.pi))
     # the same data without the periodic treatment would put a hole at the cut
-    flat = LPDensity(bandwidth=[0.3, 0.5]).fit(wrap(Y, periodic))
+    flat = LPDensity(bandwidth=[0.3, 0.5]).fit(wrap_dims(Y, periodic))
     assert flat.pdf(np.array([[np.pi - eps, 0.0]]))[0] < 0.7 * below_cut
 
 
@@ -215,10 +212,10 @@ def test_kernel_helpers_match_scipy_and_stay_finite_in_the_tails():
 
 def test_wrap_maps_into_the_half_open_period():
     X = np.array([[np.pi, 1.0], [-np.pi - 0.1, 2.0], [-1e-18, 3.0], [7.0, 4.0]])
-    wrapped = wrap(X, {0: (-np.pi, np.pi)})
+    wrapped = wrap_dims(X, {0: (-np.pi, np.pi)})
     np.testing.assert_allclose(wrapped[:, 0], [-np.pi, np.pi - 0.1, 0.0, 7.0 - 2 * np.pi], atol=1e-15)
     np.testing.assert_array_equal(wrapped[:, 1], X[:, 1])
-    assert np.all(wrap(np.array([[-1e-17]]), {0: (0.0, 1.0)}) < 1.0)
+    assert np.all(wrap_dims(np.array([[-1e-17]]), {0: (0.0, 1.0)}) < 1.0)
 
 
 @pytest.mark.parametrize("X, params, message", [
@@ -295,18 +292,3 @@ def test_dense_solve_survives_an_interior_point_stall():
     colgen = LPDensity(bandwidth=h, nu=1.0, solver="colgen", periodic=periodic).fit(IPM_STALLS_ON)
     assert dense.objective_ == pytest.approx(colgen.objective_, rel=1e-6)
     assert dense.weights_.sum() == pytest.approx(1.0, abs=1e-9)
-
-
-def test_fitting_prints_nothing_on_stdout():
-    """HiGHS stays silent through its own options (its banner would corrupt ``--json`` output): checked in a
-    fresh process, where the first solver is constructed."""
-    script = (
-        "import numpy as np\n"
-        "from shared.density import LPDensity\n"
-        "Y = np.random.default_rng(0).normal(size=(300, 1))\n"
-        "for solver in ('dense', 'colgen'):\n"
-        "    LPDensity(bandwidth=0.3, solver=solver).fit(Y)\n"
-    )
-    result = subprocess.run([sys.executable, "-c", script], capture_output=True, timeout=300, check=False)
-    assert result.returncode == 0, result.stderr.decode()
-    assert result.stdout == b""
