@@ -51,7 +51,7 @@ from services.launcher import Supervisor, free_port, spawn
 from services.policy.policies import POLICY_KINDS, BayesConfig
 from services.security.local import LocalSecrets
 from services.zenoh_util import query_json
-from shared import fleet, keys
+from shared import fleet, keys, messages
 
 #: the robot id the router's group announces itself under
 ROUTER_GROUP = "fleet-router"
@@ -215,7 +215,7 @@ def _summary(phase: Phase, robots: list[str]) -> dict:
                     first_after_kill[robot] = min(first_after_kill.get(robot, np.inf), command.stamp)
             decisions += len(answered)
     ended = [kind for kinds in outcomes.values() for kind in kinds]
-    counts = {"success": ended.count("goal"), **{kind: ended.count(kind) for kind in ("collision", "help", "timeout")}}
+    counts = {column: ended.count(outcome) for outcome, column in messages.OUTCOME_COLUMNS.items()}
     shares = fleet.shares(robots, phase.workers)
     reassigned, waits = None, {}
     if phase.killed is not None:
