@@ -35,6 +35,18 @@ OBSERVED = {
 }
 
 
+def decode_observed(tag: str, key: str, payload: bytes, rejects: RejectCounter, received: Counter) -> object | None:
+    """One sample an observer received under ``tag`` of ``OBSERVED``, decoded and counted in ``received``; a
+    malformed one is counted in ``rejects`` and gives None."""
+    try:
+        message = messages.decode_on(key, payload, OBSERVED[tag][1])
+    except messages.MessageError as error:
+        rejects.reject(key, error)
+        return None
+    received[tag] += 1
+    return message
+
+
 def parse_endpoints(text: str | list[str]) -> list[str]:
     """``"tcp/127.0.0.1:7447, tcp/127.0.0.1:7448"`` -> list of endpoints; ``ValueError`` on a bad one."""
     items = text if isinstance(text, list) else text.split(",")

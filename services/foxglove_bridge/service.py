@@ -26,7 +26,7 @@ import zenoh
 
 from services import foxglove
 from services.courses import shipped_course
-from services.zenoh_util import Inbox, OBSERVED, RejectCounter
+from services.zenoh_util import Inbox, OBSERVED, decode_observed, RejectCounter
 from shared import messages
 
 DEFAULT_PORT = 8765
@@ -57,12 +57,9 @@ class FoxgloveBridge:
 
     def handle(self, tag: str, key: str, payload: bytes, received_ns: int) -> None:
         """Send one bus sample received on ``key``, and its Foxglove views."""
-        try:
-            message = messages.decode_on(key, payload, OBSERVED[tag][1])
-        except messages.MessageError as error:
-            self.rejects.reject(key, error)
+        message = decode_observed(tag, key, payload, self.rejects, self.received)
+        if message is None:
             return
-        self.received[tag] += 1
         self._send(key, foxglove.bus_schema_name(type(message)), messages.to_json(message).encode(), received_ns)
         if isinstance(message, messages.Event) and message.kind == "reset":
             course = shipped_course(str(message.detail.get("course", "")))

@@ -35,8 +35,8 @@ from fastapi.responses import HTMLResponse, StreamingResponse
 from services.courses import default_names, load_course, shipped_course
 from services.security.auth import BusAuth
 from services.view.state import ViewState
-from services.zenoh_util import Inbox, OBSERVED, RejectCounter, client_config
-from shared import keys, messages
+from services.zenoh_util import Inbox, OBSERVED, decode_observed, RejectCounter, client_config
+from shared import keys
 from shared.course import Course
 
 #: seconds between two updates of a page
@@ -69,12 +69,9 @@ class LiveView:
         self.bus_live = False
 
     def handle(self, tag: str, key: str, payload: bytes) -> None:
-        try:
-            message = messages.decode_on(key, payload, OBSERVED[tag][1])
-        except messages.MessageError as error:
-            self.rejects.reject(key, error)
+        message = decode_observed(tag, key, payload, self.rejects, self.received)
+        if message is None:
             return
-        self.received[tag] += 1
         with self.lock:
             getattr(self.state, f"on_{'command' if tag == 'cmd' else tag}")(message)
 
