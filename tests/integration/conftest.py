@@ -9,12 +9,20 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 import zenoh
 
+from services.clients.trainer import TrainerClient
+from services.courses import load_course
+from services.experiment import offline
+from services.experiment.runner import stack_robots
 from services.launcher import Supervisor, alive_services, free_port
+from services.security.local import SECRETS_SUBDIR, LocalSecrets
 from services.zenoh_util import client_config, query_json
 from shared import keys, messages
+
+from ._trainer_fixtures import wait_for_port, write_demo
 
 ROBOT = "hex1"
 
@@ -184,3 +192,23 @@ def next_event(subscriber: zenoh.Subscriber, kinds: set[str], timeout: float) ->
             return event
     pytest.fail(f"no event of kind {sorted(kinds)} within {timeout} s")
 
+@pytest.fixture
+def trained(tmp_path):
+    """A router and a trainer (not restarted: the tests do that) on a secured bus, with a model fitted by the
+    trainer on three expert demonstrations of the default course written as recordings."""
+    data = tmp_path / "data"
+    secrets = LocalSecrets.create(data / SECRETS_SUBDIR, robots=stack_robots("hex1"))  # as `mimic up` makes them
+    for i, (Z, C) in enumerate(offline.expert_demonstrations(load_course("default"), n=3, seed=0).pairs):
+        write_demo(data, np.asarray(Z), np.asarray(C)[:-1], episode=i, course="default", seed=i)
+    endpoint, port = f"tcp/127.0.0.1:{free_port()}", free_port()
+    with Supervisor(endpoint, "hex1", data, extra_env={"MIMIC_PORT": str(port)}, echo=False,
+                    secrets=secrets) as group:
+        group.start(["router"])
+        group.wait_alive(30)
+        group.start(["trainer"])
+        group.wait_alive(60)
+        wait_for_port(port)
+        url = f"http://127.0.0.1:{port}"
+        with TrainerClient(url, token=secrets.trainer_token) as trainer:
+            model_id = trainer.train({})
+        yield group, data, url, model_id

@@ -5,6 +5,9 @@ import subprocess
 
 import pytest
 
+from services.courses import load_course
+from services.experiment import offline
+
 
 @pytest.fixture(autouse=True)
 def no_processes(monkeypatch):
@@ -16,3 +19,15 @@ def no_processes(monkeypatch):
     for name in ("fork", "posix_spawn", "posix_spawnp"):
         if hasattr(os, name):
             monkeypatch.setattr(os, name, refuse)
+
+
+@pytest.fixture(scope="module")
+def course():
+    """The default course (a module may define its own)."""
+    return load_course("default")
+
+
+@pytest.fixture(scope="module")
+def demos(course):
+    """Three expert demonstrations of ``course``."""
+    return offline.expert_demonstrations(course, n=3, seed=0)

@@ -7,7 +7,6 @@ import logging
 import numpy as np
 import pytest
 
-from services.courses import load_course
 from services.experiment import offline
 from services.policy.policies import BayesConfig
 from services.policy.service import PolicyService, unfit_reason
@@ -16,16 +15,6 @@ from shared import gait, messages, training
 from shared.bundle import fit_bundle
 
 ROBOT = "hex9"
-
-
-@pytest.fixture(scope="module")
-def course():
-    return load_course("default")
-
-
-@pytest.fixture(scope="module")
-def demos(course):
-    return offline.expert_demonstrations(course, n=3, seed=0)
 
 
 @pytest.fixture(scope="module")

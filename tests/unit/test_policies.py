@@ -22,16 +22,6 @@ FAR_AWAY = (3.9, 2.9, np.pi / 2)  # a corner of the pump hall no demonstration c
 
 
 @pytest.fixture(scope="module")
-def course():
-    return load_course("default")
-
-
-@pytest.fixture(scope="module")
-def demos(course):
-    return offline.expert_demonstrations(course, n=3, seed=0)
-
-
-@pytest.fixture(scope="module")
 def policies(demos):
     return offline.train(demos.pairs)
 
