@@ -12,7 +12,6 @@ server survived.
 from __future__ import annotations
 
 import argparse
-import signal
 import subprocess
 import sys
 import tempfile
@@ -26,6 +25,7 @@ from hypothesis import HealthCheck, given, seed, settings
 from hypothesis.errors import Unsatisfiable
 from schemathesis import GenerationMode
 
+from services.launcher import interrupt
 from tests.integration._trainer_fixtures import free_port, synthetic_demo, wait_for_port, write_demo
 
 
@@ -81,12 +81,7 @@ def main(argv: list[str] | None = None) -> int:
             alive = server.poll() is None
             jobs = httpx.get(f"{base_url}/v1/training-jobs", timeout=30).json()["data"]
         finally:
-            server.send_signal(signal.SIGINT)
-            try:
-                server.wait(30)
-            except subprocess.TimeoutExpired:
-                server.kill()
-                server.wait()
+            interrupt([server], 30)
         tracebacks = log_path.read_text().count("Traceback")
     server_errors = sum(n for code, n in total.items() if code >= 500)
     print(f"requests: {sum(total.values())}  server errors (5xx): {server_errors}  (target: 0)")

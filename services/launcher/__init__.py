@@ -328,20 +328,25 @@ class Supervisor:
             self._monitor = None
         services = [child for name, child in self.children.items() if name != "router"]
         for wave in (services, [self.children["router"]] if "router" in self.children else []):
-            for child in wave:
-                if child.poll() is None:
-                    child.send_signal(signal.SIGINT)
-            deadline = time.monotonic() + grace
-            for child in wave:
-                try:
-                    child.wait(max(deadline - time.monotonic(), 0.0))
-                except subprocess.TimeoutExpired:
-                    child.kill()
-                    child.wait()
+            interrupt(wave, grace)
         for pump in self._pumps:
             pump.join(timeout=1.0)
         self.children.clear()
         self._pumps.clear()
+
+
+def interrupt(processes: list[subprocess.Popen], grace: float) -> None:
+    """SIGINT every process still running, at once, and SIGKILL whoever still runs ``grace`` seconds later."""
+    for process in processes:
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + grace
+    for process in processes:
+        try:
+            process.wait(max(deadline - time.monotonic(), 0.0))
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
 
 
 def answers(url: str) -> bool:

@@ -51,8 +51,12 @@ def course_named(default_course: str, name: str) -> Course | None:
     """The course a robot's reset names: a shipped one, or the view's own ``--course`` (a course file given to the
     view is opened; a path that arrives over the bus is not)."""
     if name in default_names(default_course):
-        return load_course(default_course)
+        return _own_course(default_course)
     return shipped_course(name)
+
+
+#: the view's own ``--course``, read once (only that one setting is cached: names from the bus are not)
+_own_course = functools.cache(load_course)
 
 
 class LiveView:

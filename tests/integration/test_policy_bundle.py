@@ -6,14 +6,13 @@ from __future__ import annotations
 
 import contextlib
 import os
-import signal
 import subprocess
 import sys
 
 from services.clients.bus import run_episode, serve_bundle
 from services.courses import load_course
 from services.experiment import offline
-from services.launcher import Supervisor, alive_services
+from services.launcher import Supervisor, alive_services, interrupt
 from services.security.signing import MAX_SIGNED_BYTES
 from shared import keys, messages
 from shared.messages import MAX_MESSAGE_BYTES
@@ -43,12 +42,7 @@ def _policy_in(workdir, endpoint: str, log_path):
         try:
             yield child
         finally:
-            child.send_signal(signal.SIGINT)
-            try:
-                child.wait(10)
-            except subprocess.TimeoutExpired:
-                child.kill()
-                child.wait()
+            interrupt([child], 10)
 
 
 def test_a_policy_with_nothing_but_the_bus_drives_every_kind_from_a_bundle(stack, bus, tmp_path_factory):

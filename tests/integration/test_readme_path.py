@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import signal
 import subprocess
 import sys
 import time
@@ -16,7 +15,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from services.launcher import free_port
+from services.launcher import free_port, interrupt
 from services.security.local import SECRETS_SUBDIR
 
 from .conftest import wait_for
@@ -44,13 +43,7 @@ def mimic_up(data: Path, *extra: str, cwd: Path = REPO):
         assert process.poll() is None, log.read_text()
         yield endpoint, f"http://127.0.0.1:{port}"
     finally:
-        if process.poll() is None:
-            process.send_signal(signal.SIGINT)
-            try:
-                process.wait(30)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
+        interrupt([process], 30)
 
 
 def record(data: Path, endpoint: str, *extra: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
