@@ -75,8 +75,6 @@ MODEL_QUERY_PERIOD = 2.0
 COURSE_QUERY_TIMEOUT = 1.0
 #: payload bytes the inbox may hold: a few of the largest bundles besides the bus messages
 INBOX_BYTES = 4 * MAX_SIGNED_BYTES
-#: what a plant's pose measures: x, y, θ
-POSE_DIMS = 3
 #: refused model ids remembered (and their reasons), so a refused model sent again is not loaded again
 MAX_REFUSED_MODELS = 64
 
@@ -86,8 +84,8 @@ def unfit_reason(bundle: ModelBundle, course: Course | None) -> str | None:
     or its modes have no gait of a height the course's route needs (a model that knows only the high gait can never
     pass under an overhead obstacle the route ducks under)."""
     n_dims = int(bundle.model.n_dims_)
-    if n_dims != POSE_DIMS:
-        return f"the model has {n_dims} state dimensions, the plant's poses carry {POSE_DIMS} (x, y, theta)"
+    if n_dims != gait.STATE_DIMS:
+        return f"the model has {n_dims} state dimensions, the plant's poses carry {gait.STATE_DIMS} (x, y, theta)"
     if course is None:
         return None
     modes = [int(m) for m in bundle.model.modes_]
