@@ -1,0 +1,53 @@
+"""The decisions of today's policies equal the ones recorded before the policy core moved (tests/data/replay/).
+
+Each recorded trial is replayed input by input through a fresh policy of its kind from the recorded bundle; every
+decision (mode, help reason, majority share, mode probabilities) must be the recorded one. The data was written by
+``tests/data/replay/record.py`` on main 3fe4ccf.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import msgpack
+import pytest
+
+from services.courses import load_course
+from services.policy.policies import TrainedPolicies
+from shared.bundle import ModelBundle
+
+REPLAY = Path(__file__).resolve().parents[1] / "data" / "replay"
+ROOT = Path(__file__).resolve().parents[2]
+SCENARIOS = sorted(path.stem for path in REPLAY.glob("*.msgpack"))
+
+
+def _load(name: str) -> dict:
+    return msgpack.unpackb((REPLAY / f"{name}.msgpack").read_bytes(), raw=False, strict_map_key=False)
+
+
+def _course(name: str):
+    return load_course(ROOT / name if name.endswith(".toml") else name)
+
+
+def test_every_scenario_is_there():
+    assert len(SCENARIOS) >= 8
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_replayed_decisions_equal_the_recorded_ones(name):
+    data = _load(name)
+    course = _course(data["course"])
+    policies = TrainedPolicies(ModelBundle.from_bytes(data["bundle"]))
+    for number, trial in enumerate(data["trials"]):
+        policy = policies.make(trial["policy"])
+        replayed = []
+        for step, pose in enumerate(trial["inputs"]):
+            if step == 0:
+                policy.reset(pose, data["initial_mode"], seed=trial["seed"], course=course)
+                decision = policy.act(pose)
+            else:
+                decision = policy.act(pose, lag=trial["lag"])
+            replayed.append([decision.mode, decision.help_reason, decision.majority,
+                             sorted(decision.probabilities.items())])
+        recorded = [[m, r, share, [tuple(p) for p in probs]] for m, r, share, probs in trial["decisions"]]
+        assert replayed == recorded, f"{name} trial {number} ({trial['policy']}, seed {trial['seed']}) differs"
