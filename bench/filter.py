@@ -20,6 +20,7 @@ import time
 import numpy as np
 
 from shared.filter import (
+    ALGORITHM_1,
     GaussianMeasurement,
     ParticleFilter,
     _log_mode_term_numba,
@@ -111,8 +112,7 @@ def _trajectory(n_steps: int, rng) -> np.ndarray:
 
 def _filter(model, n_particles, backend="numba", seed=0) -> ParticleFilter:
     meas = GaussianMeasurement(std=[0.02, 0.02, 0.05], outlier_weight=0.0, periodic={2: YAW})
-    return ParticleFilter(model, meas, n_particles=n_particles, n_candidates=32, propagation="importance",
-                          backend=backend, rng=seed)
+    return ParticleFilter(model, meas, ALGORITHM_1.replace(n_particles=n_particles, n_candidates=32, propagation="importance", backend=backend), rng=seed)
 
 
 def step_times(model, n_particles, n_steps, backend="numba") -> tuple[np.ndarray, np.ndarray]:

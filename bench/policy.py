@@ -3,15 +3,15 @@
     python -m bench.policy [--course default] [--seed 0] [--repeats 5] [--json]
 
 Set-up: the default training preset ("hexapod", shared/training.py) on 10 expert demonstrations of the course and
-``BayesConfig()`` (300 particles, "sample" propagation). Each repeat replays the measured poses of the first
+``BayesConfig()`` (its ``FilterConfig()``: 300 particles, "sample" propagation). Each repeat replays the measured poses of the first
 demonstration through a fresh policy and times every ``act``; the rows take turns, one replay each, so a busy spell
 of the machine slows them alike. Rows, all in the same run:
 
 * ``current``: the preset and config as they are (moves applied where the robot is, the coverage fail-safe and
   the step guard on the course's map on);
 * ``without_coverage``: the same, the coverage fail-safe switched off (``coverage_help=False``): what it costs;
-* ``without_lookahead``: the same, the guard's look one step ahead switched off (``guard_lookahead=False``);
-* ``without_guard``: the same, the step guard switched off (``guard_sigmas=None``): what the guard costs;
+* ``without_lookahead``: the same, the guard's look one step ahead switched off (``GuardConfig.lookahead=False``);
+* ``without_guard``: the same, the step guard switched off (``BayesConfig.guard=None``): what the guard costs;
 * ``baseline``: absolute moves (``state_moves="absolute"``), no fail-safe and no guard: the decision as it was
   before the fail-safe work (its known-command re-propagation cannot be switched off and is in every row);
 * ``lp_mode``: the paper's Eq. 9 mode densities instead of a kernel on every decision pose.
@@ -29,14 +29,14 @@ import numpy as np
 
 from services.courses import load_course
 from services.experiment import offline
-from services.policy.policies import BayesConfig
+from shared.policy import BayesConfig
 
 ROWS = {
     "current": ({}, {}),
     "without_coverage": ({}, {"coverage_help": False}),
-    "without_lookahead": ({}, {"guard_lookahead": False}),
-    "without_guard": ({}, {"guard_sigmas": None}),
-    "baseline": ({"state_moves": "absolute"}, {"coverage_help": False, "guard_sigmas": None}),
+    "without_lookahead": ({}, {"guard": {"lookahead": False}}),
+    "without_guard": ({}, {"guard": None}),
+    "baseline": ({"state_moves": "absolute"}, {"coverage_help": False, "guard": None}),
     "lp_mode": ({"mode_density": "lp"}, {}),
 }
 
@@ -64,7 +64,7 @@ def main() -> None:
     course = load_course(args.course)
     demos = offline.expert_demonstrations(course, n=10, seed=args.seed)
     poses = demos.pairs[0][0]
-    trained = {name: offline.train(demos.pairs, config=BayesConfig(**config), training=training)
+    trained = {name: offline.train(demos.pairs, config=BayesConfig.from_dict(config), training=training)
                for name, (training, config) in ROWS.items()}
     times: dict[str, list[float]] = {name: [] for name in ROWS}
     for repeat in range(args.repeats):  # the rows take turns, so a busy spell of the machine slows them all alike

@@ -4,7 +4,7 @@
 
 Set-up, per size: that many expert demonstrations of the course (``offline.expert_demonstrations``), the default
 training preset (``offline.train``: a kernel on every decision pose, so the mode model grows with the data) and
-``BayesConfig()`` (300 particles, "sample" propagation). Each repeat replays the measured poses of the first
+``BayesConfig()`` (its ``FilterConfig()``: 300 particles, "sample" propagation). Each repeat replays the measured poses of the first
 demonstration through a fresh policy, whose filter sums its kernels within ``TRUNCATION_WIDTHS`` of each
 particle (shared/filter/kernels.py), and through a twin whose filter sums every kernel (``truncation=None``).
 Before each pose the twin takes the policy's particles, modes and random stream, so both decide on the same
@@ -26,14 +26,14 @@ import numpy as np
 
 from services.courses import load_course
 from services.experiment import offline
-from services.policy.policies import BayesPolicy
+from shared.policy import BayesPolicy
 
 
 def exact_twin(policy: BayesPolicy, pose, initial_mode: int, seed: int) -> BayesPolicy:
     """A policy like ``policy`` (not yet reset) whose filter sums every kernel, reset as ``policy`` is."""
     twin = BayesPolicy(policy.model, policy.config, policy.coverage)
     twin.reset(pose, initial_mode, seed=seed)
-    twin.filter_.truncation = None
+    twin.filter_.config = twin.filter_.config.replace(truncation=None)
     twin.filter_.reset(pose, initial_mode)
     return twin
 

@@ -1,7 +1,7 @@
 """The commanded step against the course map: the fail-safe that sees walls.
 
-    from shared.guard import StepGuard, step_is_safe
-    guard = StepGuard(course, sigmas=1.75)   # one per episode (BayesConfig.guard_sigmas)
+    from shared.guard import GuardConfig, StepGuard, step_is_safe
+    guard = StepGuard(course, sigmas=1.75)   # one per episode (GuardConfig.sigmas, in BayesConfig.guard)
     guard.observe(before, mode, after)       # a measured step: how far the robot strayed from its nominal step
     guard.margin_                            # metres a step must keep from obstacles, from the steps seen so far
     guard.is_safe(pose, mode, height)        # the step of ``mode`` from ``pose`` keeps the margin
@@ -44,12 +44,49 @@ calls for help rather than walk blind along a wall.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from shared import gait
 from shared.course import Course
 from shared.periodic import wrap_angle
+
+
+def _check_in(name: str, value, low: float, high: float, optional: bool = False) -> None:
+    """A number (not a bool) in [low, high], or None when ``optional``; else a ValueError naming the setting."""
+    if optional and value is None:
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
+        either = "None or " if optional else ""
+        raise ValueError(f"{name} must be {either}a number in [{low:g}, {high:g}], got {value!r}")
+
+
+@dataclass(frozen=True)
+class GuardConfig:
+    """How the Bayesian policy uses the step guard (shared/policy/bayes.py).
+
+    sigmas    -- standard deviations of the measured step error a commanded step keeps from obstacles
+    fallback  -- when the guard refuses the likeliest mode, it takes the likeliest other mode whose step it passes
+                 and that holds at least this share of the particles, before it calls for help; None: it calls
+                 for help at once
+    unheld    -- when no mode the particles hold passes (and ``fallback`` is not None), it takes the walking mode
+                 nearest the likeliest one whose step it passes (``gait.nearest_modes``) before it calls for help
+    lookahead -- a step passes only if some step from where it ends passes too; the guard tries every candidate
+                 so, and only when none leaves a step open, the first that passes alone
+    """
+
+    sigmas: float = 1.75
+    fallback: float | None = 0.0
+    unheld: bool = True
+    lookahead: bool = True
+
+    def __post_init__(self) -> None:
+        _check_in("sigmas", self.sigmas, 0.0, 10.0)
+        _check_in("fallback", self.fallback, 0.0, 1.0, optional=True)
+        for name in ("unheld", "lookahead"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
 
 
 def step_is_safe(clearance, mode: int, height: str, margin: float, backing_away: bool = False) -> bool:

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from shared import training
-from shared.filter import GaussianMeasurement, ParticleFilter
+from shared.filter import ALGORITHM_1, GaussianMeasurement, ParticleFilter
 from shared.models import HybridModel
 
 FAST = 1
@@ -220,7 +220,7 @@ class PipeSetup:
 
     n_demos, n_steps -- demonstrations, and poses in each (and steps of the imitation run)
     training         -- overrides of the "paper" training preset (``shared.training``): HybridModel parameters
-    filter           -- ``ParticleFilter`` keyword arguments on top of its defaults
+    filter           -- ``FilterConfig`` settings on top of ``ALGORITHM_1`` (the filter as the paper writes it)
     sensor           -- ``GaussianMeasurement`` keyword arguments the readings are drawn with; None: the true
                         position. The filter's measurement model is always ``GaussianMeasurement()``, the
                         authors' model.
@@ -259,7 +259,7 @@ _PRESETS = {
     AUTHORS: PipeSetup(
         training={"bandwidth": 0.0005**0.5, "nu": 0.01, "solver": "interior"},
         filter={"n_particles": 50, **_AUTHORS_CANDIDATES, "propagation": "importance", "candidate_modes": "uniform",
-                "init_spread": 1.0, "known_commands": "label"},
+                "init_spread": 1.0, "executed_mode": "relabel"},
         sensor=None,
     ),
 }
@@ -294,7 +294,7 @@ def run_experiment(setup: PipeSetup, points: Sequence[float] = DEFAULT_POINTS, s
     start = time.perf_counter()
     model = training.build_model(training.resolve_params(setup.training, preset=training.PAPER)).fit(demos)
     fit_seconds = time.perf_counter() - start
-    particle_filter = ParticleFilter(model, GaussianMeasurement(), **setup.filter, rng=seed)
+    particle_filter = ParticleFilter(model, GaussianMeasurement(), ALGORITHM_1.replace(**setup.filter), rng=seed)
     sensor = None if setup.sensor is None else GaussianMeasurement(**setup.sensor)
     run = imitate(particle_filter, rule, robot, sensor, setup.n_steps, rng)
     return PipeExperiment(demos, model, particle_filter, run, fit_seconds)

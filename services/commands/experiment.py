@@ -16,7 +16,7 @@ import argparse
 import os
 from pathlib import Path
 
-#: ``services.policy.policies.POLICY_KINDS`` spelled out: importing it takes a second every command line would pay
+#: ``shared.policy.POLICY_KINDS`` spelled out: importing it takes a second every command line would pay
 KINDS = ("bayes", "knn", "gmm", "bc")
 
 
@@ -94,7 +94,7 @@ def add_trial_arguments(parser: argparse.ArgumentParser, out: str, course_defaul
     parser.add_argument("--out", type=Path, default=Path(out), help="figures and result.json (default: %(default)s)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     parser.add_argument("--bayes-config", type=json_object, default={}, metavar="JSON",
-                        help='BayesConfig overrides for the policy, e.g. \'{"n_particles": 400}\'')
+                        help='BayesConfig overrides for the policy, e.g. \'{"filter": {"n_particles": 400}}\'')
     parser.add_argument("--verbose", action="store_true", help="copy the services' logs to stderr")
 
 

@@ -12,7 +12,7 @@ import argparse
 import json
 from pathlib import Path
 
-#: option -> its ``ParticleFilter`` keyword in the set-up; an option left out (None) keeps the preset's value
+#: option -> its ``FilterConfig`` setting in the set-up; an option left out (None) keeps the preset's value
 _FILTER_OPTIONS = {"particles": "n_particles", "candidates": "n_candidates", "radius": "radius",
                    "propagation": "propagation", "candidate_modes": "candidate_modes"}
 
@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
         "fit_seconds": experiment.fit_seconds,
         "step_ms_median": 1000.0 * float(np.median(result.step_seconds)),
         "preset": args.preset,
-        "propagation": pf.propagation,
+        "propagation": pf.config.propagation,
         "candidate_modes": pf.candidate_modes,
         "bandwidth": model.bandwidth,
         "particles": pf.n_particles,
@@ -97,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(summary))
     else:
         print(f"mode agreement {summary['mode_agreement']:.3f} over {summary['steps']} steps "
-              f"({args.preset} preset, {pf.propagation}, h={model.bandwidth:g}, N_p={pf.n_particles}, seed {args.seed})")
+              f"({args.preset} preset, {pf.config.propagation}, h={model.bandwidth:g}, N_p={pf.config.n_particles}, seed {args.seed})")
         print(f"slowed at {summary['slowed_at']} of points {summary['points']}; help calls {summary['help_steps']}")
         print(f"model fitted in {experiment.fit_seconds:.1f} s; components {summary['components']}")
         print(f"median filter step {summary['step_ms_median']:.2f} ms; figures in {args.out}")

@@ -125,7 +125,7 @@ def belief_along_path(course: Course, trial: Trial, path: str | Path, every: int
     held = np.vstack([P, P[-1:]])
     ax_modes.stackplot(edges, held.T, labels=[plots.mode_label(m) for m in modes],
                        colors=[plots.MODE_COLOURS[m] for m in modes], step="post", alpha=0.85)
-    majority = [d.majority for d in trial.decisions]
+    majority = [d.agreement for d in trial.decisions]
     ax_modes.plot(edges, majority + majority[-1:], drawstyle="steps-post", color="black", lw=1.0,
                   label="majority share")
     help_colour = plots.OUTCOME_COLOURS["help"]

@@ -48,7 +48,7 @@ from services.courses import load_course
 from services.experiment import offline
 from services.experiment.runner import progress, router_serving_bundle
 from services.launcher import Supervisor, free_port, spawn
-from services.policy.policies import POLICY_KINDS, BayesConfig
+from shared.policy import POLICY_KINDS, BayesConfig
 from services.security.local import LocalSecrets
 from services.zenoh_util import query_json
 from shared import fleet, keys, messages

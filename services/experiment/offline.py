@@ -7,10 +7,11 @@
     trials = offline.run_trials(lambda: policies.make("bayes"), course, starts, seed=0)
     offline.summarise(trials)                                           # one row of Table 1
 
-A trial resets the simulator at its start pose, resets the policy with the first measured pose, the mode
-the robot stands in (HS) and the course's map (the Bayesian policy's step guard), then feeds the policy every new measured pose until the plant reports an outcome:
-goal, collision, help (the policy answered -1) or timeout. Trial i uses seeds spawned from ``seed``, so a call
-is reproducible. ``train`` fits the bundle the trainer would for the same request (shared/training.py: a preset,
+A trial resets the simulator at its start pose and drives a fresh policy through the episode with the rule the
+policy service uses (``shared.policy.EpisodePolicy``: it starts at the first measured pose in the mode the robot
+stands in, HS, on the course's map for the Bayesian policy's step guard, then takes every step's measurement or
+none, and its lag) until the plant reports an outcome: goal, collision, help (the policy answered -1) or timeout.
+Trial i uses seeds spawned from ``seed``, so a call is reproducible. ``train`` fits the bundle the trainer would for the same request (shared/training.py: a preset,
 by default the hexapod's, and overrides), so offline and service runs share one set of hyper-parameters.
 """
 
@@ -22,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from services.plant.sim import HexapodSim, rollout
-from services.policy.policies import BayesConfig, PolicyDecision, TrainedPolicies
+from shared.policy import BayesConfig, EpisodePolicy, PolicyDecision, TrainedPolicies
 from shared import gait
 from shared.bundle import fit_bundle
 from shared.course import Course, StartRegion
@@ -147,15 +148,18 @@ def run_trials(
     trials = []
     for start, trial_seed in zip(starts, seeds):
         policy = policy_factory()
+        episode = EpisodePolicy(policy, initial_mode=initial_mode, seed=trial_seed, course=sim.course)
         decisions: list[PolicyDecision] = []
         particles: list[np.ndarray] = []
 
         def act(pose: np.ndarray | None, height: str) -> int:
-            if not decisions:  # the reset pose: always measured, never late
-                policy.reset(pose, initial_mode, seed=trial_seed, course=sim.course)
-                decision = policy.act(pose)
-            else:  # the sim delivers every measurement latency_steps late, or none
-                decision = policy.act(pose, lag=sim.conditions.latency_steps)
+            # the sim delivers every measurement latency_steps late (the reset pose on time), or none
+            seq = len(decisions)
+            measured_seq = None if pose is None else max(seq - sim.conditions.latency_steps, 0)
+            executed = decisions[-1].mode if decisions else initial_mode
+            decision = episode.on_pose(seq=seq, measurement=pose, measured_seq=measured_seq, mode=executed)
+            if decision is None:
+                raise RuntimeError(f"the policy gave pose {seq} no decision; the plant needs a command every step")
             decisions.append(decision)
             if hasattr(policy, "particles"):
                 particles.append(policy.particles)

@@ -45,7 +45,7 @@ from services.experiment import figures, offline
 from services.launcher import Supervisor, free_port
 from services.security.local import SECRETS_SUBDIR, LocalSecrets, throwaway_secrets
 from services.security.signing import fresh_sequence
-from services.policy.policies import POLICY_KINDS, BayesConfig, PolicyDecision, TrainedPolicies
+from shared.policy import POLICY_KINDS, BayesConfig, PolicyDecision, TrainedPolicies
 from services.zenoh_util import client_config
 from shared import demos, keys
 from shared.bundle import ModelBundle

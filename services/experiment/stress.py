@@ -37,7 +37,7 @@ from services.experiment import offline
 from services.experiment.runner import imitator, router_serving_bundle, run_trial
 from services.launcher import Supervisor, free_port
 from services.plant.sim import HexapodSim, PlantConditions
-from services.policy.policies import POLICY_KINDS, BayesConfig, TrainedPolicies
+from shared.policy import POLICY_KINDS, BayesConfig, TrainedPolicies
 from shared.course import Course, StartRegion
 from shared.messages import OUTCOME_COLUMNS
 

@@ -1,5 +1,5 @@
 """``python -m services.policy [--policy bayes|knn|gmm|bc|off] [--policy-map hex2=bayes,hex3=knn]
-[--bayes-config '{"n_particles": 400}'] [--model-id ID] [--worker-id ID]``: drive robots with the imitation policies
+[--bayes-config '{"filter": {"n_particles": 400}}'] [--model-id ID] [--worker-id ID]``: drive robots with the imitation policies
 (see service.py); with ``--worker-id`` only this worker's share of them among the live workers. Models come over the
 bus only: the process reads no files."""
 
@@ -10,7 +10,7 @@ from pathlib import Path
 
 from pydantic import Field, ValidationInfo, field_validator
 
-from services.policy.policies import POLICY_KINDS, BayesConfig
+from shared.policy import POLICY_KINDS, BayesConfig
 from services.policy.service import OFF, PolicyService, main, parse_policy_map
 from services.security.signing import ModelVerifier
 from services.settings import ServiceSettings

@@ -60,7 +60,7 @@ from dataclasses import dataclass
 
 import zenoh
 
-from services.policy.policies import POLICY_KINDS, BayesConfig, PolicyDecision, TrainedPolicies
+from shared.policy import POLICY_KINDS, BayesConfig, EpisodePolicy, PolicyDecision, TrainedPolicies
 from services.security.signing import MAX_SIGNED_BYTES, ModelVerifier
 from services.zenoh_util import Inbox, RejectCounter, declare_stats, message_publisher
 from shared import fleet, gait, keys, messages
@@ -124,7 +124,8 @@ class RobotState:
         self.robot = robot
         self.kind = kind
         self.tracker = EpisodeTracker()
-        self.policy = None
+        #: the running episode's policy (shared/policy/episode.py), from the model ``model_id``
+        self.episode: EpisodePolicy | None = None
         self.model_id: str | None = None
         #: a due pose that came while no model was loaded: answered as soon as one is
         self.waiting: messages.Pose | None = None
@@ -264,7 +265,7 @@ class PolicyService:
 
     def _help_without_model(self, state: RobotState, pose: messages.Pose) -> list:
         """Call for help once on ``pose``: no usable model is left to drive its episode (the plant ends it)."""
-        state.policy, state.handed_over = None, True
+        state.episode, state.handed_over = None, True
         self.counters["help_without_usable_model"] += 1
         self.seq += 1
         command = messages.ModeCommand(state.robot, pose.episode, pose.seq, self.seq, time.time(), gait.HELP, "policy")
@@ -295,7 +296,7 @@ class PolicyService:
                 return []
             self.counters["commands_sent_again"] += 1
             return [again]
-        state.policy, state.waiting, state.handed_over = None, None, False
+        state.episode, state.waiting, state.handed_over = None, None, False
         self.counters["episodes"] += 1
         first = state.tracker.release_held()
         return [] if first is None else self._decide(state, first)
@@ -320,7 +321,7 @@ class PolicyService:
     def _course_map(self, state: RobotState) -> Course | None:
         """The map of the running episode's course for the Bayesian policy's step guard: asked of the plant once
         per course; None (counted) when the plant does not answer with that course's map."""
-        if state.kind != "bayes" or self.config.guard_sigmas is None or self.fetch_course is None:
+        if state.kind != "bayes" or self.config.guard is None or self.fetch_course is None:
             return None
         name = state.tracker.current.course
         if name not in state.maps:
@@ -349,46 +350,42 @@ class PolicyService:
         return self.on_event(reset)
 
     def _decide(self, state: RobotState, pose: messages.Pose) -> list:
-        z = pose.measurement  # None: this step brought no measurement
-        lag = 0 if z is None else pose.seq - pose.measured_seq
-        if state.policy is None:
+        if state.episode is None:
             if self.current is None:
                 self.counters["waiting_for_model"] += 1
                 state.waiting = pose
                 return []
-            if z is None or lag:  # a policy starts from a measurement of where the robot is
-                self.counters["no_measurement_to_start_from"] += 1
-                return []
-            state.policy = self.current.policies.make(state.kind)
-            state.model_id = self.current.model_id
-            # joined mid-episode, the robot stands in the mode it last executed (the pose says which)
-            initial_mode = self.current.policies.initial_mode if pose.seq == 0 else pose.mode
             course = self._course_map(state)
+            state.model_id = self.current.model_id
             reason = unfit_reason(self.current.policies.bundle, course)
             if reason is not None:
                 return self._unfit_for(state, pose, reason)
-            try:  # seeded by the episode's plant seed (else BayesConfig.seed), so an episode can be replayed offline
-                state.policy.reset(z, initial_mode, seed=state.tracker.current.seed, course=course)
-            except ValueError as error:  # e.g. the robot stands in a mode the model does not know
-                return self._unfit_for(state, pose, str(error))
+            # seeded by the episode's plant seed (else BayesConfig.seed), so an episode can be replayed offline
+            state.episode = EpisodePolicy(self.current.policies.make(state.kind),
+                                          initial_mode=self.current.policies.initial_mode,
+                                          seed=state.tracker.current.seed, course=course)
         try:
-            decision: PolicyDecision = state.policy.act(z, lag=lag)
-        except ValueError as error:  # the model fails on this robot's pose: it cannot drive it
+            decision: PolicyDecision | None = state.episode.on_pose(
+                seq=pose.seq, measurement=pose.measurement, measured_seq=pose.measured_seq, mode=pose.mode)
+        except ValueError as error:  # the model fails on this robot (its pose, the mode it stands in)
             return self._unfit_for(state, pose, str(error))
+        if decision is None:  # a policy starts from a measurement of where the robot is
+            self.counters["no_measurement_to_start_from"] += 1
+            return []
         self.counters["decisions"] += 1
         self.served[state.robot] += 1
         if decision.help:
             state.handed_over = True
             self.counters["help"] += 1
-            self.log.info("%s (%s): call for help at pose %d of %s (majority %.2f)", state.robot, state.kind,
-                          pose.seq, pose.episode, decision.majority)
+            self.log.info("%s (%s): call for help at pose %d of %s (%s, agreement %.2f)", state.robot, state.kind,
+                          pose.seq, pose.episode, decision.help_reason, decision.agreement)
         elif state.kind == "bayes" and decision.mode != decision.likeliest:
             self.counters["steps_turned_aside"] += 1  # the step guard took another mode than the likeliest
         self.seq += 1
         now = time.time()
         belief = messages.Belief(state.robot, pose.episode, pose.seq, self.seq, now, decision.probabilities,
                                  decision.likeliest, decision.mean, decision.spread, state.model_id,
-                                 _particle_sample(state.policy))
+                                 _particle_sample(state.episode.policy))
         command = messages.ModeCommand(state.robot, pose.episode, pose.seq, self.seq, now, decision.mode, "policy")
         state.tracker.sent(command)
         return [belief, command]
@@ -396,7 +393,7 @@ class PolicyService:
     def _unfit_for(self, state: RobotState, pose: messages.Pose, reason: str) -> list:
         """The model of ``state``'s episode failed on its robot: refuse it, and drive the episode on from ``pose``
         with the model before it (or call for help when none is left)."""
-        failed, state.policy = state.model_id, None
+        failed, state.episode = state.model_id, None
         out = self._refuse_model(failed, f"on {state.robot}'s episode {pose.episode}: {reason}")
         if self.current is None or self.current.model_id == failed:
             return out + self._help_without_model(state, pose)

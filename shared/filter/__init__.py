@@ -1,7 +1,7 @@
 """Particle-filter imitation (paper §3.3, Algorithms 1–3): track the state, predict the next mode, call for help.
 
     from shared.filter import ParticleFilter, GaussianMeasurement
-    pf = ParticleFilter(model, GaussianMeasurement(std=0.05), n_particles=200, rng=0)
+    pf = ParticleFilter(model, GaussianMeasurement(std=0.05), FilterConfig(n_particles=200), rng=0)
     pf.reset(z0, m0)                 # particles around the first observation, all in the known mode m0
     decision = pf.step(z)            # decision.mode: the command to execute now (-1: call for help)
 
@@ -20,7 +20,7 @@ When fewer than ``help_threshold`` of the particles agree (paper §5.2: 25 %), t
 for help). That ends the task (Eq. 2: no mode is admissible after ∅): every later ``step`` returns the same
 help decision without touching the particles, until ``reset``.
 
-Propagation strategies (``propagation=``), one class each in ``proposals``:
+Propagation strategies (``FilterConfig(propagation=...)``), one class each in ``proposals``:
 
 * ``"sample"`` (default, ``SampleProposal``) — exact draws of m' and then of x';
 * ``"importance"`` (``ImportanceProposal``) — Algorithm 3: the argmax of N_q candidates per particle, candidate
@@ -29,6 +29,7 @@ Propagation strategies (``propagation=``), one class each in ``proposals``:
 
 Modules, one concept each:
 
+* ``config`` — ``FilterConfig``, every setting of the filter with its default and check, and ``ALGORITHM_1``;
 * ``resampling`` — low-variance resampling (Algorithm 2);
 * ``measurement`` — ``GaussianMeasurement``, the measurement model p(z | x);
 * ``kernels`` — the model's mixtures packed in flat arrays and the importance terms (numpy and numba);
@@ -49,6 +50,7 @@ from shared.filter.kernels import (
     _PackedModeModel,
     _PackedStateModel,
 )
+from shared.filter.config import ALGORITHM_1, EXECUTED_MODE_RULES, FilterConfig
 from shared.filter.measurement import GaussianMeasurement
 from shared.filter.particle_filter import Decision, ParticleFilter
 from shared.filter.proposals import (
@@ -58,7 +60,6 @@ from shared.filter.proposals import (
     ImportanceProposal,
     Propagation,
     Proposal,
-    ProposalSettings,
     RaoBlackwellProposal,
     SampleProposal,
 )
@@ -66,6 +67,9 @@ from shared.filter.resampling import low_variance_indices, low_variance_resample
 
 # the underscored names are the importance kernels' internals, exported for their tests and bench/filter.py
 __all__ = [
+    "ALGORITHM_1",
+    "EXECUTED_MODE_RULES",
+    "FilterConfig",
     "BACKENDS",
     "CANDIDATE_MODES",
     "K1_RELATIVE_CUT",
@@ -77,7 +81,6 @@ __all__ = [
     "ParticleFilter",
     "Propagation",
     "Proposal",
-    "ProposalSettings",
     "RaoBlackwellProposal",
     "SampleProposal",
     "TRUNCATION_WIDTHS",

@@ -1,7 +1,7 @@
 """Propagation strategies of the filter's prediction step (``ParticleFilter(propagation=...)``), one class each.
 
-    from shared.filter.proposals import PROPOSALS, ProposalSettings
-    proposal = PROPOSALS["sample"](model, rng, periods, lows, ProposalSettings())   # ParticleFilter.reset does this
+    from shared.filter.proposals import PROPOSALS
+    proposal = PROPOSALS["sample"](model, rng, periods, lows, FilterConfig())   # ParticleFilter.reset does this
     moved = proposal.propagate(X, columns, belief, parents)    # the resampled particles, one step ahead
     moved.particles, moved.columns, moved.belief, moved.probabilities
 
@@ -15,13 +15,11 @@ from __future__ import annotations
 
 import functools
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from shared.filter.kernels import (
-    TRUNCATION_WIDTHS,
     _log_mode_term_numba,
     _log_mode_term_numpy,
     _log_state_term_numba,
@@ -34,29 +32,12 @@ from shared.filter.kernels import (
 )
 from shared.periodic import min_image, wrap
 
+if TYPE_CHECKING:  # the config module reads this one's registry
+    from shared.filter.config import FilterConfig
+
 #: how ``ImportanceProposal`` draws candidate modes: uniformly over the modes (the authors' code), or from
 #: T[m, ·] = p(m_{t+1} | m_t) (the paper's text, Algorithm 3 line 2)
 CANDIDATE_MODES = ("uniform", "transition")
-
-
-@dataclass(frozen=True)
-class ProposalSettings:
-    """The filter's hyper-parameters that a strategy may use (only ``ImportanceProposal`` uses any).
-
-    n_candidates    -- N_q, candidates per particle
-    radius          -- η of the ball B_η(x), scalar or per dimension; None = every move of the state model + 3 widths
-    candidate_modes -- one of ``CANDIDATE_MODES``
-    backend         -- "numba" or "numpy" kernels for the mode densities and the importance terms (identical
-                       choices); the state model's draws are truncated with "numba", exact with "numpy"
-    truncation      -- the mode densities and the state model's draws use the kernels within this many widths
-                       of a particle (``TRUNCATION_WIDTHS``, shared/filter/kernels.py); None = every kernel
-    """
-
-    n_candidates: int = 32
-    radius: float | np.ndarray | None = None
-    candidate_modes: str = "uniform"
-    backend: str = "numba"
-    truncation: float | None = TRUNCATION_WIDTHS
 
 
 class Propagation(NamedTuple):
@@ -89,7 +70,7 @@ class Proposal(ABC):
     ``sample_states``: the model's rules on its packed, truncated kernels (``settings.truncation``)."""
 
     def __init__(self, model, rng: np.random.Generator, periods: np.ndarray, lows: np.ndarray,
-                 settings: ProposalSettings):
+                 settings: FilterConfig):
         self.model = model
         self.rng = rng
         self.modes = np.asarray(model.modes_, dtype=int)
@@ -146,7 +127,7 @@ class ImportanceProposal(Proposal):
     particle take its most likely move, so the cloud loses the process noise and is over-confident.
     """
 
-    def __init__(self, model, rng, periods, lows, settings: ProposalSettings):
+    def __init__(self, model, rng, periods, lows, settings: FilterConfig):
         super().__init__(model, rng, periods, lows, settings)
         self.periods, self.lows = periods, lows
         self.n_candidates = int(settings.n_candidates)
@@ -211,7 +192,7 @@ class RaoBlackwellProposal(Proposal):
     state path; only the state is sampled.
     """
 
-    def __init__(self, model, rng, periods, lows, settings: ProposalSettings):
+    def __init__(self, model, rng, periods, lows, settings: FilterConfig):
         super().__init__(model, rng, periods, lows, settings)
         self.with_state = {int(m) for m in model.state.modes_}
 

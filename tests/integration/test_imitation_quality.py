@@ -6,7 +6,7 @@ import pytest
 
 from services.courses import load_course, shipped_courses
 from services.experiment import offline
-from services.policy.policies import BayesConfig
+from shared.policy import BayesConfig
 
 
 def outcomes(course_name: str, training: dict | None = None, trials: int = 6, seed: int = 0) -> list[str]:

@@ -1,5 +1,5 @@
-"""The layering of README "Layout", as the import-linter contracts in pyproject.toml state it: shared/ is pure
-and nothing imports upwards."""
+"""The layering of README "Layout", as the import-linter contracts in pyproject.toml state it: shared/ is pure,
+inside it the policies sit on the learning code and that on the protocol and geometry, and nothing imports upwards."""
 
 import subprocess
 import sys
@@ -12,4 +12,4 @@ def test_import_contracts_are_kept():
     lint = Path(sys.executable).with_name("lint-imports")
     done = subprocess.run([str(lint), "--no-cache"], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stdout[-4000:] + done.stderr[-2000:]
-    assert "Contracts: 2 kept, 0 broken." in done.stdout
+    assert "Contracts: 4 kept, 0 broken." in done.stdout

@@ -1,6 +1,7 @@
 """The decisions of today's policies equal the ones recorded before the policy core moved (tests/data/replay/).
 
-Each recorded trial is replayed input by input through a fresh policy of its kind from the recorded bundle; every
+Each recorded trial is replayed input by input through the episode rule (``shared.policy.EpisodePolicy``) and a
+fresh policy of its kind from the recorded bundle, as the policy service and the trial runner drive it; every
 decision (mode, help reason, majority share, mode probabilities) must be the recorded one. The data was written by
 ``tests/data/replay/record.py`` on main 3fe4ccf.
 """
@@ -13,7 +14,7 @@ import msgpack
 import pytest
 
 from services.courses import load_course
-from services.policy.policies import TrainedPolicies
+from shared.policy import EpisodePolicy, TrainedPolicies
 from shared.bundle import ModelBundle
 
 REPLAY = Path(__file__).resolve().parents[1] / "data" / "replay"
@@ -39,15 +40,14 @@ def test_replayed_decisions_equal_the_recorded_ones(name):
     course = _course(data["course"])
     policies = TrainedPolicies(ModelBundle.from_bytes(data["bundle"]))
     for number, trial in enumerate(data["trials"]):
-        policy = policies.make(trial["policy"])
-        replayed = []
-        for step, pose in enumerate(trial["inputs"]):
-            if step == 0:
-                policy.reset(pose, data["initial_mode"], seed=trial["seed"], course=course)
-                decision = policy.act(pose)
-            else:
-                decision = policy.act(pose, lag=trial["lag"])
-            replayed.append([decision.mode, decision.help_reason, decision.majority,
+        episode = EpisodePolicy(policies.make(trial["policy"]), initial_mode=data["initial_mode"],
+                                seed=trial["seed"], course=course)
+        replayed, executed = [], data["initial_mode"]
+        for seq, pose in enumerate(trial["inputs"]):
+            measured_seq = None if pose is None else max(seq - trial["lag"], 0)
+            decision = episode.on_pose(seq=seq, measurement=pose, measured_seq=measured_seq, mode=executed)
+            executed = decision.mode
+            replayed.append([decision.mode, decision.help_reason, decision.agreement,
                              sorted(decision.probabilities.items())])
         recorded = [[m, r, share, [tuple(p) for p in probs]] for m, r, share, probs in trial["decisions"]]
         assert replayed == recorded, f"{name} trial {number} ({trial['policy']}, seed {trial['seed']}) differs"

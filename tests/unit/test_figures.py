@@ -16,7 +16,7 @@ from services.courses import load_course
 from services.experiment import figures
 from services.experiment.offline import Trial
 from shared.messages import OUTCOMES
-from services.policy.policies import PolicyDecision
+from shared.policy import PolicyDecision
 from shared import gait
 
 matplotlib.use("Agg")

@@ -7,6 +7,7 @@ import pytest
 
 from services import cli
 from shared.filter import (
+    ALGORITHM_1,
     GaussianMeasurement,
     ParticleFilter,
     _log_mode_term_numba,
@@ -149,8 +150,7 @@ def test_filter_tracks_a_known_linear_gaussian_system_like_the_kalman_filter(pro
     rng = np.random.default_rng(11)
     q, r = 0.1**2 + 0.02**2, 0.2**2  # process and measurement variances
     meas = GaussianMeasurement(std=0.2, outlier_weight=0.0)
-    pf = ParticleFilter(drift_model(), meas, n_particles=300, n_candidates=48, radius=0.6,
-                        propagation=propagation, init_spread=0.2, rng=3)
+    pf = ParticleFilter(drift_model(), meas, ALGORITHM_1.replace(n_particles=300, n_candidates=48, radius=0.6, propagation=propagation, init_spread=0.2), rng=3)
     x = 0.0
     z = x + 0.2 * rng.standard_normal()
     pf.reset([z], 1)
@@ -182,7 +182,7 @@ def test_filter_tracks_a_known_linear_gaussian_system_like_the_kalman_filter(pro
 def test_each_propagation_strategy_imitates_the_pipe_demonstrator(pipe_model, propagation, floor):
     rng = np.random.default_rng(5)
     rule, sensor = DemonstratorRule(), GaussianMeasurement(**preset_setup(DEFAULT).sensor)
-    pf = ParticleFilter(pipe_model, GaussianMeasurement(), n_particles=100, propagation=propagation, rng=5)
+    pf = ParticleFilter(pipe_model, GaussianMeasurement(), ALGORITHM_1.replace(n_particles=100, propagation=propagation), rng=5)
     run = imitate(pf, rule, PipeRobot(), sensor, 100, rng)
     assert len(run.modes) == 100 and run.mode_agreement >= floor
     assert run.slowed_at((2.0, 6.0)) == [2.0, 6.0]
@@ -192,7 +192,7 @@ def test_each_propagation_strategy_imitates_the_pipe_demonstrator(pipe_model, pr
 @pytest.mark.parametrize("propagation", ["importance", "rao-blackwell", "sample"])
 def test_same_seed_gives_the_same_decisions(pipe_model, propagation):
     def decisions(seed):
-        pf = ParticleFilter(pipe_model, GaussianMeasurement(), n_particles=50, propagation=propagation, rng=seed)
+        pf = ParticleFilter(pipe_model, GaussianMeasurement(), ALGORITHM_1.replace(n_particles=50, propagation=propagation), rng=seed)
         pf.reset([0.0], FAST)
         zs = 0.25 * np.arange(12)
         return [(d.mode, d.probabilities.tolist(), d.mean.tolist()) for d in map(pf.step, zs[:, None])]
@@ -227,8 +227,7 @@ def test_numba_and_numpy_backends_choose_identical_candidates():
 
     runs = []
     for backend in ("numba", "numpy"):
-        pf = ParticleFilter(model, GaussianMeasurement(std=[0.05, 0.05, 0.1]), n_particles=80, n_candidates=16,
-                            propagation="importance", backend=backend, rng=9).reset([1.0, 1.0, 3.1], 1)
+        pf = ParticleFilter(model, GaussianMeasurement(std=[0.05, 0.05, 0.1]), ALGORITHM_1.replace(n_particles=80, n_candidates=16, propagation="importance", backend=backend), rng=9).reset([1.0, 1.0, 3.1], 1)
         runs.append([pf.step([1.0 + 0.05 * t, 1.0, 3.1 - 0.2 * t]) for t in range(6)] + [pf.particles_.copy()])
     assert [d.mode for d in runs[0][:-1]] == [d.mode for d in runs[1][:-1]]
     np.testing.assert_array_equal(runs[0][-1], runs[1][-1])
@@ -237,25 +236,25 @@ def test_numba_and_numpy_backends_choose_identical_candidates():
 
 def test_majority_of_the_propagated_modes_is_chosen():
     model = constant_mode_model([0.1, 0.6, 0.3])
-    pf = ParticleFilter(model, GaussianMeasurement(), n_particles=2000, rng=0).reset([0.0], 1)
+    pf = ParticleFilter(model, GaussianMeasurement(), ALGORITHM_1.replace(n_particles=2000), rng=0).reset([0.0], 1)
     decision = pf.step([0.0])
     assert decision.mode == 2 and not decision.help
     np.testing.assert_allclose(decision.probabilities, [0.1, 0.6, 0.3], atol=0.04)
-    assert decision.majority == pytest.approx(decision.probabilities.max())
+    assert decision.agreement == pytest.approx(decision.probabilities.max())
     assert decision.modes.tolist() == [1, 2, 3]
 
 
 @pytest.mark.parametrize("propagation", ["sample", "rao-blackwell"])
 def test_help_is_called_below_the_threshold_and_is_terminal(propagation):
     model = constant_mode_model(np.full(5, 0.2))  # no mode can hold 25 % of the particles
-    pf = ParticleFilter(model, GaussianMeasurement(), n_particles=1000, propagation=propagation, rng=1)
+    pf = ParticleFilter(model, GaussianMeasurement(), ALGORITHM_1.replace(n_particles=1000, propagation=propagation), rng=1)
     pf.reset([0.0], 3)
     decision = pf.step([0.0])
-    assert decision.mode == HELP and decision.help and decision.majority < 0.25
+    assert decision.mode == HELP and decision.help and decision.agreement < 0.25
     particles = pf.particles_.copy()
     assert pf.step([5.0]) is decision and np.array_equal(pf.particles_, particles)  # the task is over
     pf.reset([0.0], 3)  # a reset starts a new task; with the threshold off no help is called
-    pf.help_threshold = 0.0
+    pf.config = pf.config.replace(help_threshold=0.0)
     pf.reset([0.0], 3)
     assert pf.step([0.0]).mode in (1, 2, 3, 4, 5)
 
@@ -263,15 +262,15 @@ def test_help_is_called_below_the_threshold_and_is_terminal(propagation):
 def test_filter_rejects_bad_configuration(pipe_model):
     meas = GaussianMeasurement()
     with pytest.raises(ValueError, match="reset"):
-        ParticleFilter(pipe_model, meas).step([0.0])
+        ParticleFilter(pipe_model, meas, ALGORITHM_1).step([0.0])
     with pytest.raises(ValueError, match="propagation"):
-        ParticleFilter(pipe_model, meas, propagation="magic").reset([0.0], 1)
+        ParticleFilter(pipe_model, meas, ALGORITHM_1.replace(propagation="magic")).reset([0.0], 1)
     with pytest.raises(ValueError, match="n_particles"):
-        ParticleFilter(pipe_model, meas, n_particles=0).reset([0.0], 1)
+        ParticleFilter(pipe_model, meas, ALGORITHM_1.replace(n_particles=0)).reset([0.0], 1)
     with pytest.raises(ValueError, match="initial mode"):
-        ParticleFilter(pipe_model, meas).reset([0.0], 7)
+        ParticleFilter(pipe_model, meas, ALGORITHM_1).reset([0.0], 7)
     with pytest.raises(ValueError, match="z0"):
-        ParticleFilter(pipe_model, meas).reset([0.0, 1.0], 1)
+        ParticleFilter(pipe_model, meas, ALGORITHM_1).reset([0.0, 1.0], 1)
 
 
 # ------------------------------------------------------------------------------------------ the pipe command

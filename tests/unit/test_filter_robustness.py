@@ -1,10 +1,10 @@
-"""The filter's robustness options (sensor resetting, known_commands) and its measurement stream: steps
+"""The filter's robustness options (sensor resetting, the executed mode fed back) and its measurement stream: steps
 without measurement, late measurements."""
 
 import numpy as np
 import pytest
 
-from shared.filter import GaussianMeasurement, ParticleFilter
+from shared.filter import ALGORITHM_1, GaussianMeasurement, ParticleFilter
 from shared.models import HybridModel
 
 
@@ -26,7 +26,7 @@ def model():
 def track_error(model, injection, true_speed=0.5, steps=15):
     """Final |mean − truth| when the robot moves twice as fast as every demonstrated move."""
     measurement = GaussianMeasurement(std=0.01, outlier_weight=0.0)
-    pf = ParticleFilter(model, measurement, n_particles=200, measurement_injection=injection, rng=3).reset([0.1], 1)
+    pf = ParticleFilter(model, measurement, ALGORITHM_1.replace(n_particles=200, measurement_injection=injection), rng=3).reset([0.1], 1)
     x = 0.1
     for _ in range(steps):
         decision = pf.step([x])
@@ -43,17 +43,17 @@ def test_injection_is_seeded_and_validated(model):
     measurement = GaussianMeasurement(std=0.01, outlier_weight=0.0)
     runs = []
     for _ in range(2):
-        pf = ParticleFilter(model, measurement, measurement_injection=0.2, rng=7).reset([0.1], 1)
+        pf = ParticleFilter(model, measurement, ALGORITHM_1.replace(measurement_injection=0.2), rng=7).reset([0.1], 1)
         runs.append([pf.step([0.1 + 0.3 * t]).probabilities.tolist() for t in range(5)] + [pf.particles_.tolist()])
     assert runs[0] == runs[1]
     with pytest.raises(ValueError, match="measurement_injection"):
-        ParticleFilter(model, measurement, measurement_injection=1.0).reset([0.1], 1)
+        ALGORITHM_1.replace(measurement_injection=1.0)
 
 
-def test_known_commands_relabel_every_particle_with_the_executed_mode(model):
+def test_executed_mode_redraw_gives_every_particle_the_executed_mode(model):
     measurement = GaussianMeasurement(std=0.01, outlier_weight=0.0)
-    free = ParticleFilter(model, measurement, n_particles=400, rng=1).reset([2.0], 1)
-    known = ParticleFilter(model, measurement, n_particles=400, known_commands=True, rng=1).reset([2.0], 1)
+    free = ParticleFilter(model, measurement, ALGORITHM_1.replace(n_particles=400), rng=1).reset([2.0], 1)
+    known = ParticleFilter(model, measurement, ALGORITHM_1.replace(n_particles=400, executed_mode="redraw"), rng=1).reset([2.0], 1)
     mixed_seen = False
     for t in range(8):
         z = [2.0 + 0.25 * t]
@@ -64,10 +64,10 @@ def test_known_commands_relabel_every_particle_with_the_executed_mode(model):
     assert mixed_seen  # without the option, particles keep their own sampled modes
 
 
-def test_known_commands_label_relabels_every_particle_and_keeps_its_move(model):
+def test_executed_mode_relabel_relabels_every_particle_and_keeps_its_move(model):
     measurement = GaussianMeasurement(std=0.01, outlier_weight=0.0)
-    free, label, redrawn = (ParticleFilter(model, measurement, n_particles=400, known_commands=known, rng=1)
-                            .reset([2.0], 1) for known in (False, "label", True))
+    free, label, redrawn = (ParticleFilter(model, measurement, ALGORITHM_1.replace(n_particles=400, executed_mode=rule), rng=1)
+                            .reset([2.0], 1) for rule in ("ignored", "relabel", "redraw"))
     for t in range(8):  # identical until a step leaves the free filter's particles in both modes
         z = [2.0 + 0.25 * t]
         decision, _, _ = label.step(z), free.step(z), redrawn.step(z)
@@ -76,14 +76,14 @@ def test_known_commands_label_relabels_every_particle_and_keeps_its_move(model):
     assert len(np.unique(free.mode_columns_)) > 1
     assert np.all(label.modes_[label.mode_columns_] == decision.mode)
     np.testing.assert_array_equal(label.particles_, free.particles_)  # every move kept
-    assert not np.array_equal(redrawn.particles_, free.particles_)  # True draws the other mode's moves again
-    with pytest.raises(ValueError, match="known_commands must be False, True or 'label', got 'yes'"):
-        ParticleFilter(model, measurement, known_commands="yes").reset([2.0], 1)
+    assert not np.array_equal(redrawn.particles_, free.particles_)  # "redraw" draws the other mode's moves again
+    with pytest.raises(ValueError, match="executed_mode must be one of"):
+        ALGORITHM_1.replace(executed_mode="yes")
 
 
 def test_an_executed_mode_other_than_the_decided_one_relabels_and_moves_every_particle_again(model):
     measurement = GaussianMeasurement(std=0.01, outlier_weight=0.0)
-    pf = ParticleFilter(model, measurement, n_particles=400, known_commands=True, rng=1).reset([2.0], 1)
+    pf = ParticleFilter(model, measurement, ALGORITHM_1.replace(n_particles=400, executed_mode="redraw"), rng=1).reset([2.0], 1)
     with pytest.raises(ValueError, match="follows a step"):
         pf.execute(2)
     decision = pf.step([2.0])
@@ -109,7 +109,7 @@ def test_every_propagation_uses_the_pooled_mode_rule(propagation):
     measurement = GaussianMeasurement(std=0.01, outlier_weight=0.0)
     probabilities = []
     for start_mode in (1, 2):
-        pf = ParticleFilter(model, measurement, n_particles=500, propagation=propagation, rng=4).reset([3.5], start_mode)
+        pf = ParticleFilter(model, measurement, ALGORITHM_1.replace(n_particles=500, propagation=propagation), rng=4).reset([3.5], start_mode)
         probabilities.append(pf.step([3.5]).probabilities)
     np.testing.assert_allclose(probabilities[0], probabilities[1], atol=0.08)
     assert probabilities[0][1] > 0.8  # inside the slow zone every previous mode says "slow"
@@ -117,7 +117,7 @@ def test_every_propagation_uses_the_pooled_mode_rule(propagation):
 
 def test_steps_without_measurement_predict_only_and_the_belief_spreads(model):
     measurement = GaussianMeasurement(std=0.01, outlier_weight=0.0)
-    pf = ParticleFilter(model, measurement, n_particles=400, rng=5).reset([0.1], 1)
+    pf = ParticleFilter(model, measurement, ALGORITHM_1.replace(n_particles=400), rng=5).reset([0.1], 1)
     first = pf.step([0.1])
     spreads, means = [], []
     for _ in range(6):
@@ -135,7 +135,7 @@ def late_tracking_error(model, lag: int, declared_lag: int, steps=20, seed=2) ->
     for current."""
     rng = np.random.default_rng(seed)
     measurement = GaussianMeasurement(std=0.005, outlier_weight=0.0)
-    pf = ParticleFilter(model, measurement, n_particles=400, max_measurement_lag=3, rng=seed).reset([0.1], 1)
+    pf = ParticleFilter(model, measurement, ALGORITHM_1.replace(n_particles=400, max_measurement_lag=3), rng=seed).reset([0.1], 1)
     truth = [0.1]
     errors = []
     for t in range(steps):
@@ -153,8 +153,8 @@ def test_a_late_measurement_corrects_the_state_it_was_taken_at(model):
 
 
 def test_a_lag_beyond_the_history_is_refused(model):
-    pf = ParticleFilter(model, GaussianMeasurement(std=0.01), max_measurement_lag=1, rng=0).reset([0.1], 1)
+    pf = ParticleFilter(model, GaussianMeasurement(std=0.01), ALGORITHM_1.replace(max_measurement_lag=1), rng=0).reset([0.1], 1)
     with pytest.raises(ValueError, match="lag must be an integer in \\[0, max_measurement_lag=1\\]"):
         pf.step([0.1], lag=2)
     with pytest.raises(ValueError, match="max_measurement_lag"):
-        ParticleFilter(model, GaussianMeasurement(std=0.01), max_measurement_lag=-1).reset([0.1], 1)
+        ParticleFilter(model, GaussianMeasurement(std=0.01), ALGORITHM_1.replace(max_measurement_lag=-1)).reset([0.1], 1)

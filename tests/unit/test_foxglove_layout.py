@@ -15,7 +15,7 @@ import pytest
 from test_foxglove_schemas import ROBOT, channels, write_recording
 
 from services import foxglove
-from services.policy.policies import BayesConfig
+from shared.policy import BayesConfig
 from shared import gait, keys
 
 LAYOUT = Path(__file__).resolve().parents[2] / "deploy" / "foxglove" / "layout.json"
@@ -105,7 +105,7 @@ def test_the_mode_plot_has_every_mode_code_against_the_policys_help_threshold(la
     [(threshold_topic, (_, source, _))] = scripts(layout).items()
     assert f"{threshold_topic}.threshold" in [series["value"] for series in modes["paths"]]
     threshold = float(re.search(r"return { threshold: ([0-9.]+) };", source).group(1))
-    assert threshold == BayesConfig().help_threshold
+    assert threshold == BayesConfig().filter.help_threshold
 
 
 def test_commanded_against_executed_mode_and_raw_messages_of_the_belief_and_events(layout, trial):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from services.experiment import offline
-from services.policy.policies import BayesConfig
+from shared.policy import BayesConfig
 from services.policy.service import PolicyService, unfit_reason
 from services.security.signing import ModelSigner, ModelVerifier, generate_key_pair
 from shared import gait, messages, training

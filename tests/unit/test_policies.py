@@ -1,6 +1,7 @@
 """Policy adapters (bayes/knn/gmm/bc), the offline trial path and the policy service's decisions, on a small model
 bundle fitted to three expert demonstrations of the default course."""
 
+import json
 import logging
 
 import numpy as np
@@ -8,12 +9,14 @@ import pytest
 
 from services.courses import load_course
 from services.experiment import offline
-from services.policy.policies import POLICY_KINDS, BayesConfig, BayesPolicy, TrainedPolicies
 from services.policy.service import PolicyService, parse_policy_map
 from services.security.signing import ModelVerifier
 from shared import gait, messages, training
 from shared.bundle import ModelBundle, fit_bundle
 from shared.course import Course
+from shared.filter import FilterConfig
+from shared.guard import GuardConfig
+from shared.policy import POLICY_KINDS, BayesConfig, BayesPolicy, TrainedPolicies
 
 #: the policy service's unit tests feed it bundles directly, unsigned (signatures: tests/unit/test_signing.py)
 UNSIGNED_OK = ModelVerifier(None, allow_unsigned=True)
@@ -34,11 +37,11 @@ def test_bayes_decision_is_a_belief_over_the_model_modes(policies, demos):
     assert decision.mode in policies.bundle.model.modes_.tolist()
     assert set(decision.probabilities) == set(policies.bundle.model.modes_.tolist())
     assert sum(decision.probabilities.values()) == pytest.approx(1.0)
-    assert decision.majority == pytest.approx(max(decision.probabilities.values()))
+    assert decision.agreement == pytest.approx(max(decision.probabilities.values()))
     assert decision.mode == decision.likeliest
     assert np.allclose(decision.mean, Z[0], atol=0.05)
     assert all(0.0 <= s < 0.1 for s in decision.spread)
-    assert policy.particles.shape == (BayesConfig().n_particles, 3)
+    assert policy.particles.shape == (FilterConfig().n_particles, 3)
 
 
 def test_bayes_same_seed_same_decisions(policies, demos):
@@ -53,13 +56,13 @@ def test_bayes_same_seed_same_decisions(policies, demos):
 
 def test_bayes_help_below_the_threshold_is_latched_until_reset(policies, demos):
     Z, _ = demos.pairs[0]
-    policy = BayesPolicy(policies.bundle.model, BayesConfig(help_threshold=1.0))  # help unless every particle agrees
+    policy = BayesPolicy(policies.bundle.model, BayesConfig(filter=FilterConfig(help_threshold=1.0)))  # help unless every particle agrees
     policy.reset(Z[0], gait.HS, seed=0)
     decisions = [policy.act(z) for z in Z]
     first_help = next(i for i, d in enumerate(decisions) if d.help)
-    assert decisions[first_help].majority < 1.0
+    assert decisions[first_help].agreement < 1.0
     assert all(d.mode == gait.HELP for d in decisions[first_help:])
-    assert all(d.majority == 1.0 for d in decisions[:first_help])
+    assert all(d.agreement == 1.0 for d in decisions[:first_help])
     policy.reset(Z[0], gait.HS, seed=0)
     assert [policy.act(z).mode for z in Z[:first_help]] == [d.mode for d in decisions[:first_help]]
 
@@ -70,7 +73,7 @@ def test_knn_copies_the_demonstrated_command_and_refuses_unknown_poses(policies,
     policy.reset(Z[0], gait.HS)
     decisions = [policy.act(z) for z in Z[:10]]
     assert [d.mode for d in decisions] == C[:10].tolist()  # 1-NN on its own training poses
-    assert all(d.majority == 1.0 and d.spread == (0.0, 0.0, 0.0) for d in decisions)
+    assert all(d.agreement == 1.0 and d.spread == (0.0, 0.0, 0.0) for d in decisions)
     assert policy.act(FAR_AWAY).mode == gait.HELP
     assert policy.act(Z[0]).mode == gait.HELP  # latched
     policy.reset(Z[0], gait.HS)
@@ -99,7 +102,7 @@ def test_bc_remembers_its_last_command_and_never_calls_for_help(policies, demos)
     assert bc.predict(Z[:20], previous).tolist() != bc.predict(Z[:20], initial).tolist()  # memory matters here
     first = decisions[0]
     assert first.probabilities == dict(zip(bc.classes_.tolist(), bc.predict_proba(Z[0], initial)[0].tolist()))
-    assert first.majority == max(first.probabilities.values()) and first.mode == first.likeliest
+    assert first.agreement == max(first.probabilities.values()) and first.mode == first.likeliest
     assert first.mean == pytest.approx(tuple(Z[0])) and first.spread == (0.0, 0.0, 0.0)
     far = policy.act(FAR_AWAY)
     assert far.mode in bc.classes_.tolist() and policy.act(Z[0]).mode != gait.HELP  # no −1, no latch
@@ -130,16 +133,24 @@ def test_a_step_without_a_measurement_decides_on_the_last_measured_pose(policies
 
 def test_config_and_factory_validation(policies):
     with pytest.raises(ValueError, match="n_particles"):
-        BayesConfig(n_particles=0)
+        BayesConfig.from_dict({"filter": {"n_particles": 0}})
     with pytest.raises(ValueError, match="measurement_std"):
         BayesConfig(measurement_std=(0.01, 0.0, 0.02))
     with pytest.raises(ValueError, match="propagation"):
-        BayesConfig(propagation="magic")
+        BayesConfig.from_dict({"filter": {"propagation": "magic"}})
     with pytest.raises(ValueError, match="candidate_modes"):
-        BayesConfig(candidate_modes="random")
+        BayesConfig.from_dict({"filter": {"candidate_modes": "random"}})
     with pytest.raises(ValueError, match="unknown BayesConfig"):
         BayesConfig.from_dict({"particles": 3})
-    assert BayesConfig.from_dict({"n_particles": 50}).n_particles == 50
+    with pytest.raises(ValueError, match="unknown FilterConfig"):
+        BayesConfig.from_dict({"filter": {"particles": 3}})
+    with pytest.raises(ValueError, match="unknown guard"):
+        BayesConfig.from_dict({"guard": {"sigma": 3}})
+    assert BayesConfig.from_dict({"filter": {"n_particles": 50}}).filter.n_particles == 50
+    assert BayesConfig.from_dict({"guard": None}).guard is None
+    assert BayesConfig.from_dict(json.loads(json.dumps(BayesConfig().to_dict()))) == BayesConfig()  # as services pass it
+    with pytest.raises(ValueError, match="measurement_std has 2 values; the model.s state has 3"):
+        BayesPolicy(policies.bundle.model, BayesConfig(measurement_std=(0.01, 0.01))).reset((0.4, 0.5, 0.0), gait.HS)
     with pytest.raises(ValueError, match="unknown policy"):
         policies.make("svm")
     with pytest.raises(ValueError, match="reset"):
@@ -147,14 +158,14 @@ def test_config_and_factory_validation(policies):
     assert policies.initial_mode == gait.HS
 
 
-@pytest.mark.parametrize("setting, value", [("coverage_scale_guarded", 0.5), ("coverage_scale_guarded", None),
-                                            ("guard_sigmas", -1.0), ("guard_sigmas", True),
-                                            ("guard_fallback", 1.5), ("guard_fallback", "any"),
-                                            ("guard_unheld", 1), ("guard_lookahead", None)])
-def test_fail_safe_settings_out_of_range_are_refused(setting, value):
+@pytest.mark.parametrize("make, setting, value", [
+    (BayesConfig, "coverage_scale_guarded", 0.5), (BayesConfig, "coverage_scale_guarded", None),
+    (GuardConfig, "sigmas", -1.0), (GuardConfig, "sigmas", True), (GuardConfig, "fallback", 1.5),
+    (GuardConfig, "fallback", "any"), (GuardConfig, "unheld", 1), (GuardConfig, "lookahead", None)])
+def test_fail_safe_settings_out_of_range_are_refused(make, setting, value):
     with pytest.raises(ValueError, match=f"{setting} must be"):
-        BayesConfig(**{setting: value})
-    assert BayesConfig(guard_sigmas=None, guard_fallback=None).guard_fallback is None  # None switches them off
+        make(**{setting: value})
+    assert BayesConfig(guard=None).guard is None and GuardConfig(fallback=None).fallback is None  # None: off
 
 
 def test_trained_policies_come_from_the_bundle_alone(policies, demos):
@@ -458,7 +469,7 @@ def test_the_bayesian_policy_refuses_a_step_into_an_obstacle_of_the_episodes_cou
     Z, _ = demos.pairs[0]
 
     def run(on, fallback=None):
-        policy = TrainedPolicies(policies.bundle, BayesConfig(guard_fallback=fallback)).make("bayes")
+        policy = TrainedPolicies(policies.bundle, BayesConfig(guard=GuardConfig(fallback=fallback))).make("bayes")
         decisions = []
         policy.reset(Z[0], gait.HS, seed=1, course=on)
         for pose in Z[:20]:
@@ -481,10 +492,10 @@ def test_the_bayesian_policy_refuses_a_step_into_an_obstacle_of_the_episodes_cou
 
 
 def _at_the_11th_pose(policies, demos, blocked, **settings):
-    """A Bayesian policy (``settings`` of ``BayesConfig``) on ``blocked`` after the first 10 poses of the first
+    """A Bayesian policy (``settings`` of its ``GuardConfig``) on ``blocked`` after the first 10 poses of the first
     demonstration, and the 11th pose."""
     Z, _ = demos.pairs[0]
-    policy = TrainedPolicies(policies.bundle, BayesConfig(**settings)).make("bayes")
+    policy = TrainedPolicies(policies.bundle, BayesConfig(guard=GuardConfig(**settings))).make("bayes")
     policy.reset(Z[0], gait.HS, seed=1, course=blocked)
     for pose in Z[:10]:
         assert not policy.act(pose).help
@@ -495,25 +506,25 @@ def test_a_refused_step_falls_back_to_the_likeliest_safe_mode_enough_particles_h
     Z, C = demos.pairs[0]
     assert C[9] == gait.LS  # the 11th pose is under the rack, in the low gait
     blocked = _crate_past_the_step(course, Z[10], gait.LS)  # a turn in place from the 11th pose still clears it
-    policy, where = _at_the_11th_pose(policies, demos, blocked, guard_fallback=0.25, guard_unheld=False)
+    policy, where = _at_the_11th_pose(policies, demos, blocked, fallback=0.25, unheld=False)
     assert policy.height_ == "low"
     assert not policy.guard_.is_safe(where, gait.LS, "low") and policy.guard_.is_safe(where, gait.LF, "low")
     assert policy._safe_mode(where, gait.LS, {gait.LS: 0.6, gait.LF: 0.2, gait.LR: 0.2}) == gait.HELP  # too few
     assert policy._safe_mode(where, gait.LS, {gait.LS: 0.5, gait.LF: 0.3, gait.LR: 0.2}) == gait.LF
-    strict, _ = _at_the_11th_pose(policies, demos, blocked, guard_fallback=None)  # guard_unheld does not apply
+    strict, _ = _at_the_11th_pose(policies, demos, blocked, fallback=None)  # unheld does not apply
     assert strict._safe_mode(where, gait.LS, {gait.LS: 0.5, gait.LF: 0.3, gait.LR: 0.2}) == gait.HELP
 
 
 def test_with_no_held_mode_safe_the_guard_takes_the_nearest_mode_it_passes(course, policies, demos):
     Z, _ = demos.pairs[0]
     blocked = _crate_past_the_step(course, Z[10], gait.LS)
-    policy, where = _at_the_11th_pose(policies, demos, blocked, guard_unheld=True)
+    policy, where = _at_the_11th_pose(policies, demos, blocked, unheld=True)
     passes = [mode for mode in gait.WALK_MODES if policy.guard_.is_safe(where, mode, "low")]
     assert gait.nearest_modes(gait.LS)[:2] == [gait.LF, gait.LR] and {gait.LF, gait.LR} <= set(passes)
     assert gait.LS not in passes
     assert policy._safe_mode(where, gait.LS, {gait.LS: 1.0}) == gait.LF  # the nearest, though no particle holds it
     assert policy._safe_mode(where, gait.LS, {gait.LS: 0.6, gait.LR: 0.4}) == gait.LR  # a held mode first
-    unheld_off, _ = _at_the_11th_pose(policies, demos, blocked, guard_unheld=False)
+    unheld_off, _ = _at_the_11th_pose(policies, demos, blocked, unheld=False)
     assert unheld_off._safe_mode(where, gait.LS, {gait.LS: 1.0}) == gait.HELP
 
 
@@ -528,9 +539,9 @@ def test_with_lookahead_the_guard_prefers_a_mode_that_leaves_a_step_open(course,
     assert guard.is_safe(cornered, gait.LR, "low", lookahead=True)
     assert policy._safe_mode(cornered, gait.LS, {gait.LS: 0.7, gait.LR: 0.3}) == gait.LR  # the turn, though less likely
     assert policy._safe_mode(cornered, gait.LS, {gait.LS: 1.0}) == gait.LF  # a turn no particle holds leaves room
-    held_only, _ = _at_the_11th_pose(policies, demos, course, guard_unheld=False)
+    held_only, _ = _at_the_11th_pose(policies, demos, course, unheld=False)
     assert held_only._safe_mode(cornered, gait.LS, {gait.LS: 1.0}) == gait.LS  # nothing held leaves room: it steps
-    one_step, _ = _at_the_11th_pose(policies, demos, course, guard_lookahead=False)
+    one_step, _ = _at_the_11th_pose(policies, demos, course, lookahead=False)
     assert one_step._safe_mode(cornered, gait.LS, {gait.LS: 0.7, gait.LR: 0.3}) == gait.LS
 
 
@@ -575,7 +586,7 @@ def test_service_asks_the_plant_for_the_course_map_once_and_guards_with_it(cours
     for episode in ("p-1", "p-2"):
         service.on_event(_reset("hex9", episode=episode))
         service.on_pose(_pose("hex9", 0, Z[0], episode=episode))
-        assert service.robots["hex9"].policy.guard_.course is service.robots["hex9"].maps["default"]
+        assert service.robots["hex9"].episode.policy.guard_.course is service.robots["hex9"].maps["default"]
     assert asked == ["hex9"] and service.counters["course_maps_loaded"] == 1
     knn = _service("knn")
     knn.fetch_course = lambda robot: pytest.fail("a baseline has no step guard: it needs no map")
@@ -593,7 +604,7 @@ def test_service_counts_the_steps_the_guard_turned_aside(course, policies, demos
     belief, command = sent[-1]
     assert command.mode != gait.HELP and command.mode != belief.majority == gait.LS
     assert service.counters["steps_turned_aside"] == 1
-    filter_ = service.robots["hex9"].policy.filter_
+    filter_ = service.robots["hex9"].episode.policy.filter_
     assert np.all(filter_.modes_[filter_.mode_columns_] == command.mode)  # the particles moved under what runs
 
 
@@ -611,5 +622,5 @@ def test_service_without_a_map_of_the_episodes_course_runs_it_unguarded_and_coun
     Z, _ = demos.pairs[0]
     service.on_event(_reset("hex9"))
     assert service.on_pose(_pose("hex9", 0, Z[0])) != []  # it drives all the same
-    assert service.robots["hex9"].policy.guard_ is None
+    assert service.robots["hex9"].episode.policy.guard_ is None
     assert service.counters["course_maps_missing"] == 1 and service.rejects.total == 1

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import logging
 
-from services.policy.policies import BayesConfig
+from shared.policy import BayesConfig
 from services.policy.service import PolicyService, _route
 from services.security.signing import ModelVerifier
 from shared import fleet, gait, keys, messages

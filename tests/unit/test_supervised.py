@@ -10,7 +10,7 @@ import pytest
 from services import recordings
 from services.courses import load_course
 from services.plant.service import Plant
-from services.policy.policies import BayesConfig
+from shared.policy import BayesConfig
 from services.policy.service import PolicyService
 from services.security.signing import ModelVerifier
 from services.recordings import EpisodeWriter, read_recording

@@ -5,7 +5,7 @@ import functools
 import numpy as np
 import pytest
 
-from shared.filter import GaussianMeasurement, ParticleFilter
+from shared.filter import ALGORITHM_1, GaussianMeasurement, ParticleFilter
 from shared.filter.kernels import (
     TRUNCATION_WIDTHS,
     _component_picks_numba,
@@ -138,9 +138,8 @@ def test_filters_with_and_without_truncation_decide_alike():
     model = random_model(rng, 1.0)
     runs = []
     for truncation in (TRUNCATION_WIDTHS, None):
-        pf = ParticleFilter(model, GaussianMeasurement(std=[0.02, 0.02, 0.05], periodic={2: YAW}), n_particles=200,
-                            known_commands=True, truncation=truncation, rng=4).reset([1.0, 1.0, 3.1], 1)
+        pf = ParticleFilter(model, GaussianMeasurement(std=[0.02, 0.02, 0.05], periodic={2: YAW}), ALGORITHM_1.replace(n_particles=200, executed_mode="redraw", truncation=truncation), rng=4).reset([1.0, 1.0, 3.1], 1)
         runs.append([pf.step([1.0 + 0.02 * t, 1.0, _wrap(3.1 + 0.05 * t)]).mode for t in range(10)])
     assert runs[0] == runs[1]
     with pytest.raises(ValueError, match="truncation must be None or a positive number"):
-        ParticleFilter(model, GaussianMeasurement(), truncation=0.0).reset([1.0, 1.0, 3.1], 1)
+        ParticleFilter(model, GaussianMeasurement(), ALGORITHM_1.replace(truncation=0.0)).reset([1.0, 1.0, 3.1], 1)

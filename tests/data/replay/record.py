@@ -48,7 +48,7 @@ def record(name: str, course_name: str, condition: str, runs: int, seed: int) ->
             trials.append({
                 "policy": kind, "seed": int(trial_seed), "outcome": trial.outcome,
                 "lag": int(sim.conditions.latency_steps), "inputs": inputs,
-                "decisions": [[d.mode, d.help_reason, d.majority, sorted(d.probabilities.items())]
+                "decisions": [[d.mode, d.help_reason, d.agreement, sorted(d.probabilities.items())]
                               for d in trial.decisions],
             })
     return {"scenario": name, "course": course_name, "condition": condition, "seed": seed,
