@@ -19,7 +19,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="shipped course name or a course TOML file (default: %(default)s)")
     parser.add_argument("--runs", type=int, default=10, help="number of demonstrations to run (default 10)")
     parser.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
-    parser.add_argument("--max-steps", type=int, default=150, help="steps before a run times out (default 150)")
+    parser.add_argument("--max-steps", type=int, help="steps before a run times out (default: the plant's)")
     parser.add_argument("--plot", metavar="PNG", help="draw the course and the trajectories to this file")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of text")
 
@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         course = load_course(args.course)
-        sim = HexapodSim(course, max_steps=args.max_steps)
+        sim = HexapodSim(course) if args.max_steps is None else HexapodSim(course, max_steps=args.max_steps)
     except ValueError as error:
         print(f"mimic sim: {error}", file=sys.stderr)
         return 2

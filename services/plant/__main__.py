@@ -7,13 +7,18 @@
 from __future__ import annotations
 
 import sys
+from dataclasses import fields
 
-from pydantic import Field
+from pydantic import Field, ValidationInfo, field_validator
 
 from services.plant.service import main
-from services.plant.sim import PlantConditions
+from services.plant.sim import MAX_STEPS, MOCAP_NOISE, PlantConditions
 from services.settings import ServiceSettings
 from services.zenoh_util import client_config, stop_on_signals
+
+
+#: a fault-free plant: the defaults of the five fault flags
+_NO_FAULTS = PlantConditions()
 
 
 class PlantSettings(ServiceSettings):
@@ -23,14 +28,21 @@ class PlantSettings(ServiceSettings):
     pose_rate_hz: float = Field(20.0, gt=0, le=1000, description="rate of mocap pose publication")
     realtime_factor: float = Field(0.0, ge=0, description="0: step as fast as commands come; r: step_duration/r s")
     watchdog_seconds: float = Field(1.0, gt=0, description="idle time after which the watchdog reports a stall")
-    mocap_noise: tuple[float, float, float] = Field((0.002, 0.002, 0.01), description="mocap std (m, m, rad)")
-    max_steps: int = Field(150, gt=0, description="steps before an episode times out")
-    occlude_overhead: bool = Field(False, description="overhead obstacles hide the robot from the motion capture")
-    dropout: float = Field(0.0, ge=0, lt=1, description="probability that a mocap reading is lost")
-    latency_steps: int = Field(0, ge=0, le=PlantConditions.MAX_LATENCY_STEPS,
+    mocap_noise: tuple[float, float, float] = Field(MOCAP_NOISE, description="mocap std (m, m, rad)")
+    max_steps: int = Field(MAX_STEPS, gt=0, description="steps before an episode times out")
+    occlude_overhead: bool = Field(_NO_FAULTS.occlude_overhead,
+                                   description="overhead obstacles hide the robot from the motion capture")
+    dropout: float = Field(_NO_FAULTS.dropout, description="probability in [0, 1) that a mocap reading is lost")
+    latency_steps: int = Field(_NO_FAULTS.latency_steps,
                                description="k: the pose published after step t is the reading of step t - k")
-    mocap_noise_scale: float = Field(1.0, ge=0, allow_inf_nan=False, description="multiplies --mocap-noise")
-    slip_scale: float = Field(1.0, ge=0, allow_inf_nan=False, description="multiplies the gait's slip stds")
+    mocap_noise_scale: float = Field(_NO_FAULTS.mocap_noise_scale, description="multiplies --mocap-noise")
+    slip_scale: float = Field(_NO_FAULTS.slip_scale, description="multiplies the gait's slip stds")
+
+    @field_validator(*(field.name for field in fields(PlantConditions)))
+    @classmethod
+    def _fault(cls, value, info: ValidationInfo):
+        PlantConditions(**{info.field_name: value})  # the one check of each fault, PlantConditions'
+        return value
 
     @property
     def conditions(self) -> PlantConditions:

@@ -223,15 +223,17 @@ def main(
     robot: str,
     stop: threading.Event,
     log: logging.Logger,
-    course: str = "default",
-    pose_rate_hz: float = 20.0,
-    realtime_factor: float = 0.0,
-    watchdog_seconds: float = 1.0,
-    mocap_noise: tuple[float, float, float] = (0.002, 0.002, 0.01),
-    max_steps: int = 150,
-    conditions: PlantConditions = PlantConditions(),
+    *,
+    course: str,
+    pose_rate_hz: float,
+    realtime_factor: float,
+    watchdog_seconds: float,
+    mocap_noise: tuple[float, float, float],
+    max_steps: int,
+    conditions: PlantConditions,
 ) -> None:
-    """Serve ``robot``'s plant until ``stop`` is set."""
+    """Serve ``robot``'s plant until ``stop`` is set (the settings' one home is ``PlantSettings``,
+    services/plant/__main__.py)."""
     plant = Plant(robot, course, mocap_noise, max_steps, log, conditions)
     period = 1.0 / pose_rate_hz
     inbox = Inbox()

@@ -97,6 +97,12 @@ def _is_number(value) -> bool:
     return not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
 
 
+#: the simulated motion capture's per-axis std (m, m, rad) and the steps before an episode times out: the defaults
+#: of ``HexapodSim`` and so of the plant service (services/plant/__main__.py)
+MOCAP_NOISE = (0.002, 0.002, 0.01)
+MAX_STEPS = 150
+
+
 class HexapodSim:
     """The hexapod on a course, stepped one gait command at a time (gymnasium's conventions, headless).
 
@@ -118,9 +124,9 @@ class HexapodSim:
     def __init__(
         self,
         course: Course | str,
-        mocap_noise: tuple[float, float, float] = (0.002, 0.002, 0.01),
+        mocap_noise: tuple[float, float, float] = MOCAP_NOISE,
         gait: GaitParams = GaitParams(),
-        max_steps: int = 150,
+        max_steps: int = MAX_STEPS,
         seed: int | np.random.Generator | None = None,
         substeps: int = 8,
         conditions: PlantConditions = PlantConditions(),
