@@ -6,6 +6,7 @@
     X = wrap_dims(X, {2: (-np.pi, np.pi)})                           # the same from a {dim: (low, high)} map
     theta = wrap_angle(theta)                                        # radians into [−π, π)
     diff = min_image(X_next - X, periods)                            # differences to their nearest image
+    mean, std = circular_moments(theta, low=-np.pi, period=2 * np.pi, weights=w)   # on one periodic dim
 
 A wrap always lands in [low, high): ``np.mod`` of a value a rounding error below ``low`` rounds up to the period,
 which is mapped to ``low``. The numba kernels (shared/filter/kernels.py) keep a compiled twin of ``min_image``,
@@ -55,3 +56,17 @@ def min_image(diff: np.ndarray, periods: np.ndarray) -> np.ndarray:
     if dims.size:
         diff[..., dims] -= periods[dims] * np.floor(diff[..., dims] / periods[dims] + 0.5)
     return diff
+
+
+def circular_moments(values: np.ndarray, low: float, period: float, weights: np.ndarray | None = None
+                     ) -> tuple[float, float]:
+    """Circular mean, in [low, low + period), and circular standard deviation of ``values`` on a periodic dim
+    (weighted by ``weights`` summing to 1, or equally); the std is ``sqrt(-2 ln R)`` scaled to the period."""
+    angle = 2.0 * np.pi * (np.asarray(values, dtype=float) - low) / period
+    if weights is None:
+        c, s = float(np.cos(angle).mean()), float(np.sin(angle).mean())
+    else:
+        c, s = float(weights @ np.cos(angle)), float(weights @ np.sin(angle))
+    mean = low + float(np.mod(np.arctan2(s, c), 2.0 * np.pi)) * period / (2.0 * np.pi)
+    std = math.sqrt(-2.0 * math.log(min(max(math.hypot(c, s), 1e-300), 1.0))) * period / (2.0 * np.pi)
+    return mean, std

@@ -19,7 +19,7 @@ from shared.filter.config import FilterConfig
 from shared.filter.proposals import PROPOSALS
 from shared.filter.resampling import low_variance_resample
 from shared.gait import HELP
-from shared.periodic import period_table, wrap
+from shared.periodic import circular_moments, period_table, wrap
 
 
 @dataclass(frozen=True)
@@ -204,9 +204,5 @@ class ParticleFilter:
         mean = w @ X
         spread = np.sqrt(np.maximum(w @ (X - mean) ** 2, 0.0))
         for dim in np.flatnonzero(self._periods > 0):
-            period, low = self._periods[dim], self._lows[dim]
-            angle = 2.0 * np.pi * (X[:, dim] - low) / period
-            c, s = w @ np.cos(angle), w @ np.sin(angle)
-            mean[dim] = low + np.mod(np.arctan2(s, c), 2.0 * np.pi) * period / (2.0 * np.pi)
-            spread[dim] = np.sqrt(-2.0 * np.log(min(max(np.hypot(c, s), 1e-300), 1.0))) * period / (2.0 * np.pi)
+            mean[dim], spread[dim] = circular_moments(X[:, dim], self._lows[dim], self._periods[dim], w)
         return mean, spread

@@ -3,9 +3,10 @@ error below low), its forms agree, and the numba kernels' compiled nearest image
 
 import numpy as np
 import pytest
+from scipy.stats import circmean, circstd
 
 from shared.filter.kernels import NUMBA_AVAILABLE, _nb_log_kernels
-from shared.periodic import min_image, period_table, wrap, wrap_angle, wrap_dims
+from shared.periodic import circular_moments, min_image, period_table, wrap, wrap_angle, wrap_dims
 
 EPS = 1e-12
 #: −3π, −π, −π ± ε, 0, π ± ε, π, 3π, the neighbours of ±π in floating point, and random angles up to ±5π
@@ -57,3 +58,15 @@ def test_numba_kernel_nearest_image_equals_min_image(images):
         shifted = nearest[:, None] + np.array([-1.0, 1.0]) * TWO_PI
         expected += np.log1p(np.exp(-0.5 * (shifted**2 - nearest[:, None] ** 2) * inv_h[0] ** 2).sum(axis=1))
     np.testing.assert_allclose(out, expected, rtol=1e-12, atol=1e-12)
+
+
+def test_circular_moments_agree_with_scipys_on_any_period_and_across_the_seam():
+    rng = np.random.default_rng(3)
+    for low, period in ((-np.pi, 2 * np.pi), (0.0, 1.0), (-5.0, 3.0)):
+        values = low + np.mod(low + period - 0.05 * period + 0.1 * period * rng.standard_normal(200) - low, period)
+        mean, std = circular_moments(values, low, period)
+        assert mean == pytest.approx(circmean(values, high=low + period, low=low), abs=1e-9)
+        assert std == pytest.approx(circstd(values, high=low + period, low=low), rel=1e-9)
+        assert low <= mean < low + period
+        weights = np.full(len(values), 1.0 / len(values))
+        assert circular_moments(values, low, period, weights) == pytest.approx((mean, std), abs=1e-12)
