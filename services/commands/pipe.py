@@ -87,9 +87,9 @@ def run(args: argparse.Namespace) -> int:
         "step_ms_median": 1000.0 * float(np.median(result.step_seconds)),
         "preset": args.preset,
         "propagation": pf.config.propagation,
-        "candidate_modes": pf.candidate_modes,
+        "candidate_modes": pf.config.candidate_modes,
         "bandwidth": model.bandwidth,
-        "particles": pf.n_particles,
+        "particles": pf.config.n_particles,
         "seed": args.seed,
         "figures": [str(p) for p in figures],
     }
