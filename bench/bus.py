@@ -29,11 +29,13 @@ EPISODE = "bench-1"
 
 
 def pose(seq: int) -> messages.Pose:
-    return messages.Pose(ROBOT, EPISODE, seq, time.time(), 0.1 * seq, 0.2, 0.3, seq, "high", 1, "policy")
+    return messages.Pose(robot=ROBOT, episode=EPISODE, seq=seq, stamp=time.time(), x=0.1 * seq, y=0.2, theta=0.3,
+                         measured_seq=seq, height="high", mode=1, source="policy")
 
 
 def command(pose_seq: int) -> messages.ModeCommand:
-    return messages.ModeCommand(ROBOT, EPISODE, pose_seq, pose_seq, time.time(), 1, "policy")
+    return messages.ModeCommand(robot=ROBOT, episode=EPISODE, pose_seq=pose_seq, seq=pose_seq, stamp=time.time(),
+                                mode=1, source="policy")
 
 
 def answer(data: bytes) -> bytes:

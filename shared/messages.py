@@ -2,17 +2,24 @@
 
     from shared import messages as msg
     data = msg.encode(msg.Pose(robot="hex1", episode="5f0c9a1e-2", seq=3, stamp=12.5, x=0.1, y=0.2, theta=0.0,
-                               measured_seq=3, height="high", mode=1, source="operator"))
+                               measured_seq=3, height="high", mode=1, source=msg.CommandSource.OPERATOR))
     pose = msg.decode(data, msg.Pose)        # raises msg.MessageError (a ValueError) on any bad input
-    msg.encoding_of(msg.Pose)                # 'application/msgpack;Pose/v1', the Zenoh encoding string
+    msg.encoding_of(msg.Pose)                # 'application/msgpack;Pose/v2', the Zenoh encoding string
     msg.json_schema(msg.Pose)                # JSON Schema of the JSON form (MCAP channel schema)
     text = msg.to_json(pose); msg.from_json(text, msg.Pose)   # the same map as JSON (recordings, the live view)
 
+Each message is declared once: a keyword-only dataclass whose every field names its ``Check`` (``checked(...)``),
+the one place that says what the field may hold. Validation, the wire map, the JSON form and the JSON Schema are
+all derived from those checks; a rule across fields (a pose's measurement is all there or all absent) is the
+message's ``check_together``. Event kinds and command sources are ``StrEnum``s: they travel as their strings.
+
 Every message travels as one msgpack map holding its fields plus ``_schema`` (the class name) and ``_v`` (the
-schema version); its JSON form (recordings) is the same map as Foxglove's JSON-Schema parser takes it: mode keys as
-strings, None fields left out, particles as {"x", "y", "theta"} objects. ``decode`` trusts nothing: it caps the
-size, checks the schema name and version, the exact field set, each field's type, finiteness and range, and
-reports the first problem in one ``MessageError``.
+schema version, the class's ``VERSION``); its JSON form (recordings) is the same map as Foxglove's JSON-Schema
+parser takes it: mode keys as strings, None fields left out, particles as {"x", "y", "theta"} objects. ``decode``
+trusts nothing: it caps the size, checks the schema name and version, the exact field set, each field's type,
+finiteness and range, and reports the first problem in one ``MessageError``. Older versions are still read
+(recordings outlive the code that wrote them): a class's ``UPGRADES`` says how a map of each older version
+becomes one of the next (fields renamed, fields added with the value their absence meant).
 
 Episodes (the protocol every service follows, shared/episodes.py tracks it): the plant names each episode with
 an id that no other plant process, and no earlier episode of its own, can have (``<instance>-<reset counter>``,
@@ -24,10 +31,12 @@ answers; the plant executes a command only if it answers its current pose of its
 from __future__ import annotations
 
 import dataclasses
+import enum
 import json
 import math
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import msgpack
 import numpy as np
@@ -39,13 +48,33 @@ from shared.keys import ID_PATTERN, robot_of, validate_id, validate_robot
 MAX_MESSAGE_BYTES = 64 * 1024
 #: mode codes of the hexapod gaits (HS=1, HR=2, HF=3, LS=4, LF=5, LR=6) and the HELP request (-1)
 MODE_CODES = frozenset(MODE_NAMES)
-#: who issued a command: a human or scripted operator (teleop) or an imitation policy; "" = no command yet
-COMMAND_SOURCES = ("operator", "policy")
+
+
+class CommandSource(enum.StrEnum):
+    """Who issued a command: a human or scripted operator (teleop) or an imitation policy."""
+
+    OPERATOR = "operator"
+    POLICY = "policy"
+
+
+class EventKind(enum.StrEnum):
+    """What the plant reports about an episode: its start, its outcome, a watchdog stop or an operator takeover."""
+
+    RESET = "reset"
+    GOAL = "goal"
+    COLLISION = "collision"
+    HELP = "help"
+    TIMEOUT = "timeout"
+    WATCHDOG = "watchdog"
+    TAKEOVER = "takeover"
+
+
+COMMAND_SOURCES = tuple(CommandSource)
 #: how an episode ends (the plant's outcome events); goal, collision and help terminate it, timeout truncates it
-OUTCOMES = ("goal", "collision", "help", "timeout")
+OUTCOMES = (EventKind.GOAL, EventKind.COLLISION, EventKind.HELP, EventKind.TIMEOUT)
 #: each outcome's column in a results table (Table 1: a goal is a "success")
-OUTCOME_COLUMNS = {outcome: "success" if outcome == "goal" else outcome for outcome in OUTCOMES}
-EVENT_KINDS = ("reset", *OUTCOMES, "watchdog", "takeover")
+OUTCOME_COLUMNS = {outcome: "success" if outcome == EventKind.GOAL else outcome.value for outcome in OUTCOMES}
+EVENT_KINDS = tuple(EventKind)
 #: outcomes that end a demonstration
 TERMINAL_EVENT_KINDS = frozenset(OUTCOMES)
 MAX_DETAIL_ITEMS = 32
@@ -56,6 +85,8 @@ MAX_TEXT = 256
 MAX_PLAIN_DEPTH = 5
 _SCHEMA_FIELD = "_schema"
 _VERSION_FIELD = "_v"
+#: the keys of one particle in the JSON form
+_POINT_KEYS = ("x", "y", "theta")
 
 
 class MessageError(ValueError):
@@ -94,20 +125,6 @@ def _text(name: str, value: Any, *, choices: tuple[str, ...] | None = None) -> s
     if choices is not None and value not in choices:
         raise MessageError(f"{name} must be one of {list(choices)}, got {value!r}")
     return value
-
-
-def _robot(name: str, value: Any) -> str:
-    try:
-        return validate_robot(value)
-    except ValueError as error:
-        raise MessageError(f"{name}: {error}") from None
-
-
-def _episode(name: str, value: Any) -> str:
-    try:
-        return validate_id(value, "episode id")
-    except ValueError as error:
-        raise MessageError(f"{name}: {error}") from None
 
 
 def _mode(name: str, value: Any) -> int:
@@ -176,11 +193,332 @@ def _plain(name: str, value: Any, depth: int = 0) -> Any:
     raise MessageError(f"{name} must be a map, list, text, number or bool, got {type(value).__name__}")
 
 
-# ---------------------------------------------------------------------------------------------- schemas
+# ---------------------------------------------------------------------------------------------- checks
+# A field's Check validates a value, writes it on the wire (msgpack's types) and in the JSON form (what Foxglove's
+# JSON-Schema parser takes: tests/unit/_foxglove_parser.py has its rules: one "type" per field and no "null",
+# constants with their type, arrays of objects or of numbers only, every object with its "properties") and
+# describes it in the JSON Schema of that form.
+
+
+@dataclass(frozen=True, kw_only=True)
+class Check(ABC):
+    """What one field may hold; the base passes values through unchanged on the wire and in JSON."""
+
+    description: str | None = None
+
+    @abstractmethod
+    def validate(self, name: str, value: Any) -> Any:
+        """The clean value, or ``MessageError`` saying what is wrong with ``value``."""
+
+    def to_wire(self, value: Any) -> Any:
+        return value
+
+    def to_json(self, wire: Any) -> Any:
+        return wire
+
+    def from_json(self, name: str, value: Any) -> Any:
+        """The wire value of a JSON value; what it cannot undo is left for ``validate`` to refuse."""
+        return value
+
+    @abstractmethod
+    def type_schema(self) -> dict[str, Any]:
+        """The JSON Schema of the field's JSON form, without its description."""
+
+    def schema(self) -> dict[str, Any]:
+        schema = self.type_schema()
+        return schema if self.description is None else {**schema, "description": self.description}
+
+
+def _bounds(low: float, high: float) -> dict[str, float]:
+    return {key: bound for key, bound in (("minimum", low), ("maximum", high)) if math.isfinite(bound)}
+
+
+@dataclass(frozen=True, kw_only=True)
+class Number(Check):
+    """A finite number in [low, high]; an integer is read as its float."""
+
+    low: float = -math.inf
+    high: float = math.inf
+
+    def validate(self, name, value):
+        return _float(name, value, low=self.low, high=self.high)
+
+    def type_schema(self):
+        return {"type": "number", **_bounds(self.low, self.high)}
+
+
+@dataclass(frozen=True, kw_only=True)
+class Integer(Check):
+    """A 64-bit integer, at least ``low`` when given."""
+
+    low: int | None = None
+
+    def validate(self, name, value):
+        return _int(name, value, low=self.low)
+
+    def type_schema(self):
+        return {"type": "integer"} if self.low is None else {"type": "integer", "minimum": self.low}
+
+
+@dataclass(frozen=True, kw_only=True)
+class Flag(Check):
+    """True or false, nothing that merely looks like one."""
+
+    def validate(self, name, value):
+        if not isinstance(value, bool):
+            raise MessageError(f"{name} must be true or false, got {type(value).__name__}")
+        return value
+
+    def type_schema(self):
+        return {"type": "boolean"}
+
+
+@dataclass(frozen=True, kw_only=True)
+class Text(Check):
+    """At most ``MAX_TEXT`` characters."""
+
+    def validate(self, name, value):
+        return _text(name, value)
+
+    def type_schema(self):
+        return {"type": "string", "maxLength": MAX_TEXT}
 
 
 @dataclass(frozen=True)
-class Pose:
+class Choice(Check):
+    """One of ``choices``; a choice that is an enum member is what the message holds (the wire holds its text)."""
+
+    choices: tuple[str, ...]
+
+    def validate(self, name, value):
+        text = _text(name, value, choices=tuple(map(str, self.choices)))
+        return next(choice for choice in self.choices if choice == text)
+
+    def to_wire(self, value):
+        return str(value)
+
+    def type_schema(self):
+        return {"type": "string", "enum": [str(choice) for choice in self.choices]}
+
+
+@dataclass(frozen=True)
+class Identifier(Check):
+    """A robot, episode or model id (shared/keys.py): a safe key chunk."""
+
+    what: str
+
+    def validate(self, name, value):
+        try:
+            return validate_robot(value) if self.what == "robot id" else validate_id(value, self.what)
+        except ValueError as error:
+            raise MessageError(f"{name}: {error}") from None
+
+    def type_schema(self):
+        return {"type": "string", "pattern": ID_PATTERN}
+
+
+@dataclass(frozen=True, kw_only=True)
+class Mode(Check):
+    """A mode code of ``MODE_CODES``."""
+
+    def validate(self, name, value):
+        return _mode(name, value)
+
+    def type_schema(self):
+        return {"type": "integer", "enum": sorted(MODE_CODES)}
+
+
+@dataclass(frozen=True)
+class Vector(Check):
+    """``length`` finite numbers, each at least ``low``; a tuple in the message, a list on the wire."""
+
+    length: int
+    low: float = -math.inf
+
+    def validate(self, name, value):
+        return _vector(name, value, self.length, low=self.low)
+
+    def to_wire(self, value):
+        return list(value)
+
+    def type_schema(self):
+        return {"type": "array", "items": {"type": "number", **_bounds(self.low, math.inf)},
+                "minItems": self.length, "maxItems": self.length}
+
+
+@dataclass(frozen=True)
+class Points(Check):
+    """At most ``limit`` (x, y, θ) triples: lists on the wire, ``{"x", "y", "theta"}`` objects in JSON (Foxglove's
+    parser takes no arrays of arrays)."""
+
+    limit: int
+
+    def validate(self, name, value):
+        return _points(name, value, self.limit)
+
+    def to_wire(self, value):
+        return [list(point) for point in value]
+
+    def to_json(self, wire):
+        return [dict(zip(_POINT_KEYS, point)) for point in wire]
+
+    def from_json(self, name, value):
+        if not isinstance(value, list):
+            return value
+        return [_point_of_json(f"{name}[{i}]", point) for i, point in enumerate(value)]
+
+    def type_schema(self):
+        return {"type": "array", "maxItems": self.limit,
+                "items": {"type": "object", "properties": dict.fromkeys(_POINT_KEYS, {"type": "number"}),
+                          "required": list(_POINT_KEYS), "additionalProperties": False}}
+
+
+@dataclass(frozen=True, kw_only=True)
+class ModeProbabilities(Check):
+    """A non-empty map mode code -> probability summing to 1; integer keys on the wire, their decimal text in
+    JSON (its only key type)."""
+
+    def validate(self, name, value):
+        if not isinstance(value, dict) or not value:
+            raise MessageError(f"{name} must be a non-empty map mode -> probability")
+        clean = {_mode(f"{name} key", mode): _float(f"{name}[{mode}]", p, low=0.0, high=1.0)
+                 for mode, p in value.items()}
+        total = sum(clean.values())
+        if abs(total - 1.0) > 1e-3:
+            raise MessageError(f"{name} must sum to 1 (within 1e-3), got {total}")
+        return clean
+
+    def to_json(self, wire):
+        return {str(mode): p for mode, p in wire.items()}
+
+    def from_json(self, name, value):
+        return {_mode_key(name, key): p for key, p in value.items()} if isinstance(value, dict) else value
+
+    def type_schema(self):
+        return {"type": "object", "properties": {str(mode): {"type": "number", "minimum": 0, "maximum": 1}
+                                                 for mode in sorted(MODE_CODES)},
+                "additionalProperties": False}
+
+
+@dataclass(frozen=True, kw_only=True)
+class Detail(Check):
+    """A flat map: at most ``MAX_DETAIL_ITEMS`` text keys, each value null, a boolean, a number or text."""
+
+    def validate(self, name, value):
+        return _detail(name, value)
+
+    def type_schema(self):
+        return {"type": "object", "properties": {}, "maxProperties": MAX_DETAIL_ITEMS,
+                "additionalProperties": {"type": ["null", "boolean", "integer", "number", "string"]}}
+
+
+@dataclass(frozen=True, kw_only=True)
+class Layout(Check):
+    """A map of nested maps and lists of text, finite numbers and booleans (``MAX_PLAIN_DEPTH`` deep at most)."""
+
+    def validate(self, name, value):
+        if not isinstance(value, dict):
+            raise MessageError(f"{name} must be a map, got {type(value).__name__}")
+        return _plain(name, value)
+
+    def type_schema(self):
+        return {"type": "object", "properties": {}}
+
+
+@dataclass(frozen=True)
+class Nested(Check):
+    """A whole message of another schema (without its own ``_schema`` and ``_v``)."""
+
+    message_type: type
+
+    def validate(self, name, value):
+        if isinstance(value, dict):
+            return _from_fields(self.message_type, name, value)
+        if isinstance(value, self.message_type):
+            return value.validated()
+        raise MessageError(f"{name} must be a {self.message_type.__name__} map, got {type(value).__name__}")
+
+    def to_wire(self, value):
+        return _wire(value)
+
+    def to_json(self, wire):
+        return _json_form(self.message_type, wire)
+
+    def from_json(self, name, value):
+        return _wire_of_json(self.message_type, value) if isinstance(value, dict) else value
+
+    def type_schema(self):
+        return {"type": "object", "properties": _properties(self.message_type),
+                "required": _required(self.message_type)}
+
+
+@dataclass(frozen=True)
+class Optional(Check):
+    """``check``'s values or None; nil on the wire, left out of the JSON form (Foxglove's parser takes no null)."""
+
+    check: Check
+
+    def validate(self, name, value):
+        return None if value is None else self.check.validate(name, value)
+
+    def to_wire(self, value):
+        return None if value is None else self.check.to_wire(value)
+
+    def to_json(self, wire):
+        return self.check.to_json(wire)
+
+    def from_json(self, name, value):
+        return None if value is None else self.check.from_json(name, value)
+
+    def type_schema(self):
+        return self.check.schema()
+
+
+def checked(check: Check, **default: Any) -> Any:
+    """A message field validated, encoded and described by ``check``; ``default=`` / ``default_factory=``
+    as for ``dataclasses.field``."""
+    return dataclasses.field(metadata={"check": check}, **default)
+
+
+ROBOT = Identifier("robot id")
+EPISODE = Identifier("episode id")
+SEQ = Integer(low=0)
+STAMP = Number(low=0)
+TRIPLE = Vector(3)
+MODE = Mode()
+TEXT = Text()
+
+
+@dataclass(frozen=True)
+class Upgrade:
+    """How a wire map of one version becomes one of the next: fields renamed (old name -> new name) and fields
+    added (name -> the wire value their absence meant)."""
+
+    renamed: dict[str, str] = dataclasses.field(default_factory=dict)
+    added: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+
+class BusMessage:
+    """What every schema has: its wire version, how older versions are read, and its validation."""
+
+    #: the wire version; bump it when the fields change, and say in ``UPGRADES`` how the previous one reads
+    VERSION: ClassVar[int] = 1
+    #: older version -> how its wire map becomes one of the version after it
+    UPGRADES: ClassVar[dict[int, Upgrade]] = {}
+
+    def validated(self):
+        """A copy with every field checked and cleaned (floats from integers, tuples, enum members)."""
+        return _validated(type(self), {name: getattr(self, name) for name, _ in _CHECKS[type(self)]})
+
+    def check_together(self) -> None:
+        """Rules across fields of the checked message (none by default); ``MessageError`` when one fails."""
+
+
+# ---------------------------------------------------------------------------------------------- schemas
+
+
+@dataclass(frozen=True, kw_only=True)
+class Pose(BusMessage):
     """The robot's status after a step: its motion-capture pose, the gait height ("high"/"low") its body stands
     at, and the mode it executed to get there (-1: it stopped to call for help) and who commanded it; at ``seq``
     0, the reset pose, the mode it stands in and ``source`` "". The plant re-publishes its latest pose at a fixed
@@ -190,17 +528,20 @@ class Pose:
     ``measured_seq`` are all None — the step happened, its pose is unknown. A late measurement (latency) has
     ``measured_seq`` < ``seq``: it is the pose the robot had at step ``measured_seq``."""
 
-    robot: str
-    episode: str
-    seq: int
-    stamp: float
-    x: float | None
-    y: float | None
-    theta: float | None
-    measured_seq: int | None
-    height: str
-    mode: int
-    source: str
+    VERSION: ClassVar[int] = 2
+
+    robot: str = checked(ROBOT)
+    episode: str = checked(EPISODE)
+    seq: int = checked(SEQ)
+    stamp: float = checked(STAMP)
+    x: float | None = checked(Optional(Number(), description="absent when the step has no measurement (as are y, "
+                                                             "theta and measured_seq)"))
+    y: float | None = checked(Optional(Number()))
+    theta: float | None = checked(Optional(Number()))
+    measured_seq: int | None = checked(Optional(SEQ))
+    height: str = checked(Choice(HEIGHTS))
+    mode: int = checked(MODE)
+    source: CommandSource | str = checked(Choice(("", *CommandSource)))
 
     @property
     def measured(self) -> bool:
@@ -211,216 +552,133 @@ class Pose:
         """(x, y, θ) of the measurement, or None when this step has none."""
         return None if self.measured_seq is None else (self.x, self.y, self.theta)
 
-    def validated(self) -> Pose:
-        seq = _int("seq", self.seq, low=0)
+    def check_together(self) -> None:
         measured = [name for name in ("x", "y", "theta", "measured_seq") if getattr(self, name) is not None]
         if measured and len(measured) < 4:
             raise MessageError(f"x, y, theta and measured_seq are all set or all null (no measurement), got {measured}")
-        if measured:
-            x, y, theta = _float("x", self.x), _float("y", self.y), _float("theta", self.theta)
-            measured_seq = _int("measured_seq", self.measured_seq, low=0)
-            if measured_seq > seq:
-                raise MessageError(f"measured_seq ({measured_seq}) cannot come after seq ({seq})")
-        else:
-            x = y = theta = measured_seq = None
-        return Pose(
-            robot=_robot("robot", self.robot),
-            episode=_episode("episode", self.episode),
-            seq=seq,
-            stamp=_float("stamp", self.stamp, low=0.0),
-            x=x,
-            y=y,
-            theta=theta,
-            measured_seq=measured_seq,
-            height=_text("height", self.height, choices=HEIGHTS),
-            mode=_mode("mode", self.mode),
-            source=_text("source", self.source, choices=("", *COMMAND_SOURCES)),
-        )
+        if measured and self.measured_seq > self.seq:
+            raise MessageError(f"measured_seq ({self.measured_seq}) cannot come after seq ({self.seq})")
 
 
-@dataclass(frozen=True)
-class ModeCommand:
+@dataclass(frozen=True, kw_only=True)
+class ModeCommand(BusMessage):
     """One mode (gait) command answering pose ``pose_seq`` of ``episode``; the plant executes one gait step per
     command, and only for the pose it is standing at. ``seq`` numbers the issuer's commands."""
 
-    robot: str
-    episode: str
-    pose_seq: int
-    seq: int
-    stamp: float
-    mode: int
-    source: str
+    VERSION: ClassVar[int] = 2
 
-    def validated(self) -> ModeCommand:
-        return ModeCommand(
-            robot=_robot("robot", self.robot),
-            episode=_episode("episode", self.episode),
-            pose_seq=_int("pose_seq", self.pose_seq, low=0),
-            seq=_int("seq", self.seq, low=0),
-            stamp=_float("stamp", self.stamp, low=0.0),
-            mode=_mode("mode", self.mode),
-            source=_text("source", self.source, choices=COMMAND_SOURCES),
-        )
+    robot: str = checked(ROBOT)
+    episode: str = checked(EPISODE)
+    pose_seq: int = checked(SEQ)
+    seq: int = checked(SEQ)
+    stamp: float = checked(STAMP)
+    mode: int = checked(MODE)
+    source: CommandSource = checked(Choice(COMMAND_SOURCES))
 
 
-@dataclass(frozen=True)
-class Event:
+@dataclass(frozen=True, kw_only=True)
+class Event(BusMessage):
     """Something the plant reports about ``episode``: its start (``reset``), its end, or a watchdog stop."""
 
-    robot: str
-    episode: str
-    seq: int
-    stamp: float
-    kind: str
-    detail: dict[str, Any] = dataclasses.field(default_factory=dict)
+    VERSION: ClassVar[int] = 2
 
-    def validated(self) -> Event:
-        return Event(
-            robot=_robot("robot", self.robot),
-            episode=_episode("episode", self.episode),
-            seq=_int("seq", self.seq, low=0),
-            stamp=_float("stamp", self.stamp, low=0.0),
-            kind=_text("kind", self.kind, choices=EVENT_KINDS),
-            detail=_detail("detail", self.detail),
-        )
+    robot: str = checked(ROBOT)
+    episode: str = checked(EPISODE)
+    seq: int = checked(SEQ)
+    stamp: float = checked(STAMP)
+    kind: EventKind = checked(Choice(EVENT_KINDS))
+    detail: dict[str, Any] = checked(Detail(description="free-form: text keys, each value null, a boolean, a "
+                                                        "number or text"), default_factory=dict)
 
 
-@dataclass(frozen=True)
-class ResetRequest:
+@dataclass(frozen=True, kw_only=True)
+class ResetRequest(BusMessage):
     """Query payload of ``plant/reset``: course name, optional start ``(x, y, theta)``, optional seed, and whether
     the episode is supervised (a policy's call for help hands the robot to the operator instead of ending it)."""
 
-    course: str
-    start: tuple[float, float, float] | None = None
-    seed: int | None = None
-    supervised: bool = False
+    VERSION: ClassVar[int] = 2
 
-    def validated(self) -> ResetRequest:
-        if not isinstance(self.supervised, bool):
-            raise MessageError(f"supervised must be true or false, got {type(self.supervised).__name__}")
-        return ResetRequest(
-            course=_text("course", self.course),
-            start=None if self.start is None else _vector("start", self.start, 3),
-            seed=None if self.seed is None else _int("seed", self.seed, low=0),
-            supervised=self.supervised,
-        )
+    course: str = checked(TEXT)
+    start: tuple[float, float, float] | None = checked(
+        Optional(TRIPLE, description="(x, y, theta); absent: the course's start region draws one"), default=None)
+    seed: int | None = checked(Optional(SEQ, description="absent when none was given"), default=None)
+    supervised: bool = checked(Flag(), default=False)
 
 
-@dataclass(frozen=True)
-class ResetReply:
+@dataclass(frozen=True, kw_only=True)
+class ResetReply(BusMessage):
     """Answer of ``plant/reset``: the episode's initial measured pose."""
 
-    course: str
-    seed: int | None
-    pose: Pose
+    VERSION: ClassVar[int] = 2
 
-    def validated(self) -> ResetReply:
-        if isinstance(self.pose, dict):
-            pose = _nested(Pose, "pose", self.pose)
-        elif isinstance(self.pose, Pose):
-            pose = self.pose.validated()
-        else:
-            raise MessageError(f"pose must be a Pose map, got {type(self.pose).__name__}")
-        return ResetReply(
-            course=_text("course", self.course),
-            seed=None if self.seed is None else _int("seed", self.seed, low=0),
-            pose=pose,
-        )
+    course: str = checked(TEXT)
+    seed: int | None = checked(Optional(SEQ, description="absent when none was given"))
+    pose: Pose = checked(Nested(Pose))
 
 
-@dataclass(frozen=True)
-class Belief:
-    """The policy's belief when it answered pose ``pose_seq`` of ``episode``: next-mode probabilities, their
-    argmax, the pose estimate (particle mean) and its spread, the model the policy ran and, for a particle
-    filter, a sample of its particles (x, y, θ) to draw; empty for the baselines and in version 3 messages."""
+@dataclass(frozen=True, kw_only=True)
+class Belief(BusMessage):
+    """The policy's belief when it answered pose ``pose_seq`` of ``episode``: next-mode probabilities, the likeliest
+    mode, the pose estimate (particle mean) and its spread, the model the policy ran and, for a particle filter, a
+    sample of its particles (x, y, θ) to draw; empty for the baselines and in version 3 messages. Version 5 named
+    ``likeliest_mode`` what versions 3 and 4 called ``majority``."""
 
-    robot: str
-    episode: str
-    pose_seq: int
-    seq: int
-    stamp: float
-    mode_probabilities: dict[int, float]
-    majority: int
-    mean: tuple[float, float, float]
-    spread: tuple[float, float, float]
-    model_id: str
-    particles: tuple[tuple[float, float, float], ...] = ()
+    VERSION: ClassVar[int] = 5
+    UPGRADES: ClassVar[dict[int, Upgrade]] = {3: Upgrade(added={"particles": []}),
+                                              4: Upgrade(renamed={"majority": "likeliest_mode"})}
 
-    def validated(self) -> Belief:
-        probabilities = self.mode_probabilities
-        if not isinstance(probabilities, dict) or not probabilities:
-            raise MessageError("mode_probabilities must be a non-empty map mode -> probability")
-        clean = {
-            _mode("mode_probabilities key", mode): _float(f"mode_probabilities[{mode}]", p, low=0.0, high=1.0)
-            for mode, p in probabilities.items()
-        }
-        total = sum(clean.values())
-        if abs(total - 1.0) > 1e-3:
-            raise MessageError(f"mode_probabilities must sum to 1 (within 1e-3), got {total}")
-        return Belief(
-            robot=_robot("robot", self.robot),
-            episode=_episode("episode", self.episode),
-            pose_seq=_int("pose_seq", self.pose_seq, low=0),
-            seq=_int("seq", self.seq, low=0),
-            stamp=_float("stamp", self.stamp, low=0.0),
-            mode_probabilities=clean,
-            majority=_mode("majority", self.majority),
-            mean=_vector("mean", self.mean, 3),  # type: ignore[arg-type]
-            spread=_vector("spread", self.spread, 3, low=0.0),  # type: ignore[arg-type]
-            model_id=_text("model_id", self.model_id),
-            particles=_points("particles", self.particles, MAX_BELIEF_PARTICLES),
-        )
+    robot: str = checked(ROBOT)
+    episode: str = checked(EPISODE)
+    pose_seq: int = checked(SEQ)
+    seq: int = checked(SEQ)
+    stamp: float = checked(STAMP)
+    mode_probabilities: dict[int, float] = checked(ModeProbabilities(
+        description="mode code -> probability (integer keys in msgpack, their decimal text in JSON)"))
+    likeliest_mode: int = checked(MODE)
+    mean: tuple[float, float, float] = checked(TRIPLE)
+    spread: tuple[float, float, float] = checked(Vector(3, low=0))
+    model_id: str = checked(TEXT)
+    particles: tuple[tuple[float, float, float], ...] = checked(
+        Points(MAX_BELIEF_PARTICLES, description="[x, y, theta] triples in msgpack, these objects in JSON"),
+        default=())
 
 
-@dataclass(frozen=True)
-class ModelAnnouncement:
+@dataclass(frozen=True, kw_only=True)
+class ModelAnnouncement(BusMessage):
     """A trained model is available under ``mimic/models/<model_id>``."""
 
-    model_id: str
-    created: float
-    schema: str
-    size: int
-
-    def validated(self) -> ModelAnnouncement:
-        try:
-            model_id = validate_id(self.model_id, "model id")
-        except ValueError as error:
-            raise MessageError(str(error)) from None
-        return ModelAnnouncement(
-            model_id=model_id,
-            created=_float("created", self.created, low=0.0),
-            schema=_text("schema", self.schema),
-            size=_int("size", self.size, low=0),
-        )
+    model_id: str = checked(Identifier("model id"))
+    created: float = checked(STAMP)
+    schema: str = checked(TEXT)
+    size: int = checked(Integer(low=0))
 
 
-@dataclass(frozen=True)
-class CourseMap:
+@dataclass(frozen=True, kw_only=True)
+class CourseMap(BusMessage):
     """Answer of ``plant/course``: the map of the course the plant's episode runs on, as ``Course.to_dict`` writes
     it (walls, obstacles, start, goal, route; shared/course.py), for a policy's step guard (shared/guard.py).
     Only its form is checked here; ``Course.from_dict(layout)`` checks the course itself."""
 
-    robot: str
-    course: str
-    layout: dict[str, Any]
-
-    def validated(self) -> CourseMap:
-        if not isinstance(self.layout, dict):
-            raise MessageError(f"layout must be a map, got {type(self.layout).__name__}")
-        return CourseMap(robot=_robot("robot", self.robot), course=_text("course", self.course),
-                         layout=_plain("layout", self.layout))
+    robot: str = checked(ROBOT)
+    course: str = checked(TEXT)
+    layout: dict[str, Any] = checked(Layout(description="the course as shared.course.Course.to_dict writes it"))
 
 
 SCHEMAS: dict[str, type] = {
     cls.__name__: cls
     for cls in (Pose, ModeCommand, Event, ResetRequest, ResetReply, Belief, ModelAnnouncement, CourseMap)
 }
-#: wire version of every schema; bump one when its fields change
-VERSIONS: dict[str, int] = {name: 1 for name in SCHEMAS} | {"Pose": 2, "ModeCommand": 2, "Event": 2, "Belief": 4,
-                                                             "ResetReply": 2, "ResetRequest": 2}
-#: older versions still read (recordings outlive the code that wrote them): the fields they lack, with the value
-#: they mean
-OLDER_VERSIONS: dict[tuple[str, int], dict[str, Any]] = {("Belief", 3): {"particles": []}}
+#: wire version of every schema (each class's ``VERSION``)
+VERSIONS: dict[str, int] = {name: cls.VERSION for name, cls in SCHEMAS.items()}
+#: each schema's field checks, in field order
+_CHECKS: dict[type, tuple[tuple[str, Check], ...]] = {
+    cls: tuple((field.name, field.metadata["check"]) for field in dataclasses.fields(cls)) for cls in SCHEMAS.values()
+}
+#: fields a message's JSON form leaves out when they are None (the msgpack wire map holds them as nil)
+JSON_OMITTED_WHEN_NONE: dict[str, tuple[str, ...]] = {
+    name: omitted for name, cls in SCHEMAS.items()
+    if (omitted := tuple(field for field, check in _CHECKS[cls] if isinstance(check, Optional)))
+}
 
 Message = TypeVar("Message")
 
@@ -428,16 +686,14 @@ Message = TypeVar("Message")
 # ---------------------------------------------------------------------------------------------- codec
 
 
+def _validated(message_type: type[Message], values: dict[str, Any]) -> Message:
+    message = message_type(**{name: check.validate(name, values[name]) for name, check in _CHECKS[message_type]})
+    message.check_together()  # type: ignore[attr-defined]
+    return message
+
+
 def _wire(message: Any) -> dict[str, Any]:
-    fields = {}
-    for field in dataclasses.fields(message):
-        value = getattr(message, field.name)
-        if dataclasses.is_dataclass(value):
-            value = _wire(value)
-        elif isinstance(value, tuple):
-            value = [list(item) if isinstance(item, tuple) else item for item in value]
-        fields[field.name] = value
-    return fields
+    return {name: check.to_wire(getattr(message, name)) for name, check in _CHECKS[type(message)]}
 
 
 def encode(message: Any) -> bytes:
@@ -456,22 +712,27 @@ def _tagged_wire(message: Any) -> dict[str, Any]:
     return wire
 
 
-def _nested(expected_type: type[Message], name: str, fields: dict[str, Any]) -> Message:
-    names = {field.name for field in dataclasses.fields(expected_type)}
+def _from_fields(expected_type: type[Message], name: str, fields: dict[str, Any]) -> Message:
+    names = {field for field, _ in _CHECKS[expected_type]}
     present = set(fields)
     if present != names:
         missing, extra = sorted(names - present), sorted(present - names)
         raise MessageError(
             f"{name}: fields differ from {expected_type.__name__}: missing {missing}, unexpected {extra}"
         )
-    return expected_type(**fields).validated()  # type: ignore[attr-defined]
+    return _validated(expected_type, fields)
+
+
+def _expected_name(expected_type: Any) -> str:
+    name = getattr(expected_type, "__name__", repr(expected_type))
+    if SCHEMAS.get(name) is not expected_type:
+        raise MessageError(f"cannot decode into {name}: expected one of {sorted(SCHEMAS)}")
+    return name
 
 
 def decode(data: bytes | bytearray | memoryview, expected_type: type[Message]) -> Message:
     """Unpack and validate one message of ``expected_type``; any problem raises ``MessageError``."""
-    name = getattr(expected_type, "__name__", repr(expected_type))
-    if SCHEMAS.get(name) is not expected_type:
-        raise MessageError(f"cannot decode into {name}: expected one of {sorted(SCHEMAS)}")
+    _expected_name(expected_type)
     if not isinstance(data, (bytes, bytearray, memoryview)):
         raise MessageError(f"payload must be bytes, got {type(data).__name__}")
     if len(data) > MAX_MESSAGE_BYTES:
@@ -497,22 +758,37 @@ def decode_on(key: str, data: bytes | bytearray | memoryview, expected_type: typ
     return message
 
 
-def _from_wire(wire: dict, expected_type: type[Message]) -> Message:
-    """Validate one unpacked wire map (msgpack or JSON) as a message of ``expected_type``."""
+def _upgraded(expected_type: type, wire: dict[str, Any]) -> dict[str, Any]:
+    """The fields of a tagged map (msgpack or JSON) as the current version names them; older versions upgraded
+    step by step (``UPGRADES``), unknown ones refused."""
     name = expected_type.__name__
     schema = wire.pop(_SCHEMA_FIELD, None)
     version = wire.pop(_VERSION_FIELD, None)
     if schema != name:
         raise MessageError(f"schema must be {name!r}, got {schema!r}")
-    if version != VERSIONS[name]:
-        if isinstance(version, bool) or not isinstance(version, int) or (name, version) not in OLDER_VERSIONS:
-            raise MessageError(f"{name} version must be {VERSIONS[name]}, got {version!r}")
-        absent = OLDER_VERSIONS[(name, version)]
-        if absent.keys() & wire.keys():
-            raise MessageError(f"{name} version {version} has no field {sorted(absent.keys() & wire.keys())}")
-        wire = {**wire, **absent}
+    current = expected_type.VERSION
+    if version == current and not isinstance(version, bool):
+        return wire
+    if (isinstance(version, bool) or not isinstance(version, int) or version > current
+            or any(step not in expected_type.UPGRADES for step in range(version, current))):
+        raise MessageError(f"{name} version must be {current}, got {version!r}")
+    for step in range(version, current):
+        upgrade = expected_type.UPGRADES[step]
+        foreign = sorted((upgrade.added.keys() | set(upgrade.renamed.values())) & wire.keys())
+        if foreign:
+            raise MessageError(f"{name} version {step} has no field {foreign}")
+        wire = {upgrade.renamed.get(field, field): value for field, value in wire.items()} | upgrade.added
+    return wire
+
+
+def _from_wire(wire: dict, expected_type: type[Message], *, json_form: bool = False) -> Message:
+    """Validate one unpacked tagged map (msgpack, or JSON with ``json_form``) as a message of ``expected_type``."""
+    name = expected_type.__name__
+    fields = _upgraded(expected_type, wire)
     try:
-        return _nested(expected_type, name, wire)
+        if json_form:
+            fields = _wire_of_json(expected_type, fields)
+        return _from_fields(expected_type, name, fields)
     except MessageError:
         raise
     except (TypeError, ValueError, OverflowError) as error:
@@ -520,31 +796,23 @@ def _from_wire(wire: dict, expected_type: type[Message]) -> Message:
 
 
 def to_json(message: Any) -> str:
-    """The message's JSON form as text (the wire map as Foxglove's JSON-Schema parser takes it: see
-    ``JSON_OMITTED_WHEN_NONE`` and ``json_schema``); validated first."""
-    return json.dumps(_json_form(type(message).__name__, _tagged_wire(message)), separators=(",", ":"),
-                      allow_nan=False)
+    """The message's JSON form as text (the wire map as Foxglove's JSON-Schema parser takes it: see the
+    ``Check`` classes and ``json_schema``); validated first."""
+    wire = _tagged_wire(message)
+    form = _json_form(type(message), wire) | {key: wire[key] for key in (_SCHEMA_FIELD, _VERSION_FIELD)}
+    return json.dumps(form, separators=(",", ":"), allow_nan=False)
 
 
-def _json_form(name: str, wire: dict[str, Any]) -> dict[str, Any]:
-    """A wire map in its JSON form: mode keys as strings (JSON's only key type), None fields left out, particles
-    as ``{"x", "y", "theta"}`` objects (Foxglove's parser takes no null, nor arrays of arrays)."""
-    wire = {key: value for key, value in wire.items()
-            if not (value is None and key in JSON_OMITTED_WHEN_NONE.get(name, ()))}
-    if name == "Belief":
-        wire["mode_probabilities"] = {str(mode): p for mode, p in wire["mode_probabilities"].items()}
-        wire["particles"] = [dict(zip(_POINT_KEYS, point)) for point in wire["particles"]]
-    elif name == "ResetReply":
-        wire["pose"] = _json_form("Pose", wire["pose"])
-    return wire
+def _json_form(message_type: type, wire: dict[str, Any]) -> dict[str, Any]:
+    """A wire map's fields in their JSON form, None fields left out."""
+    return {name: check.to_json(wire[name]) for name, check in _CHECKS[message_type]
+            if not (wire[name] is None and isinstance(check, Optional))}
 
 
 def from_json(text: str | bytes, expected_type: type[Message]) -> Message:
     """Parse and validate the JSON form of one message, as ``to_json`` writes it or as it was written before (None
     fields as null, particles as [x, y, theta]); any problem raises ``MessageError``."""
-    name = getattr(expected_type, "__name__", repr(expected_type))
-    if SCHEMAS.get(name) is not expected_type:
-        raise MessageError(f"cannot decode into {name}: expected one of {sorted(SCHEMAS)}")
+    name = _expected_name(expected_type)
     if len(text) > MAX_MESSAGE_BYTES:
         raise MessageError(f"payload of {len(text)} bytes exceeds the {MAX_MESSAGE_BYTES}-byte cap")
     try:
@@ -553,28 +821,24 @@ def from_json(text: str | bytes, expected_type: type[Message]) -> Message:
         raise MessageError(f"payload is not one JSON object: {error}") from None
     if not isinstance(wire, dict):
         raise MessageError(f"payload must be a JSON object, got {type(wire).__name__}")
-    return _from_wire(_wire_of_json(name, wire), expected_type)
+    return _from_wire(wire, SCHEMAS[name], json_form=True)
 
 
-def _wire_of_json(name: str, wire: dict[str, Any]) -> dict[str, Any]:
-    """The wire map of a JSON form (``_json_form`` undone); what it cannot undo is left for validation to refuse."""
-    wire = {**dict.fromkeys(JSON_OMITTED_WHEN_NONE.get(name, ())), **wire}
-    if name == "Belief":
-        if isinstance(wire.get("mode_probabilities"), dict):
-            wire["mode_probabilities"] = {_mode_key(key): p for key, p in wire["mode_probabilities"].items()}
-        if isinstance(wire.get("particles"), list):
-            wire["particles"] = [_point_of_json(i, point) for i, point in enumerate(wire["particles"])]
-    elif name == "ResetReply" and isinstance(wire.get("pose"), dict):
-        wire["pose"] = _wire_of_json("Pose", wire["pose"])
-    return wire
+def _wire_of_json(message_type: type, fields: dict[str, Any]) -> dict[str, Any]:
+    """The wire fields of a JSON form (``_json_form`` undone): absent optional fields as None, the rest as each
+    check reads them; unknown fields are left for the field-set check to refuse."""
+    checks = dict(_CHECKS[message_type])
+    omitted = {name: None for name, check in checks.items() if isinstance(check, Optional) and name not in fields}
+    return omitted | {name: checks[name].from_json(name, value) if name in checks else value
+                      for name, value in fields.items()}
 
 
-def _point_of_json(index: int, point: Any) -> Any:
+def _point_of_json(name: str, point: Any) -> Any:
     """A particle's ``{"x", "y", "theta"}`` object as the (x, y, θ) triple of the wire map; a triple stays one."""
     if not isinstance(point, dict):
         return point
     if set(point) != set(_POINT_KEYS):
-        raise MessageError(f"particles[{index}] must have the keys {list(_POINT_KEYS)}, got {sorted(point)}")
+        raise MessageError(f"{name} must have the keys {list(_POINT_KEYS)}, got {sorted(point)}")
     return [point[key] for key in _POINT_KEYS]
 
 
@@ -582,123 +846,29 @@ def _no_constant(constant: str):
     raise ValueError(f"{constant} is not a number JSON allows")
 
 
-def _mode_key(key: str) -> int:
+def _mode_key(name: str, key: str) -> int:
     """A JSON object key naming a mode code ("-1", "4") as the int the message holds."""
     try:
         return int(key)
     except ValueError:
-        raise MessageError(f"mode_probabilities key must be a mode code, got {key!r}") from None
+        raise MessageError(f"{name} key must be a mode code, got {key!r}") from None
 
 
 def encoding_of(message_type: type) -> str:
-    """Zenoh encoding string of a schema, e.g. ``application/msgpack;Pose/v1``."""
+    """Zenoh encoding string of a schema, e.g. ``application/msgpack;Pose/v2``."""
     name = message_type.__name__
     return f"application/msgpack;{name}/v{VERSIONS[name]}"
 
 
 # ---------------------------------------------------------------------------------------------- JSON Schema
-# The JSON Schemas are the channel schemas of the recordings and the live Foxglove server, so they keep to what
-# Foxglove's JSON-Schema parser takes (tests/unit/_foxglove_parser.py has its rules): one "type" per field and no
-# "null", constants with their type, arrays of objects or of numbers only, every object with its "properties".
 
-#: fields a message's JSON form leaves out when they are None (the msgpack wire map holds them as nil)
-JSON_OMITTED_WHEN_NONE: dict[str, tuple[str, ...]] = {"Pose": ("x", "y", "theta", "measured_seq"),
-                                                      "ResetRequest": ("start", "seed"), "ResetReply": ("seed",)}
-#: the keys of one particle in the JSON form
-_POINT_KEYS = ("x", "y", "theta")
-_NUMBER = {"type": "number"}
-_STR = {"type": "string", "maxLength": MAX_TEXT}
-_ROBOT = {"type": "string", "pattern": ID_PATTERN}
-_MODE = {"type": "integer", "enum": sorted(MODE_CODES)}
-_EPISODE = _ROBOT
-_SEQ = {"type": "integer", "minimum": 0}
-_TRIPLE = {"type": "array", "items": _NUMBER, "minItems": 3, "maxItems": 3}
-_PROBABILITY = {"type": "number", "minimum": 0, "maximum": 1}
-_POSE_PROPERTIES = {
-    "robot": _ROBOT,
-    "episode": _EPISODE,
-    "seq": _SEQ,
-    "stamp": {"type": "number", "minimum": 0},
-    "x": {**_NUMBER, "description": "absent when the step has no measurement (as are y, theta and measured_seq)"},
-    "y": _NUMBER,
-    "theta": _NUMBER,
-    "measured_seq": _SEQ,
-    "height": {"type": "string", "enum": list(HEIGHTS)},
-    "mode": _MODE,
-    "source": {"type": "string", "enum": ["", *COMMAND_SOURCES]},
-}
-_SEED = {"type": "integer", "minimum": 0, "description": "absent when none was given"}
-_PROPERTIES: dict[str, dict[str, Any]] = {
-    "Pose": _POSE_PROPERTIES,
-    "ModeCommand": {
-        "robot": _ROBOT,
-        "episode": _EPISODE,
-        "pose_seq": _SEQ,
-        "seq": _SEQ,
-        "stamp": {"type": "number", "minimum": 0},
-        "mode": _MODE,
-        "source": {"type": "string", "enum": list(COMMAND_SOURCES)},
-    },
-    "Event": {
-        "robot": _ROBOT,
-        "episode": _EPISODE,
-        "seq": _SEQ,
-        "stamp": {"type": "number", "minimum": 0},
-        "kind": {"type": "string", "enum": list(EVENT_KINDS)},
-        "detail": {
-            "type": "object",
-            "description": "free-form: text keys, each value null, a boolean, a number or text",
-            "properties": {},
-            "maxProperties": MAX_DETAIL_ITEMS,
-            "additionalProperties": {"type": ["null", "boolean", "integer", "number", "string"]},
-        },
-    },
-    "ResetRequest": {
-        "course": _STR,
-        "start": {**_TRIPLE, "description": "(x, y, theta); absent: the course's start region draws one"},
-        "seed": _SEED,
-        "supervised": {"type": "boolean"},
-    },
-    "ResetReply": {
-        "course": _STR,
-        "seed": _SEED,
-        "pose": {"type": "object", "properties": _POSE_PROPERTIES,
-                 "required": sorted(_POSE_PROPERTIES.keys() - set(JSON_OMITTED_WHEN_NONE["Pose"]))},
-    },
-    "Belief": {
-        "robot": _ROBOT,
-        "episode": _EPISODE,
-        "pose_seq": _SEQ,
-        "seq": _SEQ,
-        "stamp": {"type": "number", "minimum": 0},
-        "mode_probabilities": {
-            "type": "object",
-            "description": "mode code -> probability (integer keys in msgpack, their decimal text in JSON)",
-            "properties": {str(mode): _PROBABILITY for mode in sorted(MODE_CODES)},
-            "additionalProperties": False,
-        },
-        "majority": _MODE,
-        "mean": _TRIPLE,
-        "spread": {"type": "array", "items": {"type": "number", "minimum": 0}, "minItems": 3, "maxItems": 3},
-        "model_id": _STR,
-        "particles": {"type": "array", "maxItems": MAX_BELIEF_PARTICLES,
-                      "description": "[x, y, theta] triples in msgpack, these objects in JSON",
-                      "items": {"type": "object", "properties": dict.fromkeys(_POINT_KEYS, _NUMBER),
-                                "required": list(_POINT_KEYS), "additionalProperties": False}},
-    },
-    "CourseMap": {
-        "robot": _ROBOT,
-        "course": _STR,
-        "layout": {"type": "object", "description": "the course as shared.course.Course.to_dict writes it",
-                   "properties": {}},
-    },
-    "ModelAnnouncement": {
-        "model_id": _ROBOT,
-        "created": {"type": "number", "minimum": 0},
-        "schema": _STR,
-        "size": {"type": "integer", "minimum": 0},
-    },
-}
+
+def _properties(message_type: type) -> dict[str, Any]:
+    return {name: check.schema() for name, check in _CHECKS[message_type]}
+
+
+def _required(message_type: type) -> list[str]:
+    return sorted(name for name, check in _CHECKS[message_type] if not isinstance(check, Optional))
 
 
 def json_schema(message_type: type) -> dict[str, Any]:
@@ -706,7 +876,7 @@ def json_schema(message_type: type) -> dict[str, Any]:
     name = message_type.__name__
     if SCHEMAS.get(name) is not message_type:
         raise ValueError(f"no JSON Schema for {name}: expected one of {sorted(SCHEMAS)}")
-    properties = dict(_PROPERTIES[name])
+    properties = _properties(message_type)
     properties[_SCHEMA_FIELD] = {"type": "string", "const": name}
     properties[_VERSION_FIELD] = {"type": "integer", "const": VERSIONS[name]}
     return {
@@ -714,6 +884,6 @@ def json_schema(message_type: type) -> dict[str, Any]:
         "title": f"{name}/v{VERSIONS[name]}",
         "type": "object",
         "properties": properties,
-        "required": sorted(properties.keys() - set(JSON_OMITTED_WHEN_NONE.get(name, ()))),
+        "required": sorted([*_required(message_type), _SCHEMA_FIELD, _VERSION_FIELD]),
         "additionalProperties": False,
     }

@@ -43,7 +43,8 @@ class EpisodeLog:
 
     def __post_init__(self) -> None:
         first = self.reset.pose
-        self.tracker.on_event(messages.Event(self.robot, first.episode, 0, first.stamp, "reset", {}))
+        self.tracker.on_event(messages.Event(robot=self.robot, episode=first.episode, seq=0, stamp=first.stamp,
+                                             kind=messages.EventKind.RESET, detail={}))
         self.tracker.observe(first)
 
     @property

@@ -99,12 +99,13 @@ class Plant:
         x = y = theta = None
         if measured is not None:
             x, y, theta = (float(v) for v in measured)
-        return messages.Pose(self.robot, self.episode, seq, time.time(), x, y, theta, info["measured_seq"],
-                             info["height"], mode, source)
+        return messages.Pose(robot=self.robot, episode=self.episode, seq=seq, stamp=time.time(), x=x, y=y, theta=theta,
+                             measured_seq=info["measured_seq"], height=info["height"], mode=mode, source=source)
 
-    def event(self, kind: str, **detail) -> messages.Event:
+    def event(self, kind: messages.EventKind, **detail) -> messages.Event:
         self.event_seq += 1
-        return messages.Event(self.robot, self.episode, self.event_seq, time.time(), kind, detail)
+        return messages.Event(robot=self.robot, episode=self.episode, seq=self.event_seq, stamp=time.time(), kind=kind,
+                              detail=detail)
 
     @staticmethod
     def _true_pose_detail(info: dict) -> dict:
@@ -115,7 +116,7 @@ class Plant:
     def course_map(self) -> messages.CourseMap:
         """The map of the current course: the running or last episode's, else the default one."""
         sim = self.sim or self._sim_for(self.course)
-        return messages.CourseMap(self.robot, self.course, sim.course.to_dict())
+        return messages.CourseMap(robot=self.robot, course=self.course, layout=sim.course.to_dict())
 
     def reset(self, request: messages.ResetRequest) -> tuple[messages.Pose, messages.Event]:
         """Start an episode; ``ValueError`` for an unknown course or a blocked start pose."""
@@ -133,7 +134,7 @@ class Plant:
         self.active = True
         self.driver = "policy" if request.supervised else None
         self.wait_for_command()
-        event = self.event("reset", course=request.course, seed=request.seed, height=info["height"],
+        event = self.event(messages.EventKind.RESET, course=request.course, seed=request.seed, height=info["height"],
                            supervised=request.supervised, **self._true_pose_detail(info),
                            **self.conditions.metadata())
         self.reset_event = event
@@ -158,7 +159,8 @@ class Plant:
             self.driver = "operator"
             self.counters["takeovers"] += 1
             self.wait_for_command()
-            return self.pose, self.event("takeover", course=self.course, seed=self.seed, pose_seq=self.pose.seq)
+            return self.pose, self.event(messages.EventKind.TAKEOVER, course=self.course, seed=self.seed,
+                                         pose_seq=self.pose.seq)
         measured, _, _, _, info = self.sim.step(command.mode)
         outcome = info["outcome"]
         self.counters["steps"] += 1
@@ -172,8 +174,8 @@ class Plant:
         if "hit" in info:
             detail["hit"] = str(info["hit"])
         # the final pose's seq: followers accept the outcome only at that pose (shared/episodes.py)
-        return self.pose, self.event(outcome, course=self.course, seed=self.seed, mode=command.mode,
-                                     pose_seq=self.pose.seq, **detail)
+        return self.pose, self.event(messages.EventKind(outcome), course=self.course, seed=self.seed,
+                                     mode=command.mode, pose_seq=self.pose.seq, **detail)
 
     def measured_at(self, stamp: float, outcome: messages.Event | None) -> tuple[messages.Pose, messages.Event | None]:
         """The current pose (and the outcome event of the step that reached it) stamped ``stamp``: a real-time
@@ -201,7 +203,8 @@ class Plant:
             self.counters["watchdog_trips"] += 1
             self.log.warning("no command for %.1f s: holding still", now - self.waiting_since)
         self.last_watchdog = now
-        return self.event("watchdog", idle_seconds=round(now - self.waiting_since, 3), pose_seq=self.pose.seq)
+        return self.event(messages.EventKind.WATCHDOG, idle_seconds=round(now - self.waiting_since, 3),
+                          pose_seq=self.pose.seq)
 
     def stats(self) -> dict:
         return {

@@ -268,7 +268,8 @@ class PolicyService:
         state.episode, state.handed_over = None, True
         self.counters["help_without_usable_model"] += 1
         self.seq += 1
-        command = messages.ModeCommand(state.robot, pose.episode, pose.seq, self.seq, time.time(), gait.HELP, "policy")
+        command = messages.ModeCommand(robot=state.robot, episode=pose.episode, pose_seq=pose.seq, seq=self.seq,
+                                       stamp=time.time(), mode=gait.HELP, source=messages.CommandSource.POLICY)
         state.tracker.sent(command)
         return [command]
 
@@ -383,10 +384,12 @@ class PolicyService:
             self.counters["steps_turned_aside"] += 1  # the step guard took another mode than the likeliest
         self.seq += 1
         now = time.time()
-        belief = messages.Belief(state.robot, pose.episode, pose.seq, self.seq, now, decision.probabilities,
-                                 decision.likeliest, decision.mean, decision.spread, state.model_id,
-                                 _particle_sample(state.episode.policy))
-        command = messages.ModeCommand(state.robot, pose.episode, pose.seq, self.seq, now, decision.mode, "policy")
+        belief = messages.Belief(robot=state.robot, episode=pose.episode, pose_seq=pose.seq, seq=self.seq, stamp=now,
+                                 mode_probabilities=decision.probabilities, likeliest_mode=decision.likeliest,
+                                 mean=decision.mean, spread=decision.spread, model_id=state.model_id,
+                                 particles=_particle_sample(state.episode.policy))
+        command = messages.ModeCommand(robot=state.robot, episode=pose.episode, pose_seq=pose.seq, seq=self.seq,
+                                       stamp=now, mode=decision.mode, source=messages.CommandSource.POLICY)
         state.tracker.sent(command)
         return [belief, command]
 

@@ -107,7 +107,8 @@ def main(conf: zenoh.Config, robot: str, course: str, stop: threading.Event) -> 
                     print("no episode running: press r to reset", end="\r\n")
                     continue
                 seq += 1
-                command = messages.ModeCommand(robot, pose.episode, pose.seq, seq, time.time(), mode, "operator")
+                command = messages.ModeCommand(robot=robot, episode=pose.episode, pose_seq=pose.seq, seq=seq,
+                                               stamp=time.time(), mode=mode, source=messages.CommandSource.OPERATOR)
                 cmd_pub.put(messages.encode(command))
                 print(f"sent {gait.mode_name(mode)} at pose {pose.seq}", end="\r\n")
         finally:

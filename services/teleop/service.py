@@ -103,8 +103,8 @@ class ExpertTeleop:
         mode = self.expert.act(self.last_measurement, pose.height)
         self.command_seq += 1
         self.counters["commands"] += 1
-        command = messages.ModeCommand(self.robot, pose.episode, pose.seq, self.command_seq, time.time(), int(mode),
-                                       "operator")
+        command = messages.ModeCommand(robot=self.robot, episode=pose.episode, pose_seq=pose.seq, seq=self.command_seq,
+                                       stamp=time.time(), mode=int(mode), source=messages.CommandSource.OPERATOR)
         self.tracker.sent(command)
         return command
 

@@ -178,7 +178,7 @@ class ViewState:
         robot.belief = {
             "pose_seq": belief.pose_seq,
             "probabilities": {str(mode): p for mode, p in sorted(belief.mode_probabilities.items())},
-            "majority": belief.majority, "share": max(belief.mode_probabilities.values()),
+            "likeliest_mode": belief.likeliest_mode, "share": max(belief.mode_probabilities.values()),
             "mean": list(belief.mean), "spread": list(belief.spread), "model_id": belief.model_id,
             "particles": [[round(x, 4), round(y, 4)] for x, y, _ in belief.particles],
         }

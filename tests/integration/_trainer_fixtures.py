@@ -47,8 +47,8 @@ def write_demo(
         return clock[0]
 
     def event(kind: str, seq: int) -> messages.Event:
-        return messages.Event(robot, episode_id, seq, stamp(), kind,
-                              {"course": course, **({} if seed is None else {"seed": seed})})
+        return messages.Event(robot=robot, episode=episode_id, seq=seq, stamp=stamp(), kind=kind,
+                              detail={"course": course, **({} if seed is None else {"seed": seed})})
 
     reset = event("reset", 1)
     writer = EpisodeWriter(Path(data_dir) / DEMOS_SUBDIR / robot, robot, reset)
@@ -61,10 +61,13 @@ def write_demo(
     executed = [gait.HS, *(int(mode) for mode in C)]
     for t, pose in enumerate(Z):
         mode = executed[t]
-        add(keys.pose_key(robot), messages.Pose(robot, episode_id, t, stamp(), *map(float, pose), t, gait.height_of(mode),
-                                                mode, "" if t == 0 else "operator"))
+        x, y, theta = map(float, pose)
+        add(keys.pose_key(robot), messages.Pose(robot=robot, episode=episode_id, seq=t, stamp=stamp(), x=x, y=y,
+                                                theta=theta, measured_seq=t, height=gait.height_of(mode), mode=mode,
+                                                source="" if t == 0 else "operator"))
         if t < len(C):
-            add(keys.cmd_key(robot), messages.ModeCommand(robot, episode_id, t, t + 1, stamp(), int(C[t]), "operator"))
+            add(keys.cmd_key(robot), messages.ModeCommand(robot=robot, episode=episode_id, pose_seq=t, seq=t + 1,
+                                                          stamp=stamp(), mode=int(C[t]), source="operator"))
     if outcome == "incomplete":
         path = writer.abandon("test")
     else:

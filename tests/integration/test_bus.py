@@ -38,7 +38,8 @@ def test_reset_pose_and_mode_cross_processes(stack, bus):
     assert reply.pose.seq == 0 and reply.pose.mode == 1 and reply.pose.source == ""
 
     def command(episode, pose_seq, mode=1):
-        return messages.ModeCommand(ROBOT, episode, pose_seq, 1, time.time(), mode, "operator")
+        return messages.ModeCommand(robot=ROBOT, episode=episode, pose_seq=pose_seq, seq=1, stamp=time.time(),
+                                    mode=mode, source="operator")
 
     for message in (command("other-1", 0, 3),   # another episode (e.g. the previous one's last answer)
                     command(episode, 5, 3),     # a pose this episode never had

@@ -89,10 +89,12 @@ def test_a_pose_with_an_absurd_seq_or_a_stale_episode_changes_nothing_later(stac
         for robot in (ROBOT, IMITATOR):
             last = reset(bus, robot, "default", seed=8).pose
             hostile = [
-                messages.Pose(robot, last.episode, 2**63 - 1, time.time(), 0.5, 0.5, 0.0, 2**63 - 1, "high", 1,
-                              "operator"),
-                messages.Pose(robot, "0000dead-1", 2**63 - 1, time.time(), 0.5, 0.5, 0.0, 0, "high", 1, "operator"),
-                messages.Pose(robot, "0000dead-2", 0, time.time(), 0.5, 0.5, 0.0, 0, "high", 1, ""),
+                messages.Pose(robot=robot, episode=last.episode, seq=2**63 - 1, stamp=time.time(), x=0.5, y=0.5,
+                              theta=0.0, measured_seq=2**63 - 1, height="high", mode=1, source="operator"),
+                messages.Pose(robot=robot, episode="0000dead-1", seq=2**63 - 1, stamp=time.time(), x=0.5, y=0.5,
+                              theta=0.0, measured_seq=0, height="high", mode=1, source="operator"),
+                messages.Pose(robot=robot, episode="0000dead-2", seq=0, stamp=time.time(), x=0.5, y=0.5, theta=0.0,
+                              measured_seq=0, height="high", mode=1, source=""),
             ]
             for pose in hostile:
                 bus.put(keys.pose_key(robot), messages.encode(pose))

@@ -17,10 +17,11 @@ N_PAYLOADS = 10_000
 N_RESET_QUERIES = 300
 
 VALID = {
-    "pose": messages.Pose(ROBOT, "p1-1", 1, 1.0, 0.5, 0.5, 0.0, 1, "high", 1, "operator"),
-    "cmd": messages.ModeCommand(ROBOT, "p1-1", 1, 1, 1.0, 1, "operator"),
-    "event": messages.Event(ROBOT, "p1-1", 1, 1.0, "goal", {}),
-    "reset": messages.ResetRequest("default"),
+    "pose": messages.Pose(robot=ROBOT, episode="p1-1", seq=1, stamp=1.0, x=0.5, y=0.5, theta=0.0, measured_seq=1,
+                          height="high", mode=1, source="operator"),
+    "cmd": messages.ModeCommand(robot=ROBOT, episode="p1-1", pose_seq=1, seq=1, stamp=1.0, mode=1, source="operator"),
+    "event": messages.Event(robot=ROBOT, episode="p1-1", seq=1, stamp=1.0, kind="goal", detail={}),
+    "reset": messages.ResetRequest(course="default"),
 }
 # per message kind: field -> a value that breaks it
 BREAKERS = {

@@ -39,8 +39,8 @@ def test_occlude_overhead_publishes_poses_without_measurement_under_the_rack(sta
         return wait_for(newer, 5, f"the pose after seq {after}")
 
     def answer(mode: int) -> messages.Pose:
-        command = messages.ModeCommand(ROBOT, current.episode, current.seq, current.seq + 1, time.time(), mode,
-                                       "operator")
+        command = messages.ModeCommand(robot=ROBOT, episode=current.episode, pose_seq=current.seq, seq=current.seq + 1,
+                                       stamp=time.time(), mode=mode, source="operator")
         bus.put(keys.cmd_key(ROBOT), messages.encode(command), encoding=messages.encoding_of(messages.ModeCommand))
         return next_pose(current.seq)
 

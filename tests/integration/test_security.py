@@ -156,8 +156,10 @@ def test_a_plant_credential_cannot_cut_a_demonstration_short(secured):
         reply = run_reset(experiment)
         episode = reply.pose.episode
         for seq in range(3):
-            teleop.put(keys.cmd_key(ROBOT), messages.encode(messages.ModeCommand(
-                ROBOT, episode, seq, seq + 1, time.time(), gait.HS, "operator")))
+            teleop.put(keys.cmd_key(ROBOT), messages.encode(messages.ModeCommand(robot=ROBOT, episode=episode,
+                                                                                 pose_seq=seq, seq=seq + 1,
+                                                                                 stamp=time.time(), mode=gait.HS,
+                                                                                 source="operator")))
             wait_for(lambda: _stats(experiment, ROBOT, "plant")["pose_seq"] == seq + 1, 10, f"step {seq + 1}")
         recording = wait_for(lambda: (s := _stats(experiment, ROBOT, "logger"))["recording"] and s, 10,
                              "the logger to record the episode")
@@ -170,14 +172,14 @@ def test_a_plant_credential_cannot_cut_a_demonstration_short(secured):
 
         assert goals_heard() == []
         for detail in ({"steps": 3}, {"steps": 3, "pose_seq": 1000}):
-            goal = messages.Event(ROBOT, episode, 1000, time.time(), "goal", detail)
+            goal = messages.Event(robot=ROBOT, episode=episode, seq=1000, stamp=time.time(), kind="goal", detail=detail)
             other_plant.put(keys.events_key(ROBOT), messages.encode(goal))  # refused by the router
         time.sleep(1.0)
         assert goals_heard() == []  # nothing of hex2's plant reached a subscriber of hex1's events
         assert _stats(experiment, ROBOT, "logger")["outcomes_dropped"] == {}
         for detail in ({"steps": 3}, {"steps": 3, "pose_seq": 1000}, {"steps": 3, "pose_seq": 1}):
             own_plant.put(keys.events_key(ROBOT), messages.encode(
-                messages.Event(ROBOT, episode, 1000, time.time(), "goal", detail)))
+                messages.Event(robot=ROBOT, episode=episode, seq=1000, stamp=time.time(), kind="goal", detail=detail)))
         logger = wait_for(lambda: (s := _stats(experiment, ROBOT, "logger"))["outcomes_dropped"].get(
             "outcome_behind_pose") and s, 10, "the logger to drop the forged outcomes")
         assert logger["outcomes_dropped"] == {"outcome_without_pose": 1, "outcome_behind_pose": 1}, logger

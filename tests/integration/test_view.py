@@ -283,8 +283,8 @@ class Plants(threading.Thread):
         x, y = self.robots[robot]
         seq = self.seq[robot]
         self.view.handle("pose", keys.pose_key(robot), messages.encode(messages.Pose(
-            robot, f"{robot}-e1", seq, float(seq), x + 0.01 * seq, y, 0.0, seq, "high", gait.HS, "" if seq == 0 else
-            "policy")))
+            robot=robot, episode=f"{robot}-e1", seq=seq, stamp=float(seq), x=x + 0.01 * seq, y=y, theta=0.0,
+            measured_seq=seq, height="high", mode=gait.HS, source="" if seq == 0 else "policy")))
 
     def run(self) -> None:
         started = time.monotonic()
@@ -293,8 +293,9 @@ class Plants(threading.Thread):
                 seq = int((time.monotonic() - started) / 0.3)
                 if seq > self.seq[robot] and robot == "hex2":
                     self.view.handle("belief", keys.belief_key(robot), messages.encode(messages.Belief(
-                        robot, f"{robot}-e1", seq, seq, float(seq), {gait.HS: 0.7, gait.LS: 0.3}, gait.HS,
-                        (0.5, 0.5, 0.0), (0.05, 0.05, 0.01), "m-1", ((0.5, 0.5, 0.0),))))
+                        robot=robot, episode=f"{robot}-e1", pose_seq=seq, seq=seq, stamp=float(seq),
+                        mode_probabilities={gait.HS: 0.7, gait.LS: 0.3}, likeliest_mode=gait.HS, mean=(0.5, 0.5, 0.0),
+                        spread=(0.05, 0.05, 0.01), model_id="m-1", particles=((0.5, 0.5, 0.0),))))
                 self.seq[robot] = seq
                 self.send(robot)
 
@@ -305,7 +306,7 @@ def test_the_page_tells_the_truth_about_quiet_robots_a_gone_policy_and_bus_recon
     robots = {"hex1": (0.6, 0.6), "hex2": (0.62, 0.6), "hex3": (0.64, 0.61)}  # side by side: labels would overlap
     for robot in robots:
         view.handle("event", keys.events_key(robot), messages.encode(messages.Event(
-            robot, f"{robot}-e1", 0, 0.0, "reset", {"course": "default"})))
+            robot=robot, episode=f"{robot}-e1", seq=0, stamp=0.0, kind="reset", detail={"course": "default"})))
         view.handle_alive(keys.alive_key(robot, "plant"), True)
     view.handle_alive(keys.alive_key("hex2", "policy"), True)
     plants = Plants(view, robots)
@@ -321,10 +322,12 @@ def test_the_page_tells_the_truth_about_quiet_robots_a_gone_policy_and_bus_recon
                      "three steps of hex2")
             watchdog_seq = plants.seq["hex2"]
             view.handle("event", keys.events_key("hex2"), messages.encode(messages.Event(
-                "hex2", "hex2-e1", 1, 9.0, "watchdog", {"idle_seconds": 3.0, "pose_seq": watchdog_seq})))
+                robot="hex2", episode="hex2-e1", seq=1, stamp=9.0, kind="watchdog",
+                detail={"idle_seconds": 3.0, "pose_seq": watchdog_seq})))
             goal_seq = plants.seq["hex3"]
             view.handle("event", keys.events_key("hex3"), messages.encode(messages.Event(
-                "hex3", "hex3-e1", 1, 9.0, "goal", {"pose_seq": goal_seq, "mode": gait.HS})))
+                robot="hex3", episode="hex3-e1", seq=1, stamp=9.0, kind="goal",
+                detail={"pose_seq": goal_seq, "mode": gait.HS})))
             outcomes = "[...document.querySelectorAll('#outcomes li')].map((li) => ({...li.dataset}))"
             wait_for(lambda: browser.evaluate(outcomes), 10, "the outcome on the page")
             drawn = wait_for(lambda: (d := browser.evaluate("window.mimicView.drawn")) and d["marks"] and d, 10,

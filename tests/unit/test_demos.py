@@ -8,7 +8,8 @@ from shared import messages as msg
 
 
 def pose(seq, x, mode=gait.HS, episode="e1", robot="hex1", source="operator"):
-    return msg.Pose(robot, episode, seq, float(seq), x, 2 * x, 0.1 * x, seq, "high", mode, "" if seq == 0 else source)
+    return msg.Pose(robot=robot, episode=episode, seq=seq, stamp=float(seq), x=x, y=2 * x, theta=0.1 * x,
+                    measured_seq=seq, height="high", mode=mode, source="" if seq == 0 else source)
 
 
 def test_each_pose_pairs_with_the_mode_executed_from_it():
@@ -58,11 +59,13 @@ def test_usable_means_complete_successful_and_long_enough():
 
 
 def unmeasured(seq, mode=gait.HS):
-    return msg.Pose("hex1", "e1", seq, float(seq), None, None, None, None, "high", mode, "operator")
+    return msg.Pose(robot="hex1", episode="e1", seq=seq, stamp=float(seq), x=None, y=None, theta=None,
+                    measured_seq=None, height="high", mode=mode, source="operator")
 
 
 def test_a_step_without_measurement_is_a_nan_row_and_a_late_one_lands_on_its_step():
-    late = msg.Pose("hex1", "e1", 3, 3.0, 1.0, 2.0, 0.1, 1, "high", gait.LS, "operator")  # measured after step 1
+    late = msg.Pose(robot="hex1", episode="e1", seq=3, stamp=3.0, x=1.0, y=2.0, theta=0.1, measured_seq=1,
+                    height="high", mode=gait.LS, source="operator")  # measured after step 1
     demo = demos.from_poses([pose(0, 0.0), unmeasured(1, gait.HF), unmeasured(2, gait.LS), late,
                              pose(4, 4.0, gait.HR)])
     np.testing.assert_array_equal(demo.C, [gait.HF, gait.LS, gait.LS, gait.HR])

@@ -6,11 +6,12 @@ from shared.episodes import EpisodeTracker
 
 
 def event(kind, episode="p1-1", **detail):
-    return msg.Event("hex1", episode, 1, 1.0, kind, detail)
+    return msg.Event(robot="hex1", episode=episode, seq=1, stamp=1.0, kind=kind, detail=detail)
 
 
 def pose(seq, episode="p1-1"):
-    return msg.Pose("hex1", episode, seq, 1.0, 0.0, 0.0, 0.0, seq, "high", gait.HS, "" if seq == 0 else "operator")
+    return msg.Pose(robot="hex1", episode=episode, seq=seq, stamp=1.0, x=0.0, y=0.0, theta=0.0, measured_seq=seq,
+                    height="high", mode=gait.HS, source="" if seq == 0 else "operator")
 
 
 def test_each_pose_of_the_running_episode_is_answered_once():
@@ -78,7 +79,8 @@ def test_an_outcome_of_another_episode_does_not_end_the_running_one():
 
 
 def answer(seq, episode="p1-1", mode=gait.HS):
-    return msg.ModeCommand("hex1", episode, seq, 10 + seq, 1.0, mode, "operator")
+    return msg.ModeCommand(robot="hex1", episode=episode, pose_seq=seq, seq=10 + seq, stamp=1.0, mode=mode,
+                           source="operator")
 
 
 def test_a_lost_command_is_sent_again_when_the_watchdog_names_its_pose():
@@ -126,9 +128,10 @@ def test_a_forged_outcome_naming_no_pose_or_a_made_up_one_ends_nothing():
     tracker.on_event(event("reset"))
     for seq in range(4):
         tracker.on_pose(pose(seq))
-    forged = msg.Event("hex1", "p1-1", 1000, 1.0, "goal", {})
+    forged = msg.Event(robot="hex1", episode="p1-1", seq=1000, stamp=1.0, kind="goal", detail={})
     tracker.on_event(forged)
-    tracker.on_event(msg.Event("hex1", "p1-1", 1000, 1.0, "goal", {"pose_seq": 1000}))  # held: pose 1000 never comes
+    tracker.on_event(msg.Event(robot="hex1", episode="p1-1", seq=1000, stamp=1.0, kind="goal",
+                               detail={"pose_seq": 1000}))  # held: pose 1000 never comes
     tracker.on_event(event("goal", pose_seq=2))                                           # a pose already behind
     assert tracker.running and tracker.outcome is None
     assert tracker.on_pose(pose(4))            # the episode goes on

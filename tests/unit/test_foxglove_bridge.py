@@ -17,9 +17,12 @@ from services.foxglove_bridge.service import FoxgloveBridge
 from shared import messages
 
 EPISODE = "a1b2c3d4-1"
-POSE = messages.Pose("hex1", EPISODE, 0, 1.0, 0.4, 0.5, 0.0, 0, "high", 1, "")
-UNMEASURED = messages.Pose("hex1", EPISODE, 1, 2.0, None, None, None, None, "high", 1, "operator")
-RESET = messages.Event("hex1", EPISODE, 1, 0.5, "reset", {"course": "default", "seed": None})
+POSE = messages.Pose(robot="hex1", episode=EPISODE, seq=0, stamp=1.0, x=0.4, y=0.5, theta=0.0, measured_seq=0,
+                     height="high", mode=1, source="")
+UNMEASURED = messages.Pose(robot="hex1", episode=EPISODE, seq=1, stamp=2.0, x=None, y=None, theta=None,
+                           measured_seq=None, height="high", mode=1, source="operator")
+RESET = messages.Event(robot="hex1", episode=EPISODE, seq=1, stamp=0.5, kind="reset",
+                       detail={"course": "default", "seed": None})
 
 
 def test_bus_samples_reach_a_client_on_the_recordings_channels_and_bad_ones_are_counted():

@@ -28,7 +28,7 @@ def official(name: str) -> dict:
 
 
 def event(seq: int, kind: str, stamp: float, **detail) -> msg.Event:
-    return msg.Event(ROBOT, EPISODE, seq, stamp, kind, detail)
+    return msg.Event(robot=ROBOT, episode=EPISODE, seq=seq, stamp=stamp, kind=kind, detail=detail)
 
 
 def episode(source: str, steps: int = 6) -> list:
@@ -40,19 +40,22 @@ def episode(source: str, steps: int = 6) -> list:
         stamp = 1.0 + seq
         mode = gait.HS if seq == 0 else 1 + seq % 6
         if seq == 3:  # occluded: the step happened, its pose is unknown
-            items.append(msg.Pose(ROBOT, EPISODE, seq, stamp, None, None, None, None, "high", mode,
-                                  "" if seq == 0 else source))
+            items.append(msg.Pose(robot=ROBOT, episode=EPISODE, seq=seq, stamp=stamp, x=None, y=None, theta=None,
+                                  measured_seq=None, height="high", mode=mode, source="" if seq == 0 else source))
         else:
             measured = seq - 1 if seq == 4 else seq  # a late measurement
-            items.append(msg.Pose(ROBOT, EPISODE, seq, stamp, x + 0.1 * measured, y, 0.05, measured,
-                                  "low" if mode > 3 else "high", mode, "" if seq == 0 else source))
+            items.append(msg.Pose(robot=ROBOT, episode=EPISODE, seq=seq, stamp=stamp, x=x + 0.1 * measured, y=y,
+                                  theta=0.05, measured_seq=measured, height="low" if mode > 3 else "high", mode=mode,
+                                  source="" if seq == 0 else source))
         if seq < steps:
             next_mode = 1 + (seq + 1) % 6
             if source == "policy":
-                items.append(msg.Belief(ROBOT, EPISODE, seq, seq, stamp + 0.1, {next_mode: 0.75, -1: 0.25},
-                                        next_mode, (x, y, 0.0), (0.05, 0.05, 0.01), "m-1",
-                                        tuple((x + 0.01 * i, y, 0.0) for i in range(5))))
-            items.append(msg.ModeCommand(ROBOT, EPISODE, seq, seq, stamp + 0.2, next_mode, source))
+                items.append(msg.Belief(robot=ROBOT, episode=EPISODE, pose_seq=seq, seq=seq, stamp=stamp + 0.1,
+                                        mode_probabilities={next_mode: 0.75, -1: 0.25}, likeliest_mode=next_mode,
+                                        mean=(x, y, 0.0), spread=(0.05, 0.05, 0.01), model_id="m-1",
+                                        particles=tuple((x + 0.01 * i, y, 0.0) for i in range(5))))
+            items.append(msg.ModeCommand(robot=ROBOT, episode=EPISODE, pose_seq=seq, seq=seq, stamp=stamp + 0.2,
+                                         mode=next_mode, source=source))
     items.append(event(1, "goal", 1.0 + steps + 0.5, course="default", steps=steps, reason="reached"))
     return items
 

@@ -1,5 +1,6 @@
 """Message codec: round trips, the encoding string, JSON Schemas, and every validation error."""
 
+import dataclasses
 import logging
 import math
 
@@ -11,27 +12,33 @@ from hypothesis import strategies as st
 from services.zenoh_util import RejectCounter
 from shared import messages as msg
 
-POSE = msg.Pose("hex1", "5f0c9a1e-2", 4, 1700000000.25, 1.5, -0.25, 3.0, 3, "low", 5, "operator")
-UNMEASURED = msg.Pose("hex1", "5f0c9a1e-2", 5, 1700000000.5, None, None, None, None, "low", 5, "operator")
+POSE = msg.Pose(robot="hex1", episode="5f0c9a1e-2", seq=4, stamp=1700000000.25, x=1.5, y=-0.25, theta=3.0,
+                measured_seq=3, height="low", mode=5, source=msg.CommandSource.OPERATOR)
+UNMEASURED = msg.Pose(robot="hex1", episode="5f0c9a1e-2", seq=5, stamp=1700000000.5, x=None, y=None, theta=None,
+                      measured_seq=None, height="low", mode=5, source="operator")
 EXAMPLES = [
     POSE,
-    msg.ModeCommand("hex1", "5f0c9a1e-2", 4, 0, 12.0, 4, "operator"),
-    msg.ModeCommand("hex1", "5f0c9a1e-2", 4, 9, 12.0, -1, "policy"),
-    msg.Event("hex1", "5f0c9a1e-2", 2, 3.5, "collision",
-              {"hit": "wall", "steps": 12, "distance": 1.25, "ok": False, "n": None}),
-    msg.Event("hex1", "5f0c9a1e-2", 0, 0.0, "reset"),
-    msg.ResetRequest("default"),
-    msg.ResetRequest("default", start=(0.5, 0.5, 0.0), seed=7),
-    msg.ResetReply("default", 7, POSE),
-    msg.Belief("hex1", "5f0c9a1e-2", 4, 1, 2.0, {1: 0.25, 4: 0.75}, 4, (1.0, 2.0, 0.5), (0.1, 0.1, 0.0), "m-1"),
-    msg.ModelAnnouncement("m1", 1700000000.0, "HybridModel/v1", 2048),
+    msg.ModeCommand(robot="hex1", episode="5f0c9a1e-2", pose_seq=4, seq=0, stamp=12.0, mode=4, source="operator"),
+    msg.ModeCommand(robot="hex1", episode="5f0c9a1e-2", pose_seq=4, seq=9, stamp=12.0, mode=-1,
+                    source=msg.CommandSource.POLICY),
+    msg.Event(robot="hex1", episode="5f0c9a1e-2", seq=2, stamp=3.5, kind=msg.EventKind.COLLISION,
+              detail={"hit": "wall", "steps": 12, "distance": 1.25, "ok": False, "n": None}),
+    msg.Event(robot="hex1", episode="5f0c9a1e-2", seq=0, stamp=0.0, kind="reset"),
+    msg.ResetRequest(course="default"),
+    msg.ResetRequest(course="default", start=(0.5, 0.5, 0.0), seed=7),
+    msg.ResetReply(course="default", seed=7, pose=POSE),
+    msg.Belief(robot="hex1", episode="5f0c9a1e-2", pose_seq=4, seq=1, stamp=2.0, mode_probabilities={1: 0.25, 4: 0.75},
+               likeliest_mode=4, mean=(1.0, 2.0, 0.5), spread=(0.1, 0.1, 0.0), model_id="m-1"),
+    msg.ModelAnnouncement(model_id="m1", created=1700000000.0, schema="HybridModel/v1", size=2048),
     UNMEASURED,
 ]
-CLOUDY = msg.Belief("hex1", "5f0c9a1e-2", 4, 1, 2.0, {-1: 0.5, 4: 0.5}, 4, (1.0, 2.0, 0.5), (0.1, 0.1, 0.0), "m-1",
-                    ((1.0, 2.0, 0.5), (1.1, 2.0, 0.4)))
+CLOUDY = msg.Belief(robot="hex1", episode="5f0c9a1e-2", pose_seq=4, seq=1, stamp=2.0,
+                    mode_probabilities={-1: 0.5, 4: 0.5}, likeliest_mode=4, mean=(1.0, 2.0, 0.5),
+                    spread=(0.1, 0.1, 0.0), model_id="m-1", particles=((1.0, 2.0, 0.5), (1.1, 2.0, 0.4)))
 EXAMPLES.append(CLOUDY)
-COURSE_MAP = msg.CourseMap("hex1", "default", {"name": "box", "walls": [{"points": [[0.0, 0.0], [1.0, 0.0]],
-                                                                        "thickness": 0.05, "closed": True}]})
+COURSE_MAP = msg.CourseMap(robot="hex1", course="default",
+                           layout={"name": "box", "walls": [{"points": [[0.0, 0.0], [1.0, 0.0]], "thickness": 0.05,
+                                                             "closed": True}]})
 EXAMPLES.append(COURSE_MAP)
 
 
@@ -144,18 +151,18 @@ BAD = [
     (msg.Event, mutate(EVENT, detail={str(i): i for i in range(40)}), "at most 32 entries"),
     (msg.Event, mutate(EVENT, detail={1: 2}), "detail key must be a str"),
     (msg.Event, mutate(EVENT, kind="x" * 300), "at most 256 characters"),
-    (msg.ResetRequest, mutate(msg.ResetRequest("c"), start=[1.0, 2.0]), "start must have 3 numbers"),
-    (msg.ResetRequest, mutate(msg.ResetRequest("c"), start="abc"), "start must be a list"),
-    (msg.ResetRequest, mutate(msg.ResetRequest("c"), start=[1.0, math.nan, 0.0]), "start[1] must be finite"),
-    (msg.ResetRequest, mutate(msg.ResetRequest("c"), seed=-3), "seed must be >= 0"),
-    (msg.ResetRequest, mutate(msg.ResetRequest("c"), course=None), "course must be a str"),
+    (msg.ResetRequest, mutate(msg.ResetRequest(course="c"), start=[1.0, 2.0]), "start must have 3 numbers"),
+    (msg.ResetRequest, mutate(msg.ResetRequest(course="c"), start="abc"), "start must be a list"),
+    (msg.ResetRequest, mutate(msg.ResetRequest(course="c"), start=[1.0, math.nan, 0.0]), "start[1] must be finite"),
+    (msg.ResetRequest, mutate(msg.ResetRequest(course="c"), seed=-3), "seed must be >= 0"),
+    (msg.ResetRequest, mutate(msg.ResetRequest(course="c"), course=None), "course must be a str"),
     (msg.ResetReply, mutate(EXAMPLES[7], pose={"x": 1}), "pose: fields differ"),
     (msg.ResetReply, mutate(EXAMPLES[7], pose=3), "pose must be a Pose map"),
     (msg.Belief, mutate(BELIEF, mode_probabilities={1: 0.5, 4: 0.25}), "must sum to 1"),
     (msg.Belief, mutate(BELIEF, mode_probabilities={1: 1.5, 4: -0.5}), "must be in [0.0, 1.0]"),
     (msg.Belief, mutate(BELIEF, mode_probabilities={9: 1.0}), "mode_probabilities key must be one of"),
     (msg.Belief, mutate(BELIEF, mode_probabilities={}), "non-empty map"),
-    (msg.Belief, mutate(BELIEF, majority=8), "majority must be one of"),
+    (msg.Belief, mutate(BELIEF, likeliest_mode=8), "likeliest_mode must be one of"),
     (msg.Belief, mutate(BELIEF, spread=[0.1, -0.1, 0.0]), "spread[1] must be in"),
     (msg.Belief, mutate(BELIEF, mean=[0.0] * 1000), "mean must have 3 numbers"),
     (msg.ModelAnnouncement, mutate(EXAMPLES[9], model_id="a b"), "invalid model id"),
@@ -178,7 +185,8 @@ def test_every_validation_error_is_one_message_error(expected_type, data, text):
 
 def test_encode_validates_too():
     with pytest.raises(msg.MessageError, match="mode must be one of"):
-        msg.encode(msg.ModeCommand("hex1", "e-1", 0, 0, 1.0, 12, "operator"))
+        msg.encode(msg.ModeCommand(robot="hex1", episode="e-1", pose_seq=0, seq=0, stamp=1.0, mode=12,
+                                   source="operator"))
     with pytest.raises(msg.MessageError, match="cannot encode dict"):
         msg.encode({"x": 1})
     with pytest.raises(msg.MessageError, match="cannot decode into dict"):
@@ -250,7 +258,8 @@ def test_the_json_form_written_before_still_reads():
     measurement, particles as [x, y, theta] triples."""
     import json
 
-    for message in (UNMEASURED, CLOUDY, msg.ResetRequest("default"), msg.ResetReply("default", None, UNMEASURED)):
+    for message in (UNMEASURED, CLOUDY, msg.ResetRequest(course="default"),
+                    msg.ResetReply(course="default", seed=None, pose=UNMEASURED)):
         before = msg.decode(msg.encode(message), type(message))
         old = wire(message)
         if isinstance(message, msg.Belief):
@@ -278,14 +287,32 @@ def test_bad_json_is_a_message_error(text, match):
         msg.from_json(text, expected)
 
 
-def test_a_version_3_belief_still_decodes_without_particles_and_a_v3_with_particles_does_not():
-    belief = CLOUDY
-    old = {key: value for key, value in wire(belief).items() if key != "particles"} | {"_v": 3}
-    assert msg.decode(pack(old), msg.Belief).particles == ()
+def _belief_of_version_4(belief) -> dict:
+    """The wire map a version 4 belief had: the likeliest mode under its old name ``majority``."""
+    return {("majority" if key == "likeliest_mode" else key): value for key, value in wire(belief).items()} | {"_v": 4}
+
+
+def test_beliefs_of_versions_3_and_4_still_decode_and_nothing_older_or_newer_does():
+    v4 = _belief_of_version_4(CLOUDY)
+    assert msg.decode(pack(v4), msg.Belief) == msg.decode(msg.encode(CLOUDY), msg.Belief)
+    v3 = {key: value for key, value in v4.items() if key != "particles"} | {"_v": 3}
+    assert msg.decode(pack(v3), msg.Belief) == dataclasses.replace(msg.decode(msg.encode(CLOUDY), msg.Belief),
+                                                                   particles=())
     with pytest.raises(msg.MessageError, match="version 3 has no field"):
-        msg.decode(pack(old | {"particles": []}), msg.Belief)
-    with pytest.raises(msg.MessageError, match="version must be 4"):
-        msg.decode(pack(old | {"_v": 2}), msg.Belief)
+        msg.decode(pack(v3 | {"particles": []}), msg.Belief)
+    with pytest.raises(msg.MessageError, match=r"version 4 has no field \['likeliest_mode'\]"):
+        msg.decode(pack(v4 | {"likeliest_mode": 4}), msg.Belief)
+    for version in (2, 6, True, "4"):
+        with pytest.raises(msg.MessageError, match="version must be 5"):
+            msg.decode(pack(v4 | {"_v": version}), msg.Belief)
+
+
+def test_a_version_4_belief_in_its_json_form_still_reads():
+    import json
+
+    old = json.loads(msg.to_json(CLOUDY))
+    old["majority"] = old.pop("likeliest_mode")
+    assert msg.from_json(json.dumps(old | {"_v": 4}), msg.Belief) == msg.decode(msg.encode(CLOUDY), msg.Belief)
 
 
 def test_a_belief_carries_a_bounded_particle_cloud():
@@ -302,3 +329,25 @@ def test_decode_on_checks_the_robot_against_the_key():
     for key in ("mimic/hex2/mocap/pose", "elsewhere"):
         with pytest.raises(msg.MessageError):
             msg.decode_on(key, msg.encode(POSE), msg.Pose)
+
+
+@pytest.mark.parametrize("message_type", list(msg.SCHEMAS.values()), ids=list(msg.SCHEMAS))
+def test_each_field_is_declared_once_with_its_check_and_built_by_keyword_only(message_type):
+    fields = dataclasses.fields(message_type)
+    assert all(isinstance(field.metadata.get("check"), msg.Check) for field in fields)
+    assert set(msg.json_schema(message_type)["properties"]) == {field.name for field in fields} | {"_schema", "_v"}
+    assert all(field.kw_only for field in fields)
+    with pytest.raises(TypeError, match="positional"):
+        message_type(*[None] * len(fields))
+
+
+def test_event_kinds_and_command_sources_are_enums_that_travel_as_their_text():
+    event, command = EXAMPLES[4], EXAMPLES[2]
+    assert wire(event)["kind"] == "reset" and type(wire(event)["kind"]) is str
+    assert type(wire(command)["source"]) is str and wire(command)["source"] == "policy"
+    decoded = msg.decode(msg.encode(event), msg.Event)
+    assert decoded.kind is msg.EventKind.RESET and decoded.kind == "reset"
+    assert msg.decode(msg.encode(POSE), msg.Pose).source is msg.CommandSource.OPERATOR
+    assert msg.decode(msg.encode(dataclasses.replace(POSE, measured_seq=0, seq=0, source="")), msg.Pose).source == ""
+    assert msg.OUTCOMES == ("goal", "collision", "help", "timeout") and set(msg.EVENT_KINDS) == set(msg.EventKind)
+    assert msg.OUTCOME_COLUMNS == {"goal": "success", "collision": "collision", "help": "help", "timeout": "timeout"}

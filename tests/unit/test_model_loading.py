@@ -56,17 +56,19 @@ def _offer(service: PolicyService, model_id: str, blob: bytes) -> list:
 def _service(verifier: ModelVerifier, course=None) -> PolicyService:
     service = PolicyService("bayes", {}, BayesConfig(), logging.getLogger("test.models"), verifier=verifier)
     service.fetch_course = None if course is None else (
-        lambda robot: messages.CourseMap(robot, "default", course.to_dict()))
+        lambda robot: messages.CourseMap(robot=robot, course="default", layout=course.to_dict()))
     return service
 
 
 def _pose(seq, z, episode, mode=gait.HS):
-    return messages.Pose(ROBOT, episode, seq, 1.0 + seq, float(z[0]), float(z[1]), float(z[2]), seq,
-                         gait.height_of(mode), mode, "" if seq == 0 else "policy")
+    return messages.Pose(robot=ROBOT, episode=episode, seq=seq, stamp=1.0 + seq, x=float(z[0]), y=float(z[1]),
+                         theta=float(z[2]), measured_seq=seq, height=gait.height_of(mode), mode=mode,
+                         source="" if seq == 0 else "policy")
 
 
 def _start(service: PolicyService, episode: str, z) -> list:
-    service.on_event(messages.Event(ROBOT, episode, 1, 1.0, "reset", {"seed": 5, "course": "default"}))
+    service.on_event(messages.Event(robot=ROBOT, episode=episode, seq=1, stamp=1.0, kind="reset",
+                                    detail={"seed": 5, "course": "default"}))
     return service.on_pose(_pose(0, z, episode))
 
 
@@ -117,7 +119,8 @@ def test_an_unfit_model_found_at_first_use_gives_way_to_the_previous_one_or_call
     Z, _ = demos.pairs[0]
 
     def first_pose(service, episode):
-        service.on_event(messages.Event(ROBOT, episode, 1, 1.0, "reset", {"seed": 5, "course": "default"}))
+        service.on_event(messages.Event(robot=ROBOT, episode=episode, seq=1, stamp=1.0, kind="reset",
+                                        detail={"seed": 5, "course": "default"}))
         if found_by == "course map":
             return service.on_pose(_pose(0, Z[0], episode))
         return service.on_pose(_pose(3, Z[3], episode, mode=gait.LS))

@@ -15,7 +15,8 @@ ONE_HOME = {
     r"^\s*STATE_DIMS\s*=": "shared/gait.py",
     r"^\s*\w*HELP\w*\s*=\s*-1\b": "shared/gait.py",
     r"^\s*\w*OUTCOMES\s*=\s*\(": "shared/messages.py",
-    r"""["']goal["'],\s*["']collision["'],\s*["']help["'],\s*["']timeout["']""": "shared/messages.py",
+    r"""["']goal["'],\s*["']collision["'],\s*["']help["'],\s*["']timeout["']|GOAL,\s*\w+\.COLLISION,\s*\w+\.HELP,"""
+    r"""\s*\w+\.TIMEOUT\b""": "shared/messages.py",
     r"^\s*\w*OUTCOME_COLUMNS\s*=": "shared/messages.py",
     r"\[A-Za-z0-9\]\[A-Za-z0-9_": "shared/keys.py",
     r"^\s*def _?(wrap|wrap_angle|wrap_dims|min_image|period_table)\b": "shared/periodic.py",

@@ -26,8 +26,8 @@ def plant(conditions: PlantConditions = PlantConditions()) -> Plant:
 
 def command(plant: Plant, mode: int) -> tuple[messages.Pose, messages.Event | None]:
     """Answer the plant's current pose with ``mode``, as an operator does."""
-    answer = messages.ModeCommand("hex1", plant.episode, plant.pose.seq, plant.pose.seq + 1, time.time(), mode,
-                                  "operator")
+    answer = messages.ModeCommand(robot="hex1", episode=plant.episode, pose_seq=plant.pose.seq, seq=plant.pose.seq + 1,
+                                  stamp=time.time(), mode=mode, source="operator")
     result = plant.command(answer)
     assert result is not None
     return result
@@ -77,7 +77,7 @@ def test_the_reset_event_and_the_recording_name_the_conditions(tmp_path):
     writer = EpisodeWriter(tmp_path / recordings.DEMOS_SUBDIR / "hex1", "hex1", reset)
     writer.add("mimic/hex1/events", reset, 0, 0)
     writer.add("mimic/hex1/mocap/pose", pose, 1, 1)
-    path = writer.finish(messages.Event("hex1", reset.episode, 2, 1.0, "help", {}))
+    path = writer.finish(messages.Event(robot="hex1", episode=reset.episode, seq=2, stamp=1.0, kind="help", detail={}))
     metadata = read_recording(path).metadata
     assert {key: metadata[key] for key in metadata if key.startswith("condition_")} == {
         "condition_occlude_overhead": "true", "condition_dropout": "0.2", "condition_latency_steps": "2",
@@ -136,7 +136,7 @@ def test_the_watchdog_repeats_while_the_plant_waits_and_counts_one_trip():
 def test_the_plant_answers_the_map_of_its_current_course():
     robot = plant()
     assert robot.course_map().course == "default"  # before any episode: the default course
-    robot.reset(messages.ResetRequest("long", seed=1))
+    robot.reset(messages.ResetRequest(course="long", seed=1))
     answer = messages.decode(messages.encode(robot.course_map()), messages.CourseMap)
     assert answer.robot == "hex1" and answer.course == "long"
     assert Course.from_dict(answer.layout).to_dict() == load_course("long").to_dict()
@@ -158,7 +158,8 @@ def test_a_realtime_step_stamps_its_pose_when_the_step_is_over():
     robot, poses, events = plant(), Publisher(), Publisher()
     before, _ = robot.reset(messages.ResetRequest(course="default", start=CORRIDOR_A, seed=3))
     factor = 40.0
-    answer = messages.ModeCommand("hex1", robot.episode, 0, 1, time.time(), gait.HS, "operator")
+    answer = messages.ModeCommand(robot="hex1", episode=robot.episode, pose_seq=0, seq=1, stamp=time.time(),
+                                  mode=gait.HS, source="operator")
     started = time.time()
     step(robot, answer, poses, events, factor, 0.02, threading.Event())
     sent = [(at, messages.decode(data, messages.Pose)) for at, data in poses.sent]

@@ -232,17 +232,19 @@ def _service(default="bayes", policy_map=None):
 
 
 def _pose(robot, seq, z, episode="p-1", height="high"):
-    return messages.Pose(robot, episode, seq, 1.0 + seq, float(z[0]), float(z[1]), float(z[2]), seq, height, gait.HS,
-                         "" if seq == 0 else "policy")
+    return messages.Pose(robot=robot, episode=episode, seq=seq, stamp=1.0 + seq, x=float(z[0]), y=float(z[1]),
+                         theta=float(z[2]), measured_seq=seq, height=height, mode=gait.HS,
+                         source="" if seq == 0 else "policy")
 
 
 def _reset(robot, episode="p-1", seed=5):
-    return messages.Event(robot, episode, 1, 1.0, "reset", {"seed": seed, "course": "default"})
+    return messages.Event(robot=robot, episode=episode, seq=1, stamp=1.0, kind="reset",
+                          detail={"seed": seed, "course": "default"})
 
 
 def _end(robot, kind, pose_seq, episode="p-1"):
     """The plant's outcome event at its final pose ``pose_seq``."""
-    return messages.Event(robot, episode, 2, 1.0, kind, {"pose_seq": pose_seq})
+    return messages.Event(robot=robot, episode=episode, seq=2, stamp=1.0, kind=kind, detail={"pose_seq": pose_seq})
 
 
 def test_service_decides_once_per_new_measurement(policies, demos):
@@ -283,11 +285,13 @@ def _driving_hex9(policies, demos) -> tuple[PolicyService, np.ndarray]:
 def test_service_sends_a_lost_command_again_without_deciding_again(policies, demos):
     service, Z = _driving_hex9(policies, demos)
     _, command = service.on_pose(_pose("hex9", 1, Z[1]))
-    watchdog = messages.Event("hex9", "p-1", 3, 2.0, "watchdog", {"pose_seq": 1, "idle_seconds": 1.0})
+    watchdog = messages.Event(robot="hex9", episode="p-1", seq=3, stamp=2.0, kind="watchdog",
+                              detail={"pose_seq": 1, "idle_seconds": 1.0})
     assert service.on_event(watchdog) == [command]  # the very command, its seq too: one decision
     assert service.on_event(watchdog) == [command]
     assert service.counters["decisions"] == 2 and service.counters["commands_sent_again"] == 2
-    waiting_elsewhere = messages.Event("hex9", "p-1", 4, 2.0, "watchdog", {"pose_seq": 2, "idle_seconds": 1.0})
+    waiting_elsewhere = messages.Event(robot="hex9", episode="p-1", seq=4, stamp=2.0, kind="watchdog",
+                                       detail={"pose_seq": 2, "idle_seconds": 1.0})
     assert service.on_event(waiting_elsewhere) == []
 
 
@@ -579,7 +583,7 @@ def _course_map_service(answers):
 
 
 def test_service_asks_the_plant_for_the_course_map_once_and_guards_with_it(course, policies, demos):
-    service, asked = _course_map_service([messages.CourseMap("hex9", "default", course.to_dict())])
+    service, asked = _course_map_service([messages.CourseMap(robot="hex9", course="default", layout=course.to_dict())])
     blob = policies.bundle.to_bytes()
     service.on_model("mimic/models/m1", blob, _announced("m1", blob))
     Z, _ = demos.pairs[0]
@@ -596,13 +600,13 @@ def test_service_asks_the_plant_for_the_course_map_once_and_guards_with_it(cours
 def test_service_counts_the_steps_the_guard_turned_aside(course, policies, demos):
     Z, _ = demos.pairs[0]
     crated = _crate_past_the_step(course, Z[10], gait.LS)
-    service, _ = _course_map_service([messages.CourseMap("hex9", "default", crated.to_dict())])
+    service, _ = _course_map_service([messages.CourseMap(robot="hex9", course="default", layout=crated.to_dict())])
     blob = policies.bundle.to_bytes()
     service.on_model("mimic/models/m1", blob, _announced("m1", blob))
     service.on_event(_reset("hex9", seed=1))
     sent = [service.on_pose(_pose("hex9", seq, Z[seq])) for seq in range(11)]
     belief, command = sent[-1]
-    assert command.mode != gait.HELP and command.mode != belief.majority == gait.LS
+    assert command.mode != gait.HELP and command.mode != belief.likeliest_mode == gait.LS
     assert service.counters["steps_turned_aside"] == 1
     filter_ = service.robots["hex9"].episode.policy.filter_
     assert np.all(filter_.modes_[filter_.mode_columns_] == command.mode)  # the particles moved under what runs
@@ -614,8 +618,9 @@ def test_service_without_a_map_of_the_episodes_course_runs_it_unguarded_and_coun
     layout = course.to_dict()
     if answer == "bad layout":
         layout["walls"] = "none"
-    reply = None if answer is None else messages.CourseMap("hex9", "long" if answer == "other course" else "default",
-                                                           layout)
+    reply = None if answer is None else messages.CourseMap(robot="hex9",
+                                                           course="long" if answer == "other course" else "default",
+                                                           layout=layout)
     service, _ = _course_map_service([reply])
     blob = policies.bundle.to_bytes()
     service.on_model("mimic/models/m1", blob, _announced("m1", blob))

@@ -19,12 +19,14 @@ def _worker(worker_id: str | None) -> PolicyService:
 
 
 def _pose(robot: str, seq: int) -> messages.Pose:
-    return messages.Pose(robot, "p-1", seq, 1.0, 0.5, 0.5, 0.0, seq, "high", gait.HS, "" if seq == 0 else "policy")
+    return messages.Pose(robot=robot, episode="p-1", seq=seq, stamp=1.0, x=0.5, y=0.5, theta=0.0, measured_seq=seq,
+                         height="high", mode=gait.HS, source="" if seq == 0 else "policy")
 
 
 def _followed(service: PolicyService) -> set[str]:
     for robot in ROBOTS:
-        service.on_event(messages.Event(robot, "p-1", 1, 1.0, "reset", {"seed": 1, "course": "default"}))
+        service.on_event(messages.Event(robot=robot, episode="p-1", seq=1, stamp=1.0, kind="reset",
+                                        detail={"seed": 1, "course": "default"}))
     return set(service.robots)
 
 

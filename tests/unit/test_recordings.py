@@ -4,6 +4,7 @@ import base64
 import json
 import logging
 import os
+from pathlib import Path
 
 import jsonschema
 import msgpack
@@ -23,16 +24,17 @@ EPISODE = "p1-1"
 
 
 def pose(seq, x, mode=gait.HS, episode=EPISODE, robot="hex1"):
-    return msg.Pose(robot, episode, seq, float(seq), x, 2 * x, 0.1 * x, seq, "high", mode,
-                    "" if seq == 0 else "operator")
+    return msg.Pose(robot=robot, episode=episode, seq=seq, stamp=float(seq), x=x, y=2 * x, theta=0.1 * x,
+                    measured_seq=seq, height="high", mode=mode, source="" if seq == 0 else "operator")
 
 
 def command(pose_seq, mode, episode=EPISODE, robot="hex1"):
-    return msg.ModeCommand(robot, episode, pose_seq, pose_seq + 1, pose_seq + 0.5, mode, "operator")
+    return msg.ModeCommand(robot=robot, episode=episode, pose_seq=pose_seq, seq=pose_seq + 1, stamp=pose_seq + 0.5,
+                           mode=mode, source="operator")
 
 
 def event(kind, episode=EPISODE, **detail):
-    return msg.Event("hex1", episode, 1, 0.0, kind, detail)
+    return msg.Event(robot="hex1", episode=episode, seq=1, stamp=0.0, kind=kind, detail=detail)
 
 
 KEYS = {"Pose": "mimic/hex1/mocap/pose", "ModeCommand": "mimic/hex1/cmd/mode", "Event": "mimic/hex1/events",
@@ -122,7 +124,7 @@ def test_a_file_mixing_robots_or_episodes_or_with_gaps_is_refused_with_the_reaso
 
 def old_format_file(path, items, metadata):
     """A recording as the logger wrote it before its JSON channels: msgpack messages (``bytes`` items are written
-    as they are), Belief at version 3."""
+    as they are), Belief at version 3 (no particles, the likeliest mode named ``majority``)."""
     with open(path, "wb") as stream:
         writer = Writer(stream)
         writer.start(profile="mimic", library="mimic-logger")
@@ -136,6 +138,7 @@ def old_format_file(path, items, metadata):
             if isinstance(item, msg.Belief):
                 wire = msgpack.unpackb(msg.encode(item), strict_map_key=False)
                 del wire["particles"]
+                wire["majority"] = wire.pop("likeliest_mode")
                 data = msgpack.packb({**wire, "_v": 3})
             else:
                 data = item if isinstance(item, bytes) else msg.encode(item)
@@ -145,8 +148,9 @@ def old_format_file(path, items, metadata):
 
 
 def belief(pose_seq, particles=()):
-    return msg.Belief("hex1", EPISODE, pose_seq, pose_seq, pose_seq + 0.5, {1: 0.25, 4: 0.75}, 4, (1.0, 2.0, 0.1),
-                      (0.1, 0.1, 0.05), "m-1", particles)
+    return msg.Belief(robot="hex1", episode=EPISODE, pose_seq=pose_seq, seq=pose_seq, stamp=pose_seq + 0.5,
+                      mode_probabilities={1: 0.25, 4: 0.75}, likeliest_mode=4, mean=(1.0, 2.0, 0.1),
+                      spread=(0.1, 0.1, 0.05), model_id="m-1", particles=particles)
 
 
 def test_an_old_msgpack_file_reads_as_before(tmp_path):
@@ -170,11 +174,13 @@ def test_an_invalid_recorded_message_is_reported_not_raised(tmp_path):
 def on_course(n):
     """An episode of n straight steps from the default course's start region, with a belief and its particles
     per decision."""
-    items = [msg.Pose("hex1", EPISODE, 0, 0.0, 0.4, 0.475, 0.0, 0, "high", gait.HS, "")]
+    items = [msg.Pose(robot="hex1", episode=EPISODE, seq=0, stamp=0.0, x=0.4, y=0.475, theta=0.0, measured_seq=0,
+                      height="high", mode=gait.HS, source="")]
     for t in range(n):
         items += [belief(t, [(0.4 + 0.1 * t, 0.475 + 0.01 * k, 0.0) for k in range(5)]), command(t, gait.HS),
-                  msg.Pose("hex1", EPISODE, t + 1, t + 1.0, 0.4 + 0.1 * (t + 1), 0.475, 0.0, t + 1,
-                           "low" if t % 2 else "high", gait.HS, "policy")]
+                  msg.Pose(robot="hex1", episode=EPISODE, seq=t + 1, stamp=t + 1.0, x=0.4 + 0.1 * (t + 1), y=0.475,
+                           theta=0.0, measured_seq=t + 1, height="low" if t % 2 else "high", mode=gait.HS,
+                           source="policy")]
     return items
 
 
@@ -247,8 +253,9 @@ def test_the_logger_keeps_only_its_episodes_messages(tmp_path):
 def test_the_logger_ends_an_episode_only_at_the_outcome_of_its_final_pose(tmp_path):
     """A forged goal (issue #31: after 3 steps, seq 1000, no pose of the episode) leaves the recording open."""
     logger = EpisodeLogger("hex1", tmp_path, 4096, logging.getLogger("test"), linger=0.0)
-    items = [event("reset", course="synthetic"), *walk(3), msg.Event("hex1", EPISODE, 1000, 0.0, "goal", {}),
-             msg.Event("hex1", EPISODE, 1000, 0.0, "goal", {"pose_seq": 1000})]
+    items = [event("reset", course="synthetic"), *walk(3), msg.Event(robot="hex1", episode=EPISODE, seq=1000, stamp=0.0,
+                                                                     kind="goal", detail={}),
+             msg.Event(robot="hex1", episode=EPISODE, seq=1000, stamp=0.0, kind="goal", detail={"pose_seq": 1000})]
     for item in items:
         tag = {"Event": "event", "Pose": "pose", "ModeCommand": "cmd"}[type(item).__name__]
         logger.handle(tag, KEYS[type(item).__name__], msg.encode(item), 0)
@@ -390,3 +397,38 @@ def test_the_logger_counts_the_re_published_poses(tmp_path):
     logger.tick(force=True)
     [recording] = list_recordings(tmp_path)
     assert recording.counts["Pose"] == 2 and logger.received["pose"] == 5 and logger.received["pose_repeats"] == 3
+
+
+OLD_RECORDINGS = Path(__file__).resolve().parents[1] / "data" / "recordings"
+
+
+def _raw_bus_messages(path) -> list[tuple[str, dict]]:
+    """(schema record name, JSON map) of every bus message of a recording, as it was written."""
+    with open(path, "rb") as stream:
+        return [(schema.name, json.loads(message.data)) for schema, _, message in make_reader(stream).iter_messages()
+                if schema.name.split("/")[0] in msg.SCHEMAS]
+
+
+@pytest.mark.parametrize("name, kind, outcome, counts", [
+    ("demonstration", "demonstration", "timeout", {"Pose": 13, "ModeCommand": 12, "Event": 2, "Belief": 0}),
+    ("trial", "trial", "goal", {"Pose": 60, "ModeCommand": 59, "Event": 2, "Belief": 59}),
+])
+def test_recordings_written_by_the_logger_before_the_messages_were_declared_once_still_read(name, kind, outcome,
+                                                                                             counts):
+    """tests/data/recordings/ holds files of main dbd993c (Belief/v4, its likeliest mode named ``majority``)."""
+    path = OLD_RECORDINGS / f"{name}.mcap"
+    raw = _raw_bus_messages(path)
+    recording = read_recording(path)
+    assert recording.problem is None and recording.complete and not recording.truncated
+    assert (recording.kind, recording.outcome, recording.counts) == (kind, outcome, counts)
+    assert recording.steps == counts["ModeCommand"] and recording.metadata["condition_dropout"] == "0.2"
+    assert np.isnan(recording.demonstration.Z).any()  # poses without a measurement: the omitted JSON fields
+    beliefs = [fields for schema, fields in raw if schema.startswith("Belief/")]
+    assert all(fields["_v"] == 4 and "majority" in fields for fields in beliefs)
+    for schema, fields in raw:
+        decoded = msg.from_json(json.dumps(fields), msg.SCHEMAS[schema.split("/")[0]])
+        assert msg.from_json(msg.to_json(decoded), type(decoded)) == decoded  # and writes at today's version
+        if isinstance(decoded, msg.Belief):
+            assert decoded.likeliest_mode == fields["majority"] and len(decoded.particles) == 4
+    if beliefs:
+        assert recording.model_id == "replay-default"

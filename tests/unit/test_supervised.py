@@ -30,8 +30,8 @@ def plant() -> Plant:
 
 
 def answer(plant: Plant, mode: int, source: str):
-    return plant.command(messages.ModeCommand("hex1", plant.episode, plant.pose.seq, plant.pose.seq + 1, time.time(),
-                                              mode, source))
+    return plant.command(messages.ModeCommand(robot="hex1", episode=plant.episode, pose_seq=plant.pose.seq,
+                                              seq=plant.pose.seq + 1, stamp=time.time(), mode=mode, source=source))
 
 
 def test_a_supervised_episode_hands_over_at_the_call_for_help_and_then_obeys_only_the_operator():
@@ -99,12 +99,16 @@ def test_the_policy_answers_no_pose_after_its_call_for_help():
                          verifier=UNSIGNED_OK)
     state = service._state("hex1")
     state.handed_over = True
-    state.tracker.on_event(messages.Event("hex1", "p-1", 1, 0.0, "reset", {"course": "default", "seed": 1}))
+    state.tracker.on_event(messages.Event(robot="hex1", episode="p-1", seq=1, stamp=0.0, kind="reset",
+                                          detail={"course": "default", "seed": 1}))
     assert state.handed_over is True
-    service.on_event(messages.Event("hex1", "p-2", 2, 0.0, "reset", {"course": "default", "seed": 1}))
+    service.on_event(messages.Event(robot="hex1", episode="p-2", seq=2, stamp=0.0, kind="reset",
+                                    detail={"course": "default", "seed": 1}))
     assert state.handed_over is False  # a new episode starts fresh
     state.handed_over = True
-    pose = messages.Pose("hex1", "p-2", 0, 0.0, *START, 0, "high", gait.HS, "")
+    x, y, theta = START
+    pose = messages.Pose(robot="hex1", episode="p-2", seq=0, stamp=0.0, x=x, y=y, theta=theta, measured_seq=0,
+                         height="high", mode=gait.HS, source="")
     assert service.on_pose(pose) == [] and service.counters["waiting_for_model"] == 0
 
 
@@ -149,7 +153,9 @@ def test_a_recorded_takeover_reads_back_as_an_intervention_trained_on_the_operat
     put(first, "mimic/hex1/mocap/pose")
     teleop.on_event(reset)
     for _ in range(3):
-        put(messages.Belief("hex1", robot.episode, robot.pose.seq, 1, 1.0, {1: 1.0}, 1, (0, 0, 0), (0, 0, 0), "m-7"),
+        put(messages.Belief(robot="hex1", episode=robot.episode, pose_seq=robot.pose.seq, seq=1, stamp=1.0,
+                            mode_probabilities={1: 1.0}, likeliest_mode=1, mean=(0, 0, 0), spread=(0, 0, 0),
+                            model_id="m-7"),
             "mimic/hex1/policy/belief")
         pose, _ = answer(robot, gait.HS, "policy")
         put(pose, "mimic/hex1/mocap/pose")
@@ -175,12 +181,15 @@ def test_a_recorded_takeover_reads_back_as_an_intervention_trained_on_the_operat
 
 
 def test_an_intervention_without_its_takeover_event_is_refused_with_the_reason(tmp_path):
-    reset = messages.Event("hex1", "p-1", 1, 0.0, "reset", {"course": "default", "seed": 1, "supervised": True})
+    reset = messages.Event(robot="hex1", episode="p-1", seq=1, stamp=0.0, kind="reset",
+                           detail={"course": "default", "seed": 1, "supervised": True})
     writer = EpisodeWriter(tmp_path / recordings.DEMOS_SUBDIR / "hex1", "hex1", reset)
-    poses = [messages.Pose("hex1", "p-1", t, float(t), 0.1 * t, 0.5, 0.0, t, "high", gait.HS,
-                           "" if t == 0 else ("policy" if t < 3 else "operator")) for t in range(6)]
+    poses = [messages.Pose(robot="hex1", episode="p-1", seq=t, stamp=float(t), x=0.1 * t, y=0.5, theta=0.0,
+                           measured_seq=t, height="high", mode=gait.HS,
+                           source="" if t == 0 else ("policy" if t < 3 else "operator")) for t in range(6)]
     for item in poses:
         writer.add("mimic/hex1/mocap/pose", item, 0, 0)
-    recording = read_recording(writer.finish(messages.Event("hex1", "p-1", 2, 1.0, "goal", {})))
+    recording = read_recording(writer.finish(messages.Event(robot="hex1", episode="p-1", seq=2, stamp=1.0, kind="goal",
+                                                            detail={})))
     assert recording.demonstration is None and "no takeover event" in recording.unusable_reason
 

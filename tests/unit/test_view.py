@@ -1,5 +1,6 @@
 """The live view's state and service without a bus: coalesced updates, bounds, episodes, malformed messages."""
 
+import dataclasses
 import json
 import logging
 
@@ -14,12 +15,14 @@ from shared import messages as msg
 
 def pose(robot, seq, x, episode="p-1", height="high", measured=True):
     if not measured:
-        return msg.Pose(robot, episode, seq, float(seq), None, None, None, None, height, gait.HS, "operator")
-    return msg.Pose(robot, episode, seq, float(seq), x, 0.5, 0.0, seq, height, gait.HS, "" if seq == 0 else "operator")
+        return msg.Pose(robot=robot, episode=episode, seq=seq, stamp=float(seq), x=None, y=None, theta=None,
+                        measured_seq=None, height=height, mode=gait.HS, source="operator")
+    return msg.Pose(robot=robot, episode=episode, seq=seq, stamp=float(seq), x=x, y=0.5, theta=0.0, measured_seq=seq,
+                    height=height, mode=gait.HS, source="" if seq == 0 else "operator")
 
 
 def reset(robot, episode="p-1", course="default"):
-    return msg.Event(robot, episode, 0, 0.0, "reset", {"course": course, "seed": 1})
+    return msg.Event(robot=robot, episode=episode, seq=0, stamp=0.0, kind="reset", detail={"course": course, "seed": 1})
 
 
 def test_a_new_page_gets_everything_and_then_only_what_changed_once_per_robot():
@@ -48,7 +51,7 @@ def test_a_new_episode_restarts_the_trail_and_its_outcome_is_listed_once():
     state.on_pose(pose("hex1", 0, 0.4))
     state.on_pose(pose("hex1", 1, 0.5, height="low"))
     state.on_pose(pose("hex1", 2, 0.6, measured=False))  # no measurement: no trail point
-    state.on_event(msg.Event("hex1", "p-1", 1, 3.0, "collision", {}))
+    state.on_event(msg.Event(robot="hex1", episode="p-1", seq=1, stamp=3.0, kind="collision", detail={}))
     version, update = state.changes_since(0)
     assert update["robots"]["hex1"]["trail"] == [[0.4, 0.5, "high"], [0.5, 0.5, "low"]]
     assert update["outcomes"] == [{"robot": "hex1", "episode": "p-1", "kind": "collision", "steps": 2, "stamp": 3.0}]
@@ -62,10 +65,12 @@ def test_a_new_episode_restarts_the_trail_and_its_outcome_is_listed_once():
 def test_beliefs_of_another_episode_are_ignored_and_a_course_file_is_not_read():
     state = ViewState(shipped_course)
     state.on_event(reset("hex1", course="/somewhere/course.toml"))
-    belief = msg.Belief("hex1", "p-1", 0, 1, 1.0, {1: 0.6, 4: 0.4}, 1, (0.4, 0.5, 0.0), (0.1, 0.1, 0.1), "m-1",
-                        ((0.4, 0.5, 0.0), (0.41, 0.5, 0.1)))
+    belief = msg.Belief(robot="hex1", episode="p-1", pose_seq=0, seq=1, stamp=1.0, mode_probabilities={1: 0.6, 4: 0.4},
+                        likeliest_mode=1, mean=(0.4, 0.5, 0.0), spread=(0.1, 0.1, 0.1), model_id="m-1",
+                        particles=((0.4, 0.5, 0.0), (0.41, 0.5, 0.1)))
     state.on_belief(belief)
-    state.on_belief(msg.Belief("hex1", "old-1", 0, 2, 1.0, {4: 1.0}, 4, (0, 0, 0), (0, 0, 0), "m-0"))
+    state.on_belief(msg.Belief(robot="hex1", episode="old-1", pose_seq=0, seq=2, stamp=1.0, mode_probabilities={4: 1.0},
+                               likeliest_mode=4, mean=(0, 0, 0), spread=(0, 0, 0), model_id="m-0"))
     _, update = state.changes_since(0)
     shown = update["robots"]["hex1"]["belief"]
     assert shown["probabilities"] == {"1": 0.6, "4": 0.4} and shown["share"] == 0.6 and shown["model_id"] == "m-1"
@@ -117,7 +122,8 @@ def test_a_page_learns_how_old_each_robots_pose_and_belief_are():
     state.on_pose(pose("hex1", 0, 0.4))
     clock.now += 1.5
     state.on_pose(pose("hex1", 0, 0.4))  # a re-publication: the plant is there, so the pose is fresh
-    state.on_belief(msg.Belief("hex1", "p-1", 0, 0, 1.0, {1: 1.0}, 1, (0, 0, 0), (0, 0, 0), "m-1"))
+    state.on_belief(msg.Belief(robot="hex1", episode="p-1", pose_seq=0, seq=0, stamp=1.0, mode_probabilities={1: 1.0},
+                               likeliest_mode=1, mean=(0, 0, 0), spread=(0, 0, 0), model_id="m-1"))
     clock.now += 0.25
     version, update = state.changes_since(version)
     assert "full" not in update
@@ -128,7 +134,8 @@ def final_pose_then_outcome(state, kind, mode, last_seq, late_final_pose):
     state.on_event(reset("hex1"))
     for seq in range(last_seq + (0 if late_final_pose else 1)):
         state.on_pose(pose("hex1", seq, 0.4 + 0.1 * seq))
-    state.on_event(msg.Event("hex1", "p-1", 1, 9.0, kind, {"pose_seq": last_seq, "mode": mode}))
+    state.on_event(msg.Event(robot="hex1", episode="p-1", seq=1, stamp=9.0, kind=kind,
+                             detail={"pose_seq": last_seq, "mode": mode}))
     if late_final_pose:  # poses and events travel on two keys: the final pose may come after the outcome
         state.on_pose(pose("hex1", last_seq, 0.4 + 0.1 * last_seq))
 
@@ -140,7 +147,7 @@ def test_an_outcome_counts_the_steps_its_recording_counts_even_when_the_final_po
         state = ViewState(shipped_course)
         final_pose_then_outcome(state, kind, mode, 5, late_final_pose=True)
         poses = [pose("hex1", seq, 0.4 + 0.1 * seq) for seq in range(6)]
-        poses[-1] = msg.Pose(*list(poses[-1].__dict__.values())[:9], mode, "operator")
+        poses[-1] = dataclasses.replace(poses[-1], mode=mode, source="operator")
         [outcome] = state.changes_since(0)[1]["outcomes"]
         assert outcome["steps"] == len(demos.from_poses(poses).C) == (4 if kind == "help" else 5)
 
@@ -148,7 +155,7 @@ def test_an_outcome_counts_the_steps_its_recording_counts_even_when_the_final_po
 def test_a_repeated_outcome_is_listed_once():
     state = ViewState(shipped_course)
     final_pose_then_outcome(state, "goal", gait.HS, 3, late_final_pose=False)
-    state.on_event(msg.Event("hex1", "p-1", 2, 9.5, "goal", {"pose_seq": 3}))
+    state.on_event(msg.Event(robot="hex1", episode="p-1", seq=2, stamp=9.5, kind="goal", detail={"pose_seq": 3}))
     assert len(state.changes_since(0)[1]["outcomes"]) == 1
 
 
@@ -165,16 +172,19 @@ def test_watchdog_takeover_and_help_are_marked_where_the_robot_stood_and_a_new_e
     for seq in range(4):
         state.on_pose(pose("hex1", seq, [0.4, 0.5, 0.6, 0.7][seq]))
     version, _ = state.changes_since(0)
-    state.on_event(msg.Event("hex1", "p-1", 1, 5.0, "watchdog", {"idle_seconds": 3.0, "pose_seq": 1}))
-    state.on_event(msg.Event("hex1", "p-1", 2, 6.0, "takeover", {"pose_seq": 3}))
-    state.on_event(msg.Event("hex1", "other-1", 3, 6.0, "watchdog", {"pose_seq": 3}))  # another episode's
+    state.on_event(msg.Event(robot="hex1", episode="p-1", seq=1, stamp=5.0, kind="watchdog",
+                             detail={"idle_seconds": 3.0, "pose_seq": 1}))
+    state.on_event(msg.Event(robot="hex1", episode="p-1", seq=2, stamp=6.0, kind="takeover", detail={"pose_seq": 3}))
+    state.on_event(msg.Event(robot="hex1", episode="other-1", seq=3, stamp=6.0, kind="watchdog",
+                             detail={"pose_seq": 3}))  # another episode's
     version, update = state.changes_since(version)
     assert update["robots"]["hex1"]["marks"] == [{"kind": "watchdog", "x": 0.5, "y": 0.5, "seq": 1},
                                                  {"kind": "takeover", "x": 0.7, "y": 0.5, "seq": 3}]
     state.on_pose(pose("hex1", 4, 0.8))
     version, update = state.changes_since(version)
     assert "marks" not in update["robots"]["hex1"]  # unchanged: not sent again
-    state.on_event(msg.Event("hex1", "p-1", 4, 7.0, "help", {"pose_seq": 4, "mode": gait.HELP}))
+    state.on_event(msg.Event(robot="hex1", episode="p-1", seq=4, stamp=7.0, kind="help",
+                             detail={"pose_seq": 4, "mode": gait.HELP}))
     assert [mark["kind"] for mark in state.changes_since(version)[1]["robots"]["hex1"]["marks"]] == ["watchdog",
                                                                                                    "takeover", "help"]
     state.on_event(reset("hex1", episode="p-2"))
@@ -230,3 +240,20 @@ def test_only_a_replaying_view_serves_a_recording():
     replay = {"file": "x.mcap", "frames": [{"t": 1.0}], "final": {}}
     assert TestClient(build_app(LiveView("default", logging.getLogger("test")), replay=replay)).get(
         "/replay").json() == replay
+
+
+def test_a_recording_written_before_the_messages_were_declared_once_replays():
+    """``mimic view --file`` on a trial of main dbd993c (tests/data/recordings/): its Belief/v4 messages name the
+    likeliest mode ``majority``; the page gets it as ``likeliest_mode``."""
+    from pathlib import Path
+
+    from services.view.replay import load_replay
+
+    path = Path(__file__).resolve().parents[1] / "data" / "recordings" / "trial.mcap"
+    frames = load_replay(path, shipped_course, "default")["frames"]
+    beliefs = [frame["belief"] for frame in frames if frame["belief"] is not None]
+    assert len(frames) == 60 + 59 + 2 + 59 and beliefs
+    for belief in beliefs:
+        likeliest = max(belief["probabilities"], key=belief["probabilities"].get)
+        assert belief["likeliest_mode"] == int(likeliest) and len(belief["particles"]) == 4
+    assert frames[-1]["outcome"] == "goal"
