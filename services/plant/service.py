@@ -255,16 +255,8 @@ def main(
         try:
             while not stop.is_set():
                 item = inbox.get(timeout=next_tick - time.monotonic())
-                if item is not None and item[0] == "cmd":
-                    command = decode_command(item[1], plant, robot)
-                    if command is not None:  # commands arriving during a real-time step wait in the inbox
-                        step(plant, command, pose_pub, event_pub, realtime_factor, period, stop)
-                elif item is not None and item[0] == "episode":
-                    reply_with_episode(item[1], plant, robot)
-                elif item is not None and item[0] == "course":
-                    reply_with_course(item[1], plant, robot)
-                elif item is not None:
-                    reply_to_reset(item[1], plant, pose_pub, event_pub, robot)
+                if item is not None:
+                    handle(item, plant, pose_pub, event_pub, realtime_factor, period, stop)
                 now = time.monotonic()
                 if now >= next_tick:
                     if plant.pose is not None:
@@ -278,6 +270,35 @@ def main(
             for entity in (cmd_sub, reset_queryable, episode_queryable, course_queryable, stats, pose_pub, event_pub):
                 entity.undeclare()
     log.info("plant stopped")
+
+
+#: the inbox tags the plant serves (its subscription and queryables in ``main``)
+INBOX_TAGS = ("cmd", "reset", "episode", "course")
+
+
+def handle(item: tuple[str, object], plant: Plant, pose_pub, event_pub, realtime_factor: float, period: float,
+           stop: threading.Event) -> None:
+    """Hand one inbox item ``(tag, sample or query)`` to its handler; an item of any other tag is a malformed
+    message: counted as rejected and dropped (a query is answered with the error)."""
+    tag, payload = item
+    if tag == "cmd":
+        command = decode_command(payload, plant, plant.robot)
+        if command is not None:  # commands arriving during a real-time step wait in the inbox
+            step(plant, command, pose_pub, event_pub, realtime_factor, period, stop)
+    elif tag == "episode":
+        reply_with_episode(payload, plant, plant.robot)
+    elif tag == "course":
+        reply_with_course(payload, plant, plant.robot)
+    elif tag == "reset":
+        reply_to_reset(payload, plant, pose_pub, event_pub, plant.robot)
+    else:
+        error = messages.MessageError(f"inbox item of unknown tag {tag!r}: expected one of {list(INBOX_TAGS)}")
+        plant.rejects.reject(f"inbox tag {tag!r}", error)
+        if isinstance(payload, zenoh.Query):
+            try:
+                payload.reply_err(str(error).encode())
+            finally:
+                payload.drop()
 
 
 def decode_command(sample: zenoh.Sample, plant: Plant, robot: str) -> messages.ModeCommand | None:

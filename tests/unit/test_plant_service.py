@@ -168,3 +168,33 @@ def test_a_realtime_step_stamps_its_pose_when_the_step_is_over():
     sent_at, stepped = sent[-1]
     assert started + robot.sim.gait.step_duration / factor <= stepped.stamp <= sent_at
     assert robot.pose == stepped  # what the plant re-publishes from now on
+
+
+def test_an_inbox_item_of_an_unknown_tag_is_a_counted_dropped_malformed_message_not_a_reset():
+    import threading
+
+    from services.plant.service import handle
+
+    class Publisher:
+        def __init__(self):
+            self.sent = []
+
+        def put(self, data):
+            self.sent.append(data)
+
+    robot, poses, events = plant(), Publisher(), Publisher()
+    robot.reset(messages.ResetRequest(course="default", start=CORRIDOR_A, seed=3))
+    episode = robot.episode
+    for _ in range(3):
+        handle(("rest", object()), robot, poses, events, 0.0, 0.05, threading.Event())
+    assert robot.rejects.counts == {"inbox tag 'rest'": 3} and robot.stats()["rejected_total"] == 3
+    assert robot.episode == episode and robot.counters["resets"] == 1 and poses.sent == events.sent == []
+    answer = messages.ModeCommand(robot="hex1", episode=episode, pose_seq=0, seq=1, stamp=time.time(), mode=gait.HS,
+                                  source=messages.CommandSource.OPERATOR)
+
+    class Sample:  # what the plant reads of a zenoh.Sample
+        key_expr = "mimic/hex1/cmd/mode"
+        payload = type("Payload", (), {"to_bytes": lambda self: messages.encode(answer)})()
+
+    handle(("cmd", Sample()), robot, poses, events, 0.0, 0.05, threading.Event())  # a known tag still goes its way
+    assert robot.pose.seq == 1 and len(poses.sent) == 1 and robot.rejects.total == 3
