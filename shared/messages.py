@@ -32,10 +32,12 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import json
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from collections.abc import Callable
 from typing import Any, ClassVar, TypeVar
 
 import msgpack
@@ -290,9 +292,13 @@ class Choice(Check):
 
     choices: tuple[str, ...]
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_by_text", {str(choice): choice for choice in self.choices})
+
     def validate(self, name, value):
-        text = _text(name, value, choices=tuple(map(str, self.choices)))
-        return next(choice for choice in self.choices if choice == text)
+        if isinstance(value, str) and value in self._by_text:
+            return self._by_text[value]
+        return _text(name, value, choices=tuple(self._by_text))  # raises, saying why
 
     def to_wire(self, value):
         return str(value)
@@ -508,7 +514,7 @@ class BusMessage:
 
     def validated(self):
         """A copy with every field checked and cleaned (floats from integers, tuples, enum members)."""
-        return _validated(type(self), {name: getattr(self, name) for name, _ in _CHECKS[type(self)]})
+        return _validated(type(self), functools.partial(getattr, self))
 
     def check_together(self) -> None:
         """Rules across fields of the checked message (none by default); ``MessageError`` when one fails."""
@@ -674,10 +680,21 @@ VERSIONS: dict[str, int] = {name: cls.VERSION for name, cls in SCHEMAS.items()}
 _CHECKS: dict[type, tuple[tuple[str, Check], ...]] = {
     cls: tuple((field.name, field.metadata["check"]) for field in dataclasses.fields(cls)) for cls in SCHEMAS.values()
 }
+#: each schema's field checks by field name, and its optional fields (``Optional`` checks)
+_CHECK_OF: dict[type, dict[str, Check]] = {cls: dict(checks) for cls, checks in _CHECKS.items()}
+_OPTIONAL: dict[type, frozenset[str]] = {
+    cls: frozenset(name for name, check in checks if isinstance(check, Optional)) for cls, checks in _CHECKS.items()
+}
+#: each schema's fields whose JSON form is not their wire form, with their checks
+_JSON_CONVERTED: dict[type, tuple[tuple[str, Check], ...]] = {
+    cls: tuple((name, check) for name, check in checks
+               if type(check.check if isinstance(check, Optional) else check).to_json is not Check.to_json)
+    for cls, checks in _CHECKS.items()
+}
 #: fields a message's JSON form leaves out when they are None (the msgpack wire map holds them as nil)
 JSON_OMITTED_WHEN_NONE: dict[str, tuple[str, ...]] = {
-    name: omitted for name, cls in SCHEMAS.items()
-    if (omitted := tuple(field for field, check in _CHECKS[cls] if isinstance(check, Optional)))
+    name: tuple(field for field, _ in _CHECKS[cls] if field in _OPTIONAL[cls]) for name, cls in SCHEMAS.items()
+    if _OPTIONAL[cls]
 }
 
 Message = TypeVar("Message")
@@ -686,8 +703,9 @@ Message = TypeVar("Message")
 # ---------------------------------------------------------------------------------------------- codec
 
 
-def _validated(message_type: type[Message], values: dict[str, Any]) -> Message:
-    message = message_type(**{name: check.validate(name, values[name]) for name, check in _CHECKS[message_type]})
+def _validated(message_type: type[Message], value_of: Callable[[str], Any]) -> Message:
+    """The message of ``message_type`` whose fields are ``value_of(field name)``, each checked by its ``Check``."""
+    message = message_type(**{name: check.validate(name, value_of(name)) for name, check in _CHECKS[message_type]})
     message.check_together()  # type: ignore[attr-defined]
     return message
 
@@ -720,7 +738,7 @@ def _from_fields(expected_type: type[Message], name: str, fields: dict[str, Any]
         raise MessageError(
             f"{name}: fields differ from {expected_type.__name__}: missing {missing}, unexpected {extra}"
         )
-    return _validated(expected_type, fields)
+    return _validated(expected_type, fields.__getitem__)
 
 
 def _expected_name(expected_type: Any) -> str:
@@ -798,15 +816,17 @@ def _from_wire(wire: dict, expected_type: type[Message], *, json_form: bool = Fa
 def to_json(message: Any) -> str:
     """The message's JSON form as text (the wire map as Foxglove's JSON-Schema parser takes it: see the
     ``Check`` classes and ``json_schema``); validated first."""
-    wire = _tagged_wire(message)
-    form = _json_form(type(message), wire) | {key: wire[key] for key in (_SCHEMA_FIELD, _VERSION_FIELD)}
-    return json.dumps(form, separators=(",", ":"), allow_nan=False)
+    return json.dumps(_json_form(type(message), _tagged_wire(message)), separators=(",", ":"), allow_nan=False)
 
 
 def _json_form(message_type: type, wire: dict[str, Any]) -> dict[str, Any]:
-    """A wire map's fields in their JSON form, None fields left out."""
-    return {name: check.to_json(wire[name]) for name, check in _CHECKS[message_type]
-            if not (wire[name] is None and isinstance(check, Optional))}
+    """A wire map in its JSON form: None fields left out, the fields whose check converts them converted."""
+    optional = _OPTIONAL[message_type]
+    form = {name: value for name, value in wire.items() if not (value is None and name in optional)}
+    for name, check in _JSON_CONVERTED[message_type]:
+        if name in form:
+            form[name] = check.to_json(form[name])
+    return form
 
 
 def from_json(text: str | bytes, expected_type: type[Message]) -> Message:
@@ -827,8 +847,8 @@ def from_json(text: str | bytes, expected_type: type[Message]) -> Message:
 def _wire_of_json(message_type: type, fields: dict[str, Any]) -> dict[str, Any]:
     """The wire fields of a JSON form (``_json_form`` undone): absent optional fields as None, the rest as each
     check reads them; unknown fields are left for the field-set check to refuse."""
-    checks = dict(_CHECKS[message_type])
-    omitted = {name: None for name, check in checks.items() if isinstance(check, Optional) and name not in fields}
+    checks = _CHECK_OF[message_type]
+    omitted = dict.fromkeys(_OPTIONAL[message_type] - fields.keys())
     return omitted | {name: checks[name].from_json(name, value) if name in checks else value
                       for name, value in fields.items()}
 
@@ -868,7 +888,7 @@ def _properties(message_type: type) -> dict[str, Any]:
 
 
 def _required(message_type: type) -> list[str]:
-    return sorted(name for name, check in _CHECKS[message_type] if not isinstance(check, Optional))
+    return sorted(name for name, _ in _CHECKS[message_type] if name not in _OPTIONAL[message_type])
 
 
 def json_schema(message_type: type) -> dict[str, Any]:
