@@ -72,13 +72,15 @@ class EventKind(enum.StrEnum):
 
 
 COMMAND_SOURCES = tuple(CommandSource)
-#: how an episode ends (the plant's outcome events); goal, collision and help terminate it, timeout truncates it
-OUTCOMES = (EventKind.GOAL, EventKind.COLLISION, EventKind.HELP, EventKind.TIMEOUT)
+#: the event kinds that end an episode (the plant's outcome events), in the order of a results table: goal,
+#: collision and help terminate it, timeout truncates it
+_OUTCOME_KINDS = (EventKind.GOAL, EventKind.COLLISION, EventKind.HELP, EventKind.TIMEOUT)
+TERMINAL_EVENT_KINDS = frozenset(_OUTCOME_KINDS)
+#: the outcomes by name (plain text: the columns and rows of results tables)
+OUTCOMES = tuple(map(str, _OUTCOME_KINDS))
 #: each outcome's column in a results table (Table 1: a goal is a "success")
-OUTCOME_COLUMNS = {outcome: "success" if outcome == EventKind.GOAL else outcome.value for outcome in OUTCOMES}
+OUTCOME_COLUMNS = {outcome: "success" if outcome == EventKind.GOAL else outcome for outcome in OUTCOMES}
 EVENT_KINDS = tuple(EventKind)
-#: outcomes that end a demonstration
-TERMINAL_EVENT_KINDS = frozenset(OUTCOMES)
 MAX_DETAIL_ITEMS = 32
 #: a belief carries at most this many particles (x, y, θ): a bounded cloud to draw, not the filter's state
 MAX_BELIEF_PARTICLES = 256

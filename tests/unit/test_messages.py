@@ -350,4 +350,5 @@ def test_event_kinds_and_command_sources_are_enums_that_travel_as_their_text():
     assert msg.decode(msg.encode(POSE), msg.Pose).source is msg.CommandSource.OPERATOR
     assert msg.decode(msg.encode(dataclasses.replace(POSE, measured_seq=0, seq=0, source="")), msg.Pose).source == ""
     assert msg.OUTCOMES == ("goal", "collision", "help", "timeout") and set(msg.EVENT_KINDS) == set(msg.EventKind)
+    assert all(type(outcome) is str for outcome in msg.OUTCOMES) and msg.TERMINAL_EVENT_KINDS == set(msg.OUTCOMES)
     assert msg.OUTCOME_COLUMNS == {"goal": "success", "collision": "collision", "help": "help", "timeout": "timeout"}

@@ -14,7 +14,7 @@ SOURCES = sorted(p for top in ("services", "shared") for p in (ROOT / top).rglob
 ONE_HOME = {
     r"^\s*STATE_DIMS\s*=": "shared/gait.py",
     r"^\s*\w*HELP\w*\s*=\s*-1\b": "shared/gait.py",
-    r"^\s*\w*OUTCOMES\s*=\s*\(": "shared/messages.py",
+    r"^\s*\w*OUTCOMES\s*=\s*(tuple)?\(": "shared/messages.py",
     r"""["']goal["'],\s*["']collision["'],\s*["']help["'],\s*["']timeout["']|GOAL,\s*\w+\.COLLISION,\s*\w+\.HELP,"""
     r"""\s*\w+\.TIMEOUT\b""": "shared/messages.py",
     r"^\s*\w*OUTCOME_COLUMNS\s*=": "shared/messages.py",
