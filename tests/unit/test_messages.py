@@ -337,6 +337,7 @@ def test_each_field_is_declared_once_with_its_check_and_built_by_keyword_only(me
     assert all(isinstance(field.metadata.get("check"), msg.Check) for field in fields)
     assert set(msg.json_schema(message_type)["properties"]) == {field.name for field in fields} | {"_schema", "_v"}
     assert all(field.kw_only for field in fields)
+    assert all(0 < version < message_type.VERSION for version in message_type.UPGRADES)
     with pytest.raises(TypeError, match="positional"):
         message_type(*[None] * len(fields))
 
