@@ -1,7 +1,11 @@
-"""Writes the recordings the old-format test reads (tests/unit/test_old_recordings.py): MCAP files as the logger of
-main dbd993c wrote them, before the bus messages were declared once (Belief v4 with its ``majority`` field).
+"""Wrote the recordings the old-format tests read (tests/unit/test_recordings.py, tests/unit/test_view.py): MCAP
+files as the logger of main dbd993c wrote them, before the bus messages were declared once (Belief v4 with its
+``majority`` field).
 
-    python tests/data/recordings/record.py     # rewrites tests/data/recordings/*.mcap; only to add a format
+    python tests/data/recordings/record.py     # writes tests/data/recordings/*.mcap with the code it runs on
+
+The committed files were written on dbd993c (the script then imported ``BayesConfig`` from services.policy);
+run it again only on a commit whose format the tests should keep reading, and keep the files it replaces.
 
 Two episodes on the default course with 20 % mocap dropout (poses without a measurement), written with the
 logger's own ``EpisodeWriter``: ``demonstration`` (the expert teleop drives; cut by a 12-step limit, a timeout) and
@@ -19,12 +23,12 @@ import msgpack
 
 from services.plant.service import Plant
 from services.plant.sim import PlantConditions
-from services.policy.policies import BayesConfig
 from services.policy.service import PolicyService
 from services.recordings import EpisodeWriter
 from services.security.signing import ModelVerifier
 from services.teleop.service import ExpertTeleop
 from shared import keys, messages
+from shared.policy import BayesConfig
 
 HERE = Path(__file__).resolve().parent
 REPLAY = HERE.parent / "replay" / "default-nominal.msgpack"
