@@ -26,8 +26,8 @@ def plant(conditions: PlantConditions = PlantConditions()) -> Plant:
 
 def command(plant: Plant, mode: int) -> tuple[messages.Pose, messages.Event | None]:
     """Answer the plant's current pose with ``mode``, as an operator does."""
-    answer = messages.ModeCommand("hex1", plant.episode, plant.pose.seq, plant.pose.seq + 1, time.time(), mode,
-                                  "operator")
+    answer = messages.ModeCommand(robot="hex1", episode=plant.episode, pose_seq=plant.pose.seq, seq=plant.pose.seq + 1,
+                                  stamp=time.time(), mode=mode, source="operator")
     result = plant.command(answer)
     assert result is not None
     return result
@@ -77,7 +77,7 @@ def test_the_reset_event_and_the_recording_name_the_conditions(tmp_path):
     writer = EpisodeWriter(tmp_path / recordings.DEMOS_SUBDIR / "hex1", "hex1", reset)
     writer.add("mimic/hex1/events", reset, 0, 0)
     writer.add("mimic/hex1/mocap/pose", pose, 1, 1)
-    path = writer.finish(messages.Event("hex1", reset.episode, 2, 1.0, "help", {}))
+    path = writer.finish(messages.Event(robot="hex1", episode=reset.episode, seq=2, stamp=1.0, kind="help", detail={}))
     metadata = read_recording(path).metadata
     assert {key: metadata[key] for key in metadata if key.startswith("condition_")} == {
         "condition_occlude_overhead": "true", "condition_dropout": "0.2", "condition_latency_steps": "2",
@@ -136,7 +136,7 @@ def test_the_watchdog_repeats_while_the_plant_waits_and_counts_one_trip():
 def test_the_plant_answers_the_map_of_its_current_course():
     robot = plant()
     assert robot.course_map().course == "default"  # before any episode: the default course
-    robot.reset(messages.ResetRequest("long", seed=1))
+    robot.reset(messages.ResetRequest(course="long", seed=1))
     answer = messages.decode(messages.encode(robot.course_map()), messages.CourseMap)
     assert answer.robot == "hex1" and answer.course == "long"
     assert Course.from_dict(answer.layout).to_dict() == load_course("long").to_dict()
@@ -158,7 +158,8 @@ def test_a_realtime_step_stamps_its_pose_when_the_step_is_over():
     robot, poses, events = plant(), Publisher(), Publisher()
     before, _ = robot.reset(messages.ResetRequest(course="default", start=CORRIDOR_A, seed=3))
     factor = 40.0
-    answer = messages.ModeCommand("hex1", robot.episode, 0, 1, time.time(), gait.HS, "operator")
+    answer = messages.ModeCommand(robot="hex1", episode=robot.episode, pose_seq=0, seq=1, stamp=time.time(),
+                                  mode=gait.HS, source="operator")
     started = time.time()
     step(robot, answer, poses, events, factor, 0.02, threading.Event())
     sent = [(at, messages.decode(data, messages.Pose)) for at, data in poses.sent]
@@ -167,3 +168,33 @@ def test_a_realtime_step_stamps_its_pose_when_the_step_is_over():
     sent_at, stepped = sent[-1]
     assert started + robot.sim.gait.step_duration / factor <= stepped.stamp <= sent_at
     assert robot.pose == stepped  # what the plant re-publishes from now on
+
+
+def test_an_inbox_item_of_an_unknown_tag_is_a_counted_dropped_malformed_message_not_a_reset():
+    import threading
+
+    from services.plant.service import handle
+
+    class Publisher:
+        def __init__(self):
+            self.sent = []
+
+        def put(self, data):
+            self.sent.append(data)
+
+    robot, poses, events = plant(), Publisher(), Publisher()
+    robot.reset(messages.ResetRequest(course="default", start=CORRIDOR_A, seed=3))
+    episode = robot.episode
+    for _ in range(3):
+        handle(("rest", object()), robot, poses, events, 0.0, 0.05, threading.Event())
+    assert robot.rejects.counts == {"inbox tag 'rest'": 3} and robot.stats()["rejected_total"] == 3
+    assert robot.episode == episode and robot.counters["resets"] == 1 and poses.sent == events.sent == []
+    answer = messages.ModeCommand(robot="hex1", episode=episode, pose_seq=0, seq=1, stamp=time.time(), mode=gait.HS,
+                                  source=messages.CommandSource.OPERATOR)
+
+    class Sample:  # what the plant reads of a zenoh.Sample
+        key_expr = "mimic/hex1/cmd/mode"
+        payload = type("Payload", (), {"to_bytes": lambda self: messages.encode(answer)})()
+
+    handle(("cmd", Sample()), robot, poses, events, 0.0, 0.05, threading.Event())  # a known tag still goes its way
+    assert robot.pose.seq == 1 and len(poses.sent) == 1 and robot.rejects.total == 3
