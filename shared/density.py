@@ -23,7 +23,12 @@ Solvers (same optimum): ``"dense"`` passes the whole LP (N×N kernel-CDF block t
 crossover; ``"colgen"`` never forms that matrix: a small restricted master of some rows (points whose CDF error may
 reach σ) and some π columns is re-solved with a warm-started simplex while violated rows and negatively priced
 columns join and idle ones leave, until a full check of all N rows and all N columns proves optimality (see
-``_generate``). ``"auto"`` uses dense up to 500 samples.
+``_generate``); ``"columns"`` is the same column generation with every row in the master from the start (no row
+generation). ``"auto"`` uses dense up to 500 samples, then colgen up to ``ROW_GENERATION_MAX_DIMS`` dimensions and
+columns above: in many dimensions nearly every point's CDF error reaches the margin (with ν = 1 the margin is 0
+and every row with an error does), so rows join a few hundred a round until the master holds them all, each
+round re-solving and re-pricing a bigger master (bench/RESULTS.md "bench.density --fit8"); the kernel-CDF rows
+of every point are then computed once, as the dense LP computes its matrix.
 """
 
 from __future__ import annotations
@@ -40,7 +45,7 @@ from scipy.special import logsumexp, ndtr
 from shared.periodic import wrap_dims
 
 #: the LP solvers ``LPDensity(solver=...)`` accepts
-SOLVERS = ("auto", "dense", "colgen", "interior")
+SOLVERS = ("auto", "dense", "colgen", "columns", "interior")
 _LOG_SQRT_2PI = 0.5 * np.log(2.0 * np.pi)
 #: image terms are kept while they can contribute more than about exp(-32) relative mass
 _IMAGE_REACH_SIGMAS = 8.0
@@ -49,6 +54,8 @@ _WEIGHT_THRESHOLD = 1e-9
 #: matrix entries below this are dropped from the LP (HiGHS would drop them anyway, see small_matrix_value)
 _SMALL_ENTRY = 1e-9
 _DENSE_MAX_SAMPLES = 500
+#: "auto" generates rows (colgen) up to this many dimensions of the data and starts with every row above it
+ROW_GENERATION_MAX_DIMS = 6
 
 
 # --------------------------------------------------------------------------------------------------- helpers
@@ -314,45 +321,72 @@ class _KernelLines:
     """Rows ``K̃[i, :]`` and columns ``K̃[:, j]`` of the N×N kernel-CDF matrix, each computed once when first asked.
 
     Column generation only ever touches the lines of points that enter the master, so this never holds the
-    full matrix.
+    full matrix. The lines computed so far are kept in one 2-D store per kind (grown as needed), so a block of
+    them is one fancy index rather than an array assembled line by line.
     """
 
     def __init__(self, Y, h, periodic):
         self.Y, self.h, self.periodic = Y, h, periodic
-        self.row_cache: dict[int, np.ndarray] = {}
-        self.col_cache: dict[int, np.ndarray] = {}
+        n = Y.shape[0]
+        self._row_slot = np.full(n, -1)
+        self._col_slot = np.full(n, -1)
+        self._row_store = np.empty((0, n))
+        self._col_store = np.empty((0, n))
 
-    def _fill(self, indices, cache, as_rows: bool) -> None:
-        missing = [int(i) for i in indices if int(i) not in cache]
+    def _fill(self, indices, as_rows: bool) -> None:
+        slot = self._row_slot if as_rows else self._col_slot
+        indices = np.asarray(indices, dtype=int).reshape(-1)
+        missing = indices[slot[indices] < 0]
+        if missing.size == 0:
+            return
+        store = self._row_store if as_rows else self._col_store
+        used = int(slot.max()) + 1
+        if used + missing.size > store.shape[0]:
+            grown = np.empty((max(2 * store.shape[0], used + missing.size), self.Y.shape[0]))
+            grown[:used] = store[:used]
+            store = grown
+            if as_rows:
+                self._row_store = store
+            else:
+                self._col_store = store
         step = max(1, _KERNEL_BLOCK_ENTRIES // self.Y.shape[0])
-        for start in range(0, len(missing), step):
+        for start in range(0, missing.size, step):
             part = missing[start:start + step]
             if as_rows:
                 block = kernel_cdf_matrix(self.Y[part], self.Y, self.h, self.periodic)
             else:
                 block = kernel_cdf_matrix(self.Y, self.Y[part], self.h, self.periodic).T
-            cache.update(zip(part, block))
+            store[used:used + part.size] = block
+            slot[part] = np.arange(used, used + part.size)
+            used += part.size
 
     def rows(self, indices) -> np.ndarray:
         """(len(indices), N) block of rows."""
-        self._fill(indices, self.row_cache, as_rows=True)
-        return np.array([self.row_cache[int(i)] for i in indices]).reshape(len(indices), self.Y.shape[0])
+        self._fill(indices, as_rows=True)
+        return self._row_store[self._row_slot[np.asarray(indices, dtype=int)]]
+
+    def entries(self, row_indices, col_indices) -> np.ndarray:
+        """(len(row_indices), len(col_indices)) block ``K̃[rows][:, cols]``, computing whole rows as ``rows`` does."""
+        self._fill(row_indices, as_rows=True)
+        return self._row_store[np.ix_(self._row_slot[np.asarray(row_indices, dtype=int)],
+                                      np.asarray(col_indices, dtype=int))]
 
     def columns(self, indices) -> np.ndarray:
         """(N, len(indices)) block of columns."""
-        self._fill(indices, self.col_cache, as_rows=False)
-        return np.array([self.col_cache[int(j)] for j in indices]).reshape(len(indices), self.Y.shape[0]).T
+        self._fill(indices, as_rows=False)
+        return self._col_store[self._col_slot[np.asarray(indices, dtype=int)]].T
 
 
-def _solve_colgen(Y, target, h, periodic, nu) -> tuple[np.ndarray, float, float]:
-    """Solve Eq. 9 by row and column generation; returns (π over all N points, σ, objective)."""
-    cols, pi_c, sigma, objective = _generate(Y, target, h, periodic, nu)
+def _solve_colgen(Y, target, h, periodic, nu, every_row: bool = False) -> tuple[np.ndarray, float, float]:
+    """Solve Eq. 9 by row and column generation (``every_row``: column generation with every row in the master);
+    returns (π over all N points, σ, objective)."""
+    cols, pi_c, sigma, objective = _generate(Y, target, h, periodic, nu, every_row)
     pi = np.zeros(Y.shape[0])
     pi[cols] = np.maximum(pi_c, 0.0)
     return pi / pi.sum(), sigma, objective
 
 
-def _generate(Y, target, h, periodic, nu):
+def _generate(Y, target, h, periodic, nu, every_row: bool = False):
     """Solve Eq. 9 by row and column generation: the same optimum as the dense LP, without an N×N matrix.
 
     A restricted master (``_solve_master``) holds a few rows (data points whose CDF error may reach σ) and a few π
@@ -363,11 +397,14 @@ def _generate(Y, target, h, periodic, nu):
     and long-unprofitable columns leave, so the master stays near the size of the optimal active set. The loop
     stops only when no row of the full LP is violated and no column prices out: the master's solution, with
     ξ_i = 0 and dual 0 for rows outside it and π_j = 0 for columns outside it, is then optimal for the full LP.
+    With ``every_row`` the master holds every row from the start, so only columns join.
     Returns (master columns, π over those columns, σ, objective).
     """
     n = Y.shape[0]
     rng = np.random.default_rng(0)
     rows = cols = np.sort(rng.choice(n, min(n, _COLGEN_SEED), replace=False))
+    if every_row:
+        rows = np.arange(n)
     lines = _KernelLines(Y, h, periodic)
 
     period = np.array([periodic[d][1] - periodic[d][0] if d in periodic else np.inf for d in range(Y.shape[1])])
@@ -389,7 +426,7 @@ def _generate(Y, target, h, periodic, nu):
                 break
         return np.asarray(chosen, dtype=int)
 
-    kt_rc = lines.rows(rows)[:, cols]
+    kt_rc = lines.entries(rows, cols)
     # statuses keyed by data index so the warm start survives rows and columns joining and leaving
     sigma_status = _AT_LOWER
     pi_status = dict.fromkeys(cols.tolist(), _AT_LOWER)
@@ -447,7 +484,7 @@ def _generate(Y, target, h, periodic, nu):
         keep_cols = np.array([col_age[int(j)] < _COLGEN_PATIENCE for j in cols])
         rows_next = np.concatenate([rows[keep_rows], new_rows])
         cols_next = np.concatenate([cols[keep_cols], new_cols])
-        kt_rc = lines.rows(rows_next)[:, cols_next]
+        kt_rc = lines.entries(rows_next, cols_next)
         rows, cols = rows_next, cols_next
         # new columns at their lower bound; a new row pair brings two basic variables (s_i and B_i's logical)
         new_pair = (_AT_LOWER, _BASIC, _AT_LOWER, _BASIC)
@@ -462,13 +499,21 @@ def _generate(Y, target, h, periodic, nu):
 # --------------------------------------------------------------------------------------------------- estimator
 
 
+def auto_solver(n_samples: int, n_dims: int) -> str:
+    """The solver ``"auto"`` uses for ``n_samples`` points in ``n_dims`` dimensions (module docstring)."""
+    if n_samples <= _DENSE_MAX_SAMPLES:
+        return "dense"
+    return "colgen" if n_dims <= ROW_GENERATION_MAX_DIMS else "columns"
+
+
 class LPDensity:
     """Sparse Gaussian-mixture density fitted by the CDF-matching LP of Eq. 9.
 
     bandwidth: kernel std per dimension — a scalar, an array (d,), or ``"cv"`` (chosen by k-fold held-out
     log-likelihood over a grid of multiples of Scott's rule). nu ∈ (0, 1] weighs the margin σ. solver:
     ``"dense"`` (full LP, HiGHS IPM with crossover), ``"colgen"`` (column and row generation, same optimum, for
-    large N), ``"auto"`` (dense up to 500 samples) or ``"interior"`` (the full LP's interior-point optimum without
+    large N), ``"columns"`` (column generation over every row, same optimum, for many dimensions), ``"auto"``
+    (dense up to 500 samples, then colgen up to ``ROW_GENERATION_MAX_DIMS`` dimensions, columns above) or ``"interior"`` (the full LP's interior-point optimum without
     crossover: the same objective, but where the optimum is degenerate a mixture of many more components). periodic: ``{dim: (low, high)}`` for circular dimensions.
     """
 
@@ -528,7 +573,7 @@ class LPDensity:
         else:
             h = self._checked_bandwidth(Y.shape[1])
         if solver == "auto":
-            solver = "dense" if Y.shape[0] <= _DENSE_MAX_SAMPLES else "colgen"
+            solver = auto_solver(*Y.shape)
         pi, sigma, objective = _fit_lp(Y, h, periodic, nu, solver)
         if isinstance(self.bandwidth, str):
             self.cv_bandwidths_, self.cv_scores_ = cv_bandwidths, cv_scores
@@ -687,6 +732,6 @@ def cv_kernel_bandwidth(Y, periodic=None) -> np.ndarray:
 
 def _fit_lp(Y, h, periodic, nu, solver):
     target = empirical_cdf(Y)
-    if solver == "colgen":
-        return _solve_colgen(Y, target, h, periodic, nu)
+    if solver in ("colgen", "columns"):
+        return _solve_colgen(Y, target, h, periodic, nu, every_row=solver == "columns")
     return _solve_dense(kernel_cdf_matrix(Y, Y, h, periodic), target, nu, crossover=solver != "interior")

@@ -497,7 +497,7 @@ class HybridModel:
         (x', x) and for the mode model), or "cv" to pick it per density by held-out log-likelihood.
     nu : float in (0, 1]
         Weight of the error margin σ in the LP.
-    solver : "auto" | "dense" | "colgen" | "interior"
+    solver : "auto" | "dense" | "colgen" | "columns" | "interior"
         How each LP is solved (``LPDensity``); "interior" keeps the interior-point optimum (no crossover), as the
         authors' MOSEK call does.
     periodic : {dim: (low, high)} or None

@@ -8,7 +8,9 @@ from scipy.special import logsumexp
 
 from shared.density import (
     CV_MULTIPLIERS,
+    ROW_GENERATION_MAX_DIMS,
     LPDensity,
+    auto_solver,
     cv_kernel_bandwidth,
     gaussian_kernel_matrix,
     log_gaussian_kernel_matrix,
@@ -76,6 +78,20 @@ def test_colgen_reaches_the_dense_optimum(n, d, h, periodic):
     np.testing.assert_allclose(colgen.pdf(Y[:50]), dense.pdf(Y[:50]), rtol=1e-3)
 
 
+@pytest.mark.parametrize("n, d, h, nu", [
+    (300, 2, 0.4, 0.01),
+    (300, 8, 0.3, 1.0),     # ν = 1: the margin is 0, every row with an error counts
+])
+def test_column_generation_over_every_row_reaches_the_dense_optimum(n, d, h, nu):
+    Y = mixture(n, d, seed=11 + d)
+    dense = LPDensity(bandwidth=h, nu=nu, solver="dense").fit(Y)
+    columns = LPDensity(bandwidth=h, nu=nu, solver="columns").fit(Y)
+    assert columns.solver_ == "columns"
+    assert columns.objective_ == pytest.approx(dense.objective_, rel=1e-6)
+    assert columns.sigma_ == pytest.approx(dense.sigma_, rel=1e-4, abs=1e-9)
+    np.testing.assert_allclose(columns.pdf(Y[:50]), dense.pdf(Y[:50]), rtol=1e-3)
+
+
 def test_interior_reaches_the_same_optimum_with_more_components_where_it_is_degenerate():
     Y = np.sort(np.random.default_rng(3).uniform(0.0, 3.0, size=(300, 1)), axis=0)  # a narrow kernel: degenerate
     vertex = LPDensity(bandwidth=0.02, nu=0.01, solver="dense").fit(Y)
@@ -89,6 +105,13 @@ def test_interior_reaches_the_same_optimum_with_more_components_where_it_is_dege
 def test_auto_solver_switches_by_sample_count():
     assert LPDensity(bandwidth=0.3).fit(mixture(80, 1, 1)).solver_ == "dense"
     assert LPDensity(bandwidth=0.3).fit(mixture(900, 1, 1)).solver_ == "colgen"
+
+
+def test_auto_solver_stops_generating_rows_above_the_dimension_limit():
+    assert auto_solver(500, 16) == "dense"
+    assert auto_solver(501, ROW_GENERATION_MAX_DIMS) == "colgen"
+    assert auto_solver(501, ROW_GENERATION_MAX_DIMS + 1) == "columns"
+    assert LPDensity(bandwidth=0.5, nu=1.0).fit(mixture(600, ROW_GENERATION_MAX_DIMS + 1, 1)).solver_ == "columns"
 
 
 def test_pdf_integrates_to_one_in_1d_and_2d():
