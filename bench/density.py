@@ -1,6 +1,7 @@
 """Speed of the Eq. 9 density LP: column/row generation against the full dense LP, and density evaluation.
 
     python -m bench.density [--sizes 250,500,1000,2000,5000,10000] [--dims 3,6] [--quick] [--no-compare] [--no-pose]
+    python -m bench.density --fit8 [--demos 30] [--width 0.1] [--baseline dbd993c]      # part 3 only (mimic[gym])
 
 Part 1 — fitting. Data: a seeded three-component Gaussian mixture (component std 0.5) in d dimensions;
 ν = 0.01, h = 0.25 for d = 3 and h = 0.5 for d = 6 (about Scott's rule for this data at N ≈ 2000). Each solve
@@ -13,6 +14,15 @@ bandwidths and periodic headings, where about half the points keep weight: the r
 Part 2 — evaluation. ``StateModel.density`` of a fitted ``HybridModel`` against statsmodels'
 ``KDEMultivariateConditional`` (the full kernel conditional density over every training pair, same
 bandwidths) on the same queries.
+
+Part 3 — the hybrid model at 8 dimensions (``--fit8``). ``HybridModel.fit`` on the first ``--demos`` successful
+episodes of LunarLander-v3's expert (services/plant/experts, seeds from 0; 8-dimensional observation, 4 actions)
+with the hexapod preset's settings (ν = 1, kernel mode densities, pooled mode rule, displacement moves), no
+periodic dimension, no initial mode, and widths ``--width`` × each observation dimension's std over the
+demonstrations. It runs twice in fresh subprocesses: on today's ``shared/`` and on the ``shared/`` of commit
+``--baseline`` (default dbd993c, main before the 8-dimension work), extracted with ``git archive``. Printed: each
+fit's seconds, and per density its samples, components and LP objective in both runs. Target: 30 demonstrations
+in ≤ 60 s.
 """
 
 from __future__ import annotations
@@ -154,6 +164,72 @@ def evaluation_comparison(n_queries: int) -> None:
     print(f"  speed-up {theirs_s / ours_s:.0f}x; median |log ratio| of the two estimates {agreement:.2f}")
 
 
+#: the fit of part 3, run in a child whose sys.path starts with the tree of the code under test
+FIT8_CHILD = """
+import json, sys, time
+import numpy as np
+from shared import training
+data = np.load(sys.argv[1])
+pairs = [(data[f"Z{i}"], data[f"C{i}"]) for i in range(len(data.files) // 2)]
+width = float(sys.argv[2]) * np.concatenate([Z for Z, _ in pairs]).std(axis=0)
+params = training.resolve_params({"bandwidth": width.tolist(), "initial_mode": None, "periodic": []})
+started = time.perf_counter()
+model = training.build_model(params).fit(pairs)
+seconds = time.perf_counter() - started
+densities = {key: [meta["n_samples"], meta["components"], meta["objective"]]
+             for key, meta in model.metadata_["densities"].items()}
+print(json.dumps({"seconds": seconds, "densities": densities}))
+"""
+
+
+def lander_demonstrations(n: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The first ``n`` successful episodes of LunarLander-v3's shipped expert, seeds from 0."""
+    from services.plant import experts
+
+    expert, pairs, seed = experts.load(experts.TASKS["LunarLander-v3"]), [], 0
+    while len(pairs) < n:
+        run = experts.run_expert("LunarLander-v3", expert, seed)
+        seed += 1
+        if run.outcome == "success":
+            pairs.append((run.observations[:-1], run.actions))
+    return pairs
+
+
+def fit8(n_demos: int, width: float, baseline: str, timeout: float) -> None:
+    import pathlib
+    import tempfile
+
+    pairs = lander_demonstrations(n_demos)
+    print(f"Part 3: HybridModel.fit on {n_demos} LunarLander-v3 demonstrations ({sum(len(C) for _, C in pairs)} "
+          f"poses, 8 dimensions), hexapod preset, widths {width} x std; each fit in a fresh subprocess")
+    root = pathlib.Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory() as scratch:
+        demos = pathlib.Path(scratch) / "demos.npz"
+        np.savez(demos, **{f"Z{i}": Z for i, (Z, _) in enumerate(pairs)},
+                 **{f"C{i}": C for i, (_, C) in enumerate(pairs)})
+        old_tree = pathlib.Path(scratch) / "baseline"
+        old_tree.mkdir()
+        archive = subprocess.run(["git", "-C", str(root), "archive", baseline, "shared"], capture_output=True,
+                                 check=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(old_tree)], input=archive, check=True)
+        runs = {}
+        for name, tree in ((f"baseline {baseline}", old_tree), ("today", root)):
+            done = subprocess.run([sys.executable, "-c", f"import sys; sys.path.insert(0, {str(tree)!r})\n"
+                                   + FIT8_CHILD, str(demos), str(width)], capture_output=True, text=True,
+                                  timeout=timeout, check=True, cwd=scratch)
+            runs[name] = json.loads(done.stdout.strip().splitlines()[-1])
+            print(f"  {name:20s} fit {runs[name]['seconds']:8.1f} s", flush=True)
+    (old_name, old), (_, new) = runs.items()
+    print(f"  speed-up {old['seconds'] / new['seconds']:.1f}x (target: today <= 60 s)")
+    print(f"  {'density':12s} {'N':>6} {'S old':>6} {'S today':>8} {'objective old':>15} {'today':>15} {'rel diff':>9}")
+    for key, (n, s_old, obj_old) in old["densities"].items():
+        _, s_new, obj_new = new["densities"][key]
+        if obj_old is None:
+            continue  # a kernel density: every pose at equal weight, no LP
+        diff = abs(obj_new - obj_old) / max(abs(obj_old), 1e-300)
+        print(f"  {key:12s} {n:6d} {s_old:6d} {s_new:8d} {obj_old:15.10g} {obj_new:15.10g} {diff:9.1e}")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default="250,500,1000,2000,5000,10000")
@@ -164,7 +240,14 @@ def main(argv=None) -> int:
     parser.add_argument("--no-pose", action="store_true", help="skip the pose-pair rows (many components)")
     parser.add_argument("--queries", type=int, default=2000)
     parser.add_argument("--child", nargs=3, metavar=("SOLVER", "N", "D"), help=argparse.SUPPRESS)
+    parser.add_argument("--fit8", action="store_true", help="part 3 only: the hybrid model on 8-D demonstrations")
+    parser.add_argument("--demos", type=int, default=30, help="part 3: demonstrations")
+    parser.add_argument("--width", type=float, default=0.1, help="part 3: kernel width per dimension, times its std")
+    parser.add_argument("--baseline", default="dbd993c", help="part 3: the commit whose shared/ is the baseline")
     args = parser.parse_args(argv)
+    if args.fit8:
+        fit8(args.demos, args.width, args.baseline, timeout=3600.0)
+        return 0
     if args.child:
         solver, n, d = args.child
         print(json.dumps(solve_once(solver, int(n), int(d))))

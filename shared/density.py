@@ -108,15 +108,16 @@ def _log_kernel_1d(x: np.ndarray, c: np.ndarray, h: float, bounds) -> np.ndarray
 
 
 def _kernel_cdf_1d(x: np.ndarray, c: np.ndarray, h: float, bounds) -> np.ndarray:
-    """(n, S) CDF of the 1-D (wrapped) Gaussian kernel at x; for a periodic dim the mass on [low, x]."""
+    """CDF of the 1-D (wrapped) Gaussian kernel at x for centres c, which broadcast against each other ((n, 1) and
+    (1, S): the (n, S) matrix; two (P,): P pairs); for a periodic dim the mass on [low, x]."""
     if bounds is None:
-        return ndtr((x[:, None] - c[None, :]) / h)
+        return ndtr((x - c) / h)
     low, high = bounds
     period = high - low
-    x, c = (wrap_dims(v[:, None], {0: bounds})[:, 0] for v in (x, c))
-    diff = x[:, None] - c[None, :]
+    x, c = (wrap_dims(v.reshape(-1, 1), {0: bounds}).reshape(v.shape) for v in (x, c))
+    diff = x - c
     shifts = period * np.arange(-_image_count(h, period), _image_count(h, period) + 1)
-    below = (low - c)[None, :, None]
+    below = (low - c)[..., None]
     mass = ndtr((diff[..., None] - shifts) / h) - ndtr((below - shifts) / h)
     return np.clip(mass.sum(axis=-1), 0.0, 1.0)
 
@@ -144,14 +145,29 @@ def gaussian_kernel_matrix(X, C, h, periodic=None) -> np.ndarray:
     return np.exp(log_gaussian_kernel_matrix(X, C, h, periodic))
 
 
-def kernel_cdf_matrix(X, C, h, periodic=None) -> np.ndarray:
-    """(n, S) kernel CDF ``K̃(x, c) = Π_d Φ_d(x^d; c^d, h_d)`` (periodic dims: wrapped mass on [low, x^d])."""
+def kernel_cdf_matrix(X, C, h, periodic=None, floor: float = 0.0) -> np.ndarray:
+    """(n, S) kernel CDF ``K̃(x, c) = Π_d Φ_d(x^d; c^d, h_d)`` (periodic dims: wrapped mass on [low, x^d]).
+
+    With ``floor`` > 0 the entries below it are 0 and the others exactly as without it. Every factor is at most 1,
+    so an entry that falls below the floor after some dimensions stays below it: it is not computed further,
+    which in many dimensions leaves most entries after the first few.
+    """
     X, C = np.atleast_2d(np.asarray(X, dtype=float)), np.atleast_2d(np.asarray(C, dtype=float))
     periodic = _check_periodic(periodic, C.shape[1])
     h = _as_bandwidth(h, C.shape[1])
-    cdf = np.ones((X.shape[0], C.shape[0]))
+    if floor <= 0.0:
+        cdf = np.ones((X.shape[0], C.shape[0]))
+        for dim in range(C.shape[1]):
+            cdf *= _kernel_cdf_1d(X[:, dim][:, None], C[:, dim][None, :], h[dim], periodic.get(dim))
+        return cdf
+    rows, cols = np.divmod(np.arange(X.shape[0] * C.shape[0]), C.shape[0])
+    values = np.ones(rows.size)
     for dim in range(C.shape[1]):
-        cdf *= _kernel_cdf_1d(X[:, dim], C[:, dim], h[dim], periodic.get(dim))
+        values *= _kernel_cdf_1d(X[rows, dim], C[cols, dim], h[dim], periodic.get(dim))
+        above = values >= floor
+        rows, cols, values = rows[above], cols[above], values[above]
+    cdf = np.zeros((X.shape[0], C.shape[0]))
+    cdf[rows, cols] = values
     return cdf
 
 
@@ -322,11 +338,12 @@ class _KernelLines:
 
     Column generation only ever touches the lines of points that enter the master, so this never holds the
     full matrix. The lines computed so far are kept in one 2-D store per kind (grown as needed), so a block of
-    them is one fancy index rather than an array assembled line by line.
+    them is one fancy index rather than an array assembled line by line. Entries below ``floor`` are 0
+    (``kernel_cdf_matrix``).
     """
 
-    def __init__(self, Y, h, periodic):
-        self.Y, self.h, self.periodic = Y, h, periodic
+    def __init__(self, Y, h, periodic, floor: float = 0.0):
+        self.Y, self.h, self.periodic, self.floor = Y, h, periodic, floor
         n = Y.shape[0]
         self._row_slot = np.full(n, -1)
         self._col_slot = np.full(n, -1)
@@ -353,9 +370,9 @@ class _KernelLines:
         for start in range(0, missing.size, step):
             part = missing[start:start + step]
             if as_rows:
-                block = kernel_cdf_matrix(self.Y[part], self.Y, self.h, self.periodic)
+                block = kernel_cdf_matrix(self.Y[part], self.Y, self.h, self.periodic, self.floor)
             else:
-                block = kernel_cdf_matrix(self.Y, self.Y[part], self.h, self.periodic).T
+                block = kernel_cdf_matrix(self.Y, self.Y[part], self.h, self.periodic, self.floor).T
             store[used:used + part.size] = block
             slot[part] = np.arange(used, used + part.size)
             used += part.size
@@ -397,7 +414,9 @@ def _generate(Y, target, h, periodic, nu, every_row: bool = False):
     and long-unprofitable columns leave, so the master stays near the size of the optimal active set. The loop
     stops only when no row of the full LP is violated and no column prices out: the master's solution, with
     ξ_i = 0 and dual 0 for rows outside it and π_j = 0 for columns outside it, is then optimal for the full LP.
-    With ``every_row`` the master holds every row from the start, so only columns join.
+    With ``every_row`` the master holds every row from the start, so only columns join, and the kernel-CDF entries
+    below ``_SMALL_ENTRY`` are 0 in the row check and the pricing too, as in the master (they are computed for
+    every row, where leaving them out saves most of the work in many dimensions).
     Returns (master columns, π over those columns, σ, objective).
     """
     n = Y.shape[0]
@@ -405,7 +424,7 @@ def _generate(Y, target, h, periodic, nu, every_row: bool = False):
     rows = cols = np.sort(rng.choice(n, min(n, _COLGEN_SEED), replace=False))
     if every_row:
         rows = np.arange(n)
-    lines = _KernelLines(Y, h, periodic)
+    lines = _KernelLines(Y, h, periodic, floor=_SMALL_ENTRY if every_row else 0.0)
 
     period = np.array([periodic[d][1] - periodic[d][0] if d in periodic else np.inf for d in range(Y.shape[1])])
 

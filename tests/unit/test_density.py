@@ -13,6 +13,7 @@ from shared.density import (
     auto_solver,
     cv_kernel_bandwidth,
     gaussian_kernel_matrix,
+    kernel_cdf_matrix,
     log_gaussian_kernel_matrix,
     scott_bandwidth,
 )
@@ -212,6 +213,16 @@ def test_cv_kernel_bandwidth_is_an_interior_width_that_predicts_better_than_the_
 
     assert held_out(h) > held_out(grid[0]) + 0.05
     assert held_out(h) > held_out(grid[-1]) + 0.05
+
+@pytest.mark.parametrize("periodic", [None, {1: (-np.pi, np.pi), 7: (-2.0, 2.0)}])
+def test_a_floored_kernel_cdf_is_the_full_one_with_the_entries_below_the_floor_zeroed(periodic):
+    Y = mixture(200, 8, seed=5)
+    h = np.linspace(0.1, 0.4, 8)
+    full = kernel_cdf_matrix(Y[:60], Y, h, periodic)
+    floored = kernel_cdf_matrix(Y[:60], Y, h, periodic, floor=1e-9)
+    assert np.array_equal(floored, np.where(full >= 1e-9, full, 0.0))
+    assert 0 < np.count_nonzero(floored) < floored.size
+
 
 def test_kernel_helpers_match_scipy_and_stay_finite_in_the_tails():
     X = np.array([[0.1, -0.2], [3.0, 1.0]])
