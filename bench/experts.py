@@ -29,7 +29,7 @@ def measure(task: str, seeds: range) -> dict:
     runs = [experts.run_expert(task, expert, seed) for seed in seeds]
     returns = np.array([run.episode_return for run in runs])
     return {"task": task, "episodes": len(runs),
-            **{outcome: sum(run.outcome == outcome for run in runs) for outcome in experts.OUTCOMES},
+            **{outcome: sum(run.outcome == outcome for run in runs) for outcome in experts.EPISODE_OUTCOME_NAMES},
             "terminated": sum(run.terminated for run in runs), "truncated": sum(run.truncated for run in runs),
             "return_mean": round(float(returns.mean()), 1), "return_min": round(float(returns.min()), 1),
             "steps_mean": round(float(np.mean([len(run.actions) for run in runs])), 1),

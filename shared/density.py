@@ -532,8 +532,10 @@ class LPDensity:
     log-likelihood over a grid of multiples of Scott's rule). nu ∈ (0, 1] weighs the margin σ. solver:
     ``"dense"`` (full LP, HiGHS IPM with crossover), ``"colgen"`` (column and row generation, same optimum, for
     large N), ``"columns"`` (column generation over every row, same optimum, for many dimensions), ``"auto"``
-    (dense up to 500 samples, then colgen up to ``ROW_GENERATION_MAX_DIMS`` dimensions, columns above) or ``"interior"`` (the full LP's interior-point optimum without
-    crossover: the same objective, but where the optimum is degenerate a mixture of many more components). periodic: ``{dim: (low, high)}`` for circular dimensions.
+    (dense up to 500 samples, then colgen up to ``ROW_GENERATION_MAX_DIMS`` dimensions, columns above) or
+    ``"interior"`` (the full LP's interior-point optimum without crossover: the same objective, but where the
+    optimum is degenerate a mixture of many more components). periodic: ``{dim: (low, high)}`` for circular
+    dimensions.
     """
 
     def __init__(self, bandwidth=0.1, nu=0.01, solver="auto", periodic=None):

@@ -28,7 +28,8 @@ import numpy as np
 
 #: an expert: ``expert(env.unwrapped, observation) -> action``
 Expert = Callable[[object, np.ndarray], int]
-OUTCOMES = ("success", "failure", "timeout")
+#: the outcomes of a Gymnasium episode (the hexapod's, on the wire, are shared.messages.OUTCOMES; issue #28 merges them)
+EPISODE_OUTCOME_NAMES = ("success", "failure", "timeout")
 
 #: Gymnasium task id -> its shipped expert, as ``module:function``
 TASKS = {

@@ -27,7 +27,8 @@ def _gain(gravity: float, masscart: float, masspole: float, length: float, tau: 
                   [0.0, 0.0, -masspole * length * gravity / (denominator * total), 0.0],
                   [0.0, 0.0, 0.0, 1.0],
                   [0.0, 0.0, gravity / denominator, 0.0]])
-    B = np.array([0.0, 1.0 / total + masspole * length / (total * total * denominator), 0.0, -1.0 / (total * denominator)])
+    B = np.array([0.0, 1.0 / total + masspole * length / (total * total * denominator),
+                  0.0, -1.0 / (total * denominator)])
     Ad, Bd = np.eye(4) + tau * A, (tau * B)[:, None]
     Q, R = np.diag(_STATE_WEIGHTS), np.array([[_FORCE_WEIGHT]])
     P = solve_discrete_are(Ad, Bd, Q, R)
