@@ -176,7 +176,7 @@ params = training.resolve_params({"bandwidth": width.tolist(), "initial_mode": N
 started = time.perf_counter()
 model = training.build_model(params).fit(pairs)
 seconds = time.perf_counter() - started
-densities = {key: [meta["n_samples"], meta["components"], meta["objective"]]
+densities = {key: [meta["n_samples"], meta["components"], meta["objective"], meta["fit_seconds"]]
              for key, meta in model.metadata_["densities"].items()}
 print(json.dumps({"seconds": seconds, "densities": densities}))
 """
@@ -221,13 +221,15 @@ def fit8(n_demos: int, width: float, baseline: str, timeout: float) -> None:
             print(f"  {name:20s} fit {runs[name]['seconds']:8.1f} s", flush=True)
     (old_name, old), (_, new) = runs.items()
     print(f"  speed-up {old['seconds'] / new['seconds']:.1f}x (target: today <= 60 s)")
-    print(f"  {'density':12s} {'N':>6} {'S old':>6} {'S today':>8} {'objective old':>15} {'today':>15} {'rel diff':>9}")
-    for key, (n, s_old, obj_old) in old["densities"].items():
-        _, s_new, obj_new = new["densities"][key]
+    print(f"  {'density':12s} {'N':>6} {'S old':>6} {'S today':>8} {'objective old':>15} {'today':>15} {'rel diff':>9} "
+          f"{'s old':>7} {'s today':>8}")
+    for key, (n, s_old, obj_old, seconds_old) in old["densities"].items():
+        _, s_new, obj_new, seconds_new = new["densities"][key]
         if obj_old is None:
             continue  # a kernel density: every pose at equal weight, no LP
         diff = abs(obj_new - obj_old) / max(abs(obj_old), 1e-300)
-        print(f"  {key:12s} {n:6d} {s_old:6d} {s_new:8d} {obj_old:15.10g} {obj_new:15.10g} {diff:9.1e}")
+        print(f"  {key:12s} {n:6d} {s_old:6d} {s_new:8d} {obj_old:15.10g} {obj_new:15.10g} {diff:9.1e} "
+              f"{seconds_old:7.1f} {seconds_new:8.1f}")
 
 
 def main(argv=None) -> int:
