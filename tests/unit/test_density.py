@@ -8,9 +8,12 @@ from scipy.special import logsumexp
 
 from shared.density import (
     CV_MULTIPLIERS,
+    ROW_GENERATION_MAX_DIMS,
     LPDensity,
+    auto_solver,
     cv_kernel_bandwidth,
     gaussian_kernel_matrix,
+    kernel_cdf_matrix,
     log_gaussian_kernel_matrix,
     scott_bandwidth,
 )
@@ -76,6 +79,20 @@ def test_colgen_reaches_the_dense_optimum(n, d, h, periodic):
     np.testing.assert_allclose(colgen.pdf(Y[:50]), dense.pdf(Y[:50]), rtol=1e-3)
 
 
+@pytest.mark.parametrize("n, d, h, nu", [
+    (300, 2, 0.4, 0.01),
+    (300, 8, 0.3, 1.0),     # ν = 1: the margin is 0, every row with an error counts
+])
+def test_column_generation_over_every_row_reaches_the_dense_optimum(n, d, h, nu):
+    Y = mixture(n, d, seed=11 + d)
+    dense = LPDensity(bandwidth=h, nu=nu, solver="dense").fit(Y)
+    columns = LPDensity(bandwidth=h, nu=nu, solver="columns").fit(Y)
+    assert columns.solver_ == "columns"
+    assert columns.objective_ == pytest.approx(dense.objective_, rel=1e-6)
+    assert columns.sigma_ == pytest.approx(dense.sigma_, rel=1e-4, abs=1e-9)
+    np.testing.assert_allclose(columns.pdf(Y[:50]), dense.pdf(Y[:50]), rtol=1e-3)
+
+
 def test_interior_reaches_the_same_optimum_with_more_components_where_it_is_degenerate():
     Y = np.sort(np.random.default_rng(3).uniform(0.0, 3.0, size=(300, 1)), axis=0)  # a narrow kernel: degenerate
     vertex = LPDensity(bandwidth=0.02, nu=0.01, solver="dense").fit(Y)
@@ -89,6 +106,13 @@ def test_interior_reaches_the_same_optimum_with_more_components_where_it_is_dege
 def test_auto_solver_switches_by_sample_count():
     assert LPDensity(bandwidth=0.3).fit(mixture(80, 1, 1)).solver_ == "dense"
     assert LPDensity(bandwidth=0.3).fit(mixture(900, 1, 1)).solver_ == "colgen"
+
+
+def test_auto_solver_stops_generating_rows_above_the_dimension_limit():
+    assert auto_solver(500, 16) == "dense"
+    assert auto_solver(501, ROW_GENERATION_MAX_DIMS) == "colgen"
+    assert auto_solver(501, ROW_GENERATION_MAX_DIMS + 1) == "columns"
+    assert LPDensity(bandwidth=0.5, nu=1.0).fit(mixture(600, ROW_GENERATION_MAX_DIMS + 1, 1)).solver_ == "columns"
 
 
 def test_pdf_integrates_to_one_in_1d_and_2d():
@@ -189,6 +213,16 @@ def test_cv_kernel_bandwidth_is_an_interior_width_that_predicts_better_than_the_
 
     assert held_out(h) > held_out(grid[0]) + 0.05
     assert held_out(h) > held_out(grid[-1]) + 0.05
+
+@pytest.mark.parametrize("periodic", [None, {1: (-np.pi, np.pi), 7: (-2.0, 2.0)}])
+def test_a_floored_kernel_cdf_is_the_full_one_with_the_entries_below_the_floor_zeroed(periodic):
+    Y = mixture(200, 8, seed=5)
+    h = np.linspace(0.1, 0.4, 8)
+    full = kernel_cdf_matrix(Y[:60], Y, h, periodic)
+    floored = kernel_cdf_matrix(Y[:60], Y, h, periodic, floor=1e-9)
+    assert np.array_equal(floored, np.where(full >= 1e-9, full, 0.0))
+    assert 0 < np.count_nonzero(floored) < floored.size
+
 
 def test_kernel_helpers_match_scipy_and_stay_finite_in_the_tails():
     X = np.array([[0.1, -0.2], [3.0, 1.0]])
