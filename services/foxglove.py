@@ -7,6 +7,7 @@ Foxglove's 3D, Plot and Raw Messages panels show without extensions.
     point_cloud(belief)                    # foxglove.PointCloud of the belief's particles
     views(message)                         # [(channel name, message)]: the views above of one bus message
     topic("hex1", "tf")                    # mimic/hex1/foxglove/tf; CHANNELS names each channel's schema
+    robot_channels("hex1")                 # topic -> schema name of every channel of one robot
     channel_schemas()                      # schema name -> JSON Schema of every channel (bus and Foxglove)
 
 The schemas are Foxglove's official ones (``@foxglove/schemas``) field by field, without their descriptions, and
@@ -29,6 +30,8 @@ from shared import keys, messages
 from shared.course import Course, triangulate
 from shared.gait import GaitParams
 
+#: the port of the live Foxglove server (the bridge): the Foxglove app's default connection, ws://localhost:8765
+SERVER_PORT = 8765
 #: the fixed frame every recording and the live view draw in
 WORLD_FRAME = "world"
 WALL_HEIGHT = 0.4
@@ -148,6 +151,15 @@ BUS_SCHEMAS = ("Pose", "ModeCommand", "Event", "Belief")
 def topic(robot: str, name: str) -> str:
     """Topic of one of the Foxglove channels of ``robot`` (``CHANNELS``), beside the robot's bus keys."""
     return f"{keys.ROOT}/{robot}/foxglove/{name}"
+
+
+def robot_channels(robot: str) -> dict[str, str]:
+    """Every channel of ``robot`` a recording or the live server may carry: topic -> schema name (its bus keys and
+    its Foxglove channels)."""
+    bus = {keys.pose_key(robot): messages.Pose, keys.cmd_key(robot): messages.ModeCommand,
+           keys.events_key(robot): messages.Event, keys.belief_key(robot): messages.Belief}
+    return ({key: bus_schema_name(message_type) for key, message_type in bus.items()}
+            | {topic(robot, name): schema for name, schema in CHANNELS.items()})
 
 
 def bus_schema_name(message_type: type) -> str:

@@ -83,6 +83,12 @@ def episode_key(robot: str) -> str:
     return _robot_key(robot, "plant", "episode")
 
 
+def history_key(robot: str) -> str:
+    """Queryable of the plant that answers the running episode so far: its ``reset`` event, its poses and its
+    other events (an observer restarted mid-episode draws it from the start)."""
+    return _robot_key(robot, "plant", "history")
+
+
 def course_key(robot: str) -> str:
     """Queryable of the plant that answers the map of the course its episode runs on (a ``CourseMap``)."""
     return _robot_key(robot, "plant", "course")

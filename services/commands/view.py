@@ -1,7 +1,7 @@
 """``mimic view [--port 8080] [--foxglove-port 8765] [--endpoint tcp/127.0.0.1:7447] [--course NAME]``: the live
 view of the robots on a running bus (``mimic up``, ``mimic experiment``, ...) at http://127.0.0.1:PORT/ and, beside
-it, the bus in Foxglove at ws://127.0.0.1:FOXGLOVE_PORT (services/foxglove_bridge; ``--foxglove-port 0``: none),
-until Ctrl-C or SIGTERM. The page is served at once; while no router answers, stderr and the page's status line say
+it, the bus in Foxglove at ws://127.0.0.1:FOXGLOVE_PORT (services/foxglove_bridge; ``--foxglove-port 0``: none;
+by default none when the ``mimic up`` running on ``--data`` serves Foxglove itself), until Ctrl-C or SIGTERM. The page is served at once; while no router answers, stderr and the page's status line say
 so and the view keeps trying. On the bus of ``mimic up`` both log in as the read-only ``view`` role with the
 secrets of ``--data`` (its data directory). A port something listens on already is refused before anything
 starts (exit 1, naming the process when it can).
@@ -17,12 +17,14 @@ import os
 from pathlib import Path
 
 from services.commands.experiment import course_argument
+from services.foxglove import SERVER_PORT
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--port", type=int, default=8080, help="port of the page on 127.0.0.1 (default: %(default)s)")
-    parser.add_argument("--foxglove-port", type=int, default=8765,
-                        help="port of the Foxglove WebSocket server on 127.0.0.1, 0: none (default: %(default)s)")
+    parser.add_argument("--foxglove-port", type=int,
+                        help=f"port of the Foxglove WebSocket server on 127.0.0.1, 0: none (default: none when the "
+                             f"`mimic up` on --data serves Foxglove itself, else {SERVER_PORT})")
     parser.add_argument("--file", type=Path, help="replay this recording (an episode's .mcap) instead of the bus")
     parser.add_argument("--endpoint", default=os.environ.get("MIMIC_ZENOH_CONNECT", "tcp/127.0.0.1:7447"),
                         help="router endpoint to connect to (default: %(default)s)")
@@ -40,8 +42,9 @@ def run(args: argparse.Namespace) -> int:
     import sys
     import threading
 
-    from services.foxglove_bridge.__main__ import bus_auth
+    from services.foxglove_bridge.__main__ import bus_auth, bus_robots
     from services.foxglove_bridge.service import main as serve_foxglove
+    from services.launcher.instance import running_up
     from services.launcher.ports import port_problem
     from services.view.replay import ReplayError, load_replay
     from services.view.service import course_named, main, replay_main
@@ -59,8 +62,15 @@ def run(args: argparse.Namespace) -> int:
         except ReplayError as error:
             print(f"mimic view: --file: {error}", file=sys.stderr)
             return 1
-    serves_foxglove = replay is None and args.foxglove_port
-    ports = {"--port": args.port} | ({"--foxglove-port": args.foxglove_port} if serves_foxglove else {})
+    foxglove_port = args.foxglove_port
+    if foxglove_port is None and replay is None:
+        served = (running_up(args.data) or {}).get("foxglove_port")
+        if served:
+            print(f"mimic view: Foxglove is served by the `mimic up` on {args.data} at ws://127.0.0.1:{served}",
+                  file=sys.stderr)
+        foxglove_port = 0 if served else SERVER_PORT
+    serves_foxglove = replay is None and foxglove_port
+    ports = {"--port": args.port} | ({"--foxglove-port": foxglove_port} if serves_foxglove else {})
     problems = [f"mimic view: {flag} {port}: {problem}" for flag, port in ports.items()
                 if (problem := port_problem("127.0.0.1", port)) is not None]
     if problems:
@@ -75,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
     auth = bus_auth(args.data)
     if serves_foxglove:
         threading.Thread(target=serve_foxglove, name="foxglove-bridge", daemon=True,
-                         args=(client_config(endpoints, auth=auth), "127.0.0.1", args.foxglove_port, stop,
-                               logging.getLogger("mimic.foxglove_bridge"))).start()
+                         args=(client_config(endpoints, auth=auth), "127.0.0.1", foxglove_port, stop,
+                               logging.getLogger("mimic.foxglove_bridge"), bus_robots(args.data))).start()
     main(endpoints, auth, "127.0.0.1", args.port, args.course, stop, logging.getLogger("mimic.view"))
     return 0

@@ -366,12 +366,12 @@ def alive_services(session: zenoh.Session, robot: str) -> set[str]:
 
 def run_stack(names: list[str], endpoint: str, robot: str, data_dir: Path, stop: threading.Event,
               extra_env: dict[str, str] | None = None, timeout: float = 30.0, secrets: LocalSecrets | None = None,
-              health_urls: dict[str, str] | None = None) -> int:
-    """Start ``names``, wait until all are alive (and ``health_urls`` answer, see ``Supervisor.wait_alive``), then
-    stream their logs until ``stop`` is set (0; a child that exits meanwhile is restarted) or one fails to start
-    or keeps exiting (1, everything stopped)."""
+              health_urls: dict[str, str] | None = None, args: dict[str, list[str]] | None = None) -> int:
+    """Start ``names`` (with ``args``, see ``Supervisor.start``), wait until all are alive (and ``health_urls``
+    answer, see ``Supervisor.wait_alive``), then stream their logs until ``stop`` is set (0; a child that exits
+    meanwhile is restarted) or one fails to start or keeps exiting (1, everything stopped)."""
     with Supervisor(endpoint, robot, data_dir, extra_env=extra_env, restart=True, secrets=secrets) as group:
-        group.start(names)
+        group.start(names, args)
         try:
             group.wait_alive(timeout, health_urls, stop)
         except RuntimeError as error:

@@ -39,8 +39,9 @@ from services.security.signing import ModelSigner, generate_key_pair
 
 #: where ``mimic up`` keeps a data directory's secrets
 SECRETS_SUBDIR = "secrets"
-#: the processes whose role is their own name; every other client runs as ``experiment``
-SERVICE_ROLES = frozenset(ROLES)
+#: the processes whose role is their own name, or another role's (the Foxglove bridge only watches: ``view``);
+#: every other client runs as ``experiment``
+SERVICE_ROLES = {name: name for name in ROLES} | {"foxglove_bridge": "view"}
 #: names the router's certificate is valid for: the compose service name and loopback
 DEFAULT_ROUTER_HOSTS = ("router", "localhost", "127.0.0.1")
 SIGNING_KEY_ENV = "MIMIC_MODEL_SIGNING_KEY_FILE"
@@ -230,7 +231,7 @@ class LocalSecrets:
         """The environment of ``python -m services.<service>`` on ``robot``: its own credentials and nothing of
         anyone else's (the plant and teleop: their robot's login; the router: the dictionary and the ACL; the
         trainer: the signing key and token; a policy: the verify key)."""
-        role = service if service in SERVICE_ROLES else "experiment"
+        role = SERVICE_ROLES.get(service, "experiment")
         login = identity(role, robot if ROLES[role].per_robot else None)
         if service == "router":
             env = dataclasses.replace(self.router_auth(), user=None, password=None).env()

@@ -32,6 +32,7 @@ EVENTS = keys.events_key(_ANY)
 BELIEFS = keys.belief_key(_ANY)
 RESETS = keys.reset_key(_ANY)
 EPISODES = keys.episode_key(_ANY)
+HISTORY = keys.history_key(_ANY)
 COURSES = keys.course_key(_ANY)
 ALIVE = keys.alive_key(_ANY, "*")
 STATS = keys.stats_key(_ANY, "*")
@@ -91,7 +92,8 @@ class Role:
 
 #: every role, by name; services run as the role of their own name, the ``mimic`` commands as ``experiment``
 ROLES: dict[str, Role] = {role.name: role for role in (
-    Role("plant", puts=(POSES, EVENTS), subscribes=(COMMANDS,), serves=(RESETS, EPISODES, COURSES), per_robot=True),
+    Role("plant", puts=(POSES, EVENTS), subscribes=(COMMANDS,), serves=(RESETS, EPISODES, HISTORY, COURSES),
+         per_robot=True),
     Role("teleop", puts=(COMMANDS,), subscribes=(POSES, EVENTS), queries=(RESETS,), per_robot=True),
     # the logger subscribes to its robot's whole subtree; the router forwards only these keys to it
     Role("logger", subscribes=(POSES, EVENTS, COMMANDS, BELIEFS, f"{keys.ROOT}/*/**"), serves=(keys.DEMOS_KEY,)),
@@ -106,8 +108,10 @@ ROLES: dict[str, Role] = {role.name: role for role in (
     # record / train / evaluate: starts episodes and watches them, never commands a robot or publishes a model
     Role("experiment", subscribes=(POSES, EVENTS, COMMANDS, BELIEFS, f"{keys.ROOT}/*/**"),
          queries=(RESETS, keys.DEMOS_KEY, STATS)),
-    # a read-only observer (the live view)
-    Role("view", subscribes=(POSES, EVENTS, COMMANDS, BELIEFS)),
+    # a read-only observer (the live view, the Foxglove bridge): it asks the plants for the running episode so far
+    # (a view restarted mid-episode) and the bridge declares its token (``mimic up`` waits for it)
+    Role("view", subscribes=(POSES, EVENTS, COMMANDS, BELIEFS), queries=(EPISODES, HISTORY),
+         tokens=(keys.alive_key(_ANY, "foxglove_bridge"),)),
     Role("router", relay=True),
 )}
 

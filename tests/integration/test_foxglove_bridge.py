@@ -75,6 +75,7 @@ async def _watch(port: int, start_episode, timeout: float = 60.0, enough=_imitat
             frame = await asyncio.wait_for(ws.recv(), max(deadline - time.monotonic(), 0.1))
             if isinstance(frame, str):
                 op = json.loads(frame)
+                assert op["op"] != "status", op  # e.g. "Unknown channel ID": a subscription the server dropped
                 if op["op"] == "advertise":
                     wanted = [channel for channel in op["channels"] if channel["topic"] in {*BUS_TOPICS, *VIEW_TOPICS}]
                     advertised |= {channel["id"]: channel for channel in wanted}
@@ -150,7 +151,8 @@ def test_mimic_view_serves_the_bus_to_foxglove_beside_its_page(tmp_path):
                 start = offline.trial_starts(load_course("default"), 1, seed=0)[0]
                 info, channels, received = asyncio.run(_watch(
                     foxglove_port, lambda: reset(bus, ROBOT, "default", start=start, seed=5), timeout=30,
-                    enough=lambda seen: seen[keys.pose_key(ROBOT)] >= 3 and seen[foxglove.topic(ROBOT, "tf")]))
+                    enough=lambda seen: seen[keys.pose_key(ROBOT)] >= 3 and seen[foxglove.topic(ROBOT, "tf")]
+                    and seen[foxglove.topic(ROBOT, "course")]))
             assert httpx.get(f"http://127.0.0.1:{page_port}/stats", timeout=5).json()["service"] == "view"
         finally:
             view.terminate()
@@ -159,7 +161,9 @@ def test_mimic_view_serves_the_bus_to_foxglove_beside_its_page(tmp_path):
     assert view.returncode == 0, stderr
     assert info["op"] == "serverInfo"
     [first] = [messages.from_json(data, messages.Pose) for data in received[keys.pose_key(ROBOT)]][:1]
-    assert first.robot == ROBOT and foxglove.topic(ROBOT, "course") in channels  # advertised on the reset
+    assert first.robot == ROBOT
+    # every channel of the bus's robots from the start (no policy runs here, its channels are there)
+    assert set(channels) == {*BUS_TOPICS, *VIEW_TOPICS}
     assert channels[keys.pose_key(ROBOT)]["schemaName"] == foxglove.bus_schema_name(messages.Pose)
     assert "Foxglove WebSocket server on ws://127.0.0.1:%d" % foxglove_port in stderr
 

@@ -67,12 +67,14 @@ def test_the_policy_denies_by_default_and_gives_each_role_only_its_own_rows():
     assert "mimic/models/*" not in allowed("plant", "put", "egress")
     assert allowed("view", "put", "ingress") == set()
     assert allowed("view", "declare_queryable", "ingress") == {"mimic/*/stats/view"}
-    assert allowed("view", "query", "ingress") == set()
-    # a role declares only its own liveliness token (and a policy worker its fleet token)
+    # it asks only the plants, for the running episode (a view or bridge restarted mid-episode)
+    assert allowed("view", "query", "ingress") == {"mimic/*/plant/episode", "mimic/*/plant/history"}
+    # a role declares only its own liveliness token (and a policy worker its fleet token, the view role the
+    # Foxglove bridge's)
     for name in set(roles.ROLES) - {"router"}:
-        fleet = {"mimic/fleet/policy/*"} if name == "policy" else set()
+        extra = {"policy": {"mimic/fleet/policy/*"}, "view": {"mimic/*/alive/foxglove_bridge"}}.get(name, set())
         robot = "hex1" if roles.ROLES[name].per_robot else "*"
-        assert allowed(name, "liveliness_token", "ingress") == {f"mimic/{robot}/alive/{name}"} | fleet
+        assert allowed(name, "liveliness_token", "ingress") == {f"mimic/{robot}/alive/{name}"} | extra
 
 
 def test_each_robot_has_its_own_plant_and_teleop_login_allowed_its_own_keys_only():
