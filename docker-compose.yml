@@ -198,6 +198,29 @@ services:
       <<: *alive
       test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8080/stats', timeout=5)"]
 
+  # the bus live in Foxglove: open ws://localhost:8765 in Foxglove ("Open connection"); read-only (view role)
+  foxglove-bridge:
+    <<: *mimic
+    command: ["python", "-m", "services.foxglove_bridge"]
+    environment:
+      MIMIC_ROBOT: hex1
+      MIMIC_ROBOTS: hex1,hex2,hex3
+      MIMIC_HOST: 0.0.0.0
+      MIMIC_PORT: "8765"
+      MIMIC_ZENOH_CREDENTIALS_FILE: /run/secrets/view_credentials
+      MIMIC_ZENOH_TLS_CERTIFICATE: /run/secrets/view_tls_certificate
+      MIMIC_ZENOH_TLS_PRIVATE_KEY: /run/secrets/view_tls_key
+    secrets:
+      - view_credentials
+      - tls_ca
+      - view_tls_certificate
+      - view_tls_key
+    ports:
+      - "127.0.0.1:8765:8765"
+    healthcheck:
+      <<: *alive
+      test: ["CMD", "python", "-m", "services.launcher.healthcheck", "foxglove_bridge"]
+
   # --- profile two-hosts (README "Two hosts"): the controller side's router links to the robot side's; a policy
   # worker on it drives hex3, whose plant is on the robot side. On two machines, run `router`, the plants and the
   # logger on the robot's and these on the controller's (with `router` resolving to the robot's host); the router

@@ -24,7 +24,8 @@ def probe(settings: ServiceSettings, service: str, timeout: float = 3.0) -> bool
 
 if __name__ == "__main__":
     if len(sys.argv) != 2:
-        print("usage: python -m services.launcher.healthcheck SERVICE (router, plant, logger, teleop, policy)",
+        print("usage: python -m services.launcher.healthcheck SERVICE (router, plant, logger, teleop, policy, "
+              "foxglove_bridge)",
               file=sys.stderr)
         sys.exit(2)
     sys.exit(0 if probe(ServiceSettings(), sys.argv[1]) else 1)

@@ -8,6 +8,10 @@
     mocap/pose                        <- the latest pose re-published at ``pose_rate_hz`` (same ``seq``)
     plant/episode (query)             -> the running episode's ``reset`` Event (a follower restarted mid-episode
                                         joins it from there), an error when none runs
+    plant/history (query)             -> the latest episode so far, one reply per message: its ``reset`` Event,
+                                        its poses (one per step, the latest ``HISTORY_POSES``) and its other
+                                        events (the latest ``HISTORY_EVENTS``), each under its schema's encoding;
+                                        an observer started mid-episode (the view) draws it from the start
     plant/course (query)              -> ``CourseMap``: the map of the course of the running (else the last, else
                                         the default) episode, for a policy's step guard
 
@@ -43,7 +47,7 @@ import logging
 import secrets
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 
 import numpy as np
 import zenoh
@@ -52,6 +56,11 @@ from services.courses import default_names, shipped_courses
 from services.plant.sim import HexapodSim, PlantConditions
 from services.zenoh_util import Inbox, RejectCounter, declare_stats, message_publisher
 from shared import gait, keys, messages
+
+
+#: the poses and the events (besides the reset) of the latest episode that ``plant/history`` answers, at most
+HISTORY_POSES = 2000
+HISTORY_EVENTS = 100
 
 
 class Plant:
@@ -73,6 +82,9 @@ class Plant:
         self.instance = secrets.token_hex(4)
         self.episode = ""
         self.reset_event: messages.Event | None = None
+        #: the latest episode's poses (one per step, as published) and its events after the reset
+        self.history_poses: deque[messages.Pose] = deque(maxlen=HISTORY_POSES)
+        self.history_events: deque[messages.Event] = deque(maxlen=HISTORY_EVENTS)
         self.pose: messages.Pose | None = None
         self.active = False
         #: whose commands the running episode executes: None anyone's, "policy" or "operator" (supervised)
@@ -104,8 +116,24 @@ class Plant:
 
     def event(self, kind: messages.EventKind, **detail) -> messages.Event:
         self.event_seq += 1
-        return messages.Event(robot=self.robot, episode=self.episode, seq=self.event_seq, stamp=time.time(), kind=kind,
-                              detail=detail)
+        event = messages.Event(robot=self.robot, episode=self.episode, seq=self.event_seq, stamp=time.time(), kind=kind,
+                               detail=detail)
+        if kind != messages.EventKind.RESET:
+            self.history_events.append(event)
+        return event
+
+    def _step_to(self, pose: messages.Pose) -> None:
+        """The robot stands at ``pose`` now (a new step, or the same step measured when its duration is over)."""
+        if self.history_poses and self.history_poses[-1].seq == pose.seq:
+            self.history_poses.pop()
+        self.history_poses.append(pose)
+        self.pose = pose
+
+    def history(self) -> list[messages.Pose | messages.Event]:
+        """The latest episode so far: its reset event, poses and other events (empty before the first reset)."""
+        if self.reset_event is None:
+            return []
+        return [self.reset_event, *self.history_poses, *self.history_events]
 
     @staticmethod
     def _true_pose_detail(info: dict) -> dict:
@@ -130,7 +158,9 @@ class Plant:
         self.sim, self.course, self.seed = sim, request.course, request.seed
         self.counters["resets"] += 1
         self.episode = f"{self.instance}-{self.counters['resets']}"
-        self.pose = self._measurement(measured, info, 0, gait.walk_mode(info["height"], 0), "")
+        self.history_poses.clear()
+        self.history_events.clear()
+        self._step_to(self._measurement(measured, info, 0, gait.walk_mode(info["height"], 0), ""))
         self.active = True
         self.driver = "policy" if request.supervised else None
         self.wait_for_command()
@@ -165,7 +195,7 @@ class Plant:
         outcome = info["outcome"]
         self.counters["steps"] += 1
         self.wait_for_command()
-        self.pose = self._measurement(measured, info, self.pose.seq + 1, command.mode, command.source)
+        self._step_to(self._measurement(measured, info, self.pose.seq + 1, command.mode, command.source))
         if outcome is None:
             return self.pose, None
         self.active = False
@@ -180,8 +210,13 @@ class Plant:
     def measured_at(self, stamp: float, outcome: messages.Event | None) -> tuple[messages.Pose, messages.Event | None]:
         """The current pose (and the outcome event of the step that reached it) stamped ``stamp``: a real-time
         step's pose is measured when the step's duration is over, not when the command started it."""
-        self.pose = dataclasses.replace(self.pose, stamp=stamp)
-        return self.pose, None if outcome is None else dataclasses.replace(outcome, stamp=stamp)
+        self._step_to(dataclasses.replace(self.pose, stamp=stamp))
+        if outcome is None:
+            return self.pose, None
+        measured = dataclasses.replace(outcome, stamp=stamp)
+        if self.history_events and self.history_events[-1] is outcome:
+            self.history_events[-1] = measured
+        return self.pose, measured
 
     def wait_for_command(self) -> None:
         """From now on the plant waits for the command to its current pose (the watchdog counts from here)."""
@@ -246,6 +281,7 @@ def main(
         cmd_sub = inbox.subscribe(session, keys.cmd_key(robot), "cmd")
         reset_queryable = inbox.serve(session, keys.reset_key(robot), "reset")
         episode_queryable = inbox.serve(session, keys.episode_key(robot), "episode")
+        history_queryable = inbox.serve(session, keys.history_key(robot), "history")
         course_queryable = inbox.serve(session, keys.course_key(robot), "course")
         stats = declare_stats(session, keys.stats_key(robot, "plant"), plant.stats, inbox)
         token = session.liveliness().declare_token(keys.alive_key(robot, "plant"))
@@ -267,13 +303,14 @@ def main(
                     next_tick = max(next_tick + period, now)
         finally:
             token.undeclare()
-            for entity in (cmd_sub, reset_queryable, episode_queryable, course_queryable, stats, pose_pub, event_pub):
+            for entity in (cmd_sub, reset_queryable, episode_queryable, history_queryable, course_queryable, stats,
+                           pose_pub, event_pub):
                 entity.undeclare()
     log.info("plant stopped")
 
 
 #: the inbox tags the plant serves (its subscription and queryables in ``main``)
-INBOX_TAGS = ("cmd", "reset", "episode", "course")
+INBOX_TAGS = ("cmd", "reset", "episode", "history", "course")
 
 
 def handle(item: tuple[str, object], plant: Plant, pose_pub, event_pub, realtime_factor: float, period: float,
@@ -287,6 +324,8 @@ def handle(item: tuple[str, object], plant: Plant, pose_pub, event_pub, realtime
             step(plant, command, pose_pub, event_pub, realtime_factor, period, stop)
     elif tag == "episode":
         reply_with_episode(payload, plant, plant.robot)
+    elif tag == "history":
+        reply_with_history(payload, plant, plant.robot)
     elif tag == "course":
         reply_with_course(payload, plant, plant.robot)
     elif tag == "reset":
@@ -345,6 +384,19 @@ def reply_with_episode(query: zenoh.Query, plant: Plant, robot: str) -> None:
                         encoding=messages.encoding_of(messages.Event))
         else:
             query.reply_err(b"no episode is running")
+    finally:
+        query.drop()
+
+
+def reply_with_history(query: zenoh.Query, plant: Plant, robot: str) -> None:
+    """Answer one ``plant/history`` query: a reply per message of the latest episode, an error before the first."""
+    try:
+        history = plant.history()
+        if not history:
+            query.reply_err(b"no episode has run")
+        for message in history:
+            query.reply(keys.history_key(robot), messages.encode(message),
+                        encoding=messages.encoding_of(type(message)))
     finally:
         query.drop()
 

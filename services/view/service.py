@@ -4,6 +4,9 @@
 
 It subscribes to ``mimic/*/mocap/pose``, ``mimic/*/events``, ``mimic/*/cmd/mode``, ``mimic/*/policy/belief``
 and the liveliness tokens ``mimic/*/alive/*``, and nothing else: it declares no token, queryable or publisher.
+Once subscribed it asks every plant for its latest episode so far (``plant/history``) and draws that before what
+arrived meanwhile, so a view started (or restarted) mid-episode shows the episode's trail and marks from its
+first step.
 One thread drains the inbox (decode, validate, ``ViewState``); malformed messages are counted per key and
 dropped. The page (``GET /``, one HTML file with its script) follows ``GET /events``, server-sent events of
 what changed since the page's last update, ten times a second at most (a stream's first event is everything, marked
@@ -36,7 +39,7 @@ from services.courses import default_names, load_course, shipped_course
 from services.security.auth import BusAuth
 from services.view.state import ViewState
 from services.zenoh_util import Inbox, OBSERVED, decode_observed, RejectCounter, client_config
-from shared import keys
+from shared import keys, messages
 from shared.course import Course
 
 #: seconds between two updates of a page
@@ -45,6 +48,10 @@ UPDATE_PERIOD = 0.1
 MAX_PAGES = 16
 #: seconds one attempt to reach the router may take before the view says so and tries again
 CONNECT_SECONDS = 3.0
+#: seconds the plants may take to answer ``plant/history``
+HISTORY_SECONDS = 3.0
+#: the messages a ``plant/history`` reply holds, by its encoding
+HISTORY_TYPES = {messages.encoding_of(message_type): message_type for message_type in (messages.Pose, messages.Event)}
 
 
 def course_named(default_course: str, name: str) -> Course | None:
@@ -78,6 +85,20 @@ class LiveView:
             return
         with self.lock:
             getattr(self.state, f"on_{'command' if tag == 'cmd' else tag}")(message)
+
+    def handle_history(self, key: str, encoding: str, payload: bytes) -> None:
+        """One reply to ``plant/history``: a message of a plant's latest episode (its reset, a pose or an event)."""
+        try:
+            message_type = HISTORY_TYPES.get(encoding)
+            if message_type is None:
+                raise messages.MessageError(f"encoding {encoding!r} is none of {sorted(HISTORY_TYPES)}")
+            message = messages.decode_on(key, payload, message_type)
+        except messages.MessageError as error:
+            self.rejects.reject(key, error)
+            return
+        self.received["history"] += 1
+        with self.lock:
+            (self.state.on_pose if isinstance(message, messages.Pose) else self.state.on_event)(message)
 
     def handle_alive(self, key: str, alive: bool) -> None:
         try:
@@ -172,7 +193,12 @@ def _follow_bus(view: LiveView, inbox: Inbox, endpoints: list[str], auth: BusAut
 
         subscribers.append(session.liveliness().declare_subscriber(keys.alive_key(keys.ANY_ROBOT, "*"), on_alive,
                                                                    history=True))
-        log.info("view on the bus of %s", where)
+        # the episodes so far, before what arrived since the subscription (a pose seen twice is drawn once)
+        for reply in session.get(keys.history_key(keys.ANY_ROBOT), consolidation=zenoh.ConsolidationMode.NONE,
+                                 timeout=HISTORY_SECONDS):
+            if reply.ok is not None:
+                view.handle_history(str(reply.ok.key_expr), str(reply.ok.encoding), reply.ok.payload.to_bytes())
+        log.info("view on the bus of %s (%d messages of the episodes so far)", where, view.received["history"])
         checked = 0.0
         while not stop.is_set():
             if time.monotonic() - checked > 1.0:  # is the router still there? (the session reconnects by itself)

@@ -124,8 +124,11 @@ class ViewState:
         robot.marks, robot.marks_version = [], self.version
 
     def _mark(self, robot: _Robot, event: messages.Event) -> None:
-        """Mark ``event`` where the robot stood: at the pose it names, else at the robot's latest measured pose."""
+        """Mark ``event`` where the robot stood: at the pose it names, else at the robot's latest measured pose; once
+        per kind and pose (a watchdog repeats itself while it waits; the plant's history repeats what came live)."""
         seq = int(event.detail.get("pose_seq", robot.seq))
+        if any(mark["kind"] == event.kind and mark["seq"] == seq for mark in robot.marks):
+            return
         at = next(((x, y) for v, x, y, _, point_seq in reversed(robot.trail) if point_seq <= seq), None)
         if at is None or len(robot.marks) >= self.mark_limit:
             return
@@ -157,13 +160,23 @@ class ViewState:
         if pose.episode != robot.episode:  # joined mid-episode, or its reset was missed
             self._start_episode(robot, pose.episode)
         robot.pose_at = self.clock()
-        if pose.seq <= robot.seq:  # the plant re-publishes its latest pose
+        if pose.seq <= robot.seq:  # the plant re-publishes its latest pose, or its history sends an earlier one
+            if pose.measured and pose.seq < robot.seq and all(point[4] != pose.seq for point in robot.trail):
+                self._insert_step(robot, pose)
             return
         robot.seq = pose.seq
         robot.pose = {"seq": pose.seq, "x": pose.x, "y": pose.y, "theta": pose.theta, "height": pose.height,
                       "mode": pose.mode, "source": pose.source, "measured": pose.measured}
         if pose.measured:
             robot.trail.append((self.version, pose.x, pose.y, pose.height, pose.seq))
+
+    def _insert_step(self, robot: _Robot, pose: messages.Pose) -> None:
+        """Put an earlier step the trail lacks in its place (the plant's history, answered after live poses came);
+        the page gets the whole trail again."""
+        point = (self.version, pose.x, pose.y, pose.height, pose.seq)
+        robot.trail = deque(sorted([*robot.trail, point], key=lambda step: step[4])[-self.trail_limit:],
+                            maxlen=self.trail_limit)
+        robot.trail_started = self.version
 
     def on_command(self, command: messages.ModeCommand) -> None:
         robot = self._robot(command.robot)

@@ -22,13 +22,14 @@ from services import foxglove
 from services.clients.bus import reset, serve_bundle
 from services.courses import load_course
 from services.experiment import offline
+from services.experiment.runner import stack_robots
 from services.foxglove_bridge.__main__ import bus_auth
-from services.launcher import Supervisor
+from services.launcher import Supervisor, interrupt
 from services.security.local import LocalSecrets
 from services.zenoh_util import client_config, query_json
 from shared import keys, messages
 
-from .conftest import ROBOT, free_port
+from .conftest import ROBOT, Streamed, free_port, wait_for
 
 #: the subprotocol of the foxglove-sdk 0.30 server (the Foxglove WebSocket protocol; it refuses a client that
 #: offers only the older name ``foxglove.websocket.v1``)
@@ -166,6 +167,49 @@ def test_mimic_view_serves_the_bus_to_foxglove_beside_its_page(tmp_path):
     assert set(channels) == {*BUS_TOPICS, *VIEW_TOPICS}
     assert channels[keys.pose_key(ROBOT)]["schemaName"] == foxglove.bus_schema_name(messages.Pose)
     assert "Foxglove WebSocket server on ws://127.0.0.1:%d" % foxglove_port in stderr
+
+
+def test_mimic_up_serves_the_bus_to_foxglove_and_mimic_view_leaves_it_that(tmp_path):
+    endpoint, foxglove_port, page_port = f"tcp/127.0.0.1:{free_port()}", free_port(), free_port()
+    up = Streamed([sys.executable, "-m", "services.cli", "up", "--teleop", "--endpoint", endpoint, "--data",
+                   str(tmp_path), "--trainer-port", str(free_port()), "--foxglove-port", str(foxglove_port)])
+    view = None
+    try:
+        wait_for(lambda: up.said("alive on") or up.process.poll() is not None, 120, "mimic up")
+        assert any("foxglove_bridge" in line and "alive on" in line for line in up.err), "".join(up.err)
+        assert f"Foxglove on ws://127.0.0.1:{foxglove_port}" in "".join(up.err)
+        auth = LocalSecrets.load(tmp_path / "secrets").auth("experiment")
+        with zenoh.open(client_config([endpoint], wait_seconds=10.0, auth=auth)) as bus:
+            info, channels, received = asyncio.run(_watch(
+                foxglove_port, lambda: reset(bus, ROBOT, "default", seed=3), timeout=60,
+                enough=lambda seen: min(seen[keys.pose_key(ROBOT)], seen[keys.cmd_key(ROBOT)]) >= 3
+                and seen[foxglove.topic(ROBOT, "course")]))
+        # a `mimic view` on the same data folder leaves Foxglove to `mimic up` (its port is taken: no refusal)
+        view = Streamed([sys.executable, "-m", "services.cli", "view", "--endpoint", endpoint, "--data",
+                         str(tmp_path), "--port", str(page_port)])
+        wait_for(lambda: view.said("view on the bus of") or view.process.poll() is not None, 60, "the view on the bus")
+        assert view.process.poll() is None, "".join(view.err)
+        assert f"Foxglove is served by the `mimic up` on {tmp_path} at ws://127.0.0.1:{foxglove_port}" in \
+            "".join(view.err)
+        # the view came after the episode's first steps: the plant's history gives it the trail from step 0
+        with httpx.stream("GET", f"http://127.0.0.1:{page_port}/events", timeout=10) as events:
+            first = json.loads(next(line for line in events.iter_lines() if line.startswith("data: "))[6:])
+    finally:
+        for process in (view, up):
+            if process is not None:
+                interrupt([process.process], 30)
+    assert info["op"] == "serverInfo"
+    commands = [messages.from_json(data, messages.ModeCommand) for data in received[keys.cmd_key(ROBOT)]]
+    assert commands and all(command.source == "operator" for command in commands)  # the expert teleop's
+    poses = [messages.from_json(data, messages.Pose) for data in received[keys.pose_key(ROBOT)]]
+    assert max(pose.seq for pose in poses) >= 1 and all(pose.robot == ROBOT for pose in poses)
+    start = next(pose for pose in poses if pose.seq == 0)  # subscribed before the reset: it saw step 0
+    trail = first["robots"][ROBOT]["trail"]
+    assert trail[0][:2] == [start.x, start.y] and len(trail) > max(pose.seq for pose in poses)
+    # the channels of every robot `mimic up` has logins for (its own, the trial robots of `mimic evaluate`) exist
+    # from the start
+    declared = len(foxglove.robot_channels(ROBOT)) * len(stack_robots(ROBOT))
+    assert up.said(f"({declared} channels declared)"), "".join(up.err)
 
 
 def test_mimic_view_refuses_a_foxglove_port_in_use(tmp_path):

@@ -34,10 +34,10 @@ def gone(pid: int) -> bool:
 
 @pytest.fixture
 def up(tmp_path):
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    endpoint, foxglove_port = f"tcp/127.0.0.1:{free_port()}", free_port()
     process = subprocess.Popen(
         [sys.executable, "-m", "services.cli", "up", "--teleop", "--endpoint", endpoint, "--data", str(tmp_path),
-         "--trainer-port", str(free_port())],
+         "--trainer-port", str(free_port()), "--foxglove-port", str(foxglove_port)],
         stderr=subprocess.PIPE, text=True,
     )
     lines = []
@@ -47,34 +47,34 @@ def up(tmp_path):
             break
     # `mimic up` made the data directory's secrets; the test's sessions run as the experiment role
     auth = LocalSecrets.load(tmp_path / SECRETS_SUBDIR).auth("experiment")
-    yield process, endpoint, lines, auth
+    yield process, endpoint, lines, auth, foxglove_port
     if process.poll() is None:
         process.kill()
         process.wait()
 
 
 def test_up_starts_all_and_ctrl_c_stops_them(up):
-    process, endpoint, lines, auth = up
-    assert "router, plant, logger, trainer, teleop alive on" in lines[-1]
+    process, endpoint, lines, auth, _ = up
+    assert "router, plant, logger, trainer, foxglove_bridge, teleop alive on" in lines[-1]
     with pytest.raises(zenoh.ZError):  # the bus of `mimic up` needs credentials
         zenoh.open(client_config([endpoint], wait_seconds=2))
     assert any(line.startswith("[plant] ") for line in lines) and any(line.startswith("[router] ") for line in lines)
     children = children_of(process.pid)
-    everyone = {"router", "plant", "logger", "trainer", "teleop"}
+    everyone = {"router", "plant", "logger", "trainer", "foxglove_bridge", "teleop"}
     assert set(children) == everyone
     with zenoh.open(client_config([endpoint], wait_seconds=10, auth=auth)) as session:
         wait_for(lambda: alive_services(session, ROBOT) == everyone, 5, "every token")
     process.send_signal(signal.SIGINT)
     assert process.wait(30) == 0
     rest = process.stderr.read()
-    for name in ("teleop", "logger", "plant", "router"):
+    for name in ("teleop", "logger", "plant", "router", "foxglove_bridge"):
         assert f"[{name}] " in rest and f"{name} stopped" in rest
     assert "Traceback" not in "".join(lines) + rest
     assert all(gone(pid) for pid in children.values())
 
 
 def test_up_restarts_a_child_that_dies_and_keeps_the_others(up):
-    process, endpoint, _, auth = up
+    process, endpoint, _, auth, _ = up
     children = children_of(process.pid)
     os.kill(children["plant"], signal.SIGKILL)
     with zenoh.open(client_config([endpoint], wait_seconds=10, auth=auth)) as session:
@@ -97,28 +97,31 @@ def test_up_refuses_a_taken_trainer_port_naming_who_holds_it_and_starts_nothing(
         squatter.listen()
         port = squatter.getsockname()[1]
         up = subprocess.run([*MIMIC, "up", "--endpoint", f"tcp/127.0.0.1:{free_port()}", "--data", str(tmp_path),
-                             "--trainer-port", str(port)], capture_output=True, text=True, timeout=60)
+                             "--trainer-port", str(port), "--foxglove-port", str(free_port())],
+                            capture_output=True, text=True, timeout=60)
     assert up.returncode == 1
     assert f"the trainer's port (--trainer-port {port}): 127.0.0.1:{port} is in use by pid {os.getpid()} (" in up.stderr
     assert "nothing started" in up.stderr and "[router]" not in up.stderr and "alive" not in up.stderr
 
 
 def test_a_second_up_on_the_same_data_folder_or_router_refuses_and_the_first_runs_on(up, tmp_path):
-    process, endpoint, _, auth = up
+    process, endpoint, _, auth, _ = up
     same_data = subprocess.run([*MIMIC, "up", "--endpoint", f"tcp/127.0.0.1:{free_port()}", "--data", str(tmp_path),
-                                "--trainer-port", str(free_port())], capture_output=True, text=True, timeout=60)
+                                "--trainer-port", str(free_port()), "--foxglove-port", str(free_port())],
+                               capture_output=True, text=True, timeout=60)
     assert same_data.returncode == 1
     assert f"the data folder {tmp_path} is in use by another `mimic up` (pid {process.pid}, router {endpoint}" \
         in same_data.stderr
     same_router = subprocess.run([*MIMIC, "up", "--endpoint", endpoint, "--data", str(tmp_path / "other"),
-                                  "--trainer-port", str(free_port())], capture_output=True, text=True, timeout=60)
+                                  "--trainer-port", str(free_port()), "--foxglove-port", str(free_port())],
+                                 capture_output=True, text=True, timeout=60)
     assert same_router.returncode == 1
     assert f"the router's port (--endpoint {endpoint})" in same_router.stderr
     assert "services.router" in same_router.stderr and f"started by pid {process.pid}" in same_router.stderr
     assert "[plant]" not in same_router.stderr and "alive" not in same_router.stderr
     assert process.poll() is None
     with zenoh.open(client_config([endpoint], wait_seconds=10, auth=auth)) as session:
-        assert alive_services(session, ROBOT) == {"router", "plant", "logger", "trainer", "teleop"}
+        assert alive_services(session, ROBOT) == {"router", "plant", "logger", "trainer", "foxglove_bridge", "teleop"}
 
 
 def assert_all_gone_soon(pids: set[int], seconds: float = 5.0) -> None:
@@ -132,7 +135,7 @@ def assert_all_gone_soon(pids: set[int], seconds: float = 5.0) -> None:
 def test_no_child_of_up_outlives_its_sigkill(up):
     process, *_ = up
     everyone = descendants(process.pid)  # the services, and the trainer's own helper process
-    assert set(children_of(process.pid)) == {"router", "plant", "logger", "trainer", "teleop"}
+    assert set(children_of(process.pid)) == {"router", "plant", "logger", "trainer", "foxglove_bridge", "teleop"}
     assert len(everyone) > 5
     process.kill()
     process.wait()
@@ -199,7 +202,7 @@ def test_alive_waits_for_the_health_url_too(endpoint, tmp_path):
 def test_up_names_a_service_that_dies_at_start_with_its_last_output_and_stops_the_rest(tmp_path):
     env = dict(os.environ, MIMIC_POSE_RATE_HZ="-1")  # the plant refuses its settings and exits
     up = Streamed([*MIMIC, "up", "--endpoint", f"tcp/127.0.0.1:{free_port()}", "--data", str(tmp_path),
-                   "--trainer-port", str(free_port())], env=env)
+                   "--trainer-port", str(free_port()), "--foxglove-port", str(free_port())], env=env)
     try:
         assert up.wait(90) == 1
     finally:

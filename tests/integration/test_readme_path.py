@@ -36,7 +36,8 @@ def mimic_up(data: Path, *extra: str, cwd: Path = REPO):
     log = data.parent / f"{data.name}-up.log"
     with open(log, "w") as sink:
         process = subprocess.Popen([sys.executable, "-m", "services.cli", "up", "--teleop", "--endpoint", endpoint,
-                                    "--trainer-port", str(port), "--data", str(data), *extra],
+                                    "--trainer-port", str(port), "--foxglove-port", str(free_port()),
+                                    "--data", str(data), *extra],
                                    stderr=sink, stdout=sink, text=True, cwd=cwd)
     try:
         wait_for(lambda: "alive on" in log.read_text() or process.poll() is not None, 120, "mimic up")

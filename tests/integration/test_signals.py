@@ -52,11 +52,11 @@ NO_ROUTER = "tcp/127.0.0.1:{port}"  # a port nothing listens on
     ["-m", "services.plant", "--zenoh-connect", NO_ROUTER],    # blocked in zenoh.open
     ["-m", "services.cli", "view", "--endpoint", NO_ROUTER, "--port", "{port2}"],
     ["-m", "services.cli", "sim", "--runs", "1000"],           # busy computing
-    ["-m", "services.cli", "up", "--endpoint", "tcp/127.0.0.1:{port}", "--trainer-port", "{port2}", "--data",
-     "{data}"],                                                 # starting its services
+    ["-m", "services.cli", "up", "--endpoint", "tcp/127.0.0.1:{port}", "--trainer-port", "{port2}",
+     "--foxglove-port", "{port3}", "--data", "{data}"],         # starting its services
 ], ids=["plant-without-router", "view-without-router", "sim", "up-starting"])
 def test_a_command_stops_on_a_signal_quickly_and_without_a_traceback(argv, signum, tmp_path):
-    ports = {"port": free_port(), "port2": free_port(), "data": tmp_path}
+    ports = {"port": free_port(), "port2": free_port(), "port3": free_port(), "data": tmp_path}
     command = Streamed([sys.executable, *(arg.format(**ports) for arg in argv)])
     try:
         took = stop_and_time(command, signum)

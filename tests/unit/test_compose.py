@@ -102,7 +102,9 @@ def test_the_deployment_shape():
     assert all("healthcheck" in service for service in SERVICES.values())
     assert "/healthz" in " ".join(SERVICES["trainer"]["healthcheck"]["test"])
     assert {tuple(_module(s).split(".")[:2]) for s in SERVICES.values()} <= {
-        ("services", name) for name in ("router", "plant", "logger", "teleop", "trainer", "policy", "view")}
+        ("services", name) for name in ("router", "plant", "logger", "teleop", "trainer", "policy", "view",
+                                        "foxglove_bridge")}
+    assert SERVICES["foxglove-bridge"]["ports"] == ["127.0.0.1:8765:8765"]  # the Foxglove app's default
     writers = {name for name, s in SERVICES.items() for v in s.get("volumes", []) if not v.endswith(":ro")}
     assert writers == {"logger", "trainer"}  # demos are written by the logger only, models by the trainer only
     assert "volumes" not in SERVICES["policy"]  # the policy needs nothing but the bus

@@ -198,3 +198,20 @@ def test_an_inbox_item_of_an_unknown_tag_is_a_counted_dropped_malformed_message_
 
     handle(("cmd", Sample()), robot, poses, events, 0.0, 0.05, threading.Event())  # a known tag still goes its way
     assert robot.pose.seq == 1 and len(poses.sent) == 1 and robot.rejects.total == 3
+
+
+def test_the_history_is_the_latest_episode_so_far_one_pose_per_step_as_published():
+    robot = plant()
+    assert robot.history() == []  # before the first reset: nothing (the query is answered with an error)
+    robot.reset(messages.ResetRequest(course="default", start=CORRIDOR_A, seed=3))
+    first_episode = robot.episode
+    robot.reset(messages.ResetRequest(course="default", start=CORRIDOR_A, seed=4))  # only the latest is kept
+    watchdog = robot.watchdog(robot.waiting_since + 1.0, timeout=1.0)
+    stepped = [command(robot, gait.HS)[0] for _ in range(3)]
+    late, _ = robot.measured_at(stepped[-1].stamp + 0.5, None)  # a real-time step measured when it is over
+    history = robot.history()
+    assert history[0] == robot.reset_event and history[0].kind == "reset" and robot.episode != first_episode
+    poses = [message for message in history if isinstance(message, messages.Pose)]
+    assert [pose.seq for pose in poses] == [0, 1, 2, 3] and poses[-1] == late  # once per step, the last version
+    assert [message for message in history[1 + len(poses):]] == [watchdog]
+    assert all(message.episode == robot.episode for message in history)

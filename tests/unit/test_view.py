@@ -4,6 +4,7 @@ import dataclasses
 import json
 import logging
 
+import pytest
 from fastapi.testclient import TestClient
 
 from services.courses import shipped_course
@@ -257,3 +258,23 @@ def test_a_recording_written_before_the_messages_were_declared_once_replays():
         likeliest = max(belief["probabilities"], key=belief["probabilities"].get)
         assert belief["likeliest_mode"] == int(likeliest) and len(belief["particles"]) == 4
     assert frames[-1]["outcome"] == "goal"
+
+
+def test_a_view_started_mid_episode_draws_the_plants_history_from_the_first_step_once():
+    view = LiveView("default", logging.getLogger("test"))
+    history_key = "mimic/hex1/plant/history"
+    # a pose and a watchdog arrived live while the plant's history was on its way: seen once, marked once
+    view.handle("pose", "mimic/hex1/mocap/pose", msg.encode(pose("hex1", 3, 0.7)))
+    history = [reset("hex1"), *(pose("hex1", seq, 0.4 + 0.1 * seq) for seq in range(4)),
+               msg.Event(robot="hex1", episode="p-1", seq=1, stamp=5.0, kind=msg.EventKind.WATCHDOG,
+                         detail={"idle_seconds": 1.0, "pose_seq": 2})]
+    for message in history:
+        view.handle_history(history_key, msg.encoding_of(type(message)), msg.encode(message))
+    view.handle("event", "mimic/hex1/events", msg.encode(history[-1]))
+    view.handle_history(history_key, "application/json", b"{}")                       # not a history message
+    view.handle_history("mimic/hex2/plant/history", msg.encoding_of(msg.Pose), msg.encode(history[1]))  # robot
+    _, update = view.changes_since(0)
+    robot = update["robots"]["hex1"]
+    assert [point[0] for point in robot["trail"]] == pytest.approx([0.4, 0.5, 0.6, 0.7]) and robot["pose"]["seq"] == 3
+    assert robot["marks"] == [{"kind": "watchdog", "x": pytest.approx(0.6), "y": 0.5, "seq": 2}]
+    assert view.received["history"] == 6 and view.rejects.total == 2
