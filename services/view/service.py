@@ -4,15 +4,19 @@
 
 It subscribes to ``mimic/*/mocap/pose``, ``mimic/*/events``, ``mimic/*/cmd/mode``, ``mimic/*/policy/belief``
 and the liveliness tokens ``mimic/*/alive/*``, and nothing else: it declares no token, queryable or publisher.
-Once subscribed it asks every plant for its latest episode so far (``plant/history``) and draws that before what
-arrived meanwhile, so a view started (or restarted) mid-episode shows the episode's trail and marks from its
-first step.
+It asks each plant whose token it sees (at once for those alive when it starts) for its latest episode so far
+(``mimic/<robot>/plant/history``: one robot per question, as the router lets a view ask each plant of its own
+keys only) and draws that in its place, so a view started (or restarted) mid-episode shows the episode's trail and
+marks from its first step.
 One thread drains the inbox (decode, validate, ``ViewState``); malformed messages are counted per key and
 dropped. The page (``GET /``, one HTML file with its script) follows ``GET /events``, server-sent events of
 what changed since the page's last update, ten times a second at most (a stream's first event is everything, marked
 ``full``: a page whose stream reconnected replaces what it holds); ``GET /stats`` has the counters.
 
-``replay_main`` serves instead the player of one recording (services/view/replay.py), with no bus.
+``replay_main`` serves instead the player of one recording (services/view/replay.py), with no bus. A live page
+plays a recording dropped on it: it posts the file to ``POST /replay?name=X.mcap``, which answers what
+``GET /replay`` would for that file (422 saying why for a file that is not a readable recording), and the page
+leaves the live stream for the player.
 
 The page is served at once; the bus is joined by a thread that keeps trying (every ``CONNECT_SECONDS``) while no
 router answers, saying so on stderr and in the page's status line (``bus`` in the events and ``/stats``).
@@ -23,8 +27,10 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import functools
+import io
 import json
 import logging
+import queue
 import threading
 import time
 from collections import Counter
@@ -32,11 +38,12 @@ from importlib import resources
 
 import uvicorn
 import zenoh
-from fastapi import FastAPI, HTTPException
+from fastapi import FastAPI, HTTPException, Request
 from fastapi.responses import HTMLResponse, StreamingResponse
 
 from services.courses import default_names, load_course, shipped_course
 from services.security.auth import BusAuth
+from services.view.replay import ReplayError, replay_of
 from services.view.state import ViewState
 from services.zenoh_util import Inbox, OBSERVED, decode_observed, RejectCounter, client_config
 from shared import keys, messages
@@ -48,6 +55,8 @@ UPDATE_PERIOD = 0.1
 MAX_PAGES = 16
 #: seconds one attempt to reach the router may take before the view says so and tries again
 CONNECT_SECONDS = 3.0
+#: the largest recording a page may post (``POST /replay``)
+MAX_POSTED_BYTES = 256 << 20
 #: seconds the plants may take to answer ``plant/history``
 HISTORY_SECONDS = 3.0
 #: the messages a ``plant/history`` reply holds, by its encoding
@@ -78,6 +87,8 @@ class LiveView:
         #: what the page's status line says about the bus, and whether it is live (else the page shows a banner)
         self.bus = "connecting to the router…"
         self.bus_live = False
+        #: robots whose plant token came (from Zenoh's threads): the bus thread asks each for its history
+        self.plants_seen: queue.SimpleQueue[str] = queue.SimpleQueue()
 
     def handle(self, tag: str, key: str, payload: bytes) -> None:
         message = decode_observed(tag, key, payload, self.rejects, self.received)
@@ -109,6 +120,8 @@ class LiveView:
         self.received["alive"] += 1
         with self.lock:
             self.state.on_alive(robot, service, alive)
+        if alive and service == "plant":
+            self.plants_seen.put(robot)
 
     def changes_since(self, version: int) -> tuple[int, dict | None]:
         with self.lock:
@@ -135,6 +148,22 @@ def build_app(view: LiveView, inbox: Inbox | None = None, replay: dict | None = 
         if replay is None:
             raise HTTPException(404, "the view is live: no recording to replay")
         return replay
+
+    @app.post("/replay")
+    async def posted_recording(request: Request, name: str = "dropped.mcap") -> dict:
+        if int(request.headers.get("content-length") or 0) > MAX_POSTED_BYTES:
+            raise HTTPException(413, f"a recording of at most {MAX_POSTED_BYTES >> 20} MiB can be posted")
+        data = bytearray()
+        async for chunk in request.stream():
+            data += chunk
+            if len(data) > MAX_POSTED_BYTES:
+                raise HTTPException(413, f"a recording of at most {MAX_POSTED_BYTES >> 20} MiB can be posted")
+        name = name.replace("\\", "/").rsplit("/", 1)[-1][:200] or "dropped.mcap"
+        try:  # parsing is CPU work: off the event loop
+            return await asyncio.to_thread(replay_of, io.BytesIO(bytes(data)), name, view.state.course_of,
+                                           view.state.default_course)
+        except ReplayError as error:
+            raise HTTPException(422, str(error)) from None
 
     @app.get("/stats")
     def stats() -> dict:
@@ -193,24 +222,32 @@ def _follow_bus(view: LiveView, inbox: Inbox, endpoints: list[str], auth: BusAut
 
         subscribers.append(session.liveliness().declare_subscriber(keys.alive_key(keys.ANY_ROBOT, "*"), on_alive,
                                                                    history=True))
-        # the episodes so far, before what arrived since the subscription (a pose seen twice is drawn once)
-        for reply in session.get(keys.history_key(keys.ANY_ROBOT), consolidation=zenoh.ConsolidationMode.NONE,
-                                 timeout=HISTORY_SECONDS):
-            if reply.ok is not None:
-                view.handle_history(str(reply.ok.key_expr), str(reply.ok.encoding), reply.ok.payload.to_bytes())
-        log.info("view on the bus of %s (%d messages of the episodes so far)", where, view.received["history"])
+        log.info("view on the bus of %s", where)
         checked = 0.0
         while not stop.is_set():
             if time.monotonic() - checked > 1.0:  # is the router still there? (the session reconnects by itself)
                 checked = time.monotonic()
                 view.bus_live = bool(list(session.info.routers_zid()))
                 view.bus = f"live on {where}" if view.bus_live else f"router on {where} lost, reconnecting…"
+            while not view.plants_seen.empty():
+                _ask_history(session, view, view.plants_seen.get(), log)
             item = inbox.get(timeout=0.1)
             if item is not None:
                 tag, sample = item
                 view.handle(tag, str(sample.key_expr), sample.payload.to_bytes())
         for subscriber in subscribers:
             subscriber.undeclare()
+
+
+def _ask_history(session: zenoh.Session, view: LiveView, robot: str, log: logging.Logger) -> None:
+    """Draw ``robot``'s latest episode so far, as its plant answers ``plant/history`` (a pose seen already is
+    drawn once)."""
+    before = view.received["history"]
+    for reply in session.get(keys.history_key(robot), consolidation=zenoh.ConsolidationMode.NONE,
+                             timeout=HISTORY_SECONDS):
+        if reply.ok is not None:
+            view.handle_history(str(reply.ok.key_expr), str(reply.ok.encoding), reply.ok.payload.to_bytes())
+    log.info("%s's latest episode so far: %d messages", robot, view.received["history"] - before)
 
 
 class _Server(uvicorn.Server):

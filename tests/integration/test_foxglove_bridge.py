@@ -182,7 +182,8 @@ def test_mimic_up_serves_the_bus_to_foxglove_and_mimic_view_leaves_it_that(tmp_p
         with zenoh.open(client_config([endpoint], wait_seconds=10.0, auth=auth)) as bus:
             info, channels, received = asyncio.run(_watch(
                 foxglove_port, lambda: reset(bus, ROBOT, "default", seed=3), timeout=60,
-                enough=lambda seen: min(seen[keys.pose_key(ROBOT)], seen[keys.cmd_key(ROBOT)]) >= 3
+                # 2 s of the plant's 20 Hz poses: the expert's episode is well on by then
+                enough=lambda seen: seen[keys.pose_key(ROBOT)] >= 40 and seen[keys.cmd_key(ROBOT)] >= 3
                 and seen[foxglove.topic(ROBOT, "course")]))
         # a `mimic view` on the same data folder leaves Foxglove to `mimic up` (its port is taken: no refusal)
         view = Streamed([sys.executable, "-m", "services.cli", "view", "--endpoint", endpoint, "--data",
@@ -191,6 +192,13 @@ def test_mimic_up_serves_the_bus_to_foxglove_and_mimic_view_leaves_it_that(tmp_p
         assert view.process.poll() is None, "".join(view.err)
         assert f"Foxglove is served by the `mimic up` on {tmp_path} at ws://127.0.0.1:{foxglove_port}" in \
             "".join(view.err)
+        def page_up() -> bool:
+            try:
+                return httpx.get(f"http://127.0.0.1:{page_port}/stats", timeout=1).status_code == 200
+            except httpx.HTTPError:
+                return False
+
+        wait_for(page_up, 30, "the view's page")
         # the view came after the episode's first steps: the plant's history gives it the trail from step 0
         with httpx.stream("GET", f"http://127.0.0.1:{page_port}/events", timeout=10) as events:
             first = json.loads(next(line for line in events.iter_lines() if line.startswith("data: "))[6:])
@@ -202,10 +210,10 @@ def test_mimic_up_serves_the_bus_to_foxglove_and_mimic_view_leaves_it_that(tmp_p
     commands = [messages.from_json(data, messages.ModeCommand) for data in received[keys.cmd_key(ROBOT)]]
     assert commands and all(command.source == "operator" for command in commands)  # the expert teleop's
     poses = [messages.from_json(data, messages.Pose) for data in received[keys.pose_key(ROBOT)]]
-    assert max(pose.seq for pose in poses) >= 1 and all(pose.robot == ROBOT for pose in poses)
+    assert max(pose.seq for pose in poses) >= 2 and all(pose.robot == ROBOT for pose in poses)
     start = next(pose for pose in poses if pose.seq == 0)  # subscribed before the reset: it saw step 0
     trail = first["robots"][ROBOT]["trail"]
-    assert trail[0][:2] == [start.x, start.y] and len(trail) > max(pose.seq for pose in poses)
+    assert trail[0][:2] == [start.x, start.y] and len(trail) > max(pose.seq for pose in poses), view.err
     # the channels of every robot `mimic up` has logins for (its own, the trial robots of `mimic evaluate`) exist
     # from the start
     declared = len(foxglove.robot_channels(ROBOT)) * len(stack_robots(ROBOT))

@@ -436,3 +436,54 @@ def test_mimic_view_file_replays_a_recording_with_play_pause_and_scrub(browser, 
     finally:
         player.terminate()
         player.wait(10)
+
+
+def _drop(browser, name: str, data: bytes) -> None:
+    """Drop a file holding ``data`` on the page, as a user dragging it from the desktop does (a File in the drop
+    event's DataTransfer)."""
+    browser.evaluate(f"""(() => {{
+        const bytes = Uint8Array.from(atob({json.dumps(base64.b64encode(data).decode())}), (c) => c.charCodeAt(0));
+        const transfer = new DataTransfer();
+        transfer.items.add(new File([bytes], {json.dumps(name)}));
+        document.getElementById("stage").dispatchEvent(new DragEvent("drop", {{ dataTransfer: transfer, bubbles: true,
+                                                                              cancelable: true }}));
+    }})()""")
+
+
+def test_a_recording_dropped_on_the_live_page_replays_there_with_a_working_scrubber(browser, tmp_path):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "unit"))
+    from test_foxglove_schemas import write_recording  # the recording the schema tests build, a policy's trial
+
+    recording = write_recording(tmp_path, "policy")
+    view = LiveView("default", logging.getLogger("test.view"))
+    view.bus, view.bus_live = "live on tcp/127.0.0.1:7447", True
+    view.handle("event", keys.events_key("hex9"), messages.encode(messages.Event(
+        "hex9", "hex9-e1", 0, 0.0, "reset", {"course": "default"})))
+    port = free_port()
+    status = "(document.getElementById('status') || {}).textContent || ''"
+    with serving(view, port):
+        browser.call("Page.enable")
+        browser.call("Page.navigate", url=f"http://127.0.0.1:{port}/")
+        wait_for(lambda: browser.evaluate(status).startswith("live on"), 20, "the live page")
+        _drop(browser, "notes.txt", b"hello")  # not a recording: said so, the page stays live
+        wait_for(lambda: "cannot replay" in browser.evaluate(status), 10, "the refusal")
+        assert "notes.txt is not a readable MCAP recording" in browser.evaluate(status)
+        assert browser.evaluate("window.mimicView.replay") is None
+        _drop(browser, recording.name, recording.read_bytes())
+        frames = wait_for(lambda: browser.evaluate("(window.mimicView.replay || {}).frames"), 20,
+                          "the dropped recording on the page")
+        assert browser.evaluate(status).startswith(f"replaying {recording.name} ({frames} messages)")
+        robots = "[...document.querySelectorAll('#robots li')].map((li) => li.dataset.robot)"
+        assert browser.evaluate(robots) == ["hex1"]  # the recording's robot, not the live bus's any more
+        seq = "Number(document.querySelector('#robots li[data-robot=\"hex1\"]').dataset.seq)"
+        outcomes = "document.querySelectorAll('#outcomes li').length"
+        assert browser.evaluate(seq) == -1 and browser.evaluate(outcomes) == 0  # the first frame: the reset
+        browser.evaluate(f"(() => {{ const s = document.getElementById('scrub'); s.value = {frames - 1};"
+                         " s.dispatchEvent(new Event('input')); })()")
+        wait_for(lambda: browser.evaluate(seq) == 6, 5, "the last frame")
+        assert browser.evaluate(outcomes) == 1
+        # the live stream is closed: a robot new on the bus does not come back onto the page
+        view.handle("event", keys.events_key("hex8"), messages.encode(messages.Event(
+            "hex8", "hex8-e1", 0, 0.0, "reset", {"course": "default"})))
+        time.sleep(1.0)
+        assert browser.evaluate(robots) == ["hex1"]

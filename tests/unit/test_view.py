@@ -213,7 +213,9 @@ def test_a_recording_replays_through_the_views_own_state_one_frame_per_message(t
     path = write_recording(tmp_path, "policy")
     replay = load_replay(path, shipped_course, "default")
     frames = replay["frames"]
-    assert len(frames) == len(recorded_messages(path)) and {frame["robot"] for frame in frames} == {"hex1"}
+    with open(path, "rb") as stream:
+        assert len(frames) == len(recorded_messages(stream, path.name))
+    assert {frame["robot"] for frame in frames} == {"hex1"}
     assert [frame["t"] for frame in frames] == sorted(frame["t"] for frame in frames)
     assert [frame["trail"] for frame in frames] == sorted(frame["trail"] for frame in frames)
     [outcome] = replay["final"]["outcomes"]
@@ -258,6 +260,23 @@ def test_a_recording_written_before_the_messages_were_declared_once_replays():
         likeliest = max(belief["probabilities"], key=belief["probabilities"].get)
         assert belief["likeliest_mode"] == int(likeliest) and len(belief["particles"]) == 4
     assert frames[-1]["outcome"] == "goal"
+
+
+def test_a_recording_posted_to_the_view_replays_as_the_file_would_and_a_bad_one_is_refused(tmp_path):
+    from test_foxglove_schemas import write_recording
+
+    from services.view.replay import load_replay
+
+    path = write_recording(tmp_path, "policy")
+    client = TestClient(build_app(LiveView("default", logging.getLogger("test"))))
+    posted = client.post("/replay", params={"name": "../../trial.mcap"}, content=path.read_bytes())
+    assert posted.status_code == 200
+    assert posted.json() == {**load_replay(path, shipped_course, "default"), "file": "trial.mcap"}
+    refused = client.post("/replay", params={"name": "notes.txt"}, content=b"hello")
+    assert refused.status_code == 422 and "notes.txt is not a readable MCAP recording" in refused.json()["detail"]
+    assert client.post("/replay", content=b"").status_code == 422
+    too_big = client.post("/replay", content=b"\0" * 10, headers={"content-length": str(1 << 40)})
+    assert too_big.status_code == 413
 
 
 def test_a_view_started_mid_episode_draws_the_plants_history_from_the_first_step_once():
