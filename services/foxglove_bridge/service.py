@@ -108,12 +108,12 @@ class FoxgloveBridge:
             self._courses[topic] = scene
             self._send(topic, foxglove.CHANNELS["course"], scene, received_ns)
 
-    def handle_episode(self, payload: bytes, received_ns: int) -> None:
-        """A plant's answer to ``plant/episode``: its running episode's reset event."""
+    def handle_episode(self, key: str, payload: bytes, received_ns: int) -> None:
+        """A plant's answer on ``key`` (its ``plant/episode``): its running episode's reset event."""
         try:
-            reset = messages.decode(payload, messages.Event)
+            reset = messages.decode_on(key, payload, messages.Event)
         except messages.MessageError as error:
-            self.rejects.reject("plant/episode", error)
+            self.rejects.reject(key, error)
             return
         self.received["episode"] += 1
         if reset.kind == "reset":
@@ -165,7 +165,7 @@ def main(conf: zenoh.Config, host: str, port: int, stop: threading.Event, log: l
                         continue
                     tag, sample = item
                     if tag == "episode":
-                        bridge.handle_episode(sample.payload.to_bytes(), time.time_ns())
+                        bridge.handle_episode(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns())
                         continue
                     robot = bridge.handle(tag, str(sample.key_expr), sample.payload.to_bytes(), time.time_ns())
                     if robot is not None:

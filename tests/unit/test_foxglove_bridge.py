@@ -99,8 +99,9 @@ def test_a_client_joining_later_gets_every_declared_channel_and_the_course_of_an
     # a bridge started mid-episode: the first pose names an episode whose reset it never saw, so it asks (once)
     assert bridge.handle("pose", "mimic/hex1/mocap/pose", messages.encode(POSE), now) == "hex1"
     assert bridge.handle("pose", "mimic/hex1/mocap/pose", messages.encode(UNMEASURED), now) is None
-    bridge.handle_episode(messages.encode(RESET), now)  # the plant's answer: the running episode's reset
-    bridge.handle_episode(b"\xc1junk", now)
+    bridge.handle_episode("mimic/hex1/plant/episode", messages.encode(RESET), now)  # the plant's answer
+    bridge.handle_episode("mimic/hex1/plant/episode", b"\xc1junk", now)
+    bridge.handle_episode("mimic/hex2/plant/episode", messages.encode(RESET), now)  # not the key's robot
 
     async def client():
         async with websockets.connect(f"ws://127.0.0.1:{server.port}", subprotocols=["foxglove.sdk.v1"],
@@ -121,4 +122,4 @@ def test_a_client_joining_later_gets_every_declared_channel_and_the_course_of_an
     [scene] = received[foxglove.topic("hex1", "course")]
     assert {entity["id"] for entity in json.loads(scene)["entities"]} >= {"walls", "goal", "start"}
     assert messages.from_json(received["mimic/hex1/mocap/pose"][0], messages.Pose) == POSE
-    assert bridge.received == {"pose": 3, "episode": 1} and bridge.rejects.total == 1
+    assert bridge.received == {"pose": 3, "episode": 1} and bridge.rejects.total == 2
