@@ -1,7 +1,9 @@
 """The bus live in Foxglove: ``python -m services.foxglove_bridge`` on a secured bus (logged in as the read-only
 ``view`` role), and a client speaking Foxglove's WebSocket protocol that subscribes to what the server advertises
-and decodes live poses, commands, beliefs and their Foxglove views; and the same server started by ``mimic view``
-beside its page."""
+and decodes live poses, commands, beliefs and their Foxglove views; the same server started by ``mimic up`` (with
+a policy imitating on its plant, and a ``mimic view`` started later that draws the episode from its first step) and
+by ``mimic view`` beside its page. A client that gets a status message (such as "Unknown channel ID": a
+subscription the server dropped) fails."""
 
 from __future__ import annotations
 
@@ -169,51 +171,62 @@ def test_mimic_view_serves_the_bus_to_foxglove_beside_its_page(tmp_path):
     assert "Foxglove WebSocket server on ws://127.0.0.1:%d" % foxglove_port in stderr
 
 
-def test_mimic_up_serves_the_bus_to_foxglove_and_mimic_view_leaves_it_that(tmp_path):
+def _page_up(port: int) -> bool:
+    try:
+        return httpx.get(f"http://127.0.0.1:{port}/stats", timeout=1).status_code == 200
+    except httpx.HTTPError:
+        return False
+
+
+def test_mimic_up_serves_the_bus_to_foxglove_and_a_later_view_draws_the_episode_from_its_first_step(tmp_path):
     endpoint, foxglove_port, page_port = f"tcp/127.0.0.1:{free_port()}", free_port(), free_port()
-    up = Streamed([sys.executable, "-m", "services.cli", "up", "--teleop", "--endpoint", endpoint, "--data",
-                   str(tmp_path), "--trainer-port", str(free_port()), "--foxglove-port", str(foxglove_port)])
+    course = load_course("default")
+    bundle = offline.train(offline.expert_demonstrations(course, n=3, seed=0).pairs).bundle.to_bytes()
+    up = Streamed([sys.executable, "-m", "services.cli", "up", "--endpoint", endpoint, "--data", str(tmp_path),
+                   "--trainer-port", str(free_port()), "--foxglove-port", str(foxglove_port)])
     view = None
     try:
         wait_for(lambda: up.said("alive on") or up.process.poll() is not None, 120, "mimic up")
-        assert any("foxglove_bridge" in line and "alive on" in line for line in up.err), "".join(up.err)
-        assert f"Foxglove on ws://127.0.0.1:{foxglove_port}" in "".join(up.err)
-        auth = LocalSecrets.load(tmp_path / "secrets").auth("experiment")
-        with zenoh.open(client_config([endpoint], wait_seconds=10.0, auth=auth)) as bus:
-            info, channels, received = asyncio.run(_watch(
-                foxglove_port, lambda: reset(bus, ROBOT, "default", seed=3), timeout=60,
-                # 2 s of the plant's 20 Hz poses: the expert's episode is well on by then
-                enough=lambda seen: seen[keys.pose_key(ROBOT)] >= 40 and seen[keys.cmd_key(ROBOT)] >= 3
-                and seen[foxglove.topic(ROBOT, "course")]))
-        # a `mimic view` on the same data folder leaves Foxglove to `mimic up` (its port is taken: no refusal)
-        view = Streamed([sys.executable, "-m", "services.cli", "view", "--endpoint", endpoint, "--data",
-                         str(tmp_path), "--port", str(page_port)])
-        wait_for(lambda: view.said("view on the bus of") or view.process.poll() is not None, 60, "the view on the bus")
-        assert view.process.poll() is None, "".join(view.err)
-        assert f"Foxglove is served by the `mimic up` on {tmp_path} at ws://127.0.0.1:{foxglove_port}" in \
-            "".join(view.err)
-        def page_up() -> bool:
-            try:
-                return httpx.get(f"http://127.0.0.1:{page_port}/stats", timeout=1).status_code == 200
-            except httpx.HTTPError:
-                return False
-
-        wait_for(page_up, 30, "the view's page")
-        # the view came after the episode's first steps: the plant's history gives it the trail from step 0
-        with httpx.stream("GET", f"http://127.0.0.1:{page_port}/events", timeout=10) as events:
-            first = json.loads(next(line for line in events.iter_lines() if line.startswith("data: "))[6:])
+        assert up.said("router, plant, logger, trainer, foxglove_bridge alive on"), "".join(up.err)
+        assert up.said(f"Foxglove on ws://127.0.0.1:{foxglove_port}")
+        secrets = LocalSecrets.load(tmp_path / "secrets")  # made by `mimic up`
+        # a policy imitating on mimic up's plant, as `mimic evaluate` runs one on its trial robots
+        with Supervisor(endpoint, ROBOT, tmp_path, secrets=secrets, echo=False) as group, \
+                zenoh.open(client_config([endpoint], wait_seconds=10.0, auth=secrets.auth("trainer"))) as trainer, \
+                zenoh.open(client_config([endpoint], wait_seconds=10.0, auth=secrets.auth("experiment"))) as bus:
+            group.start(["policy"])
+            group.wait_alive(60)
+            with serve_bundle(trainer, "m-up", secrets.signer().sign("m-up", bundle, sequence=1)):
+                wait_for(lambda: query_json(bus, keys.stats_key(ROBOT, "policy"))[0].get("model_id") == "m-up", 30,
+                         "the policy to load the model")
+            start = offline.trial_starts(course, 1, seed=0)[0]
+            info, channels, received = asyncio.run(
+                _watch(foxglove_port, lambda: reset(bus, ROBOT, "default", start=start, seed=11)))
+            # a `mimic view` on the same data folder, started now, leaves Foxglove to `mimic up` (no refusal of
+            # the port) and draws the episode from its first step (the plant's history)
+            view = Streamed([sys.executable, "-m", "services.cli", "view", "--endpoint", endpoint, "--data",
+                             str(tmp_path), "--port", str(page_port)])
+            wait_for(lambda: _page_up(page_port) or view.process.poll() is not None, 60, "the view's page")
+            assert view.process.poll() is None, "".join(view.err)
+            wait_for(lambda: view.said("latest episode so far"), 30, "the view asking the plant")
+            with httpx.stream("GET", f"http://127.0.0.1:{page_port}/events", timeout=10) as events:
+                first = json.loads(next(line for line in events.iter_lines() if line.startswith("data: "))[6:])
     finally:
         for process in (view, up):
             if process is not None:
                 interrupt([process.process], 30)
     assert info["op"] == "serverInfo"
-    commands = [messages.from_json(data, messages.ModeCommand) for data in received[keys.cmd_key(ROBOT)]]
-    assert commands and all(command.source == "operator" for command in commands)  # the expert teleop's
-    poses = [messages.from_json(data, messages.Pose) for data in received[keys.pose_key(ROBOT)]]
+    decoded = {topic: [messages.from_json(data, message_type) for data in received.get(topic, [])]
+               for topic, message_type in BUS_TOPICS.items()}
+    assert all(command.source == "policy" for command in decoded[keys.cmd_key(ROBOT)])
+    assert all(belief.model_id == "m-up" and belief.particles for belief in decoded[keys.belief_key(ROBOT)])
+    poses = decoded[keys.pose_key(ROBOT)]
     assert max(pose.seq for pose in poses) >= 2 and all(pose.robot == ROBOT for pose in poses)
-    start = next(pose for pose in poses if pose.seq == 0)  # subscribed before the reset: it saw step 0
+    assert f"Foxglove is served by the `mimic up` on {tmp_path} at ws://127.0.0.1:{foxglove_port}" in \
+        "".join(view.err)
+    step_0 = next(pose for pose in poses if pose.seq == 0)  # subscribed before the reset: it saw step 0
     trail = first["robots"][ROBOT]["trail"]
-    assert trail[0][:2] == [start.x, start.y] and len(trail) > max(pose.seq for pose in poses), view.err
+    assert trail[0][:2] == [step_0.x, step_0.y] and len(trail) > max(pose.seq for pose in poses), view.err
     # the channels of every robot `mimic up` has logins for (its own, the trial robots of `mimic evaluate`) exist
     # from the start
     declared = len(foxglove.robot_channels(ROBOT)) * len(stack_robots(ROBOT))

@@ -67,8 +67,9 @@ def test_up_starts_all_and_ctrl_c_stops_them(up):
     process.send_signal(signal.SIGINT)
     assert process.wait(30) == 0
     rest = process.stderr.read()
-    for name in ("teleop", "logger", "plant", "router", "foxglove_bridge"):
+    for name in ("teleop", "logger", "plant", "router"):
         assert f"[{name}] " in rest and f"{name} stopped" in rest
+    assert "[foxglove_bridge] " in rest and "Foxglove bridge stopped" in rest
     assert "Traceback" not in "".join(lines) + rest
     assert all(gone(pid) for pid in children.values())
 
