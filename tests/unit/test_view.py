@@ -281,6 +281,9 @@ def test_a_recording_posted_to_the_view_replays_as_the_file_would_and_a_bad_one_
 
 def test_a_view_started_mid_episode_draws_the_plants_history_from_the_first_step_once():
     view = LiveView("default", logging.getLogger("test"))
+    view.handle_alive("mimic/hex1/alive/policy", True)
+    view.handle_alive("mimic/hex1/alive/plant", True)  # a plant's token: the bus thread asks it for its history
+    assert view.plants_seen.get_nowait() == "hex1" and view.plants_seen.empty()
     history_key = "mimic/hex1/plant/history"
     # a pose and a watchdog arrived live while the plant's history was on its way: seen once, marked once
     view.handle("pose", "mimic/hex1/mocap/pose", msg.encode(pose("hex1", 3, 0.7)))
