@@ -14,7 +14,8 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "pipe": ("services.commands.pipe", "1-D pipe robot of §4: demonstrations, fit, particle-filter imitation, Figs. 2-4"),
     "sim": ("services.commands.sim", "run the scripted expert on a hexapod course; counts, distance, figure"),
-    "up": ("services.commands.up", "start router + plant + logger + trainer (+ --teleop) and stream their logs until Ctrl-C"),
+    "up": ("services.commands.up", "start router + plant + logger + trainer + Foxglove bridge (+ --teleop) and "
+                                   "stream their logs until Ctrl-C"),
     "record": ("services.commands.record", "record N expert demonstrations through the services as MCAP files"),
     "experiment": ("services.commands.experiment", "Table 1: demonstrate, train, imitate with bayes/knn/gmm/bc over the services"),
     "evaluate": ("services.commands.evaluate", "Table 1 of a model trained earlier, over the running services"),
