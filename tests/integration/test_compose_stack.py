@@ -49,8 +49,8 @@ def test_the_compose_services_work_together_over_mutual_tls(tmp_path):
         auth = secrets.auth("experiment")
         session = stack.enter_context(zenoh.open(client_config([f"tls/127.0.0.1:{port}"], wait_seconds=30.0,
                                                                auth=auth)))
-        wait_for(lambda: {"router", "plant", "logger", "teleop", "trainer"} <= alive_services(session, "hex1"), 90,
-                 "the hex1 services")
+        wait_for(lambda: {"router", "plant", "logger", "teleop", "trainer", "foxglove_bridge"} <= alive_services(
+            session, "hex1"), 90, "the hex1 services")
         wait_for(lambda: {"plant", "policy"} <= alive_services(session, "hex2"), 60, "the hex2 plant and policy")
         for name, service in SERVICES.items():  # every compose healthcheck passes in its service's environment
             test = service["healthcheck"]["test"][1:]
