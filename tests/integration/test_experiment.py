@@ -78,7 +78,8 @@ def test_the_documented_flow_up_record_train_over_rest_evaluate(tmp_path):
     endpoint, port, data = f"tcp/127.0.0.1:{free_port()}", free_port(), str(tmp_path / "data")
     cli = [sys.executable, "-m", "services.cli"]
     up = subprocess.Popen([*cli, "up", "--teleop", "--endpoint", endpoint, "--data", data,
-                           "--trainer-port", str(port), "--foxglove-port", "0"], stderr=subprocess.PIPE, text=True)
+                           "--trainer-port", str(port), "--foxglove-port", str(free_port())], stderr=subprocess.PIPE,
+                          text=True)
     try:
         for line in up.stderr:
             if "alive on" in line or up.poll() is not None:
