@@ -79,7 +79,7 @@ def test_the_documented_flow_up_record_train_over_rest_evaluate(tmp_path):
     cli = [sys.executable, "-m", "services.cli"]
     up = subprocess.Popen([*cli, "up", "--teleop", "--endpoint", endpoint, "--data", data,
                            "--trainer-port", str(port), "--foxglove-port", str(free_port())], stderr=subprocess.PIPE,
-                          text=True)
+                           text=True)
     try:
         for line in up.stderr:
             if "alive on" in line or up.poll() is not None:
