@@ -458,7 +458,8 @@ def test_a_recording_dropped_on_the_live_page_replays_there_with_a_working_scrub
     view = LiveView("default", logging.getLogger("test.view"))
     view.bus, view.bus_live = "live on tcp/127.0.0.1:7447", True
     view.handle("event", keys.events_key("hex9"), messages.encode(messages.Event(
-        "hex9", "hex9-e1", 0, 0.0, "reset", {"course": "default"})))
+        robot="hex9", episode="hex9-e1", seq=0, stamp=0.0, kind="reset",
+        detail={"course": "default"})))
     port = free_port()
     status = "(document.getElementById('status') || {}).textContent || ''"
     with serving(view, port):
@@ -484,6 +485,7 @@ def test_a_recording_dropped_on_the_live_page_replays_there_with_a_working_scrub
         assert browser.evaluate(outcomes) == 1
         # the live stream is closed: a robot new on the bus does not come back onto the page
         view.handle("event", keys.events_key("hex8"), messages.encode(messages.Event(
-            "hex8", "hex8-e1", 0, 0.0, "reset", {"course": "default"})))
+            robot="hex8", episode="hex8-e1", seq=0, stamp=0.0, kind="reset",
+            detail={"course": "default"})))
         time.sleep(1.0)
         assert browser.evaluate(robots) == ["hex1"]
