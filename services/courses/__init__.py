@@ -2,6 +2,7 @@
 
     from services.courses import load_course, shipped_courses
     course = load_course("default")            # a shipped course by name, or a path to a TOML file
+    course_text("default")                     # its TOML text (what a process that cannot read the file needs)
     shipped_courses()                          # ['default', 'long', 'mirrored']
     shipped_course("default")                  # the shipped course of that name, None for any other name
     resolve_course("my.toml")                  # the name a command passes on: '/abs/path/my.toml' (or 'default')
@@ -26,19 +27,22 @@ def shipped_courses() -> list[str]:
     return sorted(entry.name[: -len(".toml")] for entry in folder.iterdir() if entry.name.endswith(".toml"))
 
 
-def load_course(path_or_name: str | Path, gait: GaitParams = GaitParams()) -> Course:
-    """Course from a TOML file path or the name of a shipped course; ValueError when neither exists."""
+def course_text(path_or_name: str | Path) -> str:
+    """The TOML text of a course file path or of a shipped course's name; ValueError when neither exists."""
     path = Path(path_or_name)
     if _is_file_name(path):
         if not path.is_file():
             raise ValueError(f"course file {str(path)!r} does not exist")
-        text = path.read_text()
-    else:
-        name = str(path_or_name)
-        if name not in shipped_courses():
-            raise ValueError(f"unknown course {name!r}; expected a .toml path or one of {shipped_courses()}")
-        text = resources.files("services.courses").joinpath(f"{name}.toml").read_text()
-    return Course.from_toml(text, f"course {str(path_or_name)!r}", gait)
+        return path.read_text()
+    name = str(path_or_name)
+    if name not in shipped_courses():
+        raise ValueError(f"unknown course {name!r}; expected a .toml path or one of {shipped_courses()}")
+    return resources.files("services.courses").joinpath(f"{name}.toml").read_text()
+
+
+def load_course(path_or_name: str | Path, gait: GaitParams = GaitParams()) -> Course:
+    """Course from a TOML file path or the name of a shipped course; ValueError when neither exists."""
+    return Course.from_toml(course_text(path_or_name), f"course {str(path_or_name)!r}", gait)
 
 
 @functools.cache

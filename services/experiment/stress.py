@@ -85,6 +85,13 @@ def parse_conditions(text: str) -> list[str]:
     return names
 
 
+def demonstration_set(name: str, demos: int) -> tuple[int, tuple]:
+    """What condition ``name``'s demonstrations are: (how many, the expert's personality as sorted items);
+    conditions with the same set share one fit."""
+    condition = CONDITIONS[name]
+    return condition.demos or demos, tuple(sorted((condition.expert or {}).items()))
+
+
 @dataclass
 class Setup:
     """What the trials of one condition run on: the demonstrations, the policies fitted on them, the starts and
@@ -101,8 +108,8 @@ def setup(course: Course, name: str, runs: int, demos: int, seed: int, config: B
     """The set-up of condition ``name``; ``fitted`` caches fitted policies by demonstration set (the conditions
     that keep the nominal demonstrations share one fit); ``note`` hears of each fit before it starts."""
     condition = CONDITIONS[name]
-    n_demos = condition.demos or demos
-    key = (n_demos, tuple(sorted((condition.expert or {}).items())))
+    key = demonstration_set(name, demos)
+    n_demos = key[0]
     fitted = {} if fitted is None else fitted
     if key not in fitted:
         if note:
