@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "secrets": ("services.commands.secrets", "make the credentials, keys, token and TLS certificates of a deployment"),
     "fleet": ("services.commands.fleet", "a fleet of robots shared by policy workers: outcomes, latency, decisions/s, a worker killed"),
     "stress": ("services.commands.stress", "Table 1 under stress: occlusion, dropouts, slip, noise, wide starts, few or sloppy demos"),
+    "sweep": ("services.commands.sweep", "a resumable grid of stress trials on Dask: per-trial rows, failure rates with intervals"),
 }
 
 

@@ -4,6 +4,7 @@ and mode probabilities along its path (the paper's Fig. 8).
     from services.experiment import figures
     figures.trajectories(course, {"bayes": trials, ...}, "out/trajectories.png")
     figures.belief_along_path(course, trial, "out/bayes_particles.png")   # trial.particles must be recorded
+    figures.sweep_failure_rates(sweep.pooled(cells), "out/sweep/failure.png")
 """
 
 from __future__ import annotations
@@ -174,6 +175,31 @@ def stress_outcomes(result: dict, path: str | Path) -> str:
     ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_title(f"stress conditions on {result['course']!r}: {result['demos']} demonstrations, seed {result['seed']}")
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=4, frameon=False)
+    return _save(fig, path)
+
+
+def sweep_failure_rates(groups: Sequence[dict], path: str | Path) -> str:
+    """The failure rate with its 95 % Wilson interval per condition (groups along x) and policy (one marker each),
+    from a sweep's cells pooled per condition and policy (``sweep.pooled``)."""
+    conditions = list(dict.fromkeys(group["condition"] for group in groups))
+    kinds = list(dict.fromkeys(group["policy"] for group in groups))
+    width = 0.8 / len(kinds)
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(conditions)), 4.2), layout="constrained")
+    for j, kind in enumerate(kinds):
+        mine = {group["condition"]: group for group in groups if group["policy"] == kind}
+        x = np.array([i for i, c in enumerate(conditions) if c in mine]) + (j - (len(kinds) - 1) / 2) * width
+        rows = [mine[c] for c in conditions if c in mine]
+        rate = np.array([row["failure"] / row["trials"] if row["trials"] else np.nan for row in rows])
+        low = np.array([row["failure_ci"][0] for row in rows])
+        high = np.array([row["failure_ci"][1] for row in rows])
+        ax.errorbar(x, 100 * rate, yerr=100 * np.vstack([rate - low, high - rate]), fmt="o", capsize=3,
+                    label=f"{POLICY_TITLES.get(kind, kind)}")
+    ax.set_xticks(np.arange(len(conditions)), conditions, rotation=20)
+    ax.set_ylabel("failure rate, % (95 % Wilson interval)")
+    ax.set_ylim(bottom=0)
+    trials = sum(group["trials"] for group in groups)
+    ax.set_title(f"failures per condition and policy ({trials} trials)")
+    ax.legend(loc="upper left", frameon=False)
     return _save(fig, path)
 
 
