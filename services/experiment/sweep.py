@@ -377,14 +377,20 @@ def _serial(units: dict, grid: Grid, fits: dict) -> Iterator[dict]:
 
 def _on_dask(client, units: dict, grid: Grid, fits: dict) -> Iterator[dict]:
     """Submit one task per fit unit (or scatter its given fit) and one per trial; yield the records as they end.
-    A task whose worker dies is run again elsewhere by the scheduler."""
+    A task whose worker dies is run again elsewhere by the scheduler (a lost fit too). Workers must run this
+    code (``code_version``): ValueError naming those that do not."""
     from distributed import as_completed
 
+    versions = client.run(code_version)
+    mine = code_version()
+    other = {worker: version for worker, version in versions.items() if version != mine}
+    if other:
+        raise ValueError(f"the sweep runs mimic {mine} but these workers run other code: {other}")
     run = os.urandom(4).hex()  # task names unique to this call, so a reused client recomputes nothing stale
     futures = []
     for unit, specs in units.items():
         if unit in fits:
-            fit = client.scatter(fits[unit], broadcast=False)
+            fit = client.scatter(fits[unit], broadcast=True)  # on every worker: one that dies loses no copy
         else:
             fit = client.submit(fit_unit, *_fit_arguments(unit, grid),
                                 key=f"fit-{_digest(repr(unit).encode())[:16]}-{run}")
