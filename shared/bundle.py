@@ -29,7 +29,7 @@ import msgpack
 from shared.baselines import BCPolicy, GMMPolicy, KNNPolicy
 from shared.coverage import DemonstrationCoverage
 from shared.gait import HS, STATE_DIMS, WALK_MODES
-from shared.models import HybridModel, encode_params
+from shared.models import HybridModel, MapFits, encode_params
 from shared.training import build_model
 
 SCHEMA = "mimic.model-bundle"
@@ -189,17 +189,19 @@ def fit_bundle(
     progress: Callable[[int, int], None] | None = None,
     baseline_seed: int = 0,
     stage: Callable[[str], None] | None = None,
+    map_fits: MapFits = map,
 ) -> ModelBundle:
     """Fit the model with ``params`` (``shared.training.resolve_params``) and the baselines on the same
     demonstrations ``pairs`` ``[(Z, C), ...]``, named ``demo_ids`` in the lineage; ``progress(done, total)``
     follows the model's densities, ``stage(name)`` names each part as its fit begins (``FIT_STAGES``: the GMM's
-    takes most of the time), ``baseline_seed`` seeds the GMM and BC."""
+    takes most of the time), ``baseline_seed`` seeds the GMM and BC; ``map_fits`` runs the model's density fits
+    (``HybridModel.fit``)."""
     pairs, demo_ids = list(pairs), tuple(demo_ids)
     if len(demo_ids) != len(pairs):
         raise ValueError(f"need one id per demonstration, got {len(demo_ids)} ids for {len(pairs)} demonstrations")
     tell = stage or (lambda name: None)
     tell(FIT_STAGES[0])
-    model = build_model(params).fit(pairs, progress=progress)
+    model = build_model(params).fit(pairs, progress=progress, map_fits=map_fits)
     tell(FIT_STAGES[1])
     coverage = DemonstrationCoverage(model.metadata_["bandwidth_mode"], model.periodic_).fit(pairs)
     tell(FIT_STAGES[2])

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import inspect
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import msgpack
@@ -53,6 +53,9 @@ STATE_MOVES = ("absolute", "displacement")
 
 Periodic = Mapping[int, tuple[float, float]]
 Progress = Callable[[int, int], None]
+#: ``map(function, *iterables)``'s shape: the results in order, as an iterable (a Dask or process pool's map fits
+#: the densities in parallel)
+MapFits = Callable[..., Iterable]
 #: ``(pairs, X) -> (n, len(pairs))`` log mode densities ``log p(x | l, k)``, pairs as columns (l, k) of modes_
 PairLogDensities = Callable[[Sequence[tuple[int, int]], np.ndarray], np.ndarray]
 #: ``(m, X, uniforms) -> (n,)`` the state-model components of mode m drawn for the rows of X
@@ -586,13 +589,15 @@ class HybridModel:
             raise ValueError(f"initial_mode {params['initial_mode']} is not one of the modes {list(labels)}")
 
     # ------------------------------------------------------------------ fitting
-    def fit(self, demonstrations, modes: Sequence[int] | None = None, progress: Progress | None = None):
+    def fit(self, demonstrations, modes: Sequence[int] | None = None, progress: Progress | None = None,
+            map_fits: MapFits = map):
         """Fit both models from demonstrations ``[(Z (n, d), C (n,)), ...]`` (see the module docstring). A row of
         Z that is NaN is a step without measurement: its decision and the moves into and out of it are not
         learned, the modes around it still are (C is the robot's own account of what it executed).
 
         ``modes`` is the full mode set (default: the labels seen); ``progress(done, total)`` is called after
-        each density is fitted.
+        each density is fitted. ``map_fits`` runs the independent density fits (one per mode and per mode pair):
+        the builtin ``map`` one after the other here, a cluster's map elsewhere, with the same results.
         """
         params = check_params(self.get_params())
         demos, n_dims = self._validate(demonstrations)
@@ -621,26 +626,26 @@ class HybridModel:
 
         joint_periodic = _tile_periodic(periodic, n_dims)
         h_state, h_mode = self._resolve_bandwidths(n_dims, moves, decisions, joint_periodic, periodic)
-        total, done = len(moves) + len(decisions), 0
-        metadata: dict[str, dict] = {}
-        state_mixtures: dict[int, KernelMixture] = {}
+        densities = []  # (name, samples, bandwidth, periodic dims, estimator) of each density, in fit order
         for m in sorted(moves):
             Y = np.array(moves[m])
-            state_mixtures[m], metadata[f"state/{m}"] = _fit_mixture(
-                Y, self._density_bandwidth(Y, h_state, joint_periodic), self.nu, self.solver, joint_periodic
-            )
-            done += 1
-            if progress:
-                progress(done, total)
+            densities.append((m, Y, self._density_bandwidth(Y, h_state, joint_periodic), joint_periodic, "lp"))
         counts = np.zeros((len(labels), len(labels)))
-        mode_mixtures: dict[tuple[int, int], KernelMixture] = {}
         for (l, m) in sorted(decisions):
             counts[index[l], index[m]] = len(decisions[(l, m)])
             Y = np.array(decisions[(l, m)])
-            mode_mixtures[(l, m)], metadata[f"mode/{l}->{m}"] = _fit_mixture(
-                Y, self._density_bandwidth(Y, h_mode, periodic), self.nu, self.solver, periodic, self.mode_density
-            )
-            done += 1
+            densities.append(((l, m), Y, self._density_bandwidth(Y, h_mode, periodic), periodic, self.mode_density))
+        names, samples, bandwidths, dims, estimators = zip(*densities)
+        total = len(names)
+        fits = map_fits(_fit_mixture, samples, bandwidths, [self.nu] * total, [self.solver] * total, dims, estimators)
+        metadata: dict[str, dict] = {}
+        state_mixtures: dict[int, KernelMixture] = {}
+        mode_mixtures: dict[tuple[int, int], KernelMixture] = {}
+        for done, (name, (mixture, meta)) in enumerate(zip(names, fits, strict=True), 1):
+            if isinstance(name, tuple):
+                mode_mixtures[name], metadata[f"mode/{name[0]}->{name[1]}"] = mixture, meta
+            else:
+                state_mixtures[name], metadata[f"state/{name}"] = mixture, meta
             if progress:
                 progress(done, total)
 

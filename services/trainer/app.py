@@ -3,6 +3,7 @@ and the Zenoh session."""
 
 from __future__ import annotations
 
+import functools
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -13,7 +14,7 @@ from fastapi.responses import JSONResponse
 
 from services.security.signing import ModelSigner
 from services.trainer.deps import Resources
-from services.trainer.jobs import FitResult, Job, JobManager, model_record, new_model_id
+from services.trainer.jobs import FitResult, Job, JobManager, fit_model_bundle, model_record, new_model_id
 from services.trainer.publisher import ModelPublisher
 from services.trainer.routes import api_router, health
 from services.trainer.settings import TrainerSettings
@@ -38,7 +39,8 @@ def _open(settings: TrainerSettings) -> Resources:
         return record.id
 
     jobs = JobManager(settings.workers, on_success=register, max_pending=settings.max_pending_jobs,
-                      keep_finished=settings.keep_finished_jobs)
+                      keep_finished=settings.keep_finished_jobs,
+                      fit=functools.partial(fit_model_bundle, executor=settings.trainer_executor))
     publisher.start()
     return Resources(settings, store, DemoCatalog(settings.data_dir), jobs, publisher)
 

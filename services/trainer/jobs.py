@@ -1,4 +1,5 @@
-"""Training jobs: fits run in a spawned worker process pool, never in the web server's event loop.
+"""Training jobs: fits run in a spawned worker process pool, never in the web server's event loop; with
+``MIMIC_TRAINER_EXECUTOR=dask://HOST:PORT`` a worker hands its model's density fits to that Dask cluster.
 
     manager = JobManager(workers=1, on_success=register)   # register(job, FitResult) -> model id
     job = manager.submit(request, [(demo_id, path), ...])
@@ -19,14 +20,16 @@ newest ``keep_finished`` finished records are kept (their models stay in the sto
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing
 import os
+import re
 import secrets
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import Future, ProcessPoolExecutor
 from multiprocessing.managers import SyncManager
 from concurrent.futures.process import BrokenProcessPool
@@ -44,6 +47,7 @@ from services.trainer.schemas import (
 )
 from shared import bundle
 from shared.demos import INTERVENTION
+from shared.models import MapFits
 
 log = logging.getLogger("mimic.trainer")
 
@@ -66,10 +70,37 @@ class FitResult:
     interventions: list[str] = field(default_factory=list)
 
 
+#: ``MIMIC_TRAINER_EXECUTOR``'s default: a job's density fits run one after the other in its pool worker
+PROCESS_EXECUTOR = "process"
+#: ``dask://HOST:PORT``: a job's density fits run as tasks on the Dask cluster of that scheduler
+DASK_EXECUTOR = re.compile(r"dask://(?P<address>[^\s/:]+:\d{1,5})")
+
+
+@contextlib.contextmanager
+def density_map(executor: str) -> Iterator[MapFits]:
+    """The ``map`` a job's model fits its densities with: the builtin one for ``PROCESS_EXECUTOR``, one task per
+    density on the cluster for ``dask://HOST:PORT`` (results in order; the client closes with the block)."""
+    if executor == PROCESS_EXECUTOR:
+        yield map
+        return
+    match = DASK_EXECUTOR.fullmatch(executor)
+    if match is None:
+        raise ValueError(f"the trainer executor must be {PROCESS_EXECUTOR!r} or dask://HOST:PORT, got {executor!r}")
+    from distributed import Client
+
+    with Client(f"tcp://{match['address']}", timeout="30s") as client:
+        def on_cluster(function, *iterables) -> Iterator:
+            for future in client.map(function, *iterables, pure=False):
+                yield future.result()
+
+        yield on_cluster
+
+
 def fit_model_bundle(job_id: str, demos: list[tuple[str, str]], params: dict, progress: Mapping,
-                     parent: str | None = None) -> FitResult:
+                     parent: str | None = None, executor: str = PROCESS_EXECUTOR) -> FitResult:
     """Worker entry point: read the demonstrations ``[(id, path), ...]``, fit the bundle with ``params``
-    (``shared.training.resolve_params``), return its blob.
+    (``shared.training.resolve_params``), return its blob. ``executor`` says where the model's density fits run
+    (``density_map``); the worker reads the files and fits the baselines itself either way.
 
     ``progress[job_id] = (started, done, total, stage)`` is written when the worker picks the job up, after
     every demonstration read (stage ``READING``, done/total recordings), after every fitted density of the model
@@ -96,11 +127,13 @@ def fit_model_bundle(job_id: str, demos: list[tuple[str, str]], params: dict, pr
             interventions.append(demo_id)
         report(done=read)
     clock = time.perf_counter()
-    fitted = bundle.fit_bundle(
-        pairs, params, [demo_id for demo_id, _ in demos], parent,
-        progress=lambda done, total: report(done=done, total=total),
-        stage=lambda name: report(stage=name, **({"done": 0, "total": 0} if name == bundle.FIT_STAGES[0] else {})),
-    )
+    with density_map(executor) as map_fits:
+        fitted = bundle.fit_bundle(
+            pairs, params, [demo_id for demo_id, _ in demos], parent,
+            progress=lambda done, total: report(done=done, total=total),
+            stage=lambda name: report(stage=name, **({"done": 0, "total": 0} if name == bundle.FIT_STAGES[0] else {})),
+            map_fits=map_fits,
+        )
     return FitResult(
         blob=fitted.to_bytes(),
         params=fitted.params,

@@ -9,6 +9,7 @@ from pydantic import Field, PrivateAttr, SecretStr, model_validator
 
 from services.security.auth import require_private
 from services.settings import ServiceSettings
+from services.trainer.jobs import DASK_EXECUTOR, PROCESS_EXECUTOR
 
 
 def is_loopback(host: str) -> bool:
@@ -43,6 +44,10 @@ class TrainerSettings(ServiceSettings):
         False, description="INSECURE, for local experiments: publish models unsigned when no signing key is given"
     )
     workers: int = Field(1, ge=1, le=32, description="worker processes fitting models in parallel")
+    trainer_executor: str = Field(
+        PROCESS_EXECUTOR, pattern=rf"^({PROCESS_EXECUTOR}|{DASK_EXECUTOR.pattern})$",
+        description="where a job's model density fits run: 'process' (its worker process) or dask://HOST:PORT "
+                    "(tasks on that Dask scheduler's cluster, whose workers have mimic installed)")
     max_pending_jobs: int = Field(32, ge=1, description="training jobs queued or running at once (more: 429)")
     keep_finished_jobs: int = Field(1000, ge=1, description="finished job records kept (the oldest are dropped)")
     max_body_bytes: int = Field(1 << 20, ge=1024, description="largest request body accepted (more: 413)")

@@ -223,6 +223,30 @@ def test_progress_reports_every_density():
     assert calls[-1][0] == calls[-1][1] and [d for d, _ in calls] == list(range(1, len(calls) + 1))
 
 
+def without_fit_times(model: HybridModel) -> dict:
+    """The model's blob as data, less the fit times (which no two fits share)."""
+    payload = msgpack.unpackb(model.to_bytes())
+    for meta in payload["metadata"]["densities"].values():
+        del meta["fit_seconds"]
+    return payload
+
+
+def test_the_density_fits_may_run_through_any_map_with_the_same_model():
+    calls = []
+
+    def out_of_order(function, *iterables):  # as a pool would: all at once, finishing in any order
+        tasks = list(zip(*iterables))
+        calls.append(len(tasks))
+        done = {i: function(*task) for i, task in reversed(list(enumerate(tasks)))}
+        return [done[i] for i in range(len(tasks))]
+
+    demos = switching_demos(n_demos=2, steps=30)
+    plain = HybridModel(bandwidth=0.05).fit(demos)
+    mapped = HybridModel(bandwidth=0.05).fit(demos, map_fits=out_of_order)
+    assert calls == [len(plain.metadata_["densities"])] and calls[0] > 2
+    assert without_fit_times(mapped) == without_fit_times(plain)
+
+
 def test_cross_validated_bandwidth_is_recorded():
     """Each density big enough gets its own cross-validated width; the small ones take the pooled choice."""
     from shared.models import MIN_CV_SAMPLES
