@@ -40,6 +40,7 @@ from importlib import metadata
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 import services
 import shared
@@ -253,14 +254,6 @@ def _decoded(digest: str, blob: bytes) -> TrainedPolicies:
     return _POLICIES[digest]
 
 
-def warm_up() -> None:
-    """Compile the filter's kernels in this process (a worker's first Bayesian trial would otherwise pay it)."""
-    texts = {"default": course_text("default")}
-    fit = fit_unit("default", texts["default"], ("nominal",), 1, 2, 0)
-    run_trial(TrialSpec("hexapod", "default", _digest(texts["default"].encode()), "nominal", "bayes", 2, 0, 0,
-                        "warm-up"), fit)
-
-
 # ---------------------------------------------------------------------------------------------------- the store
 class TrialStore:
     """One JSON file per finished trial under ``DIR/trials``, each written whole or not at all."""
@@ -314,13 +307,21 @@ def read_manifest(folder: Path) -> tuple[Grid, dict[str, str], str]:
 Progress = Callable[[int, int], None]
 
 
+#: Dask settings of the local cluster's workers: no statistical profiler (sampling the trial's thread every 10 ms
+#: holds the GIL long enough to slow a pure-Python trial loop by half); a cluster's own workers take the same as
+#: ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False``
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
+
+
 @contextlib.contextmanager
 def local_client(workers: int | None = None) -> Iterator:
     """A Dask client on a ``LocalCluster`` of ``workers`` processes (default: one per core), one thread each."""
+    import dask
     from distributed import Client, LocalCluster
 
     workers = workers or len(os.sched_getaffinity(0))
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+    with dask.config.set(WORKER_CONFIG), \
+            LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
             Client(cluster) as client:
         yield client
 
@@ -359,6 +360,12 @@ def run_sweep(grid: Grid, folder: Path, client=None, progress: Progress | None =
     return {**result, "ran": len(missing), "seconds": round(time.monotonic() - clock, 2)}
 
 
+def fit_units(grid: Grid) -> dict:
+    """Every fit unit of ``grid`` fitted here, as ``run_sweep``'s ``fits`` takes them."""
+    units = dict.fromkeys(spec.unit for spec in trial_specs(grid, course_digests(grid.courses), code_version()))
+    return {unit: fit_unit(*_fit_arguments(unit, grid)) for unit in units}
+
+
 def _fit_arguments(unit: tuple, grid: Grid) -> tuple:
     """``fit_unit``'s arguments for ``unit``: the starts of every condition of the grid in its demonstration set,
     so the fit is the same whichever of its trials are missing."""
@@ -368,11 +375,14 @@ def _fit_arguments(unit: tuple, grid: Grid) -> tuple:
 
 
 def _serial(units: dict, grid: Grid, fits: dict) -> Iterator[dict]:
-    for unit, specs in units.items():
-        if unit not in fits:
-            fits[unit] = fit_unit(*_fit_arguments(unit, grid))
-        for spec in specs:
-            yield run_trial(spec, fits[unit])
+    """The trials here, one after the other, on one BLAS and OpenMP thread as a Dask worker runs them (its nanny
+    sets ``OMP_NUM_THREADS=1`` and the like): the same arithmetic, so the same fits and outcomes."""
+    with threadpool_limits(limits=1):
+        for unit, specs in units.items():
+            if unit not in fits:
+                fits[unit] = fit_unit(*_fit_arguments(unit, grid))
+            for spec in specs:
+                yield run_trial(spec, fits[unit])
 
 
 def _on_dask(client, units: dict, grid: Grid, fits: dict) -> Iterator[dict]:

@@ -1,0 +1,75 @@
+"""Trials per second of ``mimic sweep`` with 1 and 2 Dask workers and serially, in the same run, on the same fits.
+
+    python -m bench.sweep [--runs 12] [--seeds 900-901] [--conditions nominal,dropout20] [--policies bayes] [--json]
+
+The grid's fit units are fitted once, here, and handed to every run (scattered to the workers), so the figures
+are the trials' alone. Each run gets a fresh folder and a warm cluster (every worker has run one trial of the grid,
+compiling the filter's kernels). Printed: each run's trials per second, the ratio of 2 workers to 1 (target
+≥ 1.8 on 2 cores), serial against 1 worker (target within 5 %), whether all three ended every trial the same way,
+and the load average. With --json the last line is ``{"trials_per_s": {"1": x, "2": y}, "ratio": y / x,
+"identical": true|false, "serial_trials_per_s": s, "serial_vs_1": s / x, "trials": N, "load_average": [...]}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+
+from services.commands.sweep import seed_range
+from services.experiment import sweep
+
+#: what decides a trial's record, without its timings
+TIMINGS = ("seconds", "decision_ms_mean", "decision_ms_max")
+
+
+def outcomes(folder: Path) -> dict:
+    return {row["key"]: {k: v for k, v in row.items() if k not in TIMINGS} for row in sweep.grid_rows(folder)[2]}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=12, help="trials per cell")
+    parser.add_argument("--seeds", type=seed_range, default=(900, 901))
+    parser.add_argument("--conditions", default="nominal,dropout20")
+    parser.add_argument("--policies", default="bayes")
+    parser.add_argument("--demos", type=int, default=10)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    grid = sweep.Grid(courses=("default",), conditions=tuple(args.conditions.split(",")), seeds=args.seeds,
+                      policies=tuple(args.policies.split(",")), demos=(args.demos,), runs=args.runs)
+    clock = time.monotonic()
+    fits = sweep.fit_units(grid)
+    print(f"{len(fits)} fit unit(s) fitted in {time.monotonic() - clock:.1f} s; {grid.size} trials per run")
+    first = sweep.trial_specs(grid, sweep.course_digests(grid.courses), sweep.code_version())[0]
+    rates, found = {}, {}
+    with tempfile.TemporaryDirectory() as scratch:
+        for name in ("1", "2", "serial"):
+            folder = Path(scratch) / name
+            if name == "serial":
+                sweep.run_trial(first, fits[first.unit])
+                result = sweep.run_sweep(grid, folder, fits=fits)
+            else:
+                with sweep.local_client(int(name)) as client:
+                    client.run(sweep.run_trial, first, fits[first.unit])
+                    result = sweep.run_sweep(grid, folder, client=client, fits=fits)
+            rates[name] = round(result["ran"] / result["seconds"], 3)
+            found[name] = outcomes(folder)
+            print(f"{name} worker(s)" if name != "serial" else "serial", f": {result['ran']} trials in "
+                  f"{result['seconds']} s, {rates[name]} trials/s, load average {os.getloadavg()[0]:.1f}", sep="")
+    identical = found["1"] == found["2"] == found["serial"] and len(found["1"]) == grid.size
+    ratio, serial = rates["2"] / rates["1"], rates["serial"] / rates["1"]
+    load = [round(value, 2) for value in os.getloadavg()]
+    print(f"2 workers / 1 worker: {ratio:.2f}x (target >= 1.8); serial / 1 worker: {serial:.3f} (target within 5 %); "
+          f"identical outcomes: {identical}; load average {load}")
+    if args.json:
+        print(json.dumps({"trials_per_s": {"1": rates["1"], "2": rates["2"]}, "ratio": round(ratio, 3),
+                          "identical": identical, "serial_trials_per_s": rates["serial"],
+                          "serial_vs_1": round(serial, 3), "trials": grid.size, "load_average": load}))
+
+
+if __name__ == "__main__":
+    main()
