@@ -276,6 +276,39 @@ services:
       <<: *alive
       test: ["CMD", "python", "-m", "services.launcher.healthcheck", "policy"]
 
+  # --- profile sweep (docs/sweeps.md): a Dask cluster for `mimic sweep --scheduler tcp://127.0.0.1:8786` and
+  # MIMIC_TRAINER_EXECUTOR=dask://dask-scheduler:8786. Workers run the image's mimic, which must be the sweeping
+  # client's (the sweep checks the code version); Dask's own comms carry no login: the scheduler is published on
+  # the host's loopback only.
+  #   docker compose --profile sweep up --build --scale dask-worker=2
+  dask-scheduler:
+    image: mimic:latest
+    build:
+      context: .
+      dockerfile: deploy/Dockerfile
+    profiles: ["sweep"]
+    restart: unless-stopped
+    command: ["dask", "scheduler", "--host", "0.0.0.0", "--port", "8786", "--no-dashboard"]
+    ports:
+      - "127.0.0.1:8786:8786"
+    healthcheck:
+      <<: *alive
+      test: ["CMD", "python", "-c", "import socket; socket.create_connection(('127.0.0.1', 8786), 5)"]
+
+  dask-worker:
+    image: mimic:latest
+    profiles: ["sweep"]
+    restart: unless-stopped
+    depends_on:
+      - dask-scheduler
+    command: ["dask", "worker", "tcp://dask-scheduler:8786", "--nworkers", "1", "--nthreads", "1", "--no-dashboard"]
+    environment:
+      # as the sweep's local cluster: the statistical profiler slows a trial by half
+      DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED: "False"
+      OMP_NUM_THREADS: "1"
+      OPENBLAS_NUM_THREADS: "1"
+      MKL_NUM_THREADS: "1"
+
 volumes:
   demos:
   models:

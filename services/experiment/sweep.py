@@ -18,7 +18,7 @@ unit takes its result, decoded once per worker process (``_decoded``).
 Each finished trial is written to ``DIR/trials/<key>.json`` (atomically: a file is whole or absent) under a key
 derived from every input that determines it and the code version (``code_version``: the package version and a
 hash of the sources that decide a trial), by this process only: the workers need no access to ``DIR``. A sweep
-run again on the same ``DIR`` runs only the trials without a record. ``DIR/sweep.json`` names the grid, so
+run again on the same ``DIR`` runs only the trials without a record, on the fits kept in ``DIR/fits``. ``DIR/sweep.json`` names the grid, so
 ``summarize(DIR)`` tabulates a finished or running sweep; ``run_sweep`` also writes ``trials.csv`` (one row per
 trial) and ``summary.json`` (the cells, with 95 % Wilson intervals of the failure rate) when it ends.
 """
@@ -39,6 +39,7 @@ from dataclasses import asdict, dataclass
 from importlib import metadata
 from pathlib import Path
 
+import msgpack
 import numpy as np
 from threadpoolctl import threadpool_limits
 
@@ -275,16 +276,43 @@ class TrialStore:
         return json.loads(path.read_text()) if path.is_file() else None
 
 
-def write_atomically(path: Path, text: str) -> None:
-    """Write ``text`` to a temporary file beside ``path``, flush it to disk, then rename it over ``path``: a crash
+def write_atomically(path: Path, data: str | bytes) -> None:
+    """Write ``data`` to a temporary file beside ``path``, flush it to disk, then rename it over ``path``: a crash
     leaves the old file or the new one, never a part."""
     path.parent.mkdir(parents=True, exist_ok=True)
     partial = path.with_name(f".{path.name}.{os.getpid()}.partial")
-    with open(partial, "w") as handle:
-        handle.write(text)
+    with open(partial, "wb" if isinstance(data, bytes) else "w") as handle:
+        handle.write(data)
         handle.flush()
         os.fsync(handle.fileno())
     os.replace(partial, path)
+
+
+class FitStore:
+    """The fit units' results (``fit_unit``) under ``DIR/fits``, one versioned msgpack file each, so a sweep run
+    again refits nothing; a file is named by the unit, the code version and what its starts cover."""
+
+    FORMAT, VERSION = "mimic.sweep-fit", 1
+
+    def __init__(self, folder: Path, grid: Grid, version: str):
+        self.folder, self.grid, self.version = Path(folder) / "fits", grid, version
+
+    def _path(self, unit: tuple) -> Path:
+        name = _digest(repr((unit, self.version, _fit_arguments(unit, self.grid)[2:4])).encode())[:32]
+        return self.folder / f"{name}.msgpack"
+
+    def get(self, unit: tuple) -> dict | None:
+        path = self._path(unit)
+        if not path.is_file():
+            return None
+        fit = msgpack.unpackb(path.read_bytes())
+        if not isinstance(fit, dict) or (fit.pop("format", None), fit.pop("version", None)) != (self.FORMAT,
+                                                                                                  self.VERSION):
+            raise ValueError(f"{path} is no {self.FORMAT} v{self.VERSION} file: delete it to fit its unit again")
+        return fit
+
+    def put(self, unit: tuple, fit: dict) -> None:
+        write_atomically(self._path(unit), msgpack.packb({"format": self.FORMAT, "version": self.VERSION, **fit}))
 
 
 MANIFEST = "sweep.json"
@@ -331,7 +359,8 @@ def run_sweep(grid: Grid, folder: Path, client=None, progress: Progress | None =
     """Run the trials of ``grid`` that ``folder`` holds no record of, store each, then write ``trials.csv`` and
     ``summary.json`` and return the summary (``summarize``) with ``ran`` (trials run now) and ``seconds``.
     ``client``: a ``distributed.Client`` (None: serially, here); ``progress(done, total)`` after each trial;
-    ``fits`` caches ``fit_unit`` results by unit (given ones are scattered, not refitted)."""
+    ``fits`` caches ``fit_unit`` results by unit (given ones are scattered, not refitted), as ``DIR/fits`` does
+    between runs."""
     clock = time.monotonic()
     folder = Path(folder)
     digests, version = course_digests(grid.courses), code_version()
@@ -347,8 +376,12 @@ def run_sweep(grid: Grid, folder: Path, client=None, progress: Progress | None =
     if progress:
         progress(done, total)
     fits = {} if fits is None else fits
+    saved = FitStore(folder, grid, version)
+    for unit in units:
+        if unit not in fits and (fit := saved.get(unit)) is not None:
+            fits[unit] = fit
     try:
-        for row in (_serial(units, grid, fits) if client is None else _on_dask(client, units, grid, fits)):
+        for row in (_serial(units, grid, fits, saved) if client is None else _on_dask(client, units, grid, fits, saved)):
             store.put(row)
             done += 1
             if progress:
@@ -374,18 +407,19 @@ def _fit_arguments(unit: tuple, grid: Grid) -> tuple:
     return course, course_text(course), conditions, grid.runs, demos, seed
 
 
-def _serial(units: dict, grid: Grid, fits: dict) -> Iterator[dict]:
+def _serial(units: dict, grid: Grid, fits: dict, saved: FitStore) -> Iterator[dict]:
     """The trials here, one after the other, on one BLAS and OpenMP thread as a Dask worker runs them (its nanny
     sets ``OMP_NUM_THREADS=1`` and the like): the same arithmetic, so the same fits and outcomes."""
     with threadpool_limits(limits=1):
         for unit, specs in units.items():
             if unit not in fits:
                 fits[unit] = fit_unit(*_fit_arguments(unit, grid))
+                saved.put(unit, fits[unit])
             for spec in specs:
                 yield run_trial(spec, fits[unit])
 
 
-def _on_dask(client, units: dict, grid: Grid, fits: dict) -> Iterator[dict]:
+def _on_dask(client, units: dict, grid: Grid, fits: dict, saved: FitStore) -> Iterator[dict]:
     """Submit one task per fit unit (or scatter its given fit) and one per trial; yield the records as they end.
     A task whose worker dies is run again elsewhere by the scheduler (a lost fit too). Workers must run this
     code (``code_version``): ValueError naming those that do not."""
@@ -397,20 +431,24 @@ def _on_dask(client, units: dict, grid: Grid, fits: dict) -> Iterator[dict]:
     if other:
         raise ValueError(f"the sweep runs mimic {mine} but these workers run other code: {other}")
     run = os.urandom(4).hex()  # task names unique to this call, so a reused client recomputes nothing stale
-    futures = []
+    futures, fitting = [], {}  # trial futures; fit futures by key, with their unit
     for unit, specs in units.items():
         if unit in fits:
             fit = client.scatter(fits[unit], broadcast=True)  # on every worker: one that dies loses no copy
         else:
             fit = client.submit(fit_unit, *_fit_arguments(unit, grid),
                                 key=f"fit-{_digest(repr(unit).encode())[:16]}-{run}")
+            fitting[fit.key] = (fit, unit)
         futures += [client.submit(run_trial, spec, fit, key=f"trial-{spec.key}-{run}") for spec in specs]
     try:
-        for future in as_completed(futures):
+        for future in as_completed(futures + [fit for fit, _ in fitting.values()]):
+            if future.key in fitting:  # kept in DIR/fits for a run after this one
+                saved.put(fitting[future.key][1], future.result())
+                continue
             yield future.result()
             future.release()
     finally:
-        client.cancel(futures)
+        client.cancel(futures + [fit for fit, _ in fitting.values()])
 
 
 # ---------------------------------------------------------------------------------------------------- summaries

@@ -9,7 +9,11 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[2]
 COMPOSE = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
-SERVICES = COMPOSE["services"]
+#: the Dask cluster of the sweep profile (Dask's own commands, no mimic entry point or settings)
+SWEEP_SERVICES = {name: service for name, service in COMPOSE["services"].items()
+                  if "sweep" in service.get("profiles", [])}
+#: the mimic services
+SERVICES = {name: service for name, service in COMPOSE["services"].items() if name not in SWEEP_SERVICES}
 #: what `docker compose up` starts: the services of no profile (the two-hosts profile's need `--profile two-hosts`)
 DEFAULT_SERVICES = {name: service for name, service in SERVICES.items() if not service.get("profiles")}
 SECRETS = COMPOSE["secrets"]

@@ -12,6 +12,9 @@ import time
 import pytest
 
 from services.experiment import sweep
+from services.launcher import free_port, interrupt, spawn
+
+from ._compose import SWEEP_SERVICES
 
 #: one fit unit (dropout20 keeps the nominal demonstrations); 12 trials
 GRID = sweep.Grid(courses=("default",), conditions=("nominal", "dropout20"), seeds=(5,), policies=("bayes", "bc"),
@@ -56,6 +59,29 @@ def test_a_killed_worker_loses_nothing(serial, tmp_path):
         result = sweep.run_sweep(GRID, tmp_path, client=client, progress=kill_one)
         assert killed and killed[0] not in client.run(os.getpid).values()  # the nanny started a new worker
     assert result["ran"] == GRID.size and outcomes(tmp_path) == serial[0]
+
+
+def test_a_cluster_started_as_the_compose_profile_starts_it_runs_the_sweep(serial, tmp_path):
+    """``dask scheduler`` and ``dask worker`` with the compose file's arguments and environment (ports moved to a free
+    one on loopback), and ``mimic sweep --scheduler``."""
+    port = free_port()
+    scheduler = SWEEP_SERVICES["dask-scheduler"]["command"]
+    scheduler = [*scheduler[:scheduler.index("--host")], "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"]
+    worker = [part.replace("tcp://dask-scheduler:8786", f"tcp://127.0.0.1:{port}")
+              for part in SWEEP_SERVICES["dask-worker"]["command"]]
+    env = {**os.environ, **SWEEP_SERVICES["dask-worker"]["environment"]}
+    bin_dir = os.path.dirname(sys.executable)
+    processes = [spawn([os.path.join(bin_dir, scheduler[0]), *scheduler[1:]], stderr=subprocess.DEVNULL)]
+    try:
+        processes += [spawn([os.path.join(bin_dir, worker[0]), *worker[1:]], env=env, stderr=subprocess.DEVNULL)
+                      for _ in range(2)]
+        command = [*_sweep_command(tmp_path), "--scheduler", f"tcp://127.0.0.1:{port}"]
+        command.remove("--workers"), command.remove("2")
+        done = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    finally:
+        interrupt(processes[::-1], grace=10.0)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert outcomes(tmp_path) == serial[0]
 
 
 def _sweep_command(folder) -> list[str]:

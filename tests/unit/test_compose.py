@@ -168,3 +168,16 @@ def test_each_plant_and_teleop_logs_in_as_its_own_robot(made):
         assert read_credentials(Path(path))[0] == f"{role}-{env['MIMIC_ROBOT']}", name
         per_robot += 1
     assert per_robot >= 4  # plant, plant-imitation, teleop, plant-fleet
+
+
+def test_the_sweep_profile_is_a_dask_cluster_of_the_image_on_loopback():
+    from tests.integration._compose import SWEEP_SERVICES
+
+    scheduler, worker = SWEEP_SERVICES["dask-scheduler"], SWEEP_SERVICES["dask-worker"]
+    assert set(SWEEP_SERVICES) == {"dask-scheduler", "dask-worker"}
+    assert scheduler["command"][:2] == ["dask", "scheduler"] and scheduler["ports"] == ["127.0.0.1:8786:8786"]
+    assert worker["command"][:3] == ["dask", "worker", "tcp://dask-scheduler:8786"]
+    assert worker["command"][worker["command"].index("--nthreads") + 1] == "1"
+    assert worker["environment"]["DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED"] == "False"
+    assert {service["image"] for service in SWEEP_SERVICES.values()} == {SERVICES["router"]["image"]}
+    assert all(service["profiles"] == ["sweep"] and "secrets" not in service for service in SWEEP_SERVICES.values())
