@@ -4,6 +4,7 @@ import argparse
 import dataclasses
 import json
 
+import msgpack
 import pytest
 
 from services.commands import sweep as command
@@ -124,6 +125,25 @@ def test_a_sweep_run_again_runs_only_the_missing_trials(serial_sweep):
         assert {k: v for k, v in after[key].items() if k not in ("seconds", "decision_ms_mean", "decision_ms_max")} \
             == {k: v for k, v in before[key].items() if k not in ("seconds", "decision_ms_mean", "decision_ms_max")}
     assert sweep.run_sweep(GRID, folder, fits=fits)["ran"] == 0
+
+
+def test_a_rerun_takes_the_fit_kept_in_the_folder_and_refuses_a_foreign_one(serial_sweep, monkeypatch):
+    folder, _, _ = serial_sweep
+    [kept] = (folder / "fits").glob("*.msgpack")
+    (folder / "trials" / f"{sorted(sweep.TrialStore(folder).keys())[0]}.json").unlink()
+
+    def refuse(*args):
+        raise AssertionError("refitted a unit whose fit is kept")
+
+    monkeypatch.setattr(sweep, "fit_unit", refuse)
+    assert sweep.run_sweep(GRID, folder)["ran"] == 1
+    blob = kept.read_bytes()
+    kept.write_bytes(msgpack.packb({"format": "something else"}))
+    (folder / "trials" / f"{sorted(sweep.TrialStore(folder).keys())[0]}.json").unlink()
+    with pytest.raises(ValueError, match="no mimic.sweep-fit v1 file"):
+        sweep.run_sweep(GRID, folder)
+    kept.write_bytes(blob)
+    assert sweep.run_sweep(GRID, folder)["ran"] == 1
 
 
 def test_summarize_reads_a_running_sweep_and_refuses_a_folder_without_one(serial_sweep, tmp_path):
