@@ -18,9 +18,10 @@ unit takes its result, decoded once per worker process (``_decoded``).
 Each finished trial is written to ``DIR/trials/<key>.json`` (atomically: a file is whole or absent) under a key
 derived from every input that determines it and the code version (``code_version``: the package version and a
 hash of the sources that decide a trial), by this process only: the workers need no access to ``DIR``. A sweep
-run again on the same ``DIR`` runs only the trials without a record, on the fits kept in ``DIR/fits``. ``DIR/sweep.json`` names the grid, so
-``summarize(DIR)`` tabulates a finished or running sweep; ``run_sweep`` also writes ``trials.csv`` (one row per
-trial) and ``summary.json`` (the cells, with 95 % Wilson intervals of the failure rate) when it ends.
+run again on the same ``DIR`` runs only the trials without a record, on the fits kept in ``DIR/fits``.
+``DIR/sweep.json`` names the grid, so ``summarize(DIR)`` tabulates a finished or running sweep; ``run_sweep`` also
+writes ``trials.csv`` (one row per trial) and ``summary.json`` (the cells, with 95 % Wilson intervals of the failure
+rate) when it ends.
 """
 
 from __future__ import annotations
@@ -55,9 +56,10 @@ from shared.messages import OUTCOME_COLUMNS
 
 #: the robots a sweep can run, each with the outcome counted as its failure (an action that went wrong)
 FAILURE_OUTCOME = {"hexapod": "collision"}
-#: the source files, beside ``shared/``, whose change can change a trial's outcome (part of ``code_version``)
+#: the source files under ``services/``, beside all of ``shared/``, whose change can change a trial's outcome
+#: (patterns; part of ``code_version``)
 TRIAL_SOURCES = ("experiment/offline.py", "experiment/stress.py", "experiment/sweep.py", "plant/sim.py",
-                 "policy/policies.py")
+                 "policy/*.py")
 #: the 97.5 % quantile of the standard normal: two-sided 95 % intervals
 Z_95 = 1.959963984540054
 #: the columns of ``trials.csv``, in order
@@ -151,7 +153,8 @@ def code_version() -> str:
     """``<package version>+<hash>``: the hash covers ``shared/`` and ``TRIAL_SOURCES``, the code that decides a
     trial, so a record made by other code is not taken for this code's."""
     root = Path(services.__file__).parent.parent
-    files = sorted(Path(shared.__file__).parent.rglob("*.py")) + [root / "services" / name for name in TRIAL_SOURCES]
+    files = sorted(Path(shared.__file__).parent.rglob("*.py"))
+    files += sorted(path for pattern in TRIAL_SOURCES for path in (root / "services").glob(pattern))
     hasher = hashlib.sha256()
     for path in files:
         hasher.update(path.relative_to(root).as_posix().encode())
