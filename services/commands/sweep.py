@@ -83,7 +83,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--conditions", type=name_list(conditions, "--conditions"), default=conditions,
                         help=f"comma-separated subset of {','.join(conditions)} (default: all)")
     parser.add_argument("--seeds", type=seed_range, default=(0,), help="master seeds, e.g. 900-904 (default: 0)")
-    parser.add_argument("--policies", type=policy_list, default=KINDS, help=f"comma-separated (default: {','.join(KINDS)})")
+    parser.add_argument("--policies", type=policy_list, default=KINDS,
+                        help=f"comma-separated (default: {','.join(KINDS)})")
     parser.add_argument("--demos", type=count_list, default=(10,),
                         help="comma-separated demonstration counts (default: 10; demos3 uses 3)")
     parser.add_argument("--runs", type=positive, default=10, help="trials per cell (default: %(default)s)")

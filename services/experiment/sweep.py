@@ -384,7 +384,8 @@ def run_sweep(grid: Grid, folder: Path, client=None, progress: Progress | None =
         if unit not in fits and (fit := saved.get(unit)) is not None:
             fits[unit] = fit
     try:
-        for row in (_serial(units, grid, fits, saved) if client is None else _on_dask(client, units, grid, fits, saved)):
+        rows = _serial(units, grid, fits, saved) if client is None else _on_dask(client, units, grid, fits, saved)
+        for row in rows:
             store.put(row)
             done += 1
             if progress:
