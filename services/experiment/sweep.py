@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import functools
 import hashlib
 import io
 import json
@@ -149,9 +150,11 @@ def _digest(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
+@functools.cache
 def code_version() -> str:
     """``<package version>+<hash>``: the hash covers ``shared/`` and ``TRIAL_SOURCES``, the code that decides a
-    trial, so a record made by other code is not taken for this code's."""
+    trial, so a record made by other code is not taken for this code's. Read once per process, near the time it
+    imported that code."""
     root = Path(services.__file__).parent.parent
     files = sorted(Path(shared.__file__).parent.rglob("*.py"))
     files += sorted(path for pattern in TRIAL_SOURCES for path in (root / "services").glob(pattern))
