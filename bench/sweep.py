@@ -61,6 +61,13 @@ def main() -> None:
             print(f"{name} worker(s)" if name != "serial" else "serial", f": {result['ran']} trials in "
                   f"{result['seconds']} s, {rates[name]} trials/s, load average {os.getloadavg()[0]:.1f}", sep="")
     identical = found["1"] == found["2"] == found["serial"] and len(found["1"]) == grid.size
+    for name in ("1", "2"):
+        for key, row in found["serial"].items():
+            if found[name].get(key) != row:
+                other = found[name].get(key) or {}
+                print(f"differs with {name} worker(s): {row['condition']} seed {row['seed']} trial {row['trial']}: "
+                      + ", ".join(f"{field} {row[field]} vs {other.get(field)}" for field in row
+                                  if other.get(field) != row[field]))
     ratio, serial = rates["2"] / rates["1"], rates["serial"] / rates["1"]
     load = [round(value, 2) for value in os.getloadavg()]
     print(f"2 workers / 1 worker: {ratio:.2f}x (target >= 1.8); serial / 1 worker: {serial:.3f} (target within 5 %); "

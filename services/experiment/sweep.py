@@ -441,7 +441,8 @@ def _on_dask(client, units: dict, grid: Grid, fits: dict, saved: FitStore) -> It
     futures, fitting = [], {}  # trial futures; fit futures by key, with their unit
     for unit, specs in units.items():
         if unit in fits:
-            fit = client.scatter(fits[unit], broadcast=True)  # on every worker: one that dies loses no copy
+            # in a list: scatter takes a dict for {key: data}; on every worker, so one that dies loses no copy
+            [fit] = client.scatter([fits[unit]], broadcast=True)
         else:
             fit = client.submit(fit_unit, *_fit_arguments(unit, grid),
                                 key=f"fit-{_digest(repr(unit).encode())[:16]}-{run}")

@@ -45,6 +45,19 @@ def test_one_and_two_workers_give_the_trials_of_a_serial_sweep(serial, workers, 
     assert result["ran"] == GRID.size and outcomes(tmp_path) == serial[0]
 
 
+def test_fits_given_for_several_units_reach_each_its_own_trials(tmp_path):
+    grid = sweep.Grid(courses=("default",), conditions=("nominal",), seeds=(5, 6), policies=("bayes",), demos=(3,),
+                      runs=2)
+    fits = sweep.fit_units(grid)
+    sweep.run_sweep(grid, tmp_path / "serial", fits=fits)
+    with sweep.local_client(2) as client:
+        sweep.run_sweep(grid, tmp_path / "dask", client=client, fits=fits)  # scattered, not refitted
+    found = outcomes(tmp_path / "dask")
+    assert found == outcomes(tmp_path / "serial") and len(found) == 4
+    starts = {(row["seed"], row["start_x"]) for row in found.values()}
+    assert len(starts) == 4  # each seed's own starts
+
+
 def test_a_killed_worker_loses_nothing(serial, tmp_path):
     killed = []
     with sweep.local_client(2) as client:
