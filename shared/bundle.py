@@ -16,7 +16,10 @@ disagree with what was fitted. Blob layout::
      "model": HybridModel.to_bytes(),
      "baselines": {"knn": KNNPolicy.to_dict(), "gmm": GMMPolicy.to_dict(), "bc": BCPolicy.to_dict()},
      "lineage": {"demos": [demo id, ...], "parent": model id or None},
-     "coverage": DemonstrationCoverage.to_dict() or None (assembled without one)}
+     "coverage": DemonstrationCoverage.to_dict() or None (assembled without one),
+     "robot": RobotSpec.to_dict()}
+
+Version 2 blobs (before the robot description travelled) have no "robot" section and read as the hexapod's.
 """
 
 from __future__ import annotations
@@ -28,12 +31,14 @@ import msgpack
 
 from shared.baselines import BCPolicy, GMMPolicy, KNNPolicy
 from shared.coverage import DemonstrationCoverage
-from shared.gait import HS, STATE_DIMS, WALK_MODES
 from shared.models import HybridModel, encode_params
+from shared.robot import HEXAPOD, RobotSpec
 from shared.training import build_model
 
 SCHEMA = "mimic.model-bundle"
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
+#: the version before the robot description: its blobs are the hexapod's
+HEXAPOD_ONLY_VERSION = 2
 #: largest bundle written or read. A bundle grows linearly with the demonstrations (every pose is a KNN sample
 #: and, with kernel mode densities, a mode kernel; BC's trees are bounded by its hyper-parameters); this is over
 #: nine times what 200 hexapod demonstrations need
@@ -41,7 +46,7 @@ MAX_BUNDLE_BYTES = 16 * 1024 * 1024
 #: longest id accepted in the lineage
 MAX_ID_CHARS = 256
 
-_SECTIONS = {"schema", "version", "model", "baselines", "lineage", "coverage"}
+_SECTIONS = {"schema", "version", "model", "baselines", "lineage", "coverage", "robot"}
 
 
 def _check_id(value, what: str) -> str:
@@ -72,9 +77,9 @@ class Lineage:
 @dataclass(frozen=True)
 class ModelBundle:
     """A fitted ``HybridModel``, the ``KNNPolicy``, ``GMMPolicy`` and ``BCPolicy`` fitted on the same
-    demonstrations, their lineage, and the demonstrations' coverage (the Bayesian policy's fail-safe; None: a
-    bundle assembled without one, whose policy has only the majority rule); the constructor refuses parts that
-    cannot belong together."""
+    demonstrations, their lineage, the demonstrations' coverage (the Bayesian policy's fail-safe; None: a
+    bundle assembled without one, whose policy has only the majority rule) and the description of the robot they
+    were recorded on (shared/robot.py); the constructor refuses parts that cannot belong together."""
 
     model: HybridModel
     knn: KNNPolicy
@@ -82,14 +87,18 @@ class ModelBundle:
     bc: BCPolicy
     lineage: Lineage
     coverage: DemonstrationCoverage | None = None
+    robot: RobotSpec = HEXAPOD
 
     def __post_init__(self) -> None:
-        model, modes = self.model, set(self.model.modes_.tolist())
-        if model.n_dims_ != STATE_DIMS:
-            raise ValueError(f"the model has {model.n_dims_} state dimensions, the baselines' (x, y, θ) {STATE_DIMS}")
-        if not modes <= set(WALK_MODES):
-            raise ValueError(f"the model knows mode codes {sorted(modes - set(WALK_MODES))} that are no gait "
-                             f"of the hexapod {WALK_MODES}")
+        model, modes, robot = self.model, set(self.model.modes_.tolist()), self.robot
+        if not isinstance(robot, RobotSpec):
+            raise ValueError(f"robot must be a RobotSpec, got {type(robot).__name__}")
+        if model.n_dims_ != robot.n_dims:
+            raise ValueError(f"the model has {model.n_dims_} state dimensions, the {robot.name}'s state "
+                             f"{robot.dim_names} {robot.n_dims}")
+        if not modes <= set(robot.mode_codes):
+            raise ValueError(f"the model knows mode codes {sorted(modes - set(robot.mode_codes))} that are no mode "
+                             f"of the {robot.name} {robot.mode_codes}")
         for name, baseline in (("knn", self.knn), ("gmm", self.gmm), ("bc", self.bc)):
             unknown = sorted(set(baseline.classes_.tolist()) - modes)
             if unknown:
@@ -104,14 +113,14 @@ class ModelBundle:
                              f"{self.knn.n_samples_} (knn), {self.gmm.n_samples_} (gmm) and {self.bc.n_samples_} (bc)")
         if self.coverage is not None and len(self.coverage.poses_) != n_poses:
             raise ValueError(f"the coverage holds {len(self.coverage.poses_)} poses, the model was fitted on {n_poses}")
-        if self.bc.initial_mode != _initial_mode(model):
+        if self.bc.initial_mode != _initial_mode(model, robot):
             raise ValueError(f"the bc baseline starts from mode {self.bc.initial_mode}, the model's robot stands in "
-                             f"{_initial_mode(model)} before its first command")
+                             f"{_initial_mode(model, robot)} before its first command")
 
     @property
     def initial_mode(self) -> int:
-        """The mode the robot stands in before its first command (C[-1]): the model's, else HS (standing high)."""
-        return _initial_mode(self.model)
+        """The mode the robot stands in before its first command (C[-1]): the model's, else the robot's."""
+        return _initial_mode(self.model, self.robot)
 
     @property
     def params(self) -> dict:
@@ -127,6 +136,7 @@ class ModelBundle:
             "baselines": {"knn": self.knn.to_dict(), "gmm": self.gmm.to_dict(), "bc": self.bc.to_dict()},
             "lineage": {"demos": list(self.lineage.demos), "parent": self.lineage.parent},
             "coverage": None if self.coverage is None else self.coverage.to_dict(),
+            "robot": self.robot.to_dict(),
         }, use_bin_type=True)
         if len(blob) > MAX_BUNDLE_BYTES:
             raise ValueError(f"the model bundle is {len(blob)} bytes, over the {MAX_BUNDLE_BYTES}-byte cap")
@@ -135,7 +145,8 @@ class ModelBundle:
     @classmethod
     def from_bytes(cls, blob: bytes, max_bytes: int = MAX_BUNDLE_BYTES) -> ModelBundle:
         """Load and validate a blob from ``to_bytes``: every section, shape, number and mode code; anything
-        malformed, of another schema or version, or over ``max_bytes`` raises ValueError."""
+        malformed, of another schema or version, or over ``max_bytes`` raises ValueError. A version 2 blob (no
+        robot section) is the hexapod's."""
         if not isinstance(blob, (bytes, bytearray, memoryview)):
             raise ValueError(f"model bundle must be bytes, got {type(blob).__name__}")
         if len(blob) > max_bytes:
@@ -146,10 +157,15 @@ class ModelBundle:
             raise ValueError(f"model bundle is not valid msgpack: {error}") from None
         if not isinstance(payload, dict) or payload.get("schema") != SCHEMA:
             raise ValueError(f"not a {SCHEMA} blob")
-        if payload.get("version") != SCHEMA_VERSION:
-            raise ValueError(f"unsupported {SCHEMA} version {payload.get('version')!r}, expected {SCHEMA_VERSION}")
-        if set(payload) != _SECTIONS:
-            raise ValueError(f"model bundle sections are {sorted(payload)}, expected {sorted(_SECTIONS)}")
+        version = payload.get("version")
+        if version not in (SCHEMA_VERSION, HEXAPOD_ONLY_VERSION) or isinstance(version, bool):
+            raise ValueError(f"unsupported {SCHEMA} version {version!r}, expected {SCHEMA_VERSION} (or "
+                             f"{HEXAPOD_ONLY_VERSION}, read as the hexapod's)")
+        sections = _SECTIONS if version == SCHEMA_VERSION else _SECTIONS - {"robot"}
+        if set(payload) != sections:
+            raise ValueError(f"model bundle version {version} sections are {sorted(map(str, payload))}, expected "
+                             f"{sorted(sections)}")
+        robot = _section("robot", RobotSpec.from_dict, payload["robot"]) if version == SCHEMA_VERSION else HEXAPOD
         model = _section("model", lambda raw: HybridModel.from_bytes(raw, max_bytes=max_bytes), payload["model"])
         baselines = payload["baselines"]
         if not isinstance(baselines, dict) or set(baselines) != {"knn", "gmm", "bc"}:
@@ -160,11 +176,11 @@ class ModelBundle:
         lineage = _section("lineage", _lineage, payload["lineage"])
         coverage = None if payload["coverage"] is None else _section("coverage", DemonstrationCoverage.from_dict,
                                                                      payload["coverage"])
-        return cls(model, knn, gmm, bc, lineage, coverage)
+        return cls(model, knn, gmm, bc, lineage, coverage, robot)
 
 
-def _initial_mode(model: HybridModel) -> int:
-    return HS if model.initial_mode is None else int(model.initial_mode)
+def _initial_mode(model: HybridModel, robot: RobotSpec) -> int:
+    return robot.initial_mode if model.initial_mode is None else int(model.initial_mode)
 
 
 def _lineage(raw) -> Lineage:
@@ -189,11 +205,13 @@ def fit_bundle(
     progress: Callable[[int, int], None] | None = None,
     baseline_seed: int = 0,
     stage: Callable[[str], None] | None = None,
+    robot: RobotSpec = HEXAPOD,
 ) -> ModelBundle:
     """Fit the model with ``params`` (``shared.training.resolve_params``) and the baselines on the same
     demonstrations ``pairs`` ``[(Z, C), ...]``, named ``demo_ids`` in the lineage; ``progress(done, total)``
     follows the model's densities, ``stage(name)`` names each part as its fit begins (``FIT_STAGES``: the GMM's
-    takes most of the time), ``baseline_seed`` seeds the GMM and BC."""
+    takes most of the time), ``baseline_seed`` seeds the GMM and BC; ``robot`` is the robot the demonstrations were
+    recorded on."""
     pairs, demo_ids = list(pairs), tuple(demo_ids)
     if len(demo_ids) != len(pairs):
         raise ValueError(f"need one id per demonstration, got {len(demo_ids)} ids for {len(pairs)} demonstrations")
@@ -207,8 +225,8 @@ def fit_bundle(
     tell(FIT_STAGES[3])
     gmm = GMMPolicy(random_state=baseline_seed).fit(pairs)
     tell(FIT_STAGES[4])
-    bc = BCPolicy(initial_mode=_initial_mode(model), random_state=baseline_seed).fit(pairs)
-    return ModelBundle(model, knn, gmm, bc, Lineage(demo_ids, parent), coverage)
+    bc = BCPolicy(initial_mode=_initial_mode(model, robot), random_state=baseline_seed).fit(pairs)
+    return ModelBundle(model, knn, gmm, bc, Lineage(demo_ids, parent), coverage, robot)
 
 
 #: the parts of ``fit_bundle`` in the order it fits them

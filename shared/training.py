@@ -11,7 +11,7 @@ of a preset:
 
 * "paper": the estimator's constructor defaults, i.e. the settings of Virani et al. (2017);
 * "hexapod" (the default): the settings measured best on the hexapod inspection course (README "Hexapod"):
-  per-axis widths (x m, y m, θ rad), ν = 1, the pooled mode rule, a kernel on every decision pose, the robot
+  the robot description's (shared/robot.py ``HEXAPOD``) per-axis widths (x m, y m, θ rad), ν = 1, the pooled mode rule, a kernel on every decision pose, the robot
   standing in HS before its first command, θ periodic on [-π, π), the state model predicting moves from where
   the robot is (``state_moves="displacement"``).
 """
@@ -19,11 +19,10 @@ of a preset:
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Mapping
 
-from shared import gait
 from shared.models import PARAM_NAMES, HybridModel, decode_params, encode_params
+from shared.robot import HEXAPOD as HEXAPOD_ROBOT
 
 PAPER = "paper"
 HEXAPOD = "hexapod"
@@ -34,12 +33,12 @@ _PRESETS = {
     PAPER: encode_params(HybridModel().get_params()),
     HEXAPOD: encode_params({
         **HybridModel().get_params(),
-        "bandwidth": [0.04, 0.04, 0.07],
+        "bandwidth": list(HEXAPOD_ROBOT.bandwidth),
         "nu": 1.0,
         "mode_pooling": 1.0,
         "mode_density": "kernel",
-        "initial_mode": gait.HS,
-        "periodic": {2: (-math.pi, math.pi)},
+        "initial_mode": HEXAPOD_ROBOT.initial_mode,
+        "periodic": HEXAPOD_ROBOT.periodic,
         "state_moves": "displacement",
     }),
 }

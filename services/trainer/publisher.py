@@ -8,7 +8,7 @@
 Every sample and reply carries the model bundle (``ModelBundle.to_bytes()``, shared/bundle.py: the model, its
 baselines and lineage, all a policy needs) in the envelope the trainer signed it in when its fit finished
 (services/security/signing.py; the store checks it on every read and never hands out one that fails), as
-payload, encoding ``application/msgpack;mimic.model-bundle/v2``, and an encoded ``ModelAnnouncement`` (id,
+payload, encoding ``application/msgpack;mimic.model-bundle/v3``, and an encoded ``ModelAnnouncement`` (id,
 created, schema, size of the payload) as attachment. A liveliness token ``mimic/<robot>/alive/trainer`` tells launchers the trainer is up.
 The session is opened in a background thread: the client waits for its router without
 holding up the REST API, and the latest stored model is put once the router is reached.

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 
 from shared.filter import FilterConfig
 from shared.guard import GuardConfig
+from shared.robot import HEXAPOD
 
 
 @dataclass(frozen=True)
@@ -16,7 +17,8 @@ class BayesConfig:
     """Settings of ``BayesPolicy`` (shared/policy/bayes.py).
 
     filter                 -- ``FilterConfig``: every particle-filter setting (shared/filter/config.py)
-    measurement_std        -- per-dimension std of the Gaussian measurement model (hexapod: x m, y m, θ rad)
+    measurement_std        -- per-dimension std of the Gaussian measurement model (default: the hexapod
+                              description's, x m, y m, θ rad)
     outlier_weight         -- the measurement model's share of outliers
     coverage_help          -- call for help when the robot leaves what the demonstrations cover (shared/coverage.py)
     coverage_scale_guarded -- with the step guard on, the coverage rule calls for help only this many times
@@ -28,7 +30,7 @@ class BayesConfig:
     """
 
     filter: FilterConfig = field(default_factory=FilterConfig)
-    measurement_std: tuple[float, ...] = (0.01, 0.01, 0.02)
+    measurement_std: tuple[float, ...] = HEXAPOD.measurement_std
     outlier_weight: float = 0.0
     coverage_help: bool = True
     coverage_scale_guarded: float = 1.5

@@ -118,7 +118,7 @@ def test_blob_is_the_bundle_and_matches_a_local_fit(trained, recorded, client):
     assert response.headers["content-type"] == "application/msgpack"
     record = client.get(f"/v1/models/{model_id}").json()
     served = ModelBundle.from_bytes(response.content)
-    assert len(response.content) == record["blob_bytes"] and record["schema_name"] == "mimic.model-bundle/v2"
+    assert len(response.content) == record["blob_bytes"] and record["schema_name"] == "mimic.model-bundle/v3"
     assert served.params == record["params"] and served.lineage.demos == tuple(good)
 
     by_id = {recording.id: recording.demonstration for recording in list_recordings(data_dir)}
@@ -380,7 +380,7 @@ def test_model_reaches_zenoh_subscribers_and_late_queriers(stack, bus, tmp_path)
     blob = replies[0].payload.to_bytes()
     assert announced.size == len(blob) and blob == httpx.get(f"{base}/v1/models/{first['model_id']}/blob").content
     assert ModelBundle.from_bytes(blob).model.modes_.tolist() == sorted(set(ROUTE))
-    assert str(replies[0].encoding) == "application/msgpack;mimic.model-bundle/v2"
+    assert str(replies[0].encoding) == "application/msgpack;mimic.model-bundle/v3"
 
     # a live subscriber gets the next model as soon as it is stored
     samples = bus.declare_subscriber(keys.MODELS_PATTERN, zenoh.handlers.FifoChannel(16))

@@ -12,6 +12,7 @@ from shared import training
 from shared.baselines import BCPolicy, KNNPolicy
 from shared.bundle import MAX_BUNDLE_BYTES, SCHEMA, Lineage, ModelBundle, fit_bundle
 from shared.gait import HS, LS
+from shared.robot import HEXAPOD, PIPE
 
 IDS = ("demo-a", "demo-b", "demo-c")
 
@@ -89,9 +90,14 @@ def _nan_weights(model):
     "edit, message",
     [
         (lambda p: p.update(schema="mimic.hybrid-model"), f"not a {SCHEMA} blob"),
-        (lambda p: p.update(version=1), f"unsupported {SCHEMA} version 1, expected 2"),
+        (lambda p: p.update(version=1), f"unsupported {SCHEMA} version 1, expected 3"),
         (lambda p: p.update(extra=1), "sections are"),
         (lambda p: p.pop("lineage"), "sections are"),
+        (lambda p: p.pop("robot"), "version 3 sections are"),
+        (lambda p: p["robot"].update(name=""), "section 'robot': the robot's name must be printable text"),
+        (lambda p: p["robot"]["modes"].pop(), r"mode codes \[6\] that are no mode of the hexapod"),
+        (lambda p: [p["robot"][key].pop() for key in ("dims", "bandwidth", "measurement_std")],
+         "the model has 3 state dimensions, the hexapod's state"),
         (lambda p: p.update(model=b"\x00\x01"), "section 'model'"),
         (_in_model(_nan_weights), "section 'model': array contains NaN"),
         (_in_model(lambda m: m.update(modes=[1, 2.5])), "section 'model': modes must be an integer mode code"),
@@ -152,5 +158,25 @@ def test_a_model_of_mode_codes_that_are_no_gait_is_refused(pairs):
     relabelled = [(Z, np.where(C == LS, 9, C)) for Z, C in pairs]  # a forged or foreign model: mode 9
     model = training.build_model(training.resolve_params()).fit(relabelled)
     good = fit_bundle(pairs, training.resolve_params(), IDS)
-    with pytest.raises(ValueError, match=r"mode codes \[9\] that are no gait"):
+    with pytest.raises(ValueError, match=r"mode codes \[9\] that are no mode of the hexapod"):
         ModelBundle(model, good.knn, good.gmm, good.bc, good.lineage, good.coverage)
+
+
+def test_the_bundle_names_its_robot_and_a_version_2_blob_reads_as_the_hexapods(bundle):
+    """A bundle carries the robot description it was fitted for; a blob written before it did (version 2, no
+    robot section) is the hexapod's, the only robot there was."""
+    assert ModelBundle.from_bytes(bundle.to_bytes()).robot == bundle.robot == HEXAPOD
+
+    def as_version_2(payload):
+        payload.pop("robot")
+        payload["version"] = 2
+
+    old = ModelBundle.from_bytes(_tampered(bundle.to_bytes(), as_version_2))
+    assert old.robot == HEXAPOD and old.params == bundle.params and old.to_bytes() == bundle.to_bytes()
+    with pytest.raises(ValueError, match="version 2 sections are"):  # a v2 blob has no robot section
+        ModelBundle.from_bytes(_tampered(bundle.to_bytes(), lambda p: p.update(version=2)))
+
+
+def test_a_bundle_for_another_robot_must_match_its_model(bundle):
+    with pytest.raises(ValueError, match=r"the model has 3 state dimensions, the pipe's state \('x',\) 1"):
+        ModelBundle(bundle.model, bundle.knn, bundle.gmm, bundle.bc, bundle.lineage, bundle.coverage, PIPE)

@@ -116,7 +116,7 @@ def test_the_blob_and_the_record_hold_the_same_parameters(monkeypatch):
     hyper = msgpack.unpackb(msgpack.unpackb(result.blob)["model"])["hyper"]
     assert hyper == result.params == record.params.model_dump() == expected
     assert record.preset == "hexapod" and record.demos == list(recordings)
-    assert record.schema_name == "mimic.model-bundle/v2" and record.blob_bytes == len(result.blob)
+    assert record.schema_name == "mimic.model-bundle/v3" and record.blob_bytes == len(result.blob)
 
 
 class _Writes(dict):
