@@ -48,6 +48,7 @@ from mcap.writer import CompressionType, Writer
 from services import foxglove
 from services.courses import shipped_course
 from shared import demos, messages
+from shared.robot import HEXAPOD, RobotSpec
 
 COMPLETE_SUFFIX = ".mcap"
 INCOMPLETE_SUFFIX = ".incomplete.mcap"
@@ -62,6 +63,9 @@ foxglove_topic = foxglove.topic
 DECODERS = {"json": messages.from_json, "msgpack": messages.decode}
 #: the reset event's entries that name the plant's conditions (services.plant.sim.PlantConditions.metadata)
 CONDITION_PREFIX = "condition_"
+#: the metadata entry holding the robot's description (``RobotSpec.to_dict`` as JSON text, from the reset event);
+#: a file without it was written before descriptions travelled, by the hexapod's plant
+ROBOT_SPEC_KEY = "robot_spec"
 
 
 class _FlushingStream:
@@ -110,6 +114,8 @@ class EpisodeWriter:
         }
         self.metadata.update({key: _metadata_text(value) for key, value in reset.detail.items()
                               if key.startswith(CONDITION_PREFIX) or key == "supervised"})
+        if reset.robot_spec is not None:
+            self.metadata[ROBOT_SPEC_KEY] = json.dumps(reset.robot_spec, separators=(",", ":"))
         self._file = open(self.path, "wb")
         self._writer = Writer(_FlushingStream(self._file), chunk_size=chunk_size, compression=CompressionType.NONE)
         self._writer.start(profile="mimic", library="mimic-logger")
@@ -212,6 +218,8 @@ class Recording:
     takeover_seq: int | None = None
     #: the model the policy ran (its beliefs name it); "" when no policy drove
     model_id: str = ""
+    #: the robot the episode ran (the metadata's description; a file written without one is the hexapod's)
+    robot_spec: RobotSpec = HEXAPOD
 
     @property
     def id(self) -> str:
@@ -235,6 +243,7 @@ class Recording:
     @property
     def outcome(self) -> str:
         return self.metadata.get("outcome", "incomplete")
+
 
     @property
     def steps(self) -> int:
@@ -308,6 +317,12 @@ def read_recording(path: str | Path) -> Recording:
             problem = f"a recorded message is invalid: {error}"
         except (ValueError, OverflowError, MemoryError) as error:  # corrupt record fields inside a chunk
             problem = f"unreadable record: {type(error).__name__}: {error}"
+    robot_spec = HEXAPOD
+    if problem is None and ROBOT_SPEC_KEY in metadata:
+        try:
+            robot_spec = RobotSpec.from_dict(json.loads(metadata[ROBOT_SPEC_KEY]))
+        except ValueError as error:  # json's errors are ValueErrors too
+            problem = f"the recorded robot description is invalid: {error}"
     demonstration = None
     if problem is None:
         try:
@@ -323,7 +338,7 @@ def read_recording(path: str | Path) -> Recording:
         except ValueError as error:
             problem = str(error)
             demonstration = None
-    return Recording(path, metadata, demonstration, counts, truncated, problem, takeover_seq, model_id)
+    return Recording(path, metadata, demonstration, counts, truncated, problem, takeover_seq, model_id, robot_spec)
 
 
 def _shipped_bounds(course: str) -> tuple[float, float, float, float] | None:

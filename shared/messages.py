@@ -34,6 +34,7 @@ import numpy as np
 
 from shared.gait import HEIGHTS, MODE_NAMES
 from shared.keys import ID_PATTERN, robot_of, validate_id, validate_robot
+from shared.robot import RobotSpec
 
 #: bytes; a bus message is a few hundred bytes, anything near this is hostile
 MAX_MESSAGE_BYTES = 64 * 1024
@@ -159,6 +160,14 @@ def _detail(name: str, value: Any) -> dict[str, Any]:
     return clean
 
 
+def _robot_spec(name: str, value: Any) -> dict[str, Any]:
+    """A robot description's map, checked and made canonical by ``RobotSpec.from_dict``."""
+    try:
+        return RobotSpec.from_dict(value).to_dict()
+    except (ValueError, TypeError) as error:
+        raise MessageError(f"{name}: {error}") from None
+
+
 def _plain(name: str, value: Any, depth: int = 0) -> Any:
     """Nested maps (text keys) and lists of text, finite numbers and booleans, at most ``MAX_PLAIN_DEPTH`` deep."""
     if depth > MAX_PLAIN_DEPTH:
@@ -265,7 +274,9 @@ class ModeCommand:
 
 @dataclass(frozen=True)
 class Event:
-    """Something the plant reports about ``episode``: its start (``reset``), its end, or a watchdog stop."""
+    """Something the plant reports about ``episode``: its start (``reset``), its end, or a watchdog stop. A reset
+    event names the robot the episode runs (``robot_spec``, ``RobotSpec.to_dict``'s form, shared/robot.py); other
+    events, and reset events of version 2, carry None (version 2: the hexapod)."""
 
     robot: str
     episode: str
@@ -273,6 +284,7 @@ class Event:
     stamp: float
     kind: str
     detail: dict[str, Any] = dataclasses.field(default_factory=dict)
+    robot_spec: dict[str, Any] | None = None
 
     def validated(self) -> Event:
         return Event(
@@ -282,6 +294,7 @@ class Event:
             stamp=_float("stamp", self.stamp, low=0.0),
             kind=_text("kind", self.kind, choices=EVENT_KINDS),
             detail=_detail("detail", self.detail),
+            robot_spec=None if self.robot_spec is None else _robot_spec("robot_spec", self.robot_spec),
         )
 
 
@@ -416,11 +429,12 @@ SCHEMAS: dict[str, type] = {
     for cls in (Pose, ModeCommand, Event, ResetRequest, ResetReply, Belief, ModelAnnouncement, CourseMap)
 }
 #: wire version of every schema; bump one when its fields change
-VERSIONS: dict[str, int] = {name: 1 for name in SCHEMAS} | {"Pose": 2, "ModeCommand": 2, "Event": 2, "Belief": 4,
+VERSIONS: dict[str, int] = {name: 1 for name in SCHEMAS} | {"Pose": 2, "ModeCommand": 2, "Event": 3, "Belief": 4,
                                                              "ResetReply": 2, "ResetRequest": 2}
 #: older versions still read (recordings outlive the code that wrote them): the fields they lack, with the value
 #: they mean
-OLDER_VERSIONS: dict[tuple[str, int], dict[str, Any]] = {("Belief", 3): {"particles": []}}
+OLDER_VERSIONS: dict[tuple[str, int], dict[str, Any]] = {("Belief", 3): {"particles": []},
+                                                          ("Event", 2): {"robot_spec": None}}
 
 Message = TypeVar("Message")
 
@@ -558,7 +572,9 @@ def from_json(text: str | bytes, expected_type: type[Message]) -> Message:
 
 def _wire_of_json(name: str, wire: dict[str, Any]) -> dict[str, Any]:
     """The wire map of a JSON form (``_json_form`` undone); what it cannot undo is left for validation to refuse."""
-    wire = {**dict.fromkeys(JSON_OMITTED_WHEN_NONE.get(name, ())), **wire}
+    version = wire.get(_VERSION_FIELD)
+    lacking = OLDER_VERSIONS.get((name, version), {}) if isinstance(version, int) else {}  # fields of later versions
+    wire = {**dict.fromkeys(f for f in JSON_OMITTED_WHEN_NONE.get(name, ()) if f not in lacking), **wire}
     if name == "Belief":
         if isinstance(wire.get("mode_probabilities"), dict):
             wire["mode_probabilities"] = {_mode_key(key): p for key, p in wire["mode_probabilities"].items()}
@@ -603,6 +619,7 @@ def encoding_of(message_type: type) -> str:
 
 #: fields a message's JSON form leaves out when they are None (the msgpack wire map holds them as nil)
 JSON_OMITTED_WHEN_NONE: dict[str, tuple[str, ...]] = {"Pose": ("x", "y", "theta", "measured_seq"),
+                                                      "Event": ("robot_spec",),
                                                       "ResetRequest": ("start", "seed"), "ResetReply": ("seed",)}
 #: the keys of one particle in the JSON form
 _POINT_KEYS = ("x", "y", "theta")
@@ -652,6 +669,8 @@ _PROPERTIES: dict[str, dict[str, Any]] = {
             "maxProperties": MAX_DETAIL_ITEMS,
             "additionalProperties": {"type": ["null", "boolean", "integer", "number", "string"]},
         },
+        "robot_spec": {"type": "object", "properties": {},
+                       "description": "a reset event's robot: shared.robot.RobotSpec.to_dict (absent on other events)"},
     },
     "ResetRequest": {
         "course": _STR,

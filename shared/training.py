@@ -23,6 +23,7 @@ from collections.abc import Mapping
 
 from shared.models import PARAM_NAMES, HybridModel, decode_params, encode_params
 from shared.robot import HEXAPOD as HEXAPOD_ROBOT
+from shared.robot import RobotSpec
 
 PAPER = "paper"
 HEXAPOD = "hexapod"
@@ -44,27 +45,46 @@ _PRESETS = {
 }
 
 
-def preset_params(name: str) -> dict:
-    """The parameters of preset ``name`` (a fresh copy)."""
+#: the parameters of the "hexapod" preset that describe the robot rather than the method: a robot description
+#: (shared/robot.py) gives its own
+ROBOT_PARAMS = ("bandwidth", "periodic", "initial_mode")
+
+
+def preset_params(name: str, robot: RobotSpec = HEXAPOD_ROBOT) -> dict:
+    """The parameters of preset ``name`` (a fresh copy); the "hexapod" preset takes ``robot``'s kernel widths,
+    periodic dimensions and initial mode (``ROBOT_PARAMS``), which for the hexapod are its own."""
     if name not in _PRESETS:
         raise ValueError(f"unknown training preset {name!r}; expected one of {PRESET_NAMES}")
-    return copy.deepcopy(_PRESETS[name])
+    params = copy.deepcopy(_PRESETS[name])
+    if name == HEXAPOD and robot != HEXAPOD_ROBOT:
+        params.update(encode_params({**decode_params(params), "bandwidth": list(robot.bandwidth),
+                                     "periodic": robot.periodic, "initial_mode": robot.initial_mode}))
+    return params
 
 
-def resolve_params(overrides: Mapping | None = None, preset: str | None = None) -> dict:
-    """The model's parameters for a training request: preset ``preset`` (default ``DEFAULT_PRESET``) with
-    ``overrides`` (parameter name -> value, in the encoded form) on top, validated and canonical.
+def resolve_params(overrides: Mapping | None = None, preset: str | None = None,
+                   robot: RobotSpec = HEXAPOD_ROBOT) -> dict:
+    """The model's parameters for a training request on ``robot``: preset ``preset`` (default ``DEFAULT_PRESET``)
+    with ``overrides`` (parameter name -> value, in the encoded form) on top, validated and canonical.
 
     ValueError names an unknown key, or the parameter whose value is wrong and what it must be.
     """
-    base = preset_params(DEFAULT_PRESET if preset is None else preset)
+    base = preset_params(DEFAULT_PRESET if preset is None else preset, robot)
     overrides = {} if overrides is None else overrides
     if not isinstance(overrides, Mapping):
         raise ValueError(f"training overrides must be a mapping of parameter names to values, got {overrides!r}")
     unknown = sorted(map(str, set(overrides) - set(PARAM_NAMES)))
     if unknown:
         raise ValueError(f"unknown training parameter(s) {unknown}; expected some of {list(PARAM_NAMES)}")
-    return encode_params(decode_params({**base, **overrides}))
+    params = encode_params(decode_params({**base, **overrides}))
+    widths = params["bandwidth"]
+    if isinstance(widths, list) and len(widths) != robot.n_dims:
+        raise ValueError(f"bandwidth has {len(widths)} widths; the {robot.name}'s state has {robot.n_dims} "
+                         f"dimensions {robot.dim_names}")
+    beyond = sorted(item["dim"] for item in params["periodic"] if item["dim"] >= robot.n_dims)
+    if beyond:
+        raise ValueError(f"periodic dimension(s) {beyond} beyond the {robot.name}'s state {robot.dim_names}")
+    return params
 
 
 def build_model(params: Mapping) -> HybridModel:

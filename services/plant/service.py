@@ -52,6 +52,7 @@ from services.courses import default_names, shipped_courses
 from services.plant.sim import HexapodSim, PlantConditions
 from services.zenoh_util import Inbox, RejectCounter, declare_stats, message_publisher
 from shared import gait, keys, messages
+from shared.robot import HEXAPOD
 
 
 class Plant:
@@ -102,9 +103,9 @@ class Plant:
         return messages.Pose(self.robot, self.episode, seq, time.time(), x, y, theta, info["measured_seq"],
                              info["height"], mode, source)
 
-    def event(self, kind: str, **detail) -> messages.Event:
+    def event(self, kind: str, robot_spec: dict | None = None, **detail) -> messages.Event:
         self.event_seq += 1
-        return messages.Event(self.robot, self.episode, self.event_seq, time.time(), kind, detail)
+        return messages.Event(self.robot, self.episode, self.event_seq, time.time(), kind, detail, robot_spec)
 
     @staticmethod
     def _true_pose_detail(info: dict) -> dict:
@@ -133,7 +134,7 @@ class Plant:
         self.active = True
         self.driver = "policy" if request.supervised else None
         self.wait_for_command()
-        event = self.event("reset", course=request.course, seed=request.seed, height=info["height"],
+        event = self.event("reset", robot_spec=HEXAPOD.to_dict(), course=request.course, seed=request.seed, height=info["height"],
                            supervised=request.supervised, **self._true_pose_detail(info),
                            **self.conditions.metadata())
         self.reset_event = event

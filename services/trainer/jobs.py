@@ -44,6 +44,7 @@ from services.trainer.schemas import (
 )
 from shared import bundle
 from shared.demos import INTERVENTION
+from shared.robot import HEXAPOD, RobotSpec
 
 log = logging.getLogger("mimic.trainer")
 
@@ -64,6 +65,8 @@ class FitResult:
     fit_seconds: float
     #: the ids among the recordings that are interventions (their operator segments were learned)
     interventions: list[str] = field(default_factory=list)
+    #: the description of the robot the model is for (``RobotSpec.to_dict``)
+    robot_spec: dict = field(default_factory=HEXAPOD.to_dict)
 
 
 def fit_model_bundle(job_id: str, demos: list[tuple[str, str]], params: dict, progress: Mapping,
@@ -84,13 +87,17 @@ def fit_model_bundle(job_id: str, demos: list[tuple[str, str]], params: dict, pr
         progress[job_id] = (started, state["done"], state["total"], state["stage"])
 
     report()
-    pairs, interventions = [], []
+    pairs, interventions, robot = [], [], None
     for read, (demo_id, path) in enumerate(demos, 1):
         recording = read_recording(path)
         if recording.demonstration is None:
             raise ValueError(f"demonstration {recording.id} is unreadable: {recording.problem}")
         if recording.training is None:
             raise ValueError(f"{recording.id} is a policy trial: the operator drove no step of it")
+        if robot is not None and recording.robot_spec != robot:
+            raise ValueError(f"{recording.id} is of robot {recording.robot_spec.name!r}, the demonstrations before it "
+                             f"of {robot.name!r}: a model learns one robot")
+        robot = recording.robot_spec
         pairs.append((recording.training.Z, recording.training.C))
         if recording.kind == INTERVENTION:
             interventions.append(demo_id)
@@ -100,6 +107,7 @@ def fit_model_bundle(job_id: str, demos: list[tuple[str, str]], params: dict, pr
         pairs, params, [demo_id for demo_id, _ in demos], parent,
         progress=lambda done, total: report(done=done, total=total),
         stage=lambda name: report(stage=name, **({"done": 0, "total": 0} if name == bundle.FIT_STAGES[0] else {})),
+        robot=robot,
     )
     return FitResult(
         blob=fitted.to_bytes(),
@@ -109,6 +117,7 @@ def fit_model_bundle(job_id: str, demos: list[tuple[str, str]], params: dict, pr
         n_dims=int(fitted.model.n_dims_),
         fit_seconds=time.perf_counter() - clock,
         interventions=interventions,
+        robot_spec=fitted.robot.to_dict(),
     )
 
 
@@ -119,8 +128,10 @@ class Job:
     params: dict
     demo_ids: list[str]
     demo_paths: list[str]
-    #: the course of the demonstrations, the robots they are of, and the duplicates left out (id -> why)
+    #: the course of the demonstrations, their robot description's name, the robots they are of, and the
+    #: duplicates left out (id -> why)
     course: str = ""
+    robot_spec: str = HEXAPOD.name
     robots: list[str] = field(default_factory=list)
     dropped: dict[str, str] = field(default_factory=dict)
     created: float = field(default_factory=time.time)
@@ -191,11 +202,14 @@ class JobManager:
 
     # ------------------------------------------------------------------ submission
     def submit(self, request: TrainingJobCreate, demos: list[tuple[str, Path]], course: str = "",
-               robots: list[str] | None = None, dropped: dict[str, str] | None = None) -> Job:
+               robots: list[str] | None = None, dropped: dict[str, str] | None = None,
+               robot: RobotSpec = HEXAPOD) -> Job:
+        """Queue a fit of ``demos`` (of ``robot``); ValueError when the request's parameters do not fit the robot."""
         job = Job(
             id=secrets.token_hex(8),
             request=request,
-            params=request.params(),
+            params=request.params(robot),
+            robot_spec=robot.name,
             demo_ids=[demo_id for demo_id, _ in demos],
             demo_paths=[str(path) for _, path in demos],
             course=course,
@@ -292,6 +306,7 @@ class JobManager:
             error=job.error,
             demos=job.demo_ids,
             course=job.course,
+            robot_spec=job.robot_spec,
             dropped=job.dropped,
             request=job.request,
         )
@@ -339,6 +354,7 @@ def model_record(job: Job, result: FitResult, model_id: str) -> ModelPublic:
         demos=job.demo_ids,
         course=job.course,
         robots=job.robots,
+        robot_spec=result.robot_spec,
         dropped=job.dropped,
         interventions=result.interventions,
         parent=job.request.parent,

@@ -10,15 +10,15 @@ from pydantic import BaseModel, ConfigDict, Field, StringConstraints, field_vali
 
 from shared import training
 from shared.density import SOLVERS
-from shared.gait import STATE_DIMS, WALK_MODES
 from shared.keys import ID_PATTERN
 from shared.models import MODE_DENSITIES, STATE_MOVES
+from shared.robot import HEXAPOD, MAX_DIMS, SHIPPED, spec_named
 
 ResourceId = Annotated[str, StringConstraints(pattern=ID_PATTERN)]
 #: kernel width in metres / radians: anything above MAX_BANDWIDTH is wider than any course or than 2π
 MAX_BANDWIDTH = 100.0
 Bandwidth = Annotated[float, Field(gt=0, le=MAX_BANDWIDTH, allow_inf_nan=False)]
-Bandwidths = Bandwidth | Annotated[list[Bandwidth], Field(min_length=STATE_DIMS, max_length=STATE_DIMS)] | Literal["cv"]
+Bandwidths = Bandwidth | Annotated[list[Bandwidth], Field(min_length=1, max_length=MAX_DIMS)] | Literal["cv"]
 Coordinate = Annotated[float, Field(ge=-1e6, le=1e6, allow_inf_nan=False)]
 
 
@@ -31,7 +31,8 @@ class PeriodicDim(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    dim: int = Field(ge=0, lt=STATE_DIMS, description="state dimension: 0=x, 1=y, 2=θ")
+    dim: int = Field(ge=0, lt=MAX_DIMS, description="state dimension, in the robot description's order (the "
+                     "hexapod: 0=x, 1=y, 2=θ)")
     low: Coordinate
     high: Coordinate
 
@@ -67,14 +68,21 @@ class TrainingJobCreate(BaseModel):
         "/v1/demos lists it); default: the course of the newest usable demonstration. A model learns one course: "
         "demonstrations of several are refused",
     )
+    robot_spec: Annotated[str, StringConstraints(min_length=1, max_length=64)] | None = Field(
+        None, description="the robot whose demonstrations to fit, by its description's name (GET /v1/demos lists "
+        f"each one's robot_spec; shipped: {sorted(SHIPPED)}); default: the robot of the newest usable "
+        "demonstration. A model learns one robot: demonstrations of several are refused",
+    )
     preset: Literal[training.PRESET_NAMES] = Field(  # type: ignore[valid-type]
         training.DEFAULT_PRESET,
         description="the hyper-parameters the fields below override: 'hexapod' (measured best on the hexapod "
-        "course) or 'paper' (the paper's settings). "
+        "course; on another robot, with its description's kernel widths, periodic dimensions and initial mode) or "
+        "'paper' (the paper's settings). "
         + "; ".join(f"{name}: {json.dumps(training.preset_params(name))}" for name in training.PRESET_NAMES),
     )
     bandwidth: Bandwidths | None = Field(
-        None, description="kernel standard deviation (m, m, rad): one number, one per (x, y, θ), or 'cv'"
+        None, description="kernel standard deviation: one number, one per state dimension (the hexapod: m, m, rad "
+        "for x, y, θ), or 'cv'"
     )
     nu: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] | None = Field(
         None, description="weight ν of the LP's error margin σ"
@@ -88,12 +96,12 @@ class TrainingJobCreate(BaseModel):
     )
     solver: Literal[SOLVERS] | None = Field(None, description="LP solver")  # type: ignore[valid-type]
     periodic: list[PeriodicDim] | None = Field(
-        None, max_length=STATE_DIMS, description="periodic state dimensions; [] for none"
+        None, max_length=MAX_DIMS, description="periodic state dimensions; [] for none"
     )
-    initial_mode: Literal[WALK_MODES] | None = Field(  # type: ignore[valid-type]
+    initial_mode: Annotated[int, Field(ge=-2**31, lt=2**31)] | None = Field(
         None,
-        description="mode the robot is in before each demonstration's first command (e.g. 1 = HS at rest); "
-        "adds that first decision to the mode model",
+        description="mode the robot is in before each demonstration's first command (one of its modes, e.g. the "
+        "hexapod's 1 = HS at rest); adds that first decision to the mode model",
     )
     state_moves: Literal[STATE_MOVES] | None = Field(  # type: ignore[valid-type]
         None, description="how the state model predicts: 'absolute' (the paper: the demonstrated end poses) or "
@@ -109,16 +117,20 @@ class TrainingJobCreate(BaseModel):
 
     @model_validator(mode="after")
     def _resolvable(self) -> TrainingJobCreate:
-        self.params()  # the combination must make a model (a dimension named once, no width beyond its period)
+        # the combination must make a model (a dimension named once, no width beyond its period); a robot that is
+        # not shipped is known only from its demonstrations, when the job is submitted
+        if self.robot_spec is None or self.robot_spec in SHIPPED:
+            self.params(HEXAPOD if self.robot_spec is None else spec_named(self.robot_spec))
         return self
 
     def overrides(self) -> dict:
         """The hyper-parameters this request sets (encoded as ``shared.training`` takes them)."""
-        return self.model_dump(mode="json", exclude={"demos", "preset", "parent", "course"}, exclude_none=True)
+        return self.model_dump(mode="json", exclude={"demos", "preset", "parent", "course", "robot_spec"},
+                               exclude_none=True)
 
-    def params(self) -> dict:
-        """The model's parameters: the preset with this request's overrides."""
-        return training.resolve_params(self.overrides(), preset=self.preset)
+    def params(self, robot=HEXAPOD) -> dict:
+        """The model's parameters on ``robot`` (a ``RobotSpec``): the preset with this request's overrides."""
+        return training.resolve_params(self.overrides(), preset=self.preset, robot=robot)
 
 
 class JobStatus(str, Enum):
@@ -149,6 +161,7 @@ class TrainingJobPublic(BaseModel):
     error: str | None = Field(None, description="why the job failed")
     demos: list[str] = Field(description="demonstrations the job fits")
     course: str = Field(description="the course of those demonstrations")
+    robot_spec: str = Field("hexapod", description="the robot of those demonstrations (its description's name)")
     dropped: dict[str, str] = Field(
         default_factory=dict, description="demonstration id -> why the job left it out: a duplicate of one it fits "
         "(the same training sequence, or the same course and seed)")
@@ -195,6 +208,8 @@ class ModelPublic(BaseModel):
     course: str = Field("", description="the course of those recordings ('' for a model recorded before courses "
                         "were named)")
     robots: list[str] = Field(default_factory=list, description="the robots those recordings are of")
+    robot_spec: dict = Field(default_factory=HEXAPOD.to_dict, description="the description of the robot the model "
+                             "is for (shared/robot.py RobotSpec.to_dict; a model recorded before it: the hexapod's)")
     dropped: dict[str, str] = Field(default_factory=dict, description="recordings the job left out as duplicates, "
                                     "and why")
     interventions: list[str] = Field(description="those of ``demos`` that are interventions (takeovers)")
@@ -204,7 +219,7 @@ class ModelPublic(BaseModel):
     n_demonstrations: int
     n_observations: int
     n_dims: int
-    modes: list[int] = Field(description="mode codes the model knows (the gait codes present in the demos)")
+    modes: list[int] = Field(description="mode codes the model knows (the robot's modes present in the demos)")
     bandwidth_state: list[float] = Field(description="kernel widths of the state densities (x', x) as fitted")
     bandwidth_mode: list[float] = Field(description="kernel widths of the mode densities as fitted")
     fit_seconds: float = Field(description="wall time of the whole fit (model and baselines)")
@@ -234,6 +249,8 @@ class ModelsPublic(BaseModel):
 class DemoPublic(BaseModel):
     id: str
     robot: str
+    robot_spec: str = Field("hexapod", description="the name of the robot description the plant recorded it with "
+                            "(a recording without one: the hexapod)")
     episode: str = Field(description="the plant's episode id")
     course: str
     seed: int | None = Field(description="the plant's seed of the episode")
@@ -246,7 +263,7 @@ class DemoPublic(BaseModel):
     operator_steps: int = Field(description="steps the operator commanded")
     takeover_seq: int | None = Field(description="an intervention's takeover pose")
     model_id: str = Field(description="the model the policy ran, '' when no policy drove")
-    start: list[float] | None = Field(description="the first pose (x, y, θ), if any was recorded")
+    start: list[float] | None = Field(description="the first pose (the hexapod: x, y, θ), if any was recorded")
     digest: str | None = Field(None, description="fingerprint of its training sequence (shared/demos.py "
                                "training_digest): equal for recordings that teach the same; None if unreadable")
     usable: bool = Field(description="a training job may use it (complete, reached the goal, an operator drove "

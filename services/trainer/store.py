@@ -250,6 +250,7 @@ class DemoCatalog:
         return DemoPublic(
             id=recording.id,
             robot=recording.metadata.get("robot", ""),
+            robot_spec=recording.robot_spec.name,
             episode=recording.metadata.get("episode", ""),
             course=recording.metadata.get("course", ""),
             seed=int(seed) if seed.isdigit() else None,

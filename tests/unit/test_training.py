@@ -12,7 +12,7 @@ from services.courses import load_course
 from services.experiment import offline
 from services.trainer import jobs
 from services.trainer.schemas import ModelParams, TrainingJobCreate
-from shared import gait, training
+from shared import gait, robot, training
 from shared.models import PARAM_NAMES, HybridModel, decode_params
 
 HEXAPOD = {
@@ -90,7 +90,7 @@ def test_build_model_gives_the_unfitted_estimator_with_those_parameters():
 
 
 def test_the_trainers_schemas_carry_exactly_the_models_parameters():
-    assert set(TrainingJobCreate.model_fields) == {"demos", "preset", "parent", "course", *PARAM_NAMES}
+    assert set(TrainingJobCreate.model_fields) == {"demos", "preset", "parent", "course", "robot_spec", *PARAM_NAMES}
     assert list(ModelParams.model_fields) == list(PARAM_NAMES)
     assert TrainingJobCreate().params() == HEXAPOD
     assert TrainingJobCreate(preset="paper").params() == training.preset_params("paper")
@@ -102,7 +102,8 @@ def test_the_blob_and_the_record_hold_the_same_parameters(monkeypatch):
     params and the trainer's record all equal what the request resolved to."""
     pairs = offline.expert_demonstrations(load_course("default"), n=2, seed=0).pairs
     recordings = {f"demo-{i}": SimpleNamespace(id=f"demo-{i}", demonstration=SimpleNamespace(Z=Z, C=C),
-                                                   training=SimpleNamespace(Z=Z, C=C), kind="demonstration", problem=None)
+                                                   training=SimpleNamespace(Z=Z, C=C), kind="demonstration", problem=None,
+                                                   robot_spec=robot.HEXAPOD)
                   for i, (Z, C) in enumerate(pairs)}
     monkeypatch.setattr(jobs, "read_recording", recordings.__getitem__)  # the worker's only file access
     request = TrainingJobCreate(nu=0.5, mode_density="lp")
@@ -136,7 +137,8 @@ def test_a_job_reports_each_recording_read_each_density_fitted_and_each_later_st
     GMM baseline most of the fit, which nothing named."""
     pairs = offline.expert_demonstrations(load_course("default"), n=2, seed=0).pairs
     recordings = {f"demo-{i}": SimpleNamespace(id=f"demo-{i}", demonstration=SimpleNamespace(Z=Z, C=C),
-                                               training=SimpleNamespace(Z=Z, C=C), kind="demonstration", problem=None)
+                                               training=SimpleNamespace(Z=Z, C=C), kind="demonstration", problem=None,
+                                                   robot_spec=robot.HEXAPOD)
                   for i, (Z, C) in enumerate(pairs)}
     monkeypatch.setattr(jobs, "read_recording", recordings.__getitem__)
     progress = _Writes()

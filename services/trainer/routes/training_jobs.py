@@ -7,6 +7,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, HTTPException, Path, Request, Response, status
 
+from services.recordings import read_recording
 from services.trainer.deps import Resources, ResourcesDep, require_write_token
 from services.trainer.jobs import QueueFull
 from services.trainer.schemas import ID_PATTERN, TrainingJobCreate, TrainingJobPublic, TrainingJobsPublic
@@ -22,10 +23,12 @@ RETRY_AFTER_SECONDS = 5
 
 @dataclass(frozen=True)
 class Selection:
-    """What a job fits: ``[(id, path), ...]``, their course and robots, and the duplicates left out (id -> why)."""
+    """What a job fits: ``[(id, path), ...]``, their course, robot description and robots, and the duplicates left
+    out (id -> why)."""
 
     demos: list[tuple[str, pathlib.Path]]
     course: str
+    robot_spec: str
     robots: list[str]
     dropped: dict[str, str]
 
@@ -35,11 +38,16 @@ def _courses(infos) -> str:
     return ", ".join(f"{course!r} ({n})" for course, n in sorted(counts.items()))
 
 
+def _robot_specs(infos) -> str:
+    counts = Counter(info.robot_spec for info in infos)
+    return ", ".join(f"{name!r} ({n})" for name, n in sorted(counts.items()))
+
+
 def _select_demos(request: TrainingJobCreate, resources: Resources) -> Selection:
     """The demonstrations the job fits: 422 for unknown ids, 409 when a named one is not usable, when they mix
-    courses or when nothing usable is recorded (the rule: shared/demos.py ``unusable_reason``). Without ids:
-    the usable ones of the request's course, else of the newest usable demonstration's course. Duplicates (the
-    same training sequence, or the same course and seed: shared/demos.py ``drop_duplicates``) are left out."""
+    courses or robots or when nothing usable is recorded (the rule: shared/demos.py ``unusable_reason``). Without
+    ids: the usable ones of the request's course and robot, else of the newest usable demonstration's. Duplicates
+    (the same training sequence, or the same course and seed: shared/demos.py ``drop_duplicates``) are left out."""
     found = resources.catalog.scan()
     if request.demos is None:
         usable = [(demo_id, info) for demo_id, (_, info) in found.items() if info.usable]
@@ -55,6 +63,13 @@ def _select_demos(request: TrainingJobCreate, resources: Resources) -> Selection
             raise HTTPException(status.HTTP_409_CONFLICT,
                                 detail=f"no usable demonstration of course {course!r}; the usable ones are of "
                                 f"{_courses(info for _, info in usable)}")
+        robot_spec = request.robot_spec if request.robot_spec is not None else chosen[-1][1].robot_spec
+        of_robot = [(demo_id, info) for demo_id, info in chosen if info.robot_spec == robot_spec]
+        if not of_robot:
+            raise HTTPException(status.HTTP_409_CONFLICT,
+                                detail=f"no usable demonstration of robot {robot_spec!r} on course {course!r}; the "
+                                f"usable ones there are of {_robot_specs(info for _, info in chosen)}")
+        chosen = of_robot
     else:
         unknown = [demo_id for demo_id in request.demos if demo_id not in found]
         if unknown:
@@ -73,9 +88,17 @@ def _select_demos(request: TrainingJobCreate, resources: Resources) -> Selection
                                 detail=f"the demonstrations are of several courses: {_courses(i for _, i in chosen)}"
                                 f"{named}; a model learns one course (name its demonstrations, or \"course\")")
         course = courses.pop()
+        specs = {info.robot_spec for _, info in chosen} | ({request.robot_spec} if request.robot_spec else set())
+        if len(specs) > 1:
+            named = f"; the request names robot {request.robot_spec!r}" if request.robot_spec is not None else ""
+            raise HTTPException(status.HTTP_409_CONFLICT,
+                                detail=f"the demonstrations are of several robots: "
+                                f"{_robot_specs(i for _, i in chosen)}{named}; a model learns one robot (name its "
+                                "demonstrations, or \"robot_spec\")")
+        robot_spec = specs.pop()
     kept, dropped = demos.drop_duplicates(demos.Candidate(demo_id, info.course, info.seed, info.digest, info.kind)
                                           for demo_id, info in chosen)
-    return Selection(demos=[(demo_id, found[demo_id][0]) for demo_id in kept], course=course,
+    return Selection(demos=[(demo_id, found[demo_id][0]) for demo_id in kept], course=course, robot_spec=robot_spec,
                      robots=sorted({found[demo_id][1].robot for demo_id in kept}), dropped=dropped)
 
 
@@ -86,7 +109,7 @@ def _select_demos(request: TrainingJobCreate, resources: Resources) -> Selection
     dependencies=[Depends(require_write_token)],
     responses={
         401: {"description": "missing or wrong bearer token"},
-        409: {"description": "no usable demonstrations, or demonstrations of several courses"},
+        409: {"description": "no usable demonstrations, or demonstrations of several courses or robots"},
         429: {"description": "too many training jobs queued or running; retry after the Retry-After seconds"},
         422: {"description": "invalid request or unknown demonstration id"},
     },
@@ -101,8 +124,12 @@ def create_training_job(
                             detail=f"unknown parent model {job_in.parent!r} (GET /v1/models lists them)")
     try:
         selection = _select_demos(job_in, resources)
+        robot = read_recording(selection.demos[0][1]).robot_spec  # every selected one's (the worker checks)
         job = resources.jobs.submit(job_in, selection.demos, course=selection.course, robots=selection.robots,
-                                    dropped=selection.dropped)
+                                    dropped=selection.dropped, robot=robot)
+    except ValueError as error:  # the request's parameters do not fit the robot's state
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
+                            detail=f"the request does not fit robot {selection.robot_spec!r}: {error}") from None
     except QueueFull as error:
         raise HTTPException(status.HTTP_429_TOO_MANY_REQUESTS, detail=str(error),
                             headers={"Retry-After": str(RETRY_AFTER_SECONDS)}) from None
