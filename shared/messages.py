@@ -45,6 +45,9 @@ COMMAND_SOURCES = ("operator", "policy")
 OUTCOMES = ("goal", "collision", "help", "timeout")
 #: each outcome's column in a results table (Table 1: a goal is a "success")
 OUTCOME_COLUMNS = {outcome: "success" if outcome == "goal" else outcome for outcome in OUTCOMES}
+#: the outcomes of a Gymnasium plant's episode (services/plant/gym.py), each its own column: it terminated at or
+#: above the success return, terminated below it (failed by acting), called for help, was truncated
+GYM_OUTCOMES = ("success", "failure", "help", "timeout")
 EVENT_KINDS = ("reset", *OUTCOMES, "watchdog", "takeover")
 #: outcomes that end a demonstration
 TERMINAL_EVENT_KINDS = frozenset(OUTCOMES)

@@ -27,13 +27,15 @@ from shared.policy import BayesConfig, EpisodePolicy, PolicyDecision, TrainedPol
 from shared import gait
 from shared.bundle import fit_bundle
 from shared.course import Course, StartRegion
-from shared.messages import OUTCOME_COLUMNS, OUTCOMES
+from shared.messages import GYM_OUTCOMES, OUTCOME_COLUMNS, OUTCOMES
 from shared.operator import ExpertOperator
 from shared.periodic import wrap_angle
 from shared.training import resolve_params
 
 #: the seed streams drawn from ``--seed``: demonstrations and trial starts never share one
 DEMO_STREAM, START_STREAM, TRIAL_STREAM = 0, 1, 2
+#: the outcomes of a successful run: the hexapod's goal, a Gymnasium plant's success (services/plant/gym.py)
+SUCCESS_OUTCOMES = frozenset({"goal", GYM_OUTCOMES[0]})
 #: a trial start closer than this (m, m, rad) on every axis to a demonstration's start is drawn again
 SAME_START = (0.005, 0.005, 0.01)
 
@@ -44,9 +46,9 @@ class Trial:
     ``true_poses[k]`` to ``true_poses[k + 1]``; ``heights[k]`` is the gait height at pose k."""
 
     policy: str
-    start: tuple[float, float, float]
+    start: tuple[float, ...] | None  # None on a plant that draws its own start from the seed (GymPlant)
     outcome: str
-    distance: float
+    distance: float | None  # None on a plant without a path length (GymPlant)
     steps: int
     true_poses: np.ndarray | None  # None for a trial followed on the bus (only measurements travel)
     poses: np.ndarray
@@ -55,16 +57,21 @@ class Trial:
     decisions: list[PolicyDecision] = field(default_factory=list)
     #: the particles after each decision (Bayesian policy only), (N_p, 3) each
     particles: list[np.ndarray] = field(default_factory=list)
+    #: the sum of the rewards (a Gymnasium plant's), None on the hexapod
+    episode_return: float | None = None
 
     def to_dict(self) -> dict:
         """JSON-ready summary (no per-step arrays but the trajectory)."""
-        return {
+        summary = {
             "policy": self.policy,
-            "start": [float(v) for v in self.start],
+            "start": None if self.start is None else [float(v) for v in self.start],
             "outcome": self.outcome,
-            "distance": round(float(self.distance), 4),
+            "distance": None if self.distance is None else round(float(self.distance), 4),
             "steps": int(self.steps),
         }
+        if self.episode_return is not None:
+            summary["return"] = round(float(self.episode_return), 4)
+        return summary
 
 
 @dataclass
@@ -83,20 +90,22 @@ def trial_seeds(seed: int, n: int) -> list[int]:
     return _seeds(seed, TRIAL_STREAM, n)
 
 
-def expert_demonstrations(course: Course, n: int, seed: int = 0, sim: HexapodSim | None = None,
-                          personality: dict | None = None) -> Demonstrations:
+def expert_demonstrations(course: Course | None, n: int, seed: int = 0, sim: HexapodSim | None = None,
+                          personality: dict | None = None, expert=None, feedback: str = "measured") -> Demonstrations:
     """``n`` runs of the scripted expert (measured poses and commands, as the logger records them); the pairs
-    hold only the runs that reached the goal, as the trainer's default selection does. ``personality``
-    overrides ``ExpertOperator`` settings (e.g. its judgement noise and blunder rate)."""
+    hold only the successful runs, as the trainer's default selection does. ``personality`` overrides
+    ``ExpertOperator`` settings (e.g. its judgement noise and blunder rate). ``expert``: another operator with
+    ``reset(seed=)`` and ``act(pose, height) -> mode`` (a ``GymOperator`` on a ``GymPlant`` given as ``sim``;
+    ``course`` is then unused), seeing the pose ``feedback`` names (``rollout``)."""
     sim = sim or HexapodSim(course)
-    expert = ExpertOperator(course, **(personality or {}))
+    expert = expert or ExpertOperator(course, **(personality or {}))
     pairs, starts, outcomes = [], [], []
     for run_seed in _seeds(seed, DEMO_STREAM, n):
         expert.reset(seed=run_seed)
-        run = rollout(sim, expert.act, seed=run_seed, feedback="measured")  # teleop sees the mocap pose
+        run = rollout(sim, expert.act, seed=run_seed, feedback=feedback)  # teleop sees the mocap pose
         starts.append(tuple(float(v) for v in run.true_poses[0]))
         outcomes.append(run.outcome)
-        if run.outcome == "goal":
+        if run.outcome in SUCCESS_OUTCOMES:
             pairs.append((run.measured_poses[:-1], run.modes))
     return Demonstrations(pairs, starts, outcomes)
 
@@ -132,15 +141,16 @@ def trial_starts(course: Course, n: int, seed: int, avoid: Sequence[Sequence[flo
 
 def run_trials(
     policy_factory: Callable[[], object],
-    course: Course | str,
-    starts: Sequence[Sequence[float]],
+    course: Course | str | None,
+    starts: Sequence[Sequence[float] | None],
     seed: int = 0,
     initial_mode: int = gait.HS,
     sim: HexapodSim | None = None,
     seeds: Sequence[int] | None = None,
 ) -> list[Trial]:
-    """One trial per start pose with a fresh policy from ``policy_factory()`` each, on ``HexapodSim``; trial i
-    is seeded with ``seeds[i]`` (default: ``trial_seeds(seed, len(starts))``)."""
+    """One trial per start pose with a fresh policy from ``policy_factory()`` each, on ``sim`` (default: a
+    ``HexapodSim`` on ``course``; a ``GymPlant`` takes start None, drawn by the env from the trial's seed, and
+    has no course); trial i is seeded with ``seeds[i]`` (default: ``trial_seeds(seed, len(starts))``)."""
     sim = sim or HexapodSim(course)
     seeds = trial_seeds(seed, len(starts)) if seeds is None else list(seeds)
     if len(seeds) != len(starts):
@@ -167,10 +177,12 @@ def run_trials(
 
         run = rollout(sim, act, seed=trial_seed, start=start, feedback="measured")
         trials.append(Trial(
-            policy=getattr(policy, "kind", type(policy).__name__), start=tuple(float(v) for v in start),
-            outcome=run.outcome, distance=float(run.distance), steps=len(run.modes), true_poses=run.true_poses,
-            poses=run.measured_poses, heights=list(run.heights), modes=[int(m) for m in run.modes],
-            decisions=decisions, particles=particles,
+            policy=getattr(policy, "kind", type(policy).__name__),
+            start=None if start is None else tuple(float(v) for v in start), outcome=run.outcome,
+            distance=None if run.distance is None else float(run.distance), steps=len(run.modes),
+            true_poses=run.true_poses, poses=run.measured_poses, heights=list(run.heights),
+            modes=[int(m) for m in run.modes], decisions=decisions, particles=particles,
+            episode_return=run.episode_return,
         ))
     return trials
 

@@ -317,43 +317,48 @@ class HexapodSim:
 @dataclass
 class Rollout:
     """One run. Step k takes ``true_poses[k]`` to ``true_poses[k + 1]`` with ``modes[k]``;
-    ``heights[k]`` is the gait height after step k (``heights[0]`` is the start height). ``measured_poses[k]``
-    is the measurement delivered after step k, a row of NaN when there was none; ``measured_seq[k]`` is the step
-    it was taken at (k without latency), None when there was none."""
+    ``heights[k]`` is the gait height after step k (``heights[0]`` is the start height; None on a plant without
+    gait heights). ``measured_poses[k]`` is the measurement delivered after step k, a row of NaN when there was
+    none; ``measured_seq[k]`` is the step it was taken at (k without latency), None when there was none.
+    ``distance`` is the path length (the hexapod's; None on a plant that has none), ``episode_return`` the sum of
+    the rewards (a Gymnasium plant's; None on the hexapod, whose reward is always 0)."""
 
-    true_poses: np.ndarray  # (n + 1, 3)
-    measured_poses: np.ndarray  # (n + 1, 3)
+    true_poses: np.ndarray  # (n + 1, d)
+    measured_poses: np.ndarray  # (n + 1, d)
     measured_seq: list[int | None]  # n + 1
     modes: np.ndarray  # (n,) int
-    heights: list[str]  # n + 1
+    heights: list[str | None]  # n + 1
     outcome: str
-    distance: float
+    distance: float | None
+    episode_return: float | None = None
 
 
 def rollout(
-    sim: HexapodSim,
-    act: Callable[[np.ndarray | None, str], int],
+    sim,
+    act: Callable[[np.ndarray | None, str | None], int],
     seed: int | None = None,
     start=None,
     feedback: str = "true",
 ) -> Rollout:
-    """Run ``act(pose, height) -> mode`` on ``sim`` until an outcome; ``feedback`` picks the pose it sees
-    ("true" for the scripted expert, who stands in for a human watching the robot, or "measured": the delivered
-    measurement, None after a step that delivered none)."""
+    """Run ``act(pose, height) -> mode`` on ``sim`` (a ``HexapodSim``, or any plant with its reset/step and info:
+    ``GymPlant``, services/plant/gym.py) until an outcome; ``feedback`` picks the pose it sees ("true" for the
+    scripted expert, who stands in for a human watching the robot, or "measured": the delivered measurement, None
+    after a step that delivered none)."""
     if feedback not in ("true", "measured"):
         raise ValueError(f"feedback must be 'true' or 'measured', got {feedback!r}")
     measured, info = sim.reset(seed=seed, options={"start": start})
-    true_poses, measured_poses, modes, heights = [info["true_pose"]], [measured], [], [info["height"]]
+    n_dims = len(info["true_pose"])
+    true_poses, measured_poses, modes, heights = [info["true_pose"]], [measured], [], [info.get("height")]
     measured_seq = [info["measured_seq"]]
     terminated = truncated = False
     while not (terminated or truncated):
-        mode = act(info["true_pose"] if feedback == "true" else measured, info["height"])
+        mode = act(info["true_pose"] if feedback == "true" else measured, info.get("height"))
         measured, _, terminated, truncated, info = sim.step(mode)
         true_poses.append(info["true_pose"])
-        measured_poses.append(np.full(3, np.nan) if measured is None else measured)
+        measured_poses.append(np.full(n_dims, np.nan) if measured is None else measured)
         measured_seq.append(info["measured_seq"])
         modes.append(mode)
-        heights.append(info["height"])
+        heights.append(info.get("height"))
     return Rollout(
         true_poses=np.array(true_poses),
         measured_poses=np.array(measured_poses),
@@ -361,5 +366,6 @@ def rollout(
         modes=np.array(modes, dtype=int),
         heights=heights,
         outcome=info["outcome"],
-        distance=info["distance"],
+        distance=info.get("distance"),
+        episode_return=info.get("return"),
     )
