@@ -1,8 +1,8 @@
-"""The paper's supervised baselines (§5.2), pose (x, y, θ) -> next mode with a −1 "call for help" rule, and
-behaviour cloning with memory, (pose, previous mode) -> next mode, the baseline a practitioner would try today.
+"""The paper's supervised baselines (§5.2), state -> next mode with a −1 "call for help" rule, and behaviour
+cloning with memory, (state, previous mode) -> next mode, the baseline a practitioner would try today.
 
-    from shared.baselines import BCPolicy, GMMPolicy, KNNPolicy
-    knn = KNNPolicy(n_neighbors=1).fit([(Z, C), ...])     # Z (n, 3) poses, C (n,) commanded modes
+    from shared.baselines import BCPolicy, GMMPolicy, KNNPolicy, HEXAPOD_PERIODIC
+    knn = KNNPolicy(n_neighbors=1, periodic=HEXAPOD_PERIODIC).fit([(Z, C), ...])   # Z (n, d) states, C (n,) modes
     knn.predict(X)                                        # (n,) mode codes, −1 where no demo pose is near
     gmm = GMMPolicy(max_components=10, random_state=0).fit([(Z, C), ...])
     gmm.predict_proba(X)                                  # (n, K) posteriors, columns in gmm.classes_
@@ -14,8 +14,12 @@ after ``C[t-1]`` (see shared/models.py). KNN and GMM see only the current pose; 
 the one piece of history a behaviour-cloning policy usually gets. Unlike the particle filter none of them
 tracks a belief.
 
-Heading: θ is periodic on [−π, π). KNN and BC embed it as (cos θ, sin θ) (see KNNPolicy); GMM fits each
-mode's headings unwrapped around that mode's circular mean (see GMMPolicy).
+Dimensions: the state has the dimension d of the data a baseline is fitted on (the hexapod's pose (x, y, θ):
+d = 3; a Gymnasium env's observation: its length). ``periodic`` ``{dim: (low, high)}`` names the dimensions that
+are angles (the model's own ``periodic``; the hexapod's heading θ on [−π, π): ``HEXAPOD_PERIODIC``; None: none).
+KNN and BC embed a periodic dimension of period P as (cos φ, sin φ), φ = 2π x / P (see KNNPolicy); GMM fits each
+mode's values of it unwrapped around that mode's circular mean (see GMMPolicy). A serialised baseline of version
+1 (before d and ``periodic`` were read from the data) is the hexapod's: d = 3 with θ periodic.
 
 No pickle: ``policy.to_dict()`` / ``Policy.from_dict(d)`` give and take plain msgpack-able dicts, validated on
 the way in, so the fitted baselines travel with the model (shared/bundle.py).
@@ -33,25 +37,31 @@ from sklearn.mixture import GaussianMixture
 from sklearn.neighbors import NearestNeighbors
 from threadpoolctl import threadpool_limits
 
-from shared.gait import HELP, HS, STATE_DIMS, WALK_MODES
-from shared.periodic import wrap_angle
+from shared.gait import HELP, HS, WALK_MODES
+from shared.periodic import wrap
 
-YAW = 2
+#: the hexapod's periodic dimension, its heading θ on [−π, π) (the "hexapod" training preset's ``periodic``)
+HEXAPOD_PERIODIC = {2: (-math.pi, math.pi)}
 
 
 def _pairs(demonstrations, initial_mode: int = HS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Stack ``[(Z (n, 3), C (n,)), ...]`` into poses (N, 3), their commanded modes (N,) and the mode commanded
+    """Stack ``[(Z (n, d), C (n,)), ...]`` into states (N, d), their commanded modes (N,) and the mode commanded
     before each (N,; ``initial_mode`` for each demonstration's C[-1]). A NaN row of Z (a step without
-    measurement) gives no sample, but its mode is still the previous mode of the next row."""
+    measurement) gives no sample, but its mode is still the previous mode of the next row. d is the first
+    demonstration's; every other must have it too."""
     if demonstrations is None or len(demonstrations) == 0:
-        raise ValueError("need at least one demonstration (Z (n, 3), C (n,))")
+        raise ValueError("need at least one demonstration (Z (n, d), C (n,))")
     poses, modes, previous = [], [], []
+    n_dims = None
     for i, demo in enumerate(demonstrations):
         if len(demo) != 2:
             raise ValueError(f"demonstration {i} must be a pair (poses, modes)")
         Z, C = np.asarray(demo[0], dtype=float), np.asarray(demo[1])
-        if Z.ndim != 2 or Z.shape[1] != STATE_DIMS or C.shape != (len(Z),):
-            raise ValueError(f"demonstration {i}: expected poses (n, 3) and modes (n,), got {Z.shape} and {C.shape}")
+        if Z.ndim != 2 or Z.shape[1] < 1 or C.shape != (len(Z),) or Z.shape[1] != (n_dims or Z.shape[1]):
+            expected = "d" if n_dims is None else n_dims
+            raise ValueError(f"demonstration {i}: expected states (n, {expected}) and modes (n,), got {Z.shape} and "
+                             f"{C.shape}")
+        n_dims = Z.shape[1]
         if np.any(np.isinf(Z)):
             raise ValueError(f"demonstration {i}: poses contain inf")
         if C.size and not np.all(C == np.round(C)):
@@ -69,71 +79,118 @@ def _pairs(demonstrations, initial_mode: int = HS) -> tuple[np.ndarray, np.ndarr
     return X, y, before
 
 
-def _check_X(X) -> np.ndarray:
+def _check_X(X, n_dims: int) -> np.ndarray:
     X = np.asarray(X, dtype=float)
-    if X.ndim == 1 and X.shape == (STATE_DIMS,):
+    if X.ndim == 1 and X.shape == (n_dims,):
         X = X[None, :]
-    if X.ndim != 2 or X.shape[1] != STATE_DIMS:
-        raise ValueError(f"X must have shape (n, 3) holding (x, y, θ), got {np.shape(X)}")
+    if X.ndim != 2 or X.shape[1] != n_dims:
+        raise ValueError(f"X must have shape (n, {n_dims}), the states the policy was fitted on, got {np.shape(X)}")
     if not np.all(np.isfinite(X)):
         raise ValueError("X contains NaN or inf")
     return X
 
 
-def _circular_mean(theta: np.ndarray) -> float:
-    return float(np.arctan2(np.sin(theta).mean(), np.cos(theta).mean()))
+def _check_periodic(periodic, n_dims: int | None = None) -> dict[int, tuple[float, float]]:
+    """``periodic`` as ``{dim: (low, high)}`` sorted by dim ({} for None); ValueError naming what is wrong."""
+    if periodic is None:
+        return {}
+    if not hasattr(periodic, "items"):
+        raise ValueError(f"periodic must be None or a mapping {{dim: (low, high)}}, got {periodic!r}")
+    checked = {}
+    for dim, bounds in periodic.items():
+        if not _is_int(dim) or dim < 0 or (n_dims is not None and dim >= n_dims):
+            raise ValueError(f"periodic dimension {dim!r} is no dimension of the {n_dims or 'd'}-dimensional state")
+        low, high = (float(v) for v in bounds)
+        if not (math.isfinite(low) and math.isfinite(high) and low < high):
+            raise ValueError(f"periodic dimension {dim} needs finite bounds low < high, got {bounds!r}")
+        checked[int(dim)] = (low, high)
+    return dict(sorted(checked.items()))
+
+
+def _periodic_list(periodic: dict) -> list:
+    return [[int(d), float(lo), float(hi)] for d, (lo, hi) in sorted(periodic.items())]
+
+
+def _phase(values: np.ndarray, bounds: tuple[float, float]) -> np.ndarray:
+    """A periodic dimension's values as angles (radians, period 2π): φ = 2π x / P."""
+    return values * (2.0 * math.pi / (bounds[1] - bounds[0]))
+
+
+def _circular_mean(phase: np.ndarray) -> float:
+    return float(np.arctan2(np.sin(phase).mean(), np.cos(phase).mean()))
+
+
+def _embed(X: np.ndarray, periodic: dict, scale: np.ndarray | None = None) -> np.ndarray:
+    """The features of states X (n, d): each dimension in order, a periodic one as (cos φ, sin φ); each divided by
+    its dimension's ``scale`` when given."""
+    s = np.ones(X.shape[1]) if scale is None else scale
+    columns = []
+    for dim in range(X.shape[1]):
+        if dim in periodic:
+            phase = _phase(X[:, dim], periodic[dim])
+            columns += [np.cos(phase) / s[dim], np.sin(phase) / s[dim]]
+        else:
+            columns.append(X[:, dim] / s[dim])
+    return np.column_stack(columns)
 
 
 class KNNPolicy:
     """k-nearest-neighbour mode classifier with a weighted ℓ2 metric and a distance cut-off.
 
-    Metric: ``d² = (Δx/s_x)² + (Δy/s_y)² + (chord(Δθ)/s_θ)²`` where ``chord(Δθ) = |e^{iθ₁} − e^{iθ₂}|
-    = 2 sin(|Δθ|/2)`` — θ enters as the point (cos θ, sin θ), so −π and π are the same heading and small
-    heading differences count as the wrapped difference Δθ itself.
+    Metric (the hexapod's (x, y, θ)): ``d² = (Δx/s_x)² + (Δy/s_y)² + (chord(Δθ)/s_θ)²`` where ``chord(Δθ) =
+    |e^{iθ₁} − e^{iθ₂}| = 2 sin(|Δθ|/2)`` — θ enters as the point (cos θ, sin θ), so −π and π are the same
+    heading and small heading differences count as the wrapped difference Δθ itself. Every dimension of a
+    d-dimensional state counts the same way: a linear one by its difference, a periodic one by its chord.
 
     Parameters
     ----------
     n_neighbors : int
         Neighbours voting (majority; ties go to the smaller mode code).
-    feature_scale : "std" | None | (s_x, s_y, s_θ)
-        "std": the training set's standard deviations of x and y and the circular standard deviation of θ
-        (``sqrt(-2 ln R̄)``), so every feature counts in "spreads of the demonstrations"; None: raw units
-        (metres, radians); a triple: those divisors (s_x, s_y, s_θ) as given.
+    feature_scale : "std" | None | (s_1, ..., s_d)
+        "std": the training set's standard deviation of each linear dimension and the circular standard deviation
+        (``sqrt(-2 ln R̄)``) of each periodic one, so every feature counts in "spreads of the demonstrations";
+        None: raw units (metres, radians); d numbers: those divisors as given.
     max_distance : float or None
         Output −1 when the nearest demonstration pose is farther than this (in the scaled units). The paper
         used 1000 in its raw units; the default 1.0 means "more than one data spread away from every
         demonstrated pose" — out of the demonstrated region (with feature_scale=None: 1 m / 1 rad). None:
         never −1.
+    periodic : {dim: (low, high)} or None
+        The state's periodic dimensions (module docstring); None: none.
     """
 
-    def __init__(self, n_neighbors: int = 1, feature_scale="std", max_distance: float | None = 1.0):
+    def __init__(self, n_neighbors: int = 1, feature_scale="std", max_distance: float | None = 1.0, periodic=None):
         self.n_neighbors = n_neighbors
         self.feature_scale = feature_scale
         self.max_distance = max_distance
+        self.periodic = periodic
 
     def _resolve_scale(self, X: np.ndarray) -> np.ndarray:
+        n_dims = X.shape[1]
+        expected = f"'std', None or {n_dims} positive numbers"
         if self.feature_scale is None:
-            return np.ones(STATE_DIMS)
+            return np.ones(n_dims)
         if isinstance(self.feature_scale, str):
             if self.feature_scale != "std":
-                raise ValueError(f"feature_scale must be 'std', None or 3 positive numbers, got {self.feature_scale!r}")
-            resultant = np.hypot(np.cos(X[:, YAW]).mean(), np.sin(X[:, YAW]).mean())
-            spread = np.array([X[:, 0].std(), X[:, 1].std(), np.sqrt(-2.0 * np.log(max(resultant, 1e-300)))])
+                raise ValueError(f"feature_scale must be {expected}, got {self.feature_scale!r}")
+            spread = X.std(axis=0)
+            for dim, bounds in self.periodic_.items():
+                phase = _phase(X[:, dim], bounds)
+                resultant = np.hypot(np.cos(phase).mean(), np.sin(phase).mean())
+                spread[dim] = np.sqrt(-2.0 * np.log(max(resultant, 1e-300)))
             return np.where(spread > 1e-12, spread, 1.0)  # a constant feature keeps unit weight
         scale = np.asarray(self.feature_scale, dtype=float)
-        if scale.shape != (STATE_DIMS,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
-            raise ValueError(f"feature_scale must be 'std', None or 3 positive numbers, got {self.feature_scale!r}")
+        if scale.shape != (n_dims,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
+            raise ValueError(f"feature_scale must be {expected}, got {self.feature_scale!r}")
         return scale
 
     def _embed(self, X: np.ndarray) -> np.ndarray:
-        s = self.scale_
-        return np.column_stack(
-            [X[:, 0] / s[0], X[:, 1] / s[1], np.cos(X[:, YAW]) / s[2], np.sin(X[:, YAW]) / s[2]]
-        )
+        return _embed(X, self.periodic_, self.scale_)
 
     def fit(self, demonstrations):
-        """Learn from ``[(Z (n, 3), C (n,)), ...]``: every pose Z[t] labelled with its command C[t]."""
+        """Learn from ``[(Z (n, d), C (n,)), ...]``: every state Z[t] labelled with its command C[t]."""
         X, y, _ = _pairs(demonstrations)
+        self.periodic_ = _check_periodic(self.periodic, X.shape[1])
         self._check_params(len(X))
         return self._learn(X, y, self._resolve_scale(X))
 
@@ -148,6 +205,7 @@ class KNNPolicy:
     def _learn(self, X: np.ndarray, y: np.ndarray, scale: np.ndarray):
         self.scale_ = scale
         self.poses_ = X
+        self.n_features_in_ = X.shape[1]
         self.classes_, self.labels_ = np.unique(y, return_inverse=True)
         self.n_samples_ = len(X)
         self.index_ = NearestNeighbors(n_neighbors=int(self.n_neighbors)).fit(self._embed(X))
@@ -155,7 +213,7 @@ class KNNPolicy:
 
     def kneighbors(self, X) -> tuple[np.ndarray, np.ndarray]:
         """(distances (n, k), indices (n, k)) of the nearest training poses in the weighted metric."""
-        return self.index_.kneighbors(self._embed(_check_X(X)))
+        return self.index_.kneighbors(self._embed(_check_X(X, self.n_features_in_)))
 
     def predict_proba(self, X) -> np.ndarray:
         """Vote shares (n, K) among the k neighbours, columns in ``classes_``."""
@@ -183,7 +241,8 @@ class KNNPolicy:
         return {
             "kind": type(self).__name__,
             "version": SERIAL_VERSION,
-            "params": {"n_neighbors": int(self.n_neighbors), "feature_scale": scale, "max_distance": self.max_distance},
+            "params": {"n_neighbors": int(self.n_neighbors), "feature_scale": scale, "max_distance": self.max_distance,
+                       "periodic": _periodic_list(self.periodic_)},
             "scale": self.scale_.tolist(),
             "poses": self.poses_.tolist(),
             "labels": self.classes_[self.labels_].tolist(),
@@ -194,13 +253,17 @@ class KNNPolicy:
         """The fitted policy ``to_dict`` described; ValueError naming what is malformed."""
         with _malformed(cls):
             policy = cls(**_params(data, cls))
-            X = _check_X(data["poses"])
+            poses = np.asarray(data["poses"], dtype=float)
+            if poses.ndim != 2 or poses.shape[1] < 1:
+                raise ValueError(f"KNNPolicy data: poses must be (n, d), got shape {poses.shape}")
+            X = _check_X(poses, poses.shape[1])
+            policy.periodic_ = _check_periodic(policy.periodic, X.shape[1])
             y = _mode_codes(data["labels"], "KNNPolicy labels")
             scale = _finite(data["scale"], "KNNPolicy scale")
             if y.shape != (len(X),) or len(X) == 0:
                 raise ValueError(f"KNNPolicy data: labels must match the {len(X)} poses (at least one), got {y.shape}")
-            if scale.shape != (STATE_DIMS,) or np.any(scale <= 0):
-                raise ValueError(f"KNNPolicy data: scale must be 3 positive numbers, got {scale.tolist()}")
+            if scale.shape != (X.shape[1],) or np.any(scale <= 0):
+                raise ValueError(f"KNNPolicy data: scale must be {X.shape[1]} positive numbers, got {scale.tolist()}")
             policy._check_params(len(X))
             policy._resolve_scale(X)  # feature_scale itself must be valid
             return policy._learn(X, y, scale)
@@ -213,8 +276,9 @@ MIN_MODE_SAMPLES = 2
 class GMMPolicy:
     """Gaussian-mixture class-conditional densities, Bayes rule, and a density floor for −1.
 
-    One ``GaussianMixture`` per mode on (x, y, θ − μ_m) — headings unwrapped around the mode's circular mean
-    μ_m, so a mode whose poses straddle ±π is not split in two; queries are unwrapped around the same μ_m.
+    One ``GaussianMixture`` per mode on the state with each periodic dimension unwrapped around the mode's circular
+    mean μ_m of it (the hexapod's (x, y, θ − μ_m)), so a mode whose poses straddle ±π is not split in two;
+    queries are unwrapped around the same μ_m (``heading_offset_`` (K, number of periodic dimensions)).
     Each mode's component count is the one of 1..max_components (at most its sample count) with the lowest
     AIC (or BIC) — ``criteria_[k][n - 1]`` keeps each candidate's score; class priors are the modes' sample
     shares. A mode commanded at fewer than ``MIN_MODE_SAMPLES`` poses has no mixture (one pose has no covariance
@@ -235,6 +299,7 @@ class GMMPolicy:
         min_density: float = 1e-10,
         reg_covar: float = 1e-6,
         random_state: int | None = None,
+        periodic=None,
     ):
         self.max_components = max_components
         self.criterion = criterion
@@ -242,11 +307,14 @@ class GMMPolicy:
         self.min_density = min_density
         self.reg_covar = reg_covar
         self.random_state = random_state
+        self.periodic = periodic
 
     def fit(self, demonstrations):
-        """Learn from ``[(Z (n, 3), C (n,)), ...]``: one mixture per commanded mode."""
+        """Learn from ``[(Z (n, d), C (n,)), ...]``: one mixture per commanded mode."""
         X, y, _ = _pairs(demonstrations)
         self._check_params()
+        self.periodic_ = _check_periodic(self.periodic, X.shape[1])
+        self.n_features_in_ = X.shape[1]
         modes, counts = np.unique(y, return_counts=True)
         kept = counts >= MIN_MODE_SAMPLES
         if not kept.any():
@@ -257,12 +325,13 @@ class GMMPolicy:
         X, y = X[fitted], y[fitted]
         self.classes_, counts = modes[kept], counts[kept]
         self.class_prior_ = counts / counts.sum()
-        self.heading_offset_ = np.empty(len(self.classes_))
+        self.heading_offset_ = np.empty((len(self.classes_), len(self.periodic_)))
         self.mixtures_: list[GaussianMixture] = []
         self.criteria_: list[np.ndarray] = []
         for k, mode in enumerate(self.classes_):
             Xm = X[y == mode]
-            self.heading_offset_[k] = _circular_mean(Xm[:, YAW])
+            for j, (dim, bounds) in enumerate(self.periodic_.items()):
+                self.heading_offset_[k, j] = _circular_mean(_phase(Xm[:, dim], bounds)) / _phase(1.0, bounds)
             best, scores = self._select(self._unwrap(Xm, k))
             self.mixtures_.append(best)
             self.criteria_.append(scores)
@@ -300,12 +369,15 @@ class GMMPolicy:
 
     def _unwrap(self, X: np.ndarray, k: int) -> np.ndarray:
         out = X.copy()
-        out[:, YAW] = wrap_angle(X[:, YAW] - self.heading_offset_[k])
+        for j, (dim, (low, high)) in enumerate(self.periodic_.items()):
+            period = high - low
+            out[:, dim] = wrap((X[:, dim] - self.heading_offset_[k, j])[:, None], np.array([period]),
+                               np.array([-period / 2]))[:, 0]
         return out
 
     def joint_log_density(self, X) -> np.ndarray:
         """``log π_m p(x | m)`` for every pose and mode, shape (n, K), columns in ``classes_``."""
-        X = _check_X(X)
+        X = _check_X(X, self.n_features_in_)
         return np.column_stack(
             [np.log(p) + gm.score_samples(self._unwrap(X, k)) for k, (p, gm) in enumerate(zip(self.class_prior_, self.mixtures_))]
         )
@@ -334,6 +406,7 @@ class GMMPolicy:
                 "min_density": float(self.min_density),
                 "reg_covar": float(self.reg_covar),
                 "random_state": self.random_state,
+                "periodic": _periodic_list(self.periodic_),
             },
             "classes": self.classes_.tolist(),
             "class_prior": self.class_prior_.tolist(),
@@ -355,12 +428,23 @@ class GMMPolicy:
             K = len(policy.classes_)
             policy.class_prior_ = _finite(data["class_prior"], "GMMPolicy class_prior")
             policy.heading_offset_ = _finite(data["heading_offset"], "GMMPolicy heading_offset")
+            if data["version"] == 1 and policy.heading_offset_.ndim == 1:  # one heading per mode
+                policy.heading_offset_ = policy.heading_offset_[:, None]
             policy.criteria_ = [_finite(c, "GMMPolicy criteria") for c in data["criteria"]]
             policy.n_samples_ = data["n_samples"]
             if K == 0 or len(set(policy.classes_.tolist())) != K:
                 raise ValueError(f"GMMPolicy data: classes must be distinct mode codes, got {policy.classes_.tolist()}")
-            if policy.class_prior_.shape != (K,) or policy.heading_offset_.shape != (K,) or len(policy.criteria_) != K:
-                raise ValueError("GMMPolicy data: class_prior, heading_offset and criteria need one entry per mode")
+            if K == 0 or not data["mixtures"] or not isinstance(data["mixtures"][0], dict):
+                raise ValueError("GMMPolicy data: need at least one mode and its mixture")
+            means = _finite(data["mixtures"][0].get("means", []), "GMMPolicy mixture means")
+            if means.ndim != 2 or means.shape[1] < 1:
+                raise ValueError(f"GMMPolicy data: mixture means must be (S, d), got shape {means.shape}")
+            policy.n_features_in_ = means.shape[1]
+            policy.periodic_ = _check_periodic(policy.periodic, policy.n_features_in_)
+            offsets = (K, len(policy.periodic_))
+            if policy.class_prior_.shape != (K,) or policy.heading_offset_.shape != offsets or len(policy.criteria_) != K:
+                raise ValueError("GMMPolicy data: class_prior, heading_offset and criteria need one entry per mode "
+                                 f"(heading_offset {offsets}: one per periodic dimension)")
             if np.any(policy.class_prior_ <= 0) or abs(policy.class_prior_.sum() - 1) > 1e-6:
                 raise ValueError("GMMPolicy data: class priors must be positive and sum to 1")
             if not _is_int(policy.n_samples_) or policy.n_samples_ < K:
@@ -382,9 +466,10 @@ class GMMPolicy:
         weights = arrays["weights"]
         if n == 0 or weights.shape != (n,) or np.any(weights < 0) or abs(weights.sum() - 1) > 1e-6:
             raise ValueError("GMMPolicy data: mixture weights must be (S,) with S ≥ 1, non-negative, summing to 1")
-        if arrays["means"].shape != (n, STATE_DIMS):
-            raise ValueError(f"GMMPolicy data: mixture means must be ({n}, 3), got {arrays['means'].shape}")
-        shape = _COVARIANCE_SHAPES[self.covariance_type](n)
+        d = self.n_features_in_
+        if arrays["means"].shape != (n, d):
+            raise ValueError(f"GMMPolicy data: mixture means must be ({n}, {d}), got {arrays['means'].shape}")
+        shape = _COVARIANCE_SHAPES[self.covariance_type](n, d)
         for name in ("covariances", "precisions_cholesky"):
             if arrays[name].shape != shape:
                 raise ValueError(f"GMMPolicy data: {self.covariance_type} {name} must be {shape}, "
@@ -392,14 +477,15 @@ class GMMPolicy:
         gm = GaussianMixture(n_components=n, covariance_type=self.covariance_type, reg_covar=self.reg_covar)
         for name, array in arrays.items():
             setattr(gm, f"{name}_", array)
-        gm.n_features_in_ = STATE_DIMS
+        gm.n_features_in_ = d
         return gm
 
 
 class BCPolicy:
     """Behaviour cloning with memory: gradient-boosted trees on (pose, previous mode) -> next mode.
 
-    Features: x, y, cos θ, sin θ (θ is periodic) and a one-hot of the previous command, standardised with the
+    Features: the state embedded as KNN embeds it (the hexapod's x, y, cos θ, sin θ) and a one-hot of the
+    previous command, standardised with the
     training set's means and standard deviations (a constant feature keeps unit scale). The decision at pose
     ``Z[t]`` is learnt as ``(Z[t], C[t-1]) -> C[t]``; before a demonstration's first command the robot stands
     in ``initial_mode``. A query's previous mode must be ``initial_mode`` or a mode the policy outputs
@@ -422,6 +508,8 @@ class BCPolicy:
         The mode the robot stands in before its first command (C[-1]); HS, standing high, by default.
     random_state : int or None
         Passed to the booster, which draws only to subsample more than 200 000 poses for its bins.
+    periodic : {dim: (low, high)} or None
+        The state's periodic dimensions (module docstring); None: none.
     """
 
     def __init__(
@@ -433,7 +521,9 @@ class BCPolicy:
         l2_regularization: float = 0.0,
         initial_mode: int = HS,
         random_state: int | None = None,
+        periodic=None,
     ):
+        self.periodic = periodic
         self.max_iter = max_iter
         self.learning_rate = learning_rate
         self.max_leaf_nodes = max_leaf_nodes
@@ -443,9 +533,11 @@ class BCPolicy:
         self.random_state = random_state
 
     def fit(self, demonstrations):
-        """Learn from ``[(Z (n, 3), C (n,)), ...]``: the command C[t] at pose Z[t] after C[t-1]."""
+        """Learn from ``[(Z (n, d), C (n,)), ...]``: the command C[t] at state Z[t] after C[t-1]."""
         self._check_params()
         X, y, previous = _pairs(demonstrations, self.initial_mode)
+        self.periodic_ = _check_periodic(self.periodic, X.shape[1])
+        self.n_features_in_ = X.shape[1]
         self.classes_ = np.unique(y)
         unknown = sorted(set(self.classes_.tolist()) - set(WALK_MODES))
         if unknown:
@@ -498,12 +590,12 @@ class BCPolicy:
 
     def _raw_features(self, X: np.ndarray, previous: np.ndarray) -> np.ndarray:
         one_hot = previous[:, None] == self.previous_modes_[None, :]
-        return np.column_stack([X[:, 0], X[:, 1], np.cos(X[:, YAW]), np.sin(X[:, YAW]), one_hot])
+        return np.column_stack([_embed(X, self.periodic_), one_hot])
 
     def features(self, X, previous) -> np.ndarray:
-        """The standardised features (n, 4 + len(previous_modes_)) of poses X (n, 3) after ``previous`` (one
-        mode code for every pose, or (n,) of them)."""
-        X = _check_X(X)
+        """The standardised features (n, d + number of periodic dimensions + len(previous_modes_)) of states X
+        (n, d) after ``previous`` (one mode code for every pose, or (n,) of them)."""
+        X = _check_X(X, self.n_features_in_)
         previous = np.asarray(previous)
         if previous.ndim == 0:
             previous = np.full(len(X), previous)
@@ -545,6 +637,7 @@ class BCPolicy:
             "kind": type(self).__name__,
             "version": SERIAL_VERSION,
             "params": {
+                "periodic": _periodic_list(self.periodic_),
                 "max_iter": int(self.max_iter),
                 "learning_rate": float(self.learning_rate),
                 "max_leaf_nodes": int(self.max_leaf_nodes),
@@ -554,6 +647,7 @@ class BCPolicy:
                 "random_state": self.random_state,
             },
             "classes": self.classes_.tolist(),
+            "n_features_in": int(self.n_features_in_),
             "feature_mean": self.feature_mean_.tolist(),
             "feature_scale": self.feature_scale_.tolist(),
             "n_samples": int(self.n_samples_),
@@ -575,13 +669,18 @@ class BCPolicy:
                 raise ValueError(f"BCPolicy data: classes must be distinct walking mode codes {WALK_MODES} in "
                                  f"increasing order, got {policy.classes_.tolist()}")
             policy.previous_modes_ = np.union1d(policy.classes_, [policy.initial_mode])
-            n_features = 4 + len(policy.previous_modes_)
             policy.feature_mean_ = _finite(data["feature_mean"], "BCPolicy feature_mean")
             policy.feature_scale_ = _finite(data["feature_scale"], "BCPolicy feature_scale")
+            n_state = 3 if data["version"] == 1 else data["n_features_in"]  # version 1: the hexapod's pose
+            if not _is_int(n_state) or n_state < 1:
+                raise ValueError(f"BCPolicy data: n_features_in must be a positive integer, got {n_state!r}")
+            policy.n_features_in_, policy.periodic_ = n_state, _check_periodic(policy.periodic, n_state)
+            # the state's features (one per dimension, one more per periodic one) and one per previous mode
+            n_features = n_state + len(policy.periodic_) + len(policy.previous_modes_)
             if policy.feature_mean_.shape != (n_features,) or policy.feature_scale_.shape != (n_features,) or np.any(
                     policy.feature_scale_ <= 0):
                 raise ValueError(f"BCPolicy data: feature_mean and feature_scale must be {n_features} numbers "
-                                 "(4 pose features and one per previous mode), the scales positive")
+                                 "(the state's features and one per previous mode), the scales positive")
             policy.n_samples_, policy.n_iter_ = data["n_samples"], data["n_iter"]
             if not _is_int(policy.n_samples_) or policy.n_samples_ < 1:
                 raise ValueError(f"BCPolicy data: n_samples must be a positive integer, got {policy.n_samples_!r}")
@@ -598,14 +697,15 @@ class BCPolicy:
             return policy
 
 
-SERIAL_VERSION = 1
+#: 2: the state's dimension read from the data and ``periodic`` a parameter (1: the hexapod's (x, y, θ))
+SERIAL_VERSION = 2
 _MIXTURE_ARRAYS = ("weights", "means", "covariances", "precisions_cholesky")
 #: shape of a mixture's covariances (and precision Cholesky factors) per covariance type, for S components
 _COVARIANCE_SHAPES = {
-    "full": lambda n: (n, STATE_DIMS, STATE_DIMS),
-    "tied": lambda n: (STATE_DIMS, STATE_DIMS),
-    "diag": lambda n: (n, STATE_DIMS),
-    "spherical": lambda n: (n,),
+    "full": lambda n, d: (n, d, d),
+    "tied": lambda n, d: (d, d),
+    "diag": lambda n, d: (n, d),
+    "spherical": lambda n, d: (n,),
 }
 
 
@@ -682,11 +782,23 @@ def _checked_trees(raw, n_trees: int, n_features: int) -> tuple[np.ndarray, ...]
 
 
 def _params(data: dict, cls: type) -> dict:
+    """The constructor's parameters of a serialised baseline; a version-1 one (no ``periodic``) is the hexapod's."""
     if not isinstance(data, dict) or data.get("kind") != cls.__name__:
         raise ValueError(f"not a {cls.__name__} dict (kind={data.get('kind') if isinstance(data, dict) else None!r})")
-    if data.get("version") != SERIAL_VERSION:
-        raise ValueError(f"unsupported {cls.__name__} version {data.get('version')!r}, expected {SERIAL_VERSION}")
-    return dict(data["params"])
+    version = data.get("version")
+    if version not in (1, SERIAL_VERSION) or isinstance(version, bool):
+        raise ValueError(f"unsupported {cls.__name__} version {version!r}, expected 1 or {SERIAL_VERSION}")
+    params = dict(data["params"])
+    if version == 1:
+        if "periodic" in params:
+            raise ValueError(f"a version-1 {cls.__name__} has no periodic parameter")
+        params["periodic"] = dict(HEXAPOD_PERIODIC)
+        return params
+    raw = params.get("periodic")
+    if not isinstance(raw, list) or not all(isinstance(item, list) and len(item) == 3 for item in raw):
+        raise ValueError(f"{cls.__name__} periodic must be a list of [dim, low, high], got {raw!r}")
+    params["periodic"] = {item[0]: (item[1], item[2]) for item in raw} or None
+    return params
 
 
 @contextmanager

@@ -28,7 +28,7 @@ import msgpack
 
 from shared.baselines import BCPolicy, GMMPolicy, KNNPolicy
 from shared.coverage import DemonstrationCoverage
-from shared.gait import HS, STATE_DIMS, WALK_MODES
+from shared.gait import HS, WALK_MODES
 from shared.models import HybridModel, encode_params
 from shared.training import build_model
 
@@ -85,8 +85,9 @@ class ModelBundle:
 
     def __post_init__(self) -> None:
         model, modes = self.model, set(self.model.modes_.tolist())
-        if model.n_dims_ != STATE_DIMS:
-            raise ValueError(f"the model has {model.n_dims_} state dimensions, the baselines' (x, y, θ) {STATE_DIMS}")
+        dims = {name: baseline.n_features_in_ for name, baseline in (("knn", self.knn), ("gmm", self.gmm), ("bc", self.bc))}
+        if set(dims.values()) != {model.n_dims_}:
+            raise ValueError(f"the model has {model.n_dims_} state dimensions, the baselines {dims}")
         if not modes <= set(WALK_MODES):
             raise ValueError(f"the model knows mode codes {sorted(modes - set(WALK_MODES))} that are no gait "
                              f"of the hexapod {WALK_MODES}")
@@ -203,11 +204,12 @@ def fit_bundle(
     tell(FIT_STAGES[1])
     coverage = DemonstrationCoverage(model.metadata_["bandwidth_mode"], model.periodic_).fit(pairs)
     tell(FIT_STAGES[2])
-    knn = KNNPolicy().fit(pairs)
+    periodic = dict(model.periodic_ or {}) or None  # the baselines' periodic dimensions are the model's
+    knn = KNNPolicy(periodic=periodic).fit(pairs)
     tell(FIT_STAGES[3])
-    gmm = GMMPolicy(random_state=baseline_seed).fit(pairs)
+    gmm = GMMPolicy(random_state=baseline_seed, periodic=periodic).fit(pairs)
     tell(FIT_STAGES[4])
-    bc = BCPolicy(initial_mode=_initial_mode(model), random_state=baseline_seed).fit(pairs)
+    bc = BCPolicy(initial_mode=_initial_mode(model), random_state=baseline_seed, periodic=periodic).fit(pairs)
     return ModelBundle(model, knn, gmm, bc, Lineage(demo_ids, parent), coverage)
 
 

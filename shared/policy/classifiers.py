@@ -8,12 +8,13 @@ import numpy as np
 
 from shared.baselines import BCPolicy, GMMPolicy, KNNPolicy
 from shared.course import Course
-from shared.gait import HELP, STATE_DIMS, check_code
+from shared.gait import HELP, check_code
 from shared.policy.decision import PolicyDecision, finite_tuple, state_vector
 
 
 class ClassifierPolicy:
-    """A pose -> mode classifier (``KNNPolicy`` or ``GMMPolicy``) behind the policy interface."""
+    """A state -> mode classifier (``KNNPolicy`` or ``GMMPolicy``) behind the policy interface; the state has the
+    dimension of the data the classifier was fitted on."""
 
     def __init__(self, classifier: KNNPolicy | GMMPolicy | BCPolicy, kind: str):
         self.classifier = classifier
@@ -22,7 +23,7 @@ class ClassifierPolicy:
     def reset(self, pose, initial_mode: int, seed: int | None = None, course: Course | None = None) -> None:
         """New episode at ``pose``, its last measurement so far. KNN and GMM have no memory: the help latch is
         cleared, ``initial_mode``, ``seed`` and ``course`` are unused."""
-        self.pose_ = state_vector(pose, STATE_DIMS)
+        self.pose_ = state_vector(pose, self.classifier.n_features_in_)
         check_code(initial_mode)
         self.helped_: PolicyDecision | None = None
 
@@ -36,7 +37,7 @@ class ClassifierPolicy:
         if self.helped_ is not None:
             return self.helped_
         if pose is not None:
-            self.pose_ = state_vector(pose, STATE_DIMS)
+            self.pose_ = state_vector(pose, self.classifier.n_features_in_)
         shares, mode = self._classify(self.pose_[None, :])
         probabilities = {int(m): float(p) for m, p in zip(self.classifier.classes_, shares)}
         decision = PolicyDecision(mode, probabilities, float(shares.max()), finite_tuple(self.pose_),

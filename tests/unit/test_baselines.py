@@ -11,7 +11,7 @@ from sklearn.ensemble import HistGradientBoostingClassifier
 from sklearn.mixture import GaussianMixture
 from threadpoolctl import threadpool_limits
 
-from shared.baselines import BCPolicy, GMMPolicy, KNNPolicy, _pairs
+from shared.baselines import HEXAPOD_PERIODIC, BCPolicy, GMMPolicy, KNNPolicy, _pairs
 from shared.gait import HELP, HF, HR, HS, LF, LS
 
 
@@ -70,7 +70,7 @@ def test_knn_heading_wraps_around_pi():
     # Same (x, y); headings just below +π (HR) and at 0 (HS). A query just above −π is 0.02 rad from
     # the first by the wrapped difference, but 2π − 0.02 away in raw θ.
     Z = np.array([[0.0, 0.0, math.pi - 0.01], [0.0, 0.0, 0.0]])
-    knn = KNNPolicy(feature_scale=None, max_distance=None).fit([(Z, np.array([HR, HS]))])
+    knn = KNNPolicy(feature_scale=None, max_distance=None, periodic=HEXAPOD_PERIODIC).fit([(Z, np.array([HR, HS]))])
     assert knn.predict([[0.0, 0.0, -math.pi + 0.01]])[0] == HR
     dist, _ = knn.kneighbors([[0.0, 0.0, -math.pi + 0.01]])
     assert dist[0, 0] == pytest.approx(2 * math.sin(0.01), rel=1e-9)  # chord of the 0.02 rad difference
@@ -87,7 +87,7 @@ def test_knn_feature_scale_changes_which_neighbour_is_nearest():
 
 
 def test_knn_std_scale_is_the_data_spread(two_regions):
-    knn = KNNPolicy().fit(two_regions)
+    knn = KNNPolicy(periodic=HEXAPOD_PERIODIC).fit(two_regions)
     Z = np.concatenate([Z for Z, _ in two_regions])
     resultant = np.hypot(np.cos(Z[:, 2]).mean(), np.sin(Z[:, 2]).mean())
     assert knn.scale_ == pytest.approx([Z[:, 0].std(), Z[:, 1].std(), math.sqrt(-2 * math.log(resultant))])
@@ -110,7 +110,7 @@ def test_knn_majority_vote_and_proba():
         ({"feature_scale": (1.0, -1.0, 1.0)}, None, "feature_scale"),
         ({"max_distance": -1.0}, None, "max_distance"),
         ({}, [(np.zeros((2, 3)), np.array([HS, HELP]))], "call for help"),
-        ({}, [(np.zeros((2, 2)), np.array([HS, HS]))], r"\(n, 3\)"),
+        ({}, [(np.zeros((2, 3)), np.array([HS, HS])), (np.zeros((2, 2)), np.array([HS, HS]))], r"\(n, 3\)"),
         ({}, [], "at least one"),
     ],
 )
@@ -183,8 +183,8 @@ def test_gmm_heading_straddling_pi_is_one_mode():
     back = _blob(rng, (0.0, 0.0, math.pi), 60, spread=(0.05, 0.05, 0.1))  # wraps into both ±π
     assert (back[:, 2] > 3.0).any() and (back[:, 2] < -3.0).any()
     ahead = _blob(rng, (0.0, 0.0, 0.0), 60, spread=(0.05, 0.05, 0.1))
-    gmm = GMMPolicy(max_components=1, random_state=0).fit([_demo((back, LS), (ahead, HS))])
-    offset = gmm.heading_offset_[gmm.classes_.tolist().index(LS)]
+    gmm = GMMPolicy(max_components=1, random_state=0, periodic=HEXAPOD_PERIODIC).fit([_demo((back, LS), (ahead, HS))])
+    offset = gmm.heading_offset_[gmm.classes_.tolist().index(LS), 0]
     assert abs(math.remainder(offset - math.pi, 2 * math.pi)) < 0.05  # circular mean at ±π, not near 0
     queries = [[0.0, 0.0, math.pi - 0.05], [0.0, 0.0, -math.pi + 0.05], [0.0, 0.0, 0.05]]
     assert gmm.predict(queries).tolist() == [LS, LS, HS]
@@ -318,7 +318,7 @@ def three_regions():
 
 @pytest.fixture(scope="module")
 def bc_three_regions(three_regions):
-    return BCPolicy(random_state=0).fit(three_regions)
+    return BCPolicy(random_state=0, periodic=HEXAPOD_PERIODIC).fit(three_regions)
 
 
 def test_bc_fits_shapes_and_standardised_features(three_regions, bc_three_regions):
@@ -370,7 +370,7 @@ def test_bc_heading_is_periodic():
     facing_back = _blob(rng, (0.0, 0.0, 0.0), 60, spread=(0.1, 0.1, 0.01))
     facing_back[:, 2] = rng.uniform(2.6, math.pi - 0.01, 60)
     facing_ahead = _blob(rng, (0.0, 0.0, 0.0), 60, spread=(0.1, 0.1, 0.5))
-    bc = BCPolicy(random_state=0).fit([_demo((facing_back, HF), (facing_ahead, HS))])
+    bc = BCPolicy(random_state=0, periodic=HEXAPOD_PERIODIC).fit([_demo((facing_back, HF), (facing_ahead, HS))])
     both = [[0.0, 0.0, math.pi], [0.0, 0.0, -math.pi]]
     assert bc.predict(both, HF).tolist() == [HF, HF]
     np.testing.assert_allclose(*bc.predict_proba(both, HF), atol=1e-12)
