@@ -96,6 +96,9 @@ class ModelBundle:
         if model.n_dims_ != robot.n_dims:
             raise ValueError(f"the model has {model.n_dims_} state dimensions, the {robot.name}'s state "
                              f"{robot.dim_names} {robot.n_dims}")
+        dims = {name: baseline.n_features_in_ for name, baseline in (("knn", self.knn), ("gmm", self.gmm), ("bc", self.bc))}
+        if set(dims.values()) != {model.n_dims_}:
+            raise ValueError(f"the model has {model.n_dims_} state dimensions, the baselines {dims}")
         if not modes <= set(robot.mode_codes):
             raise ValueError(f"the model knows mode codes {sorted(modes - set(robot.mode_codes))} that are no mode "
                              f"of the {robot.name} {robot.mode_codes}")
@@ -221,11 +224,12 @@ def fit_bundle(
     tell(FIT_STAGES[1])
     coverage = DemonstrationCoverage(model.metadata_["bandwidth_mode"], model.periodic_).fit(pairs)
     tell(FIT_STAGES[2])
-    knn = KNNPolicy().fit(pairs)
+    periodic = dict(model.periodic_ or {}) or None  # the baselines' periodic dimensions are the model's
+    knn = KNNPolicy(periodic=periodic).fit(pairs)
     tell(FIT_STAGES[3])
-    gmm = GMMPolicy(random_state=baseline_seed).fit(pairs)
+    gmm = GMMPolicy(random_state=baseline_seed, periodic=periodic).fit(pairs)
     tell(FIT_STAGES[4])
-    bc = BCPolicy(initial_mode=_initial_mode(model, robot), random_state=baseline_seed).fit(pairs)
+    bc = BCPolicy(initial_mode=_initial_mode(model, robot), random_state=baseline_seed, periodic=periodic).fit(pairs)
     return ModelBundle(model, knn, gmm, bc, Lineage(demo_ids, parent), coverage, robot)
 
 
