@@ -23,8 +23,6 @@ from shared.periodic import wrap_angle
 HS, HR, HF, LS, LF, LR = 1, 2, 3, 4, 5, 6
 #: the mode code that calls for help (stop and hand over to an operator); never a learned mode
 HELP = -1
-#: a pose, the state the policies track, is (x, y, θ)
-STATE_DIMS = 3
 
 #: mode code -> name, in the paper's order
 MODE_NAMES: dict[int, str] = {HS: "HS", HR: "HR", HF: "HF", LS: "LS", LF: "LF", LR: "LR", HELP: "HELP"}

@@ -67,6 +67,7 @@ from shared import fleet, gait, keys, messages
 from shared.bundle import ModelBundle
 from shared.course import Course
 from shared.episodes import EpisodeTracker
+from shared.robot import HEXAPOD, RobotSpec
 
 OFF = "off"
 #: seconds between queries for the latest model while the service has none
@@ -79,14 +80,13 @@ INBOX_BYTES = 4 * MAX_SIGNED_BYTES
 MAX_REFUSED_MODELS = 64
 
 
-def unfit_reason(bundle: ModelBundle, course: Course | None) -> str | None:
-    """Why a model cannot drive a robot on ``course`` (None: it can): its state is not the pose the plant measures,
-    or its modes have no gait of a height the course's route needs (a model that knows only the high gait can never
-    pass under an overhead obstacle the route ducks under)."""
-    n_dims = int(bundle.model.n_dims_)
-    if n_dims != gait.STATE_DIMS:
-        return f"the model has {n_dims} state dimensions, the plant's poses carry {gait.STATE_DIMS} (x, y, theta)"
-    if course is None:
+def unfit_reason(bundle: ModelBundle, course: Course | None, robot: RobotSpec = HEXAPOD) -> str | None:
+    """Why a model cannot drive ``robot`` (the description its plant's reset event names) on ``course`` (None: it
+    can): the model is for another robot, or its modes have no gait of a height the course's route needs (a model
+    that knows only the high gait can never pass under an overhead obstacle the route ducks under)."""
+    if bundle.robot != robot:
+        return f"the model is for another robot ({bundle.robot.describe()}); the plant runs {robot.describe()}"
+    if course is None or not robot.step_guard:
         return None
     modes = [int(m) for m in bundle.model.modes_]
     missing = sorted({point.height for point in course.route} - {gait.height_of(m) for m in modes})
@@ -136,6 +136,8 @@ class RobotState:
         self.asked: str | None = None
         #: the maps of the courses its plant ran episodes on, by the course its reset names
         self.maps: dict[str, Course] = {}
+        #: the robot its plant runs (the latest reset event's description; an event without one: the hexapod)
+        self.robot_spec: RobotSpec = HEXAPOD
 
 
 class PolicyService:
@@ -224,8 +226,8 @@ class PolicyService:
             self.counters["models_rejected"] += 1
             self.rejects.reject(key, error)
             return []
-        reason = next(filter(None, (unfit_reason(bundle, course) for state in self.robots.values()
-                                    for course in state.maps.values())), unfit_reason(bundle, None))
+        reason = next(filter(None, (unfit_reason(bundle, course, state.robot_spec) for state in self.robots.values()
+                                    for course in (*state.maps.values(), None))), None)
         if reason is not None:
             return self._refuse_model(announcement.model_id, reason)
         self.previous = self.current
@@ -297,6 +299,7 @@ class PolicyService:
             self.counters["commands_sent_again"] += 1
             return [again]
         state.episode, state.waiting, state.handed_over = None, None, False
+        state.robot_spec = HEXAPOD if event.robot_spec is None else RobotSpec.from_dict(event.robot_spec)
         self.counters["episodes"] += 1
         first = state.tracker.release_held()
         return [] if first is None else self._decide(state, first)
@@ -355,9 +358,9 @@ class PolicyService:
                 self.counters["waiting_for_model"] += 1
                 state.waiting = pose
                 return []
-            course = self._course_map(state)
+            course = self._course_map(state) if state.robot_spec.step_guard else None
             state.model_id = self.current.model_id
-            reason = unfit_reason(self.current.policies.bundle, course)
+            reason = unfit_reason(self.current.policies.bundle, course, state.robot_spec)
             if reason is not None:
                 return self._unfit_for(state, pose, reason)
             # seeded by the episode's plant seed (else BayesConfig.seed), so an episode can be replayed offline

@@ -26,6 +26,7 @@ import time
 from shared import messages
 from shared.course import Course
 from shared.gait import HELP, MODE_NAMES, GaitParams
+from shared.robot import HEXAPOD, RobotSpec
 
 #: seconds without a pose after which the page marks a robot stale (the plant re-publishes its pose at 20 Hz)
 STALE_SECONDS = 2.0
@@ -72,6 +73,8 @@ class _Robot:
         self.trail: deque[tuple[int, float, float, str, int]] = deque(maxlen=trail_limit)
         #: the version at which the trail last started again (a new episode)
         self.trail_started = 0
+        #: the robot its plant runs (the latest reset event's description; none named: the hexapod)
+        self.spec: RobotSpec = HEXAPOD
 
 
 class ViewState:
@@ -140,6 +143,7 @@ class ViewState:
             if event.episode != robot.episode:  # (its first pose may have come first and started it)
                 self._start_episode(robot, event.episode)
             self._use_course(robot, str(event.detail.get("course", "")))
+            robot.spec = HEXAPOD if event.robot_spec is None else RobotSpec.from_dict(event.robot_spec)
             return
         if event.episode != robot.episode:
             return
@@ -201,6 +205,8 @@ class ViewState:
                 "episode": robot.episode, "course": robot.course, "pose": robot.pose, "command": robot.command,
                 "belief": robot.belief, "outcome": robot.outcome, "services": sorted(robot.services),
                 "trail_restart": restarted,
+                "robot_spec": {"name": robot.spec.name, "dims": list(robot.spec.dim_names),
+                               "modes": {str(m.code): m.name for m in robot.spec.modes}},
                 "trail": [[x, y, height] for v, x, y, height, _ in robot.trail if restarted or v > version],
                 "pose_age": None if robot.pose_at is None else round(now - robot.pose_at, 3),
                 "belief_age": None if robot.belief_at is None else round(now - robot.belief_at, 3),

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from services.zenoh_util import RejectCounter
 from shared import messages as msg
+from shared.robot import HEXAPOD, PIPE
 
 POSE = msg.Pose("hex1", "5f0c9a1e-2", 4, 1700000000.25, 1.5, -0.25, 3.0, 3, "low", 5, "operator")
 UNMEASURED = msg.Pose("hex1", "5f0c9a1e-2", 5, 1700000000.5, None, None, None, None, "low", 5, "operator")
@@ -20,6 +21,7 @@ EXAMPLES = [
     msg.Event("hex1", "5f0c9a1e-2", 2, 3.5, "collision",
               {"hit": "wall", "steps": 12, "distance": 1.25, "ok": False, "n": None}),
     msg.Event("hex1", "5f0c9a1e-2", 0, 0.0, "reset"),
+    msg.Event("hex1", "5f0c9a1e-2", 0, 0.0, "reset", {"course": "pipe"}, robot_spec=PIPE.to_dict()),
     msg.ResetRequest("default"),
     msg.ResetRequest("default", start=(0.5, 0.5, 0.0), seed=7),
     msg.ResetReply("default", 7, POSE),
@@ -302,3 +304,22 @@ def test_decode_on_checks_the_robot_against_the_key():
     for key in ("mimic/hex2/mocap/pose", "elsewhere"):
         with pytest.raises(msg.MessageError):
             msg.decode_on(key, msg.encode(POSE), msg.Pose)
+
+
+def test_a_reset_event_names_its_robot_and_a_version_2_event_names_none():
+    """The robot description travels on the reset event (shared/robot.py), checked as ``RobotSpec.from_dict``
+    checks it; an Event of version 2 (written before) reads with none, which the services take as the hexapod."""
+    reset = msg.Event("hex1", "e-1", 0, 0.0, "reset", {"course": "default"}, robot_spec=HEXAPOD.to_dict())
+    assert msg.decode(msg.encode(reset), msg.Event).robot_spec == HEXAPOD.to_dict()
+    assert msg.from_json(msg.to_json(reset), msg.Event) == reset
+    old = {key: value for key, value in wire(reset).items() if key != "robot_spec"} | {"_v": 2}
+    assert msg.decode(pack(old), msg.Event).robot_spec is None
+    text = msg.to_json(msg.Event("hex1", "e-1", 0, 0.0, "reset")).replace('"_v":3', '"_v":2')
+    assert msg.from_json(text, msg.Event).robot_spec is None  # a recorded v2 event's JSON form
+    with pytest.raises(msg.MessageError, match="version 2 has no field"):
+        msg.decode(pack(old | {"robot_spec": HEXAPOD.to_dict()}), msg.Event)
+    bad = {**HEXAPOD.to_dict(), "initial_mode": 9}
+    with pytest.raises(msg.MessageError, match="robot_spec: robot 'hexapod': initial mode 9 is none of its modes"):
+        msg.decode(pack(wire(reset) | {"robot_spec": bad}), msg.Event)
+    with pytest.raises(msg.MessageError, match="robot_spec: a robot description is a map"):
+        msg.decode(pack(wire(reset) | {"robot_spec": "hexapod"}), msg.Event)

@@ -11,8 +11,9 @@ from services.experiment import offline
 from shared.policy import BayesConfig
 from services.policy.service import PolicyService, unfit_reason
 from services.security.signing import ModelSigner, ModelVerifier, generate_key_pair
-from shared import gait, messages, training
+from shared import gait, messages, pipe, training
 from shared.bundle import fit_bundle
+from shared.robot import HEXAPOD, PIPE
 
 ROBOT = "hex9"
 
@@ -143,3 +144,42 @@ def test_unfit_reason_names_what_disagrees(good, high_only, course):
     assert unfit_reason(good, course) is None and unfit_reason(high_only, None) is None
     assert unfit_reason(high_only, course) == ("course 'default' needs the low gait on its route; the model knows "
                                                "the modes [1] only")
+
+
+@pytest.fixture(scope="module")
+def pipe_bundle():
+    """A bundle of three pipe-robot demonstrations (shared/pipe.py), fitted for the pipe's description."""
+    demos = pipe.generate_demonstrations(n_demos=3, n_steps=30, rng=np.random.default_rng(0))
+    return fit_bundle(demos, training.resolve_params({}, robot=PIPE), ["p-a", "p-b", "p-c"], robot=PIPE)
+
+
+def test_a_model_for_another_robot_is_refused_at_load_and_at_first_use(good, pipe_bundle, demos):
+    assert pipe_bundle.robot == PIPE and unfit_reason(pipe_bundle, None, PIPE) is None
+    assert unfit_reason(pipe_bundle, None) == ("the model is for another robot (pipe: state (x m), modes FAST=1, "
+                                               "SLOW=2); the plant runs hexapod: state (x m, y m, theta rad), modes "
+                                               "HS=1, HR=2, HF=3, LS=4, LF=5, LR=6")
+    assert "the plant runs pipe" in unfit_reason(good, None, PIPE)
+    Z, _ = demos.pairs[0]
+    # at first use: nothing is known of the robot when the pipe's model arrives; the hexapod's episode refuses it
+    first = _service(ModelVerifier(None, allow_unsigned=True))
+    _offer(first, "m-pipe", pipe_bundle.to_bytes())
+    assert first.stats()["model_id"] == "m-pipe"
+    sent = _start(first, "p-1", Z[0])  # a reset event without a description: the hexapod's (Event v2)
+    assert [(type(m).__name__, m.mode) for m in sent] == [("ModeCommand", gait.HELP)]
+    assert "the model is for another robot (pipe" in first.stats()["models_refused"]["m-pipe"]
+    # at load: the hexapod's reset event names its description; the pipe's model is refused, the good one drives
+    loaded = _service(ModelVerifier(None, allow_unsigned=True))
+    _offer(loaded, "m-good", good.to_bytes())
+    loaded.on_event(messages.Event(ROBOT, "p-2", 1, 1.0, "reset", {"seed": 5, "course": "default"},
+                                   robot_spec=HEXAPOD.to_dict()))
+    assert _offer(loaded, "m-pipe", pipe_bundle.to_bytes()) == []
+    assert loaded.stats()["model_id"] == "m-good" and loaded.counters["models_unfit"] == 1
+    assert [type(m).__name__ for m in loaded.on_pose(_pose(0, Z[0], "p-2"))] == ["Belief", "ModeCommand"]
+    # a robot whose plant says it is the pipe takes the pipe's model and refuses the hexapod's
+    piped = _service(ModelVerifier(None, allow_unsigned=True))
+    piped.on_event(messages.Event(ROBOT, "q-1", 1, 1.0, "reset", {"seed": 5, "course": "pipe"},
+                                  robot_spec=PIPE.to_dict()))
+    assert _offer(piped, "m-good", good.to_bytes()) == [] and "the plant runs pipe" in \
+        piped.stats()["models_refused"]["m-good"]
+    _offer(piped, "m-pipe", pipe_bundle.to_bytes())
+    assert piped.stats()["model_id"] == "m-pipe"

@@ -12,7 +12,7 @@ SOURCES = sorted(p for top in ("services", "shared") for p in (ROOT / top).rglob
 
 #: what a definition looks like -> the one module allowed to hold it
 ONE_HOME = {
-    r"^\s*STATE_DIMS\s*=": "shared/gait.py",
+    r"^\s*\w*(STATE_DIMS|POSE_DIMS)\s*=|=\s*RobotSpec\(": "shared/robot.py",   # what a robot's state is
     r"^\s*\w*HELP\w*\s*=\s*-1\b": "shared/gait.py",
     r"^\s*\w*OUTCOMES\s*=\s*\(": "shared/messages.py",
     r"""["']goal["'],\s*["']collision["'],\s*["']help["'],\s*["']timeout["']""": "shared/messages.py",

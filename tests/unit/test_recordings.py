@@ -18,6 +18,7 @@ from services.logger.service import EpisodeLogger
 from services.recordings import EpisodeWriter, list_recordings, read_recording
 from shared import gait
 from shared import messages as msg
+from shared.robot import HEXAPOD
 
 EPISODE = "p1-1"
 
@@ -390,3 +391,23 @@ def test_the_logger_counts_the_re_published_poses(tmp_path):
     logger.tick(force=True)
     [recording] = list_recordings(tmp_path)
     assert recording.counts["Pose"] == 2 and logger.received["pose"] == 5 and logger.received["pose_repeats"] == 3
+
+
+def test_a_recording_names_the_robot_its_reset_event_names_and_a_file_without_one_is_the_hexapods(tmp_path):
+    described = msg.Event("hex1", EPISODE, 1, 0.0, "reset", {"course": "synthetic", "seed": 5},
+                          robot_spec=HEXAPOD.to_dict())
+    writer = EpisodeWriter(tmp_path / recordings.DEMOS_SUBDIR / "hex1", "hex1", described)
+    write(writer, [described, *walk(2), event("goal")])
+    writer.finish(event("goal"))
+    recording = read_recording(writer.path)
+    assert recording.robot_spec == HEXAPOD and recording.problem is None
+    assert json.loads(recording.metadata[recordings.ROBOT_SPEC_KEY]) == HEXAPOD.to_dict()
+    older = read_recording(record(tmp_path, walk(2)).path)  # a reset event of no description (Event v2)
+    assert recordings.ROBOT_SPEC_KEY not in older.metadata and older.robot_spec == HEXAPOD
+    broken = {**HEXAPOD.to_dict(), "initial_mode": 9}
+    path = tmp_path / "demo-hex1-x-broken.mcap"
+    old_format_file(path, [(type(item).__name__, item) for item in walk(2)], {"course": "synthetic", "complete": "true", "outcome": "goal",
+                                    recordings.ROBOT_SPEC_KEY: json.dumps(broken)})
+    refused = read_recording(path)
+    assert refused.problem.startswith("the recorded robot description is invalid: robot 'hexapod': initial mode 9")
+    assert refused.unusable_reason == refused.problem

@@ -10,6 +10,7 @@ from services.view.service import LiveView, build_app
 from services.view.state import ViewState
 from shared import gait
 from shared import messages as msg
+from shared.robot import PIPE
 
 
 def pose(robot, seq, x, episode="p-1", height="high", measured=True):
@@ -230,3 +231,15 @@ def test_only_a_replaying_view_serves_a_recording():
     replay = {"file": "x.mcap", "frames": [{"t": 1.0}], "final": {}}
     assert TestClient(build_app(LiveView("default", logging.getLogger("test")), replay=replay)).get(
         "/replay").json() == replay
+
+
+def test_each_robot_shows_the_dimensions_and_modes_its_reset_event_names():
+    state = ViewState(shipped_course)
+    state.on_event(reset("hex1"))  # an event without a description: the hexapod
+    state.on_event(msg.Event("pipe1", "q-1", 0, 0.0, "reset", {"course": "pipe"}, robot_spec=PIPE.to_dict()))
+    _, update = state.changes_since(0)
+    assert update["robots"]["hex1"]["robot_spec"] == {
+        "name": "hexapod", "dims": ["x", "y", "theta"],
+        "modes": {str(code): gait.mode_name(code) for code in gait.WALK_MODES}}
+    assert update["robots"]["pipe1"]["robot_spec"] == {"name": "pipe", "dims": ["x"],
+                                                       "modes": {"1": "FAST", "2": "SLOW"}}
