@@ -326,7 +326,7 @@ def read_recording(path: str | Path) -> Recording:
     demonstration = None
     if problem is None:
         try:
-            demonstration = demos.from_poses(poses)
+            demonstration = demos.from_poses(poses, robot_spec)
             bounds = _shipped_bounds(metadata.get("course", ""))
             strange = None if bounds is None else demos.outside(demonstration, bounds)
             if strange:

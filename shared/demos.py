@@ -27,6 +27,7 @@ import numpy as np
 
 from shared import messages
 from shared.gait import HELP
+from shared.robot import HEXAPOD, RobotSpec
 
 #: the plant's terminal event of a successful run
 SUCCESS_OUTCOME = "goal"
@@ -53,10 +54,11 @@ class Demonstration:
     sources: tuple[str, ...]
 
 
-def from_poses(poses: Iterable[messages.Pose]) -> Demonstration:
-    """The demonstration told by one episode's poses; ValueError when they mix robots or episodes, or when a
-    step's status is missing (a gap would pair a pose with a move it did not make). A step whose measurement
-    never arrived is a NaN row of Z; a late measurement (latency) fills the row of the step it was taken at."""
+def from_poses(poses: Iterable[messages.Pose], robot_spec: RobotSpec = HEXAPOD) -> Demonstration:
+    """The demonstration told by one episode's poses of ``robot_spec``; ValueError when they mix robots or
+    episodes, or when a step's status is missing (a gap would pair a pose with a move it did not make). A step whose
+    measurement never arrived is a NaN row of Z; a late measurement (latency) fills the row of the step it was taken
+    at. Z holds the robot's state (``RobotSpec.state_of_pose``)."""
     by_seq: dict[int, messages.Pose] = {}
     for pose in poses:
         by_seq.setdefault(pose.seq, pose)
@@ -74,10 +76,10 @@ def from_poses(poses: Iterable[messages.Pose]) -> Demonstration:
     steps = ordered[1:]
     if steps and steps[-1].mode == HELP:  # the call for help ended the run: no move, not a demonstrated mode
         steps = steps[:-1]
-    Z = np.full((len(steps), 3), np.nan)
+    Z = np.full((len(steps), robot_spec.n_dims), np.nan)
     for pose in ordered:
         if pose.measured and pose.measured_seq < len(steps):
-            Z[pose.measured_seq] = pose.measurement
+            Z[pose.measured_seq] = robot_spec.state_of_pose(pose.measurement)
     return Demonstration(
         robot=robots[0],
         episode=episodes[0],

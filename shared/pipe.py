@@ -74,6 +74,21 @@ class DemonstratorRule:
         return np.where(self.score(x) > self.threshold, SLOW, FAST)
 
 
+class PipeOperator:
+    """The demonstrator as the operator of a pipe robot on the bus (services/teleop): the rule's mode at the measured
+    position, the first entry of the pose; it has no memory, so taking over is nothing to prepare."""
+
+    def __init__(self, rule: DemonstratorRule | None = None):
+        self.rule = rule or DemonstratorRule()
+
+    def act(self, measurement, height: str | None = None) -> int:
+        """The mode commanded at ``measurement`` (its first entry is the position); ``height`` is unused."""
+        return int(self.rule(float(measurement[0])))
+
+    def take_over(self, measurement) -> None:
+        """Nothing to do: the rule depends on the position only."""
+
+
 class PipeRobot:
     """Gymnasium-style simulation of the pipe robot; the observation is the true position, shape (1,).
 

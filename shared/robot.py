@@ -27,6 +27,8 @@ from shared import gait
 
 #: the version of ``RobotSpec.to_dict``'s form
 SPEC_VERSION = 1
+#: how many state dimensions a bus pose carries (shared/messages.py Pose: x, y, θ)
+POSE_DIMS = 3
 MAX_NAME_CHARS = 64
 MAX_DIMS = 64
 MAX_MODES = 64
@@ -150,6 +152,21 @@ class RobotSpec:
     def periodic(self) -> dict[int, tuple[float, float]]:
         """``{dimension: (low, high)}`` of the periodic dimensions, the form ``HybridModel(periodic=...)`` takes."""
         return {i: dim.period for i, dim in enumerate(self.dims) if dim.period is not None}
+
+    def state_of_pose(self, measurement) -> tuple[float, ...] | None:
+        """The robot's state in a pose message's measurement (x, y, θ): its first ``n_dims`` entries (the pipe's
+        position is x); None (no measurement) stays None. ValueError for a robot whose state a pose cannot carry."""
+        if self.n_dims > POSE_DIMS:
+            raise ValueError(f"robot {self.name!r} has {self.n_dims} state dimensions; a pose carries {POSE_DIMS}")
+        return None if measurement is None else tuple(measurement[: self.n_dims])
+
+    def pose_of_state(self, state) -> tuple[float, ...]:
+        """A state of this robot as a pose message's (x, y, θ) (``state_of_pose`` undone): the entries the robot
+        has not are 0."""
+        state = tuple(float(v) for v in state)
+        if len(state) != self.n_dims or self.n_dims > POSE_DIMS:
+            raise ValueError(f"robot {self.name!r}: a state of {len(state)} values is no pose of {self.n_dims}")
+        return state + (0.0,) * (POSE_DIMS - self.n_dims)
 
     def mode_name(self, code: int) -> str:
         """The name of mode ``code`` ("HELP" for the help code); ValueError for a code the robot has not."""

@@ -1,4 +1,4 @@
-"""``python -m services.plant [--robot hex1] [--course default] [--pose-rate-hz 20] [--realtime-factor 0]
+"""``python -m services.plant [--robot hex1] [--robot-spec hexapod|pipe] [--course default] [--pose-rate-hz 20] [--realtime-factor 0]
 [--watchdog-seconds 1] [--occlude-overhead] [--dropout 0.2] [--latency-steps 2] [--mocap-noise-scale 5]
 [--slip-scale 2.5]``: run the simulated hexapod on the bus (each flag also ``MIMIC_<NAME>``, e.g.
 ``MIMIC_DROPOUT=0.2``). The last five are the sensing and actuation faults, off by default
@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import sys
+from typing import Literal
 
 from pydantic import Field
 
@@ -14,11 +15,15 @@ from services.plant.service import main
 from services.plant.sim import PlantConditions
 from services.settings import ServiceSettings
 from services.zenoh_util import client_config, stop_on_signals
+from shared.robot import spec_named
 
 
 class PlantSettings(ServiceSettings):
     """The simulated hexapod on the bus; the last five flags are sensing and actuation faults, off by default."""
 
+    robot_spec: Literal["hexapod", "pipe"] = Field(
+        "hexapod", description="the robot to simulate: the hexapod (paper §5) or the pipe robot (§4; course 'pipe', "
+        "no map, realtime factor 0)")
     course: str = Field("default", description="course used when a reset names no other shipped course")
     pose_rate_hz: float = Field(20.0, gt=0, le=1000, description="rate of mocap pose publication")
     realtime_factor: float = Field(0.0, ge=0, description="0: step as fast as commands come; r: step_duration/r s")
@@ -54,4 +59,5 @@ if __name__ == "__main__":
         mocap_noise=settings.mocap_noise,
         max_steps=settings.max_steps,
         conditions=settings.conditions,
+        robot_spec=spec_named(settings.robot_spec),
     )

@@ -49,25 +49,31 @@ import numpy as np
 import zenoh
 
 from services.courses import default_names, shipped_courses
+from services.plant.pipe import PIPE_COURSE, PipeSim
 from services.plant.sim import HexapodSim, PlantConditions
 from services.zenoh_util import Inbox, RejectCounter, declare_stats, message_publisher
 from shared import gait, keys, messages
-from shared.robot import HEXAPOD
+from shared.robot import HEXAPOD, PIPE, RobotSpec
 
 
 class Plant:
     """Episode state of one robot: the simulator, the latest measurement and the counters."""
 
     def __init__(self, robot: str, course: str, mocap_noise: tuple[float, float, float], max_steps: int,
-                 log: logging.Logger, conditions: PlantConditions = PlantConditions()):
+                 log: logging.Logger, conditions: PlantConditions = PlantConditions(),
+                 robot_spec: RobotSpec = HEXAPOD):
+        if robot_spec not in (HEXAPOD, PIPE):
+            raise ValueError(f"the plant simulates the hexapod or the pipe robot, not {robot_spec.name!r}")
         self.robot = robot
+        #: the robot this plant simulates, named in every reset event
+        self.robot_spec = robot_spec
         self.default_course = course
         self.mocap_noise = mocap_noise
         self.max_steps = max_steps
         self.conditions = conditions
         self.log = log
-        self.sims: dict[str, HexapodSim] = {}
-        self.sim: HexapodSim | None = None
+        self.sims: dict[str, HexapodSim | PipeSim] = {}
+        self.sim: HexapodSim | PipeSim | None = None
         self.course = course
         self.seed: int | None = None
         #: this process's part of every episode id
@@ -85,7 +91,13 @@ class Plant:
         self.counters: Counter[str] = Counter()
         self.rejects = RejectCounter(log, "plant")
 
-    def _sim_for(self, course: str) -> HexapodSim:
+    def _sim_for(self, course: str) -> HexapodSim | PipeSim:
+        if self.robot_spec == PIPE:
+            if course != PIPE_COURSE:
+                raise ValueError(f"unknown course {course!r}; the pipe robot runs course {PIPE_COURSE!r}")
+            if course not in self.sims:
+                self.sims[course] = PipeSim(max_steps=self.max_steps, conditions=self.conditions)
+            return self.sims[course]
         if course not in default_names(self.default_course) and course not in shipped_courses():
             raise ValueError(
                 f"unknown course {course!r}; expected one of {shipped_courses()} or {self.default_course!r}"
@@ -115,13 +127,15 @@ class Plant:
 
     def course_map(self) -> messages.CourseMap:
         """The map of the current course: the running or last episode's, else the default one."""
+        if self.robot_spec == PIPE:
+            raise ValueError("the pipe robot has no course map")
         sim = self.sim or self._sim_for(self.course)
         return messages.CourseMap(self.robot, self.course, sim.course.to_dict())
 
     def reset(self, request: messages.ResetRequest) -> tuple[messages.Pose, messages.Event]:
         """Start an episode; ``ValueError`` for an unknown course or a blocked start pose."""
         sim = self._sim_for(request.course)
-        if request.start is not None:
+        if request.start is not None and self.robot_spec == HEXAPOD:
             xmin, ymin, xmax, ymax = sim.course.bounds
             if not (xmin <= request.start[0] <= xmax and ymin <= request.start[1] <= ymax):
                 raise ValueError(f"start {request.start[:2]} is outside course {request.course!r} "
@@ -130,11 +144,12 @@ class Plant:
         self.sim, self.course, self.seed = sim, request.course, request.seed
         self.counters["resets"] += 1
         self.episode = f"{self.instance}-{self.counters['resets']}"
-        self.pose = self._measurement(measured, info, 0, gait.walk_mode(info["height"], 0), "")
+        standing = gait.walk_mode(info["height"], 0) if self.robot_spec == HEXAPOD else self.robot_spec.initial_mode
+        self.pose = self._measurement(measured, info, 0, standing, "")
         self.active = True
         self.driver = "policy" if request.supervised else None
         self.wait_for_command()
-        event = self.event("reset", robot_spec=HEXAPOD.to_dict(), course=request.course, seed=request.seed, height=info["height"],
+        event = self.event("reset", robot_spec=self.robot_spec.to_dict(), course=request.course, seed=request.seed, height=info["height"],
                            supervised=request.supervised, **self._true_pose_detail(info),
                            **self.conditions.metadata())
         self.reset_event = event
@@ -231,9 +246,13 @@ def main(
     mocap_noise: tuple[float, float, float] = (0.002, 0.002, 0.01),
     max_steps: int = 150,
     conditions: PlantConditions = PlantConditions(),
+    robot_spec: RobotSpec = HEXAPOD,
 ) -> None:
-    """Serve ``robot``'s plant until ``stop`` is set."""
-    plant = Plant(robot, course, mocap_noise, max_steps, log, conditions)
+    """Serve ``robot``'s plant (simulating ``robot_spec``: the hexapod or the pipe robot) until ``stop`` is set."""
+    if robot_spec == PIPE and realtime_factor > 0:
+        raise ValueError("the pipe robot steps as fast as commands come: its realtime factor must be 0")
+    plant = Plant(robot, PIPE_COURSE if robot_spec == PIPE else course, mocap_noise, max_steps, log, conditions,
+                  robot_spec)
     period = 1.0 / pose_rate_hz
     inbox = Inbox()
     with zenoh.open(conf) as session:
@@ -245,8 +264,8 @@ def main(
         course_queryable = inbox.serve(session, keys.course_key(robot), "course")
         stats = declare_stats(session, keys.stats_key(robot, "plant"), plant.stats, inbox)
         token = session.liveliness().declare_token(keys.alive_key(robot, "plant"))
-        log.info("plant for %s on course %r (pose %.0f Hz, realtime factor %g, %s)", robot, course, pose_rate_hz,
-                 realtime_factor, conditions)
+        log.info("plant for %s (%s) on course %r (pose %.0f Hz, realtime factor %g, %s)", robot, robot_spec.name,
+                 plant.default_course, pose_rate_hz, realtime_factor, conditions)
         next_tick = time.monotonic()
         try:
             while not stop.is_set():
@@ -327,8 +346,12 @@ def reply_with_episode(query: zenoh.Query, plant: Plant, robot: str) -> None:
 def reply_with_course(query: zenoh.Query, plant: Plant, robot: str) -> None:
     """Answer one ``plant/course`` query with the map of the plant's current course."""
     try:
-        query.reply(keys.course_key(robot), messages.encode(plant.course_map()),
-                    encoding=messages.encoding_of(messages.CourseMap))
+        try:
+            layout = plant.course_map()
+        except ValueError as error:  # a robot without a map
+            query.reply_err(str(error).encode())
+        else:
+            query.reply(keys.course_key(robot), messages.encode(layout), encoding=messages.encoding_of(messages.CourseMap))
     finally:
         query.drop()
 

@@ -369,7 +369,8 @@ class PolicyService:
                                           seed=state.tracker.current.seed, course=course)
         try:
             decision: PolicyDecision | None = state.episode.on_pose(
-                seq=pose.seq, measurement=pose.measurement, measured_seq=pose.measured_seq, mode=pose.mode)
+                seq=pose.seq, measurement=state.robot_spec.state_of_pose(pose.measurement),
+                measured_seq=pose.measured_seq, mode=pose.mode)
         except ValueError as error:  # the model fails on this robot (its pose, the mode it stands in)
             return self._unfit_for(state, pose, str(error))
         if decision is None:  # a policy starts from a measurement of where the robot is
@@ -386,9 +387,11 @@ class PolicyService:
             self.counters["steps_turned_aside"] += 1  # the step guard took another mode than the likeliest
         self.seq += 1
         now = time.time()
+        spec = state.robot_spec
         belief = messages.Belief(state.robot, pose.episode, pose.seq, self.seq, now, decision.probabilities,
-                                 decision.likeliest, decision.mean, decision.spread, state.model_id,
-                                 _particle_sample(state.episode.policy))
+                                 decision.likeliest, spec.pose_of_state(decision.mean),
+                                 spec.pose_of_state(decision.spread), state.model_id,
+                                 tuple(map(spec.pose_of_state, _particle_sample(state.episode.policy))))
         command = messages.ModeCommand(state.robot, pose.episode, pose.seq, self.seq, now, decision.mode, "policy")
         state.tracker.sent(command)
         return [belief, command]

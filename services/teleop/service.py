@@ -1,6 +1,7 @@
 """Teleop process: the scripted expert demonstrates, one mode command per new pose of the running episode.
 
-    events (reset)  -> a fresh ExpertOperator for the episode's course and seed
+    events (reset)  -> a fresh ExpertOperator for the episode's course and seed (for the pipe robot, which its
+                       reset event names, the demonstrator's rule: shared/pipe.py PipeOperator)
     mocap/pose      -> for each pose the episode tracker says is due (shared/episodes.py), one ModeCommand
                        (source=operator) naming that episode and pose on cmd/mode
     events (end)    -> stop commanding until the next reset
@@ -27,6 +28,8 @@ from shared import keys, messages
 from shared.course import Course
 from shared.episodes import EpisodeTracker
 from shared.operator import ExpertOperator
+from shared.pipe import PipeOperator
+from shared.robot import PIPE, RobotSpec
 
 
 class ExpertTeleop:
@@ -37,7 +40,7 @@ class ExpertTeleop:
         self.log = log
         self.default_course = course
         self.courses: dict[str, Course] = {}
-        self.expert: ExpertOperator | None = None
+        self.expert: ExpertOperator | PipeOperator | None = None
         self.tracker = EpisodeTracker()
         self.last_measurement: tuple[float, float, float] | None = None
         #: a supervised episode before its takeover: watch, do not drive; the latest pose seen meanwhile
@@ -49,7 +52,9 @@ class ExpertTeleop:
 
     def on_event(self, event: messages.Event) -> messages.ModeCommand | None:
         """Follow a plant event; a reset may release the episode's first pose, which is answered at once."""
-        if event.kind == "reset":
+        pipe_robot = event.kind == "reset" and event.robot_spec is not None and \
+            RobotSpec.from_dict(event.robot_spec) == PIPE
+        if event.kind == "reset" and not pipe_robot:
             course_name = str(event.detail.get("course", self.default_course))
             if course_name not in default_names(self.default_course) and course_name not in shipped_courses():
                 # never open a file path that arrived over the bus
@@ -64,7 +69,7 @@ class ExpertTeleop:
             if again is not None:
                 self.counters["commands_sent_again"] += 1
             return again
-        self.expert = ExpertOperator(self.courses[course_name], seed=episode.seed)
+        self.expert = PipeOperator() if pipe_robot else ExpertOperator(self.courses[course_name], seed=episode.seed)
         self.counters["episodes"] += 1
         self.watching, self.latest, self.last_measurement = bool(episode.detail.get("supervised")), None, None
         if self.watching:

@@ -21,7 +21,6 @@ EXAMPLES = [
     msg.Event("hex1", "5f0c9a1e-2", 2, 3.5, "collision",
               {"hit": "wall", "steps": 12, "distance": 1.25, "ok": False, "n": None}),
     msg.Event("hex1", "5f0c9a1e-2", 0, 0.0, "reset"),
-    msg.Event("hex1", "5f0c9a1e-2", 0, 0.0, "reset", {"course": "pipe"}, robot_spec=PIPE.to_dict()),
     msg.ResetRequest("default"),
     msg.ResetRequest("default", start=(0.5, 0.5, 0.0), seed=7),
     msg.ResetReply("default", 7, POSE),
@@ -35,6 +34,7 @@ EXAMPLES.append(CLOUDY)
 COURSE_MAP = msg.CourseMap("hex1", "default", {"name": "box", "walls": [{"points": [[0.0, 0.0], [1.0, 0.0]],
                                                                         "thickness": 0.05, "closed": True}]})
 EXAMPLES.append(COURSE_MAP)
+EXAMPLES.append(msg.Event("hex1", "5f0c9a1e-2", 0, 0.0, "reset", {"course": "pipe"}, robot_spec=PIPE.to_dict()))
 
 
 def wire(message) -> dict:
