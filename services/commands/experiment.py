@@ -1,4 +1,4 @@
-"""``mimic experiment [--course default] [--runs 10] [--demos 10] [--policies bayes,knn,gmm,bc] [--seed 0]
+"""``mimic experiment [--robot hexapod|pipe] [--course default] [--runs 10] [--demos 10] [--policies bayes,knn,gmm,bc] [--seed 0]
 [--out out/experiment] [--data data] [--training JSON] [--json]``: the paper's Table 1 over the real services.
 
 Starts router, plant, logger, teleop, trainer and policy as child processes on a free loopback port, records the
@@ -60,15 +60,15 @@ def training_request(text: str) -> dict:
     from services.trainer.schemas import TrainingJobCreate
 
     value = json_object(text)
-    chosen = sorted({"demos", "course"} & set(value))
+    chosen = sorted({"demos", "course", "robot_spec"} & set(value))
     if chosen:
-        raise argparse.ArgumentTypeError(f"the command chooses the demonstrations (--demos, --course): leave "
+        raise argparse.ArgumentTypeError(f"the command chooses the demonstrations (--demos, --course, --robot): leave "
                                          f"{', '.join(map(json.dumps, chosen))} out of --training")
     try:
         TrainingJobCreate.model_validate(value)
     except ValidationError as error:
         problems = "; ".join(f"{'.'.join(map(str, e['loc'])) or 'request'}: {e['msg']}" for e in error.errors())
-        fields = [name for name in TrainingJobCreate.model_fields if name not in ("demos", "course")]
+        fields = [name for name in TrainingJobCreate.model_fields if name not in ("demos", "course", "robot_spec")]
         raise argparse.ArgumentTypeError(f"{problems} (fields: {', '.join(fields)})") from None
     return value
 
@@ -103,6 +103,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--demos", type=positive, default=10, help="expert demonstrations (default: %(default)s)")
     parser.add_argument("--data", type=Path, default=Path(os.environ.get("MIMIC_DATA_DIR", "data")),
                         help="demonstrations and models (default: %(default)s)")
+    parser.add_argument("--robot", choices=("hexapod", "pipe"), default="hexapod",
+                        help="the robot the plants simulate: the hexapod (§5) on --course, or the pipe robot (§4) on "
+                        "its one course, the demonstrator's rule as the expert (default: %(default)s)")
     parser.add_argument("--training", type=training_request, default={}, metavar="JSON",
                         help="training request fields besides the demonstrations, e.g. '{\"preset\": \"paper\"}' or "
                         "'{\"bandwidth\": [0.03, 0.03, 0.08]}' (default: none, the trainer's default preset)")
@@ -117,7 +120,7 @@ def format_table(result: dict) -> str:
         dist = [f"{row[k]:.2f} m" if row[k] is not None else "-" for k in ("distance_success", "distance_failure")]
         lines.append(f"{kind:<8} {row['success']:>7} {row['collision']:>9} {row['help']:>5} {row['timeout']:>7}  "
                      f"{dist[0]:>13}  {dist[1]:>13}")
-    lines.append(f"figures: {', '.join(result['figures'])}  ({result['seconds']:.0f} s)")
+    lines.append(f"figures: {', '.join(result['figures']) or 'none'}  ({result['seconds']:.0f} s)")
     return "\n".join(lines)
 
 
@@ -141,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
 
     options = ExperimentOptions(course=args.course, runs=args.runs, demos=args.demos, policies=args.policies,
                                 seed=args.seed, out=args.out, data=args.data, verbose=args.verbose,
-                                bayes_config=args.bayes_config, training=args.training)
+                                bayes_config=args.bayes_config, training=args.training, robot_spec=args.robot)
     try:
         result = run_experiment(options)
     except (RuntimeError, ValueError) as error:

@@ -43,6 +43,7 @@ from services.clients.trainer import TrainerClient
 from services.courses import load_course
 from services.experiment import figures, offline
 from services.launcher import Supervisor, free_port
+from services.plant.pipe import PIPE_COURSE
 from services.security.local import SECRETS_SUBDIR, LocalSecrets, throwaway_secrets
 from services.security.signing import fresh_sequence
 from shared.policy import POLICY_KINDS, BayesConfig, PolicyDecision, TrainedPolicies
@@ -50,6 +51,7 @@ from services.zenoh_util import client_config
 from shared import demos, keys
 from shared.bundle import ModelBundle
 from shared.course import Course
+from shared.robot import HEXAPOD, PIPE
 
 
 @dataclass
@@ -95,6 +97,8 @@ class ExperimentOptions:
     #: what the training request sets besides the demonstrations (e.g. {"preset": "paper"}); {} = the trainer's
     #: default preset (shared/training.py)
     training: dict = field(default_factory=dict)
+    #: the robot the plants simulate: "hexapod" on ``course``, or "pipe" (paper §4) on its one course
+    robot_spec: str = "hexapod"
 
 
 def progress(text: str) -> None:
@@ -234,12 +238,12 @@ def _trial(log: bus.EpisodeLog, kind: str, start) -> offline.Trial:
 
 def _start_evaluation(stack: contextlib.ExitStack, endpoint: str, robot: str, course: str,
                       policies: tuple[str, ...], model_id: str | None, bayes_config: dict, verbose: bool,
-                      data: Path, secrets: LocalSecrets | None) -> None:
+                      data: Path, secrets: LocalSecrets | None, robot_spec: str = "hexapod") -> None:
     """One plant and one logger per policy kind (robot ``<robot>-<kind>``: every trial is recorded in ``data``)
     and a policy process driving them; ``model_id`` pins the policy to that model (None: it follows the newest)."""
     policy_map = ",".join(f"{imitator(robot, kind)}={kind}" for kind in policies)
     env = {"MIMIC_COURSE": course, "MIMIC_POLICY": "off", "MIMIC_POLICY_MAP": policy_map,
-           "MIMIC_BAYES_CONFIG": json.dumps(bayes_config)}
+           "MIMIC_BAYES_CONFIG": json.dumps(bayes_config), "MIMIC_ROBOT_SPEC": robot_spec}
     if model_id is not None:
         env["MIMIC_MODEL_ID"] = model_id
     groups = [stack.enter_context(Supervisor(endpoint, robot, data, extra_env=env, echo=verbose, restart=True,
@@ -258,14 +262,16 @@ def evaluate(session: zenoh.Session, trainer: TrainerClient, model_id: str, cour
              policies: tuple[str, ...], seed: int, robot: str, out: Path, config: BayesConfig,
              trial_timeout: float) -> dict:
     """Table 1 of ``model_id`` over the bus (the evaluation plants and policy already up); the JSON-ready result
-    with its trials and figures, also written to ``out/result.json``."""
-    course = load_course(course_name)
+    with its trials and figures, also written to ``out/result.json``. On the pipe's course every trial starts at
+    the pipe's start (the plant seed differs) and there is no course to draw: no figures."""
+    pipe_robot = course_name == PIPE_COURSE
+    course = None if pipe_robot else load_course(course_name)
     bus.wait_for_policy_model(session, robot, model_id)
     progress(f"model {model_id} loaded by the policy")
     record = trainer.model(model_id)
     listed = {d["id"]: d for d in trainer.demos()}
     demo_starts = [tuple(listed[i]["start"]) for i in record["demos"] if listed.get(i, {}).get("start")]
-    starts = offline.trial_starts(course, runs, seed, avoid=demo_starts)
+    starts = [(0.0, 0.0, 0.0)] * runs if pipe_robot else offline.trial_starts(course, runs, seed, avoid=demo_starts)
     seeds = offline.trial_seeds(seed, runs)
     trials: dict[str, list[offline.Trial]] = {}
     recordings: dict[str, list[str | None]] = {}
@@ -280,9 +286,9 @@ def evaluate(session: zenoh.Session, trainer: TrainerClient, model_id: str, cour
                      + ("" if recording else "; NOT RECORDED"))
 
     out = Path(out)
-    figure_paths = [figures.trajectories(course, trials, out / "trajectories.png")]
+    figure_paths = [] if pipe_robot else [figures.trajectories(course, trials, out / "trajectories.png")]
     replay_identical = None
-    if "bayes" in trials:
+    if "bayes" in trials and not pipe_robot:
         path, replay_identical = _replay_figure(course, trainer.bundle(model_id), trials["bayes"][0], seeds[0], out,
                                                 config)
         figure_paths.append(path)
@@ -373,13 +379,18 @@ def run_experiment(options: ExperimentOptions) -> dict:
     _check(options.policies, options.runs)
     if options.demos < 1:
         raise ValueError(f"--demos must be at least 1, got {options.demos}")
-    load_course(options.course)
+    if options.robot_spec == PIPE.name:
+        if options.course not in ("default", PIPE_COURSE):
+            raise ValueError(f"the pipe robot runs course {PIPE_COURSE!r} only, not {options.course!r}")
+        options = dataclasses.replace(options, course=PIPE_COURSE)
+    else:
+        load_course(options.course)
     config = BayesConfig.from_dict(options.bayes_config)
     clock = time.monotonic()
     endpoint, trainer_port = f"tcp/127.0.0.1:{free_port()}", free_port()
     with contextlib.ExitStack() as stack:
         progress(f"starting the services on {endpoint} (trainer on port {trainer_port})")
-        env = {"MIMIC_COURSE": options.course, "MIMIC_PORT": str(trainer_port)}
+        env = {"MIMIC_COURSE": options.course, "MIMIC_PORT": str(trainer_port), "MIMIC_ROBOT_SPEC": options.robot_spec}
         # `mimic view --data` can log in; the logins of every plant this stack runs
         secrets = LocalSecrets.load_or_create(options.data / SECRETS_SUBDIR, stack_robots(options.robot))
         main = stack.enter_context(Supervisor(endpoint, options.robot, options.data, extra_env=env,
@@ -396,11 +407,13 @@ def run_experiment(options: ExperimentOptions) -> dict:
 
         used = ensure_demos(session, trainer, options)
         request = {"demos": [d["id"] for d in used], **options.training}
+        if options.robot_spec != HEXAPOD.name:
+            request["robot_spec"] = options.robot_spec
         progress(f"training on {len(used)} demonstration(s) through the trainer's REST API")
         model_id = trainer.train(request, timeout=options.training_timeout, progress=progress)
         progress(f"model {model_id} trained ({time.monotonic() - clock:.0f} s)")
         _start_evaluation(stack, endpoint, options.robot, options.course, options.policies, model_id,
-                          options.bayes_config, options.verbose, options.data, secrets)
+                          options.bayes_config, options.verbose, options.data, secrets, options.robot_spec)
         result = evaluate(session, trainer, model_id, options.course, options.runs, options.policies, options.seed,
                           options.robot, options.out, config, options.trial_timeout)
     result["demos"] = [{"id": d["id"], "steps": d["steps"], "start": d["start"], "seed": d["seed"]} for d in used]

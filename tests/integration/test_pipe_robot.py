@@ -14,7 +14,7 @@ from shared.bundle import ModelBundle
 from shared.robot import PIPE
 
 from ._trainer_fixtures import free_port
-from .conftest import ROBOT, events, next_event, reset, stats, wait_for
+from .conftest import ROBOT, alive, events, next_event, reset, stats, wait_for
 
 N_DEMOS = 3
 
@@ -47,9 +47,10 @@ def test_the_pipe_robot_records_trains_and_imitates_over_the_bus(stack, bus, tmp
     assert ModelBundle.from_bytes(trainer.bundle(model_id)).robot == PIPE
 
     stack.start(["policy"])
+    wait_for(lambda: "policy" in alive(bus), 60, "the policy's liveliness token")  # (teleop stopped on purpose)
     wait_for(lambda: stats(bus, "policy")["model_id"] == model_id, 60, f"the policy to load {model_id}")
     trial = run_episode(bus, ROBOT, PIPE_COURSE, seed=100, timeout=120)
     policy = stats(bus, "policy")
     assert trial.outcome.kind in ("goal", "help"), trial.outcome  # the Bayesian policy fails by inaction only
     assert policy["counters"]["decisions"] >= 1 and "models_unfit" not in policy["counters"]
-    assert {pose.source for pose in trial.poses[1:]} == {"policy"}
+    assert {pose.source for pose in trial.poses if pose.seq > 0} == {"policy"}
