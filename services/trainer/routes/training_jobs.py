@@ -130,6 +130,8 @@ def create_training_job(
     except ValueError as error:  # the request's parameters do not fit the robot's state
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
                             detail=f"the request does not fit robot {selection.robot_spec!r}: {error}") from None
+    except FileNotFoundError as error:  # removed since the listing
+        raise HTTPException(status.HTTP_409_CONFLICT, detail=f"a demonstration file is gone: {error}") from None
     except QueueFull as error:
         raise HTTPException(status.HTTP_429_TOO_MANY_REQUESTS, detail=str(error),
                             headers={"Retry-After": str(RETRY_AFTER_SECONDS)}) from None
