@@ -325,7 +325,7 @@ def _replay_figure(course: Course, blob: bytes, trial: offline.Trial, seed: int,
     same = replay.modes == trial.modes and replay.outcome == trial.outcome
     note = " (replay of bus trial 1: identical)" if same else f" (replay; bus trial 1: {trial.outcome}, {trial.steps} steps)"
     path = figures.belief_along_path(course, replay, out / "bayes_particles.png", note=note,
-                                     help_threshold=config.help_threshold)
+                                     help_threshold=config.filter.help_threshold)
     return path, same
 
 
