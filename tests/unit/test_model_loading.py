@@ -57,17 +57,19 @@ def _offer(service: PolicyService, model_id: str, blob: bytes) -> list:
 def _service(verifier: ModelVerifier, course=None) -> PolicyService:
     service = PolicyService("bayes", {}, BayesConfig(), logging.getLogger("test.models"), verifier=verifier)
     service.fetch_course = None if course is None else (
-        lambda robot: messages.CourseMap(robot, "default", course.to_dict()))
+        lambda robot: messages.CourseMap(robot=robot, course="default", layout=course.to_dict()))
     return service
 
 
 def _pose(seq, z, episode, mode=gait.HS):
-    return messages.Pose(ROBOT, episode, seq, 1.0 + seq, float(z[0]), float(z[1]), float(z[2]), seq,
-                         gait.height_of(mode), mode, "" if seq == 0 else "policy")
+    return messages.Pose(robot=ROBOT, episode=episode, seq=seq, stamp=1.0 + seq, x=float(z[0]), y=float(z[1]),
+                         theta=float(z[2]), measured_seq=seq, height=gait.height_of(mode), mode=mode,
+                         source="" if seq == 0 else "policy")
 
 
 def _start(service: PolicyService, episode: str, z) -> list:
-    service.on_event(messages.Event(ROBOT, episode, 1, 1.0, "reset", {"seed": 5, "course": "default"}))
+    service.on_event(messages.Event(robot=ROBOT, episode=episode, seq=1, stamp=1.0, kind="reset",
+                                    detail={"seed": 5, "course": "default"}))
     return service.on_pose(_pose(0, z, episode))
 
 
@@ -118,7 +120,8 @@ def test_an_unfit_model_found_at_first_use_gives_way_to_the_previous_one_or_call
     Z, _ = demos.pairs[0]
 
     def first_pose(service, episode):
-        service.on_event(messages.Event(ROBOT, episode, 1, 1.0, "reset", {"seed": 5, "course": "default"}))
+        service.on_event(messages.Event(robot=ROBOT, episode=episode, seq=1, stamp=1.0, kind="reset",
+                                        detail={"seed": 5, "course": "default"}))
         if found_by == "course map":
             return service.on_pose(_pose(0, Z[0], episode))
         return service.on_pose(_pose(3, Z[3], episode, mode=gait.LS))
@@ -170,15 +173,15 @@ def test_a_model_for_another_robot_is_refused_at_load_and_at_first_use(good, pip
     # at load: the hexapod's reset event names its description; the pipe's model is refused, the good one drives
     loaded = _service(ModelVerifier(None, allow_unsigned=True))
     _offer(loaded, "m-good", good.to_bytes())
-    loaded.on_event(messages.Event(ROBOT, "p-2", 1, 1.0, "reset", {"seed": 5, "course": "default"},
-                                   robot_spec=HEXAPOD.to_dict()))
+    loaded.on_event(messages.Event(robot=ROBOT, episode="p-2", seq=1, stamp=1.0, kind="reset",
+                                   detail={"seed": 5, "course": "default"}, robot_spec=HEXAPOD.to_dict()))
     assert _offer(loaded, "m-pipe", pipe_bundle.to_bytes()) == []
     assert loaded.stats()["model_id"] == "m-good" and loaded.counters["models_unfit"] == 1
     assert [type(m).__name__ for m in loaded.on_pose(_pose(0, Z[0], "p-2"))] == ["Belief", "ModeCommand"]
     # a robot whose plant says it is the pipe takes the pipe's model and refuses the hexapod's
     piped = _service(ModelVerifier(None, allow_unsigned=True))
-    piped.on_event(messages.Event(ROBOT, "q-1", 1, 1.0, "reset", {"seed": 5, "course": "pipe"},
-                                  robot_spec=PIPE.to_dict()))
+    piped.on_event(messages.Event(robot=ROBOT, episode="q-1", seq=1, stamp=1.0, kind="reset",
+                                  detail={"seed": 5, "course": "pipe"}, robot_spec=PIPE.to_dict()))
     assert _offer(piped, "m-good", good.to_bytes()) == [] and "the plant runs pipe" in \
         piped.stats()["models_refused"]["m-good"]
     _offer(piped, "m-pipe", pipe_bundle.to_bytes())

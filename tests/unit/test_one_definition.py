@@ -14,8 +14,9 @@ SOURCES = sorted(p for top in ("services", "shared") for p in (ROOT / top).rglob
 ONE_HOME = {
     r"^\s*\w*(STATE_DIMS|POSE_DIMS)\s*=|=\s*RobotSpec\(": "shared/robot.py",   # what a robot's state is
     r"^\s*\w*HELP\w*\s*=\s*-1\b": "shared/gait.py",
-    r"^\s*\w*OUTCOMES\s*=\s*\(": "shared/messages.py",
-    r"""["']goal["'],\s*["']collision["'],\s*["']help["'],\s*["']timeout["']""": "shared/messages.py",
+    r"^\s*\w*OUTCOMES\s*=\s*(tuple)?\(": "shared/messages.py",
+    r"""["']goal["'],\s*["']collision["'],\s*["']help["'],\s*["']timeout["']|GOAL,\s*\w+\.COLLISION,\s*\w+\.HELP,"""
+    r"""\s*\w+\.TIMEOUT\b""": "shared/messages.py",
     r"^\s*\w*OUTCOME_COLUMNS\s*=": "shared/messages.py",
     r"\[A-Za-z0-9\]\[A-Za-z0-9_": "shared/keys.py",
     r"^\s*def _?(wrap|wrap_angle|wrap_dims|min_image|period_table)\b": "shared/periodic.py",

@@ -41,8 +41,8 @@ def test_the_demonstrator_reaches_the_end_and_driving_fast_throughout_passes_a_p
 
 
 def _command(plant: Plant, mode: int):
-    answer = messages.ModeCommand("pipe1", plant.episode, plant.pose.seq, plant.pose.seq + 1, time.time(), mode,
-                                  "operator")
+    answer = messages.ModeCommand(robot="pipe1", episode=plant.episode, pose_seq=plant.pose.seq,
+                                  seq=plant.pose.seq + 1, stamp=time.time(), mode=mode, source="operator")
     return plant.command(answer)
 
 
@@ -74,6 +74,6 @@ def test_the_plant_service_runs_the_pipe_names_it_and_its_recording_holds_the_po
 def test_a_pose_carries_at_most_three_state_dimensions():
     assert PIPE.state_of_pose((1.5, 0.0, 0.0)) == (1.5,) and PIPE.pose_of_state((1.5,)) == (1.5, 0.0, 0.0)
     assert HEXAPOD.state_of_pose((1.0, 2.0, 0.5)) == (1.0, 2.0, 0.5) and PIPE.state_of_pose(None) is None
-    poses = [messages.Pose("p", "e-1", seq, 1.0, 0.1 * seq, 0.0, 0.0, seq, "high", 1, "" if seq == 0 else "operator")
-             for seq in range(3)]
+    poses = [messages.Pose(robot="p", episode="e-1", seq=seq, stamp=1.0, x=0.1 * seq, y=0.0, theta=0.0, measured_seq=seq,
+                           height="high", mode=1, source="" if seq == 0 else "operator") for seq in range(3)]
     assert demos.from_poses(poses, PIPE).Z.shape == (2, 1) and demos.from_poses(poses).Z.shape == (2, 3)
