@@ -45,6 +45,7 @@ import numpy as np
 
 from shared.gait import HEIGHTS, MODE_NAMES
 from shared.keys import ID_PATTERN, robot_of, validate_id, validate_robot
+from shared.robot import RobotSpec
 
 #: bytes; a bus message is a few hundred bytes, anything near this is hostile
 MAX_MESSAGE_BYTES = 64 * 1024
@@ -80,6 +81,9 @@ TERMINAL_EVENT_KINDS = frozenset(_OUTCOME_KINDS)
 OUTCOMES = tuple(map(str, _OUTCOME_KINDS))
 #: each outcome's column in a results table (Table 1: a goal is a "success")
 OUTCOME_COLUMNS = {outcome: "success" if outcome == EventKind.GOAL else outcome for outcome in OUTCOMES}
+#: the outcomes of a Gymnasium plant's episode (services/plant/gym.py), each its own column: it terminated at or
+#: above the success return, terminated below it (failed by acting), called for help, was truncated
+GYM_OUTCOMES = ("success", "failure", "help", "timeout")
 EVENT_KINDS = tuple(EventKind)
 MAX_DETAIL_ITEMS = 32
 #: a belief carries at most this many particles (x, y, θ): a bounded cloud to draw, not the filter's state
@@ -433,6 +437,21 @@ class Layout(Check):
         return {"type": "object", "properties": {}}
 
 
+@dataclass(frozen=True, kw_only=True)
+class RobotDescription(Check):
+    """A robot's description (shared/robot.py ``RobotSpec.to_dict``), checked and made canonical by
+    ``RobotSpec.from_dict``."""
+
+    def validate(self, name, value):
+        try:
+            return RobotSpec.from_dict(value).to_dict()
+        except (ValueError, TypeError) as error:
+            raise MessageError(f"{name}: {error}") from None
+
+    def type_schema(self):
+        return {"type": "object", "properties": {}}
+
+
 @dataclass(frozen=True)
 class Nested(Check):
     """A whole message of another schema (without its own ``_schema`` and ``_v``)."""
@@ -586,9 +605,12 @@ class ModeCommand(BusMessage):
 
 @dataclass(frozen=True, kw_only=True)
 class Event(BusMessage):
-    """Something the plant reports about ``episode``: its start (``reset``), its end, or a watchdog stop."""
+    """Something the plant reports about ``episode``: its start (``reset``), its end, or a watchdog stop. A reset
+    event names the robot the episode runs (``robot_spec``, ``RobotSpec.to_dict``'s form, shared/robot.py); other
+    events, and reset events of version 2, carry None (version 2: the hexapod)."""
 
-    VERSION: ClassVar[int] = 2
+    VERSION: ClassVar[int] = 3
+    UPGRADES: ClassVar[dict[int, Upgrade]] = {2: Upgrade(added={"robot_spec": None})}
 
     robot: str = checked(ROBOT)
     episode: str = checked(EPISODE)
@@ -597,6 +619,8 @@ class Event(BusMessage):
     kind: EventKind = checked(Choice(EVENT_KINDS))
     detail: dict[str, Any] = checked(Detail(description="free-form: text keys, each value null, a boolean, a "
                                                         "number or text"), default_factory=dict)
+    robot_spec: dict[str, Any] | None = checked(Optional(RobotDescription(
+        description="a reset event's robot: shared.robot.RobotSpec.to_dict (absent on other events)")), default=None)
 
 
 @dataclass(frozen=True, kw_only=True)

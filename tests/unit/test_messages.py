@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from services.zenoh_util import RejectCounter
 from shared import messages as msg
+from shared.robot import HEXAPOD, PIPE
 
 POSE = msg.Pose(robot="hex1", episode="5f0c9a1e-2", seq=4, stamp=1700000000.25, x=1.5, y=-0.25, theta=3.0,
                 measured_seq=3, height="low", mode=5, source=msg.CommandSource.OPERATOR)
@@ -40,6 +41,8 @@ COURSE_MAP = msg.CourseMap(robot="hex1", course="default",
                            layout={"name": "box", "walls": [{"points": [[0.0, 0.0], [1.0, 0.0]], "thickness": 0.05,
                                                              "closed": True}]})
 EXAMPLES.append(COURSE_MAP)
+EXAMPLES.append(msg.Event(robot="hex1", episode="5f0c9a1e-2", seq=0, stamp=0.0, kind="reset", detail={"course": "pipe"},
+                          robot_spec=PIPE.to_dict()))
 
 
 def wire(message) -> dict:
@@ -353,3 +356,24 @@ def test_event_kinds_and_command_sources_are_enums_that_travel_as_their_text():
     assert msg.OUTCOMES == ("goal", "collision", "help", "timeout") and set(msg.EVENT_KINDS) == set(msg.EventKind)
     assert all(type(outcome) is str for outcome in msg.OUTCOMES) and msg.TERMINAL_EVENT_KINDS == set(msg.OUTCOMES)
     assert msg.OUTCOME_COLUMNS == {"goal": "success", "collision": "collision", "help": "help", "timeout": "timeout"}
+
+
+def test_a_reset_event_names_its_robot_and_a_version_2_event_names_none():
+    """The robot description travels on the reset event (shared/robot.py), checked as ``RobotSpec.from_dict``
+    checks it; an Event of version 2 (written before) reads with none, which the services take as the hexapod."""
+    reset = msg.Event(robot="hex1", episode="e-1", seq=0, stamp=0.0, kind="reset", detail={"course": "default"},
+                      robot_spec=HEXAPOD.to_dict())
+    assert msg.decode(msg.encode(reset), msg.Event).robot_spec == HEXAPOD.to_dict()
+    assert msg.from_json(msg.to_json(reset), msg.Event) == reset
+    old = {key: value for key, value in wire(reset).items() if key != "robot_spec"} | {"_v": 2}
+    assert msg.decode(pack(old), msg.Event).robot_spec is None
+    text = msg.to_json(msg.Event(robot="hex1", episode="e-1", seq=0, stamp=0.0, kind="reset")).replace(
+        '"_v":3', '"_v":2')
+    assert msg.from_json(text, msg.Event).robot_spec is None  # a recorded v2 event's JSON form
+    with pytest.raises(msg.MessageError, match="version 2 has no field"):
+        msg.decode(pack(old | {"robot_spec": HEXAPOD.to_dict()}), msg.Event)
+    bad = {**HEXAPOD.to_dict(), "initial_mode": 9}
+    with pytest.raises(msg.MessageError, match="robot_spec: robot 'hexapod': initial mode 9 is none of its modes"):
+        msg.decode(pack(wire(reset) | {"robot_spec": bad}), msg.Event)
+    with pytest.raises(msg.MessageError, match="robot_spec: a robot description is a map"):
+        msg.decode(pack(wire(reset) | {"robot_spec": "hexapod"}), msg.Event)

@@ -19,6 +19,7 @@ from services.logger.service import EpisodeLogger
 from services.recordings import EpisodeWriter, list_recordings, read_recording
 from shared import gait
 from shared import messages as msg
+from shared.robot import HEXAPOD
 
 EPISODE = "p1-1"
 
@@ -432,3 +433,24 @@ def test_recordings_written_by_the_logger_before_the_messages_were_declared_once
             assert decoded.likeliest_mode == fields["majority"] and len(decoded.particles) == 4
     if beliefs:
         assert recording.model_id == "replay-default"
+
+
+def test_a_recording_names_the_robot_its_reset_event_names_and_a_file_without_one_is_the_hexapods(tmp_path):
+    described = msg.Event(robot="hex1", episode=EPISODE, seq=1, stamp=0.0, kind="reset",
+                          detail={"course": "synthetic", "seed": 5}, robot_spec=HEXAPOD.to_dict())
+    writer = EpisodeWriter(tmp_path / recordings.DEMOS_SUBDIR / "hex1", "hex1", described)
+    write(writer, [described, *walk(2), event("goal")])
+    writer.finish(event("goal"))
+    recording = read_recording(writer.path)
+    assert recording.robot_spec == HEXAPOD and recording.problem is None
+    assert json.loads(recording.metadata[recordings.ROBOT_SPEC_KEY]) == HEXAPOD.to_dict()
+    older = read_recording(record(tmp_path, walk(2)).path)  # a reset event of no description (Event v2)
+    assert recordings.ROBOT_SPEC_KEY not in older.metadata and older.robot_spec == HEXAPOD
+    broken = {**HEXAPOD.to_dict(), "initial_mode": 9}
+    path = tmp_path / "demo-hex1-x-broken.mcap"
+    old_format_file(path, [(type(item).__name__, item) for item in walk(2)],
+                    {"course": "synthetic", "complete": "true", "outcome": "goal",
+                     recordings.ROBOT_SPEC_KEY: json.dumps(broken)})
+    refused = read_recording(path)
+    assert refused.problem.startswith("the recorded robot description is invalid: robot 'hexapod': initial mode 9")
+    assert refused.unusable_reason == refused.problem

@@ -12,6 +12,7 @@ from services.view.service import LiveView, build_app
 from services.view.state import ViewState
 from shared import gait
 from shared import messages as msg
+from shared.robot import PIPE
 
 
 def pose(robot, seq, x, episode="p-1", height="high", measured=True):
@@ -300,3 +301,16 @@ def test_a_view_started_mid_episode_draws_the_plants_history_from_the_first_step
     assert [point[0] for point in robot["trail"]] == pytest.approx([0.4, 0.5, 0.6, 0.7]) and robot["pose"]["seq"] == 3
     assert robot["marks"] == [{"kind": "watchdog", "x": pytest.approx(0.6), "y": 0.5, "seq": 2}]
     assert view.received["history"] == 6 and view.rejects.total == 2
+
+
+def test_each_robot_shows_the_dimensions_and_modes_its_reset_event_names():
+    state = ViewState(shipped_course)
+    state.on_event(reset("hex1"))  # an event without a description: the hexapod
+    state.on_event(msg.Event(robot="pipe1", episode="q-1", seq=0, stamp=0.0, kind="reset", detail={"course": "pipe"},
+                             robot_spec=PIPE.to_dict()))
+    _, update = state.changes_since(0)
+    assert update["robots"]["hex1"]["robot_spec"] == {
+        "name": "hexapod", "dims": ["x", "y", "theta"],
+        "modes": {str(code): gait.mode_name(code) for code in gait.WALK_MODES}}
+    assert update["robots"]["pipe1"]["robot_spec"] == {"name": "pipe", "dims": ["x"],
+                                                       "modes": {"1": "FAST", "2": "SLOW"}}
