@@ -4,6 +4,7 @@
     expert = ExpertOperator(course, seed=3)
     expert.reset()
     mode = expert.act(true_pose, height)          # one gait mode code per step
+    mode = expert.act(None, height)               # no pose this step: it acts on the last pose it had
 
 Like the paper's operator, it sees the true pose and the whole course, including what the robot's state
 does not hold (where the overhead obstacle starts). Each step it follows the route by pure pursuit
@@ -77,14 +78,22 @@ class ExpertOperator:
             low, high = getattr(self, name)
             setattr(self, name + "_", float(self._rng.uniform(low, high)))
         self.progress_ = 0.0
+        self.last_pose_: np.ndarray | None = None
 
     def act(self, true_pose, height: str) -> int:
-        """Mode code for the next step given the robot's true (x, y, θ) and current gait height."""
-        pose = np.asarray(true_pose, dtype=float)
-        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
-            raise ValueError(f"true_pose must be a finite (x, y, θ) triple, got {true_pose!r}")
+        """Mode code for the next step given the robot's (x, y, θ) and current gait height; ``true_pose`` None
+        (the step brought the expert no pose: a dropped or occluded measurement) acts on the last pose it had."""
         if height not in gait.HEIGHTS:
             raise ValueError(f"height must be one of {gait.HEIGHTS}, got {height!r}")
+        if true_pose is None:
+            if self.last_pose_ is None:
+                raise ValueError("no pose yet this run: the expert acts on the last pose it had, and had none")
+            pose = self.last_pose_
+        else:
+            pose = np.asarray(true_pose, dtype=float)
+            if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+                raise ValueError(f"true_pose must be a finite (x, y, θ) triple or None, got {true_pose!r}")
+            self.last_pose_ = pose
         self._update_progress(pose[:2])
         target = self._route_point(self.progress_ + self.lookahead_)
         heading_error = float(wrap_angle(np.arctan2(*(target - pose[:2])[::-1]) - pose[2]))

@@ -5,7 +5,8 @@ Each condition runs every policy on the same demonstrations and trial starts, in
 services run; ``--bus-check`` (default ``dropout20``, ``none`` to skip) runs that condition again over the real
 services (a plant per policy with the condition's settings, a policy process) and reports whether every trial
 ended the same way. ``--json`` prints one object as the last line:
-``{"course", "conditions": {NAME: {POLICY: {"success", "collision", "help", "timeout"}}}, ...}``. ``--out``
+``{"course", "conditions": {NAME: {POLICY: {"success", "collision", "help", "timeout"}}}, ...}``, where the
+``expert`` entry of each condition is the scripted expert on the same starts through the same plant faults. ``--out``
 writes ``stress.png`` (outcomes per policy and condition), ``stress.md`` (the table) and ``result.json``.
 """
 

@@ -5,6 +5,7 @@
     policies = offline.train(demos.pairs)                               # TrainedPolicies on a bundle of them
     starts = offline.trial_starts(course, 10, seed=0, avoid=demos.starts)
     trials = offline.run_trials(lambda: policies.make("bayes"), course, starts, seed=0)
+    expert = offline.expert_trials(course, starts, seed=0)              # the scripted expert on the same starts
     offline.summarise(trials)                                           # one row of Table 1
 
 A trial resets the simulator at its start pose and drives a fresh policy through the episode with the rule the
@@ -171,6 +172,25 @@ def run_trials(
             outcome=run.outcome, distance=float(run.distance), steps=len(run.modes), true_poses=run.true_poses,
             poses=run.measured_poses, heights=list(run.heights), modes=[int(m) for m in run.modes],
             decisions=decisions, particles=particles,
+        ))
+    return trials
+
+
+def expert_trials(course: Course | str, starts: Sequence[Sequence[float]], seed: int = 0,
+                  sim: HexapodSim | None = None, personality: dict | None = None) -> list[Trial]:
+    """The scripted expert driving trial i from ``starts[i]`` on trial i's seed (``trial_seeds``), through the
+    plant faults of ``sim``: it sees the delivered measurement as the teleop does, and without one the last pose
+    it had. The policies' yardstick on the same starts and faults (policy ``"expert"``)."""
+    sim = sim or HexapodSim(course)
+    expert = ExpertOperator(sim.course, **(personality or {}))
+    trials = []
+    for start, trial_seed in zip(starts, trial_seeds(seed, len(starts))):
+        expert.reset(seed=trial_seed)
+        run = rollout(sim, expert.act, seed=trial_seed, start=start, feedback="measured")
+        trials.append(Trial(
+            policy="expert", start=tuple(float(v) for v in start), outcome=run.outcome, distance=float(run.distance),
+            steps=len(run.modes), true_poses=run.true_poses, poses=run.measured_poses, heights=list(run.heights),
+            modes=[int(m) for m in run.modes],
         ))
     return trials
 

@@ -17,7 +17,9 @@ plant's nominal sensing and slip):
 ``sloppy``     the demonstrations come from noisier expert personalities (3× judgement noise and blunders)
 =============  ===========================================================================================
 
-Trials run in-process with the trial code of ``services.experiment.offline``, which the services run too (the
+Beside the policies, each condition reports the scripted expert (``expert``) driving the same starts through the
+same plant faults, seeing the delivered measurement as the teleop does and, without one, the last pose it had: the
+policies' success is read against it. Trials run in-process with the trial code of ``services.experiment.offline``, which the services run too (the
 plant service takes the same ``PlantConditions``); ``bus_check`` runs one condition again over the real
 services and says whether every trial ended the same way.
 """
@@ -43,6 +45,8 @@ from shared.messages import OUTCOME_COLUMNS
 
 #: the expert personality of the ``sloppy`` condition: ExpertOperator settings (its defaults ×3)
 SLOPPY_EXPERT = {"judgement_noise": 0.12, "blunder_rate": 0.12}
+#: the row of the scripted expert in a stress result, beside the policies'
+EXPERT = "expert"
 #: how much ``wide_start`` widens the start region: metres on every side, radians both ways
 WIDE_START = (0.1, 0.1, 0.4)
 
@@ -87,13 +91,14 @@ def parse_conditions(text: str) -> list[str]:
 
 @dataclass
 class Setup:
-    """What the trials of one condition run on: the demonstrations, the policies fitted on them, the starts and
-    the plant."""
+    """What the trials of one condition run on: the demonstrations, the policies fitted on them, the starts, the
+    plant, and the expert personality (ExpertOperator settings) the demonstrations came from."""
 
     demonstrations: offline.Demonstrations
     policies: TrainedPolicies
     starts: list[tuple[float, ...]]
     plant: PlantConditions
+    expert: dict | None = None
 
 
 def setup(course: Course, name: str, runs: int, demos: int, seed: int, config: BayesConfig = BayesConfig(),
@@ -114,7 +119,7 @@ def setup(course: Course, name: str, runs: int, demos: int, seed: int, config: B
     shown, policies = fitted[key]
     region = widened(course.start, condition.widen_start) if condition.widen_start else None
     starts = offline.trial_starts(course, runs, seed, avoid=shown.starts, region=region)
-    return Setup(shown, policies, starts, condition.plant)
+    return Setup(shown, policies, starts, condition.plant, condition.expert)
 
 
 def condition_trials(course: Course, ready: Setup, seed: int, policies: tuple[str, ...],
@@ -133,17 +138,25 @@ def condition_trials(course: Course, ready: Setup, seed: int, policies: tuple[st
     return found
 
 
+def expert_trials(course: Course, ready: Setup, seed: int) -> list[offline.Trial]:
+    """The scripted expert (the personality the condition's demonstrations came from) on a condition's starts,
+    through its plant faults: the ``expert`` row the policies are measured against."""
+    return offline.expert_trials(course, ready.starts, seed=seed, sim=HexapodSim(course, conditions=ready.plant),
+                                 personality=ready.expert)
+
+
 def run_stress(course: Course, conditions: list[str], runs: int = 10, demos: int = 10, seed: int = 0,
                policies: tuple[str, ...] = POLICY_KINDS, config: BayesConfig = BayesConfig(),
                progress: Callable[[str], None] | None = None, course_source: str | None = None) -> dict:
-    """Outcome counts per condition and policy, with each trial's outcome; JSON-ready. ``course_source`` is how
-    the course was named (a shipped name or a path), reported as ``course``. ``progress`` gets a line before each
-    fit and after each cell (a condition's trials of one policy)."""
+    """Outcome counts per condition and policy, and of the scripted expert on the same starts and faults (``expert``,
+    last), with each trial's outcome; JSON-ready. ``course_source`` is how the course was named (a shipped name or
+    a path), reported as ``course``. ``progress`` gets a line before each fit and after each cell (a condition's
+    trials of one policy, or of the expert)."""
     _check_policies(policies)
     fitted: dict = {}
     table: dict[str, dict] = {}
     trials: dict[str, dict] = {}
-    cells, done = len(conditions) * len(policies), 0
+    cells, done = len(conditions) * (len(policies) + 1), 0
     for name in conditions:
         def on_cell(kind: str, runs_of: list[offline.Trial], seconds: float, name: str = name) -> None:
             nonlocal done
@@ -155,6 +168,9 @@ def run_stress(course: Course, conditions: list[str], runs: int = 10, demos: int
 
         ready = setup(course, name, runs, demos, seed, config, fitted, note=progress)
         found = condition_trials(course, ready, seed, policies, on_cell)
+        clock = time.monotonic()
+        found[EXPERT] = expert_trials(course, ready, seed)
+        on_cell(EXPERT, found[EXPERT], time.monotonic() - clock)
         table[name] = {kind: _counts(runs_of) for kind, runs_of in found.items()}
         trials[name] = {kind: [t.to_dict() for t in runs_of] for kind, runs_of in found.items()}
     return {"course": course_source or course.name, "runs": runs, "demos": demos, "seed": seed,

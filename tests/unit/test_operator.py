@@ -117,3 +117,13 @@ def test_bad_inputs(course):
         expert.act([0.4, 0.475, 0.0], "medium")
     with pytest.raises(ValueError, match="true_pose"):
         expert.act([0.4, 0.475], "high")
+
+
+def test_without_a_pose_it_acts_on_the_last_pose_it_had(course):
+    seen, blind = ExpertOperator(course, seed=0, blunder_rate=0.0), ExpertOperator(course, seed=0, blunder_rate=0.0)
+    pose = [0.4, 0.475, 0.3]  # heading off the route: it turns right to come back
+    assert blind.act(pose, "high") == seen.act(pose, "high")
+    assert blind.act(None, "high") == seen.act(pose, "high") == gait.HR
+    blind.reset()
+    with pytest.raises(ValueError, match="had none"):
+        blind.act(None, "high")

@@ -1,5 +1,6 @@
 """The stress conditions: names, what each changes, the start region they widen, the table they print."""
 
+import numpy as np
 import pytest
 
 from services.commands.stress import markdown_table
@@ -60,6 +61,26 @@ def test_progress_names_each_fit_before_it_and_each_cell_after_it():
     result = stress.run_stress(load_course("default"), ["nominal", "occluded"], runs=1, demos=2, seed=1,
                                policies=("knn",), progress=lines.append)
     assert lines[0] == "nominal: 2 expert demonstrations, then the model and its baselines fitted on them"
-    assert lines[1].startswith("cell 1/2: nominal knn: ") and "(success/collision/help/timeout)" in lines[1]
-    assert lines[2].startswith("cell 2/2: occluded knn: ") and len(lines) == 3  # occluded shares nominal's fit
+    assert lines[1].startswith("cell 1/4: nominal knn: ") and "(success/collision/help/timeout)" in lines[1]
+    assert lines[2].startswith("cell 2/4: nominal expert: ")
+    assert lines[3].startswith("cell 3/4: occluded knn: ") and len(lines) == 5  # occluded shares nominal's fit
     assert set(result["conditions"]) == {"nominal", "occluded"}
+    assert list(result["conditions"]["occluded"]) == ["knn", "expert"]
+
+
+def test_the_expert_row_drives_the_same_starts_through_the_same_faults():
+    """The expert's own success is the yardstick of the policies' under a condition (issue #32): same starts,
+    same plant faults, and under dropout it acts on the last pose it had instead of raising."""
+    course, fitted = load_course("default"), {}
+    dropout = stress.setup(course, "dropout20", 3, 2, seed=1, fitted=fitted)
+    trials = stress.expert_trials(course, dropout, seed=1)
+    assert [t.policy for t in trials] == ["expert"] * 3 and [t.start for t in trials] == dropout.starts
+    assert any(np.isnan(t.poses).any() for t in trials)  # it drove on through dropped measurements
+    assert all(t.outcome in ("goal", "collision", "help", "timeout") for t in trials)
+    again = stress.expert_trials(course, dropout, seed=1)
+    assert [(t.outcome, t.steps) for t in again] == [(t.outcome, t.steps) for t in trials]
+    nominal = stress.setup(course, "nominal", 3, 2, seed=1, fitted=fitted)
+    clean = stress.expert_trials(course, nominal, seed=1)
+    assert not any(np.isnan(t.poses).any() for t in clean)
+    sloppy = stress.setup(course, "sloppy", 1, 2, seed=1, fitted=fitted)
+    assert sloppy.expert == stress.SLOPPY_EXPERT
