@@ -62,7 +62,9 @@ class BayesPolicy:
         self.filter_ = ParticleFilter(self.model, measurement, config.filter,
                                       rng=config.seed if seed is None else seed).reset(pose, check_code(initial_mode))
         self.distance_: float | None = None  # to the nearest demonstrated pose at the last step, in kernel widths
-        self.guard_ = None if course is None or config.guard is None else StepGuard(course, config.guard.sigmas)
+        guard = config.guard
+        self.guard_ = None if course is None or guard is None else StepGuard(
+            course, guard.sigmas, directional=guard.directional, per_gait=guard.per_gait, noise=guard.noise)
         self.height_ = height_of(check_code(initial_mode))  # the gait height the robot stands at
         #: the guard's pose at the last decision (measured or dead-reckoned), the steps since a measurement, and
         #: the modes executed lately (a late measurement is dead-reckoned forward through them; the last one from a
@@ -95,6 +97,8 @@ class BayesPolicy:
         if mode != HELP and self.guard_ is not None:
             if now is not None and self.unmeasured_ == 0 and self.executed_:  # a measured step, start to end
                 self.guard_.observe(self.reckoned_, self.executed_[-1], now)
+                if self.config.guard.noise:
+                    self._widen_measurement_model()
             here, unmeasured = self._reckon(z, lag)
             safe = self._safe_mode(here, mode, probabilities, unmeasured)
             if safe == HELP:
@@ -110,6 +114,17 @@ class BayesPolicy:
         if result.help:
             self.helped_ = result
         return result
+
+    def _widen_measurement_model(self) -> None:
+        """The filter's measurement std widened to the reading noise the guard has learned (x and y from the
+        forward and lateral noise, θ from the heading's), never below ``BayesConfig.measurement_std``: noisier
+        readings spread the belief rather than pull it about."""
+        configured = np.asarray(self.config.measurement_std, dtype=float)
+        if configured.size != 3:
+            return
+        forward, lateral, heading = self.guard_.noise_variance_
+        learned = np.sqrt([0.5 * (forward + lateral)] * 2 + [heading])
+        self.filter_.measurement_model.std = np.maximum(configured, learned)
 
     def _reckon(self, measured: np.ndarray | None, lag: int) -> tuple[np.ndarray, int]:
         """Where the guard checks this step from, and over how many steps that pose was dead-reckoned: the
