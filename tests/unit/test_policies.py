@@ -624,3 +624,25 @@ def test_service_without_a_map_of_the_episodes_course_runs_it_unguarded_and_coun
     assert service.on_pose(_pose("hex9", 0, Z[0])) != []  # it drives all the same
     assert service.robots["hex9"].episode.policy.guard_ is None
     assert service.counters["course_maps_missing"] == 1 and service.rejects.total == 1
+
+
+@pytest.mark.parametrize("noise", [True, False])
+def test_noisy_readings_widen_the_filters_measurement_model_not_the_guards_margin(course, policies, demos, noise):
+    """Readings 5× noisier than the plant's usual (x, y 1 cm, θ 0.05 rad) on the first demonstration's path: the
+    filter's measurement model widens to the heading noise it finds; with ``GuardConfig(noise=False)`` it keeps its
+    configured stds and the guard takes all the noise for slip."""
+    Z, _ = demos.pairs[0]
+    rng = np.random.default_rng(2)
+    noisy = np.asarray(Z, dtype=float) + rng.normal(0.0, [0.01, 0.01, 0.05], (len(Z), 3))
+    policy = TrainedPolicies(policies.bundle, BayesConfig(guard=GuardConfig(noise=noise))).make("bayes")
+    policy.reset(noisy[0], gait.HS, seed=1, course=course)
+    for pose in noisy:
+        if policy.act(pose).help:
+            break
+    configured = np.asarray(BayesConfig().measurement_std)
+    model_std = np.asarray(policy.filter_.measurement_model.std)
+    if noise:
+        assert model_std[2] > 1.2 * configured[2] and np.all(model_std >= configured)
+        assert policy.guard_.noise_variance_[2] > 0.0
+    else:
+        assert np.array_equal(model_std, configured) and np.all(policy.guard_.noise_variance_ == 0.0)
