@@ -84,3 +84,19 @@ def test_the_expert_row_drives_the_same_starts_through_the_same_faults():
     assert not any(np.isnan(t.poses).any() for t in clean)
     sloppy = stress.setup(course, "sloppy", 1, 2, seed=1, fitted=fitted)
     assert sloppy.expert == stress.SLOPPY_EXPERT
+
+
+def test_the_validation_names_the_cells_that_miss_the_targets_of_issue_32():
+    from bench import failsafe
+
+    row = lambda success, collision=0: {"success": success, "collision": collision, "help": 10 - success - collision,
+                                        "timeout": 0}
+    assert failsafe.misses("slip2.5x", row(8), row(10), 10) == []
+    assert failsafe.misses("slip2.5x", row(7), row(10), 10) == ["success 7 against the expert's 10"]
+    assert failsafe.misses("nominal", row(9), row(10), 10) == []
+    assert failsafe.misses("nominal", row(8), row(10), 10) == ["success 8 of 10"]
+    assert failsafe.misses("dropout20", row(9, 1), row(10), 10) == ["1 collision(s)"]
+    low, high = failsafe.wilson(0, 2000)
+    assert low == pytest.approx(0.0, abs=1e-12) and 0.0018 < high < 0.0020  # 0 in 2 000: the rate is below 0.19 % at 95 %
+    assert failsafe.wilson(5, 10)[0] == pytest.approx(1 - failsafe.wilson(5, 10)[1])
+    assert failsafe.seed_range("9100-9102,9105") == [9100, 9101, 9102, 9105]
