@@ -11,12 +11,15 @@ of the machine slows them alike. Rows, all in the same run:
   the step guard on the course's map on);
 * ``without_coverage``: the same, the coverage fail-safe switched off (``coverage_help=False``): what it costs;
 * ``without_lookahead``: the same, the guard's look one step ahead switched off (``GuardConfig.lookahead=False``);
+* ``guard_before_32``: the same, the guard as before issue #32 (one pooled margin, one step error for both gaits,
+  the reading noise taken for slip: ``GuardConfig(directional=False, per_gait=False, noise=False)``);
 * ``without_guard``: the same, the step guard switched off (``BayesConfig.guard=None``): what the guard costs;
 * ``baseline``: absolute moves (``state_moves="absolute"``), no fail-safe and no guard: the decision as it was
   before the fail-safe work (its known-command re-propagation cannot be switched off and is in every row);
 * ``lp_mode``: the paper's Eq. 9 mode densities instead of a kernel on every decision pose.
 
-Printed: the mode model's kernel count, the median and 95th percentile step time, and current / baseline.
+Printed: the mode model's kernel count, the median and 95th percentile step time, current / baseline and
+current / guard_before_32.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ ROWS = {
     "current": ({}, {}),
     "without_coverage": ({}, {"coverage_help": False}),
     "without_lookahead": ({}, {"guard": {"lookahead": False}}),
+    "guard_before_32": ({}, {"guard": {"directional": False, "per_gait": False, "noise": False}}),
     "without_guard": ({}, {"guard": None}),
     "baseline": ({"state_moves": "absolute"}, {"coverage_help": False, "guard": None}),
     "lp_mode": ({"mode_density": "lp"}, {}),
@@ -79,9 +83,12 @@ def main() -> None:
         print(f"{name:17s} {kernels:4d} mode kernels  step median {rows[name]['median_ms']:6.2f} ms  "
               f"p95 {rows[name]['p95_ms']:6.2f} ms  ({len(times[name])} steps)")
     ratio = rows["current"]["median_ms"] / rows["baseline"]["median_ms"]
+    before = rows["current"]["median_ms"] / rows["guard_before_32"]["median_ms"]
     print(f"current / baseline (median): {ratio:.2f}  (target <= 1.5)")
+    print(f"current / guard_before_32 (median): {before:.2f}  (target <= 1.5)")
     if args.json:
-        print(json.dumps({"course": args.course, "seed": args.seed, "results": rows, "ratio": round(ratio, 3)}))
+        print(json.dumps({"course": args.course, "seed": args.seed, "results": rows, "ratio": round(ratio, 3),
+                          "ratio_before_32": round(before, 3)}))
 
 
 if __name__ == "__main__":
