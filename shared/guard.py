@@ -31,6 +31,14 @@ the errors of the steps measured in this episode (forward, lateral and heading r
 step; the heading error moves a corner by the body's half diagonal), pooled with ``prior_steps`` steps of the
 gait's nominal slip. A robot that slips more than its gait says gets a wider margin within a few steps.
 
+Since issue #32 (docs/fail-safe.md) the margin knows its direction (``directional``): the step is redone with a
+one-σ error on each axis in turn (forward, lateral, heading; both ways) and the clearance's drops, combined as
+independent errors, are its standard deviation, of which a step keeps ``sigmas``: a step along a wall needs room for
+the lateral error and the corners' swing, not the forward error. The step error is learned per gait height
+(``per_gait``: each height's steps pooled with ``prior_steps`` of the episode's overall error), and the reading noise
+is told apart from the slip (``noise``, ``ResidualNoise``): a step checked from a measured pose strays by its slip
+and one reading's noise, where a measured step holds two.
+
 Without a measurement (occluded, dropped, or too late) the step is checked from a pose dead-reckoned with the
 gait's slip-free steps of the modes executed since the last measurement, not from the filter's estimate: the
 learned state model predicts from the demonstrated moves near the estimate, which head the demonstrations' way
@@ -274,7 +282,7 @@ class StepGuard:
         fractions = np.asarray(gait.STEP_FRACTIONS[1:])  # mid-step and the end
         shifts = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]]) * std  # (6, 3)
         forward = (nominal[:, None, None, 0] + shifts[None, :, None, 0]) * fractions
-        lateral = shifts[None, :, None, 1] * fractions + 0.0 * forward
+        lateral = np.broadcast_to(shifts[None, :, None, 1] * fractions, forward.shape)
         turn = (nominal[:, None, None, 1] + shifts[None, :, None, 2]) * fractions
         poses = gait.apply_step(np.asarray(pose, dtype=float), forward, lateral, turn)  # (k, 6, 2, 3)
         displaced = self.course.clearance(poses, gait.height_of(modes[0]))  # (k, 6, 2)
