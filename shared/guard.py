@@ -299,14 +299,18 @@ class ResidualNoise:
 
     A measured step's error against its nominal step is ``e_k = s_k + n_{k+1} − n_k``: its slip and the noise of
     the two readings it lies between. Slips and noises are independent, so consecutive errors share one reading
-    and ``Cov(e_k, e_{k+1}) = −Var(n)`` per axis, while ``Var(e) = Var(s) + 2 Var(n)``. The noise variance is
-    ``−Σ e_k e_{k+1} / (pairs + prior_pairs)``, at least 0 and at most half the errors' mean square: the prior
-    (no noise) is the conservative side, a noise taken for slip widens the margin.
+    and ``Cov(e_k, e_{k+1}) = −Var(n)`` per axis, while ``Var(e) = Var(s) + 2 Var(n)``. The noise variance is the
+    lower confidence bound ``(−Σ p_k − z·√(Σ p_k²)) / (pairs + prior_pairs)`` of the products ``p_k = e_k e_{k+1}``,
+    at least 0 and at most half the errors' mean square: under slip alone the products' sum wanders about 0, and
+    slip taken for noise would narrow the margin, so only what lies ``z`` = 1 standard error below 0 counts, and the
+    prior (no noise) is the conservative side.
     """
 
-    def __init__(self, prior_pairs: int = 10):
+    def __init__(self, prior_pairs: int = 10, z: float = 1.0):
         self.prior_pairs = prior_pairs
+        self.z = z
         self.products_ = np.zeros(3)
+        self.product_squares_ = np.zeros(3)
         self.squares_ = np.zeros(3)
         self.pairs_ = 0
         self._last: tuple[np.ndarray, np.ndarray] | None = None  # (the residual, the pose it ended at)
@@ -315,7 +319,9 @@ class ResidualNoise:
         """The error ``residual`` of a step measured from ``before`` to ``after``; it pairs with the last one when
         that step ended at the same reading."""
         if self._last is not None and np.array_equal(self._last[1], before):
-            self.products_ = self.products_ + self._last[0] * residual
+            product = self._last[0] * residual
+            self.products_ = self.products_ + product
+            self.product_squares_ = self.product_squares_ + product ** 2
             self.squares_ = self.squares_ + 0.5 * (self._last[0] ** 2 + residual ** 2)
             self.pairs_ += 1
         self._last = (residual, np.array(after, dtype=float))
@@ -325,5 +331,6 @@ class ResidualNoise:
         """(3,) the noise variance per axis (forward m², lateral m², heading rad²)."""
         if self.pairs_ == 0:
             return np.zeros(3)
-        estimate = np.maximum(-self.products_, 0.0) / (self.pairs_ + self.prior_pairs)
+        below = -self.products_ - self.z * np.sqrt(self.product_squares_)
+        estimate = np.maximum(below, 0.0) / (self.pairs_ + self.prior_pairs)
         return np.minimum(estimate, 0.5 * self.squares_ / self.pairs_)
