@@ -3,7 +3,9 @@
 Each recorded trial is replayed input by input through the episode rule (``shared.policy.EpisodePolicy``) and a
 fresh policy of its kind from the recorded bundle, as the policy service and the trial runner drive it; every
 decision (mode, help reason, majority share, mode probabilities) must be the recorded one. The data was written by
-``tests/data/replay/record.py`` on main 3fe4ccf.
+``tests/data/replay/record.py`` on main 3fe4ccf; ``default-slip``, ``long-mocap5x`` and ``west-slip`` again on
+branch safe for issue #32 (the step guard's directional, per-gait, noise-aware margin changes their Bayesian
+decisions on purpose).
 """
 
 from __future__ import annotations
