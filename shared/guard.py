@@ -197,7 +197,7 @@ class StepGuard:
 
     @property
     def step_std_(self) -> float:
-        """Metres: the standard deviation of the footprint's step error, from the steps seen so far."""
+        """Metres: the pooled standard deviation of a high-gait step's footprint error, from the steps seen so far."""
         return self.std_after(0)
 
     def std_after(self, unmeasured: int, height: str = "high") -> float:
@@ -209,8 +209,8 @@ class StepGuard:
 
     @property
     def margin_(self) -> float:
-        """Metres a step keeps from obstacles in one pooled radius: ``sigmas`` standard deviations of the
-        footprint's step error (the bound of the directional margin, and the margin without ``directional``)."""
+        """Metres a high-gait step keeps from obstacles in one pooled radius: ``sigmas`` standard deviations of the
+        footprint's step error (the margin without ``directional``)."""
         return self.sigmas * self.step_std_
 
     def is_safe(self, pose, mode: int, height: str, lookahead: bool = False, unmeasured: int = 0) -> bool:
