@@ -13,9 +13,11 @@ Modes and actions: the policies' mode codes are the hexapod's walking modes 1..6
 models and the baselines learn any codes but −1, the policies start from a walking mode). One rule maps them:
 action ``a`` is mode ``a + 1``, so an env may have at most six actions, and −1 (help) is never an action.
 
-Outcomes: ``success`` when the env terminates with a return at least ``success_return`` (default: the env spec's
-``reward_threshold``), ``failure`` when it terminates below it (the robot failed by acting), ``timeout`` when it
-is truncated (its ``TimeLimit``), ``help`` when the policy called for help (the env is not stepped).
+Outcomes: ``help`` when the policy called for help (the env is not stepped); otherwise the outcome of the ended
+episode by the experts' rule (``services.plant.experts.episode_outcome``): ``success`` when it ends with a return
+at least ``success_return`` (default: the env spec's ``reward_threshold``; CartPole's success is balancing until
+its step limit), else ``failure`` when it terminated (the robot failed by acting) and ``timeout`` when it was
+truncated (its ``TimeLimit``).
 
 Observations: the observation is the state the policies track (the hexapod's pose). ``PlantConditions`` apply as
 far as they mean something here: ``mocap_noise_scale`` multiplies ``observation_noise`` (a Gaussian std per
@@ -38,6 +40,7 @@ from pathlib import Path
 import gymnasium
 import numpy as np
 
+from services.plant.experts import episode_outcome
 from services.plant.sim import PlantConditions
 from shared import gait
 
@@ -163,10 +166,8 @@ class GymPlant:
             self._observation = self._state(observation)
             reward = float(reward)
             self._return += reward
-            if terminated:
-                self._outcome = "success" if self._return >= self.success_return else "failure"
-            elif truncated:
-                self._outcome = "timeout"
+            if terminated or truncated:
+                self._outcome = episode_outcome(terminated, truncated, self._return, self.success_return)
         self._readings.append(self._reading())
         delivered = self._readings[0] if len(self._readings) == self._readings.maxlen else None
         measured_seq = None if delivered is None else self._steps - self.conditions.latency_steps

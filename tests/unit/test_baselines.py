@@ -498,3 +498,62 @@ def test_unmeasured_rows_train_nothing_but_keep_the_previous_mode_of_the_next_ro
     np.testing.assert_array_equal(previous, [HS, HS, LS, LS, HS, HS, LS])  # row 3 still follows row 2's LS
     with pytest.raises(ValueError, match="inf"):
         _pairs([(np.where(np.isnan(holed), np.inf, holed), C)])
+
+
+# ---------------------------------------------------------------- states of any dimension
+
+
+@pytest.fixture(scope="module")
+def eight_dims():
+    """Two modes in two regions of an 8-dimensional state (a Gymnasium task's observation), no periodic one."""
+    rng = np.random.default_rng(11)
+    return [_demo((rng.normal(0.0, 0.1, (40, 8)), HS), (rng.normal(1.0, 0.1, (40, 8)), HF)) for _ in range(2)]
+
+
+@pytest.mark.parametrize("cls", [KNNPolicy, GMMPolicy, BCPolicy])
+def test_a_baseline_reads_the_states_dimension_from_its_data(cls, eight_dims):
+    policy = cls(random_state=0) if cls is not KNNPolicy else cls()
+    policy.fit(eight_dims)
+    assert policy.n_features_in_ == 8 and policy.periodic_ == {}
+    queries = np.array([np.full(8, 0.05), np.full(8, 0.95)])
+    predict = (lambda p, X: p.predict(X, HS)) if cls is BCPolicy else (lambda p, X: p.predict(X))
+    assert predict(policy, queries).tolist() == [HS, HF]
+    restored = cls.from_dict(_through_msgpack(policy.to_dict()))
+    assert restored.n_features_in_ == 8
+    np.testing.assert_array_equal(predict(restored, queries), predict(policy, queries))
+    with pytest.raises(ValueError, match=r"\(n, 8\)"):
+        predict(policy, [[0.0, 0.0, 0.0]])
+
+
+@pytest.mark.parametrize("cls", [KNNPolicy, GMMPolicy, BCPolicy])
+def test_a_periodic_dimension_must_be_one_of_the_states(cls, eight_dims):
+    with pytest.raises(ValueError, match="periodic dimension 8 is no dimension of the 8-dimensional state"):
+        cls(periodic={8: (-math.pi, math.pi)}).fit(eight_dims)
+
+
+def _version_1(data: dict) -> dict:
+    """A version-2 dict of a hexapod baseline as version 1 wrote it: no periodic, one heading per GMM mode, BC
+    without n_features_in."""
+    data = copy.deepcopy(data)
+    data["version"] = 1
+    del data["params"]["periodic"]
+    data.pop("n_features_in", None)
+    if "heading_offset" in data:
+        data["heading_offset"] = [row[0] for row in data["heading_offset"]]
+    return data
+
+
+@pytest.mark.parametrize("cls", [KNNPolicy, GMMPolicy, BCPolicy])
+def test_a_version_1_baseline_loads_as_the_hexapods(cls, three_regions):
+    policy = (cls() if cls is KNNPolicy else cls(random_state=0))
+    policy.periodic = HEXAPOD_PERIODIC
+    policy.fit(three_regions)
+    old = cls.from_dict(_through_msgpack(_version_1(policy.to_dict())))
+    assert old.periodic_ == HEXAPOD_PERIODIC and old.n_features_in_ == 3
+    X = np.random.default_rng(9).uniform([-1, -1, -np.pi], [3, 2, np.pi], size=(100, 3))
+    if cls is BCPolicy:
+        np.testing.assert_array_equal(old.predict_proba(X, HS), policy.predict_proba(X, HS))
+    else:
+        np.testing.assert_array_equal(old.predict_proba(X), policy.predict_proba(X))
+    with pytest.raises(ValueError, match="version-1 .* has no periodic"):
+        cls.from_dict(_through_msgpack({**_version_1(policy.to_dict()), "params": policy.to_dict()["params"]}))

@@ -44,10 +44,17 @@ def test_the_default_success_return_is_the_specs_reward_threshold():
     assert GymPlant("MountainCar-v0").success_return == -110.0
 
 
-def test_timeout_when_truncated():
-    plant = GymPlant("MountainCar-v0", max_steps=20)
-    result = run(plant, coast)
-    assert result.outcome == "timeout" and len(result.modes) == 20
+def test_timeout_when_truncated_below_the_success_return():
+    result = run(GymPlant("MountainCar-v0"), coast)
+    assert result.outcome == "timeout" and len(result.modes) == 200 and result.episode_return == -200.0
+    short = run(GymPlant("MountainCar-v0", success_return=0.0, max_steps=20), coast)
+    assert short.outcome == "timeout" and len(short.modes) == 20
+
+
+def test_success_when_truncated_at_the_success_return():
+    """CartPole's success: balancing until the step limit (the experts' outcome rule)."""
+    result = run(GymPlant("CartPole-v1", max_steps=30, success_return=30.0), lambda env, o: int(o[2] + o[3] > 0))
+    assert result.outcome == "success" and len(result.modes) == 30
 
 
 def test_help_ends_the_run_without_stepping_the_env():
