@@ -1,0 +1,226 @@
+"""Imitation of a Gymnasium task in-process (no Zenoh): its expert's demonstrations, Table 1 and improve rounds on
+a ``GymPlant``, through the hexapod's trial code (``offline.expert_demonstrations``, ``offline.run_trials``: the
+same rollout and the same ``shared.policy.EpisodePolicy``).
+
+    python -m services.experiment.gym_offline --env MountainCar-v0 --demos 10 --runs 10 --rounds 3 --seed 0
+
+    from services.experiment import gym_offline
+    task = gym_offline.GymTask("MountainCar-v0")              # its expert: services.plant.experts.TASKS
+    demos = gym_offline.demonstrations(task, n=10, seed=0)
+    policies = gym_offline.train(task, demos.pairs)
+    rows, trials = gym_offline.table(task, policies, runs=10, seed=0)      # {kind: {success, failure, ...}}
+    rounds = gym_offline.improve(task, demos.pairs, rounds=3, runs=10, seed=0)
+
+Training: the hexapod preset's model settings (ν = 1, the pooled mode rule, a kernel on every decision pose, moves
+from where the robot is), no periodic dimension (an env's observation carries angles as cos/sin where it has
+them) and per-dimension kernel widths ``BANDWIDTH_SCALE`` times Scott's rule on the demonstrated states (the
+widths a robot description would carry; none exists yet for these tasks). The Bayesian policy's measurement
+model is as wide as the plant's observation noise and ``MEASUREMENT_SHARE`` of a kernel width on top; it has no
+step guard (no map). Trial i of every policy uses the same env seed.
+
+Improve (the in-process twin of ``mimic improve``): a round runs ``runs`` supervised trials of the Bayesian
+policy; where it calls for help the expert takes over and drives to the end of the episode, and its steps from
+the call on are a new demonstration (an intervention) that the next round's model is trained on, with the
+initial demonstrations and every earlier intervention.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from services.experiment import offline
+from services.plant.experts import TASKS
+from services.plant.gym import GymOperator, GymPlant, load_expert
+from services.plant.sim import PlantConditions, rollout
+from shared import gait
+from shared.density import scott_bandwidth
+from shared.messages import GYM_OUTCOMES
+from shared.policy import POLICY_KINDS, BayesConfig, EpisodePolicy, TrainedPolicies
+
+#: the kernel widths, in multiples of Scott's rule on the demonstrated states
+BANDWIDTH_SCALE = 1.0
+#: the measurement model's std beyond the plant's observation noise, in kernel widths
+MEASUREMENT_SHARE = 0.25
+#: the seed streams of improve's rounds (each round's trials on their own, never the demonstrations')
+ROUND_STREAM = 1000
+
+
+@dataclass(frozen=True)
+class GymTask:
+    """A Gymnasium task as a robot: its env, its expert (``module:function`` or ``file.py:function``; default the
+    shipped one, ``services.plant.experts.TASKS``), the success return (None: the spec's threshold), the plant's
+    observation noise and step limit, and the conditions of its trials."""
+
+    env_id: str
+    expert: str | None = None
+    success_return: float | None = None
+    observation_noise: float | tuple[float, ...] = 0.0
+    max_steps: int | None = None
+    conditions: PlantConditions = field(default_factory=PlantConditions)
+
+    def plant(self, conditions: PlantConditions | None = None) -> GymPlant:
+        return GymPlant(self.env_id, self.success_return, self.observation_noise, self.max_steps,
+                        self.conditions if conditions is None else conditions)
+
+    def operator(self, plant: GymPlant, random_actions: float = 0.0) -> GymOperator:
+        spec = self.expert or TASKS.get(self.env_id)
+        if spec is None:
+            raise ValueError(f"no shipped expert for {self.env_id!r} (shipped: {sorted(TASKS)}); name one with --expert")
+        return GymOperator(plant, load_expert(spec), random_actions)
+
+
+def demonstrations(task: GymTask, n: int, seed: int = 0, random_actions: float = 0.0) -> offline.Demonstrations:
+    """``n`` runs of the task's expert on a fault-free plant (it sees the env's exact observation, as the hexapod's
+    expert sees the robot); the pairs hold the successful ones."""
+    plant = task.plant(PlantConditions())
+    return offline.expert_demonstrations(None, n, seed, sim=plant, expert=task.operator(plant, random_actions),
+                                         feedback="true")
+
+
+def training(pairs: Sequence) -> dict:
+    """The training request (overrides of the hexapod preset) for demonstrations ``pairs`` of a Gymnasium task."""
+    states = np.concatenate([np.asarray(Z, dtype=float) for Z, _ in pairs])
+    states = states[~np.isnan(states).any(axis=1)]
+    bandwidth = BANDWIDTH_SCALE * scott_bandwidth(states)
+    return {"bandwidth": [float(h) for h in bandwidth], "periodic": [], "initial_mode": gait.HS}
+
+
+def bayes_config(task: GymTask, policies_bandwidth: Sequence[float], **changes) -> BayesConfig:
+    """The Bayesian policy's settings on the task: no step guard, the measurement model of the module docstring."""
+    h = np.asarray(policies_bandwidth, dtype=float)
+    noise = np.broadcast_to(np.asarray(task.observation_noise, dtype=float), h.shape)
+    std = np.sqrt(noise ** 2 + (MEASUREMENT_SHARE * h) ** 2)
+    return BayesConfig(measurement_std=tuple(float(s) for s in std), guard=None, **changes)
+
+
+def train(task: GymTask, pairs: Sequence, seed: int = 0, **config_changes) -> TrainedPolicies:
+    """The policies of a bundle fitted on ``pairs`` as the trainer would (``offline.train``)."""
+    request = training(pairs)
+    policies = offline.train(list(pairs), seed=seed, training=request)
+    return TrainedPolicies(policies.bundle, bayes_config(task, request["bandwidth"], **config_changes))
+
+
+def summarise(trials: Sequence[offline.Trial]) -> dict:
+    """One row of Table 1 on a Gymnasium task: runs per outcome and the mean return of successful and other runs."""
+    row: dict = {outcome: sum(t.outcome == outcome for t in trials) for outcome in GYM_OUTCOMES}
+    for name, chosen in (("return_success", [t for t in trials if t.outcome == "success"]),
+                         ("return_other", [t for t in trials if t.outcome != "success"])):
+        row[name] = round(float(np.mean([t.episode_return for t in chosen])), 2) if chosen else None
+    return row
+
+
+def table(task: GymTask, policies: TrainedPolicies, runs: int, seed: int,
+          kinds: Sequence[str] = POLICY_KINDS, conditions: PlantConditions | None = None) -> tuple[dict, dict]:
+    """Table 1: ``runs`` trials of each policy kind, trial i on the same env seed for every kind."""
+    plant = task.plant(conditions)
+    seeds = offline.trial_seeds(seed, runs)
+    rows, trials = {}, {}
+    for kind in kinds:
+        found = offline.run_trials(lambda: policies.make(kind), None, [None] * runs, sim=plant, seeds=seeds,
+                                   initial_mode=policies.initial_mode)
+        rows[kind], trials[kind] = summarise(found), found
+    return rows, trials
+
+
+def supervised_trial(task: GymTask, plant: GymPlant, policies: TrainedPolicies, operator: GymOperator,
+                     seed: int) -> dict:
+    """One supervised episode: the Bayesian policy drives through the episode rule; at its call for help the
+    operator drives on to the end. Its outcome, where the operator took over, and the operator's segment (the
+    states it saw and the modes it commanded) as a demonstration pair."""
+    episode = EpisodePolicy(policies.make("bayes"), initial_mode=policies.initial_mode, seed=seed, course=None)
+    state = {"executed": policies.initial_mode, "seq": 0, "takeover": None}
+    latency = plant.conditions.latency_steps
+
+    def act(measured, height) -> int:
+        seq = state["seq"]
+        state["seq"] += 1
+        if state["takeover"] is None:
+            measured_seq = None if measured is None else max(seq - latency, 0)
+            decision = episode.on_pose(seq=seq, measurement=measured, measured_seq=measured_seq,
+                                       mode=state["executed"])
+            if decision is not None and not decision.help:
+                state["executed"] = decision.mode
+                return decision.mode
+            state["takeover"] = seq
+        state["executed"] = operator.act(plant.true_pose, height)  # the operator watches the robot
+        return state["executed"]
+
+    operator.reset(seed=seed)
+    run = rollout(plant, act, seed=seed, feedback="measured")
+    k = state["takeover"]
+    segment = None if k is None else (run.measured_poses[k:-1], run.modes[k:])
+    return {"outcome": run.outcome, "takeover_seq": k, "steps": len(run.modes),
+            "operator_steps": 0 if k is None else len(run.modes) - k, "return": run.episode_return,
+            "segment": segment}
+
+
+def improve(task: GymTask, pairs: Sequence, rounds: int = 3, runs: int = 10, seed: int = 0,
+            progress=lambda line: None) -> list[dict]:
+    """Round 0 trains on ``pairs`` and runs ``runs`` supervised trials; each later round retrains on ``pairs`` and
+    every intervention so far. A row per round: autonomous successes, help calls, failures by acting, timeouts,
+    operator steps."""
+    plant = task.plant()
+    operator = task.operator(plant)
+    learned, rows = list(pairs), []
+    for number in range(rounds + 1):
+        policies = train(task, learned, seed=seed)
+        trials = [supervised_trial(task, plant, policies, operator, trial_seed)
+                  for trial_seed in offline.trial_seeds(seed + ROUND_STREAM * (number + 1), runs)]
+        taught = [t["segment"] for t in trials if t["segment"] is not None and len(t["segment"][1]) > 1]
+        rows.append({
+            "round": number, "demonstrations": len(learned),
+            "autonomous_success": sum(t["outcome"] == "success" and t["takeover_seq"] is None for t in trials),
+            "help": sum(t["takeover_seq"] is not None for t in trials),
+            "failure": sum(t["outcome"] == "failure" and t["takeover_seq"] is None for t in trials),
+            "timeout": sum(t["outcome"] == "timeout" and t["takeover_seq"] is None for t in trials),
+            "operator_failure": sum(t["outcome"] != "success" and t["takeover_seq"] is not None for t in trials),
+            "operator_steps": sum(t["operator_steps"] for t in trials), "trials": runs,
+        })
+        progress(f"round {number}: {json.dumps(rows[-1])}")
+        learned += taught
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m services.experiment.gym_offline", description=__doc__.split("\n")[0])
+    parser.add_argument("--env", required=True, help="a Gymnasium env id with Discrete actions and a Box observation")
+    parser.add_argument("--expert", help="module:function or path/to/file.py:function (default: the shipped one)")
+    parser.add_argument("--success-return", type=float, help="default: the env spec's reward_threshold")
+    parser.add_argument("--demos", type=int, default=10)
+    parser.add_argument("--runs", type=int, default=10)
+    parser.add_argument("--rounds", type=int, default=3, help="improve rounds after round 0 (0: no improve)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, help="write the result as JSON here")
+    args = parser.parse_args(argv)
+    clock = time.monotonic()
+    task = GymTask(args.env, args.expert, args.success_return)
+
+    def say(line: str) -> None:
+        print(f"[{time.monotonic() - clock:6.1f} s] {line}", flush=True)
+
+    demos = demonstrations(task, args.demos, args.seed)
+    say(f"{args.demos} demonstrations of {args.env}: {demos.outcomes.count('success')} successful")
+    policies = train(task, demos.pairs, seed=args.seed)
+    say("trained")
+    rows, _ = table(task, policies, args.runs, args.seed)
+    for kind, row in rows.items():
+        say(f"{kind}: {json.dumps(row)}")
+    improved = improve(task, demos.pairs, args.rounds, args.runs, args.seed, progress=say) if args.rounds else []
+    result = {"env": args.env, "expert": task.expert or TASKS.get(args.env), "seed": args.seed, "demos": args.demos,
+              "runs": args.runs, "table": rows, "improve": improved, "seconds": round(time.monotonic() - clock, 1)}
+    if args.out:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(result, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
