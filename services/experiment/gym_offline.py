@@ -13,7 +13,8 @@ same rollout and the same ``shared.policy.EpisodePolicy``).
 
 Training: the hexapod preset's model settings (ν = 1, the pooled mode rule, a kernel on every decision pose, moves
 from where the robot is), no periodic dimension (an env's observation carries angles as cos/sin where it has
-them) and per-dimension kernel widths ``BANDWIDTH_SCALE`` times Scott's rule on the demonstrated states (the
+them) and per-dimension kernel widths ``BANDWIDTH_SCALE`` times Scott's rule (with the standard deviation) on the
+demonstrated states (the
 widths a robot description would carry; none exists yet for these tasks). The Bayesian policy's measurement
 model is as wide as the plant's observation noise and ``MEASUREMENT_SHARE`` of a kernel width on top; it has no
 step guard (no map). Trial i of every policy uses the same env seed.
@@ -41,12 +42,11 @@ from services.plant.experts import TASKS
 from services.plant.gym import GymOperator, GymPlant, load_expert
 from services.plant.sim import PlantConditions, rollout
 from shared import gait
-from shared.density import scott_bandwidth
 from shared.messages import GYM_OUTCOMES
 from shared.policy import POLICY_KINDS, BayesConfig, EpisodePolicy, TrainedPolicies
 
 #: the kernel widths, in multiples of Scott's rule on the demonstrated states
-BANDWIDTH_SCALE = 1.0
+BANDWIDTH_SCALE = 2.0
 #: the measurement model's std beyond the plant's observation noise, in kernel widths
 MEASUREMENT_SHARE = 0.25
 #: the seed streams of improve's rounds (each round's trials on their own, never the demonstrations')
@@ -89,7 +89,9 @@ def training(pairs: Sequence) -> dict:
     """The training request (overrides of the hexapod preset) for demonstrations ``pairs`` of a Gymnasium task."""
     states = np.concatenate([np.asarray(Z, dtype=float) for Z, _ in pairs])
     states = states[~np.isnan(states).any(axis=1)]
-    bandwidth = BANDWIDTH_SCALE * scott_bandwidth(states)
+    # Scott's rule with the standard deviation: a contact flag (0 or 1) has no interquartile spread
+    spread = states.std(axis=0)
+    bandwidth = BANDWIDTH_SCALE * np.where(spread > 0, spread, 1.0) * len(states) ** (-1.0 / (states.shape[1] + 4))
     return {"bandwidth": [float(h) for h in bandwidth], "periodic": [], "initial_mode": gait.HS}
 
 
