@@ -63,9 +63,16 @@ class DemonstrationCoverage:
             raise ValueError(f"start_steps must be a non-negative integer, got {self.start_steps!r}")
         return h, periods
 
-    def fit(self, demonstrations) -> DemonstrationCoverage:
-        """Learn from ``[(Z (n, d), C (n,)), ...]``: the measured poses (NaN rows are skipped) and the threshold."""
+    def fit(self, demonstrations, held_out: int | None = None) -> DemonstrationCoverage:
+        """Learn from ``[(Z (n, d), C (n,)), ...]``: the measured poses (NaN rows are skipped) and the threshold.
+        ``held_out``: only the first ``held_out`` demonstrations are held out for the threshold (None: all); the
+        rest are covered poses only. An operator's takeover segment is such a pair: it starts where the policy had
+        already left the demonstrations, so held out it would measure the policy's excursion, not how far the
+        operator's runs stray from each other."""
         h, periods = self._check()
+        if held_out is not None and (isinstance(held_out, bool) or not isinstance(held_out, (int, np.integer))
+                                     or not 1 <= held_out <= len(demonstrations)):
+            raise ValueError(f"held_out must be None or a count in 1..{len(demonstrations)}, got {held_out!r}")
         poses, owners, steps = [], [], []
         for i, (Z, _) in enumerate(demonstrations):
             Z = np.asarray(Z, dtype=float).reshape(len(Z), -1)
@@ -85,6 +92,8 @@ class DemonstrationCoverage:
         groups = np.array([group_of.setdefault(np.ascontiguousarray(Z).tobytes(), len(group_of)) for Z in poses])
         owner, step = groups[np.concatenate(owners)], np.concatenate(steps)
         reference = (step >= self.start_steps)
+        if held_out is not None:
+            reference &= np.concatenate(owners) < held_out
         if len(group_of) == 1:
             self.threshold_ = SINGLE_DEMONSTRATION_THRESHOLD
             return self

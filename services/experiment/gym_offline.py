@@ -22,12 +22,15 @@ step guard (no map). Trial i of every policy uses the same env seed.
 Improve (the in-process twin of ``mimic improve``): a round runs ``runs`` supervised trials of the Bayesian
 policy; where it calls for help the expert takes over and drives to the end of the episode, and its steps from
 the call on are a new demonstration (an intervention) that the next round's model is trained on, with the
-initial demonstrations and every earlier intervention.
+initial demonstrations and every earlier intervention. The coverage threshold stays learned from the initial
+demonstrations (an intervention starts where the policy had already left them; held out, it would widen the
+threshold by the policy's own excursion), while the interventions' poses extend what is covered.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -42,6 +45,7 @@ from services.plant.experts import TASKS
 from services.plant.gym import GymOperator, GymPlant, load_expert
 from services.plant.sim import PlantConditions, rollout
 from shared import gait
+from shared.coverage import DemonstrationCoverage
 from shared.messages import GYM_OUTCOMES
 from shared.policy import POLICY_KINDS, BayesConfig, EpisodePolicy, TrainedPolicies
 
@@ -103,11 +107,18 @@ def bayes_config(task: GymTask, policies_bandwidth: Sequence[float], **changes) 
     return BayesConfig(measurement_std=tuple(float(s) for s in std), guard=None, **changes)
 
 
-def train(task: GymTask, pairs: Sequence, seed: int = 0, **config_changes) -> TrainedPolicies:
-    """The policies of a bundle fitted on ``pairs`` as the trainer would (``offline.train``)."""
+def train(task: GymTask, pairs: Sequence, seed: int = 0, demonstrations: int | None = None,
+          **config_changes) -> TrainedPolicies:
+    """The policies of a bundle fitted on ``pairs`` as the trainer would (``offline.train``). When only the first
+    ``demonstrations`` pairs are demonstrations (the rest takeover segments), the coverage threshold is learned
+    from those alone (``DemonstrationCoverage.fit(held_out=)``); every pair's poses count as covered."""
     request = training(pairs)
-    policies = offline.train(list(pairs), seed=seed, training=request)
-    return TrainedPolicies(policies.bundle, bayes_config(task, request["bandwidth"], **config_changes))
+    bundle = offline.train(list(pairs), seed=seed, training=request).bundle
+    if demonstrations is not None and demonstrations < len(pairs):
+        coverage = DemonstrationCoverage(bundle.coverage.bandwidth_, bundle.model.periodic_ or None,
+                                         bundle.coverage.start_steps).fit(list(pairs), held_out=demonstrations)
+        bundle = dataclasses.replace(bundle, coverage=coverage)
+    return TrainedPolicies(bundle, bayes_config(task, request["bandwidth"], **config_changes))
 
 
 def summarise(trials: Sequence[offline.Trial]) -> dict:
@@ -173,7 +184,7 @@ def improve(task: GymTask, pairs: Sequence, rounds: int = 3, runs: int = 10, see
     operator = task.operator(plant)
     learned, rows = list(pairs), []
     for number in range(rounds + 1):
-        policies = train(task, learned, seed=seed)
+        policies = train(task, learned, seed=seed, demonstrations=len(pairs))
         trials = [supervised_trial(task, plant, policies, operator, trial_seed)
                   for trial_seed in offline.trial_seeds(seed + ROUND_STREAM * (number + 1), runs)]
         taught = [t["segment"] for t in trials if t["segment"] is not None and len(t["segment"][1]) > 1]
