@@ -93,3 +93,17 @@ def test_identical_demonstrations_count_once_and_a_zero_threshold_is_refused():
     second[:3, 1] += 0.5
     with pytest.raises(ValueError, match="coverage threshold is 0"):
         DemonstrationCoverage((0.1, 0.1, 0.1), start_steps=8).fit([(first, np.ones(30)), (second, np.ones(30))])
+
+
+def test_only_the_held_out_demonstrations_set_the_threshold():
+    """A takeover segment far off (0.5 m) is covered but not held out: the threshold stays the demonstrations'."""
+    segment = (line(0.6, n=20), np.ones(20, int))
+    alone = DemonstrationCoverage((0.1, 0.1, 0.1), start_steps=0).fit(demos(0.0, 0.1, 0.2))
+    both = DemonstrationCoverage((0.1, 0.1, 0.1), start_steps=0).fit(demos(0.0, 0.1, 0.2) + [segment], held_out=3)
+    assert both.threshold_ == pytest.approx(alone.threshold_) == pytest.approx(4 / 3)
+    assert both.distance([3.0, 0.6, 0.0])[0] == pytest.approx(0.0, abs=1e-9)  # its poses are covered
+    widened = DemonstrationCoverage((0.1, 0.1, 0.1), start_steps=0).fit(demos(0.0, 0.1, 0.2) + [segment])
+    assert widened.threshold_ == pytest.approx(4 * 5 / 4)  # held out, the segment is 4 widths from the others
+    for bad in (0, 5, True, 1.5):
+        with pytest.raises(ValueError, match="held_out"):
+            DemonstrationCoverage((0.1, 0.1, 0.1)).fit(demos(0.0, 0.1, 0.2) + [segment], held_out=bad)
