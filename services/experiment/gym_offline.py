@@ -22,9 +22,10 @@ step guard (no map). Trial i of every policy uses the same env seed.
 Improve (the in-process twin of ``mimic improve``): a round runs ``runs`` supervised trials of the Bayesian
 policy; where it calls for help the expert takes over and drives to the end of the episode, and its steps from
 the call on are a new demonstration (an intervention) that the next round's model is trained on, with the
-initial demonstrations and every earlier intervention. The coverage threshold stays learned from the initial
-demonstrations (an intervention starts where the policy had already left them; held out, it would widen the
-threshold by the policy's own excursion), while the interventions' poses extend what is covered.
+initial demonstrations and every earlier intervention. The kernel widths and the coverage threshold stay learned
+from the initial demonstrations (an intervention starts where the policy had already left them: its states would
+widen the kernels, and held out it would widen the threshold, by the policy's own excursion), while the
+interventions' poses extend what is covered.
 """
 
 from __future__ import annotations
@@ -110,9 +111,10 @@ def bayes_config(task: GymTask, policies_bandwidth: Sequence[float], **changes) 
 def train(task: GymTask, pairs: Sequence, seed: int = 0, demonstrations: int | None = None,
           **config_changes) -> TrainedPolicies:
     """The policies of a bundle fitted on ``pairs`` as the trainer would (``offline.train``). When only the first
-    ``demonstrations`` pairs are demonstrations (the rest takeover segments), the coverage threshold is learned
-    from those alone (``DemonstrationCoverage.fit(held_out=)``); every pair's poses count as covered."""
-    request = training(pairs)
+    ``demonstrations`` pairs are demonstrations (the rest takeover segments), the kernel widths and the coverage
+    threshold are learned from those alone (``DemonstrationCoverage.fit(held_out=)``); every pair's poses count as
+    covered."""
+    request = training(pairs[:demonstrations])
     bundle = offline.train(list(pairs), seed=seed, training=request).bundle
     if demonstrations is not None and demonstrations < len(pairs):
         coverage = DemonstrationCoverage(bundle.coverage.bandwidth_, bundle.model.periodic_ or None,
