@@ -145,8 +145,7 @@ def table(task: GymTask, policies: TrainedPolicies, runs: int, seed: int,
     return rows, trials
 
 
-def supervised_trial(task: GymTask, plant: GymPlant, policies: TrainedPolicies, operator: GymOperator,
-                     seed: int) -> dict:
+def supervised_trial(plant: GymPlant, policies: TrainedPolicies, operator: GymOperator, seed: int) -> dict:
     """One supervised episode: the Bayesian policy drives through the episode rule; at its call for help the
     operator drives on to the end. Its outcome, where the operator took over, and the operator's segment (the
     states it saw and the modes it commanded) as a demonstration pair."""
@@ -187,7 +186,7 @@ def improve(task: GymTask, pairs: Sequence, rounds: int = 3, runs: int = 10, see
     learned, rows = list(pairs), []
     for number in range(rounds + 1):
         policies = train(task, learned, seed=seed, demonstrations=len(pairs))
-        trials = [supervised_trial(task, plant, policies, operator, trial_seed)
+        trials = [supervised_trial(plant, policies, operator, trial_seed)
                   for trial_seed in offline.trial_seeds(seed + ROUND_STREAM * (number + 1), runs)]
         taught = [t["segment"] for t in trials if t["segment"] is not None and len(t["segment"][1]) > 1]
         rows.append({

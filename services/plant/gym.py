@@ -2,10 +2,10 @@
 observation, stepped one mode at a time with the interface of ``HexapodSim`` (services/plant/sim.py), so the same
 ``rollout`` and the same episode policy drive it.
 
-    from services.plant.gym import GymPlant, load_expert
+    from services.plant.gym import GymOperator, GymPlant, load_expert, mode_of_action
     plant = GymPlant("MountainCar-v0", observation_noise=0.01, conditions=PlantConditions(dropout=0.2))
     observation, info = plant.reset(seed=7)                # the env's reset(seed=7)
-    observation, _, terminated, truncated, info = plant.step(plant.mode_of(2))   # info["outcome"]
+    observation, _, terminated, truncated, info = plant.step(mode_of_action(2))   # info["outcome"]
     expert = load_expert("my_experts.py:mountain_car")     # or "package.module:function"
     operator = GymOperator(plant, expert)                   # act(observation, height) -> mode, for rollout
 
@@ -128,8 +128,6 @@ class GymPlant:
     def modes(self) -> tuple[int, ...]:
         """The mode codes of the env's actions."""
         return tuple(mode_of_action(a) for a in range(self.n_actions))
-
-    mode_of = staticmethod(mode_of_action)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
         """Start an episode: the env's ``reset(seed=seed)``; ``seed`` also restarts the plant's noise stream (None
