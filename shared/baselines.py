@@ -25,16 +25,19 @@ from __future__ import annotations
 
 import math
 from contextlib import contextmanager
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.special import expit, logsumexp, softmax
-from sklearn.ensemble import HistGradientBoostingClassifier
-from sklearn.mixture import GaussianMixture
-from sklearn.neighbors import NearestNeighbors
-from threadpoolctl import threadpool_limits
 
 from shared.gait import HELP, HS, STATE_DIMS, WALK_MODES
 from shared.periodic import wrap_angle
+
+if TYPE_CHECKING:
+    from sklearn.mixture import GaussianMixture
+
+# scikit-learn is imported where a baseline is fitted or rebuilt from its data, not with this module: it is the
+# largest part of the policy service's import time (bench/import_time.py), and nothing else here needs it.
 
 YAW = 2
 
@@ -150,6 +153,8 @@ class KNNPolicy:
         self.poses_ = X
         self.classes_, self.labels_ = np.unique(y, return_inverse=True)
         self.n_samples_ = len(X)
+        from sklearn.neighbors import NearestNeighbors
+
         self.index_ = NearestNeighbors(n_neighbors=int(self.n_neighbors)).fit(self._embed(X))
         return self
 
@@ -286,6 +291,8 @@ class GMMPolicy:
     def _select(self, Xm: np.ndarray) -> tuple[GaussianMixture, np.ndarray]:
         """The mixture with the lowest information criterion among 1..max_components components (at most one
         per sample), and the criterion of every candidate."""
+        from sklearn.mixture import GaussianMixture
+
         candidates = [
             GaussianMixture(
                 n_components=n,
@@ -389,6 +396,8 @@ class GMMPolicy:
             if arrays[name].shape != shape:
                 raise ValueError(f"GMMPolicy data: {self.covariance_type} {name} must be {shape}, "
                                  f"got {arrays[name].shape}")
+        from sklearn.mixture import GaussianMixture
+
         gm = GaussianMixture(n_components=n, covariance_type=self.covariance_type, reg_covar=self.reg_covar)
         for name, array in arrays.items():
             setattr(gm, f"{name}_", array)
@@ -460,6 +469,9 @@ class BCPolicy:
             self.n_iter_, self.baseline_ = 0, np.zeros(1)
             self._set_trees(*(np.zeros(0, dtype=dtype) for dtype in (int, int, float, int, int, float)))
             return self
+        from sklearn.ensemble import HistGradientBoostingClassifier
+        from threadpoolctl import threadpool_limits
+
         booster = HistGradientBoostingClassifier(
             max_iter=int(self.max_iter), learning_rate=float(self.learning_rate),
             max_leaf_nodes=int(self.max_leaf_nodes), min_samples_leaf=int(self.min_samples_leaf),

@@ -17,8 +17,8 @@ IDS = ("demo-a", "demo-b", "demo-c")
 
 
 @pytest.fixture(scope="module")
-def pairs():
-    return offline.expert_demonstrations(load_course("default"), n=3, seed=0).pairs
+def pairs(default_demos):
+    return default_demos.pairs
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +34,6 @@ def test_the_bundle_holds_the_model_and_the_baselines_fitted_on_the_same_demonst
     assert bundle.bc.random_state == bundle.gmm.random_state == 0
     assert bundle.params == training.resolve_params()
     assert bundle.lineage == Lineage(IDS, "hm-0")
-    assert fit_bundle(pairs, training.resolve_params(), IDS).lineage.parent is None
     with pytest.raises(ValueError, match="one id per demonstration, got 2 ids for 3"):
         fit_bundle(pairs, training.resolve_params(), IDS[:2])
 
@@ -47,6 +46,7 @@ def test_one_demonstration_with_a_mode_commanded_once_trains():
     once = modes[counts == 1]
     assert once.size  # the case this test is about
     fitted = fit_bundle([(Z, C)], training.resolve_params(), IDS[:1])
+    assert fitted.lineage == Lineage(IDS[:1])  # no parent given: a model fitted from scratch
     assert not set(once.tolist()) & set(fitted.gmm.classes_.tolist())
     assert set(once.tolist()) <= set(fitted.knn.classes_.tolist()) and fitted.gmm.n_samples_ == len(Z)
     ModelBundle.from_bytes(fitted.to_bytes())
@@ -148,9 +148,8 @@ def test_a_bundle_nobody_could_load_is_not_written(bundle, monkeypatch):
         bundle.to_bytes()
 
 
-def test_a_model_of_mode_codes_that_are_no_gait_is_refused(pairs):
+def test_a_model_of_mode_codes_that_are_no_gait_is_refused(bundle, pairs):
     relabelled = [(Z, np.where(C == LS, 9, C)) for Z, C in pairs]  # a forged or foreign model: mode 9
     model = training.build_model(training.resolve_params()).fit(relabelled)
-    good = fit_bundle(pairs, training.resolve_params(), IDS)
     with pytest.raises(ValueError, match=r"mode codes \[9\] that are no gait"):
-        ModelBundle(model, good.knn, good.gmm, good.bc, good.lineage, good.coverage)
+        ModelBundle(model, bundle.knn, bundle.gmm, bundle.bc, bundle.lineage, bundle.coverage)

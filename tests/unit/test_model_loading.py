@@ -7,7 +7,6 @@ import logging
 import numpy as np
 import pytest
 
-from services.experiment import offline
 from shared.policy import BayesConfig
 from services.policy.service import PolicyService, unfit_reason
 from services.security.signing import ModelSigner, ModelVerifier, generate_key_pair
@@ -18,9 +17,9 @@ ROBOT = "hex9"
 
 
 @pytest.fixture(scope="module")
-def good(demos):
+def good(default_policies):
     """The bundle of three expert demonstrations of the default course: it knows both gait heights."""
-    return offline.train(demos.pairs).bundle
+    return default_policies.bundle
 
 
 @pytest.fixture(scope="module")

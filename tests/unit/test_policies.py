@@ -1,6 +1,7 @@
 """Policy adapters (bayes/knn/gmm/bc), the offline trial path and the policy service's decisions, on a small model
 bundle fitted to three expert demonstrations of the default course."""
 
+import dataclasses
 import json
 import logging
 
@@ -12,7 +13,7 @@ from services.experiment import offline
 from services.policy.service import PolicyService, parse_policy_map
 from services.security.signing import ModelVerifier
 from shared import gait, messages, training
-from shared.bundle import ModelBundle, fit_bundle
+from shared.bundle import Lineage, ModelBundle
 from shared.course import Course
 from shared.filter import FilterConfig
 from shared.guard import GuardConfig
@@ -25,8 +26,8 @@ FAR_AWAY = (3.9, 2.9, np.pi / 2)  # a corner of the pump hall no demonstration c
 
 
 @pytest.fixture(scope="module")
-def policies(demos):
-    return offline.train(demos.pairs)
+def policies(default_policies):
+    return default_policies
 
 
 def test_bayes_decision_is_a_belief_over_the_model_modes(policies, demos):
@@ -307,8 +308,9 @@ def test_service_refuses_bad_models_and_keeps_the_current_one(policies):
 
 def test_service_hot_swap_keeps_the_episode_model_until_reset(policies, demos):
     service, Z = _driving_hex9(policies, demos)
-    other = fit_bundle(demos.pairs, training.resolve_params({"bandwidth": 0.08}), ["a", "b", "c"])
+    other = dataclasses.replace(policies.bundle, lineage=Lineage(("a", "b", "c")))  # another model, m2
     blob2 = other.to_bytes()
+    assert blob2 != policies.bundle.to_bytes()
     service.on_model("mimic/models/m2", blob2, _announced("m2", blob2))
     assert service.stats()["model_id"] == "m2"
     assert len(service.on_pose(_pose("hex9", 1, Z[1]))) == 2  # no step dropped across the swap
