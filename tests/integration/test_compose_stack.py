@@ -10,6 +10,7 @@ import subprocess
 import sys
 
 import httpx
+import pytest
 import zenoh
 
 from services.clients.bus import locate_files, record_demonstrations, run_episode, wait_for_policy_model
@@ -20,6 +21,8 @@ from services.zenoh_util import client_config
 
 from ._compose import DEFAULT_SERVICES as SERVICES, compose_env, with_secrets
 from .conftest import free_port, wait_for
+
+pytestmark = pytest.mark.slow  # the whole compose stack over mutual TLS: a recording, a fit and a policy episode
 
 
 def _local(env: dict[str, str], port: int, data, http_port: int) -> dict[str, str]:

@@ -18,6 +18,8 @@ from shared.messages import MAX_MESSAGE_BYTES
 from ._trainer_fixtures import free_port, write_demo
 from .conftest import ROBOT, stats, wait_for
 
+pytestmark = pytest.mark.slow  # closed-loop episodes on real plants and a policy, plants killed and restarted
+
 #: the robot the policy drives, beside the teleop's ROBOT
 IMITATOR = "hex2"
 CYCLES = 5
@@ -104,7 +106,6 @@ def test_a_pose_with_an_absurd_seq_or_a_stale_episode_changes_nothing_later(stac
         assert counters.get("ignored_not_current_pose", 0) >= 1  # the answer to the absurd pose was not executed
 
 
-@pytest.mark.slow
 def test_a_running_policy_hot_swaps_to_a_model_of_100_demonstrations_between_episodes(stack, bus, tmp_path):
     from services.clients.trainer import TrainerClient
     from services.plant.sim import HexapodSim, rollout

@@ -11,12 +11,13 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 
 from services.recordings import list_recordings
 
 from .conftest import Streamed, child_serving, wait_for
 
-
+pytestmark = pytest.mark.slow  # a model trained through the trainer, then mimic evaluate with a service killed mid-run
 
 
 def _evaluate(group, data, url, model_id, out, runs: int) -> Streamed:

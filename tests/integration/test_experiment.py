@@ -16,6 +16,8 @@ from shared import gait
 
 from ._mcap import recorded_messages
 
+pytestmark = pytest.mark.slow  # mimic experiment and the documented up-record-train-evaluate flow, end to end
+
 
 def test_short_experiment_prints_table_1_and_writes_its_figures(tmp_path):
     data, out = tmp_path / "data", tmp_path / "out"

@@ -6,12 +6,15 @@ import random
 import time
 
 import msgpack
+import pytest
 import zenoh
 
 from services.recordings import list_recordings
 from shared import keys, messages
 
 from .conftest import ROBOT, events, next_event, reset, stats, wait_for
+
+pytestmark = pytest.mark.slow  # a flood of malformed payloads at every service of a running stack
 
 N_PAYLOADS = 10_000
 N_RESET_QUERIES = 300

@@ -53,6 +53,7 @@ def up(tmp_path):
         process.wait()
 
 
+@pytest.mark.slow
 def test_up_starts_all_and_ctrl_c_stops_them(up):
     process, endpoint, lines, auth = up
     assert "router, plant, logger, trainer, teleop alive on" in lines[-1]
@@ -73,6 +74,7 @@ def test_up_starts_all_and_ctrl_c_stops_them(up):
     assert all(gone(pid) for pid in children.values())
 
 
+@pytest.mark.slow
 def test_up_restarts_a_child_that_dies_and_keeps_the_others(up):
     process, endpoint, _, auth = up
     children = children_of(process.pid)
@@ -103,6 +105,7 @@ def test_up_refuses_a_taken_trainer_port_naming_who_holds_it_and_starts_nothing(
     assert "nothing started" in up.stderr and "[router]" not in up.stderr and "alive" not in up.stderr
 
 
+@pytest.mark.slow
 def test_a_second_up_on_the_same_data_folder_or_router_refuses_and_the_first_runs_on(up, tmp_path):
     process, endpoint, _, auth = up
     same_data = subprocess.run([*MIMIC, "up", "--endpoint", f"tcp/127.0.0.1:{free_port()}", "--data", str(tmp_path),
@@ -129,6 +132,7 @@ def assert_all_gone_soon(pids: set[int], seconds: float = 5.0) -> None:
     assert not left, f"still running {seconds:.0f} s after their supervisor's SIGKILL: {left}"
 
 
+@pytest.mark.slow
 def test_no_child_of_up_outlives_its_sigkill(up):
     process, *_ = up
     everyone = descendants(process.pid)  # the services, and the trainer's own helper process
@@ -196,6 +200,7 @@ def test_alive_waits_for_the_health_url_too(endpoint, tmp_path):
             group.wait_alive(3, health_urls={"router": f"http://127.0.0.1:{free_port()}/healthz"})
 
 
+@pytest.mark.slow
 def test_up_names_a_service_that_dies_at_start_with_its_last_output_and_stops_the_rest(tmp_path):
     env = dict(os.environ, MIMIC_POSE_RATE_HZ="-1")  # the plant refuses its settings and exits
     up = Streamed([*MIMIC, "up", "--endpoint", f"tcp/127.0.0.1:{free_port()}", "--data", str(tmp_path),

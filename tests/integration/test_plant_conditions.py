@@ -3,12 +3,15 @@ reset event and the logger's recording name the conditions."""
 
 import time
 
+import pytest
 import zenoh
 
 from services.recordings import list_recordings
 from shared import gait, keys, messages
 
 from .conftest import ROBOT, events, next_event, wait_for
+
+pytestmark = pytest.mark.slow  # a plant with occlusion driven through the pipe rack over the bus
 
 CORRIDOR_A = (0.4, 0.475, 0.0)  # facing the pipe rack (overhead, x from 1.0 to 1.5), the wall at x = 2.6 behind it
 RACK_X = (1.0, 1.5)

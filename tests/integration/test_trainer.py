@@ -80,6 +80,7 @@ def trained(client):
     return response, _finished(client, response.headers["location"])
 
 
+@pytest.mark.slow
 def test_job_is_accepted_polled_and_fits_the_successful_demos(trained, recorded, client):
     _, good, skipped = recorded
     response, job = trained
@@ -111,6 +112,7 @@ def test_job_is_accepted_polled_and_fits_the_successful_demos(trained, recorded,
     assert [m["id"] for m in client.get("/v1/models").json()["data"]] == [model["id"]]
 
 
+@pytest.mark.slow
 def test_blob_is_the_bundle_and_matches_a_local_fit(trained, recorded, client):
     data_dir, good, _ = recorded
     model_id = trained[1]["model_id"]
@@ -134,6 +136,7 @@ def test_blob_is_the_bundle_and_matches_a_local_fit(trained, recorded, client):
     np.testing.assert_array_equal(served.knn.predict(X), np.concatenate([C for _, C in pairs]))
 
 
+@pytest.mark.slow
 def test_the_paper_preset_and_overrides_reach_the_record_and_the_bundle(client):
     response = client.post("/v1/training-jobs", json={"preset": "paper"})
     paper = client.get(f"/v1/models/{_finished(client, response.headers['location'])['model_id']}").json()
@@ -197,6 +200,7 @@ def test_an_oversize_body_is_413_declared_or_chunked(client):
     assert client.get("/healthz").status_code == 200
 
 
+@pytest.mark.slow
 def test_the_queue_is_bounded_with_retry_after_and_old_records_expire(recorded):
     data_dir, good, _ = recorded
     found = DemoCatalog(data_dir).scan()
@@ -243,6 +247,7 @@ def test_unknown_job_and_model_are_404(client):
         assert path.split("/")[3] in response.json()["detail"]
 
 
+@pytest.mark.slow
 def test_a_fit_that_fails_fails_its_job_not_the_service(tmp_path):
     three_steps = write_demo(tmp_path, *synthetic_demo(np.random.default_rng(3), route=[1, 1, 3]))
     with TestClient(create_app(_settings(tmp_path))) as client:
@@ -254,6 +259,7 @@ def test_a_fit_that_fails_fails_its_job_not_the_service(tmp_path):
         assert client.get("/healthz").json()["status"] == "ok"
 
 
+@pytest.mark.slow
 def test_writes_need_the_token_when_one_is_set(recorded, tmp_path):
     data_dir, good, _ = recorded
     token_file = tmp_path / "trainer.token"
@@ -279,6 +285,7 @@ def test_writes_need_the_token_when_one_is_set(recorded, tmp_path):
     assert sum(d["n_samples"] for d in model["densities"] if d["name"].startswith("mode/")) == len(ROUTE)
 
 
+@pytest.mark.slow
 def test_models_survive_a_restart(trained, recorded, client):
     data_dir, _, _ = recorded
     model_id = trained[1]["model_id"]
@@ -312,6 +319,7 @@ def test_a_store_write_that_fails_leaves_no_orphan_blob(tmp_path, monkeypatch):
     assert store.get("hm-full") is None
 
 
+@pytest.mark.slow
 def test_a_worker_crash_fails_the_job_and_the_pool_recovers(recorded):
     data_dir, good, _ = recorded
     found = DemoCatalog(data_dir).scan()
@@ -331,6 +339,7 @@ def test_a_worker_crash_fails_the_job_and_the_pool_recovers(recorded):
         manager.close()
 
 
+@pytest.mark.slow
 def test_running_jobs_report_progress_and_queued_ones_wait(recorded):
     data_dir, good, _ = recorded
     found = DemoCatalog(data_dir).scan()
@@ -354,6 +363,7 @@ def test_running_jobs_report_progress_and_queued_ones_wait(recorded):
         manager.close()
 
 
+@pytest.mark.slow
 def test_model_reaches_zenoh_subscribers_and_late_queriers(stack, bus, tmp_path):
     rng = np.random.default_rng(2)
     for episode in range(2):
@@ -395,6 +405,7 @@ def test_model_reaches_zenoh_subscribers_and_late_queriers(stack, bus, tmp_path)
 
 
 
+@pytest.mark.slow
 def test_mode_pooling_reaches_the_fitted_model(client):
     response = client.post("/v1/training-jobs", json={"bandwidth": BANDWIDTH, "nu": 0.01, "mode_pooling": 0.5})
     job = _finished(client, response.headers["location"])
@@ -404,6 +415,7 @@ def test_mode_pooling_reaches_the_fitted_model(client):
     assert ModelBundle.from_bytes(blob).model.mode.pooling_ == 0.5
 
 
+@pytest.mark.slow
 def test_kernel_mode_density_reaches_the_fitted_model(client):
     response = client.post("/v1/training-jobs", json={"preset": "paper", "bandwidth": BANDWIDTH,
                                                       "mode_density": "kernel"})
@@ -463,6 +475,7 @@ def _drop(models, model_id: str, record: dict, blob: bytes) -> None:
     (models / f"{model_id}.json").write_text(json.dumps(dict(record, id=model_id)))
 
 
+@pytest.mark.slow
 def test_the_trainer_signs_at_fit_time_and_serves_nothing_it_did_not_sign(signed_store):
     models, (first, second) = signed_store.models, signed_store.ids
     stored = (models / f"{second}.msgpack").read_bytes()
@@ -495,6 +508,7 @@ def test_the_trainer_signs_at_fit_time_and_serves_nothing_it_did_not_sign(signed
                 (models / f"{name}{suffix}").unlink(missing_ok=True)
 
 
+@pytest.mark.slow
 def test_a_corrupted_store_file_is_reported_and_not_served(signed_store, tmp_path):
     models = tmp_path / "models"
     shutil.copytree(signed_store.models, models)
@@ -516,6 +530,7 @@ def test_a_corrupted_store_file_is_reported_and_not_served(signed_store, tmp_pat
         assert restarted.get(f"/v1/models/{second}").status_code == 409
 
 
+@pytest.mark.slow
 def test_a_rollback_signs_the_older_model_anew_and_makes_it_the_latest(signed_store, tmp_path):
     models = tmp_path / "models"
     shutil.copytree(signed_store.models, models)

@@ -27,6 +27,7 @@ def client_on(tmp_path):
     return open_client
 
 
+@pytest.mark.slow
 def test_duplicates_are_left_out_and_named_and_the_threshold_is_not_zero(tmp_path, client_on):
     rng = np.random.default_rng(3)
     runs = [synthetic_demo(rng) for _ in range(3)]
@@ -52,6 +53,7 @@ def test_duplicates_are_left_out_and_named_and_the_threshold_is_not_zero(tmp_pat
         assert listed[copies[0]]["digest"] == listed[ids[0]]["digest"] != listed[ids[1]]["digest"]
 
 
+@pytest.mark.slow
 def test_one_course_per_model_the_newest_by_default_and_a_mix_is_refused(tmp_path, client_on):
     rng = np.random.default_rng(4)
     west = [write_demo(tmp_path, *synthetic_demo(rng), episode=i, seed=i, course="/courses/west.toml")
