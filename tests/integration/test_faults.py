@@ -2,6 +2,7 @@
 
 import time
 
+import pytest
 import zenoh
 from mcap.reader import make_reader
 
@@ -11,6 +12,8 @@ from services.recordings import DEMOS_SUBDIR, INCOMPLETE_SUFFIX, list_recordings
 from shared import keys, messages
 
 from .conftest import ROBOT, alive, events, free_port, next_event, reset, stats, wait_for
+
+pytestmark = pytest.mark.slow  # services SIGKILLed and a router restarted in the middle of demonstrations
 
 
 def test_kill_9_logger_then_teleop_mid_demonstration(stack, bus):

@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from mcap.reader import make_reader
 
 from services import recordings
@@ -14,6 +15,8 @@ from shared.models import HybridModel
 
 from ._mcap import recorded_messages
 from .conftest import ROBOT, free_port
+
+pytestmark = pytest.mark.slow  # mimic record and ten demonstrations back to back over the services
 
 
 def run_record(*args: str) -> subprocess.CompletedProcess:

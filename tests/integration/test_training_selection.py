@@ -14,6 +14,8 @@ from shared.bundle import ModelBundle
 from ._trainer_fixtures import synthetic_demo, write_demo
 from .conftest import wait_for
 
+pytestmark = pytest.mark.slow  # each test fits models through the trainer's worker pool
+
 
 def _finished(client, location: str, timeout: float = 120.0) -> dict:
     return wait_for(lambda: (job := client.get(location).json())["status"] in ("succeeded", "failed") and job,
@@ -27,7 +29,6 @@ def client_on(tmp_path):
     return open_client
 
 
-@pytest.mark.slow
 def test_duplicates_are_left_out_and_named_and_the_threshold_is_not_zero(tmp_path, client_on):
     rng = np.random.default_rng(3)
     runs = [synthetic_demo(rng) for _ in range(3)]
@@ -53,7 +54,6 @@ def test_duplicates_are_left_out_and_named_and_the_threshold_is_not_zero(tmp_pat
         assert listed[copies[0]]["digest"] == listed[ids[0]]["digest"] != listed[ids[1]]["digest"]
 
 
-@pytest.mark.slow
 def test_one_course_per_model_the_newest_by_default_and_a_mix_is_refused(tmp_path, client_on):
     rng = np.random.default_rng(4)
     west = [write_demo(tmp_path, *synthetic_demo(rng), episode=i, seed=i, course="/courses/west.toml")

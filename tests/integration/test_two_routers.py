@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 
+import pytest
 import zenoh
 
 from services.clients import bus
@@ -13,6 +14,8 @@ from services.launcher import Supervisor
 from services.security.local import LocalSecrets
 from services.zenoh_util import client_config
 from tests.integration.conftest import free_port
+
+pytestmark = pytest.mark.slow  # a closed-loop episode across two routers
 
 
 def test_a_robot_on_one_router_is_driven_by_a_worker_on_the_other(tmp_path):
