@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import pytest
+
 from services.experiment.fleet import FleetOptions, run_fleet
+
+pytestmark = pytest.mark.slow  # mimic fleet with a worker killed
 
 
 def test_two_workers_share_the_robots_and_the_survivor_takes_over_a_killed_one():

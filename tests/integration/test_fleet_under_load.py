@@ -3,7 +3,11 @@ policy worker get a command from the survivor within 3 s (on a quiet machine abo
 
 from __future__ import annotations
 
+import pytest
+
 from services.experiment.fleet import FleetOptions, run_fleet
+
+pytestmark = pytest.mark.slow  # mimic fleet with a worker killed beside six busy loops
 
 
 def test_the_survivor_takes_over_a_killed_worker_within_3_s_beside_six_busy_loops():

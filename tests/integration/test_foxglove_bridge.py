@@ -14,6 +14,7 @@ import sys
 import time
 
 import httpx
+import pytest
 
 import websockets
 import zenoh
@@ -87,6 +88,7 @@ async def _watch(port: int, start_episode, timeout: float = 60.0, enough=_imitat
         return info, {channel["topic"]: channel for channel in advertised.values()}, received
 
 
+@pytest.mark.slow
 def test_a_foxglove_client_receives_the_bus_live(tmp_path):
     secrets = LocalSecrets.create(tmp_path / "secrets")
     assert bus_auth(tmp_path) == secrets.auth("view")  # the bridge's identity on this bus: the read-only role
@@ -133,6 +135,7 @@ def test_a_foxglove_client_receives_the_bus_live(tmp_path):
     assert channels[foxglove.topic(ROBOT, "particles")]["schemaName"] == "foxglove.PointCloud" and cloud["data"]
 
 
+@pytest.mark.slow
 def test_mimic_view_serves_the_bus_to_foxglove_beside_its_page(tmp_path):
     secrets = LocalSecrets.create(tmp_path / "secrets")
     endpoint, page_port, foxglove_port = f"tcp/127.0.0.1:{free_port()}", free_port(), free_port()

@@ -10,6 +10,8 @@ import pytest
 from services.recordings import list_recordings
 from shared import demos
 
+pytestmark = pytest.mark.slow  # mimic improve: supervised trials, retraining, model swaps
+
 
 def test_mimic_improve_records_takeovers_trains_on_them_and_swaps_the_model(tmp_path):
     command = [sys.executable, "-m", "services.cli", "improve", "--course", "default", "--demos", "1", "--rounds",
@@ -42,7 +44,6 @@ def test_mimic_improve_records_takeovers_trains_on_them_and_swaps_the_model(tmp_
     assert (tmp_path / "out" / "learning_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("course, seed", [("long", 5), ("mirrored", 9)])
 def test_three_rounds_of_takeovers_make_the_policy_drive_alone_without_collisions(tmp_path, course, seed):
     command = [sys.executable, "-m", "services.cli", "improve", "--course", course, "--demos", "1", "--rounds", "3",

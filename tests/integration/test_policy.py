@@ -5,6 +5,7 @@ the model's bundle."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from services.clients.bus import run_episode, serve_bundle
 from services.clients.trainer import TrainerClient
@@ -18,6 +19,7 @@ def _policy_stats(bus) -> dict:
     return stats(bus, "policy")
 
 
+@pytest.mark.slow
 def test_policy_gets_models_over_zenoh_and_refuses_bad_ones(stack, bus, tmp_path):
     rng = np.random.default_rng(0)
     demo_ids = [write_demo(tmp_path, *synthetic_demo(rng), episode=i) for i in range(3)]
@@ -48,6 +50,7 @@ def test_policy_gets_models_over_zenoh_and_refuses_bad_ones(stack, bus, tmp_path
     trainer.close()
 
 
+@pytest.mark.slow
 def test_policy_drives_a_plant_and_publishes_its_belief(stack, bus, tmp_path):
     """A Bayesian policy on a model bundle the test serves itself drives the plant's episode to its end: one
     belief per command, all from the policy."""

@@ -9,6 +9,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from services.clients.bus import run_episode, serve_bundle
 from services.courses import load_course
 from services.experiment import offline
@@ -18,6 +20,8 @@ from shared import keys, messages
 from shared.messages import MAX_MESSAGE_BYTES
 
 from .conftest import ROBOT, alive, stats, wait_for
+
+pytestmark = pytest.mark.slow  # a fitted bundle driven by every policy kind over the bus
 
 #: the robot each policy kind drives, one plant each
 ROBOTS = {"bayes": "hexb", "knn": "hexk", "gmm": "hexg", "bc": "hexc"}

@@ -20,6 +20,8 @@ from services.security.local import SECRETS_SUBDIR
 
 from .conftest import wait_for
 
+pytestmark = pytest.mark.slow  # mimic up, record, train and evaluate as the README shows them
+
 REPO = Path(__file__).resolve().parents[2]
 WEST = REPO / "tests" / "data" / "courses" / "west.toml"
 
@@ -92,7 +94,6 @@ def test_record_a_course_file_on_the_services_mimic_up_started_with_it(tmp_path)
         assert other.returncode == 1 and "mimic up --course" in other.stderr, other.stderr
 
 
-@pytest.mark.slow
 def test_the_readme_sequence_trains_a_model_on_distinct_demonstrations_that_imitates(tmp_path):
     data, out, clock = tmp_path / "data", tmp_path / "out", time.monotonic()
     main = mimic("experiment", "--demos", "4", "--runs", "3", "--policies", "bayes,knn", "--data", str(data),

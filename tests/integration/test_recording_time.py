@@ -3,6 +3,7 @@ its step ended (not when its command started it) and logged no earlier than its 
 
 from __future__ import annotations
 
+import pytest
 from mcap.reader import make_reader
 
 from services.clients.bus import run_episode, serve_bundle
@@ -10,6 +11,8 @@ from services.recordings import list_recordings
 from shared import gait, keys, messages
 
 from .conftest import ROBOT, stats, wait_for
+
+pytestmark = pytest.mark.slow  # a realtime closed-loop trial recorded
 
 REALTIME_FACTOR = 20.0
 

@@ -21,6 +21,8 @@ from shared import keys, messages
 
 from .conftest import ROBOT, Streamed, alive, children_of, free_port, stats, wait_for
 
+pytestmark = pytest.mark.slow  # services killed mid-episode and mid-demonstration, closed loop
+
 
 def test_a_policy_killed_mid_episode_comes_back_and_finishes_the_episode(stack, bus):
     course = load_course("default")
@@ -87,7 +89,6 @@ def test_mimic_record_survives_a_service_killed_mid_demonstration_and_records_th
     assert all(r.unusable_reason for r in list_recordings(tmp_path) if r.metadata.get("episode") in lost)
 
 
-@pytest.mark.slow
 def test_mimic_experiment_finishes_every_trial_when_the_policy_is_killed_mid_evaluation(tmp_path):
     out = tmp_path / "out"
     run = Streamed([sys.executable, "-m", "services.cli", "experiment", "--demos", "3", "--runs", "3", "--policies",

@@ -76,6 +76,7 @@ def _announce(model_id: str, blob: bytes) -> bytes:
     return messages.encode(messages.ModelAnnouncement(model_id=model_id, created=1.0, schema="test", size=len(blob)))
 
 
+@pytest.mark.slow
 def test_no_session_without_the_right_credentials(secured):
     with pytest.raises(zenoh.ZError):
         zenoh.open(client_config([secured.endpoint], wait_seconds=2.0))
@@ -87,6 +88,7 @@ def test_no_session_without_the_right_credentials(secured):
         assert {"plant", "logger", "router"} <= alive_services(view, ROBOT)
 
 
+@pytest.mark.slow
 def test_only_the_teleop_and_the_policy_roles_move_a_robot(secured):
     with session_as(secured, "experiment") as experiment:
         reply = run_reset(experiment)
@@ -109,6 +111,7 @@ def run_reset(session) -> messages.ResetReply:
     return reset(session, ROBOT, "default", seed=3)
 
 
+@pytest.mark.slow
 def test_wrong_roles_cannot_publish_events_answer_queryables_or_read_models(secured, bundle):
     signed = secured.secrets.signer().sign("m-good", bundle, sequence=1)
     with session_as(secured, "experiment") as experiment, session_as(secured, "teleop") as teleop, \
@@ -146,6 +149,7 @@ def test_wrong_roles_cannot_publish_events_answer_queryables_or_read_models(secu
             assert [r for r in plant_role.get(keys.LATEST_MODEL_KEY, timeout=2.0) if r.ok] == []
 
 
+@pytest.mark.slow
 def test_a_plant_credential_cannot_cut_a_demonstration_short(secured):
     """Issue #31: a goal naming the running episode, sent after 3 steps with a made-up seq, ended the recording
     (complete, goal, usable). With the robot's own plant login it names no pose of the episode and is dropped;
@@ -189,6 +193,7 @@ def test_a_plant_credential_cannot_cut_a_demonstration_short(secured):
         events.undeclare()
 
 
+@pytest.mark.slow
 def test_forged_or_tampered_models_are_refused_and_the_robot_drives_on(secured, bundle):
     with session_as(secured, "experiment") as experiment, session_as(secured, "trainer") as trainer:
         with serve_bundle(trainer, "m-good", secured.secrets.signer().sign("m-good", bundle, sequence=1)):
@@ -208,6 +213,7 @@ def test_forged_or_tampered_models_are_refused_and_the_robot_drives_on(secured, 
         assert _stats(experiment, ROBOT, "policy")["model_id"] == "m-good"
 
 
+@pytest.mark.slow
 def test_an_old_signed_model_sent_again_is_refused_and_only_a_signed_rollback_goes_back(secured, bundle):
     signer = secured.secrets.signer()
     old, new = signer.sign("m-old", bundle, sequence=10), signer.sign("m-new", bundle, sequence=20)
@@ -229,6 +235,7 @@ def test_an_old_signed_model_sent_again_is_refused_and_only_a_signed_rollback_go
         assert policy["counters"]["models_rolled_back"] == 1 and policy["model_sequence"] == 30
 
 
+@pytest.mark.slow
 def test_a_thousand_hostile_payloads_per_key_from_authorised_clients_leave_every_service_running(secured):
     rng = random.Random(7)
     with session_as(secured, "experiment") as experiment:
@@ -246,6 +253,7 @@ def test_a_thousand_hostile_payloads_per_key_from_authorised_clients_leave_every
         assert all(count > 0 for count in rejected.values()), rejected
 
 
+@pytest.mark.slow
 def test_tls_and_mutual_tls(tmp_path):
     secrets = LocalSecrets.create(tmp_path / "secrets", tls=True, mtls=True)
     endpoint = f"tls/127.0.0.1:{free_port()}"
@@ -267,6 +275,7 @@ def test_tls_and_mutual_tls(tmp_path):
             zenoh.open(client_config([endpoint.replace("tls/", "tcp/")], wait_seconds=2.0, auth=plain))
 
 
+@pytest.mark.slow
 def test_the_trainer_wants_a_token_beyond_loopback_and_for_every_write(tmp_path):
     secrets = LocalSecrets.create(tmp_path / "secrets")
     base = {key: value for key, value in os.environ.items() if not key.startswith("MIMIC_")}

@@ -15,6 +15,8 @@ from services.launcher import Supervisor
 
 from .conftest import ROBOT, Streamed, descendants, free_port, running, wait_for
 
+pytestmark = pytest.mark.slow  # every command started, signalled and timed to its exit, one process tree per case
+
 #: seconds a command may take to end after the signal (services/zenoh_util.py STOP_GRACE_SECONDS is 3)
 STOP_WITHIN = 6.0
 SIGTERM_BIT = 1 << (signal.SIGTERM - 1)

@@ -9,6 +9,8 @@ import pytest
 from services.courses import load_course
 from services.experiment import stress
 
+pytestmark = pytest.mark.slow  # mimic stress and closed-loop trials without measurements
+
 
 def test_mimic_stress_prints_its_table_writes_its_files_and_checks_a_condition_over_the_services(tmp_path):
     command = [sys.executable, "-m", "services.cli", "stress", "--conditions", "nominal,occluded", "--runs", "2",
@@ -32,7 +34,6 @@ def test_mimic_stress_prints_its_table_writes_its_files_and_checks_a_condition_o
     assert bad.returncode == 1 and "subset of" in bad.stderr
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("seed", [11, 12, 13])
 def test_the_bayesian_policy_never_collides_without_measurements(seed):
     course, fitted = load_course("default"), {}

@@ -8,8 +8,12 @@ import os
 import signal
 import sys
 
+import pytest
+
 from .conftest import Streamed, children_of, descendants, wait_for
 from .test_launcher import assert_all_gone_soon
+
+pytestmark = pytest.mark.slow  # mimic experiment, evaluate, improve and fleet started and SIGKILLed mid-run
 
 MIMIC = [sys.executable, "-m", "services.cli"]
 

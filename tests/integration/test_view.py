@@ -44,6 +44,8 @@ from shared import gait, keys, messages
 
 from .conftest import child_serving, free_port, next_event, wait_for
 
+pytestmark = pytest.mark.slow  # the live page in a real browser over trials and a replayed recording
+
 #: the robot the policy drives and the page shows
 IMITATOR = "hex2"
 
