@@ -8,7 +8,7 @@ Rows, in the same run and taking turns (one import of each row per round, so a b
 * ``service_with_sklearn``: the same import with scikit-learn's estimators imported first, as
   ``shared/baselines.py`` did at module level before it deferred them to the first fit or rebuild of a baseline;
 * ``service_cold``: the service's import with empty bytecode caches (``-X pycache_prefix`` on a new folder per
-  run), as the first import after an install is;
+  run): every module compiled from source, installed packages too (pip compiles those at install), the worst case;
 * ``numpy``: ``import numpy``, the floor every row pays.
 
 Each figure is the time the child measured around its import statements (interpreter start-up excluded) and,
