@@ -14,6 +14,8 @@ from shared.bundle import ModelBundle
 from ._trainer_fixtures import synthetic_demo, write_demo
 from .conftest import wait_for
 
+pytestmark = pytest.mark.slow  # each test fits models through the trainer's worker pool
+
 
 def _finished(client, location: str, timeout: float = 120.0) -> dict:
     return wait_for(lambda: (job := client.get(location).json())["status"] in ("succeeded", "failed") and job,
