@@ -20,10 +20,10 @@ from pathlib import Path
 KINDS = ("bayes", "knn", "gmm", "bc")
 
 
-def policy_list(text: str) -> tuple[str, ...]:
+def policy_list(text: str, allowed: tuple[str, ...] = KINDS) -> tuple[str, ...]:
     kinds = tuple(dict.fromkeys(part.strip() for part in text.split(",") if part.strip()))
-    if not kinds or any(kind not in KINDS for kind in kinds):
-        raise argparse.ArgumentTypeError(f"expected a comma-separated subset of {','.join(KINDS)}, got {text!r}")
+    if not kinds or any(kind not in allowed for kind in kinds):
+        raise argparse.ArgumentTypeError(f"expected a comma-separated subset of {','.join(allowed)}, got {text!r}")
     return kinds
 
 

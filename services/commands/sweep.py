@@ -3,7 +3,7 @@
 ``mimic sweep --summarize DIR [--json]``: a grid of stress trials on Dask (services/experiment/sweep.py).
 
 Every robot × course × condition × seed × policy × demos cell runs ``--runs`` trials of ``mimic stress``'s trial
-code, by default on a local Dask cluster of one worker process per core, on an existing cluster with
+code (policy ``expert``: the scripted expert on the same starts and plant faults, stress's ``expert`` row), by default on a local Dask cluster of one worker process per core, on an existing cluster with
 ``--scheduler`` (started with ``dask scheduler`` and ``dask worker tcp://HOST:8786``), or in this process with
 ``--serial``; the outcomes are the same in all three. Each finished trial is stored in ``DIR/trials/``: run the
 same command again after a Ctrl-C or a crash and only the missing trials run. At the end ``DIR`` holds
@@ -20,6 +20,8 @@ from pathlib import Path
 
 from services.commands.experiment import course_argument, KINDS, policy_list, positive
 
+#: ``services.experiment.sweep.SWEEP_POLICIES`` spelled out: the policies and the scripted expert on the same starts
+POLICIES = (*KINDS, "expert")
 #: ``services.experiment.sweep.FAILURE_OUTCOME``'s robots, spelled out so the parser needs no import of the trial code
 ROBOTS = ("hexapod",)
 
@@ -83,8 +85,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--conditions", type=name_list(conditions, "--conditions"), default=conditions,
                         help=f"comma-separated subset of {','.join(conditions)} (default: all)")
     parser.add_argument("--seeds", type=seed_range, default=(0,), help="master seeds, e.g. 900-904 (default: 0)")
-    parser.add_argument("--policies", type=policy_list, default=KINDS,
-                        help=f"comma-separated (default: {','.join(KINDS)})")
+    parser.add_argument("--policies", type=lambda text: policy_list(text, POLICIES), default=POLICIES,
+                        help=f"comma-separated (default: {','.join(POLICIES)}; expert: the scripted expert "
+                             "driving the same starts through the same plant faults)")
     parser.add_argument("--demos", type=count_list, default=(10,),
                         help="comma-separated demonstration counts (default: 10; demos3 uses 3)")
     parser.add_argument("--runs", type=positive, default=10, help="trials per cell (default: %(default)s)")

@@ -91,6 +91,14 @@ def trial_seeds(seed: int, n: int) -> list[int]:
     return _seeds(seed, TRIAL_STREAM, n)
 
 
+def _seeds_of(starts: Sequence, seed: int, seeds: Sequence[int] | None) -> list[int]:
+    """Trial i's seed: ``seeds[i]``, default ``trial_seeds(seed, len(starts))``; one per start."""
+    seeds = trial_seeds(seed, len(starts)) if seeds is None else list(seeds)
+    if len(seeds) != len(starts):
+        raise ValueError(f"need one seed per start, got {len(seeds)} seeds for {len(starts)} starts")
+    return seeds
+
+
 def expert_demonstrations(course: Course | None, n: int, seed: int = 0, sim: HexapodSim | None = None,
                           personality: dict | None = None, expert=None, feedback: str = "measured") -> Demonstrations:
     """``n`` runs of the scripted expert (measured poses and commands, as the logger records them); the pairs
@@ -153,9 +161,7 @@ def run_trials(
     ``HexapodSim`` on ``course``; a ``GymPlant`` takes start None, drawn by the env from the trial's seed, and
     has no course); trial i is seeded with ``seeds[i]`` (default: ``trial_seeds(seed, len(starts))``)."""
     sim = sim or HexapodSim(course)
-    seeds = trial_seeds(seed, len(starts)) if seeds is None else list(seeds)
-    if len(seeds) != len(starts):
-        raise ValueError(f"need one seed per start, got {len(seeds)} seeds for {len(starts)} starts")
+    seeds = _seeds_of(starts, seed, seeds)
     trials = []
     for start, trial_seed in zip(starts, seeds):
         policy = policy_factory()
@@ -189,14 +195,17 @@ def run_trials(
 
 
 def expert_trials(course: Course | str, starts: Sequence[Sequence[float]], seed: int = 0,
-                  sim: HexapodSim | None = None, personality: dict | None = None) -> list[Trial]:
-    """The scripted expert driving trial i from ``starts[i]`` on trial i's seed (``trial_seeds``), through the
-    plant faults of ``sim``: it sees the delivered measurement as the teleop does, and without one the last pose
-    it had. The policies' yardstick on the same starts and faults (policy ``"expert"``)."""
+                  sim: HexapodSim | None = None, personality: dict | None = None,
+                  seeds: Sequence[int] | None = None) -> list[Trial]:
+    """The scripted expert driving trial i from ``starts[i]`` on trial i's seed (``seeds[i]``, default
+    ``trial_seeds(seed, len(starts))`` as ``run_trials``), through the plant faults of ``sim``: it sees the
+    delivered measurement as the teleop does, and without one the last pose it had. The policies' yardstick on the
+    same starts and faults (policy ``"expert"``)."""
     sim = sim or HexapodSim(course)
     expert = ExpertOperator(sim.course, **(personality or {}))
+    seeds = _seeds_of(starts, seed, seeds)
     trials = []
-    for start, trial_seed in zip(starts, trial_seeds(seed, len(starts))):
+    for start, trial_seed in zip(starts, seeds):
         expert.reset(seed=trial_seed)
         run = rollout(sim, expert.act, seed=trial_seed, start=start, feedback="measured")
         trials.append(Trial(

@@ -67,6 +67,8 @@ Z_95 = 1.959963984540054
 ROW_FIELDS = ("key", "robot", "course", "condition", "policy", "demos", "seed", "trial", "trial_seed", "start_x",
               "start_y", "start_heading", "outcome", "steps", "distance", "help_reason", "decision_ms_mean",
               "decision_ms_max", "seconds", "code_version")
+#: what a sweep's cells may run: the policies, and the scripted expert on the same starts and plant faults
+SWEEP_POLICIES = (*POLICY_KINDS, stress.EXPERT)
 #: decoded bundles kept per worker process (a worker runs the trials of a few fit units at a time)
 DECODED_PER_WORKER = 8
 
@@ -92,7 +94,7 @@ class Grid:
                 raise ValueError(f"grid {name} must be a non-empty tuple without repeats, got {value!r}")
         _subset("robots", self.robots, tuple(FAILURE_OUTCOME))
         _subset("conditions", self.conditions, tuple(stress.CONDITIONS))
-        _subset("policies", self.policies, POLICY_KINDS)
+        _subset("policies", self.policies, SWEEP_POLICIES)
         if any(not isinstance(n, int) or n < 1 for n in self.demos):
             raise ValueError(f"grid demos must be positive integers, got {self.demos!r}")
         if not isinstance(self.runs, int) or self.runs < 1:
@@ -223,9 +225,13 @@ def run_trial(spec: TrialSpec, fit: dict) -> dict:
         timed.append(_TimedPolicy(policies.make(spec.policy)))
         return timed[-1]
 
-    sim = HexapodSim(course, conditions=stress.CONDITIONS[spec.condition].plant)
-    [trial] = offline.run_trials(make, course, [start], seeds=[trial_seed], sim=sim)
-    seconds = np.asarray(timed[-1].seconds) * 1e3
+    condition = stress.CONDITIONS[spec.condition]
+    sim = HexapodSim(course, conditions=condition.plant)
+    if spec.policy == stress.EXPERT:
+        [trial] = offline.expert_trials(course, [start], seeds=[trial_seed], sim=sim, personality=condition.expert)
+    else:
+        [trial] = offline.run_trials(make, course, [start], seeds=[trial_seed], sim=sim)
+    seconds = np.asarray(timed[-1].seconds if timed else []) * 1e3
     reason = trial.decisions[-1].help_reason if trial.outcome == "help" and trial.decisions else ""
     return {
         "key": spec.key, **{name: getattr(spec, name) for name in ("robot", "course", "condition", "policy", "demos",

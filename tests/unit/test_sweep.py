@@ -10,9 +10,9 @@ import pytest
 from services.commands import sweep as command
 from services.experiment import stress, sweep
 
-#: one fit unit (dropout20 keeps the nominal demonstrations), 8 trials
-GRID = sweep.Grid(courses=("default",), conditions=("nominal", "dropout20"), seeds=(3,), policies=("bayes", "bc"),
-                  demos=(3,), runs=2)
+#: one fit unit (dropout20 keeps the nominal demonstrations), 12 trials: two policies and the expert's row
+GRID = sweep.Grid(courses=("default",), conditions=("nominal", "dropout20"), seeds=(3,),
+                  policies=("bayes", "bc", "expert"), demos=(3,), runs=2)
 
 
 def test_wilson_intervals_match_the_closed_form():
@@ -41,7 +41,7 @@ def test_a_bad_grid_is_refused_naming_what_is_wrong(change, message):
 
 def test_a_grid_travels_as_json_and_counts_its_trials():
     assert sweep.Grid.from_dict(json.loads(json.dumps(GRID.to_dict()))) == GRID
-    assert GRID.size == 8 == len(sweep.trial_specs(GRID, {"default": "d"}, "v"))
+    assert GRID.size == 12 == len(sweep.trial_specs(GRID, {"default": "d"}, "v"))
 
 
 def test_a_trial_key_changes_with_every_input_and_the_code_version_only():
@@ -89,27 +89,30 @@ def test_a_serial_sweep_runs_the_trials_of_mimic_stress(serial_sweep, course):
     fitted = {}
     for name in GRID.conditions:
         ready = stress.setup(course, name, GRID.runs, 3, 3, fitted=fitted)
-        for kind, trials in stress.condition_trials(course, ready, 3, GRID.policies).items():
+        found = stress.condition_trials(course, ready, 3, ("bayes", "bc"))
+        found["expert"] = stress.expert_trials(course, ready, 3)
+        for kind, trials in found.items():
             for i, trial in enumerate(trials):
                 row = rows[(name, kind, i)]
                 assert (row["outcome"], row["steps"], row["distance"]) == (trial.outcome, trial.steps,
                                                                           round(trial.distance, 4))
                 assert (row["start_x"], row["start_y"], row["start_heading"]) == trial.start
-    assert result["ran"] == result["trials"] == result["expected"] == 8
+    assert result["ran"] == result["trials"] == result["expected"] == 12
     assert {row["help_reason"] for row in rows.values() if row["outcome"] != "help"} == {""}
-    assert all(row["decision_ms_mean"] > 0 for row in rows.values())
+    assert all((row["decision_ms_mean"] is None) == (row["policy"] == "expert") for row in rows.values())
+    assert all(row["decision_ms_mean"] > 0 for row in rows.values() if row["policy"] != "expert")
 
 
 def test_a_serial_sweep_writes_its_table_and_summary(serial_sweep):
     folder, result, _ = serial_sweep
     lines = (folder / "trials.csv").read_text().splitlines()
-    assert lines[0].split(",") == list(sweep.ROW_FIELDS) and len(lines) == 9
+    assert lines[0].split(",") == list(sweep.ROW_FIELDS) and len(lines) == 13
     summary = json.loads((folder / "summary.json").read_text())
-    assert summary["cells"] == result["cells"] and len(result["cells"]) == 4
+    assert summary["cells"] == result["cells"] and len(result["cells"]) == 6
     for cell in result["cells"]:
         assert cell["trials"] == 2 == cell["success"] + cell["failure"] + cell["help"] + cell["timeout"]
         assert cell["failure_ci"] == [round(v, 4) for v in sweep.wilson_interval(cell["failure"], 2)]
-    assert sum(group["trials"] for group in summary["pooled"]) == 8
+    assert sum(group["trials"] for group in summary["pooled"]) == 12
 
 
 def test_a_sweep_run_again_runs_only_the_missing_trials(serial_sweep):
@@ -151,9 +154,9 @@ def test_summarize_reads_a_running_sweep_and_refuses_a_folder_without_one(serial
     bigger = dataclasses.replace(GRID, runs=3)
     sweep.write_manifest(folder, bigger, sweep.course_digests(bigger.courses), sweep.code_version())
     summary = sweep.summarize(folder)
-    assert summary["trials"] == 8 and summary["expected"] == 12  # the first two trials of each cell are done
+    assert summary["trials"] == 12 and summary["expected"] == 18  # the first two trials of each cell are done
     table = command.format_table(summary)
-    assert "8 of 12 trials done" in table and "| dropout20 | bc |" in table
+    assert "12 of 18 trials done" in table and "| dropout20 | bc |" in table and "| nominal | expert |" in table
     sweep.write_manifest(folder, GRID, sweep.course_digests(GRID.courses), sweep.code_version())
     with pytest.raises(ValueError, match="holds no sweep"):
         sweep.summarize(tmp_path)
@@ -175,6 +178,6 @@ def test_the_command_takes_course_files_and_refuses_a_bad_scheduler(tmp_path):
     command.add_arguments(parser)
     args = parser.parse_args(["--courses", "default,tests/data/courses/west.toml", "--seeds", "1-2", "--serial"])
     assert args.courses[0] == "default" and args.courses[1].endswith("/tests/data/courses/west.toml")
-    assert args.seeds == (1, 2) and args.serial and args.policies == ("bayes", "knn", "gmm", "bc")
+    assert args.seeds == (1, 2) and args.serial and args.policies == ("bayes", "knn", "gmm", "bc", "expert")
     with pytest.raises(argparse.ArgumentTypeError, match="tcp://HOST:8786"):
         command.scheduler_address("localhost:8786")
