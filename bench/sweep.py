@@ -1,12 +1,14 @@
 """Trials per second of ``mimic sweep`` with 1 and 2 Dask workers and serially, in the same run, on the same fits.
 
-    python -m bench.sweep [--runs 12] [--seeds 900-901] [--conditions nominal,dropout20] [--policies bayes] [--json]
+    python -m bench.sweep [--repeat 3] [--runs 12] [--seeds 900-901] [--conditions nominal,dropout20] [--policies bayes] [--json]
 
 The grid's fit units are fitted once, here, and handed to every run (scattered to the workers), so the figures
-are the trials' alone. Each run gets a fresh folder and a warm cluster (every worker has run one trial of the grid,
-compiling the filter's kernels). Printed: each run's trials per second, the ratio of 2 workers to 1 (target
-≥ 1.8 on 2 cores), serial against 1 worker (target within 5 %), whether all three ended every trial the same way,
-and the load average. With --json the last line is ``{"trials_per_s": {"1": x, "2": y}, "ratio": y / x,
+are the trials' alone. Each run gets a fresh folder and a warm cluster (every worker, and this process for the
+serial runs, has run one trial of each condition and policy, compiling the kernels their paths take). The three
+ways run in turn ``--repeat`` times and each way's rate is its best run (as ``timeit`` takes the minimum: other
+work on the machine only ever slows a run). Printed: each run's trials per second, the ratio of 2 workers to 1
+(target ≥ 1.8 on 2 cores), serial against 1 worker (target within 5 %), whether every run ended every trial the
+same way, and the load average. With --json the last line is ``{"trials_per_s": {"1": x, "2": y}, "ratio": y / x,
 "identical": true|false, "serial_trials_per_s": s, "serial_vs_1": s / x, "trials": N, "load_average": [...]}``.
 """
 
@@ -37,6 +39,7 @@ def main() -> None:
     parser.add_argument("--conditions", default="nominal,dropout20")
     parser.add_argument("--policies", default="bayes")
     parser.add_argument("--demos", type=int, default=10)
+    parser.add_argument("--repeat", type=int, default=3, help="runs of each way, in turn; each way's best counts")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     grid = sweep.Grid(courses=("default",), conditions=tuple(args.conditions.split(",")), seeds=args.seeds,
@@ -44,23 +47,36 @@ def main() -> None:
     clock = time.monotonic()
     fits = sweep.fit_units(grid)
     print(f"{len(fits)} fit unit(s) fitted in {time.monotonic() - clock:.1f} s; {grid.size} trials per run")
-    first = sweep.trial_specs(grid, sweep.course_digests(grid.courses), sweep.code_version())[0]
-    rates, found = {}, {}
+    specs = sweep.trial_specs(grid, sweep.course_digests(grid.courses), sweep.code_version())
+    warm = list({(spec.condition, spec.policy): spec for spec in specs}.values())
+
+    def warm_up() -> None:
+        for spec in warm:
+            sweep.run_trial(spec, fits[spec.unit])
+
+    rates: dict[str, float] = {}
+    found: dict[str, dict] = {}
+    runs_differ = False
     with tempfile.TemporaryDirectory() as scratch:
-        for name in ("1", "2", "serial"):
-            folder = Path(scratch) / name
-            if name == "serial":
-                sweep.run_trial(first, fits[first.unit])
-                result = sweep.run_sweep(grid, folder, fits=fits)
-            else:
-                with sweep.local_client(int(name)) as client:
-                    client.run(sweep.run_trial, first, fits[first.unit])
-                    result = sweep.run_sweep(grid, folder, client=client, fits=fits)
-            rates[name] = round(result["ran"] / result["seconds"], 3)
-            found[name] = outcomes(folder)
-            print(f"{name} worker(s)" if name != "serial" else "serial", f": {result['ran']} trials in "
-                  f"{result['seconds']} s, {rates[name]} trials/s, load average {os.getloadavg()[0]:.1f}", sep="")
-    identical = found["1"] == found["2"] == found["serial"] and len(found["1"]) == grid.size
+        for round_ in range(args.repeat):
+            for name in ("1", "2", "serial"):
+                folder = Path(scratch) / f"{name}-{round_}"
+                if name == "serial":
+                    warm_up()
+                    result = sweep.run_sweep(grid, folder, fits=fits)
+                else:
+                    with sweep.local_client(int(name)) as client:
+                        client.run(warm_up)
+                        result = sweep.run_sweep(grid, folder, client=client, fits=fits)
+                rate = round(result["ran"] / result["seconds"], 3)
+                rates[name] = max(rates.get(name, 0.0), rate)
+                ended = outcomes(folder)
+                runs_differ |= found.setdefault(name, ended) != ended
+                print(f"round {round_ + 1}, " + (f"{name} worker(s)" if name != "serial" else "serial"),
+                      f": {result['ran']} trials in {result['seconds']} s, {rate} trials/s, load average "
+                      f"{os.getloadavg()[0]:.1f}", sep="")
+    identical = (found["1"] == found["2"] == found["serial"] and len(found["1"]) == grid.size
+                 and not runs_differ)
     for name in ("1", "2"):
         for key, row in found["serial"].items():
             if found[name].get(key) != row:
