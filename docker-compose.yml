@@ -326,8 +326,12 @@ services:
       - dask-scheduler
     command: ["dask", "worker", "tcp://dask-scheduler:8786", "--nworkers", "1", "--nthreads", "1", "--no-dashboard"]
     environment:
-      # as the sweep's local cluster: the statistical profiler slows a trial by half
+      # as the sweep's local cluster (services.experiment.sweep.worker_environment): no statistical profiler,
+      # the event loop's periodic checks less often (each wake-up takes the GIL from the trial's thread)
       DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED: "False"
+      DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL: "500ms"
+      DASK_DISTRIBUTED__ADMIN__SYSTEM_MONITOR__INTERVAL: "2s"
+      DASK_DISTRIBUTED__WORKER__MEMORY__MONITOR_INTERVAL: "1s"
       OMP_NUM_THREADS: "1"
       OPENBLAS_NUM_THREADS: "1"
       MKL_NUM_THREADS: "1"

@@ -347,10 +347,21 @@ def read_manifest(folder: Path) -> tuple[Grid, dict[str, str], str]:
 Progress = Callable[[int, int], None]
 
 
-#: Dask settings of the local cluster's workers: no statistical profiler (sampling the trial's thread every 10 ms
-#: holds the GIL long enough to slow a pure-Python trial loop by half); a cluster's own workers take the same as
-#: ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False``
-WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
+#: Dask settings of the local cluster's workers: a trial is a Python loop in the worker's task thread, and every
+#: wake-up of the worker's event loop takes the GIL from it. So no statistical profiler (sampling every 10 ms
+#: slowed a trial by half) and the loop's periodic checks less often (its tick every 500 ms instead of 20 ms, the
+#: system and memory monitors every 2 s and 1 s instead of 0.5 s and 0.1 s); a cluster's own workers take the same
+#: as environment variables (``worker_environment``: the compose profile's, docs/sweeps.md's)
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "500ms",
+                 "distributed.admin.system-monitor.interval": "2s",
+                 "distributed.worker.memory.monitor-interval": "1s"}
+
+
+def worker_environment() -> dict[str, str]:
+    """``WORKER_CONFIG`` as the environment variables Dask reads it from (``DASK_`` and the key in capitals,
+    ``__`` for each dot, ``_`` for each hyphen), for workers started with ``dask worker``."""
+    return {"DASK_" + key.upper().replace(".", "__").replace("-", "_"): str(value)
+            for key, value in WORKER_CONFIG.items()}
 
 
 @contextlib.contextmanager

@@ -12,6 +12,7 @@ from pathlib import Path, PurePosixPath
 
 import pytest
 
+from services.experiment import sweep
 from services.recordings import DEMOS_SUBDIR
 from services.security.auth import ENV_NAMES as IDENTITY_ENV_NAMES
 from services.security.local import LocalSecrets
@@ -180,6 +181,6 @@ def test_the_sweep_profile_is_a_dask_cluster_of_the_image_on_loopback():
     assert scheduler["command"][:2] == ["dask", "scheduler"] and scheduler["ports"] == ["127.0.0.1:8786:8786"]
     assert worker["command"][:3] == ["dask", "worker", "tcp://dask-scheduler:8786"]
     assert worker["command"][worker["command"].index("--nthreads") + 1] == "1"
-    assert worker["environment"]["DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED"] == "False"
+    assert sweep.worker_environment().items() <= worker["environment"].items()  # the local cluster's settings
     assert {service["image"] for service in SWEEP_SERVICES.values()} == {SERVICES["router"]["image"]}
     assert all(service["profiles"] == ["sweep"] and "secrets" not in service for service in SWEEP_SERVICES.values())
