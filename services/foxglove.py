@@ -163,7 +163,7 @@ def robot_channels(robot: str) -> dict[str, str]:
 
 
 def bus_schema_name(message_type: type) -> str:
-    """The schema name of a bus message's channel: ``Pose/v2``."""
+    """The schema name of a bus message's channel: ``Pose/v3``."""
     return f"{message_type.__name__}/v{messages.VERSIONS[message_type.__name__]}"
 
 

@@ -4,7 +4,7 @@
     data = msg.encode(msg.Pose(robot="hex1", episode="5f0c9a1e-2", seq=3, stamp=12.5, x=0.1, y=0.2, theta=0.0,
                                measured_seq=3, height="high", mode=1, source=msg.CommandSource.OPERATOR))
     pose = msg.decode(data, msg.Pose)        # raises msg.MessageError (a ValueError) on any bad input
-    msg.encoding_of(msg.Pose)                # 'application/msgpack;Pose/v2', the Zenoh encoding string
+    msg.encoding_of(msg.Pose)                # 'application/msgpack;Pose/v3', the Zenoh encoding string
     msg.json_schema(msg.Pose)                # JSON Schema of the JSON form (MCAP channel schema)
     text = msg.to_json(pose); msg.from_json(text, msg.Pose)   # the same map as JSON (recordings, the live view)
 
@@ -45,7 +45,7 @@ import numpy as np
 
 from shared.gait import HEIGHTS, MODE_NAMES
 from shared.keys import ID_PATTERN, robot_of, validate_id, validate_robot
-from shared.robot import RobotSpec
+from shared.robot import MAX_DIMS, RobotSpec
 
 #: bytes; a bus message is a few hundred bytes, anything near this is hostile
 MAX_MESSAGE_BYTES = 64 * 1024
@@ -148,6 +148,19 @@ def _vector(name: str, value: Any, length: int, *, low: float = -math.inf) -> tu
     if len(value) != length:
         raise MessageError(f"{name} must have {length} numbers, got {len(value)}")
     return tuple(_float(f"{name}[{i}]", item, low=low) for i, item in enumerate(value))
+
+
+def _numbers(name: str, value: Any, limit: int) -> tuple[float, ...]:
+    """1 to ``limit`` finite numbers, checked as one array (a state vector of up to ``MAX_STATE_DIMS`` entries)."""
+    if not isinstance(value, (list, tuple)) or not 0 < len(value) <= limit:
+        raise MessageError(f"{name} must be a list of 1 to {limit} numbers")
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+        raise MessageError(f"{name} must hold numbers only")
+    array = np.array(value, dtype=float)
+    bad = np.flatnonzero(~np.isfinite(array))
+    if bad.size:
+        raise MessageError(f"{name}[{bad[0]}] must be finite, got {value[bad[0]]}")
+    return tuple(array.tolist())
 
 
 def _points(name: str, value: Any, limit: int) -> tuple[tuple[float, float, float], ...]:
@@ -359,6 +372,23 @@ class Vector(Check):
 
 
 @dataclass(frozen=True)
+class Numbers(Check):
+    """1 to ``limit`` finite numbers of any count (a state vector); a tuple in the message, a flat numeric array on
+    the wire and in JSON."""
+
+    limit: int
+
+    def validate(self, name, value):
+        return _numbers(name, value, self.limit)
+
+    def to_wire(self, value):
+        return list(value)
+
+    def type_schema(self):
+        return {"type": "array", "items": {"type": "number"}, "minItems": 1, "maxItems": self.limit}
+
+
+@dataclass(frozen=True)
 class Points(Check):
     """At most ``limit`` (x, y, θ) triples: lists on the wire, ``{"x", "y", "theta"}`` objects in JSON (Foxglove's
     parser takes no arrays of arrays)."""
@@ -553,9 +583,15 @@ class Pose(BusMessage):
 
     The measurement may be missing (the markers occluded, a frame dropped): then ``x``, ``y``, ``theta`` and
     ``measured_seq`` are all None — the step happened, its pose is unknown. A late measurement (latency) has
-    ``measured_seq`` < ``seq``: it is the pose the robot had at step ``measured_seq``."""
+    ``measured_seq`` < ``seq``: it is the pose the robot had at step ``measured_seq``.
 
-    VERSION: ClassVar[int] = 2
+    ``state`` carries the whole measured state of a robot whose state has more dimensions than a pose's three
+    (a Gymnasium env's observation; ``RobotSpec.pose_fields`` says when); then ``x``, ``y`` and ``theta`` repeat its
+    first three entries. It is None otherwise (the hexapod, the pipe robot, no measurement) and in version 2
+    messages, which had no such field."""
+
+    VERSION: ClassVar[int] = 3
+    UPGRADES: ClassVar[dict[int, Upgrade]] = {2: Upgrade(added={"state": None})}
 
     robot: str = checked(ROBOT)
     episode: str = checked(EPISODE)
@@ -569,6 +605,9 @@ class Pose(BusMessage):
     height: str = checked(Choice(HEIGHTS))
     mode: int = checked(MODE)
     source: CommandSource | str = checked(Choice(("", *CommandSource)))
+    state: tuple[float, ...] | None = checked(Optional(Numbers(MAX_DIMS, description="the whole measured state "
+                                                               "when it has more than x, y, theta (absent "
+                                                               "otherwise)")), default=None)
 
     @property
     def measured(self) -> bool:
@@ -585,6 +624,8 @@ class Pose(BusMessage):
             raise MessageError(f"x, y, theta and measured_seq are all set or all null (no measurement), got {measured}")
         if measured and self.measured_seq > self.seq:
             raise MessageError(f"measured_seq ({self.measured_seq}) cannot come after seq ({self.seq})")
+        if self.state is not None and not measured:
+            raise MessageError("state is a measurement: a pose without one (x, y, theta null) carries no state")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -639,9 +680,10 @@ class ResetRequest(BusMessage):
 
 @dataclass(frozen=True, kw_only=True)
 class ResetReply(BusMessage):
-    """Answer of ``plant/reset``: the episode's initial measured pose."""
+    """Answer of ``plant/reset``: the episode's initial measured pose. Version 3 nests the version 3 pose (its
+    ``state``); a version 2 reply, a live answer never recorded, is refused."""
 
-    VERSION: ClassVar[int] = 2
+    VERSION: ClassVar[int] = 3
 
     course: str = checked(TEXT)
     seed: int | None = checked(Optional(SEQ, description="absent when none was given"))
@@ -901,7 +943,7 @@ def _mode_key(name: str, key: str) -> int:
 
 
 def encoding_of(message_type: type) -> str:
-    """Zenoh encoding string of a schema, e.g. ``application/msgpack;Pose/v2``."""
+    """Zenoh encoding string of a schema, e.g. ``application/msgpack;Pose/v3``."""
     name = message_type.__name__
     return f"application/msgpack;{name}/v{VERSIONS[name]}"
 

@@ -41,6 +41,10 @@ COURSE_MAP = msg.CourseMap(robot="hex1", course="default",
                            layout={"name": "box", "walls": [{"points": [[0.0, 0.0], [1.0, 0.0]], "thickness": 0.05,
                                                              "closed": True}]})
 EXAMPLES.append(COURSE_MAP)
+#: a pose of a robot whose state has more dimensions than x, y, theta (a Gymnasium env's observation)
+STATEFUL = msg.Pose(robot="cart1", episode="5f0c9a1e-2", seq=4, stamp=2.0, x=0.1, y=-0.2, theta=0.03,
+                    measured_seq=4, height="high", mode=2, source="policy", state=(0.1, -0.2, 0.03, 0.4))
+EXAMPLES.append(STATEFUL)
 EXAMPLES.append(msg.Event(robot="hex1", episode="5f0c9a1e-2", seq=0, stamp=0.0, kind="reset", detail={"course": "pipe"},
                           robot_spec=PIPE.to_dict()))
 
@@ -80,15 +84,35 @@ def test_a_pose_without_measurement_says_so():
     assert POSE.measured and POSE.measurement == (1.5, -0.25, 3.0) and POSE.measured_seq == 3
 
 
+def test_a_pose_carries_a_longer_state_as_a_flat_array():
+    assert msg.decode(msg.encode(STATEFUL), msg.Pose).state == (0.1, -0.2, 0.03, 0.4)
+    assert wire(STATEFUL)["state"] == [0.1, -0.2, 0.03, 0.4] and wire(POSE)["state"] is None
+    assert msg.from_json(msg.to_json(STATEFUL), msg.Pose) == STATEFUL
+    assert "state" not in msg.to_json(POSE)
+    assert msg.json_schema(msg.Pose)["properties"]["state"]["items"] == {"type": "number"}
+
+
+def test_a_version_2_pose_reads_without_a_state():
+    import json
+
+    old = wire(POSE)
+    del old["state"]
+    assert msg.decode(pack(old | {"_v": 2}), msg.Pose) == POSE
+    text = json.loads(msg.to_json(POSE)) | {"_v": 2}
+    assert msg.from_json(json.dumps(text), msg.Pose) == POSE
+    with pytest.raises(msg.MessageError, match=r"Pose version 2 has no field \['state'\]"):
+        msg.decode(pack(wire(STATEFUL) | {"_v": 2}), msg.Pose)
+
+
 def test_encoding_string():
-    assert msg.encoding_of(msg.Pose) == "application/msgpack;Pose/v2"
+    assert msg.encoding_of(msg.Pose) == "application/msgpack;Pose/v3"
     assert msg.encoding_of(msg.ResetRequest) == "application/msgpack;ResetRequest/v2"
 
 
 def test_messages_of_the_protocol_before_episodes_are_refused():
     old = wire(POSE)
     del old["episode"], old["mode"], old["source"]
-    with pytest.raises(msg.MessageError, match="Pose version must be 2, got 1"):
+    with pytest.raises(msg.MessageError, match="Pose version must be 3, got 1"):
         msg.decode(pack(old | {"_v": 1}), msg.Pose)
 
 
@@ -128,13 +152,18 @@ BAD = [
     (msg.Pose, mutate(POSE, z=1.0), "unexpected ['z']"),
     (msg.Pose, mutate(POSE, _schema="ModeCommand"), "schema must be 'Pose'"),
     (msg.Pose, mutate(POSE, _schema=DELETE), "schema must be 'Pose'"),
-    (msg.Pose, mutate(POSE, _v=1), "version must be 2"),
+    (msg.Pose, mutate(POSE, _v=1), "version must be 3"),
     (msg.Pose, mutate(POSE, episode="a*b"), "episode: invalid episode id"),
     (msg.Pose, mutate(POSE, mode=0), "mode must be one of"),
     (msg.Pose, mutate(POSE, x=None), "all set or all null"),
     (msg.Pose, mutate(UNMEASURED, theta=0.5), "all set or all null"),
     (msg.Pose, mutate(POSE, measured_seq=5), "measured_seq (5) cannot come after seq (4)"),
     (msg.Pose, mutate(POSE, source="teleop"), "source must be one of"),
+    (msg.Pose, mutate(STATEFUL, state=[]), "state must be a list of 1 to 64 numbers"),
+    (msg.Pose, mutate(STATEFUL, state=[0.1] * 65), "state must be a list of 1 to 64 numbers"),
+    (msg.Pose, mutate(STATEFUL, state=[0.1, math.nan]), "state[1] must be finite"),
+    (msg.Pose, mutate(STATEFUL, state=[0.1, True]), "state must hold numbers only"),
+    (msg.Pose, mutate(UNMEASURED, state=[0.1, 0.2, 0.3, 0.4]), "a pose without one"),
     (msg.ModeCommand, mutate(EXAMPLES[1], pose_seq=-1), "pose_seq must be >= 0"),
     (msg.ModeCommand, mutate(EXAMPLES[1], episode=DELETE), "missing ['episode']"),
     (msg.Pose, pack([1, 2, 3]), "must be a msgpack map"),
