@@ -79,7 +79,7 @@ def from_poses(poses: Iterable[messages.Pose], robot_spec: RobotSpec = HEXAPOD) 
     Z = np.full((len(steps), robot_spec.n_dims), np.nan)
     for pose in ordered:
         if pose.measured and pose.measured_seq < len(steps):
-            Z[pose.measured_seq] = robot_spec.state_of_pose(pose.measurement)
+            Z[pose.measured_seq] = robot_spec.state_of_pose(pose.measurement, pose.state)
     return Demonstration(
         robot=robots[0],
         episode=episodes[0],

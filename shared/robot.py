@@ -5,6 +5,7 @@
     HEXAPOD.periodic                                           # {2: (-π, π)}, the form HybridModel takes
     spec = RobotSpec.from_dict(HEXAPOD.to_dict())              # validated; ValueError naming what is wrong
     spec_named("pipe") is PIPE
+    gym_spec("CartPole-v1", n_dims=4, n_actions=2, bandwidth=..., measurement_std=...)   # name "gym:CartPole-v1"
 
 A ``RobotSpec`` is plain data (no pickle): it travels in every model bundle (shared/bundle.py), every recording's
 metadata and every episode's reset event, so a model, a recording and a policy all say which robot they are for.
@@ -21,13 +22,15 @@ the fail-safes learned from the demonstrations alone.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 from shared import gait
 
 #: the version of ``RobotSpec.to_dict``'s form
 SPEC_VERSION = 1
-#: how many state dimensions a bus pose carries (shared/messages.py Pose: x, y, θ)
+#: how many state dimensions a bus pose carries in x, y, θ (shared/messages.py Pose; a longer state travels whole in
+#: its ``state``)
 POSE_DIMS = 3
 MAX_NAME_CHARS = 64
 MAX_DIMS = 64
@@ -153,20 +156,41 @@ class RobotSpec:
         """``{dimension: (low, high)}`` of the periodic dimensions, the form ``HybridModel(periodic=...)`` takes."""
         return {i: dim.period for i, dim in enumerate(self.dims) if dim.period is not None}
 
-    def state_of_pose(self, measurement) -> tuple[float, ...] | None:
-        """The robot's state in a pose message's measurement (x, y, θ): its first ``n_dims`` entries (the pipe's
-        position is x); None (no measurement) stays None. ValueError for a robot whose state a pose cannot carry."""
-        if self.n_dims > POSE_DIMS:
-            raise ValueError(f"robot {self.name!r} has {self.n_dims} state dimensions; a pose carries {POSE_DIMS}")
-        return None if measurement is None else tuple(measurement[: self.n_dims])
+    def state_of_pose(self, measurement, state=None) -> tuple[float, ...] | None:
+        """The robot's state in a pose message: ``measurement`` its (x, y, θ), ``state`` its ``state`` field.
+        A state of up to ``POSE_DIMS`` dimensions is the measurement's first ``n_dims`` entries (the pipe's
+        position is x), a longer one the ``state`` field (``pose_fields``); None (no measurement) stays None.
+        ValueError for a pose that does not carry this robot's state."""
+        if measurement is None:
+            return None
+        if self.n_dims <= POSE_DIMS:
+            return tuple(measurement[: self.n_dims])
+        if state is None or len(state) != self.n_dims:
+            raise ValueError(f"robot {self.name!r} has {self.n_dims} state dimensions; the pose carries "
+                             f"{'no state' if state is None else f'a state of {len(state)}'}")
+        return tuple(float(v) for v in state)
 
     def pose_of_state(self, state) -> tuple[float, ...]:
-        """A state of this robot as a pose message's (x, y, θ) (``state_of_pose`` undone): the entries the robot
-        has not are 0."""
+        """A state of this robot as a pose message's (x, y, θ) (``state_of_pose`` undone for up to ``POSE_DIMS``
+        dimensions): the entries the robot has not are 0; a longer state gives its first three."""
         state = tuple(float(v) for v in state)
-        if len(state) != self.n_dims or self.n_dims > POSE_DIMS:
+        if len(state) != self.n_dims:
             raise ValueError(f"robot {self.name!r}: a state of {len(state)} values is no pose of {self.n_dims}")
-        return state + (0.0,) * (POSE_DIMS - self.n_dims)
+        return state[:POSE_DIMS] + (0.0,) * (POSE_DIMS - self.n_dims)
+
+    def pose_fields(self, measured) -> tuple[float, float, float, tuple[float, ...] | None]:
+        """A measured state as a pose message's (x, y, θ, state): a state of up to ``POSE_DIMS`` dimensions in
+        x, y, θ (a simulator may give it padded to three already, as the pipe's does) and no ``state``; a longer
+        one whole in ``state``, its first three entries in x, y, θ (what a view of poses draws)."""
+        values = tuple(float(v) for v in measured)
+        if self.n_dims <= POSE_DIMS:
+            if len(values) not in (self.n_dims, POSE_DIMS):
+                raise ValueError(f"robot {self.name!r}: a measurement of {len(values)} values is no pose of "
+                                 f"{self.n_dims}")
+            x, y, theta = values + (0.0,) * (POSE_DIMS - len(values))
+            return x, y, theta, None
+        x, y, theta = self.pose_of_state(values)
+        return x, y, theta, values
 
     def mode_name(self, code: int) -> str:
         """The name of mode ``code`` ("HELP" for the help code); ValueError for a code the robot has not."""
@@ -254,6 +278,56 @@ PIPE = RobotSpec(
     bandwidth=(0.01,),
     measurement_std=(0.05**0.5,),
 )
+
+#: how a Gymnasium env's description is named: ``gym:<env id>``
+GYM_PREFIX = "gym:"
+
+
+def mode_of_action(action: int) -> int:
+    """The mode code of a Gymnasium env's action ``action``: action a is mode a + 1, so that the policies' modes
+    are the walking modes 1..6 (shared.gait) and −1 (help) is never an action; at most six actions."""
+    if isinstance(action, bool) or not isinstance(action, numbers.Integral) \
+            or not 0 <= int(action) < len(gait.WALK_MODES):
+        raise ValueError(f"an action must be an integer in 0..{len(gait.WALK_MODES) - 1}, got {action!r}")
+    return int(action) + 1
+
+
+def action_of_mode(mode: int) -> int:
+    """The action of walking mode ``mode`` (``mode_of_action`` undone); ValueError for −1 (help) and anything not
+    a mode."""
+    mode = gait.check_code(mode)
+    if mode == gait.HELP:
+        raise ValueError("mode -1 calls for help; it is no action of the env")
+    return mode - 1
+
+
+def gym_spec(env_id: str, n_dims: int, n_actions: int, bandwidth, measurement_std) -> RobotSpec:
+    """The description of Gymnasium env ``env_id`` (named ``gym:<env id>``): a state of ``n_dims`` observation
+    entries ``o0``, ``o1``, … (none periodic: an env carries its angles as cos/sin where it has them), one mode per
+    action (``mode_of_action``, named ``a0``, ``a1``, …), standing in the mode of action 0 before the first command,
+    no map and so no step guard; ``bandwidth`` and ``measurement_std`` are its defaults (services/plant/gym.py
+    ``robot_spec`` learns them from the env's expert)."""
+    if not isinstance(env_id, str) or not env_id:
+        raise ValueError(f"a Gymnasium env id is non-empty text, got {env_id!r}")
+    if isinstance(n_actions, bool) or not isinstance(n_actions, int) or not 1 <= n_actions <= len(gait.WALK_MODES):
+        raise ValueError(f"a Gymnasium robot has 1 to {len(gait.WALK_MODES)} actions (action a is mode a + 1), "
+                         f"got {n_actions!r}")
+    if isinstance(n_dims, bool) or not isinstance(n_dims, int) or not 0 < n_dims <= MAX_DIMS:
+        raise ValueError(f"a Gymnasium robot's observation has 1 to {MAX_DIMS} entries, got {n_dims!r}")
+    return RobotSpec(
+        name=GYM_PREFIX + env_id,
+        dims=tuple(StateDim(f"o{i}") for i in range(n_dims)),
+        modes=tuple(RobotMode(mode_of_action(a), f"a{a}") for a in range(n_actions)),
+        initial_mode=mode_of_action(0),
+        bandwidth=tuple(bandwidth),
+        measurement_std=tuple(measurement_std),
+    )
+
+
+def gym_env_id(spec: RobotSpec) -> str | None:
+    """The env id of a Gymnasium robot's description (``gym_spec``), None for any other robot."""
+    return spec.name[len(GYM_PREFIX):] if spec.name.startswith(GYM_PREFIX) else None
+
 
 #: the descriptions mimic ships, by name
 SHIPPED: dict[str, RobotSpec] = {spec.name: spec for spec in (HEXAPOD, PIPE)}

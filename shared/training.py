@@ -19,7 +19,9 @@ of a preset:
 from __future__ import annotations
 
 import copy
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+
+import numpy as np
 
 from shared.models import PARAM_NAMES, HybridModel, decode_params, encode_params
 from shared.robot import HEXAPOD as HEXAPOD_ROBOT
@@ -91,3 +93,31 @@ def build_model(params: Mapping) -> HybridModel:
     """The unfitted ``HybridModel`` with parameters ``params`` (every parameter, encoded as ``resolve_params``
     gives them)."""
     return HybridModel(**decode_params(params))
+
+
+#: kernel widths learned from demonstrations (a robot without measured widths, a Gymnasium env): this many times
+#: Scott's rule on the demonstrated states (docs/any-robot.md: 2 × gave the coverage rule its reach)
+BANDWIDTH_SCALE = 2.0
+#: the Bayesian policy's measurement model beyond the plant's observation noise, in kernel widths
+MEASUREMENT_SHARE = 0.25
+
+
+def demonstration_widths(pairs: Sequence, scale: float = BANDWIDTH_SCALE) -> list[float]:
+    """Per-dimension kernel widths of demonstrations ``pairs`` [(Z, C), ...]: ``scale`` × Scott's rule on every
+    measured state, with the standard deviation (a contact flag of 0s and 1s has no interquartile spread) and a
+    dimension that never moves taken as spread 1."""
+    states = np.concatenate([np.asarray(Z, dtype=float) for Z, _ in pairs])
+    states = states[~np.isnan(states).any(axis=1)]
+    if not len(states):
+        raise ValueError("kernel widths need at least one measured demonstrated state")
+    spread = states.std(axis=0)
+    widths = scale * np.where(spread > 0, spread, 1.0) * len(states) ** (-1.0 / (states.shape[1] + 4))
+    return [float(h) for h in widths]
+
+
+def measurement_std_of(bandwidth: Sequence[float], observation_noise=0.0) -> tuple[float, ...]:
+    """The measurement model's std per dimension on a robot with widths ``bandwidth``: the observation noise and
+    ``MEASUREMENT_SHARE`` of a kernel width on top (in quadrature)."""
+    h = np.asarray(bandwidth, dtype=float)
+    noise = np.broadcast_to(np.asarray(observation_noise, dtype=float), h.shape)
+    return tuple(float(s) for s in np.sqrt(noise ** 2 + (MEASUREMENT_SHARE * h) ** 2))

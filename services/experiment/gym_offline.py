@@ -13,11 +13,11 @@ same rollout and the same ``shared.policy.EpisodePolicy``).
 
 Training: the hexapod preset's model settings (ν = 1, the pooled mode rule, a kernel on every decision pose, moves
 from where the robot is), no periodic dimension (an env's observation carries angles as cos/sin where it has
-them) and per-dimension kernel widths ``BANDWIDTH_SCALE`` times Scott's rule (with the standard deviation) on the
-demonstrated states (the
-widths a robot description would carry; none exists yet for these tasks). The Bayesian policy's measurement
-model is as wide as the plant's observation noise and ``MEASUREMENT_SHARE`` of a kernel width on top; it has no
-step guard (no map). Trial i of every policy uses the same env seed.
+them) and per-dimension kernel widths ``shared.training.BANDWIDTH_SCALE`` times Scott's rule (with the standard deviation) on the
+demonstrated states (``shared.training.demonstration_widths``; the plant service's description of the env takes its
+defaults from the same rule, services/plant/gym.py ``robot_spec``). The Bayesian policy's measurement model is as
+wide as the plant's observation noise and ``shared.training.MEASUREMENT_SHARE`` of a kernel width on top
+(``shared.training.measurement_std_of``); it has no step guard (no map). Trial i of every policy uses the same env seed.
 
 Improve (the in-process twin of ``mimic improve``): a round runs ``runs`` supervised trials of the Bayesian
 policy; where it calls for help the expert takes over and drives to the end of the episode, and its steps from
@@ -43,17 +43,14 @@ import numpy as np
 
 from services.experiment import offline
 from services.plant.experts import TASKS
-from services.plant.gym import GymOperator, GymPlant, load_expert
+from services.plant.gym import GymOperator, GymPlant, expert_for
 from services.plant.sim import PlantConditions, rollout
 from shared import gait
 from shared.coverage import DemonstrationCoverage
 from shared.messages import GYM_OUTCOMES
 from shared.policy import POLICY_KINDS, BayesConfig, EpisodePolicy, TrainedPolicies
+from shared.training import demonstration_widths, measurement_std_of
 
-#: the kernel widths, in multiples of Scott's rule on the demonstrated states
-BANDWIDTH_SCALE = 2.0
-#: the measurement model's std beyond the plant's observation noise, in kernel widths
-MEASUREMENT_SHARE = 0.25
 #: the seed streams of improve's rounds (each round's trials on their own, never the demonstrations')
 ROUND_STREAM = 1000
 
@@ -76,10 +73,7 @@ class GymTask:
                         self.conditions if conditions is None else conditions)
 
     def operator(self, plant: GymPlant, random_actions: float = 0.0) -> GymOperator:
-        spec = self.expert or TASKS.get(self.env_id)
-        if spec is None:
-            raise ValueError(f"no shipped expert for {self.env_id!r} (shipped: {sorted(TASKS)}); name one with --expert")
-        return GymOperator(plant, load_expert(spec), random_actions)
+        return GymOperator(plant, expert_for(self.env_id, self.expert), random_actions)
 
 
 def demonstrations(task: GymTask, n: int, seed: int = 0, random_actions: float = 0.0) -> offline.Demonstrations:
@@ -91,21 +85,16 @@ def demonstrations(task: GymTask, n: int, seed: int = 0, random_actions: float =
 
 
 def training(pairs: Sequence) -> dict:
-    """The training request (overrides of the hexapod preset) for demonstrations ``pairs`` of a Gymnasium task."""
-    states = np.concatenate([np.asarray(Z, dtype=float) for Z, _ in pairs])
-    states = states[~np.isnan(states).any(axis=1)]
-    # Scott's rule with the standard deviation: a contact flag (0 or 1) has no interquartile spread
-    spread = states.std(axis=0)
-    bandwidth = BANDWIDTH_SCALE * np.where(spread > 0, spread, 1.0) * len(states) ** (-1.0 / (states.shape[1] + 4))
-    return {"bandwidth": [float(h) for h in bandwidth], "periodic": [], "initial_mode": gait.HS}
+    """The training request (overrides of the hexapod preset) for demonstrations ``pairs`` of a Gymnasium task:
+    the widths of ``shared.training.demonstration_widths``, no periodic dimension, standing in mode 1."""
+    return {"bandwidth": demonstration_widths(pairs), "periodic": [], "initial_mode": gait.HS}
 
 
 def bayes_config(task: GymTask, policies_bandwidth: Sequence[float], **changes) -> BayesConfig:
-    """The Bayesian policy's settings on the task: no step guard, the measurement model of the module docstring."""
-    h = np.asarray(policies_bandwidth, dtype=float)
-    noise = np.broadcast_to(np.asarray(task.observation_noise, dtype=float), h.shape)
-    std = np.sqrt(noise ** 2 + (MEASUREMENT_SHARE * h) ** 2)
-    return BayesConfig(measurement_std=tuple(float(s) for s in std), guard=None, **changes)
+    """The Bayesian policy's settings on the task: no step guard, the measurement model of
+    ``shared.training.measurement_std_of``."""
+    return BayesConfig(measurement_std=measurement_std_of(policies_bandwidth, task.observation_noise), guard=None,
+                       **changes)
 
 
 def train(task: GymTask, pairs: Sequence, seed: int = 0, demonstrations: int | None = None,

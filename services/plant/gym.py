@@ -40,28 +40,16 @@ from pathlib import Path
 import gymnasium
 import numpy as np
 
-from services.plant.experts import episode_outcome
-from services.plant.sim import PlantConditions
-from shared import gait
+from services.plant.experts import TASKS, episode_outcome
+from services.plant.sim import PlantConditions, rollout
+from shared import gait, messages
+from shared.robot import RobotSpec, action_of_mode, gym_spec, mode_of_action
+from shared.training import demonstration_widths, measurement_std_of
 
 #: the largest action count: action a is mode a + 1, and the policies' modes are the walking modes
 MAX_ACTIONS = len(gait.WALK_MODES)
-
-
-def mode_of_action(action: int) -> int:
-    """The mode code of action ``action`` (the rule of the module docstring)."""
-    if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)) \
-            or not 0 <= int(action) < MAX_ACTIONS:
-        raise ValueError(f"an action must be an integer in 0..{MAX_ACTIONS - 1}, got {action!r}")
-    return int(action) + 1
-
-
-def action_of_mode(mode: int) -> int:
-    """The action of walking mode ``mode`` (its inverse); ValueError for −1 (help) and anything not a mode."""
-    mode = gait.check_code(mode)
-    if mode == gait.HELP:
-        raise ValueError("mode -1 calls for help; it is no action of the env")
-    return mode - 1
+#: the expert's runs (env seeds 0, 1, ...) whose successful ones set a description's default kernel widths
+SPEC_RUNS = 10
 
 
 class GymPlant:
@@ -217,6 +205,10 @@ class GymOperator:
     def reset(self, seed: int | None = None) -> None:
         self._rng = np.random.default_rng(seed)
 
+    def take_over(self, observation) -> None:
+        """Drive on from ``observation`` after a policy's call for help: nothing to do, the expert decides from the
+        observation alone (the interface of shared.operator.ExpertOperator.take_over)."""
+
     def act(self, observation: np.ndarray, height=None) -> int:
         if self.random_actions and self._rng.random() < self.random_actions:
             return mode_of_action(int(self._rng.integers(self.plant.n_actions)))
@@ -227,6 +219,64 @@ class GymOperator:
                 or not 0 <= int(action) < self.plant.n_actions:
             raise ValueError(f"the expert answered {action!r}; it must answer an action in 0..{self.plant.n_actions - 1}")
         return mode_of_action(int(action))
+
+
+def expert_for(env_id: str, spec: str | None = None) -> Callable:
+    """The expert of env ``env_id``: ``spec`` (``load_expert``'s form), else the shipped one
+    (``services.plant.experts.TASKS``); ValueError when there is neither."""
+    spec = spec or TASKS.get(env_id)
+    if spec is None:
+        raise ValueError(f"no shipped expert for {env_id!r} (shipped: {sorted(TASKS)}); name one with --expert")
+    return load_expert(spec)
+
+
+def robot_spec(env_id: str, expert: str | None = None, success_return: float | None = None,
+               runs: int = SPEC_RUNS) -> RobotSpec:
+    """The description of env ``env_id`` (``shared.robot.gym_spec``: its observation's entries, a mode per action)
+    with default kernel widths and measurement model as ``services.experiment.gym_offline`` chooses them
+    (``shared.training.demonstration_widths`` and ``measurement_std_of``, no observation noise), on the states of
+    the successful ones of ``runs`` runs of its expert (``expert_for``) on env seeds 0, 1, ... . The same env and
+    expert give the same description, so every plant of the env names one robot. ValueError when the expert
+    succeeds in none of them (give a training request its own ``bandwidth`` then, or another ``--expert``)."""
+    plant = GymPlant(env_id, success_return)
+    operator = GymOperator(plant, expert_for(env_id, expert))
+    pairs = []
+    for seed in range(runs):
+        operator.reset(seed=seed)
+        run = rollout(plant, operator.act, seed=seed, feedback="true")
+        if run.outcome == "success":
+            pairs.append((run.measured_poses[:-1], run.modes))
+    if not pairs:
+        raise ValueError(f"the expert of {env_id!r} succeeded in none of its {runs} runs (env seeds 0..{runs - 1}); "
+                         "its description's kernel widths are learned from the successful ones")
+    widths = demonstration_widths(pairs)
+    return gym_spec(env_id, plant.n_dims, plant.n_actions, widths, measurement_std_of(widths, plant.observation_noise))
+
+
+#: a Gymnasium episode's outcome -> the plant service's outcome event: a success reaches the goal, a failure (the
+#: robot failed by acting) is the hexapod's collision
+EVENT_KIND_OF_OUTCOME = {"success": messages.EventKind.GOAL, "failure": messages.EventKind.COLLISION,
+                         "help": messages.EventKind.HELP, "timeout": messages.EventKind.TIMEOUT}
+
+
+class BusGymPlant(GymPlant):
+    """A ``GymPlant`` as the plant service (services/plant/service.py) steps it: ``info["outcome"]`` is the
+    outcome event's kind (``EVENT_KIND_OF_OUTCOME``; the Gymnasium outcome stays in ``info["gym_outcome"]``), the
+    gait height is "high" (a pose message names one) and the episode's return travels as ``info["return"]``."""
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        observation, info = super().reset(seed=seed, options=options)
+        return observation, self._bus(info)
+
+    def step(self, mode: int) -> tuple[np.ndarray | None, float, bool, bool, dict]:
+        observation, reward, terminated, truncated, info = super().step(mode)
+        return observation, reward, terminated, truncated, self._bus(info)
+
+    @staticmethod
+    def _bus(info: dict) -> dict:
+        outcome = info["outcome"]
+        return {**info, "height": gait.HEIGHTS[0], "gym_outcome": outcome,
+                "outcome": None if outcome is None else str(EVENT_KIND_OF_OUTCOME[outcome])}
 
 
 def load_expert(spec: str) -> Callable:

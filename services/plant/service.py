@@ -48,6 +48,7 @@ import secrets
 import threading
 import time
 from collections import Counter, deque
+from typing import TYPE_CHECKING
 
 import numpy as np
 import zenoh
@@ -57,7 +58,10 @@ from services.plant.pipe import PIPE_COURSE, PipeSim
 from services.plant.sim import HexapodSim, PlantConditions
 from services.zenoh_util import Inbox, RejectCounter, declare_stats, message_publisher
 from shared import gait, keys, messages
-from shared.robot import HEXAPOD, PIPE, RobotSpec
+from shared.robot import HEXAPOD, PIPE, RobotSpec, gym_env_id
+
+if TYPE_CHECKING:
+    from services.plant.gym import BusGymPlant
 
 
 #: the poses and the events (besides the reset) of the latest episode that ``plant/history`` answers, at most
@@ -70,9 +74,14 @@ class Plant:
 
     def __init__(self, robot: str, course: str, mocap_noise: tuple[float, float, float], max_steps: int,
                  log: logging.Logger, conditions: PlantConditions = PlantConditions(),
-                 robot_spec: RobotSpec = HEXAPOD):
-        if robot_spec not in (HEXAPOD, PIPE):
-            raise ValueError(f"the plant simulates the hexapod or the pipe robot, not {robot_spec.name!r}")
+                 robot_spec: RobotSpec = HEXAPOD, success_return: float | None = None):
+        if robot_spec not in (HEXAPOD, PIPE) and gym_env_id(robot_spec) is None:
+            raise ValueError(f"the plant simulates the hexapod, the pipe robot or a Gymnasium env, not "
+                             f"{robot_spec.name!r}")
+        #: a Gymnasium env's id (its one course), None for the hexapod and the pipe robot
+        self.env_id = gym_env_id(robot_spec)
+        #: a Gymnasium episode's success return (None: the env spec's threshold)
+        self.success_return = success_return
         self.robot = robot
         #: the robot this plant simulates, named in every reset event
         self.robot_spec = robot_spec
@@ -81,8 +90,8 @@ class Plant:
         self.max_steps = max_steps
         self.conditions = conditions
         self.log = log
-        self.sims: dict[str, HexapodSim | PipeSim] = {}
-        self.sim: HexapodSim | PipeSim | None = None
+        self.sims: dict[str, HexapodSim | PipeSim | BusGymPlant] = {}
+        self.sim: HexapodSim | PipeSim | BusGymPlant | None = None
         self.course = course
         self.seed: int | None = None
         #: this process's part of every episode id
@@ -103,7 +112,15 @@ class Plant:
         self.counters: Counter[str] = Counter()
         self.rejects = RejectCounter(log, "plant")
 
-    def _sim_for(self, course: str) -> HexapodSim | PipeSim:
+    def _sim_for(self, course: str) -> HexapodSim | PipeSim | BusGymPlant:
+        if self.env_id is not None:
+            if course != self.env_id:
+                raise ValueError(f"unknown course {course!r}; the Gymnasium robot runs course {self.env_id!r}")
+            if course not in self.sims:
+                from services.plant.gym import BusGymPlant  # Gymnasium is an optional dependency (mimic[gym])
+
+                self.sims[course] = BusGymPlant(self.env_id, self.success_return, conditions=self.conditions)
+            return self.sims[course]
         if self.robot_spec == PIPE:
             if course != PIPE_COURSE:
                 raise ValueError(f"unknown course {course!r}; the pipe robot runs course {PIPE_COURSE!r}")
@@ -121,11 +138,12 @@ class Plant:
 
     def _measurement(self, measured: np.ndarray | None, info: dict, seq: int, mode: int, source: str) -> messages.Pose:
         """The pose message of step ``seq``: the robot's status, and the measurement the sim delivered, if any."""
-        x = y = theta = None
+        x = y = theta = state = None
         if measured is not None:
-            x, y, theta = (float(v) for v in measured)
+            x, y, theta, state = self.robot_spec.pose_fields(measured)
         return messages.Pose(robot=self.robot, episode=self.episode, seq=seq, stamp=time.time(), x=x, y=y, theta=theta,
-                             measured_seq=info["measured_seq"], height=info["height"], mode=mode, source=source)
+                             measured_seq=info["measured_seq"], height=info["height"], mode=mode, source=source,
+                             state=state)
 
     def event(self, kind: messages.EventKind, robot_spec: dict | None = None, **detail) -> messages.Event:
         self.event_seq += 1
@@ -148,16 +166,23 @@ class Plant:
             return []
         return [self.reset_event, *self.history_poses, *self.history_events]
 
-    @staticmethod
-    def _true_pose_detail(info: dict) -> dict:
-        x, y, theta = (float(v) for v in info["true_pose"])
-        return {"true_x": x, "true_y": y, "true_theta": theta, "steps": int(info["steps"]),
-                "distance": float(info["distance"])}
+    def _true_pose_detail(self, info: dict) -> dict:
+        """The exact pose (a longer state's first three entries), the steps and the distance walked, or a
+        Gymnasium episode's return and outcome (success, failure, ...)."""
+        x, y, theta, _ = self.robot_spec.pose_fields(info["true_pose"])
+        detail = {"true_x": x, "true_y": y, "true_theta": theta, "steps": int(info["steps"])}
+        if "distance" in info:
+            detail["distance"] = float(info["distance"])
+        if "return" in info:
+            detail["return"] = float(info["return"])
+        if info.get("gym_outcome") is not None:
+            detail["gym_outcome"] = str(info["gym_outcome"])
+        return detail
 
     def course_map(self) -> messages.CourseMap:
         """The map of the current course: the running or last episode's, else the default one."""
-        if self.robot_spec == PIPE:
-            raise ValueError("the pipe robot has no course map")
+        if not self.robot_spec.step_guard:
+            raise ValueError(f"the {self.robot_spec.name} robot has no course map")
         sim = self.sim or self._sim_for(self.course)
         return messages.CourseMap(robot=self.robot, course=self.course, layout=sim.course.to_dict())
 
@@ -287,13 +312,16 @@ def main(
     max_steps: int,
     conditions: PlantConditions,
     robot_spec: RobotSpec = HEXAPOD,
+    success_return: float | None = None,
 ) -> None:
-    """Serve ``robot``'s plant (simulating ``robot_spec``: the hexapod or the pipe robot) until ``stop`` is set (the
-    settings' one home is ``PlantSettings``, services/plant/__main__.py)."""
-    if robot_spec == PIPE and realtime_factor > 0:
-        raise ValueError("the pipe robot steps as fast as commands come: its realtime factor must be 0")
-    plant = Plant(robot, PIPE_COURSE if robot_spec == PIPE else course, mocap_noise, max_steps, log, conditions,
-                  robot_spec)
+    """Serve ``robot``'s plant (simulating ``robot_spec``: the hexapod, the pipe robot or a Gymnasium env, whose
+    episodes succeed at ``success_return``) until ``stop`` is set (the settings' one home is ``PlantSettings``,
+    services/plant/__main__.py)."""
+    if robot_spec != HEXAPOD and realtime_factor > 0:
+        raise ValueError(f"the {robot_spec.name} robot steps as fast as commands come: its realtime factor must be 0")
+    env_id = gym_env_id(robot_spec)
+    plant = Plant(robot, PIPE_COURSE if robot_spec == PIPE else env_id or course, mocap_noise, max_steps, log,
+                  conditions, robot_spec, success_return)
     period = 1.0 / pose_rate_hz
     inbox = Inbox()
     with zenoh.open(conf) as session:

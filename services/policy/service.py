@@ -370,7 +370,7 @@ class PolicyService:
                                           seed=state.tracker.current.seed, course=course)
         try:
             decision: PolicyDecision | None = state.episode.on_pose(
-                seq=pose.seq, measurement=state.robot_spec.state_of_pose(pose.measurement),
+                seq=pose.seq, measurement=state.robot_spec.state_of_pose(pose.measurement, pose.state),
                 measured_seq=pose.measured_seq, mode=pose.mode)
         except ValueError as error:  # the model fails on this robot (its pose, the mode it stands in)
             return self._unfit_for(state, pose, str(error))

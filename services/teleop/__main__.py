@@ -1,4 +1,5 @@
-"""``python -m services.teleop [--robot hex1]``: the scripted expert demonstrates on every reset;
+"""``python -m services.teleop [--robot hex1] [--expert module:function]``: the scripted expert demonstrates on every
+reset (``--expert``: a Gymnasium robot's);
 ``--keyboard`` lets a person drive from this terminal instead."""
 
 from __future__ import annotations
@@ -16,6 +17,9 @@ class TeleopSettings(ServiceSettings):
 
     keyboard: bool = Field(False, description="drive from the terminal instead of the scripted expert")
     course: str = Field("default", description="course of the keyboard's reset key (r); the expert also accepts it")
+    expert: str | None = Field(None, description="a Gymnasium robot's expert, module:function or "
+                               "path/to/file.py:function, called function(env.unwrapped, observation) -> action "
+                               "(default: the shipped one for the env)")
 
 
 if __name__ == "__main__":
@@ -28,4 +32,5 @@ if __name__ == "__main__":
     else:
         from services.teleop.service import main
 
-        main(conf, settings.robot, stop_on_signals(), settings.configure_logging("teleop"), settings.course)
+        main(conf, settings.robot, stop_on_signals(), settings.configure_logging("teleop"), settings.course,
+             settings.expert)

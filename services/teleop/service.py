@@ -1,7 +1,9 @@
 """Teleop process: the scripted expert demonstrates, one mode command per new pose of the running episode.
 
     events (reset)  -> a fresh ExpertOperator for the episode's course and seed (for the pipe robot, which its
-                       reset event names, the demonstrator's rule: shared/pipe.py PipeOperator)
+                       reset event names, the demonstrator's rule: shared/pipe.py PipeOperator; for a Gymnasium
+                       env, ``gym:<env id>``, its expert ``function(env.unwrapped, observation) -> action`` as a
+                       services/plant/gym.py GymOperator on an env of this process's own, never stepped)
     mocap/pose      -> for each pose the episode tracker says is due (shared/episodes.py), one ModeCommand
                        (source=operator) naming that episode and pose on cmd/mode
     events (end)    -> stop commanding until the next reset
@@ -9,8 +11,9 @@
 In a supervised episode (the reset event's ``supervised``) a policy drives first: the expert only watches until the
 plant's ``takeover`` event, then takes the robot over from where it stands and drives on to the goal.
 
-The expert sees only what travels on the bus: the measured pose and the gait height in the Pose message. A step
-without measurement (occluded markers, a dropped frame) is answered from the last measurement it had.
+The expert sees only what travels on the bus: the measured pose (a Gymnasium env's whole observation: the pose's
+``state``) and the gait height in the Pose message. A step without measurement (occluded markers, a dropped frame)
+is answered from the last measurement it had.
 """
 
 from __future__ import annotations
@@ -29,14 +32,18 @@ from shared.course import Course
 from shared.episodes import EpisodeTracker
 from shared.operator import ExpertOperator
 from shared.pipe import PipeOperator
-from shared.robot import PIPE, RobotSpec
+from shared.robot import PIPE, RobotSpec, gym_env_id
 
 
 class ExpertTeleop:
     """The expert of the running episode and the tracker that says which poses it still has to answer."""
 
-    def __init__(self, robot: str, log: logging.Logger, course: str = "default"):
+    def __init__(self, robot: str, log: logging.Logger, course: str = "default", expert: str | None = None):
         self.robot = robot
+        #: a Gymnasium robot's expert (``module:function`` or ``file.py:function``; None: the env's shipped one)
+        self.gym_expert = expert
+        #: env id -> the GymOperator of that env (made at its first reset)
+        self.gym_operators: dict = {}
         self.log = log
         self.default_course = course
         self.courses: dict[str, Course] = {}
@@ -52,9 +59,17 @@ class ExpertTeleop:
 
     def on_event(self, event: messages.Event) -> messages.ModeCommand | None:
         """Follow a plant event; a reset may release the episode's first pose, which is answered at once."""
-        pipe_robot = event.kind == "reset" and event.robot_spec is not None and \
-            RobotSpec.from_dict(event.robot_spec) == PIPE
-        if event.kind == "reset" and not pipe_robot:
+        spec = RobotSpec.from_dict(event.robot_spec) if event.kind == "reset" and event.robot_spec else None
+        pipe_robot = spec == PIPE
+        env_id = None if spec is None else gym_env_id(spec)
+        if env_id is not None:
+            if event.detail.get("course") != env_id:
+                raise ValueError(f"a reset of {spec.name} on course {event.detail.get('course')!r}, not {env_id!r}")
+            if env_id not in self.gym_operators:
+                from services.plant.gym import GymOperator, GymPlant, expert_for  # mimic[gym], optional
+
+                self.gym_operators[env_id] = GymOperator(GymPlant(env_id), expert_for(env_id, self.gym_expert))
+        elif event.kind == "reset" and not pipe_robot:
             course_name = str(event.detail.get("course", self.default_course))
             if course_name not in default_names(self.default_course) and course_name not in shipped_courses():
                 # never open a file path that arrived over the bus
@@ -69,7 +84,11 @@ class ExpertTeleop:
             if again is not None:
                 self.counters["commands_sent_again"] += 1
             return again
-        self.expert = PipeOperator() if pipe_robot else ExpertOperator(self.courses[course_name], seed=episode.seed)
+        if env_id is not None:
+            self.expert = self.gym_operators[env_id]
+            self.expert.reset(seed=episode.seed)
+        else:
+            self.expert = PipeOperator() if pipe_robot else ExpertOperator(self.courses[course_name], seed=episode.seed)
         self.counters["episodes"] += 1
         self.watching, self.latest, self.last_measurement = bool(episode.detail.get("supervised")), None, None
         if self.watching:
@@ -83,7 +102,7 @@ class ExpertTeleop:
             self.tracker.observe(pose)
             self.latest = pose
             if pose.measured:
-                self.last_measurement = pose.measurement
+                self.last_measurement = _measurement(pose)
             return None
         return self._act(pose) if self.tracker.on_pose(pose) else None
 
@@ -101,7 +120,7 @@ class ExpertTeleop:
 
     def _act(self, pose: messages.Pose) -> messages.ModeCommand | None:
         if pose.measured:
-            self.last_measurement = pose.measurement
+            self.last_measurement = _measurement(pose)
         if self.last_measurement is None:  # taken over before any measurement: wait for one
             self.counters["no_measurement_yet"] += 1
             return None
@@ -125,10 +144,18 @@ class ExpertTeleop:
         }
 
 
-def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Logger, course: str = "default") -> None:
+def _measurement(pose: messages.Pose) -> tuple[float, ...]:
+    """What the expert decides from: the pose's whole state when it carries one (a Gymnasium observation), else
+    its (x, y, θ)."""
+    return pose.measurement if pose.state is None else pose.state
+
+
+def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Logger, course: str = "default",
+         expert: str | None = None) -> None:
     """Demonstrate with the scripted expert on ``robot`` until ``stop`` is set; ``course`` (a name or a path) is
-    accepted in reset events besides the shipped courses."""
-    teleop = ExpertTeleop(robot, log, course)
+    accepted in reset events besides the shipped courses; ``expert`` is a Gymnasium robot's (None: the shipped
+    one of its env)."""
+    teleop = ExpertTeleop(robot, log, course, expert)
     inbox = Inbox()
     with zenoh.open(conf) as session:
         cmd_pub = message_publisher(session, keys.cmd_key(robot), messages.ModeCommand)
