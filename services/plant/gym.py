@@ -8,6 +8,10 @@ observation, stepped one mode at a time with the interface of ``HexapodSim`` (se
     observation, _, terminated, truncated, info = plant.step(mode_of_action(2))   # info["outcome"]
     expert = load_expert("my_experts.py:mountain_car")     # or "package.module:function"
     operator = GymOperator(plant, expert)                   # act(observation, height) -> mode, for rollout
+    spec = robot_spec("CartPole-v1")                        # its description, as the plant service names it
+
+The operator and the expert loader live in services/gym_experts.py (the teleop uses them too); they are imported
+here as well. ``BusGymPlant`` is the plant as the plant service (services/plant/service.py) steps it.
 
 Modes and actions: the policies' mode codes are the hexapod's walking modes 1..6 (``shared.gait.check_code``; the
 models and the baselines learn any codes but −1, the policies start from a walking mode). One rule maps them:
@@ -29,18 +33,14 @@ observation is always delivered, as the hexapod's start pose is. Randomness: the
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
 import math
-import sys
 from collections import deque
-from collections.abc import Callable
-from pathlib import Path
 
 import gymnasium
 import numpy as np
 
-from services.plant.experts import TASKS, episode_outcome
+from services.gym_experts import GymOperator, expert_for, load_expert  # noqa: F401 (the plant's operator)
+from services.plant.experts import episode_outcome
 from services.plant.sim import PlantConditions, rollout
 from shared import gait, messages
 from shared.robot import RobotSpec, action_of_mode, gym_spec, mode_of_action
@@ -111,6 +111,16 @@ class GymPlant:
     @property
     def n_actions(self) -> int:
         return int(self.env.action_space.n)
+
+    @property
+    def action_space(self):
+        """The env's action space (a ``GymOperator`` takes the plant for its env)."""
+        return self.env.action_space
+
+    @property
+    def unwrapped(self):
+        """The env itself, as the experts read it."""
+        return self.env.unwrapped
 
     @property
     def modes(self) -> tuple[int, ...]:
@@ -188,48 +198,6 @@ class GymPlant:
                 "measured_seq": measured_seq}
 
 
-class GymOperator:
-    """The expert teleop of a ``GymPlant``: ``expert(env.unwrapped, observation) -> action``, as a rollout's
-    ``act(observation, height) -> mode``. ``random_actions`` in [0, 1): the share of steps the operator takes a
-    random action instead (a sloppy operator), drawn from the stream ``reset(seed=...)`` starts."""
-
-    def __init__(self, plant: GymPlant, expert: Callable, random_actions: float = 0.0):
-        if not callable(expert):
-            raise ValueError(f"the expert must be a callable (env.unwrapped, observation) -> action, got {expert!r}")
-        if isinstance(random_actions, bool) or not isinstance(random_actions, (int, float)) \
-                or not 0.0 <= random_actions < 1.0:
-            raise ValueError(f"random_actions must be a share in [0, 1), got {random_actions!r}")
-        self.plant, self.expert, self.random_actions = plant, expert, float(random_actions)
-        self._rng = np.random.default_rng()
-
-    def reset(self, seed: int | None = None) -> None:
-        self._rng = np.random.default_rng(seed)
-
-    def take_over(self, observation) -> None:
-        """Drive on from ``observation`` after a policy's call for help: nothing to do, the expert decides from the
-        observation alone (the interface of shared.operator.ExpertOperator.take_over)."""
-
-    def act(self, observation: np.ndarray, height=None) -> int:
-        if self.random_actions and self._rng.random() < self.random_actions:
-            return mode_of_action(int(self._rng.integers(self.plant.n_actions)))
-        action = self.expert(self.plant.env.unwrapped, np.asarray(observation, dtype=float))
-        if isinstance(action, np.ndarray) and action.shape == ():
-            action = action.item()
-        if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)) \
-                or not 0 <= int(action) < self.plant.n_actions:
-            raise ValueError(f"the expert answered {action!r}; it must answer an action in 0..{self.plant.n_actions - 1}")
-        return mode_of_action(int(action))
-
-
-def expert_for(env_id: str, spec: str | None = None) -> Callable:
-    """The expert of env ``env_id``: ``spec`` (``load_expert``'s form), else the shipped one
-    (``services.plant.experts.TASKS``); ValueError when there is neither."""
-    spec = spec or TASKS.get(env_id)
-    if spec is None:
-        raise ValueError(f"no shipped expert for {env_id!r} (shipped: {sorted(TASKS)}); name one with --expert")
-    return load_expert(spec)
-
-
 def robot_spec(env_id: str, expert: str | None = None, success_return: float | None = None,
                runs: int = SPEC_RUNS) -> RobotSpec:
     """The description of env ``env_id`` (``shared.robot.gym_spec``: its observation's entries, a mode per action)
@@ -277,36 +245,3 @@ class BusGymPlant(GymPlant):
         outcome = info["outcome"]
         return {**info, "height": gait.HEIGHTS[0], "gym_outcome": outcome,
                 "outcome": None if outcome is None else str(EVENT_KIND_OF_OUTCOME[outcome])}
-
-
-def load_expert(spec: str) -> Callable:
-    """The callable that ``spec`` names: ``package.module:function`` (imported) or ``path/to/file.py:function``
-    (loaded from that file). ValueError saying what is wrong: the form, a missing module or file, a missing or
-    uncallable attribute."""
-    if not isinstance(spec, str) or spec.count(":") != 1 or not all(part.strip() for part in spec.split(":")):
-        raise ValueError(f"an expert is 'module:function' or 'path/to/file.py:function', got {spec!r}")
-    where, name = spec.split(":")
-    if where.endswith(".py"):
-        path = Path(where)
-        if not path.is_file():
-            raise ValueError(f"expert file {where!r} does not exist (from {spec!r})")
-        module_name = f"mimic_expert_{path.stem}_{abs(hash(str(path.resolve())))}"
-        loader = importlib.util.spec_from_file_location(module_name, path)
-        module = importlib.util.module_from_spec(loader)
-        sys.modules[module_name] = module
-        try:
-            loader.loader.exec_module(module)
-        except Exception as error:
-            del sys.modules[module_name]
-            raise ValueError(f"expert file {where!r} failed to load: {type(error).__name__}: {error}") from error
-    else:
-        try:
-            module = importlib.import_module(where)
-        except ImportError as error:
-            raise ValueError(f"expert module {where!r} cannot be imported: {error}") from error
-    function = getattr(module, name, None)
-    if function is None:
-        raise ValueError(f"{where!r} has no attribute {name!r} (from {spec!r})")
-    if not callable(function):
-        raise ValueError(f"{spec!r} is a {type(function).__name__}, not a callable (env.unwrapped, observation) -> action")
-    return function

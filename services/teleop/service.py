@@ -3,7 +3,7 @@
     events (reset)  -> a fresh ExpertOperator for the episode's course and seed (for the pipe robot, which its
                        reset event names, the demonstrator's rule: shared/pipe.py PipeOperator; for a Gymnasium
                        env, ``gym:<env id>``, its expert ``function(env.unwrapped, observation) -> action`` as a
-                       services/plant/gym.py GymOperator on an env of this process's own, never stepped)
+                       services/gym_experts.py GymOperator on an env of this process's own, never stepped)
     mocap/pose      -> for each pose the episode tracker says is due (shared/episodes.py), one ModeCommand
                        (source=operator) naming that episode and pose on cmd/mode
     events (end)    -> stop commanding until the next reset
@@ -66,9 +66,11 @@ class ExpertTeleop:
             if event.detail.get("course") != env_id:
                 raise ValueError(f"a reset of {spec.name} on course {event.detail.get('course')!r}, not {env_id!r}")
             if env_id not in self.gym_operators:
-                from services.plant.gym import GymOperator, GymPlant, expert_for  # mimic[gym], optional
+                import gymnasium  # an optional dependency (mimic[gym]): only a Gymnasium robot needs it
 
-                self.gym_operators[env_id] = GymOperator(GymPlant(env_id), expert_for(env_id, self.gym_expert))
+                from services.gym_experts import GymOperator, expert_for
+
+                self.gym_operators[env_id] = GymOperator(gymnasium.make(env_id), expert_for(env_id, self.gym_expert))
         elif event.kind == "reset" and not pipe_robot:
             course_name = str(event.detail.get("course", self.default_course))
             if course_name not in default_names(self.default_course) and course_name not in shipped_courses():

@@ -26,18 +26,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from services.gym_experts import TASKS  # noqa: F401 (the registry's home: the teleop reads it too)
+
 #: an expert: ``expert(env.unwrapped, observation) -> action``
 Expert = Callable[[object, np.ndarray], int]
 #: the outcomes of a Gymnasium episode (the hexapod's, on the wire, are shared.messages.OUTCOMES; issue #28 merges them)
 EPISODE_OUTCOME_NAMES = ("success", "failure", "timeout")
-
-#: Gymnasium task id -> its shipped expert, as ``module:function``
-TASKS = {
-    "CartPole-v1": "services.plant.experts.cartpole:expert",
-    "Acrobot-v1": "services.plant.experts.acrobot:expert",
-    "MountainCar-v0": "services.plant.experts.mountain_car:expert",
-    "LunarLander-v3": "services.plant.experts.lunar_lander:expert",
-}
 
 
 def load(spec: str) -> Expert:
