@@ -624,8 +624,13 @@ class Pose(BusMessage):
             raise MessageError(f"x, y, theta and measured_seq are all set or all null (no measurement), got {measured}")
         if measured and self.measured_seq > self.seq:
             raise MessageError(f"measured_seq ({self.measured_seq}) cannot come after seq ({self.seq})")
-        if self.state is not None and not measured:
-            raise MessageError("state is a measurement: a pose without one (x, y, theta null) carries no state")
+        if self.state is not None:
+            if not measured:
+                raise MessageError("state is a measurement: a pose without one (x, y, theta null) carries no state")
+            first = tuple(self.state[:3]) + (0.0,) * (3 - len(self.state[:3]))
+            if (self.x, self.y, self.theta) != first:
+                raise MessageError(f"x, y, theta repeat the state's first three entries {list(first)}, got "
+                                   f"{[self.x, self.y, self.theta]}")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -111,6 +111,8 @@ class Plant:
         self.last_watchdog: float | None = None
         self.counters: Counter[str] = Counter()
         self.rejects = RejectCounter(log, "plant")
+        if self.env_id is not None:
+            self._sim_for(self.env_id)  # an env or conditions that do not fit fail at start-up, not at a reset
 
     def _sim_for(self, course: str) -> HexapodSim | PipeSim | BusGymPlant:
         if self.env_id is not None:

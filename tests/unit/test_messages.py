@@ -164,6 +164,7 @@ BAD = [
     (msg.Pose, mutate(STATEFUL, state=[0.1, math.nan]), "state[1] must be finite"),
     (msg.Pose, mutate(STATEFUL, state=[0.1, True]), "state must hold numbers only"),
     (msg.Pose, mutate(UNMEASURED, state=[0.1, 0.2, 0.3, 0.4]), "a pose without one"),
+    (msg.Pose, mutate(STATEFUL, state=[0.1, -0.2, 0.5, 0.4]), "x, y, theta repeat the state's first three entries"),
     (msg.ModeCommand, mutate(EXAMPLES[1], pose_seq=-1), "pose_seq must be >= 0"),
     (msg.ModeCommand, mutate(EXAMPLES[1], episode=DELETE), "missing ['episode']"),
     (msg.Pose, pack([1, 2, 3]), "must be a msgpack map"),
