@@ -49,6 +49,7 @@ from shared import gait
 from shared.coverage import DemonstrationCoverage
 from shared.messages import GYM_OUTCOMES
 from shared.policy import POLICY_KINDS, BayesConfig, EpisodePolicy, TrainedPolicies
+from shared.robot import RobotSpec, gym_spec
 from shared.training import demonstration_widths, measurement_std_of
 
 #: the seed streams of improve's rounds (each round's trials on their own, never the demonstrations')
@@ -90,6 +91,15 @@ def training(pairs: Sequence) -> dict:
     return {"bandwidth": demonstration_widths(pairs), "periodic": [], "initial_mode": gait.HS}
 
 
+def robot(task: GymTask, bandwidth: Sequence[float]) -> RobotSpec:
+    """The task's robot description (``shared.robot.gym_spec``) with kernel widths ``bandwidth`` and the
+    measurement model of ``bayes_config``: the bundle is fitted for it, as the trainer fits one for the plant
+    service's description (services/plant/gym.py ``robot_spec``, the same rules on its expert's runs)."""
+    plant = task.plant()
+    return gym_spec(task.env_id, plant.n_dims, plant.n_actions, bandwidth,
+                    measurement_std_of(bandwidth, task.observation_noise))
+
+
 def bayes_config(task: GymTask, policies_bandwidth: Sequence[float], **changes) -> BayesConfig:
     """The Bayesian policy's settings on the task: no step guard, the measurement model of
     ``shared.training.measurement_std_of``."""
@@ -104,7 +114,7 @@ def train(task: GymTask, pairs: Sequence, seed: int = 0, demonstrations: int | N
     threshold are learned from those alone (``DemonstrationCoverage.fit(held_out=)``); every pair's poses count as
     covered."""
     request = training(pairs[:demonstrations])
-    bundle = offline.train(list(pairs), seed=seed, training=request).bundle
+    bundle = offline.train(list(pairs), seed=seed, training=request, robot=robot(task, request["bandwidth"])).bundle
     if demonstrations is not None and demonstrations < len(pairs):
         coverage = DemonstrationCoverage(bundle.coverage.bandwidth_, bundle.model.periodic_ or None,
                                          bundle.coverage.start_steps).fit(list(pairs), held_out=demonstrations)

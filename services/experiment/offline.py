@@ -31,6 +31,7 @@ from shared.course import Course, StartRegion
 from shared.messages import GYM_OUTCOMES, OUTCOME_COLUMNS, OUTCOMES
 from shared.operator import ExpertOperator
 from shared.periodic import wrap_angle
+from shared.robot import HEXAPOD, RobotSpec
 from shared.training import resolve_params
 
 #: the seed streams drawn from ``--seed``: demonstrations and trial starts never share one
@@ -112,12 +113,12 @@ def expert_demonstrations(course: Course | None, n: int, seed: int = 0, sim: Hex
 
 
 def train(pairs: list[tuple[np.ndarray, np.ndarray]], config: BayesConfig = BayesConfig(), seed: int = 0,
-          training: dict | None = None, preset: str | None = None) -> TrainedPolicies:
-    """The policies of a bundle fitted as the trainer fits one for the request ``training`` (overrides of
-    ``preset``, default the hexapod's; shared/training.py); ``seed`` seeds the GMM baseline. The demonstrations
-    are named ``offline-<i>`` in the lineage."""
-    params = resolve_params(training, preset)
-    bundle = fit_bundle(pairs, params, [f"offline-{i}" for i in range(len(pairs))], baseline_seed=seed)
+          training: dict | None = None, preset: str | None = None, robot: RobotSpec = HEXAPOD) -> TrainedPolicies:
+    """The policies of a bundle for ``robot`` fitted as the trainer fits one for the request ``training``
+    (overrides of ``preset``, default the hexapod's; shared/training.py); ``seed`` seeds the GMM baseline. The
+    demonstrations are named ``offline-<i>`` in the lineage."""
+    params = resolve_params(training, preset, robot)
+    bundle = fit_bundle(pairs, params, [f"offline-{i}" for i in range(len(pairs))], baseline_seed=seed, robot=robot)
     return TrainedPolicies(bundle, config=config)
 
 
