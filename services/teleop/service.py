@@ -70,6 +70,8 @@ class ExpertTeleop:
 
                 from services.gym_experts import GymOperator, expert_for
 
+                if env_id not in gymnasium.registry:  # never import a module an id from the bus names
+                    raise ValueError(f"{env_id!r} is no registered Gymnasium env")
                 self.gym_operators[env_id] = GymOperator(gymnasium.make(env_id), expert_for(env_id, self.gym_expert))
         elif event.kind == "reset" and not pipe_robot:
             course_name = str(event.detail.get("course", self.default_course))

@@ -145,3 +145,12 @@ def test_the_bus_plant_maps_every_gym_outcome():
     assert info["outcome"] is None and info["height"] == "high"
     *_, info = plant.step(-1)
     assert (info["outcome"], info["gym_outcome"]) == ("help", "help")
+
+
+def test_the_teleop_makes_only_registered_envs_a_reset_event_names(spec):
+    teleop = ExpertTeleop("cart1", logging.getLogger("test.teleop"))
+    foreign = gym_spec("os:Nothing", spec.n_dims, 2, spec.bandwidth, spec.measurement_std)
+    reset = messages.Event(robot="cart1", episode="abc-1", seq=1, stamp=1.0, kind="reset",
+                           detail={"course": "os:Nothing", "seed": 1}, robot_spec=foreign.to_dict())
+    with pytest.raises(ValueError, match="no registered Gymnasium env"):
+        teleop.on_event(reset)
