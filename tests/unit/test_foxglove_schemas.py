@@ -173,3 +173,13 @@ def test_the_parser_port_refuses_what_foxglove_refuses():
     datatypes = parse_json_schema({"type": "object", "properties": {"n": {"type": "integer"}}}, "T", "lichtblick")
     assert datatypes["T"][0].type == "int32"
     assert check_message(datatypes, "T", {"n": None}) == ["n: None is not a int32"]
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_a_pose_with_a_state_reads_as_a_flat_numeric_array(variant):
+    datatypes = parse_json_schema(msg.json_schema(msg.Pose), "Pose", variant)
+    pose = msg.Pose(robot=ROBOT, episode=EPISODE, seq=2, stamp=3.0, x=0.1, y=-0.2, theta=0.03, measured_seq=2,
+                    height="high", mode=2, source="operator", state=(0.1, -0.2, 0.03, 0.4))
+    assert check_message(datatypes, "Pose", json.loads(msg.to_json(pose))) == []
+    state = next(field for field in datatypes["Pose"] if field.name == "state")
+    assert state.is_array and state.type == "float64"
