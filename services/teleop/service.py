@@ -44,6 +44,8 @@ class ExpertTeleop:
         self.gym_expert = expert
         #: env id -> the GymOperator of that env (made at its first reset)
         self.gym_operators: dict = {}
+        #: the running episode's robot when it is a Gymnasium env (its expert takes the observation, all of it)
+        self.gym_robot: RobotSpec | None = None
         self.log = log
         self.default_course = course
         self.courses: dict[str, Course] = {}
@@ -88,6 +90,7 @@ class ExpertTeleop:
             if again is not None:
                 self.counters["commands_sent_again"] += 1
             return again
+        self.gym_robot = None if env_id is None else spec
         if env_id is not None:
             self.expert = self.gym_operators[env_id]
             self.expert.reset(seed=episode.seed)
@@ -106,7 +109,7 @@ class ExpertTeleop:
             self.tracker.observe(pose)
             self.latest = pose
             if pose.measured:
-                self.last_measurement = _measurement(pose)
+                self.last_measurement = self._measurement(pose)
             return None
         return self._act(pose) if self.tracker.on_pose(pose) else None
 
@@ -124,7 +127,7 @@ class ExpertTeleop:
 
     def _act(self, pose: messages.Pose) -> messages.ModeCommand | None:
         if pose.measured:
-            self.last_measurement = _measurement(pose)
+            self.last_measurement = self._measurement(pose)
         if self.last_measurement is None:  # taken over before any measurement: wait for one
             self.counters["no_measurement_yet"] += 1
             return None
@@ -136,6 +139,13 @@ class ExpertTeleop:
         self.tracker.sent(command)
         return command
 
+    def _measurement(self, pose: messages.Pose) -> tuple[float, ...]:
+        """What the expert decides from: a Gymnasium env's observation (its ``n_dims`` entries, in the pose's
+        ``state`` or x, y, θ: ``RobotSpec.state_of_pose``), else the pose's (x, y, θ)."""
+        if self.gym_robot is None:
+            return pose.measurement
+        return self.gym_robot.state_of_pose(pose.measurement, pose.state)
+
     def stats(self) -> dict:
         return {
             "service": "teleop",
@@ -146,12 +156,6 @@ class ExpertTeleop:
             "active": self.tracker.running,
             "episode": None if self.tracker.current is None else self.tracker.current.id,
         }
-
-
-def _measurement(pose: messages.Pose) -> tuple[float, ...]:
-    """What the expert decides from: the pose's whole state when it carries one (a Gymnasium observation), else
-    its (x, y, θ)."""
-    return pose.measurement if pose.state is None else pose.state
 
 
 def main(conf: zenoh.Config, robot: str, stop: threading.Event, log: logging.Logger, course: str = "default",

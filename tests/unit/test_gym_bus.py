@@ -154,3 +154,19 @@ def test_the_teleop_makes_only_registered_envs_a_reset_event_names(spec):
                            detail={"course": "os:Nothing", "seed": 1}, robot_spec=foreign.to_dict())
     with pytest.raises(ValueError, match="no registered Gymnasium env"):
         teleop.on_event(reset)
+
+
+def test_the_teleop_hands_an_expert_the_observation_of_an_env_with_fewer_than_three_entries():
+    spec = robot_spec("MountainCar-v0")  # (position, velocity): it travels in x, y
+    plant = Plant("car1", "MountainCar-v0", (0.0, 0.0, 0.0), 150, logging.getLogger("test.plant"),
+                  PlantConditions(), spec)
+    teleop = ExpertTeleop("car1", logging.getLogger("test.teleop"))
+    pose, reset = plant.reset(messages.ResetRequest(course="MountainCar-v0", seed=4))
+    assert pose.state is None and pose.theta == 0.0 and spec.n_dims == 2
+    seen = []
+    answer = teleop.on_event(reset) or teleop.on_pose(pose)
+    act = teleop.expert.act
+    teleop.expert.act = lambda observation, height=None: seen.append(tuple(observation)) or act(observation)
+    pose, _ = plant.command(answer)
+    teleop.on_pose(pose)
+    assert seen == [(pose.x, pose.y)]
