@@ -170,3 +170,28 @@ def test_the_teleop_hands_an_expert_the_observation_of_an_env_with_fewer_than_th
     pose, _ = plant.command(answer)
     teleop.on_pose(pose)
     assert seen == [(pose.x, pose.y)]
+
+
+def test_a_supervised_episode_hands_the_env_to_the_expert_at_the_policys_call_for_help(spec):
+    plant = gym_plant(spec)
+    teleop = ExpertTeleop("cart1", logging.getLogger("test.teleop"))
+    pose, reset = plant.reset(messages.ResetRequest(course=ENV, seed=5, supervised=True))
+    poses = [pose]
+    assert teleop.on_event(reset) is None and teleop.on_pose(pose) is None  # it watches while the policy drives
+    for mode in (1, 2, 1):
+        pose, outcome = command(plant, mode, "policy")
+        assert outcome is None and teleop.on_pose(pose) is None
+        poses.append(pose)
+    pose, takeover = command(plant, -1, "policy")
+    assert takeover.kind == "takeover" and takeover.detail["pose_seq"] == 3 == pose.seq
+    answer, outcome = teleop.on_event(takeover), None
+    while outcome is None:
+        assert answer is not None and answer.source == "operator"
+        pose, outcome = plant.command(answer)
+        poses.append(pose)
+        answer = teleop.on_pose(pose)
+    assert outcome.kind == "goal" and outcome.detail["return"] == 500.0  # the expert balanced it to the limit
+    demonstration = demos.from_poses(poses, spec)
+    assert demos.kind_of(demonstration) == demos.INTERVENTION
+    segment = demos.operator_segment(demonstration, takeover.detail["pose_seq"])
+    assert len(segment.C) == 500 - 3 + 1 and set(segment.sources[1:]) == {"operator"}
