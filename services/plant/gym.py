@@ -203,8 +203,8 @@ def robot_spec(env_id: str, expert: str | None = None, success_return: float | N
     """The description of env ``env_id`` (``shared.robot.gym_spec``: its observation's entries, a mode per action)
     with default kernel widths and measurement model as ``services.experiment.gym_offline`` chooses them
     (``shared.training.demonstration_widths`` and ``measurement_std_of``, no observation noise), on the states of
-    the successful ones of ``runs`` runs of its expert (``expert_for``) on env seeds 0, 1, ... . The same env and
-    expert give the same description, so every plant of the env names one robot. ValueError when the expert
+    the successful ones of ``runs`` runs of its expert (``expert_for``) on env seeds 0, 1, ... . The same env, expert
+    and success return give the same description, so every plant of the env so started names one robot. ValueError when the expert
     succeeds in none of them (give a training request its own ``bandwidth`` then, or another ``--expert``)."""
     plant = GymPlant(env_id, success_return)
     operator = GymOperator(plant, expert_for(env_id, expert))
