@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import sys
 from dataclasses import fields
+
 from pydantic import Field, ValidationInfo, field_validator
 
 from services.plant.service import main
