@@ -8,6 +8,10 @@ observation, stepped one mode at a time with the interface of ``HexapodSim`` (se
     observation, _, terminated, truncated, info = plant.step(mode_of_action(2))   # info["outcome"]
     expert = load_expert("my_experts.py:mountain_car")     # or "package.module:function"
     operator = GymOperator(plant, expert)                   # act(observation, height) -> mode, for rollout
+    spec = robot_spec("CartPole-v1")                        # its description, as the plant service names it
+
+The operator and the expert loader live in services/gym_experts.py (the teleop uses them too); they are imported
+here as well. ``BusGymPlant`` is the plant as the plant service (services/plant/service.py) steps it.
 
 Modes and actions: the policies' mode codes are the hexapod's walking modes 1..6 (``shared.gait.check_code``; the
 models and the baselines learn any codes but −1, the policies start from a walking mode). One rule maps them:
@@ -29,39 +33,23 @@ observation is always delivered, as the hexapod's start pose is. Randomness: the
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
 import math
-import sys
 from collections import deque
-from collections.abc import Callable
-from pathlib import Path
 
 import gymnasium
 import numpy as np
 
+from services.gym_experts import GymOperator, expert_for, load_expert  # noqa: F401 (the plant's operator)
 from services.plant.experts import episode_outcome
-from services.plant.sim import PlantConditions
-from shared import gait
+from services.plant.sim import PlantConditions, rollout
+from shared import gait, messages
+from shared.robot import RobotSpec, action_of_mode, gym_spec, mode_of_action
+from shared.training import demonstration_widths, measurement_std_of
 
 #: the largest action count: action a is mode a + 1, and the policies' modes are the walking modes
 MAX_ACTIONS = len(gait.WALK_MODES)
-
-
-def mode_of_action(action: int) -> int:
-    """The mode code of action ``action`` (the rule of the module docstring)."""
-    if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)) \
-            or not 0 <= int(action) < MAX_ACTIONS:
-        raise ValueError(f"an action must be an integer in 0..{MAX_ACTIONS - 1}, got {action!r}")
-    return int(action) + 1
-
-
-def action_of_mode(mode: int) -> int:
-    """The action of walking mode ``mode`` (its inverse); ValueError for −1 (help) and anything not a mode."""
-    mode = gait.check_code(mode)
-    if mode == gait.HELP:
-        raise ValueError("mode -1 calls for help; it is no action of the env")
-    return mode - 1
+#: the expert's runs (env seeds 0, 1, ...) whose successful ones set a description's default kernel widths
+SPEC_RUNS = 10
 
 
 class GymPlant:
@@ -123,6 +111,16 @@ class GymPlant:
     @property
     def n_actions(self) -> int:
         return int(self.env.action_space.n)
+
+    @property
+    def action_space(self):
+        """The env's action space (a ``GymOperator`` takes the plant for its env)."""
+        return self.env.action_space
+
+    @property
+    def unwrapped(self):
+        """The env itself, as the experts read it."""
+        return self.env.unwrapped
 
     @property
     def modes(self) -> tuple[int, ...]:
@@ -200,63 +198,50 @@ class GymPlant:
                 "measured_seq": measured_seq}
 
 
-class GymOperator:
-    """The expert teleop of a ``GymPlant``: ``expert(env.unwrapped, observation) -> action``, as a rollout's
-    ``act(observation, height) -> mode``. ``random_actions`` in [0, 1): the share of steps the operator takes a
-    random action instead (a sloppy operator), drawn from the stream ``reset(seed=...)`` starts."""
-
-    def __init__(self, plant: GymPlant, expert: Callable, random_actions: float = 0.0):
-        if not callable(expert):
-            raise ValueError(f"the expert must be a callable (env.unwrapped, observation) -> action, got {expert!r}")
-        if isinstance(random_actions, bool) or not isinstance(random_actions, (int, float)) \
-                or not 0.0 <= random_actions < 1.0:
-            raise ValueError(f"random_actions must be a share in [0, 1), got {random_actions!r}")
-        self.plant, self.expert, self.random_actions = plant, expert, float(random_actions)
-        self._rng = np.random.default_rng()
-
-    def reset(self, seed: int | None = None) -> None:
-        self._rng = np.random.default_rng(seed)
-
-    def act(self, observation: np.ndarray, height=None) -> int:
-        if self.random_actions and self._rng.random() < self.random_actions:
-            return mode_of_action(int(self._rng.integers(self.plant.n_actions)))
-        action = self.expert(self.plant.env.unwrapped, np.asarray(observation, dtype=float))
-        if isinstance(action, np.ndarray) and action.shape == ():
-            action = action.item()
-        if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)) \
-                or not 0 <= int(action) < self.plant.n_actions:
-            raise ValueError(f"the expert answered {action!r}; it must answer an action in 0..{self.plant.n_actions - 1}")
-        return mode_of_action(int(action))
+def robot_spec(env_id: str, expert: str | None = None, success_return: float | None = None,
+               runs: int = SPEC_RUNS) -> RobotSpec:
+    """The description of env ``env_id`` (``shared.robot.gym_spec``: its observation's entries, a mode per action)
+    with default kernel widths and measurement model as ``services.experiment.gym_offline`` chooses them
+    (``shared.training.demonstration_widths`` and ``measurement_std_of``, no observation noise), on the states of
+    the successful ones of ``runs`` runs of its expert (``expert_for``) on env seeds 0, 1, ... . The same env, expert
+    and success return give the same description, so every plant of the env so started names one robot. ValueError when the expert
+    succeeds in none of them (give a training request its own ``bandwidth`` then, or another ``--expert``)."""
+    plant = GymPlant(env_id, success_return)
+    operator = GymOperator(plant, expert_for(env_id, expert))
+    pairs = []
+    for seed in range(runs):
+        operator.reset(seed=seed)
+        run = rollout(plant, operator.act, seed=seed, feedback="true")
+        if run.outcome == "success":
+            pairs.append((run.measured_poses[:-1], run.modes))
+    if not pairs:
+        raise ValueError(f"the expert of {env_id!r} succeeded in none of its {runs} runs (env seeds 0..{runs - 1}); "
+                         "its description's kernel widths are learned from the successful ones")
+    widths = demonstration_widths(pairs)
+    return gym_spec(env_id, plant.n_dims, plant.n_actions, widths, measurement_std_of(widths, plant.observation_noise))
 
 
-def load_expert(spec: str) -> Callable:
-    """The callable that ``spec`` names: ``package.module:function`` (imported) or ``path/to/file.py:function``
-    (loaded from that file). ValueError saying what is wrong: the form, a missing module or file, a missing or
-    uncallable attribute."""
-    if not isinstance(spec, str) or spec.count(":") != 1 or not all(part.strip() for part in spec.split(":")):
-        raise ValueError(f"an expert is 'module:function' or 'path/to/file.py:function', got {spec!r}")
-    where, name = spec.split(":")
-    if where.endswith(".py"):
-        path = Path(where)
-        if not path.is_file():
-            raise ValueError(f"expert file {where!r} does not exist (from {spec!r})")
-        module_name = f"mimic_expert_{path.stem}_{abs(hash(str(path.resolve())))}"
-        loader = importlib.util.spec_from_file_location(module_name, path)
-        module = importlib.util.module_from_spec(loader)
-        sys.modules[module_name] = module
-        try:
-            loader.loader.exec_module(module)
-        except Exception as error:
-            del sys.modules[module_name]
-            raise ValueError(f"expert file {where!r} failed to load: {type(error).__name__}: {error}") from error
-    else:
-        try:
-            module = importlib.import_module(where)
-        except ImportError as error:
-            raise ValueError(f"expert module {where!r} cannot be imported: {error}") from error
-    function = getattr(module, name, None)
-    if function is None:
-        raise ValueError(f"{where!r} has no attribute {name!r} (from {spec!r})")
-    if not callable(function):
-        raise ValueError(f"{spec!r} is a {type(function).__name__}, not a callable (env.unwrapped, observation) -> action")
-    return function
+#: a Gymnasium episode's outcome -> the plant service's outcome event: a success reaches the goal, a failure (the
+#: robot failed by acting) is the hexapod's collision
+EVENT_KIND_OF_OUTCOME = {"success": messages.EventKind.GOAL, "failure": messages.EventKind.COLLISION,
+                         "help": messages.EventKind.HELP, "timeout": messages.EventKind.TIMEOUT}
+
+
+class BusGymPlant(GymPlant):
+    """A ``GymPlant`` as the plant service (services/plant/service.py) steps it: ``info["outcome"]`` is the
+    outcome event's kind (``EVENT_KIND_OF_OUTCOME``; the Gymnasium outcome stays in ``info["gym_outcome"]``), the
+    gait height is "high" (a pose message names one) and the episode's return travels as ``info["return"]``."""
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        observation, info = super().reset(seed=seed, options=options)
+        return observation, self._bus(info)
+
+    def step(self, mode: int) -> tuple[np.ndarray | None, float, bool, bool, dict]:
+        observation, reward, terminated, truncated, info = super().step(mode)
+        return observation, reward, terminated, truncated, self._bus(info)
+
+    @staticmethod
+    def _bus(info: dict) -> dict:
+        outcome = info["outcome"]
+        return {**info, "height": gait.HEIGHTS[0], "gym_outcome": outcome,
+                "outcome": None if outcome is None else str(EVENT_KIND_OF_OUTCOME[outcome])}
