@@ -181,6 +181,7 @@ def _page_up(port: int) -> bool:
         return False
 
 
+@pytest.mark.slow
 def test_mimic_up_serves_the_bus_to_foxglove_and_a_later_view_draws_the_episode_from_its_first_step(tmp_path):
     endpoint, foxglove_port, page_port = f"tcp/127.0.0.1:{free_port()}", free_port(), free_port()
     course = load_course("default")

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import signal
 
+import pytest
+
 from services.clients.bus import run_episode
 from services.clients.trainer import TrainerClient
 from services.plant.pipe import PIPE_COURSE
@@ -19,6 +21,7 @@ from .conftest import ROBOT, alive, events, next_event, reset, stats, wait_for
 N_DEMOS = 3
 
 
+@pytest.mark.slow
 def test_the_pipe_robot_records_trains_and_imitates_over_the_bus(stack, bus, tmp_path):
     stack.start(["plant", "logger", "teleop"], args={"plant": ["--robot-spec", "pipe"]})
     stack.wait_alive(timeout=60)

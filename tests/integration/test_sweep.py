@@ -16,6 +16,8 @@ from services.launcher import free_port, interrupt, spawn
 
 from ._compose import SWEEP_SERVICES
 
+pytestmark = pytest.mark.slow  # local and compose-style Dask clusters, sweeps killed and rerun
+
 #: one fit unit (dropout20 keeps the nominal demonstrations); 12 trials
 GRID = sweep.Grid(courses=("default",), conditions=("nominal", "dropout20"), seeds=(5,), policies=("bayes", "bc"),
                   demos=(3,), runs=3)

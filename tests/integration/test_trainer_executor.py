@@ -44,6 +44,7 @@ def _without_fit_times(bundle: ModelBundle) -> tuple:
     return model, bundle.knn.to_dict(), bundle.gmm.to_dict(), bundle.bc.to_dict()
 
 
+@pytest.mark.slow
 def test_density_fits_on_a_dask_cluster_give_the_process_pools_model(tmp_path):
     rng = np.random.default_rng(4)
     for episode in range(3):
