@@ -17,7 +17,7 @@ are kept to say why it died. With ``restart=True`` a child that exits is started
 ``Restart=always`` would: after 1 s, doubling with each exit up to ``MAX_BACKOFF`` seconds, back to 1 s once it has
 run ``HEALTHY_SECONDS``; one that was started ``START_LIMIT_BURST`` times within ``START_LIMIT_SECONDS`` is given up
 (systemd's ``StartLimitBurst``/``StartLimitIntervalSec``), and ``watch`` then returns 1 naming it and its last
-output. Stopping sends SIGINT to every child but the router at once, then to the router (the others close their
+output. Stopping sends SIGTERM to every child but the router at once, then to the router (the others close their
 sessions through it), then SIGKILL after a grace period.
 
 Children die with their supervisor, SIGKILL included: each is started with the kernel's parent-death signal
@@ -320,26 +320,29 @@ class Supervisor:
         return 0
 
     def stop(self, grace: float = 5.0) -> None:
-        """SIGINT every child but the router at once, then the router (their sessions close through it); SIGKILL
-        whoever still runs ``grace`` seconds after its SIGINT."""
+        """SIGTERM every child but the router at once, then the router (their sessions close through it); SIGKILL
+        whoever still runs ``grace`` seconds after. SIGTERM, not SIGINT: every service stops on either once its
+        handlers are in, and one still importing then ends quietly, where SIGINT would print its
+        ``KeyboardInterrupt`` traceback."""
         self._stopping.set()
         if self._monitor is not None:
             self._monitor.join()
             self._monitor = None
         services = [child for name, child in self.children.items() if name != "router"]
         for wave in (services, [self.children["router"]] if "router" in self.children else []):
-            interrupt(wave, grace)
+            interrupt(wave, grace, signal.SIGTERM)
         for pump in self._pumps:
             pump.join(timeout=1.0)
         self.children.clear()
         self._pumps.clear()
 
 
-def interrupt(processes: list[subprocess.Popen], grace: float) -> None:
-    """SIGINT every process still running, at once, and SIGKILL whoever still runs ``grace`` seconds later."""
+def interrupt(processes: list[subprocess.Popen], grace: float, signum: int = signal.SIGINT) -> None:
+    """Send ``signum`` (default SIGINT, a Ctrl-C) to every process still running, at once, and SIGKILL whoever
+    still runs ``grace`` seconds later."""
     for process in processes:
         if process.poll() is None:
-            process.send_signal(signal.SIGINT)
+            process.send_signal(signum)
     deadline = time.monotonic() + grace
     for process in processes:
         try:

@@ -178,6 +178,18 @@ def test_children_started_from_a_short_lived_thread_live_on_and_stop_cleanly(end
         assert restarted.returncode == 0 and "router stopped" in group.last_output("router")[-1]
 
 
+
+def test_a_child_stopped_while_it_still_imports_ends_without_a_traceback(endpoint, tmp_path):
+    """Stopping sends SIGTERM: a service stopped before its signal handlers are in (the trainer takes seconds to
+    import) ends quietly, where SIGINT raised ``KeyboardInterrupt`` in the middle of an import."""
+    with Supervisor(endpoint, ROBOT, tmp_path, echo=False) as group:
+        group.start(["trainer"])
+        child = group.children["trainer"]
+        time.sleep(0.5)  # python has started and is importing
+        group.stop()
+        assert child.returncode in (0, -signal.SIGTERM)
+        assert not any("Traceback" in line or "KeyboardInterrupt" in line for line in group.last_output("trainer"))
+
 def test_a_child_that_keeps_dying_is_given_up_with_its_last_output(endpoint, tmp_path, monkeypatch):
     monkeypatch.setattr(services.launcher, "START_LIMIT_BURST", 3)
     with Supervisor(endpoint, ROBOT, tmp_path, echo=False, restart=True) as group:
