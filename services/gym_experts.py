@@ -47,18 +47,27 @@ class GymOperator:
         self.env, self.expert, self.random_actions = env, expert, float(random_actions)
         self.n_actions = int(env.action_space.n)
         self._rng = np.random.default_rng()
+        self._last: np.ndarray | None = None
 
     def reset(self, seed: int | None = None) -> None:
         self._rng = np.random.default_rng(seed)
+        self._last = None
 
     def take_over(self, observation) -> None:
         """Drive on from ``observation`` after a policy's call for help: nothing to do, the expert decides from the
         observation alone (the interface of shared.operator.ExpertOperator.take_over)."""
 
-    def act(self, observation: np.ndarray, height=None) -> int:
+    def act(self, observation: np.ndarray | None, height=None) -> int:
+        """The expert's mode for ``observation``; None (the step delivered no reading) acts on the last one it had,
+        as ``shared.operator.ExpertOperator`` does."""
+        if observation is None:
+            if self._last is None:
+                raise ValueError("no observation yet this run: the expert acts on the last one it had, and had none")
+            observation = self._last
+        self._last = np.asarray(observation, dtype=float)
         if self.random_actions and self._rng.random() < self.random_actions:
             return mode_of_action(int(self._rng.integers(self.n_actions)))
-        action = self.expert(self.env.unwrapped, np.asarray(observation, dtype=float))
+        action = self.expert(self.env.unwrapped, self._last.copy())
         if isinstance(action, np.ndarray) and action.shape == ():
             action = action.item()
         if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)) \

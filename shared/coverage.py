@@ -5,6 +5,7 @@
     coverage.distance(poses)          # (n,) distance to the nearest demonstrated pose, in kernel widths
     coverage.threshold_               # how far from the others a demonstration may go (held-out estimate)
     coverage.uncovered(r, previous_r) # the rule: call for help (``scale=1.5``: 1.5 times as far out)
+    coverage.longest_                 # steps of the longest demonstration (the duration rule's limit)
 
 A data-driven policy only knows what the demonstrations show; where none went, its decisions are guesses, and
 the guesses that end in collisions are made there. The distance of a pose to the nearest demonstrated pose is
@@ -23,6 +24,11 @@ demonstration's) is refused: that policy would call for help at its first step o
 The rule, from the first step: the robot is farther from every demonstrated pose than the threshold, and its
 last step took it farther still. Then the policy calls for help rather than act. A start outside the
 demonstrations' is no reason on its own (the robot may be heading back to them); moving farther away is.
+
+The demonstrations also say how long the task takes: ``longest_`` is the step count of the longest held-out
+demonstration. A policy whose episode has run that long without ending has done something no demonstration did
+in time (on a task judged by how soon it ends, it is about to fail by acting): the Bayesian policy's duration
+rule (``BayesConfig.duration_help``, on a robot without a map) calls for help there.
 """
 
 from __future__ import annotations
@@ -94,6 +100,7 @@ class DemonstrationCoverage:
         reference = (step >= self.start_steps)
         if held_out is not None:
             reference &= np.concatenate(owners) < held_out
+        self.longest_ = max(len(Z) for Z, _ in demonstrations[:held_out])
         if len(group_of) == 1:
             self.threshold_ = SINGLE_DEMONSTRATION_THRESHOLD
             return self
@@ -153,13 +160,16 @@ class DemonstrationCoverage:
             "start_steps": int(self.start_steps),
             "poses": self.poses_.astype("<f8").tobytes(),
             "threshold": self.threshold_,
+            "longest": self.longest_,
         }
 
     @classmethod
     def from_dict(cls, data) -> DemonstrationCoverage:
         """A fitted coverage from ``to_dict``'s form; ValueError naming what is malformed."""
-        if not isinstance(data, Mapping) or set(data) != {"bandwidth", "periodic", "start_steps", "poses", "threshold"}:
-            raise ValueError("coverage must be a map of bandwidth, periodic, start_steps, poses and threshold")
+        fields = {"bandwidth", "periodic", "start_steps", "poses", "threshold"}
+        if not isinstance(data, Mapping) or set(data) - {"longest"} != fields:
+            raise ValueError("coverage must be a map of bandwidth, periodic, start_steps, poses, threshold and "
+                             "(from #28 on) longest")
         periodic = {}
         for item in data["periodic"] if isinstance(data["periodic"], list) else [None]:
             if not isinstance(item, list) or len(item) != 3 or not all(isinstance(v, (int, float)) for v in item):
@@ -176,6 +186,9 @@ class DemonstrationCoverage:
         if isinstance(threshold, bool) or not isinstance(threshold, (int, float)) or not np.isfinite(threshold) \
                 or threshold < 0:
             raise ValueError(f"coverage threshold must be a non-negative number, got {threshold!r}")
+        longest = data.get("longest")  # a coverage serialised before #28 knows no duration: the rule is off
+        if longest is not None and (isinstance(longest, bool) or not isinstance(longest, int) or longest < 1):
+            raise ValueError(f"coverage longest must be a positive step count, got {longest!r}")
         coverage.bandwidth_, coverage.periods_, coverage.poses_ = h, periods, poses
-        coverage.threshold_ = float(threshold)
+        coverage.threshold_, coverage.longest_ = float(threshold), longest
         return coverage

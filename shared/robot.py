@@ -324,13 +324,22 @@ def gym_spec(env_id: str, n_dims: int, n_actions: int, bandwidth, measurement_st
     )
 
 
-def gym_env_id(spec: RobotSpec) -> str | None:
-    """The env id of a Gymnasium robot's description (``gym_spec``), None for any other robot."""
-    return spec.name[len(GYM_PREFIX):] if spec.name.startswith(GYM_PREFIX) else None
+def gym_env_id(spec: RobotSpec | str) -> str | None:
+    """The env id of a Gymnasium robot's description (``gym_spec``) or of its name, None for any other robot."""
+    name = spec if isinstance(spec, str) else spec.name
+    return name[len(GYM_PREFIX):] if name.startswith(GYM_PREFIX) else None
 
 
 #: the descriptions mimic ships, by name
 SHIPPED: dict[str, RobotSpec] = {spec.name: spec for spec in (HEXAPOD, PIPE)}
+
+
+def check_robot_name(name: str) -> str:
+    """``name`` when a plant can simulate it: a shipped description's name or ``gym:<env id>``; else ValueError
+    listing them."""
+    if name not in SHIPPED and not (isinstance(name, str) and name.startswith(GYM_PREFIX) and len(name) > len(GYM_PREFIX)):
+        raise ValueError(f"expected one of {sorted(SHIPPED)} or {GYM_PREFIX}<env id>, got {name!r}")
+    return name
 
 
 def spec_named(name: str) -> RobotSpec:

@@ -1,4 +1,4 @@
-"""``mimic experiment [--robot hexapod|pipe] [--course default] [--runs 10] [--demos 10] [--policies bayes,knn,gmm,bc] [--seed 0]
+"""``mimic experiment [--robot hexapod|pipe|gym:<env id>] [--expert module:function] [--course default] [--runs 10] [--demos 10] [--policies bayes,knn,gmm,bc] [--seed 0]
 [--out out/experiment] [--data data] [--training JSON] [--json]``: the paper's Table 1 over the real services.
 
 Starts router, plant, logger, teleop, trainer and policy as child processes on a free loopback port, records the
@@ -73,6 +73,41 @@ def training_request(text: str) -> dict:
     return value
 
 
+def robot_argument(text: str) -> str:
+    """``--robot``: a shipped robot's name or ``gym:<env id>`` (``shared.robot.check_robot_name``)."""
+    from shared.robot import check_robot_name
+
+    try:
+        return check_robot_name(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def add_robot_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options that say which robot a command runs (``mimic experiment``, ``stress``, ``improve``)."""
+    parser.add_argument("--robot", type=robot_argument, default="hexapod",
+                        help="the robot the plants simulate: hexapod (§5) on --course, pipe (§4) on its one course "
+                        "with the demonstrator's rule as the expert, or gym:<env id>, a Gymnasium env with Discrete "
+                        "actions and a Box observation (mimic[gym]) on its one course, with --expert "
+                        "(default: %(default)s)")
+    parser.add_argument("--expert", metavar="MODULE:FUNCTION",
+                        help="a Gymnasium robot's expert, module:function or path/to/file.py:function, called as "
+                        "function(env.unwrapped, observation) -> action (default: the shipped one for the env)")
+    parser.add_argument("--success-return", type=float, metavar="R",
+                        help="a Gymnasium episode succeeds at this return (default: the env spec's reward_threshold)")
+
+
+def check_robot_arguments(args: argparse.Namespace, command: str) -> str | None:
+    """Why ``--expert``/``--success-return`` do not go with ``--robot`` (they are a Gymnasium robot's), or None."""
+    if args.robot.startswith("gym:"):
+        return None
+    given = [name for name, value in (("--expert", args.expert), ("--success-return", args.success_return))
+             if value is not None]
+    if not given:
+        return None
+    return f"mimic {command}: {' and '.join(given)} {'is' if len(given) == 1 else 'are'} for a gym:<env id> robot, not {args.robot}"
+
+
 def positive(text: str) -> int:
     value = int(text)
     if value < 1:
@@ -103,16 +138,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--demos", type=positive, default=10, help="expert demonstrations (default: %(default)s)")
     parser.add_argument("--data", type=Path, default=Path(os.environ.get("MIMIC_DATA_DIR", "data")),
                         help="demonstrations and models (default: %(default)s)")
-    parser.add_argument("--robot", choices=("hexapod", "pipe"), default="hexapod",
-                        help="the robot the plants simulate: the hexapod (§5) on --course, or the pipe robot (§4) on "
-                        "its one course, the demonstrator's rule as the expert (default: %(default)s)")
+    add_robot_arguments(parser)
     parser.add_argument("--training", type=training_request, default={}, metavar="JSON",
                         help="training request fields besides the demonstrations, e.g. '{\"preset\": \"paper\"}' or "
                         "'{\"bandwidth\": [0.03, 0.03, 0.08]}' (default: none, the trainer's default preset)")
 
 
 def format_table(result: dict) -> str:
-    """Table 1 as text."""
+    """Table 1 as text (a Gymnasium robot's with its outcomes and returns)."""
+    if result.get("robot_spec", "").startswith("gym:"):
+        return format_gym_table(result)
     header = f"{'policy':<8} {'success':>7} {'collision':>9} {'help':>5} {'timeout':>7}  {'dist. success':>13}  {'dist. failure':>13}"
     lines = [f"Table 1 on {result['course']!r}: model {result['model_id']} ({len(result['model_demos'])} demonstrations)",
              header, "-" * len(header)]
@@ -121,6 +156,19 @@ def format_table(result: dict) -> str:
         lines.append(f"{kind:<8} {row['success']:>7} {row['collision']:>9} {row['help']:>5} {row['timeout']:>7}  "
                      f"{dist[0]:>13}  {dist[1]:>13}")
     lines.append(f"figures: {', '.join(result['figures']) or 'none'}  ({result['seconds']:.0f} s)")
+    return "\n".join(lines)
+
+
+def format_gym_table(result: dict) -> str:
+    """Table 1 of a Gymnasium robot as text: success / failure (by acting) / help / timeout and the mean returns."""
+    header = f"{'policy':<8} {'success':>7} {'failure':>7} {'help':>5} {'timeout':>7}  {'return success':>14}  {'return other':>12}"
+    lines = [f"Table 1 on {result['robot_spec']}: model {result['model_id']} ({len(result['model_demos'])} demonstrations)",
+             header, "-" * len(header)]
+    for kind, row in result["table"].items():
+        returns = [f"{row[k]:.1f}" if row[k] is not None else "-" for k in ("return_success", "return_other")]
+        lines.append(f"{kind:<8} {row['success']:>7} {row['failure']:>7} {row['help']:>5} {row['timeout']:>7}  "
+                     f"{returns[0]:>14}  {returns[1]:>12}")
+    lines.append(f"({result['seconds']:.0f} s)")
     return "\n".join(lines)
 
 
@@ -142,9 +190,14 @@ def run(args: argparse.Namespace) -> int:
 
     from services.experiment.runner import ExperimentOptions, run_experiment
 
+    mismatch = check_robot_arguments(args, "experiment")
+    if mismatch:
+        print(mismatch, file=sys.stderr)
+        return 2
     options = ExperimentOptions(course=args.course, runs=args.runs, demos=args.demos, policies=args.policies,
                                 seed=args.seed, out=args.out, data=args.data, verbose=args.verbose,
-                                bayes_config=args.bayes_config, training=args.training, robot_spec=args.robot)
+                                bayes_config=args.bayes_config, training=args.training, robot_spec=args.robot,
+                                expert=args.expert, success_return=args.success_return)
     try:
         result = run_experiment(options)
     except (RuntimeError, ValueError) as error:

@@ -1,4 +1,4 @@
-"""``mimic improve [--course C] [--demos 1] [--rounds 3] [--runs 10] [--seed S] [--compare] [--json] [--out DIR]``:
+"""``mimic improve [--robot hexapod|gym:<env id>] [--expert module:function] [--course C] [--demos 1] [--rounds 3] [--runs 10] [--seed S] [--compare] [--json] [--out DIR]``:
 learning from help calls (services/experiment/improve.py).
 
 Round 0 trains on ``--demos`` expert demonstrations and runs ``--runs`` supervised trials, in which the operator
@@ -8,6 +8,10 @@ retrains on everything recorded so far, the policy swaps to the new model betwee
 ``--json`` prints one object as the last line: ``{"course", "rounds": [{"round", "model_id",
 "autonomous_success", "help", "collision", "operator_steps", "trials", ...}], "fresh_demonstrations", ...}``.
 ``--out`` (default ``out/improve``) gets ``learning_curve.png`` and ``result.json``.
+
+``--robot gym:<env id>`` runs the rounds on a Gymnasium task in-process (services/experiment/gym_offline.py
+``improve``: the same takeover at a call for help, by the env's expert; no ``--compare``), from 10
+demonstrations by default; its rows count ``failure`` (by acting) where the hexapod's count ``collision``.
 """
 
 from __future__ import annotations
@@ -15,13 +19,18 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from services.commands.experiment import course_argument, positive
+from services.commands.experiment import add_robot_arguments, check_robot_arguments, course_argument, positive
+
+#: initial demonstrations by default: the hexapod's one, a Gymnasium task's ten (issue #28's set-up)
+DEFAULT_DEMOS = {"hexapod": 1, "gym": 10}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--course", type=course_argument, default="default",
                         help="shipped course name or a course TOML file (default: %(default)s)")
-    parser.add_argument("--demos", type=positive, default=1, help="initial expert demonstrations")
+    add_robot_arguments(parser)
+    parser.add_argument("--demos", type=positive,
+                        help="initial expert demonstrations (default: 1 on the hexapod, 10 on a gym:<env id> robot)")
     parser.add_argument("--rounds", type=int, default=3, help="rounds after round 0 (default: %(default)s)")
     parser.add_argument("--runs", type=positive, default=10, help="supervised trials per round")
     parser.add_argument("--seed", type=int, default=0, help="master seed (default: %(default)s)")
@@ -41,13 +50,63 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def gym_table(rows: list[dict]) -> str:
+    lines = ["| round | demonstrations | autonomous success | help | failure | timeout | operator steps |",
+             "|---|---|---|---|---|---|---|"]
+    lines += [f"| {r['round']} | {r['demonstrations']} | {r['autonomous_success']}/{r['trials']} | {r['help']} | "
+              f"{r['failure']} | {r['timeout']} | {r['operator_steps']} |" for r in rows]
+    return "\n".join(lines)
+
+
+def run_gym(args: argparse.Namespace) -> dict:
+    """The rounds on a Gymnasium task in-process; the result, also in ``--out``."""
+    import json
+    import sys
+
+    from services.experiment import figures, gym_offline
+
+    if args.compare or args.course != "default":
+        raise ValueError("a gym:<env id> robot runs its env's one course, and has no --compare")
+    task = gym_offline.GymTask(args.robot[len("gym:"):], args.expert, args.success_return)
+    demos = args.demos or DEFAULT_DEMOS["gym"]
+    shown = gym_offline.demonstrations(task, demos, args.seed)
+    if not shown.pairs:
+        raise RuntimeError(f"no demonstration of {task.env_id} succeeded")
+    rows = gym_offline.improve(task, shown.pairs, rounds=args.rounds, runs=args.runs, seed=args.seed,
+                               progress=lambda line: print(f"mimic improve: {line}", file=sys.stderr, flush=True))
+    result = {"course": task.env_id, "robot_spec": args.robot, "demos": demos, "seed": args.seed, "rounds": rows,
+              "fresh_demonstrations": None}
+    args.out.mkdir(parents=True, exist_ok=True)
+    result["figures"] = [figures.learning_curve(task.env_id, rows, None, args.out / "learning_curve.png")]
+    (args.out / "result.json").write_text(json.dumps(result, indent=1))
+    return result
+
+
 def run(args: argparse.Namespace) -> int:
     import json
     import sys
 
+    mismatch = check_robot_arguments(args, "improve")
+    if mismatch:
+        print(mismatch, file=sys.stderr)
+        return 2
+    if args.robot.startswith("gym:"):
+        try:
+            result = run_gym(args)
+        except (RuntimeError, ValueError) as error:
+            print(f"mimic improve: {error}", file=sys.stderr)
+            return 1
+        print(gym_table(result["rounds"]))
+        if args.json:
+            print(json.dumps(result))
+        return 0
+    if args.robot != "hexapod":
+        print(f"mimic improve: the rounds run on the hexapod or a gym:<env id> robot, not {args.robot}", file=sys.stderr)
+        return 2
+
     from services.experiment.improve import ImproveOptions, run_improve
 
-    options = ImproveOptions(course=args.course, demos=args.demos, rounds=args.rounds, runs=args.runs,
+    options = ImproveOptions(course=args.course, demos=args.demos or DEFAULT_DEMOS["hexapod"], rounds=args.rounds, runs=args.runs,
                              seed=args.seed, compare=args.compare, data=args.data, out=args.out,
                              verbose=args.verbose)
     try:

@@ -82,6 +82,7 @@ HELP_RULES = {
     "majority": "too few particles agree on the next mode",
     "coverage": "out of the demonstrations (coverage)",
     "clearance": "the next step would come too close to an obstacle (guard)",
+    "duration": "longer than the longest demonstration (no map)",
     "classifier": "the baseline's own rule",
 }
 
@@ -153,7 +154,8 @@ STRESS_OUTCOMES = {OUTCOME_COLUMNS[outcome]: outcome for outcome in ("goal", "he
 
 
 def stress_outcomes(result: dict, path: str | Path) -> str:
-    """Stacked bars of success, call for help, collision and timeout per policy, one group per condition."""
+    """Stacked bars of success, call for help, collision (a Gymnasium robot's failure by acting) and timeout per
+    policy, one group per condition."""
     conditions = list(result["conditions"])
     kinds = list(result["conditions"][conditions[0]])
     width = 0.8 / len(kinds)
@@ -162,9 +164,10 @@ def stress_outcomes(result: dict, path: str | Path) -> str:
         x = np.arange(len(conditions)) + (j - (len(kinds) - 1) / 2) * width
         bottom = np.zeros(len(conditions))
         for outcome, drawn_as in STRESS_OUTCOMES.items():
-            counts = np.array([result["conditions"][c][kind][outcome] for c in conditions], dtype=float)
+            column = outcome if outcome in result["conditions"][conditions[0]][kind] else "failure"  # a Gymnasium row
+            counts = np.array([result["conditions"][c][kind][column] for c in conditions], dtype=float)
             ax.bar(x, counts, width * 0.92, bottom=bottom, color=plots.OUTCOME_COLOURS[drawn_as], edgecolor="white",
-                   linewidth=0.5, label=outcome if j == 0 else None)
+                   linewidth=0.5, label=column if j == 0 else None)
             bottom += counts
         for xi in x:
             ax.text(xi, -0.04 * result["runs"], kind, ha="center", va="top", fontsize=7, rotation=90)

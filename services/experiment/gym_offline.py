@@ -47,13 +47,41 @@ from services.plant.gym import GymOperator, GymPlant, expert_for
 from services.plant.sim import PlantConditions, rollout
 from shared import gait
 from shared.coverage import DemonstrationCoverage
-from shared.messages import GYM_OUTCOMES
 from shared.policy import POLICY_KINDS, BayesConfig, EpisodePolicy, TrainedPolicies
-from shared.robot import RobotSpec, gym_spec
+from shared.robot import GYM_PREFIX, RobotSpec, gym_spec
 from shared.training import demonstration_widths, measurement_std_of
 
 #: the seed streams of improve's rounds (each round's trials on their own, never the demonstrations')
 ROUND_STREAM = 1000
+#: the ``noisy`` stress condition's observation noise: this share of each dimension's demonstrated std
+NOISE_SHARE = 0.05
+#: the ``sloppy`` stress condition's operator: a random action at this share of its steps
+SLOPPY_ACTIONS = 0.2
+#: the row of the expert in a stress result, beside the policies' (as services/experiment/stress.py names it)
+EXPERT = "expert"
+
+
+@dataclass(frozen=True)
+class GymCondition:
+    """What one stress condition changes on a Gymnasium task (the hexapod's, services/experiment/stress.py, as
+    far as they apply: observation noise for mocap noise, lost observations for dropouts, an operator mixing in
+    random actions for a sloppy one; the hexapod's slip, start region and occlusion have no counterpart)."""
+
+    description: str
+    demos: int | None = None
+    noisy: bool = False
+    dropout: float = 0.0
+    random_actions: float = 0.0
+
+
+GYM_CONDITIONS: dict[str, GymCondition] = {
+    "nominal": GymCondition("nothing changed"),
+    "demos3": GymCondition("3 demonstrations", demos=3),
+    "noisy": GymCondition(f"observation noise, {NOISE_SHARE:.0%} of each dimension's demonstrated std", noisy=True),
+    "dropout20": GymCondition("20 % of observations lost", dropout=0.2),
+    "sloppy": GymCondition(f"the expert acts at random at {SLOPPY_ACTIONS:.0%} of its steps",
+                           random_actions=SLOPPY_ACTIONS),
+}
 
 
 @dataclass(frozen=True)
@@ -122,15 +150,6 @@ def train(task: GymTask, pairs: Sequence, seed: int = 0, demonstrations: int | N
     return TrainedPolicies(bundle, bayes_config(task, request["bandwidth"], **config_changes))
 
 
-def summarise(trials: Sequence[offline.Trial]) -> dict:
-    """One row of Table 1 on a Gymnasium task: runs per outcome and the mean return of successful and other runs."""
-    row: dict = {outcome: sum(t.outcome == outcome for t in trials) for outcome in GYM_OUTCOMES}
-    for name, chosen in (("return_success", [t for t in trials if t.outcome == "success"]),
-                         ("return_other", [t for t in trials if t.outcome != "success"])):
-        row[name] = round(float(np.mean([t.episode_return for t in chosen])), 2) if chosen else None
-    return row
-
-
 def table(task: GymTask, policies: TrainedPolicies, runs: int, seed: int,
           kinds: Sequence[str] = POLICY_KINDS, conditions: PlantConditions | None = None) -> tuple[dict, dict]:
     """Table 1: ``runs`` trials of each policy kind, trial i on the same env seed for every kind."""
@@ -140,8 +159,56 @@ def table(task: GymTask, policies: TrainedPolicies, runs: int, seed: int,
     for kind in kinds:
         found = offline.run_trials(lambda: policies.make(kind), None, [None] * runs, sim=plant, seeds=seeds,
                                    initial_mode=policies.initial_mode)
-        rows[kind], trials[kind] = summarise(found), found
+        rows[kind], trials[kind] = offline.summarise_gym_trials(found), found
     return rows, trials
+
+
+def parse_conditions(text: str) -> list[str]:
+    """``"nominal,noisy"`` -> ``["nominal", "noisy"]``; ValueError naming the conditions that apply."""
+    names = list(dict.fromkeys(part.strip() for part in text.split(",") if part.strip()))
+    if not names or any(name not in GYM_CONDITIONS for name in names):
+        raise ValueError(f"a Gymnasium robot's conditions are a comma-separated subset of {list(GYM_CONDITIONS)}, "
+                         f"got {text!r}")
+    return names
+
+
+def stress(task: GymTask, conditions: Sequence[str], runs: int = 10, demos: int = 10, seed: int = 0,
+           kinds: Sequence[str] = POLICY_KINDS, progress=lambda line: None) -> dict:
+    """Table 1 under each of ``conditions`` (``GYM_CONDITIONS``) and the expert's trials through the same faults
+    (``expert``, last; it acts on the last observation it had when one is lost), trial i of every row on the same
+    env seed; the JSON of ``mimic stress`` with the Gymnasium outcomes. The demonstrations are fault-free, as the
+    hexapod's are; the Bayesian policy's measurement model includes the condition's observation noise."""
+    nominal = demonstrations(task, demos, seed)
+    if not nominal.pairs:
+        raise RuntimeError(f"no demonstration of {task.env_id} succeeded")
+    spread = np.std(np.concatenate([states for states, _ in nominal.pairs]), axis=0)
+    fitted: dict = {}
+    table_rows, trials = {}, {}
+    for name in conditions:
+        condition = GYM_CONDITIONS[name]
+        key = (condition.demos or demos, condition.random_actions)
+        if key not in fitted:
+            shown = nominal if key == (demos, 0.0) else demonstrations(task, key[0], seed, condition.random_actions)
+            if not shown.pairs:
+                raise RuntimeError(f"no demonstration of {name!r} on {task.env_id} succeeded")
+            progress(f"{name}: fitting on {len(shown.pairs)} of {key[0]} demonstrations")
+            fitted[key] = train(task, shown.pairs, seed=seed)
+        faulty = dataclasses.replace(task, observation_noise=tuple(NOISE_SHARE * spread) if condition.noisy else 0.0,
+                                     conditions=PlantConditions(dropout=condition.dropout))
+        bundle = fitted[key].bundle
+        policies = TrainedPolicies(bundle, bayes_config(faulty, bundle.params["bandwidth"]))
+        rows, found = table(faulty, policies, runs, seed, kinds)
+        plant = faulty.plant()
+        found[EXPERT] = offline.expert_trials(None, [None] * runs, seeds=offline.trial_seeds(seed, runs), sim=plant,
+                                              expert=faulty.operator(plant, condition.random_actions))
+        rows[EXPERT] = offline.summarise_gym_trials(found[EXPERT])
+        for kind, row in rows.items():
+            progress(f"{name} {kind}: {row['success']}/{row['failure']}/{row['help']}/{row['timeout']} "
+                     "(success/failure/help/timeout)")
+        table_rows[name] = rows
+        trials[name] = {kind: [t.to_dict() for t in runs_of] for kind, runs_of in found.items()}
+    return {"course": task.env_id, "robot_spec": GYM_PREFIX + task.env_id, "runs": runs, "demos": demos, "seed": seed,
+            "conditions": table_rows, "trials": trials}
 
 
 def supervised_trial(plant: GymPlant, policies: TrainedPolicies, operator: GymOperator, seed: int) -> dict:

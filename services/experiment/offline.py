@@ -184,36 +184,37 @@ def run_trials(
             return decision.mode
 
         run = rollout(sim, act, seed=trial_seed, start=start, feedback="measured")
-        trials.append(Trial(
-            policy=getattr(policy, "kind", type(policy).__name__),
-            start=None if start is None else tuple(float(v) for v in start), outcome=run.outcome,
-            distance=None if run.distance is None else float(run.distance), steps=len(run.modes),
-            true_poses=run.true_poses, poses=run.measured_poses, heights=list(run.heights),
-            modes=[int(m) for m in run.modes], decisions=decisions, particles=particles,
-            episode_return=run.episode_return,
-        ))
+        trials.append(_trial_of(run, getattr(policy, "kind", type(policy).__name__), start, decisions, particles))
     return trials
 
 
-def expert_trials(course: Course | str, starts: Sequence[Sequence[float]], seed: int = 0,
+def _trial_of(run, policy: str, start, decisions: list | None = None, particles: list | None = None) -> Trial:
+    """The ``Trial`` of a rollout ``run`` of ``policy`` from ``start`` (None: the plant drew it)."""
+    return Trial(
+        policy=policy, start=None if start is None else tuple(float(v) for v in start), outcome=run.outcome,
+        distance=None if run.distance is None else float(run.distance), steps=len(run.modes),
+        true_poses=run.true_poses, poses=run.measured_poses, heights=list(run.heights),
+        modes=[int(m) for m in run.modes], decisions=decisions or [], particles=particles or [],
+        episode_return=run.episode_return,
+    )
+
+
+def expert_trials(course: Course | str | None, starts: Sequence[Sequence[float] | None], seed: int = 0,
                   sim: HexapodSim | None = None, personality: dict | None = None,
-                  seeds: Sequence[int] | None = None) -> list[Trial]:
+                  seeds: Sequence[int] | None = None, expert=None) -> list[Trial]:
     """The scripted expert driving trial i from ``starts[i]`` on trial i's seed (``seeds[i]``, default
     ``trial_seeds(seed, len(starts))`` as ``run_trials``), through the plant faults of ``sim``: it sees the
     delivered measurement as the teleop does, and without one the last pose it had. The policies' yardstick on the
-    same starts and faults (policy ``"expert"``)."""
+    same starts and faults (policy ``"expert"``). ``expert``: another operator, as ``expert_demonstrations``
+    takes one (a ``GymOperator`` on a ``GymPlant`` given as ``sim``, starts None)."""
     sim = sim or HexapodSim(course)
-    expert = ExpertOperator(sim.course, **(personality or {}))
+    expert = expert or ExpertOperator(sim.course, **(personality or {}))
     seeds = _seeds_of(starts, seed, seeds)
     trials = []
     for start, trial_seed in zip(starts, seeds):
         expert.reset(seed=trial_seed)
         run = rollout(sim, expert.act, seed=trial_seed, start=start, feedback="measured")
-        trials.append(Trial(
-            policy="expert", start=tuple(float(v) for v in start), outcome=run.outcome, distance=float(run.distance),
-            steps=len(run.modes), true_poses=run.true_poses, poses=run.measured_poses, heights=list(run.heights),
-            modes=[int(m) for m in run.modes],
-        ))
+        trials.append(_trial_of(run, "expert", start))
     return trials
 
 
@@ -233,4 +234,21 @@ def summarise(outcomes: Sequence[str], distances: Sequence[float]) -> dict:
 
 
 def summarise_trials(trials: Sequence[Trial]) -> dict:
+    """Table 1's row of ``trials``: the hexapod's and the pipe's (``summarise``), or a Gymnasium task's
+    (``summarise_gym_trials``) when they carry a return."""
+    if trials and all(t.episode_return is not None for t in trials):
+        return summarise_gym_trials(trials)
     return summarise([t.outcome for t in trials], [t.distance for t in trials])
+
+
+def summarise_gym_trials(trials: Sequence[Trial]) -> dict:
+    """One row of Table 1 on a Gymnasium task: runs per outcome (``GYM_OUTCOMES``) and the mean return of the
+    successful and of the other runs (None when there is no such run)."""
+    unknown = sorted({t.outcome for t in trials} - set(GYM_OUTCOMES))
+    if unknown:
+        raise ValueError(f"a Gymnasium trial's outcome is one of {GYM_OUTCOMES}, got {unknown}")
+    row: dict = {outcome: sum(t.outcome == outcome for t in trials) for outcome in GYM_OUTCOMES}
+    for name, chosen in (("return_success", [t for t in trials if t.outcome == "success"]),
+                         ("return_other", [t for t in trials if t.outcome != "success"])):
+        row[name] = round(float(np.mean([t.episode_return for t in chosen])), 2) if chosen else None
+    return row

@@ -51,7 +51,7 @@ from services.zenoh_util import client_config
 from shared import demos, keys
 from shared.bundle import ModelBundle
 from shared.course import Course
-from shared.robot import HEXAPOD, PIPE
+from shared.robot import HEXAPOD, PIPE, RobotSpec, gym_env_id
 
 
 @dataclass
@@ -97,8 +97,35 @@ class ExperimentOptions:
     #: what the training request sets besides the demonstrations (e.g. {"preset": "paper"}); {} = the trainer's
     #: default preset (shared/training.py)
     training: dict = field(default_factory=dict)
-    #: the robot the plants simulate: "hexapod" on ``course``, or "pipe" (paper §4) on its one course
+    #: the robot the plants simulate: "hexapod" on ``course``, "pipe" (paper §4) on its one course, or
+    #: "gym:<env id>", a Gymnasium env (its one course is the env id; ``mimic[gym]``)
     robot_spec: str = "hexapod"
+    #: a Gymnasium robot's expert, ``module:function`` or ``path/to/file.py:function`` (None: the shipped one)
+    expert: str | None = None
+    #: a Gymnasium episode succeeds at this return (None: the env spec's ``reward_threshold``)
+    success_return: float | None = None
+
+    def robot_env(self) -> dict[str, str]:
+        """The settings every plant and teleop of the stack takes for the robot (``MIMIC_<NAME>``): its plants
+        must name one description, and a Gymnasium env's default widths come from its expert's runs."""
+        env = {"MIMIC_ROBOT_SPEC": self.robot_spec}
+        if self.expert is not None:
+            env["MIMIC_EXPERT"] = self.expert
+        if self.success_return is not None:
+            env["MIMIC_SUCCESS_RETURN"] = repr(float(self.success_return))
+        return env
+
+
+def robot_course(robot_spec: str, course: str) -> str:
+    """The course the plants of ``robot_spec`` run: the hexapod's ``course`` (a bad one fails here), the pipe's
+    one course, a Gymnasium env's id; ValueError for another course named for a robot with only one."""
+    only = PIPE_COURSE if robot_spec == PIPE.name else gym_env_id(robot_spec)
+    if only is None:
+        load_course(course)
+        return course
+    if course not in ("default", only):
+        raise ValueError(f"the {robot_spec} robot runs course {only!r} only, not {course!r}")
+    return only
 
 
 def progress(text: str) -> None:
@@ -228,22 +255,26 @@ def _trial(log: bus.EpisodeLog, kind: str, start) -> offline.Trial:
         for b in sorted(log.beliefs, key=lambda b: b.pose_seq) if b.pose_seq in commands
     ]
     outcome = log.outcome
+    gym_outcome = outcome.detail.get("gym_outcome")  # a Gymnasium plant's: its outcome and return, no distance
     return offline.Trial(
-        policy=kind, start=tuple(float(v) for v in start), outcome=outcome.kind,
-        distance=float(outcome.detail.get("distance", 0.0)), steps=int(outcome.detail.get("steps", 0)),
-        true_poses=None, poses=np.array([(p.x, p.y, p.theta) for p in poses]),
+        policy=kind, start=None if start is None else tuple(float(v) for v in start),
+        outcome=outcome.kind if gym_outcome is None else gym_outcome,
+        distance=float(outcome.detail.get("distance", 0.0)) if gym_outcome is None else None,
+        steps=int(outcome.detail.get("steps", 0)), true_poses=None,
+        poses=np.array([p.state if p.state is not None else (p.x, p.y, p.theta) for p in poses]),
         heights=[p.height for p in poses], modes=[p.mode for p in poses[1:]], decisions=decisions,
+        episode_return=None if gym_outcome is None else float(outcome.detail["return"]),
     )
 
 
 def _start_evaluation(stack: contextlib.ExitStack, endpoint: str, robot: str, course: str,
                       policies: tuple[str, ...], model_id: str | None, bayes_config: dict, verbose: bool,
-                      data: Path, secrets: LocalSecrets | None, robot_spec: str = "hexapod") -> None:
+                      data: Path, secrets: LocalSecrets | None, robot_env: dict | None = None) -> None:
     """One plant and one logger per policy kind (robot ``<robot>-<kind>``: every trial is recorded in ``data``)
     and a policy process driving them; ``model_id`` pins the policy to that model (None: it follows the newest)."""
     policy_map = ",".join(f"{imitator(robot, kind)}={kind}" for kind in policies)
     env = {"MIMIC_COURSE": course, "MIMIC_POLICY": "off", "MIMIC_POLICY_MAP": policy_map,
-           "MIMIC_BAYES_CONFIG": json.dumps(bayes_config), "MIMIC_ROBOT_SPEC": robot_spec}
+           "MIMIC_BAYES_CONFIG": json.dumps(bayes_config), **(robot_env or {})}
     if model_id is not None:
         env["MIMIC_MODEL_ID"] = model_id
     groups = [stack.enter_context(Supervisor(endpoint, robot, data, extra_env=env, echo=verbose, restart=True,
@@ -262,16 +293,20 @@ def evaluate(session: zenoh.Session, trainer: TrainerClient, model_id: str, cour
              policies: tuple[str, ...], seed: int, robot: str, out: Path, config: BayesConfig,
              trial_timeout: float) -> dict:
     """Table 1 of ``model_id`` over the bus (the evaluation plants and policy already up); the JSON-ready result
-    with its trials and figures, also written to ``out/result.json``. On the pipe's course every trial starts at
-    the pipe's start (the plant seed differs) and there is no course to draw: no figures."""
-    pipe_robot = course_name == PIPE_COURSE
-    course = None if pipe_robot else load_course(course_name)
+    with its trials and figures, also written to ``out/result.json``. A robot without a map (the model's robot is
+    not the hexapod) has no course to draw: no figures; on the pipe's course every trial starts at the pipe's start,
+    a Gymnasium env draws its own from the plant seed (the seeds differ)."""
     bus.wait_for_policy_model(session, robot, model_id)
     progress(f"model {model_id} loaded by the policy")
     record = trainer.model(model_id)
+    mapless = RobotSpec.from_dict(record["robot_spec"]) != HEXAPOD
+    course = None if mapless else load_course(course_name)
     listed = {d["id"]: d for d in trainer.demos()}
     demo_starts = [tuple(listed[i]["start"]) for i in record["demos"] if listed.get(i, {}).get("start")]
-    starts = [(0.0, 0.0, 0.0)] * runs if pipe_robot else offline.trial_starts(course, runs, seed, avoid=demo_starts)
+    if not mapless:
+        starts = offline.trial_starts(course, runs, seed, avoid=demo_starts)
+    else:
+        starts = [(0.0, 0.0, 0.0) if course_name == PIPE_COURSE else None] * runs
     seeds = offline.trial_seeds(seed, runs)
     trials: dict[str, list[offline.Trial]] = {}
     recordings: dict[str, list[str | None]] = {}
@@ -282,18 +317,20 @@ def evaluate(session: zenoh.Session, trainer: TrainerClient, model_id: str, cour
                                                   trial_seed, trial_timeout)
             trials[kind].append(trial)
             recordings[kind].append(recording)
-            progress(f"{kind} trial {i + 1}/{runs}: {trial.outcome} after {trial.steps} steps, {trial.distance:.2f} m"
+            reached = f"{trial.distance:.2f} m" if trial.episode_return is None else f"return {trial.episode_return:.1f}"
+            progress(f"{kind} trial {i + 1}/{runs}: {trial.outcome} after {trial.steps} steps, {reached}"
                      + ("" if recording else "; NOT RECORDED"))
 
     out = Path(out)
-    figure_paths = [] if pipe_robot else [figures.trajectories(course, trials, out / "trajectories.png")]
+    figure_paths = [] if mapless else [figures.trajectories(course, trials, out / "trajectories.png")]
     replay_identical = None
-    if "bayes" in trials and not pipe_robot:
+    if "bayes" in trials and not mapless:
         path, replay_identical = _replay_figure(course, trainer.bundle(model_id), trials["bayes"][0], seeds[0], out,
                                                 config)
         figure_paths.append(path)
     result = {
         "course": course_name,
+        "robot_spec": record["robot_spec"]["name"],
         "table": {kind: offline.summarise_trials(runs) for kind, runs in trials.items()},
         "model_id": model_id,
         "model_demos": record["demos"],
@@ -301,7 +338,7 @@ def evaluate(session: zenoh.Session, trainer: TrainerClient, model_id: str, cour
         "figures": figure_paths,
         #: whether the in-process replay drawn in Fig. 8 took exactly the bus trial's commands
         "replay_identical": replay_identical,
-        "starts": [list(s) for s in starts],
+        "starts": [None if s is None else list(s) for s in starts],
         "trials": {kind: [t.to_dict() for t in runs] for kind, runs in trials.items()},
         #: each trial's recording in the data directory (None: the logger did not record it)
         "recordings": recordings,
@@ -379,18 +416,13 @@ def run_experiment(options: ExperimentOptions) -> dict:
     _check(options.policies, options.runs)
     if options.demos < 1:
         raise ValueError(f"--demos must be at least 1, got {options.demos}")
-    if options.robot_spec == PIPE.name:
-        if options.course not in ("default", PIPE_COURSE):
-            raise ValueError(f"the pipe robot runs course {PIPE_COURSE!r} only, not {options.course!r}")
-        options = dataclasses.replace(options, course=PIPE_COURSE)
-    else:
-        load_course(options.course)
+    options = dataclasses.replace(options, course=robot_course(options.robot_spec, options.course))
     config = BayesConfig.from_dict(options.bayes_config)
     clock = time.monotonic()
     endpoint, trainer_port = f"tcp/127.0.0.1:{free_port()}", free_port()
     with contextlib.ExitStack() as stack:
         progress(f"starting the services on {endpoint} (trainer on port {trainer_port})")
-        env = {"MIMIC_COURSE": options.course, "MIMIC_PORT": str(trainer_port), "MIMIC_ROBOT_SPEC": options.robot_spec}
+        env = {"MIMIC_COURSE": options.course, "MIMIC_PORT": str(trainer_port), **options.robot_env()}
         # `mimic view --data` can log in; the logins of every plant this stack runs
         secrets = LocalSecrets.load_or_create(options.data / SECRETS_SUBDIR, stack_robots(options.robot))
         main = stack.enter_context(Supervisor(endpoint, options.robot, options.data, extra_env=env,
@@ -413,7 +445,7 @@ def run_experiment(options: ExperimentOptions) -> dict:
         model_id = trainer.train(request, timeout=options.training_timeout, progress=progress)
         progress(f"model {model_id} trained ({time.monotonic() - clock:.0f} s)")
         _start_evaluation(stack, endpoint, options.robot, options.course, options.policies, model_id,
-                          options.bayes_config, options.verbose, options.data, secrets, options.robot_spec)
+                          options.bayes_config, options.verbose, options.data, secrets, options.robot_env())
         result = evaluate(session, trainer, model_id, options.course, options.runs, options.policies, options.seed,
                           options.robot, options.out, config, options.trial_timeout)
     result["demos"] = [{"id": d["id"], "steps": d["steps"], "start": d["start"], "seed": d["seed"]} for d in used]

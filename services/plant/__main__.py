@@ -18,7 +18,7 @@ from services.plant.service import main
 from services.plant.sim import MAX_STEPS, MOCAP_NOISE, PlantConditions
 from services.settings import ServiceSettings
 from services.zenoh_util import client_config, stop_on_signals
-from shared.robot import GYM_PREFIX, SHIPPED, RobotSpec, spec_named
+from shared.robot import GYM_PREFIX, SHIPPED, RobotSpec, check_robot_name, gym_env_id, spec_named
 
 
 #: a fault-free plant: the defaults of the five fault flags
@@ -54,9 +54,7 @@ class PlantSettings(ServiceSettings):
     @field_validator("robot_spec")
     @classmethod
     def _robot_spec(cls, value: str) -> str:
-        if value not in SHIPPED and not (value.startswith(GYM_PREFIX) and len(value) > len(GYM_PREFIX)):
-            raise ValueError(f"expected one of {sorted(SHIPPED)} or {GYM_PREFIX}<env id>, got {value!r}")
-        return value
+        return check_robot_name(value)
 
     def robot_description(self) -> RobotSpec:
         """The description of the robot to simulate (a Gymnasium env's learned from its expert's runs)."""
@@ -64,7 +62,7 @@ class PlantSettings(ServiceSettings):
             return spec_named(self.robot_spec)
         from services.plant.gym import robot_spec  # Gymnasium is an optional dependency (mimic[gym])
 
-        return robot_spec(self.robot_spec[len(GYM_PREFIX):], self.expert, self.success_return)
+        return robot_spec(gym_env_id(self.robot_spec), self.expert, self.success_return)
 
     @field_validator(*(field.name for field in fields(PlantConditions)))
     @classmethod

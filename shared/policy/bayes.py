@@ -1,5 +1,5 @@
 """The Bayesian policy: the particle filter with mode prediction over a fitted ``HybridModel`` (paper §3.3,
-Algorithm 1), and its three reasons to call for help.
+Algorithm 1), and its reasons to call for help.
 
     from shared.policy import BayesConfig, BayesPolicy
     policy = BayesPolicy(model, BayesConfig(), coverage)
@@ -10,7 +10,8 @@ The reasons: too few particles agree (the paper's majority rule, ``FilterConfig.
 left what the demonstrations cover (``coverage``, shared/coverage.py; ``BayesConfig.coverage_help``); the
 commanded step would come closer to an obstacle of the episode's course than ``GuardConfig.sigmas`` standard
 deviations of the step error measured so far (``clearance``, shared/guard.py; only when ``reset`` is given the
-course's map). Before the guard calls for help it tries the likeliest other mode that holds
+course's map). On a robot without a map (``reset`` given no course), a fourth: the episode has run as many steps
+as the longest demonstration without ending (``duration``, ``BayesConfig.duration_help``). Before the guard calls for help it tries the likeliest other mode that holds
 ``GuardConfig.fallback`` of the particles and whose step it passes, then (``GuardConfig.unheld``) the nearest mode
 whose step it passes; with ``GuardConfig.lookahead`` it prefers, among those, a step that leaves a step open after
 it. With the guard on, the coverage rule applies ``coverage_scale_guarded`` times beyond its threshold.
@@ -72,6 +73,10 @@ class BayesPolicy:
         self.reckoned_, self.unmeasured_ = pose, 0
         self.executed_: deque[int] = deque(maxlen=max(config.filter.max_measurement_lag, 1))
         self.helped_: PolicyDecision | None = None
+        #: the commands given this episode, and the duration rule's limit (None: off)
+        self.commands_ = 0
+        longest = getattr(self.coverage, "longest_", None)
+        self.duration_limit_ = longest if course is None and config.duration_help else None
 
     def act(self, pose, lag: int = 0) -> PolicyDecision:
         """The decision at this step: ``pose`` is its measurement, None when it has none, and ``lag`` says how
@@ -94,6 +99,9 @@ class BayesPolicy:
             if self.coverage.uncovered(distance, self.distance_, scale):
                 mode, reason = HELP, "coverage"
             self.distance_ = distance
+        if mode != HELP and self.duration_limit_ is not None and self.commands_ >= self.duration_limit_:
+            mode, reason = HELP, "duration"
+        self.commands_ += 1
         if mode != HELP and self.guard_ is not None:
             if now is not None and self.unmeasured_ == 0 and self.executed_:  # a measured step, start to end
                 self.guard_.observe(self.reckoned_, self.executed_[-1], now)

@@ -24,6 +24,8 @@ class BayesConfig:
     coverage_scale_guarded -- with the step guard on, the coverage rule calls for help only this many times
                               beyond its threshold (the guard sees the collisions; coverage is left for what only
                               it sees, a robot far out of the demonstrations)
+    duration_help          -- on a robot without a map (no course given to ``reset``), call for help when the episode
+                              has run as many steps as the longest demonstration and not ended (shared/coverage.py)
     guard                  -- ``GuardConfig`` of the step guard (shared/guard.py), used on a course with a map;
                               None: no step guard
     seed                   -- the filter's random stream (an episode's seed overrides it)
@@ -34,6 +36,7 @@ class BayesConfig:
     outlier_weight: float = 0.0
     coverage_help: bool = True
     coverage_scale_guarded: float = 1.5
+    duration_help: bool = True
     guard: GuardConfig | None = field(default_factory=GuardConfig)
     seed: int | None = 0
 
@@ -54,6 +57,8 @@ class BayesConfig:
             raise ValueError(f"outlier_weight must lie in [0, 1), got {self.outlier_weight!r}")
         if not isinstance(self.coverage_help, bool):
             raise ValueError(f"coverage_help must be a bool, got {self.coverage_help!r}")
+        if not isinstance(self.duration_help, bool):
+            raise ValueError(f"duration_help must be a bool, got {self.duration_help!r}")
         scale = self.coverage_scale_guarded
         if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 1.0 <= scale <= 10.0:
             raise ValueError(f"coverage_scale_guarded must be a number in [1, 10], got {scale!r}")

@@ -22,7 +22,8 @@ class PolicyDecision:
     mean, spread  -- the state estimate and its spread (baselines: the last measured state, zero spread)
     help_reason   -- why it calls for help: "majority" (too few particles agree), "coverage" (out of the
                      demonstrations, shared/coverage.py), "clearance" (the step would come too close to an
-                     obstacle, shared/guard.py), the baselines' own rule ("classifier"); "" otherwise
+                     obstacle, shared/guard.py), "duration" (longer than the longest demonstration, on a robot
+                     without a map), the baselines' own rule ("classifier"); "" otherwise
     """
 
     mode: int

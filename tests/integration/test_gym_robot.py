@@ -72,3 +72,51 @@ def test_a_gymnasium_env_records_trains_and_imitates_over_the_bus(stack, bus, tm
     assert policy["counters"]["decisions"] >= 1 and "models_unfit" not in policy["counters"]
     assert {pose.source for pose in trial.poses if pose.seq > 0} <= {"policy"}
     assert all(len(pose.state) == 4 for pose in trial.poses if pose.measured)
+
+
+def test_mimic_experiment_runs_a_gymnasium_env_over_the_services(tmp_path):
+    """``mimic experiment --robot gym:CartPole-v1``: the teleop records with the shipped expert, the trainer fits the
+    env's description, every policy drives its own plant over the bus; the table counts Gymnasium outcomes."""
+    import json
+    import subprocess
+    import sys
+
+    data, out = tmp_path / "data", tmp_path / "out"
+    command = [sys.executable, "-m", "services.cli", "experiment", "--robot", f"gym:{ENV}", "--demos", "2",
+               "--runs", "2", "--policies", "bayes,knn", "--data", str(data), "--out", str(out), "--json"]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=400)
+    assert done.returncode == 0, done.stderr[-3000:]
+    result = json.loads(done.stdout)
+    assert result["robot_spec"] == f"gym:{ENV}" and result["course"] == ENV and result["figures"] == []
+    assert result["training"]["robot_spec"] == f"gym:{ENV}" and len(result["demos"]) == 2
+    for kind, row in result["table"].items():
+        assert row["success"] + row["failure"] + row["help"] + row["timeout"] == 2 and "collision" not in row
+        returns = [t["return"] for t in result["trials"][kind]]
+        assert [t["start"] for t in result["trials"][kind]] == [None, None] and all(r >= 0 for r in returns)
+    assert {r.kind for r in list_recordings(data, "hex1-bayes")} == {"trial"}
+    table = subprocess.run([*command[:-1]], capture_output=True, text=True, timeout=400)  # reuses the demonstrations
+    assert table.returncode == 0 and f"Table 1 on gym:{ENV}" in table.stdout and "recording" not in table.stderr
+
+
+@pytest.mark.parametrize("command", [["stress", "--conditions", "nominal,dropout20,sloppy"],
+                                     ["improve", "--rounds", "1"]], ids=lambda c: c[0])
+def test_mimic_stress_and_improve_run_a_gymnasium_env(command, tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "services.cli", *command, "--robot", f"gym:{ENV}", "--demos", "2",
+                           "--runs", "2", "--out", str(tmp_path), "--json"], capture_output=True, text=True,
+                          timeout=400)
+    assert done.returncode == 0, done.stderr[-3000:]
+    result = json.loads(done.stdout.splitlines()[-1])
+    assert result["robot_spec"] == f"gym:{ENV}" and (tmp_path / "result.json").exists()
+    if command[0] == "stress":
+        assert list(result["conditions"]) == ["nominal", "dropout20", "sloppy"]
+        for row in result["conditions"].values():
+            assert set(row) == {"bayes", "knn", "gmm", "bc", "expert"}
+            assert all(r["success"] + r["failure"] + r["help"] + r["timeout"] == 2 for r in row.values())
+        assert result["conditions"]["nominal"]["expert"]["success"] == 2
+    else:
+        assert [r["round"] for r in result["rounds"]] == [0, 1]
+        assert all(r["autonomous_success"] + r["help"] + r["failure"] + r["timeout"] == 2 for r in result["rounds"])

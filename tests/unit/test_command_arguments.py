@@ -60,3 +60,19 @@ def test_the_view_draws_the_course_file_it_was_given_and_opens_no_path_from_the_
     assert course_named(west, west) is not None  # its own --course, a file
     assert course_named(west, "mirrored") is not None  # a shipped course named by a reset
     assert course_named("default", west) is None  # a file named by a reset, not its own setting
+
+
+@pytest.mark.parametrize("command", [["experiment"], ["stress"], ["improve"]], ids=lambda c: c[0])
+def test_the_robot_is_a_shipped_one_or_a_gymnasium_env(command, capsys):
+    assert parse([*command, "--robot", "gym:CartPole-v1", "--expert", "my.py:f"]).robot == "gym:CartPole-v1"
+    assert parse([*command]).robot == "hexapod"
+    with pytest.raises(SystemExit) as refused:
+        parse([*command, "--robot", "gym:"])
+    assert refused.value.code == 2 and "or gym:<env id>, got 'gym:'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", [["experiment"], ["stress"], ["improve"]], ids=lambda c: c[0])
+def test_a_gymnasium_robots_options_are_refused_for_another_robot(command, capsys):
+    args = parse([*command, "--expert", "my.py:f", "--success-return", "10"])
+    assert args._run(args) == 2
+    assert "--expert and --success-return are for a gym:<env id> robot, not hexapod" in capsys.readouterr().err

@@ -107,3 +107,18 @@ def test_only_the_held_out_demonstrations_set_the_threshold():
     for bad in (0, 5, True, 1.5):
         with pytest.raises(ValueError, match="held_out"):
             DemonstrationCoverage((0.1, 0.1, 0.1)).fit(demos(0.0, 0.1, 0.2) + [segment], held_out=bad)
+
+
+def test_the_longest_held_out_demonstration_is_the_duration_limit():
+    short, long = (line(0.0, n=20), np.ones(20, int)), (line(0.1, n=35), np.ones(35, int))
+    segment = (line(0.6, n=50), np.ones(50, int))  # a takeover segment: covered, never a duration
+    coverage = DemonstrationCoverage((0.1, 0.1, 0.1), start_steps=0).fit([short, long, segment], held_out=2)
+    assert coverage.longest_ == 35
+    assert DemonstrationCoverage((0.1, 0.1, 0.1)).fit([short]).longest_ == 20
+    again = DemonstrationCoverage.from_dict(coverage.to_dict())
+    assert again.longest_ == 35
+    before = {k: v for k, v in coverage.to_dict().items() if k != "longest"}  # a bundle of before #28
+    assert DemonstrationCoverage.from_dict(before).longest_ is None
+    for bad in (0, True, 2.5, "35"):
+        with pytest.raises(ValueError, match="longest"):
+            DemonstrationCoverage.from_dict({**coverage.to_dict(), "longest": bad})

@@ -187,3 +187,28 @@ def test_the_trial_runner_and_the_demonstrations_drive_a_gym_plant():
     trials = offline.run_trials(Replay, None, [None, None], seed=0, sim=plant)
     assert [t.outcome for t in trials] == ["success", "success"]
     assert trials[0].to_dict()["return"] == -trials[0].steps and trials[0].to_dict()["start"] is None
+
+
+def test_the_expert_acts_on_the_last_observation_when_one_is_lost():
+    plant = GymPlant("MountainCar-v0", success_return=-200.0)
+    seen = []
+    operator = GymOperator(plant, lambda env, observation: seen.append(observation.copy()) or 2)
+    operator.reset(seed=0)
+    with pytest.raises(ValueError, match="had none"):
+        operator.act(None)
+    operator.act(np.array([-0.5, 0.01]))
+    operator.act(None)
+    assert np.array_equal(seen[1], [-0.5, 0.01])
+    operator.reset(seed=0)
+    with pytest.raises(ValueError, match="had none"):  # a new run starts with no observation
+        operator.act(None)
+
+
+def test_the_experts_trials_run_a_gym_plant_through_its_dropouts():
+    plant = GymPlant("MountainCar-v0", success_return=-200.0, conditions=PlantConditions(dropout=0.3))
+    trials = offline.expert_trials(None, [None, None], seeds=[3, 4], sim=plant, expert=GymOperator(plant, pump))
+    assert [t.policy for t in trials] == ["expert", "expert"] and all(t.start is None for t in trials)
+    assert np.isnan(trials[0].poses).any()  # lost readings, and the expert drove on
+    row = offline.summarise_trials(trials)
+    assert row["success"] + row["failure"] + row["timeout"] == 2 and row["help"] == 0
+    assert set(row) == {"success", "failure", "help", "timeout", "return_success", "return_other"}

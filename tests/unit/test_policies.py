@@ -653,3 +653,26 @@ def test_noisy_readings_widen_the_filters_measurement_model_not_the_guards_margi
         assert policy.guard_.noise_variance_[2] > 0.0
     else:
         assert np.array_equal(model_std, configured) and np.all(policy.guard_.noise_variance_ == 0.0)
+
+
+def test_without_a_map_the_bayesian_policy_calls_for_help_past_the_longest_demonstration(policies, demos):
+    """The duration rule (shared/coverage.py): on a robot without a map an episode that has run as long as the
+    longest demonstration and not ended calls for help; with a map (the hexapod's course) the rule is off."""
+    Z, _ = demos.pairs[0]
+    coverage = policies.bundle.coverage
+    limit = coverage.longest_
+    assert limit == max(len(Zi) for Zi, _ in demos.pairs)
+    path = [Z[min(t, len(Z) - 1)] for t in range(limit + 5)]
+    decided = {}
+    for name, course, config in [("mapless", None, BayesConfig(coverage_help=False, guard=None)),
+                                 ("off", None, BayesConfig(coverage_help=False, guard=None, duration_help=False)),
+                                 ("mapped", load_course("default"), BayesConfig(coverage_help=False))]:
+        policy = BayesPolicy(policies.bundle.model, config, coverage)
+        policy.reset(path[0], gait.HS, seed=1, course=course)
+        decided[name] = [policy.act(pose) for pose in path]
+    reasons = [d.help_reason for d in decided["mapless"]]
+    assert reasons.index("duration") == limit and not any(d.help for d in decided["mapless"][:limit])
+    assert "duration" not in [d.help_reason for d in decided["off"] + decided["mapped"]]
+    assert [d.mode for d in decided["off"][:limit]] == [d.mode for d in decided["mapless"][:limit]]
+    with pytest.raises(ValueError, match="duration_help"):
+        BayesConfig(duration_help=1)
