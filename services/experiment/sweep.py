@@ -219,19 +219,15 @@ def run_trial(spec: TrialSpec, fit: dict) -> dict:
     policies = _decoded(fit["digest"], fit["bundle"])
     start = tuple(fit["starts"][spec.condition][spec.trial])
     trial_seed = offline.trial_seeds(spec.seed, spec.trial + 1)[spec.trial]
-    timed: list[_TimedPolicy] = []
-
-    def make() -> _TimedPolicy:
-        timed.append(_TimedPolicy(policies.make(spec.policy)))
-        return timed[-1]
-
     condition = stress.CONDITIONS[spec.condition]
     sim = HexapodSim(course, conditions=condition.plant)
     if spec.policy == stress.EXPERT:
         [trial] = offline.expert_trials(course, [start], seeds=[trial_seed], sim=sim, personality=condition.expert)
+        seconds = np.array([])
     else:
-        [trial] = offline.run_trials(make, course, [start], seeds=[trial_seed], sim=sim)
-    seconds = np.asarray(timed[-1].seconds if timed else []) * 1e3
+        timed = _TimedPolicy(policies.make(spec.policy))
+        [trial] = offline.run_trials(lambda: timed, course, [start], seeds=[trial_seed], sim=sim)
+        seconds = np.asarray(timed.seconds) * 1e3
     reason = trial.decisions[-1].help_reason if trial.outcome == "help" and trial.decisions else ""
     return {
         "key": spec.key, **{name: getattr(spec, name) for name in ("robot", "course", "condition", "policy", "demos",

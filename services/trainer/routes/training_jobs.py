@@ -33,14 +33,38 @@ class Selection:
     dropped: dict[str, str]
 
 
-def _courses(infos) -> str:
-    counts = Counter(info.course for info in infos)
-    return ", ".join(f"{course!r} ({n})" for course, n in sorted(counts.items()))
+#: what a model learns one of: the demonstrations' field, its name in a message, the request's field
+_ONE_OF = {"course": ("course", "courses", "course"), "robot_spec": ("robot", "robots", "robot_spec")}
 
 
-def _robot_specs(infos) -> str:
-    counts = Counter(info.robot_spec for info in infos)
-    return ", ".join(f"{name!r} ({n})" for name, n in sorted(counts.items()))
+def _counted(chosen, field: str) -> str:
+    counts = Counter(getattr(info, field) for _, info in chosen)
+    return ", ".join(f"{value!r} ({n})" for value, n in sorted(counts.items()))
+
+
+def _narrowed(chosen: list, field: str, wanted: str | None, where: str = "") -> tuple[str, list]:
+    """The ``field`` value the job learns (``wanted``, else the newest demonstration's) and the demonstrations of
+    it; 409 naming the values there are when none is of it."""
+    value = wanted if wanted is not None else getattr(chosen[-1][1], field)
+    kept = [(demo_id, info) for demo_id, info in chosen if getattr(info, field) == value]
+    if not kept:
+        what = _ONE_OF[field][0]
+        raise HTTPException(status.HTTP_409_CONFLICT,
+                            detail=f"no usable demonstration of {what} {value!r}{where}; the usable ones"
+                            f"{' there' if where else ''} are of {_counted(chosen, field)}")
+    return value, kept
+
+
+def _the_one(chosen: list, field: str, wanted: str | None) -> str:
+    """The one ``field`` value of the named demonstrations (and the request's ``wanted``); 409 when they mix."""
+    values = {getattr(info, field) for _, info in chosen} | ({wanted} if wanted is not None else set())
+    if len(values) > 1:
+        what, plural, key = _ONE_OF[field]
+        named = f"; the request names {what} {wanted!r}" if wanted is not None else ""
+        raise HTTPException(status.HTTP_409_CONFLICT,
+                            detail=f"the demonstrations are of several {plural}: {_counted(chosen, field)}{named}; "
+                            f"a model learns one {what} (name its demonstrations, or \"{key}\")")
+    return values.pop()
 
 
 def _select_demos(request: TrainingJobCreate, resources: Resources) -> Selection:
@@ -57,19 +81,8 @@ def _select_demos(request: TrainingJobCreate, resources: Resources) -> Selection
                 detail=f"no usable demonstrations: {len(found)} recorded, none complete with outcome "
                 f"{SUCCESS_OUTCOME!r} and at least {MIN_STEPS} steps (GET /v1/demos lists them and why)",
             )
-        course = request.course if request.course is not None else usable[-1][1].course
-        chosen = [(demo_id, info) for demo_id, info in usable if info.course == course]
-        if not chosen:
-            raise HTTPException(status.HTTP_409_CONFLICT,
-                                detail=f"no usable demonstration of course {course!r}; the usable ones are of "
-                                f"{_courses(info for _, info in usable)}")
-        robot_spec = request.robot_spec if request.robot_spec is not None else chosen[-1][1].robot_spec
-        of_robot = [(demo_id, info) for demo_id, info in chosen if info.robot_spec == robot_spec]
-        if not of_robot:
-            raise HTTPException(status.HTTP_409_CONFLICT,
-                                detail=f"no usable demonstration of robot {robot_spec!r} on course {course!r}; the "
-                                f"usable ones there are of {_robot_specs(info for _, info in chosen)}")
-        chosen = of_robot
+        course, chosen = _narrowed(usable, "course", request.course)
+        robot_spec, chosen = _narrowed(chosen, "robot_spec", request.robot_spec, where=f" on course {course!r}")
     else:
         unknown = [demo_id for demo_id in request.demos if demo_id not in found]
         if unknown:
@@ -81,21 +94,8 @@ def _select_demos(request: TrainingJobCreate, resources: Resources) -> Selection
         unusable = {demo_id: info.unusable_reason for demo_id, info in chosen if not info.usable}
         if unusable:
             raise HTTPException(status.HTTP_409_CONFLICT, detail=f"demonstrations not usable for training: {unusable}")
-        courses = {info.course for _, info in chosen} | ({request.course} if request.course is not None else set())
-        if len(courses) > 1:
-            named = f"; the request names course {request.course!r}" if request.course is not None else ""
-            raise HTTPException(status.HTTP_409_CONFLICT,
-                                detail=f"the demonstrations are of several courses: {_courses(i for _, i in chosen)}"
-                                f"{named}; a model learns one course (name its demonstrations, or \"course\")")
-        course = courses.pop()
-        specs = {info.robot_spec for _, info in chosen} | ({request.robot_spec} if request.robot_spec else set())
-        if len(specs) > 1:
-            named = f"; the request names robot {request.robot_spec!r}" if request.robot_spec is not None else ""
-            raise HTTPException(status.HTTP_409_CONFLICT,
-                                detail=f"the demonstrations are of several robots: "
-                                f"{_robot_specs(i for _, i in chosen)}{named}; a model learns one robot (name its "
-                                "demonstrations, or \"robot_spec\")")
-        robot_spec = specs.pop()
+        course = _the_one(chosen, "course", request.course)
+        robot_spec = _the_one(chosen, "robot_spec", request.robot_spec)
     kept, dropped = demos.drop_duplicates(demos.Candidate(demo_id, info.course, info.seed, info.digest, info.kind)
                                           for demo_id, info in chosen)
     return Selection(demos=[(demo_id, found[demo_id][0]) for demo_id in kept], course=course, robot_spec=robot_spec,
