@@ -40,7 +40,10 @@ def test_the_refitted_model_is_the_recorded_one(reference, name):
     setting = next(s for s in reference["settings"] if s["name"] == name)
     got = record.fit(_pairs(reference)[:setting["demonstrations_used"]], setting["preset"], setting["overrides"])
     assert got["model"] == setting["model"]
-    assert got["coverage"] == setting["coverage"]
+    # the coverage also keeps, since #28, the longest demonstration's steps (the duration rule's limit, new data)
+    coverage = msgpack.unpackb(got["coverage"], raw=False)
+    assert coverage.pop("longest") == max(len(Z) for Z, _ in _pairs(reference)[:setting["demonstrations_used"]])
+    assert msgpack.packb(coverage, use_bin_type=True) == setting["coverage"]
 
 
 def test_a_changed_fit_is_noticed(reference):
