@@ -35,6 +35,7 @@ import dataclasses
 import json
 import sys
 import time
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -216,7 +217,7 @@ def supervised_trial(plant: GymPlant, policies: TrainedPolicies, operator: GymOp
     operator drives on to the end. Its outcome, where the operator took over, and the operator's segment (the
     states it saw and the modes it commanded) as a demonstration pair."""
     episode = EpisodePolicy(policies.make("bayes"), initial_mode=policies.initial_mode, seed=seed, course=None)
-    state = {"executed": policies.initial_mode, "seq": 0, "takeover": None}
+    state = {"executed": policies.initial_mode, "seq": 0, "takeover": None, "reason": None}
     latency = plant.conditions.latency_steps
 
     def act(measured, height) -> int:
@@ -229,7 +230,7 @@ def supervised_trial(plant: GymPlant, policies: TrainedPolicies, operator: GymOp
             if decision is not None and not decision.help:
                 state["executed"] = decision.mode
                 return decision.mode
-            state["takeover"] = seq
+            state["takeover"], state["reason"] = seq, None if decision is None else decision.help_reason
         state["executed"] = operator.act(plant.true_pose, height)  # the operator watches the robot
         return state["executed"]
 
@@ -237,7 +238,7 @@ def supervised_trial(plant: GymPlant, policies: TrainedPolicies, operator: GymOp
     run = rollout(plant, act, seed=seed, feedback="measured")
     k = state["takeover"]
     segment = None if k is None else (run.measured_poses[k:-1], run.modes[k:])
-    return {"outcome": run.outcome, "takeover_seq": k, "steps": len(run.modes),
+    return {"outcome": run.outcome, "takeover_seq": k, "help_reason": state["reason"], "steps": len(run.modes),
             "operator_steps": 0 if k is None else len(run.modes) - k, "return": run.episode_return,
             "segment": segment}
 
@@ -263,6 +264,7 @@ def improve(task: GymTask, pairs: Sequence, rounds: int = 3, runs: int = 10, see
             "timeout": sum(t["outcome"] == "timeout" and t["takeover_seq"] is None for t in trials),
             "operator_failure": sum(t["outcome"] != "success" and t["takeover_seq"] is not None for t in trials),
             "operator_steps": sum(t["operator_steps"] for t in trials), "trials": runs,
+            "help_reasons": dict(Counter(t["help_reason"] for t in trials if t["takeover_seq"] is not None)),
         })
         progress(f"round {number}: {json.dumps(rows[-1])}")
         learned += taught
