@@ -6,9 +6,14 @@ so and the view keeps trying. On the bus of ``mimic up`` both log in as the read
 secrets of ``--data`` (its data directory). A port something listens on already is refused before anything
 starts (exit 1, naming the process when it can).
 
+A robot without a map (the pipe robot, a Gymnasium env: its reset event's description has no step guard) is not
+drawn on a course: its panel plots each state dimension, the belief's mode probabilities and the commanded mode over
+the episode's steps, named as its description names them; the hexapod's course is drawn as before.
+
 ``mimic view --file X.mcap`` plays one recording instead, with no bus and no Foxglove server: the same drawing on a
-timeline (play, pause, scrub) with plots of the mode probabilities and of the commanded against the executed mode;
-a file that is not a readable recording is refused (exit 1, saying why)."""
+timeline (play, pause, scrub) with plots of the mode probabilities and of the commanded against the executed mode
+(a robot without a map: its panel, up to the frame shown); a file that is not a readable recording is refused (exit
+1, saying why)."""
 
 from __future__ import annotations
 

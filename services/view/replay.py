@@ -6,10 +6,12 @@ the commanded against the executed mode over time.
     replay = load_replay(path, course_of, default_course)    # ReplayError: a file that is not a readable recording
     replay = replay_of(stream, "x.mcap", course_of)          # the same of bytes (a file dropped on the page)
     replay["frames"][i]     # {"t", "robot", "pose", "belief", "command", "outcome", "trail", "marks", "outcomes"}
+                            # and, for a robot without a map, "series": {"states", "beliefs", "commands"}
     replay["final"]         # the state after the last message (trail, marks and outcomes in full)
 
 A frame holds the robot's latest pose, belief, command and outcome after its message, and how many of the final
-trail points, marks and outcomes existed then. A torn tail (a recording cut by a kill) replays up to the tear.
+trail points, marks and outcomes (and, for a robot without a map, of its per-step series) existed then. A torn
+tail (a recording cut by a kill) replays up to the tear.
 """
 
 from __future__ import annotations
@@ -88,9 +90,13 @@ def replay_of(stream: BinaryIO, name: str, course_of: Callable[[str], Course | N
         robot = state.robots.get(message.robot)
         if robot is None:
             continue
-        frames.append({"t": round(now[0], 6), "robot": robot.name, "pose": robot.pose, "belief": robot.belief,
-                       "command": robot.command, "outcome": robot.outcome, "trail": len(robot.trail),
-                       "marks": len(robot.marks), "outcomes": len(state.outcomes)})
+        frame = {"t": round(now[0], 6), "robot": robot.name, "pose": robot.pose, "belief": robot.belief,
+                 "command": robot.command, "outcome": robot.outcome, "trail": len(robot.trail),
+                 "marks": len(robot.marks), "outcomes": len(state.outcomes)}
+        if not robot.spec.step_guard:
+            frame["series"] = {"states": len(robot.states.points), "beliefs": len(robot.beliefs.points),
+                               "commands": len(robot.commands.points)}
+        frames.append(frame)
     if not frames:
         raise ReplayError(f"{name} holds no message of a robot to replay")
     _, final = state.changes_since(0)

@@ -14,6 +14,11 @@ Updates are coalesced per robot: a browser that asks ten times a second gets eac
 once, with only the trail points it has not seen, so eight robots at the plant's pose rate cost the page a few
 updates a second. Everything is bounded: ``max_robots`` robots, ``trail_limit`` points each, the last
 ``outcome_limit`` outcomes, the services alive per robot.
+
+A robot without a map (its reset names a description whose ``step_guard`` is False: the pipe robot, a Gymnasium
+env) has no place on a course, so the page plots its episode instead: each robot's ``series`` holds, per step, its
+state vector (``RobotSpec.state_of_pose``), the belief's mode probabilities and the commanded mode, ``trail_limit``
+steps of each, sent like the trail (only the points the page has not seen, everything again after ``restart``).
 """
 
 from __future__ import annotations
@@ -51,6 +56,37 @@ def course_geometry(course: Course) -> dict:
     }
 
 
+class _Series:
+    """One quantity over an episode's steps: ``(version, seq, value)`` in step order, the latest ``limit``. A new
+    value for the latest step replaces it (the page replaces its last point too; the same value again, as a
+    re-published pose brings, changes nothing); one for an earlier step the series lacks goes in its place and
+    restarts the series (the page gets it whole again)."""
+
+    def __init__(self, limit: int):
+        self.points: deque[tuple[int, int, object]] = deque(maxlen=limit)
+        #: the version at which the series last started again
+        self.started = 0
+
+    def put(self, version: int, seq: int, value) -> None:
+        if not self.points or seq > self.points[-1][1]:
+            self.points.append((version, seq, value))
+        elif seq == self.points[-1][1]:
+            if value != self.points[-1][2]:
+                self.points[-1] = (version, seq, value)
+        elif all(point[1] != seq for point in self.points):
+            limit = self.points.maxlen
+            self.points = deque(sorted([*self.points, (version, seq, value)], key=lambda p: p[1])[-limit:],
+                                maxlen=limit)
+            self.started = version
+
+    def clear(self, version: int) -> None:
+        self.points.clear()
+        self.started = version
+
+    def since(self, version: int, restarted: bool) -> list[list]:
+        return [[seq, value] for v, seq, value in self.points if restarted or v > version]
+
+
 class _Robot:
     def __init__(self, name: str, trail_limit: int):
         self.name = name
@@ -75,6 +111,12 @@ class _Robot:
         self.trail_started = 0
         #: the robot its plant runs (the latest reset event's description; none named: the hexapod)
         self.spec: RobotSpec = HEXAPOD
+        #: a robot without a map: its episode's state vectors, mode probabilities and commanded modes by step
+        self.states, self.beliefs, self.commands = (_Series(trail_limit) for _ in range(3))
+
+    @property
+    def series(self) -> tuple[_Series, _Series, _Series]:
+        return self.states, self.beliefs, self.commands
 
 
 class ViewState:
@@ -125,6 +167,8 @@ class ViewState:
         robot.trail.clear()
         robot.trail_started = self.version
         robot.marks, robot.marks_version = [], self.version
+        for series in robot.series:
+            series.clear(self.version)
 
     def _mark(self, robot: _Robot, event: messages.Event) -> None:
         """Mark ``event`` where the robot stood: at the pose it names, else at the robot's latest measured pose; once
@@ -164,6 +208,9 @@ class ViewState:
         if pose.episode != robot.episode:  # joined mid-episode, or its reset was missed
             self._start_episode(robot, pose.episode)
         robot.pose_at = self.clock()
+        state = self._state_of(robot, pose)
+        if state is not None:
+            robot.states.put(self.version, pose.seq, state)
         if pose.seq <= robot.seq:  # the plant re-publishes its latest pose, or its history sends an earlier one
             if pose.measured and pose.seq < robot.seq and all(point[4] != pose.seq for point in robot.trail):
                 self._insert_step(robot, pose)
@@ -171,8 +218,21 @@ class ViewState:
         robot.seq = pose.seq
         robot.pose = {"seq": pose.seq, "x": pose.x, "y": pose.y, "theta": pose.theta, "height": pose.height,
                       "mode": pose.mode, "source": pose.source, "measured": pose.measured}
+        if not robot.spec.step_guard:
+            robot.pose["state"] = state
         if pose.measured:
             robot.trail.append((self.version, pose.x, pose.y, pose.height, pose.seq))
+
+    @staticmethod
+    def _state_of(robot: _Robot, pose: messages.Pose) -> list[float] | None:
+        """A measured pose's state vector for a robot without a map (None for the hexapod, no measurement, or a
+        pose that does not carry the state its robot's description names)."""
+        if robot.spec.step_guard or not pose.measured:
+            return None
+        try:
+            return [round(v, 6) for v in robot.spec.state_of_pose(pose.measurement, pose.state)]
+        except ValueError:
+            return None
 
     def _insert_step(self, robot: _Robot, pose: messages.Pose) -> None:
         """Put an earlier step the trail lacks in its place (the plant's history, answered after live poses came);
@@ -186,6 +246,8 @@ class ViewState:
         robot = self._robot(command.robot)
         if robot is not None and command.episode == robot.episode:
             robot.command = command.mode
+            if not robot.spec.step_guard:
+                robot.commands.put(self.version, command.pose_seq, command.mode)
 
     def on_belief(self, belief: messages.Belief) -> None:
         robot = self._robot(belief.robot)
@@ -199,6 +261,8 @@ class ViewState:
             "mean": list(belief.mean), "spread": list(belief.spread), "model_id": belief.model_id,
             "particles": [[round(x, 4), round(y, 4)] for x, y, _ in belief.particles],
         }
+        if not robot.spec.step_guard:
+            robot.beliefs.put(self.version, belief.pose_seq, robot.belief["probabilities"])
 
     def on_alive(self, robot_name: str, service: str, alive: bool) -> None:
         robot = self._robot(robot_name)
@@ -219,13 +283,21 @@ class ViewState:
                 "belief": robot.belief, "outcome": robot.outcome, "services": sorted(robot.services),
                 "trail_restart": restarted,
                 "robot_spec": {"name": robot.spec.name, "dims": list(robot.spec.dim_names),
-                               "modes": {str(m.code): m.name for m in robot.spec.modes}},
+                               "units": [dim.unit for dim in robot.spec.dims],
+                               "modes": {str(m.code): m.name for m in robot.spec.modes},
+                               "map": robot.spec.step_guard},
                 "trail": [[x, y, height] for v, x, y, height, _ in robot.trail if restarted or v > version],
                 "pose_age": None if robot.pose_at is None else round(now - robot.pose_at, 3),
                 "belief_age": None if robot.belief_at is None else round(now - robot.belief_at, 3),
             }
             if restarted or robot.marks_version > version:
                 robots[robot.name]["marks"] = list(robot.marks)
+            if not robot.spec.step_guard:
+                restart = version == 0 or any(series.started > version for series in robot.series)
+                robots[robot.name]["series"] = {
+                    "restart": restart, "states": robot.states.since(version, restart),
+                    "beliefs": robot.beliefs.since(version, restart),
+                    "commands": robot.commands.since(version, restart)}
         update = {
             "robots": robots,
             "courses": {name: geometry for name, (v, geometry) in self.courses.items() if v >= version},

@@ -3,7 +3,9 @@ view, and headless Chromium driven over the DevTools protocol; the page itself m
 the course, the filter's particles, mode bars summing to one and the episode's outcome, and mark a killed policy
 within 2 s. A second test feeds the view's state in-process (no bus) to check, on screenshots and in the DOM, what
 the page says when things go wrong: a robot gone quiet, a policy gone, the bus gone, a stream that reconnects
-(each outcome still listed once), events marked on the trail, labels of robots side by side that do not overlap."""
+(each outcome still listed once), events marked on the trail, labels of robots side by side that do not overlap.
+A robot without a map (CartPole's description) fed the same way must get its panel of per-step plots, live and
+replayed."""
 
 from __future__ import annotations
 
@@ -491,3 +493,100 @@ def test_a_recording_dropped_on_the_live_page_replays_there_with_a_working_scrub
             detail={"course": "default"})))
         time.sleep(1.0)
         assert browser.evaluate(robots) == ["hex1"]
+
+
+def test_the_page_plots_a_robot_without_a_map_by_step_beside_the_hexapods_map(browser, tmp_path):
+    """A Gymnasium robot (CartPole's description, its poses carrying the whole observation) fed to the view: a panel
+    with one plot per observation entry, the belief's two mode probabilities and the commanded mode instead of the
+    course; a hexapod joining brings the course back, drawn as before, with the panel beside it."""
+    from shared.robot import gym_spec
+
+    spec = gym_spec("CartPole-v1", n_dims=4, n_actions=2, bandwidth=(0.1,) * 4, measurement_std=(0.01,) * 4)
+    view = LiveView("default", logging.getLogger("test.view"))
+    view.bus, view.bus_live = "live on tcp/127.0.0.1:7447", True
+    steps = 12
+    recorded, item_keys = [], {"Pose": keys.pose_key("cart1"), "Event": keys.events_key("cart1"),
+                               "Belief": keys.belief_key("cart1"), "ModeCommand": keys.cmd_key("cart1")}
+
+    def send(tag: str, message) -> None:
+        view.handle(tag, item_keys[type(message).__name__], messages.encode(message))
+        recorded.append(message)
+
+    send("event", messages.Event(robot="cart1", episode="cart1-e1", seq=0, stamp=0.0, kind="reset",
+                                 detail={"course": "CartPole-v1"}, robot_spec=spec.to_dict()))
+    for seq in range(steps):
+        observation = (0.01 * seq, 0.1 * np.sin(seq), 0.02 * seq, -0.1 * seq)
+        x, y, theta, state = spec.pose_fields(observation)
+        send("pose", messages.Pose(
+            robot="cart1", episode="cart1-e1", seq=seq, stamp=float(seq), x=x, y=y, theta=theta, measured_seq=seq,
+            height="high", mode=1 + seq % 2, source="" if seq == 0 else "policy", state=state))
+        p = 0.5 + 0.4 * np.sin(seq / 2)
+        send("belief", messages.Belief(
+            robot="cart1", episode="cart1-e1", pose_seq=seq, seq=seq, stamp=seq + 0.1,
+            mode_probabilities={1: float(1 - p), 2: float(p)}, likeliest_mode=1 if p < 0.5 else 2,
+            mean=(x, y, theta), spread=(0.01, 0.01, 0.01), model_id="m-1"))
+        send("cmd", messages.ModeCommand(
+            robot="cart1", episode="cart1-e1", pose_seq=seq, seq=seq, stamp=seq + 0.2, mode=1 if p < 0.5 else 2,
+            source="policy"))
+    recorded.append(messages.Event(robot="cart1", episode="cart1-e1", seq=1, stamp=steps + 0.5, kind="timeout",
+                                   detail={"pose_seq": steps - 1}))
+    port = free_port()
+    drawn = "JSON.stringify(window.mimicView.drawn)"
+    with serving(view, port):
+        browser.call("Page.enable")
+        browser.call("Page.navigate", url=f"http://127.0.0.1:{port}/")
+        panel = '#panels .panel[data-robot="cart1"]'
+        wait_for(lambda: browser.evaluate(f"document.querySelectorAll('{panel} canvas[data-plot=state]').length")
+                 == 4, 20, "cart1's panel")
+        wait_for(lambda: json.loads(browser.evaluate(drawn)).get("series", {}).get("cart1", {}).get("commands")
+                 == steps, 10, "cart1's steps plotted")
+        assert browser.evaluate("document.body.classList.contains('mapless')")  # no course to draw it on
+        plots = browser.evaluate(f"[...document.querySelectorAll('{panel} canvas')].map((c) => ({{...c.dataset}}))")
+        assert [(plot["plot"], plot.get("dim")) for plot in plots] == [
+            ("state", "o0"), ("state", "o1"), ("state", "o2"), ("state", "o3"), ("modes", None), ("commands", None)]
+        assert all(plot["points"] == str(steps) and plot["lines"] == "1" for plot in plots if plot["plot"] != "modes")
+        [modes] = [plot for plot in plots if plot["plot"] == "modes"]
+        assert modes["lines"] == "2" and modes["points"] == str(2 * steps)
+        series = json.loads(browser.evaluate(drawn))["series"]["cart1"]
+        assert series == {"dims": dict.fromkeys(["o0", "o1", "o2", "o3"], steps), "modes": {"a0": steps, "a1": steps},
+                          "commands": steps}
+        caption = f"document.querySelector('{panel} figure.wide figcaption').textContent"
+        assert browser.evaluate(caption) == "mode probabilitiesa0a1"  # the description's mode names in the legend
+        heading = browser.evaluate(f"document.querySelector('{panel} h3').textContent")
+        assert heading.startswith(f"cart1 · gym:CartPole-v1 · step {steps - 1} · cmd a")
+        item = browser.evaluate("document.querySelector('#robots li[data-robot=\"cart1\"]').textContent")
+        assert "state (0.11, " in item and "HS" not in item
+        box = element_box(browser, f"{panel} canvas[data-dim=o1]")
+        image = screenshot(browser)
+        assert share_of_colour(image, box, (0x4E, 0x8C, 0xFF), tolerance=60) > 0.005  # the line is drawn
+        image.save(tmp_path / "mapless.png")
+
+        # a hexapod on the default course joins: its map is drawn as before, the panel beside it
+        view.handle("event", keys.events_key("hex1"), messages.encode(messages.Event(
+            robot="hex1", episode="hex1-e1", seq=0, stamp=0.0, kind="reset", detail={"course": "default"})))
+        view.handle("pose", keys.pose_key("hex1"), messages.encode(messages.Pose(
+            robot="hex1", episode="hex1-e1", seq=0, stamp=0.0, x=0.6, y=0.6, theta=0.0, measured_seq=0,
+            height="high", mode=gait.HS, source="")))
+        wait_for(lambda: json.loads(browser.evaluate(drawn))["robots"] == 1, 10, "the hexapod on the map")
+        assert json.loads(browser.evaluate(drawn))["course"] == "default"
+        assert not browser.evaluate("document.body.classList.contains('mapless')")
+        assert browser.evaluate("document.body.classList.contains('with-panels')")
+        assert browser.evaluate("document.querySelectorAll('#panels .panel').length") == 1
+
+        # a recording of the same episode dropped on the page: the player shows the panel up to the frame it is at
+        from services.recordings import EpisodeWriter
+
+        writer = EpisodeWriter(tmp_path / "recording", "cart1", recorded[0])
+        for item in recorded:
+            stamp_ns = int(item.stamp * 1e9)
+            writer.add(item_keys[type(item).__name__], item, stamp_ns, stamp_ns)
+        recording = writer.finish(recorded[-1])
+        _drop(browser, recording.name, recording.read_bytes())
+        frames = wait_for(lambda: browser.evaluate("(window.mimicView.replay || {}).frames"), 20,
+                          "the dropped recording on the page")
+        plotted = "Number(document.querySelector('#panels canvas[data-dim=o0]').dataset.points)"
+        wait_for(lambda: browser.evaluate("document.body.classList.contains('mapless')"), 5, "the player's panel")
+        for index, expected in ((frames - 1, steps), (frames // 2, steps // 2)):
+            browser.evaluate(f"(() => {{ const s = document.getElementById('scrub'); s.value = {index};"
+                             " s.dispatchEvent(new Event('input')); })()")
+            wait_for(lambda: abs(browser.evaluate(plotted) - expected) <= 1, 5, f"the panel at frame {index}")

@@ -310,7 +310,116 @@ def test_each_robot_shows_the_dimensions_and_modes_its_reset_event_names():
                              robot_spec=PIPE.to_dict()))
     _, update = state.changes_since(0)
     assert update["robots"]["hex1"]["robot_spec"] == {
-        "name": "hexapod", "dims": ["x", "y", "theta"],
-        "modes": {str(code): gait.mode_name(code) for code in gait.WALK_MODES}}
-    assert update["robots"]["pipe1"]["robot_spec"] == {"name": "pipe", "dims": ["x"],
-                                                       "modes": {"1": "FAST", "2": "SLOW"}}
+        "name": "hexapod", "dims": ["x", "y", "theta"], "units": ["m", "m", "rad"],
+        "modes": {str(code): gait.mode_name(code) for code in gait.WALK_MODES}, "map": True}
+    assert update["robots"]["pipe1"]["robot_spec"] == {"name": "pipe", "dims": ["x"], "units": ["m"],
+                                                       "modes": {"1": "FAST", "2": "SLOW"}, "map": False}
+
+
+def gym_reset(robot, episode="g-1"):
+    from shared.robot import gym_spec
+
+    spec = gym_spec("CartPole-v1", n_dims=4, n_actions=2, bandwidth=(0.1,) * 4, measurement_std=(0.01,) * 4)
+    return spec, msg.Event(robot=robot, episode=episode, seq=0, stamp=0.0, kind="reset",
+                           detail={"course": "CartPole-v1"}, robot_spec=spec.to_dict())
+
+
+def gym_pose(robot, seq, state, episode="g-1", mode=1):
+    x, y, theta, whole = gym_reset(robot)[0].pose_fields(state)
+    return msg.Pose(robot=robot, episode=episode, seq=seq, stamp=float(seq), x=x, y=y, theta=theta, measured_seq=seq,
+                    height="high", mode=mode, source="" if seq == 0 else "policy", state=whole)
+
+
+def gym_belief(robot, seq, p_a1, episode="g-1"):
+    return msg.Belief(robot=robot, episode=episode, pose_seq=seq, seq=seq, stamp=float(seq) + 0.1,
+                      mode_probabilities={1: 1 - p_a1, 2: p_a1}, likeliest_mode=1 if p_a1 < 0.5 else 2,
+                      mean=(0.0, 0.0, 0.0), spread=(0.1, 0.1, 0.1), model_id="m-1")
+
+
+def test_a_robot_without_a_map_gets_its_state_dimensions_and_mode_probabilities_by_step():
+    state = ViewState(shipped_course, trail_limit=5)
+    state.on_event(reset("hex1"))
+    state.on_pose(pose("hex1", 0, 0.4))
+    spec, event = gym_reset("cart1")
+    state.on_event(event)
+    states = [(0.01 * seq, -0.02 * seq, 0.03, 0.1 * seq) for seq in range(4)]
+    for seq, observation in enumerate(states):
+        state.on_pose(gym_pose("cart1", seq, observation))
+        state.on_pose(gym_pose("cart1", seq, observation))  # re-published: no second point
+        state.on_belief(gym_belief("cart1", seq, 0.2 * seq))
+        state.on_command(msg.ModeCommand(robot="cart1", episode="g-1", pose_seq=seq, seq=seq, stamp=float(seq) + 0.2,
+                                         mode=2 if seq % 2 else 1, source="policy"))
+    version, update = state.changes_since(0)
+    assert "series" not in update["robots"]["hex1"] and "state" not in update["robots"]["hex1"]["pose"]
+    assert update["robots"]["hex1"]["robot_spec"]["map"] is True
+    cart = update["robots"]["cart1"]
+    assert cart["robot_spec"] == {"name": "gym:CartPole-v1", "dims": ["o0", "o1", "o2", "o3"], "units": [""] * 4,
+                                  "modes": {"1": "a0", "2": "a1"}, "map": False}
+    series = cart["series"]
+    assert series["restart"] and [seq for seq, _ in series["states"]] == [0, 1, 2, 3]
+    assert [value for _, value in series["states"]] == [pytest.approx(list(values)) for values in states]
+    assert cart["pose"]["state"] == pytest.approx(list(states[-1]))
+    assert [seq for seq, _ in series["beliefs"]] == [0, 1, 2, 3]
+    assert [p["2"] for _, p in series["beliefs"]] == pytest.approx([0.0, 0.2, 0.4, 0.6])
+    assert series["commands"] == [[0, 1], [1, 2], [2, 1], [3, 2]]
+
+    # later updates send only the new steps; an operator's command for the same step replaces the policy's
+    state.on_pose(gym_pose("cart1", 4, (0.5, 0.5, 0.5, 0.5)))
+    state.on_command(msg.ModeCommand(robot="cart1", episode="g-1", pose_seq=4, seq=4, stamp=4.2, mode=1,
+                                     source="policy"))
+    state.on_command(msg.ModeCommand(robot="cart1", episode="g-1", pose_seq=4, seq=0, stamp=4.3, mode=2,
+                                     source="operator"))
+    version, update = state.changes_since(version)
+    series = update["robots"]["cart1"]["series"]
+    assert not series["restart"] and series["states"] == [[4, [0.5, 0.5, 0.5, 0.5]]] and series["beliefs"] == []
+    assert series["commands"] == [[4, 2]]
+
+    # bounded as the trail is: the latest trail_limit steps
+    for seq in range(5, 12):
+        state.on_pose(gym_pose("cart1", seq, (0.0, 0.0, 0.0, float(seq))))
+    assert [seq for seq, _ in state.changes_since(0)[1]["robots"]["cart1"]["series"]["states"]] == list(range(7, 12))
+
+    # a step the series lacks (the plant's history after live poses) restarts it in order; a new episode clears it
+    state.on_pose(gym_pose("cart1", 6, (0.0, 0.0, 0.0, 6.0)))
+    version, update = state.changes_since(version)
+    assert update["robots"]["cart1"]["series"]["restart"]
+    state.on_event(gym_reset("cart1", episode="g-2")[1])
+    state.on_pose(gym_pose("cart1", 0, (1.0, 2.0, 3.0, 4.0), episode="g-2"))
+    series = state.changes_since(version)[1]["robots"]["cart1"]["series"]
+    assert series["restart"] and series["states"] == [[0, [1.0, 2.0, 3.0, 4.0]]] and series["commands"] == []
+
+
+def test_the_pipe_robots_state_is_its_x_and_a_pose_without_the_named_state_is_left_out():
+    state = ViewState(shipped_course)
+    state.on_event(msg.Event(robot="pipe1", episode="q-1", seq=0, stamp=0.0, kind="reset", detail={"course": "pipe"},
+                             robot_spec=PIPE.to_dict()))
+    state.on_pose(pose("pipe1", 0, 0.25, episode="q-1"))
+    state.on_pose(pose("pipe1", 1, 0.5, episode="q-1", measured=False))  # no measurement: no point
+    _, event = gym_reset("cart1")
+    state.on_event(event)
+    state.on_pose(pose("cart1", 0, 0.1, episode="g-1"))  # a gym robot's pose without its state
+    _, update = state.changes_since(0)
+    assert update["robots"]["pipe1"]["series"]["states"] == [[0, [0.25]]]
+    assert update["robots"]["cart1"]["series"]["states"] == [] and update["robots"]["cart1"]["pose"]["state"] is None
+
+
+def test_a_recording_of_a_robot_without_a_map_replays_its_series_step_by_step(tmp_path):
+    from services.recordings import EpisodeWriter
+    from services.view.replay import load_replay
+
+    spec, event = gym_reset("cart1")
+    items = [event]
+    for seq in range(4):
+        items += [gym_pose("cart1", seq, (0.1 * seq, 0.0, 0.0, 0.0)), gym_belief("cart1", seq, 0.25)]
+        items.append(msg.ModeCommand(robot="cart1", episode="g-1", pose_seq=seq, seq=seq, stamp=seq + 0.2, mode=2,
+                                     source="policy"))
+    items.append(msg.Event(robot="cart1", episode="g-1", seq=1, stamp=9.0, kind="goal", detail={"pose_seq": 3}))
+    topics = {"Pose": "mocap/pose", "ModeCommand": "cmd/mode", "Event": "events", "Belief": "policy/belief"}
+    writer = EpisodeWriter(tmp_path, "cart1", event)
+    for item in items:
+        writer.add(f"mimic/cart1/{topics[type(item).__name__]}", item, int(item.stamp * 1e9), int(item.stamp * 1e9))
+    replay = load_replay(writer.finish(items[-1]), shipped_course)
+    final = replay["final"]["robots"]["cart1"]["series"]
+    assert len(final["states"]) == len(final["beliefs"]) == len(final["commands"]) == 4
+    counts = [frame["series"]["states"] for frame in replay["frames"]]
+    assert counts == sorted(counts) and counts[0] == 0 and counts[-1] == 4
