@@ -44,10 +44,11 @@ import numpy as np
 
 from services.experiment import offline
 from services.plant.experts import TASKS
-from services.plant.gym import GymOperator, GymPlant, expert_for
+from services.plant.gym import EVENT_KIND_OF_OUTCOME, GymOperator, GymPlant, expert_for
 from services.plant.sim import PlantConditions, rollout
 from shared import gait
 from shared.coverage import DemonstrationCoverage
+from shared.demos import INTERVENTION, unusable_reason
 from shared.policy import POLICY_KINDS, BayesConfig, EpisodePolicy, TrainedPolicies
 from shared.robot import GYM_PREFIX, RobotSpec, gym_spec
 from shared.training import demonstration_widths, measurement_std_of
@@ -243,6 +244,14 @@ def supervised_trial(plant: GymPlant, policies: TrainedPolicies, operator: GymOp
             "segment": segment}
 
 
+def usable_takeover(trial: dict) -> bool:
+    """Whether a supervised trial's takeover segment may be learned from: the trainer's rule for an intervention
+    (``shared.demos.unusable_reason``: the operator reached the goal, driving at least ``MIN_STEPS``), the
+    Gymnasium outcome read as the plant service's event (``EVENT_KIND_OF_OUTCOME``: a success is the goal)."""
+    return unusable_reason(True, str(EVENT_KIND_OF_OUTCOME[trial["outcome"]]), len(trial["segment"][1]),
+                           INTERVENTION) is None
+
+
 def improve(task: GymTask, pairs: Sequence, rounds: int = 3, runs: int = 10, seed: int = 0,
             progress=lambda line: None) -> list[dict]:
     """Round 0 trains on ``pairs`` and runs ``runs`` supervised trials; each later round retrains on ``pairs`` and
@@ -255,7 +264,7 @@ def improve(task: GymTask, pairs: Sequence, rounds: int = 3, runs: int = 10, see
         policies = train(task, learned, seed=seed, demonstrations=len(pairs))
         trials = [supervised_trial(plant, policies, operator, trial_seed)
                   for trial_seed in offline.trial_seeds(seed + ROUND_STREAM * (number + 1), runs)]
-        taught = [t["segment"] for t in trials if t["segment"] is not None and len(t["segment"][1]) > 1]
+        taught = [t["segment"] for t in trials if t["segment"] is not None and usable_takeover(t)]
         rows.append({
             "round": number, "demonstrations": len(learned),
             "autonomous_success": sum(t["outcome"] == "success" and t["takeover_seq"] is None for t in trials),
