@@ -144,31 +144,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "'{\"bandwidth\": [0.03, 0.03, 0.08]}' (default: none, the trainer's default preset)")
 
 
+#: Table 1's columns: the failure by acting, and the two measured ones with how their values print (the hexapod's
+#: and the pipe's; a Gymnasium robot's)
+_COLUMNS = {False: ("collision", (("dist. success", "distance_success"), ("dist. failure", "distance_failure")),
+                    "{:.2f} m"),
+            True: ("failure", (("return success", "return_success"), ("return other", "return_other")), "{:.1f}")}
+
+
 def format_table(result: dict) -> str:
-    """Table 1 as text (a Gymnasium robot's with its outcomes and returns)."""
-    if result.get("robot_spec", "").startswith("gym:"):
-        return format_gym_table(result)
-    header = f"{'policy':<8} {'success':>7} {'collision':>9} {'help':>5} {'timeout':>7}  {'dist. success':>13}  {'dist. failure':>13}"
-    lines = [f"Table 1 on {result['course']!r}: model {result['model_id']} ({len(result['model_demos'])} demonstrations)",
+    """Table 1 as text (a Gymnasium robot's with its failures by acting and its returns)."""
+    gym = result.get("robot_spec", "").startswith("gym:")
+    failed, measured, number = _COLUMNS[gym]
+    header = (f"{'policy':<8} {'success':>7} {failed:>9} {'help':>5} {'timeout':>7}"
+              + "".join(f"  {title:>14}" for title, _ in measured))
+    robot = result["robot_spec"] if gym else repr(result["course"])
+    lines = [f"Table 1 on {robot}: model {result['model_id']} ({len(result['model_demos'])} demonstrations)",
              header, "-" * len(header)]
     for kind, row in result["table"].items():
-        dist = [f"{row[k]:.2f} m" if row[k] is not None else "-" for k in ("distance_success", "distance_failure")]
-        lines.append(f"{kind:<8} {row['success']:>7} {row['collision']:>9} {row['help']:>5} {row['timeout']:>7}  "
-                     f"{dist[0]:>13}  {dist[1]:>13}")
-    lines.append(f"figures: {', '.join(result['figures']) or 'none'}  ({result['seconds']:.0f} s)")
-    return "\n".join(lines)
-
-
-def format_gym_table(result: dict) -> str:
-    """Table 1 of a Gymnasium robot as text: success / failure (by acting) / help / timeout and the mean returns."""
-    header = f"{'policy':<8} {'success':>7} {'failure':>7} {'help':>5} {'timeout':>7}  {'return success':>14}  {'return other':>12}"
-    lines = [f"Table 1 on {result['robot_spec']}: model {result['model_id']} ({len(result['model_demos'])} demonstrations)",
-             header, "-" * len(header)]
-    for kind, row in result["table"].items():
-        returns = [f"{row[k]:.1f}" if row[k] is not None else "-" for k in ("return_success", "return_other")]
-        lines.append(f"{kind:<8} {row['success']:>7} {row['failure']:>7} {row['help']:>5} {row['timeout']:>7}  "
-                     f"{returns[0]:>14}  {returns[1]:>12}")
-    lines.append(f"({result['seconds']:.0f} s)")
+        values = [number.format(row[key]) if row[key] is not None else "-" for _, key in measured]
+        lines.append(f"{kind:<8} {row['success']:>7} {row[failed]:>9} {row['help']:>5} {row['timeout']:>7}"
+                     + "".join(f"  {value:>14}" for value in values))
+    lines.append(f"figures: {', '.join(result.get('figures', [])) or 'none'}  ({result['seconds']:.0f} s)")
     return "\n".join(lines)
 
 

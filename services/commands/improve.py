@@ -42,19 +42,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--verbose", action="store_true", help="echo the services' logs")
 
 
-def table(rows: list[dict]) -> str:
-    lines = ["| round | model | autonomous success | help | collision | operator steps | taught |",
+def table(rows: list[dict], gym: bool = False) -> str:
+    """The learning curve as a markdown table: a Gymnasium robot's counts its failures by acting, the hexapod's
+    its collisions, the models and the operator steps they were taught."""
+    columns = (("demonstrations", "failure", "timeout") if gym else ("model", "collision", "taught"))
+    lines = [f"| round | {columns[0]} | autonomous success | help | {columns[1]} | operator steps | {columns[2]} |",
              "|---|---|---|---|---|---|---|"]
-    lines += [f"| {r['round']} | {r['model_id']} | {r['autonomous_success']}/{r['trials']} | {r['help']} | "
-              f"{r['collision']} | {r['operator_steps']} | {r['operator_steps_taught']} |" for r in rows]
-    return "\n".join(lines)
-
-
-def gym_table(rows: list[dict]) -> str:
-    lines = ["| round | demonstrations | autonomous success | help | failure | timeout | operator steps |",
-             "|---|---|---|---|---|---|---|"]
-    lines += [f"| {r['round']} | {r['demonstrations']} | {r['autonomous_success']}/{r['trials']} | {r['help']} | "
-              f"{r['failure']} | {r['timeout']} | {r['operator_steps']} |" for r in rows]
+    for r in rows:
+        first, last = (r["demonstrations"], r["timeout"]) if gym else (r["model_id"], r["operator_steps_taught"])
+        lines.append(f"| {r['round']} | {first} | {r['autonomous_success']}/{r['trials']} | {r['help']} | "
+                     f"{r[columns[1]]} | {r['operator_steps']} | {last} |")
     return "\n".join(lines)
 
 
@@ -96,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
         except (RuntimeError, ValueError) as error:
             print(f"mimic improve: {error}", file=sys.stderr)
             return 1
-        print(gym_table(result["rounds"]))
+        print(table(result["rounds"], gym=True))
         if args.json:
             print(json.dumps(result))
         return 0

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from services.commands.experiment import format_table
-from services.commands.improve import gym_table
+from services.commands.improve import table as rounds_table
 from services.commands.stress import markdown_table
 from services.experiment import offline
 from services.experiment.runner import ExperimentOptions, robot_course
@@ -60,8 +60,13 @@ def test_the_tables_of_a_gymnasium_robot():
                          "table": {"bayes": row}})
     assert "Table 1 on gym:CartPole-v1" in text and "failure" in text and "480.0" in text
     assert text.splitlines()[3].split()[:5] == ["bayes", "7", "1", "2", "0"]
+    hexapod = format_table({"course": "default", "model_id": "hm-1", "model_demos": ["a"], "seconds": 3,
+                            "figures": [], "table": {"knn": {"success": 9, "collision": 1, "help": 0, "timeout": 0,
+                                                             "distance_success": 5.25, "distance_failure": None}}})
+    assert "Table 1 on 'default'" in hexapod and "collision" in hexapod and "5.25 m" in hexapod
     stress = markdown_table({"robot_spec": "gym:CartPole-v1", "runs": 10, "conditions": {"nominal": {"bayes": row}}})
     assert "| nominal | 7/1/2/0 |" in stress and "success/failure/help/timeout" in stress
-    rounds = gym_table([{"round": 0, "demonstrations": 10, "autonomous_success": 3, "help": 7, "failure": 0,
-                         "timeout": 0, "operator_steps": 900, "trials": 10}])
-    assert "| 0 | 10 | 3/10 | 7 | 0 | 0 | 900 |" in rounds
+    rounds = rounds_table([{"round": 0, "demonstrations": 10, "autonomous_success": 3, "help": 7, "failure": 0,
+                            "timeout": 0, "operator_steps": 900, "trials": 10}], gym=True)
+    assert "| round | demonstrations | autonomous success | help | failure | operator steps | timeout |" in rounds
+    assert "| 0 | 10 | 3/10 | 7 | 0 | 900 | 0 |" in rounds

@@ -212,3 +212,13 @@ def test_the_experts_trials_run_a_gym_plant_through_its_dropouts():
     row = offline.summarise_trials(trials)
     assert row["success"] + row["failure"] + row["timeout"] == 2 and row["help"] == 0
     assert set(row) == {"success", "failure", "help", "timeout", "return_success", "return_other"}
+
+
+def test_improve_learns_only_from_takeovers_the_operator_brought_home():
+    from services.experiment.gym_offline import usable_takeover
+
+    segment = (np.zeros((5, 2)), np.ones(5, int))
+    assert usable_takeover({"outcome": "success", "segment": segment})
+    for outcome in ("failure", "timeout"):  # the operator took over too late: a crash is no demonstration
+        assert not usable_takeover({"outcome": outcome, "segment": segment})
+    assert not usable_takeover({"outcome": "success", "segment": (np.zeros((1, 2)), np.ones(1, int))})
