@@ -99,7 +99,9 @@ def add_robot_arguments(parser: argparse.ArgumentParser) -> None:
 
 def check_robot_arguments(args: argparse.Namespace, command: str) -> str | None:
     """Why ``--expert``/``--success-return`` do not go with ``--robot`` (they are a Gymnasium robot's), or None."""
-    if args.robot.startswith("gym:"):
+    from shared.robot import gym_env_id
+
+    if gym_env_id(args.robot) is not None:
         return None
     given = [name for name, value in (("--expert", args.expert), ("--success-return", args.success_return))
              if value is not None]
@@ -153,7 +155,9 @@ _COLUMNS = {False: ("collision", (("dist. success", "distance_success"), ("dist.
 
 def format_table(result: dict) -> str:
     """Table 1 as text (a Gymnasium robot's with its failures by acting and its returns)."""
-    gym = result.get("robot_spec", "").startswith("gym:")
+    from shared.robot import gym_env_id
+
+    gym = gym_env_id(result.get("robot_spec", "")) is not None
     failed, measured, number = _COLUMNS[gym]
     header = (f"{'policy':<8} {'success':>7} {failed:>9} {'help':>5} {'timeout':>7}"
               + "".join(f"  {title:>14}" for title, _ in measured))

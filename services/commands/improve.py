@@ -61,10 +61,11 @@ def run_gym(args: argparse.Namespace) -> dict:
     import sys
 
     from services.experiment import figures, gym_offline
+    from shared.robot import gym_env_id
 
     if args.compare or args.course != "default":
         raise ValueError("a gym:<env id> robot runs its env's one course, and has no --compare")
-    task = gym_offline.GymTask(args.robot[len("gym:"):], args.expert, args.success_return)
+    task = gym_offline.GymTask(gym_env_id(args.robot), args.expert, args.success_return)
     demos = args.demos or DEFAULT_DEMOS["gym"]
     shown = gym_offline.demonstrations(task, demos, args.seed)
     if not shown.pairs:
@@ -87,7 +88,9 @@ def run(args: argparse.Namespace) -> int:
     if mismatch:
         print(mismatch, file=sys.stderr)
         return 2
-    if args.robot.startswith("gym:"):
+    from shared.robot import gym_env_id
+
+    if gym_env_id(args.robot) is not None:
         try:
             result = run_gym(args)
         except (RuntimeError, ValueError) as error:

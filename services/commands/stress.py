@@ -47,7 +47,9 @@ def markdown_table(result: dict) -> str:
     """The stress table: success / collision (a Gymnasium robot's failure by acting) / help / timeout per condition
     and policy."""
     kinds = list(next(iter(result["conditions"].values())))
-    failed = "failure" if result.get("robot_spec", "").startswith("gym:") else "collision"
+    from shared.robot import gym_env_id
+
+    failed = "failure" if gym_env_id(result.get("robot_spec", "")) is not None else "collision"
     lines = ["| condition | " + " | ".join(kinds) + " |", "|---|" + "---|" * len(kinds)]
     for name, row in result["conditions"].items():
         cells = [f"{row[k]['success']}/{row[k][failed]}/{row[k]['help']}/{row[k]['timeout']}" for k in kinds]
@@ -58,11 +60,12 @@ def markdown_table(result: dict) -> str:
 def gym_stress(args: argparse.Namespace, progress) -> dict:
     """The stress table of a Gymnasium robot (in-process; no course but the env's, no bus check)."""
     from services.experiment import gym_offline
+    from shared.robot import gym_env_id
 
     if args.course != "default" or args.bus_check not in (None, "none"):
         raise ValueError("a gym:<env id> robot runs its env's one course, in-process: no --course, no --bus-check")
     conditions = gym_offline.parse_conditions(args.conditions or ",".join(gym_offline.GYM_CONDITIONS))
-    task = gym_offline.GymTask(args.robot[len("gym:"):], args.expert, args.success_return)
+    task = gym_offline.GymTask(gym_env_id(args.robot), args.expert, args.success_return)
     return gym_offline.stress(task, conditions, runs=args.runs, demos=args.demos, seed=args.seed,
                               kinds=args.policies, progress=progress)
 
@@ -73,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
 
     from services.courses import load_course
     from services.experiment import figures, stress
+    from shared.robot import gym_env_id
 
     def progress(text: str) -> None:
         print(f"mimic stress: {text}", file=sys.stderr, flush=True)
@@ -82,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
         print(mismatch, file=sys.stderr)
         return 2
     try:
-        if args.robot.startswith("gym:"):
+        if gym_env_id(args.robot) is not None:
             result, check = gym_stress(args, progress), None
         elif args.robot != "hexapod":
             raise ValueError(f"the stress conditions are the hexapod's and a Gymnasium robot's, not {args.robot}'s")

@@ -59,8 +59,6 @@ ROUND_STREAM = 1000
 NOISE_SHARE = 0.05
 #: the ``sloppy`` stress condition's operator: a random action at this share of its steps
 SLOPPY_ACTIONS = 0.2
-#: the row of the expert in a stress result, beside the policies' (as services/experiment/stress.py names it)
-EXPERT = "expert"
 
 
 @dataclass(frozen=True)
@@ -167,11 +165,7 @@ def table(task: GymTask, policies: TrainedPolicies, runs: int, seed: int,
 
 def parse_conditions(text: str) -> list[str]:
     """``"nominal,noisy"`` -> ``["nominal", "noisy"]``; ValueError naming the conditions that apply."""
-    names = list(dict.fromkeys(part.strip() for part in text.split(",") if part.strip()))
-    if not names or any(name not in GYM_CONDITIONS for name in names):
-        raise ValueError(f"a Gymnasium robot's conditions are a comma-separated subset of {list(GYM_CONDITIONS)}, "
-                         f"got {text!r}")
-    return names
+    return offline.subset_of(text, GYM_CONDITIONS, "a Gymnasium robot's conditions")
 
 
 def stress(task: GymTask, conditions: Sequence[str], runs: int = 10, demos: int = 10, seed: int = 0,
@@ -201,9 +195,9 @@ def stress(task: GymTask, conditions: Sequence[str], runs: int = 10, demos: int 
         policies = TrainedPolicies(bundle, bayes_config(faulty, bundle.params["bandwidth"]))
         rows, found = table(faulty, policies, runs, seed, kinds)
         plant = faulty.plant()
-        found[EXPERT] = offline.expert_trials(None, [None] * runs, seeds=offline.trial_seeds(seed, runs), sim=plant,
-                                              expert=faulty.operator(plant, condition.random_actions))
-        rows[EXPERT] = offline.summarise_gym_trials(found[EXPERT])
+        found[offline.EXPERT] = offline.expert_trials(None, [None] * runs, seeds=offline.trial_seeds(seed, runs),
+                                                      sim=plant, expert=faulty.operator(plant, condition.random_actions))
+        rows[offline.EXPERT] = offline.summarise_gym_trials(found[offline.EXPERT])
         for kind, row in rows.items():
             progress(f"{name} {kind}: {row['success']}/{row['failure']}/{row['help']}/{row['timeout']} "
                      "(success/failure/help/timeout)")

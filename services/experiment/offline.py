@@ -38,6 +38,8 @@ from shared.training import resolve_params
 DEMO_STREAM, START_STREAM, TRIAL_STREAM = 0, 1, 2
 #: the outcomes of a successful run: the hexapod's goal, a Gymnasium plant's success (services/plant/gym.py)
 SUCCESS_OUTCOMES = frozenset({"goal", GYM_OUTCOMES[0]})
+#: the policy name of the scripted expert's trials, the row the policies are measured against
+EXPERT = "expert"
 #: a trial start closer than this (m, m, rad) on every axis to a demonstration's start is drawn again
 SAME_START = (0.005, 0.005, 0.01)
 
@@ -205,7 +207,7 @@ def expert_trials(course: Course | str | None, starts: Sequence[Sequence[float] 
     """The scripted expert driving trial i from ``starts[i]`` on trial i's seed (``seeds[i]``, default
     ``trial_seeds(seed, len(starts))`` as ``run_trials``), through the plant faults of ``sim``: it sees the
     delivered measurement as the teleop does, and without one the last pose it had. The policies' yardstick on the
-    same starts and faults (policy ``"expert"``). ``expert``: another operator, as ``expert_demonstrations``
+    same starts and faults (policy ``EXPERT``). ``expert``: another operator, as ``expert_demonstrations``
     takes one (a ``GymOperator`` on a ``GymPlant`` given as ``sim``, starts None)."""
     sim = sim or HexapodSim(course)
     expert = expert or ExpertOperator(sim.course, **(personality or {}))
@@ -214,8 +216,16 @@ def expert_trials(course: Course | str | None, starts: Sequence[Sequence[float] 
     for start, trial_seed in zip(starts, seeds):
         expert.reset(seed=trial_seed)
         run = rollout(sim, expert.act, seed=trial_seed, start=start, feedback="measured")
-        trials.append(_trial_of(run, "expert", start))
+        trials.append(_trial_of(run, EXPERT, start))
     return trials
+
+
+def subset_of(text: str, known, what: str) -> list[str]:
+    """``"a,b"`` -> ``["a", "b"]``, each once, in order; ValueError naming the ``what`` that ``known`` has."""
+    names = list(dict.fromkeys(part.strip() for part in text.split(",") if part.strip()))
+    if not names or any(name not in known for name in names):
+        raise ValueError(f"{what} must be a comma-separated subset of {list(known)}, got {text!r}")
+    return names
 
 
 def summarise(outcomes: Sequence[str], distances: Sequence[float]) -> dict:

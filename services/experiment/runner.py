@@ -293,13 +293,13 @@ def evaluate(session: zenoh.Session, trainer: TrainerClient, model_id: str, cour
              policies: tuple[str, ...], seed: int, robot: str, out: Path, config: BayesConfig,
              trial_timeout: float) -> dict:
     """Table 1 of ``model_id`` over the bus (the evaluation plants and policy already up); the JSON-ready result
-    with its trials and figures, also written to ``out/result.json``. A robot without a map (the model's robot is
-    not the hexapod) has no course to draw: no figures; on the pipe's course every trial starts at the pipe's start,
+    with its trials and figures, also written to ``out/result.json``. A robot without a map (its description has no
+    step guard) has no course to draw: no figures; on the pipe's course every trial starts at the pipe's start,
     a Gymnasium env draws its own from the plant seed (the seeds differ)."""
     bus.wait_for_policy_model(session, robot, model_id)
     progress(f"model {model_id} loaded by the policy")
     record = trainer.model(model_id)
-    mapless = RobotSpec.from_dict(record["robot_spec"]) != HEXAPOD
+    mapless = not RobotSpec.from_dict(record["robot_spec"]).step_guard  # a robot that knows no map of its course
     course = None if mapless else load_course(course_name)
     listed = {d["id"]: d for d in trainer.demos()}
     demo_starts = [tuple(listed[i]["start"]) for i in record["demos"] if listed.get(i, {}).get("start")]

@@ -46,7 +46,7 @@ from shared.messages import OUTCOME_COLUMNS
 #: the expert personality of the ``sloppy`` condition: ExpertOperator settings (its defaults ×3)
 SLOPPY_EXPERT = {"judgement_noise": 0.12, "blunder_rate": 0.12}
 #: the row of the scripted expert in a stress result, beside the policies'
-EXPERT = "expert"
+EXPERT = offline.EXPERT
 #: how much ``wide_start`` widens the start region: metres on every side, radians both ways
 WIDE_START = (0.1, 0.1, 0.4)
 
@@ -82,11 +82,7 @@ def widened(region: StartRegion, by: tuple[float, float, float]) -> StartRegion:
 
 def parse_conditions(text: str) -> list[str]:
     """``"nominal,occluded"`` -> ``["nominal", "occluded"]``; ValueError naming an unknown one."""
-    names = list(dict.fromkeys(part.strip() for part in text.split(",") if part.strip()))
-    unknown = [name for name in names if name not in CONDITIONS]
-    if unknown or not names:
-        raise ValueError(f"conditions must be a comma-separated subset of {list(CONDITIONS)}, got {text!r}")
-    return names
+    return offline.subset_of(text, CONDITIONS, "conditions")
 
 
 def demonstration_set(name: str, demos: int) -> tuple[int, tuple]:
